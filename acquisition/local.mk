@@ -1,0 +1,1 @@
+# acquisition: build fragment (included from Makefile.am)

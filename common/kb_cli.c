@@ -1,0 +1,41 @@
+#include "kb_cli.h"
+#include "kb_error.h"
+
+#include <string.h>
+
+#ifndef PACKAGE_VERSION
+#define PACKAGE_VERSION "unknown"
+#endif
+
+int kb_exit_code(int status)
+{
+    switch (status) {
+    case KB_OK: return KB_EXIT_OK;
+    case KB_EINVAL: return KB_EXIT_USAGE;
+    case KB_EFORMAT:
+    case KB_ERANGE:
+    case KB_ENOENT: return KB_EXIT_DATA;
+    case KB_ELINK:
+    case KB_ETIMEOUT: return KB_EXIT_FRAME;
+    case KB_EINTERLOCK: return KB_EXIT_INTERLOCK;
+    case KB_EINTR: return KB_EXIT_STOPPED;
+    default: return KB_EXIT_FAIL;
+    }
+}
+
+void kb_cli_version(const char *progname)
+{
+    const char *slash = strrchr(progname, '/');
+    printf("%s (kneebench) %s\n", slash ? slash + 1 : progname, PACKAGE_VERSION);
+}
+
+int kb_cli_wants(int argc, char **argv, const char *flag)
+{
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--"))
+            break;
+        if (!strcmp(argv[i], flag))
+            return 1;
+    }
+    return 0;
+}

@@ -1,0 +1,95 @@
+#include "kb_log.h"
+
+#include <errno.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+static const char *kb_log_prog = "kneebench";
+static enum kb_log_level kb_log_lvl = KB_LOG_INFO;
+static FILE *kb_log_file;
+static char *kb_log_path;
+static pthread_mutex_t kb_log_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static const char *const kb_log_names[] = {"error", "warning", "info", "debug"};
+
+void kb_log_init(const char *progname, enum kb_log_level level)
+{
+    const char *slash = strrchr(progname, '/');
+    kb_log_prog = slash ? slash + 1 : progname;
+    kb_log_lvl = level;
+}
+
+int kb_log_parse_level(const char *s)
+{
+    if (!strcmp(s, "error")) return KB_LOG_ERROR;
+    if (!strcmp(s, "warn") || !strcmp(s, "warning")) return KB_LOG_WARN;
+    if (!strcmp(s, "info")) return KB_LOG_INFO;
+    if (!strcmp(s, "debug")) return KB_LOG_DEBUG;
+    return -1;
+}
+
+void kb_log_set_level(enum kb_log_level level) { kb_log_lvl = level; }
+
+int kb_log_open(const char *path)
+{
+    FILE *f = NULL;
+    if (path) {
+        f = fopen(path, "a");
+        if (!f)
+            return -1;
+        setvbuf(f, NULL, _IOLBF, 0);
+    }
+    pthread_mutex_lock(&kb_log_lock);
+    if (kb_log_file)
+        fclose(kb_log_file);
+    kb_log_file = f;
+    free(kb_log_path);
+    kb_log_path = path ? strdup(path) : NULL;
+    pthread_mutex_unlock(&kb_log_lock);
+    return 0;
+}
+
+int kb_log_reopen(void)
+{
+    char *p;
+    int rc;
+    if (!kb_log_path)
+        return 0;
+    p = strdup(kb_log_path);
+    rc = kb_log_open(p);
+    free(p);
+    return rc;
+}
+
+void kb_log_finish(void) { kb_log_open(NULL); }
+
+void kb_log(enum kb_log_level level, const char *fmt, ...)
+{
+    va_list ap;
+    int saved = errno;
+    if (level > kb_log_lvl)
+        return;
+    pthread_mutex_lock(&kb_log_lock);
+    FILE *out = kb_log_file ? kb_log_file : stderr;
+    if (kb_log_file) {
+        char ts[32];
+        struct timespec now;
+        struct tm tm;
+        clock_gettime(CLOCK_REALTIME, &now);
+        gmtime_r(&now.tv_sec, &tm);
+        strftime(ts, sizeof ts, "%Y-%m-%dT%H:%M:%S", &tm);
+        fprintf(out, "%s.%03ldZ ", ts, now.tv_nsec / 1000000L);
+    }
+    fprintf(out, "%s: %s: ", kb_log_prog, kb_log_names[level]);
+    va_start(ap, fmt);
+    vfprintf(out, fmt, ap);
+    va_end(ap);
+    fputc('\n', out);
+    fflush(out);
+    pthread_mutex_unlock(&kb_log_lock);
+    errno = saved;
+}

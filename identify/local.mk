@@ -1,0 +1,1 @@
+# identify: build fragment (included from Makefile.am)

@@ -1,0 +1,1 @@
+# profiles: build fragment (included from Makefile.am)

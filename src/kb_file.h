@@ -1,0 +1,78 @@
+/* kb_file.h — the kneebench campaign file, HDF5 format version 1 (SPEC §5, normative;
+ * kneebench-file(5)).
+ *
+ * Whole-run access: write a run at once (import, tests, generators) and read runs back
+ * with every required dataset and attribute checked. Streaming (SWMR) recording is the
+ * daemon's (kb_record.h) and produces the same layout.
+ */
+#ifndef KB_FILE_H
+#define KB_FILE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "kb_geometry.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define KB_FORMAT_NAME "kneebench"
+#define KB_FORMAT_VERSION 1
+#define KB_RUN_ID_MAX 64
+
+/* Flags per sample (dataset "flags"). */
+enum { KB_FLAG_LATE = 1u << 0, KB_FLAG_GAP = 1u << 1, KB_FLAG_INTERLOCK = 1u << 2 };
+
+typedef struct kb_run_info {
+    char id[KB_RUN_ID_MAX]; /* F%03dE%03d_%s, or any name for imported data */
+    int dial_flexion, dial_extension;
+    char cadence[16];       /* slow | normal | fast (imported data: as given) */
+    double cycle_period_s;
+    double rate_hz;
+    int cycles;
+    char status[16];        /* complete | aborted | incomplete */
+    char started[40];       /* ISO 8601 */
+} kb_run_info;
+
+typedef struct kb_run {
+    kb_run_info info;
+    size_t n;
+    double *time, *position_cmd, *position, *force, *phase;
+    int32_t *cycle;
+    uint16_t *flags;
+    double *host_time; /* optional: NULL when absent */
+} kb_run;
+
+/* Allocate a run of n samples, every array zeroed (host_time when with_host_time). */
+kb_run *kb_run_new(size_t n, int with_host_time);
+void kb_run_free(kb_run *run);
+/* Run id for dial settings and cadence: "F090E000_normal". */
+void kb_run_id(char *buf, size_t len, int dial_flexion, int dial_extension, const char *cadence);
+
+typedef struct kb_file kb_file;
+
+/* Create (truncate) a campaign file with the root attributes and /geometry. */
+int kb_file_create(const char *path, const kb_geometry *geom, kb_file **out);
+/* Open an existing file; its root attributes are checked. writable: for adding runs. */
+int kb_file_open(const char *path, int writable, kb_file **out);
+void kb_file_close(kb_file *f);
+
+int kb_file_geometry(const kb_file *f, kb_geometry *geom);
+/* Runs in recording order (creation order; name order for files without it). */
+size_t kb_file_nruns(const kb_file *f);
+const char *kb_file_run_name(const kb_file *f, size_t i);
+
+/* Read a run, checking every required dataset (present, 1-D, right type class, equal
+ * lengths, finite where it must be) and attribute; errors name run and dataset. */
+int kb_file_read_run(kb_file *f, const char *id, kb_run **out);
+/* Write a whole run (group /runs/<id>, all datasets with units, all attributes). */
+int kb_file_write_run(kb_file *f, const kb_run *run);
+
+/* For modules that add their own groups (models, diagnoses): the HDF5 file id. */
+long long kb_file_hid(const kb_file *f);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

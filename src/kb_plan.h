@@ -1,0 +1,44 @@
+/* kb_plan.h — the test plan file written by `kneebench profile` (profiles.h5) and read
+ * by the acquisition daemon: 27 displacement profiles in run order, the geometry and
+ * every setting used. Layout: kneebench-file(5), section PROFILES FILE. */
+#ifndef KB_PLAN_H
+#define KB_PLAN_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "kb_geometry.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+typedef struct kb_plan_run {
+    char id[64];            /* F%03dE%03d_%s */
+    int dial_flexion, dial_extension;
+    char cadence[16];
+    double cycle_period_s, rate_hz;
+    int cycles;
+    size_t n;
+    double *time;           /* s, from run start, i / rate_hz */
+    double *position_cmd;   /* m */
+    double *phase;          /* 0..1 */
+    int32_t *cycle;         /* -1 in the holds */
+} kb_plan_run;
+
+typedef struct kb_plan {
+    kb_geometry geom;
+    double floor_deg, hold_s, rate_hz;
+    int cycles;
+    size_t nruns;
+    kb_plan_run *runs;      /* in run order */
+} kb_plan;
+
+int kb_plan_write(const char *path, const kb_plan *plan);
+int kb_plan_read(const char *path, kb_plan **out);
+void kb_plan_free(kb_plan *plan);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

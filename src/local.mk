@@ -1,0 +1,5 @@
+# src/: the kneebench library. One public header per subsystem, prefix kb_.
+noinst_LIBRARIES += src/libkneebench.a
+src_libkneebench_a_SOURCES = \
+	src/kb_error.c src/kb_error.h \
+	src/kb_geometry.c src/kb_geometry.h
