@@ -44,7 +44,7 @@ int kb_model_parse(const char *name, kb_model_kind *kind);
 const char *kb_model_name(kb_model_kind kind);
 int kb_model_nphases(kb_model_kind kind);
 int kb_model_ncoef(kb_model_kind kind); /* 3 * phases */
-/* Phase names as in thesis Tables 1 and 2 (and shared/data/*.csv). */
+/* Phase names as in thesis Tables 1 and 2 (and the CSV copies of them in shared/data). */
 const char *kb_model_phase_name(kb_model_kind kind, int phase);
 
 /* Switches at one sample. */

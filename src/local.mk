@@ -3,3 +3,4 @@ noinst_LIBRARIES += src/libkneebench.a
 src_libkneebench_a_SOURCES = \
 	src/kb_error.c src/kb_error.h \
 	src/kb_geometry.c src/kb_geometry.h
+src_libkneebench_a_SOURCES += src/kb_model.c src/kb_model.h

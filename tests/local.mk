@@ -8,3 +8,8 @@ check_PROGRAMS += tests/test_geometry
 tests_test_geometry_SOURCES = tests/test_geometry.c
 tests_test_geometry_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_geometry
+
+check_PROGRAMS += tests/test_model
+tests_test_model_SOURCES = tests/test_model.c
+tests_test_model_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_model
