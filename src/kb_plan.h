@@ -24,6 +24,9 @@ typedef struct kb_plan_run {
     double *position_cmd;   /* m */
     double *phase;          /* 0..1 */
     int32_t *cycle;         /* -1 in the holds */
+    /* Extensions (zero/empty when a file does not hold them): */
+    int run_index;          /* position in run order, 0-based */
+    char angles_source[256]; /* angle table the profile came from */
 } kb_plan_run;
 
 typedef struct kb_plan {
@@ -32,8 +35,19 @@ typedef struct kb_plan {
     int cycles;
     size_t nruns;
     kb_plan_run *runs;      /* in run order */
+    /* Extensions (zero when a file does not hold them): the rest of the settings. */
+    int hold_points;                 /* stance hold spans table points i-h .. i+h */
+    double stance_from_pct, stance_to_pct; /* window searched for the stance minimum */
 } kb_plan;
 
+/* Allocate an empty plan of nruns runs (all arrays NULL) / the arrays of one run
+ * (n samples, zeroed). Both return KB_ENOMEM on failure. */
+int kb_plan_new(size_t nruns, kb_plan **out);
+int kb_plan_run_alloc(kb_plan_run *run, size_t n);
+
+/* Write the whole plan (truncating path); read it back with every required dataset
+ * and attribute checked (errors name the file, run and dataset). Runs come back in
+ * run order (the /plan/run_order dataset). */
 int kb_plan_write(const char *path, const kb_plan *plan);
 int kb_plan_read(const char *path, kb_plan **out);
 void kb_plan_free(kb_plan *plan);

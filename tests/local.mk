@@ -13,3 +13,8 @@ check_PROGRAMS += tests/test_model
 tests_test_model_SOURCES = tests/test_model.c
 tests_test_model_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_model
+
+check_PROGRAMS += tests/test_plan
+tests_test_plan_SOURCES = tests/test_plan.c
+tests_test_plan_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_plan

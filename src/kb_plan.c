@@ -1,0 +1,567 @@
+/* kb_plan.c — the profiles file (profiles.h5): the test plan written by `kneebench
+ * profile` and read by the acquisition daemon.
+ *
+ * Layout (documented in kneebench-profile(1), FILES): the SPEC §5 root attributes plus
+ * `content` = "profiles"; /geometry (ac_m, ab_m); /plan with every setting as an
+ * attribute and the dataset run_order (strings, the run ids in the order the frame runs
+ * them); /runs/<id> per profile with the §5 run attributes and the datasets time,
+ * position_cmd, cycle, phase, each with a `units` attribute. Strings are written
+ * variable-length UTF-8 (what h5py writes); the reader accepts fixed-length too.
+ *
+ * The HDF5 error stack is silenced around every call (H5E_BEGIN_TRY): the library never
+ * prints; failures become kb_error() messages naming file, run and dataset.
+ */
+#include "kb_plan.h"
+#include "kb_error.h"
+
+#include <hdf5.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#define KB_PLAN_ID_CAP ((int)sizeof(((kb_plan_run *)0)->id))
+
+#ifndef PACKAGE_VERSION
+#define PACKAGE_VERSION "unknown"
+#endif
+
+int kb_plan_new(size_t nruns, kb_plan **out)
+{
+    kb_plan *p = calloc(1, sizeof *p);
+    if (!p)
+        return kb_error(KB_ENOMEM, "plan: out of memory");
+    if (nruns) {
+        p->runs = calloc(nruns, sizeof *p->runs);
+        if (!p->runs) {
+            free(p);
+            return kb_error(KB_ENOMEM, "plan: out of memory for %zu runs", nruns);
+        }
+    }
+    p->nruns = nruns;
+    *out = p;
+    return KB_OK;
+}
+
+int kb_plan_run_alloc(kb_plan_run *r, size_t n)
+{
+    size_t m = n ? n : 1;
+    r->time = calloc(m, sizeof *r->time);
+    r->position_cmd = calloc(m, sizeof *r->position_cmd);
+    r->phase = calloc(m, sizeof *r->phase);
+    r->cycle = calloc(m, sizeof *r->cycle);
+    if (!r->time || !r->position_cmd || !r->phase || !r->cycle) {
+        free(r->time), free(r->position_cmd), free(r->phase), free(r->cycle);
+        r->time = r->position_cmd = r->phase = NULL;
+        r->cycle = NULL;
+        return kb_error(KB_ENOMEM, "plan: out of memory for a run of %zu samples", n);
+    }
+    r->n = n;
+    return KB_OK;
+}
+
+void kb_plan_free(kb_plan *p)
+{
+    if (!p)
+        return;
+    for (size_t i = 0; i < p->nruns; i++) {
+        free(p->runs[i].time);
+        free(p->runs[i].position_cmd);
+        free(p->runs[i].phase);
+        free(p->runs[i].cycle);
+    }
+    free(p->runs);
+    free(p);
+}
+
+/* ---- writing ---------------------------------------------------------------------- */
+
+static int put_attr(hid_t obj, const char *name, hid_t mtype, const void *val)
+{
+    hid_t sp = H5Screate(H5S_SCALAR), a = -1;
+    herr_t rc = -1;
+    if (sp >= 0)
+        a = H5Acreate2(obj, name, mtype, sp, H5P_DEFAULT, H5P_DEFAULT);
+    if (a >= 0)
+        rc = H5Awrite(a, mtype, val);
+    if (a >= 0)
+        H5Aclose(a);
+    if (sp >= 0)
+        H5Sclose(sp);
+    return rc < 0 ? -1 : 0;
+}
+
+static int put_double(hid_t obj, const char *name, double v)
+{
+    return put_attr(obj, name, H5T_NATIVE_DOUBLE, &v);
+}
+
+static int put_int(hid_t obj, const char *name, int v)
+{
+    return put_attr(obj, name, H5T_NATIVE_INT, &v);
+}
+
+static hid_t vlstr_type(void)
+{
+    hid_t t = H5Tcopy(H5T_C_S1);
+    if (t >= 0 && (H5Tset_size(t, H5T_VARIABLE) < 0 || H5Tset_cset(t, H5T_CSET_UTF8) < 0)) {
+        H5Tclose(t);
+        return -1;
+    }
+    return t;
+}
+
+static int put_string(hid_t obj, const char *name, const char *s)
+{
+    hid_t t = vlstr_type();
+    if (t < 0)
+        return -1;
+    int rc = put_attr(obj, name, t, &s);
+    H5Tclose(t);
+    return rc;
+}
+
+static int put_dataset(hid_t g, const char *name, hid_t ftype, hid_t mtype, size_t n,
+                       const void *data, const char *units)
+{
+    hsize_t dim = n;
+    hid_t sp = H5Screate_simple(1, &dim, NULL), d = -1;
+    int rc = -1;
+    if (sp >= 0)
+        d = H5Dcreate2(g, name, ftype, sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    if (d >= 0 && (n == 0 || H5Dwrite(d, mtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) >= 0))
+        rc = put_string(d, "units", units);
+    if (d >= 0)
+        H5Dclose(d);
+    if (sp >= 0)
+        H5Sclose(sp);
+    return rc;
+}
+
+static int check_plan(const kb_plan *p)
+{
+    int rc = kb_geometry_check(&p->geom);
+    if (rc)
+        return rc;
+    for (size_t i = 0; i < p->nruns; i++) {
+        const kb_plan_run *r = &p->runs[i];
+        if (!r->id[0] || strchr(r->id, '/'))
+            return kb_error(KB_EINVAL, "plan: run %zu has no valid id ('%s')", i, r->id);
+        if (r->n && (!r->time || !r->position_cmd || !r->phase || !r->cycle))
+            return kb_error(KB_EINVAL, "plan: run %s has missing arrays", r->id);
+        for (size_t j = 0; j < i; j++)
+            if (!strcmp(p->runs[j].id, r->id))
+                return kb_error(KB_EINVAL, "plan: run id %s appears twice", r->id);
+    }
+    return KB_OK;
+}
+
+static int write_run(hid_t runs, const kb_plan_run *r, int index)
+{
+    hid_t g = H5Gcreate2(runs, r->id, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    int bad = g < 0;
+    if (!bad)
+        bad = put_int(g, "dial_flexion", r->dial_flexion) || put_int(g, "dial_extension", r->dial_extension) ||
+              put_string(g, "cadence", r->cadence) || put_double(g, "cycle_period_s", r->cycle_period_s) ||
+              put_double(g, "rate_hz", r->rate_hz) || put_int(g, "cycles", r->cycles) ||
+              put_int(g, "run_index", index) || put_string(g, "angles_source", r->angles_source) ||
+              put_dataset(g, "time", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, r->n, r->time, "s") ||
+              put_dataset(g, "position_cmd", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, r->n, r->position_cmd, "m") ||
+              put_dataset(g, "cycle", H5T_STD_I32LE, H5T_NATIVE_INT32, r->n, r->cycle, "1") ||
+              put_dataset(g, "phase", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, r->n, r->phase, "1");
+    if (g >= 0)
+        H5Gclose(g);
+    return bad ? -1 : 0;
+}
+
+static int write_all(hid_t f, const kb_plan *p, const char *path)
+{
+    char created[40];
+    time_t now = time(NULL);
+    struct tm tm;
+    gmtime_r(&now, &tm);
+    strftime(created, sizeof created, "%Y-%m-%dT%H:%M:%SZ", &tm);
+
+    if (put_string(f, "format", "kneebench") || put_int(f, "format_version", 1) ||
+        put_string(f, "created", created) || put_string(f, "software", "kneebench " PACKAGE_VERSION) ||
+        put_string(f, "content", "profiles"))
+        return kb_error(KB_EIO, "%s: cannot write the root attributes", path);
+
+    hid_t g = H5Gcreate2(f, "geometry", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    int bad = g < 0 || put_double(g, "ac_m", p->geom.ac) || put_double(g, "ab_m", p->geom.ab);
+    if (g >= 0)
+        H5Gclose(g);
+    if (bad)
+        return kb_error(KB_EIO, "%s: cannot write /geometry", path);
+
+    g = H5Gcreate2(f, "plan", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    bad = g < 0 || put_double(g, "floor_deg", p->floor_deg) || put_double(g, "hold_s", p->hold_s) ||
+          put_double(g, "rate_hz", p->rate_hz) || put_int(g, "cycles", p->cycles) ||
+          put_int(g, "hold_points", p->hold_points) || put_double(g, "stance_from_pct", p->stance_from_pct) ||
+          put_double(g, "stance_to_pct", p->stance_to_pct) || put_int(g, "nruns", (int)p->nruns);
+    if (!bad) {
+        const char **ids = malloc((p->nruns ? p->nruns : 1) * sizeof *ids);
+        hid_t t = vlstr_type();
+        if (!ids || t < 0)
+            bad = 1;
+        else {
+            for (size_t i = 0; i < p->nruns; i++)
+                ids[i] = p->runs[i].id;
+            bad = put_dataset(g, "run_order", t, t, p->nruns, ids, "1");
+        }
+        if (t >= 0)
+            H5Tclose(t);
+        free(ids);
+    }
+    if (g >= 0)
+        H5Gclose(g);
+    if (bad)
+        return kb_error(KB_EIO, "%s: cannot write /plan", path);
+
+    /* Creation order tracked so that readers without /plan/run_order (h5py users
+     * iterating /runs) can still recover run order. */
+    hid_t gcpl = H5Pcreate(H5P_GROUP_CREATE);
+    if (gcpl < 0 || H5Pset_link_creation_order(gcpl, H5P_CRT_ORDER_TRACKED | H5P_CRT_ORDER_INDEXED) < 0) {
+        if (gcpl >= 0)
+            H5Pclose(gcpl);
+        return kb_error(KB_EIO, "%s: cannot create /runs", path);
+    }
+    g = H5Gcreate2(f, "runs", H5P_DEFAULT, gcpl, H5P_DEFAULT);
+    H5Pclose(gcpl);
+    if (g < 0)
+        return kb_error(KB_EIO, "%s: cannot create /runs", path);
+    for (size_t i = 0; i < p->nruns; i++)
+        if (write_run(g, &p->runs[i], (int)i)) {
+            H5Gclose(g);
+            return kb_error(KB_EIO, "%s: cannot write run %s", path, p->runs[i].id);
+        }
+    H5Gclose(g);
+    return KB_OK;
+}
+
+int kb_plan_write(const char *path, const kb_plan *p)
+{
+    int rc = check_plan(p);
+    if (rc)
+        return rc;
+    hid_t f = -1;
+    H5E_BEGIN_TRY
+    {
+        f = H5Fcreate(path, H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+        if (f < 0)
+            rc = kb_error(KB_EIO, "%s: cannot create the file", path);
+        else {
+            rc = write_all(f, p, path);
+            if (H5Fclose(f) < 0 && !rc)
+                rc = kb_error(KB_EIO, "%s: cannot close the file (disk full?)", path);
+        }
+    }
+    H5E_END_TRY;
+    return rc;
+}
+
+/* ---- reading ---------------------------------------------------------------------- */
+
+typedef struct reader {
+    const char *path;
+    hid_t f;
+} reader;
+
+/* Numeric attribute, converted by HDF5 to mtype; KB_EFORMAT when missing or not numeric. */
+static int get_num(const reader *rd, hid_t obj, const char *where, const char *name, hid_t mtype, void *val)
+{
+    if (H5Aexists(obj, name) <= 0)
+        return kb_error(KB_EFORMAT, "%s: %s: attribute %s is missing", rd->path, where, name);
+    hid_t a = H5Aopen(obj, name, H5P_DEFAULT);
+    hid_t t = a >= 0 ? H5Aget_type(a) : -1;
+    H5T_class_t c = t >= 0 ? H5Tget_class(t) : H5T_NO_CLASS;
+    int rc = KB_OK;
+    if (c != H5T_INTEGER && c != H5T_FLOAT)
+        rc = kb_error(KB_EFORMAT, "%s: %s: attribute %s is not a number", rd->path, where, name);
+    else if (H5Aread(a, mtype, val) < 0)
+        rc = kb_error(KB_EFORMAT, "%s: %s: cannot read attribute %s", rd->path, where, name);
+    if (t >= 0)
+        H5Tclose(t);
+    if (a >= 0)
+        H5Aclose(a);
+    return rc;
+}
+
+/* String attribute or dataset element reading, fixed- or variable-length. */
+static int read_strings(hid_t obj, hid_t t, int is_attr, size_t n, char **out, size_t cap)
+{
+    int rc = 0;
+    if (H5Tis_variable_str(t) > 0) {
+        char **v = calloc(n ? n : 1, sizeof *v);
+        hid_t mt = vlstr_type();
+        if (!v || mt < 0)
+            rc = -1;
+        else if ((is_attr ? H5Aread(obj, mt, v) : H5Dread(obj, mt, H5S_ALL, H5S_ALL, H5P_DEFAULT, v)) < 0)
+            rc = -1;
+        else {
+            for (size_t i = 0; i < n; i++)
+                snprintf(out[i], cap, "%s", v[i] ? v[i] : "");
+            hid_t sp = is_attr ? H5Aget_space(obj) : H5Dget_space(obj);
+            H5Dvlen_reclaim(mt, sp, H5P_DEFAULT, v);
+            H5Sclose(sp);
+        }
+        if (mt >= 0)
+            H5Tclose(mt);
+        free(v);
+    } else {
+        size_t sz = H5Tget_size(t);
+        char *buf = calloc(n ? n : 1, sz + 1);
+        hid_t mt = H5Tcopy(H5T_C_S1);
+        if (!buf || mt < 0 || H5Tset_size(mt, sz + 1) < 0 ||
+            (is_attr ? H5Aread(obj, mt, buf) : H5Dread(obj, mt, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf)) < 0)
+            rc = -1;
+        else
+            for (size_t i = 0; i < n; i++)
+                snprintf(out[i], cap, "%.*s", (int)sz, buf + i * (sz + 1));
+        if (mt >= 0)
+            H5Tclose(mt);
+        free(buf);
+    }
+    return rc;
+}
+
+static int get_string(const reader *rd, hid_t obj, const char *where, const char *name, char *buf, size_t cap,
+                      int optional)
+{
+    if (H5Aexists(obj, name) <= 0) {
+        if (optional) {
+            buf[0] = '\0';
+            return KB_OK;
+        }
+        return kb_error(KB_EFORMAT, "%s: %s: attribute %s is missing", rd->path, where, name);
+    }
+    hid_t a = H5Aopen(obj, name, H5P_DEFAULT);
+    hid_t t = a >= 0 ? H5Aget_type(a) : -1;
+    int rc = KB_OK;
+    if (t < 0 || H5Tget_class(t) != H5T_STRING)
+        rc = kb_error(KB_EFORMAT, "%s: %s: attribute %s is not a string", rd->path, where, name);
+    else if (read_strings(a, t, 1, 1, &buf, cap))
+        rc = kb_error(KB_EFORMAT, "%s: %s: cannot read attribute %s", rd->path, where, name);
+    if (t >= 0)
+        H5Tclose(t);
+    if (a >= 0)
+        H5Aclose(a);
+    return rc;
+}
+
+/* Open a 1-D dataset of the given type class; *n receives its length. */
+static int open_1d(const reader *rd, hid_t g, const char *run, const char *name, H5T_class_t want, hid_t *d,
+                   size_t *n)
+{
+    if (H5Lexists(g, name, H5P_DEFAULT) <= 0)
+        return kb_error(KB_EFORMAT, "%s: run %s: dataset %s is missing", rd->path, run, name);
+    *d = H5Dopen2(g, name, H5P_DEFAULT);
+    if (*d < 0)
+        return kb_error(KB_EFORMAT, "%s: run %s: %s is not a dataset", rd->path, run, name);
+    hid_t t = H5Dget_type(*d), sp = H5Dget_space(*d);
+    H5T_class_t c = t >= 0 ? H5Tget_class(t) : H5T_NO_CLASS;
+    int nd = sp >= 0 ? H5Sget_simple_extent_ndims(sp) : -1;
+    hsize_t dim = 0;
+    if (nd == 1)
+        H5Sget_simple_extent_dims(sp, &dim, NULL);
+    if (t >= 0)
+        H5Tclose(t);
+    if (sp >= 0)
+        H5Sclose(sp);
+    if (nd != 1 || c != want) {
+        H5Dclose(*d);
+        return kb_error(KB_EFORMAT, "%s: run %s: dataset %s must be 1-D %s", rd->path, run, name,
+                        want == H5T_FLOAT ? "floating point" : want == H5T_INTEGER ? "integer" : "string");
+    }
+    *n = dim;
+    return KB_OK;
+}
+
+static int read_column(const reader *rd, hid_t g, const char *run, const char *name, H5T_class_t want, hid_t mtype,
+                       size_t n, void *buf)
+{
+    hid_t d;
+    size_t m;
+    int rc = open_1d(rd, g, run, name, want, &d, &m);
+    if (rc)
+        return rc;
+    if (m != n)
+        rc = kb_error(KB_EFORMAT, "%s: run %s: dataset %s has %zu samples, time has %zu", rd->path, run, name, m, n);
+    else if (n && H5Dread(d, mtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf) < 0)
+        rc = kb_error(KB_EFORMAT, "%s: run %s: cannot read dataset %s", rd->path, run, name);
+    H5Dclose(d);
+    return rc;
+}
+
+static int read_run(const reader *rd, hid_t runs, const char *id, kb_plan_run *r)
+{
+    char where[128];
+    snprintf(where, sizeof where, "run %s", id);
+    if (H5Lexists(runs, id, H5P_DEFAULT) <= 0)
+        return kb_error(KB_ENOENT, "%s: run %s is in /plan/run_order but not in /runs", rd->path, id);
+    hid_t g = H5Gopen2(runs, id, H5P_DEFAULT);
+    if (g < 0)
+        return kb_error(KB_EFORMAT, "%s: /runs/%s is not a group", rd->path, id);
+    snprintf(r->id, sizeof r->id, "%s", id);
+    int rc = get_num(rd, g, where, "dial_flexion", H5T_NATIVE_INT, &r->dial_flexion);
+    if (!rc)
+        rc = get_num(rd, g, where, "dial_extension", H5T_NATIVE_INT, &r->dial_extension);
+    if (!rc)
+        rc = get_string(rd, g, where, "cadence", r->cadence, sizeof r->cadence, 0);
+    if (!rc)
+        rc = get_num(rd, g, where, "cycle_period_s", H5T_NATIVE_DOUBLE, &r->cycle_period_s);
+    if (!rc)
+        rc = get_num(rd, g, where, "rate_hz", H5T_NATIVE_DOUBLE, &r->rate_hz);
+    if (!rc)
+        rc = get_num(rd, g, where, "cycles", H5T_NATIVE_INT, &r->cycles);
+    if (!rc && H5Aexists(g, "run_index") > 0)
+        rc = get_num(rd, g, where, "run_index", H5T_NATIVE_INT, &r->run_index);
+    if (!rc)
+        rc = get_string(rd, g, where, "angles_source", r->angles_source, sizeof r->angles_source, 1);
+    hid_t d;
+    size_t n = 0;
+    if (!rc && !(rc = open_1d(rd, g, id, "time", H5T_FLOAT, &d, &n)))
+        H5Dclose(d);
+    if (!rc)
+        rc = kb_plan_run_alloc(r, n);
+    if (!rc)
+        rc = read_column(rd, g, id, "time", H5T_FLOAT, H5T_NATIVE_DOUBLE, n, r->time);
+    if (!rc)
+        rc = read_column(rd, g, id, "position_cmd", H5T_FLOAT, H5T_NATIVE_DOUBLE, n, r->position_cmd);
+    if (!rc)
+        rc = read_column(rd, g, id, "phase", H5T_FLOAT, H5T_NATIVE_DOUBLE, n, r->phase);
+    if (!rc)
+        rc = read_column(rd, g, id, "cycle", H5T_INTEGER, H5T_NATIVE_INT32, n, r->cycle);
+    for (size_t i = 0; !rc && i < n; i++)
+        if (!isfinite(r->time[i]) || !isfinite(r->position_cmd[i]) || !isfinite(r->phase[i]))
+            rc = kb_error(KB_EFORMAT, "%s: run %s: sample %zu is not finite", rd->path, id, i);
+    if (!rc && (r->rate_hz <= 0 || !isfinite(r->rate_hz)))
+        rc = kb_error(KB_EFORMAT, "%s: run %s: rate_hz %g is not positive", rd->path, id, r->rate_hz);
+    H5Gclose(g);
+    return rc;
+}
+
+static int read_all(reader *rd, kb_plan **out)
+{
+    char s[64];
+    int version = 0, rc;
+    kb_plan *p = NULL;
+
+    if ((rc = get_string(rd, rd->f, "root", "format", s, sizeof s, 0)))
+        return rc;
+    if (strcmp(s, "kneebench"))
+        return kb_error(KB_EFORMAT, "%s: not a kneebench file (format = '%s')", rd->path, s);
+    if ((rc = get_num(rd, rd->f, "root", "format_version", H5T_NATIVE_INT, &version)))
+        return rc;
+    if (version != 1)
+        return kb_error(KB_EFORMAT, "%s: format_version %d is not supported (this reader knows 1)", rd->path,
+                        version);
+    if (H5Lexists(rd->f, "plan", H5P_DEFAULT) <= 0)
+        return kb_error(KB_EFORMAT, "%s: no /plan group: not a profiles file", rd->path);
+    if (H5Lexists(rd->f, "geometry", H5P_DEFAULT) <= 0)
+        return kb_error(KB_EFORMAT, "%s: no /geometry group", rd->path);
+    if (H5Lexists(rd->f, "runs", H5P_DEFAULT) <= 0)
+        return kb_error(KB_EFORMAT, "%s: no /runs group", rd->path);
+
+    hid_t plan = H5Gopen2(rd->f, "plan", H5P_DEFAULT), geo = H5Gopen2(rd->f, "geometry", H5P_DEFAULT);
+    hid_t runs = H5Gopen2(rd->f, "runs", H5P_DEFAULT), d = -1;
+    char **ids = NULL, *store = NULL;
+    size_t n = 0;
+    if (plan < 0 || geo < 0 || runs < 0) {
+        rc = kb_error(KB_EFORMAT, "%s: /plan, /geometry or /runs is not a group", rd->path);
+        goto done;
+    }
+    if (H5Lexists(plan, "run_order", H5P_DEFAULT) <= 0) {
+        rc = kb_error(KB_EFORMAT, "%s: dataset /plan/run_order is missing", rd->path);
+        goto done;
+    }
+    if ((rc = open_1d(rd, plan, "(plan)", "run_order", H5T_STRING, &d, &n)))
+        goto done;
+    if ((rc = kb_plan_new(n, &p)))
+        goto done;
+    ids = calloc(n ? n : 1, sizeof *ids);
+    store = calloc(n ? n : 1, KB_PLAN_ID_CAP);
+    if (!ids || !store) {
+        rc = kb_error(KB_ENOMEM, "plan: out of memory");
+        goto done;
+    }
+    for (size_t i = 0; i < n; i++)
+        ids[i] = store + i * KB_PLAN_ID_CAP;
+    hid_t t = H5Dget_type(d);
+    if (t < 0 || read_strings(d, t, 0, n, ids, KB_PLAN_ID_CAP))
+        rc = kb_error(KB_EFORMAT, "%s: cannot read /plan/run_order", rd->path);
+    if (t >= 0)
+        H5Tclose(t);
+    if (rc)
+        goto done;
+
+    if ((rc = get_num(rd, geo, "/geometry", "ac_m", H5T_NATIVE_DOUBLE, &p->geom.ac)) ||
+        (rc = get_num(rd, geo, "/geometry", "ab_m", H5T_NATIVE_DOUBLE, &p->geom.ab)))
+        goto done;
+    if ((rc = kb_geometry_check(&p->geom))) {
+        rc = kb_error_prefix(rc, "%s: /geometry: ", rd->path);
+        goto done;
+    }
+    if ((rc = get_num(rd, plan, "/plan", "floor_deg", H5T_NATIVE_DOUBLE, &p->floor_deg)) ||
+        (rc = get_num(rd, plan, "/plan", "hold_s", H5T_NATIVE_DOUBLE, &p->hold_s)) ||
+        (rc = get_num(rd, plan, "/plan", "rate_hz", H5T_NATIVE_DOUBLE, &p->rate_hz)) ||
+        (rc = get_num(rd, plan, "/plan", "cycles", H5T_NATIVE_INT, &p->cycles)))
+        goto done;
+    /* Optional settings (later additions): absent means "not recorded". */
+    if (H5Aexists(plan, "hold_points") > 0)
+        get_num(rd, plan, "/plan", "hold_points", H5T_NATIVE_INT, &p->hold_points);
+    if (H5Aexists(plan, "stance_from_pct") > 0)
+        get_num(rd, plan, "/plan", "stance_from_pct", H5T_NATIVE_DOUBLE, &p->stance_from_pct);
+    if (H5Aexists(plan, "stance_to_pct") > 0)
+        get_num(rd, plan, "/plan", "stance_to_pct", H5T_NATIVE_DOUBLE, &p->stance_to_pct);
+
+    for (size_t i = 0; i < n && !rc; i++) {
+        for (size_t j = 0; j < i; j++)
+            if (!strcmp(ids[i], ids[j])) {
+                rc = kb_error(KB_EFORMAT, "%s: run %s appears twice in /plan/run_order", rd->path, ids[i]);
+                break;
+            }
+        if (!rc)
+            rc = read_run(rd, runs, ids[i], &p->runs[i]);
+        p->runs[i].run_index = (int)i;
+    }
+done:
+    free(ids);
+    free(store);
+    if (d >= 0)
+        H5Dclose(d);
+    if (plan >= 0)
+        H5Gclose(plan);
+    if (geo >= 0)
+        H5Gclose(geo);
+    if (runs >= 0)
+        H5Gclose(runs);
+    if (rc)
+        kb_plan_free(p);
+    else
+        *out = p;
+    return rc;
+}
+
+int kb_plan_read(const char *path, kb_plan **out)
+{
+    reader rd = {path, -1};
+    int rc;
+    *out = NULL;
+    H5E_BEGIN_TRY
+    {
+        htri_t is = H5Fis_hdf5(path);
+        if (is < 0)
+            rc = kb_error(KB_ENOENT, "%s: cannot open (missing or unreadable)", path);
+        else if (is == 0)
+            rc = kb_error(KB_EFORMAT, "%s: not an HDF5 file", path);
+        else if ((rd.f = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT)) < 0)
+            rc = kb_error(KB_EIO, "%s: cannot open the HDF5 file", path);
+        else {
+            rc = read_all(&rd, out);
+            H5Fclose(rd.f);
+        }
+    }
+    H5E_END_TRY;
+    return rc;
+}

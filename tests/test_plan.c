@@ -1,0 +1,159 @@
+/* Plan file (kb_plan): write a plan, read it back, every field equal (bitwise for the
+ * sample arrays: HDF5 stores IEEE doubles unchanged); run order preserved even when it
+ * is not alphabetical; and the reader refuses broken files with a message naming the
+ * file, run and dataset. */
+#include "kb_error.h"
+#include "kb_plan.h"
+#include "kb_test.h"
+
+#include <hdf5.h>
+#include <stdio.h>
+#include <string.h>
+
+static kb_plan *make_plan(void)
+{
+    kb_plan *p;
+    if (kb_plan_new(3, &p))
+        return NULL;
+    p->geom.ac = 0.031;
+    p->geom.ab = 0.149;
+    p->floor_deg = 0.5;
+    p->hold_s = 0.5;
+    p->rate_hz = 361.4;
+    p->cycles = 5;
+    p->hold_points = 2;
+    p->stance_from_pct = 20;
+    p->stance_to_pct = 60;
+    /* Deliberately not alphabetical: the reader must keep run order, not name order. */
+    const char *cad[3] = {"slow", "fast", "normal"};
+    int dial[3][2] = {{180, 0}, {0, 90}, {90, 180}};
+    for (int r = 0; r < 3; r++) {
+        kb_plan_run *run = &p->runs[r];
+        snprintf(run->id, sizeof run->id, "F%03dE%03d_%s", dial[r][0], dial[r][1], cad[r]);
+        snprintf(run->cadence, sizeof run->cadence, "%s", cad[r]);
+        snprintf(run->angles_source, sizeof run->angles_source, "table-%d.csv", r);
+        run->dial_flexion = dial[r][0];
+        run->dial_extension = dial[r][1];
+        run->cycle_period_s = 1.0 + 0.1 * r;
+        run->rate_hz = 361.4;
+        run->cycles = 5;
+        if (kb_plan_run_alloc(run, 100 + 7 * r))
+            return NULL;
+        for (size_t i = 0; i < run->n; i++) {
+            run->time[i] = i / 361.4;
+            run->position_cmd[i] = 1e-3 * sin(0.1 * i + r) + 1e-17 * i;
+            run->phase[i] = fmod(i / 50.0, 1.0);
+            run->cycle[i] = i < 10 ? -1 : (int32_t)(i / 50);
+        }
+    }
+    return p;
+}
+
+static int same_run(const kb_plan_run *a, const kb_plan_run *b)
+{
+    if (strcmp(a->id, b->id) || strcmp(a->cadence, b->cadence) || strcmp(a->angles_source, b->angles_source) ||
+        a->dial_flexion != b->dial_flexion || a->dial_extension != b->dial_extension ||
+        a->cycle_period_s != b->cycle_period_s || a->rate_hz != b->rate_hz || a->cycles != b->cycles ||
+        a->n != b->n)
+        return 0;
+    return !memcmp(a->time, b->time, a->n * sizeof *a->time) &&
+           !memcmp(a->position_cmd, b->position_cmd, a->n * sizeof *a->position_cmd) &&
+           !memcmp(a->phase, b->phase, a->n * sizeof *a->phase) &&
+           !memcmp(a->cycle, b->cycle, a->n * sizeof *a->cycle);
+}
+
+/* Damage a written file with raw HDF5 calls, then expect kb_plan_read to refuse it
+ * with a message containing `want`. */
+static void expect_refused(const char *path, const char *what, const char *want)
+{
+    kb_plan *q = NULL;
+    int rc = kb_plan_read(path, &q);
+    KB_CHECK(rc != KB_OK, "%s: refused", what);
+    KB_CHECK(q == NULL, "%s: no plan returned", what);
+    KB_CHECK(strstr(kb_strerror(rc), want) != NULL, "%s: message '%s' names '%s'", what, kb_strerror(rc), want);
+    KB_CHECK(strstr(kb_strerror(rc), path) != NULL, "%s: message names the file", what);
+}
+
+int main(void)
+{
+    const char *tmp = getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp";
+    char path[512], bad[512];
+    snprintf(path, sizeof path, "%s/plan-test.h5", tmp);
+
+    kb_plan *p = make_plan(), *q = NULL;
+    KB_CHECK(p != NULL, "plan built");
+    if (!p)
+        return kb_test_done("test_plan");
+    int rc = kb_plan_write(path, p);
+    KB_CHECK(rc == KB_OK, "write: %s", kb_strerror(rc));
+    rc = kb_plan_read(path, &q);
+    KB_CHECK(rc == KB_OK && q, "read: %s", kb_strerror(rc));
+    if (q) {
+        KB_CHECK(q->geom.ac == p->geom.ac && q->geom.ab == p->geom.ab, "geometry");
+        KB_CHECK(q->floor_deg == p->floor_deg && q->hold_s == p->hold_s && q->rate_hz == p->rate_hz &&
+                     q->cycles == p->cycles && q->hold_points == p->hold_points &&
+                     q->stance_from_pct == p->stance_from_pct && q->stance_to_pct == p->stance_to_pct,
+                 "settings");
+        KB_CHECK(q->nruns == p->nruns, "run count %zu", q->nruns);
+        for (size_t r = 0; r < q->nruns && r < p->nruns; r++) {
+            KB_CHECK(same_run(&p->runs[r], &q->runs[r]), "run %zu (%s) round trip", r, p->runs[r].id);
+            KB_CHECK(q->runs[r].run_index == (int)r, "run_index %d", q->runs[r].run_index);
+        }
+        kb_plan_free(q);
+        q = NULL;
+    }
+
+    /* Bad inputs to the writer. */
+    p->geom.ac = 0.2;
+    KB_CHECK(kb_plan_write(path, p) == KB_ERANGE, "writer refuses ac >= ab");
+    p->geom.ac = 0.031;
+    snprintf(bad, sizeof bad, "%s/no/such/dir/plan.h5", tmp);
+    rc = kb_plan_write(bad, p);
+    KB_CHECK(rc == KB_EIO && strstr(kb_strerror(rc), bad), "unwritable path: %s", kb_strerror(rc));
+    snprintf(p->runs[1].id, sizeof p->runs[1].id, "%s", p->runs[0].id);
+    KB_CHECK(kb_plan_write(path, p) == KB_EINVAL, "writer refuses duplicate ids");
+    snprintf(p->runs[1].id, sizeof p->runs[1].id, "F000E090_fast");
+
+    /* Bad files to the reader. */
+    snprintf(bad, sizeof bad, "%s/missing.h5", tmp);
+    expect_refused(bad, "missing file", "missing.h5");
+    snprintf(bad, sizeof bad, "%s/text.h5", tmp);
+    FILE *fp = fopen(bad, "w");
+    if (fp) {
+        fputs("not hdf5\n", fp);
+        fclose(fp);
+    }
+    expect_refused(bad, "not HDF5", "not an HDF5 file");
+
+    struct {
+        const char *obj, *what, *want;
+    } damage[] = {
+        {"/runs/F000E090_fast/position_cmd", "missing dataset", "run F000E090_fast: dataset position_cmd is missing"},
+        {"/plan/run_order", "missing run order", "run_order"},
+        {"/runs/F090E180_normal", "missing run", "run F090E180_normal"},
+    };
+    for (size_t k = 0; k < sizeof damage / sizeof damage[0]; k++) {
+        KB_CHECK(kb_plan_write(path, p) == KB_OK, "rewrite");
+        hid_t f = H5Fopen(path, H5F_ACC_RDWR, H5P_DEFAULT);
+        KB_CHECK(f >= 0 && H5Ldelete(f, damage[k].obj, H5P_DEFAULT) >= 0, "delete %s", damage[k].obj);
+        H5Fclose(f);
+        expect_refused(path, damage[k].what, damage[k].want);
+    }
+
+    /* Unequal lengths: replace phase by a shorter dataset. */
+    KB_CHECK(kb_plan_write(path, p) == KB_OK, "rewrite");
+    hid_t f = H5Fopen(path, H5F_ACC_RDWR, H5P_DEFAULT);
+    H5Ldelete(f, "/runs/F180E000_slow/phase", H5P_DEFAULT);
+    hsize_t dim = 5;
+    double five[5] = {0};
+    hid_t sp = H5Screate_simple(1, &dim, NULL);
+    hid_t d = H5Dcreate2(f, "/runs/F180E000_slow/phase", H5T_IEEE_F64LE, sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    KB_CHECK(d >= 0 && H5Dwrite(d, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, five) >= 0, "short phase");
+    H5Dclose(d);
+    H5Sclose(sp);
+    H5Fclose(f);
+    expect_refused(path, "unequal length", "run F180E000_slow: dataset phase has 5 samples");
+
+    kb_plan_free(p);
+    return kb_test_done("test_plan");
+}
