@@ -18,3 +18,8 @@ check_PROGRAMS += tests/test_plan
 tests_test_plan_SOURCES = tests/test_plan.c
 tests_test_plan_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_plan
+
+check_PROGRAMS += tests/test_regmap
+tests_test_regmap_SOURCES = tests/test_regmap.c
+tests_test_regmap_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_regmap
