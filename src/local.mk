@@ -6,5 +6,4 @@ src_libkneebench_a_SOURCES = \
 src_libkneebench_a_SOURCES += src/kb_model.c src/kb_model.h
 src_libkneebench_a_SOURCES += src/kb_plan.c src/kb_plan.h
 
-
 src_libkneebench_a_SOURCES += src/kb_regmap.c src/kb_regmap.h
