@@ -9,3 +9,4 @@ bin_PROGRAMS += kneebench
 kneebench_SOURCES = common/kneebench.c
 kneebench_CPPFLAGS = $(AM_CPPFLAGS) -DKB_LIBEXECDIR='"$(bindir)"'
 kneebench_LDADD = $(KB_PROG_LIBS)
+common_libkbprog_a_SOURCES += common/kb_plot.c common/kb_plot.h
