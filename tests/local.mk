@@ -28,3 +28,9 @@ check_PROGRAMS += tests/test_plot
 tests_test_plot_SOURCES = tests/test_plot.c
 tests_test_plot_LDADD = $(KB_PROG_LIBS)
 KB_TESTS += tests/test_plot
+
+check_PROGRAMS += tests/test_file
+tests_test_file_SOURCES = tests/test_file.c
+tests_test_file_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_file tests/file_interop.sh
+EXTRA_DIST += tests/file_interop.sh
