@@ -15,9 +15,14 @@ typedef struct kb_lsq kb_lsq;
 kb_lsq *kb_lsq_new(size_t max_rows, size_t max_cols);
 void kb_lsq_free(kb_lsq *w);
 
+/* The columns are equilibrated (each scaled to unit 2-norm) before the SVD, so rank
+ * and condition do not depend on the units of the columns (m against m/s against 1);
+ * coef and se are returned in the original units. An all-zero column has no scale
+ * and always counts as rank deficient. */
 typedef struct kb_lsq_info {
     int rank;      /* numerical rank (singular values above rcond * s_max) */
-    double cond;   /* s_max / s_min over all singular values (inf when s_min = 0) */
+    double cond;   /* s_max / s_min over all singular values of the equilibrated
+                    * matrix (inf when s_min = 0) */
     double rss;    /* residual sum of squares */
     double sigma;  /* residual standard deviation sqrt(rss / (n - rank)) */
     size_t n, p;
@@ -30,6 +35,19 @@ typedef struct kb_lsq_info {
  * kb_strerror says which columns are involved), KB_EINVAL/KB_ENUMERIC otherwise. */
 int kb_lsq_solve(kb_lsq *w, size_t n, size_t p, const double *A, const double *y, double rcond,
                  double *coef, double *se, kb_lsq_info *info);
+
+/* Optional column names (p strings, kept by pointer until the next call) used in the
+ * rank-deficiency message; NULL: columns are named by 0-based index. */
+void kb_lsq_set_names(kb_lsq *w, const char *const *names);
+
+/* After a KB_ERANK solve: deficient[j] (j < p) is 1 for each column with a component
+ * of more than 1e-6 (in squared norm) in the numerical null space, i.e. a column that
+ * takes part in a linear dependence; NULL before any solve. */
+const unsigned char *kb_lsq_deficient(const kb_lsq *w);
+
+/* The singular values of the equilibrated matrix from the last solve, largest first
+ * (min(n, p) of them). */
+const double *kb_lsq_singular_values(const kb_lsq *w);
 
 typedef struct kb_metrics {
     double me;     /* max |e| [N] */
