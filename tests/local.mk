@@ -38,3 +38,8 @@ check_PROGRAMS += tests/test_regress
 tests_test_regress_SOURCES = tests/test_regress.c
 tests_test_regress_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_regress
+
+check_PROGRAMS += tests/test_signal
+tests_test_signal_SOURCES = tests/test_signal.c
+tests_test_signal_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_signal
