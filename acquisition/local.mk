@@ -1,1 +1,2 @@
 # acquisition: build fragment (included from Makefile.am)
+include acquisition/daemon.mk

@@ -12,3 +12,4 @@ src_libkneebench_a_SOURCES += src/kb_h5.c src/kb_h5.h src/kb_file.c src/kb_file.
 dist_man_MANS += man/kneebench-file.5
 src_libkneebench_a_SOURCES += src/kb_regress.c src/kb_regress.h
 src_libkneebench_a_SOURCES += src/kb_signal.c src/kb_signal.h
+src_libkneebench_a_SOURCES += src/kb_record.c src/kb_record.h

@@ -1,0 +1,715 @@
+/* Streaming recorder: SPEC §5 layout written while samples arrive, SWMR-readable.
+ * The life cycle and why the file is closed and reopened around each run are in
+ * kb_record.h. */
+#include "kb_record.h"
+#include "kb_error.h"
+
+#include <errno.h>
+#include <hdf5.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#ifndef PACKAGE_VERSION
+#define PACKAGE_VERSION "unknown"
+#endif
+
+/* Samples per chunk: 1024 samples are 2.8 s at 361.4 Hz, so a flush every 0.25 s
+ * rewrites at most one partial chunk per dataset, and a whole run is a few chunks. */
+#define KB_REC_CHUNK 1024
+/* Samples buffered in memory before they are handed to HDF5 without a flush. */
+#define KB_REC_BUF 4096
+
+enum { D_TIME, D_CMD, D_POS, D_FORCE, D_CYCLE, D_PHASE, D_FLAGS, D_HOST, D_N };
+
+static const struct {
+    const char *name, *units;
+} kb_rec_ds[D_N] = {
+    [D_TIME] = {"time", "s"},       [D_CMD] = {"position_cmd", "m"},
+    [D_POS] = {"position", "m"},    [D_FORCE] = {"force", "N"},
+    [D_CYCLE] = {"cycle", "1"},     [D_PHASE] = {"phase", "1"},
+    [D_FLAGS] = {"flags", "1"},     [D_HOST] = {"host_time", "s"},
+};
+
+struct kb_recorder {
+    char *path;
+    hid_t file;          /* open between runs too (not SWMR) */
+    hid_t ds[D_N];       /* datasets of the current run */
+    int in_run, swmr;
+    char run_id[KB_RUN_ID_MAX];
+    double flush_interval_s;
+    uint64_t written;    /* samples handed to HDF5 */
+    uint64_t flushed;    /* samples on disk after the last successful flush */
+    size_t nbuf;
+    kb_sample buf[KB_REC_BUF];
+};
+
+static hid_t kb_rec_type(int d)
+{
+    switch (d) {
+    case D_CYCLE: return H5T_NATIVE_INT32;
+    case D_FLAGS: return H5T_NATIVE_UINT16;
+    default: return H5T_NATIVE_DOUBLE;
+    }
+}
+
+static hid_t kb_rec_file_type(int d)
+{
+    switch (d) {
+    case D_CYCLE: return H5T_STD_I32LE;
+    case D_FLAGS: return H5T_STD_U16LE;
+    default: return H5T_IEEE_F64LE;
+    }
+}
+
+/* The innermost message of HDF5's error stack: for a failed write() it holds the
+ * system error ("errno = 28, error message = 'No space left on device'"). */
+static herr_t kb_rec_walk(unsigned n, const H5E_error2_t *e, void *data)
+{
+    char *buf = data;
+    if (n == 0 && e->desc)
+        snprintf(buf, 256, "%s", e->desc);
+    return 0;
+}
+
+static const char *kb_rec_h5msg(char *buf)
+{
+    int saved = errno;
+    buf[0] = '\0';
+    H5Ewalk2(H5E_DEFAULT, H5E_WALK_DOWNWARD, kb_rec_walk, buf);
+    if (saved == ENOSPC || saved == EFBIG || saved == EDQUOT) {
+        size_t l = strlen(buf);
+        snprintf(buf + l, 256 - l, "%s(%s)", l ? " " : "", strerror(saved));
+    }
+    if (!buf[0])
+        snprintf(buf, 256, "HDF5 call failed");
+    return buf;
+}
+
+/* Record an I/O failure naming file, run and step; a full disk (or a file size limit)
+ * is named as such, since that is what an operator can act on. */
+static int kb_rec_fail(const kb_recorder *r, const char *what)
+{
+    char m[256], run[KB_RUN_ID_MAX + 8] = "";
+    int e = errno;
+    kb_rec_h5msg(m);
+    if (r->in_run)
+        snprintf(run, sizeof run, "run %s: ", r->run_id);
+    if (e == ENOSPC || e == EDQUOT || e == EFBIG)
+        return kb_error(KB_EIO, "%s: %s%s: disk full or file size limit reached (%s); samples "
+                        "flushed before are kept", r->path, run, what, strerror(e));
+    return kb_error(KB_EIO, "%s: %s%s: %s", r->path, run, what, m);
+}
+#define KB_REC_FAIL(r, what) return kb_rec_fail((r), (what))
+
+void kb_record_iso8601(char *buf, size_t len)
+{
+    time_t now = time(NULL);
+    struct tm tm;
+    gmtime_r(&now, &tm);
+    strftime(buf, len, "%Y-%m-%dT%H:%M:%SZ", &tm);
+}
+
+/* ---- attribute helpers (scalar; strings fixed-length, null-terminated) ---- */
+
+static int kb_attr_write(hid_t obj, const char *name, hid_t ftype, hid_t mtype, const void *v)
+{
+    hid_t sp, a;
+    int rc = -1;
+    if (H5Aexists(obj, name) > 0 && H5Adelete(obj, name) < 0)
+        return -1;
+    if ((sp = H5Screate(H5S_SCALAR)) < 0)
+        return -1;
+    if ((a = H5Acreate2(obj, name, ftype, sp, H5P_DEFAULT, H5P_DEFAULT)) >= 0) {
+        rc = H5Awrite(a, mtype, v) < 0 ? -1 : 0;
+        H5Aclose(a);
+    }
+    H5Sclose(sp);
+    return rc;
+}
+
+static int kb_attr_str(hid_t obj, const char *name, const char *s)
+{
+    hid_t t = H5Tcopy(H5T_C_S1);
+    int rc;
+    if (t < 0)
+        return -1;
+    H5Tset_size(t, strlen(s) + 1);
+    H5Tset_strpad(t, H5T_STR_NULLTERM);
+    rc = kb_attr_write(obj, name, t, t, s);
+    H5Tclose(t);
+    return rc;
+}
+
+static int kb_attr_int(hid_t obj, const char *name, long long v)
+{
+    int64_t x = v;
+    return kb_attr_write(obj, name, H5T_STD_I64LE, H5T_NATIVE_INT64, &x);
+}
+
+static int kb_attr_double(hid_t obj, const char *name, double v)
+{
+    return kb_attr_write(obj, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &v);
+}
+
+/* Read a string attribute stored fixed- or variable-length (h5py writes the latter). */
+static int kb_attr_read_str(hid_t obj, const char *name, char *out, size_t len)
+{
+    hid_t a, t, mt;
+    int rc = -1;
+    out[0] = '\0';
+    if (H5Aexists(obj, name) <= 0)
+        return -1;
+    if ((a = H5Aopen(obj, name, H5P_DEFAULT)) < 0)
+        return -1;
+    t = H5Aget_type(a);
+    if (t >= 0 && H5Tget_class(t) == H5T_STRING) {
+        if (H5Tis_variable_str(t) > 0) {
+            char *s = NULL;
+            mt = H5Tcopy(H5T_C_S1);
+            H5Tset_size(mt, H5T_VARIABLE);
+            if (H5Aread(a, mt, &s) >= 0 && s) {
+                snprintf(out, len, "%s", s);
+                H5free_memory(s);
+                rc = 0;
+            }
+            H5Tclose(mt);
+        } else {
+            size_t sz = H5Tget_size(t);
+            char *s = calloc(1, sz + 1);
+            mt = H5Tcopy(H5T_C_S1);
+            H5Tset_size(mt, sz + 1);
+            H5Tset_strpad(mt, H5T_STR_NULLTERM);
+            if (s && H5Aread(a, mt, s) >= 0) {
+                snprintf(out, len, "%s", s);
+                rc = 0;
+            }
+            free(s);
+            H5Tclose(mt);
+        }
+    }
+    if (t >= 0)
+        H5Tclose(t);
+    H5Aclose(a);
+    return rc;
+}
+
+/* SWMR needs the 1.10 file format (superblock version 3). */
+static hid_t kb_rec_fapl(void)
+{
+    hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+    if (fapl >= 0 && H5Pset_libver_bounds(fapl, H5F_LIBVER_LATEST, H5F_LIBVER_LATEST) < 0) {
+        H5Pclose(fapl);
+        return -1;
+    }
+    return fapl;
+}
+
+static int kb_rec_reopen(kb_recorder *r)
+{
+    hid_t fapl = kb_rec_fapl();
+    if (fapl < 0)
+        KB_REC_FAIL(r, "file access property list");
+    r->file = H5Fopen(r->path, H5F_ACC_RDWR, fapl);
+    H5Pclose(fapl);
+    if (r->file < 0)
+        KB_REC_FAIL(r, "cannot open for writing (another writer, or left by a crash: "
+                       "run kneebench recover)");
+    return KB_OK;
+}
+
+static int kb_rec_create(kb_recorder *r, const kb_geometry *geom)
+{
+    hid_t fapl = kb_rec_fapl(), g;
+    char now[40];
+    int bad = 0;
+    if (fapl < 0)
+        KB_REC_FAIL(r, "file access property list");
+    r->file = H5Fcreate(r->path, H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
+    H5Pclose(fapl);
+    if (r->file < 0)
+        KB_REC_FAIL(r, "cannot create");
+    kb_record_iso8601(now, sizeof now);
+    bad |= kb_attr_str(r->file, "format", KB_FORMAT_NAME);
+    bad |= kb_attr_int(r->file, "format_version", KB_FORMAT_VERSION);
+    bad |= kb_attr_str(r->file, "created", now);
+    bad |= kb_attr_str(r->file, "software", "kneebench " PACKAGE_VERSION);
+    if ((g = H5Gcreate2(r->file, "geometry", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT)) < 0)
+        KB_REC_FAIL(r, "create /geometry");
+    bad |= kb_attr_double(g, "ac_m", geom->ac);
+    bad |= kb_attr_double(g, "ab_m", geom->ab);
+    H5Gclose(g);
+    /* Creation order tracked so readers list runs in recording order. */
+    hid_t gcpl = H5Pcreate(H5P_GROUP_CREATE);
+    H5Pset_link_creation_order(gcpl, H5P_CRT_ORDER_TRACKED | H5P_CRT_ORDER_INDEXED);
+    g = H5Gcreate2(r->file, "runs", H5P_DEFAULT, gcpl, H5P_DEFAULT);
+    H5Pclose(gcpl);
+    if (g < 0)
+        KB_REC_FAIL(r, "create /runs");
+    H5Gclose(g);
+    if (bad)
+        KB_REC_FAIL(r, "write root attributes");
+    if (H5Fflush(r->file, H5F_SCOPE_LOCAL) < 0)
+        KB_REC_FAIL(r, "flush");
+    return KB_OK;
+}
+
+static int kb_rec_check_existing(kb_recorder *r)
+{
+    char fmt[32];
+    if (kb_attr_read_str(r->file, "format", fmt, sizeof fmt) < 0 || strcmp(fmt, KB_FORMAT_NAME))
+        return kb_error(KB_EFORMAT, "%s: not a kneebench file (root attribute format "
+                                    "missing or not \"%s\")", r->path, KB_FORMAT_NAME);
+    if (H5Lexists(r->file, "runs", H5P_DEFAULT) <= 0)
+        return kb_error(KB_EFORMAT, "%s: no group /runs", r->path);
+    return KB_OK;
+}
+
+int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_recorder **out)
+{
+    kb_recorder *r;
+    int rc;
+    *out = NULL;
+    if (!path || !*path || (create && !geom))
+        return kb_error(KB_EINVAL, "kb_record_open: no path or geometry");
+    if (!(r = calloc(1, sizeof *r)) || !(r->path = strdup(path))) {
+        free(r);
+        return kb_error(KB_ENOMEM, "kb_record_open: out of memory");
+    }
+    r->file = -1;
+    for (int d = 0; d < D_N; d++)
+        r->ds[d] = -1;
+    r->flush_interval_s = 0.25;
+    H5E_BEGIN_TRY
+    {
+        rc = create ? kb_rec_create(r, geom) : kb_rec_reopen(r);
+        if (rc == KB_OK && !create)
+            rc = kb_rec_check_existing(r);
+    }
+    H5E_END_TRY;
+    if (rc != KB_OK) {
+        kb_record_free(r);
+        return rc;
+    }
+    *out = r;
+    return KB_OK;
+}
+
+void kb_record_set_flush_interval(kb_recorder *r, double s) { r->flush_interval_s = s; }
+
+static int kb_rec_make_ds(kb_recorder *r, hid_t g, int d)
+{
+    hsize_t dim0 = 0, maxd = H5S_UNLIMITED, chunk = KB_REC_CHUNK;
+    hid_t sp = H5Screate_simple(1, &dim0, &maxd), dcpl = H5Pcreate(H5P_DATASET_CREATE);
+    int rc = -1;
+    if (sp >= 0 && dcpl >= 0 && H5Pset_chunk(dcpl, 1, &chunk) >= 0 && H5Pset_shuffle(dcpl) >= 0 &&
+        H5Pset_deflate(dcpl, 4) >= 0) {
+        r->ds[d] = H5Dcreate2(g, kb_rec_ds[d].name, kb_rec_file_type(d), sp, H5P_DEFAULT, dcpl,
+                              H5P_DEFAULT);
+        if (r->ds[d] >= 0 && kb_attr_str(r->ds[d], "units", kb_rec_ds[d].units) == 0)
+            rc = 0;
+    }
+    if (sp >= 0)
+        H5Sclose(sp);
+    if (dcpl >= 0)
+        H5Pclose(dcpl);
+    return rc;
+}
+
+static int kb_rec_begin(kb_recorder *r, const kb_run_info *info)
+{
+    hid_t runs, g;
+    char now[40];
+    int bad = 0;
+    if (r->file < 0 && kb_rec_reopen(r) != KB_OK)
+        return KB_EIO;
+    if ((runs = H5Gopen2(r->file, "runs", H5P_DEFAULT)) < 0)
+        KB_REC_FAIL(r, "open /runs");
+    if (H5Lexists(runs, info->id, H5P_DEFAULT) > 0) {
+        H5Gclose(runs);
+        return kb_error(KB_ESTATE, "%s: run %s is already in the file", r->path, info->id);
+    }
+    g = H5Gcreate2(runs, info->id, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    H5Gclose(runs);
+    if (g < 0)
+        KB_REC_FAIL(r, "create run group");
+    snprintf(r->run_id, sizeof r->run_id, "%s", info->id);
+    r->in_run = 1;
+    if (info->started[0])
+        snprintf(now, sizeof now, "%s", info->started);
+    else
+        kb_record_iso8601(now, sizeof now);
+    bad |= kb_attr_int(g, "dial_flexion", info->dial_flexion);
+    bad |= kb_attr_int(g, "dial_extension", info->dial_extension);
+    bad |= kb_attr_str(g, "cadence", info->cadence);
+    bad |= kb_attr_double(g, "cycle_period_s", info->cycle_period_s);
+    bad |= kb_attr_double(g, "rate_hz", info->rate_hz);
+    bad |= kb_attr_int(g, "cycles", info->cycles);
+    bad |= kb_attr_str(g, "status", "incomplete");
+    bad |= kb_attr_str(g, "started", now);
+    bad |= kb_attr_double(g, "flush_interval_s", r->flush_interval_s);
+    for (int d = 0; d < D_N && !bad; d++)
+        bad |= kb_rec_make_ds(r, g, d);
+    H5Gclose(g);
+    if (bad)
+        KB_REC_FAIL(r, "create attributes and datasets");
+    if (H5Fstart_swmr_write(r->file) < 0)
+        KB_REC_FAIL(r, "start SWMR writing");
+    r->swmr = 1;
+    r->written = r->flushed = 0;
+    r->nbuf = 0;
+    return KB_OK;
+}
+
+int kb_record_run_begin(kb_recorder *r, const kb_run_info *info)
+{
+    int rc;
+    if (r->in_run)
+        return kb_error(KB_ESTATE, "%s: run %s is still open", r->path, r->run_id);
+    if (!info->id[0])
+        return kb_error(KB_EINVAL, "%s: run without an id", r->path);
+    H5E_BEGIN_TRY { rc = kb_rec_begin(r, info); }
+    H5E_END_TRY;
+    return rc;
+}
+
+/* Hand the buffered samples to HDF5: extend each dataset and write the new rows. */
+static int kb_rec_write(kb_recorder *r)
+{
+    hsize_t start = r->written, count = r->nbuf, newlen = r->written + r->nbuf;
+    void *col = NULL;
+    if (!r->nbuf)
+        return KB_OK;
+    if (!(col = malloc(r->nbuf * sizeof(double))))
+        return kb_error(KB_ENOMEM, "%s: out of memory", r->path);
+    for (int d = 0; d < D_N; d++) {
+        for (size_t i = 0; i < r->nbuf; i++) {
+            const kb_sample *s = &r->buf[i];
+            switch (d) {
+            case D_TIME: ((double *)col)[i] = s->time; break;
+            case D_CMD: ((double *)col)[i] = s->position_cmd; break;
+            case D_POS: ((double *)col)[i] = s->position; break;
+            case D_FORCE: ((double *)col)[i] = s->force; break;
+            case D_PHASE: ((double *)col)[i] = s->phase; break;
+            case D_HOST: ((double *)col)[i] = s->host_time; break;
+            case D_CYCLE: ((int32_t *)col)[i] = s->cycle; break;
+            case D_FLAGS: ((uint16_t *)col)[i] = s->flags; break;
+            }
+        }
+        hid_t fs = -1, ms = -1;
+        int ok = H5Dset_extent(r->ds[d], &newlen) >= 0 && (fs = H5Dget_space(r->ds[d])) >= 0 &&
+                 H5Sselect_hyperslab(fs, H5S_SELECT_SET, &start, NULL, &count, NULL) >= 0 &&
+                 (ms = H5Screate_simple(1, &count, NULL)) >= 0 &&
+                 H5Dwrite(r->ds[d], kb_rec_type(d), ms, fs, H5P_DEFAULT, col) >= 0;
+        if (fs >= 0)
+            H5Sclose(fs);
+        if (ms >= 0)
+            H5Sclose(ms);
+        if (!ok) {
+            free(col);
+            KB_REC_FAIL(r, kb_rec_ds[d].name);
+        }
+    }
+    free(col);
+    r->written = newlen;
+    r->nbuf = 0;
+    return KB_OK;
+}
+
+int kb_record_append(kb_recorder *r, const kb_sample *s, size_t n)
+{
+    int rc = KB_OK;
+    if (!r->in_run)
+        return kb_error(KB_ESTATE, "%s: append without a run", r->path);
+    while (n > 0) {
+        size_t take = KB_REC_BUF - r->nbuf;
+        if (take > n)
+            take = n;
+        memcpy(&r->buf[r->nbuf], s, take * sizeof *s);
+        r->nbuf += take;
+        s += take;
+        n -= take;
+        if (r->nbuf == KB_REC_BUF) {
+            H5E_BEGIN_TRY { rc = kb_rec_write(r); }
+            H5E_END_TRY;
+            if (rc != KB_OK)
+                return rc;
+        }
+    }
+    return KB_OK;
+}
+
+int kb_record_flush(kb_recorder *r)
+{
+    int rc;
+    if (!r->in_run)
+        return KB_OK;
+    H5E_BEGIN_TRY
+    {
+        rc = kb_rec_write(r);
+        if (rc == KB_OK) {
+            errno = 0;
+            if (H5Fflush(r->file, H5F_SCOPE_LOCAL) < 0) {
+                char m[256];
+                int e = errno;
+                kb_rec_h5msg(m);
+                rc = kb_error(KB_EIO, "%s: run %s: flush failed: %s; the %llu samples flushed "
+                              "before are kept (run kneebench recover)", r->path, r->run_id,
+                              (e == ENOSPC || e == EDQUOT || e == EFBIG)
+                                  ? "disk full or file size limit reached" : m,
+                              (unsigned long long)r->flushed);
+            } else
+                r->flushed = r->written;
+        }
+    }
+    H5E_END_TRY;
+    return rc;
+}
+
+uint64_t kb_record_flushed(const kb_recorder *r) { return r->flushed; }
+uint64_t kb_record_appended(const kb_recorder *r) { return r->written + r->nbuf; }
+
+static void kb_rec_close_ds(kb_recorder *r)
+{
+    for (int d = 0; d < D_N; d++) {
+        if (r->ds[d] >= 0)
+            H5Dclose(r->ds[d]);
+        r->ds[d] = -1;
+    }
+}
+
+static int kb_rec_end(kb_recorder *r, const char *status, const kb_record_stats *st)
+{
+    char path[KB_RUN_ID_MAX + 8], now[40];
+    hid_t g;
+    int bad = 0;
+    kb_rec_close_ds(r);
+    /* Closing ends SWMR writing: only then may attributes change. */
+    if (H5Fclose(r->file) < 0) {
+        r->file = -1;
+        KB_REC_FAIL(r, "close after SWMR writing");
+    }
+    r->file = -1;
+    r->swmr = 0;
+    if (kb_rec_reopen(r) != KB_OK)
+        return KB_EIO;
+    snprintf(path, sizeof path, "runs/%s", r->run_id);
+    if ((g = H5Gopen2(r->file, path, H5P_DEFAULT)) < 0)
+        KB_REC_FAIL(r, "reopen run group");
+    kb_record_iso8601(now, sizeof now);
+    bad |= kb_attr_str(g, "status", status);
+    bad |= kb_attr_str(g, "ended", now);
+    bad |= kb_attr_int(g, "samples", (long long)r->flushed);
+    if (st) {
+        bad |= kb_attr_int(g, "late_samples", (long long)st->late_samples);
+        bad |= kb_attr_int(g, "missed_slots", (long long)st->missed_slots);
+        bad |= kb_attr_int(g, "gaps", (long long)st->gaps);
+        bad |= kb_attr_int(g, "planned_samples", (long long)st->planned);
+        if (st->stop_reason)
+            bad |= kb_attr_str(g, "stop_reason", st->stop_reason);
+    }
+    H5Gclose(g);
+    if (bad)
+        KB_REC_FAIL(r, "write final run attributes");
+    if (H5Fflush(r->file, H5F_SCOPE_LOCAL) < 0)
+        KB_REC_FAIL(r, "flush");
+    return KB_OK;
+}
+
+int kb_record_run_end(kb_recorder *r, const char *status, const kb_record_stats *st)
+{
+    int rc;
+    if (!r->in_run)
+        return kb_error(KB_ESTATE, "%s: no run to end", r->path);
+    if (strcmp(status, "complete") && strcmp(status, "aborted") && strcmp(status, "incomplete"))
+        return kb_error(KB_EINVAL, "%s: run status \"%s\" is not complete|aborted|incomplete",
+                        r->path, status);
+    rc = kb_record_flush(r);
+    if (rc != KB_OK)
+        return rc;
+    H5E_BEGIN_TRY { rc = kb_rec_end(r, status, st); }
+    H5E_END_TRY;
+    r->in_run = 0;
+    return rc;
+}
+
+int kb_record_close(kb_recorder *r)
+{
+    int rc = KB_OK;
+    if (!r)
+        return KB_OK;
+    if (r->in_run)
+        rc = kb_record_run_end(r, "incomplete", NULL);
+    if (r->file >= 0) {
+        herr_t e;
+        H5E_BEGIN_TRY { e = H5Fclose(r->file); }
+        H5E_END_TRY;
+        r->file = -1;
+        if (e < 0 && rc == KB_OK)
+            rc = kb_error(KB_EIO, "%s: close failed", r->path);
+    }
+    kb_record_free(r);
+    return rc;
+}
+
+void kb_record_free(kb_recorder *r)
+{
+    if (!r)
+        return;
+    H5E_BEGIN_TRY
+    {
+        kb_rec_close_ds(r);
+        if (r->file >= 0)
+            H5Fclose(r->file);
+    }
+    H5E_END_TRY;
+    free(r->path);
+    free(r);
+}
+
+/* ---- recovery ---- */
+
+struct kb_rec_iter {
+    hid_t runs;
+    kb_recover_report *rep;
+    int rc;
+    const char *path;
+};
+
+static herr_t kb_rec_fix_run(hid_t runs, const char *name, const H5L_info_t *info, void *data)
+{
+    struct kb_rec_iter *it = data;
+    hsize_t len[D_N], minlen = (hsize_t)-1;
+    int have[D_N] = {0}, unequal = 0;
+    char status[32];
+    hid_t g = H5Gopen2(runs, name, H5P_DEFAULT);
+    (void)info;
+    if (g < 0)
+        return 0; /* not a group: ignore what we do not know */
+    it->rep->nruns++;
+    for (int d = 0; d < D_N; d++) {
+        if (H5Lexists(g, kb_rec_ds[d].name, H5P_DEFAULT) <= 0)
+            continue;
+        hid_t ds = H5Dopen2(g, kb_rec_ds[d].name, H5P_DEFAULT), sp;
+        if (ds < 0)
+            continue;
+        if ((sp = H5Dget_space(ds)) >= 0 && H5Sget_simple_extent_ndims(sp) == 1) {
+            H5Sget_simple_extent_dims(sp, &len[d], NULL);
+            have[d] = 1;
+            if (len[d] < minlen) {
+                if (minlen != (hsize_t)-1)
+                    unequal = 1;
+                minlen = len[d];
+            } else if (len[d] > minlen)
+                unequal = 1;
+        }
+        if (sp >= 0)
+            H5Sclose(sp);
+        H5Dclose(ds);
+    }
+    kb_attr_read_str(g, "status", status, sizeof status);
+    int final = !strcmp(status, "complete") || !strcmp(status, "aborted");
+    if (unequal) {
+        for (int d = 0; d < D_N; d++) {
+            if (!have[d] || len[d] == minlen)
+                continue;
+            hid_t ds = H5Dopen2(g, kb_rec_ds[d].name, H5P_DEFAULT);
+            if (ds < 0 || H5Dset_extent(ds, &minlen) < 0) {
+                it->rc = kb_error(KB_EIO, "%s: run %s dataset %s: cannot trim to %llu samples",
+                                  it->path, name, kb_rec_ds[d].name, (unsigned long long)minlen);
+                if (ds >= 0)
+                    H5Dclose(ds);
+                H5Gclose(g);
+                return -1;
+            }
+            H5Dclose(ds);
+        }
+        it->rep->trimmed++;
+    }
+    if (!final) {
+        char now[40];
+        kb_record_iso8601(now, sizeof now);
+        if (kb_attr_str(g, "status", "incomplete") < 0 || kb_attr_str(g, "recovered", now) < 0 ||
+            kb_attr_int(g, "samples", minlen == (hsize_t)-1 ? 0 : (long long)minlen) < 0) {
+            it->rc = kb_error(KB_EIO, "%s: run %s: cannot write its status", it->path, name);
+            H5Gclose(g);
+            return -1;
+        }
+        it->rep->repaired++;
+        it->rep->samples += minlen == (hsize_t)-1 ? 0 : minlen;
+    }
+    H5Gclose(g);
+    return 0;
+}
+
+/* h5clear's private file-access properties (H5Fprivate.h names, set through the public
+ * H5Pset as h5clear does): clear the superblock's status_flags, skip the EOA/EOF check
+ * that refuses a crashed file, and drop the free-space manager addresses that may point
+ * past the stale EOA. H5Fincrement_filesize(fid, 0) then sets EOA = max(EOA, EOF), so
+ * nothing beyond the old EOA (the chunks flushed by SWMR) is truncated on close. */
+static int kb_rec_recover(const char *path, kb_recover_report *rep)
+{
+    hid_t fapl = kb_rec_fapl(), fid, runs;
+    hbool_t yes = 1;
+    struct kb_rec_iter it = {.rep = rep, .rc = KB_OK, .path = path};
+    char fmt[32];
+    if (fapl < 0)
+        return kb_error(KB_EIO, "%s: file access property list", path);
+    /* Without the fix-up the file refuses a plain open when a writer left it marked. */
+    fid = H5Fopen(path, H5F_ACC_RDONLY, fapl);
+    if (fid >= 0)
+        H5Fclose(fid);
+    else
+        rep->was_open = 1;
+    if (H5Pset(fapl, "clear_status_flags", &yes) < 0 || H5Pset(fapl, "skip_eof_check", &yes) < 0 ||
+        H5Pset(fapl, "null_fsm_addr", &yes) < 0) {
+        H5Pclose(fapl);
+        return kb_error(KB_EIO, "%s: this HDF5 library lacks h5clear's recovery properties", path);
+    }
+    fid = H5Fopen(path, H5F_ACC_RDWR, fapl);
+    H5Pclose(fapl);
+    if (fid < 0) {
+        char m[256];
+        kb_rec_h5msg(m);
+        return kb_error(errno == ENOENT ? KB_ENOENT : KB_EIO,
+                        "%s: cannot open for recovery (missing, not HDF5, or still open by a "
+                        "running writer): %s", path, m);
+    }
+    if (H5Fincrement_filesize(fid, 0) < 0) {
+        H5Fclose(fid);
+        return kb_error(KB_EIO, "%s: cannot set the end of allocation to the file size", path);
+    }
+    if (kb_attr_read_str(fid, "format", fmt, sizeof fmt) < 0 || strcmp(fmt, KB_FORMAT_NAME)) {
+        H5Fclose(fid);
+        return kb_error(KB_EFORMAT, "%s: not a kneebench file", path);
+    }
+    if ((runs = H5Gopen2(fid, "runs", H5P_DEFAULT)) >= 0) {
+        it.runs = runs;
+        hsize_t idx = 0;
+        unsigned crt = 0;
+        hid_t gcpl = H5Gget_create_plist(runs);
+        if (gcpl >= 0) {
+            H5Pget_link_creation_order(gcpl, &crt);
+            H5Pclose(gcpl);
+        }
+        H5Literate(runs, (crt & H5P_CRT_ORDER_INDEXED) ? H5_INDEX_CRT_ORDER : H5_INDEX_NAME,
+                    H5_ITER_INC, &idx, kb_rec_fix_run, &it);
+        H5Gclose(runs);
+    }
+    if (H5Fclose(fid) < 0 && it.rc == KB_OK)
+        it.rc = kb_error(KB_EIO, "%s: close after recovery failed", path);
+    return it.rc;
+}
+
+int kb_record_recover(const char *path, kb_recover_report *rep)
+{
+    kb_recover_report dummy;
+    int rc;
+    if (!rep)
+        rep = &dummy;
+    memset(rep, 0, sizeof *rep);
+    H5E_BEGIN_TRY { rc = kb_rec_recover(path, rep); }
+    H5E_END_TRY;
+    return rc;
+}

@@ -1,0 +1,114 @@
+/* kb_record.h — streaming recorder for the campaign file (SPEC §5 layout, the same as
+ * kb_file.h writes whole; kneebench-file(5)), live-readable while it records (HDF5 SWMR).
+ *
+ * How SWMR and the run status fit together (HDF5 1.10: every group, dataset and
+ * attribute must exist before H5Fstart_swmr_write, and no attribute may change while
+ * SWMR writing lasts):
+ *
+ *   kb_record_run_begin  opens the file read-write (latest format), creates
+ *                        /runs/<id> with every attribute (status = "incomplete") and
+ *                        every dataset (chunked, shuffled and deflated, unlimited
+ *                        length, length 0), then starts SWMR writing;
+ *   kb_record_append     buffers samples in memory (no HDF5 call until the buffer fills);
+ *   kb_record_flush      extends the datasets, writes the buffered samples and flushes
+ *                        the file, so a SWMR reader sees them and a crash keeps them;
+ *   kb_record_run_end    flushes, closes the file (ending SWMR writing), reopens it
+ *                        without SWMR, and writes the final status and counters.
+ *
+ * So one campaign file holds every run; between runs the file is closed and ordinary
+ * readers can open it. A crash during a run leaves status = "incomplete" on that run and
+ * the superblock marked as open for writing; kb_record_recover() clears the mark the way
+ * `h5clear -s --increment=0` does (keeping every flushed chunk) and trims the run's
+ * datasets to their common flushed length.
+ *
+ * One recorder is used by one thread at a time.
+ */
+#ifndef KB_RECORD_H
+#define KB_RECORD_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "kb_file.h"
+#include "kb_geometry.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* One recorded sample (one row of the run's datasets). */
+typedef struct kb_sample {
+    double time;         /* s, frame clock from run start */
+    double position_cmd; /* m */
+    double position;     /* m */
+    double force;        /* N */
+    double phase;        /* 1 */
+    double host_time;    /* s, host CLOCK_MONOTONIC from run start */
+    int32_t cycle;       /* -1 outside cycles */
+    uint16_t flags;      /* KB_FLAG_* */
+} kb_sample;
+
+/* Counters and reasons stored as run attributes when a run ends. */
+typedef struct kb_record_stats {
+    uint64_t late_samples;  /* samples flagged late */
+    uint64_t missed_slots;  /* sample slots skipped after overruns or during gaps */
+    uint64_t gaps;          /* link interruptions (samples flagged "gap before") */
+    uint64_t planned;       /* samples in the profile */
+    const char *stop_reason; /* NULL or a short text ("SIGTERM", "interlock: force ...") */
+} kb_record_stats;
+
+typedef struct kb_recorder kb_recorder;
+
+/* Open a campaign file for recording. create: truncate/create it with the root
+ * attributes (format, format_version, created, software) and /geometry; otherwise
+ * the file must exist and be a kneebench file (runs are added to it). Runs already in
+ * the file with the id of a new run are refused by kb_record_run_begin. */
+int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_recorder **out);
+
+/* Seconds between flushes the caller intends (stored as attribute flush_interval_s). */
+void kb_record_set_flush_interval(kb_recorder *r, double seconds);
+
+/* Start a run: creates its group, attributes (status "incomplete") and empty datasets,
+ * then starts SWMR writing. info->status is ignored. */
+int kb_record_run_begin(kb_recorder *r, const kb_run_info *info);
+/* Buffer n samples (writes to the file when the buffer is full). */
+int kb_record_append(kb_recorder *r, const kb_sample *s, size_t n);
+/* Write everything buffered and flush the file. On failure (disk full) the samples
+ * flushed before stay in the file; the error names file, run and the system error. */
+int kb_record_flush(kb_recorder *r);
+/* Samples of the current run known to be on disk (after the last successful flush). */
+uint64_t kb_record_flushed(const kb_recorder *r);
+/* Samples appended to the current run (flushed or not). */
+uint64_t kb_record_appended(const kb_recorder *r);
+/* End the run: flush, leave SWMR, write status ("complete" | "aborted" |
+ * "incomplete"), the counters of st (may be NULL), samples and ended. */
+int kb_record_run_end(kb_recorder *r, const char *status, const kb_record_stats *st);
+/* Close the file. A run still open is ended with status "incomplete" first. */
+int kb_record_close(kb_recorder *r);
+/* Without touching the file (after a failure the file may be unwritable): release
+ * everything. The file then needs kb_record_recover when a run was open. */
+void kb_record_free(kb_recorder *r);
+
+/* What kb_record_recover found and did. */
+typedef struct kb_recover_report {
+    size_t nruns;        /* runs in the file */
+    size_t repaired;     /* runs whose status was not final and are now "incomplete" */
+    size_t trimmed;      /* runs whose datasets had unequal lengths and were trimmed */
+    uint64_t samples;    /* samples in the repaired runs (after trimming) */
+    int was_open;        /* the superblock was still marked open by a writer */
+} kb_recover_report;
+
+/* Make a file left by a crashed writer readable: clear the superblock's writer mark
+ * keeping every flushed chunk (EOA = max(EOA, EOF), as `h5clear -s --increment=0`),
+ * trim each run's datasets to their common length, and mark runs without a final
+ * status "incomplete" (attribute recovered = time of recovery). Harmless on a file that
+ * was closed properly. */
+int kb_record_recover(const char *path, kb_recover_report *rep);
+
+/* Current UTC time as ISO 8601 ("2026-01-31T12:00:00Z"). */
+void kb_record_iso8601(char *buf, size_t len);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

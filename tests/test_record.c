@@ -1,0 +1,376 @@
+/* test_record — the streaming recorder (kb_record.h): SPEC §5 layout, SWMR live reading
+ * from another process, recovery after a writer crash, and a full disk (a file size
+ * limit stands in for it: write() then fails with EFBIG exactly as with ENOSPC). The file
+ * is read back with plain HDF5 calls, independent of the code under test. */
+#include "kb_error.h"
+#include "kb_record.h"
+#include "kb_test.h"
+
+#include <hdf5.h>
+#include <signal.h>
+#include <string.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+static char path[1024];
+
+/* Sample i of a synthetic run: values that differ per column and per sample, with a
+ * pseudo-random part so that deflate cannot shrink them to nothing. */
+static kb_sample mk(uint64_t i)
+{
+    kb_sample s;
+    uint64_t h = i * 6364136223846793005ULL + 1442695040888963407ULL;
+    s.time = i / 361.4;
+    s.position_cmd = 0.01 * sin(i * 0.01);
+    s.position = s.position_cmd + (double)(h >> 40) * 1e-12;
+    s.force = 100.0 * cos(i * 0.02) + (double)(h >> 44);
+    s.phase = (i % 400) / 400.0;
+    s.host_time = s.time + 1e-6;
+    s.cycle = (int32_t)(i / 400) - 1;
+    s.flags = (uint16_t)(i % 7 == 0 ? KB_FLAG_LATE : 0);
+    return s;
+}
+
+static kb_run_info info_for(const char *id)
+{
+    kb_run_info in;
+    memset(&in, 0, sizeof in);
+    snprintf(in.id, sizeof in.id, "%s", id);
+    in.dial_flexion = 90;
+    in.dial_extension = 180;
+    snprintf(in.cadence, sizeof in.cadence, "normal");
+    in.cycle_period_s = 1.1396;
+    in.rate_hz = 361.4;
+    in.cycles = 5;
+    return in;
+}
+
+static void append_range(kb_recorder *r, uint64_t from, uint64_t to)
+{
+    for (uint64_t i = from; i < to; i++) {
+        kb_sample s = mk(i);
+        KB_CHECK(kb_record_append(r, &s, 1) == KB_OK, "append %llu", (unsigned long long)i);
+    }
+}
+
+static long long read_len(hid_t f, const char *run, const char *ds)
+{
+    char p[256];
+    hsize_t n = 0;
+    snprintf(p, sizeof p, "/runs/%s/%s", run, ds);
+    hid_t d = H5Dopen2(f, p, H5P_DEFAULT);
+    if (d < 0)
+        return -1;
+    hid_t sp = H5Dget_space(d);
+    H5Sget_simple_extent_dims(sp, &n, NULL);
+    H5Sclose(sp);
+    H5Dclose(d);
+    return (long long)n;
+}
+
+static void read_str(hid_t obj, const char *name, char *out, size_t len)
+{
+    out[0] = 0;
+    hid_t a = H5Aopen(obj, name, H5P_DEFAULT);
+    if (a < 0)
+        return;
+    hid_t t = H5Aget_type(a), mt = H5Tcopy(H5T_C_S1);
+    H5Tset_size(mt, len);
+    H5Aread(a, mt, out);
+    H5Tclose(mt);
+    H5Tclose(t);
+    H5Aclose(a);
+}
+
+static long long read_int_attr(hid_t obj, const char *name)
+{
+    long long v = -999;
+    hid_t a = H5Aopen(obj, name, H5P_DEFAULT);
+    if (a < 0)
+        return v;
+    H5Aread(a, H5T_NATIVE_LLONG, &v);
+    H5Aclose(a);
+    return v;
+}
+
+/* Every column of run `run` equals mk(i) for the first n samples. */
+static void check_values(hid_t f, const char *run, long long n)
+{
+    char p[256];
+    double *x = malloc(n * sizeof *x);
+    int32_t *c = malloc(n * sizeof *c);
+    uint16_t *fl = malloc(n * sizeof *fl);
+    long long bad = 0;
+    const char *dn[] = {"time", "position_cmd", "position", "force", "phase", "host_time"};
+    for (int k = 0; k < 6; k++) {
+        snprintf(p, sizeof p, "/runs/%s/%s", run, dn[k]);
+        hid_t d = H5Dopen2(f, p, H5P_DEFAULT);
+        hsize_t cnt = n;
+        hid_t ms = H5Screate_simple(1, &cnt, NULL), fs = H5Dget_space(d);
+        H5Sselect_hyperslab(fs, H5S_SELECT_SET, (hsize_t[]){0}, NULL, &cnt, NULL);
+        KB_CHECK(H5Dread(d, H5T_NATIVE_DOUBLE, ms, fs, H5P_DEFAULT, x) >= 0, "read %s", p);
+        for (long long i = 0; i < n; i++) {
+            kb_sample s = mk(i);
+            double want[] = {s.time, s.position_cmd, s.position, s.force, s.phase, s.host_time};
+            if (x[i] != want[k])
+                bad++;
+        }
+        H5Sclose(ms);
+        H5Sclose(fs);
+        H5Dclose(d);
+    }
+    snprintf(p, sizeof p, "/runs/%s/cycle", run);
+    hid_t d = H5Dopen2(f, p, H5P_DEFAULT);
+    hsize_t cnt = n;
+    hid_t ms = H5Screate_simple(1, &cnt, NULL), fs = H5Dget_space(d);
+    H5Sselect_hyperslab(fs, H5S_SELECT_SET, (hsize_t[]){0}, NULL, &cnt, NULL);
+    H5Dread(d, H5T_NATIVE_INT32, ms, fs, H5P_DEFAULT, c);
+    H5Dclose(d);
+    snprintf(p, sizeof p, "/runs/%s/flags", run);
+    d = H5Dopen2(f, p, H5P_DEFAULT);
+    H5Dread(d, H5T_NATIVE_UINT16, ms, fs, H5P_DEFAULT, fl);
+    H5Dclose(d);
+    H5Sclose(ms);
+    H5Sclose(fs);
+    for (long long i = 0; i < n; i++) {
+        kb_sample s = mk(i);
+        if (c[i] != s.cycle || fl[i] != s.flags)
+            bad++;
+    }
+    KB_CHECK(bad == 0, "run %s: %lld values differ from what was appended", run, bad);
+    free(x);
+    free(c);
+    free(fl);
+}
+
+static void test_layout(void)
+{
+    kb_recorder *r;
+    kb_geometry g = kb_geometry_default();
+    kb_record_stats st = {.late_samples = 3, .missed_slots = 2, .gaps = 1, .planned = 2500,
+                          .stop_reason = "SIGTERM"};
+    kb_run_info a = info_for("F090E180_normal"), b = info_for("F000E000_slow");
+    char s[64];
+
+    snprintf(path, sizeof path, "%s/layout.h5", getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp");
+    KB_CHECK(kb_record_open(path, &g, 1, &r) == KB_OK, "open: %s", kb_strerror(-3));
+    kb_sample s0 = mk(0);
+    KB_CHECK(kb_record_append(r, &s0, 1) == KB_ESTATE, "append without a run is refused");
+    KB_CHECK(kb_record_run_begin(r, &a) == KB_OK, "begin: %s", kb_strerror(KB_EIO));
+    append_range(r, 0, 5000); /* more than the in-memory buffer */
+    KB_CHECK(kb_record_appended(r) == 5000, "appended");
+    KB_CHECK(kb_record_flush(r) == KB_OK, "flush");
+    KB_CHECK(kb_record_flushed(r) == 5000, "flushed %llu", (unsigned long long)kb_record_flushed(r));
+    KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end: %s", kb_strerror(KB_EIO));
+    KB_CHECK(kb_record_run_begin(r, &a) == KB_ESTATE, "a run id already in the file is refused");
+    KB_CHECK(kb_record_run_begin(r, &b) == KB_OK, "second run");
+    append_range(r, 0, 10);
+    KB_CHECK(kb_record_run_end(r, "bogus", &st) == KB_EINVAL, "unknown status refused");
+    KB_CHECK(kb_record_run_end(r, "aborted", &st) == KB_OK, "end aborted");
+    KB_CHECK(kb_record_close(r) == KB_OK, "close");
+
+    hid_t f = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
+    KB_CHECK(f >= 0, "plain (non-SWMR) open after close");
+    read_str(f, "format", s, sizeof s);
+    KB_CHECK(!strcmp(s, "kneebench"), "format=%s", s);
+    KB_CHECK(read_int_attr(f, "format_version") == 1, "format_version");
+    hid_t geo = H5Gopen2(f, "geometry", H5P_DEFAULT);
+    double ac = 0;
+    hid_t at = H5Aopen(geo, "ac_m", H5P_DEFAULT);
+    H5Aread(at, H5T_NATIVE_DOUBLE, &ac);
+    H5Aclose(at);
+    H5Gclose(geo);
+    KB_CHECK_CLOSE(ac, 0.030, 0, "geometry ac_m");
+    const char *names[] = {"time", "position_cmd", "position", "force", "cycle", "phase", "flags",
+                           "host_time"};
+    for (int k = 0; k < 8; k++)
+        KB_CHECK(read_len(f, "F090E180_normal", names[k]) == 5000, "length of %s", names[k]);
+    check_values(f, "F090E180_normal", 5000);
+    hid_t run = H5Gopen2(f, "runs/F090E180_normal", H5P_DEFAULT);
+    read_str(run, "status", s, sizeof s);
+    KB_CHECK(!strcmp(s, "complete"), "status=%s", s);
+    read_str(run, "cadence", s, sizeof s);
+    KB_CHECK(!strcmp(s, "normal"), "cadence=%s", s);
+    KB_CHECK(read_int_attr(run, "dial_extension") == 180, "dial_extension");
+    KB_CHECK(read_int_attr(run, "samples") == 5000, "samples attribute");
+    H5Gclose(run);
+    run = H5Gopen2(f, "runs/F000E000_slow", H5P_DEFAULT);
+    read_str(run, "status", s, sizeof s);
+    KB_CHECK(!strcmp(s, "aborted"), "status=%s", s);
+    read_str(run, "stop_reason", s, sizeof s);
+    KB_CHECK(!strcmp(s, "SIGTERM"), "stop_reason=%s", s);
+    KB_CHECK(read_int_attr(run, "late_samples") == 3, "late_samples");
+    KB_CHECK(read_int_attr(run, "planned_samples") == 2500, "planned_samples");
+    H5Gclose(run);
+    /* units on every dataset */
+    hid_t d = H5Dopen2(f, "runs/F000E000_slow/force", H5P_DEFAULT);
+    read_str(d, "units", s, sizeof s);
+    KB_CHECK(!strcmp(s, "N"), "force units=%s", s);
+    H5Dclose(d);
+    H5Fclose(f);
+
+    kb_recover_report rep;
+    KB_CHECK(kb_record_recover(path, &rep) == KB_OK, "recover on a clean file");
+    KB_CHECK(rep.nruns == 2 && rep.repaired == 0 && !rep.was_open, "clean file: nothing to repair "
+             "(runs %zu repaired %zu open %d)", rep.nruns, rep.repaired, rep.was_open);
+}
+
+/* A writer that flushes `flushed` samples, appends more without flushing, then dies
+ * (SIGKILL: no atexit, no HDF5 close). A SWMR reader in another process sees the
+ * flushed samples while the writer lives. */
+static void test_crash(void)
+{
+    int to_reader[2], from_reader[2], sync_[2];
+    const uint64_t flushed = 3000;
+    kb_geometry g = kb_geometry_default();
+    snprintf(path, sizeof path, "%s/crash.h5", getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp");
+    KB_CHECK(pipe(to_reader) == 0 && pipe(from_reader) == 0 && pipe(sync_) == 0, "pipes");
+
+    pid_t w = fork();
+    if (w == 0) {
+        kb_recorder *r;
+        kb_run_info a = info_for("F000E090_fast");
+        char c;
+        if (kb_record_open(path, &g, 1, &r) || kb_record_run_begin(r, &a))
+            _exit(2);
+        for (uint64_t i = 0; i < flushed; i++) {
+            kb_sample s = mk(i);
+            kb_record_append(r, &s, 1);
+            if (i % 500 == 499 && kb_record_flush(r))
+                _exit(3);
+        }
+        append_range(r, flushed, flushed + 700); /* buffered, never flushed */
+        if (write(sync_[1], "f", 1) != 1)
+            _exit(4);
+        if (read(to_reader[0], &c, 1) != 1) /* wait until the reader has looked */
+            _exit(5);
+        raise(SIGKILL);
+        _exit(6);
+    }
+    char c;
+    KB_CHECK(read(sync_[0], &c, 1) == 1, "writer flushed");
+    pid_t rd = fork();
+    if (rd == 0) {
+        hid_t f = H5Fopen(path, H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, H5P_DEFAULT);
+        long long n = f >= 0 ? read_len(f, "F000E090_fast", "force") : -1;
+        if (f >= 0)
+            H5Fclose(f);
+        if (write(from_reader[1], &n, sizeof n) != sizeof n)
+            _exit(2);
+        _exit(0);
+    }
+    long long live = -2;
+    KB_CHECK(read(from_reader[0], &live, sizeof live) == sizeof live, "reader answered");
+    KB_CHECK(live == (long long)flushed, "SWMR reader sees %lld samples while recording, want %llu",
+             live, (unsigned long long)flushed);
+    int st;
+    waitpid(rd, &st, 0);
+    KB_CHECK(write(to_reader[1], "k", 1) == 1, "tell writer to die");
+    waitpid(w, &st, 0);
+    KB_CHECK(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL, "writer died by SIGKILL");
+
+    hid_t f;
+    H5E_BEGIN_TRY { f = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT); }
+    H5E_END_TRY;
+    KB_CHECK(f < 0, "a crashed SWMR file refuses a plain open before recovery");
+    if (f >= 0)
+        H5Fclose(f);
+
+    kb_recover_report rep;
+    int rc = kb_record_recover(path, &rep);
+    KB_CHECK(rc == KB_OK, "recover: %s", kb_strerror(rc));
+    KB_CHECK(rep.was_open == 1 && rep.repaired == 1, "report: open %d repaired %zu", rep.was_open,
+             rep.repaired);
+    KB_CHECK(rep.samples >= flushed, "recovered %llu samples, flushed %llu",
+             (unsigned long long)rep.samples, (unsigned long long)flushed);
+    f = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
+    KB_CHECK(f >= 0, "plain open after recovery");
+    if (f < 0)
+        return;
+    long long n = read_len(f, "F000E090_fast", "time");
+    KB_CHECK(n >= (long long)flushed, "time has %lld samples, >= %llu flushed", n,
+             (unsigned long long)flushed);
+    const char *names[] = {"position_cmd", "position", "force", "cycle", "phase", "flags"};
+    for (int k = 0; k < 6; k++)
+        KB_CHECK(read_len(f, "F000E090_fast", names[k]) == n, "%s has the common length", names[k]);
+    check_values(f, "F000E090_fast", n);
+    char s[32];
+    hid_t run = H5Gopen2(f, "runs/F000E090_fast", H5P_DEFAULT);
+    read_str(run, "status", s, sizeof s);
+    KB_CHECK(!strcmp(s, "incomplete"), "status after recovery=%s", s);
+    KB_CHECK(H5Aexists(run, "recovered") > 0, "recovered attribute");
+    H5Gclose(run);
+    H5Fclose(f);
+}
+
+/* The disk fills during a run: the flush that fails says so, the samples flushed before
+ * survive (after recovery), and nothing is silently lost. */
+static void test_full_disk(void)
+{
+    int pp[2];
+    kb_geometry g = kb_geometry_default();
+    snprintf(path, sizeof path, "%s/full.h5", getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp");
+    KB_CHECK(pipe(pp) == 0, "pipe");
+    pid_t w = fork();
+    if (w == 0) {
+        struct rlimit rl;
+        kb_recorder *r;
+        kb_run_info a = info_for("F180E180_normal");
+        uint64_t res[2] = {0, 0};
+        int rc = KB_OK;
+        char msg[512];
+        signal(SIGXFSZ, SIG_IGN);
+        getrlimit(RLIMIT_FSIZE, &rl);
+        rl.rlim_cur = 200 * 1024;
+        setrlimit(RLIMIT_FSIZE, &rl);
+        if (kb_record_open(path, &g, 1, &r) || kb_record_run_begin(r, &a))
+            _exit(2);
+        for (uint64_t i = 0; i < 2000000 && rc == KB_OK; i++) {
+            kb_sample s = mk(i);
+            rc = kb_record_append(r, &s, 1);
+            if (rc == KB_OK && i % 90 == 89)
+                rc = kb_record_flush(r);
+        }
+        snprintf(msg, sizeof msg, "%s", kb_strerror(rc));
+        res[0] = (uint64_t)(-rc);
+        res[1] = kb_record_flushed(r);
+        kb_record_free(r);
+        if (write(pp[1], res, sizeof res) != sizeof res || write(pp[1], msg, sizeof msg) != sizeof msg)
+            _exit(3);
+        _exit(0);
+    }
+    uint64_t res[2];
+    char msg[512] = "";
+    KB_CHECK(read(pp[0], res, sizeof res) == sizeof res && read(pp[0], msg, sizeof msg) == sizeof msg,
+             "writer reported");
+    int st;
+    waitpid(w, &st, 0);
+    KB_CHECK(-(int)res[0] == KB_EIO, "full disk gives KB_EIO, got %d (%s)", -(int)res[0], msg);
+    KB_CHECK(strstr(msg, "disk full") && strstr(msg, "F180E180_normal") && strstr(msg, path),
+             "the message names the cause, run and file: %s", msg);
+    KB_CHECK(res[1] >= 450, "some samples were flushed before the disk filled: %llu",
+             (unsigned long long)res[1]);
+    printf("full disk: %s (flushed %llu)\n", msg, (unsigned long long)res[1]);
+    kb_recover_report rep;
+    int rc = kb_record_recover(path, &rep);
+    KB_CHECK(rc == KB_OK, "recover: %s", kb_strerror(rc));
+    hid_t f = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
+    KB_CHECK(f >= 0, "readable after recovery");
+    if (f < 0)
+        return;
+    long long n = read_len(f, "F180E180_normal", "force");
+    KB_CHECK(n >= (long long)res[1], "%lld samples kept, %llu were flushed", n,
+             (unsigned long long)res[1]);
+    check_values(f, "F180E180_normal", (long long)res[1]);
+    H5Fclose(f);
+}
+
+int main(void)
+{
+    test_layout();
+    test_crash();
+    test_full_disk();
+    KB_CHECK(kb_record_recover("/nonexistent/x.h5", NULL) != KB_OK, "missing file refused");
+    return kb_test_done("test_record");
+}
