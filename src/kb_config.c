@@ -1,0 +1,293 @@
+/* The daemon's config file through libconfig, checked against a schema so that unknown
+ * keys and wrong types are errors with their line (config_setting_source_line). */
+#include "kb_config.h"
+#include "kb_error.h"
+
+#include <libconfig.h>
+#include <math.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <string.h>
+
+enum kb_cfg_type { T_GROUP, T_STR, T_PATH, T_INT, T_BOOL, T_DOUBLE, T_KIND, T_RUNS };
+
+struct kb_cfg_key {
+    const char *group; /* NULL: top level */
+    const char *name;
+    enum kb_cfg_type type;
+    size_t off;
+    size_t size; /* strings */
+    double min, max;
+};
+
+#define K(g, n, t, f, lo, hi) {g, n, t, offsetof(kb_config, f), sizeof(((kb_config *)0)->f), lo, hi}
+#define G(n) {NULL, n, T_GROUP, 0, 0, 0, 0}
+
+static const struct kb_cfg_key kb_cfg_schema[] = {
+    G("frame"),
+    K("frame", "address", T_STR, frame_address, 0, 0),
+    K("frame", "port", T_INT, frame_port, 1, 65535),
+    K("frame", "unit_id", T_INT, frame_unit_id, 0, 255),
+    K("frame", "timeout_s", T_DOUBLE, frame_timeout_s, 1e-3, 60),
+    K("frame", "lockstep", T_BOOL, frame_lockstep, 0, 1),
+    K("frame", "kind", T_KIND, frame_kind, 0, 0),
+    K("frame", "register_base", T_INT, register_base, 0, 65535 - 128),
+    K("frame", "safe_position_m", T_DOUBLE, safe_position_m, -1, 1),
+    K(NULL, "rate_hz", T_DOUBLE, rate_hz, 1, 10000),
+    G("limits"),
+    K("limits", "force_max_n", T_DOUBLE, force_max_n, 0, 1e7),
+    K("limits", "position_min_m", T_DOUBLE, position_min_m, -1, 1),
+    K("limits", "position_max_m", T_DOUBLE, position_max_m, -1, 1),
+    K("limits", "tracking_error_max_m", T_DOUBLE, tracking_error_max_m, 0, 1),
+    K("limits", "stroke_min_m", T_DOUBLE, stroke_min_m, -1, 1),
+    K("limits", "stroke_max_m", T_DOUBLE, stroke_max_m, -1, 1),
+    K("limits", "velocity_max_m_s", T_DOUBLE, velocity_max_m_s, 0, 100),
+    K("limits", "approach_velocity_m_s", T_DOUBLE, approach_velocity_m_s, 1e-6, 100),
+    K(NULL, "plan", T_PATH, plan, 0, 0),
+    K(NULL, "output", T_PATH, output, 0, 0),
+    K(NULL, "log_file", T_PATH, log_file, 0, 0),
+    K(NULL, "log_level", T_STR, log_level, 0, 0),
+    K(NULL, "pid_file", T_PATH, pid_file, 0, 0),
+    K(NULL, "run_dir", T_PATH, run_dir, 0, 0),
+    K(NULL, "flush_interval_s", T_DOUBLE, flush_interval_s, 0.01, 0.5),
+    K(NULL, "runs", T_RUNS, runs, 0, 0),
+    G("pause"),
+    K("pause", "operator", T_BOOL, pause_operator, 0, 1),
+    K("pause", "settle_s", T_DOUBLE, settle_s, 0, 3600),
+    G("reconnect"),
+    K("reconnect", "initial_s", T_DOUBLE, reconnect_initial_s, 1e-3, 60),
+    K("reconnect", "max_s", T_DOUBLE, reconnect_max_s, 1e-3, 600),
+    K("reconnect", "give_up_s", T_DOUBLE, reconnect_give_up_s, 0, 86400),
+};
+#define NKEYS (sizeof kb_cfg_schema / sizeof kb_cfg_schema[0])
+
+void kb_config_defaults(kb_config *c)
+{
+    memset(c, 0, sizeof *c);
+    snprintf(c->frame_address, sizeof c->frame_address, "127.0.0.1");
+    c->frame_port = 1502;
+    c->frame_unit_id = 1;
+    c->frame_timeout_s = 0.5;
+    c->frame_lockstep = 0;
+    c->frame_kind = KB_FRAME_AUTO;
+    c->register_base = 0;
+    c->safe_position_m = 0.0;
+    c->rate_hz = 361.4;
+    /* The S-N-S stroke over 0-57 deg is about 23 mm (SPEC §2); the limits leave room
+     * for the servo's overshoot but not for a runaway. */
+    c->force_max_n = 5000.0;
+    c->position_min_m = -0.002;
+    c->position_max_m = 0.030;
+    c->tracking_error_max_m = 0.005;
+    c->stroke_min_m = -0.001;
+    c->stroke_max_m = 0.028;
+    c->velocity_max_m_s = 0.5;
+    c->approach_velocity_m_s = 0.02;
+    snprintf(c->plan, sizeof c->plan, "profiles.h5");
+    snprintf(c->output, sizeof c->output, "campaign.h5");
+    snprintf(c->log_level, sizeof c->log_level, "info");
+    snprintf(c->run_dir, sizeof c->run_dir, "/run/kneebench");
+    c->flush_interval_s = 0.25;
+    c->pause_operator = 1;
+    c->settle_s = 0.5;
+    c->reconnect_initial_s = 0.01;
+    c->reconnect_max_s = 0.5;
+    c->reconnect_give_up_s = 10.0;
+}
+
+static const char *kb_cfg_typename(int t)
+{
+    switch (t) {
+    case CONFIG_TYPE_GROUP: return "a group";
+    case CONFIG_TYPE_INT: case CONFIG_TYPE_INT64: return "an integer";
+    case CONFIG_TYPE_FLOAT: return "a number";
+    case CONFIG_TYPE_STRING: return "a string";
+    case CONFIG_TYPE_BOOL: return "true or false";
+    case CONFIG_TYPE_ARRAY: return "an array";
+    case CONFIG_TYPE_LIST: return "a list";
+    default: return "something else";
+    }
+}
+
+static const struct kb_cfg_key *kb_cfg_find(const char *group, const char *name)
+{
+    for (size_t i = 0; i < NKEYS; i++) {
+        const struct kb_cfg_key *k = &kb_cfg_schema[i];
+        if (!strcmp(k->name, name) && ((!group && !k->group) || (group && k->group &&
+                                                                 !strcmp(group, k->group))))
+            return k;
+    }
+    return NULL;
+}
+
+/* Relative paths in the file are relative to the file's directory, so a config and the
+ * plan next to it work from any working directory (systemd starts daemons in /). */
+static int kb_cfg_path(const char *cfgpath, const char *v, char *out, size_t len)
+{
+    const char *slash = strrchr(cfgpath, '/');
+    int n;
+    if (!*v || v[0] == '/' || !slash)
+        n = snprintf(out, len, "%s", v);
+    else
+        n = snprintf(out, len, "%.*s/%s", (int)(slash - cfgpath), cfgpath, v);
+    return n < 0 || (size_t)n >= len ? -1 : 0;
+}
+
+static int kb_cfg_apply(const char *path, config_setting_t *s, const struct kb_cfg_key *k,
+                        kb_config *c)
+{
+    int line = config_setting_source_line(s), t = config_setting_type(s);
+    const char *full = k->group ? k->group : "";
+    char *p = (char *)c + k->off;
+    const char *want = NULL;
+    double v = 0;
+
+    switch (k->type) {
+    case T_STR:
+    case T_PATH:
+    case T_KIND:
+        if (t != CONFIG_TYPE_STRING) {
+            want = "a string";
+            break;
+        }
+        const char *str = config_setting_get_string(s);
+        if (k->type == T_KIND) {
+            int kind = !strcmp(str, "auto") ? KB_FRAME_AUTO
+                       : !strcmp(str, "emulator") ? KB_FRAME_EMULATOR
+                       : !strcmp(str, "hardware") ? KB_FRAME_HARDWARE : -1;
+            if (kind < 0)
+                return kb_error(KB_EFORMAT, "%s:%d: %s%s%s: \"%s\" is not auto, emulator or hardware",
+                                path, line, full, *full ? "." : "", k->name, str);
+            *(int *)p = kind;
+        } else if (k->type == T_PATH) {
+            if (kb_cfg_path(path, str, p, k->size) < 0)
+                return kb_error(KB_EFORMAT, "%s:%d: %s: path too long", path, line, k->name);
+        } else if ((size_t)snprintf(p, k->size, "%s", str) >= k->size)
+            return kb_error(KB_EFORMAT, "%s:%d: %s: value too long", path, line, k->name);
+        return KB_OK;
+    case T_BOOL:
+        if (t != CONFIG_TYPE_BOOL) {
+            want = "true or false";
+            break;
+        }
+        *(int *)p = config_setting_get_bool(s);
+        return KB_OK;
+    case T_INT:
+        if (t != CONFIG_TYPE_INT && t != CONFIG_TYPE_INT64) {
+            want = "an integer";
+            break;
+        }
+        v = (double)config_setting_get_int64(s);
+        if (v < k->min || v > k->max)
+            return kb_error(KB_ERANGE, "%s:%d: %s%s%s = %.0f is outside [%g, %g]", path, line, full,
+                            *full ? "." : "", k->name, v, k->min, k->max);
+        *(int *)p = (int)v;
+        return KB_OK;
+    case T_DOUBLE:
+        /* An integer where a number is expected is fine: "rate_hz = 361;" */
+        if (t != CONFIG_TYPE_FLOAT && t != CONFIG_TYPE_INT && t != CONFIG_TYPE_INT64) {
+            want = "a number";
+            break;
+        }
+        v = t == CONFIG_TYPE_FLOAT ? config_setting_get_float(s)
+                                   : (double)config_setting_get_int64(s);
+        if (!isfinite(v) || v < k->min || v > k->max)
+            return kb_error(KB_ERANGE, "%s:%d: %s%s%s = %g is outside [%g, %g]", path, line, full,
+                            *full ? "." : "", k->name, v, k->min, k->max);
+        *(double *)p = v;
+        return KB_OK;
+    case T_RUNS: {
+        if (t != CONFIG_TYPE_ARRAY && t != CONFIG_TYPE_LIST) {
+            want = "an array of run ids";
+            break;
+        }
+        int n = config_setting_length(s);
+        if (n > KB_CONFIG_MAX_RUNS)
+            return kb_error(KB_ERANGE, "%s:%d: runs: more than %d runs", path, line,
+                            KB_CONFIG_MAX_RUNS);
+        for (int i = 0; i < n; i++) {
+            config_setting_t *e = config_setting_get_elem(s, i);
+            if (config_setting_type(e) != CONFIG_TYPE_STRING)
+                return kb_error(KB_EFORMAT, "%s:%d: runs: element %d must be a run id string",
+                                path, line, i + 1);
+            snprintf(c->runs[i], sizeof c->runs[i], "%s", config_setting_get_string(e));
+        }
+        c->nruns = (size_t)n;
+        return KB_OK;
+    }
+    case T_GROUP:
+        break;
+    }
+    return kb_error(KB_EFORMAT, "%s:%d: %s%s%s must be %s, not %s", path, line, full,
+                    *full ? "." : "", k->name, want ? want : "a value", kb_cfg_typename(t));
+}
+
+static int kb_cfg_walk(const char *path, config_setting_t *grp, const char *gname, kb_config *c)
+{
+    int n = config_setting_length(grp);
+    for (int i = 0; i < n; i++) {
+        config_setting_t *s = config_setting_get_elem(grp, i);
+        const char *name = config_setting_name(s);
+        int line = config_setting_source_line(s);
+        const struct kb_cfg_key *k = kb_cfg_find(gname, name ? name : "");
+        int rc;
+        if (!k)
+            return kb_error(KB_EFORMAT, "%s:%d: unknown setting '%s%s%s'", path, line,
+                            gname ? gname : "", gname ? "." : "", name ? name : "?");
+        if (k->type == T_GROUP) {
+            if (config_setting_type(s) != CONFIG_TYPE_GROUP)
+                return kb_error(KB_EFORMAT, "%s:%d: %s must be a group { ... }, not %s", path, line,
+                                name, kb_cfg_typename(config_setting_type(s)));
+            rc = kb_cfg_walk(path, s, name, c);
+        } else
+            rc = kb_cfg_apply(path, s, k, c);
+        if (rc != KB_OK)
+            return rc;
+    }
+    return KB_OK;
+}
+
+int kb_config_read(const char *path, kb_config *c)
+{
+    config_t cfg;
+    int rc;
+    FILE *f = fopen(path, "r");
+    if (!f)
+        return kb_error(KB_ENOENT, "%s: cannot open config file", path);
+    fclose(f);
+    config_init(&cfg);
+    if (config_read_file(&cfg, path) != CONFIG_TRUE) {
+        rc = kb_error(KB_EFORMAT, "%s:%d: %s", config_error_file(&cfg) ? config_error_file(&cfg) : path,
+                      config_error_line(&cfg), config_error_text(&cfg));
+        config_destroy(&cfg);
+        return rc;
+    }
+    rc = kb_cfg_walk(path, config_root_setting(&cfg), NULL, c);
+    config_destroy(&cfg);
+    if (rc == KB_OK && (rc = kb_config_check(c)) != KB_OK)
+        return kb_error_prefix(rc, "%s: ", path);
+    return rc;
+}
+
+int kb_config_check(const kb_config *c)
+{
+    if (c->position_min_m >= c->position_max_m)
+        return kb_error(KB_ERANGE, "limits: position_min_m %g must be below position_max_m %g",
+                        c->position_min_m, c->position_max_m);
+    if (c->stroke_min_m >= c->stroke_max_m)
+        return kb_error(KB_ERANGE, "limits: stroke_min_m %g must be below stroke_max_m %g",
+                        c->stroke_min_m, c->stroke_max_m);
+    if (c->safe_position_m < c->stroke_min_m || c->safe_position_m > c->stroke_max_m)
+        return kb_error(KB_ERANGE, "frame.safe_position_m %g is outside the stroke [%g, %g]",
+                        c->safe_position_m, c->stroke_min_m, c->stroke_max_m);
+    if (c->reconnect_initial_s > c->reconnect_max_s)
+        return kb_error(KB_ERANGE, "reconnect: initial_s %g is above max_s %g",
+                        c->reconnect_initial_s, c->reconnect_max_s);
+    if (!c->plan[0] || !c->output[0])
+        return kb_error(KB_EINVAL, "plan and output must be set");
+    if (strcmp(c->log_level, "error") && strcmp(c->log_level, "warn") &&
+        strcmp(c->log_level, "info") && strcmp(c->log_level, "debug"))
+        return kb_error(KB_ERANGE, "log_level \"%s\" is not error, warn, info or debug",
+                        c->log_level);
+    return KB_OK;
+}

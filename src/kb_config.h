@@ -1,0 +1,73 @@
+/* kb_config.h — the acquisition daemon's configuration file (libconfig syntax;
+ * kneebenchd(8), acquisition/kneebenchd.conf.example).
+ *
+ * Every key is optional and has a default; a key the daemon does not know, or a value
+ * of the wrong type, is an error naming the file and line (a typo must never be
+ * silently ignored on a machine that moves a hydraulic actuator). Relative paths are
+ * taken relative to the directory of the config file.
+ */
+#ifndef KB_CONFIG_H
+#define KB_CONFIG_H
+
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define KB_CONFIG_PATH_MAX 1024
+#define KB_CONFIG_MAX_RUNS 64
+
+enum kb_frame_kind { KB_FRAME_AUTO = 0, KB_FRAME_EMULATOR, KB_FRAME_HARDWARE };
+
+typedef struct kb_config {
+    /* frame: the Modbus TCP server (a gateway in front of the real frame, or the emulator) */
+    char frame_address[256];
+    int frame_port;
+    int frame_unit_id;
+    double frame_timeout_s;   /* response timeout per exchange */
+    int frame_lockstep;       /* the frame runs a lockstep clock: do not pace on wall time */
+    int frame_kind;           /* enum kb_frame_kind: who sets the dials */
+    int register_base;        /* added to every register address of kneebench-registers(7) */
+    double safe_position_m;   /* where interlocks and the end of a campaign send the frame */
+
+    double rate_hz;           /* sample rate, 361.4 */
+
+    /* limits: software interlocks and the profile check made before any motion */
+    double force_max_n;           /* |force| above trips */
+    double position_min_m, position_max_m; /* measured position outside trips */
+    double tracking_error_max_m;  /* |command - measured| above trips */
+    double stroke_min_m, stroke_max_m;     /* a profile outside is refused */
+    double velocity_max_m_s;      /* a profile faster is refused */
+    double approach_velocity_m_s; /* speed of the moves to a run's start position */
+
+    char plan[KB_CONFIG_PATH_MAX];     /* profiles.h5 from kneebench profile */
+    char output[KB_CONFIG_PATH_MAX];   /* the campaign file */
+    char log_file[KB_CONFIG_PATH_MAX]; /* empty: stderr */
+    char log_level[16];
+    char pid_file[KB_CONFIG_PATH_MAX]; /* empty: none */
+    char run_dir[KB_CONFIG_PATH_MAX];  /* the status socket lives here */
+    double flush_interval_s;           /* <= 0.5 */
+
+    int pause_operator;   /* on real hardware, wait for the operator between dial settings */
+    double settle_s;      /* pause between runs (the cylinder settles, the oil rests) */
+
+    double reconnect_initial_s, reconnect_max_s, reconnect_give_up_s;
+
+    size_t nruns;                       /* 0: every run of the plan */
+    char runs[KB_CONFIG_MAX_RUNS][64];  /* run ids to record, in plan order */
+} kb_config;
+
+/* The defaults (documented in kneebenchd(8)). */
+void kb_config_defaults(kb_config *c);
+/* Read a config file over the defaults in c. Errors (KB_ENOENT, KB_EFORMAT, KB_ERANGE)
+ * name the file and line: syntax errors, unknown keys, wrong types, values out of
+ * range. */
+int kb_config_read(const char *path, kb_config *c);
+/* Check the values together (limits ordered, rate and intervals positive). */
+int kb_config_check(const kb_config *c);
+
+#ifdef __cplusplus
+}
+#endif
+#endif
