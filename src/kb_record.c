@@ -3,6 +3,7 @@
  * kb_record.h. */
 #include "kb_record.h"
 #include "kb_error.h"
+#include "kb_h5.h"
 
 #include <errno.h>
 #include <hdf5.h>
@@ -103,97 +104,7 @@ static int kb_rec_fail(const kb_recorder *r, const char *what)
 }
 #define KB_REC_FAIL(r, what) return kb_rec_fail((r), (what))
 
-void kb_record_iso8601(char *buf, size_t len)
-{
-    time_t now = time(NULL);
-    struct tm tm;
-    gmtime_r(&now, &tm);
-    strftime(buf, len, "%Y-%m-%dT%H:%M:%SZ", &tm);
-}
-
-/* ---- attribute helpers (scalar; strings fixed-length, null-terminated) ---- */
-
-static int kb_attr_write(hid_t obj, const char *name, hid_t ftype, hid_t mtype, const void *v)
-{
-    hid_t sp, a;
-    int rc = -1;
-    if (H5Aexists(obj, name) > 0 && H5Adelete(obj, name) < 0)
-        return -1;
-    if ((sp = H5Screate(H5S_SCALAR)) < 0)
-        return -1;
-    if ((a = H5Acreate2(obj, name, ftype, sp, H5P_DEFAULT, H5P_DEFAULT)) >= 0) {
-        rc = H5Awrite(a, mtype, v) < 0 ? -1 : 0;
-        H5Aclose(a);
-    }
-    H5Sclose(sp);
-    return rc;
-}
-
-static int kb_attr_str(hid_t obj, const char *name, const char *s)
-{
-    hid_t t = H5Tcopy(H5T_C_S1);
-    int rc;
-    if (t < 0)
-        return -1;
-    H5Tset_size(t, strlen(s) + 1);
-    H5Tset_strpad(t, H5T_STR_NULLTERM);
-    rc = kb_attr_write(obj, name, t, t, s);
-    H5Tclose(t);
-    return rc;
-}
-
-static int kb_attr_int(hid_t obj, const char *name, long long v)
-{
-    int64_t x = v;
-    return kb_attr_write(obj, name, H5T_STD_I64LE, H5T_NATIVE_INT64, &x);
-}
-
-static int kb_attr_double(hid_t obj, const char *name, double v)
-{
-    return kb_attr_write(obj, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &v);
-}
-
-/* Read a string attribute stored fixed- or variable-length (h5py writes the latter). */
-static int kb_attr_read_str(hid_t obj, const char *name, char *out, size_t len)
-{
-    hid_t a, t, mt;
-    int rc = -1;
-    out[0] = '\0';
-    if (H5Aexists(obj, name) <= 0)
-        return -1;
-    if ((a = H5Aopen(obj, name, H5P_DEFAULT)) < 0)
-        return -1;
-    t = H5Aget_type(a);
-    if (t >= 0 && H5Tget_class(t) == H5T_STRING) {
-        if (H5Tis_variable_str(t) > 0) {
-            char *s = NULL;
-            mt = H5Tcopy(H5T_C_S1);
-            H5Tset_size(mt, H5T_VARIABLE);
-            if (H5Aread(a, mt, &s) >= 0 && s) {
-                snprintf(out, len, "%s", s);
-                H5free_memory(s);
-                rc = 0;
-            }
-            H5Tclose(mt);
-        } else {
-            size_t sz = H5Tget_size(t);
-            char *s = calloc(1, sz + 1);
-            mt = H5Tcopy(H5T_C_S1);
-            H5Tset_size(mt, sz + 1);
-            H5Tset_strpad(mt, H5T_STR_NULLTERM);
-            if (s && H5Aread(a, mt, s) >= 0) {
-                snprintf(out, len, "%s", s);
-                rc = 0;
-            }
-            free(s);
-            H5Tclose(mt);
-        }
-    }
-    if (t >= 0)
-        H5Tclose(t);
-    H5Aclose(a);
-    return rc;
-}
+void kb_record_iso8601(char *buf, size_t len) { kb_h5_now_iso8601(buf, len); }
 
 /* SWMR needs the 1.10 file format (superblock version 3). */
 static hid_t kb_rec_fapl(void)
@@ -231,14 +142,14 @@ static int kb_rec_create(kb_recorder *r, const kb_geometry *geom)
     if (r->file < 0)
         KB_REC_FAIL(r, "cannot create");
     kb_record_iso8601(now, sizeof now);
-    bad |= kb_attr_str(r->file, "format", KB_FORMAT_NAME);
-    bad |= kb_attr_int(r->file, "format_version", KB_FORMAT_VERSION);
-    bad |= kb_attr_str(r->file, "created", now);
-    bad |= kb_attr_str(r->file, "software", "kneebench " PACKAGE_VERSION);
+    bad |= kb_h5_attr_set_string(r->file, "format", KB_FORMAT_NAME);
+    bad |= kb_h5_attr_set_int(r->file, "format_version", KB_FORMAT_VERSION);
+    bad |= kb_h5_attr_set_string(r->file, "created", now);
+    bad |= kb_h5_attr_set_string(r->file, "software", "kneebench " PACKAGE_VERSION);
     if ((g = H5Gcreate2(r->file, "geometry", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT)) < 0)
         KB_REC_FAIL(r, "create /geometry");
-    bad |= kb_attr_double(g, "ac_m", geom->ac);
-    bad |= kb_attr_double(g, "ab_m", geom->ab);
+    bad |= kb_h5_attr_set_double(g, "ac_m", geom->ac);
+    bad |= kb_h5_attr_set_double(g, "ab_m", geom->ab);
     H5Gclose(g);
     /* Creation order tracked so readers list runs in recording order. */
     hid_t gcpl = H5Pcreate(H5P_GROUP_CREATE);
@@ -258,7 +169,7 @@ static int kb_rec_create(kb_recorder *r, const kb_geometry *geom)
 static int kb_rec_check_existing(kb_recorder *r)
 {
     char fmt[32];
-    if (kb_attr_read_str(r->file, "format", fmt, sizeof fmt) < 0 || strcmp(fmt, KB_FORMAT_NAME))
+    if (kb_h5_attr_get_string(r->file, "format", fmt, sizeof fmt, r->path) != KB_OK || strcmp(fmt, KB_FORMAT_NAME))
         return kb_error(KB_EFORMAT, "%s: not a kneebench file (root attribute format "
                                     "missing or not \"%s\")", r->path, KB_FORMAT_NAME);
     if (H5Lexists(r->file, "runs", H5P_DEFAULT) <= 0)
@@ -307,7 +218,7 @@ static int kb_rec_make_ds(kb_recorder *r, hid_t g, int d)
         H5Pset_deflate(dcpl, 4) >= 0) {
         r->ds[d] = H5Dcreate2(g, kb_rec_ds[d].name, kb_rec_file_type(d), sp, H5P_DEFAULT, dcpl,
                               H5P_DEFAULT);
-        if (r->ds[d] >= 0 && kb_attr_str(r->ds[d], "units", kb_rec_ds[d].units) == 0)
+        if (r->ds[d] >= 0 && kb_h5_attr_set_string(r->ds[d], "units", kb_rec_ds[d].units) == 0)
             rc = 0;
     }
     if (sp >= 0)
@@ -340,15 +251,15 @@ static int kb_rec_begin(kb_recorder *r, const kb_run_info *info)
         snprintf(now, sizeof now, "%s", info->started);
     else
         kb_record_iso8601(now, sizeof now);
-    bad |= kb_attr_int(g, "dial_flexion", info->dial_flexion);
-    bad |= kb_attr_int(g, "dial_extension", info->dial_extension);
-    bad |= kb_attr_str(g, "cadence", info->cadence);
-    bad |= kb_attr_double(g, "cycle_period_s", info->cycle_period_s);
-    bad |= kb_attr_double(g, "rate_hz", info->rate_hz);
-    bad |= kb_attr_int(g, "cycles", info->cycles);
-    bad |= kb_attr_str(g, "status", "incomplete");
-    bad |= kb_attr_str(g, "started", now);
-    bad |= kb_attr_double(g, "flush_interval_s", r->flush_interval_s);
+    bad |= kb_h5_attr_set_int(g, "dial_flexion", info->dial_flexion);
+    bad |= kb_h5_attr_set_int(g, "dial_extension", info->dial_extension);
+    bad |= kb_h5_attr_set_string(g, "cadence", info->cadence);
+    bad |= kb_h5_attr_set_double(g, "cycle_period_s", info->cycle_period_s);
+    bad |= kb_h5_attr_set_double(g, "rate_hz", info->rate_hz);
+    bad |= kb_h5_attr_set_int(g, "cycles", info->cycles);
+    bad |= kb_h5_attr_set_string(g, "status", "incomplete");
+    bad |= kb_h5_attr_set_string(g, "started", now);
+    bad |= kb_h5_attr_set_double(g, "flush_interval_s", r->flush_interval_s);
     for (int d = 0; d < D_N && !bad; d++)
         bad |= kb_rec_make_ds(r, g, d);
     H5Gclose(g);
@@ -498,16 +409,16 @@ static int kb_rec_end(kb_recorder *r, const char *status, const kb_record_stats 
     if ((g = H5Gopen2(r->file, path, H5P_DEFAULT)) < 0)
         KB_REC_FAIL(r, "reopen run group");
     kb_record_iso8601(now, sizeof now);
-    bad |= kb_attr_str(g, "status", status);
-    bad |= kb_attr_str(g, "ended", now);
-    bad |= kb_attr_int(g, "samples", (long long)r->flushed);
+    bad |= kb_h5_attr_set_string(g, "status", status);
+    bad |= kb_h5_attr_set_string(g, "ended", now);
+    bad |= kb_h5_attr_set_int(g, "samples", (long long)r->flushed);
     if (st) {
-        bad |= kb_attr_int(g, "late_samples", (long long)st->late_samples);
-        bad |= kb_attr_int(g, "missed_slots", (long long)st->missed_slots);
-        bad |= kb_attr_int(g, "gaps", (long long)st->gaps);
-        bad |= kb_attr_int(g, "planned_samples", (long long)st->planned);
+        bad |= kb_h5_attr_set_int(g, "late_samples", (long long)st->late_samples);
+        bad |= kb_h5_attr_set_int(g, "missed_slots", (long long)st->missed_slots);
+        bad |= kb_h5_attr_set_int(g, "gaps", (long long)st->gaps);
+        bad |= kb_h5_attr_set_int(g, "planned_samples", (long long)st->planned);
         if (st->stop_reason)
-            bad |= kb_attr_str(g, "stop_reason", st->stop_reason);
+            bad |= kb_h5_attr_set_string(g, "stop_reason", st->stop_reason);
     }
     H5Gclose(g);
     if (bad)
@@ -608,7 +519,8 @@ static herr_t kb_rec_fix_run(hid_t runs, const char *name, const H5L_info_t *inf
             H5Sclose(sp);
         H5Dclose(ds);
     }
-    kb_attr_read_str(g, "status", status, sizeof status);
+    if (kb_h5_attr_get_string(g, "status", status, sizeof status, name) != KB_OK)
+        status[0] = '\0';
     int final = !strcmp(status, "complete") || !strcmp(status, "aborted");
     if (unequal) {
         for (int d = 0; d < D_N; d++) {
@@ -630,8 +542,8 @@ static herr_t kb_rec_fix_run(hid_t runs, const char *name, const H5L_info_t *inf
     if (!final) {
         char now[40];
         kb_record_iso8601(now, sizeof now);
-        if (kb_attr_str(g, "status", "incomplete") < 0 || kb_attr_str(g, "recovered", now) < 0 ||
-            kb_attr_int(g, "samples", minlen == (hsize_t)-1 ? 0 : (long long)minlen) < 0) {
+        if (kb_h5_attr_set_string(g, "status", "incomplete") < 0 || kb_h5_attr_set_string(g, "recovered", now) < 0 ||
+            kb_h5_attr_set_int(g, "samples", minlen == (hsize_t)-1 ? 0 : (long long)minlen) < 0) {
             it->rc = kb_error(KB_EIO, "%s: run %s: cannot write its status", it->path, name);
             H5Gclose(g);
             return -1;
@@ -680,7 +592,7 @@ static int kb_rec_recover(const char *path, kb_recover_report *rep)
         H5Fclose(fid);
         return kb_error(KB_EIO, "%s: cannot set the end of allocation to the file size", path);
     }
-    if (kb_attr_read_str(fid, "format", fmt, sizeof fmt) < 0 || strcmp(fmt, KB_FORMAT_NAME)) {
+    if (kb_h5_attr_get_string(fid, "format", fmt, sizeof fmt, path) != KB_OK || strcmp(fmt, KB_FORMAT_NAME)) {
         H5Fclose(fid);
         return kb_error(KB_EFORMAT, "%s: not a kneebench file", path);
     }

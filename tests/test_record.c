@@ -3,6 +3,7 @@
  * limit stands in for it: write() then fails with EFBIG exactly as with ENOSPC). The file
  * is read back with plain HDF5 calls, independent of the code under test. */
 #include "kb_error.h"
+#include "kb_h5.h"
 #include "kb_record.h"
 #include "kb_test.h"
 
@@ -71,16 +72,27 @@ static long long read_len(hid_t f, const char *run, const char *ds)
 
 static void read_str(hid_t obj, const char *name, char *out, size_t len)
 {
-    out[0] = 0;
-    hid_t a = H5Aopen(obj, name, H5P_DEFAULT);
-    if (a < 0)
+    if (kb_h5_attr_get_string(obj, name, out, len, "test") != KB_OK)
+        out[0] = 0;
+}
+
+/* The project's checking reader (kb_file.h) accepts the run: every dataset present,
+ * typed, of equal length. */
+static void check_reader(const char *run, long long n)
+{
+    kb_file *kf;
+    kb_run *kr = NULL;
+    int rc = kb_file_open(path, 0, &kf);
+    KB_CHECK(rc == KB_OK, "kb_file_open: %s", kb_strerror(rc));
+    if (rc != KB_OK)
         return;
-    hid_t t = H5Aget_type(a), mt = H5Tcopy(H5T_C_S1);
-    H5Tset_size(mt, len);
-    H5Aread(a, mt, out);
-    H5Tclose(mt);
-    H5Tclose(t);
-    H5Aclose(a);
+    rc = kb_file_read_run(kf, run, &kr);
+    KB_CHECK(rc == KB_OK, "kb_file_read_run %s: %s", run, kb_strerror(rc));
+    if (rc == KB_OK) {
+        KB_CHECK((long long)kr->n == n, "reader sees %zu samples, want %lld", kr->n, n);
+        kb_run_free(kr);
+    }
+    kb_file_close(kf);
 }
 
 static long long read_int_attr(hid_t obj, const char *name)
@@ -209,6 +221,8 @@ static void test_layout(void)
     KB_CHECK(!strcmp(s, "N"), "force units=%s", s);
     H5Dclose(d);
     H5Fclose(f);
+    check_reader("F090E180_normal", 5000);
+    check_reader("F000E000_slow", 10);
 
     kb_recover_report rep;
     KB_CHECK(kb_record_recover(path, &rep) == KB_OK, "recover on a clean file");
@@ -302,6 +316,7 @@ static void test_crash(void)
     KB_CHECK(H5Aexists(run, "recovered") > 0, "recovered attribute");
     H5Gclose(run);
     H5Fclose(f);
+    check_reader("F000E090_fast", n);
 }
 
 /* The disk fills during a run: the flush that fails says so, the samples flushed before
