@@ -1,2 +1,3 @@
 # acquisition: build fragment (included from Makefile.am)
 include acquisition/daemon.mk
+include acquisition/frame.mk

@@ -1,0 +1,472 @@
+/* frame.c — kneebench-frame: the in-tree load-frame emulator, a Modbus TCP server
+ * (libmodbus) with the register map of kneebench-registers(7), serving several clients
+ * at once (a daemon and monitors) from one select() loop; or, with --generate, a whole
+ * campaign recorded directly from the same emulated frame (frame_gen.c).
+ *
+ * Each request is inspected before libmodbus answers it: writes are checked against
+ * the map and applied to the emulated frame (kb_emu), the frame measures, the
+ * registers are copied into the libmodbus mapping, modbus_reply answers, and in
+ * lockstep a command exchange then advances the frame by one period. So one FC 0x17
+ * exchange = command in, measurement out, as the daemon expects. */
+#include "frame.h"
+
+#include "kb_cli.h"
+#include "kb_error.h"
+#include "kb_log.h"
+#include "kb_regmap.h"
+
+#include <arpa/inet.h>
+#include <errno.h>
+#include <getopt.h>
+#include <modbus.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/select.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#define PROG "kneebench-frame"
+#define MAX_CLIENTS_DEFAULT 8
+
+static volatile sig_atomic_t stop_signal;
+
+static void on_signal(int sig)
+{
+    stop_signal = sig;
+}
+
+static void usage(FILE *out)
+{
+    fprintf(out,
+            "usage: " PROG " [OPTIONS]                   serve the emulated frame (Modbus TCP)\n"
+            "       " PROG " --generate OUT.h5 [--plan profiles.h5] [--world FILE] [--seed N]\n"
+            "\n"
+            "  --listen ADDR:PORT  where to listen (default 127.0.0.1:1502; port 0 picks a free port)\n"
+            "  --clock MODE        realtime (default) or lockstep (each FC 0x17 command exchange\n"
+            "                      advances the frame by exactly 1/361.4 s)\n"
+            "  --world FILE        world file (effects, noise, seed; default: the built-in world)\n"
+            "  --clean             the clean world: thesis Table 2 model, no effect, no noise\n"
+            "  --seed N            noise seed (overrides the world file's)\n"
+            "  --ready-fd FD       write \"ready PORT\\n\" to FD once listening (default: stdout)\n"
+            "  --max-clients N     simultaneous clients (default %d)\n"
+            "  --log-level LEVEL   error, warn, info (default), debug\n"
+            "  --generate OUT.h5   record the plan's runs into a campaign file, no network\n"
+            "  --plan FILE         the plan (profiles.h5 from 'kneebench profile'); default:\n"
+            "                      a small built-in gait-like plan\n"
+            "  --help, --version\n"
+            "\nExit: 0 ok (also after SIGTERM/SIGINT), 1 failure, 2 usage, 3 bad world/plan file.\n"
+            "See kneebench-frame(1) and kneebench-registers(7).\n",
+            MAX_CLIENTS_DEFAULT);
+}
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+typedef struct server {
+    kb_emu *emu;
+    int clock_mode;
+    double t_last; /* real time: CLOCK_MONOTONIC at the last advance */
+    modbus_t *ctx;
+    modbus_mapping_t *map;
+    int listen_fd;
+    int clients[FD_SETSIZE];
+    int nclients, max_clients;
+    unsigned long exchanges;
+} server;
+
+static void sync_map(server *s)
+{
+    const uint16_t *r = kb_emu_regs(s->emu);
+    memcpy(s->map->tab_registers, r, KB_REG_MAP_SIZE * sizeof *r);
+    memcpy(s->map->tab_input_registers, r, KB_REG_MAP_SIZE * sizeof *r);
+}
+
+/* Real time: bring the frame up to now before anything reads or writes it. */
+static int catch_up(server *s)
+{
+    if (s->clock_mode != KB_CLOCK_REALTIME)
+        return KB_OK;
+    double t = now_s(), dt = t - s->t_last;
+    if (dt <= 0)
+        return KB_OK;
+    s->t_last = t;
+    return kb_emu_advance(s->emu, dt);
+}
+
+static int get16(const uint8_t *q)
+{
+    return (q[0] << 8) | q[1];
+}
+
+static int reply_exception(server *s, const uint8_t *q, int code)
+{
+    if (modbus_reply_exception(s->ctx, q, (unsigned)code) < 0)
+        return -1;
+    return 0;
+}
+
+/* Apply a write request's registers to the frame; an exception for what the map or
+ * the frame refuses. Returns 1 when the write was applied, 0 when an exception was
+ * sent, -1 on a link error. */
+static int apply_write(server *s, const uint8_t *q, int addr, int n, const uint8_t *bytes)
+{
+    uint16_t vals[KB_REG_MAP_SIZE];
+    if (n < 1 || n > KB_REG_MAP_SIZE || !kb_regmap_writable(addr, n)) {
+        kb_debug("refused write of %d registers at %d: not writable", n, addr);
+        return reply_exception(s, q, MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS) < 0 ? -1 : 0;
+    }
+    for (int i = 0; i < n; i++)
+        vals[i] = (uint16_t)get16(bytes + 2 * i);
+    int rc = kb_emu_write(s->emu, addr, n, vals);
+    if (rc) {
+        kb_debug("refused write at %d: %s", addr, kb_strerror(rc));
+        return reply_exception(s, q, rc == KB_ERANGE && !kb_regmap_writable(addr, n)
+                                          ? MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS
+                                          : MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE) < 0 ? -1 : 0;
+    }
+    return 1;
+}
+
+static int touches_cmd(int addr, int n)
+{
+    return addr < KB_REG_CMD_BASE + KB_REG_CMD_COUNT && KB_REG_CMD_BASE < addr + n;
+}
+
+/* One request from one client. -1: drop the client. */
+static int handle(server *s, const uint8_t *q, int len)
+{
+    int h = modbus_get_header_length(s->ctx), fc = q[h], rc, exchange = 0;
+    if ((rc = catch_up(s))) {
+        kb_err("%s", kb_strerror(rc));
+        return -1;
+    }
+    switch (fc) {
+    case MODBUS_FC_WRITE_AND_READ_REGISTERS: {
+        if (len < h + 10)
+            break; /* libmodbus answers the malformed request */
+        int waddr = get16(q + h + 5), wn = get16(q + h + 7), nb = q[h + 9];
+        int raddr = get16(q + h + 1), rn = get16(q + h + 3);
+        if (wn < 1 || wn > KB_FC17_MAX_WRITE || rn < 1 || rn > KB_FC17_MAX_READ || nb != 2 * wn ||
+            len < h + 10 + nb)
+            break;
+        if (raddr + rn > KB_REG_MAP_SIZE)
+            break; /* libmodbus: illegal data address */
+        if ((rc = apply_write(s, q, waddr, wn, q + h + 10)) <= 0)
+            return rc;
+        exchange = touches_cmd(waddr, wn);
+        if (exchange)
+            kb_emu_measure(s->emu, 1);
+        break;
+    }
+    case MODBUS_FC_WRITE_MULTIPLE_REGISTERS: {
+        if (len < h + 6)
+            break;
+        int addr = get16(q + h + 1), n = get16(q + h + 3), nb = q[h + 5];
+        if (n < 1 || n > 123 || nb != 2 * n || len < h + 6 + nb)
+            break;
+        if ((rc = apply_write(s, q, addr, n, q + h + 6)) <= 0)
+            return rc;
+        break;
+    }
+    case MODBUS_FC_WRITE_SINGLE_REGISTER: {
+        if (len < h + 5)
+            break;
+        if ((rc = apply_write(s, q, get16(q + h + 1), 1, q + h + 3)) <= 0)
+            return rc;
+        break;
+    }
+    case MODBUS_FC_READ_HOLDING_REGISTERS:
+    case MODBUS_FC_READ_INPUT_REGISTERS:
+        /* A monitor's read: in real time it sees a fresh reading; in lockstep only
+         * command exchanges move the frame, so it sees the last one. */
+        if (s->clock_mode == KB_CLOCK_REALTIME)
+            kb_emu_measure(s->emu, 0);
+        break;
+    case MODBUS_FC_MASK_WRITE_REGISTER:
+        /* would bypass the map's checks */
+        return reply_exception(s, q, MODBUS_EXCEPTION_ILLEGAL_FUNCTION);
+    default:
+        break; /* libmodbus answers (coils and discrete inputs: none, exception 2) */
+    }
+    sync_map(s);
+    if (modbus_reply(s->ctx, q, len, s->map) < 0)
+        return -1;
+    if (exchange) {
+        s->exchanges++;
+        if (s->clock_mode == KB_CLOCK_LOCKSTEP && (rc = kb_emu_advance(s->emu, 1.0 / KB_FRAME_RATE_HZ))) {
+            kb_err("%s", kb_strerror(rc));
+            return -1;
+        }
+    }
+    return 0;
+}
+
+static void drop_client(server *s, int i)
+{
+    kb_debug("client on fd %d gone", s->clients[i]);
+    close(s->clients[i]);
+    s->clients[i] = s->clients[--s->nclients];
+}
+
+static int serve(server *s)
+{
+    sigset_t block, orig;
+    sigemptyset(&block);
+    sigaddset(&block, SIGTERM);
+    sigaddset(&block, SIGINT);
+    /* Signals are blocked except inside pselect, so a stop request cannot slip in
+     * between the check and the wait. */
+    sigprocmask(SIG_BLOCK, &block, &orig);
+    while (!stop_signal) {
+        fd_set rd;
+        int maxfd = s->listen_fd;
+        FD_ZERO(&rd);
+        FD_SET(s->listen_fd, &rd);
+        for (int i = 0; i < s->nclients; i++) {
+            FD_SET(s->clients[i], &rd);
+            if (s->clients[i] > maxfd)
+                maxfd = s->clients[i];
+        }
+        int n = pselect(maxfd + 1, &rd, NULL, NULL, NULL, &orig);
+        if (n < 0) {
+            if (errno == EINTR)
+                continue;
+            kb_err("select: %s", strerror(errno));
+            return KB_EXIT_FAIL;
+        }
+        if (FD_ISSET(s->listen_fd, &rd)) {
+            int fd = modbus_tcp_accept(s->ctx, &s->listen_fd);
+            if (fd < 0) {
+                kb_warn("accept: %s", modbus_strerror(errno));
+            } else if (s->nclients >= s->max_clients || fd >= FD_SETSIZE) {
+                kb_warn("refusing a client: %d clients already", s->nclients);
+                close(fd);
+            } else {
+                int one = 1;
+                /* modbus_tcp_accept does not set it (SPEC §9); without it the replies
+                 * wait for Nagle and every exchange takes tens of ms. */
+                if (setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one) < 0)
+                    kb_warn("TCP_NODELAY: %s", strerror(errno));
+                s->clients[s->nclients++] = fd;
+                kb_debug("client on fd %d (%d connected)", fd, s->nclients);
+            }
+        }
+        for (int i = 0; i < s->nclients; i++) {
+            uint8_t q[MODBUS_TCP_MAX_ADU_LENGTH];
+            int fd = s->clients[i];
+            if (!FD_ISSET(fd, &rd))
+                continue;
+            modbus_set_socket(s->ctx, fd);
+            int len = modbus_receive(s->ctx, q);
+            if (len < 0 || (len > 0 && handle(s, q, len) < 0)) {
+                drop_client(s, i);
+                i--; /* the last client moved into slot i */
+            }
+            /* len == 0: a request for another unit id, ignored */
+        }
+    }
+    kb_info("stopping on signal %d after %lu exchanges", (int)stop_signal, s->exchanges);
+    return KB_EXIT_OK;
+}
+
+static int parse_listen(const char *arg, char *addr, size_t alen, int *port)
+{
+    const char *colon = strrchr(arg, ':');
+    char *end;
+    long p;
+    if (!colon || colon == arg || (size_t)(colon - arg) >= alen)
+        return -1;
+    p = strtol(colon + 1, &end, 10);
+    if (*end || end == colon + 1 || p < 0 || p > 65535)
+        return -1;
+    memcpy(addr, arg, (size_t)(colon - arg));
+    addr[colon - arg] = '\0';
+    *port = (int)p;
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    enum { O_LISTEN = 256, O_CLOCK, O_WORLD, O_CLEAN, O_SEED, O_READY, O_MAXC, O_LOG, O_GEN, O_PLAN };
+    static const struct option opts[] = {
+        {"listen", required_argument, 0, O_LISTEN}, {"clock", required_argument, 0, O_CLOCK},
+        {"world", required_argument, 0, O_WORLD},   {"clean", no_argument, 0, O_CLEAN},
+        {"seed", required_argument, 0, O_SEED},     {"ready-fd", required_argument, 0, O_READY},
+        {"max-clients", required_argument, 0, O_MAXC}, {"log-level", required_argument, 0, O_LOG},
+        {"generate", required_argument, 0, O_GEN},  {"plan", required_argument, 0, O_PLAN},
+        {"help", no_argument, 0, 'h'},              {"version", no_argument, 0, 'V'},
+        {0, 0, 0, 0}};
+    const char *world_path = NULL, *gen_out = NULL, *plan_path = NULL;
+    char addr[256] = "127.0.0.1";
+    int port = 1502, clock_mode = KB_CLOCK_REALTIME, ready_fd = -1, clean = 0, have_seed = 0;
+    int max_clients = MAX_CLIENTS_DEFAULT, c, rc;
+    unsigned long seed = 0;
+    char *end;
+
+    kb_log_init(PROG, KB_LOG_INFO);
+    while ((c = getopt_long(argc, argv, "hV", opts, NULL)) != -1) {
+        switch (c) {
+        case O_LISTEN:
+            if (parse_listen(optarg, addr, sizeof addr, &port)) {
+                kb_err("--listen %s: expected ADDR:PORT, e.g. 127.0.0.1:1502", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        case O_CLOCK:
+            if (!strcmp(optarg, "realtime"))
+                clock_mode = KB_CLOCK_REALTIME;
+            else if (!strcmp(optarg, "lockstep"))
+                clock_mode = KB_CLOCK_LOCKSTEP;
+            else {
+                kb_err("--clock %s: expected realtime or lockstep", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        case O_WORLD: world_path = optarg; break;
+        case O_CLEAN: clean = 1; break;
+        case O_SEED:
+            errno = 0;
+            seed = strtoul(optarg, &end, 10);
+            if (errno || *end || end == optarg || optarg[0] == '-') {
+                kb_err("--seed %s: expected a non-negative integer", optarg);
+                return KB_EXIT_USAGE;
+            }
+            have_seed = 1;
+            break;
+        case O_READY:
+            ready_fd = (int)strtol(optarg, &end, 10);
+            if (*end || end == optarg || ready_fd < 0) {
+                kb_err("--ready-fd %s: expected a file descriptor number", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        case O_MAXC:
+            max_clients = (int)strtol(optarg, &end, 10);
+            if (*end || max_clients < 1 || max_clients > 64) {
+                kb_err("--max-clients %s: expected 1..64", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        case O_LOG: {
+            int l = kb_log_parse_level(optarg);
+            if (l < 0) {
+                kb_err("--log-level %s: expected error, warn, info or debug", optarg);
+                return KB_EXIT_USAGE;
+            }
+            kb_log_set_level((enum kb_log_level)l);
+            break;
+        }
+        case O_GEN: gen_out = optarg; break;
+        case O_PLAN: plan_path = optarg; break;
+        case 'h': usage(stdout); return KB_EXIT_OK;
+        case 'V': kb_cli_version(PROG); return KB_EXIT_OK;
+        default: usage(stderr); return KB_EXIT_USAGE;
+        }
+    }
+    if (optind < argc) {
+        kb_err("unexpected argument '%s'", argv[optind]);
+        usage(stderr);
+        return KB_EXIT_USAGE;
+    }
+    if (world_path && clean) {
+        kb_err("--world and --clean exclude each other");
+        return KB_EXIT_USAGE;
+    }
+    if (plan_path && !gen_out) {
+        kb_err("--plan only goes with --generate");
+        return KB_EXIT_USAGE;
+    }
+
+    kb_world_params wp;
+    rc = world_path ? kb_world_params_read(world_path, &wp)
+                    : clean ? kb_world_params_clean(&wp) : kb_world_params_default(&wp);
+    if (rc) {
+        kb_err("%s", kb_strerror(rc));
+        return kb_exit_code(rc) == KB_EXIT_USAGE ? KB_EXIT_DATA : kb_exit_code(rc);
+    }
+    if (have_seed)
+        wp.seed = seed;
+
+    if (gen_out) {
+        kb_plan *plan = NULL;
+        rc = plan_path ? kb_plan_read(plan_path, &plan) : kb_frame_builtin_plan(5, &plan);
+        if (rc) {
+            kb_err("%s", kb_strerror(rc));
+            return kb_exit_code(rc);
+        }
+        rc = kb_frame_generate(&wp, plan, gen_out);
+        size_t nruns = plan->nruns;
+        kb_plan_free(plan);
+        if (rc) {
+            kb_err("%s", kb_strerror(rc));
+            return kb_exit_code(rc);
+        }
+        kb_info("wrote %zu runs to %s", nruns, gen_out);
+        return KB_EXIT_OK;
+    }
+
+    server s;
+    memset(&s, 0, sizeof s);
+    s.clock_mode = clock_mode;
+    s.max_clients = max_clients;
+    if ((rc = kb_emu_new(&wp, clock_mode, &s.emu))) {
+        kb_err("%s", kb_strerror(rc));
+        return kb_exit_code(rc);
+    }
+    s.t_last = now_s();
+    s.ctx = modbus_new_tcp(addr, port);
+    s.map = modbus_mapping_new(0, 0, KB_REG_MAP_SIZE, KB_REG_MAP_SIZE);
+    if (!s.ctx || !s.map) {
+        kb_err("cannot set up Modbus TCP on %s:%d: %s", addr, port, modbus_strerror(errno));
+        return KB_EXIT_FAIL;
+    }
+    s.listen_fd = modbus_tcp_listen(s.ctx, max_clients);
+    if (s.listen_fd < 0) {
+        kb_err("cannot listen on %s:%d: %s", addr, port, modbus_strerror(errno));
+        return KB_EXIT_FAIL;
+    }
+    struct sockaddr_in sa;
+    socklen_t salen = sizeof sa;
+    if (getsockname(s.listen_fd, (struct sockaddr *)&sa, &salen) == 0)
+        port = ntohs(sa.sin_port);
+    sync_map(&s);
+
+    struct sigaction act;
+    memset(&act, 0, sizeof act);
+    act.sa_handler = on_signal; /* no SA_RESTART: pselect returns EINTR */
+    sigemptyset(&act.sa_mask);
+    sigaction(SIGTERM, &act, NULL);
+    sigaction(SIGINT, &act, NULL);
+    signal(SIGPIPE, SIG_IGN); /* a client vanishing mid-reply is an error return, not death */
+
+    kb_info("listening on %s:%d, %s clock, seed %lu", addr, port,
+            clock_mode == KB_CLOCK_LOCKSTEP ? "lockstep" : "realtime", wp.seed);
+    if (ready_fd >= 0) {
+        char line[32];
+        int l = snprintf(line, sizeof line, "ready %d\n", port);
+        if (write(ready_fd, line, (size_t)l) != l)
+            kb_warn("--ready-fd %d: %s", ready_fd, strerror(errno));
+        close(ready_fd);
+    } else {
+        printf("ready %d\n", port);
+        fflush(stdout);
+    }
+
+    rc = serve(&s);
+    for (int i = 0; i < s.nclients; i++)
+        close(s.clients[i]);
+    close(s.listen_fd);
+    modbus_mapping_free(s.map);
+    modbus_free(s.ctx);
+    kb_emu_free(s.emu);
+    return rc;
+}
