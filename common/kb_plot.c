@@ -37,6 +37,9 @@ struct kb_plot {
 /* Colour-blind-friendly palette (Okabe-Ito), black first. */
 static const int kb_palette[8][3] = {{0, 0, 0},       {0, 114, 178},  {213, 94, 0},  {0, 158, 115},
                                      {230, 159, 0},   {204, 121, 167}, {120, 120, 120}, {86, 180, 233}};
+/* Character height scale: PLplot's default is sized for a printed page and far too
+ * large on a screen-sized PNG. */
+#define KB_PLOT_CHR 0.6
 #define PAL_BASE 2 /* cmap0 0: background (white), 1: axes (black) */
 
 static const char *marker_glyph(kb_plot_marker m)
@@ -213,8 +216,8 @@ static void draw_panel(const kb_plot *pl, const panel *p, int index, double top)
     int r = index / pl->cols, c = index % pl->cols;
     double cw = 1.0 / pl->cols, ch = top / pl->rows;
     /* Margins leave room for tick labels, axis labels and the title of each panel. */
-    double x0 = c * cw + 0.085 * cw + 0.035, x1 = (c + 1) * cw - 0.03 * cw;
-    double y1 = top - r * ch - 0.09 * ch, y0 = top - (r + 1) * ch + 0.15 * ch;
+    double x0 = c * cw + 0.075 + 0.02 * cw, x1 = (c + 1) * cw - 0.025 * cw;
+    double y1 = top - r * ch - 0.045 - 0.02 * ch, y0 = top - (r + 1) * ch + 0.07 + 0.02 * ch;
     double xmin, xmax, ymin, ymax;
     panel_range(p, 0, &xmin, &xmax);
     panel_range(p, 1, &ymin, &ymax);
@@ -248,8 +251,10 @@ static void draw_panel(const kb_plot *pl, const panel *p, int index, double top)
         }
         if (st->marker != KB_MARK_NONE && s->n) {
             size_t every = st->mark_every > 1 ? (size_t)st->mark_every : 1;
+            plschr(0, KB_PLOT_CHR * 0.8);
             for (size_t i = 0; i < s->n; i += every)
                 plstring(1, &s->x[i], &s->y[i], marker_glyph(st->marker));
+            plschr(0, KB_PLOT_CHR);
         }
         if (s->label && nl < 64) {
             opt[nl] = (st->line != KB_LINE_NONE ? PL_LEGEND_LINE : 0) |
@@ -259,7 +264,7 @@ static void draw_panel(const kb_plot *pl, const panel *p, int index, double top)
             text[nl] = s->label;
             tcol[nl] = 1;
             lcol[nl] = col, lsty[nl] = sty, lwid[nl] = w;
-            scol[nl] = col, sscale[nl] = 1.0, snum[nl] = 1;
+            scol[nl] = col, sscale[nl] = 0.8 * KB_PLOT_CHR, snum[nl] = 1;
             sym[nl] = marker_glyph(st->marker);
             nl++;
         }
@@ -271,7 +276,7 @@ static void draw_panel(const kb_plot *pl, const panel *p, int index, double top)
         PLFLT lw, lh;
         plcol0(1);
         pllegend(&lw, &lh, PL_LEGEND_BACKGROUND | PL_LEGEND_BOUNDING_BOX, pos, 0.01, 0.01, 0.06, 0, 1, 1, 0, 0, nl,
-                 opt, 1.0, 0.8, 1.6, 0.0, tcol, text, NULL, NULL, NULL, NULL, lcol, lsty, lwid, scol, sscale, snum,
+                 opt, 1.0, KB_PLOT_CHR, 2.0, 0.0, tcol, text, NULL, NULL, NULL, NULL, lcol, lsty, lwid, scol, sscale, snum,
                  sym);
     }
 }
@@ -300,17 +305,16 @@ int kb_plot_write(kb_plot *pl, const char *path)
     plscol0(15, 225, 225, 225);
     plinit();
     pladv(0);
-    plschr(0, 0.85);
     double top = 1.0;
     if (pl->title) {
-        top = 0.955;
+        top = 0.96;
         plvpor(0, 1, top, 1);
         plwind(0, 1, 0, 1);
         plcol0(1);
-        plschr(0, 1.1);
-        plmtex("t", -1.6, 0.5, 0.5, pl->title);
-        plschr(0, 0.85);
+        plschr(0, KB_PLOT_CHR * 1.1);
+        plmtex("t", -1.8, 0.5, 0.5, pl->title);
     }
+    plschr(0, KB_PLOT_CHR);
     for (int i = 0; i < pl->rows * pl->cols; i++)
         if (pl->panels[i].nseries || pl->panels[i].title)
             draw_panel(pl, &pl->panels[i], i, top);

@@ -15,3 +15,4 @@ src_libkneebench_a_SOURCES += src/kb_signal.c src/kb_signal.h
 src_libkneebench_a_SOURCES += src/kb_record.c src/kb_record.h
 src_libkneebench_a_SOURCES += src/kb_config.c src/kb_config.h
 src_libkneebench_a_SOURCES += src/kb_world.c src/kb_world.h
+src_libkneebench_a_SOURCES += src/kb_profile.c src/kb_profile.h

@@ -43,3 +43,7 @@ check_PROGRAMS += tests/test_signal
 tests_test_signal_SOURCES = tests/test_signal.c
 tests_test_signal_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_signal
+check_PROGRAMS += tests/test_profile
+tests_test_profile_SOURCES = tests/test_profile.c
+tests_test_profile_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_profile

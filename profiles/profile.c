@@ -1,0 +1,450 @@
+/* kneebench-profile — Winter knee angles -> the 27 hyperextension-modified cylinder
+ * displacement profiles for the load frame (SPEC §2-3; thesis §4.2, figure 8).
+ *
+ * Writes DIR/profiles.h5 (all profiles in run order, the plan, geometry, settings),
+ * DIR/csv/<run>.csv (time, position command) for a frame controller's profile import,
+ * DIR/profiles.png (like thesis figure 8) and prints a summary per cadence.
+ *
+ * Run order: dial settings F = 0, 90, 180 (outer), E = 0, 90, 180, and within each
+ * dial setting the cadences slow, normal, fast. The dials are turned by hand on real
+ * hardware, so the three cadences share one dial setting: 8 dial changes in all.
+ */
+#include "kb_cli.h"
+#include "kb_error.h"
+#include "kb_log.h"
+#include "kb_plan.h"
+#include "kb_plot.h"
+#include "kb_profile.h"
+
+#include <errno.h>
+#include <getopt.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#ifndef KB_DATADIR
+#define KB_DATADIR "/usr/local/share/kneebench"
+#endif
+#ifndef KB_SRCDIR
+#define KB_SRCDIR "."
+#endif
+
+#define NCAD 3
+static const char *const cad_name[NCAD] = {"slow", "normal", "fast"};
+static const double cad_period[NCAD] = {KB_PERIOD_SLOW_S, KB_PERIOD_NORMAL_S, KB_PERIOD_FAST_S};
+static const kb_plot_marker cad_marker[NCAD] = {KB_MARK_SQUARE, KB_MARK_CIRCLE, KB_MARK_TRIANGLE};
+static const int cad_color[NCAD] = {1, 3, 2};
+static const int dials[3] = {0, 90, 180};
+#define NATURAL_TABLE "winter-natural-knee.csv"
+
+static void usage(FILE *out)
+{
+    fprintf(out,
+            "usage: kneebench profile [OPTIONS]\n"
+            "Generate the 27 hyperextension-modified cylinder displacement profiles\n"
+            "(9 dial settings x 3 cadences) from knee-angle tables (SPEC section 3).\n\n"
+            "  --out DIR           output folder (created if missing; default .)\n"
+            "  --angles CAD=FILE[,CAD=FILE...]\n"
+            "                      angle table per cadence (slow, normal, fast); default:\n"
+            "                      Winter's natural table for all three, time-scaled\n"
+            "  --ac M              moment arm [m] (default %.3f)\n"
+            "  --ab M              knee axis to cylinder base pivot [m] (default %.3f)\n"
+            "  --floor DEG         floor of the shifted knee angle [deg] (default 0.5)\n"
+            "  --hold S            hold at x(0 %%) before and after the cycles [s] (default 0.5)\n"
+            "  --hold-points N     stance hold over table points i-N..i+N (default 2)\n"
+            "  --cycles N          gait cycles per run (default 5)\n"
+            "  --rate HZ           sample rate [Hz] (default 361.4)\n"
+            "  --log-level LEVEL   error, warn, info (default), debug\n"
+            "  -h, --help          this help\n"
+            "  --version           print the version\n\n"
+            "Outputs: DIR/profiles.h5, DIR/csv/RUN.csv, DIR/profiles.png, a summary on stdout.\n"
+            "Exit: 0 ok, 1 cannot write outputs, 2 bad command line or setting, 3 bad table.\n"
+            "See kneebench-profile(1).\n",
+            KB_GEOMETRY_AC_DEFAULT, KB_GEOMETRY_AB_DEFAULT);
+}
+
+static int parse_double(const char *opt, const char *s, double *v)
+{
+    char *end;
+    errno = 0;
+    *v = strtod(s, &end);
+    if (end == s || *end || errno || !isfinite(*v)) {
+        kb_err("%s '%s': not a number", opt, s);
+        return -1;
+    }
+    return 0;
+}
+
+static int parse_int(const char *opt, const char *s, int *v)
+{
+    char *end;
+    errno = 0;
+    long l = strtol(s, &end, 10);
+    if (end == s || *end || errno || l < -1000000 || l > 1000000) {
+        kb_err("%s '%s': not an integer", opt, s);
+        return -1;
+    }
+    *v = (int)l;
+    return 0;
+}
+
+/* --angles slow=FILE,fast=FILE: fills files[] (NULL where not given). */
+static int parse_angles(char *arg, char *files[NCAD])
+{
+    for (char *item = strtok(arg, ","); item; item = strtok(NULL, ",")) {
+        char *eq = strchr(item, '=');
+        int k = -1;
+        if (eq) {
+            *eq = '\0';
+            for (int c = 0; c < NCAD; c++)
+                if (!strcmp(item, cad_name[c]))
+                    k = c;
+        }
+        if (k < 0 || !eq[1]) {
+            kb_err("--angles: '%s%s%s' is not CADENCE=FILE with CADENCE slow, normal or fast", item,
+                   eq ? "=" : "", eq ? eq + 1 : "");
+            return -1;
+        }
+        files[k] = eq + 1;
+    }
+    return 0;
+}
+
+/* The natural table: $KNEEBENCH_DATADIR, the installed data, then the source tree
+ * (a build tree works without installing). */
+static int natural_table(char *buf, size_t len)
+{
+    const char *dirs[3] = {getenv("KNEEBENCH_DATADIR"), KB_DATADIR, KB_SRCDIR "/profiles/data"};
+    for (int i = 0; i < 3; i++) {
+        if (!dirs[i] || !*dirs[i])
+            continue;
+        char tmp[4096], *real;
+        snprintf(tmp, sizeof tmp, "%s/%s", dirs[i], NATURAL_TABLE);
+        if (access(tmp, R_OK) == 0 && (real = realpath(tmp, NULL))) {
+            snprintf(buf, len, "%s", real);
+            free(real);
+            return 0;
+        }
+    }
+    kb_err("cannot find %s (looked in $KNEEBENCH_DATADIR, %s, %s/profiles/data)", NATURAL_TABLE, KB_DATADIR,
+           KB_SRCDIR);
+    return -1;
+}
+
+static int make_dir(const char *dir)
+{
+    struct stat st;
+    if (mkdir(dir, 0777) != 0 && errno != EEXIST) {
+        kb_err("%s: cannot create the output folder: %s", dir, strerror(errno));
+        return -1;
+    }
+    if (stat(dir, &st) != 0 || !S_ISDIR(st.st_mode)) {
+        kb_err("%s: not a folder", dir);
+        return -1;
+    }
+    if (access(dir, W_OK | X_OK) != 0) {
+        kb_err("%s: output folder is not writable: %s", dir, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
+static int write_csv(const char *path, const kb_profile *p)
+{
+    FILE *fp = fopen(path, "w");
+    if (!fp) {
+        kb_err("%s: cannot write: %s", path, strerror(errno));
+        return -1;
+    }
+    fprintf(fp, "time_s,position_cmd_m\n");
+    for (size_t i = 0; i < p->n; i++)
+        fprintf(fp, "%.6f,%.9e\n", p->time[i], p->x[i]);
+    if (ferror(fp) | fclose(fp)) {
+        kb_err("%s: write failed (disk full?)", path);
+        return -1;
+    }
+    return 0;
+}
+
+static int copy_run(kb_plan_run *r, const kb_profile *p, int F, int E, const kb_profile_settings *s)
+{
+    snprintf(r->id, sizeof r->id, "F%03dE%03d_%s", F, E, p->cadence);
+    snprintf(r->cadence, sizeof r->cadence, "%s", p->cadence);
+    snprintf(r->angles_source, sizeof r->angles_source, "%s", p->source);
+    r->dial_flexion = F, r->dial_extension = E;
+    r->cycle_period_s = p->period_s;
+    r->rate_hz = s->rate_hz;
+    r->cycles = s->cycles;
+    if (kb_plan_run_alloc(r, p->n))
+        return -1;
+    memcpy(r->time, p->time, p->n * sizeof *r->time);
+    memcpy(r->position_cmd, p->x, p->n * sizeof *r->position_cmd);
+    memcpy(r->phase, p->phase, p->n * sizeof *r->phase);
+    memcpy(r->cycle, p->cycle, p->n * sizeof *r->cycle);
+    return 0;
+}
+
+/* Thesis figure 8: original knee angle, modified knee angle, piston displacement of the
+ * modified gait, and the commanded displacement with its holds. Per cadence, against
+ * time in the cycle, so the time-scaled cadences stay apart. */
+static int plot_figure(const char *path, kb_profile *const p[NCAD], const kb_profile_settings *s, int natural_all)
+{
+    kb_plot *pl;
+    int rc = kb_plot_new(2, 2, 1500, 1100, &pl);
+    if (rc)
+        return rc;
+    char title[256];
+    snprintf(title, sizeof title,
+             "Profiles: ac %.0f mm, ab %.0f mm, floor %.1f deg, %d-point stance hold%s",
+             s->geom.ac * 1e3, s->geom.ab * 1e3, s->floor_deg, 2 * s->hold_points + 1,
+             natural_all ? "; slow, fast = natural shape time-scaled" : "");
+    kb_plot_title(pl, title);
+    kb_plot_panel(pl, 0, "Original knee angle", "time in gait cycle [s]", "knee flexion [deg]");
+    kb_plot_panel(pl, 1, "Modified knee angle (stance minimum to 0, floor)", "time in gait cycle [s]",
+                  "knee flexion [deg]");
+    kb_plot_panel(pl, 2, "Piston displacement of the modified gait", "time in gait cycle [s]",
+                  "piston displacement x [mm]");
+    kb_plot_panel(pl, 3, "Commanded: start hold, cycle 0 with stance hold", "time from run start [s]",
+                  "piston displacement x [mm]");
+    double tmax = 0;
+    for (int k = 0; k < NCAD && !rc; k++) {
+        const kb_profile *q = p[k];
+        size_t n = q->nknots;
+        double *t = malloc(n * sizeof *t), *a = malloc(n * sizeof *a), *b = malloc(n * sizeof *b);
+        double *ts = NULL, *xs = NULL;
+        if (!t || !a || !b) {
+            rc = kb_error(KB_ENOMEM, "plot: out of memory");
+            goto next;
+        }
+        kb_plot_style st = {.color = cad_color[k], .marker = cad_marker[k]};
+        for (size_t j = 0; j < n; j++)
+            t[j] = q->pct[j] / 100 * q->period_s;
+        rc = kb_plot_series(pl, 0, cad_name[k], n, t, q->deg_original, &st);
+        if (!rc)
+            rc = kb_plot_series(pl, 1, cad_name[k], n, t, q->deg_shifted, &st);
+        for (size_t j = 0; j < n; j++)
+            a[j] = q->x_gait[j] * 1e3;
+        if (!rc)
+            rc = kb_plot_series(pl, 2, cad_name[k], n, t, a, &st);
+        /* Samples from run start to the end of the first cycle (+ a little). */
+        double tend = s->hold_s + q->period_s;
+        size_t m = 0;
+        while (m < q->n && q->time[m] <= tend)
+            m++;
+        xs = malloc((m ? m : 1) * sizeof *xs);
+        ts = q->time;
+        if (!xs) {
+            rc = kb_error(KB_ENOMEM, "plot: out of memory");
+            goto next;
+        }
+        for (size_t i = 0; i < m; i++)
+            xs[i] = q->x[i] * 1e3;
+        st.mark_every = (int)(q->samples_per_cycle / 50 + 0.5); /* one marker per 2 % of the cycle */
+        if (!rc)
+            rc = kb_plot_series(pl, 3, cad_name[k], m, ts, xs, &st);
+        tmax = fmax(tmax, tend);
+        /* The held table points (x = 0), to show where the stance hold is. */
+        size_t nh = q->hold_to - q->hold_from + 1;
+        for (size_t j = 0; j < nh; j++)
+            a[j] = s->hold_s + q->pct[q->hold_from + j] / 100 * q->period_s, b[j] = 0;
+        if (!rc)
+            rc = kb_plot_series(pl, 3, k == NCAD - 1 ? "stance hold points" : NULL, nh, a, b,
+                                &(kb_plot_style){.color = 0, .line = KB_LINE_NONE, .marker = KB_MARK_DOT});
+    next:
+        free(t), free(a), free(b), free(xs);
+    }
+    if (!rc) {
+        double hx[2] = {0, tmax}, hy[2] = {s->x_hy * 1e3, s->x_hy * 1e3};
+        char lab[64];
+        snprintf(lab, sizeof lab, "x_hy = %.3g mm", s->x_hy * 1e3);
+        rc = kb_plot_series(pl, 3, lab, 2, hx, hy, &(kb_plot_style){.color = 0, .line = KB_LINE_DASHED});
+        kb_plot_limits(pl, 3, 0, tmax, NAN, NAN);
+    }
+    for (int i = 0; i < 4 && !rc; i++)
+        kb_plot_legend(pl, i, 1); /* top left: clear of the swing peak */
+    if (!rc)
+        rc = kb_plot_write(pl, path);
+    kb_plot_free(pl);
+    return rc;
+}
+
+static void print_summary(kb_profile *const p[NCAD], const kb_profile_settings *s, char *const files[NCAD],
+                          const char *natural, const char *out)
+{
+    printf("kneebench profile: %d profiles (9 dial settings x %d cadences), %d cycles, %.1f Hz, "
+           "ac = %.4g m, ab = %.4g m\n",
+           9 * NCAD, NCAD, s->cycles, s->rate_hz, s->geom.ac, s->geom.ab);
+    printf("%-7s %10s %20s %12s %22s %14s  %s\n", "cadence", "period[s]", "samples/cycle", "stroke[mm]",
+           "peak v flex/ext[mm/s]", "dwell<x_hy[s]", "warnings");
+    for (int k = 0; k < NCAD; k++) {
+        const kb_profile *q = p[k];
+        char spc[32], pv[32], warn[256] = "";
+        snprintf(spc, sizeof spc, "%.1f (%zu-%zu)", q->samples_per_cycle, q->samples_min, q->samples_max);
+        snprintf(pv, sizeof pv, "%+.1f / %+.1f", q->peak_v_flex * 1e3, q->peak_v_ext * 1e3);
+        if (q->dwell_warning)
+            snprintf(warn, sizeof warn, "dwell %.3f s < %.2f s balance-wheel time; ", q->dwell_s, s->dwell_min_s);
+        if (q->periodic_gap_deg > 0.01)
+            snprintf(warn + strlen(warn), sizeof warn - strlen(warn), "table 0%%/100%% differ by %.2f deg; ",
+                     q->periodic_gap_deg);
+        if (!files[k] && k != 1)
+            snprintf(warn + strlen(warn), sizeof warn - strlen(warn), "natural shape time-scaled; ");
+        size_t wl = strlen(warn);
+        if (wl >= 2)
+            warn[wl - 2] = '\0';
+        printf("%-7s %10.4f %20s %12.2f %22s %14.4f  %s\n", q->cadence, q->period_s, spc, q->stroke_m * 1e3, pv,
+               q->dwell_s, warn[0] ? warn : "-");
+    }
+    printf("stance minimum: %.2f deg at %g %% (table point %zu), held over %g...%g %%; x_hy = %.3g m\n",
+           p[1]->theta_min_deg, p[1]->pct[p[1]->i_min], p[1]->i_min, p[1]->pct[p[1]->hold_from],
+           p[1]->pct[p[1]->hold_to], s->x_hy);
+    for (int k = 0; k < NCAD; k++)
+        printf("angles %-6s %s%s\n", cad_name[k], files[k] ? files[k] : natural,
+               files[k] || k == 1 ? "" : "  (Winter's table for this cadence not available: natural, time-scaled)");
+    printf("wrote %s/profiles.h5, %s/csv/*.csv (%d files), %s/profiles.png\n", out, out, 9 * NCAD, out);
+}
+
+int main(int argc, char **argv)
+{
+    kb_log_init("kneebench-profile", KB_LOG_INFO);
+    if (kb_cli_wants(argc, argv, "--help") || kb_cli_wants(argc, argv, "-h")) {
+        usage(stdout);
+        return KB_EXIT_OK;
+    }
+    if (kb_cli_wants(argc, argv, "--version")) {
+        kb_cli_version("kneebench-profile");
+        return KB_EXIT_OK;
+    }
+
+    kb_profile_settings s = kb_profile_default();
+    const char *out = ".";
+    char *files[NCAD] = {NULL, NULL, NULL};
+    enum { O_ANGLES = 256, O_AC, O_AB, O_FLOOR, O_HOLD, O_HOLDPTS, O_CYCLES, O_RATE, O_OUT, O_LOG };
+    static const struct option opts[] = {
+        {"angles", required_argument, 0, O_ANGLES}, {"ac", required_argument, 0, O_AC},
+        {"ab", required_argument, 0, O_AB},         {"floor", required_argument, 0, O_FLOOR},
+        {"hold", required_argument, 0, O_HOLD},     {"hold-points", required_argument, 0, O_HOLDPTS},
+        {"cycles", required_argument, 0, O_CYCLES}, {"rate", required_argument, 0, O_RATE},
+        {"out", required_argument, 0, O_OUT},       {"log-level", required_argument, 0, O_LOG},
+        {0, 0, 0, 0}};
+    int c, bad = 0;
+    opterr = 0;
+    while ((c = getopt_long(argc, argv, "", opts, NULL)) != -1) {
+        switch (c) {
+        case O_ANGLES: bad |= parse_angles(optarg, files); break;
+        case O_AC: bad |= parse_double("--ac", optarg, &s.geom.ac); break;
+        case O_AB: bad |= parse_double("--ab", optarg, &s.geom.ab); break;
+        case O_FLOOR: bad |= parse_double("--floor", optarg, &s.floor_deg); break;
+        case O_HOLD: bad |= parse_double("--hold", optarg, &s.hold_s); break;
+        case O_HOLDPTS: bad |= parse_int("--hold-points", optarg, &s.hold_points); break;
+        case O_CYCLES: bad |= parse_int("--cycles", optarg, &s.cycles); break;
+        case O_RATE: bad |= parse_double("--rate", optarg, &s.rate_hz); break;
+        case O_OUT: out = optarg; break;
+        case O_LOG: {
+            int l = kb_log_parse_level(optarg);
+            if (l < 0) {
+                kb_err("--log-level '%s': use error, warn, info or debug", optarg);
+                bad = 1;
+            } else
+                kb_log_set_level(l);
+            break;
+        }
+        default:
+            kb_err("unknown option or missing value: %s", argv[optind - 1]);
+            bad = 1;
+        }
+    }
+    if (!bad && optind < argc) {
+        kb_err("unexpected argument '%s'", argv[optind]);
+        bad = 1;
+    }
+    if (bad) {
+        fprintf(stderr, "Try 'kneebench profile --help'.\n");
+        return KB_EXIT_USAGE;
+    }
+    int rc = kb_profile_check(&s);
+    if (rc) {
+        kb_err("%s", kb_strerror(rc));
+        return KB_EXIT_USAGE;
+    }
+
+    char natural[4096];
+    if (natural_table(natural, sizeof natural))
+        return KB_EXIT_DATA;
+    kb_profile *p[NCAD] = {NULL, NULL, NULL};
+    kb_plan *plan = NULL;
+    int code = KB_EXIT_OK;
+    for (int k = 0; k < NCAD && !code; k++) {
+        kb_angle_table *t = NULL;
+        rc = kb_angle_table_read(files[k] ? files[k] : natural, &t);
+        if (!rc)
+            rc = kb_profile_build(t, cad_name[k], cad_period[k], &s, &p[k]);
+        kb_angle_table_free(t);
+        if (rc) {
+            kb_err("%s", kb_strerror(rc));
+            code = kb_exit_code(rc);
+        }
+    }
+    if (code)
+        goto done;
+
+    char path[4096];
+    snprintf(path, sizeof path, "%s/csv", out);
+    if (make_dir(out) || make_dir(path)) {
+        code = KB_EXIT_FAIL;
+        goto done;
+    }
+    if (kb_plan_new(9 * NCAD, &plan)) {
+        kb_err("%s", kb_strerror(KB_ENOMEM));
+        code = KB_EXIT_FAIL;
+        goto done;
+    }
+    plan->geom = s.geom;
+    plan->floor_deg = s.floor_deg;
+    plan->hold_s = s.hold_s;
+    plan->rate_hz = s.rate_hz;
+    plan->cycles = s.cycles;
+    plan->hold_points = s.hold_points;
+    plan->stance_from_pct = s.stance_from_pct;
+    plan->stance_to_pct = s.stance_to_pct;
+    size_t r = 0;
+    for (int f = 0; f < 3; f++)
+        for (int e = 0; e < 3; e++)
+            for (int k = 0; k < NCAD; k++, r++) {
+                if (copy_run(&plan->runs[r], p[k], dials[f], dials[e], &s)) {
+                    kb_err("%s", kb_strerror(KB_ENOMEM));
+                    code = KB_EXIT_FAIL;
+                    goto done;
+                }
+                snprintf(path, sizeof path, "%s/csv/%s.csv", out, plan->runs[r].id);
+                if (write_csv(path, p[k])) {
+                    code = KB_EXIT_FAIL;
+                    goto done;
+                }
+            }
+    snprintf(path, sizeof path, "%s/profiles.h5", out);
+    if ((rc = kb_plan_write(path, plan))) {
+        kb_err("%s", kb_strerror(rc));
+        code = KB_EXIT_FAIL;
+        goto done;
+    }
+    snprintf(path, sizeof path, "%s/profiles.png", out);
+    if ((rc = plot_figure(path, p, &s, !files[0] && !files[2]))) {
+        kb_err("%s", kb_strerror(rc));
+        code = KB_EXIT_FAIL;
+        goto done;
+    }
+    print_summary(p, &s, files, natural, out);
+    for (int k = 0; k < NCAD; k++)
+        if (p[k]->dwell_warning)
+            kb_warn("%s: only %.3f s per cycle below x_hy (balance wheel needs about %.2f s): the knee may not "
+                    "switch to swing",
+                    cad_name[k], p[k]->dwell_s, s.dwell_min_s);
+done:
+    kb_plan_free(plan);
+    for (int k = 0; k < NCAD; k++)
+        kb_profile_free(p[k]);
+    return code;
+}
