@@ -437,6 +437,7 @@ int main(int argc, char **argv)
         goto done;
     }
     print_summary(p, &s, files, natural, out);
+    fflush(stdout); /* the warnings below follow the table even when stdout is a pipe */
     for (int k = 0; k < NCAD; k++)
         if (p[k]->dwell_warning)
             kb_warn("%s: only %.3f s per cycle below x_hy (balance wheel needs about %.2f s): the knee may not "
