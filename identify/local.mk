@@ -1,1 +1,20 @@
-# identify: build fragment (included from Makefile.am)
+# identify/: kneebench-identify (thesis Tables 1-4), kneebench-moment (knee moment from
+# a saved model, thesis Eq. 5.6 and figure 14), kneebench-import (CSV into a campaign).
+# Library side: src/kb_identify.[ch], src/kb_regress.[ch], src/kb_signal.[ch].
+noinst_LIBRARIES += identify/libkbthesis.a
+identify_libkbthesis_a_SOURCES = identify/kb_thesis.c identify/kb_thesis.h
+
+bin_PROGRAMS += kneebench-identify
+kneebench_identify_SOURCES = identify/identify.c
+kneebench_identify_LDADD = identify/libkbthesis.a $(KB_PROG_LIBS)
+
+# The thesis's own tables (copies of shared/data, see identify/data/PROVENANCE).
+dist_pkgdata_DATA += identify/data/thesis-table1-2phase.csv identify/data/thesis-table2-4phase.csv \
+	identify/data/thesis-table3-4-accuracy.csv
+EXTRA_DIST += identify/data/PROVENANCE
+
+# Synthetic campaign with a known truth (thesis Table 2), for tests and bench.
+check_PROGRAMS += tests/kb-gen-identify
+tests_kb_gen_identify_SOURCES = tests/kb-gen-identify.c
+tests_kb_gen_identify_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/identify
+tests_kb_gen_identify_LDADD = identify/libkbthesis.a $(KB_LIBS)

@@ -1,0 +1,21 @@
+/* kb_thesis.h — the thesis's own Tables 1-4 as shipped in identify/data (CSV copies of
+ * shared/data), for `identify --compare-thesis` and the recovery test. Program-side
+ * helper: it prints nothing and returns kb status codes. */
+#ifndef KB_THESIS_H
+#define KB_THESIS_H
+
+#include "kb_model.h"
+
+/* Directory holding the thesis CSVs: $KB_THESIS_DATA, the installed data directory,
+ * or the source tree's identify/data (a build tree works without installing). */
+const char *kb_thesis_dir(void);
+
+/* Coefficients per phase [c, k, f] of thesis Table 1 (2-phase) or 2 (4-phase) for a
+ * dial setting. KB_ENOENT when the table has no such setting. */
+int kb_thesis_coef(kb_model_kind kind, int dial_flexion, int dial_extension, double *coef);
+
+/* ME [N], RMSE [N], R² [%] of thesis Table 3 (2-phase) or 4 (4-phase). */
+int kb_thesis_accuracy(kb_model_kind kind, int dial_flexion, int dial_extension, const char *cadence,
+                       double *me, double *rmse, double *r2);
+
+#endif
