@@ -175,6 +175,8 @@ static int handle(server *s, const uint8_t *q, int len)
             break;
         if ((rc = apply_write(s, q, addr, n, q + h + 6)) <= 0)
             return rc;
+        if (touches_cmd(addr, n))
+            kb_emu_measure(s->emu, 0); /* so a monitor sees seq/run echoed; no clock step */
         break;
     }
     case MODBUS_FC_WRITE_SINGLE_REGISTER: {
@@ -182,6 +184,8 @@ static int handle(server *s, const uint8_t *q, int len)
             break;
         if ((rc = apply_write(s, q, get16(q + h + 1), 1, q + h + 3)) <= 0)
             return rc;
+        if (touches_cmd(get16(q + h + 1), 1))
+            kb_emu_measure(s->emu, 0);
         break;
     }
     case MODBUS_FC_READ_HOLDING_REGISTERS:

@@ -47,3 +47,15 @@ check_PROGRAMS += tests/test_profile
 tests_test_profile_SOURCES = tests/test_profile.c
 tests_test_profile_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_profile
+
+check_PROGRAMS += tests/test_world
+tests_test_world_SOURCES = tests/test_world.c
+tests_test_world_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_world
+
+# kneebench-frame end to end (mbpoll, FC 0x17 replay against --generate, SIGTERM)
+check_PROGRAMS += tests/frame_replay
+tests_frame_replay_SOURCES = tests/frame_replay.c
+tests_frame_replay_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/frame_e2e.sh
+EXTRA_DIST += tests/frame_e2e.sh

@@ -1,0 +1,103 @@
+#!/bin/sh
+# End to end: kneebench-frame as a Modbus TCP server, read by Debian's mbpoll (a
+# third-party client with its own float decoding) and replayed over FC 0x17 against
+# the campaign the generator wrote for the same world (must be identical), then
+# stopped by SIGTERM with a clean exit. Real time clock: two reads see it advance.
+set -u
+B=${KB_BUILDDIR:-.}
+FRAME="$B/kneebench-frame"
+T=${TMPDIR:-/tmp}
+fail=0
+pid=
+command -v mbpoll >/dev/null 2>&1 || { echo "SKIP: mbpoll not installed (Debian package mbpoll)"; exit 77; }
+
+cleanup() { [ -n "$pid" ] && kill "$pid" 2>/dev/null; }
+trap cleanup EXIT
+
+check() { # check WHAT GOT WANT
+    if [ "$2" = "$3" ]; then echo "ok   $1: $2"; else echo "FAIL $1: got '$2', want '$3'"; fail=1; fi
+}
+
+# Start the frame; readiness comes through a FIFO (never a sleep): the frame writes
+# "ready PORT" to fd 3 once listening and closes it; timeout bounds the wait.
+start_frame() {
+    rm -f "$T/ready"
+    mkfifo "$T/ready"
+    "$FRAME" --listen 127.0.0.1:0 --ready-fd 3 "$@" 3>"$T/ready" >"$T/frame.out" 2>"$T/frame.err" &
+    pid=$!
+    line=$(timeout 20 head -n 1 "$T/ready")
+    port=${line#ready }
+    case "$line" in
+    "ready "[0-9]*) echo "frame pid $pid ready on port $port" ;;
+    *) echo "FAIL: frame not ready: '$line'"; cat "$T/frame.err"; exit 1 ;;
+    esac
+}
+
+stop_frame() {
+    kill -TERM "$pid"
+    wait "$pid"
+    rc=$?
+    pid=
+    check "exit status after SIGTERM" "$rc" 0
+}
+
+# mbpoll prints "[REF]: <tab>VALUE" lines; keep the values.
+mb() { mbpoll -m tcp -0 -1 -o 5 -p "$port" "$@" 127.0.0.1 | sed -n 's/^\[[0-9]*\]:[[:space:]]*//p'; }
+
+cat >"$T/e2e.world" <<'EOF'
+seed = 4711;
+servo = { stroke_max = 0.04; safe_position = 0.0005; };
+noise = { position = 1.0e-6; force = 8.0; };
+effects = {
+  force_lag = { tau = 0.003; };
+  latch_delay = { tau = 0.02; };
+  mains_hum = { a = 3.0; f = 50.0; };
+};
+EOF
+
+"$FRAME" --generate "$T/gen.h5" --world "$T/e2e.world" || { echo "FAIL: --generate"; exit 1; }
+
+start_frame --clock lockstep --world "$T/e2e.world"
+
+check "magic (reg 65, hex)" "$(mb -r 65 -t 4:hex)" "0x4B42"
+check "map version (reg 64)" "$(mb -r 64 -t 4)" "1"
+check "clock mode lockstep (reg 80)" "$(mb -r 80 -t 3)" "1"
+# f32 ABCD = big-endian word order for mbpoll (-B); values from the world file
+check "stroke_max f32 (reg 72)" "$(mb -r 72 -t 4:float -B)" "0.04"
+check "safe_position f32 (reg 68)" "$(mb -r 68 -t 3:float -B)" "0.0005"
+check "rate f32 (reg 78)" "$(mb -r 78 -t 4:float -B)" "361.4"
+# at rest at the safe position, with 1 µm sensor noise: within 10 µm
+x=$(mb -r 30 -t 3:float -B)
+check "initial position f32 (reg 30) near 0.0005 m ($x)" \
+    "$(awk -v x="$x" 'BEGIN { print (x > 0.00049 && x < 0.00051) ? "yes" : "no" }')" yes
+
+# Dials are writable, the measurement block is not.
+mbpoll -m tcp -0 -1 -p "$port" -r 66 -t 4 127.0.0.1 -- 90 180 >/dev/null
+check "dials written and read back" "$(mb -r 66 -c 2 -t 4 | tr '\n' ' ')" "90 180 "
+if mbpoll -m tcp -0 -1 -p "$port" -r 30 -t 4 127.0.0.1 -- 1 >"$T/ro.out" 2>&1; then
+    echo "FAIL: writing the measurement block was accepted"; fail=1
+else
+    echo "ok   write to read-only register refused: $(grep -i -m1 'illegal\|error' "$T/ro.out")"
+fi
+# A command write by FC 0x10 is echoed (run, seq) but does not advance the lockstep clock.
+mbpoll -m tcp -0 -1 -p "$port" -r 0 -t 4 127.0.0.1 -- 0 9 1234 >/dev/null
+check "run and seq echoed (regs 18-19)" "$(mb -r 18 -c 2 -t 4 | tr '\n' ' ')" "1234 9 "
+check "sample counter still 0 (u32 reg 20)" "$(mb -r 20 -t 4:int -B)" "0"
+mbpoll -m tcp -0 -1 -p "$port" -r 0 -t 4 127.0.0.1 -- 0 0 0 >/dev/null  # back to run 0
+
+# Two runs through FC 0x17 must equal the generator's recording bit for bit.
+"$B/tests/frame_replay" "$port" "$T/gen.h5" 2 || { echo "FAIL: replay differs"; fail=1; }
+samples=$(mb -r 20 -t 4:int -B)
+[ "$samples" -gt 4000 ] && echo "ok   lockstep sample counter after replay: $samples" ||
+    { echo "FAIL: sample counter $samples after two runs"; fail=1; }
+stop_frame
+
+# Real time: the frame clock (f64 at 22-25, read as 4 words) advances between reads.
+start_frame --clock realtime --clean
+check "clock mode realtime (reg 80)" "$(mb -r 80 -t 4)" "0"
+c1=$(mb -r 22 -c 4 -t 4:hex | tr -d '\n')
+c2=$(mb -r 22 -c 4 -t 4:hex | tr -d '\n')
+[ "$c1" != "$c2" ] && echo "ok   real-time clock advances ($c1 -> $c2)" || { echo "FAIL: clock frozen at $c1"; fail=1; }
+stop_frame
+
+exit $fail

@@ -1,0 +1,529 @@
+/* The emulated frame (kb_world.h): servo lag against the analytic second-order loop,
+ * the clean world's force against kb_model_force with Table 2 coefficients, every
+ * effect of SPEC §7 in its stated form, noise statistics and seed reproducibility,
+ * world files, and the register-level frame (kb_emu) semantics of
+ * kneebench-registers(7). */
+#include "kb_error.h"
+#include "kb_model.h"
+#include "kb_regmap.h"
+#include "kb_test.h"
+#include "kb_world.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define DT (1.0 / KB_FRAME_RATE_HZ)
+#define N 3000
+
+/* A gait-like test trajectory that visits all four phases: stance flexion bump,
+ * hyperextension hold at 0, swing flexion to 20 mm, extension; period 1.1 s. */
+static double traj(double t)
+{
+    double ph = fmod(t, 1.1) / 1.1;
+    if (ph < 0.15) return 0.003 * sin(M_PI * ph / 0.3) + 0.0005 * (1 - ph / 0.15);
+    if (ph < 0.30) return 0.003 * sin(M_PI * ph / 0.3);
+    if (ph < 0.45) return 0.0;
+    if (ph < 0.75) return 0.010 * (1 - cos(M_PI * (ph - 0.45) / 0.30));
+    return 0.0005 + (0.020 - 0.0005) * 0.5 * (1 + cos(M_PI * (ph - 0.75) / 0.25));
+}
+
+typedef struct rec {
+    double t[N], x[N], v[N], a[N], L[N], Fm[N], F[N], mx[N], mF[N];
+} rec;
+
+/* Drive a world along traj() the way the frame does: measure at t_i, command, step. */
+static int drive(const kb_world_params *p, int df, int de, rec *r)
+{
+    kb_world *w;
+    kb_world_state st;
+    int rc = kb_world_new(p, &w);
+    if (rc)
+        return rc;
+    kb_world_set_dials(w, df, de);
+    kb_world_place(w, traj(0));
+    kb_world_start_run(w, 1);
+    for (int i = 0; i < N; i++) {
+        kb_world_get_state(w, &st);
+        r->t[i] = st.t_run;
+        r->x[i] = st.x;
+        r->v[i] = st.v;
+        r->a[i] = st.a;
+        r->L[i] = st.L;
+        r->Fm[i] = st.force_model;
+        r->F[i] = st.force;
+        kb_world_measure(w, &r->mx[i], &r->mF[i]);
+        kb_world_command(w, traj((i + 1) * DT));
+        if ((rc = kb_world_step(w, DT)))
+            break;
+    }
+    kb_world_free(w);
+    return rc;
+}
+
+static double maxabs_diff(const double *a, const double *b, int n)
+{
+    double m = 0;
+    for (int i = 0; i < n; i++)
+        if (fabs(a[i] - b[i]) > m || a[i] != a[i] || b[i] != b[i])
+            m = fabs(a[i] - b[i]) > m ? fabs(a[i] - b[i]) : INFINITY;
+    return m;
+}
+
+static void test_servo(void)
+{
+    kb_world_params p;
+    kb_world *w;
+    kb_world_state st;
+    kb_world_params_clean(&p);
+    kb_world_new(&p, &w);
+
+    /* Step response of xdd = wn²(u-x) - 2 zeta wn xd from rest: the textbook
+     * underdamped solution. 1 mm keeps the peak velocity (~0.1 m/s) under the limit.
+     * RK4 on 1/8-period substeps: local error ~(wn h)^5 ≈ 1e-6 relative, so 1e-8 m on
+     * a 1 mm step is a real bound that a wrong wn, zeta or integrator would break. */
+    double wn = 2 * M_PI * p.servo.bandwidth_hz, z = p.servo.damping, wd = wn * sqrt(1 - z * z);
+    double x0 = 0.005, step = 0.001, worst = 0, worst_v = 0, worst_a = 0;
+    kb_world_place(w, x0);
+    kb_world_command(w, x0 + step);
+    for (int i = 1; i <= 200; i++) {
+        kb_world_step(w, DT);
+        kb_world_get_state(w, &st);
+        double t = i * DT, e = exp(-z * wn * t);
+        double want = x0 + step * (1 - e * (cos(wd * t) + z / sqrt(1 - z * z) * sin(wd * t)));
+        double want_v = step * e * wn / sqrt(1 - z * z) * sin(wd * t);
+        worst = fmax(worst, fabs(st.x - want));
+        double want_a = step * e * wn * wn * (cos(wd * t) - z / sqrt(1 - z * z) * sin(wd * t));
+        worst_v = fmax(worst_v, fabs(st.v - want_v));
+        worst_a = fmax(worst_a, fabs(st.a - want_a));
+    }
+    KB_CHECK_CLOSE(worst, 0, 1e-8, "servo step response vs analytic [m]");
+    KB_CHECK_CLOSE(worst_v, 0, 1e-5, "servo step velocity vs analytic [m/s]");
+    KB_CHECK_CLOSE(worst_a, 0, 2e-2, "servo step acceleration (state, not differentiated) [m/s2]");
+
+    /* Sinusoid at 5 Hz through the sampled (zero-order-hold) command: fundamental
+     * gain and phase must be |H(jw)| sinc(wT/2) and arg H(jw) - wT/2. Images of the
+     * hold alias back at ~1e-4 relative, hence the 2e-3 tolerances. */
+    double f = 5.0, w5 = 2 * M_PI * f, T = DT;
+    kb_world_place(w, 0.01);
+    double sc = 0, ss = 0;
+    int n0 = 1446, n1 = n0 + 1446; /* 4 s settling, then 4 s = 20 whole periods */
+    for (int i = 0; i < n1; i++) {
+        kb_world_command(w, 0.01 + 0.001 * sin(w5 * i * T));
+        kb_world_step(w, T);
+        if (i + 1 >= n0 + 1) {
+            kb_world_get_state(w, &st);
+            double t = (i + 1) * T;
+            sc += (st.x - 0.01) * cos(w5 * t);
+            ss += (st.x - 0.01) * sin(w5 * t);
+        }
+    }
+    double amp = 2 * sqrt(sc * sc + ss * ss) / 1446 / 0.001, phase = atan2(sc, ss);
+    double re = wn * wn - w5 * w5, im = 2 * z * wn * w5;
+    double gain = wn * wn / sqrt(re * re + im * im) * sin(w5 * T / 2) / (w5 * T / 2);
+    double lag = -atan2(im, re) - w5 * T / 2;
+    KB_CHECK_CLOSE(amp, gain, 2e-3, "servo gain at 5 Hz");
+    KB_CHECK_CLOSE(phase, lag, 2e-3, "servo phase at 5 Hz [rad]");
+    /* about a 30 Hz loop: the lag at 5 Hz is 0.236 rad (+ the hold's 0.043) */
+    KB_CHECK(phase < -0.25 && phase > -0.31, "phase lag at 5 Hz is that of a 30 Hz loop: %g", phase);
+
+    /* Velocity limit: a 20 mm step saturates at velocity_max exactly. */
+    kb_world_place(w, 0.0);
+    kb_world_clear_saturated(w);
+    kb_world_command(w, 0.02);
+    double vpeak = 0;
+    for (int i = 0; i < 100; i++) {
+        kb_world_step(w, DT);
+        kb_world_get_state(w, &st);
+        vpeak = fmax(vpeak, st.v);
+    }
+    KB_CHECK_CLOSE(vpeak, p.servo.velocity_max, 1e-12, "velocity limit [m/s]");
+    KB_CHECK(st.saturated, "saturation reported");
+
+    /* Stroke: commands beyond are clamped, the piston never leaves the stroke. */
+    KB_CHECK(kb_world_command(w, 1.0) == 1, "command beyond stroke reported clamped");
+    double xmax = 0;
+    for (int i = 0; i < 400; i++) {
+        kb_world_step(w, DT);
+        kb_world_get_state(w, &st);
+        xmax = fmax(xmax, st.x);
+    }
+    KB_CHECK(xmax <= p.servo.stroke_max, "stays inside stroke: %g", xmax);
+    KB_CHECK_CLOSE(st.x, p.servo.stroke_max, 1e-6, "settles at the stroke end [m]");
+    KB_CHECK(kb_world_step(w, 0) == KB_EINVAL, "dt = 0 refused");
+    kb_world_free(w);
+}
+
+/* The clean world reproduces the 4-phase model exactly (the latch integrated per
+ * sample as kb_model_weights does), with the coefficients of the dial setting. */
+static void test_clean_model(rec *r)
+{
+    kb_world_params p;
+    kb_world_params_clean(&p);
+    static double W[N * 4], Fw[N], coef[12];
+    int dials[][2] = {{0, 0}, {180, 90}, {90, 180}};
+    for (int d = 0; d < 3; d++) {
+        KB_CHECK(drive(&p, dials[d][0], dials[d][1], r) == KB_OK, "drive clean world");
+        KB_CHECK(kb_world_table2(dials[d][0], dials[d][1], coef) == KB_OK, "table 2");
+        KB_CHECK(kb_model_weights(KB_MODEL_4PHASE, &p.sw, N, r->t, r->x, r->v, W, NULL) == KB_OK,
+                 "weights");
+        kb_model_force(KB_MODEL_4PHASE, N, W, r->x, r->v, coef, Fw);
+        KB_CHECK_CLOSE(maxabs_diff(Fw, r->F, N), 0, 1e-9, "clean world force == kb_model_force [N]");
+        KB_CHECK_CLOSE(maxabs_diff(r->mF, r->F, N), 0, 0, "no noise on force in the clean world");
+        KB_CHECK_CLOSE(maxabs_diff(r->mx, r->x, N), 0, 0, "no noise on position");
+    }
+    /* The trajectory really exercises every phase and the latch. */
+    double wmax[4] = {0}, Lmax = 0;
+    for (int i = 0; i < N; i++) {
+        for (int k = 0; k < 4; k++)
+            wmax[k] = fmax(wmax[k], W[4 * i + k]);
+        Lmax = fmax(Lmax, r->L[i]);
+    }
+    for (int k = 0; k < 4; k++)
+        KB_CHECK(wmax[k] > 0.9, "phase %d reached (max weight %g)", k, wmax[k]);
+    KB_CHECK(Lmax > 0.99, "latch sets (max %g)", Lmax);
+    /* Different dial settings give different forces (coefficients really switch). */
+    static rec r2;
+    drive(&p, 0, 0, &r2);
+    KB_CHECK(maxabs_diff(r2.F, r->F, N) > 10, "dial setting changes the force");
+}
+
+/* Table 2 as compiled in equals the CSV in the tree, entry by entry. */
+static void test_table(void)
+{
+    char path[4096];
+    const char *src = getenv("KB_SRCDIR");
+    snprintf(path, sizeof path, "%s/acquisition/data/thesis-table2-4phase.csv", src ? src : KB_SRCDIR);
+    FILE *f = fopen(path, "r");
+    KB_CHECK(f != NULL, "open %s", path);
+    if (!f)
+        return;
+    char line[256], ph[64];
+    int n = 0;
+    while (fgets(line, sizeof line, f)) {
+        int df, de;
+        double fv, k, c, coef[12];
+        if (sscanf(line, "%d,%d,%63[^,],%lf,%lf,%lf", &df, &de, ph, &fv, &k, &c) != 6)
+            continue;
+        int p = -1;
+        for (int q = 0; q < 4; q++)
+            if (!strcmp(ph, kb_model_phase_name(KB_MODEL_4PHASE, q)))
+                p = q;
+        KB_CHECK(p >= 0 && kb_world_table2(df, de, coef) == KB_OK, "entry %s", line);
+        if (p < 0)
+            continue;
+        KB_CHECK(coef[3 * p + KB_COEF_C] == c && coef[3 * p + KB_COEF_K] == k && coef[3 * p + KB_COEF_F] == fv,
+                 "compiled table equals CSV for %s", line);
+        n++;
+    }
+    fclose(f);
+    KB_CHECK(n == 36, "36 entries in the CSV (%d)", n);
+    double coef[12];
+    KB_CHECK(kb_world_table2(45, 0, coef) == KB_EINVAL, "dial 45 refused");
+}
+
+/* Every effect adds exactly its SPEC §7 form to the clean world's force. */
+static void test_effects(void)
+{
+    static rec c, e;
+    static double W[N * 4], dF[N], want[N];
+    kb_world_params p0, p;
+    kb_world_params_clean(&p0);
+    drive(&p0, 90, 90, &c);
+    kb_model_weights(KB_MODEL_4PHASE, &p0.sw, N, c.t, c.x, c.v, W, NULL);
+    double coef[12];
+    kb_world_table2(90, 90, coef);
+
+#define DIFF() for (int i = 0; i < N; i++) dF[i] = e.F[i] - c.F[i]
+    p = p0; p.fx.coulomb_friction.on = 1; p.fx.coulomb_friction.fc = 25; p.fx.coulomb_friction.vc = 1e-3;
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) want[i] = 25 * tanh(c.v[i] / 1e-3);
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "coulomb_friction = Fc tanh(v/vc)");
+
+    p = p0; p.fx.asymmetric_friction.on = 1; p.fx.asymmetric_friction.fc_plus = 40;
+    p.fx.asymmetric_friction.fc_minus = 10; p.fx.asymmetric_friction.vc = 1e-3;
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) want[i] = (c.v[i] > 0 ? 40 : 10) * tanh(c.v[i] / 1e-3);
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "asymmetric_friction per direction");
+
+    p = p0; p.fx.quadratic_damping.on = 1; p.fx.quadratic_damping.q[0] = 3e5; p.fx.quadratic_damping.q[2] = 1e5;
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) want[i] = (3e5 * W[4 * i] + 1e5 * W[4 * i + 2]) * c.v[i] * fabs(c.v[i]);
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "quadratic_damping = W_p q_p v|v| per phase");
+    KB_CHECK(maxabs_diff(dF, (double[N]){0}, N) > 1, "quadratic damping is visible");
+
+    p = p0; p.fx.inertia.on = 1; p.fx.inertia.m = 3.0;
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) want[i] = 3.0 * c.a[i];
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "inertia = m a (servo acceleration)");
+    p = p0; p.fx.viscosity_drift.on = 1; p.fx.viscosity_drift.beta = 0.01;
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) {
+        double s = 0;
+        for (int k = 0; k < 4; k++) s += W[4 * i + k] * coef[3 * k + KB_COEF_C];
+        want[i] = 0.01 * c.t[i] * s * c.v[i];
+    }
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-8, "viscosity_drift = beta t sum W_p c_p v");
+
+    p = p0; p.fx.offset_drift.on = 1; p.fx.offset_drift.d = 2.5;
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) want[i] = 2.5 * c.t[i];
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "offset_drift = d t");
+
+    p = p0; p.fx.mains_hum.on = 1; p.fx.mains_hum.a = 7; p.fx.mains_hum.f = 60; p.fx.mains_hum.phi = 0.3;
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) want[i] = 7 * sin(2 * M_PI * 60 * c.t[i] + 0.3);
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "mains_hum = A sin(2 pi f t + phi)");
+    /* and at the right frequency seen in the samples: project on 60 Hz vs 50 Hz */
+    double p60 = 0, p50 = 0;
+    for (int i = 0; i < N; i++) {
+        p60 += dF[i] * sin(2 * M_PI * 60 * c.t[i] + 0.3);
+        p50 += dF[i] * sin(2 * M_PI * 50 * c.t[i] + 0.3);
+    }
+    KB_CHECK_CLOSE(2 * p60 / N, 7, 0.05, "hum amplitude at 60 Hz [N]");
+    KB_CHECK(fabs(2 * p50 / N) < 0.2, "nothing at 50 Hz (%g)", 2 * p50 / N);
+
+    p = p0; p.fx.stiffness_nonlinear.on = 1; p.fx.stiffness_nonlinear.k2 = 2e6;
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) want[i] = 2e6 * c.x[i] * c.x[i];
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "stiffness_nonlinear = k2 x^2");
+
+    /* latch_delay: the latch follows the SPEC §4 ODE with k_set = 1/tau. */
+    p = p0; p.fx.latch_delay.on = 1; p.fx.latch_delay.tau = 0.1;
+    drive(&p, 90, 90, &e);
+    kb_switch_params sw = p0.sw;
+    sw.k_set = 1 / 0.1;
+    static double Ld[N], W2[4 * N], F2[N];
+    kb_model_weights(KB_MODEL_4PHASE, &sw, N, e.t, e.x, e.v, W2, Ld);
+    kb_model_force(KB_MODEL_4PHASE, N, W2, e.x, e.v, coef, F2);
+    KB_CHECK_CLOSE(maxabs_diff(Ld, e.L, N), 0, 1e-12, "latch_delay: latch with k_set = 1/tau");
+    KB_CHECK_CLOSE(maxabs_diff(F2, e.F, N), 0, 1e-9, "latch_delay: force of the delayed latch");
+    KB_CHECK(maxabs_diff(e.F, c.F, N) > 10, "latch_delay changes the force");
+
+    /* force_lag: y_i = F_i + (y_{i-1} - F_i) exp(-dt/tau) on the model force, the
+     * exact first-order lag with the input held over each sample. */
+    p = p0; p.fx.force_lag.on = 1; p.fx.force_lag.tau = 0.004;
+    drive(&p, 90, 90, &e);
+    KB_CHECK_CLOSE(maxabs_diff(e.Fm, c.F, N), 0, 1e-9, "force_lag leaves the model force");
+    double g = exp(-DT / 0.004), wl = 0;
+    KB_CHECK_CLOSE(e.F[0], c.F[0], 1e-9, "lag settled at run start");
+    for (int i = 1; i < N; i++)
+        wl = fmax(wl, fabs(e.F[i] - (c.F[i] + (e.F[i - 1] - c.F[i]) * g)));
+    KB_CHECK_CLOSE(wl, 0, 1e-9, "force_lag recurrence with tau = 4 ms");
+    KB_CHECK(maxabs_diff(e.F, c.F, N) > 10, "force_lag visible");
+#undef DIFF
+}
+
+static void test_noise_seed(void)
+{
+    static rec a, b, d;
+    kb_world_params p;
+    kb_world_params_clean(&p);
+    p.noise_position = 2e-6;
+    p.noise_force = 12;
+    p.seed = 42;
+    drive(&p, 0, 0, &a);
+    drive(&p, 0, 0, &b);
+    KB_CHECK(maxabs_diff(a.mF, b.mF, N) == 0 && maxabs_diff(a.mx, b.mx, N) == 0, "same seed, same data");
+    p.seed = 43;
+    drive(&p, 0, 0, &d);
+    KB_CHECK(maxabs_diff(a.mF, d.mF, N) > 1, "another seed, other noise");
+    double sx = 0, sf = 0, mf = 0;
+    for (int i = 0; i < N; i++) {
+        sx += (a.mx[i] - a.x[i]) * (a.mx[i] - a.x[i]);
+        sf += (a.mF[i] - a.F[i]) * (a.mF[i] - a.F[i]);
+        mf += a.mF[i] - a.F[i];
+    }
+    /* sample std of N = 3000 normals: relative standard error 1/sqrt(2N) = 1.3 %;
+     * 6 % is > 4 standard errors */
+    KB_CHECK_REL(sqrt(sx / N), 2e-6, 0.06, "position noise std [m]");
+    KB_CHECK_REL(sqrt(sf / N), 12.0, 0.06, "force noise std [N]");
+    KB_CHECK_CLOSE(mf / N, 0, 4 * 12 / sqrt(N), "force noise mean [N]");
+
+    /* A run's noise does not depend on what happened before it. */
+    kb_world *w1, *w2;
+    double x1, f1, x2, f2;
+    kb_world_new(&p, &w1);
+    kb_world_new(&p, &w2);
+    for (int i = 0; i < 50; i++) {
+        kb_world_measure(w2, &x2, &f2);
+        kb_world_step(w2, DT);
+    }
+    kb_world_place(w2, 0.005);
+    kb_world_start_run(w1, 7);
+    kb_world_start_run(w2, 7);
+    int same = 1;
+    for (int i = 0; i < 100; i++) {
+        kb_world_measure(w1, &x1, &f1);
+        kb_world_measure(w2, &x2, &f2);
+        same &= x1 == x2 && f1 == f2;
+        kb_world_step(w1, DT);
+        kb_world_step(w2, DT);
+    }
+    KB_CHECK(same, "run noise reseeded from (seed, run)");
+    kb_world_free(w1);
+    kb_world_free(w2);
+}
+
+static void test_world_file(void)
+{
+    kb_world_params p;
+    const char *text =
+        "seed = 9;\n"
+        "switch = { v0 = 3e-3; };\n"
+        "servo = { bandwidth_hz = 25; safe_position = 0.01; };\n"
+        "noise = { position = 1e-6; force = 5; };\n"
+        "effects = {\n"
+        "  coulomb_friction = { fc = 20; };\n"
+        "  asymmetric_friction = { fc_plus = 30.0; fc_minus = 10.0; vc = 2e-3; };\n"
+        "  quadratic_damping = { q = 1e5; phases = [\"extension\", \"swing_flexion\"]; };\n"
+        "  latch_delay = { tau = 0.02; };\n"
+        "  force_lag = { tau = 0.003; };\n"
+        "  inertia = { m = 1.5; };\n"
+        "  viscosity_drift = { beta = 1e-3; };\n"
+        "  offset_drift = { d = 0.5; };\n"
+        "  mains_hum = { a = 4; f = 60; phi = 1; };\n"
+        "  stiffness_nonlinear = { k2 = 1e6; };\n"
+        "};\n";
+    KB_CHECK(kb_world_params_parse(text, "t.world", &p) == KB_OK, "full world parses: %s", kb_strerror(-1));
+    KB_CHECK(p.seed == 9 && p.sw.v0 == 3e-3 && p.sw.x0 == 2e-5 && p.servo.bandwidth_hz == 25 &&
+                 p.servo.safe_position == 0.01 && p.noise_force == 5,
+             "scalars read, others default");
+    KB_CHECK(p.fx.coulomb_friction.on && p.fx.coulomb_friction.fc == 20 && p.fx.coulomb_friction.vc == 1e-3,
+             "coulomb with default vc");
+    KB_CHECK(p.fx.quadratic_damping.q[0] == 0 && p.fx.quadratic_damping.q[1] == 1e5 &&
+                 p.fx.quadratic_damping.q[2] == 1e5 && p.fx.quadratic_damping.q[3] == 0,
+             "quadratic damping on named phases");
+    KB_CHECK(p.fx.mains_hum.on && p.fx.mains_hum.f == 60 && p.fx.mains_hum.phi == 1, "hum");
+    KB_CHECK(p.fx.stiffness_nonlinear.k2 == 1e6 && p.fx.inertia.m == 1.5 && p.fx.latch_delay.tau == 0.02 &&
+                 p.fx.force_lag.tau == 0.003 && p.fx.viscosity_drift.beta == 1e-3 && p.fx.offset_drift.d == 0.5 &&
+                 p.fx.asymmetric_friction.fc_minus == 10,
+             "all effects read");
+    KB_CHECK(kb_world_params_parse("effects = { quadratic_damping = { q = [1.0, 2.0, 3.5, 4.0]; }; };", "q", &p) == KB_OK &&
+                 p.fx.quadratic_damping.q[2] == 3.5,
+             "q per phase as a list");
+
+    int rc = kb_world_params_parse("seed = 1;\neffects = {\n  force_lag = { tua = 0.003; };\n};\n", "typo.world", &p);
+    KB_CHECK(rc == KB_EFORMAT, "typo refused");
+    KB_CHECK(strstr(kb_strerror(rc), "typo.world:3") && strstr(kb_strerror(rc), "tua"),
+             "message names file, line and setting: %s", kb_strerror(rc));
+    rc = kb_world_params_parse("effects = { friction = { fc = 1; }; };", "u.world", &p);
+    KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "friction"), "unknown effect: %s", kb_strerror(rc));
+    rc = kb_world_params_parse("noise = { force = -1; };", "n.world", &p);
+    KB_CHECK(rc == KB_ERANGE, "negative noise refused");
+    rc = kb_world_params_parse("seed = 1\nnoise = {", "s.world", &p);
+    KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "s.world:"), "syntax error: %s", kb_strerror(rc));
+    rc = kb_world_params_parse("effects = { force_lag = { }; };", "m.world", &p);
+    KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "tau"), "missing parameter: %s", kb_strerror(rc));
+    rc = kb_world_params_read("/nonexistent/x.world", &p);
+    KB_CHECK(rc == KB_ENOENT, "missing file");
+
+    KB_CHECK(kb_world_params_default(&p) == KB_OK, "default world parses: %s", kb_strerror(-4));
+    KB_CHECK(p.noise_force > 0, "default world has noise");
+}
+
+static void exchange(kb_emu *e, uint16_t ctl, uint16_t run, uint16_t seq, double x, kb_frame_meas *m)
+{
+    uint16_t cmd[KB_REG_CMD_COUNT], meas[KB_REG_MEAS_COUNT];
+    kb_frame_cmd c = {ctl, run, seq, x};
+    kb_regmap_pack_cmd(&c, cmd);
+    KB_CHECK(kb_emu_exchange(e, cmd, meas) == KB_OK, "exchange");
+    kb_regmap_unpack_meas(meas, m);
+}
+
+static void test_emu(void)
+{
+    kb_world_params p;
+    kb_emu *e;
+    kb_frame_meas m;
+    kb_frame_info in;
+    kb_world_params_clean(&p);
+    KB_CHECK(kb_emu_new(&p, KB_CLOCK_LOCKSTEP, &e) == KB_OK, "emu");
+    KB_CHECK(kb_regmap_unpack_info(kb_emu_regs(e) + KB_REG_INFO_BASE, &in) == KB_OK, "info block valid");
+    KB_CHECK(in.clock_mode == KB_CLOCK_LOCKSTEP && in.stroke_max == kb_reg_f32_round(p.servo.stroke_max),
+             "info values");
+
+    /* Not enabled: holds the safe position whatever is commanded. */
+    for (int i = 0; i < 10; i++)
+        exchange(e, 0, 0, (uint16_t)i, 0.02, &m);
+    KB_CHECK(m.sample == 9 && m.seq == 9, "sample counter and seq echo");
+    KB_CHECK_CLOSE(m.clock, 9.0 / KB_FRAME_RATE_HZ, 0, "lockstep clock counts whole periods");
+    KB_CHECK_CLOSE(m.position, kb_reg_f32_round(p.servo.safe_position), 1e-9, "disabled: holds");
+    KB_CHECK(!(m.status & KB_ST_ENABLED) && (m.status & KB_ST_LOCKSTEP) && (m.status & KB_ST_EMULATOR) &&
+                 (m.status & KB_ST_AT_SAFE),
+             "status 0x%x", m.status);
+
+    /* Dials through registers select the coefficients. */
+    uint16_t dials[2] = {180, 90}, bad[2] = {45, 0};
+    KB_CHECK(kb_emu_write(e, KB_REG_INFO_BASE + KB_INFO_DIAL_FLEXION, 2, dials) == KB_OK, "dials written");
+    KB_CHECK(kb_emu_write(e, KB_REG_INFO_BASE + KB_INFO_DIAL_FLEXION, 2, bad) == KB_EINVAL, "dial 45 refused");
+    KB_CHECK(kb_emu_regs(e)[KB_REG_INFO_BASE + KB_INFO_DIAL_FLEXION] == 180, "refused write changed nothing");
+    uint16_t junk[2] = {1, 2};
+    KB_CHECK(kb_emu_write(e, KB_REG_MEAS_BASE, 2, junk) == KB_ERANGE, "measurement block read-only");
+
+    /* A run: first sample has run_time 0 and run_sample 0; then counts. */
+    double x0 = 0.005;
+    exchange(e, KB_CTL_ENABLE, 1, 100, x0, &m);
+    KB_CHECK(m.run == 1 && m.run_sample == 0 && m.run_time == 0 && (m.status & KB_ST_RUN) &&
+                 (m.status & KB_ST_ENABLED),
+             "run start: run_sample %u run_time %g", m.run_sample, m.run_time);
+    for (int i = 1; i <= 400; i++)
+        exchange(e, KB_CTL_ENABLE, 1, (uint16_t)(100 + i), x0 + 0.005 * sin(i * 0.02), &m);
+    KB_CHECK(m.run_sample == 400, "run_sample %u", m.run_sample);
+    KB_CHECK_CLOSE(m.run_time, 400 / KB_FRAME_RATE_HZ, 1e-12, "run time");
+    /* The reply is measured before the command just written acts: the position
+     * lags the command by the servo's lag plus the one-sample delay. */
+    KB_CHECK(fabs(m.position - (x0 + 0.005 * sin(400 * 0.02))) < 5e-4, "follows command");
+    KB_CHECK(m.position_cmd == kb_reg_f32_round(x0 + 0.005 * sin(400 * 0.02)), "command in effect echoed");
+
+    /* SAFE: goes to the safe position and reports it. */
+    for (int i = 0; i < 200; i++)
+        exchange(e, KB_CTL_ENABLE | KB_CTL_SAFE, 1, 0, 0.03, &m);
+    KB_CHECK((m.status & KB_ST_SAFE) && (m.status & KB_ST_AT_SAFE) && !(m.status & KB_ST_ENABLED),
+             "safe: status 0x%x", m.status);
+    KB_CHECK_CLOSE(m.position, p.servo.safe_position, 1e-5, "at safe position [m]");
+    /* Commands beyond the stroke are clamped and flagged. */
+    exchange(e, KB_CTL_ENABLE, 2, 0, 1.0, &m);
+    KB_CHECK((m.status & KB_ST_CLAMPED) && m.position_cmd == kb_reg_f32_round(p.servo.stroke_max),
+             "clamped: status 0x%x, command in effect %.9g", m.status, m.position_cmd);
+    KB_CHECK(m.run == 2 && m.run_sample == 0, "new run number restarts the run");
+    /* ... and rushing there at the velocity limit overloads the load cell: the frame
+     * trips its force interlock and goes back to the safe position. */
+    for (int i = 0; i < 5; i++)
+        exchange(e, KB_CTL_ENABLE, 2, 0, 1.0, &m);
+    KB_CHECK((m.status & KB_ST_INTERLOCK) && (m.interlock & KB_IL_FORCE) && m.run_sample == 5,
+             "velocity-limited rush trips the force interlock (0x%x)", m.status);
+    kb_emu_free(e);
+
+    /* A force beyond the load cell range trips the frame's interlock. */
+    kb_world_params_clean(&p);
+    p.servo.force_max = 300;
+    kb_emu_new(&p, KB_CLOCK_LOCKSTEP, &e);
+    int tripped = 0;
+    for (int i = 0; i < 2000 && !tripped; i++) {
+        exchange(e, KB_CTL_ENABLE, 1, 0, traj(i * DT), &m);
+        tripped = (m.status & KB_ST_INTERLOCK) != 0;
+    }
+    KB_CHECK(tripped && (m.interlock & KB_IL_FORCE) && (m.status & KB_ST_SAFE), "force interlock trips");
+    for (int i = 0; i < 300; i++)
+        exchange(e, KB_CTL_ENABLE, 1, 0, traj(0), &m);
+    KB_CHECK((m.status & KB_ST_INTERLOCK) && fabs(m.position - p.servo.safe_position) < 1e-5,
+             "latched: held at the safe position");
+    exchange(e, KB_CTL_ENABLE | KB_CTL_CLEAR, 1, 0, p.servo.safe_position, &m);
+    exchange(e, KB_CTL_ENABLE, 1, 0, p.servo.safe_position, &m);
+    KB_CHECK(!(m.status & KB_ST_INTERLOCK) && m.interlock == 0, "CLEAR clears (0x%x)", m.interlock);
+    kb_emu_free(e);
+}
+
+int main(void)
+{
+    static rec r;
+    test_table();
+    test_servo();
+    test_clean_model(&r);
+    test_effects();
+    test_noise_seed();
+    test_world_file();
+    test_emu();
+    return kb_test_done("test_world");
+}
