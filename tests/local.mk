@@ -59,3 +59,5 @@ tests_frame_replay_SOURCES = tests/frame_replay.c
 tests_frame_replay_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/frame_e2e.sh
 EXTRA_DIST += tests/frame_e2e.sh
+KB_TESTS += tests/frame_default_world.sh
+EXTRA_DIST += tests/frame_default_world.sh
