@@ -1,0 +1,88 @@
+/* live.h — the live view of kneebenchd: an embedded HTTP server (GNU libmicrohttpd)
+ * serving a small page and a Server-Sent Events stream of the samples being recorded
+ * (kneebenchd(8), section LIVE VIEW, documents the routes and the stream).
+ *
+ * Two sides:
+ *   - the acquisition thread calls the producer functions below (kb_live_campaign,
+ *     kb_live_run_begin, kb_live_sample, kb_live_run_end, ...). They never block, never
+ *     take a lock and make no system call: they store into a lock-free ring
+ *     (live_ring.h) that the web side reads. A NULL kb_live is accepted and ignored, so
+ *     the daemon calls them unconditionally.
+ *   - libmicrohttpd runs one thread per web connection. An event stream reads the ring
+ *     with its own cursor at 20 Hz; when it fell so far behind that samples were
+ *     overwritten it skips them and sends a "dropped" event with the count.
+ *
+ * Read-only by construction: only GET and HEAD exist, on a fixed list of routes; no
+ * route reaches the frame or the daemon's state.
+ *
+ * The producer functions are for ONE thread (the acquisition loop); kb_live_start and
+ * kb_live_stop for the daemon's main thread.
+ */
+#ifndef KB_LIVE_H
+#define KB_LIVE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "kb_file.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define KB_LIVE_DEFAULT_LISTEN "127.0.0.1:0"
+
+typedef struct kb_live_options {
+    const char *listen;   /* "HOST:PORT", "[V6]:PORT" or "PORT" (on 127.0.0.1); port 0
+                             picks a free one (kb_live_port tells which). NULL: default */
+    size_t ring_capacity; /* samples kept for readers; 0: 16384 (45 s at 361.4 Hz) */
+    unsigned max_streams; /* event streams at once; 0: 16 */
+    unsigned tick_ms;     /* stream update period; 0: 50 ms (20 updates a second) */
+} kb_live_options;
+
+/* Counters the daemon keeps for the current run, published with every sample. */
+typedef struct kb_live_counters {
+    uint64_t samples; /* recorded in this run */
+    uint64_t late;    /* flagged late */
+    uint64_t gaps;    /* link gaps */
+    uint64_t missed;  /* slots skipped */
+} kb_live_counters;
+
+typedef struct kb_live kb_live;
+
+/* Parse a --http argument into host and port (host[0] == 0 never: defaults to
+ * 127.0.0.1). Returns KB_OK or KB_EINVAL with a message. */
+int kb_live_parse_listen(const char *spec, char *host, size_t hostlen, unsigned *port);
+
+/* Start serving. Errors: KB_EINVAL (bad address), KB_EIO (cannot bind: port in use...). */
+int kb_live_start(const kb_live_options *opt, kb_live **out);
+/* Stop serving: open streams end, every connection thread is joined, memory freed. */
+void kb_live_stop(kb_live *lv);
+
+unsigned kb_live_port(const kb_live *lv);
+/* "http://127.0.0.1:PORT/" */
+const char *kb_live_url(const kb_live *lv);
+/* Event streams open now, and opened since start (for tests and the status output). */
+unsigned kb_live_streams(const kb_live *lv);
+uint64_t kb_live_streams_total(const kb_live *lv);
+
+/* ---- producer side: the acquisition thread only; never blocks ---- */
+
+/* Number of runs in the campaign (for "run i of N"). */
+void kb_live_campaign(kb_live *lv, int run_count);
+/* A run starts: index is 1-based; planned is its profile's sample count. */
+void kb_live_run_begin(kb_live *lv, const kb_run_info *info, int index, uint64_t planned);
+/* One recorded sample (the row written to the file) and the run's counters after it. */
+void kb_live_sample(kb_live *lv, double time, double position_cmd, double position,
+                    double force, int cycle, unsigned flags, const kb_live_counters *c);
+/* An interlock tripped (why: short text) or was cleared (why == NULL). */
+void kb_live_interlock(kb_live *lv, const char *why);
+/* Daemon state shown on the page: "idle", "recording", "paused", "ended", "stopped". */
+void kb_live_state(kb_live *lv, const char *state);
+/* The run ended with status "complete" | "aborted" | "incomplete" and final counters. */
+void kb_live_run_end(kb_live *lv, const char *status, const kb_live_counters *c);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

@@ -1,0 +1,27 @@
+# Live view of kneebenchd (issue 7): embedded HTTP server, sample ring, and the web page
+# compiled into the binary (acquisition/web/embed.sh), so the daemon finds its page
+# without any install path. Linked into kneebenchd and tests/test_live.
+KB_LIVE_WEB = index.html live.js live.css \
+	vendor/uplot/uPlot.iife.min.js vendor/uplot/uPlot.min.css vendor/uplot/LICENSE
+KB_LIVE_WEB_FILES = $(KB_LIVE_WEB:%=acquisition/web/%)
+EXTRA_DIST += $(KB_LIVE_WEB_FILES) acquisition/web/embed.sh acquisition/web/vendor/uplot/VERSION
+
+acquisition/live_assets.c: $(KB_LIVE_WEB_FILES:%=$(srcdir)/%) $(srcdir)/acquisition/web/embed.sh
+	$(AM_V_GEN)$(MKDIR_P) acquisition && \
+	  $(SHELL) $(srcdir)/acquisition/web/embed.sh $(srcdir)/acquisition/web $(KB_LIVE_WEB) >$@.tmp && \
+	  mv $@.tmp $@
+CLEANFILES += acquisition/live_assets.c
+
+noinst_LIBRARIES += acquisition/libkblive.a
+acquisition_libkblive_a_SOURCES = acquisition/live.c acquisition/live.h \
+	acquisition/live_ring.c acquisition/live_ring.h acquisition/live_assets.h
+nodist_acquisition_libkblive_a_SOURCES = acquisition/live_assets.c
+acquisition_libkblive_a_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition
+# Programs that embed the live view link this before $(KB_PROG_LIBS).
+KB_LIVE_LIBS = acquisition/libkblive.a
+
+check_PROGRAMS += tests/test_live
+tests_test_live_SOURCES = tests/test_live.c
+tests_test_live_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition
+tests_test_live_LDADD = $(KB_LIVE_LIBS) $(KB_PROG_LIBS)
+KB_TESTS += tests/test_live
