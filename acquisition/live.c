@@ -33,7 +33,7 @@
 
 struct kb_live {
     struct MHD_Daemon *mhd;
-    kb_ring *ring;
+    kb_lring *ring;
     unsigned port;
     char url[192];
     int loopback;           /* bound to a loopback address: check Host (DNS rebinding) */
@@ -42,7 +42,7 @@ struct kb_live {
     atomic_uint streams;
     _Atomic uint64_t streams_total;
     /* Producer-private copy of the status, published whole after each change. */
-    kb_ring_status st;
+    kb_lring_status st;
 };
 
 /* ------------------------------------------------------------------ addresses */
@@ -101,7 +101,7 @@ static json_t *jstr(const char *s, size_t max)
     return j ? j : json_string("?"); /* not UTF-8 */
 }
 
-static json_t *run_json(const kb_ring_status *st)
+static json_t *run_json(const kb_lring_status *st)
 {
     return json_pack("{s:I,s:i,s:i,s:o,s:i,s:i,s:o,s:o,s:o,s:i,s:I}",
                      "run", (json_int_t)st->run, "index", st->run_index, "of", st->run_count,
@@ -112,7 +112,7 @@ static json_t *run_json(const kb_ring_status *st)
                      "cycles", st->cycles, "planned", (json_int_t)st->planned);
 }
 
-static json_t *status_json(const kb_live *lv, const kb_ring_status *st)
+static json_t *status_json(const kb_live *lv, const kb_lring_status *st)
 {
     json_t *j = run_json(st);
     if (!j)
@@ -141,7 +141,7 @@ typedef struct stream {
     struct timespec next_tick;
     char *out;             /* pending output: out[off..len) */
     size_t len, off, cap;
-    kb_ring_sample batch[BATCH_MAX];
+    kb_lring_sample batch[BATCH_MAX];
 } stream;
 
 static int out_add(stream *s, const char *p, size_t n)
@@ -191,7 +191,7 @@ static int out_samples(stream *s, size_t a, size_t b)
     if (!j)
         return -1;
     for (size_t i = a; i < b; i++) {
-        const kb_ring_sample *q = &s->batch[i];
+        const kb_lring_sample *q = &s->batch[i];
         json_array_append_new(t, jnum(q->time));
         json_array_append_new(xc, jnum(q->position_cmd));
         json_array_append_new(x, jnum(q->position));
@@ -220,28 +220,28 @@ static int ts_before(const struct timespec *a, const struct timespec *b)
 static int stream_tick(stream *s)
 {
     kb_live *lv = s->lv;
-    kb_ring_status st;
+    kb_lring_status st;
     int have_st = 0;
     if (!s->hello_sent) {
         json_t *h = json_pack("{s:s,s:s,s:i,s:i,s:I}", "server", "kneebenchd", "version",
                               PACKAGE_VERSION, "stream_version", STREAM_VERSION, "tick_ms",
-                              (int)lv->tick_ms, "ring", (json_int_t)kb_ring_capacity(lv->ring));
+                              (int)lv->tick_ms, "ring", (json_int_t)kb_lring_capacity(lv->ring));
         if (out_event(s, "hello", h))
             return -1;
         s->hello_sent = 1;
         /* Start at the current run's first sample when the ring still has it, so a page
          * opened mid-run shows the run from its start. */
-        uint64_t head = kb_ring_head(lv->ring);
+        uint64_t head = kb_lring_head(lv->ring);
         s->cursor = head;
-        if (kb_ring_get_status(lv->ring, &st) == 0 && st.run > 0) {
-            uint64_t keep = kb_ring_capacity(lv->ring) / 2;
+        if (kb_lring_get_status(lv->ring, &st) == 0 && st.run > 0) {
+            uint64_t keep = kb_lring_capacity(lv->ring) / 2;
             s->cursor = head - st.run_first > keep ? head - keep : st.run_first;
         }
     }
     uint64_t dropped = 0;
-    size_t n = kb_ring_read(lv->ring, &s->cursor, s->batch, BATCH_MAX, &dropped);
+    size_t n = kb_lring_read(lv->ring, &s->cursor, s->batch, BATCH_MAX, &dropped);
     /* Status after the samples: its run generation is then at least theirs. */
-    have_st = kb_ring_get_status(lv->ring, &st) == 0;
+    have_st = kb_lring_get_status(lv->ring, &st) == 0;
     size_t a = 0;
     while (a < n) {
         uint32_t run = s->batch[a].run;
@@ -414,8 +414,8 @@ static enum MHD_Result on_request(void *cls, struct MHD_Connection *c, const cha
         return ret;
     }
     if (strcmp(url, "/status") == 0) {
-        kb_ring_status st;
-        if (kb_ring_get_status(lv->ring, &st) != 0)
+        kb_lring_status st;
+        if (kb_lring_get_status(lv->ring, &st) != 0)
             return reply_text(c, MHD_HTTP_SERVICE_UNAVAILABLE, "503 busy, retry\n", NULL);
         json_t *j = status_json(lv, &st);
         char *txt = j ? json_dumps(j, JSON_COMPACT | JSON_REAL_PRECISION(9)) : NULL;
@@ -496,13 +496,13 @@ int kb_live_start(const kb_live_options *opt, kb_live **out)
     atomic_init(&lv->stopping, 0);
     atomic_init(&lv->streams, 0);
     atomic_init(&lv->streams_total, 0);
-    rc = kb_ring_new(o.ring_capacity ? o.ring_capacity : 16384, &lv->ring);
+    rc = kb_lring_new(o.ring_capacity ? o.ring_capacity : 16384, &lv->ring);
     if (rc) {
         free(lv);
         freeaddrinfo(ai);
         return rc;
     }
-    kb_ring_get_status(lv->ring, &lv->st);
+    kb_lring_get_status(lv->ring, &lv->st);
 
     unsigned flags = MHD_USE_THREAD_PER_CONNECTION | MHD_USE_INTERNAL_POLLING_THREAD |
                      MHD_USE_ERROR_LOG | MHD_USE_ITC;
@@ -522,7 +522,7 @@ int kb_live_start(const kb_live_options *opt, kb_live **out)
     int family = ai->ai_family;
     freeaddrinfo(ai);
     if (!lv->mhd) {
-        kb_ring_free(lv->ring);
+        kb_lring_free(lv->ring);
         free(lv);
         return kb_error(KB_EIO, "live view: cannot listen on %s port %u (in use, or not an "
                         "address of this machine)", host, port);
@@ -543,7 +543,7 @@ void kb_live_stop(kb_live *lv)
         return;
     atomic_store(&lv->stopping, 1);
     MHD_stop_daemon(lv->mhd); /* joins every connection thread; streams see stopping */
-    kb_ring_free(lv->ring);
+    kb_lring_free(lv->ring);
     free(lv);
 }
 
@@ -569,9 +569,9 @@ static void copy_text(char *dst, size_t n, const char *src)
     memset(dst + k, 0, n - k);
 }
 
-static void publish(kb_live *lv) { kb_ring_set_status(lv->ring, &lv->st); }
+static void publish(kb_live *lv) { kb_lring_set_status(lv->ring, &lv->st); }
 
-static void set_counters(kb_ring_status *st, const kb_live_counters *c)
+static void set_counters(kb_lring_status *st, const kb_live_counters *c)
 {
     if (!c)
         return;
@@ -593,7 +593,7 @@ void kb_live_run_begin(kb_live *lv, const kb_run_info *info, int index, uint64_t
 {
     if (!lv)
         return;
-    kb_ring_status *st = &lv->st;
+    kb_lring_status *st = &lv->st;
     st->run++;
     st->run_index = index;
     if (st->run_count < index)
@@ -606,7 +606,7 @@ void kb_live_run_begin(kb_live *lv, const kb_run_info *info, int index, uint64_t
     st->rate_hz = info->rate_hz;
     st->cycles = info->cycles;
     st->planned = planned;
-    st->run_first = kb_ring_head(lv->ring);
+    st->run_first = kb_lring_head(lv->ring);
     st->cycle = -1;
     st->samples = st->late = st->gaps = st->missed = 0;
     copy_text(st->state, sizeof st->state, "recording");
@@ -619,7 +619,7 @@ void kb_live_sample(kb_live *lv, double time, double position_cmd, double positi
 {
     if (!lv)
         return;
-    kb_ring_sample s = {
+    kb_lring_sample s = {
         .time = time,
         .position_cmd = position_cmd,
         .position = position,
@@ -629,7 +629,7 @@ void kb_live_sample(kb_live *lv, double time, double position_cmd, double positi
         .cycle = (int16_t)(cycle < -1 ? -1 : cycle > 32767 ? 32767 : cycle),
         .flags = (uint16_t)flags,
     };
-    kb_ring_push(lv->ring, &s);
+    kb_lring_push(lv->ring, &s);
     lv->st.cycle = cycle;
     if (c)
         set_counters(&lv->st, c);

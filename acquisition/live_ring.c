@@ -8,16 +8,16 @@
 #include "kb_error.h"
 
 #define SAMPLE_WORDS 6
-_Static_assert(sizeof(kb_ring_sample) == SAMPLE_WORDS * sizeof(uint64_t),
-               "kb_ring_sample must pack into whole words");
-#define STATUS_WORDS ((sizeof(kb_ring_status) + 7) / 8)
+_Static_assert(sizeof(kb_lring_sample) == SAMPLE_WORDS * sizeof(uint64_t),
+               "kb_lring_sample must pack into whole words");
+#define STATUS_WORDS ((sizeof(kb_lring_status) + 7) / 8)
 
 typedef struct slot {
     _Atomic uint64_t seq; /* 0 empty; 2k+1 while sample k is written; 2k+2 once written */
     _Atomic uint64_t w[SAMPLE_WORDS];
 } slot;
 
-struct kb_ring {
+struct kb_lring {
     size_t cap, mask;
     slot *slots;
     _Atomic uint64_t head;          /* samples pushed */
@@ -25,7 +25,7 @@ struct kb_ring {
     _Atomic uint64_t status_w[STATUS_WORDS];
 };
 
-int kb_ring_new(size_t capacity, kb_ring **out)
+int kb_lring_new(size_t capacity, kb_lring **out)
 {
     *out = NULL;
     size_t cap = 64;
@@ -34,7 +34,7 @@ int kb_ring_new(size_t capacity, kb_ring **out)
             return kb_error(KB_EINVAL, "live ring: capacity %zu too large", capacity);
         cap <<= 1;
     }
-    kb_ring *r = calloc(1, sizeof *r);
+    kb_lring *r = calloc(1, sizeof *r);
     if (!r)
         return kb_error(KB_ENOMEM, "live ring: out of memory");
     r->slots = calloc(cap, sizeof *r->slots);
@@ -51,7 +51,7 @@ int kb_ring_new(size_t capacity, kb_ring **out)
     }
     atomic_init(&r->head, 0);
     atomic_init(&r->status_seq, 0);
-    kb_ring_status st;
+    kb_lring_status st;
     memset(&st, 0, sizeof st);
     strcpy(st.state, "idle");
     uint64_t w[STATUS_WORDS] = {0};
@@ -62,7 +62,7 @@ int kb_ring_new(size_t capacity, kb_ring **out)
     return KB_OK;
 }
 
-void kb_ring_free(kb_ring *r)
+void kb_lring_free(kb_lring *r)
 {
     if (!r)
         return;
@@ -70,14 +70,14 @@ void kb_ring_free(kb_ring *r)
     free(r);
 }
 
-size_t kb_ring_capacity(const kb_ring *r) { return r->cap; }
+size_t kb_lring_capacity(const kb_lring *r) { return r->cap; }
 
-uint64_t kb_ring_head(const kb_ring *r)
+uint64_t kb_lring_head(const kb_lring *r)
 {
-    return atomic_load_explicit(&((kb_ring *)r)->head, memory_order_acquire);
+    return atomic_load_explicit(&((kb_lring *)r)->head, memory_order_acquire);
 }
 
-void kb_ring_push(kb_ring *r, const kb_ring_sample *s)
+void kb_lring_push(kb_lring *r, const kb_lring_sample *s)
 {
     uint64_t k = atomic_load_explicit(&r->head, memory_order_relaxed);
     slot *sl = &r->slots[k & r->mask];
@@ -91,7 +91,7 @@ void kb_ring_push(kb_ring *r, const kb_ring_sample *s)
     atomic_store_explicit(&r->head, k + 1, memory_order_release);
 }
 
-void kb_ring_set_status(kb_ring *r, const kb_ring_status *st)
+void kb_lring_set_status(kb_lring *r, const kb_lring_status *st)
 {
     uint64_t w[STATUS_WORDS] = {0};
     memcpy(w, st, sizeof *st);
@@ -103,9 +103,9 @@ void kb_ring_set_status(kb_ring *r, const kb_ring_status *st)
     atomic_store_explicit(&r->status_seq, s + 2, memory_order_release);
 }
 
-int kb_ring_get_status(const kb_ring *r0, kb_ring_status *st)
+int kb_lring_get_status(const kb_lring *r0, kb_lring_status *st)
 {
-    kb_ring *r = (kb_ring *)r0;
+    kb_lring *r = (kb_lring *)r0;
     uint64_t w[STATUS_WORDS];
     for (int attempt = 0; attempt < 1000; attempt++) {
         uint64_t s1 = atomic_load_explicit(&r->status_seq, memory_order_acquire);
@@ -124,12 +124,12 @@ int kb_ring_get_status(const kb_ring *r0, kb_ring_status *st)
 
 /* Keep readers this many slots clear of the producer when they must jump ahead, so that
  * a reader that just lost samples does not lose the next ones to the very next push. */
-static uint64_t jump_margin(const kb_ring *r) { return r->cap / 8; }
+static uint64_t jump_margin(const kb_lring *r) { return r->cap / 8; }
 
-size_t kb_ring_read(const kb_ring *r0, uint64_t *cursor, kb_ring_sample *out, size_t max,
+size_t kb_lring_read(const kb_lring *r0, uint64_t *cursor, kb_lring_sample *out, size_t max,
                     uint64_t *dropped)
 {
-    kb_ring *r = (kb_ring *)r0;
+    kb_lring *r = (kb_lring *)r0;
     size_t n = 0;
     uint64_t c = *cursor;
     uint64_t h = atomic_load_explicit(&r->head, memory_order_acquire);

@@ -5,7 +5,7 @@
  * web client). The producer NEVER waits: it overwrites the oldest slot whatever the
  * readers are doing, with no lock and no system call. Each reader has its own cursor;
  * a reader that fell more than the ring's capacity behind loses the samples that were
- * overwritten and is told exactly how many (kb_ring_read's *dropped). Readers may retry
+ * overwritten and is told exactly how many (kb_lring_read's *dropped). Readers may retry
  * and may be slow; they never disturb the producer or each other.
  *
  * Mechanism: a sequence lock per slot (and one for the status block). The producer
@@ -27,19 +27,19 @@ extern "C" {
 #endif
 
 /* One sample as the live view shows it. */
-typedef struct kb_ring_sample {
+typedef struct kb_lring_sample {
     double time;         /* s from run start */
     double position_cmd; /* m */
     double position;     /* m */
     double force;        /* N */
     uint64_t index;      /* sample number within its run, from 0 */
-    uint32_t run;        /* run generation (kb_ring_status.run) the sample belongs to */
+    uint32_t run;        /* run generation (kb_lring_status.run) the sample belongs to */
     int16_t cycle;       /* gait cycle, -1 outside cycles */
     uint16_t flags;      /* KB_FLAG_* of kb_file.h */
-} kb_ring_sample;
+} kb_lring_sample;
 
 /* What the page shows besides the samples. Plain data, copied whole. */
-typedef struct kb_ring_status {
+typedef struct kb_lring_status {
     uint32_t run;          /* run generation: 0 before the first run, +1 per run begun */
     int32_t run_index;     /* 1-based index of the run in the campaign (0: none yet) */
     int32_t run_count;     /* runs in the campaign */
@@ -60,32 +60,32 @@ typedef struct kb_ring_status {
     char state[16];        /* idle | recording | paused | ended | stopped */
     char run_status[16];   /* "" while recording, then complete | aborted | incomplete */
     char interlock_text[96]; /* why it tripped, "" when clear */
-} kb_ring_status;
+} kb_lring_status;
 
-typedef struct kb_ring kb_ring;
+typedef struct kb_lring kb_lring;
 
 /* capacity: samples kept (rounded up to a power of two, at least 64). */
-int kb_ring_new(size_t capacity, kb_ring **out);
-void kb_ring_free(kb_ring *r);
-size_t kb_ring_capacity(const kb_ring *r);
+int kb_lring_new(size_t capacity, kb_lring **out);
+void kb_lring_free(kb_lring *r);
+size_t kb_lring_capacity(const kb_lring *r);
 
 /* Producer side (one thread). Never blocks. */
-void kb_ring_push(kb_ring *r, const kb_ring_sample *s);
-void kb_ring_set_status(kb_ring *r, const kb_ring_status *st);
+void kb_lring_push(kb_lring *r, const kb_lring_sample *s);
+void kb_lring_set_status(kb_lring *r, const kb_lring_status *st);
 
 /* Sequence number the next pushed sample will get (= samples pushed so far). */
-uint64_t kb_ring_head(const kb_ring *r);
+uint64_t kb_lring_head(const kb_lring *r);
 
 /* Reader side. Copies up to max samples starting at *cursor into out and advances
  * *cursor past them. Samples already overwritten are skipped and counted in *dropped
  * (the cursor jumps to the oldest sample still safely readable). Returns the number
  * copied; 0 when the reader is up to date. */
-size_t kb_ring_read(const kb_ring *r, uint64_t *cursor, kb_ring_sample *out, size_t max,
+size_t kb_lring_read(const kb_lring *r, uint64_t *cursor, kb_lring_sample *out, size_t max,
                     uint64_t *dropped);
 
 /* Copy the latest status. Returns 0, or -1 when the producer kept rewriting it during
  * every attempt (the caller tries again later). */
-int kb_ring_get_status(const kb_ring *r, kb_ring_status *st);
+int kb_lring_get_status(const kb_lring *r, kb_lring_status *st);
 
 #ifdef __cplusplus
 }

@@ -41,18 +41,18 @@ static void nap_ms(int ms)
     nanosleep(&t, NULL);
 }
 
-static kb_ring_sample mk(uint64_t i, uint32_t run)
+static kb_lring_sample mk(uint64_t i, uint32_t run)
 {
     /* Every field derived from i, so a torn copy (fields of two samples) shows. */
-    kb_ring_sample s = {.time = i / 361.4, .position_cmd = i * 1e-6, .position = i * 2e-6,
+    kb_lring_sample s = {.time = i / 361.4, .position_cmd = i * 1e-6, .position = i * 2e-6,
                         .force = -(double)i, .index = i, .run = run,
                         .cycle = (int16_t)(i % 7), .flags = (uint16_t)(i & 7)};
     return s;
 }
 
-static int consistent(const kb_ring_sample *s)
+static int consistent(const kb_lring_sample *s)
 {
-    kb_ring_sample w = mk(s->index, s->run);
+    kb_lring_sample w = mk(s->index, s->run);
     return memcmp(&w, s, sizeof w) == 0;
 }
 
@@ -60,34 +60,34 @@ static int consistent(const kb_ring_sample *s)
 
 static void test_ring_basic(void)
 {
-    kb_ring *r;
-    KB_CHECK(kb_ring_new(1000, &r) == 0, "ring_new");
-    KB_CHECK(kb_ring_capacity(r) == 1024, "capacity rounds up to a power of two: %zu",
-             kb_ring_capacity(r));
+    kb_lring *r;
+    KB_CHECK(kb_lring_new(1000, &r) == 0, "ring_new");
+    KB_CHECK(kb_lring_capacity(r) == 1024, "capacity rounds up to a power of two: %zu",
+             kb_lring_capacity(r));
     for (uint64_t i = 0; i < 100; i++) {
-        kb_ring_sample s = mk(i, 1);
-        kb_ring_push(r, &s);
+        kb_lring_sample s = mk(i, 1);
+        kb_lring_push(r, &s);
     }
-    kb_ring_sample out[256];
+    kb_lring_sample out[256];
     uint64_t cur = 0, dropped = 0;
-    size_t n = kb_ring_read(r, &cur, out, 256, &dropped);
+    size_t n = kb_lring_read(r, &cur, out, 256, &dropped);
     KB_CHECK(n == 100 && dropped == 0 && cur == 100, "read back %zu, dropped %llu", n,
              (unsigned long long)dropped);
     int ok = 1;
     for (size_t i = 0; i < n; i++)
         ok &= out[i].index == i && consistent(&out[i]);
     KB_CHECK(ok, "samples come back in order and intact");
-    KB_CHECK(kb_ring_read(r, &cur, out, 256, &dropped) == 0, "nothing more to read");
+    KB_CHECK(kb_lring_read(r, &cur, out, 256, &dropped) == 0, "nothing more to read");
 
     /* Fall far behind: everything overwritten is counted, nothing invented. */
     uint64_t pushed = 100 + 5000;
     for (uint64_t i = 100; i < pushed; i++) {
-        kb_ring_sample s = mk(i, 1);
-        kb_ring_push(r, &s);
+        kb_lring_sample s = mk(i, 1);
+        kb_lring_push(r, &s);
     }
     uint64_t got = 0, first = UINT64_MAX, last = 0;
     ok = 1;
-    while ((n = kb_ring_read(r, &cur, out, 256, &dropped)) > 0) {
+    while ((n = kb_lring_read(r, &cur, out, 256, &dropped)) > 0) {
         for (size_t i = 0; i < n; i++) {
             ok &= consistent(&out[i]);
             if (first == UINT64_MAX)
@@ -104,20 +104,20 @@ static void test_ring_basic(void)
     KB_CHECK(last == pushed - 1 && first == 100 + dropped, "newest sample kept (%llu, first %llu)",
              (unsigned long long)last, (unsigned long long)first);
 
-    kb_ring_status st, back;
+    kb_lring_status st, back;
     memset(&st, 0, sizeof st);
     st.run = 7;
     st.run_index = 3;
     st.samples = 12345;
     strcpy(st.run_id, "F090E180_fast");
-    kb_ring_set_status(r, &st);
-    KB_CHECK(kb_ring_get_status(r, &back) == 0 && memcmp(&st, &back, sizeof st) == 0,
+    kb_lring_set_status(r, &st);
+    KB_CHECK(kb_lring_get_status(r, &back) == 0 && memcmp(&st, &back, sizeof st) == 0,
              "status comes back whole");
-    kb_ring_free(r);
+    kb_lring_free(r);
 }
 
 typedef struct stress {
-    kb_ring *r;
+    kb_lring *r;
     uint64_t total;
     atomic_int done;
 } stress;
@@ -126,13 +126,13 @@ static void *producer(void *p)
 {
     stress *s = p;
     for (uint64_t i = 0; i < s->total; i++) {
-        kb_ring_sample x = mk(i, 2);
-        kb_ring_push(s->r, &x);
-        kb_ring_status st;
+        kb_lring_sample x = mk(i, 2);
+        kb_lring_push(s->r, &x);
+        kb_lring_status st;
         memset(&st, 0, sizeof st);
         st.samples = i + 1;
         st.late = i + 1; /* the reader checks both words come from one write */
-        kb_ring_set_status(s->r, &st);
+        kb_lring_set_status(s->r, &st);
     }
     atomic_store(&s->done, 1);
     return NULL;
@@ -142,22 +142,22 @@ static void test_ring_concurrent(void)
 {
     stress s = {.total = 400000};
     atomic_init(&s.done, 0);
-    KB_CHECK(kb_ring_new(256, &s.r) == 0, "ring_new");
+    KB_CHECK(kb_lring_new(256, &s.r) == 0, "ring_new");
     pthread_t th;
     pthread_create(&th, NULL, producer, &s);
     uint64_t cur = 0, dropped = 0, got = 0, prev = 0;
     int ok = 1, st_ok = 1;
-    kb_ring_sample out[64];
+    kb_lring_sample out[64];
     for (;;) {
         int fin = atomic_load(&s.done);
-        size_t n = kb_ring_read(s.r, &cur, out, 64, &dropped);
+        size_t n = kb_lring_read(s.r, &cur, out, 64, &dropped);
         for (size_t i = 0; i < n; i++) {
             ok &= consistent(&out[i]) && (got + i == 0 && prev == 0 ? 1 : out[i].index > prev);
             prev = out[i].index;
         }
         got += n;
-        kb_ring_status st;
-        if (kb_ring_get_status(s.r, &st) == 0)
+        kb_lring_status st;
+        if (kb_lring_get_status(s.r, &st) == 0)
             st_ok &= st.samples == st.late;
         if (fin && n == 0)
             break;
@@ -168,7 +168,7 @@ static void test_ring_concurrent(void)
     KB_CHECK(got + dropped == s.total, "read %llu + dropped %llu == %llu pushed",
              (unsigned long long)got, (unsigned long long)dropped,
              (unsigned long long)s.total);
-    kb_ring_free(s.r);
+    kb_lring_free(s.r);
 }
 
 /* ------------------------------------------------------------------ HTTP client */
@@ -328,7 +328,7 @@ static json_t *sse_next(sse *s, char *name, size_t namelen, double timeout)
 static void push(kb_live *lv, uint64_t i, uint64_t late)
 {
     kb_live_counters c = {.samples = i + 1, .late = late, .gaps = 0, .missed = 0};
-    kb_ring_sample m = mk(i, 0);
+    kb_lring_sample m = mk(i, 0);
     kb_live_sample(lv, m.time, m.position_cmd, m.position, m.force, m.cycle, m.flags, &c);
 }
 
@@ -348,7 +348,7 @@ static void account(seen *w, const char *name, json_t *j)
         uint64_t first = (uint64_t)json_integer_value(json_object_get(j, "first"));
         size_t n = json_array_size(t);
         for (size_t i = 0; i < n; i++) {
-            kb_ring_sample want = mk(first + i, 0);
+            kb_lring_sample want = mk(first + i, 0);
             /* JSON carries 9 significant digits. */
             if (fabs(json_number_value(json_array_get(f, i)) - want.force) >
                     1e-8 * (1 + fabs(want.force)) ||
