@@ -137,6 +137,7 @@ typedef struct stream {
     uint64_t cursor;       /* next ring sequence number to send */
     uint32_t run_sent;     /* run generation whose "run" event was sent (0: none) */
     int hello_sent;
+    int final_sent;        /* the server is stopping and the last tick went out */
     uint64_t dropped_total;
     struct timespec next_tick;
     char *out;             /* pending output: out[off..len) */
@@ -293,8 +294,16 @@ static ssize_t stream_read(void *cls, uint64_t pos, char *buf, size_t max)
         s->off = s->len = 0;
         if (s->hello_sent) {
             for (;;) {
-                if (atomic_load(&lv->stopping))
-                    return MHD_CONTENT_READER_END_OF_STREAM;
+                if (atomic_load(&lv->stopping)) {
+                    /* One last tick, so a page sees how the campaign ended. */
+                    if (s->final_sent)
+                        return MHD_CONTENT_READER_END_OF_STREAM;
+                    s->final_sent = 1;
+                    if (stream_tick(s) ||
+                        out_event(s, "end", json_pack("{s:s}", "reason", "server stopping")))
+                        return MHD_CONTENT_READER_END_WITH_ERROR;
+                    goto copy;
+                }
                 struct timespec now;
                 clock_gettime(CLOCK_MONOTONIC, &now);
                 if (!ts_before(&now, &s->next_tick))
@@ -308,6 +317,7 @@ static ssize_t stream_read(void *cls, uint64_t pos, char *buf, size_t max)
         if (stream_tick(s))
             return MHD_CONTENT_READER_END_WITH_ERROR;
     }
+copy:;
     size_t k = s->len - s->off < max ? s->len - s->off : max;
     memcpy(buf, s->out + s->off, k);
     s->off += k;
@@ -542,7 +552,13 @@ void kb_live_stop(kb_live *lv)
     if (!lv)
         return;
     atomic_store(&lv->stopping, 1);
-    MHD_stop_daemon(lv->mhd); /* joins every connection thread; streams see stopping */
+    /* Give open streams up to 2 s to send their last tick and "end" (a client that
+     * does not read is not waited for longer), then close everything. */
+    for (int i = 0; i < 100 && atomic_load(&lv->streams) > 0; i++) {
+        struct timespec nap = {0, 20 * 1000000L};
+        nanosleep(&nap, NULL);
+    }
+    MHD_stop_daemon(lv->mhd); /* joins every connection thread */
     kb_lring_free(lv->ring);
     free(lv);
 }

@@ -600,9 +600,10 @@ static void test_server(void)
     }
     KB_CHECK(ended, "status event shows the run complete with its final counters");
 
-    /* Stop with a stream still open: returns (threads joined) and the stream ends. */
+    /* Stop with a stream still open: the stream gets a last "end" event, then EOF, and
+     * kb_live_stop returns (threads joined). */
     kb_live_stop(lv);
-    int eof = 0;
+    int eof = 0, got_end = 0;
     deadline = now_s() + 10;
     while (now_s() < deadline) {
         json_t *e = sse_next(&a, name, sizeof name, 0.5);
@@ -614,8 +615,11 @@ static void test_server(void)
                 break;
             }
         }
+        if (e && strcmp(name, "end") == 0)
+            got_end = 1;
         json_decref(e);
     }
+    KB_CHECK(got_end, "an end event before the stream closes");
     KB_CHECK(eof, "stream ends when the server stops");
     sse_close(&a);
 

@@ -6,7 +6,7 @@
   const $ = (id) => document.getElementById(id);
 
   // Samples of the run being shown. Position is shown in mm, kept in m on the wire.
-  const run = { gen: 0, id: "", t: [], F: [], x: [], xc: [], cycle: [] };
+  const run = { gen: 0, id: "", duration: 0, t: [], F: [], x: [], xc: [], cycle: [] };
   // The force-displacement loop: samples of the latest gait cycle (cycle index >= 0).
   const loop = { cycle: -1, x: [], F: [] };
   // What the tests (and a curious engineer with the console) can look at.
@@ -21,7 +21,9 @@
   const timeEl = $("plot-time"), loopEl = $("plot-loop");
   const timePlot = new uPlot({
     ...size(timeEl, 340),
-    scales: { x: { time: false }, N: {}, mm: {} },
+    // The time axis spans the whole run from the start, so the trace visibly grows.
+    scales: { x: { time: false, range: (u, lo, hi) => [0, Math.max(hi, run.duration || 1)] },
+              N: {}, mm: {} },
     series: [
       { label: "t (s)", value: (u, v) => (v == null ? "–" : v.toFixed(3)) },
       { label: "force (N)", scale: "N", stroke: "#c2410c", width: 1.5,
@@ -59,7 +61,8 @@
     dirty = false;
     timePlot.setData([run.t, run.F, run.x, run.xc]);
     loopPlot.setData([null, [loop.x, loop.F]]);
-    $("loop-cycle").textContent = loop.cycle >= 0 ? loop.cycle : "–";
+    // People count cycles from 1; the file's cycle index counts from 0.
+    $("loop-cycle").textContent = loop.cycle >= 0 ? loop.cycle + 1 + " (index " + loop.cycle + ")" : "–";
     live.draws++;
   }
   function schedule() {
@@ -72,6 +75,7 @@
 
   function newRun(r) {
     run.gen = r.run; run.id = r.id;
+    run.duration = r.rate_hz > 0 ? r.planned / r.rate_hz : 0;
     run.t = []; run.F = []; run.x = []; run.xc = []; run.cycle = [];
     loop.cycle = -1; loop.x = []; loop.F = [];
     live.run = r;
@@ -89,7 +93,7 @@
     text("dial-e", s.index ? s.dial_extension : "–");
     text("cadence", s.cadence || "–");
     text("period", s.cycle_period_s ? "(" + s.cycle_period_s.toFixed(4) + " s/cycle)" : "");
-    text("cycle", s.cycle >= 0 ? s.cycle : "hold");
+    text("cycle", s.cycle >= 0 ? s.cycle + 1 : "hold");
     text("cycles", s.cycles || "–");
     text("samples", s.samples);
     text("planned", s.planned || "–");
@@ -107,6 +111,13 @@
   es.onopen = () => { conn.textContent = "live"; conn.className = "conn ok"; };
   es.onerror = () => { conn.textContent = "disconnected — retrying"; conn.className = "conn bad"; };
   es.addEventListener("hello", () => { live.events++; });
+  es.addEventListener("end", () => {
+    live.events++;
+    live.ended = true;
+    es.close(); // the daemon has finished: keep the last picture, do not retry
+    conn.textContent = "daemon stopped";
+    conn.className = "conn wait";
+  });
   es.addEventListener("run", (e) => { live.events++; newRun(JSON.parse(e.data)); });
   es.addEventListener("status", (e) => { live.events++; showStatus(JSON.parse(e.data)); });
   es.addEventListener("dropped", (e) => {
