@@ -29,7 +29,6 @@ include src/local.mk
 include common/local.mk
 include profiles/local.mk
 include acquisition/local.mk
-include acquisition/live.mk
 include identify/local.mk
 include man/local.mk
 include tests/local.mk

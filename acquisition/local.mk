@@ -1,3 +1,4 @@
 # acquisition: build fragment (included from Makefile.am)
 include acquisition/daemon.mk
 include acquisition/frame.mk
+include acquisition/live.mk
