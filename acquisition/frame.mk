@@ -27,3 +27,4 @@ src/kb_world_data.c: $(KB_WORLD_INPUTS) $(top_srcdir)/acquisition/frame.mk
 bin_PROGRAMS += kneebench-frame
 kneebench_frame_SOURCES = acquisition/frame.c acquisition/frame_gen.c acquisition/frame.h
 kneebench_frame_LDADD = $(KB_PROG_LIBS)
+dist_man_MANS += man/kneebench-frame.1 man/kneebench-registers.7
