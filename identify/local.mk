@@ -20,3 +20,9 @@ tests_kb_gen_identify_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/identify
 tests_kb_gen_identify_LDADD = identify/libkbthesis.a $(KB_LIBS)
 KB_TESTS += tests/identify_recovery.sh tests/identify_badfiles.sh
 EXTRA_DIST += tests/identify_recovery.sh tests/identify_badfiles.sh
+
+bin_PROGRAMS += kneebench-import
+kneebench_import_SOURCES = identify/import.c
+kneebench_import_LDADD = $(KB_PROG_LIBS)
+KB_TESTS += tests/import_csv.sh
+EXTRA_DIST += tests/import_csv.sh
