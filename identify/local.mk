@@ -26,3 +26,7 @@ kneebench_import_SOURCES = identify/import.c
 kneebench_import_LDADD = $(KB_PROG_LIBS)
 KB_TESTS += tests/import_csv.sh
 EXTRA_DIST += tests/import_csv.sh
+
+bin_PROGRAMS += kneebench-moment
+kneebench_moment_SOURCES = identify/moment.c
+kneebench_moment_LDADD = $(KB_PROG_LIBS)
