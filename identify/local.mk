@@ -30,3 +30,5 @@ EXTRA_DIST += tests/import_csv.sh
 bin_PROGRAMS += kneebench-moment
 kneebench_moment_SOURCES = identify/moment.c
 kneebench_moment_LDADD = $(KB_PROG_LIBS)
+KB_TESTS += tests/identify_models.sh
+EXTRA_DIST += tests/identify_models.sh

@@ -323,9 +323,9 @@ int main(int argc, char **argv)
             fprintf(fp, ",force_%s_N,moment_%s_Nm", mname[k], mname[k]);
         fprintf(fp, "\n");
         for (size_t i = 0; i < n; i++) {
-            fprintf(fp, "%.6f,%.4f,%.6f,%.9g,%.9g", t[i], pct[i], th[i] * 180 / M_PI, x[i], v[i]);
+            fprintf(fp, "%.9f,%.6f,%.9f,%.12g,%.12g", t[i], pct[i], th[i] * 180 / M_PI, x[i], v[i]);
             for (int k = 0; k < nm; k++)
-                fprintf(fp, ",%.9g,%.9g", F[k][i], M[k][i]);
+                fprintf(fp, ",%.12g,%.12g", F[k][i], M[k][i]);
             fprintf(fp, "\n");
         }
         if (fclose(fp)) {
