@@ -111,10 +111,14 @@ static void print_text(const kb_identify *id, int compare)
     static const int roworder[3] = {KB_COEF_F, KB_COEF_K, KB_COEF_C};
     char b1[32], b2[32], lab[32];
 
-    printf("Fit: %s cadence, %s; switch constants %s (v0 %g m/s, x0 %g m, x_hy %g m, k_set %g /s, "
-           "k_reset %g /s); velocity: Savitzky-Golay degree %d over %d samples.\n",
-           o->fit_cadence, o->cycles_all ? "all gait cycles" : "one gait cycle", o->sw_preset, o->sw.v0, o->sw.x0,
-           o->sw.x_hy, o->sw.k_set, o->sw.k_reset, o->sg.order, 2 * o->sg.half_window + 1);
+    int knee = 0;
+    for (int k = 0; k < kb_identify_nmodels(id); k++)
+        knee |= kb_identify_model(id, k) != KB_MODEL_LINEAR;
+    printf("Fit: %s cadence, %s; velocity: Savitzky-Golay degree %d over %d samples.\n", o->fit_cadence,
+           o->cycles_all ? "all gait cycles" : "one gait cycle", o->sg.order, 2 * o->sg.half_window + 1);
+    if (knee)
+        printf("Switch constants %s: v0 %g m/s, x0 %g m, x_hy %g m, k_set %g /s, k_reset %g /s.\n", o->sw_preset,
+               o->sw.v0, o->sw.x0, o->sw.x_hy, o->sw.k_set, o->sw.k_reset);
     if (!o->cycles_all)
         printf("Gait cycle %d of each run (heel strike to heel strike); runs that are not gait cycles "
                "are used whole.\n",
@@ -158,8 +162,11 @@ static void print_text(const kb_identify *id, int compare)
         printf("%-16s", "");
         for (size_t c = 0; c < nc; c++) {
             char h[48];
-            snprintf(h, sizeof h, "%s gait", kb_identify_cadence(id, c));
-            h[0] = (char)(h[0] >= 'a' && h[0] <= 'z' ? h[0] - 32 : h[0]);
+            const char *cn = kb_identify_cadence(id, c);
+            int gait = !strcmp(cn, "slow") || !strcmp(cn, "normal") || !strcmp(cn, "fast");
+            snprintf(h, sizeof h, "%s%s", cn, gait ? " gait" : "");
+            if (gait)
+                h[0] = (char)(h[0] - 32);
             printf(" | %-22s", h);
         }
         printf("\n%-16s", "Damping setting");
@@ -374,7 +381,9 @@ static int plot_settings(const kb_identify *id, const char *dir)
                         if (p->sel[i])
                             fp[q++] = pred[i];
                     char label[64];
-                    snprintf(label, sizeof label, "%s model (R2 %.1f %%)", kb_model_name(kind), st->eval[e].m[k].r2_pct);
+                    snprintf(label, sizeof label, "%s model (R2 %.1f %%)",
+                             kind == KB_MODEL_4PHASE ? "4-phase" : kind == KB_MODEL_2PHASE ? "2-phase" : "linear",
+                             st->eval[e].m[k].r2_pct);
                     kb_plot_series(pl, panel, label, q, tt, fp,
                                    &(kb_plot_style){.color = kind == KB_MODEL_4PHASE ? 2 : kind == KB_MODEL_2PHASE ? 1 : 3,
                                                     .line = kind == KB_MODEL_4PHASE ? KB_LINE_DOTTED : KB_LINE_DASHED,
