@@ -32,3 +32,4 @@ kneebench_moment_SOURCES = identify/moment.c
 kneebench_moment_LDADD = $(KB_PROG_LIBS)
 KB_TESTS += tests/identify_models.sh
 EXTRA_DIST += tests/identify_models.sh
+dist_man_MANS += man/kneebench-identify.1 man/kneebench-moment.1 man/kneebench-import.1
