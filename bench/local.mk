@@ -1,1 +1,3 @@
 EXTRA_DIST += bench/run-bench
+KB_BENCH += bench/identify.sh
+EXTRA_DIST += bench/identify.sh
