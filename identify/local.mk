@@ -33,3 +33,5 @@ kneebench_moment_LDADD = $(KB_PROG_LIBS)
 KB_TESTS += tests/identify_models.sh
 EXTRA_DIST += tests/identify_models.sh
 dist_man_MANS += man/kneebench-identify.1 man/kneebench-moment.1 man/kneebench-import.1
+KB_TESTS += tests/identify_rank.sh
+EXTRA_DIST += tests/identify_rank.sh
