@@ -85,8 +85,21 @@ check "run and seq echoed (regs 18-19)" "$(mb -r 18 -c 2 -t 4 | tr '\n' ' ')" "1
 check "sample counter still 0 (u32 reg 20)" "$(mb -r 20 -t 4:int -B)" "0"
 mbpoll -m tcp -0 -1 -p "$port" -r 0 -t 4 127.0.0.1 -- 0 0 0 >/dev/null  # back to run 0
 
-# Two runs through FC 0x17 must equal the generator's recording bit for bit.
-"$B/tests/frame_replay" "$port" "$T/gen.h5" 2 || { echo "FAIL: replay differs"; fail=1; }
+# Two runs through FC 0x17 must equal the generator's recording bit for bit, while a
+# second client (mbpoll, a monitor) reads the frame at the same time: several clients
+# are served at once and a monitor's reads never disturb a lockstep frame.
+"$B/tests/frame_replay" "$port" "$T/gen.h5" 2 >"$T/replay.out" 2>&1 &
+rpid=$!
+reads=0
+for i in 1 2 3 4 5 6 7 8; do
+    v=$(mb -r 30 -c 2 -t 4:float -B | wc -l)
+    [ "$v" = 2 ] && reads=$((reads + 1))
+done
+wait $rpid
+rrc=$?
+cat "$T/replay.out"
+[ $rrc = 0 ] || { echo "FAIL: replay differs"; fail=1; }
+check "monitor reads served during the replay" "$reads" 8
 samples=$(mb -r 20 -t 4:int -B)
 [ "$samples" -gt 4000 ] && echo "ok   lockstep sample counter after replay: $samples" ||
     { echo "FAIL: sample counter $samples after two runs"; fail=1; }
