@@ -24,6 +24,7 @@ KB_REQUIRE([LIBCONFIG], [libconfig >= 1.5], [libconfig-dev])
 KB_REQUIRE([JANSSON], [jansson >= 2.12], [libjansson-dev])
 KB_REQUIRE([PLPLOT], [plplot >= 5.13], [libplplot-dev plplot-driver-cairo])
 KB_REQUIRE([MHD], [libmicrohttpd >= 0.9.70], [libmicrohttpd-dev])
+KB_REQUIRE([SYSTEMD], [libsystemd >= 247], [libsystemd-dev])
 
 AC_ARG_ENABLE([sanitizers],
   [AS_HELP_STRING([--enable-sanitizers], [build with AddressSanitizer and UndefinedBehaviorSanitizer])],

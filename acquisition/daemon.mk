@@ -10,3 +10,16 @@ tests_test_config_SOURCES = tests/test_config.c
 tests_test_config_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_config
 EXTRA_DIST += acquisition/kneebenchd.conf.example
+
+# kneebenchd links libsystemd for sd_notify (readiness and status under systemd
+# Type=notify): the library handles the abstract-socket and credential details.
+bin_PROGRAMS += kneebenchd kneebench-recover kneebench-status
+kneebenchd_SOURCES = acquisition/kneebenchd.c acquisition/kb_link.c acquisition/kb_link.h \
+	acquisition/kb_dstatus.c acquisition/kb_dstatus.h acquisition/kb_ring.h
+kneebenchd_CFLAGS = $(AM_CFLAGS) $(SYSTEMD_CFLAGS)
+kneebenchd_LDADD = $(KB_PROG_LIBS) $(SYSTEMD_LIBS)
+kneebench_recover_SOURCES = acquisition/recover.c
+kneebench_recover_LDADD = $(KB_PROG_LIBS)
+kneebench_status_SOURCES = acquisition/status.c acquisition/kb_dstatus.h
+kneebench_status_LDADD = $(KB_PROG_LIBS)
+EXTRA_DIST += acquisition/kneebenchd.service tests/pymodbus_frame.py

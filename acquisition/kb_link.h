@@ -1,0 +1,29 @@
+/* kb_link.h — the daemon's Modbus TCP link to the load frame (kneebench-registers(7)):
+ * one FC 0x17 write-and-read exchange per sample, the info block, dial settings.
+ *
+ * Status: KB_ELINK when the connection failed or dropped (reconnect and flag a gap),
+ * KB_EFORMAT when the frame answered but refused or garbled the register map (a
+ * configuration error, not worth retrying). */
+#ifndef KB_LINK_H
+#define KB_LINK_H
+
+#include "kb_regmap.h"
+
+typedef struct kb_link kb_link;
+
+/* Create and connect. host: name or address. base: added to every register address. */
+int kb_link_open(const char *host, int port, int unit_id, double timeout_s, int base,
+                 kb_link **out);
+/* Drop the connection and connect again (once; the caller owns the backoff). */
+int kb_link_reconnect(kb_link *l);
+void kb_link_free(kb_link *l);
+
+int kb_link_read_info(kb_link *l, kb_frame_info *info);
+/* One sample: write the command block, read the measurement block. The frame must echo
+ * the command's seq (else KB_EFORMAT: the answer belongs to another command). */
+int kb_link_exchange(kb_link *l, const kb_frame_cmd *cmd, kb_frame_meas *meas);
+/* Emulator only: the dial registers. */
+int kb_link_set_dials(kb_link *l, int flexion, int extension);
+int kb_link_set_safe_position(kb_link *l, double x);
+
+#endif
