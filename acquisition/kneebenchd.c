@@ -37,6 +37,7 @@
 #include <math.h>
 #include <poll.h>
 #include <pthread.h>
+#include <sched.h>
 #include <semaphore.h>
 #include <signal.h>
 #include <stdatomic.h>
@@ -727,10 +728,46 @@ static void usage(FILE *out)
             "      --pidfile FILE    write the pid there (locked while running)\n"
             "      --log FILE        log to FILE (reopened on SIGHUP)\n"
             "      --log-level L     error|warn|info|debug\n"
+            "      --summary FILE    at the end, write a table of the runs recorded\n"
             "  -h, --help, --version\n\n"
             "Exit: 0 campaign complete, 1 failure (I/O, disk full), 2 usage or config,\n"
             "3 bad plan or profile refused, 4 frame unreachable or lost, 5 interlock,\n"
             "6 stopped by SIGTERM/SIGINT.\n");
+}
+
+struct run_summary {
+    size_t run;
+    char status[16];
+    uint64_t samples;
+    kb_record_stats st;
+};
+
+/* The table kneebench demo shows: one line per run recorded, then the totals. */
+static void write_summary(const char *path, const struct acq *a, const struct run_summary *rs,
+                          size_t n)
+{
+    FILE *f = !strcmp(path, "-") ? stdout : fopen(path, "w");
+    unsigned long long ts = 0, tl = 0, tm = 0, tg = 0;
+    if (!f) {
+        kb_err("summary %s: %s", path, strerror(errno));
+        return;
+    }
+    fprintf(f, "%-4s %-18s %-10s %8s %8s %6s %7s %5s\n", "#", "run", "status", "samples",
+            "planned", "late", "missed", "gaps");
+    for (size_t i = 0; i < n; i++) {
+        const kb_plan_run *pr = &a->plan->runs[rs[i].run];
+        fprintf(f, "%-4zu %-18s %-10s %8llu %8zu %6llu %7llu %5llu\n", i + 1, pr->id, rs[i].status,
+                (unsigned long long)rs[i].samples, pr->n, (unsigned long long)rs[i].st.late_samples,
+                (unsigned long long)rs[i].st.missed_slots, (unsigned long long)rs[i].st.gaps);
+        ts += rs[i].samples;
+        tl += rs[i].st.late_samples;
+        tm += rs[i].st.missed_slots;
+        tg += rs[i].st.gaps;
+    }
+    fprintf(f, "runs %zu of %zu, samples %llu, late %llu, missed %llu, gaps %llu, file %s\n", n,
+            a->nsel, ts, tl, tm, tg, a->cfg->output);
+    if (f != stdout)
+        fclose(f);
 }
 
 static int select_runs(struct acq *a, char *const *ids, size_t nids)
@@ -769,11 +806,13 @@ int main(int argc, char **argv)
     struct writer w = {0};
     const char *config_path = NULL, *runs_arg = NULL;
     char *ovr_frame = NULL, *ovr_plan = NULL, *ovr_out = NULL, *ovr_rundir = NULL;
-    char *ovr_pid = NULL, *ovr_log = NULL, *ovr_level = NULL;
+    char *ovr_pid = NULL, *ovr_log = NULL, *ovr_level = NULL, *summary_path = NULL;
     int foreground = 0, lockstep = 0, rc, code = KB_EXIT_OK;
     const char **ids_p = NULL;
+    struct run_summary *summ = NULL;
+    size_t nsumm = 0;
     enum { O_READY = 256, O_LOCKSTEP, O_NOPAUSE, O_FRAME, O_PLAN, O_RUNS, O_RUNDIR, O_PID, O_LOG,
-           O_LEVEL, O_VERSION };
+           O_LEVEL, O_VERSION, O_SUMMARY };
     static const struct option opts[] = {
         {"config", required_argument, 0, 'c'}, {"foreground", no_argument, 0, 'f'},
         {"ready-fd", required_argument, 0, O_READY}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -782,6 +821,7 @@ int main(int argc, char **argv)
         {"runs", required_argument, 0, O_RUNS}, {"run-dir", required_argument, 0, O_RUNDIR},
         {"pidfile", required_argument, 0, O_PID}, {"log", required_argument, 0, O_LOG},
         {"log-level", required_argument, 0, O_LEVEL}, {"help", no_argument, 0, 'h'},
+        {"summary", required_argument, 0, O_SUMMARY},
         {"version", no_argument, 0, O_VERSION}, {0, 0, 0, 0}};
 
     kb_log_init(argv[0], KB_LOG_INFO);
@@ -801,6 +841,7 @@ int main(int argc, char **argv)
         case O_PID: ovr_pid = optarg; break;
         case O_LOG: ovr_log = optarg; break;
         case O_LEVEL: ovr_level = optarg; break;
+        case O_SUMMARY: summary_path = optarg; break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case O_VERSION: kb_cli_version("kneebenchd"); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -1018,12 +1059,25 @@ int main(int argc, char **argv)
         code = KB_EXIT_FAIL;
         goto out_stop_writer;
     }
+    if (!a.lockstep) {
+        /* Best effort: a real-time priority for the loop shortens wake-up latency (the
+         * other threads were created before and keep the normal policy). */
+        struct sched_param sp = {.sched_priority = 50};
+        if (pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) != 0)
+            kb_debug("no SCHED_FIFO for the acquisition loop (not permitted): normal priority");
+    }
     kb_info("ready: %zu runs from %s into %s; status: kneebench status --socket %s", a.nsel,
             cfg.plan, cfg.output, sock);
     signal_ready();
 
     /* The campaign. */
     int prev_f = -1, prev_e = -1;
+    summ = calloc(a.nsel ? a.nsel : 1, sizeof *summ);
+    if (!summ) {
+        kb_err("out of memory");
+        code = KB_EXIT_FAIL;
+        goto out_stop_writer;
+    }
     enum run_end end = RUN_COMPLETE;
     for (size_t si = 0; si < a.nsel && end == RUN_COMPLETE; si++) {
         const kb_plan_run *pr = &a.plan->runs[a.sel[si]];
@@ -1123,6 +1177,11 @@ int main(int argc, char **argv)
             code = KB_EXIT_FAIL;
             end = RUN_IO;
         } else {
+            struct run_summary *rs = &summ[nsumm++];
+            rs->run = a.sel[si];
+            snprintf(rs->status, sizeof rs->status, "%s", status);
+            rs->samples = atomic_load(&g_st.samples);
+            rs->st = stats;
             kb_info("run %zu of %zu: %s %s: %llu samples of %llu planned, %llu late, %llu missed, "
                     "%llu gaps", si + 1, a.nsel, pr->id, status,
                     (unsigned long long)atomic_load(&g_st.samples), (unsigned long long)pr->n,
@@ -1146,6 +1205,8 @@ int main(int argc, char **argv)
                 (unsigned long long)atomic_load(&g_st.total_missed),
                 (unsigned long long)atomic_load(&g_st.total_gaps), cfg.output);
     kb_dstatus_stop(&g_st);
+    if (summary_path)
+        write_summary(summary_path, &a, summ, nsumm);
 
 out_stop_writer:
     atomic_store(&w.quit, 1);
@@ -1157,6 +1218,7 @@ out_stop_writer:
     w.rec = NULL;
     kb_ring_destroy(&w.ring);
     free(ids_p);
+    free(summ);
 out_early:
     if (code != KB_EXIT_OK)
         signal_failure(code);

@@ -1,0 +1,141 @@
+# daemon_lib.sh — shared by the daemon's end-to-end tests (bash; sourced).
+# Starts the in-tree emulator, the pymodbus frame and kneebenchd with readiness read
+# from a pipe (never a sleep), and stops only the pids it started.
+set -u
+B=${KB_BUILDDIR:-.}
+S=${KB_SRCDIR:-.}
+T=${TMPDIR:-/tmp}
+# Debian's python (python3-h5py, python3-pymodbus), whatever python3 comes first in PATH.
+PY=${KB_PYTHON:-/usr/bin/python3}
+MY_PIDS=""
+cleanup() {
+    for p in $MY_PIDS; do
+        kill "$p" 2>/dev/null
+        wait "$p" 2>/dev/null
+    done
+    return 0
+}
+trap cleanup EXIT
+fail() {
+    echo "FAIL: $*"
+    for f in "$T"/*.log; do [ -f "$f" ] && { echo "--- $f"; tail -n 20 "$f"; }; done
+    exit 1
+}
+ok() { echo "ok: $*"; }
+forget_pid() { MY_PIDS=$(echo " $MY_PIDS " | sed "s/ $1 / /"); }
+
+# make_plan DIR [profile options]: the 27-run plan from kneebench profile.
+make_plan() {
+    local d=$1
+    shift
+    "$B/kneebench-profile" --out "$d" "$@" >"$T/profile.log" 2>&1 || fail "kneebench profile failed"
+    [ -f "$d/profiles.h5" ] || fail "no $d/profiles.h5"
+}
+
+# start_frame NAME [frame options]: sets FRAME_PID and FRAME_PORT.
+start_frame() {
+    local name=$1 fifo="$T/$1.ready" line
+    shift
+    rm -f "$fifo"
+    mkfifo "$fifo"
+    exec 7<>"$fifo"
+    "$B/kneebench-frame" --ready-fd 3 "$@" 3>"$fifo" >>"$T/$name.log" 2>&1 &
+    FRAME_PID=$!
+    MY_PIDS="$MY_PIDS $FRAME_PID"
+    read -r -t 20 -u 7 line || fail "frame $name not ready"
+    exec 7<&-
+    FRAME_PORT=${line#ready }
+    [ -n "$FRAME_PORT" ] || fail "frame $name: bad ready line '$line'"
+}
+
+# start_pyframe NAME [options]: the pymodbus frame; sets FRAME_PID and FRAME_PORT.
+start_pyframe() {
+    local name=$1 fifo="$T/$1.ready" line
+    shift
+    rm -f "$fifo"
+    mkfifo "$fifo"
+    exec 7<>"$fifo"
+    "$PY" "$S/tests/pymodbus_frame.py" "$@" >"$fifo" 2>>"$T/$name.log" &
+    FRAME_PID=$!
+    MY_PIDS="$MY_PIDS $FRAME_PID"
+    read -r -t 30 -u 7 line || fail "pymodbus frame not ready"
+    exec 7<&-
+    FRAME_PORT=${line#port }
+}
+
+stop_pid() {
+    kill "$1" 2>/dev/null
+    wait "$1" 2>/dev/null
+    forget_pid "$1"
+}
+
+# start_daemon NAME [kneebenchd options]: runs kneebenchd --foreground, waits for
+# "ready" on its --ready-fd; sets DAEMON_PID. Returns 1 (daemon exited) when it never
+# became ready; DAEMON_RC then holds its exit code.
+start_daemon() {
+    local name=$1 fifo="$T/$1.dready" line
+    shift
+    rm -f "$fifo"
+    mkfifo "$fifo"
+    exec 8<>"$fifo"
+    "$B/kneebenchd" --foreground --ready-fd 4 "$@" 4>"$fifo" >>"$T/$name.log" 2>&1 &
+    DAEMON_PID=$!
+    MY_PIDS="$MY_PIDS $DAEMON_PID"
+    # The daemon closes its end when it is ready or exits; our own write end keeps the
+    # fifo open, so poll for either: a line, or the process gone.
+    local i=0
+    while :; do
+        if read -r -t 0.2 -u 8 line; then
+            [ "$line" = ready ] && { exec 8<&-; return 0; }
+        fi
+        if ! kill -0 "$DAEMON_PID" 2>/dev/null; then
+            wait "$DAEMON_PID"
+            DAEMON_RC=$?
+            forget_pid "$DAEMON_PID"
+            exec 8<&-
+            return 1
+        fi
+        i=$((i + 1))
+        [ $i -lt 150 ] || fail "daemon $name not ready within 30 s"
+    done
+}
+
+wait_daemon() {
+    wait "$DAEMON_PID"
+    DAEMON_RC=$?
+    forget_pid "$DAEMON_PID"
+}
+
+# status_value SOCKET KEY: one value from `kneebench status`.
+status_value() {
+    "$B/kneebench-status" --socket "$1" 2>/dev/null | sed -n "s/^$2: //p" | awk '{print $1}'
+}
+
+# wait_status SOCKET KEY MIN: until KEY >= MIN (bounded: 30 s).
+wait_status() {
+    local i=0 v
+    while :; do
+        v=$(status_value "$1" "$2")
+        [ -n "$v" ] && [ "$v" -ge "$3" ] 2>/dev/null && return 0
+        kill -0 "$DAEMON_PID" 2>/dev/null || fail "daemon exited while waiting for $2 >= $3"
+        i=$((i + 1))
+        [ $i -lt 600 ] || fail "status $2 never reached $3 (last: $v)"
+        sleep 0.05 # bounded polling of the status socket
+    done
+}
+
+# read_frame PORT: the emulator's measurement block via an independent Modbus client
+# (pymodbus): prints "status position run".
+read_frame() {
+    "$PY" - "$1" <<'EOF'
+import struct, sys
+from pymodbus.client import ModbusTcpClient
+c = ModbusTcpClient("127.0.0.1", port=int(sys.argv[1]))
+c.connect()
+r = c.read_holding_registers(16, 22, slave=1)
+regs = r.registers
+pos = struct.unpack(">f", struct.pack(">HH", regs[14], regs[15]))[0]
+print(regs[0], "%.6f" % pos, regs[3])
+c.close()
+EOF
+}
