@@ -23,3 +23,15 @@ kneebench_recover_LDADD = $(KB_PROG_LIBS)
 kneebench_status_SOURCES = acquisition/status.c acquisition/kb_dstatus.h
 kneebench_status_LDADD = $(KB_PROG_LIBS)
 EXTRA_DIST += acquisition/kneebenchd.service tests/pymodbus_frame.py
+
+# kneebench demo: a script (the steps are programs), version stamped at build time.
+bin_SCRIPTS = kneebench-demo
+kneebench-demo: $(top_srcdir)/acquisition/demo.sh Makefile
+	$(AM_V_GEN)sed -e 's/[@]VERSION[@]/$(PACKAGE_VERSION)/' $(top_srcdir)/acquisition/demo.sh >$@-t && \
+	  chmod +x $@-t && mv $@-t $@
+CLEANFILES += kneebench-demo
+EXTRA_DIST += acquisition/demo.sh
+
+# End-to-end tests through the real daemon (bash; helpers in tests/daemon_lib.sh).
+EXTRA_DIST += tests/daemon_lib.sh
+KB_TESTS += tests/daemon_lockstep.sh tests/daemon_realtime.sh tests/daemon_crash.sh

@@ -134,7 +134,8 @@ static double now_mono(void)
 /* ---- pacing ---------------------------------------------------------------------- */
 
 struct pacer {
-    struct timespec t0;
+    struct timespec t0;   /* deadline of slot k0 */
+    uint64_t k0;
     double rate;
     int lockstep;
 };
@@ -143,12 +144,20 @@ static void pacer_start(struct pacer *p, double rate, int lockstep)
 {
     p->rate = rate;
     p->lockstep = lockstep;
+    p->k0 = 0;
+    clock_gettime(CLOCK_MONOTONIC, &p->t0);
+}
+
+/* Slot k0 is now (a run resumed after a link gap). */
+static void pacer_restart(struct pacer *p, uint64_t k0)
+{
+    p->k0 = k0;
     clock_gettime(CLOCK_MONOTONIC, &p->t0);
 }
 
 static struct timespec pacer_deadline(const struct pacer *p, uint64_t k)
 {
-    long long ns = llround((double)k * 1e9 / p->rate);
+    long long ns = llround((double)(k - p->k0) * 1e9 / p->rate);
     struct timespec d = p->t0;
     d.tv_sec += ns / 1000000000LL;
     d.tv_nsec += ns % 1000000000LL;
@@ -188,7 +197,7 @@ static uint64_t pacer_wait(struct pacer *p, uint64_t k, int *late)
         }
         /* Overrun: skip to the first slot whose deadline is less than half a period
          * ago (or still ahead), and sleep for it. */
-        uint64_t j = (uint64_t)floor((ts_diff_ns(&now, &p->t0) - half) * p->rate / 1e9) + 1;
+        uint64_t j = p->k0 + (uint64_t)floor((ts_diff_ns(&now, &p->t0) - half) * p->rate / 1e9) + 1;
         if (j <= k)
             j = k + 1;
         k = j;
@@ -353,6 +362,9 @@ static int move_and_hold(struct acq *a, double target, double hold_s, int wait_o
         if (m.status & KB_ST_INTERLOCK)
             return kb_error(KB_EINTERLOCK, "frame interlock latched (cause bits 0x%04x) while "
                             "moving to %.6f m", m.interlock, target);
+        if (fabs(m.force) > a->cfg->force_max_n)
+            return kb_error(KB_EINTERLOCK, "force %.1f N beyond the limit %.1f N while moving to "
+                            "%.6f m", m.force, a->cfg->force_max_n, target);
         if (x != target)
             continue;
         if (wait_operator) {
@@ -413,9 +425,8 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
     kb_frame_meas m;
     kb_sample s;
     int late, rc, pending_gap = 0, first = 1;
-    uint64_t k = 0, last_k = 0, samples = 0, late_n = 0, missed = 0, gaps = 0;
-    uint64_t tracking_hold = 0, settle_after_gap = (uint64_t)llround(0.2 * a->rate);
-    double base = 0, offset = 0, last_time = 0, t_run0;
+    uint64_t k = 0, samples = 0, late_n = 0, missed = 0, gaps = 0;
+    double base = 0, offset = 0, last_time = 0, last_host = 0, t_run0;
     const kb_config *c = a->cfg;
 
     atomic_store(&g_st.samples, 0);
@@ -455,17 +466,33 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             atomic_store(&g_st.gaps, gaps);
             pending_gap = 1;
             rc = reconnect(a, pr->dial_flexion, pr->dial_extension);
+            if (rc == KB_OK) {
+                /* The frame's state across the outage is unknown: the actuator may
+                 * have moved, and the cylinder's swing latch cannot be trusted (a
+                 * restarted frame starts unlatched, so the rest of a swing would meet
+                 * stance damping). Resume at the next gait-cycle boundary, where a run
+                 * starts from that state anyway: the slots of the interrupted cycle
+                 * are missed (counted), the actuator is brought to the resume sample's
+                 * command at the approach speed with the interlocks armed, and the
+                 * first sample after the gap is flagged. */
+                uint64_t j = k;
+                while (j < pr->n && j > 0 && pr->cycle[j] == pr->cycle[j - 1])
+                    j++;
+                if (j >= pr->n)
+                    j = k; /* in the final hold: nothing to protect, resume in place */
+                missed += j - k;
+                k = j;
+                a->have_last = 0;
+                rc = move_and_hold(a, pr->position_cmd[k], 0.0, 0, pr->dial_flexion,
+                                   pr->dial_extension);
+                status_state(KB_DS_RECORDING);
+                pacer_restart(&p, k);
+            }
             if (rc != KB_OK) {
                 snprintf(a->stop_reason, sizeof a->stop_reason, "%s",
-                         rc == KB_EINTR ? "SIGTERM" : "frame link lost");
+                         rc == KB_EINTR ? "SIGTERM" : rc == KB_EINTERLOCK ? "interlock after a gap"
+                                                                          : "frame link lost");
                 break;
-            }
-            /* Real time: the slot of the failed exchange and those spent reconnecting
-             * are missed (the pacer skips them). Lockstep: the frame's clock did not
-             * move, so the same sample is taken again. */
-            if (!a->lockstep) {
-                missed++;
-                k++;
             }
             continue;
         }
@@ -474,12 +501,10 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             break;
         }
         /* Frame clock from run start; after a gap the frame may have restarted its clock,
-         * so time continues from the slot count instead. */
+         * so time continues by the host's measure of the outage instead. */
         if (first || pending_gap) {
             base = m.run_time;
-            offset = first ? 0.0 : last_time + (double)(k - last_k) / a->rate;
-            if (pending_gap)
-                tracking_hold = settle_after_gap;
+            offset = first ? 0.0 : last_time + fmax(t_host - last_host, 1.0 / a->rate);
         }
         s.time = m.run_time - base + offset;
         s.position_cmd = pr->position_cmd[k];
@@ -499,7 +524,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             snprintf(whybuf, sizeof whybuf, "position %.6f m outside [%.6f, %.6f] m", m.position,
                      c->position_min_m, c->position_max_m);
             why = whybuf;
-        } else if (!tracking_hold && fabs(m.position_cmd - m.position) > c->tracking_error_max_m) {
+        } else if (fabs(m.position_cmd - m.position) > c->tracking_error_max_m) {
             snprintf(whybuf, sizeof whybuf, "tracking error %.6f m beyond the limit %.6f m",
                      fabs(m.position_cmd - m.position), c->tracking_error_max_m);
             why = whybuf;
@@ -521,8 +546,6 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
         samples++;
         if (s.flags & KB_FLAG_LATE)
             late_n++;
-        if (tracking_hold)
-            tracking_hold--;
         atomic_store(&g_st.samples, samples);
         atomic_store(&g_st.late, late_n);
         atomic_store(&g_st.missed, missed);
@@ -533,7 +556,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
         first = 0;
         pending_gap = 0;
         last_time = s.time;
-        last_k = k;
+        last_host = t_host;
         k++;
         if (why) {
             snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %s", why);

@@ -8,7 +8,7 @@
 #  - live: `kneebench status` answers while recording, an h5py SWMR reader sees the
 #    flushed samples grow, and SIGHUP reopens a rotated log.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
-. "${KB_SRCDIR:-.}/tests/daemon_lib.sh"
+. "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
 RUN=F090E090_fast
 make_plan "$T/plan"

@@ -1,0 +1,112 @@
+#!/bin/bash
+# kneebench demo — the whole campaign on the in-tree emulator (kneebench-demo(1)):
+#   profile -> emulator -> kneebenchd records all 27 runs into one campaign file -> summary
+# and whatever later steps are listed in STEPS.
+#
+# Adding a step: write a function step_NAME (it may use $OUT, $CAMPAIGN, $PLAN, $KB and
+# the helpers below; return non-zero to fail the demo) and append NAME to STEPS.
+set -euo pipefail
+
+STEPS="profile frame acquire summary"
+
+usage() {
+    cat <<EOF
+usage: kneebench demo [--out DIR] [--realtime] [--runs ID,ID...] [--seed N]
+Run the whole campaign on the frame emulator: $STEPS.
+
+  --out DIR       where everything goes (default: ./out)
+  --realtime      emulator on a real-time clock, paced at 361.4 Hz (about 3 minutes);
+                  default: lockstep, as fast as the exchanges go (a few seconds)
+  --runs LIST     record only these runs (comma-separated run ids)
+  --seed N        emulator noise seed
+  -h, --help, --version
+
+Outputs: DIR/profiles.h5 (plan), DIR/campaign.h5, DIR/summary.txt, DIR/kneebenchd.log,
+DIR/frame.log, plus whatever later steps write.
+Exit: 0 ok; otherwise the exit code of the step that failed (see kneebenchd(8)).
+EOF
+}
+
+OUT=out
+CLOCK=lockstep
+RUNS=""
+SEED=""
+while [ $# -gt 0 ]; do
+    case "$1" in
+    --out) OUT=${2:?--out needs a directory}; shift 2 ;;
+    --out=*) OUT=${1#--out=}; shift ;;
+    --realtime) CLOCK=realtime; shift ;;
+    --runs) RUNS=${2:?--runs needs a list}; shift 2 ;;
+    --seed) SEED=${2:?--seed needs a number}; shift 2 ;;
+    -h|--help) usage; exit 0 ;;
+    --version) echo "kneebench-demo (kneebench) @VERSION@"; exit 0 ;;
+    *) echo "kneebench-demo: unknown argument '$1'" >&2; usage >&2; exit 2 ;;
+    esac
+done
+
+# The programs next to this one (build tree or install directory).
+KB=$(cd "$(dirname "$0")" && pwd)
+mkdir -p "$OUT"
+OUT=$(cd "$OUT" && pwd)
+PLAN=$OUT/profiles.h5
+CAMPAIGN=$OUT/campaign.h5
+FRAME_PID=""
+
+say() { printf '\n== %s\n' "$*"; }
+cleanup() {
+    if [ -n "$FRAME_PID" ]; then
+        kill "$FRAME_PID" 2>/dev/null || true
+        wait "$FRAME_PID" 2>/dev/null || true
+    fi
+    rm -f "$OUT/.frame.ready"
+}
+trap cleanup EXIT
+
+step_profile() {
+    say "profile: 27 cylinder displacement profiles -> $PLAN"
+    "$KB/kneebench-profile" --out "$OUT"
+}
+
+step_frame() {
+    say "frame: the emulated load frame ($CLOCK clock)"
+    local fifo=$OUT/.frame.ready line
+    rm -f "$fifo"
+    mkfifo "$fifo"
+    exec 7<>"$fifo"
+    "$KB/kneebench-frame" --listen 127.0.0.1:0 --clock "$CLOCK" ${SEED:+--seed "$SEED"} \
+        --ready-fd 3 3>"$fifo" >>"$OUT/frame.log" 2>&1 &
+    FRAME_PID=$!
+    if ! read -r -t 30 -u 7 line; then
+        echo "kneebench-demo: the emulator did not start (see $OUT/frame.log)" >&2
+        return 1
+    fi
+    exec 7<&-
+    FRAME_PORT=${line#ready }
+    echo "emulator pid $FRAME_PID listening on 127.0.0.1:$FRAME_PORT"
+}
+
+step_acquire() {
+    say "acquire: kneebenchd drives the frame through the plan -> $CAMPAIGN"
+    local rc=0
+    "$KB/kneebenchd" --foreground --no-pause --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" \
+        --out "$CAMPAIGN" --run-dir "$OUT/run" --log "$OUT/kneebenchd.log" \
+        --summary "$OUT/summary.txt" ${RUNS:+--runs "$RUNS"} || rc=$?
+    if [ $rc -ne 0 ]; then
+        echo "kneebench-demo: kneebenchd failed (exit $rc); last lines of $OUT/kneebenchd.log:" >&2
+        tail -n 5 "$OUT/kneebenchd.log" >&2
+        return $rc
+    fi
+    kill "$FRAME_PID" 2>/dev/null || true
+    wait "$FRAME_PID" 2>/dev/null || true
+    FRAME_PID=""
+}
+
+step_summary() {
+    say "summary"
+    cat "$OUT/summary.txt"
+}
+
+for step in $STEPS; do
+    "step_$step" || exit $?
+done
+say "done: $CAMPAIGN"

@@ -1,0 +1,119 @@
+#!/bin/bash
+# daemon_crash — faults during a real-time run, through the real daemon and emulator:
+#  A. the emulator is killed and restarted mid-run: the daemon reconnects, moves the
+#     actuator to the next gait-cycle start and resumes there (kneebenchd(8)); the gap is
+#     flagged (bit 1) on the first sample after it, no sample before it is lost, the run
+#     completes with recorded + missed = planned and the commands in plan order;
+#  B. the daemon is killed (SIGKILL): the file needs recovery, and after
+#     `kneebench recover` every sample the daemon had reported flushed is there, the run
+#     marked incomplete;
+#  C. SIGTERM: exit 6, the file readable without recovery, the run marked aborted, the
+#     frame at its safe position (read back from the emulator by another client).
+[ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
+. "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
+
+RUN=F090E090_fast
+make_plan "$T/plan" --cycles 2 --hold 0.2
+PLAN=$T/plan/profiles.h5
+
+# ---- A: emulator killed and restarted ----
+start_frame frameA --listen 127.0.0.1:0 --clock realtime
+PORT=$FRAME_PORT
+start_daemon daemonA --frame "127.0.0.1:$PORT" --plan "$PLAN" -o "$T/gap.h5" \
+    --run-dir "$T/runA" --runs "$RUN" || fail "daemon A did not start ($DAEMON_RC)"
+wait_status "$T/runA/kneebenchd.sock" samples 250
+BEFORE=$(status_value "$T/runA/kneebenchd.sock" samples)
+kill -KILL "$FRAME_PID"
+wait "$FRAME_PID" 2>/dev/null
+forget_pid "$FRAME_PID"
+start_frame frameA2 --listen "127.0.0.1:$PORT" --clock realtime
+wait_daemon
+[ "$DAEMON_RC" -eq 0 ] || fail "daemon A exit $DAEMON_RC after the frame came back"
+grep -q "link back after" "$T/daemonA.log" || fail "no reconnect in the log"
+stop_pid "$FRAME_PID"
+"$PY" - "$T/gap.h5" "$PLAN" "$RUN" "$BEFORE" <<'EOF' || fail "A: gap run"
+import sys, h5py, numpy as np
+g = h5py.File(sys.argv[1], "r")["runs/" + sys.argv[3]]
+planned = h5py.File(sys.argv[2], "r")["runs/%s/position_cmd" % sys.argv[3]].shape[0]
+before = int(sys.argv[4])
+a = g.attrs
+n = g["time"].shape[0]
+flags = g["flags"][:]
+gaps = np.flatnonzero(flags & 2)
+assert a["status"] == "complete", a["status"]
+assert int(a["gaps"]) >= 1 and len(gaps) == int(a["gaps"]), (a["gaps"], gaps)
+assert gaps[0] >= before, ("samples before the gap lost", gaps[0], before)
+assert n + int(a["missed_slots"]) == planned, (n, a["missed_slots"], planned)
+t = g["time"][:]
+assert np.all(np.diff(t) > 0), "time not increasing across the gap"
+slots = np.floor(g["host_time"][:] * 361.4).astype(int)
+# before the gap: one sample per slot except the slots counted as missed (late-flagged)
+pre = slots[:gaps[0]]
+assert np.all(np.diff(pre) >= 1)
+# commands: the plan in order, with only overrun slots left out
+plan = h5py.File(sys.argv[2], "r")["runs/%s/position_cmd" % sys.argv[3]][:]
+cmd = g["position_cmd"][:]
+j = 0
+for x in cmd:
+    while j < planned and plan[j] != x:
+        j += 1
+    assert j < planned, "a recorded command is not the next plan sample"
+    j += 1
+print("ok: A gap flagged at sample %d (%d recorded before the kill), %d samples + %s missed = %d"
+      % (gaps[0], before, n, a["missed_slots"], planned))
+EOF
+
+# ---- B: daemon SIGKILL ----
+start_frame frameB --listen 127.0.0.1:0 --clock realtime
+start_daemon daemonB --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$T/kill.h5" \
+    --run-dir "$T/runB" --runs "$RUN" || fail "daemon B did not start ($DAEMON_RC)"
+wait_status "$T/runB/kneebenchd.sock" flushed 300
+FLUSHED=$(status_value "$T/runB/kneebenchd.sock" flushed)
+kill -KILL "$DAEMON_PID"
+wait "$DAEMON_PID" 2>/dev/null
+forget_pid "$DAEMON_PID"
+stop_pid "$FRAME_PID"
+if "$PY" -c "import h5py,sys; h5py.File(sys.argv[1],'r')" "$T/kill.h5" 2>/dev/null; then
+    echo "note: the killed file opened without recovery"
+fi
+"$B/kneebench" recover "$T/kill.h5" >"$T/recover.out" 2>&1 || fail "recover: $(cat "$T/recover.out")"
+grep -q "1 marked incomplete" "$T/recover.out" || fail "recover said: $(cat "$T/recover.out")"
+"$PY" - "$T/kill.h5" "$PLAN" "$RUN" "$FLUSHED" <<'EOF' || fail "B: recovered run"
+import sys, h5py, numpy as np
+g = h5py.File(sys.argv[1], "r")["runs/" + sys.argv[3]]
+plan = h5py.File(sys.argv[2], "r")["runs/%s/position_cmd" % sys.argv[3]][:]
+flushed = int(sys.argv[4])
+n = g["time"].shape[0]
+assert g.attrs["status"] == "incomplete", g.attrs["status"]
+assert n >= flushed, ("flushed samples lost", n, flushed)
+for d in ("position_cmd", "position", "force", "cycle", "phase", "flags"):
+    assert g[d].shape == (n,), d
+slots = np.floor(g["host_time"][:] * 361.4).astype(int)
+assert np.array_equal(g["position_cmd"][:], plan[slots]), "recovered commands differ from the plan"
+print("ok: B after SIGKILL and recover: %d samples, %d were reported flushed" % (n, flushed))
+EOF
+
+# ---- C: SIGTERM ----
+start_frame frameC --listen 127.0.0.1:0 --clock realtime
+start_daemon daemonC --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$T/term.h5" \
+    --run-dir "$T/runC" --runs "$RUN" || fail "daemon C did not start ($DAEMON_RC)"
+wait_status "$T/runC/kneebenchd.sock" samples 300
+SEEN=$(status_value "$T/runC/kneebenchd.sock" samples)
+kill -TERM "$DAEMON_PID"
+wait_daemon
+[ "$DAEMON_RC" -eq 6 ] || fail "SIGTERM: exit $DAEMON_RC, want 6"
+read -r ST POS RUNNO <<<"$(read_frame "$FRAME_PORT")"
+[ $((ST & 4)) -ne 0 ] || fail "frame not at the safe position after SIGTERM (status $ST, position $POS)"
+stop_pid "$FRAME_PID"
+"$PY" - "$T/term.h5" "$RUN" "$SEEN" <<'EOF' || fail "C: aborted run"
+import sys, h5py
+f = h5py.File(sys.argv[1], "r")   # no recovery needed
+g = f["runs/" + sys.argv[2]]
+n = g["time"].shape[0]
+assert g.attrs["status"] == "aborted", g.attrs["status"]
+assert g.attrs["stop_reason"] == "SIGTERM", g.attrs["stop_reason"]
+assert n >= int(sys.argv[3]), (n, sys.argv[3])
+print("ok: C SIGTERM: run aborted with %d samples, file readable" % n)
+EOF
+ok "C frame at the safe position (status $ST, position $POS m)"
+echo PASS
