@@ -34,4 +34,5 @@ EXTRA_DIST += acquisition/demo.sh
 
 # End-to-end tests through the real daemon (bash; helpers in tests/daemon_lib.sh).
 EXTRA_DIST += tests/daemon_lib.sh
-KB_TESTS += tests/daemon_lockstep.sh tests/daemon_realtime.sh tests/daemon_crash.sh
+KB_TESTS += tests/daemon_lockstep.sh tests/daemon_realtime.sh tests/daemon_crash.sh \
+	tests/daemon_errors.sh tests/daemon_pymodbus.sh

@@ -325,7 +325,7 @@ static int reconnect(struct acq *a, int flexion, int extension)
  * run's start, rests between runs, waits for the operator. Ends when the target is
  * reached and `hold` seconds passed at it, or (operator) when confirmed. */
 static int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator,
-                         int flexion, int extension)
+                         int flexion, int extension, int check_limits)
 {
     struct pacer p;
     kb_frame_meas m;
@@ -362,7 +362,7 @@ static int move_and_hold(struct acq *a, double target, double hold_s, int wait_o
         if (m.status & KB_ST_INTERLOCK)
             return kb_error(KB_EINTERLOCK, "frame interlock latched (cause bits 0x%04x) while "
                             "moving to %.6f m", m.interlock, target);
-        if (fabs(m.force) > a->cfg->force_max_n)
+        if (check_limits && fabs(m.force) > a->cfg->force_max_n)
             return kb_error(KB_EINTERLOCK, "force %.1f N beyond the limit %.1f N while moving to "
                             "%.6f m", m.force, a->cfg->force_max_n, target);
         if (x != target)
@@ -390,22 +390,31 @@ static int move_and_hold(struct acq *a, double target, double hold_s, int wait_o
     }
 }
 
-/* Command SAFE until the frame reports it is there (or 10 s of samples pass). */
+/* Bring the frame to its safe position: a ramp at the approach speed (the frame's own
+ * SAFE move runs at its velocity limit, which against a damper means a force spike),
+ * then SAFE so the frame holds there on its own, until it reports being there and at
+ * rest (or, for a gateway without that bit, 20 samples within 10 um; at most 10 s). The
+ * software limits are not checked on the way: stopping halfway would be less safe. */
 static int go_safe(struct acq *a)
 {
     struct pacer p;
     kb_frame_meas m;
-    int late, rc = KB_OK;
+    int late, rc = KB_OK, near = 0;
     uint64_t k = 0, limit = (uint64_t)llround(10.0 * a->rate);
     status_state(KB_DS_SAFE);
+    if (!(a->have_last && (a->last.status & KB_ST_INTERLOCK))) {
+        rc = move_and_hold(a, a->cfg->safe_position_m, 0.0, 0, -1, -1, 0);
+        if (rc != KB_OK && rc != KB_EINTERLOCK)
+            kb_warn("ramp to the safe position: %s; commanding SAFE", kb_strerror(rc));
+    }
     pacer_start(&p, a->rate, a->lockstep);
     for (; k < limit; k++) {
         pacer_wait(&p, k, &late);
         rc = exchange(a, KB_CTL_SAFE, a->cfg->safe_position_m, &m);
         if (rc != KB_OK)
             return rc;
-        if ((m.status & KB_ST_AT_SAFE) ||
-            (fabs(m.position - a->cfg->safe_position_m) < 1e-5 && k > 10))
+        near = fabs(m.position - a->cfg->safe_position_m) < 1e-5 ? near + 1 : 0;
+        if ((m.status & KB_ST_AT_SAFE) || near >= 20)
             break;
     }
     kb_info("frame at the safe position %.6f m (measured %.6f m, status 0x%04x)",
@@ -484,7 +493,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
                 k = j;
                 a->have_last = 0;
                 rc = move_and_hold(a, pr->position_cmd[k], 0.0, 0, pr->dial_flexion,
-                                   pr->dial_extension);
+                                   pr->dial_extension, 1);
                 status_state(KB_DS_RECORDING);
                 pacer_restart(&p, k);
             }
@@ -612,8 +621,8 @@ static int check_profiles(struct acq *a)
             if (k > 0) {
                 double v = fabs(x - r->position_cmd[k - 1]) * a->rate;
                 if (v > vmax)
-                    return kb_error(KB_ERANGE, "run %s sample %zu: velocity %.4f m/s is beyond "
-                                    "%.4f m/s (%s): refused before any motion", r->id, k, v,
+                    return kb_error(KB_ERANGE, "run %s sample %zu: velocity %.6f m/s is beyond "
+                                    "%.6f m/s (%s): refused before any motion", r->id, k, v,
                                     vmax, src_v);
             }
         }
@@ -1132,7 +1141,7 @@ int main(int argc, char **argv)
                        pr->dial_extension);
         }
         rc = move_and_hold(&a, pr->position_cmd[0], si == 0 ? 0.1 : cfg.settle_s, operator_wait,
-                           pr->dial_flexion, pr->dial_extension);
+                           pr->dial_flexion, pr->dial_extension, 1);
         if (rc == KB_OK && operator_wait) {
             status_state(KB_DS_APPROACH);
             kb_info("operator confirmed the dials F%03d E%03d", pr->dial_flexion, pr->dial_extension);
