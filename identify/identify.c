@@ -127,7 +127,8 @@ static void print_text(const kb_identify *id, int compare)
     for (int k = 0; k < kb_identify_nmodels(id); k++) {
         kb_model_kind kind = kb_identify_model(id, k);
         int np = kb_model_nphases(kind);
-        printf("\n%s (coefficient +- standard error)\n\n", table_title_coef(kind));
+        printf("\n%s (coefficient +- standard error%s)\n\n", table_title_coef(kind),
+               compare && kind != KB_MODEL_LINEAR ? "; under each: the thesis" : "");
         printf("%-16s %-11s", "Damping setting", "Coefficient");
         for (int p = 0; p < np; p++)
             printf(" %26s", kb_model_phase_name(kind, p));
@@ -147,6 +148,14 @@ static void print_text(const kb_identify *id, int compare)
                     printf(" %26s", cell);
                 }
                 printf("\n");
+                double th[KB_IDENT_MAX_COEF];
+                if (compare && kind != KB_MODEL_LINEAR &&
+                    kb_thesis_coef(kind, st->dial_flexion, st->dial_extension, th) == KB_OK) {
+                    printf("%-16s %-11s", "", "  thesis");
+                    for (int p = 0; p < np; p++)
+                        printf(" %26.2f", th[3 * p + roworder[r]]);
+                    printf("\n");
+                }
             }
             printf("%-16s %-11s rank %d of %d, condition %.3g, residual SD %.1f N, %zu samples\n", "", "",
                    fit->info.rank, fit->ncoef, fit->info.cond, fit->info.sigma, fit->info.n);
