@@ -63,7 +63,8 @@
  *   exactly one period 1/361.4 s after the reply is built; in real time the frame
  *   follows CLOCK_MONOTONIC. Other reads (FC 0x03/0x04) never advance the clock.
  * - ENABLE clear: the servo holds the position it had. SAFE (or a latched interlock):
- *   the servo moves to safe_position at its velocity limit, ignoring position_cmd.
+ *   the servo ramps from where it is to safe_position at a gentle speed (emulator:
+ *   0.02 m/s; a step would overload the load cell), ignoring position_cmd.
  *   CLEAR: latched interlock causes are cleared (the cause must be gone).
  * - A new run number restarts run_time and run_sample at 0 in that very exchange (so
  *   the first sample of a run has run_time 0) and resets the cylinder's internal

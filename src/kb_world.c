@@ -132,6 +132,7 @@ int kb_world_params_clean(kb_world_params *p)
     p->servo.stroke_max = 0.045;
     p->servo.force_max = 5000.0;
     p->servo.safe_position = 0.005;
+    p->servo.safe_velocity = 0.02;
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++) {
             int rc = kb_world_table2(90 * i, 90 * j, &p->coef[i][j][0][0]);
@@ -158,6 +159,8 @@ int kb_world_params_check(const kb_world_params *p)
     if (!(s->velocity_max > 0) || !(s->stroke_min < s->stroke_max) || !(s->force_max > 0) ||
         !isfinite(s->velocity_max + s->stroke_min + s->stroke_max + s->force_max))
         return kb_error(KB_ERANGE, "servo: need velocity_max > 0, stroke_min < stroke_max, force_max > 0");
+    if (!(s->safe_velocity > 0) || !isfinite(s->safe_velocity))
+        return kb_error(KB_ERANGE, "servo: safe_velocity must be > 0");
     if (!(s->safe_position >= s->stroke_min && s->safe_position <= s->stroke_max))
         return kb_error(KB_ERANGE, "servo: safe_position %g m outside the stroke [%g, %g] m",
                         s->safe_position, s->stroke_min, s->stroke_max);
@@ -407,7 +410,8 @@ static int parse_config(config_t *cfg, const char *name, const char *dir, kb_wor
     }
     if ((g = config_setting_get_member(root, "servo"))) {
         static const char *const keys[] = {"bandwidth_hz", "damping", "velocity_max", "stroke_min",
-                                           "stroke_max", "force_max", "safe_position", NULL};
+                                           "stroke_max", "force_max", "safe_position",
+                                           "safe_velocity", NULL};
         kb_servo_params *s = &p->servo;
         if ((rc = check_keys(g, keys, name, "servo")) ||
             (rc = get_num(g, "bandwidth_hz", &s->bandwidth_hz, 0, name, "servo")) ||
@@ -416,7 +420,8 @@ static int parse_config(config_t *cfg, const char *name, const char *dir, kb_wor
             (rc = get_num(g, "stroke_min", &s->stroke_min, 0, name, "servo")) ||
             (rc = get_num(g, "stroke_max", &s->stroke_max, 0, name, "servo")) ||
             (rc = get_num(g, "force_max", &s->force_max, 0, name, "servo")) ||
-            (rc = get_num(g, "safe_position", &s->safe_position, 0, name, "servo")))
+            (rc = get_num(g, "safe_position", &s->safe_position, 0, name, "servo")) ||
+            (rc = get_num(g, "safe_velocity", &s->safe_velocity, 0, name, "servo")))
             return rc;
     }
     if ((g = config_setting_get_member(root, "noise"))) {
@@ -756,8 +761,8 @@ struct kb_emu {
     uint16_t control, run, seq;
     uint32_t run_sample;
     uint16_t interlock;
-    int clamped, have_cmd;
-    double cmd, hold, safe;
+    int clamped, in_safe;
+    double cmd, hold, safe, ramp; /* ramp: the SAFE move's present target */
     int dial_f, dial_e;
 };
 
@@ -770,14 +775,24 @@ static void emu_info(kb_emu *e)
     kb_regmap_pack_info(&in, e->regs + KB_REG_INFO_BASE);
 }
 
-/* The servo target the frame's logic selects: safe position under SAFE or a latched
- * interlock; the command when enabled; otherwise hold where disabling found it. */
+/* The servo target the frame's logic selects: under SAFE or a latched interlock a ramp
+ * from where the actuator is to the safe position at safe_velocity (advanced by
+ * kb_emu_advance); the command when enabled; otherwise hold where disabling found it. */
 static void emu_target(kb_emu *e)
 {
     if (e->interlock || (e->control & KB_CTL_SAFE)) {
-        kb_world_command(e->w, e->safe);
+        if (!e->in_safe) {
+            kb_world_state st;
+            kb_world_get_state(e->w, &st);
+            e->ramp = st.x;
+            e->in_safe = 1;
+        }
+        kb_world_command(e->w, e->ramp);
         e->clamped = 0;
-    } else if (e->control & KB_CTL_ENABLE) {
+        return;
+    }
+    e->in_safe = 0;
+    if (e->control & KB_CTL_ENABLE) {
         e->clamped = kb_world_command(e->w, e->cmd);
     } else {
         kb_world_command(e->w, e->hold);
@@ -944,7 +959,13 @@ void kb_emu_measure(kb_emu *e, int is_exchange)
 
 int kb_emu_advance(kb_emu *e, double dt)
 {
-    int rc = kb_world_step(e->w, dt);
+    int rc;
+    if (e->in_safe && e->ramp != e->safe && dt > 0) {
+        double stepv = kb_world_get_params(e->w)->servo.safe_velocity * dt;
+        e->ramp = fabs(e->safe - e->ramp) <= stepv ? e->safe : e->ramp + copysign(stepv, e->safe - e->ramp);
+        kb_world_command(e->w, e->ramp);
+    }
+    rc = kb_world_step(e->w, dt);
     if (rc)
         return rc;
     if (e->clock_mode == KB_CLOCK_LOCKSTEP) {

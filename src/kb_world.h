@@ -29,6 +29,8 @@ typedef struct kb_servo_params {
     double stroke_min, stroke_max; /* m (default -0.005, 0.045) */
     double force_max;      /* N: load cell range; beyond it the frame trips (default 5000) */
     double safe_position;  /* m: initial position and SAFE target (default 0.005) */
+    double safe_velocity;  /* m/s: speed of the SAFE ramp (default 0.02; a step at the
+                            * velocity limit would overload the load cell) */
 } kb_servo_params;
 
 /* Effects (SPEC §7). Each is off unless its `on` is set. */

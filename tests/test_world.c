@@ -495,6 +495,28 @@ static void test_emu(void)
              "velocity-limited rush trips the force interlock (0x%x)", m.status);
     kb_emu_free(e);
 
+    /* SAFE ramps at safe_velocity (a step would hit the velocity limit and overload the
+     * load cell): 25 mm at 0.02 m/s take 1.25 s = 452 samples, plus the servo's
+     * settling to 10 um and rest (a few tens of ms). */
+    kb_world_params_clean(&p);
+    kb_emu_new(&p, KB_CLOCK_LOCKSTEP, &e);
+    kb_world_place(kb_emu_world(e), 0.03);
+    int arrived = -1, il = 0;
+    double vmax = 0, prev = 0.03;
+    for (int i = 0; i < 1000 && arrived < 0; i++) {
+        exchange(e, KB_CTL_SAFE, 1, 0, 0.03, &m);
+        if (i > 0)
+            vmax = fmax(vmax, fabs(m.position - prev) * KB_FRAME_RATE_HZ);
+        prev = m.position;
+        il |= m.status & KB_ST_INTERLOCK;
+        if (m.status & KB_ST_AT_SAFE)
+            arrived = i;
+    }
+    KB_CHECK(arrived >= 440 && arrived <= 500, "SAFE ramp arrives after %d samples (452 + settling)", arrived);
+    KB_CHECK(vmax < 1.05 * p.servo.safe_velocity, "SAFE ramp speed %g m/s", vmax);
+    KB_CHECK(!il, "a SAFE move does not trip the force interlock");
+    kb_emu_free(e);
+
     /* A force beyond the load cell range trips the frame's interlock. */
     kb_world_params_clean(&p);
     p.servo.force_max = 300;
