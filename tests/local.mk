@@ -61,3 +61,8 @@ KB_TESTS += tests/frame_e2e.sh
 EXTRA_DIST += tests/frame_e2e.sh
 KB_TESTS += tests/frame_default_world.sh
 EXTRA_DIST += tests/frame_default_world.sh
+
+check_PROGRAMS += tests/test_identify
+tests_test_identify_SOURCES = tests/test_identify.c
+tests_test_identify_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_identify
