@@ -7,7 +7,7 @@
 # the helpers below; return non-zero to fail the demo) and append NAME to STEPS.
 set -euo pipefail
 
-STEPS="profile frame acquire summary"
+STEPS="profile frame acquire summary identify"
 
 usage() {
     cat <<EOF
@@ -104,6 +104,18 @@ step_acquire() {
 step_summary() {
     say "summary"
     cat "$OUT/summary.txt"
+}
+
+# identify (issue 4): thesis Tables 1-4 for the emulated campaign, with the thesis's own
+# numbers under ours; models saved into the campaign; figure-11 and figure-14 plots.
+step_identify() {
+    say "identify: the 2-phase and 4-phase models, thesis Tables 1-4 -> $OUT/identify.txt"
+    "$KB/kneebench-identify" -q --compare-thesis --save --plot "$OUT/identify" "$CAMPAIGN" | tee "$OUT/identify.txt"
+    "$KB/kneebench-identify" -q --format json "$CAMPAIGN" >"$OUT/identify.json"
+    "$KB/kneebench-moment" -q --plot "$OUT/identify/moment-fig14.png" --csv "$OUT/identify/moment.csv" \
+        "$CAMPAIGN" >"$OUT/identify/moment.txt"
+    echo "plots: $OUT/identify/F*.png (measured against predicted force, thesis figure 11),"
+    echo "       $OUT/identify/moment-fig14.png (knee moment, 2-phase against 4-phase, thesis figure 14)"
 }
 
 for step in $STEPS; do
