@@ -36,3 +36,5 @@ EXTRA_DIST += acquisition/demo.sh
 EXTRA_DIST += tests/daemon_lib.sh
 KB_TESTS += tests/daemon_lockstep.sh tests/daemon_realtime.sh tests/daemon_crash.sh \
 	tests/daemon_errors.sh tests/daemon_pymodbus.sh
+dist_man_MANS += man/kneebenchd.8 man/kneebench-recover.1 man/kneebench-status.1 \
+	man/kneebench-demo.1

@@ -11,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #ifndef PACKAGE_VERSION
 #define PACKAGE_VERSION "unknown"
@@ -69,7 +70,8 @@ static hid_t kb_rec_file_type(int d)
 static herr_t kb_rec_walk(unsigned n, const H5E_error2_t *e, void *data)
 {
     char *buf = data;
-    if (n == 0 && e->desc)
+    (void)n;
+    if (!buf[0] && e->desc && e->desc[0]) /* walked upward: the first is the innermost */
         snprintf(buf, 256, "%s", e->desc);
     return 0;
 }
@@ -78,7 +80,7 @@ static const char *kb_rec_h5msg(char *buf)
 {
     int saved = errno;
     buf[0] = '\0';
-    H5Ewalk2(H5E_DEFAULT, H5E_WALK_DOWNWARD, kb_rec_walk, buf);
+    H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, kb_rec_walk, buf);
     if (saved == ENOSPC || saved == EFBIG || saved == EDQUOT) {
         size_t l = strlen(buf);
         snprintf(buf + l, 256 - l, "%s(%s)", l ? " " : "", strerror(saved));
@@ -486,6 +488,7 @@ struct kb_rec_iter {
     kb_recover_report *rep;
     int rc;
     const char *path;
+    size_t groups; /* every group under /runs, recorded or not */
 };
 
 static herr_t kb_rec_fix_run(hid_t runs, const char *name, const H5L_info_t *info, void *data)
@@ -498,6 +501,11 @@ static herr_t kb_rec_fix_run(hid_t runs, const char *name, const H5L_info_t *inf
     (void)info;
     if (g < 0)
         return 0; /* not a group: ignore what we do not know */
+    it->groups++;
+    if (H5Lexists(g, "force", H5P_DEFAULT) <= 0 || H5Lexists(g, "time", H5P_DEFAULT) <= 0) {
+        H5Gclose(g); /* not a recorded run (a plan's profile, say): leave it alone */
+        return 0;
+    }
     it->rep->nruns++;
     for (int d = 0; d < D_N; d++) {
         if (H5Lexists(g, kb_rec_ds[d].name, H5P_DEFAULT) <= 0)
@@ -568,6 +576,14 @@ static int kb_rec_recover(const char *path, kb_recover_report *rep)
     char fmt[32];
     if (fapl < 0)
         return kb_error(KB_EIO, "%s: file access property list", path);
+    if (access(path, F_OK) != 0) {
+        H5Pclose(fapl);
+        return kb_error(KB_ENOENT, "%s: no such file", path);
+    }
+    if (H5Fis_hdf5(path) <= 0) {
+        H5Pclose(fapl);
+        return kb_error(KB_EFORMAT, "%s: not an HDF5 file", path);
+    }
     /* Without the fix-up the file refuses a plain open when a writer left it marked. */
     fid = H5Fopen(path, H5F_ACC_RDONLY, fapl);
     if (fid >= 0)
@@ -584,9 +600,8 @@ static int kb_rec_recover(const char *path, kb_recover_report *rep)
     if (fid < 0) {
         char m[256];
         kb_rec_h5msg(m);
-        return kb_error(errno == ENOENT ? KB_ENOENT : KB_EIO,
-                        "%s: cannot open for recovery (missing, not HDF5, or still open by a "
-                        "running writer): %s", path, m);
+        return kb_error(KB_EIO, "%s: cannot open for recovery (is a writer still running?): %s",
+                        path, m);
     }
     if (H5Fincrement_filesize(fid, 0) < 0) {
         H5Fclose(fid);
@@ -609,6 +624,8 @@ static int kb_rec_recover(const char *path, kb_recover_report *rep)
                     H5_ITER_INC, &idx, kb_rec_fix_run, &it);
         H5Gclose(runs);
     }
+    if (it.rc == KB_OK && rep->nruns == 0 && it.groups > 0)
+        it.rc = kb_error(KB_EFORMAT, "%s: no recorded runs: not a campaign file", path);
     if (H5Fclose(fid) < 0 && it.rc == KB_OK)
         it.rc = kb_error(KB_EIO, "%s: close after recovery failed", path);
     return it.rc;

@@ -381,11 +381,35 @@ static void test_full_disk(void)
     H5Fclose(f);
 }
 
+/* A kneebench file whose runs were never recorded (a plan) is not touched. */
+static void test_not_campaign(void)
+{
+    snprintf(path, sizeof path, "%s/plan-like.h5", getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp");
+    hid_t f = H5Fcreate(path, H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    kb_h5_attr_set_string(f, "format", "kneebench");
+    hid_t g = H5Gcreate2(f, "runs", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    hid_t r = H5Gcreate2(g, "F000E000_slow", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    double x[3] = {0, 1, 2};
+    kb_h5_write_1d(r, "position_cmd", H5T_NATIVE_DOUBLE, H5T_IEEE_F64LE, 3, x, "m", 0);
+    H5Gclose(r);
+    H5Gclose(g);
+    H5Fclose(f);
+    kb_recover_report rep;
+    int rc = kb_record_recover(path, &rep);
+    KB_CHECK(rc == KB_EFORMAT, "a plan-like file is refused: %d %s", rc, kb_strerror(rc));
+    f = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
+    hid_t rg = H5Gopen2(f, "runs/F000E000_slow", H5P_DEFAULT);
+    KB_CHECK(H5Aexists(rg, "status") == 0, "no status attribute was added to the plan-like run");
+    H5Gclose(rg);
+    H5Fclose(f);
+}
+
 int main(void)
 {
     test_layout();
     test_crash();
     test_full_disk();
+    test_not_campaign();
     KB_CHECK(kb_record_recover("/nonexistent/x.h5", NULL) != KB_OK, "missing file refused");
     return kb_test_done("test_record");
 }
