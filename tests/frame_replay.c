@@ -6,7 +6,9 @@
  * checks that the frame answers what the generator recorded, bit for bit: measured
  * position, force and run clock. So the generator really steps the frame "exactly as
  * the emulator would", and the network path (register map, ABCD packing, lockstep
- * clock, run switching) is the one the library tests cover. Exit 0 when identical. */
+ * clock, run switching) is the one the library tests cover. Exit 0 when identical.
+ * Also prints the exchange round-trip times (p50, p99, max), which bench/frame.sh
+ * reports; the test never judges them. */
 #include "kb_error.h"
 #include "kb_file.h"
 #include "kb_regmap.h"
@@ -16,6 +18,20 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
+
+static double now_us(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return 1e6 * (double)ts.tv_sec + 1e-3 * (double)ts.tv_nsec;
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
 
 int main(int argc, char **argv)
 {
@@ -35,7 +51,8 @@ int main(int argc, char **argv)
         fprintf(stderr, "connect to port %d: %s\n", port, modbus_strerror(errno));
         return 1;
     }
-    size_t total = 0;
+    size_t total = 0, cap = 0;
+    double *rtt = NULL;
     for (int r = 0; r < nruns && (size_t)r < kb_file_nruns(f); r++) {
         kb_run *run;
         if ((rc = kb_file_read_run(f, kb_file_run_name(f, (size_t)r), &run))) {
@@ -52,8 +69,20 @@ int main(int argc, char **argv)
             uint16_t cmd[KB_REG_CMD_COUNT], meas[KB_REG_MEAS_COUNT];
             kb_frame_meas m;
             kb_regmap_pack_cmd(&c, cmd);
-            if (modbus_write_and_read_registers(ctx, KB_REG_CMD_BASE, KB_REG_CMD_COUNT, cmd,
-                                                KB_REG_MEAS_BASE, KB_REG_MEAS_COUNT, meas) != KB_REG_MEAS_COUNT) {
+            double t0 = now_us();
+            int got = modbus_write_and_read_registers(ctx, KB_REG_CMD_BASE, KB_REG_CMD_COUNT, cmd,
+                                                      KB_REG_MEAS_BASE, KB_REG_MEAS_COUNT, meas);
+            if (total >= cap) {
+                cap = cap ? 2 * cap : 4096;
+                double *nr = realloc(rtt, cap * sizeof *rtt);
+                if (!nr) {
+                    fprintf(stderr, "out of memory\n");
+                    return 1;
+                }
+                rtt = nr;
+            }
+            rtt[total] = now_us() - t0;
+            if (got != KB_REG_MEAS_COUNT) {
                 fprintf(stderr, "exchange %zu of run %s: %s\n", i, run->info.id, modbus_strerror(errno));
                 return 1;
             }
@@ -75,5 +104,11 @@ int main(int argc, char **argv)
     modbus_free(ctx);
     kb_file_close(f);
     printf("replayed %zu samples, %d differ\n", total, bad);
+    if (total) {
+        qsort(rtt, total, sizeof *rtt, cmp_double);
+        printf("FC 0x17 round trip: p50 %.0f us, p99 %.0f us, max %.0f us\n", rtt[total / 2],
+               rtt[(size_t)(0.99 * (double)(total - 1))], rtt[total - 1]);
+    }
+    free(rtt);
     return bad || total == 0 ? 1 : 0;
 }
