@@ -45,7 +45,7 @@ static const double knot_deg[] = {2, 12, 15, 8, 2, 0, 0, 0, 6, 35, 57, 45, 15, 2
 typedef struct {
     gsl_interp *it;
     gsl_interp_accel *acc;
-    double p[NKNOT + 4], d[NKNOT + 4];
+    double p[3 * NKNOT], d[3 * NKNOT];
     size_t n;
 } curve;
 
