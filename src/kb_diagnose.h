@@ -1,0 +1,206 @@
+/* kb_diagnose.h — what the model's simulation gets wrong, which physical effect
+ * (SPEC §7) explains it, the extended model and the gain on held-out data (SPEC §8).
+ *
+ * Method, in short (kneebench-diagnose(1) has the long form):
+ *  - Runs are grouped by dial setting; the base model (linear, 2-phase, 4-phase) has
+ *    its own coefficients per group, fitted on the fit set (normal cadence, SPEC §4
+ *    cycle choice) and simulated on every run.
+ *  - Each candidate effect is an extension of the current model: extra regressors
+ *    whose coefficients are shared by all groups (Frisch–Waugh: the base is refitted
+ *    jointly with them, group by group), and for effects with a parameter inside
+ *    (time constants, friction velocity, hum frequency, switch constants) a 1-D
+ *    search of the fit-set residual sum of squares around that linear problem.
+ *  - Selection is greedy on held-out data (the other cadences, or one named run):
+ *    the best candidate is kept only when its held-out gain passes a block bootstrap
+ *    over gait cycles (or time blocks longer than the residual correlation) at a
+ *    Bonferroni-corrected level, exceeds a minimum relative gain, and is stable
+ *    under a second velocity estimate (so differentiation artefacts are rejected).
+ *  - An effect whose regressor the base design already spans (R² of the regressor on
+ *    the base columns above a threshold) is reported as confounded, never as a cause.
+ */
+#ifndef KB_DIAGNOSE_H
+#define KB_DIAGNOSE_H
+
+#include <stddef.h>
+
+#include "kb_file.h"
+#include "kb_model.h"
+#include "kb_regress.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Effects that can be tested (SPEC §7 names, plus the switch constants). */
+typedef enum kb_effect {
+    KB_EFFECT_COULOMB = 0,   /* coulomb_friction      + Fc tanh(v/vc) */
+    KB_EFFECT_ASYMMETRIC,    /* asymmetric_friction   Fc+ / Fc- per direction */
+    KB_EFFECT_QUADRATIC,     /* quadratic_damping     + q_p W_p v|v| */
+    KB_EFFECT_LATCH_DELAY,   /* latch_delay           k_set = 1/tau */
+    KB_EFFECT_FORCE_LAG,     /* force_lag             measured = lag_tau(F) */
+    KB_EFFECT_INERTIA,       /* inertia               + m a */
+    KB_EFFECT_VISCOSITY,     /* viscosity_drift       c_p (1 + beta t) */
+    KB_EFFECT_OFFSET_DRIFT,  /* offset_drift          + d t */
+    KB_EFFECT_MAINS_HUM,     /* mains_hum             + A sin(2 pi f t + phi) */
+    KB_EFFECT_STIFFNESS2,    /* stiffness_nonlinear   + k2 x^2 */
+    KB_EFFECT_SWITCH_XHY,    /* switch_x_hy           hyperextension position */
+    KB_EFFECT_SWITCH_X0,     /* switch_x0             hyperextension zone width */
+    KB_EFFECT_SWITCH_V0,     /* switch_v0             flexion switch velocity */
+    KB_EFFECT_LATCH_RESET,   /* latch_reset           k_reset = 1/tau */
+    KB_EFFECT_COUNT
+} kb_effect;
+
+const char *kb_effect_name(kb_effect e);
+/* KB_EINVAL for an unknown name. */
+int kb_effect_parse(const char *name, kb_effect *out);
+
+/* Velocity/acceleration estimate used for the model inputs. */
+typedef struct kb_diag_options {
+    kb_model_kind model;       /* default 4-phase */
+    kb_switch_params sw;       /* default kb_switch_default() */
+    const char *validate_run;  /* NULL: the slow and fast cadences */
+    int all_cycles;            /* 0: SPEC §4 cycle choice (cycle 2); 1: all cycles */
+    unsigned effects;          /* bit mask of kb_effect to test; 0 = all */
+    int max_causes;            /* greedy rounds (default 6) */
+    double alpha;              /* family-wise level of the bootstrap test (0.01) */
+    double min_gain;           /* minimum relative held-out MSE gain (0.02) */
+    double min_explained;      /* minimum share of the held-out force variance the
+                                  effect must explain (1e-5: about 0.3 % of the force
+                                  RMS); the detection limit on clean data */
+    double confound_r2;        /* R² of an effect's force on the base design (and the
+                                  effects already in) above which it is confounded
+                                  (0.995); coulomb and asymmetric friction are always
+                                  confounded with the 4-phase offsets */
+    int n_boot;                /* bootstrap replicates (2000) */
+    unsigned long seed;        /* bootstrap generator seed (fixed: reproducible) */
+    int sg_half_window;        /* Savitzky-Golay half window for velocity and
+                                  acceleration; 0: 7 samples at 361.4 Hz, scaled
+                                  with the sample rate (the same time span) */
+    int sg_order;              /* polynomial degree; 0: 6 */
+    int check_stability;       /* repeat the winner with a second velocity estimate
+                                  (1.6 x the window) and reject unstable ones (1) */
+    /* Progress for long work (programs print it; the library never does). */
+    void (*progress)(void *ctx, const char *msg);
+    void *progress_ctx;
+} kb_diag_options;
+
+void kb_diag_options_default(kb_diag_options *opt);
+
+#define KB_DIAG_MAX_PARAMS 10
+
+typedef struct kb_diag_param {
+    char name[24];    /* e.g. "Fc", "tau", "q_stance_flexion" */
+    char unit[16];    /* SI */
+    double value, se; /* se: NaN when not available */
+} kb_diag_param;
+
+typedef struct kb_diag_effect {
+    kb_effect effect;
+    char detail[96];          /* e.g. which phases; why confounded */
+    int nparam;
+    kb_diag_param param[KB_DIAG_MAX_PARAMS];
+    double gain;              /* relative held-out MSE reduction (fraction) */
+    double explained;         /* held-out MSE reduction / held-out force variance */
+    double gain_lo, gain_hi;  /* 95 % block-bootstrap interval of the gain */
+    double p_value;           /* bootstrap: share of replicates with gain <= 0 */
+    double fit_gain;          /* relative fit-set RSS reduction */
+    double rmse_before, rmse_after; /* held-out RMSE [N] */
+    double collinearity_r2;   /* max R² of its regressors on the base design */
+    double stability;         /* relative change of its main parameter under the
+                                 second velocity estimate (NaN when not applicable) */
+    int round;                /* greedy round it was tested in (0-based) */
+    int selected;             /* 1: kept as a cause */
+    char verdict[24];         /* cause | not_significant | small_gain | confounded |
+                                 unstable | not_applicable */
+} kb_diag_effect;
+
+typedef struct kb_diag_run {
+    char id[KB_RUN_ID_MAX];
+    char role[12];            /* fit | held-out | unused */
+    int group;
+    kb_metrics before, after; /* on the selected samples */
+    /* Series over the run's selected samples (for plots and --save). */
+    size_t n;
+    double *time, *gait_phase, *measured, *base, *extended;
+} kb_diag_run;
+
+typedef struct kb_diag_group {
+    int dial_flexion, dial_extension;
+    int ncoef;
+    double coef_before[3 * KB_MODEL_MAX_PHASES], se_before[3 * KB_MODEL_MAX_PHASES];
+    double coef_after[3 * KB_MODEL_MAX_PHASES], se_after[3 * KB_MODEL_MAX_PHASES];
+} kb_diag_group;
+
+#define KB_DIAG_BINS 20
+#define KB_DIAG_ACF_LAGS 5
+#define KB_DIAG_PEAKS 3
+#define KB_DIAG_WORST 5
+#define KB_DIAG_TRANS 8
+
+typedef struct kb_diag_transition {
+    int from, to;           /* model phases (dominant weight) */
+    int count;              /* occurrences in the held-out selection */
+    double mean_abs_before, mean_abs_after; /* mean |e| within ±window samples [N] */
+    double worst_abs;       /* largest |e| near one of them [N] */
+    char worst_run[KB_RUN_ID_MAX];
+    double worst_time;      /* s */
+} kb_diag_transition;
+
+typedef struct kb_diag_sample {
+    char run[KB_RUN_ID_MAX];
+    double time, gait_phase, error;
+    int model_phase;
+} kb_diag_sample;
+
+/* What the base model (before) and the extended model (after) get wrong, over the
+ * held-out selection. */
+typedef struct kb_diag_where {
+    double bin_rmse[KB_DIAG_BINS];      /* by gait phase, 5 % bins [N] (NaN: empty) */
+    double phase_rmse[KB_MODEL_MAX_PHASES]; /* weighted by W_p [N] */
+    double phase_share[KB_MODEL_MAX_PHASES]; /* share of squared error per phase */
+    int acf_lag[KB_DIAG_ACF_LAGS];
+    double acf[KB_DIAG_ACF_LAGS];
+    double decorrelation_s;             /* first lag where the ACF falls below 1/e */
+    double peak_hz[KB_DIAG_PEAKS], peak_amp[KB_DIAG_PEAKS]; /* residual spectrum [Hz, N] */
+    int ntrans;
+    kb_diag_transition trans[KB_DIAG_TRANS]; /* worst first */
+    kb_diag_sample worst[KB_DIAG_WORST];
+    kb_metrics heldout;                 /* pooled over held-out samples */
+    kb_metrics fit;                     /* pooled over fit samples */
+} kb_diag_where;
+
+typedef struct kb_diag_report {
+    kb_model_kind model;
+    kb_switch_params sw_after;   /* switch constants of the extended model */
+    char velocity_method[96];
+    char heldout_desc[96];       /* "slow and fast cadences" | "run X" */
+    int nblocks;                 /* bootstrap blocks in the held-out set */
+    double heldout_var;          /* held-out force variance [N²] (for explained shares) */
+    double block_s;              /* block length when not cycles [s] (0: cycles) */
+    size_t nruns;
+    kb_diag_run *runs;
+    size_t ngroups;
+    kb_diag_group *groups;
+    size_t ncauses;
+    kb_diag_effect *causes;      /* in order of selection */
+    size_t ntested;
+    kb_diag_effect *tested;      /* every candidate of every round (evidence) */
+    size_t nconfounded;
+    kb_diag_effect *confounded;
+    kb_diag_where before, after;
+} kb_diag_report;
+
+/* Diagnose runs (already read, e.g. kb_file_read_run). The runs are not modified
+ * and may be freed after the call. */
+int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt,
+                kb_diag_report **out);
+void kb_diag_report_free(kb_diag_report *rep);
+
+/* Write the report under /diagnoses/<name> of an open campaign file (readable from
+ * h5py: attributes and plain datasets). */
+int kb_diag_save(kb_file *f, const char *name, const kb_diag_report *rep);
+
+#ifdef __cplusplus
+}
+#endif
+#endif
