@@ -95,6 +95,7 @@ void kb_diag_options_default(kb_diag_options *o)
     o->n_boot = 2000;
     o->seed = 20261213UL;
     o->check_stability = 1;
+    o->all_cycles = 1;
     /* The switch constants are tested only on request: see kneebench-diagnose(1). */
     o->effects = ((1u << KB_EFFECT_COUNT) - 1) & ~((1u << KB_EFFECT_SWITCH_XHY) | (1u << KB_EFFECT_SWITCH_X0) |
                                                    (1u << KB_EFFECT_SWITCH_V0) | (1u << KB_EFFECT_LATCH_RESET));

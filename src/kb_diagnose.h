@@ -59,7 +59,9 @@ typedef struct kb_diag_options {
     kb_model_kind model;       /* default 4-phase */
     kb_switch_params sw;       /* default kb_switch_default() */
     const char *validate_run;  /* NULL: the slow and fast cadences */
-    int all_cycles;            /* 0: SPEC §4 cycle choice (cycle 2); 1: all cycles */
+    int all_cycles;            /* fit set: 1 (default) every cycle of the fit runs, so
+                                  drifts in time can be told from the base; 0: the
+                                  SPEC §4 thesis choice, cycle 2 */
     unsigned effects;          /* bit mask of kb_effect to test; 0 = all */
     int max_causes;            /* greedy rounds (default 6) */
     double alpha;              /* family-wise level of the bootstrap test (0.01) */
