@@ -35,3 +35,7 @@ EXTRA_DIST += tests/identify_models.sh
 dist_man_MANS += man/kneebench-identify.1 man/kneebench-moment.1 man/kneebench-import.1
 KB_TESTS += tests/identify_rank.sh
 EXTRA_DIST += tests/identify_rank.sh
+# ---- diagnose (owned by the diagnose work; see kneebench-diagnose(1)) ----
+bin_PROGRAMS += kneebench-diagnose
+kneebench_diagnose_SOURCES = identify/diagnose.c
+kneebench_diagnose_LDADD = $(KB_PROG_LIBS)

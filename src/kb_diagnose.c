@@ -32,6 +32,7 @@
 #include <string.h>
 
 #include "kb_error.h"
+#include "kb_h5.h"
 #include "kb_signal.h"
 
 #define KZ_MAX 24
@@ -616,21 +617,44 @@ static int search_theta(ctx *c, spec *s, double *theta, double *rss_out, double 
     act *ca = &sc.s.a[sc.s.n - 1];
     const effect_def *ed = &effect_defs[ca->e];
     double lo = to_u(ed, ed->lo), hi = to_u(ed, ed->hi);
-    int ng = 24;
+    int ng = 14;
     double gu[256], gf[256];
     int nwin = 1;
     double wlo[2] = {lo}, whi[2] = {hi};
 
     if (ca->e == KB_EFFECT_MAINS_HUM) {
-        /* mains at 50 or 60 Hz, +-1 Hz: a grid finer than the RSS ripple (1/record) */
-        nwin = 2;
-        wlo[0] = 49.0; whi[0] = 51.0;
-        wlo[1] = 59.0; whi[1] = 61.0;
-        ng = 101;
+        /* mains at 50 or 60 Hz, +-1 Hz. The fit RSS ripples in f with period ~1/record,
+         * so first a periodogram of the current fit residual on a 0.005 Hz grid (cheap:
+         * no refit), then full fits around its peak. */
+        double bestP = -1, f0 = 50;
+        for (int w = 0; w < 2; w++)
+            for (int i = 0; i <= 400; i++) {
+                double f = (w ? 59.0 : 49.0) + 0.005 * i, P = 0;
+                for (size_t r = 0; r < c->nruns; r++) {
+                    drun *d = &c->runs[r];
+                    double a = 0, b = 0;
+                    if (d->role != ROLE_FIT)
+                        continue;
+                    for (size_t k = 0; k < d->nw; k++)
+                        if (d->sel[k]) {
+                            double ph = 2 * M_PI * f * d->r->time[d->w0 + k];
+                            a += d->e_cur[k] * sin(ph);
+                            b += d->e_cur[k] * cos(ph);
+                        }
+                    P += a * a + b * b;
+                }
+                if (P > bestP)
+                    bestP = P, f0 = f;
+            }
+        wlo[0] = f0 - 0.02;
+        whi[0] = f0 + 0.02;
+        ng = 9;
     }
     if (ca->e == KB_EFFECT_SWITCH_XHY)
         wlo[0] = 0.2 * c->opt->sw.x_hy, whi[0] = 5 * c->opt->sw.x_hy;
-    double best = HUGE_VAL, bu = lo;
+    if (ca->e != KB_EFFECT_MAINS_HUM && ca->e != KB_EFFECT_SWITCH_XHY)
+        wlo[0] = lo, whi[0] = hi;
+    double best = HUGE_VAL, bu = wlo[0];
     int bi = 0, bw = 0;
     for (int w = 0; w < nwin; w++)
         for (int i = 0; i < ng; i++) {
@@ -838,7 +862,10 @@ static void effect_params(ctx *c, const cand_eval *ce, double sigma2_fit, double
             else
                 snprintf(nm, sizeof nm, "q_%s", kb_model_phase_name(c->kind, p));
             ADD(nm, "N*s^2/m^2", gm[p], se[p] * infl);
-            if (fabs(gm[p]) > 3 * se[p] * infl && strlen(det) + 24 < sizeof det) {
+            double qmax = 0;
+            for (int j = 0; j < ce->ncol; j++)
+                qmax = fmax(qmax, fabs(gm[j]));
+            if (fabs(gm[p]) > 3 * se[p] * infl && fabs(gm[p]) >= 0.1 * qmax && strlen(det) + 24 < sizeof det) {
                 strcat(det, " ");
                 strcat(det, kb_model_phase_name(c->kind, p));
             }
@@ -1608,6 +1635,21 @@ static int main_param(const kb_diag_effect *e)
     return b;
 }
 
+/* A cause must have the sign its physics allows: a positive mass, friction that
+ * dissipates (Fc > 0, both directions), quadratic damping that dissipates in the phase
+ * where it is best determined. A negative "mass" that wins is a symptom of something
+ * else (a force lag looks like -tau dF/dt) and is not named. */
+static int admissible(const kb_diag_effect *e)
+{
+    switch (e->effect) {
+    case KB_EFFECT_INERTIA:
+    case KB_EFFECT_COULOMB: return e->param[0].value > 0;
+    case KB_EFFECT_ASYMMETRIC: return e->param[0].value > 0 && e->param[1].value > 0;
+    case KB_EFFECT_QUADRATIC: return e->param[main_param(e)].value > 0;
+    default: return 1;
+    }
+}
+
 static void fill_effect(ctx *c, const cand_eval *ce, int round, double sigma2, double infl, kb_diag_effect *o)
 {
     memset(o, 0, sizeof *o);
@@ -1835,6 +1877,10 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
                 snprintf(be->verdict, sizeof be->verdict, "not_significant");
                 continue;
             }
+            if (!admissible(be)) {
+                snprintf(be->verdict, sizeof be->verdict, "unphysical");
+                continue;
+            }
             int ok = 1;
             if (opt->check_stability) {
                 /* the same candidate with the second velocity estimate */
@@ -1862,7 +1908,11 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
                 double p1 = be->param[mp].value, p2 = ea.param[mp].value;
                 double sc = fabs(p1) > 0 ? fabs(p1) : 1;
                 be->stability = fabs(p2 - p1) / sc;
-                if (be->stability > 0.25 || ca.gain < 0.5 * opt->min_gain || ca.p > level) {
+                /* unstable: the parameter moves by more than 25 % and more than three
+                 * standard errors, or the gain does not survive */
+                double se1 = be->param[mp].se;
+                int moved = be->stability > 0.25 && !(fabs(p2 - p1) <= 3 * se1);
+                if (moved || ca.gain < 0.5 * opt->min_gain || ca.p > level) {
                     ok = 0;
                     snprintf(be->verdict, sizeof be->verdict, "unstable");
                     size_t used = strlen(be->detail);
@@ -1884,7 +1934,7 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
         }
         for (int k = 0; k < nce; k++) {
             if (!eff[k].verdict[0])
-                snprintf(eff[k].verdict, sizeof eff[k].verdict, "not_tested");
+                snprintf(eff[k].verdict, sizeof eff[k].verdict, "not_best");
             if ((rc = push_effect(&rep->tested, &rep->ntested, &cap_t, &eff[k])))
                 goto fail;
             if (!strcmp(eff[k].verdict, "confounded")) {
@@ -2115,4 +2165,128 @@ void kb_diag_report_free(kb_diag_report *rep)
     free(rep->tested);
     free(rep->confounded);
     free(rep);
+}
+
+/* ---------------------------------------------------------------- save */
+
+/* /diagnoses/<name>: attributes base_model, created, velocity_method, heldout,
+ * n_causes, causes (comma-separated names); a group causes/<k>_<effect> per cause with
+ * attributes effect, gain, p_value, detail and one attribute per parameter (SI) plus
+ * <name>_se; datasets per run: run_id (strings, in file order), role, and
+ * before_/after_ ME, RMSE, R2. Plain attributes and 1-D datasets: h5py and MATLAB
+ * read them without kneebench. An earlier diagnosis of that name is replaced. */
+int kb_diag_save(kb_file *f, const char *name, const kb_diag_report *rep)
+{
+    hid_t fid = (hid_t)kb_file_hid(f), top = -1, g = -1, cg = -1;
+    int rc = KB_OK;
+    char created[40], list[512] = "";
+
+    kb_h5_quiet();
+    if (!name || !*name || strchr(name, '/'))
+        return kb_error(KB_EINVAL, "diagnosis name '%s': must be non-empty and without '/'", name ? name : "");
+    if (H5Lexists(fid, "diagnoses", H5P_DEFAULT) > 0)
+        top = H5Gopen2(fid, "diagnoses", H5P_DEFAULT);
+    else
+        top = H5Gcreate2(fid, "diagnoses", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    if (top < 0)
+        return kb_h5_fail(KB_EIO, "cannot open or create /diagnoses");
+    if (H5Lexists(top, name, H5P_DEFAULT) > 0 && H5Ldelete(top, name, H5P_DEFAULT) < 0) {
+        rc = kb_h5_fail(KB_EIO, "cannot replace /diagnoses/%s", name);
+        goto out;
+    }
+    if ((g = H5Gcreate2(top, name, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT)) < 0) {
+        rc = kb_h5_fail(KB_EIO, "cannot create /diagnoses/%s", name);
+        goto out;
+    }
+    kb_h5_now_iso8601(created, sizeof created);
+    for (size_t i = 0; i < rep->ncauses; i++) {
+        size_t u = strlen(list);
+        snprintf(list + u, sizeof list - u, "%s%s", i ? "," : "", kb_effect_name(rep->causes[i].effect));
+    }
+    if ((rc = kb_h5_attr_set_string(g, "base_model", kb_model_name(rep->model))) ||
+        (rc = kb_h5_attr_set_string(g, "created", created)) ||
+        (rc = kb_h5_attr_set_string(g, "velocity_method", rep->velocity_method)) ||
+        (rc = kb_h5_attr_set_string(g, "heldout", rep->heldout_desc)) ||
+        (rc = kb_h5_attr_set_int(g, "n_causes", (long long)rep->ncauses)) ||
+        (rc = kb_h5_attr_set_string(g, "causes", list)) ||
+        (rc = kb_h5_attr_set_double(g, "heldout_rmse_before", rep->before.heldout.rmse)) ||
+        (rc = kb_h5_attr_set_double(g, "heldout_rmse_after", rep->after.heldout.rmse)))
+        goto out;
+    if ((cg = H5Gcreate2(g, "causes", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT)) < 0) {
+        rc = kb_h5_fail(KB_EIO, "cannot create /diagnoses/%s/causes", name);
+        goto out;
+    }
+    for (size_t i = 0; i < rep->ncauses && !rc; i++) {
+        const kb_diag_effect *e = &rep->causes[i];
+        char gn[64];
+        snprintf(gn, sizeof gn, "%zu_%s", i + 1, kb_effect_name(e->effect));
+        hid_t eg = H5Gcreate2(cg, gn, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+        if (eg < 0) {
+            rc = kb_h5_fail(KB_EIO, "cannot create cause group %s", gn);
+            break;
+        }
+        rc = kb_h5_attr_set_string(eg, "effect", kb_effect_name(e->effect));
+        if (!rc) rc = kb_h5_attr_set_double(eg, "gain", e->gain);
+        if (!rc) rc = kb_h5_attr_set_double(eg, "p_value", e->p_value);
+        if (!rc) rc = kb_h5_attr_set_string(eg, "detail", e->detail);
+        for (int k = 0; k < e->nparam && !rc; k++) {
+            char an[40];
+            rc = kb_h5_attr_set_double(eg, e->param[k].name, e->param[k].value);
+            snprintf(an, sizeof an, "%s_se", e->param[k].name);
+            if (!rc) rc = kb_h5_attr_set_double(eg, an, e->param[k].se);
+        }
+        H5Gclose(eg);
+    }
+    if (rc)
+        goto out;
+    {
+        size_t n = rep->nruns;
+        double *v[6];
+        char *ids = calloc(n ? n : 1, KB_RUN_ID_MAX), *roles = calloc(n ? n : 1, 12);
+        static const char *const names[6] = {"before_ME", "before_RMSE", "before_R2", "after_ME", "after_RMSE", "after_R2"};
+        static const char *const units[6] = {"N", "N", "%", "N", "N", "%"};
+        int ok = ids && roles;
+        for (int k = 0; k < 6; k++)
+            ok = ok && (v[k] = malloc(sizeof(double) * (n ? n : 1)));
+        if (!ok) {
+            free(ids);
+            free(roles);
+            rc = kb_error(KB_ENOMEM, "diagnose save: out of memory");
+            goto out;
+        }
+        for (size_t i = 0; i < n; i++) {
+            const kb_diag_run *R = &rep->runs[i];
+            int used = strcmp(R->role, "unused") != 0;
+            snprintf(ids + i * KB_RUN_ID_MAX, KB_RUN_ID_MAX, "%s", R->id);
+            snprintf(roles + i * 12, 12, "%s", R->role);
+            v[0][i] = used ? R->before.me : NAN;
+            v[1][i] = used ? R->before.rmse : NAN;
+            v[2][i] = used ? R->before.r2_pct : NAN;
+            v[3][i] = used ? R->after.me : NAN;
+            v[4][i] = used ? R->after.rmse : NAN;
+            v[5][i] = used ? R->after.r2_pct : NAN;
+        }
+        hid_t st = H5Tcopy(H5T_C_S1), st2 = H5Tcopy(H5T_C_S1);
+        H5Tset_size(st, KB_RUN_ID_MAX);
+        H5Tset_strpad(st, H5T_STR_NULLTERM);
+        H5Tset_size(st2, 12);
+        H5Tset_strpad(st2, H5T_STR_NULLTERM);
+        rc = kb_h5_write_1d(g, "run_id", st, st, n, ids, NULL, 0);
+        if (!rc) rc = kb_h5_write_1d(g, "role", st2, st2, n, roles, NULL, 0);
+        for (int k = 0; k < 6 && !rc; k++)
+            rc = kb_h5_write_1d(g, names[k], H5T_NATIVE_DOUBLE, H5T_IEEE_F64LE, n, v[k], units[k], 0);
+        H5Tclose(st);
+        H5Tclose(st2);
+        free(ids);
+        free(roles);
+        for (int k = 0; k < 6; k++)
+            free(v[k]);
+    }
+out:
+    if (cg >= 0) H5Gclose(cg);
+    if (g >= 0) H5Gclose(g);
+    if (top >= 0) H5Gclose(top);
+    if (!rc && H5Fflush(fid, H5F_SCOPE_GLOBAL) < 0)
+        rc = kb_h5_fail(KB_EIO, "cannot flush the diagnosis to the file");
+    return rc;
 }

@@ -1,0 +1,573 @@
+/* kneebench-diagnose — what the model's simulation gets wrong, the physical cause, the
+ * extended model and its gain on held-out data (SPEC §8; kneebench-diagnose(1)). */
+#include <errno.h>
+#include <getopt.h>
+#include <jansson.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#include "kb_cli.h"
+#include "kb_diagnose.h"
+#include "kb_error.h"
+#include "kb_file.h"
+#include "kb_log.h"
+#include "kb_plot.h"
+
+static void usage(FILE *out)
+{
+    fprintf(out,
+            "usage: kneebench diagnose [OPTIONS] FILE.h5\n"
+            "Fit the base model, show where its simulation is wrong, test the SPEC 7 effects on\n"
+            "held-out data, name the causes, and report the extended model and its gain.\n\n"
+            "  --model M          4phase (default), 2phase, linear\n"
+            "  --validate RUN     hold out this run (default: the cadences other than normal)\n"
+            "  --cycles all|one   fit on every gait cycle (default) or on cycle 2 (the thesis)\n"
+            "  --effects LIST     comma-separated effects to test (default: every SPEC 7 effect)\n"
+            "  --switches         also identify the switch constants (x_hy, x0, v0, latch reset)\n"
+            "  --switch PRESET    base switch constants: spec (default) or thesis\n"
+            "  --alpha A          family-wise level of the held-out test (default 0.01)\n"
+            "  --min-gain G       minimum relative held-out gain (default 0.02)\n"
+            "  --no-stability     skip the second-velocity-estimate test (not advised)\n"
+            "  --sg-order N --sg-half-window M   velocity estimate (default 6; 7 at 361.4 Hz)\n"
+            "  --json             the report as one JSON object (SPEC 8) on stdout\n"
+            "  --plot DIR         residual against gait phase and measured/base/extended force\n"
+            "  --save [NAME]      write the diagnosis into FILE under /diagnoses/NAME (default:\n"
+            "                     the base model's name)\n"
+            "  -q, --quiet        only errors on stderr\n"
+            "  -h, --help         this text;  --version  the version\n\n"
+            "Exit status: 0 ok (also when no cause is found), 1 failure, 2 usage, 3 bad input\n"
+            "data. See kneebench-diagnose(1).\n");
+}
+
+static void on_progress(void *ctx, const char *msg)
+{
+    (void)ctx;
+    kb_info("%s", msg);
+}
+
+static const char *phase_name(kb_model_kind k, int p) { return kb_model_phase_name(k, p); }
+
+/* A parameter in readable units (ms for time constants, mm/s for vc) for the text. */
+static void fmt_param(char *buf, size_t len, const kb_diag_param *p)
+{
+    double s = 1;
+    const char *u = p->unit;
+    if (!strcmp(p->unit, "s") && fabs(p->value) < 1) s = 1e3, u = "ms";
+    if (!strcmp(p->unit, "m/s") && fabs(p->value) < 1) s = 1e3, u = "mm/s";
+    if (!strcmp(p->unit, "m") && fabs(p->value) < 1e-2) s = 1e6, u = "um";
+    if (isfinite(p->se))
+        snprintf(buf, len, "%s = %.4g +- %.2g %s", p->name, p->value * s, p->se * s, u);
+    else
+        snprintf(buf, len, "%s = %.4g %s", p->name, p->value * s, u);
+}
+
+static void print_where(const kb_diag_report *r, const kb_diag_where *w, const char *label)
+{
+    int np = kb_model_nphases(r->model);
+    printf("  %s: held-out RMSE %.2f N, R2 %.2f %%, ME %.1f N;  fit RMSE %.2f N, R2 %.2f %%\n", label,
+           w->heldout.rmse, w->heldout.r2_pct, w->heldout.me, w->fit.rmse, w->fit.r2_pct);
+    printf("    RMSE by gait phase [N]:");
+    for (int b = 0; b < KB_DIAG_BINS; b++)
+        printf("%s%3d%%:%.1f", b % 5 == 0 ? "\n      " : "  ", 100 * b / KB_DIAG_BINS, w->bin_rmse[b]);
+    printf("\n");
+    if (np > 1) {
+        printf("    by model phase:");
+        for (int p = 0; p < np; p++)
+            printf("  %s %.1f N (%.0f %% of the squared error)", phase_name(r->model, p), w->phase_rmse[p],
+                   100 * w->phase_share[p]);
+        printf("\n");
+    }
+    for (int k = 0; k < w->ntrans && k < 4; k++) {
+        const kb_diag_transition *t = &w->trans[k];
+        printf("    transition %s -> %s: %d times, mean |e| %.1f N within +-10 ms (worst %.1f N, %s at %.3f s)\n",
+               phase_name(r->model, t->from), phase_name(r->model, t->to), t->count,
+               label[0] == 'b' ? t->mean_abs_before : t->mean_abs_after, t->worst_abs, t->worst_run,
+               t->worst_time);
+    }
+    for (int k = 0; k < 3 && k < KB_DIAG_WORST; k++)
+        if (w->worst[k].run[0])
+            printf("    worst sample %d: %+.1f N in %s at %.3f s (gait %.0f %%, %s)\n", k + 1, w->worst[k].error,
+                   w->worst[k].run, w->worst[k].time, 100 * w->worst[k].gait_phase,
+                   phase_name(r->model, w->worst[k].model_phase));
+    printf("    residual autocorrelation:");
+    for (int k = 0; k < KB_DIAG_ACF_LAGS; k++)
+        printf(" lag %d %.2f", w->acf_lag[k], w->acf[k]);
+    printf("; decorrelates in %.0f ms\n", 1e3 * w->decorrelation_s);
+    printf("    residual spectrum peaks:");
+    for (int k = 0; k < KB_DIAG_PEAKS; k++)
+        if (isfinite(w->peak_hz[k]))
+            printf("  %.2f Hz (%.2f N)", w->peak_hz[k], w->peak_amp[k]);
+    printf("\n");
+}
+
+static void print_effect_line(const kb_diag_effect *e)
+{
+    char pb[96];
+    printf("  %-20s", kb_effect_name(e->effect));
+    for (int k = 0; k < e->nparam; k++) {
+        fmt_param(pb, sizeof pb, &e->param[k]);
+        printf("%s%s", k ? ", " : " ", pb);
+    }
+    printf("\n");
+}
+
+static int print_text(const char *path, const kb_diag_report *r, const kb_diag_options *o)
+{
+    size_t nfit = 0, nho = 0;
+    for (size_t i = 0; i < r->nruns; i++) {
+        if (!strcmp(r->runs[i].role, "fit")) nfit++;
+        if (!strcmp(r->runs[i].role, "held-out")) nho++;
+    }
+    printf("kneebench diagnose %s\n", path);
+    printf("base model %s, %zu dial setting(s); fit on %zu run(s) (%s), held out: %s (%zu run(s), %d blocks)\n",
+           kb_model_name(r->model), r->ngroups, nfit, o->all_cycles ? "all cycles" : "cycle 2", r->heldout_desc,
+           nho, r->nblocks);
+    printf("velocity and acceleration: %s of the measured position\n\n", r->velocity_method);
+
+    printf("1. What the %s model gets wrong\n", kb_model_name(r->model));
+    print_where(r, &r->before, "before");
+
+    printf("\n2. Causes (greedy on held-out data: block bootstrap over %s, level %.3g / candidates,\n"
+           "   gain >= %.0f %% of the held-out MSE and >= %.0e of the force variance, stable under a\n"
+           "   second velocity estimate; confounded when R2 on the base > %.3f)\n",
+           r->block_s > 0 ? "time blocks" : "gait cycles", o->alpha, 100 * o->min_gain, o->min_explained,
+           o->confound_r2);
+    if (r->ncauses == 0)
+        printf("  none: nothing the model gets wrong is explained by a tested effect\n");
+    for (size_t i = 0; i < r->ncauses; i++) {
+        const kb_diag_effect *e = &r->causes[i];
+        char pb[96];
+        printf("  %zu. %s", i + 1, kb_effect_name(e->effect));
+        for (int k = 0; k < e->nparam; k++) {
+            fmt_param(pb, sizeof pb, &e->param[k]);
+            printf("%s%s", k ? ", " : ": ", pb);
+        }
+        printf("\n     held-out gain %.1f %% of the MSE (95 %% interval %.1f .. %.1f, p %.4f), RMSE %.2f -> %.2f N;\n"
+               "     fit gain %.1f %%; R2 on the base %.3f; parameter change with the second velocity estimate %.1f %%%s%s\n",
+               100 * e->gain, 100 * e->gain_lo, 100 * e->gain_hi, e->p_value, e->rmse_before, e->rmse_after,
+               100 * e->fit_gain, e->collinearity_r2, 100 * e->stability, e->detail[0] ? "\n     " : "",
+               e->detail);
+    }
+    if (r->nconfounded) {
+        printf("  confounded with the base model (not named as causes):\n");
+        for (size_t i = 0; i < r->nconfounded; i++) {
+            const kb_diag_effect *e = &r->confounded[i];
+            printf("    %s: %s (R2 on the base %.3f; held-out gain it would give %.1f %%)\n", kb_effect_name(e->effect),
+                   e->detail, e->collinearity_r2, 100 * e->gain);
+        }
+    }
+    int last = -1;
+    for (size_t i = 0; i < r->ntested; i++)
+        if (r->tested[i].round > last)
+            last = r->tested[i].round;
+    printf("  evidence, last round (%d): ", last + 1);
+    for (size_t i = 0, first = 1; i < r->ntested; i++)
+        if (r->tested[i].round == last) {
+            printf("%s%s %s %.2f %%", first ? "" : "; ", kb_effect_name(r->tested[i].effect), r->tested[i].verdict,
+                   100 * r->tested[i].gain);
+            first = 0;
+        }
+    printf("\n");
+
+    printf("\n3. The extended model: %s", kb_model_name(r->model));
+    if (r->ncauses == 0)
+        printf(" (unchanged)\n");
+    else {
+        printf(" +");
+        for (size_t i = 0; i < r->ncauses; i++)
+            printf(" %s", kb_effect_name(r->causes[i].effect));
+        printf("\n");
+        for (size_t i = 0; i < r->ncauses; i++)
+            print_effect_line(&r->causes[i]);
+    }
+    int np = kb_model_nphases(r->model);
+    printf("  base coefficients per dial setting, before -> after (c N*s/m, k N/m, f N):\n");
+    for (size_t g = 0; g < r->ngroups; g++) {
+        const kb_diag_group *G = &r->groups[g];
+        printf("    F%03dE%03d", G->dial_flexion, G->dial_extension);
+        for (int p = 0; p < np; p++)
+            printf("%s%s c %.4g->%.4g k %.4g->%.4g f %.4g->%.4g\n", p ? "             " : " ", phase_name(r->model, p),
+                   G->coef_before[3 * p], G->coef_after[3 * p], G->coef_before[3 * p + 1], G->coef_after[3 * p + 1],
+                   G->coef_before[3 * p + 2], G->coef_after[3 * p + 2]);
+    }
+    printf("\n4. Before -> after, per run (ME N, RMSE N, R2 %%)\n");
+    printf("  %-24s %-9s %8s %8s %8s   %8s %8s %8s\n", "run", "role", "ME", "RMSE", "R2", "ME", "RMSE", "R2");
+    for (size_t i = 0; i < r->nruns; i++) {
+        const kb_diag_run *R = &r->runs[i];
+        if (!strcmp(R->role, "unused")) {
+            printf("  %-24s unused (no fitted dial setting)\n", R->id);
+            continue;
+        }
+        printf("  %-24s %-9s %8.1f %8.2f %8.2f   %8.1f %8.2f %8.2f\n", R->id, R->role, R->before.me, R->before.rmse,
+               R->before.r2_pct, R->after.me, R->after.rmse, R->after.r2_pct);
+    }
+    printf("  %-24s %-9s %8.1f %8.2f %8.2f   %8.1f %8.2f %8.2f\n", "all held-out", "", r->before.heldout.me,
+           r->before.heldout.rmse, r->before.heldout.r2_pct, r->after.heldout.me, r->after.heldout.rmse,
+           r->after.heldout.r2_pct);
+    return 0;
+}
+
+static json_t *jnum(double v) { return isfinite(v) ? json_real(v) : json_null(); }
+
+static json_t *jmetrics(const kb_metrics *m)
+{
+    return json_pack("{s:o,s:o,s:o,s:I}", "ME", jnum(m->me), "RMSE", jnum(m->rmse), "R2", jnum(m->r2_pct), "n",
+                     (json_int_t)m->n);
+}
+
+static json_t *jeffect(const kb_diag_effect *e)
+{
+    json_t *o = json_object(), *p = json_object(), *u = json_object(), *un = json_object();
+    for (int k = 0; k < e->nparam; k++) {
+        json_object_set_new(p, e->param[k].name, jnum(e->param[k].value));
+        json_object_set_new(u, e->param[k].name, jnum(e->param[k].se));
+        json_object_set_new(un, e->param[k].name, json_string(e->param[k].unit));
+    }
+    json_object_set_new(o, "effect", json_string(kb_effect_name(e->effect)));
+    json_object_set_new(o, "parameters", p);
+    json_object_set_new(o, "uncertainty", u);
+    json_object_set_new(o, "units", un);
+    json_object_set_new(o, "gain", jnum(e->gain));
+    json_object_set_new(o, "gain_ci95", json_pack("[o,o]", jnum(e->gain_lo), jnum(e->gain_hi)));
+    json_object_set_new(o, "p_value", jnum(e->p_value));
+    json_object_set_new(o, "explained", jnum(e->explained));
+    json_object_set_new(o, "fit_gain", jnum(e->fit_gain));
+    json_object_set_new(o, "rmse_before", jnum(e->rmse_before));
+    json_object_set_new(o, "rmse_after", jnum(e->rmse_after));
+    json_object_set_new(o, "collinearity_r2", jnum(e->collinearity_r2));
+    json_object_set_new(o, "stability", jnum(e->stability));
+    json_object_set_new(o, "verdict", json_string(e->verdict));
+    json_object_set_new(o, "round", json_integer(e->round + 1));
+    json_object_set_new(o, "detail", json_string(e->detail));
+    return o;
+}
+
+static json_t *jwhere(const kb_diag_report *r, const kb_diag_where *w, int after)
+{
+    json_t *o = json_object(), *bins = json_array(), *ph = json_object(), *tr = json_array(), *acf = json_object(),
+           *pk = json_array(), *ws = json_array();
+    int np = kb_model_nphases(r->model);
+    for (int b = 0; b < KB_DIAG_BINS; b++)
+        json_array_append_new(bins, jnum(w->bin_rmse[b]));
+    for (int p = 0; p < np; p++)
+        json_object_set_new(ph, phase_name(r->model, p),
+                            json_pack("{s:o,s:o}", "RMSE", jnum(w->phase_rmse[p]), "share", jnum(w->phase_share[p])));
+    for (int k = 0; k < w->ntrans; k++) {
+        const kb_diag_transition *t = &w->trans[k];
+        json_array_append_new(tr, json_pack("{s:s,s:s,s:i,s:o,s:o,s:s,s:o}", "from", phase_name(r->model, t->from), "to",
+                                            phase_name(r->model, t->to), "count", t->count, "mean_abs_error",
+                                            jnum(after ? t->mean_abs_after : t->mean_abs_before), "worst_abs_error",
+                                            jnum(t->worst_abs), "worst_run", t->worst_run, "worst_time",
+                                            jnum(t->worst_time)));
+    }
+    for (int k = 0; k < KB_DIAG_ACF_LAGS; k++) {
+        char key[16];
+        snprintf(key, sizeof key, "%d", w->acf_lag[k]);
+        json_object_set_new(acf, key, jnum(w->acf[k]));
+    }
+    for (int k = 0; k < KB_DIAG_PEAKS; k++)
+        if (isfinite(w->peak_hz[k]))
+            json_array_append_new(pk, json_pack("{s:o,s:o}", "f", jnum(w->peak_hz[k]), "amplitude", jnum(w->peak_amp[k])));
+    for (int k = 0; k < KB_DIAG_WORST; k++)
+        if (w->worst[k].run[0])
+            json_array_append_new(ws, json_pack("{s:s,s:o,s:o,s:o,s:s}", "run", w->worst[k].run, "time",
+                                                jnum(w->worst[k].time), "gait_phase", jnum(w->worst[k].gait_phase),
+                                                "error", jnum(w->worst[k].error), "model_phase",
+                                                phase_name(r->model, w->worst[k].model_phase)));
+    json_object_set_new(o, "heldout", jmetrics(&w->heldout));
+    json_object_set_new(o, "fit", jmetrics(&w->fit));
+    json_object_set_new(o, "rmse_by_gait_phase_5pct", bins);
+    json_object_set_new(o, "by_model_phase", ph);
+    json_object_set_new(o, "transitions", tr);
+    json_object_set_new(o, "worst_samples", ws);
+    json_object_set_new(o, "autocorrelation_by_lag", acf);
+    json_object_set_new(o, "decorrelation_s", jnum(w->decorrelation_s));
+    json_object_set_new(o, "spectrum_peaks", pk);
+    return o;
+}
+
+static int print_json(const char *path, const kb_diag_report *r, const kb_diag_options *o)
+{
+    json_t *root = json_object(), *causes = json_array(), *conf = json_array(), *tested = json_array(),
+           *runs = json_array(), *groups = json_array(), *effects = json_array();
+    int np = kb_model_nphases(r->model);
+    for (size_t i = 0; i < r->ncauses; i++) {
+        json_array_append_new(causes, jeffect(&r->causes[i]));
+        json_array_append_new(effects, jeffect(&r->causes[i]));
+    }
+    for (size_t i = 0; i < r->nconfounded; i++)
+        json_array_append_new(conf, jeffect(&r->confounded[i]));
+    for (size_t i = 0; i < r->ntested; i++)
+        json_array_append_new(tested, jeffect(&r->tested[i]));
+    for (size_t i = 0; i < r->nruns; i++) {
+        const kb_diag_run *R = &r->runs[i];
+        json_t *jr = json_pack("{s:s,s:s}", "id", R->id, "role", R->role);
+        if (strcmp(R->role, "unused")) {
+            json_object_set_new(jr, "before", jmetrics(&R->before));
+            json_object_set_new(jr, "after", jmetrics(&R->after));
+        }
+        json_array_append_new(runs, jr);
+    }
+    for (size_t g = 0; g < r->ngroups; g++) {
+        const kb_diag_group *G = &r->groups[g];
+        json_t *jb = json_object(), *ja = json_object();
+        for (int p = 0; p < np; p++) {
+            json_object_set_new(jb, phase_name(r->model, p),
+                                json_pack("{s:o,s:o,s:o}", "c", jnum(G->coef_before[3 * p]), "k",
+                                          jnum(G->coef_before[3 * p + 1]), "f", jnum(G->coef_before[3 * p + 2])));
+            json_object_set_new(ja, phase_name(r->model, p),
+                                json_pack("{s:o,s:o,s:o,s:o,s:o,s:o}", "c", jnum(G->coef_after[3 * p]), "k",
+                                          jnum(G->coef_after[3 * p + 1]), "f", jnum(G->coef_after[3 * p + 2]), "se_c",
+                                          jnum(G->se_after[3 * p]), "se_k", jnum(G->se_after[3 * p + 1]), "se_f",
+                                          jnum(G->se_after[3 * p + 2])));
+        }
+        json_array_append_new(groups, json_pack("{s:i,s:i,s:o,s:o}", "dial_flexion", G->dial_flexion, "dial_extension",
+                                                G->dial_extension, "before", jb, "after", ja));
+    }
+    const kb_switch_params *s = &r->sw_after;
+    json_object_set_new(root, "file", json_string(path));
+    json_object_set_new(root, "base_model", json_string(kb_model_name(r->model)));
+    json_object_set_new(root, "velocity_method", json_string(r->velocity_method));
+    json_object_set_new(root, "heldout", json_string(r->heldout_desc));
+    json_object_set_new(root, "fit_cycles", json_string(o->all_cycles ? "all" : "2"));
+    json_object_set_new(root, "selection",
+                        json_pack("{s:f,s:f,s:f,s:f,s:i,s:i,s:b,s:o}", "alpha", o->alpha, "min_gain", o->min_gain,
+                                  "min_explained", o->min_explained, "confound_r2", o->confound_r2, "blocks",
+                                  r->nblocks, "bootstrap", o->n_boot, "stability_test", o->check_stability,
+                                  "block_s", jnum(r->block_s)));
+    json_object_set_new(root, "causes", causes);
+    json_object_set_new(root, "confounded", conf);
+    json_object_set_new(root, "tested", tested);
+    json_object_set_new(root, "extended_model",
+                        json_pack("{s:s,s:o,s:{s:o,s:o,s:o,s:o,s:o},s:o}", "base", kb_model_name(r->model), "effects",
+                                  effects, "switch", "v0", jnum(s->v0), "x0", jnum(s->x0), "x_hy", jnum(s->x_hy),
+                                  "k_set", jnum(s->k_set), "k_reset", jnum(s->k_reset), "groups", groups));
+    json_object_set_new(root, "where_wrong",
+                        json_pack("{s:o,s:o}", "before", jwhere(r, &r->before, 0), "after", jwhere(r, &r->after, 1)));
+    json_object_set_new(root, "heldout_metrics",
+                        json_pack("{s:o,s:o}", "before", jmetrics(&r->before.heldout), "after",
+                                  jmetrics(&r->after.heldout)));
+    json_object_set_new(root, "runs", runs);
+    char *txt = json_dumps(root, JSON_INDENT(1) | JSON_PRESERVE_ORDER);
+    json_decref(root);
+    if (!txt)
+        return -1;
+    puts(txt);
+    free(txt);
+    return 0;
+}
+
+/* One figure per run: measured, base and extended force against time, and the
+ * residuals (base, extended) against gait phase. */
+static int plot_runs(const char *dir, const kb_diag_report *r)
+{
+    if (mkdir(dir, 0777) != 0 && errno != EEXIST) {
+        kb_err("--plot: cannot create %s: %s", dir, strerror(errno));
+        return KB_EIO;
+    }
+    for (size_t i = 0; i < r->nruns; i++) {
+        const kb_diag_run *R = &r->runs[i];
+        if (!strcmp(R->role, "unused") || R->n == 0)
+            continue;
+        kb_plot *pl = NULL;
+        char path[4096], title[256];
+        double *eb = malloc(sizeof(double) * R->n), *ee = malloc(sizeof(double) * R->n),
+               *pp = malloc(sizeof(double) * R->n);
+        int rc = eb && ee && pp ? kb_plot_new(2, 1, 1200, 900, &pl) : KB_ENOMEM;
+        if (!rc) {
+            for (size_t k = 0; k < R->n; k++) {
+                eb[k] = R->measured[k] - R->base[k];
+                ee[k] = R->measured[k] - R->extended[k];
+                pp[k] = 100 * R->gait_phase[k];
+            }
+            snprintf(title, sizeof title, "%s (%s): RMSE %.1f -> %.1f N", R->id, R->role, R->before.rmse,
+                     R->after.rmse);
+            kb_plot_title(pl, title);
+            kb_plot_panel(pl, 0, "force", "time [s]", "force [N]");
+            kb_plot_series(pl, 0, "measured", R->n, R->time, R->measured, &(kb_plot_style){.color = 0});
+            kb_plot_series(pl, 0, "base model", R->n, R->time, R->base, &(kb_plot_style){.color = 2});
+            kb_plot_series(pl, 0, "extended", R->n, R->time, R->extended,
+                           &(kb_plot_style){.color = 1, .line = KB_LINE_DASHED});
+            kb_plot_panel(pl, 1, "residual against gait phase", "gait cycle [%]", "measured - model [N]");
+            kb_plot_series(pl, 1, "base model", R->n, pp, eb,
+                           &(kb_plot_style){.color = 2, .line = KB_LINE_NONE, .marker = KB_MARK_DOT});
+            kb_plot_series(pl, 1, "extended", R->n, pp, ee,
+                           &(kb_plot_style){.color = 1, .line = KB_LINE_NONE, .marker = KB_MARK_DOT});
+            snprintf(path, sizeof path, "%s/%s.png", dir, R->id);
+            rc = kb_plot_write(pl, path);
+        }
+        kb_plot_free(pl);
+        free(eb);
+        free(ee);
+        free(pp);
+        if (rc) {
+            kb_err("--plot: %s", kb_strerror(rc));
+            return rc;
+        }
+    }
+    return KB_OK;
+}
+
+int main(int argc, char **argv)
+{
+    enum { O_VALIDATE = 256, O_CYCLES, O_EFFECTS, O_SWITCHES, O_SWITCH, O_ALPHA, O_MINGAIN, O_NOSTAB, O_SGO, O_SGH,
+           O_JSON, O_PLOT, O_SAVE, O_VERSION };
+    static const struct option lo[] = {
+        {"model", required_argument, 0, 'm'},       {"validate", required_argument, 0, O_VALIDATE},
+        {"cycles", required_argument, 0, O_CYCLES}, {"effects", required_argument, 0, O_EFFECTS},
+        {"switches", no_argument, 0, O_SWITCHES},   {"switch", required_argument, 0, O_SWITCH},
+        {"alpha", required_argument, 0, O_ALPHA},   {"min-gain", required_argument, 0, O_MINGAIN},
+        {"no-stability", no_argument, 0, O_NOSTAB}, {"sg-order", required_argument, 0, O_SGO},
+        {"sg-half-window", required_argument, 0, O_SGH}, {"json", no_argument, 0, O_JSON},
+        {"plot", required_argument, 0, O_PLOT},     {"save", optional_argument, 0, O_SAVE},
+        {"quiet", no_argument, 0, 'q'},             {"help", no_argument, 0, 'h'},
+        {"version", no_argument, 0, O_VERSION},     {0, 0, 0, 0}};
+    kb_diag_options o;
+    int opt, json = 0, save = 0, quiet = 0, rc;
+    const char *plotdir = NULL, *savename = NULL;
+    char *end;
+
+    kb_diag_options_default(&o);
+    kb_log_init(argv[0], KB_LOG_INFO);
+    while ((opt = getopt_long(argc, argv, "m:qh", lo, NULL)) != -1) {
+        switch (opt) {
+        case 'm':
+            if (kb_model_parse(optarg, &o.model)) {
+                kb_err("--model: '%s' is not 4phase, 2phase or linear", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        case O_VALIDATE: o.validate_run = optarg; break;
+        case O_CYCLES:
+            if (!strcmp(optarg, "all")) o.all_cycles = 1;
+            else if (!strcmp(optarg, "one") || !strcmp(optarg, "2")) o.all_cycles = 0;
+            else {
+                kb_err("--cycles: '%s' is not all or one", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        case O_EFFECTS: {
+            char buf[512], *tok, *save_ptr = NULL;
+            unsigned mask = 0;
+            snprintf(buf, sizeof buf, "%s", optarg);
+            for (tok = strtok_r(buf, ",", &save_ptr); tok; tok = strtok_r(NULL, ",", &save_ptr)) {
+                kb_effect e;
+                if (kb_effect_parse(tok, &e)) {
+                    kb_err("--effects: '%s' is not an effect (see kneebench-diagnose(1))", tok);
+                    return KB_EXIT_USAGE;
+                }
+                mask |= 1u << e;
+            }
+            o.effects = mask;
+            break;
+        }
+        case O_SWITCHES: o.effects |= (1u << KB_EFFECT_SWITCH_XHY) | (1u << KB_EFFECT_SWITCH_X0) |
+                                      (1u << KB_EFFECT_SWITCH_V0) | (1u << KB_EFFECT_LATCH_RESET);
+            break;
+        case O_SWITCH:
+            if (kb_switch_preset(optarg, &o.sw)) {
+                kb_err("--switch: %s", kb_strerror(KB_EINVAL));
+                return KB_EXIT_USAGE;
+            }
+            break;
+        case O_ALPHA:
+            o.alpha = strtod(optarg, &end);
+            if (*end || !(o.alpha > 0 && o.alpha < 1)) {
+                kb_err("--alpha: '%s' is not a level in (0, 1)", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        case O_MINGAIN:
+            o.min_gain = strtod(optarg, &end);
+            if (*end || !(o.min_gain >= 0 && o.min_gain < 1)) {
+                kb_err("--min-gain: '%s' is not a fraction in [0, 1)", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        case O_NOSTAB: o.check_stability = 0; break;
+        case O_SGO:
+        case O_SGH: {
+            long v = strtol(optarg, &end, 10);
+            if (*end || v < 1 || v > 1000) {
+                kb_err("--%s: '%s' is not a positive integer", opt == O_SGO ? "sg-order" : "sg-half-window", optarg);
+                return KB_EXIT_USAGE;
+            }
+            if (opt == O_SGO) o.sg_order = (int)v;
+            else o.sg_half_window = (int)v;
+            break;
+        }
+        case O_JSON: json = 1; break;
+        case O_PLOT: plotdir = optarg; break;
+        case O_SAVE:
+            save = 1;
+            savename = optarg;
+            break;
+        case 'q': quiet = 1; break;
+        case 'h': usage(stdout); return KB_EXIT_OK;
+        case O_VERSION: kb_cli_version(argv[0]); return KB_EXIT_OK;
+        default: usage(stderr); return KB_EXIT_USAGE;
+        }
+    }
+    if (optind != argc - 1) {
+        usage(stderr);
+        return KB_EXIT_USAGE;
+    }
+    const char *path = argv[optind];
+    if (quiet)
+        kb_log_set_level(KB_LOG_ERROR);
+    else
+        o.progress = on_progress;
+
+    kb_file *f = NULL;
+    if ((rc = kb_file_open(path, save, &f))) {
+        kb_err("%s", kb_strerror(rc));
+        return kb_exit_code(rc);
+    }
+    size_t nruns = kb_file_nruns(f);
+    kb_run **runs = calloc(nruns ? nruns : 1, sizeof *runs);
+    if (!runs) {
+        kb_file_close(f);
+        kb_err("out of memory");
+        return KB_EXIT_FAIL;
+    }
+    for (size_t i = 0; i < nruns; i++)
+        if ((rc = kb_file_read_run(f, kb_file_run_name(f, i), &runs[i]))) {
+            kb_err("%s", kb_strerror(rc));
+            goto out;
+        }
+    if (nruns == 0) {
+        rc = KB_EINVAL;
+        kb_err("%s: no runs", path);
+        goto out;
+    }
+    kb_info("%s: %zu runs", path, nruns);
+    kb_diag_report *rep = NULL;
+    if ((rc = kb_diagnose(runs, nruns, &o, &rep))) {
+        kb_err("%s", kb_strerror(rc));
+        goto out;
+    }
+    if (json)
+        print_json(path, rep, &o);
+    else
+        print_text(path, rep, &o);
+    fflush(stdout);
+    if (plotdir && (rc = plot_runs(plotdir, rep)) == KB_OK)
+        kb_info("figures in %s", plotdir);
+    if (!rc && save) {
+        const char *name = savename ? savename : kb_model_name(o.model);
+        if ((rc = kb_diag_save(f, name, rep)))
+            kb_err("--save: %s", kb_strerror(rc));
+        else
+            kb_info("saved under /diagnoses/%s", name);
+    }
+    kb_diag_report_free(rep);
+out:
+    for (size_t i = 0; i < nruns; i++)
+        kb_run_free(runs[i]);
+    free(runs);
+    kb_file_close(f);
+    return kb_exit_code(rc);
+}
