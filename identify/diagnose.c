@@ -198,7 +198,7 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
     for (size_t i = 0; i < r->nruns; i++) {
         const kb_diag_run *R = &r->runs[i];
         if (!strcmp(R->role, "unused")) {
-            printf("  %-24s unused (no fitted dial setting)\n", R->id);
+            printf("  %-24s unused (no fitted dial setting, or no usable samples)\n", R->id);
             continue;
         }
         printf("  %-24s %-9s %8.1f %8.2f %8.2f   %8.1f %8.2f %8.2f\n", R->id, R->role, R->before.me, R->before.rmse,

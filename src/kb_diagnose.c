@@ -49,13 +49,14 @@ typedef struct effect_def {
     double lo, hi;       /* search range of theta */
     const char *theta_name, *theta_unit;
     int needs_latch;     /* only for models with a latch (2- and 4-phase) */
+    int xfit;            /* theta by cross-fitting on the held-out halves (see below) */
 } effect_def;
 
 static const effect_def effect_defs[KB_EFFECT_COUNT] = {
     [KB_EFFECT_COULOMB] = {"coulomb_friction", 1, 1e-4, 3e-2, "vc", "m/s", 0},
     [KB_EFFECT_ASYMMETRIC] = {"asymmetric_friction", 1, 1e-4, 3e-2, "vc", "m/s", 0},
     [KB_EFFECT_QUADRATIC] = {"quadratic_damping", 0, 0, 0, NULL, NULL, 0},
-    [KB_EFFECT_LATCH_DELAY] = {"latch_delay", 1, 1e-4, 0.5, "tau", "s", 1},
+    [KB_EFFECT_LATCH_DELAY] = {"latch_delay", 1, 1e-4, 0.5, "tau", "s", 1, 1},
     [KB_EFFECT_FORCE_LAG] = {"force_lag", 1, 1e-5, 0.1, "tau", "s", 0},
     [KB_EFFECT_INERTIA] = {"inertia", 0, 0, 0, NULL, NULL, 0},
     [KB_EFFECT_VISCOSITY] = {"viscosity_drift", 0, 0, 0, NULL, NULL, 0},
@@ -65,7 +66,7 @@ static const effect_def effect_defs[KB_EFFECT_COUNT] = {
     [KB_EFFECT_SWITCH_XHY] = {"switch_x_hy", 2, 0.0, 3e-4, "x_hy", "m", 1},
     [KB_EFFECT_SWITCH_X0] = {"switch_x0", 1, 2e-6, 2e-4, "x0", "m", 1},
     [KB_EFFECT_SWITCH_V0] = {"switch_v0", 1, 2e-4, 2e-2, "v0", "m/s", 1},
-    [KB_EFFECT_LATCH_RESET] = {"latch_reset", 1, 1e-4, 0.5, "tau", "s", 1},
+    [KB_EFFECT_LATCH_RESET] = {"latch_reset", 1, 1e-4, 0.5, "tau", "s", 1, 1},
 };
 
 const char *kb_effect_name(kb_effect e)
@@ -127,6 +128,7 @@ typedef struct drun {
     double *A, *Z;        /* nw x nb, nw x KZ_MAX */
     double *e_base, *e_cur, *e_new, *p_base, *p_ext;
     int *block;           /* nw: bootstrap block of held-out samples (-1 otherwise) */
+    int half;             /* held-out half for cross-fitting (0 or 1) */
 } drun;
 
 typedef struct dgroup {
@@ -162,6 +164,9 @@ typedef struct ctx {
     double *bs_cur, *bs_new; /* per block sums of squared errors */
     gsl_rng *rng;
     double ho_var;
+    int halves;           /* held-out runs fall into two halves (cross-fitting) */
+    double *xfit_e;       /* sum of nw over runs: scratch for cross-fitted errors */
+    double dt_med;        /* typical sample period of the fit runs [s] */
     char msg[256];
     char vdesc[96];
 } ctx;
@@ -540,7 +545,10 @@ static int fit_spec(ctx *c, const spec *s, fitres *fr)
 
 /* After fit_spec: base coefficients per group given gamma, and predictions with their
  * errors on every run window (into d->e_new, and force into d->p_ext). */
-static int predict_spec(ctx *c, const spec *s, const fitres *fr)
+static int predict_spec_roles(ctx *c, const spec *s, const fitres *fr, int heldout_only);
+static int predict_spec(ctx *c, const spec *s, const fitres *fr) { return predict_spec_roles(c, s, fr, 0); }
+
+static int predict_spec_roles(ctx *c, const spec *s, const fitres *fr, int heldout_only)
 {
     int rc, kz = fr->kz, nb = c->nb;
     kb_lsq_info info;
@@ -560,7 +568,7 @@ static int predict_spec(ctx *c, const spec *s, const fitres *fr)
     }
     for (size_t r = 0; r < c->nruns; r++) {
         drun *d = &c->runs[r];
-        if (d->role == ROLE_UNUSED)
+        if (d->role == ROLE_UNUSED || (heldout_only && d->role != ROLE_HELDOUT))
             continue;
         if ((rc = build_run(c, d, s, 1, kz)))
             return rc;
@@ -584,6 +592,7 @@ typedef struct sctx {
     ctx *c;
     spec s;   /* the trial spec; the candidate is its last entry */
     int bad;
+    int mode; /* 0: fit-set RSS; 1, 2: held-out squared error of half 0, 1; 3: both */
 } sctx;
 
 static double search_obj(double th, void *p)
@@ -595,7 +604,22 @@ static double search_obj(double th, void *p)
         sc->bad = 1;
         return HUGE_VAL;
     }
-    return fr.rss;
+    if (sc->mode == 0)
+        return fr.rss;
+    if (predict_spec_roles(sc->c, &sc->s, &fr, 1)) {
+        sc->bad = 1;
+        return HUGE_VAL;
+    }
+    double ss = 0;
+    for (size_t r = 0; r < sc->c->nruns; r++) {
+        drun *d = &sc->c->runs[r];
+        if (d->role != ROLE_HELDOUT || (sc->mode != 3 && d->half != sc->mode - 1))
+            continue;
+        for (size_t i = 0; i < d->nw; i++)
+            if (d->block[i] >= 0)
+                ss += d->e_new[i] * d->e_new[i];
+    }
+    return ss;
 }
 
 static double to_u(const effect_def *ed, double th) { return ed->search == 1 ? log(th) : th; }
@@ -611,9 +635,15 @@ static double search_obj_u(double u, void *p)
 /* Grid over [lo, hi] (log or linear), then Brent on the bracket around the best grid
  * point (GSL). Also returns the curvature of the RSS in theta at the minimum (for the
  * parameter's standard error), by a central second difference. */
+static int search_theta_mode(ctx *c, spec *s, int mode, double *theta, double *rss_out, double *curv);
 static int search_theta(ctx *c, spec *s, double *theta, double *rss_out, double *curv)
 {
-    sctx sc = {c, *s, 0};
+    return search_theta_mode(c, s, 0, theta, rss_out, curv);
+}
+
+static int search_theta_mode(ctx *c, spec *s, int mode, double *theta, double *rss_out, double *curv)
+{
+    sctx sc = {c, *s, 0, mode};
     act *ca = &sc.s.a[sc.s.n - 1];
     const effect_def *ed = &effect_defs[ca->e];
     double lo = to_u(ed, ed->lo), hi = to_u(ed, ed->hi);
@@ -771,6 +801,8 @@ typedef struct cand_eval {
     double gain, p, lo, hi, rmse_before, rmse_after;
     double r2max;
     int col0, ncol;
+    int xfit;
+    double xfit_se;
 } cand_eval;
 
 static double heldout_rmse(ctx *c, int which_new)
@@ -804,16 +836,61 @@ static int eval_candidate(ctx *c, const spec *model, kb_effect e, cand_eval *ce)
     s.n++;
     ce->col0 = spec_kz(c, model);
     ce->ncol = ncols_of(c, e);
-    if (effect_defs[e].search) {
-        if ((rc = search_theta(c, &s, &s.a[s.n - 1].theta, &ce->rss_fit, &ce->curv)))
+    if (effect_defs[e].xfit && c->halves) {
+        /* Cross-fitting. A latch rate changes the force only through how far the latch
+         * sets within the hyperextension dwell, which is the same in every cycle of
+         * one cadence: on the fit cadence alone it is absorbed by the swing-flexion
+         * coefficients, only other cadences show it. So tau is chosen on one half of
+         * the held-out runs and its gain measured on the other half, both ways; the
+         * base is always fitted on the fit set only. */
+        double th[2], rr, cv;
+        for (int h = 0; h < 2; h++)
+            if ((rc = search_theta_mode(c, &s, 1 + h, &th[h], &rr, &cv)))
+                return rc;
+        double *keep = c->xfit_e;
+        for (int h = 0; h < 2; h++) {
+            fitres f2;
+            s.a[s.n - 1].theta = th[1 - h];
+            if ((rc = fit_spec(c, &s, &f2)) || (rc = predict_spec(c, &s, &f2)))
+                return rc;
+            size_t off = 0;
+            for (size_t r = 0; r < c->nruns; r++) {
+                drun *d = &c->runs[r];
+                if (d->role != ROLE_UNUSED && d->role == ROLE_HELDOUT && d->half == h)
+                    memcpy(keep + off, d->e_new, sizeof(double) * d->nw);
+                off += d->nw;
+            }
+        }
+        /* the model's own tau: chosen on all held-out runs; its spread between halves
+         * is the uncertainty */
+        if ((rc = search_theta_mode(c, &s, 3, &s.a[s.n - 1].theta, &rr, &ce->curv)))
+            return rc;
+        ce->curv = NAN;
+        ce->xfit_se = fabs(th[0] - th[1]) / 2;
+        ce->a.theta = s.a[s.n - 1].theta;
+        if ((rc = fit_spec(c, &s, &ce->fr)) || (rc = predict_spec(c, &s, &ce->fr)))
+            return rc;
+        ce->rss_fit = ce->fr.rss;
+        size_t off = 0;
+        for (size_t r = 0; r < c->nruns; r++) {
+            drun *d = &c->runs[r];
+            if (d->role == ROLE_HELDOUT)
+                memcpy(d->e_new, keep + off, sizeof(double) * d->nw);
+            off += d->nw;
+        }
+        ce->xfit = 1;
+    } else {
+        if (effect_defs[e].search) {
+            if ((rc = search_theta(c, &s, &s.a[s.n - 1].theta, &ce->rss_fit, &ce->curv)))
+                return rc;
+        }
+        ce->a.theta = s.a[s.n - 1].theta;
+        if ((rc = fit_spec(c, &s, &ce->fr)))
+            return rc;
+        ce->rss_fit = ce->fr.rss;
+        if ((rc = predict_spec(c, &s, &ce->fr)))
             return rc;
     }
-    ce->a.theta = s.a[s.n - 1].theta;
-    if ((rc = fit_spec(c, &s, &ce->fr)))
-        return rc;
-    ce->rss_fit = ce->fr.rss;
-    if ((rc = predict_spec(c, &s, &ce->fr)))
-        return rc;
     ce->r2max = NAN;
     for (int j = 0; j < ce->ncol; j++)
         if (!(ce->r2max >= ce->fr.r2col[ce->col0 + j]))
@@ -843,7 +920,7 @@ static void effect_params(ctx *c, const cand_eval *ce, double sigma2_fit, double
         }                                                                                                    \
     } while (0)
     /* inner parameter: SE from the curvature of the fit RSS, sigma² (RSS'' / 2)^-1 */
-    double th_se = ce->curv > 0 ? sqrt(2 * sigma2_fit / ce->curv) * infl : NAN;
+    double th_se = ce->xfit ? ce->xfit_se : ce->curv > 0 ? sqrt(2 * sigma2_fit / ce->curv) * infl : NAN;
     switch (ce->a.e) {
     case KB_EFFECT_COULOMB:
         ADD("Fc", "N", gm[0], se[0] * infl);
@@ -1004,6 +1081,7 @@ static void ctx_free(ctx *c)
     free(c->tmp);
     free(c->bs_cur);
     free(c->bs_new);
+    free(c->xfit_e);
     if (c->rng)
         gsl_rng_free(c->rng);
 }
@@ -1163,8 +1241,13 @@ static int setup(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_option
                 last = i;
                 nsel++;
             }
-        if (nsel < 16)
-            return kb_error(KB_EINVAL, "run %s: only %zu usable samples", d->r->info.id, nsel);
+        if (nsel < 16) {
+            /* e.g. a run the frame aborted on an interlock: left out, said in the report */
+            if (d->role == ROLE_FIT)
+                return kb_error(KB_EINVAL, "fit run %s: only %zu usable samples", d->r->info.id, nsel);
+            d->role = ROLE_UNUSED;
+            continue;
+        }
         size_t margin = (size_t)lround(0.5 * rate);
         d->w0 = first > margin ? first - margin : 0;
         d->nw = last + 1 - d->w0;
@@ -1185,8 +1268,10 @@ static int setup(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_option
             d->sel[i] = (unsigned char)is_selected(d, d->w0 + i, d->role == ROLE_FIT, opt->all_cycles, edge);
             d->block[i] = -1;
         }
-        if (d->role == ROLE_FIT)
+        if (d->role == ROLE_FIT) {
             c->nfit_total += nsel;
+            c->dt_med = 1.0 / rate;
+        }
     }
     c->scratchW = malloc(sizeof(double) * maxn * (size_t)c->np);
     if (!c->scratchW)
@@ -1287,6 +1372,30 @@ static int make_blocks(ctx *c, double tdec)
         }
     }
     c->nblocks = nb;
+    /* halves for cross-fitting: alternate the held-out runs of each dial setting
+     * (slow / fast), or alternate globally when a setting has one */
+    {
+        int nho = 0, k = 0;
+        size_t tot = 0;
+        for (size_t r = 0; r < c->nruns; r++) {
+            tot += c->runs[r].nw;
+            if (c->runs[r].role == ROLE_HELDOUT)
+                nho++;
+        }
+        int cnt[2] = {0, 0};
+        for (size_t gi = 0; gi < c->ngroups; gi++)
+            for (size_t r = 0; r < c->nruns; r++) {
+                drun *d = &c->runs[r];
+                if (d->role == ROLE_HELDOUT && d->group == (int)gi) {
+                    d->half = k++ % 2;
+                    cnt[d->half]++;
+                }
+            }
+        c->halves = nho >= 2 && cnt[0] > 0 && cnt[1] > 0;
+        c->xfit_e = calloc(tot ? tot : 1, sizeof(double));
+        if (!c->xfit_e)
+            return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    }
     c->bs_cur = calloc((size_t)nb, sizeof(double));
     c->bs_new = calloc((size_t)nb, sizeof(double));
     if (!c->bs_cur || !c->bs_new)
@@ -1873,8 +1982,18 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
                 snprintf(be->verdict, sizeof be->verdict, "small_gain");
                 continue;
             }
-            if (ce[k].p > level || be->fit_gain <= 0) {
+            /* (a cross-fitted parameter need not improve the fit cadence: that is why
+             * it is cross-fitted) */
+            if (ce[k].p > level || (be->fit_gain <= 0 && !ce[k].xfit)) {
                 snprintf(be->verdict, sizeof be->verdict, "not_significant");
+                continue;
+            }
+            if (ce[k].a.e == KB_EFFECT_FORCE_LAG && ce[k].a.theta < 0.25 * c->dt_med) {
+                /* a lag of a fraction of a sample cannot be told from timing and velocity
+                 * error at the sharp switch transitions (SPEC §9) */
+                snprintf(be->verdict, sizeof be->verdict, "unresolved");
+                snprintf(be->detail, sizeof be->detail, "tau below a quarter of the sample period (%.2f ms)",
+                         0.25e3 * c->dt_med);
                 continue;
             }
             if (!admissible(be)) {

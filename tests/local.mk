@@ -66,3 +66,9 @@ check_PROGRAMS += tests/test_identify
 tests_test_identify_SOURCES = tests/test_identify.c
 tests_test_identify_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_identify
+# ---- diagnose ----
+check_PROGRAMS += tests/kb-plan-subset
+tests_kb_plan_subset_SOURCES = tests/kb-plan-subset.c
+tests_kb_plan_subset_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/diagnose_hidden.py
+EXTRA_DIST += tests/diagnose_hidden.py tests/diag_synth.h

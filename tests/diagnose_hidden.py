@@ -1,0 +1,244 @@
+#!/usr/bin/env python3
+"""Hidden effects: kneebench-diagnose must name what the emulator's world hides.
+
+Each case draws from a seed which SPEC §7 effect to hide, its size, in which phases
+(quadratic damping) and on which two dial settings the campaign is recorded; null
+cases hide nothing (the clean world: thesis Table 2 model, servo lag, sensor noise).
+The world file is written into a directory the diagnose process is never told
+about; it gets only the campaign file (recorded by `kneebench-frame --generate`,
+which never writes the world into the data). Requirements per case:
+  - the causes are exactly the hidden effect (null cases: none at all);
+  - its parameters are within the stated tolerance, and its held-out gain is > 0;
+  - coulomb/asymmetric friction under the 4-phase model (SPEC §7: absorbed by the
+    per-phase offsets) must be reported confounded and not named; the same friction
+    on a "linear knee" world (all four phases with the same c, k, f) diagnosed with
+    --model linear must be named with its parameters.
+Tolerances (why): 15 % for linear coefficients (noise, the 7 % attenuation that
+smoothing the velocity gives v|v|); latch delay 35 % (it only shows in the short
+hyperextension dwell); force lag 10 % + 0.55 sample periods, because the emulator
+holds the force over each period (ZOH) when it lags it, which in continuous time is
+a lag shorter by up to half a period; inertia: see INERTIA below.
+"""
+import json
+import os
+import random
+import shutil
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+
+B = os.environ.get("KB_BUILDDIR", ".")
+DT = 1 / 361.4
+PHASES = ["stance_flexion", "swing_flexion", "extension"]
+DIALS = ["F%03dE%03d" % (f, e) for f in (0, 90, 180) for e in (0, 90, 180)]
+# INERTIA: the emulator's servo holds each command for a whole period, so its
+# acceleration jumps at every sample and the value at the sample instant differs from
+# the smooth acceleration a position record shows by a part proportional to a itself
+# (factor ~ 1 - zeta*wn*dt = 0.64 at 30 Hz, zeta 0.7; see notes/diagnose-to-frame.md).
+# Until the emulator ramps its command, the identifiable mass is that fraction.
+INERTIA_FACTOR = (0.45, 1.10)
+
+
+def run(cmd, **kw):
+    return subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def table_linear(path, rng):
+    """A 'linear knee': every phase of every dial setting with one c, k, f."""
+    with open(path, "w") as f:
+        f.write("# linear knee for the friction cases\ndial_flexion,dial_extension,phase,f_N,k_N_per_m,c_Ns_per_m\n")
+        for fl in (0, 90, 180):
+            for ex in (0, 90, 180):
+                c = rng.uniform(2000, 6000)
+                k = rng.uniform(5000, 20000)
+                f0 = rng.uniform(-150, -50)
+                for ph in PHASES + ["hyperextension"]:
+                    f.write("%d,%d,%s,%.3f,%.3f,%.3f\n" % (fl, ex, ph, f0, k, c))
+
+
+def make_case(i, rng):
+    effects = ["coulomb_friction", "asymmetric_friction", "quadratic_damping", "latch_delay", "force_lag",
+               "inertia", "viscosity_drift", "offset_drift", "mains_hum", "stiffness_nonlinear"]
+    case = {"id": i, "seed": rng.randrange(1, 10**6), "dials": rng.sample(DIALS, 2),
+            "noise_f": round(rng.uniform(2, 8), 2), "model": "4phase", "linear_world": False}
+    if i < 4:
+        case["effect"] = None
+        return case
+    eff = effects[(i - 4) % len(effects)]
+    case["effect"] = eff
+    sgn = rng.choice([-1, 1])
+    if eff in ("coulomb_friction", "asymmetric_friction"):
+        case["linear_world"] = (i - 4) // len(effects) % 2 == 1 or rng.random() < 0.3
+        case["model"] = "linear" if case["linear_world"] else "4phase"
+    if eff == "coulomb_friction":
+        case["world"] = {"fc": rng.uniform(15, 60), "vc": rng.uniform(1e-3, 5e-3)}
+    elif eff == "asymmetric_friction":
+        a = rng.uniform(15, 60)
+        case["world"] = {"fc_plus": a, "fc_minus": a * rng.choice([0.5, 0.6, 1.6, 2.0]), "vc": rng.uniform(1e-3, 5e-3)}
+    elif eff == "quadratic_damping":
+        # per-phase scales: the swing and extension velocities are 2-3 times the
+        # stance ones, and the frame trips at 5 kN
+        scale = {"stance_flexion": (4e4, 2e5), "swing_flexion": (4e3, 2e4), "extension": (1e4, 4e4)}
+        ph = rng.sample(PHASES, rng.choice([1, 2]))
+        case["world"] = {"q_" + p: (rng.uniform(*scale[p]) if p in ph else 0.0) for p in PHASES}
+    elif eff == "latch_delay":
+        case["world"] = {"tau": rng.uniform(0.012, 0.04)}
+    elif eff == "force_lag":
+        case["world"] = {"tau": rng.uniform(0.002, 0.010)}
+    elif eff == "inertia":
+        case["world"] = {"m": rng.uniform(5, 20)}
+    elif eff == "viscosity_drift":
+        case["world"] = {"beta": sgn * rng.uniform(0.005, 0.03)}
+    elif eff == "offset_drift":
+        case["world"] = {"d": sgn * rng.uniform(1, 5)}
+    elif eff == "mains_hum":
+        case["world"] = {"a": rng.uniform(4, 15), "f": rng.choice([50.0, 60.0]), "phi": rng.uniform(-3, 3)}
+    elif eff == "stiffness_nonlinear":
+        case["world"] = {"k2": sgn * rng.uniform(1.5e5, 5e5)}
+    return case
+
+
+def world_text(case):
+    lines = ["seed = %d;" % case["seed"], "noise = { position = 1.0e-6; force = %g; };" % case["noise_f"]]
+    if case["linear_world"]:
+        lines.append('coefficients = "linear.csv";')
+    eff = case["effect"]
+    if eff:
+        w = case["world"]
+        if eff == "quadratic_damping":
+            body = "q = [ %s, 0.0 ];" % ", ".join("%.9e" % w["q_" + p] for p in PHASES)
+        else:
+            body = " ".join("%s = %.9g;" % (k, v) for k, v in w.items())
+        lines.append("effects = { %s = { %s }; };" % (eff, body))
+    return "\n".join(lines) + "\n"
+
+
+def check(case, rep):
+    """Returns a list of failures (empty: pass) and a one-line summary."""
+    fails = []
+    causes = [c["effect"] for c in rep["causes"]]
+    conf = [c["effect"] for c in rep["confounded"]]
+    eff = case["effect"]
+    got = ""
+    if eff is None:
+        if causes:
+            fails.append("null case named %s" % causes)
+        return fails, "causes %s" % (causes or "none")
+    w = case["world"]
+    friction = eff in ("coulomb_friction", "asymmetric_friction")
+    if friction and case["model"] == "4phase":
+        if causes:
+            fails.append("named %s; friction under 4phase must be reported confounded" % causes)
+        if "coulomb_friction" not in conf:
+            fails.append("coulomb_friction not reported confounded (confounded: %s)" % conf)
+        return fails, "confounded %s, causes %s" % (conf, causes or "none")
+    if causes != [eff]:
+        fails.append("causes %s, want [%s]" % (causes, eff))
+    c = next((x for x in rep["causes"] if x["effect"] == eff), None)
+    if c is None:
+        return fails, "causes %s" % causes
+    p = c["parameters"]
+    if not (c["gain"] > 0):
+        fails.append("held-out gain %s not positive" % c["gain"])
+
+    def close(name, got_v, want, tol):
+        nonlocal got
+        got += " %s=%.4g(%.4g)" % (name, got_v, want)
+        if got_v is None or not abs(got_v - want) <= tol:
+            fails.append("%s = %s, want %.5g +- %.3g" % (name, got_v, want, tol))
+
+    if eff == "coulomb_friction":
+        close("Fc", p["Fc"], w["fc"], 0.15 * w["fc"])
+    elif eff == "asymmetric_friction":
+        close("Fc_plus", p["Fc_plus"], w["fc_plus"], 0.15 * w["fc_plus"])
+        close("Fc_minus", p["Fc_minus"], w["fc_minus"], 0.15 * w["fc_minus"])
+    elif eff == "quadratic_damping":
+        qmax = max(w.values())
+        for ph in PHASES:
+            close("q_" + ph, p["q_" + ph], w["q_" + ph], 0.15 * qmax)
+    elif eff == "latch_delay":
+        close("tau", p["tau"], w["tau"], 0.35 * w["tau"])
+    elif eff == "force_lag":
+        close("tau", p["tau"], w["tau"], 0.10 * w["tau"] + 0.55 * DT)
+    elif eff == "inertia":
+        lo, hi = INERTIA_FACTOR
+        close("m", p["m"], w["m"] * (lo + hi) / 2, w["m"] * (hi - lo) / 2)
+    elif eff == "viscosity_drift":
+        close("beta", p["beta"], w["beta"], 0.15 * abs(w["beta"]))
+    elif eff == "offset_drift":
+        close("d", p["d"], w["d"], 0.15 * abs(w["d"]))
+    elif eff == "mains_hum":
+        close("A", p["A"], w["a"], 0.15 * w["a"])
+        close("f", p["f"], w["f"], 0.05)
+    elif eff == "stiffness_nonlinear":
+        close("k2", p["k2"], w["k2"], 0.15 * abs(w["k2"]))
+    return fails, "gain %.1f %%%s" % (100 * c["gain"], got)
+
+
+def run_case(case, plan_all, top):
+    secret = tempfile.mkdtemp(prefix="world-", dir=top)   # never given to diagnose
+    work = tempfile.mkdtemp(prefix="campaign-", dir=top)
+    rng = random.Random(case["seed"])
+    if case["linear_world"]:
+        table_linear(os.path.join(secret, "linear.csv"), rng)
+    wpath = os.path.join(secret, "hidden.world")
+    with open(wpath, "w") as f:
+        f.write(world_text(case))
+    plan = os.path.join(secret, "plan.h5")
+    r = run([os.path.join(B, "tests/kb-plan-subset"), plan_all, plan] + case["dials"])
+    if r.returncode:
+        return case, ["plan subset failed: " + r.stderr.strip()], ""
+    camp = os.path.join(work, "campaign.h5")
+    r = run([os.path.join(B, "kneebench-frame"), "--generate", camp, "--plan", plan, "--world", wpath])
+    if r.returncode:
+        return case, ["generate failed: " + r.stderr.strip()], ""
+    keep = os.environ.get("KB_HIDDEN_KEEP")  # debugging: copy the case's files there
+    if keep:
+        shutil.copytree(secret, os.path.join(keep, "case%d-world" % case["id"]), dirs_exist_ok=True)
+        shutil.copy(camp, os.path.join(keep, "case%d.h5" % case["id"]))
+    shutil.rmtree(secret)  # gone before diagnose starts
+    r = run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", case["model"], camp])
+    if r.returncode:
+        return case, ["diagnose exit %d: %s" % (r.returncode, r.stderr.strip())], ""
+    rep = json.loads(r.stdout)
+    fails, summary = check(case, rep)
+    shutil.rmtree(work)
+    return case, fails, summary
+
+
+def main():
+    top = tempfile.mkdtemp(prefix="kb-hidden-", dir=os.environ.get("TMPDIR"))
+    prof = os.path.join(top, "prof")
+    r = run([os.path.join(B, "kneebench-profile"), "--out", prof])
+    if r.returncode:
+        print("profile failed:", r.stderr)
+        return 1
+    plan_all = os.path.join(prof, "profiles.h5")
+    master = int(os.environ.get("KB_HIDDEN_SEED", "20261213"))
+    ncases = int(os.environ.get("KB_HIDDEN_CASES", "28"))
+    rng = random.Random(master)
+    cases = [make_case(i, rng) for i in range(ncases)]
+    only = os.environ.get("KB_HIDDEN_ONLY")  # debugging: "5,17"
+    if only:
+        cases = [c for c in cases if str(c["id"]) in only.split(",")]
+    nfail = 0
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        results = list(ex.map(lambda c: run_case(c, plan_all, top), cases))
+    print("| case | hidden effect | size | dials | model | result | reported |")
+    print("|---|---|---|---|---|---|---|")
+    for case, fails, summary in results:
+        w = case.get("world", {})
+        size = ", ".join("%s=%s" % (k, ("%.4g" % v) if isinstance(v, float) else v) for k, v in w.items())
+        print("| %d | %s | %s | %s | %s | %s | %s |" % (case["id"], case["effect"] or "(none)", size or "-",
+              " ".join(case["dials"]), case["model"], "FAIL" if fails else "pass", summary))
+        for f in fails:
+            print("|   | | | | | | %s |" % f)
+        nfail += bool(fails)
+    shutil.rmtree(top, ignore_errors=True)
+    print("%d cases, %d failed (master seed %d)" % (len(cases), nfail, master))
+    return 1 if nfail else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
