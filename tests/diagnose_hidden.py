@@ -93,7 +93,9 @@ def make_case(i, rng):
     elif eff == "offset_drift":
         case["world"] = {"d": sgn * rng.uniform(1, 5)}
     elif eff == "mains_hum":
-        case["world"] = {"a": rng.uniform(4, 15), "f": rng.choice([50.0, 60.0]), "phi": rng.uniform(-3, 3)}
+        # both mains frequencies covered: 50 Hz in the first hum case, 60 Hz in the next
+        f = 50.0 if (i - 4) // len(effects) % 2 == 0 else 60.0
+        case["world"] = {"a": rng.uniform(4, 15), "f": f, "phi": rng.uniform(-3, 3)}
     elif eff == "stiffness_nonlinear":
         case["world"] = {"k2": sgn * rng.uniform(1.5e5, 5e5)}
     return case
