@@ -43,6 +43,7 @@ struct kb_live {
     _Atomic uint64_t streams_total;
     /* Producer-private copy of the status, published whole after each change. */
     kb_lring_status st;
+    int gaps_given;         /* this run's gaps come from kb_live_gaps_missed */
 };
 
 /* ------------------------------------------------------------------ addresses */
@@ -625,6 +626,7 @@ void kb_live_run_begin(kb_live *lv, const kb_run_info *info, int index, uint64_t
     st->run_first = kb_lring_head(lv->ring);
     st->cycle = -1;
     st->samples = st->late = st->gaps = st->missed = 0;
+    lv->gaps_given = 0;
     copy_text(st->state, sizeof st->state, "recording");
     copy_text(st->run_status, sizeof st->run_status, "");
     publish(lv);
@@ -647,11 +649,26 @@ void kb_live_sample(kb_live *lv, double time, double position_cmd, double positi
     };
     kb_lring_push(lv->ring, &s);
     lv->st.cycle = cycle;
-    if (c)
+    if (c) {
         set_counters(&lv->st, c);
-    else
+    } else {
         lv->st.samples++;
+        lv->st.late += (flags & KB_FLAG_LATE) != 0;
+        if ((flags & KB_FLAG_GAP) && !lv->gaps_given)
+            lv->st.gaps++;
+    }
+    if (flags & KB_FLAG_INTERLOCK)
+        lv->st.interlock = 1;
     publish(lv);
+}
+
+void kb_live_gaps_missed(kb_live *lv, uint64_t gaps, uint64_t missed)
+{
+    if (!lv)
+        return;
+    lv->gaps_given = 1;
+    lv->st.gaps = gaps;
+    lv->st.missed = missed;
 }
 
 void kb_live_interlock(kb_live *lv, const char *why)

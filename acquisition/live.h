@@ -72,9 +72,13 @@ uint64_t kb_live_streams_total(const kb_live *lv);
 void kb_live_campaign(kb_live *lv, int run_count);
 /* A run starts: index is 1-based; planned is its profile's sample count. */
 void kb_live_run_begin(kb_live *lv, const kb_run_info *info, int index, uint64_t planned);
-/* One recorded sample (the row written to the file) and the run's counters after it. */
+/* One recorded sample (the row written to the file) and the run's counters after it.
+ * c NULL: the live view counts samples and late samples itself (from flags), and gaps
+ * from the "gap before" flag unless kb_live_gaps_missed says otherwise. */
 void kb_live_sample(kb_live *lv, double time, double position_cmd, double position,
                     double force, int cycle, unsigned flags, const kb_live_counters *c);
+/* Gaps and missed slots of the current run so far (shown with the next sample). */
+void kb_live_gaps_missed(kb_live *lv, uint64_t gaps, uint64_t missed);
 /* An interlock tripped (why: short text) or was cleared (why == NULL). */
 void kb_live_interlock(kb_live *lv, const char *why);
 /* Daemon state shown on the page: "idle", "recording", "paused", "ended", "stopped". */

@@ -629,11 +629,57 @@ static void test_server(void)
     KB_CHECK(kb_live_port(NULL) == 0, "NULL server");
 }
 
+static long long status_int(unsigned port, const char *key)
+{
+    char *r;
+    long long v = -1;
+    if (http(port, "GET", "/status", NULL, &r) == 200) {
+        json_t *j = json_loads(strstr(r, "\r\n\r\n") + 4, 0, NULL);
+        json_t *x = json_object_get(j, key);
+        v = json_is_boolean(x) ? json_is_true(x) : json_integer_value(x);
+        json_decref(j);
+    }
+    free(r);
+    return v;
+}
+
+/* Without counters the live view counts from the flags, as the file's flags would. */
+static void test_self_count(void)
+{
+    kb_live *lv = NULL;
+    KB_CHECK(kb_live_start(NULL, &lv) == 0, "default server starts");
+    if (!lv)
+        return;
+    unsigned port = kb_live_port(lv);
+    kb_run_info info = {0};
+    strcpy(info.id, "F000E000_slow");
+    kb_live_campaign(lv, 2);
+    kb_live_run_begin(lv, &info, 1, 100);
+    unsigned flags[10] = {0, KB_FLAG_LATE, 0, 0, KB_FLAG_GAP | KB_FLAG_LATE, 0, 0, 0, 0, 0};
+    for (int i = 0; i < 10; i++)
+        kb_live_sample(lv, i / 361.4, 0, 0, 0, 0, flags[i], NULL);
+    KB_CHECK(status_int(port, "samples") == 10 && status_int(port, "late") == 2 &&
+                 status_int(port, "gaps") == 1 && status_int(port, "interlock") == 0,
+             "counted from flags: samples %lld late %lld gaps %lld",
+             status_int(port, "samples"), status_int(port, "late"), status_int(port, "gaps"));
+    kb_live_gaps_missed(lv, 3, 7);
+    kb_live_sample(lv, 10 / 361.4, 0, 0, 0, 0, KB_FLAG_GAP | KB_FLAG_INTERLOCK, NULL);
+    KB_CHECK(status_int(port, "gaps") == 3 && status_int(port, "missed") == 7 &&
+                 status_int(port, "interlock") == 1 && status_int(port, "samples") == 11,
+             "gaps and missed as the daemon counts them, interlock from the flag");
+    kb_live_run_begin(lv, &info, 2, 100);
+    KB_CHECK(status_int(port, "samples") == 0 && status_int(port, "index") == 2 &&
+                 status_int(port, "of") == 2 && status_int(port, "run") == 2,
+             "a new run starts from zero");
+    kb_live_stop(lv);
+}
+
 int main(void)
 {
     test_ring_basic();
     test_ring_concurrent();
     test_parse_listen();
     test_server();
+    test_self_count();
     return kb_test_done("test_live");
 }

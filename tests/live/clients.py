@@ -1,0 +1,149 @@
+#!/usr/bin/python3
+"""Misbehaving clients of kneebenchd's live view, for tests/live_view.sh.
+
+  clients.py slow HOST PORT OUT.json    one event stream read slowly (small receive
+                                        buffer, a few kB per read, pauses between
+                                        reads) until the stream ends; writes what it
+                                        saw: samples, dropped count and events, runs
+  clients.py vanish HOST PORT N ROUNDS  N streams at a time opened, read until their
+                                        first samples, then reset (no goodbye);
+                                        ROUNDS times; prints how many got samples
+  clients.py streams HOST PORT WANT     waits (bounded) until /status says WANT event
+                                        streams are open; prints the count
+
+Only loopback addresses are used by the test. Every wait is bounded.
+"""
+import json
+import socket
+import struct
+import sys
+import time
+
+
+def open_stream(host, port, rcvbuf=0):
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    if rcvbuf:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+    s.settimeout(10)
+    s.connect((host, port))
+    s.sendall(b"GET /events HTTP/1.0\r\nHost: %s:%d\r\n\r\n" % (host.encode(), port))
+    return s
+
+
+def events(buf):
+    """Split complete SSE blocks off buf: returns (list of (name, data), rest)."""
+    out = []
+    while True:
+        i = buf.find(b"\n\n")
+        if i < 0:
+            return out, buf
+        block, buf = buf[:i].decode(), buf[i + 2:]
+        name = data = None
+        for line in block.split("\n"):
+            if line.startswith("event: "):
+                name = line[7:]
+            elif line.startswith("data: "):
+                data = line[6:]
+        if name and data is not None:
+            out.append((name, json.loads(data)))
+
+
+def slow(host, port, out_path):
+    s = open_stream(host, port, rcvbuf=4096)
+    buf = b""
+    headers = False
+    seen = {"samples": 0, "dropped": 0, "dropped_events": 0, "runs": [], "ended": False,
+            "status_events": 0}
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline:
+        try:
+            chunk = s.recv(4096)
+        except socket.timeout:
+            continue
+        if not chunk:
+            break
+        buf += chunk
+        if not headers:
+            i = buf.find(b"\r\n\r\n")
+            if i < 0:
+                continue
+            status_line = buf.split(b"\r\n", 1)[0]
+            if b" 200 " not in status_line:
+                raise SystemExit("slow client: " + status_line.decode())
+            buf = buf[i + 4:]
+            headers = True
+        evs, buf = events(buf)
+        for name, d in evs:
+            if name == "samples":
+                seen["samples"] += len(d["t"])
+            elif name == "dropped":
+                seen["dropped"] = d["total"]
+                seen["dropped_events"] += 1
+            elif name == "run":
+                seen["runs"].append(d["id"])
+            elif name == "status":
+                seen["status_events"] += 1
+            elif name == "end":
+                seen["ended"] = True
+        time.sleep(0.05)  # the slowness under test, not a wait for anything
+    s.close()
+    with open(out_path, "w") as f:
+        json.dump(seen, f)
+    print("slow client: %(samples)d samples, %(dropped)d dropped in %(dropped_events)d "
+          "events, %(status_events)d status events, ended %(ended)s" % seen)
+
+
+def vanish(host, port, n, rounds):
+    got = 0
+    for _ in range(rounds):
+        socks = [open_stream(host, port) for _ in range(n)]
+        for s in socks:
+            buf = b""
+            deadline = time.monotonic() + 20
+            while b"event: samples" not in buf and time.monotonic() < deadline:
+                try:
+                    chunk = s.recv(65536)
+                except socket.timeout:
+                    continue
+                if not chunk:
+                    break
+                buf += chunk
+            got += b"event: samples" in buf
+        for s in socks:
+            # close with a reset, as a crashed browser or a pulled cable would end it
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            s.close()
+    print("vanishing clients: %d of %d got samples before they vanished" % (got, n * rounds))
+
+
+def streams(host, port, want):
+    deadline = time.monotonic() + 20
+    n = -1
+    while time.monotonic() < deadline:
+        s = socket.create_connection((host, port), timeout=5)
+        s.sendall(b"GET /status HTTP/1.0\r\nHost: %s:%d\r\n\r\n" % (host.encode(), port))
+        data = b""
+        while True:
+            c = s.recv(65536)
+            if not c:
+                break
+            data += c
+        s.close()
+        n = json.loads(data.split(b"\r\n\r\n", 1)[1])["streams"]
+        if n == want:
+            break
+        time.sleep(0.05)
+    print(n)
+    return 0 if n == want else 1
+
+
+if __name__ == "__main__":
+    cmd = sys.argv[1]
+    if cmd == "slow":
+        slow(sys.argv[2], int(sys.argv[3]), sys.argv[4])
+    elif cmd == "vanish":
+        vanish(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]))
+    elif cmd == "streams":
+        sys.exit(streams(sys.argv[2], int(sys.argv[3]), int(sys.argv[4])))
+    else:
+        sys.exit("usage: clients.py slow|vanish|streams ...")
