@@ -18,6 +18,8 @@ kneebenchd_SOURCES = acquisition/kneebenchd.c acquisition/kb_link.c acquisition/
 	acquisition/kb_dstatus.c acquisition/kb_dstatus.h acquisition/kb_ring.h
 kneebenchd_CFLAGS = $(AM_CFLAGS) $(SYSTEMD_CFLAGS)
 kneebenchd_LDADD = $(KB_PROG_LIBS) $(SYSTEMD_LIBS)
+# live view (acquisition/live.mk)
+kneebenchd_LDADD += $(KB_LIVE_LIBS) $(KB_PROG_LIBS)
 kneebench_recover_SOURCES = acquisition/recover.c
 kneebench_recover_LDADD = $(KB_PROG_LIBS)
 kneebench_status_SOURCES = acquisition/status.c acquisition/kb_dstatus.h

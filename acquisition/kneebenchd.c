@@ -30,6 +30,7 @@
 #include "kb_plan.h"
 #include "kb_record.h"
 #include "kb_ring.h"
+#include "live.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -90,6 +91,47 @@ static void on_hup(int sig)
 {
     (void)sig;
     atomic_store(&g_st.hup_request, 1);
+}
+
+/* ---- live view (--http; acquisition/live.h, kneebenchd(8) LIVE VIEW) ---------------- */
+
+/* The web side only reads what these calls store; they never block (live.h). */
+static kb_live *g_live;
+
+static void live_hook(const kb_sample *s, int run_index, void *ctx)
+{
+    (void)run_index;
+    kb_live_gaps_missed(ctx, atomic_load(&g_st.gaps), atomic_load(&g_st.missed));
+    kb_live_sample(ctx, s->time, s->position_cmd, s->position, s->force, s->cycle, s->flags,
+                   NULL);
+}
+
+static int live_start(const char *listen, size_t nruns)
+{
+    kb_live_options lo = {.listen = listen};
+    /* The server's threads leave the signals to the acquisition loop, like the writer. */
+    sigset_t all, old;
+    sigfillset(&all);
+    pthread_sigmask(SIG_BLOCK, &all, &old);
+    int rc = kb_live_start(&lo, &g_live);
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+    if (rc != KB_OK) {
+        kb_err("--http: %s", kb_strerror(rc));
+        return -1;
+    }
+    kb_info("live view at %s", kb_live_url(g_live));
+    kb_live_campaign(g_live, (int)nruns);
+    kb_add_sample_hook(live_hook, g_live);
+    return 0;
+}
+
+static void live_run_end(const char *status, uint64_t samples, const kb_record_stats *st)
+{
+    kb_live_counters c = {.samples = samples, .late = st->late_samples, .gaps = st->gaps,
+                          .missed = st->missed_slots};
+    if (st->stop_reason && !strncmp(st->stop_reason, "interlock", 9))
+        kb_live_interlock(g_live, st->stop_reason);
+    kb_live_run_end(g_live, status, &c);
 }
 
 struct writer {
@@ -267,7 +309,11 @@ static void writer_drain(struct writer *w)
 
 /* ---- frame helpers --------------------------------------------------------------- */
 
-static void status_state(int s) { atomic_store(&g_st.state, s); }
+static void status_state(int s)
+{
+    atomic_store(&g_st.state, s);
+    kb_live_state(g_live, kb_dstate_name(s));
+}
 
 static int exchange(struct acq *a, uint16_t control, double x, kb_frame_meas *m)
 {
@@ -761,6 +807,8 @@ static void usage(FILE *out)
             "      --log FILE        log to FILE (reopened on SIGHUP)\n"
             "      --log-level L     error|warn|info|debug\n"
             "      --summary FILE    at the end, write a table of the runs recorded\n"
+            "      --http ADDR       serve the live view on ADDR (HOST:PORT, loopback; port 0:\n"
+            "                        any free port, logged)\n"
             "  -h, --help, --version\n\n"
             "Exit: 0 campaign complete, 1 failure (I/O, disk full), 2 usage or config,\n"
             "3 bad plan or profile refused, 4 frame unreachable or lost, 5 interlock,\n"
@@ -839,12 +887,13 @@ int main(int argc, char **argv)
     const char *config_path = NULL, *runs_arg = NULL;
     char *ovr_frame = NULL, *ovr_plan = NULL, *ovr_out = NULL, *ovr_rundir = NULL;
     char *ovr_pid = NULL, *ovr_log = NULL, *ovr_level = NULL, *summary_path = NULL;
+    const char *http_listen = NULL;
     int foreground = 0, lockstep = 0, rc, code = KB_EXIT_OK;
     const char **ids_p = NULL;
     struct run_summary *summ = NULL;
     size_t nsumm = 0;
     enum { O_READY = 256, O_LOCKSTEP, O_NOPAUSE, O_FRAME, O_PLAN, O_RUNS, O_RUNDIR, O_PID, O_LOG,
-           O_LEVEL, O_VERSION, O_SUMMARY };
+           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP };
     static const struct option opts[] = {
         {"config", required_argument, 0, 'c'}, {"foreground", no_argument, 0, 'f'},
         {"ready-fd", required_argument, 0, O_READY}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -853,7 +902,7 @@ int main(int argc, char **argv)
         {"runs", required_argument, 0, O_RUNS}, {"run-dir", required_argument, 0, O_RUNDIR},
         {"pidfile", required_argument, 0, O_PID}, {"log", required_argument, 0, O_LOG},
         {"log-level", required_argument, 0, O_LEVEL}, {"help", no_argument, 0, 'h'},
-        {"summary", required_argument, 0, O_SUMMARY},
+        {"summary", required_argument, 0, O_SUMMARY}, {"http", required_argument, 0, O_HTTP},
         {"version", no_argument, 0, O_VERSION}, {0, 0, 0, 0}};
 
     kb_log_init(argv[0], KB_LOG_INFO);
@@ -874,6 +923,7 @@ int main(int argc, char **argv)
         case O_LOG: ovr_log = optarg; break;
         case O_LEVEL: ovr_level = optarg; break;
         case O_SUMMARY: summary_path = optarg; break;
+        case O_HTTP: http_listen = optarg; break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case O_VERSION: kb_cli_version("kneebenchd"); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -883,6 +933,14 @@ int main(int argc, char **argv)
         kb_err("unexpected argument '%s'", argv[optind]);
         usage(stderr);
         return KB_EXIT_USAGE;
+    }
+    if (http_listen) {
+        char host[128];
+        unsigned port;
+        if ((rc = kb_live_parse_listen(http_listen, host, sizeof host, &port)) != KB_OK) {
+            kb_err("%s", kb_strerror(rc));
+            return KB_EXIT_USAGE;
+        }
     }
     if (g_ready_fd >= 0 && fcntl(g_ready_fd, F_GETFD) < 0) {
         kb_err("--ready-fd %d is not an open file descriptor", g_ready_fd);
@@ -1069,6 +1127,10 @@ int main(int argc, char **argv)
     }
     a.w = &w;
 
+    if (http_listen && live_start(http_listen, a.nsel) < 0) {
+        code = KB_EXIT_USAGE;
+        goto out_stop_writer;
+    }
     ids_p = calloc(a.nsel ? a.nsel : 1, sizeof *ids_p);
     if (!ids_p) {
         kb_err("out of memory");
@@ -1177,6 +1239,7 @@ int main(int argc, char **argv)
             end = RUN_IO;
             break;
         }
+        kb_live_run_begin(g_live, &info, (int)si + 1, pr->n);
         kb_info("run %zu of %zu: %s (dials F%03d E%03d, %s, %zu samples)", si + 1, a.nsel, pr->id,
                 pr->dial_flexion, pr->dial_extension, pr->cadence, pr->n);
         atomic_store(&w.active, 1);
@@ -1221,6 +1284,7 @@ int main(int argc, char **argv)
                     (unsigned long long)stats.gaps);
         }
         pthread_mutex_unlock(&w.lock);
+        live_run_end(status, atomic_load(&g_st.samples), &stats);
     }
 
     /* Whatever happened, the frame goes to its safe position if we can reach it. */
@@ -1252,6 +1316,8 @@ out_stop_writer:
     free(ids_p);
     free(summ);
 out_early:
+    kb_live_stop(g_live); /* open pages get the last status and an end event */
+    g_live = NULL;
     if (code != KB_EXIT_OK)
         signal_failure(code);
     if (w.rec)

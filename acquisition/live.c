@@ -524,12 +524,13 @@ int kb_live_start(const kb_live_options *opt, kb_live **out)
     else if (ai->ai_family == AF_INET6)
         lv->loopback = IN6_IS_ADDR_LOOPBACK(&((struct sockaddr_in6 *)ai->ai_addr)->sin6_addr);
     lv->mhd = MHD_start_daemon(
-        flags, (uint16_t)port, NULL, NULL, on_request, lv, MHD_OPTION_SOCK_ADDR, ai->ai_addr,
+        flags, (uint16_t)port, NULL, NULL, on_request, lv,
+        MHD_OPTION_EXTERNAL_LOGGER, mhd_log, NULL, /* first, so that it gets every message */
+        MHD_OPTION_SOCK_ADDR, ai->ai_addr,
         MHD_OPTION_CONNECTION_LIMIT, (unsigned)(lv->max_streams + 8),
         /* A client that stops reading altogether is closed after this; a slow one
          * keeps making progress and stays (dropping samples). */
-        MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)30, MHD_OPTION_EXTERNAL_LOGGER, mhd_log, NULL,
-        MHD_OPTION_END);
+        MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)30, MHD_OPTION_END);
     int family = ai->ai_family;
     freeaddrinfo(ai);
     if (!lv->mhd) {

@@ -25,3 +25,8 @@ tests_test_live_SOURCES = tests/test_live.c
 tests_test_live_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition
 tests_test_live_LDADD = $(KB_LIVE_LIBS) $(KB_PROG_LIBS)
 KB_TESTS += tests/test_live
+
+# End to end: daemon + emulator + web clients + headless Chromium (tests/live_view.sh).
+KB_TESTS += tests/live_view.sh
+EXTRA_DIST += tests/live_view.sh tests/live/package.json tests/live/package-lock.json \
+	tests/live/page.mjs tests/live/clients.py

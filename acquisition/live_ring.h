@@ -57,7 +57,7 @@ typedef struct kb_lring_status {
     uint64_t late;         /* late samples in this run */
     uint64_t gaps;         /* link gaps in this run */
     uint64_t missed;       /* sample slots skipped */
-    char state[16];        /* idle | recording | paused | ended | stopped */
+    char state[24];        /* idle, ended, or the daemon's (kb_dstate_name) */
     char run_status[16];   /* "" while recording, then complete | aborted | incomplete */
     char interlock_text[96]; /* why it tripped, "" when clear */
 } kb_lring_status;

@@ -1,10 +1,11 @@
 #!/usr/bin/python3
 """Misbehaving clients of kneebenchd's live view, for tests/live_view.sh.
 
-  clients.py slow HOST PORT OUT.json    one event stream read slowly (small receive
-                                        buffer, a few kB per read, pauses between
-                                        reads) until the stream ends; writes what it
-                                        saw: samples, dropped count and events, runs
+  clients.py slow HOST PORT OUT.json    one event stream read slowly for 2 s (small
+                                        receive buffer, 4 kB per read, pauses between
+                                        reads: a busy browser), then at full speed
+                                        until the stream ends; writes what it saw:
+                                        samples, dropped count and events, runs, end
   clients.py vanish HOST PORT N ROUNDS  N streams at a time opened, read until their
                                         first samples, then reset (no goodbye);
                                         ROUNDS times; prints how many got samples
@@ -54,7 +55,8 @@ def slow(host, port, out_path):
     headers = False
     seen = {"samples": 0, "dropped": 0, "dropped_events": 0, "runs": [], "ended": False,
             "status_events": 0}
-    deadline = time.monotonic() + 300
+    start = time.monotonic()
+    deadline = start + 300
     while time.monotonic() < deadline:
         try:
             chunk = s.recv(4096)
@@ -85,7 +87,8 @@ def slow(host, port, out_path):
                 seen["status_events"] += 1
             elif name == "end":
                 seen["ended"] = True
-        time.sleep(0.05)  # the slowness under test, not a wait for anything
+        if time.monotonic() - start < 2.0:
+            time.sleep(0.05)  # the slowness under test, not a wait for anything
     s.close()
     with open(out_path, "w") as f:
         json.dump(seen, f)

@@ -1,6 +1,10 @@
 // Drive kneebenchd's live view in Debian's headless Chromium (playwright-core).
 //
-// usage: node page.mjs URL SCREENSHOT.png RESULT.json [LAST_RUN_ID]
+// usage: node page.mjs URLFILE SCREENSHOT.png RESULT.json [LAST_RUN_ID]
+//
+// The browser starts first (it is the heaviest thing here, and a real-time recording
+// should not compete with its start-up): once it runs this prints "ready", then waits
+// for URLFILE to hold the page's address.
 //
 // Opens the page while a run records and checks, with bounded waits (no timing
 // assertion), that the plot's data grows while the run records and that the page keeps
@@ -8,11 +12,11 @@
 // samples, late, gaps, interlock, dropped) to RESULT.json for the caller to compare with
 // the recorded file, and saves a screenshot. Exits non-zero, saying why, on any failure.
 import { chromium } from "playwright-core";
-import { writeFileSync } from "node:fs";
+import { existsSync, readFileSync, writeFileSync } from "node:fs";
 
-const [url, shot, resultPath, lastRun] = process.argv.slice(2);
-if (!url || !shot || !resultPath) {
-  console.error("usage: node page.mjs URL SCREENSHOT.png RESULT.json");
+const [urlFile, shot, resultPath, lastRun] = process.argv.slice(2);
+if (!urlFile || !shot || !resultPath) {
+  console.error("usage: node page.mjs URLFILE SCREENSHOT.png RESULT.json [LAST_RUN_ID]");
   process.exit(2);
 }
 const fail = (msg) => { console.error("page.mjs: FAIL: " + msg); process.exitCode = 1; };
@@ -28,6 +32,14 @@ const browser = await chromium.launch({
 });
 try {
   const page = await browser.newPage({ viewport: { width: 1280, height: 760 } });
+  await page.goto("about:blank");
+  console.log("ready");
+  let url = "";
+  for (const end = Date.now() + 120000; !url && Date.now() < end; ) {
+    if (existsSync(urlFile)) url = readFileSync(urlFile, "utf8").trim();
+    if (!url) await new Promise((r) => setTimeout(r, 50));
+  }
+  if (!url) throw new Error("no address in " + urlFile + " within 120 s");
   const errors = [];
   page.on("pageerror", (e) => errors.push(String(e)));
   page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
