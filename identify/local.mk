@@ -39,3 +39,5 @@ EXTRA_DIST += tests/identify_rank.sh
 bin_PROGRAMS += kneebench-diagnose
 kneebench_diagnose_SOURCES = identify/diagnose.c
 kneebench_diagnose_LDADD = $(KB_PROG_LIBS)
+KB_TESTS += tests/identify_emulator.sh
+EXTRA_DIST += tests/identify_emulator.sh
