@@ -33,6 +33,7 @@ include identify/local.mk
 include man/local.mk
 include tests/local.mk
 include bench/local.mk
+include fuzz/local.mk
 
 EXTRA_DIST += quickstart README.md docs
 

@@ -1,0 +1,134 @@
+/* fuzz_h5file.c — the HDF5 readers on mutated files.
+ *
+ * The bytes are written to a temporary file (HDF5 reads files, not buffers, and the
+ * readers under test take a path), then read the way every program reads input: the
+ * campaign reader (kb_file_open, kb_file_geometry, kb_file_read_run on every run) and
+ * the plan reader (kb_plan_read). Seeds are real files of both kinds (fuzz/corpus/h5file).
+ *
+ * Invariants checked besides the sanitizers' own: a successful read returns arrays of
+ * the length it claims with every value the reader promises finite, a failed one
+ * returns nothing, and after close no HDF5 object is left open — a leaked id would
+ * keep the file open inside HDF5 and make the next open of that path see stale data.
+ */
+#include "kb_fuzz.h"
+
+#include "kb_error.h"
+#include "kb_file.h"
+#include "kb_plan.h"
+
+#include <hdf5.h>
+#include <math.h>
+#include <string.h>
+#include <unistd.h>
+
+static char path[4096];
+
+static void cleanup(void)
+{
+    if (path[0])
+        unlink(path);
+}
+
+int LLVMFuzzerInitialize(int *argc, char ***argv)
+{
+    const char *tmp = getenv("TMPDIR");
+    snprintf(path, sizeof path, "%s/kb-fuzz-h5-XXXXXX", tmp && *tmp ? tmp : "/tmp");
+    int fd = mkstemp(path);
+    if (fd < 0) {
+        perror("fuzz_h5file: mkstemp");
+        exit(1);
+    }
+    close(fd);
+    atexit(cleanup);
+    H5Eset_auto2(H5E_DEFAULT, NULL, NULL);
+    return 0;
+}
+
+static int write_input(const uint8_t *data, size_t size)
+{
+    /* A new inode each time: HDF5 recognises an already-open file by device and inode. */
+    unlink(path);
+    FILE *fp = fopen(path, "wb");
+    if (!fp)
+        return -1;
+    size_t w = size ? fwrite(data, 1, size, fp) : 0;
+    if (fclose(fp) != 0 || w != size)
+        return -1;
+    return 0;
+}
+
+static void check_campaign(void)
+{
+    kb_file *f = NULL;
+    if (kb_file_open(path, 0, &f) != KB_OK) {
+        KB_FUZZ_ASSERT(f == NULL);
+        return;
+    }
+    kb_geometry g;
+    if (kb_file_geometry(f, &g) == KB_OK)
+        KB_FUZZ_ASSERT(isfinite(g.ac) && isfinite(g.ab));
+    size_t nr = kb_file_nruns(f);
+    for (size_t i = 0; i < nr; i++) {
+        const char *name = kb_file_run_name(f, i);
+        KB_FUZZ_ASSERT(name != NULL);
+        kb_run *r = NULL;
+        if (kb_file_read_run(f, name, &r) != KB_OK) {
+            KB_FUZZ_ASSERT(r == NULL);
+            continue;
+        }
+        KB_FUZZ_ASSERT(r != NULL);
+        KB_FUZZ_ASSERT(r->n == 0 || (r->time && r->position_cmd && r->position && r->force && r->phase &&
+                                     r->cycle && r->flags));
+        KB_FUZZ_ASSERT(isfinite(r->info.rate_hz) && r->info.rate_hz > 0);
+        KB_FUZZ_ASSERT(memchr(r->info.id, 0, sizeof r->info.id) && memchr(r->info.cadence, 0, sizeof r->info.cadence) &&
+                       memchr(r->info.status, 0, sizeof r->info.status) &&
+                       memchr(r->info.started, 0, sizeof r->info.started));
+        double s = 0;
+        unsigned long u = 0;
+        for (size_t k = 0; k < r->n; k++) { /* touches every element: ASan sees short arrays */
+            s += r->time[k] + r->position_cmd[k] + r->position[k] + r->force[k] + r->phase[k];
+            u += (unsigned long)r->cycle[k] + r->flags[k] + (r->host_time ? (unsigned long)(r->host_time[k] != 0) : 0);
+        }
+        (void)u;
+        (void)s;
+        for (size_t k = 0; k < r->n; k++)
+            KB_FUZZ_ASSERT(isfinite(r->time[k]) && isfinite(r->position[k]) && isfinite(r->force[k]));
+        kb_run_free(r);
+    }
+    kb_file_close(f);
+}
+
+static void check_plan(void)
+{
+    kb_plan *p = NULL;
+    if (kb_plan_read(path, &p) != KB_OK) {
+        KB_FUZZ_ASSERT(p == NULL);
+        return;
+    }
+    KB_FUZZ_ASSERT(p != NULL);
+    KB_FUZZ_ASSERT(p->nruns == 0 || p->runs);
+    for (size_t i = 0; i < p->nruns; i++) {
+        const kb_plan_run *r = &p->runs[i];
+        KB_FUZZ_ASSERT(memchr(r->id, 0, sizeof r->id) && memchr(r->cadence, 0, sizeof r->cadence) &&
+                       memchr(r->angles_source, 0, sizeof r->angles_source));
+        KB_FUZZ_ASSERT(r->n == 0 || (r->time && r->position_cmd && r->phase && r->cycle));
+        long c = 0;
+        for (size_t k = 0; k < r->n; k++) {
+            KB_FUZZ_ASSERT(isfinite(r->time[k]) && isfinite(r->position_cmd[k]));
+            c += r->cycle[k];
+        }
+        (void)c;
+    }
+    kb_plan_free(p);
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    if (write_input(data, size) < 0)
+        return 0;
+    check_campaign();
+    KB_FUZZ_ASSERT(H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL) == 0);
+    check_plan();
+    KB_FUZZ_ASSERT(H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL) == 0);
+    return 0;
+}
