@@ -504,23 +504,39 @@ struct kb_world {
     kb_switch_params sw; /* the cylinder's switches with latch_delay applied */
     const double *coef;  /* [phase][c,k,f] of the selected dial setting */
     double t, t_run;
-    double x, v, a, u;
+    double x, v, a, u;     /* u: the command the servo ramps to */
+    double u_from, t_cmd;  /* ramp start and time since the command arrived */
     double L, y_lag, force_model, force;
     int saturated, stopped;
     gsl_rng *rng;
     gsl_odeiv2_step *stepper;
 };
 
+/* The command a frame period long ramp: like a controller's command interpolator, the
+ * servo's setpoint goes linearly from where it was to each new command over one frame
+ * period (first-order hold) instead of jumping (zero-order hold). A jump makes the
+ * acceleration jump by wn² Δu at every sample, so the acceleration sampled at the
+ * exchanges would differ from the motion's (an inertia effect would then appear as
+ * about 0.6 m); with the ramp the acceleration is continuous. */
+#define KB_RAMP_T (1.0 / KB_FRAME_RATE_HZ)
+
 struct servo_args {
-    double u, wn, zeta, vmax;
+    double u_from, u_to, t0; /* ramp: setpoint at time t0 + t after the command */
+    double wn, zeta, vmax;
 };
+
+static double servo_setpoint(const struct servo_args *s, double t)
+{
+    double r = (s->t0 + t) / KB_RAMP_T;
+    return r >= 1.0 ? s->u_to : s->u_from + (s->u_to - s->u_from) * r;
+}
 
 /* Servo closed loop: xdd = wn² (u − x) − 2 ζ wn xd, a second-order position loop of
  * natural frequency wn (≈ 30 Hz for a servo-hydraulic frame on a light specimen). At the
  * velocity limit (servo valve fully open) the acceleration that would exceed it is cut. */
-static double servo_accel(const struct servo_args *s, double x, double v)
+static double servo_accel(const struct servo_args *s, double t, double x, double v)
 {
-    double a = s->wn * s->wn * (s->u - x) - 2.0 * s->zeta * s->wn * v;
+    double a = s->wn * s->wn * (servo_setpoint(s, t) - x) - 2.0 * s->zeta * s->wn * v;
     if ((v >= s->vmax && a > 0) || (v <= -s->vmax && a < 0))
         a = 0.0;
     return a;
@@ -528,9 +544,8 @@ static double servo_accel(const struct servo_args *s, double x, double v)
 
 static int servo_rhs(double t, const double y[], double dydt[], void *params)
 {
-    (void)t;
     dydt[0] = y[1];
-    dydt[1] = servo_accel(params, y[0], y[1]);
+    dydt[1] = servo_accel(params, t, y[0], y[1]);
     return GSL_SUCCESS;
 }
 
@@ -639,7 +654,8 @@ void kb_world_place(kb_world *w, double x)
 {
     const kb_servo_params *s = &w->p.servo;
     x = fmin(fmax(x, s->stroke_min), s->stroke_max);
-    w->x = w->u = x;
+    w->x = w->u = w->u_from = x;
+    w->t_cmd = KB_RAMP_T;
     w->v = w->a = 0.0;
     w->L = 0.0;
     w->stopped = w->saturated = 0;
@@ -669,27 +685,31 @@ int kb_world_command(kb_world *w, double u)
 {
     const kb_servo_params *s = &w->p.servo;
     double c = fmin(fmax(u, s->stroke_min), s->stroke_max);
+    struct servo_args now = {w->u_from, w->u, w->t_cmd, 0, 0, 0};
+    w->u_from = servo_setpoint(&now, 0.0); /* the ramp starts where the setpoint is */
     w->u = c;
+    w->t_cmd = 0.0;
     return c != u;
 }
 
 int kb_world_step(kb_world *w, double dt)
 {
     const kb_servo_params *s = &w->p.servo;
-    struct servo_args args = {w->u, 2.0 * M_PI * s->bandwidth_hz, s->damping, s->velocity_max};
+    struct servo_args args = {w->u_from, w->u, w->t_cmd, 2.0 * M_PI * s->bandwidth_hz, s->damping,
+                              s->velocity_max};
     gsl_odeiv2_system sys = {servo_rhs, NULL, 2, &args};
     double y[2] = {w->x, w->v}, yerr[2];
     if (!(dt > 0) || !isfinite(dt))
         return kb_error(KB_EINVAL, "world step: dt = %g s must be positive", dt);
     /* RK4 on substeps of at most 1/8 frame period: wn·h <= 0.065, so the local error
-     * (~(wn h)^5/120) is far below sensor resolution; the command is held (ZOH). */
+     * (~(wn h)^5/120) is far below sensor resolution; the setpoint ramps (above). */
     long nsub = (long)ceil(dt * KB_FRAME_RATE_HZ * 8.0 - 1e-9);
     if (nsub < 1)
         nsub = 1;
     double h = dt / (double)nsub;
     w->stopped = 0;
     for (long i = 0; i < nsub; i++) {
-        if (gsl_odeiv2_step_apply(w->stepper, 0.0, h, y, yerr, NULL, NULL, &sys) != GSL_SUCCESS)
+        if (gsl_odeiv2_step_apply(w->stepper, (double)i * h, h, y, yerr, NULL, NULL, &sys) != GSL_SUCCESS)
             return kb_error(KB_ENUMERIC, "world step: servo integration failed");
         if (y[1] > s->velocity_max || y[1] < -s->velocity_max) {
             y[1] = copysign(s->velocity_max, y[1]);
@@ -703,7 +723,8 @@ int kb_world_step(kb_world *w, double dt)
     }
     w->x = y[0];
     w->v = y[1];
-    w->a = w->stopped ? 0.0 : servo_accel(&args, y[0], y[1]);
+    w->a = w->stopped ? 0.0 : servo_accel(&args, dt, y[0], y[1]);
+    w->t_cmd += dt;
     w->t += dt;
     w->t_run += dt;
 

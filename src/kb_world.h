@@ -79,9 +79,9 @@ int kb_world_table2(int dial_flexion, int dial_extension, double *coef);
 int kb_world_parse_table(const char *text, const char *name,
                          double coef[3][3][KB_WORLD_NPHASES][KB_COEF_PER_PHASE]);
 
-/* Servo closed loop (used by kb_world; public for tests): second order
- * xdd = wn^2 (u - x) - 2 zeta wn xd, wn = 2 pi bandwidth_hz, velocity limited to
- * +-velocity_max, position stopped at the stroke. */
+/* Servo closed loop: second order xdd = wn^2 (u - x) - 2 zeta wn xd,
+ * wn = 2 pi bandwidth_hz, velocity limited to +-velocity_max, position stopped at the
+ * stroke; the setpoint u ramps to each new command over one frame period. */
 typedef struct kb_world kb_world;
 
 typedef struct kb_world_state {

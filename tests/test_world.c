@@ -78,10 +78,14 @@ static void test_servo(void)
     kb_world_params_clean(&p);
     kb_world_new(&p, &w);
 
-    /* Step response of xdd = wn²(u-x) - 2 zeta wn xd from rest: the textbook
-     * underdamped solution. 1 mm keeps the peak velocity (~0.1 m/s) under the limit.
-     * RK4 on 1/8-period substeps: local error ~(wn h)^5 ≈ 1e-6 relative, so 1e-8 m on
-     * a 1 mm step is a real bound that a wrong wn, zeta or integrator would break. */
+    /* Step command from rest. The setpoint ramps to a new command over one period T
+     * (first-order hold), so the response is (h/T)(r(t) - r(t-T)) with r the textbook
+     * ramp response of xdd = wn²(u-x) - 2 zeta wn xd,
+     *   r(t) = t - 2 zeta/wn + exp(-zeta wn t) (2 zeta/wn cos wd t + (2 zeta² - 1)/wd sin wd t),
+     * whose derivatives are the step and impulse responses (velocity, acceleration).
+     * 1 mm keeps the peak velocity (~0.1 m/s) under the limit. RK4 on 1/8-period
+     * substeps: local error ~(wn h)^5 ≈ 1e-6 relative, so 1e-8 m on a 1 mm step is a
+     * real bound that a wrong wn, zeta, ramp or integrator would break. */
     double wn = 2 * M_PI * p.servo.bandwidth_hz, z = p.servo.damping, wd = wn * sqrt(1 - z * z);
     double x0 = 0.005, step = 0.001, worst = 0, worst_v = 0, worst_a = 0;
     kb_world_place(w, x0);
@@ -89,21 +93,26 @@ static void test_servo(void)
     for (int i = 1; i <= 200; i++) {
         kb_world_step(w, DT);
         kb_world_get_state(w, &st);
-        double t = i * DT, e = exp(-z * wn * t);
-        double want = x0 + step * (1 - e * (cos(wd * t) + z / sqrt(1 - z * z) * sin(wd * t)));
-        double want_v = step * e * wn / sqrt(1 - z * z) * sin(wd * t);
-        worst = fmax(worst, fabs(st.x - want));
-        double want_a = step * e * wn * wn * (cos(wd * t) - z / sqrt(1 - z * z) * sin(wd * t));
-        worst_v = fmax(worst_v, fabs(st.v - want_v));
-        worst_a = fmax(worst_a, fabs(st.a - want_a));
+        double r[2], rv[2], ra[2];
+        for (int k = 0; k < 2; k++) {
+            double t = i * DT - k * DT, e = exp(-z * wn * t);
+            r[k] = t - 2 * z / wn + e * (2 * z / wn * cos(wd * t) + (2 * z * z - 1) / wd * sin(wd * t));
+            rv[k] = 1 - e * (cos(wd * t) + z / sqrt(1 - z * z) * sin(wd * t));
+            ra[k] = e * wn / sqrt(1 - z * z) * sin(wd * t);
+        }
+        double g = step / DT;
+        worst = fmax(worst, fabs(st.x - (x0 + g * (r[0] - r[1]))));
+        worst_v = fmax(worst_v, fabs(st.v - g * (rv[0] - rv[1])));
+        worst_a = fmax(worst_a, fabs(st.a - g * (ra[0] - ra[1])));
     }
     KB_CHECK_CLOSE(worst, 0, 1e-8, "servo step response vs analytic [m]");
     KB_CHECK_CLOSE(worst_v, 0, 1e-5, "servo step velocity vs analytic [m/s]");
     KB_CHECK_CLOSE(worst_a, 0, 2e-2, "servo step acceleration (state, not differentiated) [m/s2]");
 
-    /* Sinusoid at 5 Hz through the sampled (zero-order-hold) command: fundamental
-     * gain and phase must be |H(jw)| sinc(wT/2) and arg H(jw) - wT/2. Images of the
-     * hold alias back at ~1e-4 relative, hence the 2e-3 tolerances. */
+    /* Sinusoid at 5 Hz: the setpoint is the command samples linearly interpolated one
+     * period late, whose fundamental is sinc²(wT/2) e^{-jwT}; so gain |H(jw)| sinc² and
+     * phase arg H(jw) - wT. Sampling images alias back at ~1e-5 relative, hence the
+     * 2e-3 tolerances. */
     double f = 5.0, w5 = 2 * M_PI * f, T = DT;
     kb_world_place(w, 0.01);
     double sc = 0, ss = 0;
@@ -120,12 +129,13 @@ static void test_servo(void)
     }
     double amp = 2 * sqrt(sc * sc + ss * ss) / 1446 / 0.001, phase = atan2(sc, ss);
     double re = wn * wn - w5 * w5, im = 2 * z * wn * w5;
-    double gain = wn * wn / sqrt(re * re + im * im) * sin(w5 * T / 2) / (w5 * T / 2);
-    double lag = -atan2(im, re) - w5 * T / 2;
+    double sn = sin(w5 * T / 2) / (w5 * T / 2);
+    double gain = wn * wn / sqrt(re * re + im * im) * sn * sn;
+    double lag = -atan2(im, re) - w5 * T;
     KB_CHECK_CLOSE(amp, gain, 2e-3, "servo gain at 5 Hz");
     KB_CHECK_CLOSE(phase, lag, 2e-3, "servo phase at 5 Hz [rad]");
-    /* about a 30 Hz loop: the lag at 5 Hz is 0.236 rad (+ the hold's 0.043) */
-    KB_CHECK(phase < -0.25 && phase > -0.31, "phase lag at 5 Hz is that of a 30 Hz loop: %g", phase);
+    /* about a 30 Hz loop: the lag at 5 Hz is 0.236 rad (+ the ramp's 0.087) */
+    KB_CHECK(phase < -0.29 && phase > -0.35, "phase lag at 5 Hz is that of a 30 Hz loop: %g", phase);
 
     /* Velocity limit: a 20 mm step saturates at velocity_max exactly. */
     kb_world_place(w, 0.0);
@@ -256,6 +266,18 @@ static void test_effects(void)
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) want[i] = 3.0 * c.a[i];
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "inertia = m a (servo acceleration)");
+    /* ... and the acceleration is the motion's: regressing the inertia force on the
+     * second central difference of the sampled position recovers m (a setpoint that
+     * jumped at each sample would make the sampled acceleration differ from the
+     * motion's and show about 0.6 m here). 3 %: the difference's own O(h²) error. */
+    double saa = 0, saf = 0;
+    for (int i = 1; i < N - 1; i++) {
+        double ad = (c.x[i + 1] - 2 * c.x[i] + c.x[i - 1]) / (DT * DT);
+        saa += ad * ad;
+        saf += ad * dF[i];
+    }
+    KB_CHECK_REL(saf / saa, 3.0, 0.03, "inertia seen through the sampled motion [kg]");
+
     p = p0; p.fx.viscosity_drift.on = 1; p.fx.viscosity_drift.beta = 0.01;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) {
