@@ -11,7 +11,7 @@ STEPS="profile frame acquire summary identify"
 
 usage() {
     cat <<EOF
-usage: kneebench demo [--out DIR] [--realtime] [--runs ID,ID...] [--seed N]
+usage: kneebench demo [--out DIR] [--realtime] [--runs ID,ID...] [--seed N] [--http ADDR]
 Run the whole campaign on the frame emulator: $STEPS.
 
   --out DIR       where everything goes (default: ./out)
@@ -19,6 +19,8 @@ Run the whole campaign on the frame emulator: $STEPS.
                   default: lockstep, as fast as the exchanges go (a few seconds)
   --runs LIST     record only these runs (comma-separated run ids)
   --seed N        emulator noise seed
+  --http ADDR     watch it in a browser: the daemon's live view on ADDR
+                  (e.g. 127.0.0.1:8080; best with --realtime)
   -h, --help, --version
 
 Outputs: DIR/profiles.h5 (plan), DIR/campaign.h5, DIR/summary.txt, DIR/kneebenchd.log,
@@ -31,6 +33,7 @@ OUT=out
 CLOCK=lockstep
 RUNS=""
 SEED=""
+HTTP=""
 while [ $# -gt 0 ]; do
     case "$1" in
     --out) OUT=${2:?--out needs a directory}; shift 2 ;;
@@ -38,6 +41,7 @@ while [ $# -gt 0 ]; do
     --realtime) CLOCK=realtime; shift ;;
     --runs) RUNS=${2:?--runs needs a list}; shift 2 ;;
     --seed) SEED=${2:?--seed needs a number}; shift 2 ;;
+    --http) HTTP=${2:?--http needs HOST:PORT}; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     --version) echo "kneebench-demo (kneebench) @VERSION@"; exit 0 ;;
     *) echo "kneebench-demo: unknown argument '$1'" >&2; usage >&2; exit 2 ;;
@@ -88,9 +92,14 @@ step_frame() {
 step_acquire() {
     say "acquire: kneebenchd drives the frame through the plan -> $CAMPAIGN"
     local rc=0
+    case "$HTTP" in
+    "") ;;
+    *:0) echo "live view: kneebenchd picks a free port and logs it in $OUT/kneebenchd.log" ;;
+    *) echo "live view: open http://$HTTP/ in a browser" ;;
+    esac
     "$KB/kneebenchd" --foreground --no-pause --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" \
         --out "$CAMPAIGN" --run-dir "$OUT/run" --log "$OUT/kneebenchd.log" \
-        --summary "$OUT/summary.txt" ${RUNS:+--runs "$RUNS"} || rc=$?
+        --summary "$OUT/summary.txt" ${RUNS:+--runs "$RUNS"} ${HTTP:+--http "$HTTP"} || rc=$?
     if [ $rc -ne 0 ]; then
         echo "kneebench-demo: kneebenchd failed (exit $rc); last lines of $OUT/kneebenchd.log:" >&2
         tail -n 5 "$OUT/kneebenchd.log" >&2

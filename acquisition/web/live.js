@@ -7,8 +7,9 @@
 
   // Samples of the run being shown. Position is shown in mm, kept in m on the wire.
   const run = { gen: 0, id: "", duration: 0, t: [], F: [], x: [], xc: [], cycle: [] };
-  // The force-displacement loop: samples of the latest gait cycle (cycle index >= 0).
-  const loop = { cycle: -1, x: [], F: [] };
+  // The force-displacement loop: samples of the latest gait cycle (cycle index >= 0),
+  // and the cycle before it, whole, drawn faintly behind so a closed loop is always seen.
+  const loop = { cycle: -1, x: [], F: [], prevX: [], prevF: [] };
   // What the tests (and a curious engineer with the console) can look at.
   const live = (window.kbLive = {
     events: 0, samplesReceived: 0, dropped: 0, draws: 0, status: null, run: null,
@@ -49,18 +50,21 @@
     scales: { x: { time: false }, y: {} },
     series: [
       {},
-      { label: "loop", stroke: "#7c3aed", width: 1.5, paths: uPlot.paths.linear(),
+      { label: "previous cycle", stroke: "#c4b5fd", width: 1, paths: uPlot.paths.linear(),
+        points: { show: false },
+        facets: [{ scale: "x", auto: true }, { scale: "y", auto: true }] },
+      { label: "current cycle", stroke: "#7c3aed", width: 1.5, paths: uPlot.paths.linear(),
         points: { show: false },
         facets: [{ scale: "x", auto: true }, { scale: "y", auto: true }] },
     ],
     axes: [{ scale: "x", label: "position (mm)" }, { scale: "y", label: "force (N)" }],
-  }, [null, [[], []]], loopEl);
+  }, [null, [[], []], [[], []]], loopEl);
 
   let dirty = false;
   function redraw() {
     dirty = false;
     timePlot.setData([run.t, run.F, run.x, run.xc]);
-    loopPlot.setData([null, [loop.x, loop.F]]);
+    loopPlot.setData([null, [loop.prevX, loop.prevF], [loop.x, loop.F]]);
     // People count cycles from 1; the file's cycle index counts from 0.
     $("loop-cycle").textContent = loop.cycle >= 0 ? loop.cycle + 1 + " (index " + loop.cycle + ")" : "–";
     live.draws++;
@@ -77,7 +81,7 @@
     run.gen = r.run; run.id = r.id;
     run.duration = r.rate_hz > 0 ? r.planned / r.rate_hz : 0;
     run.t = []; run.F = []; run.x = []; run.xc = []; run.cycle = [];
-    loop.cycle = -1; loop.x = []; loop.F = [];
+    loop.cycle = -1; loop.x = []; loop.F = []; loop.prevX = []; loop.prevF = [];
     live.run = r;
     schedule();
   }
@@ -93,7 +97,8 @@
     text("dial-e", s.index ? s.dial_extension : "–");
     text("cadence", s.cadence || "–");
     text("period", s.cycle_period_s ? "(" + s.cycle_period_s.toFixed(4) + " s/cycle)" : "");
-    text("cycle", s.cycle >= 0 ? s.cycle + 1 : "hold");
+    text("cycle", s.cycle >= 0 ? s.cycle + 1 : s.index ? "hold" : "–");
+    $("cycles-of").hidden = !(s.cycle >= 0);
     text("cycles", s.cycles || "–");
     text("samples", s.samples);
     text("planned", s.planned || "–");
@@ -141,7 +146,10 @@
       const c = m.cycle[i];
       run.cycle.push(c);
       if (c >= 0) {
-        if (c !== loop.cycle) { loop.cycle = c; loop.x = []; loop.F = []; }
+        if (c !== loop.cycle) {
+          if (loop.cycle >= 0) { loop.prevX = loop.x; loop.prevF = loop.F; }
+          loop.cycle = c; loop.x = []; loop.F = [];
+        }
         if (x != null && F != null) { loop.x.push(x); loop.F.push(F); }
       }
     }

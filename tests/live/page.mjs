@@ -31,7 +31,7 @@ const browser = await chromium.launch({
          "--disable-background-networking", "--disable-component-update", "--disable-sync"],
 });
 try {
-  const page = await browser.newPage({ viewport: { width: 1280, height: 760 } });
+  const page = await browser.newPage({ viewport: { width: 1280, height: 650 } });
   await page.goto("about:blank");
   console.log("ready");
   let url = "";
@@ -78,7 +78,7 @@ try {
   // A screenshot some way into the run (both plots with data, the status panel live);
   // a run that ends first is photographed as it ended.
   await until("the run to be well under way",
-    (s) => s.status && (s.status.run_status || s.status.samples >= 0.6 * s.status.planned), 600000);
+    (s) => s.status && (s.status.run_status || s.status.samples >= 0.7 * s.status.planned), 600000);
   await page.screenshot({ path: shot });
 
   // 2. The run ends: the page shows its final numbers.
