@@ -481,7 +481,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
     kb_sample s;
     int late, rc, pending_gap = 0, first = 1;
     uint64_t k = 0, samples = 0, late_n = 0, missed = 0, gaps = 0;
-    double base = 0, offset = 0, last_time = 0, last_host = 0, t_run0;
+    double base = 0, offset = 0, last_time = 0, last_host = 0, t_run0, prev_cmd = NAN;
     const kb_config *c = a->cfg;
 
     atomic_store(&g_st.samples, 0);
@@ -542,6 +542,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
                                    pr->dial_extension, 1);
                 status_state(KB_DS_RECORDING);
                 pacer_restart(&p, k);
+                prev_cmd = pr->position_cmd[k];
             }
             if (rc != KB_OK) {
                 snprintf(a->stop_reason, sizeof a->stop_reason, "%s",
@@ -579,9 +580,12 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             snprintf(whybuf, sizeof whybuf, "position %.6f m outside [%.6f, %.6f] m", m.position,
                      c->position_min_m, c->position_max_m);
             why = whybuf;
-        } else if (fabs(m.position_cmd - m.position) > c->tracking_error_max_m) {
+        } else if (isfinite(prev_cmd) && fabs(prev_cmd - m.position) > c->tracking_error_max_m) {
+            /* Against the command the servo has been following since the previous
+             * exchange, not the one just sent: after a scheduling stall the new command
+             * jumps ahead, which is no servo fault. */
             snprintf(whybuf, sizeof whybuf, "tracking error %.6f m beyond the limit %.6f m",
-                     fabs(m.position_cmd - m.position), c->tracking_error_max_m);
+                     fabs(prev_cmd - m.position), c->tracking_error_max_m);
             why = whybuf;
         } else if (m.status & KB_ST_INTERLOCK) {
             snprintf(whybuf, sizeof whybuf, "frame interlock latched (cause bits 0x%04x)",
@@ -610,6 +614,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             atomic_fetch_add(&g_st.total_late, 1);
         first = 0;
         pending_gap = 0;
+        prev_cmd = pr->position_cmd[k];
         last_time = s.time;
         last_host = t_host;
         k++;

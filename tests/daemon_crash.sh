@@ -15,11 +15,15 @@
 RUN=F090E090_fast
 make_plan "$T/plan" --cycles 2 --hold 0.2
 PLAN=$T/plan/profiles.h5
+# The interlocks are daemon_errors' subject. Here, on a shared machine, a scheduling
+# stall of tens of ms makes the emulated servo jump after it (a force spike against the
+# damper): wide limits keep such a stall from stopping the run under test.
+printf 'limits = { force_max_n = 100000.0; tracking_error_max_m = 0.02; };\n' >"$T/wide.conf"
 
 # ---- A: emulator killed and restarted ----
 start_frame frameA --listen 127.0.0.1:0 --clock realtime
 PORT=$FRAME_PORT
-start_daemon daemonA --frame "127.0.0.1:$PORT" --plan "$PLAN" -o "$T/gap.h5" \
+start_daemon daemonA -c "$T/wide.conf" --frame "127.0.0.1:$PORT" --plan "$PLAN" -o "$T/gap.h5" \
     --run-dir "$T/runA" --runs "$RUN" || fail "daemon A did not start ($DAEMON_RC)"
 wait_status "$T/runA/kneebenchd.sock" samples 250
 BEFORE=$(status_value "$T/runA/kneebenchd.sock" samples)
@@ -65,7 +69,7 @@ EOF
 
 # ---- B: daemon SIGKILL ----
 start_frame frameB --listen 127.0.0.1:0 --clock realtime
-start_daemon daemonB --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$T/kill.h5" \
+start_daemon daemonB -c "$T/wide.conf" --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$T/kill.h5" \
     --run-dir "$T/runB" --runs "$RUN" || fail "daemon B did not start ($DAEMON_RC)"
 wait_status "$T/runB/kneebenchd.sock" flushed 300
 FLUSHED=$(status_value "$T/runB/kneebenchd.sock" flushed)
@@ -95,7 +99,7 @@ EOF
 
 # ---- C: SIGTERM ----
 start_frame frameC --listen 127.0.0.1:0 --clock realtime
-start_daemon daemonC --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$T/term.h5" \
+start_daemon daemonC -c "$T/wide.conf" --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$T/term.h5" \
     --run-dir "$T/runC" --runs "$RUN" || fail "daemon C did not start ($DAEMON_RC)"
 wait_status "$T/runC/kneebenchd.sock" samples 300
 SEEN=$(status_value "$T/runC/kneebenchd.sock" samples)
