@@ -572,7 +572,11 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
         s.flags = (uint16_t)((late ? KB_FLAG_LATE : 0) | (pending_gap ? KB_FLAG_GAP : 0));
         const char *why = NULL;
         char whybuf[200];
-        if (fabs(m.force) > c->force_max_n) {
+        if (m.status & KB_ST_INTERLOCK) {
+            snprintf(whybuf, sizeof whybuf, "frame interlock latched (cause bits 0x%04x)",
+                     m.interlock);
+            why = whybuf;
+        } else if (fabs(m.force) > c->force_max_n) {
             snprintf(whybuf, sizeof whybuf, "force %.1f N beyond the limit %.1f N", m.force,
                      c->force_max_n);
             why = whybuf;
@@ -586,10 +590,6 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
              * jumps ahead, which is no servo fault. */
             snprintf(whybuf, sizeof whybuf, "tracking error %.6f m beyond the limit %.6f m",
                      fabs(prev_cmd - m.position), c->tracking_error_max_m);
-            why = whybuf;
-        } else if (m.status & KB_ST_INTERLOCK) {
-            snprintf(whybuf, sizeof whybuf, "frame interlock latched (cause bits 0x%04x)",
-                     m.interlock);
             why = whybuf;
         }
         if (why)
