@@ -470,6 +470,17 @@ static int go_safe(struct acq *a)
 
 /* ---- the run --------------------------------------------------------------------- */
 
+/* Tracking error: how far the measured position is from the commands around it, i.e.
+ * from the interval between the command the servo was following (previous exchange)
+ * and the one in effect now. A scheduling stall on either side (daemon or frame) puts
+ * the measurement somewhere between the two and is no servo fault; an actuator that
+ * does not follow leaves both behind. */
+static double tracking_error(double prev_cmd, double cmd, double pos)
+{
+    double lo = fmin(prev_cmd, cmd), hi = fmax(prev_cmd, cmd);
+    return pos < lo ? lo - pos : pos > hi ? pos - hi : 0.0;
+}
+
 enum run_end { RUN_COMPLETE, RUN_STOPPED, RUN_INTERLOCK, RUN_LINK, RUN_IO, RUN_OTHER };
 
 static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
@@ -584,12 +595,11 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             snprintf(whybuf, sizeof whybuf, "position %.6f m outside [%.6f, %.6f] m", m.position,
                      c->position_min_m, c->position_max_m);
             why = whybuf;
-        } else if (isfinite(prev_cmd) && fabs(prev_cmd - m.position) > c->tracking_error_max_m) {
-            /* Against the command the servo has been following since the previous
-             * exchange, not the one just sent: after a scheduling stall the new command
-             * jumps ahead, which is no servo fault. */
+        } else if (isfinite(prev_cmd) && tracking_error(prev_cmd, m.position_cmd, m.position) >
+                                                 c->tracking_error_max_m) {
             snprintf(whybuf, sizeof whybuf, "tracking error %.6f m beyond the limit %.6f m",
-                     fabs(prev_cmd - m.position), c->tracking_error_max_m);
+                     tracking_error(prev_cmd, m.position_cmd, m.position),
+                     c->tracking_error_max_m);
             why = whybuf;
         }
         if (why)

@@ -89,6 +89,11 @@ start_daemon() {
             [ "$line" = ready ] && { exec 8<&-; return 0; }
         fi
         if ! kill -0 "$DAEMON_PID" 2>/dev/null; then
+            # A fast (lockstep) daemon may have said ready and finished since the read.
+            if read -r -t 0.5 -u 8 line && [ "$line" = ready ]; then
+                exec 8<&-
+                return 0
+            fi
             wait "$DAEMON_PID"
             DAEMON_RC=$?
             forget_pid "$DAEMON_PID"
