@@ -521,7 +521,8 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
         uint64_t slot = pacer_wait(&p, k, &late);
         if (atomic_load(&g_stop))
             continue;
-        missed += slot - k;
+        /* An overrun near the end may skip past it: only the run's own slots count. */
+        missed += (slot < pr->n ? slot : pr->n) - k;
         k = slot;
         if (k >= pr->n)
             break;

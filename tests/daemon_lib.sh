@@ -83,14 +83,21 @@ start_daemon() {
     MY_PIDS="$MY_PIDS $DAEMON_PID"
     # The daemon closes its end when it is ready or exits; our own write end keeps the
     # fifo open, so poll for either: a line, or the process gone.
-    local i=0
+    # bash reads a pipe byte by byte, and a read that times out keeps what it got so
+    # far in the variable (those bytes are gone from the pipe): accumulate across reads.
+    local i=0 acc=""
     while :; do
         if read -r -t 0.2 -u 8 line; then
-            [ "$line" = ready ] && { exec 8<&-; return 0; }
+            acc=$acc$line
+            [ "$acc" = ready ] && { exec 8<&-; return 0; }
+            acc=""
+        else
+            acc=$acc$line
         fi
         if ! kill -0 "$DAEMON_PID" 2>/dev/null; then
             # A fast (lockstep) daemon may have said ready and finished since the read.
-            if read -r -t 0.5 -u 8 line && [ "$line" = ready ]; then
+            if read -r -t 0.5 -u 8 line; then acc=$acc$line; fi
+            if [ "$acc" = ready ]; then
                 exec 8<&-
                 return 0
             fi

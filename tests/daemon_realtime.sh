@@ -14,8 +14,9 @@ RUN=F090E090_fast
 make_plan "$T/plan"
 # The interlocks are daemon_errors' subject. Here, on a shared machine, a scheduling
 # stall of tens of ms makes the emulated servo jump after it (a force spike against the
-# damper): wide limits keep such a stall from stopping the run under test.
-printf 'limits = { force_max_n = 100000.0; tracking_error_max_m = 0.02; };\n' >"$T/wide.conf"
+# damper), and a frame process starved for a while answers late: wide limits and a
+# long response timeout keep such a stall from stopping the run under test.
+printf 'limits = { force_max_n = 100000.0; tracking_error_max_m = 0.02; };\nframe = { timeout_s = 3.0; };\n' >"$T/wide.conf"
 start_frame frame --listen 127.0.0.1:0 --clock realtime
 SOCK="$T/run/kneebenchd.sock"
 start_daemon daemon -c "$T/wide.conf" --frame "127.0.0.1:$FRAME_PORT" --plan "$T/plan/profiles.h5" \
