@@ -17,6 +17,7 @@
 #include <gsl/gsl_rng.h>
 #include <libconfig.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -100,21 +101,25 @@ int kb_world_parse_table(const char *text, const char *name,
     return KB_OK;
 }
 
+static double table2[3][3][KB_WORLD_NPHASES][KB_COEF_PER_PHASE];
+static int table2_rc;
+static pthread_once_t table2_once = PTHREAD_ONCE_INIT;
+
+static void table2_load(void)
+{
+    table2_rc = kb_world_parse_table(kb_world_table2_csv, "thesis-table2-4phase.csv", table2);
+}
+
 int kb_world_table2(int dial_flexion, int dial_extension, double *coef)
 {
-    static double table[3][3][KB_WORLD_NPHASES][KB_COEF_PER_PHASE];
-    static int loaded; /* parsed once; the text is constant, so a race only repeats work */
     int i = dial_index(dial_flexion), j = dial_index(dial_extension);
     if (i < 0 || j < 0)
         return kb_error(KB_EINVAL, "dial settings F%d E%d: each must be 0, 90 or 180",
                         dial_flexion, dial_extension);
-    if (!loaded) {
-        int rc = kb_world_parse_table(kb_world_table2_csv, "thesis-table2-4phase.csv", table);
-        if (rc)
-            return rc;
-        loaded = 1;
-    }
-    memcpy(coef, table[i][j], sizeof table[i][j]);
+    pthread_once(&table2_once, table2_load); /* parsed once, safely from any thread */
+    if (table2_rc)
+        return kb_error(table2_rc, "compiled-in thesis Table 2 is malformed (build error)");
+    memcpy(coef, table2[i][j], sizeof table2[i][j]);
     return KB_OK;
 }
 

@@ -2,7 +2,7 @@
 # End to end: kneebench-frame as a Modbus TCP server, read by Debian's mbpoll (a
 # third-party client with its own float decoding) and replayed over FC 0x17 against
 # the campaign the generator wrote for the same world (must be identical), then
-# stopped by SIGTERM with a clean exit. Real time clock: two reads see it advance.
+# stopped by SIGTERM (and SIGINT) with a clean exit. Real time clock: two reads see it advance.
 set -u
 B=${KB_BUILDDIR:-.}
 FRAME="$B/kneebench-frame"
@@ -33,12 +33,14 @@ start_frame() {
     esac
 }
 
-stop_frame() {
-    kill -TERM "$pid"
+stop_frame() { # stop_frame SIGNAL
+    kill -"$1" "$pid"
     wait "$pid"
     rc=$?
     pid=
-    check "exit status after SIGTERM" "$rc" 0
+    check "exit status after SIG$1" "$rc" 0
+    grep -q "stopping on signal" "$T/frame.err" && echo "ok   clean stop logged" ||
+        { echo "FAIL: no clean stop in the log"; cat "$T/frame.err"; fail=1; }
 }
 
 # mbpoll prints "[REF]: <tab>VALUE" lines; keep the values.
@@ -103,7 +105,7 @@ check "monitor reads served during the replay" "$reads" 8
 samples=$(mb -r 20 -t 4:int -B)
 [ "$samples" -gt 4000 ] && echo "ok   lockstep sample counter after replay: $samples" ||
     { echo "FAIL: sample counter $samples after two runs"; fail=1; }
-stop_frame
+stop_frame TERM
 
 # Real time: the frame clock (f64 at 22-25, read as 4 words) advances between reads.
 start_frame --clock realtime --clean
@@ -111,6 +113,6 @@ check "clock mode realtime (reg 80)" "$(mb -r 80 -t 4)" "0"
 c1=$(mb -r 22 -c 4 -t 4:hex | tr -d '\n')
 c2=$(mb -r 22 -c 4 -t 4:hex | tr -d '\n')
 [ "$c1" != "$c2" ] && echo "ok   real-time clock advances ($c1 -> $c2)" || { echo "FAIL: clock frozen at $c1"; fail=1; }
-stop_frame
+stop_frame INT
 
 exit $fail
