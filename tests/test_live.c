@@ -667,10 +667,48 @@ static void test_self_count(void)
     KB_CHECK(status_int(port, "gaps") == 3 && status_int(port, "missed") == 7 &&
                  status_int(port, "interlock") == 1 && status_int(port, "samples") == 11,
              "gaps and missed as the daemon counts them, interlock from the flag");
+    /* A HEAD on the stream opens no stream that lingers. */
+    char *r;
+    int code = http(port, "HEAD", "/events", NULL, &r);
+    free(r);
+    KB_CHECK(code == 200, "HEAD /events (%d)", code);
+    int polls = 0;
+    while (kb_live_streams(lv) != 0 && polls++ < 250)
+        nap_ms(20);
+    KB_CHECK(kb_live_streams(lv) == 0, "no stream left after HEAD: %u", kb_live_streams(lv));
     kb_live_run_begin(lv, &info, 2, 100);
     KB_CHECK(status_int(port, "samples") == 0 && status_int(port, "index") == 2 &&
                  status_int(port, "of") == 2 && status_int(port, "run") == 2,
              "a new run starts from zero");
+    kb_live_stop(lv);
+}
+
+/* More streams than allowed: the extra one is refused (503), the others unaffected. */
+static void test_stream_limit(void)
+{
+    kb_live *lv = NULL;
+    kb_live_options o = {.max_streams = 2};
+    KB_CHECK(kb_live_start(&o, &lv) == 0, "server starts");
+    if (!lv)
+        return;
+    unsigned port = kb_live_port(lv);
+    sse a, b;
+    char name[32];
+    sse_open(&a, port, 0);
+    sse_open(&b, port, 0);
+    json_t *j = sse_next(&a, name, sizeof name, 10);
+    json_decref(j);
+    j = sse_next(&b, name, sizeof name, 10);
+    json_decref(j);
+    char *r;
+    int code = http(port, "GET", "/events", NULL, &r);
+    free(r);
+    KB_CHECK(code == 503, "third stream refused (%d)", code);
+    j = sse_next(&a, name, sizeof name, 10);
+    KB_CHECK(j != NULL, "first stream still served");
+    json_decref(j);
+    sse_close(&a);
+    sse_close(&b);
     kb_live_stop(lv);
 }
 
@@ -681,5 +719,6 @@ int main(void)
     test_parse_listen();
     test_server();
     test_self_count();
+    test_stream_limit();
     return kb_test_done("test_live");
 }

@@ -12,7 +12,7 @@
   const loop = { cycle: -1, x: [], F: [], prevX: [], prevF: [] };
   // What the tests (and a curious engineer with the console) can look at.
   const live = (window.kbLive = {
-    events: 0, samplesReceived: 0, dropped: 0, draws: 0, status: null, run: null,
+    events: 0, statusEvents: 0, samplesReceived: 0, dropped: 0, draws: 0, status: null, run: null,
     points: () => run.t.length, loopPoints: () => loop.x.length,
   });
 
@@ -124,7 +124,11 @@
     conn.className = "conn wait";
   });
   es.addEventListener("run", (e) => { live.events++; newRun(JSON.parse(e.data)); });
-  es.addEventListener("status", (e) => { live.events++; showStatus(JSON.parse(e.data)); });
+  es.addEventListener("status", (e) => {
+    live.events++;
+    live.statusEvents++;
+    showStatus(JSON.parse(e.data));
+  });
   es.addEventListener("dropped", (e) => {
     live.events++;
     const d = JSON.parse(e.data);

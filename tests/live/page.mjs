@@ -46,6 +46,7 @@ try {
   await page.goto(url, { waitUntil: "load" });
 
   const state = () => page.evaluate(() => ({
+    statusEvents: window.kbLive.statusEvents,
     points: window.kbLive.points(),
     loop: window.kbLive.loopPoints(),
     draws: window.kbLive.draws,
@@ -82,10 +83,15 @@ try {
   await page.screenshot({ path: shot });
 
   // 2. The run ends: the page shows its final numbers.
+  const t0 = Date.now(), s0 = await state();
   const end = await until("the last run to end",
     (s) => s.status && s.status.run_status && (lastRun ? s.status.id === lastRun
                                                         : s.status.index === s.status.of),
     600000);
+  // For the log only (no timing assertion): how often the page was updated.
+  const secs = (Date.now() - t0) / 1000;
+  console.log(`page updates: ${end.statusEvents - s0.statusEvents} status events and ` +
+              `${end.draws - s0.draws} redraws in ${secs.toFixed(1)} s`);
   await page.waitForTimeout(200); // one more tick reaches the DOM
   const dom = await page.evaluate(() => {
     const t = (id) => document.getElementById(id).textContent;
