@@ -440,6 +440,43 @@ static void test_world_file(void)
     rc = kb_world_params_read("/nonexistent/x.world", &p);
     KB_CHECK(rc == KB_ENOENT, "missing file");
 
+    /* coefficients = "FILE": another table, relative to the world file's folder. */
+    {
+        const char *tmp = getenv("TMPDIR");
+        char dir[4096], tpath[4200], wpath[4200];
+        snprintf(dir, sizeof dir, "%s", tmp && *tmp ? tmp : "/tmp");
+        snprintf(tpath, sizeof tpath, "%s/kbw-table.csv", dir);
+        snprintf(wpath, sizeof wpath, "%s/kbw.world", dir);
+        FILE *t = fopen(tpath, "w"), *wf = fopen(wpath, "w");
+        KB_CHECK(t && wf, "temp files in %s", dir);
+        if (t && wf) {
+            fprintf(t, "# a linear knee: every phase alike\n"
+                       "dial_flexion,dial_extension,phase,f_N,k_N_per_m,c_Ns_per_m\n");
+            for (int df = 0; df <= 180; df += 90)
+                for (int de = 0; de <= 180; de += 90)
+                    for (int q = 0; q < 4; q++)
+                        fprintf(t, "%d,%d,%s,-12.5,3000,%d\n", df, de, kb_model_phase_name(KB_MODEL_4PHASE, q),
+                                1000 + df + de);
+            fprintf(wf, "coefficients = \"kbw-table.csv\";\n");
+            fclose(t);
+            fclose(wf);
+            rc = kb_world_params_read(wpath, &p);
+            KB_CHECK(rc == KB_OK, "world with its own table: %s", kb_strerror(rc));
+            KB_CHECK(p.coef[2][1][3][KB_COEF_C] == 1270 && p.coef[0][0][1][KB_COEF_F] == -12.5 &&
+                         p.coef[1][2][0][KB_COEF_K] == 3000,
+                     "table read relative to the world file");
+            /* a table missing a row is refused, naming what is missing */
+            t = fopen(tpath, "w");
+            fprintf(t, "dial_flexion,dial_extension,phase,f_N,k_N_per_m,c_Ns_per_m\n0,0,extension,1,2,3\n");
+            fclose(t);
+            rc = kb_world_params_read(wpath, &p);
+            KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "no coefficients for"), "incomplete table: %s",
+                     kb_strerror(rc));
+            remove(tpath);
+            remove(wpath);
+        }
+    }
+
     KB_CHECK(kb_world_params_default(&p) == KB_OK, "default world parses: %s", kb_strerror(-4));
     KB_CHECK(p.noise_force > 0, "default world has noise");
 }
