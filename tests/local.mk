@@ -72,3 +72,7 @@ tests_kb_plan_subset_SOURCES = tests/kb-plan-subset.c
 tests_kb_plan_subset_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/diagnose_hidden.py
 EXTRA_DIST += tests/diagnose_hidden.py tests/diag_synth.h
+check_PROGRAMS += tests/test_diagnose
+tests_test_diagnose_SOURCES = tests/test_diagnose.c tests/diag_synth.h
+tests_test_diagnose_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_diagnose

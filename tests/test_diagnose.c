@@ -1,0 +1,238 @@
+/* Diagnose engine (kb_diagnose.h) on closed-form synthetic campaigns (diag_synth.h:
+ * exact servo states, 4-phase force, one effect, Gaussian noise), three dial
+ * settings x three cadences each:
+ *  - nothing hidden (with and without noise, and with central-difference velocity):
+ *    no cause (SPEC §8.4, §9);
+ *  - one hidden effect: named first, parameter within a tolerance, positive gain,
+ *    held-out RMSE down;
+ *  - coulomb friction under the 4-phase model: confounded, not named (SPEC §7);
+ *  - options and errors; the /diagnoses group written back to a campaign file. */
+#include <hdf5.h>
+#include <stdlib.h>
+#include <unistd.h>
+
+#include "diag_synth.h"
+#include "kb_error.h"
+#include "kb_test.h"
+
+#define NG 3
+
+typedef struct outcome {
+    int rc;
+    size_t ncauses;
+    kb_effect first;
+    double p[KB_DIAG_MAX_PARAMS];
+    char names[KB_DIAG_MAX_PARAMS][24];
+    int np;
+    double gain, rmse_before, rmse_after;
+    int coulomb_confounded;
+} outcome;
+
+static double param(const outcome *o, const char *name)
+{
+    for (int k = 0; k < o->np; k++)
+        if (!strcmp(o->names[k], name))
+            return o->p[k];
+    return NAN;
+}
+
+static outcome diagnose(const synth_fx *fx, unsigned long seed, void (*tweak)(kb_diag_options *))
+{
+    kb_run *runs[3 * NG];
+    outcome o;
+    memset(&o, 0, sizeof o);
+    size_t n = synth_campaign(NG, fx, seed, runs);
+    kb_diag_options opt;
+    kb_diag_options_default(&opt);
+    if (tweak)
+        tweak(&opt);
+    kb_diag_report *rep = NULL;
+    o.rc = kb_diagnose(runs, n, &opt, &rep);
+    if (o.rc == KB_OK) {
+        o.ncauses = rep->ncauses;
+        if (rep->ncauses) {
+            const kb_diag_effect *e = &rep->causes[0];
+            o.first = e->effect;
+            o.np = e->nparam;
+            for (int k = 0; k < e->nparam; k++) {
+                o.p[k] = e->param[k].value;
+                snprintf(o.names[k], sizeof o.names[k], "%s", e->param[k].name);
+            }
+            o.gain = e->gain;
+        }
+        o.rmse_before = rep->before.heldout.rmse;
+        o.rmse_after = rep->after.heldout.rmse;
+        for (size_t i = 0; i < rep->nconfounded; i++)
+            if (rep->confounded[i].effect == KB_EFFECT_COULOMB)
+                o.coulomb_confounded = 1;
+    }
+    kb_diag_report_free(rep);
+    for (size_t i = 0; i < n; i++)
+        kb_run_free(runs[i]);
+    return o;
+}
+
+static void central_differences(kb_diag_options *o)
+{
+    /* degree 2 over 3 samples: exactly the central difference */
+    o->sg_order = 2;
+    o->sg_half_window = 1;
+}
+
+static void check_cause(const char *what, const outcome *o, kb_effect want, const char *pname, double pwant,
+                        double tol)
+{
+    KB_CHECK(o->rc == KB_OK, "%s: diagnose failed (%d)", what, o->rc);
+    KB_CHECK(o->ncauses == 1 && o->first == want, "%s: %zu causes, first %s (want exactly %s)", what, o->ncauses,
+             o->ncauses ? kb_effect_name(o->first) : "-", kb_effect_name(want));
+    if (o->ncauses && o->first == want) {
+        KB_CHECK_CLOSE(param(o, pname), pwant, tol, what);
+        KB_CHECK(o->gain > 0, "%s: gain %g must be positive", what, o->gain);
+        KB_CHECK(o->rmse_after < o->rmse_before, "%s: held-out RMSE %g -> %g must drop", what, o->rmse_before,
+                 o->rmse_after);
+    }
+}
+
+int main(void)
+{
+    synth_fx fx;
+    outcome o;
+
+    /* names */
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        kb_effect back;
+        KB_CHECK(kb_effect_parse(kb_effect_name((kb_effect)e), &back) == KB_OK && back == (kb_effect)e,
+                 "effect name round trip %d", e);
+    }
+    kb_effect dummy;
+    KB_CHECK(kb_effect_parse("warp_drive", &dummy) == KB_EINVAL, "unknown effect refused");
+
+    /* nothing hidden */
+    memset(&fx, 0, sizeof fx);
+    o = diagnose(&fx, 1, NULL);
+    KB_CHECK(o.rc == KB_OK && o.ncauses == 0, "noise-free null: %zu causes (first %s)", o.ncauses,
+             o.ncauses ? kb_effect_name(o.first) : "-");
+    fx.noise_x = 1e-6;
+    fx.noise_f = 3;
+    o = diagnose(&fx, 2, NULL);
+    KB_CHECK(o.rc == KB_OK && o.ncauses == 0, "noisy null: %zu causes (first %s)", o.ncauses,
+             o.ncauses ? kb_effect_name(o.first) : "-");
+    /* SPEC §9: central differences leave switch-transition error that looks like
+     * force_lag and inertia; the selection rule must still name nothing */
+    memset(&fx, 0, sizeof fx);
+    o = diagnose(&fx, 3, central_differences);
+    KB_CHECK(o.rc == KB_OK && o.ncauses == 0, "null with central differences: %zu causes (first %s)", o.ncauses,
+             o.ncauses ? kb_effect_name(o.first) : "-");
+
+    /* one effect each. Tolerances: the synthetic world is exact (continuous command,
+     * exact lag), so what is left is noise and the velocity estimate: 5 % for the
+     * lag, 10 % for the mass (second derivative of a noisy position), 3 % for the
+     * linear-in-force effects. */
+    memset(&fx, 0, sizeof fx);
+    fx.noise_x = 1e-6;
+    fx.noise_f = 2;
+    synth_fx f1 = fx;
+    f1.tau_lag = 0.006;
+    o = diagnose(&f1, 4, NULL);
+    check_cause("force_lag", &o, KB_EFFECT_FORCE_LAG, "tau", 0.006, 0.05 * 0.006);
+    f1 = fx;
+    f1.m = 8;
+    o = diagnose(&f1, 5, NULL);
+    check_cause("inertia", &o, KB_EFFECT_INERTIA, "m", 8, 0.8);
+    f1 = fx;
+    f1.hum_a = 4;
+    f1.hum_f = 60;
+    f1.hum_phi = 1.0;
+    o = diagnose(&f1, 6, NULL);
+    check_cause("mains_hum", &o, KB_EFFECT_MAINS_HUM, "A", 4, 0.12);
+    KB_CHECK_CLOSE(param(&o, "f"), 60, 0.01, "mains_hum f [Hz]");
+    f1 = fx;
+    f1.d = -1.5;
+    o = diagnose(&f1, 7, NULL);
+    check_cause("offset_drift", &o, KB_EFFECT_OFFSET_DRIFT, "d", -1.5, 0.05);
+    f1 = fx;
+    f1.q[2] = 3e4;
+    o = diagnose(&f1, 8, NULL);
+    check_cause("quadratic_damping (extension)", &o, KB_EFFECT_QUADRATIC, "q_extension", 3e4, 0.05 * 3e4);
+    KB_CHECK(fabs(param(&o, "q_stance_flexion")) < 0.05 * 3e4, "no quadratic damping in stance: %g",
+             param(&o, "q_stance_flexion"));
+    f1 = fx;
+    f1.tau_latch = 0.025;
+    o = diagnose(&f1, 9, NULL);
+    check_cause("latch_delay", &o, KB_EFFECT_LATCH_DELAY, "tau", 0.025, 0.2 * 0.025);
+
+    /* coulomb friction with the 4-phase model: confounded with f_p, never named */
+    f1 = fx;
+    f1.fc = 30;
+    f1.vc = 3e-3;
+    o = diagnose(&f1, 10, NULL);
+    KB_CHECK(o.rc == KB_OK && o.ncauses == 0, "coulomb under 4phase: %zu causes (first %s)", o.ncauses,
+             o.ncauses ? kb_effect_name(o.first) : "-");
+    KB_CHECK(o.coulomb_confounded, "coulomb under 4phase reported confounded");
+
+    /* errors: no held-out run; an unknown --validate run */
+    {
+        kb_run *runs[3];
+        memset(&fx, 0, sizeof fx);
+        runs[0] = synth_run(0, "normal", &fx, 1);
+        kb_diag_options opt;
+        kb_diag_report *rep = NULL;
+        kb_diag_options_default(&opt);
+        KB_CHECK(kb_diagnose(runs, 1, &opt, &rep) == KB_EINVAL && rep == NULL, "only a fit run: KB_EINVAL");
+        runs[1] = synth_run(0, "slow", &fx, 2);
+        opt.validate_run = "F000E000_brisk";
+        KB_CHECK(kb_diagnose(runs, 2, &opt, &rep) == KB_ENOENT, "unknown validate run: KB_ENOENT");
+        KB_CHECK(strstr(kb_strerror(KB_ENOENT), "F000E000_brisk") != NULL, "message names the run: %s",
+                 kb_strerror(KB_ENOENT));
+        /* --validate with the normal run held out and the slow one fitted */
+        opt.validate_run = "F000E000_normal";
+        runs[2] = synth_run(0, "fast", &fx, 3);
+        int rc = kb_diagnose(runs, 3, &opt, &rep);
+        KB_CHECK(rc == KB_OK, "validate on the normal run: %s", kb_strerror(rc));
+        if (rc == KB_OK) {
+            KB_CHECK(!strcmp(rep->runs[0].role, "held-out") && !strcmp(rep->runs[1].role, "fit") &&
+                         !strcmp(rep->runs[2].role, "fit"),
+                     "roles normal/slow/fast: %s %s %s", rep->runs[0].role, rep->runs[1].role, rep->runs[2].role);
+            /* the campaign file round trip of --save */
+            char path[4096];
+            snprintf(path, sizeof path, "%s/diag.h5", getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp");
+            kb_geometry geom = kb_geometry_default();
+            kb_file *f = NULL;
+            int frc = kb_file_create(path, &geom, &f);
+            KB_CHECK(frc == KB_OK, "create %s: %s", path, kb_strerror(frc));
+            if (frc == KB_OK) {
+                frc = kb_diag_save(f, "4phase", rep);
+                KB_CHECK(frc == KB_OK, "save: %s", kb_strerror(frc));
+                frc = kb_diag_save(f, "4phase", rep); /* replaces */
+                KB_CHECK(frc == KB_OK, "save again: %s", kb_strerror(frc));
+                kb_file_close(f);
+                hid_t fid = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
+                hid_t g = fid >= 0 ? H5Gopen2(fid, "/diagnoses/4phase", H5P_DEFAULT) : -1;
+                long long nc = -1;
+                if (g >= 0) {
+                    hid_t a = H5Aopen(g, "n_causes", H5P_DEFAULT);
+                    if (a >= 0) {
+                        H5Aread(a, H5T_NATIVE_LLONG, &nc);
+                        H5Aclose(a);
+                    }
+                    hid_t d = H5Dopen2(g, "after_RMSE", H5P_DEFAULT);
+                    hid_t sp = d >= 0 ? H5Dget_space(d) : -1;
+                    hsize_t dims[1] = {0};
+                    if (sp >= 0)
+                        H5Sget_simple_extent_dims(sp, dims, NULL);
+                    KB_CHECK(dims[0] == 3, "after_RMSE has one value per run (%llu)", (unsigned long long)dims[0]);
+                    if (sp >= 0) H5Sclose(sp);
+                    if (d >= 0) H5Dclose(d);
+                    H5Gclose(g);
+                }
+                KB_CHECK(nc == (long long)rep->ncauses, "n_causes attribute %lld", nc);
+                if (fid >= 0)
+                    H5Fclose(fid);
+            }
+        }
+        kb_diag_report_free(rep);
+        for (int i = 0; i < 3; i++)
+            kb_run_free(runs[i]);
+    }
+    return kb_test_done("test_diagnose");
+}
