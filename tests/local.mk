@@ -76,3 +76,5 @@ check_PROGRAMS += tests/test_diagnose
 tests_test_diagnose_SOURCES = tests/test_diagnose.c tests/diag_synth.h
 tests_test_diagnose_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_diagnose
+KB_TESTS += tests/diagnose_emps.py
+EXTRA_DIST += tests/diagnose_emps.py
