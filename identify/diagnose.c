@@ -2,6 +2,7 @@
  * extended model and its gain on held-out data (SPEC §8; kneebench-diagnose(1)). */
 #include <errno.h>
 #include <getopt.h>
+#include <hdf5.h>
 #include <jansson.h>
 #include <math.h>
 #include <stdio.h>
@@ -544,6 +545,7 @@ int main(int argc, char **argv)
         goto out;
     }
     kb_info("%s: %zu runs", path, nruns);
+    H5garbage_collect(); /* HDF5's free lists hold several MB we no longer need */
     kb_diag_report *rep = NULL;
     if ((rc = kb_diagnose(runs, nruns, &o, &rep))) {
         kb_err("%s", kb_strerror(rc));

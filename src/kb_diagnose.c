@@ -17,6 +17,7 @@
  */
 #include "kb_diagnose.h"
 
+#include <dlfcn.h>
 #include <gsl/gsl_errno.h>
 #include <gsl/gsl_fft_real.h>
 #include <gsl/gsl_min.h>
@@ -35,7 +36,7 @@
 #include "kb_h5.h"
 #include "kb_signal.h"
 
-#define KZ_MAX 24
+#define KZ_MAX 16
 #define ROLE_UNUSED 0
 #define ROLE_FIT 1
 #define ROLE_HELDOUT 2
@@ -124,8 +125,8 @@ typedef struct drun {
     size_t w0, nw;        /* work window [w0, w0 + nw) */
     unsigned char *sel;   /* nw: sample is in the fit or evaluation selection */
     double *Wdef[2];      /* nw x np: weights with the default switch constants */
-    double *W;            /* nw x np: weights of the spec being built */
-    double *A, *Z;        /* nw x nb, nw x KZ_MAX */
+    double *W, *A, *Z;    /* scratch shared by all runs (ctx), used right after building:
+                             weights of the spec, base design, effect columns */
     double *e_base, *e_cur, *e_new, *p_base, *p_ext;
     int *block;           /* nw: bootstrap block of held-out samples (-1 otherwise) */
     int half;             /* held-out half for cross-fitting (0 or 1) */
@@ -153,6 +154,7 @@ typedef struct ctx {
     kb_lsq *lsq;
     size_t nfit_total, nmax_run;
     double *Zt, *yt, *scratchW, *svd_a, *svd_s, *svd_vt, *tmp;
+    double *sW, *sA, *sZ; /* per-run scratch, one window long */
     /* cache of the base projection */
     int cache_valid;
     kb_switch_params cache_sw;
@@ -249,10 +251,11 @@ static void lag_filter(size_t n, const double *t, double tau, double *col, size_
 {
     if (n == 0 || !(tau > 0))
         return;
-    double y = col[0], uprev = col[0];
+    double y = col[0], uprev = col[0], dtp = -1, al = 0;
     for (size_t i = 1; i < n; i++) {
         double dt = t[i] - t[i - 1];
-        double al = exp(-dt / tau);
+        if (dt != dtp) /* uniform sampling: one exp per column */
+            al = exp(-dt / tau), dtp = dt;
         double u = col[i * stride];
         y = al * y + u - al * uprev - (u - uprev) * (tau / dt) * (1.0 - al);
         uprev = u;
@@ -264,8 +267,8 @@ static void lag_filter(size_t n, const double *t, double tau, double *col, size_
  * run from its start, SPEC §4). */
 static int weights_for(ctx *c, drun *d, const kb_switch_params *sw, const double **Wout)
 {
-    if (sw_equal(sw, &c->opt->sw)) {
-        *Wout = d->Wdef[c->alt];
+    if (sw_equal(sw, &c->opt->sw) && c->alt == 0) {
+        *Wout = d->Wdef[0];
         return KB_OK;
     }
     int rc = kb_model_weights(c->kind, sw, d->n, d->r->time, d->xs[c->alt], d->v[c->alt], c->scratchW, NULL);
@@ -635,13 +638,20 @@ static double search_obj_u(double u, void *p)
 /* Grid over [lo, hi] (log or linear), then Brent on the bracket around the best grid
  * point (GSL). Also returns the curvature of the RSS in theta at the minimum (for the
  * parameter's standard error), by a central second difference. */
-static int search_theta_mode(ctx *c, spec *s, int mode, double *theta, double *rss_out, double *curv);
+static int search_theta_win(ctx *c, spec *s, int mode, double wl, double wh, double *theta, double *rss_out,
+                            double *curv);
 static int search_theta(ctx *c, spec *s, double *theta, double *rss_out, double *curv)
 {
-    return search_theta_mode(c, s, 0, theta, rss_out, curv);
+    return search_theta_win(c, s, 0, 0, 0, theta, rss_out, curv);
+}
+static int search_theta_mode(ctx *c, spec *s, int mode, double *theta, double *rss_out, double *curv)
+{
+    return search_theta_win(c, s, mode, 0, 0, theta, rss_out, curv);
 }
 
-static int search_theta_mode(ctx *c, spec *s, int mode, double *theta, double *rss_out, double *curv)
+/* wl < wh > 0: search only theta in [wl, wh] (with fewer grid points). */
+static int search_theta_win(ctx *c, spec *s, int mode, double wl, double wh, double *theta, double *rss_out,
+                            double *curv)
 {
     sctx sc = {c, *s, 0, mode};
     act *ca = &sc.s.a[sc.s.n - 1];
@@ -656,26 +666,43 @@ static int search_theta_mode(ctx *c, spec *s, int mode, double *theta, double *r
         /* mains at 50 or 60 Hz, +-1 Hz. The fit RSS ripples in f with period ~1/record,
          * so first a periodogram of the current fit residual on a 0.005 Hz grid (cheap:
          * no refit), then full fits around its peak. */
+        enum { NF = 401 };
         double bestP = -1, f0 = 50;
-        for (int w = 0; w < 2; w++)
-            for (int i = 0; i <= 400; i++) {
-                double f = (w ? 59.0 : 49.0) + 0.005 * i, P = 0;
-                for (size_t r = 0; r < c->nruns; r++) {
-                    drun *d = &c->runs[r];
-                    double a = 0, b = 0;
-                    if (d->role != ROLE_FIT)
-                        continue;
-                    for (size_t k = 0; k < d->nw; k++)
-                        if (d->sel[k]) {
-                            double ph = 2 * M_PI * f * d->r->time[d->w0 + k];
-                            a += d->e_cur[k] * sin(ph);
-                            b += d->e_cur[k] * cos(ph);
-                        }
-                    P += a * a + b * b;
+        static double P[2][NF];
+        memset(P, 0, sizeof P);
+        for (size_t r = 0; r < c->nruns; r++) {
+            drun *d = &c->runs[r];
+            if (d->role != ROLE_FIT)
+                continue;
+            double a[2][NF], b[2][NF];
+            memset(a, 0, sizeof a);
+            memset(b, 0, sizeof b);
+            for (size_t k = 0; k < d->nw; k++) {
+                if (!d->sel[k])
+                    continue;
+                double tk = d->r->time[d->w0 + k], e = d->e_cur[k];
+                /* exp(i 2 pi f t) stepped in f by a rotor: two sincos per sample
+                 * instead of one per sample and frequency */
+                double sd = sin(2 * M_PI * 0.005 * tk), cd = cos(2 * M_PI * 0.005 * tk);
+                for (int w = 0; w < 2; w++) {
+                    double f = w ? 59.0 : 49.0, sn = sin(2 * M_PI * f * tk), cs = cos(2 * M_PI * f * tk);
+                    for (int i = 0; i < NF; i++) {
+                        a[w][i] += e * sn;
+                        b[w][i] += e * cs;
+                        double s2 = sn * cd + cs * sd;
+                        cs = cs * cd - sn * sd;
+                        sn = s2;
+                    }
                 }
-                if (P > bestP)
-                    bestP = P, f0 = f;
             }
+            for (int w = 0; w < 2; w++)
+                for (int i = 0; i < NF; i++)
+                    P[w][i] += a[w][i] * a[w][i] + b[w][i] * b[w][i];
+        }
+        for (int w = 0; w < 2; w++)
+            for (int i = 0; i < NF; i++)
+                if (P[w][i] > bestP)
+                    bestP = P[w][i], f0 = (w ? 59.0 : 49.0) + 0.005 * i;
         wlo[0] = f0 - 0.02;
         whi[0] = f0 + 0.02;
         ng = 9;
@@ -684,6 +711,11 @@ static int search_theta_mode(ctx *c, spec *s, int mode, double *theta, double *r
         wlo[0] = 0.2 * c->opt->sw.x_hy, whi[0] = 5 * c->opt->sw.x_hy;
     if (ca->e != KB_EFFECT_MAINS_HUM && ca->e != KB_EFFECT_SWITCH_XHY)
         wlo[0] = lo, whi[0] = hi;
+    if (wh > wl && wl > 0) {
+        wlo[0] = to_u(ed, wl);
+        whi[0] = to_u(ed, wh);
+        ng = 7;
+    }
     double best = HUGE_VAL, bu = wlo[0];
     int bi = 0, bw = 0;
     for (int w = 0; w < nwin; w++)
@@ -714,7 +746,7 @@ static int search_theta_mode(ctx *c, spec *s, int mode, double *theta, double *r
                     if (gsl_min_fminimizer_iterate(m) != GSL_SUCCESS)
                         break;
                     double l = gsl_min_fminimizer_x_lower(m), u = gsl_min_fminimizer_x_upper(m);
-                    if (gsl_min_test_interval(l, u, 1e-4 * h, 0) == GSL_SUCCESS)
+                    if (gsl_min_test_interval(l, u, 1e-2 * h, 0) == GSL_SUCCESS)
                         break;
                 }
                 bu = gsl_min_fminimizer_x_minimum(m);
@@ -723,8 +755,14 @@ static int search_theta_mode(ctx *c, spec *s, int mode, double *theta, double *r
             gsl_min_fminimizer_free(m);
         }
     }
-    /* curvature in theta (not u) for the standard error */
+    /* curvature in theta (not u) for the standard error (fit-set searches only) */
     double th = from_u(ed, bu);
+    if (mode != 0) {
+        *curv = NAN;
+        *theta = th;
+        *rss_out = best;
+        return KB_OK;
+    }
     double dh = ed->search == 1 ? 0.02 * th : 0.01 * h;
     if (ed->search == 2 && ca->e != KB_EFFECT_MAINS_HUM && dh <= 0)
         dh = 1e-9;
@@ -863,7 +901,9 @@ static int eval_candidate(ctx *c, const spec *model, kb_effect e, cand_eval *ce)
         }
         /* the model's own tau: chosen on all held-out runs; its spread between halves
          * is the uncertainty */
-        if ((rc = search_theta_mode(c, &s, 3, &s.a[s.n - 1].theta, &rr, &ce->curv)))
+        double tl = fmin(th[0], th[1]) / 1.5, th2 = fmax(th[0], th[1]) * 1.5;
+        if ((rc = search_theta_win(c, &s, 3, fmax(tl, effect_defs[e].lo), fmin(th2, effect_defs[e].hi),
+                                   &s.a[s.n - 1].theta, &rr, &ce->curv)))
             return rc;
         ce->curv = NAN;
         ce->xfit_se = fabs(th[0] - th[1]) / 2;
@@ -1045,9 +1085,6 @@ static void drun_free(drun *d)
         free(d->Wdef[k]);
     }
     free(d->sel);
-    free(d->W);
-    free(d->A);
-    free(d->Z);
     free(d->e_base);
     free(d->e_cur);
     free(d->e_new);
@@ -1075,6 +1112,9 @@ static void ctx_free(ctx *c)
     free(c->Zt);
     free(c->yt);
     free(c->scratchW);
+    free(c->sW);
+    free(c->sA);
+    free(c->sZ);
     free(c->svd_a);
     free(c->svd_s);
     free(c->svd_vt);
@@ -1252,16 +1292,13 @@ static int setup(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_option
         d->w0 = first > margin ? first - margin : 0;
         d->nw = last + 1 - d->w0;
         d->sel = calloc(d->nw, 1);
-        d->W = malloc(sizeof(double) * d->nw * (size_t)c->np);
-        d->A = malloc(sizeof(double) * d->nw * (size_t)c->nb);
-        d->Z = malloc(sizeof(double) * d->nw * KZ_MAX);
         d->e_base = malloc(sizeof(double) * d->nw);
         d->e_cur = malloc(sizeof(double) * d->nw);
         d->e_new = malloc(sizeof(double) * d->nw);
         d->p_base = malloc(sizeof(double) * d->nw);
         d->p_ext = malloc(sizeof(double) * d->nw);
         d->block = malloc(sizeof(int) * d->nw);
-        if (!d->sel || !d->W || !d->A || !d->Z || !d->e_base || !d->e_cur || !d->e_new || !d->p_base ||
+        if (!d->sel || !d->e_base || !d->e_cur || !d->e_new || !d->p_base ||
             !d->p_ext || !d->block)
             return kb_error(KB_ENOMEM, "diagnose: out of memory");
         for (size_t i = 0; i < d->nw; i++) {
@@ -1274,13 +1311,25 @@ static int setup(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_option
         }
     }
     c->scratchW = malloc(sizeof(double) * maxn * (size_t)c->np);
-    if (!c->scratchW)
+    size_t maxw = 0;
+    for (size_t r = 0; r < nruns; r++)
+        if (c->runs[r].role != ROLE_UNUSED && c->runs[r].nw > maxw)
+            maxw = c->runs[r].nw;
+    c->sW = malloc(sizeof(double) * maxw * (size_t)c->np);
+    c->sA = malloc(sizeof(double) * maxw * (size_t)c->nb);
+    c->sZ = malloc(sizeof(double) * maxw * KZ_MAX);
+    if (!c->scratchW || !c->sW || !c->sA || !c->sZ)
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    for (size_t r = 0; r < nruns; r++) {
+        c->runs[r].W = c->sW;
+        c->runs[r].A = c->sA;
+        c->runs[r].Z = c->sZ;
+    }
     for (size_t r = 0; r < nruns; r++) {
         drun *d = &c->runs[r];
         if (d->role == ROLE_UNUSED)
             continue;
-        for (int k = 0; k < 2; k++) {
+        for (int k = 0; k < 1; k++) { /* the second estimate's weights: on demand */
             d->Wdef[k] = malloc(sizeof(double) * d->nw * (size_t)c->np);
             if (!d->Wdef[k])
                 return kb_error(KB_ENOMEM, "diagnose: out of memory");
@@ -1801,6 +1850,15 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
     }
     memset(c, 0, sizeof *c);
     gsl_set_error_handler_off();
+    /* Every problem here is small (thousands of rows, a dozen columns): BLAS threads
+     * only cost (spinning and yielding on a shared machine), and LAPACKE's NaN scan of
+     * every input repeats what kb_lsq and build_run already guarantee. */
+    {
+        void (*set_threads)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "openblas_set_num_threads");
+        if (set_threads)
+            set_threads(1);
+        LAPACKE_set_nancheck(0);
+    }
     rep = calloc(1, sizeof *rep);
     if (!rep)
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
