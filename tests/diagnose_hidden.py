@@ -225,7 +225,9 @@ def main():
     if only:
         cases = [c for c in cases if str(c["id"]) in only.split(",")]
     nfail = 0
-    with ThreadPoolExecutor(max_workers=2) as ex:
+    # one case at a time: the runner already runs two tests at once, and the
+    # real-time daemon tests beside us must keep their deadlines
+    with ThreadPoolExecutor(max_workers=1) as ex:
         results = list(ex.map(lambda c: run_case(c, plan_all, top), cases))
     print("| case | hidden effect | size | dials | model | result | reported |")
     print("|---|---|---|---|---|---|---|")
