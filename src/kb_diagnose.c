@@ -357,9 +357,19 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
         }
         col += ncols_of(c, s->a[k].e);
     }
-    if (lag > 0)
-        for (int j = 0; j < kz; j++)
-            lag_filter(nw, t, lag, d->Z + j, (size_t)kz);
+    /* The lag belongs to the cylinder and the load path (compliance, entrained air):
+     * the cylinder's force effects go through it; mains hum and load-cell drift enter
+     * the signal chain after it, so they do not. */
+    if (lag > 0) {
+        col = 0;
+        for (int k = 0; k < s->n; k++) {
+            int nc = ncols_of(c, s->a[k].e);
+            if (s->a[k].e != KB_EFFECT_MAINS_HUM && s->a[k].e != KB_EFFECT_OFFSET_DRIFT)
+                for (int j = col; j < col + nc; j++)
+                    lag_filter(nw, t, lag, d->Z + j, (size_t)kz);
+            col += nc;
+        }
+    }
     return KB_OK;
 }
 

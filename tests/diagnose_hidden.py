@@ -17,7 +17,7 @@ Tolerances (why): 15 % for linear coefficients (noise, the 7 % attenuation that
 smoothing the velocity gives v|v|); latch delay 35 % (it only shows in the short
 hyperextension dwell); force lag 10 % + 0.55 sample periods, because the emulator
 holds the force over each period (ZOH) when it lags it, which in continuous time is
-a lag shorter by up to half a period; inertia: see INERTIA below.
+a lag shorter by up to half a period; inertia 10 % (a second derivative).
 """
 import json
 import os
@@ -32,12 +32,9 @@ B = os.environ.get("KB_BUILDDIR", ".")
 DT = 1 / 361.4
 PHASES = ["stance_flexion", "swing_flexion", "extension"]
 DIALS = ["F%03dE%03d" % (f, e) for f in (0, 90, 180) for e in (0, 90, 180)]
-# INERTIA: the emulator's servo holds each command for a whole period, so its
-# acceleration jumps at every sample and the value at the sample instant differs from
-# the smooth acceleration a position record shows by a part proportional to a itself
-# (factor ~ 1 - zeta*wn*dt = 0.64 at 30 Hz, zeta 0.7; see notes/diagnose-to-frame.md).
-# Until the emulator ramps its command, the identifiable mass is that fraction.
-INERTIA_FACTOR = (0.45, 1.10)
+# INERTIA: the emulator ramps each setpoint over the frame period (first-order hold),
+# so the piston's acceleration is continuous and its sample value is what a position
+# record shows; 10 % covers the second derivative of a noisy position.
 
 
 def run(cmd, **kw):
@@ -164,8 +161,7 @@ def check(case, rep):
     elif eff == "force_lag":
         close("tau", p["tau"], w["tau"], 0.10 * w["tau"] + 0.55 * DT)
     elif eff == "inertia":
-        lo, hi = INERTIA_FACTOR
-        close("m", p["m"], w["m"] * (lo + hi) / 2, w["m"] * (hi - lo) / 2)
+        close("m", p["m"], w["m"], 0.10 * w["m"])
     elif eff == "viscosity_drift":
         close("beta", p["beta"], w["beta"], 0.15 * abs(w["beta"]))
     elif eff == "offset_drift":
