@@ -112,7 +112,7 @@ RT_RUNS=F000E000_fast,F090E000_normal
 # shared cores a busy browser delays the emulator (which stands for the frame's own
 # hardware), making samples late and, beyond the tracking limit, tripping the interlock.
 rm -f "$T/url"
-(cd "$NODE_DIR" && exec nice -n 15 node page.mjs "$T/url" "$ART/live.png" "$T/page.json" F090E000_normal) \
+(cd "$NODE_DIR" && exec nice -n 15 node page.mjs "$T/url" "$ART/live.png" "$T/page.json") \
     >"$T/page.log" 2>&1 &
 PAGE_PID=$!
 MY_PIDS="$MY_PIDS $PAGE_PID"
@@ -126,7 +126,8 @@ done
 start_frame frame-rt --listen 127.0.0.1:0 --clock realtime --seed 5
 # This part is about the page, not the interlocks: on two cores shared with other work
 # the loop misses slots, the command jumps ahead (kneebenchd(8), pacing) and the 5 mm
-# tracking limit could trip; the whole stroke is allowed here.
+# tracking limit could trip; the whole stroke is allowed here. The frame's own force
+# interlock can still trip on such a jump: then the page must show that, as the file.
 printf 'limits = { tracking_error_max_m = 0.03; };\n' >"$T/rt.conf"
 start_daemon rt -c "$T/rt.conf" --no-pause --frame "127.0.0.1:$FRAME_PORT" --plan "$T/plan-rt/profiles.h5" \
     --runs "$RT_RUNS" --out "$T/rt.h5" --run-dir "$T/rd-rt" --http 127.0.0.1:0 ||
@@ -141,7 +142,11 @@ forget_pid "$PAGE_PID"
 cat "$T/page.log"
 [ $page_rc -eq 0 ] || fail "browser check failed"
 wait_daemon
-[ "$DAEMON_RC" -eq 0 ] || fail "real-time daemon exited $DAEMON_RC"
+case $DAEMON_RC in
+0) ;;
+5) echo "note: an interlock stopped the real-time campaign (a starved machine); the page must show it" ;;
+*) fail "real-time daemon exited $DAEMON_RC" ;;
+esac
 [ -s "$ART/live.png" ] || fail "no screenshot"
 ok "screenshot $ART/live.png"
 
@@ -150,23 +155,26 @@ import json, sys, h5py, numpy as np
 f = h5py.File(sys.argv[1], "r")
 page = json.load(open(sys.argv[2]))
 runs = list(f["runs"])
-assert runs == ["F000E000_fast", "F090E000_normal"], runs
-g = f["runs/F090E000_normal"]
+assert runs in (["F000E000_fast"], ["F000E000_fast", "F090E000_normal"]), runs
+last = runs[-1]
+g = f["runs/" + last]
 n = g["time"].shape[0]
-late = int(np.count_nonzero(g["flags"][:] & 1))
-gaps = int(np.count_nonzero(g["flags"][:] & 2))
-assert page["run_id"] == "F090E000_normal", page
-assert page["run_index"] == 2 and page["run_count"] == 2, page
+flags = g["flags"][:]
+late = int(np.count_nonzero(flags & 1))
+tripped = bool(np.any(flags & 4))
+assert page["run_id"] == last, (page, last)
+assert page["run_index"] == len(runs) and page["run_count"] == 2, page
 assert page["samples"] == n == int(g.attrs["samples"]), (page["samples"], n)
 assert page["late"] == late == int(g.attrs["late_samples"]), (page["late"], late)
-assert page["gaps"] == int(g.attrs["gaps"]) and gaps <= page["gaps"], (page["gaps"], gaps)
-assert page["run_status"] == g.attrs["status"] == "complete", page
-assert page["interlock"] == "clear", page
+assert page["gaps"] == int(g.attrs["gaps"]), (page["gaps"], int(g.attrs["gaps"]))
+assert page["run_status"] == g.attrs["status"], (page["run_status"], g.attrs["status"])
+assert (page["interlock"] != "clear") == tripped, (page["interlock"], tripped)
 # Everything the page plotted is a sample of the file, nothing invented.
 assert 0 < page["points"] <= n, page
 if page["dropped"] == 0:
     assert page["points"] == n, page  # the plot holds the whole run
-print("ok: page shows run %s (%d of %d), %d samples, %d late, %d gaps, as the file" %
-      (page["run_id"], page["run_index"], page["run_count"], n, late, page["gaps"]))
+print("ok: page shows run %s (%d of %d), %d samples, %d late, %d gaps, %s, interlock %s, "
+      "as the file" % (page["run_id"], page["run_index"], page["run_count"], n, late,
+                       page["gaps"], page["run_status"], page["interlock"]))
 EOF
 echo PASS

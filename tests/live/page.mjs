@@ -1,6 +1,6 @@
 // Drive kneebenchd's live view in Debian's headless Chromium (playwright-core).
 //
-// usage: node page.mjs URLFILE SCREENSHOT.png RESULT.json [LAST_RUN_ID]
+// usage: node page.mjs URLFILE SCREENSHOT.png RESULT.json
 //
 // The browser starts first (it is the heaviest thing here, and a real-time recording
 // should not compete with its start-up): once it runs this prints "ready", then waits
@@ -8,15 +8,16 @@
 //
 // Opens the page while a run records and checks, with bounded waits (no timing
 // assertion), that the plot's data grows while the run records and that the page keeps
-// redrawing; waits for the run to end; writes what the page shows (run id, run i of N,
+// redrawing; waits for the daemon to finish (the stream's "end" event); writes what the
+// page then shows of the last run (run id, run i of N,
 // samples, late, gaps, interlock, dropped) to RESULT.json for the caller to compare with
 // the recorded file, and saves a screenshot. Exits non-zero, saying why, on any failure.
 import { chromium } from "playwright-core";
 import { existsSync, readFileSync, writeFileSync } from "node:fs";
 
-const [urlFile, shot, resultPath, lastRun] = process.argv.slice(2);
+const [urlFile, shot, resultPath] = process.argv.slice(2);
 if (!urlFile || !shot || !resultPath) {
-  console.error("usage: node page.mjs URLFILE SCREENSHOT.png RESULT.json [LAST_RUN_ID]");
+  console.error("usage: node page.mjs URLFILE SCREENSHOT.png RESULT.json");
   process.exit(2);
 }
 const fail = (msg) => { console.error("page.mjs: FAIL: " + msg); process.exitCode = 1; };
@@ -47,6 +48,7 @@ try {
 
   const state = () => page.evaluate(() => ({
     statusEvents: window.kbLive.statusEvents,
+    ended: !!window.kbLive.ended,
     points: window.kbLive.points(),
     loop: window.kbLive.loopPoints(),
     draws: window.kbLive.draws,
@@ -82,12 +84,10 @@ try {
     (s) => s.status && (s.status.run_status || s.status.samples >= 0.7 * s.status.planned), 600000);
   await page.screenshot({ path: shot });
 
-  // 2. The run ends: the page shows its final numbers.
+  // 2. The daemon finishes (all runs, or stopped by an interlock): the page shows the
+  // last run's final numbers.
   const t0 = Date.now(), s0 = await state();
-  const end = await until("the last run to end",
-    (s) => s.status && s.status.run_status && (lastRun ? s.status.id === lastRun
-                                                        : s.status.index === s.status.of),
-    600000);
+  const end = await until("the daemon to finish", (s) => s.ended && s.status, 600000);
   // For the log only (no timing assertion): how often the page was updated.
   const secs = (Date.now() - t0) / 1000;
   console.log(`page updates: ${end.statusEvents - s0.statusEvents} status events and ` +
