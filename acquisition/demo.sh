@@ -7,7 +7,7 @@
 # the helpers below; return non-zero to fail the demo) and append NAME to STEPS.
 set -euo pipefail
 
-STEPS="profile frame acquire summary identify"
+STEPS="profile frame acquire summary identify diagnose"
 
 usage() {
     cat <<EOF
@@ -125,6 +125,16 @@ step_identify() {
         "$CAMPAIGN" >"$OUT/identify/moment.txt"
     echo "plots: $OUT/identify/F*.png (measured against predicted force, thesis figure 11),"
     echo "       $OUT/identify/moment-fig14.png (knee moment, 2-phase against 4-phase, thesis figure 14)"
+}
+
+# diagnose (issue 5): what the 4-phase model gets wrong on the emulated campaign, the
+# physical causes (SPEC §7) with parameters and held-out gain, the extended model;
+# saved into the campaign under /diagnoses/4phase, figures per run.
+step_diagnose() {
+    say "diagnose: what the 4-phase model gets wrong, the causes, the gain -> $OUT/diagnose.txt"
+    "$KB/kneebench-diagnose" -q --save --plot "$OUT/diagnose" "$CAMPAIGN" | tee "$OUT/diagnose.txt"
+    "$KB/kneebench-diagnose" -q --json "$CAMPAIGN" >"$OUT/diagnose.json"
+    echo "plots: $OUT/diagnose/*.png (measured, base and extended force; residual against gait phase)"
 }
 
 for step in $STEPS; do
