@@ -41,3 +41,4 @@ kneebench_diagnose_SOURCES = identify/diagnose.c
 kneebench_diagnose_LDADD = $(KB_PROG_LIBS)
 KB_TESTS += tests/identify_emulator.sh
 EXTRA_DIST += tests/identify_emulator.sh
+dist_man_MANS += man/kneebench-diagnose.1

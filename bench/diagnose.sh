@@ -1,0 +1,46 @@
+#!/bin/sh
+# diagnose's time and peak memory on a 27-run campaign (9 dial settings x 3 cadences,
+# five gait cycles each, 361.4 Hz) recorded by the emulated frame with its default
+# world (four hidden effects): the full effect set, all greedy rounds. Also the EMPS
+# benchmark (two 24841-sample records at 1 kHz) when its data are next to the tree.
+# Targets (issue 5): <= 10 s and < 50 MB. Prints figures, never pass/fail: the machine
+# is shared, so compare runs on the same machine only (user time is the steadier one).
+set -u
+T=$(mktemp -d)
+trap 'rm -rf "$T"' EXIT
+B=${KB_BUILDDIR:-.}
+S=${KB_SRCDIR:-.}
+"$B/kneebench-profile" --out "$T/prof" >/dev/null 2>&1 &&
+    "$B/kneebench-frame" --generate "$T/c.h5" --plan "$T/prof/profiles.h5" >/dev/null 2>&1 ||
+    { echo "cannot make the campaign"; exit 1; }
+echo "campaign: kneebench frame --generate (default world, thesis profiles), $(du -k "$T/c.h5" | cut -f1) kB"
+
+measure() {
+    /usr/bin/time -f "%e %U %M" -o "$T/time.txt" "$@" >/dev/null 2>&1
+    cat "$T/time.txt"
+}
+
+run() {
+    label=$1
+    shift
+    best= user= mem=
+    for rep in 1 2 3; do
+        set -- $(measure "$@") "$@"
+        case $best in "") best=$1 user=$2 ;; *) best=$(echo "$best $1" | awk '{print ($2 < $1) ? $2 : $1}')
+            user=$(echo "$user $2" | awk '{print ($2 < $1) ? $2 : $1}') ;; esac
+        mem=$3
+        shift 3
+    done
+    printf 'diagnose %-26s best of 3: %6s s wall, %6s s user, peak RSS %6s kB\n' "$label" "$best" "$user" "$mem"
+}
+
+if [ ! -x /usr/bin/time ]; then
+    echo "/usr/bin/time not installed: no measurement"
+    exit 0
+fi
+run "27 runs, all effects" "$B/kneebench-diagnose" -q "$T/c.h5"
+run "27 runs, all effects --json" "$B/kneebench-diagnose" -q --json "$T/c.h5"
+E=${KB_EMPS_DIR:-$S/../shared/datasets/emps}
+if [ -f "$E/emps_train.csv" ] && "$B/kneebench-import" -q -o "$T/emps.h5" "$E/emps_train.csv" "$E/emps_pulses.csv"; then
+    run "EMPS, linear" "$B/kneebench-diagnose" -q --model linear --validate emps_pulses "$T/emps.h5"
+fi
