@@ -70,10 +70,12 @@ static void print_where(const kb_diag_report *r, const kb_diag_where *w, const c
     int np = kb_model_nphases(r->model);
     printf("  %s: held-out RMSE %.2f N, R2 %.2f %%, ME %.1f N;  fit RMSE %.2f N, R2 %.2f %%\n", label,
            w->heldout.rmse, w->heldout.r2_pct, w->heldout.me, w->fit.rmse, w->fit.r2_pct);
-    printf("    RMSE by gait phase [N]:");
-    for (int b = 0; b < KB_DIAG_BINS; b++)
-        printf("%s%3d%%:%.1f", b % 5 == 0 ? "\n      " : "  ", 100 * b / KB_DIAG_BINS, w->bin_rmse[b]);
-    printf("\n");
+    if (r->gait) {
+        printf("    RMSE by gait phase [N]:");
+        for (int b = 0; b < KB_DIAG_BINS; b++)
+            printf("%s%3d%%:%.1f", b % 5 == 0 ? "\n      " : "  ", 100 * b / KB_DIAG_BINS, w->bin_rmse[b]);
+        printf("\n");
+    }
     if (np > 1) {
         printf("    by model phase:");
         for (int p = 0; p < np; p++)
@@ -88,11 +90,17 @@ static void print_where(const kb_diag_report *r, const kb_diag_where *w, const c
                label[0] == 'b' ? t->mean_abs_before : t->mean_abs_after, t->worst_abs, t->worst_run,
                t->worst_time);
     }
-    for (int k = 0; k < 3 && k < KB_DIAG_WORST; k++)
-        if (w->worst[k].run[0])
-            printf("    worst sample %d: %+.1f N in %s at %.3f s (gait %.0f %%, %s)\n", k + 1, w->worst[k].error,
-                   w->worst[k].run, w->worst[k].time, 100 * w->worst[k].gait_phase,
-                   phase_name(r->model, w->worst[k].model_phase));
+    for (int k = 0; k < 3 && k < KB_DIAG_WORST; k++) {
+        if (!w->worst[k].run[0])
+            continue;
+        if (r->gait)
+                printf("    worst sample %d: %+.1f N in %s at %.3f s (gait %.0f %%, %s)\n", k + 1, w->worst[k].error,
+                       w->worst[k].run, w->worst[k].time, 100 * w->worst[k].gait_phase,
+                       phase_name(r->model, w->worst[k].model_phase));
+            else
+                printf("    worst sample %d: %+.1f N in %s at %.3f s\n", k + 1, w->worst[k].error, w->worst[k].run,
+                       w->worst[k].time);
+    }
     printf("    residual autocorrelation:");
     for (int k = 0; k < KB_DIAG_ACF_LAGS; k++)
         printf(" lag %d %.2f", w->acf_lag[k], w->acf[k]);
@@ -252,7 +260,7 @@ static json_t *jwhere(const kb_diag_report *r, const kb_diag_where *w, int after
            *pk = json_array(), *ws = json_array();
     int np = kb_model_nphases(r->model);
     for (int b = 0; b < KB_DIAG_BINS; b++)
-        json_array_append_new(bins, jnum(w->bin_rmse[b]));
+        json_array_append_new(bins, jnum(r->gait ? w->bin_rmse[b] : NAN));
     for (int p = 0; p < np; p++)
         json_object_set_new(ph, phase_name(r->model, p),
                             json_pack("{s:o,s:o}", "RMSE", jnum(w->phase_rmse[p]), "share", jnum(w->phase_share[p])));

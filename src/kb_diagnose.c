@@ -1875,6 +1875,9 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
     if ((rc = setup(c, runs, nruns, opt)))
         goto fail;
     rep->model = c->kind;
+    for (size_t r = 0; r < c->nruns; r++)
+        if (c->runs[r].role != ROLE_UNUSED && c->runs[r].gait)
+            rep->gait = 1;
     snprintf(rep->velocity_method, sizeof rep->velocity_method, "%s", c->vdesc);
     if (opt->validate_run)
         snprintf(rep->heldout_desc, sizeof rep->heldout_desc, "run %s", opt->validate_run);

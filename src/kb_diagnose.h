@@ -173,6 +173,7 @@ typedef struct kb_diag_where {
 
 typedef struct kb_diag_report {
     kb_model_kind model;
+    int gait;                    /* some evaluated run is gait cycles (bins mean something) */
     kb_switch_params sw_after;   /* switch constants of the extended model */
     char velocity_method[96];
     char heldout_desc[96];       /* "slow and fast cadences" | "run X" */
