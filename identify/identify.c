@@ -213,6 +213,8 @@ static void print_text(const kb_identify *id, int compare)
             }
         }
     }
+    for (size_t i = 0; i < kb_identify_nnotes(id); i++)
+        printf("\nNote: %s", kb_identify_note(id, i));
     printf("\nUnits of ME and RMSE are N, R^2 is in %%; metrics over the %s of each run. The %s column "
            "is the fit itself, the others are validation.\n",
            o->cycles_all ? "gait cycles" : "selected gait cycle", o->fit_cadence);
@@ -322,6 +324,10 @@ static int print_json(const kb_identify *id, const char *path)
         json_array_append_new(models, jm);
     }
     json_object_set_new(root, "models", models);
+    json_t *notes = json_array();
+    for (size_t i = 0; i < kb_identify_nnotes(id); i++)
+        json_array_append_new(notes, json_string(kb_identify_note(id, i)));
+    json_object_set_new(root, "left_out", notes);
     /* 17 significant digits: the numbers round-trip exactly. */
     int rc = json_dumpf(root, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(17) | JSON_PRESERVE_ORDER);
     printf("\n");
@@ -539,6 +545,8 @@ int main(int argc, char **argv)
         kb_file_close(f);
         return kb_exit_code(rc);
     }
+    for (size_t i = 0; i < kb_identify_nnotes(id); i++)
+        kb_warn("%s", kb_identify_note(id, i));
     for (size_t s = 0; s < kb_identify_nsettings(id); s++)
         for (int k = 0; k < nmodels; k++) {
             const kb_fit *fit = &kb_identify_setting(id, s)->fit[k];

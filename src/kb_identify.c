@@ -113,11 +113,11 @@ int kb_prep_run_new(const kb_run *run, const kb_identify_opts *o, kb_prep_run **
     }
     if (p->nsel == 0) {
         if (cmax < cmin)
-            rc = kb_error(KB_EFORMAT, "run %s: dataset 'cycle' marks no sample as inside a gait cycle", id);
+            rc = kb_error(KB_ENOENT, "run %s: dataset 'cycle' marks no sample as inside a gait cycle", id);
         else if (run->info.cycles <= 1 || o->cycles_all)
-            rc = kb_error(KB_EFORMAT, "run %s: no usable sample (every sample in a cycle is interlock-flagged)", id);
+            rc = kb_error(KB_ENOENT, "run %s: no usable sample (every sample in a cycle is interlock-flagged)", id);
         else
-            rc = kb_error(KB_EFORMAT,
+            rc = kb_error(KB_ENOENT,
                           "run %s: dataset 'cycle' has no sample in gait cycle %d (it holds cycles %d..%d); "
                           "use --cycles all, or a run with more cycles",
                           id, o->fit_cycle, cmin, cmax);
@@ -227,6 +227,8 @@ struct kb_identify {
     kb_ident_setting *settings;
     size_t ncad;
     char cad[32][16];
+    size_t nnotes;
+    char notes[KB_IDENT_MAX_NOTES][600];
 };
 
 void kb_identify_free(kb_identify *id)
@@ -250,6 +252,8 @@ size_t kb_identify_nruns(const kb_identify *id) { return id->nruns; }
 const kb_prep_run *kb_identify_run(const kb_identify *id, size_t i) { return id->runs[i]; }
 const kb_identify_opts *kb_identify_options(const kb_identify *id) { return &id->opts; }
 size_t kb_identify_ncadences(const kb_identify *id) { return id->ncad; }
+size_t kb_identify_nnotes(const kb_identify *id) { return id->nnotes; }
+const char *kb_identify_note(const kb_identify *id, size_t i) { return id->notes[i]; }
 const char *kb_identify_cadence(const kb_identify *id, size_t i) { return id->cad[i]; }
 
 static int kb_setting_cmp(const void *a, const void *b)
@@ -304,11 +308,25 @@ int kb_identify_campaign(kb_file *f, const kb_identify_opts *o, const kb_model_k
         rc = kb_file_read_run(f, kb_file_run_name(f, i), &run);
         if (rc)
             goto fail;
-        rc = kb_prep_run_new(run, o, &id->runs[i]);
+        rc = kb_prep_run_new(run, o, &id->runs[id->nruns]);
+        if (rc == KB_ENOENT && strcmp(run->info.status, "complete") && id->nnotes < KB_IDENT_MAX_NOTES) {
+            /* An aborted or incomplete run that stopped before the selected cycle is
+             * left out and said so; a complete run without it is an error. */
+            snprintf(id->notes[id->nnotes++], sizeof id->notes[0], "run %s (%s) left out: %s", run->info.id,
+                     run->info.status, kb_strerror(rc));
+            kb_run_free(run);
+            continue;
+        }
         kb_run_free(run);
         if (rc)
             goto fail;
         id->nruns++;
+    }
+    nr = id->nruns;
+    if (nr == 0) {
+        rc = kb_error(KB_ENOENT, "no run of the campaign has the samples to fit (%s)",
+                      id->nnotes ? id->notes[0] : "none");
+        goto fail;
     }
     static const char *const order[3] = {"fast", "normal", "slow"};
     for (int c = 0; c < 3; c++)

@@ -96,7 +96,8 @@ typedef struct kb_identify kb_identify;
 
 /* Identify `models` (nmodels <= KB_IDENT_MAX_MODELS) on every dial setting of the open
  * campaign. Every run is read and checked first (a bad run fails the whole job with
- * the message naming run and dataset); a dial setting without a run of the fit cadence
+ * the message naming run and dataset; an aborted or incomplete run without the
+ * selected cycle is left out, see kb_identify_note); a dial setting without a run of the fit cadence
  * fails with KB_ENOENT naming the setting and its runs. Rank deficiency does not fail:
  * it is reported in kb_fit.rank_deficient / note. */
 int kb_identify_campaign(kb_file *f, const kb_identify_opts *o, const kb_model_kind *models, int nmodels,
@@ -114,6 +115,12 @@ const kb_identify_opts *kb_identify_options(const kb_identify *id);
  * in order of appearance. */
 size_t kb_identify_ncadences(const kb_identify *id);
 const char *kb_identify_cadence(const kb_identify *id, size_t i);
+
+/* Runs left out, one message each: aborted or incomplete runs that stopped before the
+ * selected cycle (a complete run without it fails the job instead). */
+#define KB_IDENT_MAX_NOTES 64
+size_t kb_identify_nnotes(const kb_identify *id);
+const char *kb_identify_note(const kb_identify *id, size_t i);
 
 /* Save every fitted model as /models/<prefix><model name> (prefix may be NULL or "");
  * an existing group of that name is replaced. Layout: kneebench-identify(1). */

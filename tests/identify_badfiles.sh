@@ -55,8 +55,10 @@ def empty(f):
         f[R].create_dataset(name, shape=(0,), dtype=dt); f[R][name].attrs["units"] = u
 def nonormal(f): del f["runs/F090E000_normal"]
 def nocycle(f): f["runs/F090E000_fast"]["cycle"][:] = np.minimum(f["runs/F090E000_fast"]["cycle"][:], 1)
+def aborted(f):
+    nocycle(f); f["runs/F090E000_fast"].attrs["status"] = "aborted"
 for case, fn in (("missing", missing), ("mistyped", mistyped), ("unequal", unequal), ("nan", nan),
-                 ("empty", empty), ("nonormal", nonormal), ("nocycle", nocycle)):
+                 ("empty", empty), ("nonormal", nonormal), ("nocycle", nocycle), ("aborted", aborted)):
     make(case, fn)
 PY
 
@@ -67,6 +69,9 @@ expect nan 3 F090E000_slow force
 expect empty 3 F090E000_slow empty
 expect nonormal 3 F090E000 "no normal run" F090E000_slow F090E000_fast
 expect nocycle 3 F090E000_fast cycle "gait cycle 2"
+# An aborted run that stopped before cycle 2 is left out with a warning, not an error.
+expect aborted 0 "warning" F090E000_fast aborted "left out"
+grep -q "Note: run F090E000_fast (aborted) left out" "$T/aborted.out" || { echo "FAIL aborted: no note in the tables"; fail=1; }
 # Not a campaign file at all, and a missing file.
 echo "time_s,position_m" >"$T/notes.h5"
 expect notes 3 notes.h5
