@@ -7,15 +7,19 @@
  * second derivative of that polynomial at the sample are the smoothed position, the
  * velocity and the acceleration. The polynomial weights come from LAPACK (dgels).
  *
- * Why not central differences: on 4-phase data at 361.4 Hz their O(h²·x''') error
- * leaves ≈ 3 N RMSE at the switch transitions and makes force_lag and inertia appear
- * where there are none (SPEC §9). The defaults (order 6, half window 7: 15 samples,
- * 41 ms at 361.4 Hz) keep the velocity's error below 1e-6 of its amplitude at 5 Hz,
- * 1e-4 at 10 Hz and 0.4 % at 20 Hz (central differences: 0.13 %, 0.5 %, 2 %), i.e.
- * faithful across the gait harmonics and the servo's ≈ 30 Hz bandwidth that shapes
- * the measured motion, while white position noise of 1 µm RMS becomes 1e-4 m/s of
- * velocity noise (central differences: 2.5e-4) — 5 % of the flexion switch scale
- * v0 = 2 mm/s. Measured in tests/test_signal.c; see kneebench-identify(1).
+ * Why not central differences: their O(h²·x''') error is a bias exactly where the
+ * cylinder switches, and such artifacts masquerade as force_lag and inertia (SPEC §9).
+ * The defaults (degree 8, half window 7: 15 samples, 41 ms at 361.4 Hz) keep the
+ * velocity's error below 1e-8 of its amplitude at 5 Hz, 4e-7 at 10 Hz, 1e-4 at 20 Hz
+ * and 0.2 % at 30 Hz (central differences: 0.13 %, 0.5 %, 2 %, 4.5 %), i.e. faithful
+ * through the gait harmonics and the servo's ≈ 30 Hz bandwidth that shapes the
+ * measured motion, while white position noise of 1 µm RMS becomes 1.5e-4 m/s of
+ * velocity noise (central differences: 2.5e-4) — 8 % of the flexion switch scale
+ * v0 = 2 mm/s. Chosen on the frame emulator's clean world (thesis profiles, 30 Hz
+ * servo, no noise), where the 4-phase fit's residual is what the velocity estimate
+ * leaves: 0.65 N RMSE (degree 6 over the same window: 2.2 N; central differences:
+ * 1.3 N), and with 1 µm position noise added 2.15 N (2.6 N; 3.6 N). Measured in
+ * tests/test_signal.c; see kneebench-identify(1).
  */
 #ifndef KB_SIGNAL_H
 #define KB_SIGNAL_H
@@ -31,7 +35,7 @@ typedef struct kb_sg_params {
     int half_window; /* samples either side, >= 1, window 2·half_window + 1 > order */
 } kb_sg_params;
 
-#define KB_SG_ORDER_DEFAULT 6
+#define KB_SG_ORDER_DEFAULT 8
 #define KB_SG_HALF_WINDOW_DEFAULT 7
 
 kb_sg_params kb_sg_default(void);

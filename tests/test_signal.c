@@ -19,7 +19,7 @@ static double t[N], x[N], xs[N], v[N], a[N];
 
 static void test_polynomial(void)
 {
-    /* A quartic is reproduced exactly by the default degree-6 fit: everything left is
+    /* A quartic is reproduced exactly by the default degree-8 fit: everything left is
      * rounding, ~1e-16 of x (1e-2 m) amplified by 1/h ~ 1e2 and 1/h² ~ 1e4. */
     kb_sg_params p = kb_sg_default();
     double worst_x = 0, worst_v = 0, worst_a = 0;
@@ -68,19 +68,22 @@ static void test_sinusoids(void)
 {
     kb_sg_params p = kb_sg_default();
     double ea;
-    /* Documented in kb_signal.h: 1e-6 at 5 Hz, 1e-4 at 10 Hz, 0.4 % at 20 Hz (the
-     * bounds are those figures rounded up by < 2x). */
+    /* Documented in kb_signal.h: 1e-8 at 5 Hz, 4e-7 at 10 Hz, 1e-4 at 20 Hz, 0.2 % at
+     * 30 Hz (the bounds are those figures rounded up by < 2x). */
     double e1 = sine_gain_error(&p, 1, &ea);
-    KB_CHECK(e1 < 1e-8, "1 Hz velocity error %.2e", e1);
+    KB_CHECK(e1 < 1e-10, "1 Hz velocity error %.2e", e1);
     KB_CHECK(ea < 1e-6, "1 Hz acceleration error %.2e", ea);
     double e5 = sine_gain_error(&p, 5, &ea);
-    KB_CHECK(e5 < 1.5e-6, "5 Hz velocity error %.2e", e5);
+    KB_CHECK(e5 < 1e-8, "5 Hz velocity error %.2e", e5);
     KB_CHECK(ea < 1e-4, "5 Hz acceleration error %.2e", ea);
     double e10 = sine_gain_error(&p, 10, NULL);
-    KB_CHECK(e10 < 1e-4, "10 Hz velocity error %.2e", e10);
+    KB_CHECK(e10 < 5e-7, "10 Hz velocity error %.2e", e10);
     double e20 = sine_gain_error(&p, 20, NULL);
-    KB_CHECK(e20 < 5e-3, "20 Hz velocity error %.2e", e20);
-    printf("sg(6,7) velocity gain error: 1 Hz %.1e, 5 Hz %.1e, 10 Hz %.1e, 20 Hz %.1e\n", e1, e5, e10, e20);
+    KB_CHECK(e20 < 1.2e-4, "20 Hz velocity error %.2e", e20);
+    double e30 = sine_gain_error(&p, 30, NULL);
+    KB_CHECK(e30 < 2.5e-3, "30 Hz velocity error %.2e", e30);
+    printf("sg(8,7) velocity gain error: 1 Hz %.1e, 5 Hz %.1e, 10 Hz %.1e, 20 Hz %.1e, 30 Hz %.1e\n", e1, e5, e10,
+           e20, e30);
 
     /* Central differences: v error at the sample is A w (1 - sin(w h)/(w h)) ≈ A w (w h)²/6. */
     double w = 2 * M_PI * 5, h = 1 / FS, worst = 0;
@@ -123,7 +126,7 @@ static void test_noise(void)
     /* ~3000 correlated samples over a 15-sample window: ~200 independent ones, so the
      * RMS estimate scatters by ~5 %; 15 % is the tolerance. */
     KB_CHECK_REL(got, want, 0.15, "velocity noise equals the filter's noise gain");
-    KB_CHECK(got < 1.5e-4, "1 um noise -> %.2e m/s, well below v0 = 2e-3", got);
+    KB_CHECK(got < 2e-4, "1 um noise -> %.2e m/s, well below v0 = 2e-3", got);
     kb_signal_central(N, NULL, 1 / FS, x, v, NULL);
     double ssc = 0;
     for (int i = 20; i < N - 20; i++) {
