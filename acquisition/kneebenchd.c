@@ -906,6 +906,7 @@ int main(int argc, char **argv)
     const char *http_listen = NULL;
     int foreground = 0, lockstep = 0, rc, code = KB_EXIT_OK;
     const char **ids_p = NULL;
+    int h5_broken = 0; /* a write to the campaign file failed (disk full) */
     struct run_summary *summ = NULL;
     size_t nsumm = 0;
     enum { O_READY = 256, O_LOCKSTEP, O_NOPAUSE, O_FRAME, O_PLAN, O_RUNS, O_RUNDIR, O_PID, O_LOG,
@@ -1055,6 +1056,9 @@ int main(int argc, char **argv)
     sa.sa_handler = on_hup;
     sigaction(SIGHUP, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
+    /* A file size limit (ulimit -f) then fails the write with EFBIG, reported like a
+     * full disk, instead of killing the daemon with the samples in flight. */
+    signal(SIGXFSZ, SIG_IGN);
 
     /* The frame: connect (retrying within give_up_s), learn what it is. */
     double t_conn = now_mono(), wait = cfg.reconnect_initial_s;
@@ -1251,6 +1255,10 @@ int main(int argc, char **argv)
         pthread_mutex_unlock(&w.lock);
         if (rc != KB_OK) {
             kb_err("%s", kb_strerror(rc));
+            kb_err("make %s readable with: kneebench recover %s", cfg.output, cfg.output);
+            kb_record_free(w.rec);
+            w.rec = NULL;
+            h5_broken = 1;
             code = KB_EXIT_FAIL;
             end = RUN_IO;
             break;
@@ -1281,10 +1289,15 @@ int main(int argc, char **argv)
                    "recover %s", cfg.output, cfg.output);
             kb_record_free(w.rec);
             w.rec = NULL;
+            h5_broken = 1;
             code = KB_EXIT_FAIL;
             end = RUN_IO;
         } else if ((rc = kb_record_run_end(w.rec, status, &stats)) != KB_OK) {
             kb_err("%s", kb_strerror(rc));
+            kb_err("make %s readable with: kneebench recover %s", cfg.output, cfg.output);
+            kb_record_free(w.rec);
+            w.rec = NULL;
+            h5_broken = 1;
             code = KB_EXIT_FAIL;
             end = RUN_IO;
         } else {
@@ -1345,5 +1358,9 @@ out_early:
     remove_pidfile();
     sd_notify(0, "STOPPING=1");
     kb_log_finish();
+    /* After a failed write HDF5 keeps a half-closed file that its exit-time cleanup
+     * crashes on (1.10.8); nothing is left to write, so leave without it. */
+    if (h5_broken)
+        _exit(code);
     return code;
 }

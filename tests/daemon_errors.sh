@@ -8,6 +8,8 @@
 #  - an unreachable frame: exit 4;
 #  - profiles beyond the stroke or velocity limits: exit 3 before any motion (the frame
 #    never saw an enabled command);
+#  - a full disk (file size limit) during the campaign: exit 1, a message saying so,
+#    the file recoverable with every completed run;
 #  - pidfile: written while running, a second daemon refused, removed at exit;
 #  - detached start (no --foreground): the starter returns once the daemon is ready.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
@@ -89,6 +91,28 @@ for lim in "stroke_max_m = 0.010;" "velocity_max_m_s = 0.1;"; do
         fail "limit '$lim': the frame was enabled or a run started (status $ST run $RUNNO)"
     ok "refused: $(grep -o 'run .*' "$T/lim.out" | head -1)"
 done
+
+# ---- the disk fills during the campaign (a file size limit stands in for it) ----
+( ulimit -f 400 # 400 KiB: a few runs' worth of the 2-cycle plan
+  exec "$B/kneebenchd" -f --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$T/full.h5" \
+      --run-dir "$T/run-full" ) >"$T/full.out" 2>&1
+rc=$?
+[ $rc -eq 1 ] || fail "full disk: exit $rc, want 1: $(tail -3 "$T/full.out")"
+grep -q "disk full or file size limit reached" "$T/full.out" || fail "full disk message: $(cat "$T/full.out")"
+grep -q "kneebench recover" "$T/full.out" || fail "full disk: no hint to recover"
+"$B/kneebench" recover "$T/full.h5" >"$T/full.rec" 2>&1 || fail "recover after full disk: $(cat "$T/full.rec")"
+"$PY" - "$T/full.h5" <<'EOF' || fail "full disk: file"
+import sys, h5py
+f = h5py.File(sys.argv[1], "r")
+runs = list(f["runs"])
+done = [r for r in runs if f["runs"][r].attrs["status"] == "complete"]
+last = f["runs"][runs[-1]]
+assert len(done) >= 1 and len(runs) > len(done), (len(runs), len(done))
+assert last.attrs["status"] in ("incomplete", "aborted"), last.attrs["status"]
+print("ok: disk full in run %d: %d complete runs kept, the last one %s with %d samples"
+      % (len(runs), len(done), last.attrs["status"], last["time"].shape[0]))
+EOF
+ok "full disk: $(grep -m1 'disk full' "$T/full.out" | cut -c1-160)"
 
 # ---- pidfile, second instance, detached start ----
 stop_pid "$FRAME_PID"
