@@ -470,14 +470,36 @@ static int go_safe(struct acq *a)
 
 /* ---- the run --------------------------------------------------------------------- */
 
-/* Tracking error: how far the measured position is from the commands around it, i.e.
- * from the interval between the command the servo was following (previous exchange)
- * and the one in effect now. A scheduling stall on either side (daemon or frame) puts
- * the measurement somewhere between the two and is no servo fault; an actuator that
- * does not follow leaves both behind. */
-static double tracking_error(double prev_cmd, double cmd, double pos)
+/* Tracking error: how far the measured position is from the range of the commands the
+ * servo has recently been given. Normally that is the last TRACK_STRICT commands (the
+ * servo lags a few milliseconds). After a late sample, skipped slots or a gap the
+ * command jumped while the servo was still on its way, so for TRACK_RELAX_S seconds the
+ * range covers the last TRACK_RING commands: a stall is no servo fault, and an actuator
+ * that does not follow leaves the whole range behind all the same. */
+#define TRACK_RING 64
+#define TRACK_STRICT 3
+#define TRACK_RELAX_S 0.1
+struct tracker {
+    double cmd[TRACK_RING];
+    uint64_t n;
+    double relax_until;
+};
+
+static void tracker_push(struct tracker *t, double cmd) { t->cmd[t->n++ % TRACK_RING] = cmd; }
+
+static double tracking_error(const struct tracker *t, double now, double pos)
 {
-    double lo = fmin(prev_cmd, cmd), hi = fmax(prev_cmd, cmd);
+    uint64_t w = now < t->relax_until ? TRACK_RING : TRACK_STRICT;
+    double lo = INFINITY, hi = -INFINITY;
+    if (w > t->n)
+        w = t->n;
+    for (uint64_t i = 0; i < w; i++) {
+        double c = t->cmd[(t->n - 1 - i) % TRACK_RING];
+        lo = fmin(lo, c);
+        hi = fmax(hi, c);
+    }
+    if (!w)
+        return 0.0;
     return pos < lo ? lo - pos : pos > hi ? pos - hi : 0.0;
 }
 
@@ -492,7 +514,8 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
     kb_sample s;
     int late, rc, pending_gap = 0, first = 1;
     uint64_t k = 0, samples = 0, late_n = 0, missed = 0, gaps = 0;
-    double base = 0, offset = 0, last_time = 0, last_host = 0, t_run0, prev_cmd = NAN;
+    double base = 0, offset = 0, last_time = 0, last_host = 0, t_run0;
+    struct tracker trk = {.n = 0, .relax_until = -1.0};
     const kb_config *c = a->cfg;
 
     atomic_store(&g_st.samples, 0);
@@ -554,8 +577,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
                                    pr->dial_extension, 1);
                 status_state(KB_DS_RECORDING);
                 pacer_restart(&p, k);
-                prev_cmd = pr->position_cmd[k];
-            }
+                    }
             if (rc != KB_OK) {
                 snprintf(a->stop_reason, sizeof a->stop_reason, "%s",
                          rc == KB_EINTR ? "SIGTERM" : rc == KB_EINTERLOCK ? "interlock after a gap"
@@ -584,6 +606,10 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
         s.flags = (uint16_t)((late ? KB_FLAG_LATE : 0) | (pending_gap ? KB_FLAG_GAP : 0));
         const char *why = NULL;
         char whybuf[200];
+        double terr;
+        if (s.flags & (KB_FLAG_LATE | KB_FLAG_GAP))
+            trk.relax_until = s.time + TRACK_RELAX_S;
+        tracker_push(&trk, m.position_cmd);
         if (m.status & KB_ST_INTERLOCK) {
             snprintf(whybuf, sizeof whybuf, "frame interlock latched (cause bits 0x%04x)",
                      m.interlock);
@@ -596,10 +622,8 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             snprintf(whybuf, sizeof whybuf, "position %.6f m outside [%.6f, %.6f] m", m.position,
                      c->position_min_m, c->position_max_m);
             why = whybuf;
-        } else if (isfinite(prev_cmd) && tracking_error(prev_cmd, m.position_cmd, m.position) >
-                                                 c->tracking_error_max_m) {
-            snprintf(whybuf, sizeof whybuf, "tracking error %.6f m beyond the limit %.6f m",
-                     tracking_error(prev_cmd, m.position_cmd, m.position),
+        } else if ((terr = tracking_error(&trk, s.time, m.position)) > c->tracking_error_max_m) {
+            snprintf(whybuf, sizeof whybuf, "tracking error %.6f m beyond the limit %.6f m", terr,
                      c->tracking_error_max_m);
             why = whybuf;
         }
@@ -625,7 +649,6 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             atomic_fetch_add(&g_st.total_late, 1);
         first = 0;
         pending_gap = 0;
-        prev_cmd = pr->position_cmd[k];
         last_time = s.time;
         last_host = t_host;
         k++;
