@@ -17,11 +17,12 @@ start_daemon daemon --frame "127.0.0.1:$FRAME_PORT" --plan "$T/plan/profiles.h5"
     --run-dir "$T/run" --runs "$RUNS" || fail "daemon did not start ($DAEMON_RC)"
 for n in 1 2; do
     i=0
-    until [ "$(status_value "$SOCK" state)" = waiting-for-operator ]; do
+    # the pause of run n (right after a --continue the daemon may still show the last one)
+    until "$B/kneebench-status" --socket "$SOCK" 2>/dev/null |
+        tr '\n' ' ' | grep -q "state: waiting-for-operator run: $n of 2"; do
         kill -0 "$DAEMON_PID" 2>/dev/null || fail "daemon exited before pause $n"
         i=$((i + 1)); [ $i -lt 400 ] || fail "no operator pause $n"; sleep 0.05
     done
-    "$B/kneebench-status" --socket "$SOCK" | grep -q "^run: $n of 2" || fail "pause $n: wrong run"
     "$B/kneebench" status --socket "$SOCK" --continue >"$T/cont.out" || fail "--continue: $(cat "$T/cont.out")"
     ok "operator pause $n confirmed: $(grep '^dials' <("$B/kneebench-status" --socket "$SOCK"))"
 done
