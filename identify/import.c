@@ -70,18 +70,26 @@ static void table_free(table *tb)
         free(tb->c[k]);
 }
 
-static char *trim(char *s)
+/* Strip blanks and the line end; and, for a cell (unquote), one pair of quotes. A whole
+ * line is trimmed without unquoting: a header "time_s",...,"force_N" starts and ends
+ * with a quote that belongs to its first and last cells. */
+static char *trim_q(char *s, int unquote)
 {
     while (*s == ' ' || *s == '\t')
         s++;
     size_t l = strlen(s);
     while (l && (s[l - 1] == ' ' || s[l - 1] == '\t' || s[l - 1] == '\r' || s[l - 1] == '\n'))
         s[--l] = '\0';
-    if (l >= 2 && s[0] == '"' && s[l - 1] == '"') {
+    if (unquote && l >= 2 && s[0] == '"' && s[l - 1] == '"') {
         s[l - 1] = '\0';
         s++;
     }
     return s;
+}
+
+static char *trim(char *s)
+{
+    return trim_q(s, 1);
 }
 
 /* Split at commas in place; returns the number of fields (fields[] gets up to max). */
@@ -120,7 +128,7 @@ static int read_csv(const char *path, const run_opts *ro, table *tb)
         return kb_error(errno == ENOENT ? KB_ENOENT : KB_EIO, "%s: cannot open: %s", path, strerror(errno));
     while ((len = getline(&line, &cap, fp)) != -1) {
         lineno++;
-        char *s = trim(line);
+        char *s = trim_q(line, 0);
         if (*s == '#' || *s == '\0')
             continue;
         int nf = split(s, fields, MAXF);
