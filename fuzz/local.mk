@@ -4,7 +4,7 @@
 # Add a harness NAME: fuzz/fuzz_NAME.c, fuzz/corpus/NAME/ (seeds), and the four lines
 # below for it (replay program, its name, its libraries, and the test).
 EXTRA_DIST += fuzz/kb_fuzz.h fuzz/replay.c fuzz/run-fuzz fuzz/mkseed_h5.c fuzz/corpus fuzz/regressions \
-	tests/sanitizers/lsan.supp
+	fuzz/README fuzz/lsan.supp fuzz/fuzz_frame.extra tests/sanitizers/lsan.supp
 
 check_PROGRAMS += fuzz/replay_h5file
 fuzz_replay_h5file_SOURCES = fuzz/fuzz_h5file.c fuzz/replay.c fuzz/kb_fuzz.h
@@ -12,7 +12,44 @@ fuzz_replay_h5file_CPPFLAGS = $(AM_CPPFLAGS) -DKB_FUZZ_NAME='"h5file"'
 fuzz_replay_h5file_LDADD = $(KB_LIBS)
 KB_TESTS += fuzz/replay_h5file
 
+check_PROGRAMS += fuzz/replay_angles
+fuzz_replay_angles_SOURCES = fuzz/fuzz_angles.c fuzz/replay.c
+fuzz_replay_angles_CPPFLAGS = $(AM_CPPFLAGS) -DKB_FUZZ_NAME='"angles"'
+fuzz_replay_angles_LDADD = $(KB_LIBS)
+KB_TESTS += fuzz/replay_angles
+
+check_PROGRAMS += fuzz/replay_config
+fuzz_replay_config_SOURCES = fuzz/fuzz_config.c fuzz/replay.c
+fuzz_replay_config_CPPFLAGS = $(AM_CPPFLAGS) -DKB_FUZZ_NAME='"config"'
+fuzz_replay_config_LDADD = $(KB_LIBS)
+KB_TESTS += fuzz/replay_config
+
+check_PROGRAMS += fuzz/replay_world
+fuzz_replay_world_SOURCES = fuzz/fuzz_world.c fuzz/replay.c
+fuzz_replay_world_CPPFLAGS = $(AM_CPPFLAGS) -DKB_FUZZ_NAME='"world"'
+fuzz_replay_world_LDADD = $(KB_LIBS)
+KB_TESTS += fuzz/replay_world
+
+# import and frame: the parsers are static in the programs; the harnesses include
+# identify/import.c and acquisition/frame.c (main renamed), so they need the
+# programs' support library too.
+check_PROGRAMS += fuzz/replay_import
+fuzz_replay_import_SOURCES = fuzz/fuzz_import.c fuzz/replay.c
+fuzz_replay_import_CPPFLAGS = $(AM_CPPFLAGS) -DKB_FUZZ_NAME='"import"'
+fuzz_replay_import_LDADD = $(KB_PROG_LIBS)
+KB_TESTS += fuzz/replay_import
+
+check_PROGRAMS += fuzz/replay_frame
+fuzz_replay_frame_SOURCES = fuzz/fuzz_frame.c fuzz/replay.c acquisition/frame_gen.c
+fuzz_replay_frame_CPPFLAGS = $(AM_CPPFLAGS) -DKB_FUZZ_NAME='"frame"'
+fuzz_replay_frame_LDADD = $(KB_PROG_LIBS)
+KB_TESTS += fuzz/replay_frame
+
 fuzz: all
 	@KB_SRCDIR="$(abs_top_srcdir)" KB_BUILDDIR="$(abs_top_builddir)" \
 	  $(SHELL) $(top_srcdir)/fuzz/run-fuzz $(KB_FUZZ)
 .PHONY: fuzz
+
+# Regression of a bug found while writing the import seeds (owned here).
+KB_TESTS += tests/import_quoted_header.sh
+EXTRA_DIST += tests/import_quoted_header.sh
