@@ -78,3 +78,13 @@ tests_test_diagnose_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_diagnose
 KB_TESTS += tests/diagnose_emps.py
 EXTRA_DIST += tests/diagnose_emps.py
+
+# ---- fault tests owned by the harden work (docs/RELIABILITY.md) ----
+# libenospc.so: LD_PRELOAD shim that fills the disk on demand (tests/enospc_preload.c).
+check_PROGRAMS += tests/libenospc.so
+tests_libenospc_so_SOURCES = tests/enospc_preload.c
+tests_libenospc_so_CFLAGS = $(AM_CFLAGS) -fPIC
+tests_libenospc_so_LDFLAGS = -shared
+tests_libenospc_so_LDADD = -ldl
+KB_TESTS += tests/fault_disk_full.sh
+EXTRA_DIST += tests/fault_disk_full.sh
