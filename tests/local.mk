@@ -88,3 +88,5 @@ tests_libenospc_so_LDFLAGS = -shared
 tests_libenospc_so_LDADD = -ldl
 KB_TESTS += tests/fault_disk_full.sh
 EXTRA_DIST += tests/fault_disk_full.sh
+KB_TESTS += tests/fault_link_drop.sh
+EXTRA_DIST += tests/fault_link_drop.sh tests/tcp_drop_proxy.py
