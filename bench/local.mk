@@ -5,3 +5,14 @@ KB_BENCH += bench/frame.sh
 EXTRA_DIST += bench/frame.sh
 KB_BENCH += bench/diagnose.sh
 EXTRA_DIST += bench/diagnose.sh
+# ---- owned by the harden work: acquisition, lockstep, HDF5, numpy reference, soak ----
+check_PROGRAMS += bench/bench_record
+bench_bench_record_SOURCES = bench/bench_record.c
+bench_bench_record_LDADD = $(KB_LIBS)
+KB_BENCH += bench/hdf5.sh
+EXTRA_DIST += bench/hdf5.sh
+check_PROGRAMS += bench/dump_design
+bench_dump_design_SOURCES = bench/dump_design.c
+bench_dump_design_LDADD = $(KB_LIBS)
+KB_BENCH += bench/acquisition.sh bench/lockstep.sh bench/reference.sh
+EXTRA_DIST += bench/acq.py bench/acquisition.sh bench/lockstep.sh bench/reference.sh bench/numpy_ref.py

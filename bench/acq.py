@@ -1,0 +1,180 @@
+#!/usr/bin/python3
+"""Acquisition benchmark: kneebenchd against the in-tree emulator (kneebench-frame).
+
+  acq.py realtime SECONDS   runs of the plan, in plan order, until SECONDS of samples
+                            at 361.4 Hz are planned; paced in real time
+  acq.py lockstep SAMPLES   the same until SAMPLES are planned, lockstep clock (as fast
+                            as the two programs go)
+  acq.py soak SECONDS       like realtime, cycling through the plan's runs (a run id may
+                            repeat: each repeat goes into its own file segment)
+
+Prints figures, never a verdict: samples recorded, late (flagged bit 0) and missed
+slots, worst lateness of a recorded sample against its deadline (host_time minus
+slot/361.4 s: the daemon's host_time is CLOCK_MONOTONIC from the run's t0, the slot
+k's deadline is t0 + k/361.4 s), the longest interval between consecutive samples,
+CPU use of daemon and emulator as % of one core (utime+stime from /proc/PID/stat over
+the wall time between the daemon's ready line and its exit) and peak resident memory
+(VmHWM from /proc/PID/status, last reading before exit).
+
+Processes: both are started here, readiness is read from their --ready-fd pipes (no
+sleep), and only these two pids are signalled.
+"""
+import os, subprocess, sys, tempfile, time
+
+import h5py
+import numpy as np
+
+B = os.environ.get("KB_BUILDDIR", ".")
+RATE = 361.4
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid):
+    try:
+        with open("/proc/%d/stat" % pid) as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / TICK  # utime, stime
+    except OSError:
+        return None
+
+
+def hwm_kb(pid):
+    try:
+        with open("/proc/%d/status" % pid) as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+
+
+def start(cmd, log):
+    """Start cmd with --ready-fd on a pipe; return (Popen, first line)."""
+    r, w = os.pipe()
+    p = subprocess.Popen(cmd + ["--ready-fd", str(w)], pass_fds=(w,), stdout=log, stderr=log)
+    os.close(w)
+    with os.fdopen(r) as rf:
+        line = rf.readline().strip()
+    if not line:
+        p.wait(timeout=10)
+        raise SystemExit("%s did not become ready (exit %s)" % (cmd[0], p.returncode))
+    return p, line
+
+
+def choose_runs(plan, need_samples, repeat):
+    f = h5py.File(plan, "r")
+    order = [x.decode() if isinstance(x, bytes) else x for x in f["plan/run_order"][:]]
+    runs, total = [], 0
+    i = 0
+    while total < need_samples:
+        rid = order[i % len(order)]
+        if i >= len(order) and not repeat:
+            break
+        runs.append(rid)
+        total += f["runs/%s/time" % rid].shape[0]
+        i += 1
+    return runs, total
+
+
+def main():
+    mode, amount = sys.argv[1], float(sys.argv[2])
+    T = tempfile.mkdtemp(prefix="kb-bench-")
+    log = open(os.path.join(T, "bench.log"), "w")
+    subprocess.run([B + "/kneebench-profile", "--out", T + "/plan"], stdout=log, stderr=log, check=True)
+    plan = T + "/plan/profiles.h5"
+    lockstep = mode == "lockstep"
+    need = int(amount) if lockstep else int(amount * RATE)
+    # soak: one daemon per pass over the plan (run ids are unique in a campaign file)
+    passes = []
+    if mode == "soak":
+        left = need
+        while left > 0:
+            runs, tot = choose_runs(plan, left, False)
+            passes.append(runs)
+            left -= tot
+    else:
+        passes.append(choose_runs(plan, need, False)[0])
+
+    frame_cmd = [B + "/kneebench-frame", "--listen", "127.0.0.1:0", "--clock",
+                 "lockstep" if lockstep else "realtime", "--log-level", "warn"]
+    frame, line = start(frame_cmd, log)
+    port = line.split()[1]
+    tot = dict(samples=0, planned=0, late=0, missed=0, gaps=0, wall=0.0, dcpu=0.0, fcpu0=cpu_s(frame.pid),
+               worst_late=0.0, worst_gap=0.0, hwm=0, statuses=[])
+    t_frame0 = time.monotonic()
+    try:
+        for pi, runs in enumerate(passes):
+            out = "%s/c%03d.h5" % (T, pi)
+            dcmd = [B + "/kneebenchd", "--foreground", "--frame", "127.0.0.1:" + port, "--plan", plan,
+                    "-o", out, "--runs", ",".join(runs), "--run-dir", T + "/run", "--no-pause",
+                    "--log", T + "/kneebenchd.log", "--log-level", "warn"]
+            if lockstep:
+                dcmd.append("--lockstep")
+            d, _ = start(dcmd, log)
+            t0, c0 = time.monotonic(), cpu_s(d.pid) or 0.0
+            c_last, h_last = c0, 0
+            while d.poll() is None:
+                c, h = cpu_s(d.pid), hwm_kb(d.pid)
+                if c is not None:
+                    c_last = c
+                if h:
+                    h_last = h
+                time.sleep(0.2)  # polling /proc at 5 Hz for CPU and memory (bounded by the run)
+            wall = time.monotonic() - t0
+            tot["wall"] += wall
+            tot["dcpu"] += c_last - c0
+            tot["hwm"] = max(tot["hwm"], h_last)
+            if d.returncode != 0:
+                print("kneebenchd exited %d (see %s/kneebenchd.log)" % (d.returncode, T))
+            f = h5py.File(out, "r")
+            for rid in runs:
+                if rid not in f["runs"]:
+                    continue
+                g = f["runs/" + rid]
+                a = g.attrs
+                n = g["time"].shape[0]
+                tot["samples"] += n
+                tot["planned"] += int(a.get("planned_samples", n))
+                tot["late"] += int(np.count_nonzero(g["flags"][:] & 1))
+                tot["missed"] += int(a.get("missed_slots", 0))
+                tot["gaps"] += int(a.get("gaps", 0))
+                st = a["status"]
+                tot["statuses"].append(st.decode() if isinstance(st, bytes) else st)
+                if not lockstep and "host_time" in g and n > 1:
+                    h = g["host_time"][:]
+                    k = np.round(h * RATE - 0.25)
+                    tot["worst_late"] = max(tot["worst_late"], float(np.max(h - k / RATE)))
+                    tot["worst_gap"] = max(tot["worst_gap"], float(np.max(np.diff(h))))
+            f.close()
+        fcpu = (cpu_s(frame.pid) or 0.0) - (tot["fcpu0"] or 0.0)
+        fwall = time.monotonic() - t_frame0
+        fhwm = hwm_kb(frame.pid) or 0
+    finally:
+        frame.terminate()
+        frame.wait(timeout=20)
+    s = tot
+    print("mode %s: %d runs, %d samples recorded of %d planned, daemon wall %.1f s, status %s" % (
+        mode, len(s["statuses"]), s["samples"], s["planned"], s["wall"],
+        ",".join(sorted(set(s["statuses"])))))
+    if lockstep:
+        print("lockstep throughput: %.0f samples/s (recorded samples / daemon wall time, "
+              "including start-up, approach moves and file close)" % (s["samples"] / s["wall"]))
+    else:
+        print("late samples: %d (%.3f %%), missed slots: %d (%.3f %%), gaps: %d" % (
+            s["late"], 100.0 * s["late"] / max(1, s["samples"]), s["missed"],
+            100.0 * s["missed"] / max(1, s["planned"]), s["gaps"]))
+        print("worst lateness of a recorded sample: %.3f ms (period %.3f ms); longest interval "
+              "between samples: %.3f ms" % (1e3 * s["worst_late"], 1e3 / RATE, 1e3 * s["worst_gap"]))
+    print("CPU: kneebenchd %.2f %% of one core, kneebench-frame %.2f %% of one core" % (
+        100.0 * s["dcpu"] / s["wall"], 100.0 * fcpu / fwall))
+    print("peak memory (VmHWM): kneebenchd %.1f MB, kneebench-frame %.1f MB" % (s["hwm"] / 1024, fhwm / 1024))
+    with open("/proc/loadavg") as f:
+        print("load average during the run: %s" % " ".join(f.read().split()[:3]))
+    if os.environ.get("KB_BENCH_KEEP"):
+        print("kept", T)
+    else:
+        subprocess.run(["rm", "-rf", T])
+
+
+if __name__ == "__main__":
+    main()
