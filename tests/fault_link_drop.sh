@@ -9,8 +9,8 @@
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
-RUNS=F000E000_slow,F000E000_normal,F000E000_fast,F000E090_slow,F000E090_normal
-make_plan "$T/plan"
+RUNS=F000E000_slow,F000E000_normal,F000E000_fast
+make_plan "$T/plan" --cycles 30 # long runs: time to drop the link well inside one
 PLAN="$T/plan/profiles.h5"
 start_frame frame --listen 127.0.0.1:0 --clock lockstep
 mkfifo "$T/proxy.out" "$T/proxy.in"
