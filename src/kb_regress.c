@@ -8,6 +8,7 @@
  */
 #include "kb_regress.h"
 
+#include <dlfcn.h>
 #include <lapacke.h>
 #include <math.h>
 #include <stdint.h>
@@ -46,6 +47,24 @@ static lapack_int kb_lsq_query(size_t m, size_t n)
     if (info != 0)
         return -1;
     return (lapack_int)q + 1;
+}
+
+/* Our least-squares problems are small (at most tens of thousands of rows by a few
+ * dozen columns) and many. Debian's default LAPACK/BLAS is OpenBLAS with pthreads,
+ * whose worker threads spin-wait between calls: on a shared 2-core machine that made
+ * kneebench-diagnose spend 62.8 s wall, 13.9 s of it in the kernel, instead of 12.9 s
+ * single-threaded (make bench, docs/BENCHMARKS.md). So unless the user chose a thread
+ * count (OPENBLAS_NUM_THREADS, OMP_NUM_THREADS), OpenBLAS gets one thread, for the whole
+ * process (kb_diagnose and kb_signal call LAPACKE directly too): a constructor, run at
+ * start-up in every program that links this module. Looked up at run time: other BLAS
+ * implementations (reference, ATLAS, BLIS) have no such call. */
+__attribute__((constructor)) static void kb_blas_one_thread(void)
+{
+    if (getenv("OPENBLAS_NUM_THREADS") || getenv("OMP_NUM_THREADS"))
+        return;
+    void (*set)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "openblas_set_num_threads");
+    if (set)
+        set(1);
 }
 
 kb_lsq *kb_lsq_new(size_t max_rows, size_t max_cols)
