@@ -97,6 +97,14 @@ def main():
 
     frame_cmd = [B + "/kneebench-frame", "--listen", "127.0.0.1:0", "--clock",
                  "lockstep" if lockstep else "realtime", "--log-level", "warn"]
+    # The emulator stands in for hardware that keeps its own time; on a shared machine
+    # it would otherwise be starved and lag (tracking interlocks), which measures the
+    # machine, not the daemon. So, as root, it runs SCHED_FIFO like the daemon's
+    # acquisition thread (which sets that itself); said in the output.
+    rt = ""
+    if not lockstep and os.geteuid() == 0 and os.path.exists("/usr/bin/chrt"):
+        frame_cmd = ["/usr/bin/chrt", "-f", "40"] + frame_cmd
+        rt = " (emulator at SCHED_FIFO 40)"
     frame, line = start(frame_cmd, log)
     port = line.split()[1]
     tot = dict(samples=0, planned=0, late=0, missed=0, gaps=0, wall=0.0, dcpu=0.0, fcpu0=cpu_s(frame.pid),
@@ -146,6 +154,10 @@ def main():
                     tot["worst_late"] = max(tot["worst_late"], float(np.max(h - k / RATE)))
                     tot["worst_gap"] = max(tot["worst_gap"], float(np.max(np.diff(h))))
             f.close()
+            if mode == "soak":
+                os.remove(out)  # an hour of files would be hundreds of MB
+                print("pass %d of %d: %d samples so far, %d late, %d missed, %d gaps" % (
+                    pi + 1, len(passes), tot["samples"], tot["late"], tot["missed"], tot["gaps"]), flush=True)
         fcpu = (cpu_s(frame.pid) or 0.0) - (tot["fcpu0"] or 0.0)
         fwall = time.monotonic() - t_frame0
         fhwm = hwm_kb(frame.pid) or 0
@@ -153,9 +165,13 @@ def main():
         frame.terminate()
         frame.wait(timeout=20)
     s = tot
-    print("mode %s: %d runs, %d samples recorded of %d planned, daemon wall %.1f s, status %s" % (
-        mode, len(s["statuses"]), s["samples"], s["planned"], s["wall"],
+    print("mode %s%s: %d runs, %d samples recorded of %d planned, daemon wall %.1f s, status %s" % (
+        mode, rt, len(s["statuses"]), s["samples"], s["planned"], s["wall"],
         ",".join(sorted(set(s["statuses"])))))
+    if mode == "soak":
+        print("soak: %.0f s of real-time acquisition; lost samples (missed slots): %d, late: %d, "
+              "gaps: %d; runs not complete: %d" % (s["wall"], s["missed"], s["late"], s["gaps"],
+                                                   sum(1 for x in s["statuses"] if x != "complete")))
     if lockstep:
         print("lockstep throughput: %.0f samples/s (recorded samples / daemon wall time, "
               "including start-up, approach moves and file close)" % (s["samples"] / s["wall"]))

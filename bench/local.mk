@@ -16,3 +16,12 @@ bench_dump_design_SOURCES = bench/dump_design.c
 bench_dump_design_LDADD = $(KB_LIBS)
 KB_BENCH += bench/acquisition.sh bench/lockstep.sh bench/reference.sh
 EXTRA_DIST += bench/acq.py bench/acquisition.sh bench/lockstep.sh bench/reference.sh bench/numpy_ref.py
+
+# `make soak` (not in check or CI): real-time acquisition for KB_SOAK_SECONDS (default
+# one hour) against the emulator, reporting lost (missed) and late samples.
+soak: all
+	@KB_SRCDIR="$(abs_top_srcdir)" KB_BUILDDIR="$(abs_top_builddir)" \
+	  /usr/bin/python3 $(top_srcdir)/bench/acq.py soak $${KB_SOAK_SECONDS:-3600}
+.PHONY: soak
+KB_BENCH += bench/programs.sh
+EXTRA_DIST += bench/programs.sh

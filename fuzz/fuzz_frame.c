@@ -70,6 +70,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     KB_FUZZ_ASSERT(s.ctx && s.map);
     sync_map(&s);
     modbus_set_socket(s.ctx, sv[0]);
+    /* libmodbus 3.1.6 sleeps the response timeout (0.5 s) before answering a bad request
+     * with an exception (then flushes the input): shortened so fuzzing is not 2 inputs a
+     * second. Only the length of that sleep changes. */
+    modbus_set_response_timeout(s.ctx, 0, 1000);
 
     uint8_t q[MODBUS_TCP_MAX_ADU_LENGTH];
     for (int k = 0; k < 4096; k++) { /* a stream of < 64 kB holds fewer requests */
