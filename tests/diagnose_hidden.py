@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Hidden effects: kneebench-diagnose must name what the emulator's world hides.
 
-Each case draws from a seed which SPEC §7 effect to hide, its size, in which phases
+Each case draws from a seed which SPEC §7 effect (or switch constant) to hide, its size, in which phases
 (quadratic damping) and on which two dial settings the campaign is recorded; null
 cases hide nothing (the clean world: thesis Table 2 model, servo lag, sensor noise).
 The world file is written into a directory the diagnose process is never told
@@ -58,9 +58,16 @@ def make_case(i, rng):
     effects = ["coulomb_friction", "asymmetric_friction", "quadratic_damping", "latch_delay", "force_lag",
                "inertia", "viscosity_drift", "offset_drift", "mains_hum", "stiffness_nonlinear"]
     case = {"id": i, "seed": rng.randrange(1, 10**6), "dials": rng.sample(DIALS, 2),
-            "noise_f": round(rng.uniform(2, 8), 2), "model": "4phase", "linear_world": False}
+            "noise_f": round(rng.uniform(2, 8), 2), "model": "4phase", "linear_world": False, "switches": False}
     if i < 4:
         case["effect"] = None
+        case["switches"] = i == 3  # one null case also tests the switch constants
+        return case
+    if i >= 4 + 2 * len(effects):
+        # the switch constants themselves (thesis future work), tested with --switches
+        sw = ["x_hy", "v0", "x0"][(i - 4 - 2 * len(effects)) % 3]
+        val = {"x_hy": rng.uniform(3e-5, 1.2e-4), "v0": rng.uniform(1e-3, 5e-3), "x0": rng.uniform(1e-5, 4e-5)}[sw]
+        case.update(effect="switch_" + sw, switches=True, world={sw: val})
         return case
     eff = effects[(i - 4) % len(effects)]
     case["effect"] = eff
@@ -103,7 +110,9 @@ def world_text(case):
     if case["linear_world"]:
         lines.append('coefficients = "linear.csv";')
     eff = case["effect"]
-    if eff:
+    if eff and eff.startswith("switch_"):
+        lines.append("switch = { %s };" % " ".join("%s = %.9e;" % kv for kv in case["world"].items()))
+    elif eff:
         w = case["world"]
         if eff == "quadratic_damping":
             body = "q = [ %s, 0.0 ];" % ", ".join("%.9e" % w["q_" + p] for p in PHASES)
@@ -171,6 +180,9 @@ def check(case, rep):
         close("f", p["f"], w["f"], 0.05)
     elif eff == "stiffness_nonlinear":
         close("k2", p["k2"], w["k2"], 0.15 * abs(w["k2"]))
+    elif eff.startswith("switch_"):
+        name = eff[len("switch_"):]
+        close(name, p[name], w[name], 0.10 * w[name])
     return fails, "gain %.1f %%%s" % (100 * c["gain"], got)
 
 
@@ -196,7 +208,8 @@ def run_case(case, plan_all, top):
         shutil.copytree(secret, os.path.join(keep, "case%d-world" % case["id"]), dirs_exist_ok=True)
         shutil.copy(camp, os.path.join(keep, "case%d.h5" % case["id"]))
     shutil.rmtree(secret)  # gone before diagnose starts
-    r = run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", case["model"], camp])
+    r = run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", case["model"], camp] +
+            (["--switches"] if case["switches"] else []))
     if r.returncode:
         return case, ["diagnose exit %d: %s" % (r.returncode, r.stderr.strip())], ""
     rep = json.loads(r.stdout)
@@ -214,7 +227,7 @@ def main():
         return 1
     plan_all = os.path.join(prof, "profiles.h5")
     master = int(os.environ.get("KB_HIDDEN_SEED", "20261213"))
-    ncases = int(os.environ.get("KB_HIDDEN_CASES", "28"))
+    ncases = int(os.environ.get("KB_HIDDEN_CASES", "31"))
     rng = random.Random(master)
     cases = [make_case(i, rng) for i in range(ncases)]
     only = os.environ.get("KB_HIDDEN_ONLY")  # debugging: "5,17"
@@ -231,7 +244,8 @@ def main():
         w = case.get("world", {})
         size = ", ".join("%s=%s" % (k, ("%.4g" % v) if isinstance(v, float) else v) for k, v in w.items())
         print("| %d | %s | %s | %s | %s | %s | %s |" % (case["id"], case["effect"] or "(none)", size or "-",
-              " ".join(case["dials"]), case["model"], "FAIL" if fails else "pass", summary))
+              " ".join(case["dials"]), case["model"] + (" --switches" if case["switches"] else ""),
+              "FAIL" if fails else "pass", summary))
         for f in fails:
             print("|   | | | | | | %s |" % f)
         nfail += bool(fails)
