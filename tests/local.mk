@@ -92,3 +92,5 @@ KB_TESTS += tests/fault_link_drop.sh
 EXTRA_DIST += tests/fault_link_drop.sh tests/tcp_drop_proxy.py
 KB_TESTS += tests/fault_bad_inputs.sh
 EXTRA_DIST += tests/fault_bad_inputs.sh
+KB_TESTS += tests/diagnose_cli.sh
+EXTRA_DIST += tests/diagnose_cli.sh
