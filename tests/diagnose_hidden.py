@@ -63,10 +63,13 @@ def make_case(i, rng):
         case["effect"] = None
         case["switches"] = i == 3  # one null case also tests the switch constants
         return case
-    if i >= 4 + 2 * len(effects):
-        # the switch constants themselves (thesis future work), tested with --switches
-        sw = ["x_hy", "v0", "x0"][(i - 4 - 2 * len(effects)) % 3]
-        val = {"x_hy": rng.uniform(3e-5, 1.2e-4), "v0": rng.uniform(1e-3, 5e-3), "x0": rng.uniform(1e-5, 4e-5)}[sw]
+    if i >= 28:
+        # the switch constants themselves (thesis future work), tested with --switches;
+        # x0 is drawn wider than the default 20 um and x_hy at least 40 % away from the
+        # default 50 um: in our trials a narrower zone or a 16 % shift of x_hy changed the
+        # force too little to be told from the noise (no cause, not a wrong one)
+        sw = ["x_hy", "v0", "x0"][(i - 28) % 3]
+        val = {"x_hy": rng.choice([rng.uniform(2e-5, 3e-5), rng.uniform(7e-5, 1.2e-4)]), "v0": rng.uniform(1e-3, 5e-3), "x0": rng.uniform(2.5e-5, 5e-5)}[sw]
         case.update(effect="switch_" + sw, switches=True, world={sw: val})
         return case
     eff = effects[(i - 4) % len(effects)]
@@ -87,7 +90,9 @@ def make_case(i, rng):
         ph = rng.sample(PHASES, rng.choice([1, 2]))
         case["world"] = {"q_" + p: (rng.uniform(*scale[p]) if p in ph else 0.0) for p in PHASES}
     elif eff == "latch_delay":
-        case["world"] = {"tau": rng.uniform(0.012, 0.04)}
+        # 18-50 ms: a faster latch sets fully within every cadence's hyperextension dwell
+        # (85-120 ms), and then nothing in the data depends on its rate
+        case["world"] = {"tau": rng.uniform(0.018, 0.05)}
     elif eff == "force_lag":
         case["world"] = {"tau": rng.uniform(0.002, 0.010)}
     elif eff == "inertia":
