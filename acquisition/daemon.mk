@@ -40,3 +40,5 @@ KB_TESTS += tests/daemon_lockstep.sh tests/daemon_realtime.sh tests/daemon_crash
 	tests/daemon_errors.sh tests/daemon_pymodbus.sh
 dist_man_MANS += man/kneebenchd.8 man/kneebench-recover.1 man/kneebench-status.1 \
 	man/kneebench-demo.1
+EXTRA_DIST += tests/daemon_lockstep.sh tests/daemon_realtime.sh tests/daemon_crash.sh \
+	tests/daemon_errors.sh tests/daemon_pymodbus.sh

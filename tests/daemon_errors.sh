@@ -11,6 +11,7 @@
 #  - a full disk (file size limit) during the campaign: exit 1, a message saying so,
 #    the file recoverable with every completed run;
 #  - pidfile: written while running, a second daemon refused, removed at exit;
+#  - systemd readiness: READY=1 through sd_notify when NOTIFY_SOCKET is set;
 #  - detached start (no --foreground): the starter returns once the daemon is ready.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
@@ -113,6 +114,33 @@ print("ok: disk full in run %d: %d complete runs kept, the last one %s with %d s
       % (len(runs), len(done), last.attrs["status"], last["time"].shape[0]))
 EOF
 ok "full disk: $(grep -m1 'disk full' "$T/full.out" | cut -c1-160)"
+
+# ---- systemd readiness: sd_notify READY=1 on $NOTIFY_SOCKET ----
+"$PY" - "$T/notify.sock" >"$T/notify.out" 2>&1 <<'EOF' &
+import socket, sys
+s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+s.bind(sys.argv[1])
+s.settimeout(30)
+print("listening", flush=True)
+try:
+    while True:
+        msg = s.recv(4096).decode()
+        print(msg.replace("\n", " | "), flush=True)
+        if "STOPPING=1" in msg:
+            break
+except socket.timeout:
+    print("timeout", flush=True)
+EOF
+NPID=$!
+MY_PIDS="$MY_PIDS $NPID"
+for i in $(seq 200); do [ -S "$T/notify.sock" ] && break; sleep 0.05; done
+NOTIFY_SOCKET=$T/notify.sock "$B/kneebenchd" -f --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" \
+    -o "$T/n.h5" --run-dir "$T/run-n" --runs F000E000_fast >"$T/notifyd.log" 2>&1 ||
+    fail "daemon under NOTIFY_SOCKET: exit $?"
+wait "$NPID"
+forget_pid "$NPID"
+grep -q "READY=1" "$T/notify.out" || fail "no READY=1 from sd_notify: $(cat "$T/notify.out")"
+ok "sd_notify: $(grep -c . "$T/notify.out") messages, READY=1 among them"
 
 # ---- pidfile, second instance, detached start ----
 stop_pid "$FRAME_PID"
