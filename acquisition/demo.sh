@@ -19,6 +19,7 @@ Run the whole campaign on the frame emulator: $STEPS.
                   default: lockstep, as fast as the exchanges go (a few seconds)
   --runs LIST     record only these runs (comma-separated run ids)
   --seed N        emulator noise seed
+  --steps LIST    run only these steps, in their order (comma-separated names)
   --http ADDR     watch it in a browser: the daemon's live view on ADDR
                   (e.g. 127.0.0.1:8080; best with --realtime)
   -h, --help, --version
@@ -42,6 +43,15 @@ while [ $# -gt 0 ]; do
     --runs) RUNS=${2:?--runs needs a list}; shift 2 ;;
     --seed) SEED=${2:?--seed needs a number}; shift 2 ;;
     --http) HTTP=${2:?--http needs HOST:PORT}; shift 2 ;;
+    --steps)
+        want=" $(echo "${2:?--steps needs a list}" | tr ',' ' ') "
+        for w in $want; do
+            case " $STEPS " in *" $w "*) ;; *) echo "kneebench-demo: no step '$w' (steps: $STEPS)" >&2; exit 2 ;; esac
+        done
+        sel=""
+        for st in $STEPS; do case "$want" in *" $st "*) sel="$sel $st" ;; esac; done
+        STEPS=${sel# }
+        shift 2 ;;
     -h|--help) usage; exit 0 ;;
     --version) echo "kneebench-demo (kneebench) @VERSION@"; exit 0 ;;
     *) echo "kneebench-demo: unknown argument '$1'" >&2; usage >&2; exit 2 ;;

@@ -6,7 +6,8 @@
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
-"$B/kneebench" demo --out "$T/demo" >"$T/demo.log" 2>&1 || fail "kneebench demo failed: $(tail -5 "$T/demo.log")"
+"$B/kneebench" demo --out "$T/demo" --steps profile,frame,acquire,summary >"$T/demo.log" 2>&1 ||
+    fail "kneebench demo failed: $(tail -5 "$T/demo.log")"
 grep -q "^runs 27 of 27, samples [0-9]*, late 0, missed 0, gaps 0" "$T/demo/summary.txt" ||
     fail "summary: $(tail -1 "$T/demo/summary.txt")"
 [ "$(grep -c ' complete ' "$T/demo/summary.txt")" -eq 27 ] || fail "not 27 complete runs in the summary"
