@@ -202,6 +202,14 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
                    G->coef_before[3 * p], G->coef_after[3 * p], G->coef_before[3 * p + 1], G->coef_after[3 * p + 1],
                    G->coef_before[3 * p + 2], G->coef_after[3 * p + 2]);
     }
+    {
+        double rm = r->after.heldout.rmse, nf = r->after.noise_floor;
+        printf("  remaining held-out error: RMSE %.2f N against a sample-to-sample noise floor of %.2f N\n", rm, nf);
+        if (rm > 2 * nf)
+            printf("  WARNING: what remains is structured, not noise: the %s%s model does not describe these\n"
+                   "  data fully; a cause named above may stand in for missing structure, not for physics\n",
+                   r->ncauses ? "extended " : "", kb_model_name(r->model));
+    }
     printf("\n4. Before -> after, per run (ME N, RMSE N, R2 %%)\n");
     printf("  %-24s %-9s %8s %8s %8s   %8s %8s %8s\n", "run", "role", "ME", "RMSE", "R2", "ME", "RMSE", "R2");
     for (size_t i = 0; i < r->nruns; i++) {
@@ -294,6 +302,8 @@ static json_t *jwhere(const kb_diag_report *r, const kb_diag_where *w, int after
     json_object_set_new(o, "worst_samples", ws);
     json_object_set_new(o, "autocorrelation_by_lag", acf);
     json_object_set_new(o, "decorrelation_s", jnum(w->decorrelation_s));
+    json_object_set_new(o, "noise_floor", jnum(w->noise_floor));
+    json_object_set_new(o, "structured", json_boolean(w->heldout.rmse > 2 * w->noise_floor));
     json_object_set_new(o, "spectrum_peaks", pk);
     return o;
 }

@@ -1650,6 +1650,23 @@ static void where_wrong(ctx *c, int use_ext, kb_diag_where *w)
                     sl[k] += e[i] * e[i + lags[k]];
         }
     }
+    /* white part of the held-out error: first differences remove what is smooth */
+    {
+        double sd = 0;
+        size_t nd = 0;
+        for (size_t r = 0; r < c->nruns; r++) {
+            drun *d = &c->runs[r];
+            if (d->role != ROLE_HELDOUT)
+                continue;
+            const double *e = use_ext ? d->e_new : d->e_base;
+            for (size_t i = 1; i < d->nw; i++)
+                if (d->sel[i] && d->sel[i - 1]) {
+                    sd += (e[i] - e[i - 1]) * (e[i] - e[i - 1]);
+                    nd++;
+                }
+        }
+        w->noise_floor = nd ? sqrt(sd / (2.0 * (double)nd)) : NAN;
+    }
     for (int k = 0; k < KB_DIAG_ACF_LAGS; k++) {
         w->acf_lag[k] = lags[k];
         w->acf[k] = s0 > 0 ? sl[k] / s0 : NAN;

@@ -163,6 +163,8 @@ typedef struct kb_diag_where {
     int acf_lag[KB_DIAG_ACF_LAGS];
     double acf[KB_DIAG_ACF_LAGS];
     double decorrelation_s;             /* first lag where the ACF falls below 1/e */
+    double noise_floor;                 /* sqrt(mean (e_i - e_i-1)^2 / 2) over held-out
+                                           samples: the white part of the error [N] */
     double peak_hz[KB_DIAG_PEAKS], peak_amp[KB_DIAG_PEAKS]; /* residual spectrum [Hz, N] */
     int ntrans;
     kb_diag_transition trans[KB_DIAG_TRANS]; /* worst first */
