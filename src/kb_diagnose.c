@@ -733,7 +733,6 @@ static int search_theta_win(ctx *c, spec *s, int mode, double wl, double wh, dou
             int k = w * ng + i;
             gu[k] = wlo[w] + (whi[w] - wlo[w]) * i / (ng - 1);
             gf[k] = search_obj_u(gu[k], &sc);
-            if (getenv("KB_DIAG_DEBUG")) fprintf(stderr, "%s theta %g rss %g\n", ed->name, from_u(ed, gu[k]), gf[k]);
             if (gf[k] < best) {
                 best = gf[k];
                 bu = gu[k];
