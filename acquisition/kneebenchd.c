@@ -503,6 +503,31 @@ static double tracking_error(const struct tracker *t, double now, double pos)
     return pos < lo ? lo - pos : pos > hi ? pos - hi : 0.0;
 }
 
+/* The command for sample k. Normally the plan's sample k. After an overrun the plan has
+ * moved on while the frame held the last command; jumping there at once would make the
+ * servo catch up at its velocity limit (against a damper: a force spike, on the
+ * emulator enough to trip its load-cell interlock). So one sample's command never moves
+ * more than twice the profile's own local step from the last one sent: the command
+ * rejoins the time-true plan within about as many samples as were skipped, never
+ * faster than twice the speed the profile has there. Inactive when nothing was skipped
+ * (the profile's steps are within the limit by construction). */
+static double catch_up_limit(const kb_plan_run *pr, uint64_t k, int have_sent, double last_sent)
+{
+    double x = pr->position_cmd[k];
+    if (!have_sent)
+        return x;
+    double step = 0;
+    for (uint64_t j = k ? k - 1 : 0; j <= k + 1 && j < pr->n; j++)
+        if (j > 0)
+            step = fmax(step, fabs(pr->position_cmd[j] - pr->position_cmd[j - 1]));
+    double lim = 2.0 * step + 1e-6;
+    if (x > last_sent + lim)
+        return last_sent + lim;
+    if (x < last_sent - lim)
+        return last_sent - lim;
+    return x;
+}
+
 enum run_end { RUN_COMPLETE, RUN_STOPPED, RUN_INTERLOCK, RUN_LINK, RUN_IO, RUN_OTHER };
 
 static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
@@ -516,6 +541,8 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
     uint64_t k = 0, samples = 0, late_n = 0, missed = 0, gaps = 0;
     double base = 0, offset = 0, last_time = 0, last_host = 0, t_run0;
     struct tracker trk = {.n = 0, .relax_until = -1.0};
+    int have_sent = 0;
+    double last_sent = 0;
     const kb_config *c = a->cfg;
 
     atomic_store(&g_st.samples, 0);
@@ -550,7 +577,8 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
         if (k >= pr->n)
             break;
         double t_host = now_mono() - t_run0;
-        rc = exchange(a, KB_CTL_ENABLE, pr->position_cmd[k], &m);
+        double x = catch_up_limit(pr, k, have_sent, last_sent);
+        rc = exchange(a, KB_CTL_ENABLE, x, &m);
         if (rc == KB_ELINK) {
             gaps++;
             atomic_store(&g_st.gaps, gaps);
@@ -577,6 +605,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
                                    pr->dial_extension, 1);
                 status_state(KB_DS_RECORDING);
                 pacer_restart(&p, k);
+                last_sent = pr->position_cmd[k];
                     }
             if (rc != KB_OK) {
                 snprintf(a->stop_reason, sizeof a->stop_reason, "%s",
@@ -597,13 +626,18 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             offset = first ? 0.0 : last_time + fmax(t_host - last_host, 1.0 / a->rate);
         }
         s.time = m.run_time - base + offset;
-        s.position_cmd = pr->position_cmd[k];
+        s.position_cmd = x; /* what was sent: the plan's sample, or on its way to it */
         s.position = m.position;
         s.force = m.force;
         s.phase = pr->phase[k];
         s.cycle = pr->cycle[k];
         s.host_time = t_host;
+        /* Still catching up after an overrun: not the plan's command, so late too. */
+        if (x != pr->position_cmd[k])
+            late = 1;
         s.flags = (uint16_t)((late ? KB_FLAG_LATE : 0) | (pending_gap ? KB_FLAG_GAP : 0));
+        have_sent = 1;
+        last_sent = x;
         const char *why = NULL;
         char whybuf[200];
         double terr;

@@ -1,7 +1,8 @@
 #!/bin/bash
 # daemon_realtime — one profile recorded in real time from the in-tree emulator:
 #  - every slot accounted for: recorded samples + missed slots = the profile's samples,
-#    each recorded command equal to the plan's sample of its slot;
+#    each on-time command equal to the plan's sample of its slot, and after an overrun
+#    no jump (the command catches up at most at twice the profile's step);
 #  - mean rate within 0.1 % of 361.4 Hz from the recorded host clock (slots over
 #    elapsed time: counts, not a wall-clock assertion), and the frame's clock agreeing;
 #  - late samples flagged (bit 0) and the count stored equals the flags;
@@ -92,8 +93,13 @@ slots = np.floor(h * 361.4).astype(int)
 assert np.all(np.diff(slots) >= 1), "two samples in one slot: a burst"
 assert slots[-1] <= planned - 1 + 1
 cmd = g["position_cmd"][:]
-bad = np.count_nonzero(cmd != plan_cmd[np.clip(slots, 0, planned - 1)])
-assert bad <= 2, "%d commands differ from the plan's sample of their slot" % bad
+want = plan_cmd[np.clip(slots, 0, planned - 1)]
+on_time = (flags & 1) == 0
+bad = np.count_nonzero(cmd[on_time] != want[on_time])
+assert bad == 0, "%d on-time commands differ from the plan's sample of their slot" % bad
+# after an overrun the command catches up, never faster than twice the profile's step
+steps = np.abs(np.diff(plan_cmd)).max()
+assert np.abs(np.diff(cmd)).max() <= 2 * steps + 1.1e-6, "a command jumped"
 span = slots[-1] - slots[0]
 rate_host = span / (h[-1] - h[0])
 # The frame's clock is read when the frame serves the exchange, which on a loaded
