@@ -136,6 +136,25 @@ URL=$(url_of "$T/rt.log")
 [ -n "$URL" ] || fail "real-time daemon logged no live view address"
 echo "live view at $URL"
 echo "$URL" >"$T/url.tmp" && mv "$T/url.tmp" "$T/url"
+# The page finishes on the stream's "end"; if the daemon has gone and the page has not
+# finished 60 s later (it missed "end" on a starved machine), stop it and fail here,
+# rather than let it wait out its own long timeouts.
+i=0
+while kill -0 "$PAGE_PID" 2>/dev/null; do
+    # A daemon that exited stays a zombie (our child, not yet waited for): look at its state.
+    if [ "$(awk '{print $3}' "/proc/$DAEMON_PID/stat" 2>/dev/null || echo X)" = Z ] ||
+        [ ! -e "/proc/$DAEMON_PID" ]; then
+        i=$((i + 1))
+        if [ $i -ge 1200 ]; then
+            kill "$PAGE_PID" 2>/dev/null
+            wait "$PAGE_PID"
+            forget_pid "$PAGE_PID"
+            cat "$T/page.log"
+            fail "the page did not finish within 60 s of the daemon's exit"
+        fi
+    fi
+    sleep 0.05 # bounded polling: the daemon's and the page's lives
+done
 wait "$PAGE_PID"
 page_rc=$?
 forget_pid "$PAGE_PID"

@@ -81,13 +81,13 @@ try {
   // A screenshot some way into the run (both plots with data, the status panel live);
   // a run that ends first is photographed as it ended.
   await until("the run to be well under way",
-    (s) => s.status && (s.status.run_status || s.status.samples >= 0.7 * s.status.planned), 600000);
+    (s) => s.status && (s.status.run_status || s.status.samples >= 0.7 * s.status.planned), 300000);
   await page.screenshot({ path: shot });
 
   // 2. The daemon finishes (all runs, or stopped by an interlock): the page shows the
   // last run's final numbers.
   const t0 = Date.now(), s0 = await state();
-  const end = await until("the daemon to finish", (s) => s.ended && s.status, 600000);
+  const end = await until("the daemon to finish", (s) => s.ended && s.status, 300000);
   // For the log only (no timing assertion): how often the page was updated.
   const secs = (Date.now() - t0) / 1000;
   console.log(`page updates: ${end.statusEvents - s0.statusEvents} status events and ` +
