@@ -46,7 +46,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/file.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
+#include <sys/statvfs.h>
 #include <systemd/sd-daemon.h>
 #include <time.h>
 #include <unistd.h>
@@ -888,6 +890,37 @@ static void usage(FILE *out)
             "6 stopped by SIGTERM/SIGINT.\n");
 }
 
+/* Is there room for one more run? HDF5 cannot be relied on when the disk fills while
+ * a run's metadata is being written (the half-written header may be lost for good), so
+ * the daemon stops cleanly before a run that might not fit: free space and the file size
+ * limit (ulimit -f) must leave room for the run at a generous 300 bytes a sample (SWMR
+ * flushes rewrite partial chunks; lockstep campaigns take about 30) plus 256 KiB. A disk
+ * that fills faster than that during a run is still caught by the failing flush. */
+static int space_short(const char *path, size_t n, char *msg, size_t len)
+{
+    unsigned long long need = 300ULL * n + 256ULL * 1024, size = 0;
+    struct stat st;
+    struct statvfs v;
+    struct rlimit rl;
+    if (stat(path, &st) == 0)
+        size = (unsigned long long)st.st_size;
+    if (statvfs(path, &v) == 0) {
+        unsigned long long avail = (unsigned long long)v.f_bavail * v.f_frsize;
+        if (avail < need) {
+            snprintf(msg, len, "%llu bytes free where %.1024s lives, the next run needs up to %llu",
+                     avail, path, need);
+            return 1;
+        }
+    }
+    if (getrlimit(RLIMIT_FSIZE, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY &&
+        size + need > (unsigned long long)rl.rlim_cur) {
+        snprintf(msg, len, "file size limit %llu bytes (ulimit -f), %.1024s has %llu, the next run "
+                 "needs up to %llu", (unsigned long long)rl.rlim_cur, path, size, need);
+        return 1;
+    }
+    return 0;
+}
+
 struct run_summary {
     size_t run;
     char status[16];
@@ -1297,6 +1330,14 @@ int main(int argc, char **argv)
             break;
         }
 
+        char spacemsg[2200];
+        if (space_short(cfg.output, pr->n, spacemsg, sizeof spacemsg)) {
+            kb_err("disk full: %s; stopping before run %s (%s is closed properly, %zu runs "
+                   "in it)", spacemsg, pr->id, cfg.output, si);
+            code = KB_EXIT_FAIL;
+            end = RUN_IO;
+            break;
+        }
         /* The recorder belongs to main until the writer is told a run is open. */
         pthread_mutex_lock(&w.lock);
         kb_run_info info = {0};

@@ -51,6 +51,12 @@ int main(int argc, char **argv)
                    "equal length\n", argv[i],
                    rep.was_open ? "was left open by a writer, now readable" : "was closed properly",
                    rep.nruns, rep.repaired, (unsigned long long)rep.samples, rep.trimmed);
+        if (rep.removed)
+            kb_warn("%s: removed %zu run(s) the crash caught before any sample, their metadata "
+                    "half written (last: %s)", argv[i], rep.removed, rep.removed_run);
+        if (rep.unmarked)
+            kb_warn("%s: %zu run(s) could not be marked (the crash cut their metadata; last: "
+                    "%s); their data, if any, is readable", argv[i], rep.unmarked, rep.unmarked_run);
     }
     if (!nfiles) {
         usage(stderr);

@@ -11,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #ifndef PACKAGE_VERSION
@@ -483,12 +484,16 @@ void kb_record_free(kb_recorder *r)
 
 /* ---- recovery ---- */
 
+#define KB_CONFIG_DANGLING 32
 struct kb_rec_iter {
     hid_t runs;
     kb_recover_report *rep;
     int rc;
     const char *path;
     size_t groups; /* every group under /runs, recorded or not */
+    haddr_t file_size;
+    size_t ndangling;
+    char dangling[KB_CONFIG_DANGLING][KB_RUN_ID_MAX]; /* links to headers never written */
 };
 
 static herr_t kb_rec_fix_run(hid_t runs, const char *name, const H5L_info_t *info, void *data)
@@ -497,9 +502,17 @@ static herr_t kb_rec_fix_run(hid_t runs, const char *name, const H5L_info_t *inf
     hsize_t len[D_N], minlen = (hsize_t)-1;
     int have[D_N] = {0}, unequal = 0;
     char status[32];
-    hid_t g = H5Gopen2(runs, name, H5P_DEFAULT);
+    hid_t g;
+    H5O_info_t oi;
     (void)info;
-    if (g < 0)
+    /* A link whose object header lies past the end of the file: the crash came while
+     * the run's metadata was being written (before any sample). Remove it afterwards. */
+    if (H5Oget_info_by_name(runs, name, &oi, H5P_DEFAULT) < 0 || oi.addr >= it->file_size) {
+        if (it->ndangling < KB_CONFIG_DANGLING)
+            snprintf(it->dangling[it->ndangling++], KB_RUN_ID_MAX, "%s", name);
+        return 0;
+    }
+    if (oi.type != H5O_TYPE_GROUP || (g = H5Gopen2(runs, name, H5P_DEFAULT)) < 0)
         return 0; /* not a group: ignore what we do not know */
     it->groups++;
     if (H5Lexists(g, "force", H5P_DEFAULT) <= 0 || H5Lexists(g, "time", H5P_DEFAULT) <= 0) {
@@ -550,11 +563,25 @@ static herr_t kb_rec_fix_run(hid_t runs, const char *name, const H5L_info_t *inf
     if (!final) {
         char now[40];
         kb_record_iso8601(now, sizeof now);
-        if (kb_h5_attr_set_string(g, "status", "incomplete") < 0 || kb_h5_attr_set_string(g, "recovered", now) < 0 ||
-            kb_h5_attr_set_int(g, "samples", minlen == (hsize_t)-1 ? 0 : (long long)minlen) < 0) {
-            it->rc = kb_error(KB_EIO, "%s: run %s: cannot write its status", it->path, name);
+        int arc;
+        if ((arc = kb_h5_attr_set_string(g, "status", "incomplete")) < 0 ||
+            (arc = kb_h5_attr_set_string(g, "recovered", now)) < 0 ||
+            (arc = kb_h5_attr_set_int(g, "samples", minlen == (hsize_t)-1 ? 0 : (long long)minlen)) < 0) {
+            /* The crash cut this run's object header (a full disk while its metadata
+             * was written): its data stays readable, it just cannot be marked. Go on
+             * with the other runs. */
+            (void)arc;
+            if (minlen == 0 || minlen == (hsize_t)-1) {
+                /* nothing recorded in it: drop the half-written run */
+                if (it->ndangling < KB_CONFIG_DANGLING)
+                    snprintf(it->dangling[it->ndangling++], KB_RUN_ID_MAX, "%s", name);
+                it->rep->nruns--;
+            } else {
+                snprintf(it->rep->unmarked_run, sizeof it->rep->unmarked_run, "%s", name);
+                it->rep->unmarked++;
+            }
             H5Gclose(g);
-            return -1;
+            return 0;
         }
         it->rep->repaired++;
         it->rep->samples += minlen == (hsize_t)-1 ? 0 : minlen;
@@ -580,6 +607,9 @@ static int kb_rec_recover(const char *path, kb_recover_report *rep)
         H5Pclose(fapl);
         return kb_error(KB_ENOENT, "%s: no such file", path);
     }
+    struct stat sb;
+    if (stat(path, &sb) == 0)
+        it.file_size = (haddr_t)sb.st_size;
     if (H5Fis_hdf5(path) <= 0) {
         H5Pclose(fapl);
         return kb_error(KB_EFORMAT, "%s: not an HDF5 file", path);
@@ -622,6 +652,12 @@ static int kb_rec_recover(const char *path, kb_recover_report *rep)
         }
         H5Literate(runs, (crt & H5P_CRT_ORDER_INDEXED) ? H5_INDEX_CRT_ORDER : H5_INDEX_NAME,
                     H5_ITER_INC, &idx, kb_rec_fix_run, &it);
+        for (size_t i = 0; i < it.ndangling; i++) {
+            if (H5Ldelete(runs, it.dangling[i], H5P_DEFAULT) >= 0) {
+                snprintf(rep->removed_run, sizeof rep->removed_run, "%s", it.dangling[i]);
+                rep->removed++;
+            }
+        }
         H5Gclose(runs);
     }
     if (it.rc == KB_OK && rep->nruns == 0 && it.groups > 0)

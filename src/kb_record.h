@@ -96,13 +96,18 @@ typedef struct kb_recover_report {
     size_t trimmed;      /* runs whose datasets had unequal lengths and were trimmed */
     uint64_t samples;    /* samples in the repaired runs (after trimming) */
     int was_open;        /* the superblock was still marked open by a writer */
+    size_t removed;      /* runs the crash left without metadata or samples: removed */
+    char removed_run[KB_RUN_ID_MAX]; /* the last of them */
+    size_t unmarked;     /* runs whose header the crash cut: readable, not markable */
+    char unmarked_run[KB_RUN_ID_MAX]; /* the last of them */
 } kb_recover_report;
 
 /* Make a file left by a crashed writer readable: clear the superblock's writer mark
  * keeping every flushed chunk (EOA = max(EOA, EOF), as `h5clear -s --increment=0`),
  * trim each run's datasets to their common length, and mark runs without a final
- * status "incomplete" (attribute recovered = time of recovery). Harmless on a file that
- * was closed properly. */
+ * status "incomplete" (attribute recovered = time of recovery). A run the crash caught
+ * while its metadata was being written, before any sample, is removed. Harmless on a
+ * file that was closed properly. */
 int kb_record_recover(const char *path, kb_recover_report *rep);
 
 /* Current UTC time as ISO 8601 ("2026-01-31T12:00:00Z"). */

@@ -9,7 +9,7 @@
 #  - profiles beyond the stroke or velocity limits: exit 3 before any motion (the frame
 #    never saw an enabled command);
 #  - a full disk (file size limit) during the campaign: exit 1, a message saying so,
-#    the file recoverable with every completed run;
+#    every completed run kept (the daemon stops before a run that might not fit);
 #  - pidfile: written while running, a second daemon refused, removed at exit;
 #  - systemd readiness: READY=1 through sd_notify when NOTIFY_SOCKET is set;
 #  - detached start (no --foreground): the starter returns once the daemon is ready.
@@ -94,13 +94,12 @@ for lim in "stroke_max_m = 0.010;" "velocity_max_m_s = 0.1;"; do
 done
 
 # ---- the disk fills during the campaign (a file size limit stands in for it) ----
-( ulimit -f 400 # 400 KiB: a few runs' worth of the 2-cycle plan
+( ulimit -f 1000 # 1000 KiB: several runs' worth of the 2-cycle plan
   exec "$B/kneebenchd" -f --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$T/full.h5" \
       --run-dir "$T/run-full" ) >"$T/full.out" 2>&1
 rc=$?
 [ $rc -eq 1 ] || fail "full disk: exit $rc, want 1: $(tail -3 "$T/full.out")"
-grep -q "disk full or file size limit reached" "$T/full.out" || fail "full disk message: $(cat "$T/full.out")"
-grep -q "kneebench recover" "$T/full.out" || fail "full disk: no hint to recover"
+grep -q "disk full" "$T/full.out" || fail "full disk message: $(cat "$T/full.out")"
 "$B/kneebench" recover "$T/full.h5" >"$T/full.rec" 2>&1 || fail "recover after full disk: $(cat "$T/full.rec")"
 "$PY" - "$T/full.h5" <<'EOF' || fail "full disk: file"
 import sys, h5py
@@ -108,9 +107,10 @@ f = h5py.File(sys.argv[1], "r")
 runs = list(f["runs"])
 done = [r for r in runs if f["runs"][r].attrs["status"] == "complete"]
 last = f["runs"][runs[-1]]
-assert len(done) >= 1 and len(runs) > len(done), (len(runs), len(done))
-assert last.attrs["status"] in ("incomplete", "aborted"), last.attrs["status"]
-print("ok: disk full in run %d: %d complete runs kept, the last one %s with %d samples"
+# stopped before a run that might not fit (or, had the disk filled faster, in it)
+assert len(done) >= 1 and len(done) >= len(runs) - 1, (len(runs), len(done))
+assert last.attrs["status"] in ("complete", "incomplete", "aborted"), last.attrs["status"]
+print("ok: disk full after %d runs: %d complete runs kept, the last one %s with %d samples"
       % (len(runs), len(done), last.attrs["status"], last["time"].shape[0]))
 EOF
 ok "full disk: $(grep -m1 'disk full' "$T/full.out" | cut -c1-160)"
@@ -159,6 +159,8 @@ wait_daemon
 ok "pidfile written, second instance refused, removed at exit"
 
 # detached: the starter exits 0 once ready; the daemon records and removes its pidfile
+stop_pid "$FRAME_PID"
+start_frame frame4 --listen 127.0.0.1:0 --clock lockstep
 "$B/kneebenchd" --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$T/bg.h5" --run-dir "$T/run-bg" \
     --runs F000E000_fast --pidfile "$T/bg.pid" --log "$T/bg.log" || fail "detached start: exit $?"
 [ -s "$T/bg.pid" ] || fail "detached daemon has no pidfile after readiness"
