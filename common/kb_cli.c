@@ -1,7 +1,16 @@
 #include "kb_cli.h"
 #include "kb_error.h"
 
+#include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
+
+#ifndef KB_DATADIR
+#define KB_DATADIR "/usr/local/share/kneebench"
+#endif
+#ifndef KB_SRCDIR
+#define KB_SRCDIR "."
+#endif
 
 #ifndef PACKAGE_VERSION
 #define PACKAGE_VERSION "unknown"
@@ -38,4 +47,23 @@ int kb_cli_wants(int argc, char **argv, const char *flag)
             return 1;
     }
     return 0;
+}
+
+int kb_cli_datafile(const char *name, const char *srcsub, char *buf, size_t len)
+{
+    char src[1024];
+    snprintf(src, sizeof src, "%s/%s", KB_SRCDIR, srcsub);
+    const char *dirs[3] = {getenv("KNEEBENCH_DATADIR"), KB_DATADIR, src};
+    for (int i = 0; i < 3; i++) {
+        if (!dirs[i] || !*dirs[i])
+            continue;
+        char tmp[4096], *real;
+        snprintf(tmp, sizeof tmp, "%s/%s", dirs[i], name);
+        if (access(tmp, R_OK) == 0 && (real = realpath(tmp, NULL))) {
+            snprintf(buf, len, "%s", real);
+            free(real);
+            return 0;
+        }
+    }
+    return -1;
 }

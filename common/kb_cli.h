@@ -25,4 +25,10 @@ void kb_cli_version(const char *progname);
 /* True when argv holds --help or -h (anywhere) — programs print their usage. */
 int kb_cli_wants(int argc, char **argv, const char *flag);
 
+/* Find a data file the programs ship (Winter's table, thesis tables): in
+ * $KNEEBENCH_DATADIR, then the installed data directory, then SRCSUB of the source tree
+ * (so a build tree works without installing). The path found goes to buf; 0 when found,
+ * -1 otherwise. */
+int kb_cli_datafile(const char *name, const char *srcsub, char *buf, size_t len);
+
 #endif

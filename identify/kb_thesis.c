@@ -7,24 +7,8 @@
 #include <string.h>
 #include <unistd.h>
 
+#include "kb_cli.h"
 #include "kb_error.h"
-
-#ifndef KB_DATADIR
-#define KB_DATADIR "/usr/local/share/kneebench"
-#endif
-#ifndef KB_SRCDIR
-#define KB_SRCDIR "."
-#endif
-
-const char *kb_thesis_dir(void)
-{
-    const char *env = getenv("KB_THESIS_DATA");
-    if (env && *env)
-        return env;
-    if (access(KB_DATADIR "/thesis-table2-4phase.csv", R_OK) == 0)
-        return KB_DATADIR;
-    return KB_SRCDIR "/identify/data";
-}
 
 /* Splits line into at most max fields in place; returns the count. */
 static int kb_split(char *line, char **f, int max)
@@ -60,7 +44,9 @@ static int kb_thesis_scan(const char *file, kb_row_fn fn, void *ctx)
     char *hdr[32], *f[32];
     int nh = 0, rc = KB_ENOENT;
     FILE *fp;
-    snprintf(path, sizeof path, "%s/%s", kb_thesis_dir(), file);
+    if (kb_cli_datafile(file, "identify/data", path, sizeof path) != 0)
+        return kb_error(KB_ENOENT, "%s: thesis table not found ($KNEEBENCH_DATADIR, the installed data, "
+                                   "identify/data in the source tree)", file);
     fp = fopen(path, "r");
     if (!fp)
         return kb_error(KB_EIO, "%s: cannot open the thesis table", path);

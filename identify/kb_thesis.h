@@ -6,10 +6,6 @@
 
 #include "kb_model.h"
 
-/* Directory holding the thesis CSVs: $KB_THESIS_DATA, the installed data directory,
- * or the source tree's identify/data (a build tree works without installing). */
-const char *kb_thesis_dir(void);
-
 /* Coefficients per phase [c, k, f] of thesis Table 1 (2-phase) or 2 (4-phase) for a
  * dial setting. KB_ENOENT when the table has no such setting. */
 int kb_thesis_coef(kb_model_kind kind, int dial_flexion, int dial_extension, double *coef);

@@ -17,7 +17,7 @@ EXTRA_DIST += identify/data/PROVENANCE
 check_PROGRAMS += tests/kb-gen-identify
 tests_kb_gen_identify_SOURCES = tests/kb-gen-identify.c
 tests_kb_gen_identify_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/identify
-tests_kb_gen_identify_LDADD = identify/libkbthesis.a $(KB_LIBS)
+tests_kb_gen_identify_LDADD = identify/libkbthesis.a common/libkbprog.a $(KB_LIBS)
 KB_TESTS += tests/identify_recovery.sh tests/identify_badfiles.sh
 EXTRA_DIST += tests/identify_recovery.sh tests/identify_badfiles.sh
 

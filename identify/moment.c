@@ -57,16 +57,8 @@ static void usage(FILE *out)
 
 static const char *find_winter(void)
 {
-    static char path[1024];
-    const char *dirs[3] = {getenv("KNEEBENCH_DATADIR"), KB_DATADIR, KB_SRCDIR "/profiles/data"};
-    for (int i = 0; i < 3; i++) {
-        if (!dirs[i] || !*dirs[i])
-            continue;
-        snprintf(path, sizeof path, "%s/winter-natural-knee.csv", dirs[i]);
-        if (access(path, R_OK) == 0)
-            return path;
-    }
-    return NULL;
+    static char path[4096];
+    return kb_cli_datafile("winter-natural-knee.csv", "profiles/data", path, sizeof path) == 0 ? path : NULL;
 }
 
 int main(int argc, char **argv)

@@ -113,22 +113,11 @@ static int parse_angles(char *arg, char *files[NCAD])
     return 0;
 }
 
-/* The natural table: $KNEEBENCH_DATADIR, the installed data, then the source tree
- * (a build tree works without installing). */
+/* The natural table: $KNEEBENCH_DATADIR, the installed data, then the source tree. */
 static int natural_table(char *buf, size_t len)
 {
-    const char *dirs[3] = {getenv("KNEEBENCH_DATADIR"), KB_DATADIR, KB_SRCDIR "/profiles/data"};
-    for (int i = 0; i < 3; i++) {
-        if (!dirs[i] || !*dirs[i])
-            continue;
-        char tmp[4096], *real;
-        snprintf(tmp, sizeof tmp, "%s/%s", dirs[i], NATURAL_TABLE);
-        if (access(tmp, R_OK) == 0 && (real = realpath(tmp, NULL))) {
-            snprintf(buf, len, "%s", real);
-            free(real);
-            return 0;
-        }
-    }
+    if (kb_cli_datafile(NATURAL_TABLE, "profiles/data", buf, len) == 0)
+        return 0;
     kb_err("cannot find %s (looked in $KNEEBENCH_DATADIR, %s, %s/profiles/data)", NATURAL_TABLE, KB_DATADIR,
            KB_SRCDIR);
     return -1;
