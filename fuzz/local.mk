@@ -53,3 +53,9 @@ fuzz: all
 # Regression of a bug found while writing the import seeds (owned here).
 KB_TESTS += tests/import_quoted_header.sh
 EXTRA_DIST += tests/import_quoted_header.sh
+
+check_PROGRAMS += fuzz/replay_h5struct
+fuzz_replay_h5struct_SOURCES = fuzz/fuzz_h5struct.c fuzz/replay.c
+fuzz_replay_h5struct_CPPFLAGS = $(AM_CPPFLAGS) -DKB_FUZZ_NAME='"h5struct"'
+fuzz_replay_h5struct_LDADD = $(KB_LIBS)
+KB_TESTS += fuzz/replay_h5struct
