@@ -23,6 +23,14 @@
 
 static char path[4096];
 
+/* LeakSanitizer hook (used only in sanitizer builds): HDF5 1.10.8 leaks internal
+ * objects (~128 B) on some error paths of corrupt files, and this harness's corpus is
+ * made of such files; the memory is HDF5's own (our ids are all closed: checked after
+ * every input). Suppressed for this program alone, not for the whole suite, where a
+ * leak reached through HDF5 callbacks into our code must still show. */
+const char *__lsan_default_suppressions(void);
+const char *__lsan_default_suppressions(void) { return "leak:libhdf5_serial.so\n"; }
+
 static void cleanup(void)
 {
     if (path[0])
