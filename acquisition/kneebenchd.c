@@ -265,7 +265,10 @@ static void *writer_main(void *arg)
     kb_sample buf[BATCH];
     double last_flush = now_mono();
     while (!atomic_load(&w->quit)) {
-        struct timespec nap = {0, 10 * 1000000L};
+        /* Wake every 50 ms: the ring holds minutes of samples, the flush interval is
+         * 0.25 s, and each wake-up is a context switch the daemon's CPU budget at
+         * 361.4 Hz (docs/BENCHMARKS.md) pays for; a drain request waits one nap at most. */
+        struct timespec nap = {0, 50 * 1000000L};
         int drain = atomic_load(&w->drain);
         if (!drain)
             nanosleep(&nap, NULL);
