@@ -154,11 +154,17 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
             fmt_param(pb, sizeof pb, &e->param[k]);
             printf("%s%s", k ? ", " : ": ", pb);
         }
+        /* Effects that change the model rather than add a column (force_lag, latch_delay)
+         * have no collinearity with the base to report. */
+        char r2b[32];
+        if (isnan(e->collinearity_r2))
+            snprintf(r2b, sizeof r2b, "n/a (changes the model)");
+        else
+            snprintf(r2b, sizeof r2b, "%.3f", e->collinearity_r2);
         printf("\n     held-out gain %.1f %% of the MSE (95 %% interval %.1f .. %.1f, p %.4f), RMSE %.2f -> %.2f N;\n"
-               "     fit gain %.1f %%; R2 on the base %.3f; parameter change with the second velocity estimate %.1f %%%s%s\n",
+               "     fit gain %.1f %%; R2 on the base %s; parameter change with the second velocity estimate %.1f %%%s%s\n",
                100 * e->gain, 100 * e->gain_lo, 100 * e->gain_hi, e->p_value, e->rmse_before, e->rmse_after,
-               100 * e->fit_gain, e->collinearity_r2, 100 * e->stability, e->detail[0] ? "\n     " : "",
-               e->detail);
+               100 * e->fit_gain, r2b, 100 * e->stability, e->detail[0] ? "\n     " : "", e->detail);
     }
     if (r->nconfounded) {
         printf("  confounded with the base model (not named as causes):\n");
