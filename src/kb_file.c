@@ -202,8 +202,11 @@ int kb_file_open(const char *path, int writable, kb_file **out)
     f->fid = H5Fopen(path, writable ? H5F_ACC_RDWR : H5F_ACC_RDONLY, H5P_DEFAULT);
     if (f->fid < 0) {
         free(f);
-        return kb_h5_fail(KB_EIO,
-                          "%s: cannot open (a crashed recording? try 'kneebench recover %s')", path, path);
+        /* An HDF5 signature but no openable file: truncated, damaged, or a recording
+         * that crashed. That is bad input data (exit 3), with the way out named. */
+        return kb_h5_fail(KB_EFORMAT,
+                          "%s: cannot open: truncated or damaged (a crashed recording? try 'kneebench recover %s')",
+                          path, path);
     }
     if ((rc = kb_h5_attr_get_string(f->fid, "format", fmt, sizeof fmt, "file")))
         goto fail;

@@ -556,7 +556,7 @@ int kb_plan_read(const char *path, kb_plan **out)
         else if (is == 0)
             rc = kb_error(KB_EFORMAT, "%s: not an HDF5 file", path);
         else if ((rd.f = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT)) < 0)
-            rc = kb_error(KB_EIO, "%s: cannot open the HDF5 file", path);
+            rc = kb_error(KB_EFORMAT, "%s: cannot open the HDF5 file: truncated or damaged", path);
         else {
             rc = read_all(&rd, out);
             H5Fclose(rd.f);

@@ -4,8 +4,8 @@
 # diagnose, a binary angle table to profile, a binary config to kneebenchd. Each must be
 # refused with a message naming the file, never a crash, and the daemon must not get as
 # far as the frame (none runs). Exit codes as the programs document them: 3 for a file
-# that is not what it should be; a truncated HDF5 file is reported by HDF5 as an open
-# failure, which the programs map to 1 (failure) with a hint to kneebench recover.
+# that is not what it should be, a truncated HDF5 file included (HDF5 reports it as an
+# open failure; the message hints at kneebench recover).
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
@@ -27,7 +27,7 @@ head -c $((size / 2)) "$PLAN" >"$T/half-plan.h5"
 printf 'percent,deg\n0,1\n' >"$T/text-plan.h5"
 head -c 4096 /dev/urandom >"$T/random.conf"
 # A closed port: if the daemon got past the plan it would fail to connect (exit 4), not 3.
-expect 1 half-plan.h5 "$B/kneebenchd" --foreground --frame 127.0.0.1:9 --plan "$T/half-plan.h5" -o "$T/o1.h5"
+expect 3 half-plan.h5 "$B/kneebenchd" --foreground --frame 127.0.0.1:9 --plan "$T/half-plan.h5" -o "$T/o1.h5"
 expect 3 text-plan.h5 "$B/kneebenchd" --foreground --frame 127.0.0.1:9 --plan "$T/text-plan.h5" -o "$T/o2.h5"
 expect 2 random.conf "$B/kneebenchd" --foreground --config "$T/random.conf"
 [ ! -e "$T/o1.h5" ] && [ ! -e "$T/o2.h5" ] || fail "a refused plan left an output file"
@@ -35,9 +35,9 @@ expect 2 random.conf "$B/kneebenchd" --foreground --config "$T/random.conf"
 "$B/kneebench-frame" --generate "$T/c.h5" --plan "$PLAN" >/dev/null 2>&1 || fail "generate"
 size=$(stat -c %s "$T/c.h5")
 head -c $((size * 2 / 3)) "$T/c.h5" >"$T/cut.h5"
-expect 1 cut.h5 "$B/kneebench-identify" "$T/cut.h5"
+expect 3 cut.h5 "$B/kneebench-identify" "$T/cut.h5"
 if [ -x "$B/kneebench-diagnose" ]; then
-    expect 1 cut.h5 "$B/kneebench-diagnose" "$T/cut.h5"
+    expect 3 cut.h5 "$B/kneebench-diagnose" "$T/cut.h5"
 fi
 head -c 5000 /dev/urandom >"$T/noise.h5"
 expect 3 noise.h5 "$B/kneebench-identify" "$T/noise.h5"

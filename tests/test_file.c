@@ -282,6 +282,27 @@ int main(int argc, char **argv)
     H5Fclose(fid);
     rc = kb_file_open(junk, 0, &f);
     KB_CHECK(rc == KB_ENOENT && strstr(kb_strerror(rc), "format"), "HDF5 but not ours: %s", kb_strerror(rc));
+    /* A campaign cut in half (a copy interrupted, a disk that filled): bad input data. */
+    {
+        FILE *in = fopen(tmp_path("campaign.h5"), "rb"), *out = fopen(junk, "wb");
+        char buf[65536];
+        KB_CHECK(in && out, "test files open");
+        if (!in || !out)
+            return kb_test_done("test_file");
+        fseek(in, 0, SEEK_END);
+        long half = ftell(in) / 2;
+        fseek(in, 0, SEEK_SET);
+        for (long left = half; left > 0;) {
+            size_t k = fread(buf, 1, left < (long)sizeof buf ? (size_t)left : sizeof buf, in);
+            if (!k) break;
+            fwrite(buf, 1, k, out);
+            left -= (long)k;
+        }
+        fclose(in);
+        fclose(out);
+        rc = kb_file_open(junk, 0, &f);
+        KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "truncated"), "truncated file: %s", kb_strerror(rc));
+    }
     kb_geometry bad = {0.2, 0.1};
     rc = kb_file_create(junk, &bad, &f);
     KB_CHECK(rc == KB_ERANGE, "bad geometry refused");
