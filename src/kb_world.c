@@ -512,6 +512,7 @@ struct kb_world {
     double x, v, a, u;     /* u: the command the servo ramps to */
     double u_from, t_cmd;  /* ramp start and time since the command arrived */
     double L, y_lag, force_model, force;
+    double force_model_prev; /* the model force one sample earlier (for the lag) */
     int saturated, stopped;
     gsl_rng *rng;
     gsl_odeiv2_step *stepper;
@@ -600,6 +601,7 @@ static double sensor_force(const kb_world *w, double lagged)
 static void cylinder_settle(kb_world *w)
 {
     w->force_model = cylinder_force(w);
+    w->force_model_prev = w->force_model;
     w->y_lag = w->force_model;
     w->force = sensor_force(w, w->y_lag);
 }
@@ -736,10 +738,17 @@ int kb_world_step(kb_world *w, double dt)
     /* Latch over the interval with this sample's inputs held, as kb_model_weights does,
      * so a clean world reproduces the model exactly. */
     w->L = kb_latch_step(&w->sw, w->L, w->x, w->v, dt);
+    w->force_model_prev = w->force_model;
     w->force_model = cylinder_force(w);
-    if (w->p.fx.force_lag.on)
-        w->y_lag = w->force_model + (w->y_lag - w->force_model) * exp(-dt / w->p.fx.force_lag.tau);
-    else
+    /* First-order lag tau dy/dt = F - y, integrated exactly for F varying linearly
+     * over the sample (first-order hold): with a = exp(-dt/tau),
+     * y <- a y + F - a F_prev - (F - F_prev)(tau/dt)(1 - a). Holding F over the sample
+     * instead would delay a ramp by about tau - dt/2, so the recorded lag would not be
+     * the world file's tau. */
+    if (w->p.fx.force_lag.on) {
+        double tau = w->p.fx.force_lag.tau, a = exp(-dt / tau), F = w->force_model, F0 = w->force_model_prev;
+        w->y_lag = a * w->y_lag + F - a * F0 - (F - F0) * (tau / dt) * (1.0 - a);
+    } else
         w->y_lag = w->force_model;
     w->force = sensor_force(w, w->y_lag);
     return KB_OK;

@@ -15,9 +15,10 @@ which never writes the world into the data). Requirements per case:
     --model linear must be named with its parameters.
 Tolerances (why): 15 % for linear coefficients (noise, the 7 % attenuation that
 smoothing the velocity gives v|v|); latch delay 35 % (it only shows in the short
-hyperextension dwell); force lag 10 % + 0.55 sample periods, because the emulator
-holds the force over each period (ZOH) when it lags it, which in continuous time is
-a lag shorter by up to half a period; inertia 10 % (a second derivative).
+hyperextension dwell); force lag 10 % + 0.55 sample periods (a lag of a few ms is a
+fraction of the 2.77 ms period: the estimate resolves it to about half a period;
+the emulator integrates the lag exactly for a force linear over each period);
+inertia 10 % (a second derivative).
 """
 import json
 import os

@@ -322,15 +322,16 @@ static void test_effects(void)
     KB_CHECK_CLOSE(maxabs_diff(F2, e.F, N), 0, 1e-9, "latch_delay: force of the delayed latch");
     KB_CHECK(maxabs_diff(e.F, c.F, N) > 10, "latch_delay changes the force");
 
-    /* force_lag: y_i = F_i + (y_{i-1} - F_i) exp(-dt/tau) on the model force, the
-     * exact first-order lag with the input held over each sample. */
+    /* force_lag: the exact first-order lag of the model force taken as linear over
+     * each sample, y_i = g y_{i-1} + F_i - g F_{i-1} - (F_i - F_{i-1}) (tau/dt)(1 - g). */
     p = p0; p.fx.force_lag.on = 1; p.fx.force_lag.tau = 0.004;
     drive(&p, 90, 90, &e);
     KB_CHECK_CLOSE(maxabs_diff(e.Fm, c.F, N), 0, 1e-9, "force_lag leaves the model force");
     double g = exp(-DT / 0.004), wl = 0;
     KB_CHECK_CLOSE(e.F[0], c.F[0], 1e-9, "lag settled at run start");
     for (int i = 1; i < N; i++)
-        wl = fmax(wl, fabs(e.F[i] - (c.F[i] + (e.F[i - 1] - c.F[i]) * g)));
+        wl = fmax(wl, fabs(e.F[i] - (g * e.F[i - 1] + c.F[i] - g * c.F[i - 1] -
+                                     (c.F[i] - c.F[i - 1]) * (0.004 / DT) * (1 - g))));
     KB_CHECK_CLOSE(wl, 0, 1e-9, "force_lag recurrence with tau = 4 ms");
     KB_CHECK(maxabs_diff(e.F, c.F, N) > 10, "force_lag visible");
 #undef DIFF
