@@ -312,6 +312,17 @@ static void writer_drain(struct writer *w)
         ;
 }
 
+/* The campaign file can take no more (disk full, I/O error): say why and how to get
+ * the flushed samples back, and drop the recorder; the caller ends the campaign. */
+static void writer_lost(struct writer *w, const char *why, const char *output)
+{
+    kb_err("%s", why);
+    kb_err("the samples flushed before are in %s; make it readable with: kneebench recover %s", output,
+           output);
+    kb_record_free(w->rec);
+    w->rec = NULL;
+}
+
 /* ---- frame helpers --------------------------------------------------------------- */
 
 static void status_state(int s)
@@ -1355,10 +1366,7 @@ int main(int argc, char **argv)
         rc = kb_record_run_begin(w.rec, &info);
         pthread_mutex_unlock(&w.lock);
         if (rc != KB_OK) {
-            kb_err("%s", kb_strerror(rc));
-            kb_err("make %s readable with: kneebench recover %s", cfg.output, cfg.output);
-            kb_record_free(w.rec);
-            w.rec = NULL;
+            writer_lost(&w, kb_strerror(rc), cfg.output);
             h5_broken = 1;
             code = KB_EXIT_FAIL;
             end = RUN_IO;
@@ -1385,19 +1393,12 @@ int main(int argc, char **argv)
         pthread_mutex_lock(&w.lock);
         if (atomic_load(&w.failed)) {
             /* The file cannot take more: leave it for kneebench recover. */
-            kb_err("%s", w.errmsg);
-            kb_err("the samples flushed before are in %s; make it readable with: kneebench "
-                   "recover %s", cfg.output, cfg.output);
-            kb_record_free(w.rec);
-            w.rec = NULL;
+            writer_lost(&w, w.errmsg, cfg.output);
             h5_broken = 1;
             code = KB_EXIT_FAIL;
             end = RUN_IO;
         } else if ((rc = kb_record_run_end(w.rec, status, &stats)) != KB_OK) {
-            kb_err("%s", kb_strerror(rc));
-            kb_err("make %s readable with: kneebench recover %s", cfg.output, cfg.output);
-            kb_record_free(w.rec);
-            w.rec = NULL;
+            writer_lost(&w, kb_strerror(rc), cfg.output);
             h5_broken = 1;
             code = KB_EXIT_FAIL;
             end = RUN_IO;

@@ -21,7 +21,7 @@
 #include <string.h>
 #include <unistd.h>
 
-static char path[4096];
+static const char *path; /* the one temporary input file (kb_fuzz.h) */
 
 /* LeakSanitizer hook (used only in sanitizer builds): HDF5 1.10.8 leaks internal
  * objects (~128 B) on some error paths of corrupt files, and this harness's corpus is
@@ -31,37 +31,10 @@ static char path[4096];
 const char *__lsan_default_suppressions(void);
 const char *__lsan_default_suppressions(void) { return "leak:libhdf5_serial.so\n"; }
 
-static void cleanup(void)
-{
-    if (path[0])
-        unlink(path);
-}
-
 int LLVMFuzzerInitialize(int *argc, char ***argv)
 {
-    const char *tmp = getenv("TMPDIR");
-    snprintf(path, sizeof path, "%s/kb-fuzz-h5-XXXXXX", tmp && *tmp ? tmp : "/tmp");
-    int fd = mkstemp(path);
-    if (fd < 0) {
-        perror("fuzz_h5file: mkstemp");
-        exit(1);
-    }
-    close(fd);
-    atexit(cleanup);
+    path = kb_fuzz_tmp_init("kb-fuzz-h5", "");
     H5Eset_auto2(H5E_DEFAULT, NULL, NULL);
-    return 0;
-}
-
-static int write_input(const uint8_t *data, size_t size)
-{
-    /* A new inode each time: HDF5 recognises an already-open file by device and inode. */
-    unlink(path);
-    FILE *fp = fopen(path, "wb");
-    if (!fp)
-        return -1;
-    size_t w = size ? fwrite(data, 1, size, fp) : 0;
-    if (fclose(fp) != 0 || w != size)
-        return -1;
     return 0;
 }
 
@@ -132,7 +105,7 @@ static void check_plan(void)
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
-    if (write_input(data, size) < 0)
+    if (kb_fuzz_tmp_write(data, size) < 0)
         return 0;
     check_campaign();
     KB_FUZZ_ASSERT(H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL) == 0);
