@@ -65,15 +65,17 @@ int main(int argc, char **argv)
             goto fail;
     }
     kb_record_stats st = {.planned = (uint64_t)n};
+    double te = now();
     if ((rc = kb_record_run_end(r, "complete", &st)) || (rc = kb_record_close(r))) {
         r = NULL;
         goto fail;
     }
-    double dt = now() - t0;
+    double t1 = now(), dt = t1 - t0;
     struct stat sb;
     stat(path, &sb);
-    printf("%ld samples, flush every %ld: %.3f s, %.0f samples/s, %.1f bytes/sample on disk\n", n, every, dt,
-           n / dt, (double)sb.st_size / n);
+    printf("%ld samples, flush every %ld: %.3f s, %.0f samples/s, %.1f bytes/sample on disk, "
+           "run end (with compaction) %.1f ms\n", n, every, dt, n / dt, (double)sb.st_size / n,
+           1e3 * (t1 - te));
     return 0;
 fail:
     fprintf(stderr, "bench_record: %s\n", kb_strerror(rc));

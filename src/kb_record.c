@@ -6,6 +6,7 @@
 #include "kb_h5.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <hdf5.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -19,7 +20,10 @@
 #endif
 
 /* Samples per chunk: 1024 samples are 2.8 s at 361.4 Hz, so a flush every 0.25 s
- * rewrites at most one partial chunk per dataset, and a whole run is a few chunks. */
+ * rewrites at most one partial chunk per dataset, and a whole run is a few chunks.
+ * The copies SWMR leaves behind are dropped by the compaction at run end (below);
+ * smaller chunks would leave fewer but compress worse (64 samples: 58 bytes/sample
+ * with 0.25 s flushes, 42 with rare ones, against 33 for 1024; docs/BENCHMARKS.md). */
 #define KB_REC_CHUNK 1024
 /* Samples buffered in memory before they are handed to HDF5 without a flush. */
 #define KB_REC_BUF 4096
@@ -393,6 +397,211 @@ static void kb_rec_close_ds(kb_recorder *r)
     }
 }
 
+/* ---- compaction at run end ----
+ *
+ * Why: while SWMR writing lasts, HDF5 never frees the old copy of a compressed chunk it
+ * rewrites (a reader may still be following the old address; H5Dchunk.c, H5Dearray.c:
+ * "only free ... if not doing SWMR writes"), so every 0.25 s flush leaves the partial
+ * 1024-sample chunk of each dataset behind as space no free-space manager knows of:
+ * 229 bytes/sample on disk instead of 33 (docs/BENCHMARKS.md). File-space strategies
+ * and persistent free space cannot help (the space is never freed), and neither can
+ * rewriting a run inside the same file. What does: copying the file's objects into a
+ * fresh file (H5Ocopy copies only the live chunks, compressed as they are), syncing it
+ * and renaming it over the campaign. The rename is atomic, so at every instant the
+ * campaign path holds either the old file or the complete new one: a crash at any point
+ * loses nothing (a left-over "<file>.compact~" is overwritten by the next compaction).
+ * Cost: one copy of the campaign per run (about 2 MB for 27 runs, milliseconds).
+ *
+ * Anything unusual (a symlink or hard-linked path, a root object other than groups,
+ * datasets and soft links, an attribute type other than numbers and strings, a full
+ * disk) leaves the file as it is: compaction only saves space, it never risks data. */
+
+/* Copy one attribute (numbers and strings; vlen strings converted and freed). */
+static herr_t kb_rec_copy_attr(hid_t loc, const char *name, const H5A_info_t *ai, void *op)
+{
+    hid_t dst = *(hid_t *)op, a, ft = -1, mt = -1, sp = -1, b = -1;
+    herr_t rc = -1;
+    void *buf = NULL;
+    (void)ai;
+    if ((a = H5Aopen(loc, name, H5P_DEFAULT)) < 0)
+        return -1;
+    if ((ft = H5Aget_type(a)) < 0 || (sp = H5Aget_space(a)) < 0)
+        goto out;
+    H5T_class_t c = H5Tget_class(ft);
+    if (c != H5T_INTEGER && c != H5T_FLOAT && c != H5T_STRING)
+        goto out;
+    if ((mt = H5Tget_native_type(ft, H5T_DIR_DEFAULT)) < 0)
+        goto out;
+    hssize_t n = H5Sget_simple_extent_npoints(sp);
+    size_t sz = H5Tget_size(mt);
+    if (n < 0 || !sz || !(buf = calloc((size_t)n ? (size_t)n : 1, sz)))
+        goto out;
+    if (H5Aread(a, mt, buf) < 0)
+        goto out;
+    int vl = c == H5T_STRING && H5Tis_variable_str(mt) > 0;
+    if ((b = H5Acreate2(dst, name, ft, sp, H5P_DEFAULT, H5P_DEFAULT)) >= 0 && H5Awrite(b, mt, buf) >= 0)
+        rc = 0;
+    if (vl)
+        H5Dvlen_reclaim(mt, sp, H5P_DEFAULT, buf);
+out:
+    free(buf);
+    if (b >= 0)
+        H5Aclose(b);
+    if (mt >= 0)
+        H5Tclose(mt);
+    if (ft >= 0)
+        H5Tclose(ft);
+    if (sp >= 0)
+        H5Sclose(sp);
+    H5Aclose(a);
+    return rc;
+}
+
+/* Copy the attributes of src onto dst. */
+static int kb_rec_copy_attrs(hid_t src, hid_t dst)
+{
+    hsize_t idx = 0;
+    return H5Aiterate2(src, H5_INDEX_NAME, H5_ITER_INC, &idx, kb_rec_copy_attr, &dst) < 0 ? -1 : 0;
+}
+
+static herr_t kb_rec_copy_link(hid_t loc, const char *name, const H5L_info_t *li, void *op);
+
+/* Copy the links of group src into group dst, in creation order where it is tracked
+ * (so readers list runs in recording order in the copy too). */
+static int kb_rec_copy_links(hid_t src, hid_t dst)
+{
+    hsize_t idx = 0;
+    unsigned crt = 0;
+    hid_t gcpl = H5Gget_create_plist(src);
+    if (gcpl >= 0) {
+        H5Pget_link_creation_order(gcpl, &crt);
+        H5Pclose(gcpl);
+    }
+    return H5Literate(src, (crt & H5P_CRT_ORDER_INDEXED) ? H5_INDEX_CRT_ORDER : H5_INDEX_NAME,
+                      H5_ITER_INC, &idx, kb_rec_copy_link, &dst) < 0 ? -1 : 0;
+}
+
+/* A group creation property list with only the link creation order of group src:
+ * passing H5Gget_create_plist's list itself to H5Gcreate2 in another file gives a group
+ * HDF5 1.10.8 cannot open again once it holds links in dense storage (checksum error
+ * in its fractal heap), so only what matters is carried over. */
+static hid_t kb_rec_gcpl(hid_t src)
+{
+    unsigned crt = 0;
+    hid_t from = H5Gget_create_plist(src), gcpl;
+    if (from < 0)
+        return -1;
+    int ok = H5Pget_link_creation_order(from, &crt) >= 0;
+    H5Pclose(from);
+    if (!ok || (gcpl = H5Pcreate(H5P_GROUP_CREATE)) < 0)
+        return -1;
+    if (crt && H5Pset_link_creation_order(gcpl, crt) < 0) {
+        H5Pclose(gcpl);
+        return -1;
+    }
+    return gcpl;
+}
+
+/* Copy one link: groups recreated with their link creation order, datasets and named
+ * datatypes with H5Ocopy (the live chunks, as stored), soft links as soft links. The
+ * attributes are copied by us, not by H5Ocopy: HDF5 1.10's H5Ocopy crashes on the
+ * variable-length string attributes of a group in dense attribute storage (a run has
+ * more than 8 attributes; HDFGroup/hdf5 issue 2414, fixed in 1.14.4). */
+static herr_t kb_rec_copy_link(hid_t loc, const char *name, const H5L_info_t *li, void *op)
+{
+    hid_t dst = *(hid_t *)op, s = -1, d = -1, gcpl = -1, ocpl = -1;
+    H5O_info_t oi;
+    int ok = 0;
+    if (li->type == H5L_TYPE_SOFT) {
+        char target[1024];
+        if (li->u.val_size > sizeof target || H5Lget_val(loc, name, target, sizeof target, H5P_DEFAULT) < 0)
+            return -1;
+        return H5Lcreate_soft(target, dst, name, H5P_DEFAULT, H5P_DEFAULT) < 0 ? -1 : 0;
+    }
+    if (li->type != H5L_TYPE_HARD || H5Oget_info_by_name(loc, name, &oi, H5P_DEFAULT) < 0)
+        return -1;
+    if (oi.type == H5O_TYPE_GROUP) {
+        ok = (s = H5Gopen2(loc, name, H5P_DEFAULT)) >= 0 && (gcpl = kb_rec_gcpl(s)) >= 0 &&
+             (d = H5Gcreate2(dst, name, H5P_DEFAULT, gcpl, H5P_DEFAULT)) >= 0 &&
+             kb_rec_copy_attrs(s, d) == 0 && kb_rec_copy_links(s, d) == 0;
+    } else if (oi.type == H5O_TYPE_DATASET || oi.type == H5O_TYPE_NAMED_DATATYPE) {
+        ok = (ocpl = H5Pcreate(H5P_OBJECT_COPY)) >= 0 &&
+             H5Pset_copy_object(ocpl, H5O_COPY_WITHOUT_ATTR_FLAG) >= 0 &&
+             H5Ocopy(loc, name, dst, name, ocpl, H5P_DEFAULT) >= 0 &&
+             (s = H5Oopen(loc, name, H5P_DEFAULT)) >= 0 && (d = H5Oopen(dst, name, H5P_DEFAULT)) >= 0 &&
+             kb_rec_copy_attrs(s, d) == 0;
+    }
+    if (ocpl >= 0)
+        H5Pclose(ocpl);
+    if (gcpl >= 0)
+        H5Pclose(gcpl);
+    if (s >= 0)
+        H5Oclose(s);
+    if (d >= 0)
+        H5Oclose(d);
+    return ok ? 0 : -1;
+}
+
+/* Write the compact copy of r->file to tmp and make it durable. */
+static int kb_rec_copy_to(kb_recorder *r, const char *tmp, mode_t mode)
+{
+    hid_t fapl = kb_rec_fapl(), dst;
+    int ok, fd;
+    if (fapl < 0)
+        return -1;
+    dst = H5Fcreate(tmp, H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
+    H5Pclose(fapl);
+    if (dst < 0)
+        return -1;
+    ok = kb_rec_copy_attrs(r->file, dst) == 0 && kb_rec_copy_links(r->file, dst) == 0;
+    if (H5Fclose(dst) < 0)
+        ok = 0;
+    if (!ok || (fd = open(tmp, O_RDWR)) < 0)
+        return -1;
+    ok = fchmod(fd, mode & 07777) == 0 && fsync(fd) == 0;
+    if (close(fd) != 0)
+        ok = 0;
+    return ok ? 0 : -1;
+}
+
+/* Called between runs with r->file open (not SWMR) and flushed. Returns KB_OK whether
+ * or not it compacted; an error only when the campaign file cannot be reopened. */
+static int kb_rec_compact(kb_recorder *r)
+{
+    struct stat sb;
+    size_t n = strlen(r->path) + sizeof ".compact~";
+    char *tmp = malloc(n), *dir, *slash;
+    int rc = KB_OK;
+    if (!tmp)
+        return KB_OK;
+    snprintf(tmp, n, "%s.compact~", r->path);
+    if (lstat(r->path, &sb) != 0 || !S_ISREG(sb.st_mode) || sb.st_nlink != 1 ||
+        kb_rec_copy_to(r, tmp, sb.st_mode) != 0) {
+        unlink(tmp);
+        free(tmp);
+        return KB_OK;
+    }
+    H5Fclose(r->file);
+    r->file = -1;
+    if (rename(tmp, r->path) != 0)
+        unlink(tmp);
+    else if ((dir = strdup(r->path))) {
+        /* the rename itself durable: sync the directory */
+        slash = strrchr(dir, '/');
+        if (slash)
+            slash[slash == dir ? 1 : 0] = '\0';
+        int fd = open(slash ? dir : ".", O_RDONLY | O_DIRECTORY);
+        if (fd >= 0) {
+            fsync(fd);
+            close(fd);
+        }
+        free(dir);
+    }
+    free(tmp);
+    rc = kb_rec_reopen(r);
+    return rc;
+}
+
 static int kb_rec_end(kb_recorder *r, const char *status, const kb_record_stats *st)
 {
     char path[KB_RUN_ID_MAX + 8], now[40];
@@ -428,7 +637,7 @@ static int kb_rec_end(kb_recorder *r, const char *status, const kb_record_stats 
         KB_REC_FAIL(r, "write final run attributes");
     if (H5Fflush(r->file, H5F_SCOPE_LOCAL) < 0)
         KB_REC_FAIL(r, "flush");
-    return KB_OK;
+    return kb_rec_compact(r);
 }
 
 int kb_record_run_end(kb_recorder *r, const char *status, const kb_record_stats *st)

@@ -13,7 +13,14 @@
  *   kb_record_flush      extends the datasets, writes the buffered samples and flushes
  *                        the file, so a SWMR reader sees them and a crash keeps them;
  *   kb_record_run_end    flushes, closes the file (ending SWMR writing), reopens it
- *                        without SWMR, and writes the final status and counters.
+ *                        without SWMR, writes the final status and counters, then
+ *                        compacts the file: SWMR never frees the old copies of the
+ *                        compressed chunks each flush rewrites (7x the data with 0.25 s
+ *                        flushes), so the file's objects are copied into
+ *                        "<file>.compact~", synced and renamed over the file (atomic:
+ *                        a crash leaves the old file or the new one, never less). Not
+ *                        done (the file kept as it is) when the path is a symlink or has
+ *                        other hard links, or the copy fails (a full disk, say).
  *
  * So one campaign file holds every run; between runs the file is closed and ordinary
  * readers can open it. A crash during a run leaves status = "incomplete" on that run and
@@ -81,7 +88,9 @@ uint64_t kb_record_flushed(const kb_recorder *r);
 /* Samples appended to the current run (flushed or not). */
 uint64_t kb_record_appended(const kb_recorder *r);
 /* End the run: flush, leave SWMR, write status ("complete" | "aborted" |
- * "incomplete"), the counters of st (may be NULL), samples and ended. */
+ * "incomplete"), the counters of st (may be NULL), samples and ended, and compact the
+ * file (see above; the file is a new inode afterwards, and needs room for a copy of
+ * itself while it lasts). */
 int kb_record_run_end(kb_recorder *r, const char *status, const kb_record_stats *st);
 /* Close the file. A run still open is ended with status "incomplete" first. */
 int kb_record_close(kb_recorder *r);

@@ -11,6 +11,7 @@
 #include <signal.h>
 #include <string.h>
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -404,9 +405,127 @@ static void test_not_campaign(void)
     H5Fclose(f);
 }
 
+/* Record nruns runs of n samples each into file, flushing every `every` samples (90 is
+ * the daemon's 0.25 s flush interval at 361.4 Hz; the daemon's own flushes come every
+ * 90-108 samples, so odd sizes are mixed in), and return the file's size in bytes. */
+static long long record_campaign(const char *file, int nruns, uint64_t n, uint64_t every)
+{
+    kb_recorder *r;
+    kb_geometry g = kb_geometry_default();
+    static const char *ids[] = {"F090E180_normal", "F000E000_slow", "F180E090_fast", "F090E090_slow"};
+    struct stat sb;
+    KB_CHECK(kb_record_open(file, &g, 1, &r) == KB_OK, "open %s: %s", file, kb_strerror(KB_EIO));
+    for (int k = 0; k < nruns; k++) {
+        kb_run_info in = info_for(ids[k]);
+        KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin %s: %s", ids[k], kb_strerror(KB_EIO));
+        uint64_t i = 0, step = every;
+        while (i < n) {
+            uint64_t to = i + step < n ? i + step : n;
+            append_range(r, i, to);
+            KB_CHECK(kb_record_flush(r) == KB_OK, "flush: %s", kb_strerror(KB_EIO));
+            i = to;
+            step = every + (every > 1 ? (i / every) % 19 : 0); /* 90..108 for every = 90 */
+        }
+        KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end: %s", kb_strerror(KB_EIO));
+    }
+    KB_CHECK(kb_record_close(r) == KB_OK, "close");
+    KB_CHECK(stat(file, &sb) == 0, "stat %s", file);
+    return (long long)sb.st_size;
+}
+
+/* Write amplification (issue 6 d): while SWMR writing lasts, HDF5 leaves every
+ * rewritten compressed chunk's old copy in the file, so frequent flushes used to make a
+ * campaign 7 times larger (229 bytes/sample against 33). The recorder now compacts the
+ * file at each run end; a campaign flushed every 0.25 s must come out within 1.5 times
+ * the size of the same samples flushed rarely (one flush per 4096 samples, where
+ * nothing is rewritten), and below their uncompressed size (6 doubles, an int32 and a
+ * uint16: 54 bytes/sample), which the old 7x cannot. Sizes, not times. */
+static void test_write_amplification(void)
+{
+    const char *tmp = getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp";
+    char often[1024], rare[1024];
+    const int nruns = 3;
+    const uint64_t n = 6000;
+    snprintf(often, sizeof often, "%s/often.h5", tmp);
+    snprintf(rare, sizeof rare, "%s/rare.h5", tmp);
+    long long so = record_campaign(often, nruns, n, 90), sr = record_campaign(rare, nruns, n, 4096);
+    double bo = (double)so / (nruns * n), br = (double)sr / (nruns * n);
+    printf("# %d runs x %llu samples: %.1f bytes/sample flushed every 90, %.1f every 4096\n", nruns,
+           (unsigned long long)n, bo, br);
+    KB_CHECK(bo <= 1.5 * br, "flushes every 0.25 s: %.1f bytes/sample, more than 1.5 x %.1f (rare "
+             "flushes): write amplification is back", bo, br);
+    KB_CHECK(bo < 54.0, "%.1f bytes/sample: more than the uncompressed samples", bo);
+
+    /* what compaction must keep: every run, in recording order, with its values and
+     * attributes, and objects other programs added (a model group, a soft link) */
+    kb_file *kf;
+    KB_CHECK(kb_file_open(often, 0, &kf) == KB_OK, "kb_file_open compacted: %s", kb_strerror(KB_EIO));
+    if (kf) {
+        KB_CHECK(kb_file_nruns(kf) == 3, "runs after compaction: %zu", kb_file_nruns(kf));
+        KB_CHECK(kb_file_nruns(kf) == 3 && !strcmp(kb_file_run_name(kf, 0), "F090E180_normal") &&
+                     !strcmp(kb_file_run_name(kf, 1), "F000E000_slow") &&
+                     !strcmp(kb_file_run_name(kf, 2), "F180E090_fast"),
+                 "runs listed in recording order after compaction");
+        kb_file_close(kf);
+    }
+    hid_t f = H5Fopen(often, H5F_ACC_RDWR, H5P_DEFAULT);
+    KB_CHECK(f >= 0, "open compacted file");
+    check_values(f, "F180E090_fast", (long long)n);
+    hid_t m = H5Gcreate2(f, "models", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    KB_CHECK(m >= 0 && kb_h5_attr_set_string(m, "note", "kept") == KB_OK, "add /models");
+    H5Gclose(m);
+    KB_CHECK(H5Lcreate_soft("/runs/F000E000_slow", f, "latest", H5P_DEFAULT, H5P_DEFAULT) >= 0, "soft link");
+    H5Fclose(f);
+    kb_recorder *r;
+    kb_run_info in = info_for("F090E090_slow");
+    KB_CHECK(kb_record_open(often, NULL, 0, &r) == KB_OK, "reopen to add a run: %s", kb_strerror(KB_EIO));
+    KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin");
+    append_range(r, 0, 100);
+    KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end");
+    KB_CHECK(kb_record_close(r) == KB_OK, "close");
+    char s[64] = "";
+    f = H5Fopen(often, H5F_ACC_RDONLY, H5P_DEFAULT);
+    KB_CHECK(f >= 0, "open after the 4th run");
+    read_str(f, "format", s, sizeof s);
+    KB_CHECK(!strcmp(s, "kneebench"), "root attribute format kept: %s", s);
+    hid_t rg = H5Gopen2(f, "runs/F000E000_slow", H5P_DEFAULT);
+    read_str(rg, "cadence", s, sizeof s);
+    KB_CHECK(!strcmp(s, "normal") && read_int_attr(rg, "samples") == (long long)n,
+             "run attributes kept (cadence %s)", s);
+    H5Gclose(rg);
+    m = H5Gopen2(f, "models", H5P_DEFAULT);
+    s[0] = '\0';
+    if (m >= 0)
+        read_str(m, "note", s, sizeof s);
+    KB_CHECK(m >= 0 && !strcmp(s, "kept"), "/models and its attribute kept");
+    if (m >= 0)
+        H5Gclose(m);
+    KB_CHECK(H5Lexists(f, "latest", H5P_DEFAULT) > 0 && read_len(f, "F000E000_slow", "time") == (long long)n,
+             "soft link and data kept");
+    KB_CHECK(read_len(f, "F090E090_slow", "force") == 100, "4th run recorded");
+    H5Fclose(f);
+    snprintf(path, sizeof path, "%s", often);
+    check_reader("F090E090_slow", 100);
+
+    /* a campaign path that is a symlink stays one (compaction is skipped there) */
+    char link[1100];
+    struct stat sb;
+    snprintf(link, sizeof link, "%s/link.h5", tmp);
+    KB_CHECK(symlink(rare, link) == 0, "symlink");
+    KB_CHECK(kb_record_open(link, NULL, 0, &r) == KB_OK, "open through a symlink");
+    KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin");
+    append_range(r, 0, 100);
+    KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end");
+    KB_CHECK(kb_record_close(r) == KB_OK, "close");
+    KB_CHECK(lstat(link, &sb) == 0 && S_ISLNK(sb.st_mode), "the symlink is still a symlink");
+    snprintf(path, sizeof path, "%s", rare);
+    check_reader("F090E090_slow", 100);
+}
+
 int main(void)
 {
     test_layout();
+    test_write_amplification();
     test_crash();
     test_full_disk();
     test_not_campaign();
