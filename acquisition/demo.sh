@@ -99,6 +99,8 @@ step_frame() {
     echo "emulator pid $FRAME_PID listening on 127.0.0.1:$FRAME_PORT"
 }
 
+# The demo owns DIR (it rewrites the plan too): a campaign.h5 from an earlier demo is
+# replaced (--overwrite), where kneebenchd alone refuses an existing file.
 step_acquire() {
     say "acquire: kneebenchd drives the frame through the plan -> $CAMPAIGN"
     local rc=0
@@ -108,7 +110,7 @@ step_acquire() {
     *) echo "live view: open http://$HTTP/ in a browser" ;;
     esac
     "$KB/kneebenchd" --foreground --no-pause --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" \
-        --out "$CAMPAIGN" --run-dir "$OUT/run" --log "$OUT/kneebenchd.log" \
+        --out "$CAMPAIGN" --overwrite --run-dir "$OUT/run" --log "$OUT/kneebenchd.log" \
         --summary "$OUT/summary.txt" ${RUNS:+--runs "$RUNS"} ${HTTP:+--http "$HTTP"} || rc=$?
     if [ $rc -ne 0 ]; then
         echo "kneebench-demo: kneebenchd failed (exit $rc); last lines of $OUT/kneebenchd.log:" >&2

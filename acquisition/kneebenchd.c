@@ -889,7 +889,8 @@ static void usage(FILE *out)
             "      --no-pause        never wait for the operator between dial settings\n"
             "      --frame HOST:PORT the frame's Modbus TCP address\n"
             "      --plan FILE       the plan from kneebench profile\n"
-            "  -o, --out FILE        the campaign file to write\n"
+            "  -o, --out FILE        the campaign file to write (must not exist, or be empty)\n"
+            "      --overwrite       replace the campaign file if it exists (its runs are lost)\n"
             "      --runs ID,ID...   record only these runs\n"
             "      --run-dir DIR     where the status socket lives\n"
             "      --pidfile FILE    write the pid there (locked while running)\n"
@@ -899,9 +900,9 @@ static void usage(FILE *out)
             "      --http ADDR       serve the live view on ADDR (HOST:PORT, loopback; port 0:\n"
             "                        any free port, logged)\n"
             "  -h, --help, --version\n\n"
-            "Exit: 0 campaign complete, 1 failure (I/O, disk full), 2 usage or config,\n"
-            "3 bad plan or profile refused, 4 frame unreachable or lost, 5 interlock,\n"
-            "6 stopped by SIGTERM/SIGINT.\n");
+            "Exit: 0 campaign complete, 1 failure (I/O, disk full), 2 usage or config (also:\n"
+            "the campaign file exists), 3 bad plan or profile refused, 4 frame unreachable or\n"
+            "lost, 5 interlock, 6 stopped by SIGTERM/SIGINT.\n");
 }
 
 /* Is there room for one more run? HDF5 cannot be relied on when the disk fills while
@@ -1008,13 +1009,13 @@ int main(int argc, char **argv)
     char *ovr_frame = NULL, *ovr_plan = NULL, *ovr_out = NULL, *ovr_rundir = NULL;
     char *ovr_pid = NULL, *ovr_log = NULL, *ovr_level = NULL, *summary_path = NULL;
     const char *http_listen = NULL;
-    int foreground = 0, lockstep = 0, rc, code = KB_EXIT_OK;
+    int foreground = 0, lockstep = 0, overwrite = 0, rc, code = KB_EXIT_OK;
     const char **ids_p = NULL;
     int h5_broken = 0; /* a write to the campaign file failed (disk full) */
     struct run_summary *summ = NULL;
     size_t nsumm = 0;
     enum { O_READY = 256, O_LOCKSTEP, O_NOPAUSE, O_FRAME, O_PLAN, O_RUNS, O_RUNDIR, O_PID, O_LOG,
-           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP };
+           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP, O_OVERWRITE };
     static const struct option opts[] = {
         {"config", required_argument, 0, 'c'}, {"foreground", no_argument, 0, 'f'},
         {"ready-fd", required_argument, 0, O_READY}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -1024,7 +1025,8 @@ int main(int argc, char **argv)
         {"pidfile", required_argument, 0, O_PID}, {"log", required_argument, 0, O_LOG},
         {"log-level", required_argument, 0, O_LEVEL}, {"help", no_argument, 0, 'h'},
         {"summary", required_argument, 0, O_SUMMARY}, {"http", required_argument, 0, O_HTTP},
-        {"version", no_argument, 0, O_VERSION}, {0, 0, 0, 0}};
+        {"version", no_argument, 0, O_VERSION}, {"overwrite", no_argument, 0, O_OVERWRITE},
+        {0, 0, 0, 0}};
 
     kb_log_init(argv[0], KB_LOG_INFO);
     int o;
@@ -1045,6 +1047,7 @@ int main(int argc, char **argv)
         case O_LEVEL: ovr_level = optarg; break;
         case O_SUMMARY: summary_path = optarg; break;
         case O_HTTP: http_listen = optarg; break;
+        case O_OVERWRITE: overwrite = 1; break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case O_VERSION: kb_cli_version("kneebenchd"); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -1101,6 +1104,16 @@ int main(int argc, char **argv)
         cfg.frame_lockstep = 1;
     if ((rc = kb_config_check(&cfg)) != KB_OK) {
         kb_err("%s", kb_strerror(rc));
+        return KB_EXIT_USAGE;
+    }
+    /* The campaign file is created anew (truncated): an existing one holds recorded
+     * runs, so it is replaced only when asked, before anything moves. An empty file
+     * (mktemp) holds nothing and is taken as it is. */
+    struct stat out_st;
+    if (!overwrite && lstat(cfg.output, &out_st) == 0 && (!S_ISREG(out_st.st_mode) || out_st.st_size > 0)) {
+        kb_err("campaign file %s already exists; not overwriting it (its runs would be lost): "
+               "give another file with -o/--out (or output in the configuration), move it away, "
+               "or pass --overwrite to replace it", cfg.output);
         return KB_EXIT_USAGE;
     }
     kb_log_set_level((enum kb_log_level)kb_log_parse_level(cfg.log_level));

@@ -94,3 +94,6 @@ KB_TESTS += tests/fault_bad_inputs.sh
 EXTRA_DIST += tests/fault_bad_inputs.sh
 KB_TESTS += tests/diagnose_cli.sh
 EXTRA_DIST += tests/diagnose_cli.sh
+# ---- kneebenchd refuses to overwrite an existing campaign file (issue 6 d) ----
+KB_TESTS += tests/daemon_overwrite.sh
+EXTRA_DIST += tests/daemon_overwrite.sh
