@@ -5,6 +5,13 @@ tests_test_record_SOURCES = tests/test_record.c
 tests_test_record_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_record
 
+# kb_link against a scripted fake frame (answers in pieces, exceptions, garbage, silence).
+check_PROGRAMS += tests/test_link
+tests_test_link_SOURCES = tests/test_link.c acquisition/kb_link.c acquisition/kb_link.h
+tests_test_link_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition
+tests_test_link_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_link
+
 check_PROGRAMS += tests/test_config
 tests_test_config_SOURCES = tests/test_config.c
 tests_test_config_LDADD = $(TEST_LDADD)
