@@ -20,6 +20,7 @@
  * With a lockstep frame (the emulator's --lockstep) wall time means nothing: the loop
  * runs as fast as exchanges go and nothing is late or missed.
  */
+#define _GNU_SOURCE /* sem_clockwait: the writer sleeps on CLOCK_MONOTONIC, immune to clock steps */
 #include "kb_cli.h"
 #include "kb_config.h"
 #include "kb_dstatus.h"
@@ -146,6 +147,7 @@ struct writer {
     atomic_int quit;
     atomic_int failed;    /* the recorder failed: the run must stop */
     sem_t drained;        /* posted when a drain request is done */
+    sem_t kick;           /* posted to wake the writer before its next flush */
     char errmsg[1024];
     int errcode;
     double flush_s;
@@ -229,10 +231,14 @@ static uint64_t pacer_wait(struct pacer *p, uint64_t k, int *late)
         return k;
     for (;;) {
         d = pacer_deadline(p, k);
-        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &d, NULL) == EINTR)
-            if (atomic_load(&g_stop))
-                return k;
+        /* Usually exchange_paced has slept to this deadline already: no second sleep. */
         clock_gettime(CLOCK_MONOTONIC, &now);
+        if (ts_diff_ns(&now, &d) < 0) {
+            while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &d, NULL) == EINTR)
+                if (atomic_load(&g_stop))
+                    return k;
+            clock_gettime(CLOCK_MONOTONIC, &now);
+        }
         long long behind = ts_diff_ns(&now, &d);
         if (behind <= half) {
             if (behind > tenth)
@@ -265,14 +271,21 @@ static void *writer_main(void *arg)
     kb_sample buf[BATCH];
     double last_flush = now_mono();
     while (!atomic_load(&w->quit)) {
-        /* Wake every 50 ms: the ring holds minutes of samples, the flush interval is
-         * 0.25 s, and each wake-up is a context switch the daemon's CPU budget at
-         * 361.4 Hz (docs/BENCHMARKS.md) pays for; a drain request waits one nap at most. */
-        struct timespec nap = {0, 50 * 1000000L};
+        /* Wake once per flush interval (config: 0.01-0.5 s), or when kicked (a drain
+         * request, quit): the ring holds minutes of samples, and each wake-up is a
+         * context switch the daemon's CPU budget at 361.4 Hz pays for
+         * (docs/BENCHMARKS.md). */
         int drain = atomic_load(&w->drain);
-        if (!drain)
-            nanosleep(&nap, NULL);
+        if (!drain) {
+            struct timespec until;
+            double t = fmax(last_flush + w->flush_s, now_mono() + 0.005);
+            until.tv_sec = (time_t)t;
+            until.tv_nsec = (long)((t - floor(t)) * 1e9);
+            while (sem_clockwait(&w->kick, CLOCK_MONOTONIC, &until) < 0 && errno == EINTR)
+                ;
+        }
         if (!atomic_load(&w->active)) {
+            last_flush = now_mono(); /* nothing to flush: sleep a whole interval */
             if (atomic_exchange(&w->drain, 0))
                 sem_post(&w->drained);
             continue;
@@ -285,10 +298,12 @@ static void *writer_main(void *arg)
                 rc = kb_record_append(w->rec, buf, n);
         double now = now_mono();
         drain = atomic_load(&w->drain);
-        if (rc == KB_OK && !atomic_load(&w->failed) && (drain || now - last_flush >= w->flush_s)) {
-            rc = kb_record_flush(w->rec);
+        if (drain || now - last_flush >= w->flush_s) {
+            if (rc == KB_OK && !atomic_load(&w->failed)) {
+                rc = kb_record_flush(w->rec);
+                atomic_store(&g_st.flushed, kb_record_flushed(w->rec));
+            }
             last_flush = now;
-            atomic_store(&g_st.flushed, kb_record_flushed(w->rec));
         }
         if (rc != KB_OK && !atomic_load(&w->failed)) {
             /* kb_strerror is per thread: copy the message for the main thread. */
@@ -308,6 +323,7 @@ static void *writer_main(void *arg)
 static void writer_drain(struct writer *w)
 {
     atomic_store(&w->drain, 1);
+    sem_post(&w->kick);
     while (sem_wait(&w->drained) < 0 && errno == EINTR)
         ;
 }
@@ -336,6 +352,34 @@ static int exchange(struct acq *a, uint16_t control, double x, kb_frame_meas *m)
     kb_frame_cmd c = {.control = control, .run = a->runno, .seq = ++a->seq, .position_cmd = x};
     int rc = kb_link_exchange(a->link, &c, m);
     if (rc == KB_OK) {
+        a->last = *m;
+        a->have_last = 1;
+    }
+    return rc;
+}
+
+/* One paced sample: send the command, sleep until slot `next`'s deadline, then read the
+ * answer, which has been waiting since a fraction of a millisecond after the send. The
+ * alternative, blocking for the answer and then sleeping, wakes the thread twice per
+ * sample; at 361.4 Hz those wake-ups were most of the daemon's CPU (docs/BENCHMARKS.md).
+ * Nothing is lost by reading later: the next command is sent at that deadline in either
+ * case, after the answer has been checked (interlocks), so the daemon reacts as soon as
+ * before. The caller's pacer_wait(next) then finds its deadline passed and returns at
+ * once. Lockstep: no sleep (the frame's clock is the exchange). */
+static int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t control,
+                          double x, kb_frame_meas *m)
+{
+    kb_frame_cmd c = {.control = control, .run = a->runno, .seq = ++a->seq, .position_cmd = x};
+    int rc = kb_link_send(a->link, &c);
+    if (rc != KB_OK)
+        return rc;
+    if (!p->lockstep) {
+        struct timespec d = pacer_deadline(p, next);
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &d, NULL) == EINTR)
+            if (atomic_load(&g_stop))
+                break;
+    }
+    if ((rc = kb_link_receive(a->link, m)) == KB_OK) {
         a->last = *m;
         a->have_last = 1;
     }
@@ -411,7 +455,7 @@ static int move_and_hold(struct acq *a, double target, double hold_s, int wait_o
             x = target;
         else
             x += target > x ? step : -step;
-        rc = exchange(a, KB_CTL_ENABLE, x, &m);
+        rc = exchange_paced(a, &p, k, KB_CTL_ENABLE, x, &m);
         if (rc == KB_ELINK) {
             if ((rc = reconnect(a, flexion, extension)) != KB_OK)
                 return rc;
@@ -472,7 +516,7 @@ static int go_safe(struct acq *a)
     pacer_start(&p, a->rate, a->lockstep);
     for (; k < limit; k++) {
         pacer_wait(&p, k, &late);
-        rc = exchange(a, KB_CTL_SAFE, a->cfg->safe_position_m, &m);
+        rc = exchange_paced(a, &p, k + 1, KB_CTL_SAFE, a->cfg->safe_position_m, &m);
         if (rc != KB_OK)
             return rc;
         near = fabs(m.position - a->cfg->safe_position_m) < 1e-5 ? near + 1 : 0;
@@ -594,7 +638,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
             break;
         double t_host = now_mono() - t_run0;
         double x = catch_up_limit(pr, k, have_sent, last_sent);
-        rc = exchange(a, KB_CTL_ENABLE, x, &m);
+        rc = exchange_paced(a, &p, k + 1, KB_CTL_ENABLE, x, &m);
         if (rc == KB_ELINK) {
             gaps++;
             atomic_store(&g_st.gaps, gaps);
@@ -1244,6 +1288,7 @@ int main(int argc, char **argv)
     w.flush_s = cfg.flush_interval_s;
     pthread_mutex_init(&w.lock, NULL);
     sem_init(&w.drained, 0, 0);
+    sem_init(&w.kick, 0, 0);
     /* 2^17 samples: six minutes at 361.4 Hz before a stalled disk stops a run. */
     if (kb_ring_init(&w.ring, 17) < 0) {
         kb_err("out of memory");
@@ -1450,6 +1495,7 @@ int main(int argc, char **argv)
 
 out_stop_writer:
     atomic_store(&w.quit, 1);
+    sem_post(&w.kick);
     pthread_join(w.thread, NULL);
     if (w.rec && (rc = kb_record_close(w.rec)) != KB_OK) {
         kb_err("%s", kb_strerror(rc));
