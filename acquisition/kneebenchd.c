@@ -605,12 +605,6 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
     double last_sent = 0;
     const kb_config *c = a->cfg;
 
-    atomic_store(&g_st.samples, 0);
-    atomic_store(&g_st.late, 0);
-    atomic_store(&g_st.missed, 0);
-    atomic_store(&g_st.gaps, 0);
-    atomic_store(&g_st.flushed, 0);
-    atomic_store(&g_st.planned, pr->n);
     a->runno = (uint16_t)(si + 1);
     status_state(KB_DS_RECORDING);
     pacer_start(&p, a->rate, a->lockstep);
@@ -1358,6 +1352,15 @@ int main(int argc, char **argv)
     for (size_t si = 0; si < a.nsel && end == RUN_COMPLETE; si++) {
         const kb_plan_run *pr = &a.plan->runs[a.sel[si]];
         kb_record_stats stats = {0};
+        /* The status names this run from its approach on: its counters start there too,
+         * not with the previous run's. */
+        atomic_store(&g_st.samples, 0);
+        atomic_store(&g_st.late, 0);
+        atomic_store(&g_st.missed, 0);
+        atomic_store(&g_st.gaps, 0);
+        atomic_store(&g_st.flushed, 0);
+        atomic_store(&g_st.planned, pr->n);
+        atomic_store(&g_st.cycle, 0);
         atomic_store(&g_st.run_index, (int)si);
         atomic_store(&g_st.dial_flexion, pr->dial_flexion);
         atomic_store(&g_st.dial_extension, pr->dial_extension);

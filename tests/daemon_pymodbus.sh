@@ -23,6 +23,10 @@ for n in 1 2; do
         kill -0 "$DAEMON_PID" 2>/dev/null || fail "daemon exited before pause $n"
         i=$((i + 1)); [ $i -lt 400 ] || fail "no operator pause $n"; sleep 0.05
     done
+    # paused before run n: its counters, not the previous run's
+    "$B/kneebench-status" --socket "$SOCK" >"$T/pause$n.txt"
+    grep -q '^samples: 0 of [1-9]' "$T/pause$n.txt" && grep -q '^flushed: 0$' "$T/pause$n.txt" ||
+        fail "pause $n: the status shows another run's counters: $(tr '\n' ' ' <"$T/pause$n.txt")"
     "$B/kneebench" status --socket "$SOCK" --continue >"$T/cont.out" || fail "--continue: $(cat "$T/cont.out")"
     ok "operator pause $n confirmed: $(grep '^dials' <("$B/kneebench-status" --socket "$SOCK"))"
 done
