@@ -13,7 +13,10 @@
  * 1-D search of the fit-set residual sum of squares (grid, then Brent via GSL).
  *
  * force_lag is applied to the whole design (the lag is linear: lag(A b + Z g) =
- * lag(A) b + lag(Z) g); latch_delay and the switch constants change the weights.
+ * lag(A) b + lag(Z) g); latch_delay and the switch constants change the weights;
+ * viscosity_drift scales the damping columns of the base design by (1 + beta t), so the
+ * drift multiplies whatever c_p the fit finds (SPEC §7) instead of c_p fixed from an
+ * earlier fit.
  */
 #include "kb_diagnose.h"
 
@@ -60,7 +63,8 @@ static const effect_def effect_defs[KB_EFFECT_COUNT] = {
     [KB_EFFECT_LATCH_DELAY] = {"latch_delay", 1, 1e-4, 0.5, "tau", "s", 1, 1},
     [KB_EFFECT_FORCE_LAG] = {"force_lag", 1, 1e-5, 0.1, "tau", "s", 0},
     [KB_EFFECT_INERTIA] = {"inertia", 0, 0, 0, NULL, NULL, 0},
-    [KB_EFFECT_VISCOSITY] = {"viscosity_drift", 0, 0, 0, NULL, NULL, 0},
+    /* range: +-1.5 / (longest run) at search time (search_theta_win) */
+    [KB_EFFECT_VISCOSITY] = {"viscosity_drift", 2, -0.2, 0.2, "beta", "1/s", 0},
     [KB_EFFECT_OFFSET_DRIFT] = {"offset_drift", 0, 0, 0, NULL, NULL, 0},
     [KB_EFFECT_MAINS_HUM] = {"mains_hum", 2, 49.0, 61.0, "f", "Hz", 0},
     [KB_EFFECT_STIFFNESS2] = {"stiffness_nonlinear", 0, 0, 0, NULL, NULL, 0},
@@ -139,7 +143,6 @@ typedef struct dgroup {
     int rank;
     double *yt;           /* y projected off the base (nfit) */
     double beta[3 * KB_MODEL_MAX_PHASES], se[3 * KB_MODEL_MAX_PHASES];
-    double chat[KB_MODEL_MAX_PHASES]; /* damping coefficients of the current model */
 } dgroup;
 
 typedef struct ctx {
@@ -158,7 +161,7 @@ typedef struct ctx {
     /* cache of the base projection */
     int cache_valid;
     kb_switch_params cache_sw;
-    double cache_lag;
+    double cache_lag, cache_visc;
     int cache_alt;
     /* bootstrap */
     int nblocks;
@@ -169,6 +172,7 @@ typedef struct ctx {
     int halves;           /* held-out runs fall into two halves (cross-fitting) */
     double *xfit_e;       /* sum of nw over runs: scratch for cross-fitted errors */
     double dt_med;        /* typical sample period of the fit runs [s] */
+    double t_max;         /* longest run time of the evaluated runs [s] */
     char msg[256];
     char vdesc[96];
 } ctx;
@@ -198,7 +202,6 @@ static int ncols_of(const ctx *c, kb_effect e)
     switch (e) {
     case KB_EFFECT_COULOMB:
     case KB_EFFECT_INERTIA:
-    case KB_EFFECT_VISCOSITY:
     case KB_EFFECT_OFFSET_DRIFT:
     case KB_EFFECT_STIFFNESS2: return 1;
     case KB_EFFECT_ASYMMETRIC:
@@ -219,11 +222,12 @@ static int spec_kz(const ctx *c, const spec *s)
     return k;
 }
 
-/* Switch constants and lag implied by a spec. */
-static void spec_derive(const ctx *c, const spec *s, kb_switch_params *sw, double *lag)
+/* Switch constants, lag and viscosity drift implied by a spec. */
+static void spec_derive(const ctx *c, const spec *s, kb_switch_params *sw, double *lag, double *visc)
 {
     *sw = c->opt->sw;
     *lag = 0;
+    *visc = 0;
     for (int i = 0; i < s->n; i++) {
         double th = s->a[i].theta;
         switch (s->a[i].e) {
@@ -233,6 +237,7 @@ static void spec_derive(const ctx *c, const spec *s, kb_switch_params *sw, doubl
         case KB_EFFECT_SWITCH_X0: sw->x0 = th; break;
         case KB_EFFECT_SWITCH_V0: sw->v0 = th; break;
         case KB_EFFECT_FORCE_LAG: *lag = th; break;
+        case KB_EFFECT_VISCOSITY: *visc = th; break;
         default: break;
         }
     }
@@ -283,7 +288,7 @@ static int weights_for(ctx *c, drun *d, const kb_switch_params *sw, const double
 static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
 {
     kb_switch_params sw;
-    double lag;
+    double lag, visc;
     const double *W;
     int rc;
     size_t nw = d->nw, w0 = d->w0;
@@ -291,18 +296,22 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
                  *a = d->acc[c->alt] + w0;
     int np = c->np;
 
-    spec_derive(c, s, &sw, &lag);
+    spec_derive(c, s, &sw, &lag, &visc);
     if ((rc = weights_for(c, d, &sw, &W)))
         return rc;
     if (want_A) {
         kb_model_design(c->kind, nw, W, x, v, d->A);
+        /* viscosity_drift: c_p (1 + beta t), every phase, t from run start */
+        if (visc != 0)
+            for (size_t i = 0; i < nw; i++)
+                for (int p = 0; p < np; p++)
+                    d->A[i * c->nb + KB_COEF_PER_PHASE * p + KB_COEF_C] *= 1.0 + visc * t[i];
         if (lag > 0)
             for (int j = 0; j < c->nb; j++)
                 lag_filter(nw, t, lag, d->A + j, (size_t)c->nb);
     }
     if (kz == 0)
         return KB_OK;
-    const dgroup *g = &c->g[d->group];
     int col = 0;
     for (int k = 0; k < s->n; k++) {
         double th = s->a[k].theta;
@@ -327,16 +336,6 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
         case KB_EFFECT_INERTIA:
             for (size_t i = 0; i < nw; i++)
                 Z[i * kz + col] = a[i];
-            break;
-        case KB_EFFECT_VISCOSITY:
-            /* c_p (1 + beta t): the added force is beta t sum_p c_p W_p v, linear in beta
-             * once c_p is taken from the current model (refreshed after each round). */
-            for (size_t i = 0; i < nw; i++) {
-                double cv = 0;
-                for (int p = 0; p < np; p++)
-                    cv += g->chat[p] * W[i * np + p];
-                Z[i * kz + col] = t[i] * cv * v[i];
-            }
             break;
         case KB_EFFECT_OFFSET_DRIFT:
             for (size_t i = 0; i < nw; i++)
@@ -379,11 +378,12 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
 static int base_projection(ctx *c, const spec *s)
 {
     kb_switch_params sw;
-    double lag;
+    double lag, visc;
     int nb = c->nb, rc;
 
-    spec_derive(c, s, &sw, &lag);
-    if (c->cache_valid && sw_equal(&sw, &c->cache_sw) && lag == c->cache_lag && c->alt == c->cache_alt)
+    spec_derive(c, s, &sw, &lag, &visc);
+    if (c->cache_valid && sw_equal(&sw, &c->cache_sw) && lag == c->cache_lag && visc == c->cache_visc &&
+        c->alt == c->cache_alt)
         return KB_OK;
     for (size_t gi = 0; gi < c->ngroups; gi++)
         c->g[gi].nfit = 0;
@@ -441,6 +441,7 @@ static int base_projection(ctx *c, const spec *s)
     c->cache_valid = 1;
     c->cache_sw = sw;
     c->cache_lag = lag;
+    c->cache_visc = visc;
     c->cache_alt = c->alt;
     return KB_OK;
 }
@@ -721,6 +722,13 @@ static int search_theta_win(ctx *c, spec *s, int mode, double wl, double wh, dou
         wlo[0] = 0.2 * c->opt->sw.x_hy, whi[0] = 5 * c->opt->sw.x_hy;
     if (ca->e != KB_EFFECT_MAINS_HUM && ca->e != KB_EFFECT_SWITCH_XHY)
         wlo[0] = lo, whi[0] = hi;
+    if (ca->e == KB_EFFECT_VISCOSITY && c->t_max > 0) {
+        /* damping from 1/2.5 to 2.5 times its start value over the longest run; an odd
+         * grid has beta = 0 (no drift) on it */
+        wlo[0] = -1.5 / c->t_max;
+        whi[0] = 1.5 / c->t_max;
+        ng = 15;
+    }
     if (wh > wl && wl > 0) {
         wlo[0] = to_u(ed, wl);
         whi[0] = to_u(ed, wh);
@@ -743,6 +751,9 @@ static int search_theta_win(ctx *c, spec *s, int mode, double wl, double wh, dou
     if (sc.bad && !isfinite(best))
         return kb_error(KB_ENUMERIC, "%s: no valid fit over the search range", ed->name);
     double h = (whi[bw] - wlo[bw]) / (ng - 1);
+    /* beta's grid spans both signs, so a step is large against a small drift (1e-2 h
+     * would be 5 % of a 0.005 1/s drift); its RSS is smooth and Brent converges fast */
+    double tol = (ca->e == KB_EFFECT_VISCOSITY ? 1e-3 : 1e-2) * h;
     if (bi > 0 && bi < ng - 1) {
         int k = bw * ng + bi;
         double a = gu[k - 1], b = gu[k + 1];
@@ -755,7 +766,7 @@ static int search_theta_win(ctx *c, spec *s, int mode, double wl, double wh, dou
                     if (gsl_min_fminimizer_iterate(m) != GSL_SUCCESS)
                         break;
                     double l = gsl_min_fminimizer_x_lower(m), u = gsl_min_fminimizer_x_upper(m);
-                    if (gsl_min_test_interval(l, u, 1e-2 * h, 0) == GSL_SUCCESS)
+                    if (gsl_min_test_interval(l, u, tol, 0) == GSL_SUCCESS)
                         break;
                 }
                 bu = gsl_min_fminimizer_x_minimum(m);
@@ -1004,7 +1015,7 @@ static void effect_params(ctx *c, const cand_eval *ce, double sigma2_fit, double
     case KB_EFFECT_FORCE_LAG:
     case KB_EFFECT_LATCH_RESET: ADD("tau", "s", ce->a.theta, th_se); break;
     case KB_EFFECT_INERTIA: ADD("m", "kg", gm[0], se[0] * infl); break;
-    case KB_EFFECT_VISCOSITY: ADD("beta", "1/s", gm[0], se[0] * infl); break;
+    case KB_EFFECT_VISCOSITY: ADD("beta", "1/s", ce->a.theta, th_se); break;
     case KB_EFFECT_OFFSET_DRIFT: ADD("d", "N/s", gm[0], se[0] * infl); break;
     case KB_EFFECT_MAINS_HUM: {
         double a = gm[0], b = gm[1], A = hypot(a, b);
@@ -1318,6 +1329,8 @@ static int setup(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_option
             c->nfit_total += nsel;
             c->dt_med = 1.0 / rate;
         }
+        if (d->r->time[d->w0 + d->nw - 1] > c->t_max)
+            c->t_max = d->r->time[d->w0 + d->nw - 1];
     }
     c->scratchW = malloc(sizeof(double) * maxn * (size_t)c->np);
     size_t maxw = 0;
@@ -1766,13 +1779,6 @@ static void set_cur_from_new(ctx *c)
     }
 }
 
-static void refresh_chat(ctx *c)
-{
-    for (size_t gi = 0; gi < c->ngroups; gi++)
-        for (int p = 0; p < c->np; p++)
-            c->g[gi].chat[p] = c->g[gi].beta[KB_COEF_PER_PHASE * p + KB_COEF_C];
-}
-
 static int spec_has(const spec *s, kb_effect e)
 {
     for (int i = 0; i < s->n; i++)
@@ -1906,8 +1912,6 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
     fitres fr;
     if ((rc = fit_spec(c, &model, &fr)) || (rc = predict_spec(c, &model, &fr)))
         goto fail;
-    refresh_chat(c);
-    /* a second pass so viscosity_drift's c_p come from the base fit */
     rep->ngroups = c->ngroups;
     rep->groups = calloc(c->ngroups, sizeof *rep->groups);
     if (!rep->groups) {
@@ -2174,8 +2178,30 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
                  100 * best.gain);
         if ((rc = fit_spec(c, &model, &fr)) || (rc = predict_spec(c, &model, &fr)))
             goto fail;
-        refresh_chat(c);
         set_cur_from_new(c);
+    }
+
+    /* Back-fitting of the cross-fitted parameters. A latch rate is chosen by how the
+     * held-out cadences' error changes with it, and an effect named in a later round
+     * was still in that error then: a viscosity drift, for one, differs between the
+     * cadences because their runs differ in length, and a latch chosen before the drift
+     * was in came out 7 % short in our trials. So each cross-fitted parameter that
+     * another effect followed is searched again, once, around its value, with every
+     * other effect of the final model in place (the rest were chosen on the fit set
+     * with this one already in, or do not move with it). */
+    for (int i = 0; i + 1 < model.n; i++) {
+        const effect_def *ed = &effect_defs[model.a[i].e];
+        if (!ed->xfit || !c->halves)
+            continue;
+        spec s2 = model;
+        act mine = s2.a[i];
+        memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
+        s2.a[s2.n - 1] = mine;
+        double th = mine.theta, rr, cv;
+        progress(c, "back-fitting %s with the effects named after it", ed->name);
+        if ((rc = search_theta_win(c, &s2, 3, fmax(th / 1.5, ed->lo), fmin(th * 1.5, ed->hi), &th, &rr, &cv)))
+            goto fail;
+        model.a[i].theta = th;
     }
 
     /* final extended model: refit, final parameters of every cause */
@@ -2219,7 +2245,7 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
                 }
         }
     }
-    spec_derive(c, &model, &rep->sw_after, &(double){0});
+    spec_derive(c, &model, &rep->sw_after, &(double){0}, &(double){0});
     for (size_t gi = 0; gi < c->ngroups; gi++) {
         memcpy(rep->groups[gi].coef_after, c->g[gi].beta, sizeof(double) * c->nb);
         memcpy(rep->groups[gi].se_after, c->g[gi].se, sizeof(double) * c->nb);

@@ -8,8 +8,10 @@
  *  - Each candidate effect is an extension of the current model: extra regressors
  *    whose coefficients are shared by all groups (Frisch–Waugh: the base is refitted
  *    jointly with them, group by group), and for effects with a parameter inside
- *    (time constants, friction velocity, hum frequency, switch constants) a 1-D
- *    search of the fit-set residual sum of squares around that linear problem.
+ *    (time constants, friction velocity, hum frequency, viscosity drift rate, switch
+ *    constants) a 1-D search of the fit-set residual sum of squares around that
+ *    linear problem (latch rates: of the held-out error, cross-fitted, and searched
+ *    again once the effects named after them are in).
  *  - Selection is greedy on held-out data (the other cadences, or one named run):
  *    the best candidate is kept only when its held-out gain passes a block bootstrap
  *    over gait cycles (or time blocks longer than the residual correlation) at a

@@ -19,6 +19,18 @@ hyperextension dwell); force lag 10 % + 0.55 sample periods (a lag of a few ms i
 fraction of the 2.77 ms period: the estimate resolves it to about half a period;
 the emulator integrates the lag exactly for a force linear over each period);
 inertia 10 % (a second derivative).
+
+Cases 31-34 hide two effects at once: latch_delay with viscosity_drift, the pair that
+made the default world's 50 ms latch come out as 44 ms (the drift's regressor carried
+damping coefficients from a fit with an instant latch; and a latch named before the
+drift kept a tau chosen with the drift still in the error). The drift takes either
+sign and is large (|beta| 0.06-0.1 1/s, as in the default world), so that the old bias
+is several times the tolerance. Both must be named, in either order, the drift within
+15 % and tau within LATCH_DWELL_TOL: the latch shows only through how far it sets in
+the hyperextension dwell, L = 1 - exp(-D/tau), and the switching instants the model
+sees (smoothed, noisy position) are known to about one sample, so tau is known to
+dt/D = 3.3 % of itself with the shortest dwell (fast cadence, D = 85 ms). Before the
+fix all 4 failed (tau 6-11 % short, or an offset_drift artefact named as well).
 """
 import json
 import os
@@ -31,6 +43,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 B = os.environ.get("KB_BUILDDIR", ".")
 DT = 1 / 361.4
+LATCH_DWELL_TOL = DT / 0.085  # one sample period in the fast cadence's dwell (see above)
+NSINGLE = 31                  # cases 0..30 hide one effect (or none); then the pairs
 PHASES = ["stance_flexion", "swing_flexion", "extension"]
 DIALS = ["F%03dE%03d" % (f, e) for f in (0, 90, 180) for e in (0, 90, 180)]
 # INERTIA: the emulator ramps each setpoint over the frame period (first-order hold),
@@ -60,6 +74,17 @@ def make_case(i, rng):
                "inertia", "viscosity_drift", "offset_drift", "mains_hum", "stiffness_nonlinear"]
     case = {"id": i, "seed": rng.randrange(1, 10**6), "dials": rng.sample(DIALS, 2),
             "noise_f": round(rng.uniform(2, 8), 2), "model": "4phase", "linear_world": False, "switches": False}
+    if i >= NSINGLE:
+        # a 25-50 ms latch with a drift of either sign (case 31 thins the oil, as in the
+        # default world, case 32 thickens it) large enough that a drift regressor with
+        # the wrong phase mix biases tau by more than LATCH_DWELL_TOL
+        sgn = -1 if (i - NSINGLE) % 2 == 0 else 1
+        case.update(effect="latch_delay+viscosity_drift",
+                    combo={"latch_delay": {"tau": rng.uniform(0.04, 0.055)},
+                           "viscosity_drift": {"beta": sgn * rng.uniform(0.06, 0.1)}})
+        case["world"] = {"tau": case["combo"]["latch_delay"]["tau"],
+                         "beta": case["combo"]["viscosity_drift"]["beta"]}
+        return case
     if i < 4:
         case["effect"] = None
         case["switches"] = i == 3  # one null case also tests the switch constants
@@ -116,7 +141,10 @@ def world_text(case):
     if case["linear_world"]:
         lines.append('coefficients = "linear.csv";')
     eff = case["effect"]
-    if eff and eff.startswith("switch_"):
+    if "combo" in case:
+        lines.append("effects = { %s };" % " ".join(
+            "%s = { %s };" % (e, " ".join("%s = %.9g;" % kv for kv in p.items())) for e, p in case["combo"].items()))
+    elif eff and eff.startswith("switch_"):
         lines.append("switch = { %s };" % " ".join("%s = %.9e;" % kv for kv in case["world"].items()))
     elif eff:
         w = case["world"]
@@ -140,6 +168,22 @@ def check(case, rep):
             fails.append("null case named %s" % causes)
         return fails, "causes %s" % (causes or "none")
     w = case["world"]
+    if "combo" in case:
+        want = sorted(case["combo"])
+        if sorted(causes) != want:
+            fails.append("causes %s, want %s (in any order)" % (causes, want))
+        byname = {x["effect"]: x for x in rep["causes"]}
+        for e in want:
+            if e in byname and not byname[e]["gain"] > 0:
+                fails.append("%s: held-out gain %s not positive" % (e, byname[e]["gain"]))
+        tau = byname.get("latch_delay", {}).get("parameters", {}).get("tau")
+        beta = byname.get("viscosity_drift", {}).get("parameters", {}).get("beta")
+        for name, got_v, want_v, tol in (("tau", tau, w["tau"], LATCH_DWELL_TOL * w["tau"]),
+                                         ("beta", beta, w["beta"], 0.15 * abs(w["beta"]))):
+            got += " %s=%s(%.4g)" % (name, "%.4g" % got_v if got_v is not None else "-", want_v)
+            if got_v is None or not abs(got_v - want_v) <= tol:
+                fails.append("%s = %s, want %.5g +- %.3g" % (name, got_v, want_v, tol))
+        return fails, "causes %s%s" % (causes, got)
     friction = eff in ("coulomb_friction", "asymmetric_friction")
     if friction and case["model"] == "4phase":
         if causes:
@@ -233,7 +277,7 @@ def main():
         return 1
     plan_all = os.path.join(prof, "profiles.h5")
     master = int(os.environ.get("KB_HIDDEN_SEED", "20261213"))
-    ncases = int(os.environ.get("KB_HIDDEN_CASES", "31"))
+    ncases = int(os.environ.get("KB_HIDDEN_CASES", str(NSINGLE + 4)))
     rng = random.Random(master)
     cases = [make_case(i, rng) for i in range(ncases)]
     only = os.environ.get("KB_HIDDEN_ONLY")  # debugging: "5,17"
