@@ -38,6 +38,19 @@ def cpu_s(pid):
         return None
 
 
+def thread_ns(pid):
+    """{tid: ns on CPU} from /proc/PID/task/*/schedstat (ns resolution, where stat's
+    utime+stime count clock ticks)."""
+    out = {}
+    try:
+        for tid in os.listdir("/proc/%d/task" % pid):
+            with open("/proc/%d/task/%s/schedstat" % (pid, tid)) as f:
+                out[int(tid)] = int(f.read().split()[0])
+    except OSError:
+        pass
+    return out
+
+
 def hwm_kb(pid):
     try:
         with open("/proc/%d/status" % pid) as f:
@@ -108,7 +121,7 @@ def main():
     frame, line = start(frame_cmd, log)
     port = line.split()[1]
     tot = dict(samples=0, planned=0, late=0, missed=0, gaps=0, wall=0.0, dcpu=0.0, fcpu0=cpu_s(frame.pid),
-               worst_late=0.0, worst_gap=0.0, hwm=0, statuses=[])
+               worst_late=0.0, worst_gap=0.0, hwm=0, statuses=[], threads={})
     t_frame0 = time.monotonic()
     try:
         for pi, runs in enumerate(passes):
@@ -121,16 +134,22 @@ def main():
             d, _ = start(dcmd, log)
             t0, c0 = time.monotonic(), cpu_s(d.pid) or 0.0
             c_last, h_last = c0, 0
+            th0, th_last = thread_ns(d.pid), {}
             while d.poll() is None:
-                c, h = cpu_s(d.pid), hwm_kb(d.pid)
+                c, h, th = cpu_s(d.pid), hwm_kb(d.pid), thread_ns(d.pid)
                 if c is not None:
                     c_last = c
                 if h:
                     h_last = h
+                if th:
+                    th_last = th
                 time.sleep(0.2)  # polling /proc at 5 Hz for CPU and memory (bounded by the run)
             wall = time.monotonic() - t0
             tot["wall"] += wall
             tot["dcpu"] += c_last - c0
+            # threads in start order: acquisition (main), writer, status (+ live view)
+            for i, tid in enumerate(sorted(th_last)):
+                tot["threads"][i] = tot["threads"].get(i, 0) + th_last[tid] - th0.get(tid, 0)
             tot["hwm"] = max(tot["hwm"], h_last)
             if d.returncode != 0:
                 print("kneebenchd exited %d (see %s/kneebenchd.log)" % (d.returncode, T))
@@ -183,6 +202,10 @@ def main():
               "between samples: %.3f ms" % (1e3 * s["worst_late"], 1e3 / RATE, 1e3 * s["worst_gap"]))
     print("CPU: kneebenchd %.2f %% of one core, kneebench-frame %.2f %% of one core" % (
         100.0 * s["dcpu"] / s["wall"], 100.0 * fcpu / fwall))
+    names = ["acquisition", "writer", "status", "live view"]
+    print("kneebenchd per thread (schedstat): " + ", ".join(
+        "%s %.2f %%" % (names[i] if i < len(names) else "thread %d" % i, 1e-7 * ns / s["wall"])
+        for i, ns in sorted(s["threads"].items())))
     print("peak memory (VmHWM): kneebenchd %.1f MB, kneebench-frame %.1f MB" % (s["hwm"] / 1024, fhwm / 1024))
     with open("/proc/loadavg") as f:
         print("load average during the run: %s" % " ".join(f.read().split()[:3]))
