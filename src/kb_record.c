@@ -46,6 +46,8 @@ struct kb_recorder {
     int in_run, swmr;
     char run_id[KB_RUN_ID_MAX];
     double flush_interval_s;
+    hsize_t size_begin;  /* file size when the current run's SWMR writing started */
+    hsize_t waste;       /* bytes the file holds beyond its objects (estimate, see compact) */
     uint64_t written;    /* samples handed to HDF5 */
     uint64_t flushed;    /* samples on disk after the last successful flush */
     size_t nbuf;
@@ -276,6 +278,8 @@ static int kb_rec_begin(kb_recorder *r, const kb_run_info *info)
         KB_REC_FAIL(r, "start SWMR writing");
     r->swmr = 1;
     r->written = r->flushed = 0;
+    if (H5Fget_filesize(r->file, &r->size_begin) < 0)
+        r->size_begin = 0;
     r->nbuf = 0;
     return KB_OK;
 }
@@ -410,7 +414,8 @@ static void kb_rec_close_ds(kb_recorder *r)
  * and renaming it over the campaign. The rename is atomic, so at every instant the
  * campaign path holds either the old file or the complete new one: a crash at any point
  * loses nothing (a left-over "<file>.compact~" is overwritten by the next compaction).
- * Cost: one copy of the campaign per run (about 2 MB for 27 runs, milliseconds).
+ * Cost: one copy of the campaign (2 MB for 27 runs: tens of ms with the syncs) at the
+ * end of each run that leaves enough behind (kb_rec_compact says when).
  *
  * Anything unusual (a symlink or hard-linked path, a root object other than groups,
  * datasets and soft links, an attribute type other than numbers and strings, a full
@@ -564,15 +569,23 @@ static int kb_rec_copy_to(kb_recorder *r, const char *tmp, mode_t mode)
     return ok ? 0 : -1;
 }
 
-/* Called between runs with r->file open (not SWMR) and flushed. Returns KB_OK whether
- * or not it compacted; an error only when the campaign file cannot be reopened. */
+/* Called between runs with r->file open (not SWMR) and flushed. Compacts only when the
+ * runs recorded since the file was opened (or last compacted) left more than a fifth of
+ * it unused: with 0.25 s flushes in real time that is every run (6 bytes left behind
+ * for each byte kept), in lockstep (a flush covers thousands of samples) rarely, which
+ * spares the copy there. So the file stays within 1.25 times its compacted size.
+ * Returns KB_OK whether or not it compacted; an error only when the campaign file
+ * cannot be reopened. */
 static int kb_rec_compact(kb_recorder *r)
 {
     struct stat sb;
     size_t n = strlen(r->path) + sizeof ".compact~";
-    char *tmp = malloc(n), *dir, *slash;
+    char *tmp, *dir, *slash;
     int rc = KB_OK;
-    if (!tmp)
+    hsize_t size = 0;
+    if (H5Fget_filesize(r->file, &size) < 0 || r->waste * 5 <= size)
+        return KB_OK;
+    if (!(tmp = malloc(n)))
         return KB_OK;
     snprintf(tmp, n, "%s.compact~", r->path);
     if (lstat(r->path, &sb) != 0 || !S_ISREG(sb.st_mode) || sb.st_nlink != 1 ||
@@ -585,17 +598,20 @@ static int kb_rec_compact(kb_recorder *r)
     r->file = -1;
     if (rename(tmp, r->path) != 0)
         unlink(tmp);
-    else if ((dir = strdup(r->path))) {
-        /* the rename itself durable: sync the directory */
-        slash = strrchr(dir, '/');
-        if (slash)
-            slash[slash == dir ? 1 : 0] = '\0';
-        int fd = open(slash ? dir : ".", O_RDONLY | O_DIRECTORY);
-        if (fd >= 0) {
-            fsync(fd);
-            close(fd);
+    else {
+        r->waste = 0;
+        if ((dir = strdup(r->path))) {
+            /* the rename itself durable: sync the directory */
+            slash = strrchr(dir, '/');
+            if (slash)
+                slash[slash == dir ? 1 : 0] = '\0';
+            int fd = open(slash ? dir : ".", O_RDONLY | O_DIRECTORY);
+            if (fd >= 0) {
+                fsync(fd);
+                close(fd);
+            }
+            free(dir);
         }
-        free(dir);
     }
     free(tmp);
     rc = kb_rec_reopen(r);
@@ -607,6 +623,16 @@ static int kb_rec_end(kb_recorder *r, const char *status, const kb_record_stats 
     char path[KB_RUN_ID_MAX + 8], now[40];
     hid_t g;
     int bad = 0;
+    /* What this run left behind: the file's growth during SWMR writing beyond the
+     * chunks its datasets hold now (the rest is old chunk copies, plus a little chunk
+     * index metadata). */
+    hsize_t size_end = 0, live = 0;
+    if (r->size_begin && H5Fget_filesize(r->file, &size_end) >= 0) {
+        for (int d = 0; d < D_N; d++)
+            live += H5Dget_storage_size(r->ds[d]);
+        if (size_end > r->size_begin + live)
+            r->waste += size_end - r->size_begin - live;
+    }
     kb_rec_close_ds(r);
     /* Closing ends SWMR writing: only then may attributes change. */
     if (H5Fclose(r->file) < 0) {

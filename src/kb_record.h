@@ -14,9 +14,10 @@
  *                        the file, so a SWMR reader sees them and a crash keeps them;
  *   kb_record_run_end    flushes, closes the file (ending SWMR writing), reopens it
  *                        without SWMR, writes the final status and counters, then
- *                        compacts the file: SWMR never frees the old copies of the
- *                        compressed chunks each flush rewrites (7x the data with 0.25 s
- *                        flushes), so the file's objects are copied into
+ *                        compacts the file when more than a fifth of it is unused:
+ *                        SWMR never frees the old copies of the compressed chunks each
+ *                        flush rewrites (7x the data with 0.25 s flushes in real time,
+ *                        a few % in lockstep), so the file's objects are copied into
  *                        "<file>.compact~", synced and renamed over the file (atomic:
  *                        a crash leaves the old file or the new one, never less). Not
  *                        done (the file kept as it is) when the path is a symlink or has
@@ -89,8 +90,8 @@ uint64_t kb_record_flushed(const kb_recorder *r);
 uint64_t kb_record_appended(const kb_recorder *r);
 /* End the run: flush, leave SWMR, write status ("complete" | "aborted" |
  * "incomplete"), the counters of st (may be NULL), samples and ended, and compact the
- * file (see above; the file is a new inode afterwards, and needs room for a copy of
- * itself while it lasts). */
+ * file when it pays (see above; the file is then a new inode, and needs room for a copy
+ * of itself while the copy is written). */
 int kb_record_run_end(kb_recorder *r, const char *status, const kb_record_stats *st);
 /* Close the file. A run still open is ended with status "incomplete" first. */
 int kb_record_close(kb_recorder *r);

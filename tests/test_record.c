@@ -405,29 +405,35 @@ static void test_not_campaign(void)
     H5Fclose(f);
 }
 
-/* Record nruns runs of n samples each into file, flushing every `every` samples (90 is
- * the daemon's 0.25 s flush interval at 361.4 Hz; the daemon's own flushes come every
- * 90-108 samples, so odd sizes are mixed in), and return the file's size in bytes. */
+/* One run of n samples, flushed every `every` samples (90 is the daemon's 0.25 s flush
+ * interval at 361.4 Hz in real time; its flushes come every 90-108 samples, so odd
+ * sizes are mixed in). */
+static void record_run(kb_recorder *r, const char *id, uint64_t n, uint64_t every)
+{
+    kb_run_info in = info_for(id);
+    KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin %s: %s", id, kb_strerror(KB_EIO));
+    uint64_t i = 0, step = every;
+    while (i < n) {
+        uint64_t to = i + step < n ? i + step : n;
+        append_range(r, i, to);
+        KB_CHECK(kb_record_flush(r) == KB_OK, "flush: %s", kb_strerror(KB_EIO));
+        i = to;
+        step = every + (every > 1 ? (i / every) % 19 : 0); /* 90..108 for every = 90 */
+    }
+    KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end: %s", kb_strerror(KB_EIO));
+}
+
+/* Record nruns runs of n samples each into a new file, flushing every `every` samples,
+ * and return the file's size in bytes. */
 static long long record_campaign(const char *file, int nruns, uint64_t n, uint64_t every)
 {
     kb_recorder *r;
     kb_geometry g = kb_geometry_default();
-    static const char *ids[] = {"F090E180_normal", "F000E000_slow", "F180E090_fast", "F090E090_slow"};
+    static const char *ids[] = {"F090E180_normal", "F000E000_slow", "F180E090_fast"};
     struct stat sb;
     KB_CHECK(kb_record_open(file, &g, 1, &r) == KB_OK, "open %s: %s", file, kb_strerror(KB_EIO));
-    for (int k = 0; k < nruns; k++) {
-        kb_run_info in = info_for(ids[k]);
-        KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin %s: %s", ids[k], kb_strerror(KB_EIO));
-        uint64_t i = 0, step = every;
-        while (i < n) {
-            uint64_t to = i + step < n ? i + step : n;
-            append_range(r, i, to);
-            KB_CHECK(kb_record_flush(r) == KB_OK, "flush: %s", kb_strerror(KB_EIO));
-            i = to;
-            step = every + (every > 1 ? (i / every) % 19 : 0); /* 90..108 for every = 90 */
-        }
-        KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end: %s", kb_strerror(KB_EIO));
-    }
+    for (int k = 0; k < nruns && k < 3; k++)
+        record_run(r, ids[k], n, every);
     KB_CHECK(kb_record_close(r) == KB_OK, "close");
     KB_CHECK(stat(file, &sb) == 0, "stat %s", file);
     return (long long)sb.st_size;
@@ -436,7 +442,8 @@ static long long record_campaign(const char *file, int nruns, uint64_t n, uint64
 /* Write amplification (issue 6 d): while SWMR writing lasts, HDF5 leaves every
  * rewritten compressed chunk's old copy in the file, so frequent flushes used to make a
  * campaign 7 times larger (229 bytes/sample against 33). The recorder now compacts the
- * file at each run end; a campaign flushed every 0.25 s must come out within 1.5 times
+ * file at run end when a fifth of it is unused; a campaign flushed every 0.25 s must
+ * come out within 1.5 times
  * the size of the same samples flushed rarely (one flush per 4096 samples, where
  * nothing is rewritten), and below their uncompressed size (6 doubles, an int32 and a
  * uint16: 54 bytes/sample), which the old 7x cannot. Sizes, not times. */
@@ -476,13 +483,14 @@ static void test_write_amplification(void)
     H5Gclose(m);
     KB_CHECK(H5Lcreate_soft("/runs/F000E000_slow", f, "latest", H5P_DEFAULT, H5P_DEFAULT) >= 0, "soft link");
     H5Fclose(f);
+    /* a 4th run, into the file reopened, leaves enough behind to be compacted again */
     kb_recorder *r;
-    kb_run_info in = info_for("F090E090_slow");
+    struct stat sb;
     KB_CHECK(kb_record_open(often, NULL, 0, &r) == KB_OK, "reopen to add a run: %s", kb_strerror(KB_EIO));
-    KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin");
-    append_range(r, 0, 100);
-    KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end");
+    record_run(r, "F090E090_slow", n, 90);
     KB_CHECK(kb_record_close(r) == KB_OK, "close");
+    KB_CHECK(stat(often, &sb) == 0 && sb.st_size <= 1.5 * br * (nruns + 1) * n,
+             "4 runs: %.1f bytes/sample, more than 1.5 x %.1f", (double)sb.st_size / ((nruns + 1) * n), br);
     char s[64] = "";
     f = H5Fopen(often, H5F_ACC_RDONLY, H5P_DEFAULT);
     KB_CHECK(f >= 0, "open after the 4th run");
@@ -502,24 +510,22 @@ static void test_write_amplification(void)
         H5Gclose(m);
     KB_CHECK(H5Lexists(f, "latest", H5P_DEFAULT) > 0 && read_len(f, "F000E000_slow", "time") == (long long)n,
              "soft link and data kept");
-    KB_CHECK(read_len(f, "F090E090_slow", "force") == 100, "4th run recorded");
+    KB_CHECK(read_len(f, "F090E090_slow", "force") == (long long)n, "4th run recorded");
+    check_values(f, "F090E090_slow", (long long)n);
     H5Fclose(f);
     snprintf(path, sizeof path, "%s", often);
-    check_reader("F090E090_slow", 100);
+    check_reader("F090E090_slow", (long long)n);
 
     /* a campaign path that is a symlink stays one (compaction is skipped there) */
     char link[1100];
-    struct stat sb;
     snprintf(link, sizeof link, "%s/link.h5", tmp);
     KB_CHECK(symlink(rare, link) == 0, "symlink");
     KB_CHECK(kb_record_open(link, NULL, 0, &r) == KB_OK, "open through a symlink");
-    KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin");
-    append_range(r, 0, 100);
-    KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end");
+    record_run(r, "F090E090_slow", n, 90);
     KB_CHECK(kb_record_close(r) == KB_OK, "close");
     KB_CHECK(lstat(link, &sb) == 0 && S_ISLNK(sb.st_mode), "the symlink is still a symlink");
     snprintf(path, sizeof path, "%s", rare);
-    check_reader("F090E090_slow", 100);
+    check_reader("F090E090_slow", (long long)n);
 }
 
 int main(void)
