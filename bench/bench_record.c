@@ -74,7 +74,7 @@ int main(int argc, char **argv)
     struct stat sb;
     stat(path, &sb);
     printf("%ld samples, flush every %ld: %.3f s, %.0f samples/s, %.1f bytes/sample on disk, "
-           "run end (with compaction) %.1f ms\n", n, every, dt, n / dt, (double)sb.st_size / n,
+           "run end (with compaction, if any) %.1f ms\n", n, every, dt, n / dt, (double)sb.st_size / n,
            1e3 * (t1 - te));
     return 0;
 fail:

@@ -97,3 +97,6 @@ EXTRA_DIST += tests/diagnose_cli.sh
 # ---- kneebenchd refuses to overwrite an existing campaign file (issue 6 d) ----
 KB_TESTS += tests/daemon_overwrite.sh
 EXTRA_DIST += tests/daemon_overwrite.sh
+# ---- kb_record's compaction at run end when the disk is full for its copy ----
+KB_TESTS += tests/record_compact_full.sh
+EXTRA_DIST += tests/record_compact_full.sh
