@@ -157,6 +157,24 @@ static void check_values(hid_t f, const char *run, long long n)
     free(fl);
 }
 
+/* One run of n samples, flushed every `every` samples (90 is the daemon's 0.25 s flush
+ * interval at 361.4 Hz in real time; its flushes come every 90-108 samples, so odd
+ * sizes are mixed in). */
+static void record_run(kb_recorder *r, const char *id, uint64_t n, uint64_t every)
+{
+    kb_run_info in = info_for(id);
+    KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin %s: %s", id, kb_strerror(KB_EIO));
+    uint64_t i = 0, step = every;
+    while (i < n) {
+        uint64_t to = i + step < n ? i + step : n;
+        append_range(r, i, to);
+        KB_CHECK(kb_record_flush(r) == KB_OK, "flush: %s", kb_strerror(KB_EIO));
+        i = to;
+        step = every + (every > 1 ? (i / every) % 19 : 0); /* 90..108 for every = 90 */
+    }
+    KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end: %s", kb_strerror(KB_EIO));
+}
+
 static void test_layout(void)
 {
     kb_recorder *r;
@@ -247,7 +265,12 @@ static void test_crash(void)
         kb_recorder *r;
         kb_run_info a = info_for("F000E090_fast");
         char c;
-        if (kb_record_open(path, &g, 1, &r) || kb_record_run_begin(r, &a))
+        if (kb_record_open(path, &g, 1, &r))
+            _exit(2);
+        /* a first run flushed every 90 samples: compacted at its end, so the crash
+         * below hits a file the compaction has replaced */
+        record_run(r, "F090E180_normal", 3000, 90);
+        if (kb_record_run_begin(r, &a))
             _exit(2);
         for (uint64_t i = 0; i < flushed; i++) {
             kb_sample s = mk(i);
@@ -316,8 +339,15 @@ static void test_crash(void)
     KB_CHECK(!strcmp(s, "incomplete"), "status after recovery=%s", s);
     KB_CHECK(H5Aexists(run, "recovered") > 0, "recovered attribute");
     H5Gclose(run);
+    run = H5Gopen2(f, "runs/F090E180_normal", H5P_DEFAULT);
+    read_str(run, "status", s, sizeof s);
+    KB_CHECK(!strcmp(s, "complete"), "the run before the crash (compacted): status=%s", s);
+    H5Gclose(run);
+    KB_CHECK(read_len(f, "F090E180_normal", "force") == 3000, "the run before the crash is whole");
+    check_values(f, "F090E180_normal", 3000);
     H5Fclose(f);
     check_reader("F000E090_fast", n);
+    check_reader("F090E180_normal", 3000);
 }
 
 /* The disk fills during a run: the flush that fails says so, the samples flushed before
@@ -403,24 +433,6 @@ static void test_not_campaign(void)
     KB_CHECK(H5Aexists(rg, "status") == 0, "no status attribute was added to the plan-like run");
     H5Gclose(rg);
     H5Fclose(f);
-}
-
-/* One run of n samples, flushed every `every` samples (90 is the daemon's 0.25 s flush
- * interval at 361.4 Hz in real time; its flushes come every 90-108 samples, so odd
- * sizes are mixed in). */
-static void record_run(kb_recorder *r, const char *id, uint64_t n, uint64_t every)
-{
-    kb_run_info in = info_for(id);
-    KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin %s: %s", id, kb_strerror(KB_EIO));
-    uint64_t i = 0, step = every;
-    while (i < n) {
-        uint64_t to = i + step < n ? i + step : n;
-        append_range(r, i, to);
-        KB_CHECK(kb_record_flush(r) == KB_OK, "flush: %s", kb_strerror(KB_EIO));
-        i = to;
-        step = every + (every > 1 ? (i / every) % 19 : 0); /* 90..108 for every = 90 */
-    }
-    KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end: %s", kb_strerror(KB_EIO));
 }
 
 /* Record nruns runs of n samples each into a new file, flushing every `every` samples,
