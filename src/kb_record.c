@@ -13,6 +13,7 @@
 #include <string.h>
 #include <time.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #ifndef PACKAGE_VERSION
@@ -410,8 +411,9 @@ static void kb_rec_close_ds(kb_recorder *r)
  * 229 bytes/sample on disk instead of 33 (docs/BENCHMARKS.md). File-space strategies
  * and persistent free space cannot help (the space is never freed), and neither can
  * rewriting a run inside the same file. What does: copying the file's objects into a
- * fresh file (H5Ocopy copies only the live chunks, compressed as they are), syncing it
- * and renaming it over the campaign. The rename is atomic, so at every instant the
+ * fresh file (H5Ocopy copies only the live chunks, compressed as they are; done in a
+ * child process, see kb_rec_copy_in_child), syncing it and renaming it over the
+ * campaign. The rename is atomic, so at every instant the
  * campaign path holds either the old file or the complete new one: a crash at any point
  * loses nothing (a left-over "<file>.compact~" is overwritten by the next compaction).
  * Cost: one copy of the campaign (2 MB for 27 runs: tens of ms with the syncs) at the
@@ -547,7 +549,8 @@ static herr_t kb_rec_copy_link(hid_t loc, const char *name, const H5L_info_t *li
     return ok ? 0 : -1;
 }
 
-/* Write the compact copy of r->file to tmp and make it durable. */
+/* Write the compact copy of r->file to tmp and make it durable (in the child process
+ * of kb_rec_copy_in_child). */
 static int kb_rec_copy_to(kb_recorder *r, const char *tmp, mode_t mode)
 {
     hid_t fapl = kb_rec_fapl(), dst;
@@ -567,6 +570,28 @@ static int kb_rec_copy_to(kb_recorder *r, const char *tmp, mode_t mode)
     if (close(fd) != 0)
         ok = 0;
     return ok ? 0 : -1;
+}
+
+/* Run kb_rec_copy_to in a child process. Why: when H5Fclose fails on a full disk,
+ * HDF5 1.10 keeps the file open inside the library for good (its descriptor, and the
+ * space of the copy we unlink, held until exit, where HDF5 then reports an "infinite
+ * loop closing library"). A child that fails takes all of that with it, and the
+ * recorder's own file is not touched. Only this thread runs in the child; it uses HDF5
+ * (read-only on r->file, whose descriptor it shares: pread, no offsets) and ends with
+ * _exit, so no atexit handler of the caller's runs there and HDF5 never flushes the
+ * inherited handle. Returns 0 when the child wrote and synced the copy. */
+static int kb_rec_copy_in_child(kb_recorder *r, const char *tmp, mode_t mode)
+{
+    int st;
+    pid_t pid = fork();
+    if (pid < 0)
+        return -1;
+    if (pid == 0)
+        _exit(kb_rec_copy_to(r, tmp, mode) == 0 ? 0 : 1);
+    while (waitpid(pid, &st, 0) < 0)
+        if (errno != EINTR)
+            return -1; /* SIGCHLD ignored by the caller: no status, so no rename */
+    return WIFEXITED(st) && WEXITSTATUS(st) == 0 ? 0 : -1;
 }
 
 /* Called between runs with r->file open (not SWMR) and flushed. Compacts only when the
@@ -589,7 +614,7 @@ static int kb_rec_compact(kb_recorder *r)
         return KB_OK;
     snprintf(tmp, n, "%s.compact~", r->path);
     if (lstat(r->path, &sb) != 0 || !S_ISREG(sb.st_mode) || sb.st_nlink != 1 ||
-        kb_rec_copy_to(r, tmp, sb.st_mode) != 0) {
+        kb_rec_copy_in_child(r, tmp, sb.st_mode) != 0) {
         unlink(tmp);
         free(tmp);
         return KB_OK;
