@@ -433,6 +433,14 @@ int main(int argc, char **argv)
         kb_err("cannot set up Modbus TCP on %s:%d: %s", addr, port, modbus_strerror(errno));
         return KB_EXIT_FAIL;
     }
+    /* libmodbus 3.1.6's modbus_reply sleeps the response timeout (0.5 s by default)
+     * before answering some malformed requests (a wrong quantity, an unknown function),
+     * so that a master's half-sent frame is gone before it is flushed. This server
+     * answers every client from one loop: one monitor's bad request left the daemon
+     * unanswered for 0.5 s and cost it 541 slots of a run. A server never waits for an
+     * answer, so the shortest timeout libmodbus accepts; the MBAP length already says
+     * where a TCP frame ends. */
+    modbus_set_response_timeout(s.ctx, 0, 1);
     s.listen_fd = modbus_tcp_listen(s.ctx, max_clients);
     if (s.listen_fd < 0) {
         kb_err("cannot listen on %s:%d: %s", addr, port, modbus_strerror(errno));

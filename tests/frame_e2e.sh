@@ -113,6 +113,26 @@ check "clock mode realtime (reg 80)" "$(mb -r 80 -t 4)" "0"
 c1=$(mb -r 22 -c 4 -t 4:hex | tr -d '\n')
 c2=$(mb -r 22 -c 4 -t 4:hex | tr -d '\n')
 [ "$c1" != "$c2" ] && echo "ok   real-time clock advances ($c1 -> $c2)" || { echo "FAIL: clock frozen at $c1"; fail=1; }
+# A monitor's malformed request (FC 0x03 for 0 registers) is answered with an exception
+# at once: libmodbus would sleep its response timeout (0.5 s) first, and the emulator,
+# which serves every client from one loop, would leave the daemon unanswered that long.
+/usr/bin/python3 - "$port" <<'PYEOF' || fail=1
+import socket, sys, time
+s = socket.create_connection(("127.0.0.1", int(sys.argv[1])))
+worst = 0.0
+for i in range(3):
+    t = time.monotonic()
+    s.sendall(bytes([0, i, 0, 0, 0, 6, 1, 3, 0, 0, 0, 0]))
+    r = s.recv(64)
+    worst = max(worst, time.monotonic() - t)
+    if r[7:9] != bytes([0x83, 3]):
+        print("FAIL: malformed read answered %s, want exception 0x83 code 3" % r.hex())
+        sys.exit(1)
+if worst >= 0.4:
+    print("FAIL: exception for a malformed request took %.3f s (libmodbus's 0.5 s sleep)" % worst)
+    sys.exit(1)
+print("ok   malformed requests answered with exception 3 at once (worst %.1f ms)" % (1e3 * worst))
+PYEOF
 stop_frame INT
 
 exit $fail
