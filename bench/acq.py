@@ -5,8 +5,9 @@
                             at 361.4 Hz are planned; paced in real time
   acq.py lockstep SAMPLES   the same until SAMPLES are planned, lockstep clock (as fast
                             as the two programs go)
-  acq.py soak SECONDS       like realtime, cycling through the plan's runs (a run id may
-                            repeat: each repeat goes into its own file segment)
+  acq.py soak SECONDS       like realtime: one daemon records the plan's 27 runs, each
+                            with as many gait cycles as make up SECONDS; memory and CPU
+                            every 5 min, then each run's figures
 
 Prints figures, never a verdict: samples recorded, late (flagged bit 0) and missed
 slots, worst lateness of a recorded sample against its deadline (host_time minus
@@ -19,7 +20,7 @@ the wall time between the daemon's ready line and its exit) and peak resident me
 Processes: both are started here, readiness is read from their --ready-fd pipes (no
 sleep), and only these two pids are signalled.
 """
-import os, subprocess, sys, tempfile, time
+import math, os, subprocess, sys, tempfile, time
 
 import h5py
 import numpy as np
@@ -49,6 +50,17 @@ def thread_ns(pid):
     except OSError:
         pass
     return out
+
+
+def rss_kb(pid):
+    try:
+        with open("/proc/%d/status" % pid) as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
 
 
 def hwm_kb(pid):
@@ -97,14 +109,18 @@ def main():
     plan = T + "/plan/profiles.h5"
     lockstep = mode == "lockstep"
     need = int(amount) if lockstep else int(amount * RATE)
-    # soak: one daemon per pass over the plan (run ids are unique in a campaign file)
+    # soak: one daemon, one campaign file, the 27 runs with as many gait cycles each as
+    # make up the requested time (the default plan has 5 cycles per run: about 3 min)
     passes = []
     if mode == "soak":
-        left = need
-        while left > 0:
-            runs, tot = choose_runs(plan, left, False)
-            passes.append(runs)
-            left -= tot
+        runs, tot = choose_runs(plan, 1 << 62, False)
+        cycles = max(5, int(math.ceil(5.0 * need / tot)))
+        subprocess.run([B + "/kneebench-profile", "--out", T + "/plan", "--cycles", str(cycles)],
+                       stdout=log, stderr=log, check=True)
+        runs, tot = choose_runs(plan, 1 << 62, False)
+        print("soak: one kneebenchd, %d runs of %d gait cycles, %d samples planned (%.0f s)" % (
+            len(runs), cycles, tot, tot / RATE), flush=True)
+        passes.append(runs)
     else:
         passes.append(choose_runs(plan, need, False)[0])
 
@@ -135,8 +151,15 @@ def main():
             t0, c0 = time.monotonic(), cpu_s(d.pid) or 0.0
             c_last, h_last = c0, 0
             th0, th_last = thread_ns(d.pid), {}
+            next_report = t0 + 300
             while d.poll() is None:
                 c, h, th = cpu_s(d.pid), hwm_kb(d.pid), thread_ns(d.pid)
+                if mode == "soak" and time.monotonic() >= next_report and c is not None:
+                    # memory and CPU every 5 min: growth would show here
+                    el = time.monotonic() - t0
+                    print("soak %5.0f s: kneebenchd RSS %.1f MB (peak %.1f MB), CPU %.2f %% of a core so far" % (
+                        el, rss_kb(d.pid) / 1024, (h or 0) / 1024, 100.0 * (c - c0) / el), flush=True)
+                    next_report += 300
                 if c is not None:
                     c_last = c
                 if h:
@@ -154,6 +177,7 @@ def main():
             if d.returncode != 0:
                 print("kneebenchd exited %d (see %s/kneebenchd.log)" % (d.returncode, T))
             f = h5py.File(out, "r")
+            per_run = []
             for rid in runs:
                 if rid not in f["runs"]:
                     continue
@@ -167,6 +191,9 @@ def main():
                 tot["gaps"] += int(a.get("gaps", 0))
                 st = a["status"]
                 tot["statuses"].append(st.decode() if isinstance(st, bytes) else st)
+                per_run.append("  %-16s %7d samples, %4d late, %4d missed, %d gaps, %s" % (
+                    rid, n, int(np.count_nonzero(g["flags"][:] & 1)), int(a.get("missed_slots", 0)),
+                    int(a.get("gaps", 0)), tot["statuses"][-1]))
                 if not lockstep and "host_time" in g and n > 1:
                     h = g["host_time"][:]
                     k = np.round(h * RATE - 0.25)
@@ -174,9 +201,9 @@ def main():
                     tot["worst_gap"] = max(tot["worst_gap"], float(np.max(np.diff(h))))
             f.close()
             if mode == "soak":
-                os.remove(out)  # an hour of files would be hundreds of MB
-                print("pass %d of %d: %d samples so far, %d late, %d missed, %d gaps" % (
-                    pi + 1, len(passes), tot["samples"], tot["late"], tot["missed"], tot["gaps"]), flush=True)
+                print("\n".join(per_run))
+                print("campaign file: %.1f MB, %.1f bytes/sample" % (
+                    os.path.getsize(out) / 1e6, os.path.getsize(out) / max(1, tot["samples"])))
         fcpu = (cpu_s(frame.pid) or 0.0) - (tot["fcpu0"] or 0.0)
         fwall = time.monotonic() - t_frame0
         fhwm = hwm_kb(frame.pid) or 0
