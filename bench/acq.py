@@ -113,8 +113,12 @@ def main():
     # make up the requested time (the default plan has 5 cycles per run: about 3 min)
     passes = []
     if mode == "soak":
-        runs, tot = choose_runs(plan, 1 << 62, False)
-        cycles = max(5, int(math.ceil(5.0 * need / tot)))
+        # samples planned = holds + cycles * per-cycle samples: two plans fix both
+        runs, tot5 = choose_runs(plan, 1 << 62, False)
+        subprocess.run([B + "/kneebench-profile", "--out", T + "/plan", "--cycles", "6"],
+                       stdout=log, stderr=log, check=True)
+        runs, tot6 = choose_runs(plan, 1 << 62, False)
+        cycles = max(5, int(math.ceil(5 + (need - tot5) / float(tot6 - tot5))))
         subprocess.run([B + "/kneebench-profile", "--out", T + "/plan", "--cycles", str(cycles)],
                        stdout=log, stderr=log, check=True)
         runs, tot = choose_runs(plan, 1 << 62, False)
