@@ -130,6 +130,11 @@ def main():
 
     frame_cmd = [B + "/kneebench-frame", "--listen", "127.0.0.1:0", "--clock",
                  "lockstep" if lockstep else "realtime", "--log-level", "warn"]
+    if mode == "soak":
+        # The default world's viscosity drift (beta -0.08 /s, linear as SPEC section 7
+        # defines it) drives the damping to zero 12.5 s into a run; a soak's runs last
+        # minutes. The soak measures acquisition, not physics: the clean world.
+        frame_cmd.append("--clean")
     # The emulator stands in for hardware that keeps its own time; on a shared machine
     # it would otherwise be starved and lag (tracking interlocks), which measures the
     # machine, not the daemon. So, as root, it runs SCHED_FIFO like the daemon's
