@@ -17,6 +17,7 @@
 
 #include <arpa/inet.h>
 #include <errno.h>
+#include <math.h>
 #include <getopt.h>
 #include <modbus.h>
 #include <netinet/in.h>
@@ -399,6 +400,10 @@ int main(int argc, char **argv)
     }
     if (have_seed)
         wp.seed = seed;
+    if (isfinite(kb_world_drift_floor_time(&wp)))
+        kb_info("world: viscosity_drift beta %g /s is linear for the first %.1f s of a run, then "
+                "holds the damping at %.0f %%", wp.fx.viscosity_drift.beta,
+                kb_world_drift_floor_time(&wp), 100.0 * KB_WORLD_VISC_FLOOR);
 
     if (gen_out) {
         kb_plan *plan = NULL;

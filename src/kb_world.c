@@ -564,7 +564,7 @@ static double cylinder_force(const kb_world *w)
     double W[KB_WORLD_NPHASES], F = 0.0, visc = 1.0, v = w->v, x = w->x;
     kb_model_phase_weights(KB_MODEL_4PHASE, &w->sw, x, v, w->L, W);
     if (fx->viscosity_drift.on)
-        visc = 1.0 + fx->viscosity_drift.beta * w->t_run;
+        visc = fmax(KB_WORLD_VISC_FLOOR, 1.0 + fx->viscosity_drift.beta * w->t_run);
     for (int p = 0; p < KB_WORLD_NPHASES; p++) {
         const double *c = w->coef + KB_COEF_PER_PHASE * p;
         double fp = visc * c[KB_COEF_C] * v + c[KB_COEF_K] * x + c[KB_COEF_F];
@@ -1021,4 +1021,12 @@ int kb_emu_exchange(kb_emu *e, const uint16_t *cmd, uint16_t *meas)
     kb_emu_measure(e, 1);
     memcpy(meas, e->regs + KB_REG_MEAS_BASE, KB_REG_MEAS_COUNT * sizeof *meas);
     return kb_emu_advance(e, 1.0 / KB_FRAME_RATE_HZ);
+}
+
+double kb_world_drift_floor_time(const kb_world_params *p)
+{
+    const double beta = p->fx.viscosity_drift.beta;
+    if (!p->fx.viscosity_drift.on || beta >= 0)
+        return INFINITY;
+    return (1.0 - KB_WORLD_VISC_FLOOR) / -beta;
 }

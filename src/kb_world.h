@@ -71,6 +71,13 @@ int kb_world_params_default(kb_world_params *p);
 int kb_world_params_read(const char *path, kb_world_params *p);
 int kb_world_params_parse(const char *text, const char *name, kb_world_params *p);
 int kb_world_params_check(const kb_world_params *p);
+/* viscosity_drift multiplies the damping by 1 + beta t (SPEC section 7) while that stays
+ * above KB_WORLD_VISC_FLOOR, and holds it there after: thinning oil still damps, and a
+ * linear law continued would make the cylinder a pump (the default world's
+ * beta = -0.08 /s reaches zero 12.5 s into a run, and a run of minutes then trips the
+ * load-cell interlock). The run time at which the floor is reached, INFINITY if never. */
+#define KB_WORLD_VISC_FLOOR 0.05
+double kb_world_drift_floor_time(const kb_world_params *p);
 
 /* Thesis Table 2 coefficients for a dial setting, coef[12] as [phase][c,k,f]
  * (the layout kb_model_force takes). KB_EINVAL unless dials are 0, 90 or 180. */

@@ -286,6 +286,18 @@ static void test_effects(void)
         want[i] = 0.01 * c.t[i] * s * c.v[i];
     }
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-8, "viscosity_drift = beta t sum W_p c_p v");
+    /* thinning to the floor halfway through (beta -0.2 /s: at 4.75 s of 8.3 s), then held */
+    p = p0; p.fx.viscosity_drift.on = 1; p.fx.viscosity_drift.beta = -0.2;
+    KB_CHECK_CLOSE(kb_world_drift_floor_time(&p), 4.75, 1e-12, "drift floor reached at (1 - 0.05) / 0.2 s");
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) {
+        double s = 0;
+        for (int k = 0; k < 4; k++) s += W[4 * i + k] * coef[3 * k + KB_COEF_C];
+        want[i] = (fmax(KB_WORLD_VISC_FLOOR, 1 - 0.2 * c.t[i]) - 1) * s * c.v[i];
+    }
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-8, "viscosity_drift held at the floor after 4.75 s");
+    p.fx.viscosity_drift.beta = 0.01;
+    KB_CHECK(isinf(kb_world_drift_floor_time(&p)), "a thickening drift has no floor");
 
     p = p0; p.fx.offset_drift.on = 1; p.fx.offset_drift.d = 2.5;
     drive(&p, 90, 90, &e); DIFF();
