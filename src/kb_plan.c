@@ -71,6 +71,7 @@ void kb_plan_free(kb_plan *p)
         free(p->runs[i].cycle);
     }
     free(p->runs);
+    free(p->source);
     free(p);
 }
 
@@ -393,7 +394,8 @@ static int read_column(const reader *rd, hid_t g, const char *run, const char *n
     return rc;
 }
 
-static int read_run(const reader *rd, hid_t runs, const char *id, kb_plan_run *r)
+/* One run's attributes and, when samples is set, its sample arrays (else only n). */
+static int read_run(const reader *rd, hid_t runs, const char *id, kb_plan_run *r, int samples)
 {
     char where[128];
     snprintf(where, sizeof where, "run %s", id);
@@ -422,6 +424,13 @@ static int read_run(const reader *rd, hid_t runs, const char *id, kb_plan_run *r
     size_t n = 0;
     if (!rc && !(rc = open_1d(rd, g, id, "time", H5T_FLOAT, &d, &n)))
         H5Dclose(d);
+    if (!rc && !samples) {
+        r->n = n;
+        if (r->rate_hz <= 0 || !isfinite(r->rate_hz))
+            rc = kb_error(KB_EFORMAT, "%s: run %s: rate_hz %g is not positive", rd->path, id, r->rate_hz);
+        H5Gclose(g);
+        return rc;
+    }
     if (!rc)
         rc = kb_plan_run_alloc(r, n);
     if (!rc)
@@ -441,7 +450,7 @@ static int read_run(const reader *rd, hid_t runs, const char *id, kb_plan_run *r
     return rc;
 }
 
-static int read_all(reader *rd, kb_plan **out)
+static int read_all(reader *rd, kb_plan **out, int samples)
 {
     char s[64];
     int version = 0, rc;
@@ -522,7 +531,7 @@ static int read_all(reader *rd, kb_plan **out)
                 break;
             }
         if (!rc)
-            rc = read_run(rd, runs, ids[i], &p->runs[i]);
+            rc = read_run(rd, runs, ids[i], &p->runs[i], samples);
         p->runs[i].run_index = (int)i;
     }
 done:
@@ -543,7 +552,7 @@ done:
     return rc;
 }
 
-int kb_plan_read(const char *path, kb_plan **out)
+static int plan_read(const char *path, kb_plan **out, int samples)
 {
     reader rd = {path, -1};
     int rc;
@@ -558,10 +567,77 @@ int kb_plan_read(const char *path, kb_plan **out)
         else if ((rd.f = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT)) < 0)
             rc = kb_error(KB_EFORMAT, "%s: cannot open the HDF5 file: truncated or damaged", path);
         else {
-            rc = read_all(&rd, out);
+            rc = read_all(&rd, out, samples);
             H5Fclose(rd.f);
         }
     }
     H5E_END_TRY;
     return rc;
+}
+
+int kb_plan_read(const char *path, kb_plan **out) { return plan_read(path, out, 1); }
+
+int kb_plan_read_index(const char *path, kb_plan **out)
+{
+    int rc = plan_read(path, out, 0);
+    if (rc == KB_OK && !((*out)->source = strdup(path))) {
+        kb_plan_free(*out);
+        *out = NULL;
+        rc = kb_error(KB_ENOMEM, "plan: out of memory");
+    }
+    return rc;
+}
+
+/* The samples of run i from the file the index came from, checked as kb_plan_read
+ * checks them, and refused if the run is no longer the one indexed (another length or
+ * dial setting: the file was replaced in between). */
+int kb_plan_load_run(kb_plan *p, size_t i)
+{
+    kb_plan_run *r = &p->runs[i], t;
+    reader rd = {p->source, -1};
+    int rc;
+    if (r->position_cmd)
+        return KB_OK;
+    if (!p->source)
+        return kb_error(KB_EINVAL, "plan: run %s has no samples and no file to load them from", r->id);
+    memset(&t, 0, sizeof t);
+    H5E_BEGIN_TRY
+    {
+        hid_t runs = -1;
+        if ((rd.f = H5Fopen(p->source, H5F_ACC_RDONLY, H5P_DEFAULT)) < 0)
+            rc = kb_error(KB_ENOENT, "%s: cannot open it again to read run %s (moved or damaged "
+                          "since it was checked?)", p->source, r->id);
+        else if ((runs = H5Gopen2(rd.f, "runs", H5P_DEFAULT)) < 0)
+            rc = kb_error(KB_EFORMAT, "%s: no /runs group any more", p->source);
+        else
+            rc = read_run(&rd, runs, r->id, &t, 1);
+        if (runs >= 0)
+            H5Gclose(runs);
+        if (rd.f >= 0)
+            H5Fclose(rd.f);
+    }
+    H5E_END_TRY;
+    if (rc == KB_OK && (t.n != r->n || t.dial_flexion != r->dial_flexion ||
+                        t.dial_extension != r->dial_extension || t.rate_hz != r->rate_hz))
+        rc = kb_error(KB_EFORMAT, "%s: run %s changed since the file was first read (%zu samples "
+                      "then, %zu now)", p->source, r->id, r->n, t.n);
+    if (rc != KB_OK) {
+        free(t.time), free(t.position_cmd), free(t.phase), free(t.cycle);
+        return rc;
+    }
+    r->time = t.time;
+    r->position_cmd = t.position_cmd;
+    r->phase = t.phase;
+    r->cycle = t.cycle;
+    return KB_OK;
+}
+
+void kb_plan_unload_run(kb_plan *p, size_t i)
+{
+    kb_plan_run *r = &p->runs[i];
+    if (!p->source)
+        return; /* nothing to load them back from */
+    free(r->time), free(r->position_cmd), free(r->phase), free(r->cycle);
+    r->time = r->position_cmd = r->phase = NULL;
+    r->cycle = NULL;
 }

@@ -38,6 +38,7 @@ typedef struct kb_plan {
     /* Extensions (zero when a file does not hold them): the rest of the settings. */
     int hold_points;                 /* stance hold spans table points i-h .. i+h */
     double stance_from_pct, stance_to_pct; /* window searched for the stance minimum */
+    char *source;                    /* kb_plan_read_index: the file runs load from */
 } kb_plan;
 
 /* Allocate an empty plan of nruns runs (all arrays NULL) / the arrays of one run
@@ -51,6 +52,17 @@ int kb_plan_run_alloc(kb_plan_run *run, size_t n);
 int kb_plan_write(const char *path, const kb_plan *plan);
 int kb_plan_read(const char *path, kb_plan **out);
 void kb_plan_free(kb_plan *plan);
+
+/* A plan without its samples: kb_plan_read_index reads and checks everything but the
+ * runs' sample arrays (NULL; n is set), kb_plan_load_run reads one run's (checked as
+ * kb_plan_read does; KB_EFORMAT if the run changed in the file since, KB_ENOENT if the
+ * file is gone), kb_plan_unload_run frees them again. For a program that goes through
+ * the runs one at a time (kneebenchd): its memory then does not grow with the plan
+ * (an hour of samples is 37 MB of arrays). Loading a loaded run is a no-op; unloading
+ * a plan read whole (kb_plan_read) is one too. */
+int kb_plan_read_index(const char *path, kb_plan **out);
+int kb_plan_load_run(kb_plan *plan, size_t i);
+void kb_plan_unload_run(kb_plan *plan, size_t i);
 
 #ifdef __cplusplus
 }

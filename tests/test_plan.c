@@ -103,6 +103,45 @@ int main(void)
         q = NULL;
     }
 
+    /* The index and one run at a time (kneebenchd's way through a plan). */
+    rc = kb_plan_read_index(path, &q);
+    KB_CHECK(rc == KB_OK && q, "read index: %s", kb_strerror(rc));
+    if (q) {
+        KB_CHECK(q->nruns == p->nruns, "index: run count %zu", q->nruns);
+        for (size_t r = 0; r < q->nruns && r < p->nruns; r++) {
+            KB_CHECK(!q->runs[r].position_cmd && !q->runs[r].time && !q->runs[r].phase &&
+                         !q->runs[r].cycle, "index: run %zu has no samples", r);
+            KB_CHECK(q->runs[r].n == p->runs[r].n && !strcmp(q->runs[r].id, p->runs[r].id),
+                     "index: run %zu is %s with %zu samples", r, q->runs[r].id, q->runs[r].n);
+        }
+        rc = kb_plan_load_run(q, 1);
+        KB_CHECK(rc == KB_OK && same_run(&p->runs[1], &q->runs[1]), "loaded run 1 equals what was "
+                 "written: %s", kb_strerror(rc));
+        KB_CHECK(kb_plan_load_run(q, 1) == KB_OK, "loading it again is a no-op");
+        KB_CHECK(!q->runs[0].position_cmd && !q->runs[2].position_cmd, "the others stay unloaded");
+        kb_plan_unload_run(q, 1);
+        KB_CHECK(!q->runs[1].position_cmd && q->runs[1].n == p->runs[1].n, "unloaded: no samples, n kept");
+        /* The file replaced by one whose run 2 is longer: refused, not silently used. */
+        kb_plan_run keep = p->runs[2];
+        kb_plan_run_alloc(&p->runs[2], keep.n + 3);
+        memcpy(p->runs[2].id, keep.id, sizeof keep.id);
+        KB_CHECK(kb_plan_write(path, p) == KB_OK, "rewrite with a longer run 2");
+        rc = kb_plan_load_run(q, 2);
+        KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "changed since"),
+                 "a changed run is refused: %s", kb_strerror(rc));
+        KB_CHECK(!q->runs[2].position_cmd, "and not loaded");
+        free(p->runs[2].time), free(p->runs[2].position_cmd), free(p->runs[2].phase), free(p->runs[2].cycle);
+        p->runs[2] = keep;
+        KB_CHECK(kb_plan_write(path, p) == KB_OK, "rewrite as before");
+        KB_CHECK(kb_plan_load_run(q, 2) == KB_OK && same_run(&p->runs[2], &q->runs[2]), "run 2 loads");
+        remove(path);
+        rc = kb_plan_load_run(q, 0);
+        KB_CHECK(rc == KB_ENOENT && strstr(kb_strerror(rc), path), "file gone: %s", kb_strerror(rc));
+        kb_plan_free(q);
+        q = NULL;
+        KB_CHECK(kb_plan_write(path, p) == KB_OK, "rewrite");
+    }
+
     /* Bad inputs to the writer. */
     p->geom.ac = 0.2;
     KB_CHECK(kb_plan_write(path, p) == KB_ERANGE, "writer refuses ac >= ab");
