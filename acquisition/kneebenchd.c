@@ -760,7 +760,14 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
 
 /* ---- profile check before any motion ------------------------------------------------ */
 
-static int check_profiles(struct acq *a)
+/* The stroke and velocity limits a profile must keep: the config's, or the frame's
+ * where tighter; what each came from, for the message. */
+struct limits {
+    double smin, smax, vmax;
+    const char *src_s, *src_v;
+};
+
+static int profile_limits(const struct acq *a, struct limits *l)
 {
     double smin = a->cfg->stroke_min_m, smax = a->cfg->stroke_max_m, vmax = a->cfg->velocity_max_m_s;
     const char *src_s = "config limits", *src_v = "config limits";
@@ -780,27 +787,51 @@ static int check_profiles(struct acq *a)
     if (a->cfg->safe_position_m < smin || a->cfg->safe_position_m > smax)
         return kb_error(KB_ERANGE, "safe position %.6f m is outside the stroke [%.6f, %.6f] m (%s)",
                         a->cfg->safe_position_m, smin, smax, src_s);
-    for (size_t i = 0; i < a->nsel; i++) {
-        const kb_plan_run *r = &a->plan->runs[a->sel[i]];
-        if (fabs(r->rate_hz - a->rate) > 1e-9 * a->rate)
-            return kb_error(KB_ERANGE, "run %s: profile sampled at %.4f Hz, the daemon runs at "
-                            "%.4f Hz", r->id, r->rate_hz, a->rate);
-        for (size_t k = 0; k < r->n; k++) {
-            double x = r->position_cmd[k];
-            if (!isfinite(x) || x < smin || x > smax)
-                return kb_error(KB_ERANGE, "run %s sample %zu: position %.6f m is outside the "
-                                "stroke [%.6f, %.6f] m (%s): refused before any motion",
-                                r->id, k, x, smin, smax, src_s);
-            if (k > 0) {
-                double v = fabs(x - r->position_cmd[k - 1]) * a->rate;
-                if (v > vmax)
-                    return kb_error(KB_ERANGE, "run %s sample %zu: velocity %.6f m/s is beyond "
-                                    "%.6f m/s (%s): refused before any motion", r->id, k, v,
-                                    vmax, src_v);
-            }
+    *l = (struct limits){smin, smax, vmax, src_s, src_v};
+    return KB_OK;
+}
+
+/* One run's profile inside the limits, sampled at the daemon's rate. */
+static int check_run(const struct acq *a, const kb_plan_run *r)
+{
+    struct limits l;
+    int rc = profile_limits(a, &l);
+    double smin = l.smin, smax = l.smax, vmax = l.vmax;
+    const char *src_s = l.src_s, *src_v = l.src_v;
+    if (rc != KB_OK)
+        return rc;
+    if (fabs(r->rate_hz - a->rate) > 1e-9 * a->rate)
+        return kb_error(KB_ERANGE, "run %s: profile sampled at %.4f Hz, the daemon runs at "
+                        "%.4f Hz", r->id, r->rate_hz, a->rate);
+    for (size_t k = 0; k < r->n; k++) {
+        double x = r->position_cmd[k];
+        if (!isfinite(x) || x < smin || x > smax)
+            return kb_error(KB_ERANGE, "run %s sample %zu: position %.6f m is outside the "
+                            "stroke [%.6f, %.6f] m (%s): refused before any motion",
+                            r->id, k, x, smin, smax, src_s);
+        if (k > 0) {
+            double v = fabs(x - r->position_cmd[k - 1]) * a->rate;
+            if (v > vmax)
+                return kb_error(KB_ERANGE, "run %s sample %zu: velocity %.6f m/s is beyond "
+                                "%.6f m/s (%s): refused before any motion", r->id, k, v,
+                                vmax, src_v);
         }
     }
     return KB_OK;
+}
+
+/* Every selected run checked before any motion. The runs' samples are read one at a
+ * time (kb_plan_read_index): the daemon's memory does not grow with the plan. */
+static int check_profiles(struct acq *a)
+{
+    struct limits l;
+    int rc = profile_limits(a, &l);
+    for (size_t i = 0; rc == KB_OK && i < a->nsel; i++) {
+        if ((rc = kb_plan_load_run(a->plan, a->sel[i])) == KB_OK)
+            rc = check_run(a, &a->plan->runs[a->sel[i]]);
+        kb_plan_unload_run(a->plan, a->sel[i]);
+    }
+    return rc;
 }
 
 /* ---- daemon plumbing ----------------------------------------------------------------- */
@@ -1182,7 +1213,7 @@ int main(int argc, char **argv)
     } else
         for (size_t i = 0; i < cfg.nruns; i++)
             ids[nids++] = cfg.runs[i];
-    if ((rc = kb_plan_read(cfg.plan, &a.plan)) != KB_OK) {
+    if ((rc = kb_plan_read_index(cfg.plan, &a.plan)) != KB_OK) {
         kb_err("plan: %s", kb_strerror(rc));
         return rc == KB_ENOENT ? KB_EXIT_USAGE : kb_exit_code(rc);
     }
@@ -1365,6 +1396,10 @@ int main(int argc, char **argv)
         atomic_store(&g_st.dial_flexion, pr->dial_flexion);
         atomic_store(&g_st.dial_extension, pr->dial_extension);
         a.stop_reason[0] = 0;
+        /* This run's samples, checked again: the file could have changed since. */
+        if ((rc = kb_plan_load_run(a.plan, a.sel[si])) != KB_OK ||
+            (rc = check_run(&a, pr)) != KB_OK)
+            goto run_failed_before;
         if (a.emulator) {
             if ((rc = kb_link_set_dials(a.link, pr->dial_flexion, pr->dial_extension)) != KB_OK)
                 goto run_failed_before;
@@ -1477,6 +1512,7 @@ int main(int argc, char **argv)
         }
         pthread_mutex_unlock(&w.lock);
         live_run_end(status, atomic_load(&g_st.samples), &stats);
+        kb_plan_unload_run(a.plan, a.sel[si]);
     }
 
     /* Whatever happened, the frame goes to its safe position if we can reach it. */
