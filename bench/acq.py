@@ -52,25 +52,19 @@ def thread_ns(pid):
     return out
 
 
-def rss_kb(pid):
+def status_kb(pid, key):
+    """A memory figure (VmRSS, VmHWM) from /proc/PID/status in kB; None when gone."""
     try:
         with open("/proc/%d/status" % pid) as f:
             for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1])
-    except OSError:
-        pass
-    return 0
-
-
-def hwm_kb(pid):
-    try:
-        with open("/proc/%d/status" % pid) as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
+                if line.startswith(key + ":"):
                     return int(line.split()[1])
     except OSError:
         return None
+
+
+def hwm_kb(pid):
+    return status_kb(pid, "VmHWM")
 
 
 def start(cmd, log):
@@ -167,7 +161,7 @@ def main():
                     # memory and CPU every 5 min: growth would show here
                     el = time.monotonic() - t0
                     print("soak %5.0f s: kneebenchd RSS %.1f MB (peak %.1f MB), CPU %.2f %% of a core so far" % (
-                        el, rss_kb(d.pid) / 1024, (h or 0) / 1024, 100.0 * (c - c0) / el), flush=True)
+                        el, (status_kb(d.pid, "VmRSS") or 0) / 1024, (h or 0) / 1024, 100.0 * (c - c0) / el), flush=True)
                     next_report += 300
                 if c is not None:
                     c_last = c

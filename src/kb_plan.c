@@ -43,6 +43,13 @@ int kb_plan_new(size_t nruns, kb_plan **out)
     return KB_OK;
 }
 
+static void run_free_samples(kb_plan_run *r)
+{
+    free(r->time), free(r->position_cmd), free(r->phase), free(r->cycle);
+    r->time = r->position_cmd = r->phase = NULL;
+    r->cycle = NULL;
+}
+
 int kb_plan_run_alloc(kb_plan_run *r, size_t n)
 {
     size_t m = n ? n : 1;
@@ -51,9 +58,7 @@ int kb_plan_run_alloc(kb_plan_run *r, size_t n)
     r->phase = calloc(m, sizeof *r->phase);
     r->cycle = calloc(m, sizeof *r->cycle);
     if (!r->time || !r->position_cmd || !r->phase || !r->cycle) {
-        free(r->time), free(r->position_cmd), free(r->phase), free(r->cycle);
-        r->time = r->position_cmd = r->phase = NULL;
-        r->cycle = NULL;
+        run_free_samples(r);
         return kb_error(KB_ENOMEM, "plan: out of memory for a run of %zu samples", n);
     }
     r->n = n;
@@ -64,12 +69,8 @@ void kb_plan_free(kb_plan *p)
 {
     if (!p)
         return;
-    for (size_t i = 0; i < p->nruns; i++) {
-        free(p->runs[i].time);
-        free(p->runs[i].position_cmd);
-        free(p->runs[i].phase);
-        free(p->runs[i].cycle);
-    }
+    for (size_t i = 0; i < p->nruns; i++)
+        run_free_samples(&p->runs[i]);
     free(p->runs);
     free(p->source);
     free(p);
@@ -622,7 +623,7 @@ int kb_plan_load_run(kb_plan *p, size_t i)
         rc = kb_error(KB_EFORMAT, "%s: run %s changed since the file was first read (%zu samples "
                       "then, %zu now)", p->source, r->id, r->n, t.n);
     if (rc != KB_OK) {
-        free(t.time), free(t.position_cmd), free(t.phase), free(t.cycle);
+        run_free_samples(&t);
         return rc;
     }
     r->time = t.time;
@@ -635,9 +636,6 @@ int kb_plan_load_run(kb_plan *p, size_t i)
 void kb_plan_unload_run(kb_plan *p, size_t i)
 {
     kb_plan_run *r = &p->runs[i];
-    if (!p->source)
-        return; /* nothing to load them back from */
-    free(r->time), free(r->position_cmd), free(r->phase), free(r->cycle);
-    r->time = r->position_cmd = r->phase = NULL;
-    r->cycle = NULL;
+    if (p->source) /* else nothing to load them back from */
+        run_free_samples(r);
 }
