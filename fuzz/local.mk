@@ -4,7 +4,8 @@
 # Add a harness NAME: fuzz/fuzz_NAME.c, fuzz/corpus/NAME/ (seeds), and the four lines
 # below for it (replay program, its name, its libraries, and the test).
 EXTRA_DIST += fuzz/kb_fuzz.h fuzz/replay.c fuzz/run-fuzz fuzz/mkseed_h5.c fuzz/corpus fuzz/regressions \
-	fuzz/README fuzz/lsan.supp fuzz/fuzz_frame.extra tests/sanitizers/lsan.supp
+	fuzz/README fuzz/lsan.supp fuzz/fuzz_frame.extra tests/sanitizers/lsan.supp \
+	fuzz/frame.dict fuzz/mkseed_frame.py fuzz/run-cov
 
 check_PROGRAMS += fuzz/replay_h5file
 fuzz_replay_h5file_SOURCES = fuzz/fuzz_h5file.c fuzz/replay.c fuzz/kb_fuzz.h
