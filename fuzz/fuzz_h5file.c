@@ -3,7 +3,8 @@
  * The bytes are written to a temporary file (HDF5 reads files, not buffers, and the
  * readers under test take a path), then read the way every program reads input: the
  * campaign reader (kb_file_open, kb_file_geometry, kb_file_read_run on every run) and
- * the plan reader (kb_plan_read). Seeds are real files of both kinds (fuzz/corpus/h5file).
+ * the plan reader (kb_plan_read, and kb_plan_read_index + kb_plan_load_run as the
+ * daemon reads a plan). Seeds are real files of both kinds (fuzz/corpus/h5file).
  *
  * Invariants checked besides the sanitizers' own: a successful read returns arrays of
  * the length it claims with every value the reader promises finite, a failed one
@@ -103,6 +104,34 @@ static void check_plan(void)
     kb_plan_free(p);
 }
 
+/* The daemon's way (kneebenchd): the index first, then each run's samples loaded and
+ * unloaded in turn. The same file, so a run that loads must have the length the index
+ * announced, with the promised values finite. */
+static void check_plan_index(void)
+{
+    kb_plan *p = NULL;
+    if (kb_plan_read_index(path, &p) != KB_OK) {
+        KB_FUZZ_ASSERT(p == NULL);
+        return;
+    }
+    KB_FUZZ_ASSERT(p != NULL);
+    KB_FUZZ_ASSERT(p->nruns == 0 || p->runs);
+    for (size_t i = 0; i < p->nruns; i++) {
+        kb_plan_run *r = &p->runs[i];
+        KB_FUZZ_ASSERT(r->time == NULL && r->position_cmd == NULL);
+        size_t n = r->n;
+        if (kb_plan_load_run(p, i) != KB_OK)
+            continue;
+        KB_FUZZ_ASSERT(r->n == n);
+        KB_FUZZ_ASSERT(r->n == 0 || (r->time && r->position_cmd && r->phase && r->cycle));
+        for (size_t k = 0; k < r->n; k++)
+            KB_FUZZ_ASSERT(isfinite(r->time[k]) && isfinite(r->position_cmd[k]));
+        kb_plan_unload_run(p, i);
+        KB_FUZZ_ASSERT(r->position_cmd == NULL);
+    }
+    kb_plan_free(p);
+}
+
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
     if (kb_fuzz_tmp_write(data, size) < 0)
@@ -110,6 +139,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     check_campaign();
     KB_FUZZ_ASSERT(H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL) == 0);
     check_plan();
+    KB_FUZZ_ASSERT(H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL) == 0);
+    check_plan_index();
     KB_FUZZ_ASSERT(H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL) == 0);
     return 0;
 }
