@@ -209,8 +209,10 @@ int kb_h5_read_1d(hid_t loc, const char *name, hid_t memtype, H5T_class_t want, 
         hsize_t dims[1];
         H5Sget_simple_extent_dims(space, dims, NULL);
         *n = dims[0];
-        *data = malloc(dims[0] ? dims[0] * H5Tget_size(memtype) : 1);
-        if (!*data)
+        if (dims[0] > KB_H5_MAX_LEN)
+            status = kb_error(KB_EFORMAT, "%s: dataset '%s' claims %llu entries (more than %llu): "
+                              "damaged file", what, name, (unsigned long long)dims[0], KB_H5_MAX_LEN);
+        else if (!(*data = malloc(dims[0] ? dims[0] * H5Tget_size(memtype) : 1)))
             status = kb_error(KB_ENOMEM, "%s: out of memory reading '%s'", what, name);
         else if (dims[0] && H5Dread(ds, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, *data) < 0)
             status = kb_h5_fail(KB_EFORMAT, "%s: cannot read dataset '%s'", what, name);

@@ -13,6 +13,7 @@
  */
 #include "kb_plan.h"
 #include "kb_error.h"
+#include "kb_h5.h"
 
 #include <hdf5.h>
 #include <math.h>
@@ -374,6 +375,11 @@ static int open_1d(const reader *rd, hid_t g, const char *run, const char *name,
         H5Dclose(*d);
         return kb_error(KB_EFORMAT, "%s: run %s: dataset %s must be 1-D %s", rd->path, run, name,
                         want == H5T_FLOAT ? "floating point" : want == H5T_INTEGER ? "integer" : "string");
+    }
+    if (dim > KB_H5_MAX_LEN) {
+        H5Dclose(*d);
+        return kb_error(KB_EFORMAT, "%s: run %s: dataset %s claims %llu entries (more than %llu): "
+                        "damaged file", rd->path, run, name, (unsigned long long)dim, KB_H5_MAX_LEN);
     }
     *n = dim;
     return KB_OK;
