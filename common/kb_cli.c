@@ -65,5 +65,6 @@ int kb_cli_datafile(const char *name, const char *srcsub, char *buf, size_t len)
             return 0;
         }
     }
+    snprintf(buf, len, "$KNEEBENCH_DATADIR, %s, %s", KB_DATADIR, src);
     return -1;
 }

@@ -28,7 +28,8 @@ int kb_cli_wants(int argc, char **argv, const char *flag);
 /* Find a data file the programs ship (Winter's table, thesis tables): in
  * $KNEEBENCH_DATADIR, then the installed data directory, then SRCSUB of the source tree
  * (so a build tree works without installing). The path found goes to buf; 0 when found,
- * -1 otherwise. */
+ * -1 otherwise, and then buf says where it looked ("$KNEEBENCH_DATADIR, DIR, DIR"), for
+ * the program's message. */
 int kb_cli_datafile(const char *name, const char *srcsub, char *buf, size_t len);
 
 #endif

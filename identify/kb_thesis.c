@@ -45,8 +45,7 @@ static int kb_thesis_scan(const char *file, kb_row_fn fn, void *ctx)
     int nh = 0, rc = KB_ENOENT;
     FILE *fp;
     if (kb_cli_datafile(file, "identify/data", path, sizeof path) != 0)
-        return kb_error(KB_ENOENT, "%s: thesis table not found ($KNEEBENCH_DATADIR, the installed data, "
-                                   "identify/data in the source tree)", file);
+        return kb_error(KB_ENOENT, "%s: thesis table not found (looked in %s)", file, path);
     fp = fopen(path, "r");
     if (!fp)
         return kb_error(KB_EIO, "%s: cannot open the thesis table", path);

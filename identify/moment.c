@@ -21,13 +21,6 @@
 #include "kb_plot.h"
 #include "kb_profile.h"
 
-#ifndef KB_DATADIR
-#define KB_DATADIR "/usr/local/share/kneebench"
-#endif
-#ifndef KB_SRCDIR
-#define KB_SRCDIR "."
-#endif
-
 #define MAXM 4
 
 static void usage(FILE *out)
@@ -55,9 +48,11 @@ static void usage(FILE *out)
             KB_PERIOD_NORMAL_S);
 }
 
-static const char *find_winter(void)
+/* Winter's table; NULL when not found, and then *where says where it was looked for. */
+static const char *find_winter(const char **where)
 {
     static char path[4096];
+    *where = path;
     return kb_cli_datafile("winter-natural-knee.csv", "profiles/data", path, sizeof path) == 0 ? path : NULL;
 }
 
@@ -136,10 +131,9 @@ int main(int argc, char **argv)
         names[1] = "4phase";
         nnames = 2;
     }
-    if (!angles && !(angles = find_winter())) {
-        kb_err("cannot find winter-natural-knee.csv (looked in $KNEEBENCH_DATADIR, %s, %s/profiles/data); "
-               "give --angles",
-               KB_DATADIR, KB_SRCDIR);
+    const char *where = NULL;
+    if (!angles && !(angles = find_winter(&where))) {
+        kb_err("cannot find winter-natural-knee.csv (looked in %s); give --angles", where);
         return KB_EXIT_USAGE;
     }
 

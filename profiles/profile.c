@@ -25,13 +25,6 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#ifndef KB_DATADIR
-#define KB_DATADIR "/usr/local/share/kneebench"
-#endif
-#ifndef KB_SRCDIR
-#define KB_SRCDIR "."
-#endif
-
 #define NCAD 3
 static const char *const cad_name[NCAD] = {"slow", "normal", "fast"};
 static const double cad_period[NCAD] = {KB_PERIOD_SLOW_S, KB_PERIOD_NORMAL_S, KB_PERIOD_FAST_S};
@@ -118,8 +111,7 @@ static int natural_table(char *buf, size_t len)
 {
     if (kb_cli_datafile(NATURAL_TABLE, "profiles/data", buf, len) == 0)
         return 0;
-    kb_err("cannot find %s (looked in $KNEEBENCH_DATADIR, %s, %s/profiles/data)", NATURAL_TABLE, KB_DATADIR,
-           KB_SRCDIR);
+    kb_err("cannot find %s (looked in %s)", NATURAL_TABLE, buf);
     return -1;
 }
 
