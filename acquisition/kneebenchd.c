@@ -347,17 +347,6 @@ static void status_state(int s)
     kb_live_state(g_live, kb_dstate_name(s));
 }
 
-static int exchange(struct acq *a, uint16_t control, double x, kb_frame_meas *m)
-{
-    kb_frame_cmd c = {.control = control, .run = a->runno, .seq = ++a->seq, .position_cmd = x};
-    int rc = kb_link_exchange(a->link, &c, m);
-    if (rc == KB_OK) {
-        a->last = *m;
-        a->have_last = 1;
-    }
-    return rc;
-}
-
 /* One paced sample: send the command, sleep until slot `next`'s deadline, then read the
  * answer, which has been waiting since a fraction of a millisecond after the send. The
  * alternative, blocking for the answer and then sleeping, wakes the thread twice per
@@ -365,7 +354,8 @@ static int exchange(struct acq *a, uint16_t control, double x, kb_frame_meas *m)
  * Nothing is lost by reading later: the next command is sent at that deadline in either
  * case, after the answer has been checked (interlocks), so the daemon reacts as soon as
  * before. The caller's pacer_wait(next) then finds its deadline passed and returns at
- * once. Lockstep: no sleep (the frame's clock is the exchange). */
+ * once. Lockstep: no sleep (the frame's clock is the exchange); nor without a pacer
+ * (exchange(): one unpaced exchange, e.g. reading the frame's state). */
 static int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t control,
                           double x, kb_frame_meas *m)
 {
@@ -373,7 +363,7 @@ static int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, u
     int rc = kb_link_send(a->link, &c);
     if (rc != KB_OK)
         return rc;
-    if (!p->lockstep) {
+    if (p && !p->lockstep) {
         struct timespec d = pacer_deadline(p, next);
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &d, NULL) == EINTR)
             if (atomic_load(&g_stop))
@@ -384,6 +374,11 @@ static int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, u
         a->have_last = 1;
     }
     return rc;
+}
+
+static int exchange(struct acq *a, uint16_t control, double x, kb_frame_meas *m)
+{
+    return exchange_paced(a, NULL, 0, control, x, m);
 }
 
 /* Re-arm a (possibly restarted) frame: safe position, dials on the emulator. */
