@@ -1305,6 +1305,10 @@ int main(int argc, char **argv)
         goto out_early;
     }
     kb_record_set_flush_interval(w.rec, cfg.flush_interval_s);
+    /* In real time a flush holds a fraction of a chunk, which compressing would redo at
+     * every flush: the recorder compresses at run end instead (kb_record.h). In
+     * lockstep a flush holds thousands of samples: compressed as they come. */
+    kb_record_set_compress_live(w.rec, a.lockstep);
     w.flush_s = cfg.flush_interval_s;
     pthread_mutex_init(&w.lock, NULL);
     sem_init(&w.drained, 0, 0);

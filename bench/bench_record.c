@@ -1,5 +1,6 @@
 /* bench_record.c — HDF5 writing speed through the daemon's recorder (kb_record), so
- * with the production layout: chunks of KB_REC_CHUNK samples, shuffle + deflate 4, SWMR.
+ * with the production layout: chunks of KB_REC_CHUNK samples, SWMR, written unfiltered
+ * and shuffled + deflated (level 4) by the compaction at run end, as in real time.
  *
  * Usage: bench_record FILE.h5 SAMPLES FLUSH_EVERY
  * Appends SAMPLES gait-like samples one at a time (as the daemon's writer thread gets

@@ -22,10 +22,21 @@
 
 /* Samples per chunk: 1024 samples are 2.8 s at 361.4 Hz, so a flush every 0.25 s
  * rewrites at most one partial chunk per dataset, and a whole run is a few chunks.
- * The copies SWMR leaves behind are dropped by the compaction at run end (below);
- * smaller chunks would leave fewer but compress worse (64 samples: 58 bytes/sample
- * with 0.25 s flushes, 42 with rare ones, against 33 for 1024; docs/BENCHMARKS.md). */
+ * Chunks are stored shuffled and deflated at rest; smaller ones would compress worse
+ * (64 samples: 42 bytes/sample against 33 for 1024; docs/BENCHMARKS.md).
+ *
+ * While a run records, though, its chunks are by default stored without filters and
+ * compressed by the compaction at run end (below). Why: every flush hands HDF5 the
+ * partial chunk again, and a filtered chunk is compressed again each time, about 11
+ * times over at 0.25 s flushes in real time: three quarters of the writer thread's CPU
+ * and 0.26 % of a core at 361.4 Hz, against the daemon's 2 % budget (docs/BENCHMARKS.md).
+ * An unfiltered chunk has a fixed size, so HDF5 rewrites it in place and SWMR leaves no
+ * old copies behind either. Where flushes are rare (lockstep: a flush covers thousands
+ * of samples) each chunk is compressed about once anyway and a compaction per run would
+ * cost more than it saves: kb_record_set_compress_live. */
 #define KB_REC_CHUNK 1024
+/* Samples read and written at once when the compaction compresses a dataset. */
+#define KB_REC_COPY_BLOCK 65536
 /* Samples buffered in memory before they are handed to HDF5 without a flush. */
 #define KB_REC_BUF 4096
 
@@ -45,6 +56,8 @@ struct kb_recorder {
     hid_t file;          /* open between runs too (not SWMR) */
     hid_t ds[D_N];       /* datasets of the current run */
     int in_run, swmr;
+    int compress_live;   /* runs' chunks filtered while recording (else at compaction) */
+    int raw_pending;     /* a run was stored unfiltered since the last compaction */
     char run_id[KB_RUN_ID_MAX];
     double flush_interval_s;
     hsize_t size_begin;  /* file size when the current run's SWMR writing started */
@@ -219,13 +232,28 @@ int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_rec
 
 void kb_record_set_flush_interval(kb_recorder *r, double s) { r->flush_interval_s = s; }
 
+void kb_record_set_compress_live(kb_recorder *r, int on) { r->compress_live = on != 0; }
+
+/* The creation properties of a run dataset: chunked, and shuffled and deflated when
+ * `filtered` (see KB_REC_CHUNK). */
+static hid_t kb_rec_dcpl(int filtered)
+{
+    hsize_t chunk = KB_REC_CHUNK;
+    hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
+    if (dcpl >= 0 && (H5Pset_chunk(dcpl, 1, &chunk) < 0 ||
+                      (filtered && (H5Pset_shuffle(dcpl) < 0 || H5Pset_deflate(dcpl, 4) < 0)))) {
+        H5Pclose(dcpl);
+        return -1;
+    }
+    return dcpl;
+}
+
 static int kb_rec_make_ds(kb_recorder *r, hid_t g, int d)
 {
-    hsize_t dim0 = 0, maxd = H5S_UNLIMITED, chunk = KB_REC_CHUNK;
-    hid_t sp = H5Screate_simple(1, &dim0, &maxd), dcpl = H5Pcreate(H5P_DATASET_CREATE);
+    hsize_t dim0 = 0, maxd = H5S_UNLIMITED;
+    hid_t sp = H5Screate_simple(1, &dim0, &maxd), dcpl = kb_rec_dcpl(r->compress_live);
     int rc = -1;
-    if (sp >= 0 && dcpl >= 0 && H5Pset_chunk(dcpl, 1, &chunk) >= 0 && H5Pset_shuffle(dcpl) >= 0 &&
-        H5Pset_deflate(dcpl, 4) >= 0) {
+    if (sp >= 0 && dcpl >= 0) {
         r->ds[d] = H5Dcreate2(g, kb_rec_ds[d].name, kb_rec_file_type(d), sp, H5P_DEFAULT, dcpl,
                               H5P_DEFAULT);
         if (r->ds[d] >= 0 && kb_h5_attr_set_string(r->ds[d], "units", kb_rec_ds[d].units) == 0)
@@ -277,6 +305,8 @@ static int kb_rec_begin(kb_recorder *r, const kb_run_info *info)
         KB_REC_FAIL(r, "create attributes and datasets");
     if (H5Fstart_swmr_write(r->file) < 0)
         KB_REC_FAIL(r, "start SWMR writing");
+    if (!r->compress_live)
+        r->raw_pending = 1;
     r->swmr = 1;
     r->written = r->flushed = 0;
     if (H5Fget_filesize(r->file, &r->size_begin) < 0)
@@ -509,14 +539,90 @@ static hid_t kb_rec_gcpl(hid_t src)
     return gcpl;
 }
 
+/* A dataset as the recorder writes it while a run records (kb_rec_dcpl(0)): 1-D,
+ * chunked, no filters. */
+static int kb_rec_is_raw(hid_t ds)
+{
+    hid_t dcpl = H5Dget_create_plist(ds), sp = H5Dget_space(ds);
+    int raw = dcpl >= 0 && sp >= 0 && H5Pget_layout(dcpl) == H5D_CHUNKED &&
+              H5Pget_nfilters(dcpl) == 0 && H5Sget_simple_extent_ndims(sp) == 1;
+    if (dcpl >= 0)
+        H5Pclose(dcpl);
+    if (sp >= 0)
+        H5Sclose(sp);
+    return raw;
+}
+
+/* Copy the 1-D dataset src into dst as `name`, stored as at rest (kb_rec_dcpl(1)),
+ * KB_REC_COPY_BLOCK samples at a time so memory stays bounded for any run length. */
+static int kb_rec_copy_filtered(hid_t src, hid_t dst, const char *name)
+{
+    hid_t ft = H5Dget_type(src), mt = -1, sp = H5Dget_space(src), dsp = -1, dcpl = -1, d = -1;
+    hsize_t n = 0, maxd = H5S_UNLIMITED;
+    void *buf = NULL;
+    int ok = ft >= 0 && sp >= 0 && (mt = H5Tget_native_type(ft, H5T_DIR_DEFAULT)) >= 0 &&
+             H5Sget_simple_extent_dims(sp, &n, NULL) == 1 &&
+             (buf = malloc(KB_REC_COPY_BLOCK * H5Tget_size(mt))) != NULL &&
+             (dsp = H5Screate_simple(1, &n, &maxd)) >= 0 && (dcpl = kb_rec_dcpl(1)) >= 0 &&
+             (d = H5Dcreate2(dst, name, ft, dsp, H5P_DEFAULT, dcpl, H5P_DEFAULT)) >= 0;
+    for (hsize_t at = 0; ok && at < n; at += KB_REC_COPY_BLOCK) {
+        hsize_t cnt = n - at < KB_REC_COPY_BLOCK ? n - at : KB_REC_COPY_BLOCK;
+        hid_t ms = H5Screate_simple(1, &cnt, NULL);
+        ok = ms >= 0 && H5Sselect_hyperslab(sp, H5S_SELECT_SET, &at, NULL, &cnt, NULL) >= 0 &&
+             H5Sselect_hyperslab(dsp, H5S_SELECT_SET, &at, NULL, &cnt, NULL) >= 0 &&
+             H5Dread(src, mt, ms, sp, H5P_DEFAULT, buf) >= 0 &&
+             H5Dwrite(d, mt, ms, dsp, H5P_DEFAULT, buf) >= 0;
+        if (ms >= 0)
+            H5Sclose(ms);
+    }
+    free(buf);
+    if (d >= 0)
+        H5Dclose(d);
+    if (dcpl >= 0)
+        H5Pclose(dcpl);
+    if (dsp >= 0)
+        H5Sclose(dsp);
+    if (sp >= 0)
+        H5Sclose(sp);
+    if (mt >= 0)
+        H5Tclose(mt);
+    if (ft >= 0)
+        H5Tclose(ft);
+    return ok ? 0 : -1;
+}
+
+/* Copy one dataset or named datatype: a dataset the recorder stored unfiltered is
+ * compressed now, anything else copied with H5Ocopy (the live chunks, as stored). The
+ * attributes by hand (see kb_rec_copy_link). */
+static int kb_rec_copy_object(hid_t loc, const char *name, hid_t dst)
+{
+    hid_t s = H5Oopen(loc, name, H5P_DEFAULT), d = -1, ocpl = -1;
+    int ok = 0;
+    if (s < 0)
+        return -1;
+    if (H5Iget_type(s) == H5I_DATASET && kb_rec_is_raw(s))
+        ok = kb_rec_copy_filtered(s, dst, name) == 0;
+    else
+        ok = (ocpl = H5Pcreate(H5P_OBJECT_COPY)) >= 0 &&
+             H5Pset_copy_object(ocpl, H5O_COPY_WITHOUT_ATTR_FLAG) >= 0 &&
+             H5Ocopy(loc, name, dst, name, ocpl, H5P_DEFAULT) >= 0;
+    ok = ok && (d = H5Oopen(dst, name, H5P_DEFAULT)) >= 0 && kb_rec_copy_attrs(s, d) == 0;
+    if (ocpl >= 0)
+        H5Pclose(ocpl);
+    if (d >= 0)
+        H5Oclose(d);
+    H5Oclose(s);
+    return ok ? 0 : -1;
+}
+
 /* Copy one link: groups recreated with their link creation order, datasets and named
- * datatypes with H5Ocopy (the live chunks, as stored), soft links as soft links. The
+ * datatypes by kb_rec_copy_object, soft links as soft links. The
  * attributes are copied by us, not by H5Ocopy: HDF5 1.10's H5Ocopy crashes on the
  * variable-length string attributes of a group in dense attribute storage (a run has
  * more than 8 attributes; HDFGroup/hdf5 issue 2414, fixed in 1.14.4). */
 static herr_t kb_rec_copy_link(hid_t loc, const char *name, const H5L_info_t *li, void *op)
 {
-    hid_t dst = *(hid_t *)op, s = -1, d = -1, gcpl = -1, ocpl = -1;
+    hid_t dst = *(hid_t *)op, s = -1, d = -1, gcpl = -1;
     H5O_info_t oi;
     int ok = 0;
     if (li->type == H5L_TYPE_SOFT) {
@@ -532,14 +638,8 @@ static herr_t kb_rec_copy_link(hid_t loc, const char *name, const H5L_info_t *li
              (d = H5Gcreate2(dst, name, H5P_DEFAULT, gcpl, H5P_DEFAULT)) >= 0 &&
              kb_rec_copy_attrs(s, d) == 0 && kb_rec_copy_links(s, d) == 0;
     } else if (oi.type == H5O_TYPE_DATASET || oi.type == H5O_TYPE_NAMED_DATATYPE) {
-        ok = (ocpl = H5Pcreate(H5P_OBJECT_COPY)) >= 0 &&
-             H5Pset_copy_object(ocpl, H5O_COPY_WITHOUT_ATTR_FLAG) >= 0 &&
-             H5Ocopy(loc, name, dst, name, ocpl, H5P_DEFAULT) >= 0 &&
-             (s = H5Oopen(loc, name, H5P_DEFAULT)) >= 0 && (d = H5Oopen(dst, name, H5P_DEFAULT)) >= 0 &&
-             kb_rec_copy_attrs(s, d) == 0;
+        ok = kb_rec_copy_object(loc, name, dst) == 0;
     }
-    if (ocpl >= 0)
-        H5Pclose(ocpl);
     if (gcpl >= 0)
         H5Pclose(gcpl);
     if (s >= 0)
@@ -594,11 +694,13 @@ static int kb_rec_copy_in_child(kb_recorder *r, const char *tmp, mode_t mode)
     return WIFEXITED(st) && WEXITSTATUS(st) == 0 ? 0 : -1;
 }
 
-/* Called between runs with r->file open (not SWMR) and flushed. Compacts only when the
- * runs recorded since the file was opened (or last compacted) left more than a fifth of
- * it unused: with 0.25 s flushes in real time that is every run (6 bytes left behind
- * for each byte kept), in lockstep (a flush covers thousands of samples) rarely, which
- * spares the copy there. So the file stays within 1.25 times its compacted size.
+/* Called between runs with r->file open (not SWMR) and flushed. Compacts when a run
+ * was stored unfiltered since the last compaction (every run by default, see
+ * KB_REC_CHUNK: the copy compresses it), or when the runs recorded since the file was
+ * opened (or last compacted) left more than a fifth of it unused (runs compressed while
+ * recording: each flush leaves the old copy of a rewritten compressed chunk behind; in
+ * lockstep, where a flush covers thousands of samples, rarely, which spares the copy
+ * there). So the file stays within 1.25 times its compacted size.
  * Returns KB_OK whether or not it compacted; an error only when the campaign file
  * cannot be reopened. */
 static int kb_rec_compact(kb_recorder *r)
@@ -608,7 +710,7 @@ static int kb_rec_compact(kb_recorder *r)
     char *tmp, *dir, *slash;
     int rc = KB_OK;
     hsize_t size = 0;
-    if (H5Fget_filesize(r->file, &size) < 0 || r->waste * 5 <= size)
+    if (H5Fget_filesize(r->file, &size) < 0 || (!r->raw_pending && r->waste * 5 <= size))
         return KB_OK;
     if (!(tmp = malloc(n)))
         return KB_OK;
@@ -625,6 +727,7 @@ static int kb_rec_compact(kb_recorder *r)
         unlink(tmp);
     else {
         r->waste = 0;
+        r->raw_pending = 0;
         if ((dir = strdup(r->path))) {
             /* the rename itself durable: sync the directory */
             slash = strrchr(dir, '/');

@@ -7,17 +7,20 @@
  *
  *   kb_record_run_begin  opens the file read-write (latest format), creates
  *                        /runs/<id> with every attribute (status = "incomplete") and
- *                        every dataset (chunked, shuffled and deflated, unlimited
- *                        length, length 0), then starts SWMR writing;
+ *                        every dataset (chunked, unlimited length, length 0; not
+ *                        compressed unless kb_record_set_compress_live), then starts
+ *                        SWMR writing;
  *   kb_record_append     buffers samples in memory (no HDF5 call until the buffer fills);
  *   kb_record_flush      extends the datasets, writes the buffered samples and flushes
  *                        the file, so a SWMR reader sees them and a crash keeps them;
  *   kb_record_run_end    flushes, closes the file (ending SWMR writing), reopens it
  *                        without SWMR, writes the final status and counters, then
- *                        compacts the file when more than a fifth of it is unused:
- *                        SWMR never frees the old copies of the compressed chunks each
- *                        flush rewrites (7x the data with 0.25 s flushes in real time,
- *                        a few % in lockstep), so the file's objects are copied into
+ *                        compacts the file when the run was stored uncompressed, or
+ *                        when more than a fifth of the file is unused (SWMR never frees
+ *                        the old copies of the compressed chunks each flush rewrites:
+ *                        7x the data with 0.25 s flushes in real time, a few % in
+ *                        lockstep): the file's objects are copied, uncompressed run
+ *                        datasets shuffled and deflated on the way, into
  *                        "<file>.compact~", synced and renamed over the file (atomic:
  *                        a crash leaves the old file or the new one, never less). Not
  *                        done (the file kept as it is) when the path is a symlink or has
@@ -75,6 +78,14 @@ int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_rec
 
 /* Seconds between flushes the caller intends (stored as attribute flush_interval_s). */
 void kb_record_set_flush_interval(kb_recorder *r, double seconds);
+
+/* Whether a run's chunks are compressed while it records (on) or by the compaction at
+ * its end (off, the default). Off suits frequent flushes (each would compress the
+ * partial chunk again); on suits flushes that each cover a chunk or more (lockstep),
+ * where it spares a compaction per run. Either way the file ends compressed, except
+ * where the compaction is not done (see kb_record_run_end). Applies from the next
+ * kb_record_run_begin. */
+void kb_record_set_compress_live(kb_recorder *r, int on);
 
 /* Start a run: creates its group, attributes (status "incomplete") and empty datasets,
  * then starts SWMR writing. info->status is ignored. */

@@ -540,9 +540,92 @@ static void test_write_amplification(void)
     check_reader("F090E090_slow", (long long)n);
 }
 
+/* The filters on a run dataset of file fn (a SWMR reader, so it may be recording):
+ * how many, and whether deflate is among them; -1 when it cannot be read. */
+static int filters_of(const char *fn, const char *run, const char *ds, int *deflate)
+{
+    char p[256];
+    int n = -1;
+    *deflate = 0;
+    snprintf(p, sizeof p, "/runs/%s/%s", run, ds);
+    hid_t f = H5Fopen(fn, H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, H5P_DEFAULT), d = -1, dcpl = -1;
+    if (f >= 0 && (d = H5Dopen2(f, p, H5P_DEFAULT)) >= 0 && (dcpl = H5Dget_create_plist(d)) >= 0) {
+        n = H5Pget_nfilters(dcpl);
+        for (int i = 0; i < n; i++) {
+            unsigned flags, cd[8];
+            size_t ncd = 8;
+            if (H5Pget_filter2(dcpl, (unsigned)i, &flags, &ncd, cd, 0, NULL, NULL) == H5Z_FILTER_DEFLATE)
+                *deflate = 1;
+        }
+    }
+    if (dcpl >= 0)
+        H5Pclose(dcpl);
+    if (d >= 0)
+        H5Dclose(d);
+    if (f >= 0)
+        H5Fclose(f);
+    return n;
+}
+
+/* Where the compressing happens (kb_record_set_compress_live): by default a run records
+ * its chunks without filters (compressing a partial chunk at every 0.25 s flush was
+ * three quarters of the writer's CPU) and the compaction at run end compresses them,
+ * so the file at rest is shuffled and deflated; with compression live the chunks are
+ * deflated while recording and rare flushes leave nothing for a compaction to do (the
+ * file is the same inode after run end). Sizes and filters, not times. */
+static void test_compression(void)
+{
+    const char *tmp = getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp";
+    const uint64_t n = 6000;
+    char fn[1024];
+    kb_geometry g = kb_geometry_default();
+    kb_recorder *r;
+    struct stat before, after;
+    int defl, nf;
+    for (int live = 0; live <= 1; live++) {
+        snprintf(fn, sizeof fn, "%s/compress%d.h5", tmp, live);
+        KB_CHECK(kb_record_open(fn, &g, 1, &r) == KB_OK, "open %s: %s", fn, kb_strerror(KB_EIO));
+        if (!r)
+            return;
+        kb_record_set_compress_live(r, live);
+        kb_run_info in = info_for("F090E180_normal");
+        KB_CHECK(kb_record_run_begin(r, &in) == KB_OK, "begin: %s", kb_strerror(KB_EIO));
+        append_range(r, 0, n);
+        KB_CHECK(kb_record_flush(r) == KB_OK, "flush: %s", kb_strerror(KB_EIO));
+        nf = filters_of(fn, "F090E180_normal", "force", &defl);
+        KB_CHECK(live ? nf == 2 && defl : nf == 0,
+                 "compress live %d: %d filters (deflate %d) while recording", live, nf, defl);
+        KB_CHECK(stat(fn, &before) == 0, "stat");
+        KB_CHECK(kb_record_run_end(r, "complete", NULL) == KB_OK, "end: %s", kb_strerror(KB_EIO));
+        KB_CHECK(kb_record_close(r) == KB_OK, "close");
+        KB_CHECK(stat(fn, &after) == 0, "stat");
+        static const char *ds[] = {"time", "position_cmd", "position", "force",
+                                   "cycle", "phase", "flags", "host_time"};
+        for (size_t d = 0; d < sizeof ds / sizeof *ds; d++) {
+            nf = filters_of(fn, "F090E180_normal", ds[d], &defl);
+            KB_CHECK(nf == 2 && defl, "compress live %d: %s at rest has %d filters (deflate %d)",
+                     live, ds[d], nf, defl);
+        }
+        KB_CHECK(live ? after.st_ino == before.st_ino : after.st_ino != before.st_ino,
+                 "compress live %d: file %s at run end", live,
+                 after.st_ino == before.st_ino ? "kept" : "compacted");
+        KB_CHECK(after.st_size < 54.0 * n, "compress live %d: %.1f bytes/sample at rest", live,
+                 (double)after.st_size / n);
+        snprintf(path, sizeof path, "%s", fn);
+        check_reader("F090E180_normal", (long long)n);
+        hid_t f = H5Fopen(fn, H5F_ACC_RDONLY, H5P_DEFAULT);
+        KB_CHECK(f >= 0, "open %s", fn);
+        if (f >= 0) {
+            check_values(f, "F090E180_normal", (long long)n);
+            H5Fclose(f);
+        }
+    }
+}
+
 int main(void)
 {
     test_layout();
+    test_compression();
     test_write_amplification();
     test_crash();
     test_full_disk();
