@@ -8,12 +8,15 @@
 
 #include <errno.h>
 #include <jansson.h>
+#include <math.h>
 #include <poll.h>
 #include <pthread.h>
 #include <signal.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/eventfd.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <systemd/sd-daemon.h>
@@ -22,6 +25,7 @@
 
 static pthread_t kb_mon_thread;
 static int kb_mon_fd = -1;
+static int kb_mon_wake = -1; /* eventfd: a request for the monitor (SIGHUP, stop) */
 static char kb_mon_path[sizeof(((struct sockaddr_un *)0)->sun_path)];
 
 const char *kb_dstate_name(int s)
@@ -158,9 +162,18 @@ static void *kb_mon_main(void *arg)
     kb_dstatus *st = arg;
     double next = kb_mon_now() + st->progress_interval_s;
     while (!atomic_load(&st->quit)) {
-        struct pollfd p = {.fd = kb_mon_fd, .events = POLLIN};
-        int r = poll(&p, 1, 100);
-        if (r == 1) {
+        /* Asleep until a client, a request (kb_dstatus_notify) or the next progress
+         * line: waking every so often to look at flags would be CPU the daemon's
+         * budget at 361.4 Hz pays for (docs/BENCHMARKS.md). */
+        struct pollfd p[2] = {{.fd = kb_mon_fd, .events = POLLIN}, {.fd = kb_mon_wake, .events = POLLIN}};
+        double wait = next - kb_mon_now();
+        int r = poll(p, 2, wait > 0 ? (int)ceil(wait * 1e3) : 0);
+        if (r > 0 && (p[1].revents & POLLIN)) {
+            uint64_t v;
+            if (read(kb_mon_wake, &v, sizeof v) < 0 && errno != EAGAIN)
+                kb_warn("monitor wake-up: %s", strerror(errno));
+        }
+        if (r > 0 && (p[0].revents & POLLIN)) {
             int c = accept(kb_mon_fd, NULL, NULL);
             if (c >= 0)
                 kb_mon_serve(st, c);
@@ -199,6 +212,12 @@ int kb_dstatus_start(kb_dstatus *st, const char *sockpath)
         kb_mon_fd = -1;
         return -1;
     }
+    if ((kb_mon_wake = eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK)) < 0) {
+        kb_err("monitor wake-up eventfd: %s", strerror(errno));
+        close(kb_mon_fd);
+        kb_mon_fd = -1;
+        return -1;
+    }
     /* Signals go to the acquisition (main) thread only. */
     sigfillset(&all);
     pthread_sigmask(SIG_BLOCK, &all, &old);
@@ -207,10 +226,21 @@ int kb_dstatus_start(kb_dstatus *st, const char *sockpath)
     if (rc) {
         kb_err("cannot start the monitor thread: %s", strerror(rc));
         close(kb_mon_fd);
-        kb_mon_fd = -1;
+        close(kb_mon_wake);
+        kb_mon_fd = kb_mon_wake = -1;
         return -1;
     }
     return 0;
+}
+
+void kb_dstatus_notify(void)
+{
+    uint64_t one = 1;
+    int e = errno; /* async-signal-safe: called from signal handlers */
+    if (kb_mon_wake >= 0 && write(kb_mon_wake, &one, sizeof one) < 0) {
+        /* EAGAIN: the counter is full, so a wake-up is pending anyway */
+    }
+    errno = e;
 }
 
 void kb_dstatus_stop(kb_dstatus *st)
@@ -218,8 +248,10 @@ void kb_dstatus_stop(kb_dstatus *st)
     if (kb_mon_fd < 0)
         return;
     atomic_store(&st->quit, 1);
+    kb_dstatus_notify();
     pthread_join(kb_mon_thread, NULL);
     close(kb_mon_fd);
-    kb_mon_fd = -1;
+    close(kb_mon_wake);
+    kb_mon_fd = kb_mon_wake = -1;
     unlink(kb_mon_path);
 }

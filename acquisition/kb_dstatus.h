@@ -36,7 +36,8 @@ typedef struct kb_dstatus {
     atomic_ullong total_samples, total_late, total_missed, total_gaps;
     atomic_int dial_flexion, dial_extension;
     atomic_int continue_request;  /* set by "continue", cleared by the loop */
-    atomic_int hup_request;       /* SIGHUP seen: the monitor reopens the log */
+    atomic_int hup_request;       /* SIGHUP seen: the monitor reopens the log (set it,
+                                   * then kb_dstatus_notify) */
     atomic_int quit;              /* monitor thread: stop */
     char output[1024];
     char frame[300];
@@ -49,6 +50,8 @@ const char *kb_dstate_name(int state);
 /* Start the monitor thread: listen on sockpath (removed and recreated), log progress,
  * reopen the log on hup_request. */
 int kb_dstatus_start(kb_dstatus *st, const char *sockpath);
+/* Wake the monitor thread to look at hup_request (async-signal-safe: for handlers). */
+void kb_dstatus_notify(void);
 /* Stop it and remove the socket. */
 void kb_dstatus_stop(kb_dstatus *st);
 

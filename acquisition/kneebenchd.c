@@ -94,6 +94,7 @@ static void on_hup(int sig)
 {
     (void)sig;
     atomic_store(&g_st.hup_request, 1);
+    kb_dstatus_notify();
 }
 
 /* ---- live view (--http; acquisition/live.h, kneebenchd(8) LIVE VIEW) ---------------- */
