@@ -14,13 +14,14 @@ slots, worst lateness of a recorded sample against its deadline (host_time minus
 slot/361.4 s: the daemon's host_time is CLOCK_MONOTONIC from the run's t0, the slot
 k's deadline is t0 + k/361.4 s), the longest interval between consecutive samples,
 CPU use of daemon and emulator as % of one core (utime+stime from /proc/PID/stat over
-the wall time between the daemon's ready line and its exit) and peak resident memory
+the wall time between the daemon's ready line and its exit; for the daemon also its
+whole life with the children it reaps, from this process's RUSAGE_CHILDREN) and peak resident memory
 (VmHWM from /proc/PID/status, last reading before exit).
 
 Processes: both are started here, readiness is read from their --ready-fd pipes (no
 sleep), and only these two pids are signalled.
 """
-import math, os, subprocess, sys, tempfile, time
+import math, os, resource, subprocess, sys, tempfile, time
 
 import h5py
 import numpy as np
@@ -139,7 +140,7 @@ def main():
         rt = " (emulator at SCHED_FIFO 40)"
     frame, line = start(frame_cmd, log)
     port = line.split()[1]
-    tot = dict(samples=0, planned=0, late=0, missed=0, gaps=0, wall=0.0, dcpu=0.0, fcpu0=cpu_s(frame.pid),
+    tot = dict(samples=0, planned=0, late=0, missed=0, gaps=0, wall=0.0, dcpu=0.0, dcpu_all=0.0, wall_all=0.0, fcpu0=cpu_s(frame.pid),
                worst_late=0.0, worst_gap=0.0, hwm=0, statuses=[], threads={})
     t_frame0 = time.monotonic()
     try:
@@ -150,6 +151,10 @@ def main():
                     "--log", T + "/kneebenchd.log", "--log-level", "warn"]
             if lockstep:
                 dcmd.append("--lockstep")
+            # the daemon's whole CPU, start to exit, with the children it reaps (its
+            # compaction at run end is a forked child): this process's RUSAGE_CHILDREN
+            # across the daemon's life (nothing else is reaped meanwhile)
+            ru0, tw0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.monotonic()
             d, _ = start(dcmd, log)
             t0, c0 = time.monotonic(), cpu_s(d.pid) or 0.0
             c_last, h_last = c0, 0
@@ -168,11 +173,14 @@ def main():
                 if h:
                     h_last = h
                 if th:
-                    th_last = th
+                    th_last.update(th)  # a thread that has exited keeps its last reading
                 time.sleep(0.2)  # polling /proc at 5 Hz for CPU and memory (bounded by the run)
             wall = time.monotonic() - t0
+            ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             tot["wall"] += wall
             tot["dcpu"] += c_last - c0
+            tot["dcpu_all"] += ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime
+            tot["wall_all"] += time.monotonic() - tw0
             # threads in start order: acquisition (main), writer, status (+ live view)
             for i, tid in enumerate(sorted(th_last)):
                 tot["threads"][i] = tot["threads"].get(i, 0) + th_last[tid] - th0.get(tid, 0)
@@ -230,8 +238,9 @@ def main():
             100.0 * s["missed"] / max(1, s["planned"]), s["gaps"]))
         print("worst lateness of a recorded sample: %.3f ms (period %.3f ms); longest interval "
               "between samples: %.3f ms" % (1e3 * s["worst_late"], 1e3 / RATE, 1e3 * s["worst_gap"]))
-    print("CPU: kneebenchd %.2f %% of one core, kneebench-frame %.2f %% of one core" % (
-        100.0 * s["dcpu"] / s["wall"], 100.0 * fcpu / fwall))
+    print("CPU: kneebenchd %.2f %% of one core (%.2f %% from start to exit with its compaction "
+          "children), kneebench-frame %.2f %% of one core" % (
+        100.0 * s["dcpu"] / s["wall"], 100.0 * s["dcpu_all"] / s["wall_all"], 100.0 * fcpu / fwall))
     names = ["acquisition", "writer", "status", "live view"]
     print("kneebenchd per thread (schedstat): " + ", ".join(
         "%s %.2f %%" % (names[i] if i < len(names) else "thread %d" % i, 1e-7 * ns / s["wall"])
