@@ -540,16 +540,21 @@ static hid_t kb_rec_gcpl(hid_t src)
 }
 
 /* A dataset as the recorder writes it while a run records (kb_rec_dcpl(0)): 1-D,
- * chunked, no filters. */
+ * numbers, chunked, no filters. Anything else other programs put in the file is
+ * copied as it is. */
 static int kb_rec_is_raw(hid_t ds)
 {
-    hid_t dcpl = H5Dget_create_plist(ds), sp = H5Dget_space(ds);
-    int raw = dcpl >= 0 && sp >= 0 && H5Pget_layout(dcpl) == H5D_CHUNKED &&
-              H5Pget_nfilters(dcpl) == 0 && H5Sget_simple_extent_ndims(sp) == 1;
+    hid_t dcpl = H5Dget_create_plist(ds), sp = H5Dget_space(ds), ft = H5Dget_type(ds);
+    H5T_class_t c = ft >= 0 ? H5Tget_class(ft) : H5T_NO_CLASS;
+    int raw = dcpl >= 0 && sp >= 0 && (c == H5T_INTEGER || c == H5T_FLOAT) &&
+              H5Pget_layout(dcpl) == H5D_CHUNKED && H5Pget_nfilters(dcpl) == 0 &&
+              H5Sget_simple_extent_ndims(sp) == 1;
     if (dcpl >= 0)
         H5Pclose(dcpl);
     if (sp >= 0)
         H5Sclose(sp);
+    if (ft >= 0)
+        H5Tclose(ft);
     return raw;
 }
 
