@@ -1362,9 +1362,14 @@ int main(int argc, char **argv)
     }
     if (!a.lockstep) {
         /* Best effort: a real-time priority for the loop shortens wake-up latency (the
-         * other threads were created before and keep the normal policy). */
+         * other threads were created before and keep the normal policy). Reset on fork:
+         * the recorder's compaction at run end is a forked child that copies and
+         * compresses the campaign for tens to hundreds of ms, and at this priority it
+         * would hold its CPU against every normal process (a 10 ms probe at SCHED_FIFO
+         * 30 saw a 28 ms stall at a run end). sched_setscheduler(0, ...) sets the
+         * calling thread only, as pthread_setschedparam would. */
         struct sched_param sp = {.sched_priority = 50};
-        if (pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) != 0)
+        if (sched_setscheduler(0, SCHED_FIFO | SCHED_RESET_ON_FORK, &sp) != 0)
             kb_debug("no SCHED_FIFO for the acquisition loop (not permitted): normal priority");
     }
     kb_info("ready: %zu runs from %s into %s; status: kneebench status --socket %s", a.nsel,

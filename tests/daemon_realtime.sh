@@ -35,6 +35,16 @@ assert s["state"] == "recording" and s["run_id"] == "'$RUN'" and s["samples"] > 
     fail "status --json"
 ok "kneebench status while recording: $(grep '^samples' "$T/status.txt")"
 
+# The loop's real-time priority, where it may have one, is not inherited by the
+# recorder's compaction child (SCHED_RESET_ON_FORK): main thread's tid = the pid.
+if [ "$(id -u)" -eq 0 ]; then
+    "$PY" -c 'import os, sys
+p = os.sched_getscheduler(int(sys.argv[1]))
+assert p == os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, hex(p)' "$DAEMON_PID" ||
+        fail "acquisition loop not SCHED_FIFO with reset-on-fork"
+    ok "acquisition loop at SCHED_FIFO, reset on fork"
+fi
+
 # Live reading: SWMR reader sees at least the samples the daemon reports flushed.
 F1=$(status_value "$SOCK" flushed)
 "$PY" - "$T/rt.h5" "$RUN" "$F1" <<'EOF' || fail "SWMR live read"
