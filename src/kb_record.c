@@ -434,20 +434,24 @@ static void kb_rec_close_ds(kb_recorder *r)
 
 /* ---- compaction at run end ----
  *
- * Why: while SWMR writing lasts, HDF5 never frees the old copy of a compressed chunk it
+ * Two jobs: compress the runs recorded unfiltered (KB_REC_CHUNK says why they are),
+ * and drop the chunk copies SWMR leaves behind in runs compressed while recording.
+ * The second, why: while SWMR writing lasts, HDF5 never frees the old copy of a compressed chunk it
  * rewrites (a reader may still be following the old address; H5Dchunk.c, H5Dearray.c:
  * "only free ... if not doing SWMR writes"), so every 0.25 s flush leaves the partial
  * 1024-sample chunk of each dataset behind as space no free-space manager knows of:
  * 229 bytes/sample on disk instead of 33 (docs/BENCHMARKS.md). File-space strategies
  * and persistent free space cannot help (the space is never freed), and neither can
  * rewriting a run inside the same file. What does: copying the file's objects into a
- * fresh file (H5Ocopy copies only the live chunks, compressed as they are; done in a
- * child process, see kb_rec_copy_in_child), syncing it and renaming it over the
+ * fresh file (H5Ocopy copies only the live chunks, compressed as they are, and the
+ * unfiltered run datasets are compressed on the way; done in a child process, see
+ * kb_rec_copy_in_child), syncing it and renaming it over the
  * campaign. The rename is atomic, so at every instant the
  * campaign path holds either the old file or the complete new one: a crash at any point
  * loses nothing (a left-over "<file>.compact~" is overwritten by the next compaction).
- * Cost: one copy of the campaign (2 MB for 27 runs: tens of ms with the syncs) at the
- * end of each run that leaves enough behind (kb_rec_compact says when).
+ * Cost: one copy of the campaign (2 MB for 27 runs: tens of ms with the syncs; 34 MB
+ * for the hour-long soak's) and the compression of one run, at the end of each run
+ * recorded unfiltered or that leaves enough behind (kb_rec_compact says when).
  *
  * Anything unusual (a symlink or hard-linked path, a root object other than groups,
  * datasets and soft links, an attribute type other than numbers and strings, a full
