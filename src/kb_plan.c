@@ -270,7 +270,20 @@ typedef struct reader {
     hid_t f;
 } reader;
 
-/* Numeric attribute, converted by HDF5 to mtype; KB_EFORMAT when missing or not numeric. */
+/* H5Aread writes every element the attribute's dataspace holds: an array where one
+ * value belongs would overflow the caller's variable (fuzz_h5plan found it: a 2-vector
+ * format_version wrote past an int on the stack), an empty (null) dataspace would leave
+ * it unset. So an attribute counts only when it holds exactly one element. */
+static int is_single(hid_t a)
+{
+    hid_t sp = H5Aget_space(a);
+    int one = sp >= 0 && H5Sget_simple_extent_npoints(sp) == 1;
+    if (sp >= 0)
+        H5Sclose(sp);
+    return one;
+}
+
+/* Numeric attribute, converted by HDF5 to mtype; KB_EFORMAT when missing or not one number. */
 static int get_num(const reader *rd, hid_t obj, const char *where, const char *name, hid_t mtype, void *val)
 {
     if (H5Aexists(obj, name) <= 0)
@@ -279,8 +292,8 @@ static int get_num(const reader *rd, hid_t obj, const char *where, const char *n
     hid_t t = a >= 0 ? H5Aget_type(a) : -1;
     H5T_class_t c = t >= 0 ? H5Tget_class(t) : H5T_NO_CLASS;
     int rc = KB_OK;
-    if (c != H5T_INTEGER && c != H5T_FLOAT)
-        rc = kb_error(KB_EFORMAT, "%s: %s: attribute %s is not a number", rd->path, where, name);
+    if ((c != H5T_INTEGER && c != H5T_FLOAT) || !is_single(a))
+        rc = kb_error(KB_EFORMAT, "%s: %s: attribute %s is not a single number", rd->path, where, name);
     else if (H5Aread(a, mtype, val) < 0)
         rc = kb_error(KB_EFORMAT, "%s: %s: cannot read attribute %s", rd->path, where, name);
     if (t >= 0)
@@ -341,8 +354,8 @@ static int get_string(const reader *rd, hid_t obj, const char *where, const char
     hid_t a = H5Aopen(obj, name, H5P_DEFAULT);
     hid_t t = a >= 0 ? H5Aget_type(a) : -1;
     int rc = KB_OK;
-    if (t < 0 || H5Tget_class(t) != H5T_STRING)
-        rc = kb_error(KB_EFORMAT, "%s: %s: attribute %s is not a string", rd->path, where, name);
+    if (t < 0 || H5Tget_class(t) != H5T_STRING || !is_single(a)) /* one element: see is_single */
+        rc = kb_error(KB_EFORMAT, "%s: %s: attribute %s is not a single string", rd->path, where, name);
     else if (read_strings(a, t, 1, 1, &buf, cap))
         rc = kb_error(KB_EFORMAT, "%s: %s: cannot read attribute %s", rd->path, where, name);
     if (t >= 0)
@@ -532,6 +545,15 @@ static int read_all(reader *rd, kb_plan **out, int samples)
         get_num(rd, plan, "/plan", "stance_to_pct", H5T_NATIVE_DOUBLE, &p->stance_to_pct);
 
     for (size_t i = 0; i < n && !rc; i++) {
+        /* An id is one link name in /runs, as kb_plan_write requires: with a '/' it is an
+         * HDF5 path ("/runs/X", "X/") that finds a run under another name, so the
+         * duplicate check below misses it and the daemon would record the run under a
+         * name kb_plan_write and kb_file refuse (fuzz_h5plan's round trip found it). */
+        if (strchr(ids[i], '/')) {
+            rc = kb_error(KB_EFORMAT, "%s: /plan/run_order entry %zu ('%s') is not a run name", rd->path, i,
+                          ids[i]);
+            break;
+        }
         for (size_t j = 0; j < i; j++)
             if (!strcmp(ids[i], ids[j])) {
                 rc = kb_error(KB_EFORMAT, "%s: run %s appears twice in /plan/run_order", rd->path, ids[i]);
