@@ -20,6 +20,8 @@
  * between index and loads the file optionally removed, truncated or rebuilt from the
  * rest of the input (a plan replaced mid-campaign). Invariants:
  *  - a refusal returns nothing; no HDF5 id is left open afterwards (as fuzz_h5file);
+ *  - what the recipe made wrong on purpose and the reader must read (a required
+ *    attribute missing, of the wrong class, or not one element) is never accepted;
  *  - an accepted plan is consistent: geometry valid, ids non-empty and unique, strings
  *    terminated, rate_hz finite and > 0, the four columns present and n long, samples
  *    finite; and kb_plan_write accepts it and reading that back gives the same plan
@@ -182,18 +184,26 @@ static double o_pos(size_t i, size_t n) { return 0.004 * sin(6.283185307179586 *
 static double o_phase(size_t i, size_t n) { return (double)i / (n ? n : 1); }
 static double o_cycle(size_t i, size_t n) { return (void)n, i < 4 ? -1 : (double)(i / 8); }
 
+/* What put_attr made, for the oracle: the attribute is right (or only its value
+ * changed), missing, not one element of its class, or the string "x". */
+enum { A_OK, A_MISSING, A_NOT_ONE, A_X };
+
 /* An attribute of kind 'S' (string), 'I' (integer) or 'D' (double). Draw 0 (and an
  * input used up; also 10..15) gives the right kind and value; the others: a
  * fixed-length string, missing, a drawn integer, a drawn double, a 2-element array of
  * the right kind, a wrong string, the right number + 0.5, an empty (null) dataspace,
  * a 2-element fixed-length string array. */
-static void put_attr(hid_t loc, const char *name, int kind, const char *good_str, double good_num, src *s)
+static int put_attr(hid_t loc, const char *name, int kind, const char *good_str, double good_num, src *s)
 {
     int k = (int)take(s, 16);
     if (k >= 10)
         k = 0;
     if (k == 2)
-        return;
+        return A_MISSING;
+    int made = k == 5 || k == 8 || k == 9 ? A_NOT_ONE
+               : kind == 'S' && (k == 3 || k == 4 || k == 7) ? A_NOT_ONE
+               : kind != 'S' && (k == 1 || k == 6) ? A_NOT_ONE
+               : kind == 'S' && k == 6 ? A_X : A_OK;
     hsize_t two = 2;
     hid_t sp = k == 5 || k == 9 ? H5Screate_simple(1, &two, NULL) : k == 8 ? H5Screate(H5S_NULL)
                                                                             : H5Screate(H5S_SCALAR);
@@ -243,7 +253,17 @@ static void put_attr(hid_t loc, const char *name, int kind, const char *good_str
     if (a >= 0)
         H5Aclose(a);
     H5Sclose(sp);
+    return made;
 }
+
+/* The oracle: deviations the reader must refuse whenever it reads the attribute. */
+typedef struct {
+    int refuse;     /* in the root, /geometry or /plan: no plan may be accepted */
+    int run_bad[3]; /* in run r's group: run r may not be accepted */
+} expect;
+
+static int strict(int made) { return made == A_MISSING || made == A_NOT_ONE; }
+static int strict_optional(int made) { return made == A_NOT_ONE; } /* read when present */
 
 static const char *const run_ids[3] = {"F000E000_normal", "F090E000_fast", "F180E180_slow"};
 static const int run_dials[3][2] = {{0, 0}, {90, 0}, {180, 180}};
@@ -345,7 +365,7 @@ static void put_stray_dataset(hid_t loc, const char *name)
     H5Sclose(sp);
 }
 
-static void put_run(hid_t runs, int r, src *s)
+static void put_run(hid_t runs, int r, src *s, expect *x)
 {
     switch (take(s, 16)) {
     case 12: /* not there at all (run_order still names it) */
@@ -362,14 +382,15 @@ static void put_run(hid_t runs, int r, src *s)
     hid_t g = H5Gcreate2(runs, run_ids[r], H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
     if (g < 0)
         return;
-    put_attr(g, "dial_flexion", 'I', NULL, run_dials[r][0], s);
-    put_attr(g, "dial_extension", 'I', NULL, run_dials[r][1], s);
-    put_attr(g, "cadence", 'S', cadences[r], 0, s);
-    put_attr(g, "cycle_period_s", 'D', NULL, 1.1396, s);
-    put_attr(g, "rate_hz", 'D', NULL, 361.4, s);
-    put_attr(g, "cycles", 'I', NULL, 5, s);
-    put_attr(g, "run_index", 'I', NULL, r, s);
-    put_attr(g, "angles_source", 'S', "winter-natural-knee.csv", 0, s);
+    int bad = strict(put_attr(g, "dial_flexion", 'I', NULL, run_dials[r][0], s));
+    bad |= strict(put_attr(g, "dial_extension", 'I', NULL, run_dials[r][1], s));
+    bad |= strict(put_attr(g, "cadence", 'S', cadences[r], 0, s));
+    bad |= strict(put_attr(g, "cycle_period_s", 'D', NULL, 1.1396, s));
+    bad |= strict(put_attr(g, "rate_hz", 'D', NULL, 361.4, s));
+    bad |= strict(put_attr(g, "cycles", 'I', NULL, 5, s));
+    bad |= strict_optional(put_attr(g, "run_index", 'I', NULL, r, s));
+    bad |= strict_optional(put_attr(g, "angles_source", 'S', "winter-natural-knee.csv", 0, s));
+    x->run_bad[r] = bad;
     size_t len = 24;
     if (take(s, 8) == 7)
         len = take(s, 64);
@@ -382,13 +403,15 @@ static void put_run(hid_t runs, int r, src *s)
     H5Gclose(g);
 }
 
-static void build(const char *path, src *s)
+static void build(const char *path, src *s, expect *x)
 {
+    memset(x, 0, sizeof *x);
     hid_t f = H5Fcreate(path, H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
     if (f < 0)
         return;
-    put_attr(f, "format", 'S', "kneebench", 0, s);
-    put_attr(f, "format_version", 'I', NULL, 1, s);
+    int made = put_attr(f, "format", 'S', "kneebench", 0, s);
+    x->refuse |= strict(made) || made == A_X;
+    x->refuse |= strict(put_attr(f, "format_version", 'I', NULL, 1, s));
     put_attr(f, "created", 'S', "2026-01-01T00:00:00Z", 0, s);
     put_attr(f, "software", 'S', "kneebench fuzz", 0, s);
     put_attr(f, "content", 'S', "profiles", 0, s);
@@ -397,8 +420,8 @@ static void build(const char *path, src *s)
         put_stray_dataset(f, "geometry");
     else if (gk != 15) {
         hid_t g = H5Gcreate2(f, "geometry", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-        put_attr(g, "ac_m", 'D', NULL, 0.030, s);
-        put_attr(g, "ab_m", 'D', NULL, 0.150, s);
+        x->refuse |= strict(put_attr(g, "ac_m", 'D', NULL, 0.030, s));
+        x->refuse |= strict(put_attr(g, "ab_m", 'D', NULL, 0.150, s));
         H5Gclose(g);
     }
     static const int nrs[4] = {2, 3, 1, 0};
@@ -408,11 +431,11 @@ static void build(const char *path, src *s)
         put_stray_dataset(f, "plan");
     else if (pk != 15) {
         hid_t g = H5Gcreate2(f, "plan", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-        put_attr(g, "floor_deg", 'D', NULL, 0.5, s);
-        put_attr(g, "hold_s", 'D', NULL, 0.5, s);
-        put_attr(g, "rate_hz", 'D', NULL, 361.4, s);
-        put_attr(g, "cycles", 'I', NULL, 5, s);
-        put_attr(g, "hold_points", 'I', NULL, 2, s);
+        x->refuse |= strict(put_attr(g, "floor_deg", 'D', NULL, 0.5, s));
+        x->refuse |= strict(put_attr(g, "hold_s", 'D', NULL, 0.5, s));
+        x->refuse |= strict(put_attr(g, "rate_hz", 'D', NULL, 361.4, s));
+        x->refuse |= strict(put_attr(g, "cycles", 'I', NULL, 5, s));
+        put_attr(g, "hold_points", 'I', NULL, 2, s); /* optional: a bad one is ignored */
         put_attr(g, "stance_from_pct", 'D', NULL, 20, s);
         put_attr(g, "stance_to_pct", 'D', NULL, 60, s);
         put_attr(g, "nruns", 'I', NULL, nr, s);
@@ -430,7 +453,7 @@ static void build(const char *path, src *s)
         H5Pclose(gcpl);
         if (runs >= 0) {
             for (int r = 0; r < nr; r++)
-                put_run(runs, r, s);
+                put_run(runs, r, s, x);
             H5Gclose(runs);
         }
     }
@@ -512,6 +535,17 @@ static void check_accepted(const kb_plan *p, int samples)
     }
 }
 
+/* Nothing the builder made wrong on purpose was accepted. A run is recognised by its
+ * id (a soft-linked run reads its target's attributes: not checked). */
+static void check_expected(const kb_plan *p, const expect *x)
+{
+    KB_FUZZ_ASSERT(!x->refuse);
+    for (size_t i = 0; i < p->nruns; i++)
+        for (int r = 0; r < 3; r++)
+            if (!strcmp(p->runs[i].id, run_ids[r]))
+                KB_FUZZ_ASSERT(!x->run_bad[r]);
+}
+
 /* Everything but the samples is the same in a and b. */
 static void check_same_index(const kb_plan *a, const kb_plan *b)
 {
@@ -562,9 +596,10 @@ static void check_round_trip(const kb_plan *p)
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
     src s = {data, size};
+    expect x, x2;
     dbg = getenv("KB_FUZZ_DEBUG") != NULL;
     unlink(kb_fuzz_path); /* a new inode for every file (kb_fuzz.h) */
-    build(kb_fuzz_path, &s);
+    build(kb_fuzz_path, &s, &x);
     KB_FUZZ_ASSERT(H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL) == 0);
     spoil(kb_fuzz_path, take(&s, 16), &s);
 
@@ -575,6 +610,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         KB_FUZZ_ASSERT(whole == NULL);
     else {
         check_accepted(whole, 1);
+        check_expected(whole, &x);
         for (size_t i = 0; i < whole->nruns; i++) { /* a whole plan does not unload */
             const double *t = whole->runs[i].time;
             kb_plan_unload_run(whole, i);
@@ -592,6 +628,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         KB_FUZZ_ASSERT(rc_w != KB_OK || oom); /* the index checks a subset of the whole read's */
     } else {
         check_accepted(index, 0);
+        check_expected(index, &x);
         if (rc_w == KB_OK)
             check_same_index(whole, index);
         /* Between index and loads: 0..4 the same file, 5 removed, 6 cut short, 7 a new
@@ -603,7 +640,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             spoil(kb_fuzz_path, 15, &s);
         else if (then == 7) {
             unlink(kb_fuzz_path);
-            build(kb_fuzz_path, &s);
+            build(kb_fuzz_path, &s, &x2);
             KB_FUZZ_ASSERT(H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL) == 0);
         }
         int all_loaded = 1;
