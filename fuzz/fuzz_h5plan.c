@@ -281,9 +281,9 @@ static const char *const odd_ids[8] = {"", ".", "..", "/runs/F000E000_normal", "
  * nr runs in order (what kb_plan_write writes). */
 static void put_run_order(hid_t plan, src *s, int nr)
 {
-    int kind = (int)take(s, 16); /* 0..8 right; 9 fixed-length, in an external file that
-                                  * is not there; 10 fixed-length; 11 missing; 12 a group;
-                                  * 13 float; 14 scalar / 2-D strings; 15 too long */
+    int kind = (int)take(s, 16); /* 0..8 right; 9 in an external file that is not there;
+                                  * 10 fixed-length; 11 missing; 12 a group; 13 float;
+                                  * 14 scalar / 2-D strings; 15 too long */
     size_t n = (size_t)nr;
     if (take(s, 8) == 7)
         n = take(s, 8);
@@ -307,11 +307,13 @@ static void put_run_order(hid_t plan, src *s, int nr)
     hsize_t dims[2] = {kind == 15 ? KB_H5_MAX_LEN + 1 : n, 2};
     int rank = kind == 14 ? (take(s, 2) ? 2 : 0) : 1;
     hid_t sp = rank ? H5Screate_simple(rank, dims, NULL) : H5Screate(H5S_SCALAR);
-    hid_t ft = kind == 13 ? H5Tcopy(H5T_IEEE_F64LE) : kind == 10 || kind == 9 ? H5Tcopy(H5T_C_S1) : vlstr();
+    int fixed = kind == 10 || (kind == 9 && take(s, 2)); /* external: vlen or fixed-length */
+    hid_t ft = kind == 13 ? H5Tcopy(H5T_IEEE_F64LE) : fixed ? H5Tcopy(H5T_C_S1) : vlstr();
     hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
     size_t fsz = 0;
     if (kind == 9) {
-        H5Tset_size(ft, 64);
+        if (fixed)
+            H5Tset_size(ft, 64);
         H5Pset_external(dcpl, NO_FILE, 0, H5F_UNLIMITED);
     } else if (kind == 10) { /* the longest entry's size, or drawn (shorter truncates) */
         for (size_t i = 0; i < n; i++)
