@@ -146,6 +146,9 @@ static int check_plan(const kb_plan *p)
     int rc = kb_geometry_check(&p->geom);
     if (rc)
         return rc;
+    if (p->nruns > KB_PLAN_MAX_RUNS)
+        return kb_error(KB_EINVAL, "plan: %zu runs, more than the %d a plan may hold", p->nruns,
+                        KB_PLAN_MAX_RUNS);
     for (size_t i = 0; i < p->nruns; i++) {
         const kb_plan_run *r = &p->runs[i];
         if (!r->id[0] || strchr(r->id, '/'))
@@ -506,6 +509,11 @@ static int read_all(reader *rd, kb_plan **out, int samples)
     }
     if ((rc = open_1d(rd, plan, "(plan)", "run_order", H5T_STRING, &d, &n)))
         goto done;
+    if (n > KB_PLAN_MAX_RUNS) {
+        rc = kb_error(KB_EFORMAT, "%s: /plan/run_order lists %zu runs, more than the %d a plan may hold",
+                      rd->path, n, KB_PLAN_MAX_RUNS);
+        goto done;
+    }
     if ((rc = kb_plan_new(n, &p)))
         goto done;
     ids = calloc(n ? n : 1, sizeof *ids);

@@ -29,6 +29,11 @@ typedef struct kb_plan_run {
     char angles_source[256]; /* angle table the profile came from */
 } kb_plan_run;
 
+/* The most runs a plan may hold. A campaign is 9 dial settings x 3 cadences = 27 runs;
+ * the bound is there so that a damaged file claiming millions of run_order entries is
+ * refused before the reader allocates for them (about 0.5 kB a run). */
+#define KB_PLAN_MAX_RUNS 10000
+
 typedef struct kb_plan {
     kb_geometry geom;
     double floor_deg, hold_s, rate_hz;

@@ -193,6 +193,27 @@ int main(void)
     H5Fclose(f);
     expect_refused(path, "unequal length", "run F180E000_slow: dataset phase has 5 samples");
 
+    /* A run_order claiming more runs than a plan may hold (entries never written, so
+     * the file stays small): refused before anything is allocated for them. */
+    KB_CHECK(kb_plan_write(path, p) == KB_OK, "rewrite");
+    f = H5Fopen(path, H5F_ACC_RDWR, H5P_DEFAULT);
+    H5Ldelete(f, "/plan/run_order", H5P_DEFAULT);
+    hsize_t many = KB_PLAN_MAX_RUNS + 1;
+    hid_t st = H5Tcopy(H5T_C_S1);
+    H5Tset_size(st, 16);
+    sp = H5Screate_simple(1, &many, NULL);
+    d = H5Dcreate2(f, "/plan/run_order", st, sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    KB_CHECK(d >= 0, "run_order of %llu entries", (unsigned long long)many);
+    H5Dclose(d);
+    H5Sclose(sp);
+    H5Tclose(st);
+    H5Fclose(f);
+    expect_refused(path, "too many runs", "more than the 10000 a plan may hold");
+    kb_plan *qi = NULL;
+    rc = kb_plan_read_index(path, &qi);
+    KB_CHECK(rc == KB_EFORMAT && !qi && strstr(kb_strerror(rc), "more than the 10000"),
+             "too many runs, index path: %s", kb_strerror(rc));
+
     kb_plan_free(p);
     return kb_test_done("test_plan");
 }
