@@ -12,27 +12,13 @@
  * checks the same invariants: what the reader accepts is consistent, what it refuses
  * is refused with nothing returned, and no HDF5 id is left open. */
 #include "kb_fuzz.h"
+#include "kb_recipe.h"
 
 #include "kb_error.h"
 #include "kb_file.h"
 
 #include <hdf5.h>
 #include <math.h>
-
-typedef struct {
-    const uint8_t *p;
-    size_t n;
-} src;
-
-static unsigned take(src *s, unsigned mod)
-{
-    unsigned v = 0;
-    if (s->n) {
-        v = *s->p++;
-        s->n--;
-    }
-    return mod ? v % mod : v;
-}
 
 static double take_value(src *s)
 {
@@ -41,24 +27,6 @@ static double take_value(src *s)
     case 6: return INFINITY;
     case 7: return -1e300;
     default: return (double)(int8_t)take(s, 0) * 0.001 + take(s, 0);
-    }
-}
-
-enum { T_F64, T_F32, T_I32, T_U16, T_I8, T_STR, T_N };
-
-static hid_t file_type(int t)
-{
-    switch (t) {
-    case T_F64: return H5Tcopy(H5T_IEEE_F64LE);
-    case T_F32: return H5Tcopy(H5T_IEEE_F32LE);
-    case T_I32: return H5Tcopy(H5T_STD_I32LE);
-    case T_U16: return H5Tcopy(H5T_STD_U16LE);
-    case T_I8: return H5Tcopy(H5T_STD_I8LE);
-    default: {
-        hid_t st = H5Tcopy(H5T_C_S1);
-        H5Tset_size(st, 8);
-        return st;
-    }
     }
 }
 

@@ -56,7 +56,7 @@ KB_TESTS += tests/import_quoted_header.sh
 EXTRA_DIST += tests/import_quoted_header.sh
 
 check_PROGRAMS += fuzz/replay_h5struct
-fuzz_replay_h5struct_SOURCES = fuzz/fuzz_h5struct.c fuzz/replay.c
+fuzz_replay_h5struct_SOURCES = fuzz/fuzz_h5struct.c fuzz/replay.c fuzz/kb_recipe.h
 fuzz_replay_h5struct_CPPFLAGS = $(AM_CPPFLAGS) -DKB_FUZZ_NAME='"h5struct"'
 fuzz_replay_h5struct_LDADD = $(KB_LIBS)
 KB_TESTS += fuzz/replay_h5struct
@@ -64,7 +64,7 @@ KB_TESTS += fuzz/replay_h5struct
 # The plan reader (kb_plan_read; kb_plan_read_index + load/unload, kneebenchd's way) on
 # valid plan files built from a recipe, as h5struct is for the campaign reader.
 check_PROGRAMS += fuzz/replay_h5plan
-fuzz_replay_h5plan_SOURCES = fuzz/fuzz_h5plan.c fuzz/replay.c
+fuzz_replay_h5plan_SOURCES = fuzz/fuzz_h5plan.c fuzz/replay.c fuzz/kb_recipe.h
 fuzz_replay_h5plan_CPPFLAGS = $(AM_CPPFLAGS) -DKB_FUZZ_NAME='"h5plan"'
 fuzz_replay_h5plan_LDADD = $(KB_LIBS)
 KB_TESTS += fuzz/replay_h5plan
