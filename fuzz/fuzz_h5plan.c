@@ -335,6 +335,19 @@ static void put_stray_dataset(hid_t loc, const char *name)
     H5Sclose(sp);
 }
 
+/* A top-level group of the layout, by one draw: a dataset in its place (14), missing
+ * (15), or else created (*g, with creation properties gcpl): returns 1 then. */
+static int put_group(hid_t f, const char *name, hid_t gcpl, src *s, hid_t *g)
+{
+    unsigned k = take(s, 16);
+    if (k == 14)
+        put_stray_dataset(f, name);
+    if (k >= 14)
+        return 0;
+    *g = H5Gcreate2(f, name, H5P_DEFAULT, gcpl, H5P_DEFAULT);
+    return 1;
+}
+
 static void put_run(hid_t runs, int r, src *s, expect *x)
 {
     switch (take(s, 16)) {
@@ -385,22 +398,15 @@ static void build(const char *path, src *s, expect *x)
     put_attr(f, "created", 'S', "2026-01-01T00:00:00Z", 0, s);
     put_attr(f, "software", 'S', "kneebench fuzz", 0, s);
     put_attr(f, "content", 'S', "profiles", 0, s);
-    unsigned gk = take(s, 16);
-    if (gk == 14)
-        put_stray_dataset(f, "geometry");
-    else if (gk != 15) {
-        hid_t g = H5Gcreate2(f, "geometry", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    hid_t g;
+    if (put_group(f, "geometry", H5P_DEFAULT, s, &g)) {
         x->refuse |= strict(put_attr(g, "ac_m", 'D', NULL, 0.030, s));
         x->refuse |= strict(put_attr(g, "ab_m", 'D', NULL, 0.150, s));
         H5Gclose(g);
     }
     static const int nrs[4] = {2, 3, 1, 0};
     int nr = nrs[take(s, 4)];
-    unsigned pk = take(s, 16);
-    if (pk == 14)
-        put_stray_dataset(f, "plan");
-    else if (pk != 15) {
-        hid_t g = H5Gcreate2(f, "plan", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    if (put_group(f, "plan", H5P_DEFAULT, s, &g)) {
         x->refuse |= strict(put_attr(g, "floor_deg", 'D', NULL, 0.5, s));
         x->refuse |= strict(put_attr(g, "hold_s", 'D', NULL, 0.5, s));
         x->refuse |= strict(put_attr(g, "rate_hz", 'D', NULL, 361.4, s));
@@ -412,21 +418,15 @@ static void build(const char *path, src *s, expect *x)
         put_run_order(g, s, nr);
         H5Gclose(g);
     }
-    unsigned rk = take(s, 16);
-    if (rk == 14)
-        put_stray_dataset(f, "runs");
-    else if (rk != 15) {
-        /* Link creation order tracked, as kb_plan_write creates /runs. */
-        hid_t gcpl = H5Pcreate(H5P_GROUP_CREATE);
-        H5Pset_link_creation_order(gcpl, H5P_CRT_ORDER_TRACKED | H5P_CRT_ORDER_INDEXED);
-        hid_t runs = H5Gcreate2(f, "runs", H5P_DEFAULT, gcpl, H5P_DEFAULT);
-        H5Pclose(gcpl);
-        if (runs >= 0) {
-            for (int r = 0; r < nr; r++)
-                put_run(runs, r, s, x);
-            H5Gclose(runs);
-        }
+    /* Link creation order tracked, as kb_plan_write creates /runs. */
+    hid_t gcpl = H5Pcreate(H5P_GROUP_CREATE), runs = -1;
+    H5Pset_link_creation_order(gcpl, H5P_CRT_ORDER_TRACKED | H5P_CRT_ORDER_INDEXED);
+    if (put_group(f, "runs", gcpl, s, &runs) && runs >= 0) {
+        for (int r = 0; r < nr; r++)
+            put_run(runs, r, s, x);
+        H5Gclose(runs);
     }
+    H5Pclose(gcpl);
     H5Fclose(f);
 }
 
