@@ -25,6 +25,7 @@ int kb_exit_code(int status)
     case KB_ERANGE:
     case KB_ENOENT: return KB_EXIT_DATA;
     case KB_ELINK:
+    case KB_EFRAME:
     case KB_ETIMEOUT: return KB_EXIT_FRAME;
     case KB_EINTERLOCK: return KB_EXIT_INTERLOCK;
     case KB_EINTR: return KB_EXIT_STOPPED;

@@ -11,7 +11,7 @@ enum kb_exit {
     KB_EXIT_FAIL = 1,      /* the job failed (I/O, numerics, internal) */
     KB_EXIT_USAGE = 2,     /* bad command line or configuration */
     KB_EXIT_DATA = 3,      /* bad input data: malformed table, CSV, HDF5 file */
-    KB_EXIT_FRAME = 4,     /* load frame unreachable or link lost for good */
+    KB_EXIT_FRAME = 4,     /* load frame unreachable, lost for good, or answering wrongly */
     KB_EXIT_INTERLOCK = 5, /* a software interlock stopped the run */
     KB_EXIT_STOPPED = 6    /* stopped by a signal (SIGTERM, SIGINT): run marked aborted */
 };

@@ -26,6 +26,7 @@ static const char *kb_generic(int status)
     case KB_EINTERLOCK: return "software interlock tripped";
     case KB_ESTATE: return "operation not valid in this state";
     case KB_EINTR: return "interrupted";
+    case KB_EFRAME: return "load frame answered wrongly";
     default: return "unknown error";
     }
 }

@@ -27,7 +27,10 @@ enum kb_status {
     KB_ENUMERIC = -10,   /* numerical failure (NaN, no convergence) */
     KB_EINTERLOCK = -11, /* a software interlock tripped */
     KB_ESTATE = -12,     /* operation not valid in the current state */
-    KB_EINTR = -13       /* interrupted by a signal or a stop request */
+    KB_EINTR = -13,      /* interrupted by a signal or a stop request */
+    KB_EFRAME = -14      /* the frame answered, but wrongly: a Modbus exception, a reply
+                            that belongs to no command, an implausible measurement. A
+                            fault of the frame, not of the plan or the configuration */
 };
 
 /* Text for a status: this thread's detailed message if the last error recorded had
