@@ -12,6 +12,14 @@ tests_test_link_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition
 tests_test_link_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_link
 
+# interlock_check(): one row per check, just inside and just beyond each limit.
+check_PROGRAMS += tests/test_interlock
+tests_test_interlock_SOURCES = tests/test_interlock.c acquisition/daemon/interlock.c \
+	acquisition/daemon/interlock.h
+tests_test_interlock_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition/daemon
+tests_test_interlock_LDADD = -lm
+KB_TESTS += tests/test_interlock
+
 check_PROGRAMS += tests/test_config
 tests_test_config_SOURCES = tests/test_config.c
 tests_test_config_LDADD = $(TEST_LDADD)
@@ -21,8 +29,14 @@ EXTRA_DIST += acquisition/kneebenchd.conf.example
 # kneebenchd links libsystemd for sd_notify (readiness and status under systemd
 # Type=notify): the library handles the abstract-socket and credential details.
 bin_PROGRAMS += kneebenchd kneebench-recover kneebench-status
-kneebenchd_SOURCES = acquisition/kneebenchd.c acquisition/kb_link.c acquisition/kb_link.h \
+# The daemon's parts are in acquisition/daemon/ (daemon.h says which does what).
+kneebenchd_SOURCES = acquisition/daemon/kneebenchd.c acquisition/daemon/daemon.h \
+	acquisition/daemon/service.c acquisition/daemon/pacing.c acquisition/daemon/writer.c \
+	acquisition/daemon/motion.c acquisition/daemon/interlock.c acquisition/daemon/interlock.h \
+	acquisition/daemon/campaign.c \
+	acquisition/kb_link.c acquisition/kb_link.h \
 	acquisition/kb_dstatus.c acquisition/kb_dstatus.h acquisition/kb_ring.h
+kneebenchd_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition -I$(top_srcdir)/acquisition/daemon
 kneebenchd_CFLAGS = $(AM_CFLAGS) $(SYSTEMD_CFLAGS)
 kneebenchd_LDADD = $(KB_PROG_LIBS) $(SYSTEMD_LIBS)
 # live view (acquisition/live.mk)

@@ -36,6 +36,7 @@ static const struct kb_cfg_key kb_cfg_schema[] = {
     K(NULL, "rate_hz", T_DOUBLE, rate_hz, 1, 10000),
     G("limits"),
     K("limits", "force_max_n", T_DOUBLE, force_max_n, 0, 1e7),
+    K("limits", "load_cell_range_n", T_DOUBLE, load_cell_range_n, 0, 1e7),
     K("limits", "position_min_m", T_DOUBLE, position_min_m, -1, 1),
     K("limits", "position_max_m", T_DOUBLE, position_max_m, -1, 1),
     K("limits", "tracking_error_max_m", T_DOUBLE, tracking_error_max_m, 0, 1),
@@ -76,6 +77,9 @@ void kb_config_defaults(kb_config *c)
     /* The S-N-S stroke over 0-57 deg is about 23 mm (SPEC §2); the limits leave room
      * for the servo's overshoot but not for a runaway. */
     c->force_max_n = 5000.0;
+    /* The load cell's full scale: a reading beyond cannot be true (the daemon takes the
+     * larger of this and force_max_n, so a force trip stays a trip). */
+    c->load_cell_range_n = 10000.0;
     c->position_min_m = -0.002;
     c->position_max_m = 0.030;
     c->tracking_error_max_m = 0.005;

@@ -35,6 +35,7 @@ typedef struct kb_config {
 
     /* limits: software interlocks and the profile check made before any motion */
     double force_max_n;           /* |force| above trips */
+    double load_cell_range_n;     /* |force| above cannot be a measurement (implausible) */
     double position_min_m, position_max_m; /* measured position outside trips */
     double tracking_error_max_m;  /* |command - measured| above trips */
     double stroke_min_m, stroke_max_m;     /* a profile outside is refused */

@@ -1,0 +1,659 @@
+/* campaign.c — the runs: the profile check before any motion, each run's approach and
+ * recording, and one mapping from how a run ended to the daemon's exit status
+ * (end_status). */
+#include "daemon.h"
+#include "kb_cli.h"
+#include "kb_error.h"
+#include "kb_log.h"
+
+#include <errno.h>
+#include <math.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <sys/statvfs.h>
+#include <systemd/sd-daemon.h>
+
+/* ---- per-sample hooks ---------------------------------------------------------- */
+
+/* A hook sees every recorded sample, called from the acquisition loop right after the
+ * sample is taken. Contract: return within microseconds and never block — no locks,
+ * no I/O, no allocation. The intended shape is a push into the hook's own kb_ring
+ * (dropping when full) drained by another thread (e.g. a live web view). */
+typedef void (*kb_sample_hook)(const kb_sample *s, int run_index, void *ctx);
+#define KB_MAX_HOOKS 4
+static struct {
+    kb_sample_hook fn;
+    void *ctx;
+} kb_hooks[KB_MAX_HOOKS];
+static int kb_nhooks;
+
+int kb_add_sample_hook(kb_sample_hook fn, void *ctx);
+int kb_add_sample_hook(kb_sample_hook fn, void *ctx)
+{
+    if (kb_nhooks == KB_MAX_HOOKS)
+        return -1;
+    kb_hooks[kb_nhooks].fn = fn;
+    kb_hooks[kb_nhooks].ctx = ctx;
+    kb_nhooks++;
+    return 0;
+}
+
+/* ---- live view (--http; acquisition/live.h, kneebenchd(8) LIVE VIEW) ---------------- */
+
+/* The web side only reads what these calls store; they never block (live.h). */
+static void live_hook(const kb_sample *s, int run_index, void *ctx)
+{
+    (void)run_index;
+    kb_live_gaps_missed(ctx, atomic_load(&g_st.gaps), atomic_load(&g_st.missed));
+    kb_live_sample(ctx, s->time, s->position_cmd, s->position, s->force, s->cycle, s->flags,
+                   NULL);
+}
+
+int live_start(const char *listen, size_t nruns)
+{
+    kb_live_options lo = {.listen = listen};
+    /* The server's threads leave the signals to the acquisition loop, like the writer. */
+    sigset_t all, old;
+    sigfillset(&all);
+    pthread_sigmask(SIG_BLOCK, &all, &old);
+    int rc = kb_live_start(&lo, &g_live);
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+    if (rc != KB_OK) {
+        kb_err("--http: %s", kb_strerror(rc));
+        return -1;
+    }
+    kb_info("live view at %s", kb_live_url(g_live));
+    kb_live_campaign(g_live, (int)nruns);
+    kb_add_sample_hook(live_hook, g_live);
+    return 0;
+}
+
+static void live_run_end(const char *status, uint64_t samples, const kb_record_stats *st)
+{
+    kb_live_counters c = {.samples = samples, .late = st->late_samples, .gaps = st->gaps,
+                          .missed = st->missed_slots};
+    if (st->stop_reason && !strncmp(st->stop_reason, "interlock", 9))
+        kb_live_interlock(g_live, st->stop_reason);
+    kb_live_run_end(g_live, status, &c);
+}
+
+/* ---- profile check before any motion ------------------------------------------------ */
+
+/* One run's profile inside the limits (a->lim, profile_limits), sampled at the
+ * daemon's rate. */
+static int check_run(const struct acq *a, const kb_plan_run *r)
+{
+    const struct limits *l = &a->lim;
+    if (fabs(r->rate_hz - a->rate) > 1e-9 * a->rate)
+        return kb_error(KB_ERANGE, "run %s: profile sampled at %.4f Hz, the daemon runs at "
+                        "%.4f Hz", r->id, r->rate_hz, a->rate);
+    for (size_t k = 0; k < r->n; k++) {
+        double x = r->position_cmd[k];
+        if (!isfinite(x) || x < l->smin || x > l->smax)
+            return kb_error(KB_ERANGE, "run %s sample %zu: position %.6f m is outside the "
+                            "stroke [%.6f, %.6f] m (%s): refused before any motion",
+                            r->id, k, x, l->smin, l->smax, l->src_s);
+        if (k > 0) {
+            double v = fabs(x - r->position_cmd[k - 1]) * a->rate;
+            if (v > l->vmax)
+                return kb_error(KB_ERANGE, "run %s sample %zu: velocity %.6f m/s is beyond "
+                                "%.6f m/s (%s): refused before any motion", r->id, k, v,
+                                l->vmax, l->src_v);
+        }
+    }
+    return KB_OK;
+}
+
+/* Every selected run checked before any motion. The runs' samples are read one at a
+ * time (kb_plan_read_index): the daemon's memory does not grow with the plan. */
+int check_profiles(struct acq *a)
+{
+    int rc = KB_OK;
+    for (size_t i = 0; rc == KB_OK && i < a->nsel; i++) {
+        if ((rc = kb_plan_load_run(a->plan, a->sel[i])) == KB_OK)
+            rc = check_run(a, &a->plan->runs[a->sel[i]]);
+        kb_plan_unload_run(a->plan, a->sel[i]);
+    }
+    return rc;
+}
+
+int select_runs(struct acq *a, char *const *ids, size_t nids)
+{
+    a->sel = calloc(a->plan->nruns ? a->plan->nruns : 1, sizeof *a->sel);
+    if (!a->sel)
+        return kb_error(KB_ENOMEM, "out of memory");
+    if (!nids) {
+        for (size_t i = 0; i < a->plan->nruns; i++)
+            a->sel[i] = i;
+        a->nsel = a->plan->nruns;
+        return KB_OK;
+    }
+    /* In plan order, whatever order they were given in. */
+    for (size_t j = 0; j < nids; j++) {
+        size_t i;
+        for (i = 0; i < a->plan->nruns; i++)
+            if (!strcmp(a->plan->runs[i].id, ids[j]))
+                break;
+        if (i == a->plan->nruns)
+            return kb_error(KB_ENOENT, "run %s is not in the plan", ids[j]);
+    }
+    for (size_t i = 0; i < a->plan->nruns; i++)
+        for (size_t j = 0; j < nids; j++)
+            if (!strcmp(a->plan->runs[i].id, ids[j])) {
+                a->sel[a->nsel++] = i;
+                break;
+            }
+    return KB_OK;
+}
+
+/* ---- the run --------------------------------------------------------------------- */
+
+/* Tracking error: how far the measured position is from the range of the commands the
+ * daemon has recently SENT (not what the frame echoes: an actuator that does not follow
+ * must trip it whatever the frame says it was told). Normally that is the last
+ * TRACK_STRICT commands (the servo lags a few milliseconds). After a late sample,
+ * skipped slots or a gap the command jumped while the servo was still on its way, so
+ * for TRACK_RELAX_S seconds the range covers the last TRACK_RING commands: a stall is
+ * no servo fault, and an actuator that does not follow leaves the whole range behind
+ * all the same. */
+#define TRACK_RING 64
+#define TRACK_STRICT 3
+#define TRACK_RELAX_S 0.1
+struct tracker {
+    double cmd[TRACK_RING];
+    uint64_t n;
+    double relax_until;
+};
+
+static void tracker_push(struct tracker *t, double cmd) { t->cmd[t->n++ % TRACK_RING] = cmd; }
+
+static double tracking_error(const struct tracker *t, double now, double pos)
+{
+    uint64_t w = now < t->relax_until ? TRACK_RING : TRACK_STRICT;
+    double lo = INFINITY, hi = -INFINITY;
+    if (w > t->n)
+        w = t->n;
+    for (uint64_t i = 0; i < w; i++) {
+        double c = t->cmd[(t->n - 1 - i) % TRACK_RING];
+        lo = fmin(lo, c);
+        hi = fmax(hi, c);
+    }
+    if (!w)
+        return 0.0;
+    return pos < lo ? lo - pos : pos > hi ? pos - hi : 0.0;
+}
+
+/* The command for sample k. Normally the plan's sample k. After an overrun the plan has
+ * moved on while the frame held the last command; jumping there at once would make the
+ * servo catch up at its velocity limit (against a damper: a force spike, on the
+ * emulator enough to trip its load-cell interlock). So one sample's command never moves
+ * more than twice the profile's own local step from the last one sent: the command
+ * rejoins the time-true plan within about as many samples as were skipped, never
+ * faster than twice the speed the profile has there. Inactive when nothing was skipped
+ * (the profile's steps are within the limit by construction). */
+static double catch_up_limit(const kb_plan_run *pr, uint64_t k, int have_sent, double last_sent)
+{
+    double x = pr->position_cmd[k];
+    if (!have_sent)
+        return x;
+    double step = 0;
+    for (uint64_t j = k ? k - 1 : 0; j <= k + 1 && j < pr->n; j++)
+        if (j > 0)
+            step = fmax(step, fabs(pr->position_cmd[j] - pr->position_cmd[j - 1]));
+    double lim = 2.0 * step + 1e-6;
+    if (x > last_sent + lim)
+        return last_sent + lim;
+    if (x < last_sent - lim)
+        return last_sent - lim;
+    return x;
+}
+
+/* One run's loop state. */
+struct run {
+    const kb_plan_run *pr;
+    size_t si;
+    struct pacer p;
+    struct tracker trk;
+    uint64_t k, samples, late_n, missed, gaps;
+    uint64_t last_k;          /* slot of the last stored sample */
+    double base, offset, last_time, last_host, last_position, t_run0, last_sent;
+    int first, pending_gap, have_sent;
+};
+
+static void stop_reason(struct acq *a, const char *fmt, const char *what)
+{
+    snprintf(a->stop_reason, sizeof a->stop_reason, fmt, what);
+}
+
+/* A link gap: reconnect and resume at the next gait-cycle boundary. The frame's state
+ * across the outage is unknown: the actuator may have moved, and the cylinder's swing
+ * latch cannot be trusted (a restarted frame starts unlatched, so the rest of a swing
+ * would meet stance damping). Resume where a run starts from that state anyway: the
+ * slots of the interrupted cycle are missed (counted), the actuator is brought to the
+ * resume sample's command at the approach speed with the interlocks armed, and the
+ * first sample after the gap is flagged. */
+static int run_gap(struct acq *a, struct run *r)
+{
+    const kb_plan_run *pr = r->pr;
+    atomic_store(&g_st.gaps, ++r->gaps);
+    r->pending_gap = 1;
+    int rc = reconnect(a, pr->dial_flexion, pr->dial_extension);
+    if (rc == KB_OK) {
+        uint64_t j = r->k;
+        while (j < pr->n && j > 0 && pr->cycle[j] == pr->cycle[j - 1])
+            j++;
+        if (j >= pr->n)
+            j = r->k; /* in the final hold: nothing to protect, resume in place */
+        r->missed += j - r->k;
+        r->k = j;
+        a->have_last = 0;
+        rc = move_and_hold(a, pr->position_cmd[r->k], 0.0, 0, pr->dial_flexion,
+                           pr->dial_extension, IL_FORCE);
+        status_state(KB_DS_RECORDING);
+        pacer_restart(&r->p, r->k);
+        r->last_sent = pr->position_cmd[r->k];
+    }
+    if (rc == KB_EINTR)
+        stop_reason(a, "%s", stop_signal_name());
+    else if (rc == KB_EINTERLOCK)
+        stop_reason(a, "%s", "interlock after a gap");
+    else if (rc != KB_OK)
+        stop_reason(a, "%s", "frame link lost");
+    return rc;
+}
+
+/* The measurement of slot r->k, sent command x: checked by interlock_check, stored
+ * unless implausible (an implausible measurement is never data: it ends the run). */
+static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, double x, int late,
+                      double t_host)
+{
+    const kb_plan_run *pr = r->pr;
+    kb_sample s;
+    char why[512];
+    /* Frame clock from run start; after a gap the frame may have restarted its clock,
+     * so time continues by the host's measure of the outage instead. */
+    if (r->first || r->pending_gap) {
+        r->base = m->run_time;
+        r->offset = r->first ? 0.0 : r->last_time + fmax(t_host - r->last_host, 1.0 / a->rate);
+    }
+    s.time = m->run_time - r->base + r->offset;
+    s.position_cmd = x; /* what was sent: the plan's sample, or on its way to it */
+    s.position = m->position;
+    s.force = m->force;
+    s.phase = pr->phase[r->k];
+    s.cycle = pr->cycle[r->k];
+    s.host_time = t_host;
+    /* Still catching up after an overrun: not the plan's command, so late too. */
+    if (x != pr->position_cmd[r->k])
+        late = 1;
+    s.flags = (uint16_t)((late ? KB_FLAG_LATE : 0) | (r->pending_gap ? KB_FLAG_GAP : 0));
+    r->have_sent = 1;
+    r->last_sent = x;
+    if (s.flags & (KB_FLAG_LATE | KB_FLAG_GAP))
+        r->trk.relax_until = s.time + TRACK_RELAX_S;
+    tracker_push(&r->trk, x);
+    int history = !r->first && !r->pending_gap;
+    struct interlock_in in = {
+        .m = m, .time = s.time, .checks = history ? IL_RUN : IL_RUN & ~IL_HISTORY,
+        .tracking_error = tracking_error(&r->trk, s.time, m->position),
+        .prev_time = r->last_time, .prev_position = r->last_position,
+        .expected_dt = a->lockstep ? (double)(r->k - r->last_k) * a->period_s : t_host - r->last_host};
+    int verdict = interlock_check(&a->il, &in, why, sizeof why);
+    if (verdict == IL_IMPLAUSIBLE) {
+        snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.200s at sample %llu", why,
+                 (unsigned long long)r->k);
+        return kb_error(KB_EINTERLOCK, "run %s: interlock: %s at sample %llu (not recorded)",
+                        pr->id, why, (unsigned long long)r->k);
+    }
+    if (verdict == IL_TRIP)
+        s.flags |= KB_FLAG_INTERLOCK;
+    if (!kb_ring_push(&a->w->ring, &s)) {
+        stop_reason(a, "%s", "recorder overrun");
+        return kb_error(KB_EIO, "%s: the recorder cannot keep up (ring of %zu samples full)",
+                        a->cfg->output, a->w->ring.mask + 1);
+    }
+    for (int h = 0; h < kb_nhooks; h++)
+        kb_hooks[h].fn(&s, (int)r->si, kb_hooks[h].ctx);
+    r->samples++;
+    if (s.flags & KB_FLAG_LATE) {
+        r->late_n++;
+        atomic_fetch_add(&g_st.total_late, 1);
+    }
+    atomic_store(&g_st.samples, r->samples);
+    atomic_store(&g_st.late, r->late_n);
+    atomic_store(&g_st.missed, r->missed);
+    atomic_store(&g_st.cycle, s.cycle);
+    atomic_fetch_add(&g_st.total_samples, 1);
+    r->first = r->pending_gap = 0;
+    r->last_time = s.time;
+    r->last_host = t_host;
+    r->last_position = m->position;
+    r->last_k = r->k++;
+    if (verdict == IL_TRIP) {
+        snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.240s", why);
+        return kb_error(KB_EINTERLOCK, "run %s sample %llu: interlock: %s", pr->id,
+                        (unsigned long long)r->k - 1, why);
+    }
+    return KB_OK;
+}
+
+/* A stop request or a failed writer ends the run before its next sample. */
+static int run_should_stop(struct acq *a)
+{
+    if (atomic_load(&g_stop)) {
+        stop_reason(a, "%s", stop_signal_name());
+        return KB_EINTR;
+    }
+    if (atomic_load(&a->w->failed)) {
+        stop_reason(a, "%s", "recording failed");
+        return kb_error(a->w->errcode, "%s", a->w->errmsg);
+    }
+    return KB_OK;
+}
+
+static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
+{
+    struct run r = {.pr = &a->plan->runs[a->sel[si]], .si = si, .first = 1,
+                    .trk = {.relax_until = -1.0}};
+    const kb_plan_run *pr = r.pr;
+    kb_frame_meas m;
+    int late, rc = KB_OK;
+    a->runno = (uint16_t)(si + 1);
+    status_state(KB_DS_RECORDING);
+    pacer_start(&r.p, a->rate, a->lockstep);
+    r.t_run0 = now_mono();
+    while (r.k < pr->n && (rc = run_should_stop(a)) == KB_OK) {
+        uint64_t slot = pacer_wait(&r.p, r.k, &late);
+        if (atomic_load(&g_stop))
+            continue;
+        /* An overrun near the end may skip past it: only the run's own slots count. */
+        r.missed += (slot < pr->n ? slot : pr->n) - r.k;
+        r.k = slot;
+        if (r.k >= pr->n)
+            break;
+        double t_host = now_mono() - r.t_run0;
+        double x = catch_up_limit(pr, r.k, r.have_sent, r.last_sent);
+        rc = exchange_paced(a, &r.p, r.k + 1, KB_CTL_ENABLE, x, &m);
+        if (rc == KB_ELINK) {
+            if ((rc = run_gap(a, &r)) != KB_OK)
+                break;
+            continue;
+        }
+        if (rc != KB_OK) {
+            stop_reason(a, "%s", rc == KB_EINTERLOCK ? kb_strerror(rc) : "frame error");
+            break;
+        }
+        if ((rc = run_sample(a, &r, &m, x, late, t_host)) != KB_OK)
+            break;
+    }
+    atomic_fetch_add(&g_st.total_missed, r.missed);
+    atomic_fetch_add(&g_st.total_gaps, r.gaps);
+    atomic_store(&g_st.missed, r.missed);
+    stats->late_samples = r.late_n;
+    stats->missed_slots = r.missed;
+    stats->gaps = r.gaps;
+    stats->planned = pr->n;
+    stats->stop_reason = a->stop_reason[0] ? a->stop_reason : NULL;
+    return rc;
+}
+
+/* ---- the campaign ------------------------------------------------------------------ */
+
+/* How a run (or the approach to it) ended, as the daemon's exit status: the one place
+ * that decides it (kneebench(1) codes; a stop request is 6, a frame fault 4). */
+static int end_status(int rc) { return rc == KB_OK ? KB_EXIT_OK : kb_exit_code(rc); }
+
+/* Is there room for one more run? HDF5 cannot be relied on when the disk fills while
+ * a run's metadata is being written (the half-written header may be lost for good), so
+ * the daemon stops cleanly before a run that might not fit: free space and the file size
+ * limit (ulimit -f) must leave room for the run at a generous 300 bytes a sample (SWMR
+ * flushes rewrite partial chunks; lockstep campaigns take about 30) plus 256 KiB. A disk
+ * that fills faster than that during a run is still caught by the failing flush. */
+static int space_short(const char *path, size_t n, char *msg, size_t len)
+{
+    unsigned long long need = 300ULL * n + 256ULL * 1024, size = 0;
+    struct stat st;
+    struct statvfs v;
+    struct rlimit rl;
+    if (stat(path, &st) == 0)
+        size = (unsigned long long)st.st_size;
+    if (statvfs(path, &v) == 0) {
+        unsigned long long avail = (unsigned long long)v.f_bavail * v.f_frsize;
+        if (avail < need) {
+            snprintf(msg, len, "%llu bytes free where %.1024s lives, the next run needs up to %llu",
+                     avail, path, need);
+            return 1;
+        }
+    }
+    if (getrlimit(RLIMIT_FSIZE, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY &&
+        size + need > (unsigned long long)rl.rlim_cur) {
+        snprintf(msg, len, "file size limit %llu bytes (ulimit -f), %.1024s has %llu, the next run "
+                 "needs up to %llu", (unsigned long long)rl.rlim_cur, path, size, need);
+        return 1;
+    }
+    return 0;
+}
+
+/* The table kneebench demo shows: one line per run recorded, then the totals. */
+static void write_summary(const char *path, const struct acq *a, const struct run_summary *rs,
+                          size_t n)
+{
+    FILE *f = !strcmp(path, "-") ? stdout : fopen(path, "w");
+    unsigned long long ts = 0, tl = 0, tm = 0, tg = 0;
+    if (!f) {
+        kb_err("summary %s: %s", path, strerror(errno));
+        return;
+    }
+    fprintf(f, "%-4s %-18s %-10s %8s %8s %6s %7s %5s\n", "#", "run", "status", "samples",
+            "planned", "late", "missed", "gaps");
+    for (size_t i = 0; i < n; i++) {
+        const kb_plan_run *pr = &a->plan->runs[rs[i].run];
+        fprintf(f, "%-4zu %-18s %-10s %8llu %8zu %6llu %7llu %5llu\n", i + 1, pr->id, rs[i].status,
+                (unsigned long long)rs[i].samples, pr->n, (unsigned long long)rs[i].st.late_samples,
+                (unsigned long long)rs[i].st.missed_slots, (unsigned long long)rs[i].st.gaps);
+        ts += rs[i].samples;
+        tl += rs[i].st.late_samples;
+        tm += rs[i].st.missed_slots;
+        tg += rs[i].st.gaps;
+    }
+    fprintf(f, "runs %zu of %zu, samples %llu, late %llu, missed %llu, gaps %llu, file %s\n", n,
+            a->nsel, ts, tl, tm, tg, a->cfg->output);
+    if (f != stdout)
+        fclose(f);
+}
+
+/* The status names this run from its approach on: its counters start there too, not
+ * with the previous run's. */
+static void status_run(size_t si, const kb_plan_run *pr)
+{
+    atomic_store(&g_st.samples, 0);
+    atomic_store(&g_st.late, 0);
+    atomic_store(&g_st.missed, 0);
+    atomic_store(&g_st.gaps, 0);
+    atomic_store(&g_st.flushed, 0);
+    atomic_store(&g_st.planned, pr->n);
+    atomic_store(&g_st.cycle, 0);
+    atomic_store(&g_st.run_index, (int)si);
+    atomic_store(&g_st.dial_flexion, pr->dial_flexion);
+    atomic_store(&g_st.dial_extension, pr->dial_extension);
+}
+
+static void operator_prompt(const struct acq *a, size_t si, const kb_plan_run *pr)
+{
+    status_state(KB_DS_OPERATOR);
+    atomic_store(&g_st.continue_request, 0);
+    kb_warn("set the dials to flexion %d, extension %d for run %zu of %zu (%s), then "
+            "confirm: kneebench status --continue%s", pr->dial_flexion, pr->dial_extension,
+            si + 1, a->nsel, pr->id, a->interactive ? " or press Enter" : "");
+    if (a->interactive) {
+        fprintf(stderr, "Set the dials to F%03d E%03d and press Enter: ", pr->dial_flexion,
+                pr->dial_extension);
+        fflush(stderr);
+    }
+    sd_notifyf(0, "STATUS=waiting for the operator: dials F%03d E%03d", pr->dial_flexion,
+               pr->dial_extension);
+}
+
+/* Before run si records: its samples checked again (the file could have changed since),
+ * the dials (emulator) or the operator, the approach to its first command. */
+static int run_prepare(struct acq *a, size_t si, int *prev_f, int *prev_e)
+{
+    const kb_plan_run *pr = &a->plan->runs[a->sel[si]];
+    int rc;
+    if ((rc = kb_plan_load_run(a->plan, a->sel[si])) != KB_OK || (rc = check_run(a, pr)) != KB_OK)
+        return rc;
+    if (a->emulator && (rc = kb_link_set_dials(a->link, pr->dial_flexion, pr->dial_extension)) != KB_OK)
+        return rc;
+    status_state(KB_DS_APPROACH);
+    int operator_wait = !a->emulator && a->cfg->pause_operator && !a->no_pause &&
+                        (pr->dial_flexion != *prev_f || pr->dial_extension != *prev_e);
+    if (operator_wait)
+        operator_prompt(a, si, pr);
+    rc = move_and_hold(a, pr->position_cmd[0], si == 0 ? 0.1 : a->cfg->settle_s, operator_wait,
+                       pr->dial_flexion, pr->dial_extension, IL_FORCE);
+    if (rc == KB_OK && operator_wait) {
+        status_state(KB_DS_APPROACH);
+        kb_info("operator confirmed the dials F%03d E%03d", pr->dial_flexion, pr->dial_extension);
+    }
+    *prev_f = pr->dial_flexion;
+    *prev_e = pr->dial_extension;
+    return rc;
+}
+
+/* The run's group opened in the file (the recorder belongs to main until the writer is
+ * told a run is open). */
+static int run_open(struct acq *a, size_t si, const kb_plan_run *pr)
+{
+    struct writer *w = a->w;
+    char spacemsg[2200];
+    if (space_short(a->cfg->output, pr->n, spacemsg, sizeof spacemsg)) {
+        kb_err("disk full: %s; stopping before run %s (%s is closed properly, %zu runs "
+               "in it)", spacemsg, pr->id, a->cfg->output, si);
+        return KB_EIO;
+    }
+    kb_run_info info = {0};
+    snprintf(info.id, sizeof info.id, "%s", pr->id);
+    info.dial_flexion = pr->dial_flexion;
+    info.dial_extension = pr->dial_extension;
+    snprintf(info.cadence, sizeof info.cadence, "%s", pr->cadence);
+    info.cycle_period_s = pr->cycle_period_s;
+    info.rate_hz = pr->rate_hz;
+    info.cycles = pr->cycles;
+    kb_record_iso8601(info.started, sizeof info.started);
+    pthread_mutex_lock(&w->lock);
+    int rc = kb_record_run_begin(w->rec, &info);
+    pthread_mutex_unlock(&w->lock);
+    if (rc != KB_OK) {
+        writer_lost(w, kb_strerror(rc), a->cfg->output);
+        return KB_EIO;
+    }
+    kb_live_run_begin(g_live, &info, (int)si + 1, pr->n);
+    kb_info("run %zu of %zu: %s (dials F%03d E%03d, %s, %zu samples)", si + 1, a->nsel, pr->id,
+            pr->dial_flexion, pr->dial_extension, pr->cadence, pr->n);
+    return KB_OK;
+}
+
+/* The run's end in the file: its status and counters, or the file is lost (KB_EIO). */
+static int run_close(struct acq *a, size_t si, struct campaign *c, const char *status,
+                     const kb_record_stats *stats)
+{
+    const kb_plan_run *pr = &a->plan->runs[a->sel[si]];
+    struct writer *w = a->w;
+    uint64_t samples = atomic_load(&g_st.samples);
+    int rc;
+    pthread_mutex_lock(&w->lock);
+    if (atomic_load(&w->failed)) {
+        /* The file cannot take more: leave it for kneebench recover. */
+        writer_lost(w, w->errmsg, a->cfg->output);
+        rc = KB_EIO;
+    } else if ((rc = kb_record_run_end(w->rec, status, stats)) != KB_OK) {
+        writer_lost(w, kb_strerror(rc), a->cfg->output);
+        rc = KB_EIO;
+    } else {
+        struct run_summary *rs = &c->summ[c->nsumm++];
+        rs->run = a->sel[si];
+        snprintf(rs->status, sizeof rs->status, "%s", status);
+        rs->samples = samples;
+        rs->st = *stats;
+        kb_info("run %zu of %zu: %s %s: %llu samples of %llu planned, %llu late, %llu missed, "
+                "%llu gaps", si + 1, a->nsel, pr->id, status, (unsigned long long)samples,
+                (unsigned long long)pr->n, (unsigned long long)stats->late_samples,
+                (unsigned long long)stats->missed_slots, (unsigned long long)stats->gaps);
+    }
+    pthread_mutex_unlock(&w->lock);
+    live_run_end(status, samples, stats);
+    return rc;
+}
+
+/* Run si recorded: opened, sampled, closed. The file's failure outranks the run's. */
+static int run_record(struct acq *a, size_t si, struct campaign *c)
+{
+    const kb_plan_run *pr = &a->plan->runs[a->sel[si]];
+    kb_record_stats stats = {0};
+    int rc = run_open(a, si, pr);
+    if (rc != KB_OK)
+        return rc;
+    atomic_store(&a->w->active, 1);
+    rc = run_one(a, si, &stats);
+    writer_drain(a->w);
+    atomic_store(&a->w->active, 0);
+    if (rc == KB_EINTR)
+        kb_warn("run %s: stopped by %s; run marked aborted", pr->id, a->stop_reason);
+    else if (rc != KB_OK)
+        kb_err("run %s: %s; run marked aborted", pr->id, kb_strerror(rc));
+    int frc = run_close(a, si, c, rc == KB_OK ? "complete" : "aborted", &stats);
+    return frc != KB_OK ? frc : rc;
+}
+
+/* Every selected run in turn until one does not complete; c->code says how it ended. */
+int campaign_run(struct acq *a, struct campaign *c)
+{
+    int prev_f = -1, prev_e = -1, rc = KB_OK;
+    c->summ = calloc(a->nsel ? a->nsel : 1, sizeof *c->summ);
+    if (!c->summ) {
+        kb_err("out of memory");
+        return c->code = KB_EXIT_FAIL;
+    }
+    for (size_t si = 0; si < a->nsel && rc == KB_OK; si++) {
+        status_run(si, &a->plan->runs[a->sel[si]]);
+        a->stop_reason[0] = 0;
+        if ((rc = run_prepare(a, si, &prev_f, &prev_e)) == KB_OK)
+            rc = run_record(a, si, c);
+        else if (rc != KB_EINTR)
+            kb_err("before run %s: %s", a->plan->runs[a->sel[si]].id, kb_strerror(rc));
+        kb_plan_unload_run(a->plan, a->sel[si]);
+    }
+    c->complete = rc == KB_OK;
+    return c->code = end_status(rc);
+}
+
+/* Whatever happened, the frame goes to its safe position if it can be reached (a link
+ * lost for good gets one more attempt); a frame that does not get there is an
+ * interlock, a stop request during the move a stop (each only where the campaign had
+ * not already failed). Then the status socket closes and the summary is written. */
+void campaign_finish(struct acq *a, struct campaign *c, const char *summary_path)
+{
+    int rc = go_safe(a);
+    if (rc != KB_OK)
+        kb_err("could not send the frame to the safe position: %s", kb_strerror(rc));
+    if (c->code == KB_EXIT_OK && rc != KB_OK)
+        c->code = end_status(rc);
+    if (c->code == KB_EXIT_OK && atomic_load(&g_stop)) {
+        kb_warn("stopped by %s during the move to the safe position", stop_signal_name());
+        c->code = KB_EXIT_STOPPED;
+    }
+    status_state(KB_DS_DONE);
+    if (c->complete)
+        kb_info("campaign complete: %zu runs, %llu samples, %llu late, %llu missed, %llu gaps -> %s",
+                a->nsel, (unsigned long long)atomic_load(&g_st.total_samples),
+                (unsigned long long)atomic_load(&g_st.total_late),
+                (unsigned long long)atomic_load(&g_st.total_missed),
+                (unsigned long long)atomic_load(&g_st.total_gaps), a->cfg->output);
+    kb_dstatus_stop(&g_st);
+    if (summary_path)
+        write_summary(summary_path, a, c->summ, c->nsumm);
+}

@@ -1,0 +1,147 @@
+/* daemon.h — the parts of kneebenchd (kneebenchd(8)) and what they share.
+ *
+ *   kneebenchd.c  main: the daemon's life; options and configuration
+ *   service.c     signals, detaching, pidfile, readiness (--ready-fd, sd_notify)
+ *   pacing.c      the sample clock (SPEC §9)
+ *   writer.c      the writer thread: ring -> recorder -> flushed file
+ *   motion.c      the link: connect/reconnect, the command guard, moves, safe position
+ *   interlock.c   interlock_check(): the one verdict on each measurement
+ *   campaign.c    the profile check, the runs, one mapping from a run's end to the exit
+ *
+ * Threads:
+ *   main     the acquisition loop: pacing, one FC 0x17 exchange per sample, interlocks.
+ *            Per sample it does nothing that can block besides the exchange itself: the
+ *            sample goes into a lock-free ring (kb_ring.h) and to the sample hooks.
+ *   writer   drains the ring into the recorder (kb_record.h) and flushes the file at
+ *            least every flush_interval_s (<= 0.5 s), so a crash loses at most that.
+ *   monitor  status socket, progress in the log, SIGHUP (kb_dstatus.h).
+ */
+#ifndef KB_DAEMON_H
+#define KB_DAEMON_H
+#include "interlock.h"
+#include "kb_config.h"
+#include "kb_dstatus.h"
+#include "kb_link.h"
+#include "kb_plan.h"
+#include "kb_record.h"
+#include "kb_ring.h"
+#include "live.h"
+
+#include <pthread.h>
+#include <semaphore.h>
+#include <stdatomic.h>
+#include <stdint.h>
+#include <time.h>
+
+/* ---- service.c --------------------------------------------------------------------- */
+extern atomic_int g_stop;     /* SIGTERM/SIGINT seen */
+extern atomic_int g_stop_sig;
+extern kb_dstatus g_st;
+extern kb_live *g_live;
+extern int g_ready_fd;        /* --ready-fd */
+
+void service_signals(void);
+int service_daemonize(void);
+int service_pidfile(const char *path);
+void service_ready(void);
+void service_failed(int code);  /* tell a waiting parent, before readiness */
+void service_end(void);         /* pidfile removed, STOPPING=1 */
+const char *stop_signal_name(void);
+double now_mono(void);
+void status_state(int state);
+
+/* ---- pacing.c ---------------------------------------------------------------------- */
+struct pacer {
+    struct timespec t0;   /* deadline of slot k0 */
+    uint64_t k0;
+    double rate;
+    int lockstep;
+    int steady;           /* a stop request does not cut the waits short (moves to safety) */
+};
+void pacer_start(struct pacer *p, double rate, int lockstep);
+void pacer_restart(struct pacer *p, uint64_t k0);
+struct timespec pacer_deadline(const struct pacer *p, uint64_t k);
+uint64_t pacer_wait(struct pacer *p, uint64_t k, int *late);
+void pacer_sleep_until(const struct pacer *p, uint64_t k);
+
+/* ---- writer.c ---------------------------------------------------------------------- */
+struct writer {
+    pthread_t thread;
+    pthread_mutex_t lock; /* the recorder: writer while a run records, main otherwise */
+    kb_recorder *rec;
+    kb_ring ring;
+    atomic_int active;    /* a run is open: drain and flush */
+    atomic_int drain;     /* main asks: write everything and flush now */
+    atomic_int quit;
+    atomic_int failed;    /* the recorder failed: the run must stop */
+    sem_t drained;        /* posted when a drain request is done */
+    sem_t kick;           /* posted to wake the writer before its next flush */
+    char errmsg[1024];
+    int errcode;
+    double flush_s;
+    int started;
+    int broken;           /* a write to the campaign file failed (disk full) */
+};
+int writer_start(struct writer *w, const kb_config *cfg, const kb_geometry *geom, int lockstep);
+void writer_drain(struct writer *w);
+void writer_lost(struct writer *w, const char *why, const char *output);
+int writer_stop(struct writer *w);
+
+/* ---- the acquisition ---------------------------------------------------------------- */
+/* The stroke and velocity limits: the config's, or the frame's where tighter; what each
+ * came from, for the messages. */
+struct limits {
+    double smin, smax, vmax;
+    const char *src_s, *src_v;
+};
+
+struct acq {
+    kb_config *cfg;
+    kb_plan *plan;
+    size_t nsel;
+    size_t *sel;          /* indices into plan->runs */
+    kb_link *link;
+    kb_frame_info finfo;
+    struct limits lim;    /* commands outside [smin, smax] are never sent */
+    struct interlock_limits il;
+    int lockstep, emulator, no_pause, interactive;
+    double rate, period_s;
+    uint16_t seq, runno;
+    kb_frame_meas last;   /* last measurement (any exchange) */
+    int have_last;
+    int last_plausible;   /* it passed the plausibility checks: a move may start there */
+    double lost_since;    /* the link failed then, and no exchange has succeeded since; 0: up */
+    struct writer *w;
+    char stop_reason[256];
+};
+
+/* ---- motion.c ---------------------------------------------------------------------- */
+int connect_frame(struct acq *a);
+int reconnect(struct acq *a, int flexion, int extension);
+int profile_limits(struct acq *a);
+int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t control,
+                   double x, kb_frame_meas *m);
+int exchange(struct acq *a, uint16_t control, kb_frame_meas *m);
+int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator, int flexion,
+                  int extension, unsigned checks);
+int go_safe(struct acq *a);
+
+/* ---- campaign.c -------------------------------------------------------------------- */
+int select_runs(struct acq *a, char *const *ids, size_t nids);
+int check_profiles(struct acq *a);
+struct run_summary {
+    size_t run;
+    char status[16];
+    uint64_t samples;
+    kb_record_stats st;
+};
+struct campaign {
+    struct run_summary *summ;
+    size_t nsumm;
+    int code;       /* the exit status */
+    int complete;   /* every run complete */
+};
+int campaign_run(struct acq *a, struct campaign *c);
+void campaign_finish(struct acq *a, struct campaign *c, const char *summary_path);
+int live_start(const char *listen, size_t nruns);
+#endif

@@ -1,0 +1,107 @@
+/* interlock.c — interlock_check(), the daemon's one policy on a measurement
+ * (interlock.h). Each test is a named boolean, the tests are combined in one line and
+ * every failed one is named in the message together (chrony's process_response style):
+ * an operator reading the log sees all that was wrong with the sample, not the first. */
+#include "interlock.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+
+/* Append "sep fmt" to why (after the first phrase). */
+static void say(char *why, size_t len, const char *sep, const char *fmt, ...)
+{
+    size_t n = strlen(why);
+    va_list ap;
+    if (n && n + strlen(sep) < len) {
+        memcpy(why + n, sep, strlen(sep) + 1);
+        n += strlen(sep);
+    }
+    if (n >= len)
+        return;
+    va_start(ap, fmt);
+    vsnprintf(why + n, len - n, fmt, ap);
+    va_end(ap);
+}
+
+/* Plausibility: what a working frame and load cell can report. Each boolean assumes the
+ * ones before it in its group held (a NaN position is "not finite", not also "outside
+ * the stroke"). Returns 1 when plausible; else why[] names each failed test. */
+static int plausible(const struct interlock_limits *l, const struct interlock_in *in, char *why,
+                     size_t len)
+{
+    const kb_frame_meas *m = in->m;
+    int history = (in->checks & IL_HISTORY) != 0;
+    double dt = in->time - in->prev_time;
+    int pos_finite = isfinite(m->position);
+    int pos_in_stroke = !pos_finite || (m->position >= l->plausible_min_m &&
+                                        m->position <= l->plausible_max_m);
+    int force_finite = isfinite(m->force);
+    int force_in_range = !force_finite || fabs(m->force) <= l->load_cell_range_n;
+    int time_finite = isfinite(in->time); /* the first sample of a stretch too */
+    int time_forward = !history || !time_finite || dt > 0;
+    int time_period = !history || !time_finite || !time_forward ||
+                      fabs(dt - in->expected_dt) <= l->time_tol_s;
+    /* The rate over the frame's own step when that is sound, else the host's. */
+    double rdt = time_finite && time_forward && time_period ? dt : in->expected_dt;
+    double rate = history && pos_finite ? fabs(m->position - in->prev_position) / rdt : 0;
+    int rate_ok = !history || !pos_finite || !pos_in_stroke || !(rate > l->rate_max_m_s);
+
+    int ok = pos_finite && pos_in_stroke && rate_ok && force_finite && force_in_range &&
+             time_finite && time_forward && time_period;
+    if (ok)
+        return 1;
+    snprintf(why, len, "implausible measurement: ");
+    const char *sep = "";
+#define SAY(...) (say(why, len, sep, __VA_ARGS__), sep = ", ")
+    if (!pos_finite)
+        SAY("position %g m", m->position);
+    if (!pos_in_stroke)
+        SAY("position %g m outside the stroke [%.6f, %.6f] m", m->position, l->plausible_min_m,
+            l->plausible_max_m);
+    if (!rate_ok)
+        SAY("position rate %.3g m/s beyond %.3g m/s", rate, l->rate_max_m_s);
+    if (!force_finite)
+        SAY("force %g N", m->force);
+    if (!force_in_range)
+        SAY("force %g N beyond the load-cell range %.1f N", m->force, l->load_cell_range_n);
+    if (!time_finite)
+        SAY("frame time %g s", in->time);
+    if (!time_forward)
+        SAY("frame time %.6f s not after %.6f s", in->time, in->prev_time);
+    if (!time_period)
+        SAY("frame time step %.6f s, expected %.6f s", dt, in->expected_dt);
+#undef SAY
+    return 0;
+}
+
+int interlock_check(const struct interlock_limits *l, const struct interlock_in *in, char *why,
+                    size_t len)
+{
+    const kb_frame_meas *m = in->m;
+    why[0] = 0;
+    if (!plausible(l, in, why, len))
+        return IL_IMPLAUSIBLE;
+    unsigned ch = in->checks;
+    int unlatched = !(m->status & KB_ST_INTERLOCK);
+    int force_ok = !(ch & IL_FORCE) || fabs(m->force) <= l->force_max_n;
+    int position_ok = !(ch & IL_POSITION) || (m->position >= l->position_min_m &&
+                                              m->position <= l->position_max_m);
+    int tracking_ok = !(ch & IL_TRACKING) || !(in->tracking_error > l->tracking_error_max_m);
+
+    int ok = unlatched && force_ok && position_ok && tracking_ok;
+    if (ok)
+        return IL_OK;
+    if (!unlatched)
+        say(why, len, "; ", "frame interlock latched (cause bits 0x%04x)", m->interlock);
+    if (!force_ok)
+        say(why, len, "; ", "force %.1f N beyond the limit %.1f N", m->force, l->force_max_n);
+    if (!position_ok)
+        say(why, len, "; ", "position %.6f m outside [%.6f, %.6f] m", m->position,
+            l->position_min_m, l->position_max_m);
+    if (!tracking_ok)
+        say(why, len, "; ", "tracking error %.6f m beyond the limit %.6f m", in->tracking_error,
+            l->tracking_error_max_m);
+    return IL_TRIP;
+}

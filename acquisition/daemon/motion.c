@@ -1,0 +1,391 @@
+/* motion.c — everything that makes the actuator move: the link (first connection and
+ * reconnection, one backoff for both), the command guard every command passes right
+ * before it is sent, the moves between runs and the move to the safe position.
+ *
+ * Every move is bounded: a ramp at the approach speed must bring the frame within the
+ * tracking limit of its target in twice the time the distance takes plus MOVE_SLACK_S
+ * (counted in exchanges on a lockstep frame, in seconds otherwise), or it ends in an
+ * interlock. No move starts from a measurement that failed the plausibility checks. */
+#include "daemon.h"
+#include "kb_cli.h"
+#include "kb_error.h"
+#include "kb_log.h"
+
+#include <math.h>
+#include <poll.h>
+#include <stdio.h>
+
+#define MOVE_SLACK_S 3.0   /* servo settling and a slow gateway, on top of 2 x distance/speed */
+#define SAFE_AGREE_M 1e-4  /* "at safe" needs the measurement this close too (the frame's own
+                            * AT_SAFE is 10 um, kneebench-registers(7)) */
+#define STROKE_MARGIN_M 0.002 /* a measurement this far beyond the stroke cannot be true */
+#define RATE_FACTOR 2.0    /* the position rate a sample can show: this x the actuator's limit */
+
+/* ---- limits ------------------------------------------------------------------------ */
+
+/* The stroke and velocity limits: the config's, or the frame's where tighter; the
+ * interlock limits derived from them. KB_ERANGE when the safe position is outside. */
+int profile_limits(struct acq *a)
+{
+    const kb_config *c = a->cfg;
+    struct limits l = {c->stroke_min_m, c->stroke_max_m, c->velocity_max_m_s, "config limits",
+                       "config limits"};
+    if (isfinite(a->finfo.stroke_min) && a->finfo.stroke_min > l.smin) {
+        l.smin = a->finfo.stroke_min;
+        l.src_s = "the frame's stroke";
+    }
+    if (isfinite(a->finfo.stroke_max) && a->finfo.stroke_max > 0 && a->finfo.stroke_max < l.smax) {
+        l.smax = a->finfo.stroke_max;
+        l.src_s = "the frame's stroke";
+    }
+    if (isfinite(a->finfo.velocity_max) && a->finfo.velocity_max > 0 && a->finfo.velocity_max < l.vmax) {
+        l.vmax = a->finfo.velocity_max;
+        l.src_v = "the frame's velocity limit";
+    }
+    if (c->safe_position_m < l.smin || c->safe_position_m > l.smax)
+        return kb_error(KB_ERANGE, "safe position %.6f m is outside the stroke [%.6f, %.6f] m (%s)",
+                        c->safe_position_m, l.smin, l.smax, l.src_s);
+    a->lim = l;
+    /* The actuator's own speed: the frame's limit when it reports one. */
+    double vact = isfinite(a->finfo.velocity_max) && a->finfo.velocity_max > 0
+                      ? fmax(a->finfo.velocity_max, c->velocity_max_m_s) : c->velocity_max_m_s;
+    a->il = (struct interlock_limits){
+        .force_max_n = c->force_max_n,
+        .position_min_m = c->position_min_m,
+        .position_max_m = c->position_max_m,
+        .tracking_error_max_m = c->tracking_error_max_m,
+        .plausible_min_m = fmin(l.smin, c->position_min_m) - STROKE_MARGIN_M,
+        .plausible_max_m = fmax(l.smax, c->position_max_m) + STROKE_MARGIN_M,
+        .load_cell_range_n = fmax(c->load_cell_range_n, c->force_max_n),
+        .rate_max_m_s = RATE_FACTOR * vact,
+        /* Lockstep: every exchange is one period exactly. Real time: the frame's clock
+         * against the host's, with room for a loaded host's scheduling. */
+        .time_tol_s = a->lockstep ? 0.5 * a->period_s : 0.5 + 0.5 * a->period_s,
+    };
+    return KB_OK;
+}
+
+/* ---- the link ------------------------------------------------------------------------ */
+
+/* Re-arm a (possibly restarted) frame: safe position, dials on the emulator. */
+static int arm_frame(struct acq *a, int flexion, int extension)
+{
+    int rc = kb_link_set_safe_position(a->link, a->cfg->safe_position_m);
+    if (rc == KB_OK && a->emulator && flexion >= 0)
+        rc = kb_link_set_dials(a->link, flexion, extension);
+    return rc;
+}
+
+static void nap(double s)
+{
+    struct timespec t = {(time_t)s, (long)((s - floor(s)) * 1e9)};
+    nanosleep(&t, NULL);
+}
+
+/* Connect (a->link NULL: the first time) or reconnect, with exponential backoff, until
+ * reconnect.give_up_s after the link was lost. The clock runs from the loss until an
+ * exchange succeeds again (exchange_paced clears a->lost_since): a frame that accepts
+ * the connection and drops it again is still within the same give_up_s. At least one
+ * attempt is made. A stop request ends it (KB_EINTR). */
+static int link_retry(struct acq *a, int arm, int flexion, int extension, int *tries)
+{
+    const kb_config *c = a->cfg;
+    double wait = c->reconnect_initial_s;
+    int rc;
+    if (a->lost_since == 0)
+        a->lost_since = now_mono();
+    for (*tries = 1;; (*tries)++) {
+        rc = a->link ? kb_link_reconnect(a->link)
+                     : kb_link_open(c->frame_address, c->frame_port, c->frame_unit_id,
+                                    c->frame_timeout_s, c->register_base, &a->link);
+        if (rc == KB_OK && arm)
+            rc = arm_frame(a, flexion, extension);
+        if (rc != KB_ELINK)
+            return rc;
+        if (atomic_load(&g_stop))
+            return KB_EINTR;
+        if (now_mono() - a->lost_since >= c->reconnect_give_up_s)
+            return KB_ELINK;
+        nap(wait);
+        wait = fmin(wait * 2, c->reconnect_max_s);
+    }
+}
+
+/* The first connection: what the frame is, and its first measurement. */
+int connect_frame(struct acq *a)
+{
+    const kb_config *c = a->cfg;
+    kb_frame_meas m;
+    int tries, rc = link_retry(a, 0, -1, -1, &tries);
+    if (rc == KB_ELINK)
+        return kb_error(rc, "frame unreachable after %d attempts in %.1f s: %s", tries,
+                        now_mono() - a->lost_since, kb_strerror(rc));
+    if (rc == KB_OK)
+        rc = kb_link_read_info(a->link, &a->finfo);
+    if (rc != KB_OK)
+        return rc;
+    a->lockstep = c->frame_lockstep || a->finfo.clock_mode == KB_CLOCK_LOCKSTEP;
+    if ((rc = profile_limits(a)) != KB_OK)
+        return rc;
+    /* ENABLE clear: the servo holds; this only reads the status word and position. */
+    if ((rc = exchange(a, 0, &m)) != KB_OK)
+        return rc;
+    a->emulator = c->frame_kind == KB_FRAME_AUTO ? (m.status & KB_ST_EMULATOR) != 0
+                                                 : c->frame_kind == KB_FRAME_EMULATOR;
+    if (m.status & KB_ST_LOCKSTEP)
+        a->lockstep = 1;
+    return profile_limits(a); /* the time tolerance depends on the clock */
+}
+
+int reconnect(struct acq *a, int flexion, int extension)
+{
+    int prev = atomic_load(&g_st.state), tries, rc;
+    char first[512];
+    snprintf(first, sizeof first, "%s", kb_strerror(KB_ELINK));
+    status_state(KB_DS_RECONNECT);
+    kb_warn("link lost (%s); reconnecting", first);
+    rc = link_retry(a, 1, flexion, extension, &tries);
+    if (rc == KB_ELINK)
+        return kb_error(KB_ELINK, "frame %s:%d lost for good: no answer for %.1f s (%d attempts): %s",
+                        a->cfg->frame_address, a->cfg->frame_port, now_mono() - a->lost_since,
+                        tries, first);
+    if (rc != KB_OK)
+        return rc;
+    kb_info("link back after %.3f s (%d attempts)", now_mono() - a->lost_since, tries);
+    status_state(prev);
+    return KB_OK;
+}
+
+/* ---- exchanges ------------------------------------------------------------------------ */
+
+/* The guard every command passes right before it is sent: finite and inside the stroke,
+ * or it is not sent and that is an interlock. */
+static int command_guard(const struct acq *a, double x)
+{
+    int finite = isfinite(x), inside = finite && x >= a->lim.smin && x <= a->lim.smax;
+    if (finite && inside)
+        return KB_OK;
+    return kb_error(KB_EINTERLOCK, "interlock: command %g m refused (not sent): %s the stroke "
+                    "[%.6f, %.6f] m (%s)", x, finite ? "outside" : "not finite, not inside",
+                    a->lim.smin, a->lim.smax, a->lim.src_s);
+}
+
+/* One paced sample: send the command, sleep until slot `next`'s deadline, then read the
+ * answer, which has been waiting since a fraction of a millisecond after the send. The
+ * alternative, blocking for the answer and then sleeping, wakes the thread twice per
+ * sample; at KB_FRAME_RATE_HZ those wake-ups were most of the daemon's CPU
+ * (docs/BENCHMARKS.md). Nothing is lost by reading later: the next command is sent at
+ * that deadline in either case, after the answer has been checked (interlocks), so the
+ * daemon reacts as soon as before. The caller's pacer_wait(next) then finds its
+ * deadline passed and returns at once. Lockstep: no sleep (the frame's clock is the
+ * exchange); nor without a pacer (exchange(): one unpaced exchange). Every answer is
+ * checked for plausibility here (a->last_plausible), whoever asked. */
+int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t control,
+                   double x, kb_frame_meas *m)
+{
+    kb_frame_cmd c = {.control = control, .run = a->runno, .seq = ++a->seq, .position_cmd = x};
+    int rc = command_guard(a, x);
+    if (rc == KB_OK)
+        rc = kb_link_send(a->link, &c);
+    if (rc != KB_OK)
+        return rc;
+    if (p)
+        pacer_sleep_until(p, next);
+    if ((rc = kb_link_receive(a->link, m)) != KB_OK)
+        return rc;
+    char why[256];
+    struct interlock_in in = {.m = m};
+    a->last = *m;
+    a->have_last = 1;
+    a->lost_since = 0;
+    a->last_plausible = interlock_check(&a->il, &in, why, sizeof why) != IL_IMPLAUSIBLE;
+    return KB_OK;
+}
+
+/* ENABLE clear (the servo holds where it is): the command register gets the safe
+ * position, inside the stroke, which the frame ignores. */
+int exchange(struct acq *a, uint16_t control, kb_frame_meas *m)
+{
+    return exchange_paced(a, NULL, 0, control, a->cfg->safe_position_m, m);
+}
+
+/* ---- moves ---------------------------------------------------------------------------- */
+
+struct move {
+    double target, x, step;
+    double t0, limit_s;
+    uint64_t steps, max_steps;
+    unsigned checks;
+    int arrived;
+};
+
+/* Start (or restart after a reconnection) a ramp from where the frame is. */
+static int move_begin(struct acq *a, struct move *mv, struct pacer *p, int realtime)
+{
+    kb_frame_meas m;
+    char why[256];
+    int rc;
+    if (!a->have_last && (rc = exchange(a, 0, &m)) != KB_OK)
+        return rc;
+    if (!a->last_plausible) {
+        struct interlock_in in = {.m = &a->last};
+        interlock_check(&a->il, &in, why, sizeof why);
+        return kb_error(KB_EINTERLOCK, "interlock: %s at the start of a move to %.6f m", why,
+                        mv->target);
+    }
+    /* A plausible position may lie a margin outside the stroke: the ramp starts inside. */
+    mv->x = fmin(fmax(a->last.position, a->lim.smin), a->lim.smax);
+    mv->step = a->cfg->approach_velocity_m_s / a->rate;
+    mv->limit_s = 2.0 * fabs(mv->target - mv->x) / a->cfg->approach_velocity_m_s + MOVE_SLACK_S;
+    mv->max_steps = (uint64_t)ceil(mv->limit_s * a->rate);
+    mv->steps = 0;
+    mv->t0 = now_mono();
+    mv->arrived = 0;
+    pacer_start(p, a->rate, a->lockstep && !realtime);
+    return KB_OK;
+}
+
+/* One answer of a move: the interlocks, then has the frame got there, and in time? */
+static int move_check(struct acq *a, struct move *mv, const kb_frame_meas *m, int lockstep)
+{
+    char why[512];
+    struct interlock_in in = {.m = m, .checks = mv->checks};
+    if (interlock_check(&a->il, &in, why, sizeof why) != IL_OK)
+        return kb_error(KB_EINTERLOCK, "interlock: %s while moving to %.6f m", why, mv->target);
+    mv->steps++;
+    if (!mv->arrived)
+        mv->arrived = mv->x == mv->target &&
+                      fabs(m->position - mv->target) <= a->cfg->tracking_error_max_m;
+    int overdue = lockstep ? mv->steps > mv->max_steps : now_mono() - mv->t0 > mv->limit_s;
+    if (!mv->arrived && overdue)
+        return kb_error(KB_EINTERLOCK, "interlock: the frame did not reach %.6f m within %.1f s "
+                        "(%llu exchanges; measured %.6f m)", mv->target, mv->limit_s,
+                        (unsigned long long)mv->steps, m->position);
+    return KB_OK;
+}
+
+/* The operator confirmed (kneebench status --continue, or Enter on a terminal). */
+static int operator_confirmed(struct acq *a, double *next_poll)
+{
+    if (atomic_exchange(&g_st.continue_request, 0))
+        return 1;
+    double t = now_mono();
+    if (!a->interactive || t < *next_poll)
+        return 0;
+    struct pollfd pf = {.fd = 0, .events = POLLIN};
+    char line[128];
+    *next_poll = t + 0.1;
+    if (poll(&pf, 1, 0) != 1)
+        return 0;
+    if (fgets(line, sizeof line, stdin))
+        return 1;
+    a->interactive = 0;
+    return 0;
+}
+
+/* Exchanges holding or ramping the command, paced like a run, not recorded: moves to a
+ * run's start, rests between runs, waits for the operator. Ends when the frame is at
+ * the target and `hold_s` seconds passed there, or (operator) when confirmed. checks:
+ * IL_FORCE on the way to a run, 0 on the way to safety (stopping halfway would be less
+ * safe); plausibility and the frame's latch always. */
+int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator, int flexion,
+                  int extension, unsigned checks)
+{
+    struct move mv = {.target = target, .checks = checks};
+    struct pacer p;
+    kb_frame_meas m;
+    int late, rc, started = 0;
+    uint64_t k = 0, hold_left = (uint64_t)llround(hold_s * a->rate);
+    double next_poll = 0;
+    for (;;) {
+        if (atomic_load(&g_stop))
+            return KB_EINTR;
+        if (!started) {
+            rc = move_begin(a, &mv, &p, wait_operator);
+            if (rc == KB_ELINK && (rc = reconnect(a, flexion, extension)) == KB_OK)
+                continue;
+            if (rc != KB_OK)
+                return rc;
+            started = 1;
+            k = 0;
+        }
+        k = pacer_wait(&p, k, &late) + 1;
+        mv.x = fabs(target - mv.x) <= mv.step ? target : mv.x + (target > mv.x ? mv.step : -mv.step);
+        rc = exchange_paced(a, &p, k, KB_CTL_ENABLE, mv.x, &m);
+        if (rc == KB_ELINK) {
+            if ((rc = reconnect(a, flexion, extension)) != KB_OK)
+                return rc;
+            a->have_last = 0; /* the frame may have moved: start again from where it is */
+            started = 0;
+            continue;
+        }
+        if (rc != KB_OK || (rc = move_check(a, &mv, &m, p.lockstep)) != KB_OK)
+            return rc;
+        if (!mv.arrived)
+            continue;
+        if (wait_operator) {
+            if (operator_confirmed(a, &next_poll))
+                return KB_OK;
+            continue;
+        }
+        if (hold_left == 0)
+            return KB_OK;
+        hold_left--;
+    }
+}
+
+/* SAFE until the frame reports being there and at rest (AT_SAFE) and its measurement
+ * agrees, within the bound of a move across the whole stroke. */
+static int hold_safe(struct acq *a)
+{
+    const double safe = a->cfg->safe_position_m;
+    const double limit_s = 2.0 * (a->lim.smax - a->lim.smin) / a->cfg->approach_velocity_m_s +
+                           MOVE_SLACK_S;
+    const uint64_t n = (uint64_t)ceil(limit_s * a->rate);
+    struct pacer p;
+    kb_frame_meas m = {0};
+    int late, rc, there = 0;
+    double t0 = now_mono();
+    pacer_start(&p, a->rate, a->lockstep);
+    p.steady = 1; /* a stop request must not hurry the move to safety */
+    for (uint64_t k = 0; k < n && !there && (a->lockstep || now_mono() - t0 <= limit_s); k++) {
+        pacer_wait(&p, k, &late);
+        rc = exchange_paced(a, &p, k + 1, KB_CTL_SAFE, safe, &m);
+        if (rc == KB_ELINK && (rc = reconnect(a, -1, -1)) == KB_OK) {
+            pacer_start(&p, a->rate, a->lockstep);
+            p.steady = 1;
+            continue;
+        }
+        if (rc != KB_OK)
+            return rc;
+        there = (m.status & KB_ST_AT_SAFE) && fabs(m.position - safe) <= SAFE_AGREE_M;
+    }
+    if (!there)
+        return kb_error(KB_EINTERLOCK, "the frame did not reach the safe position %.6f m within "
+                        "%.1f s: measured %g m, status 0x%04x%s", safe, limit_s, m.position,
+                        m.status, m.status & KB_ST_AT_SAFE ? " (reports AT_SAFE: disagrees)"
+                                                           : " (never reported AT_SAFE)");
+    kb_info("frame at the safe position %.6f m (measured %.6f m, status 0x%04x)", safe, m.position,
+            m.status);
+    return KB_OK;
+}
+
+/* Bring the frame to its safe position: a ramp at the approach speed (the frame's own
+ * SAFE move may run at its velocity limit, which against a damper means a force spike),
+ * then SAFE so the frame holds there on its own. No ramp when the frame has latched an
+ * interlock (it is on its own way), when stopped by a signal, or when the last
+ * measurement was implausible (no known place to start from): SAFE at once. */
+int go_safe(struct acq *a)
+{
+    int latched = a->have_last && (a->last.status & KB_ST_INTERLOCK);
+    int known = !a->have_last || a->last_plausible;
+    status_state(KB_DS_SAFE);
+    if (!latched && known && !atomic_load(&g_stop)) {
+        int rc = move_and_hold(a, a->cfg->safe_position_m, 0.0, 0, -1, -1, 0);
+        if (rc != KB_OK && rc != KB_EINTERLOCK && rc != KB_EINTR)
+            kb_warn("ramp to the safe position: %s; commanding SAFE", kb_strerror(rc));
+        else if (rc == KB_EINTERLOCK)
+            kb_err("ramp to the safe position: %s; commanding SAFE", kb_strerror(rc));
+    }
+    return hold_safe(a);
+}
