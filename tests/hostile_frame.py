@@ -1,0 +1,373 @@
+#!/usr/bin/python3
+"""hostile_frame.py — a load frame that misbehaves on cue (issue 16, docs/RELIABILITY.md).
+
+A Modbus TCP server written with raw sockets (not libmodbus, not pymodbus: it must be
+able to answer wrongly) serving the register map of kneebench-registers(7) in lockstep:
+every FC 0x17 exchange that writes the command block advances its clock by one period
+1/361.4 s after the reply is built; FC 0x03/0x04 reads of any block, FC 0x10/0x06 writes
+of the command block, the dials and safe_position, all as the map says. The actuator is
+plain and plausible, so that a normal campaign completes: a 30 Hz first-order servo
+that follows the command (velocity limit 0.5 m/s, clamped to the stroke), SAFE ramps to
+safe_position at 0.02 m/s, force = damping x velocity.
+
+One fault is injected from a cue: the FC 0x17 exchange number --from N (0 = the first
+exchange since the frame started), or, with --in-run R, sample N of run R (run_sample:
+0 is the exchange that started the run). It lasts --count K faulty replies, or --seconds
+S of wall time from its start, or (neither given) for ever. Faults:
+
+  nan-force          measured force NaN
+  nan-position       measured position NaN
+  absurd-position    measured position 1e30 m
+  time-backwards     clock and run_time step back 10 periods (then advance again)
+  time-stuck         clock and run_time stop
+  time-nan           clock and run_time NaN
+  stuck-actuator     the actuator stops where it is; the echoed command is that
+                     position too (plausible echo, actuator not following)
+  no-at-safe         AT_SAFE never set (the actuator moves normally)
+  exception          every request answered with exception --code C (default 6,
+                     server device busy), nothing applied, the clock not advanced
+  bad-byte-count     FC 0x17 replies with byte count 42 (two short) but all 44 bytes
+  duplicate-reply    the FC 0x17 reply sent twice (a stale answer resent)
+  drop               the connection closed instead of an FC 0x17 reply (the command
+                     not applied); other requests (setup writes at a reconnect) are
+                     answered, and reconnections accepted: a flaky link
+
+usage: hostile_frame.py [--port P] [--fault F] [--from N] [--in-run R] [--count K]
+                        [--seconds S] [--code C] [--safe X] [--counts FILE]
+Prints "ready PORT" on stdout once listening (port 0: any free port). On SIGTERM it
+writes its counters to --counts FILE (also after every disconnection) and exits 0:
+  exchanges      FC 0x17 requests received
+  bad_commands   commands received (FC 0x17/0x10/0x06 position_cmd, safe_position
+                 writes) that are non-finite or outside the stroke it advertises
+  faults         faulty replies made (0: the cue was never reached)
+  safe_after_fault  commands with the SAFE bit received since the fault began
+  at_safe        1 if the actuator is within 10 um of safe_position at exit
+  connections    TCP connections accepted
+Python 3 standard library only.
+"""
+import argparse
+import math
+import select
+import signal
+import socket
+import struct
+import sys
+import time
+
+RATE = 361.4
+DT = 1.0 / RATE
+CMD, MEAS, INFO, MAP_SIZE = 0, 16, 64, 82
+CMD_N, MEAS_N, INFO_N = 6, 22, 18
+ENABLE, SAFE, CLEAR = 1, 2, 4
+ST_ENABLED, ST_SAFE, ST_AT_SAFE, ST_RUN, ST_LOCKSTEP, ST_EMULATOR = 1, 2, 4, 16, 32, 64
+STROKE_MIN, STROKE_MAX, VMAX, FORCE_MAX = -0.005, 0.045, 0.5, 5000.0
+SAFE_V, DAMPING, BANDWIDTH = 0.02, 3000.0, 30.0  # m/s, N s/m, Hz
+FAULTS = ("none", "nan-force", "nan-position", "absurd-position", "time-backwards",
+          "time-stuck", "time-nan", "stuck-actuator", "no-at-safe", "exception",
+          "bad-byte-count", "duplicate-reply", "drop")
+
+
+def words(fmt, v):
+    b = struct.pack(fmt, v)
+    return [int.from_bytes(b[i:i + 2], "big") for i in range(0, len(b), 2)]
+
+
+def value(fmt, regs):
+    return struct.unpack(fmt, b"".join(r.to_bytes(2, "big") for r in regs))[0]
+
+
+def f32(regs):
+    return value(">f", regs)
+
+
+class Cue:
+    """When the fault is on: from the cue, for count replies or seconds, or for ever."""
+
+    def __init__(self, a):
+        self.a = a
+        self.started = None  # wall time of the first faulty reply
+        self.made = 0
+
+    def reached(self, frame):
+        if self.a.in_run is not None:
+            return frame.run == self.a.in_run and frame.run_sample >= self.a.start
+        return frame.sample >= self.a.start
+
+    def on(self, frame):
+        """Is the fault on for the request being served? Counts it if so."""
+        a = self.a
+        if a.fault == "none":
+            return False
+        if self.started is None:
+            if not self.reached(frame):
+                return False
+            self.started = time.monotonic()
+        if a.count is not None and self.made >= a.count:
+            return False
+        if a.seconds is not None and time.monotonic() - self.started > a.seconds:
+            return False
+        self.made += 1
+        return True
+
+
+class Frame:
+    def __init__(self, a):
+        self.a = a
+        self.cue = Cue(a)
+        self.safe = a.safe
+        self.dials = [0, 0]
+        self.x = self.v = 0.0
+        self.control = self.run = self.seq = 0
+        self.cmd = 0.0
+        self.clock = self.run_time = 0.0
+        self.sample = self.run_sample = 0
+        self.time_offset = 0.0  # time-backwards
+        self.frozen = None      # time-stuck: (clock, run_time)
+        self.stuck_x = None     # stuck-actuator
+        self.counts = dict(exchanges=0, bad_commands=0, faults=0, safe_after_fault=0,
+                           at_safe=0, connections=0)
+
+    # ---- what the map says ----
+    def info_regs(self):
+        return ([1, 0x4B42] + self.dials + words(">f", self.safe) + words(">f", STROKE_MIN) +
+                words(">f", STROKE_MAX) + words(">f", VMAX) + words(">f", FORCE_MAX) +
+                words(">f", RATE) + [1, 0])
+
+    def at_safe(self):
+        return abs(self.x - self.safe) < 10e-6 and abs(self.v) < 1e-3
+
+    def meas_regs(self, fault):
+        status = ST_LOCKSTEP | ST_EMULATOR | (ST_RUN if self.run else 0)
+        if self.control & SAFE:
+            status |= ST_SAFE
+        elif self.control & ENABLE:
+            status |= ST_ENABLED
+        if self.at_safe() and fault != "no-at-safe":
+            status |= ST_AT_SAFE
+        clock, run_time = self.clock + self.time_offset, self.run_time + self.time_offset
+        x, force = self.x, DAMPING * self.v
+        echo = self.safe if self.control & SAFE else min(max(self.cmd, STROKE_MIN), STROKE_MAX)
+        if self.stuck_x is not None:
+            echo = self.stuck_x
+        if fault == "nan-force":
+            force = math.nan
+        elif fault == "nan-position":
+            x = math.nan
+        elif fault == "absurd-position":
+            x = 1e30
+        elif fault == "time-backwards":
+            if self.time_offset == 0.0:
+                self.time_offset = -10 * DT
+            clock, run_time = self.clock + self.time_offset, self.run_time + self.time_offset
+        elif fault == "time-stuck":
+            if self.frozen is None:
+                self.frozen = (clock, run_time)
+            clock, run_time = self.frozen
+        elif fault == "time-nan":
+            clock = run_time = math.nan
+        elif fault == "stuck-actuator":
+            if self.stuck_x is None:
+                self.stuck_x = self.x
+            echo = self.stuck_x
+        if fault != "time-stuck" and self.frozen is not None:
+            self.frozen = None
+        return ([status, 0, self.seq, self.run] + words(">I", self.sample & 0xFFFFFFFF) +
+                words(">d", clock) + words(">d", run_time) + words(">f", x) +
+                words(">f", force) + words(">f", echo) + words(">I", self.run_sample & 0xFFFFFFFF))
+
+    def read(self, addr, n, fault=None):
+        regs = [0] * MAP_SIZE
+        regs[CMD:CMD + CMD_N] = [self.control, self.run, self.seq, 0] + words(">f", self.cmd)
+        regs[MEAS:MEAS + MEAS_N] = self.meas_regs(fault)
+        regs[INFO:INFO + INFO_N] = self.info_regs()
+        return regs[addr:addr + n]
+
+    def bad(self, x):
+        return not math.isfinite(x) or x < STROKE_MIN or x > STROKE_MAX
+
+    def write(self, addr, vals):
+        """Apply a write; None if done, else the Modbus exception code."""
+        end = addr + len(vals)
+        cmd_w = addr >= CMD and end <= CMD + CMD_N
+        setup_w = addr >= INFO + 2 and end <= INFO + 6
+        if not (cmd_w or setup_w):
+            return 2
+        regs = self.read(0, MAP_SIZE)
+        regs[addr:end] = vals
+        if setup_w:
+            dials, safe = regs[INFO + 2:INFO + 4], f32(regs[INFO + 4:INFO + 6])
+            if addr < INFO + 4 and any(d not in (0, 90, 180) for d in dials):
+                return 3
+            if end > INFO + 4:
+                if self.bad(safe):
+                    self.counts["bad_commands"] += 1
+                    return 3
+                self.safe = safe
+            self.dials = dials
+            return None
+        cmd = f32(regs[CMD + 4:CMD + 6])
+        if end > CMD + 4 and self.bad(cmd):
+            self.counts["bad_commands"] += 1
+        if regs[CMD] & SAFE and self.cue.started is not None:
+            self.counts["safe_after_fault"] += 1
+        if not math.isfinite(cmd):
+            return 3
+        if regs[CMD + 1] != self.run:
+            self.run, self.run_time, self.run_sample = regs[CMD + 1], 0.0, 0
+        self.control, self.seq, self.cmd = regs[CMD], regs[CMD + 2], cmd
+        return None
+
+    def advance(self):
+        """One lockstep period: the command acts from now on."""
+        x0 = self.x
+        if self.stuck_x is not None:
+            pass
+        elif self.control & SAFE:
+            d = self.safe - self.x
+            self.x = self.safe if abs(d) <= SAFE_V * DT else self.x + math.copysign(SAFE_V * DT, d)
+        elif self.control & ENABLE:
+            target = min(max(self.cmd, STROKE_MIN), STROKE_MAX)
+            step = (target - self.x) * (1.0 - math.exp(-2 * math.pi * BANDWIDTH * DT))
+            self.x += max(-VMAX * DT, min(VMAX * DT, step))
+        self.v = (self.x - x0) / DT
+        self.clock += DT
+        self.run_time += DT
+        self.sample += 1
+        self.run_sample += 1
+
+
+def exception(head, fc, code):
+    return head(2) + bytes([fc | 0x80, code & 0xFF])
+
+
+def serve_request(fr, adu):
+    """The replies (a list of ADUs; empty: no reply; None: close the connection)."""
+    a = fr.a
+    tid, unit, fc, pdu = adu[0:2], adu[6], adu[7], adu[8:]
+
+    def head(pdu_len):  # MBAP header: its length counts the unit id and the PDU
+        return tid + b"\0\0" + struct.pack(">H", pdu_len + 1) + bytes([unit])
+
+    is17 = fc == 0x17
+    if is17:
+        fr.counts["exchanges"] += 1
+    kind = a.fault
+    # exceptions hit every request; the other faults only FC 0x17 exchanges
+    fault = fr.cue.on(fr) if (kind == "exception" or is17) and kind != "none" else False
+    if fault:
+        fr.counts["faults"] += 1
+    if fault and kind == "exception":
+        return [exception(head, fc, a.code)]
+    if fault and kind == "drop":
+        return None
+    try:
+        if fc in (0x03, 0x04):
+            addr, n = struct.unpack(">HH", pdu[:4])
+            if n < 1 or n > 125 or addr + n > MAP_SIZE:
+                return [exception(head, fc, 2)]
+            regs = fr.read(addr, n)
+            return [head(2 + 2 * n) + bytes([fc, 2 * n]) + struct.pack(">%dH" % n, *regs)]
+        if fc == 0x06:
+            addr, v = struct.unpack(">HH", pdu[:4])
+            e = fr.write(addr, [v])
+            return [exception(head, fc, e) if e else head(5) + bytes([fc]) + pdu[:4]]
+        if fc == 0x10:
+            addr, n, nb = struct.unpack(">HHB", pdu[:5])
+            if n < 1 or n > 123 or nb != 2 * n or len(pdu) < 5 + nb:
+                return [exception(head, fc, 3)]
+            e = fr.write(addr, list(struct.unpack(">%dH" % n, pdu[5:5 + nb])))
+            return [exception(head, fc, e) if e else head(5) + bytes([fc]) + pdu[:4]]
+        if is17:
+            ra, rn, wa, wn, nb = struct.unpack(">HHHHB", pdu[:9])
+            if rn < 1 or rn > 125 or wn < 1 or wn > 121 or nb != 2 * wn or ra + rn > MAP_SIZE:
+                return [exception(head, fc, 3)]
+            e = fr.write(wa, list(struct.unpack(">%dH" % wn, pdu[9:9 + nb])))
+            if e:
+                return [exception(head, fc, e)]
+            regs = fr.read(ra, rn, kind if fault else None)
+            count = 2 * rn - 2 if fault and kind == "bad-byte-count" else 2 * rn
+            rsp = head(2 + 2 * rn) + bytes([fc, count]) + struct.pack(">%dH" % rn, *regs)
+            if wa <= CMD < wa + wn:
+                fr.advance()
+            return [rsp, rsp] if fault and kind == "duplicate-reply" else [rsp]
+    except struct.error:
+        return [exception(head, fc, 3)]
+    return [exception(head, fc, 1)]
+
+
+def write_counts(fr):
+    if not fr.a.counts:
+        return
+    fr.counts["at_safe"] = int(fr.at_safe())
+    with open(fr.a.counts, "w") as f:
+        for k, v in fr.counts.items():
+            f.write("%s %d\n" % (k, v))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--port", type=int, default=0)
+    ap.add_argument("--fault", choices=FAULTS, default="none")
+    ap.add_argument("--from", dest="start", type=int, default=0)
+    ap.add_argument("--in-run", type=int)
+    ap.add_argument("--count", type=int)
+    ap.add_argument("--seconds", type=float)
+    ap.add_argument("--code", type=int, default=6)
+    ap.add_argument("--safe", type=float, default=0.0)
+    ap.add_argument("--counts")
+    a = ap.parse_args()
+    fr = Frame(a)
+    ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    ls.bind(("127.0.0.1", a.port))
+    ls.listen(8)
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    print("ready", ls.getsockname()[1], flush=True)
+    bufs = {}
+    while not stop:
+        try:
+            r, _, _ = select.select([ls] + list(bufs), [], [], 0.5)
+        except InterruptedError:
+            continue
+        for s in r:
+            if s is ls:
+                c, _ = ls.accept()
+                c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                bufs[c] = b""
+                fr.counts["connections"] += 1
+                continue
+            try:
+                data = s.recv(4096)
+            except OSError:
+                data = b""
+            bufs[s] += data
+            gone = not data
+            while not gone and len(bufs[s]) >= 7:
+                n = 6 + struct.unpack(">H", bufs[s][4:6])[0]
+                if n < 8 or n > 260:
+                    gone = True
+                    break
+                if len(bufs[s]) < n:
+                    break
+                adu, bufs[s] = bufs[s][:n], bufs[s][n:]
+                replies = serve_request(fr, adu)
+                if replies is None:
+                    gone = True
+                    break
+                try:
+                    for rsp in replies:
+                        s.sendall(rsp)
+                except OSError:
+                    gone = True
+            if gone:
+                del bufs[s]
+                s.close()
+                write_counts(fr)
+    write_counts(fr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
