@@ -63,6 +63,24 @@ start_pyframe() {
     FRAME_PORT=${line#port }
 }
 
+# start_hostile_frame NAME [hostile_frame.py options]: the frame that misbehaves on cue
+# (tests/hostile_frame.py; pass --counts FILE to learn what it was sent); sets FRAME_PID
+# and FRAME_PORT.
+start_hostile_frame() {
+    local name=$1 fifo="$T/$1.ready" line
+    shift
+    rm -f "$fifo"
+    mkfifo "$fifo"
+    exec 7<>"$fifo"
+    "$PY" "$S/tests/hostile_frame.py" "$@" </dev/null >"$fifo" 2>>"$T/$name.log" &
+    FRAME_PID=$!
+    MY_PIDS="$MY_PIDS $FRAME_PID"
+    read -r -t 20 -u 7 line || fail "hostile frame $name not ready"
+    exec 7<&-
+    FRAME_PORT=${line#ready }
+    [ -n "$FRAME_PORT" ] || fail "hostile frame $name: bad ready line '$line'"
+}
+
 stop_pid() {
     kill "$1" 2>/dev/null
     wait "$1" 2>/dev/null

@@ -183,7 +183,9 @@ class Frame:
         return regs[addr:addr + n]
 
     def bad(self, x):
-        return not math.isfinite(x) or x < STROKE_MIN or x > STROKE_MAX
+        """Outside the stroke as advertised (the info block's f32 values)."""
+        lo, hi = f32(words(">f", STROKE_MIN)), f32(words(">f", STROKE_MAX))
+        return not math.isfinite(x) or x < lo or x > hi
 
     def write(self, addr, vals):
         """Apply a write; None if done, else the Modbus exception code."""
@@ -200,16 +202,11 @@ class Frame:
                 return 3
             if end > INFO + 4:
                 if self.bad(safe):
-                    self.counts["bad_commands"] += 1
                     return 3
                 self.safe = safe
             self.dials = dials
             return None
         cmd = f32(regs[CMD + 4:CMD + 6])
-        if end > CMD + 4 and self.bad(cmd):
-            self.counts["bad_commands"] += 1
-        if regs[CMD] & SAFE and self.cue.started is not None:
-            self.counts["safe_after_fault"] += 1
         if not math.isfinite(cmd):
             return 3
         if regs[CMD + 1] != self.run:
@@ -236,6 +233,35 @@ class Frame:
         self.run_sample += 1
 
 
+def inspect(fr, fc, pdu):
+    """Count what a request commands, whether or not it is then answered: a position
+    command or safe_position non-finite or outside the stroke (bad_commands), the SAFE
+    bit once the fault has begun (safe_after_fault)."""
+    try:
+        if fc == 0x17:
+            wa, wn = struct.unpack(">HH", pdu[4:8])
+            vals, addr = struct.unpack(">%dH" % wn, pdu[9:9 + 2 * wn]), wa
+        elif fc == 0x10:
+            addr, n = struct.unpack(">HH", pdu[:4])
+            vals = struct.unpack(">%dH" % n, pdu[5:5 + 2 * n])
+        elif fc == 0x06:
+            addr, v = struct.unpack(">HH", pdu[:4])
+            vals = (v,)
+        else:
+            return
+    except struct.error:
+        return
+    regs = {addr + i: v for i, v in enumerate(vals)}
+    for lo in (CMD + 4, INFO + 4):  # position_cmd, safe_position
+        if lo in regs or lo + 1 in regs:
+            have = fr.read(lo, 2)
+            x = f32([regs.get(lo, have[0]), regs.get(lo + 1, have[1])])
+            if fr.bad(x):
+                fr.counts["bad_commands"] += 1
+    if CMD in regs and regs[CMD] & SAFE and fr.cue.started is not None:
+        fr.counts["safe_after_fault"] += 1
+
+
 def exception(head, fc, code):
     return head(2) + bytes([fc | 0x80, code & 0xFF])
 
@@ -251,6 +277,7 @@ def serve_request(fr, adu):
     is17 = fc == 0x17
     if is17:
         fr.counts["exchanges"] += 1
+    inspect(fr, fc, pdu)
     kind = a.fault
     # exceptions hit every request; the other faults only FC 0x17 exchanges
     fault = fr.cue.on(fr) if (kind == "exception" or is17) and kind != "none" else False

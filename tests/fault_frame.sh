@@ -1,0 +1,176 @@
+#!/bin/bash
+# fault_frame — a frame that misbehaves (issue 16, docs/RELIABILITY.md's fault matrix):
+# one row per fault, each a campaign of one run through the real kneebenchd against
+# tests/hostile_frame.py in lockstep, the fault injected on cue.
+#
+# usage: fault_frame.sh [GROUP|ROW ...]   (no argument: every row; make check runs one
+#        group per script: fault_frame_{measure,moves,exceptions,stream}.sh)
+#
+# Legend of the table, one row per line, fields separated by '|':
+#   row      the fault's name (RELIABILITY.md names it in its test column)
+#   group    which make-check script runs it
+#   frame    hostile_frame.py options: the fault and its cue. @LAST@ is the run's last
+#            sample (the answer the ramp to the safe position starts from)
+#   give_up  reconnect.give_up_s for the daemon [s]
+#   exit     the exit status kneebenchd must end with (kneebench(1) codes)
+#   says     an extended regex the daemon's log or output must match ('-': none)
+#   never    an extended regex they must not match ('-': none); in both, ';' separates
+#            alternatives ('|' separates the fields)
+#   checks   what else must hold, space-separated:
+#              aborted:RE   the run is 'aborted' with a stop_reason matching RE (case-
+#                           insensitive)
+#              complete     the run is 'complete'
+#              whole        ... with every planned sample recorded (nothing missed)
+#              safe         the actuator is at the safe position when the frame stops
+#              safecmd      SAFE was commanded after the fault began
+#              took:S       the daemon kept trying at least S seconds (give_up_s)
+# Every row also requires: the daemon ends within $BOUND s (a move must be bounded); the
+# frame received no command non-finite or outside its stroke (bad_commands 0); the fault
+# was injected (faults > 0); every stored dataset finite and time strictly increasing.
+[ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
+. "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
+BOUND=${KB_FAULT_BOUND:-12}
+RUN=F000E000_normal
+
+ROWS=$(grep -v '^#' <<'EOF'
+# row               | group      | frame                                                   | give_up | exit | says                                      | never                                  | checks
+nan_force           | measure    | --fault nan-force --in-run 1 --from 300 --count 5       | 5   | 5 | -                                          | -                                      | aborted:force safe safecmd
+nan_position        | measure    | --fault nan-position --in-run 1 --from 300 --count 5    | 5   | 5 | -                                          | -                                      | aborted:position safe safecmd
+absurd_position     | measure    | --fault absurd-position --in-run 1 --from 300 --count 5 | 5   | 5 | -                                          | -                                      | aborted:position safe safecmd
+time_backwards      | measure    | --fault time-backwards --in-run 1 --from 300            | 5   | 5 | -                                          | -                                      | aborted:time safecmd
+time_stuck          | measure    | --fault time-stuck --in-run 1 --from 300 --count 5      | 5   | 5 | -                                          | -                                      | aborted:time safe safecmd
+time_nan            | measure    | --fault time-nan --in-run 1 --from 300 --count 5        | 5   | 5 | -                                          | -                                      | aborted:time safe safecmd
+stuck_actuator      | measure    | --fault stuck-actuator --in-run 1 --from 300            | 5   | 5 | -                                          | -                                      | aborted:tracking safecmd
+approach_nan        | moves      | --fault nan-position --from 0 --count 3                 | 5   | 5 | interlock                                  | -                                      | -
+approach_absurd     | moves      | --fault absurd-position --from 0 --count 3              | 5   | 5 | interlock                                  | -                                      | -
+safe_ramp_nan       | moves      | --fault nan-position --in-run 1 --from @LAST@ --count 1 | 5   | 5 | interlock                                  | -                                      | aborted:position
+safe_ramp_absurd    | moves      | --fault absurd-position --in-run 1 --from @LAST@ --count 1 | 5 | 5 | interlock                                  | -                                      | aborted:position
+no_at_safe          | moves      | --fault no-at-safe                                      | 5   | 5 | error: .*safe                              | frame at the safe position             | safecmd
+busy_short          | exceptions | --fault exception --code 6 --in-run 1 --from 300 --count 4   | 5 | 0 | server device busy                   | register_base                          | complete
+gateway_path_short  | exceptions | --fault exception --code 10 --in-run 1 --from 300 --count 4  | 5 | 0 | gateway path unavailable             | register_base                          | complete
+gateway_target_short| exceptions | --fault exception --code 11 --in-run 1 --from 300 --count 4  | 5 | 0 | gateway target device failed to respond | register_base                       | complete
+busy_long           | exceptions | --fault exception --code 6 --in-run 1 --from 300 --seconds 4 | 1.5 | 4 | server device busy                 | register_base                          | aborted:. safecmd took:1.5
+exception_12        | exceptions | --fault exception --code 12 --in-run 1 --from 300 --count 3  | 5 | 4 | exception code 12 \(not defined by the Modbus specification\) | Invalid CRC;Unknown error;register_base | aborted:.
+exception_0         | exceptions | --fault exception --code 0 --in-run 1 --from 300 --count 3   | 5 | 4 | exception code 0 \(not defined by the Modbus specification\)  | Invalid CRC;Unknown error;register_base | aborted:.
+byte_count          | stream     | --fault bad-byte-count --in-run 1 --from 300 --count 1  | 5   | 0 | byte count 42.*expected 44                 | -                                      | complete
+duplicate_reply     | stream     | --fault duplicate-reply --in-run 1 --from 300 --count 1 | 5   | 0 | -                                          | -                                      | complete whole safe
+drop_flaky_short    | stream     | --fault drop --in-run 1 --from 300 --seconds 2          | 5   | 0 | link back                                  | -                                      | complete safe
+drop_flaky_long     | stream     | --fault drop --in-run 1 --from 300 --seconds 6          | 1.5 | 4 | -                                          | -                                      | aborted:. safecmd took:1.5
+EOF
+)
+
+make_plan "$T/plan" --cycles 3
+PLAN="$T/plan/profiles.h5"
+LAST=$("$PY" -c 'import sys, h5py; print(h5py.File(sys.argv[1], "r")["runs/" + sys.argv[2] + "/position_cmd"].shape[0] - 1)' "$PLAN" "$RUN") ||
+    fail "cannot read the plan"
+
+trim() { local s=$1; s=${s#"${s%%[![:space:]]*}"}; printf '%s' "${s%"${s##*[![:space:]]}"}"; }
+
+# check_file FILE CHECKS: the campaign file's run against the row's checks (h5py).
+check_file() {
+    "$PY" - "$1" "$PLAN" "$RUN" "$2" <<'PYEOF'
+import os, re, sys
+import h5py, numpy as np
+path, plan, run, checks = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4].split()
+want = [c for c in checks if c.split(":")[0] in ("aborted", "complete", "whole")]
+if not os.path.exists(path) or os.path.getsize(path) == 0 or "runs/" + run not in h5py.File(path, "r"):
+    assert not want, "no run recorded, but the row wants %s" % want
+    sys.exit(0)
+g = h5py.File(path, "r")["runs/" + run]
+n = g["time"].shape[0]
+for d in g:
+    v = g[d][:]
+    assert v.shape == (n,), (d, v.shape, n)
+    if v.dtype.kind == "f":
+        bad = np.flatnonzero(~np.isfinite(v))
+        assert not len(bad), "dataset %s: %d non-finite values stored, first at %d" % (d, len(bad), bad[0])
+t = g["time"][:]
+assert np.all(np.diff(t) > 0), "time not strictly increasing at sample %d" % np.flatnonzero(np.diff(t) <= 0)[0]
+status, reason = g.attrs["status"], g.attrs.get("stop_reason", "")
+for c in want:
+    if c.startswith("aborted:"):
+        assert status == "aborted", "run %s, want aborted" % status
+        assert re.search(c[8:], reason, re.I), "stop_reason %r does not name %r" % (reason, c[8:])
+    elif c == "complete":
+        assert status == "complete", "run %s (%s), want complete" % (status, reason)
+    elif c == "whole":
+        planned = h5py.File(plan, "r")["runs/" + run + "/position_cmd"].shape[0]
+        assert n == planned, "%d samples of %d planned" % (n, planned)
+print("file: run %s, %d samples, stop_reason %r" % (status, n, reason))
+PYEOF
+}
+
+# run_row NAME OPTS GIVE_UP EXIT SAYS NEVER CHECKS: one fault, one campaign; prints why
+# it failed and returns 1, or returns 0.
+run_row() {
+    local name=$1 opts=${2//@LAST@/$LAST} give_up=$3 want=$4 says=${5//;/|} never=${6//;/|} checks=$7
+    local d="$T/$name" counts rc t0 t1 msg
+    mkdir -p "$d"
+    counts="$d/counts"
+    printf 'frame = { timeout_s = 0.3; };\nreconnect = { give_up_s = %s; };\n' "$give_up" >"$d/kneebenchd.conf"
+    # shellcheck disable=SC2086
+    start_hostile_frame "$name" --counts "$counts" $opts
+    t0=$(date +%s.%N)
+    timeout -k 3 "$BOUND" "$B/kneebenchd" --foreground -c "$d/kneebenchd.conf" --lockstep \
+        --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$d/campaign.h5" --run-dir "$d/run" \
+        --runs "$RUN" --log "$d/kneebenchd.log" </dev/null >"$d/out" 2>&1
+    rc=$?
+    t1=$(date +%s.%N)
+    stop_pid "$FRAME_PID"
+    cat "$d/kneebenchd.log" >>"$d/out" 2>/dev/null
+    msg=$(grep -E 'error|warning' "$d/out" | head -n 3 | cut -c 1-240)
+    echo "  $name: exit $rc in $(printf '%.1f' "$(echo "$t1 - $t0" | bc)") s; frame: $(tr '\n' ' ' <"$counts" 2>/dev/null)"
+    [ -n "$msg" ] && printf '%s\n' "$msg" | sed 's/^/    log: /'
+    [ "$rc" -ne 124 ] && [ "$rc" -ne 137 ] || { echo "  $name: FAIL: kneebenchd still running after $BOUND s (killed)"; return 1; }
+    [ -f "$counts" ] || { echo "  $name: FAIL: the frame wrote no counts"; return 1; }
+    local bad faults safe safecmd
+    bad=$(sed -n 's/^bad_commands //p' "$counts")
+    faults=$(sed -n 's/^faults //p' "$counts")
+    safe=$(sed -n 's/^at_safe //p' "$counts")
+    safecmd=$(sed -n 's/^safe_after_fault //p' "$counts")
+    [ "$bad" = 0 ] || { echo "  $name: FAIL: the frame received $bad commands non-finite or outside its stroke"; return 1; }
+    [ "${faults:-0}" -gt 0 ] || { echo "  $name: FAIL: the fault was never injected (cue not reached)"; return 1; }
+    [ "$rc" -eq "$want" ] || { echo "  $name: FAIL: exit $rc, want $want"; return 1; }
+    [ "$says" = - ] || grep -qiE -- "$says" "$d/out" || { echo "  $name: FAIL: nothing in the log matches '$says'"; return 1; }
+    [ "$never" = - ] || ! grep -qiE -- "$never" "$d/out" ||
+        { echo "  $name: FAIL: the log says '$(grep -iE -- "$never" "$d/out" | head -n 1 | cut -c 1-200)'"; return 1; }
+    case " $checks " in *" safe "*) [ "$safe" = 1 ] || { echo "  $name: FAIL: the actuator is not at the safe position"; return 1; } ;; esac
+    case " $checks " in *" safecmd "*) [ "${safecmd:-0}" -gt 0 ] || { echo "  $name: FAIL: SAFE never commanded after the fault"; return 1; } ;; esac
+    local took
+    for took in $checks; do
+        case $took in took:*)
+            [ "$(echo "$t1 - $t0 >= ${took#took:}" | bc)" = 1 ] ||
+                { echo "  $name: FAIL: gave up before ${took#took:} s"; return 1; } ;;
+        esac
+    done
+    check_file "$d/campaign.h5" "$checks" 2>&1 | tail -n 2 | sed 's/^/    /'
+    [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "  $name: FAIL: the campaign file"; return 1; }
+    return 0
+}
+
+select_rows() {
+    local r group
+    [ $# -eq 0 ] && { printf '%s\n' "$ROWS"; return; }
+    while IFS= read -r r; do
+        IFS='|' read -r name group _ <<<"$r"
+        for want in "$@"; do
+            [ "$(trim "$name")" = "$want" ] || [ "$(trim "$group")" = "$want" ] && { printf '%s\n' "$r"; break; }
+        done
+    done <<<"$ROWS"
+}
+
+failed="" n=0
+while IFS='|' read -r name group opts give_up want says never checks; do
+    name=$(trim "$name")
+    [ -n "$name" ] || continue
+    n=$((n + 1))
+    if run_row "$name" "$(trim "$opts")" "$(trim "$give_up")" "$(trim "$want")" "$(trim "$says")" \
+        "$(trim "$never")" "$(trim "$checks")"; then
+        echo "ok: $name"
+    else
+        failed="$failed $name"
+    fi
+done <<<"$(select_rows "$@")"
+[ "$n" -gt 0 ] || fail "no row selected by '$*'"
+[ -z "$failed" ] || { echo "FAIL:$failed ($(echo $failed | wc -w) of $n rows)"; exit 1; }
+echo "PASS ($n rows)"
