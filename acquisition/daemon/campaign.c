@@ -306,8 +306,8 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
     if (verdict == IL_IMPLAUSIBLE) {
         snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.200s at sample %llu", why,
                  (unsigned long long)r->k);
-        return kb_error(KB_EINTERLOCK, "run %s: interlock: %s at sample %llu (not recorded)",
-                        pr->id, why, (unsigned long long)r->k);
+        return kb_error(KB_EINTERLOCK, "interlock: %s at sample %llu (not recorded)", why,
+                        (unsigned long long)r->k);
     }
     if (verdict == IL_TRIP)
         s.flags |= KB_FLAG_INTERLOCK;
@@ -335,8 +335,8 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
     r->last_k = r->k++;
     if (verdict == IL_TRIP) {
         snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.240s", why);
-        return kb_error(KB_EINTERLOCK, "run %s sample %llu: interlock: %s", pr->id,
-                        (unsigned long long)r->k - 1, why);
+        return kb_error(KB_EINTERLOCK, "sample %llu: interlock: %s", (unsigned long long)r->k - 1,
+                        why);
     }
     return KB_OK;
 }
@@ -637,6 +637,7 @@ int campaign_run(struct acq *a, struct campaign *c)
  * not already failed). Then the status socket closes and the summary is written. */
 void campaign_finish(struct acq *a, struct campaign *c, const char *summary_path)
 {
+    a->final_try = 1;
     int rc = go_safe(a);
     if (rc != KB_OK)
         kb_err("could not send the frame to the safe position: %s", kb_strerror(rc));

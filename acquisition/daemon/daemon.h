@@ -111,6 +111,7 @@ struct acq {
     int have_last;
     int last_plausible;   /* it passed the plausibility checks: a move may start there */
     double lost_since;    /* the link failed then, and no exchange has succeeded since; 0: up */
+    int final_try;        /* one more connection attempt, even after giving up */
     struct writer *w;
     char stop_reason[256];
 };

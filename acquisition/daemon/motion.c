@@ -85,29 +85,39 @@ static void nap(double s)
 /* Connect (a->link NULL: the first time) or reconnect, with exponential backoff, until
  * reconnect.give_up_s after the link was lost. The clock runs from the loss until an
  * exchange succeeds again (exchange_paced clears a->lost_since): a frame that accepts
- * the connection and drops it again is still within the same give_up_s. At least one
- * attempt is made. A stop request ends it (KB_EINTR). */
+ * the connection and drops the exchange again and again is still lost, and given up
+ * on give_up_s after the first loss. The first attempt of a fresh loss is always made,
+ * and once more when a->final_try asks for it (the move to safety after giving up). A
+ * stop request ends it (KB_EINTR). */
 static int link_retry(struct acq *a, int arm, int flexion, int extension, int *tries)
 {
     const kb_config *c = a->cfg;
     double wait = c->reconnect_initial_s;
-    int rc;
-    if (a->lost_since == 0)
+    int rc, fresh = a->lost_since == 0, last_chance = a->final_try;
+    if (fresh)
         a->lost_since = now_mono();
-    for (*tries = 1;; (*tries)++) {
+    a->final_try = 0;
+    for (*tries = 0;; (*tries)++) {
+        int over = now_mono() - a->lost_since >= c->reconnect_give_up_s;
+        if (over && !(*tries == 0 && (fresh || last_chance)))
+            return KB_ELINK;
+        if (*tries > 0) {
+            nap(wait);
+            wait = fmin(wait * 2, c->reconnect_max_s);
+        }
         rc = a->link ? kb_link_reconnect(a->link)
                      : kb_link_open(c->frame_address, c->frame_port, c->frame_unit_id,
                                     c->frame_timeout_s, c->register_base, &a->link);
         if (rc == KB_OK && arm)
             rc = arm_frame(a, flexion, extension);
-        if (rc != KB_ELINK)
+        if (rc != KB_ELINK) {
+            (*tries)++;
             return rc;
-        if (atomic_load(&g_stop))
+        }
+        if (atomic_load(&g_stop)) {
+            (*tries)++;
             return KB_EINTR;
-        if (now_mono() - a->lost_since >= c->reconnect_give_up_s)
-            return KB_ELINK;
-        nap(wait);
-        wait = fmin(wait * 2, c->reconnect_max_s);
+        }
     }
 }
 
@@ -373,14 +383,15 @@ static int hold_safe(struct acq *a)
 /* Bring the frame to its safe position: a ramp at the approach speed (the frame's own
  * SAFE move may run at its velocity limit, which against a damper means a force spike),
  * then SAFE so the frame holds there on its own. No ramp when the frame has latched an
- * interlock (it is on its own way), when stopped by a signal, or when the last
- * measurement was implausible (no known place to start from): SAFE at once. */
+ * interlock (it is on its own way), when stopped by a signal, when the last measurement
+ * was implausible (no known place to start from) or the link is down (the last try
+ * goes to SAFE): SAFE at once. */
 int go_safe(struct acq *a)
 {
     int latched = a->have_last && (a->last.status & KB_ST_INTERLOCK);
-    int known = !a->have_last || a->last_plausible;
+    int known = !a->have_last || a->last_plausible, link_up = a->lost_since == 0;
     status_state(KB_DS_SAFE);
-    if (!latched && known && !atomic_load(&g_stop)) {
+    if (!latched && known && link_up && !atomic_load(&g_stop)) {
         int rc = move_and_hold(a, a->cfg->safe_position_m, 0.0, 0, -1, -1, 0);
         if (rc != KB_OK && rc != KB_EINTERLOCK && rc != KB_EINTR)
             kb_warn("ramp to the safe position: %s; commanding SAFE", kb_strerror(rc));
