@@ -1,9 +1,15 @@
 /* kb_link.h — the daemon's Modbus TCP link to the load frame (kneebench-registers(7)):
  * one FC 0x17 write-and-read exchange per sample, the info block, dial settings.
  *
- * Status: KB_ELINK when the connection failed or dropped (reconnect and flag a gap),
- * KB_EFORMAT when the frame answered but refused or garbled the register map (a
- * configuration error, not worth retrying). */
+ * Status: KB_ELINK when the connection failed or dropped, an answer was garbled (the
+ * stream is not trusted: the message names what differs), or the frame answered a
+ * transient Modbus exception (5, 6, 0x0A, 0x0B): reconnect and flag a gap, within
+ * reconnect.give_up_s. KB_EINVAL when the first requests after kb_link_open meet
+ * exception 1, 2 or 3 (the map is not at the configured register base or unit: a
+ * configuration error). KB_EFRAME when the frame answered wrongly otherwise: any other
+ * exception (named as in the Modbus specification), an answer to another command's
+ * seq. KB_EFORMAT when the info block is not a kneebench map. An answer with an
+ * earlier transaction id (resent, or late) is skipped, not an error. */
 #ifndef KB_LINK_H
 #define KB_LINK_H
 
@@ -20,7 +26,7 @@ void kb_link_free(kb_link *l);
 
 int kb_link_read_info(kb_link *l, kb_frame_info *info);
 /* One sample: write the command block, read the measurement block. The frame must echo
- * the command's seq (else KB_EFORMAT: the answer belongs to another command). */
+ * the command's seq (else KB_EFRAME: the frame applied another command). */
 int kb_link_exchange(kb_link *l, const kb_frame_cmd *cmd, kb_frame_meas *meas);
 /* The same exchange in two halves: send the command, and later read its answer. One
  * command at a time (KB_EINVAL otherwise): the frame never sees two outstanding. The
