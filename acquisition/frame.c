@@ -55,6 +55,8 @@ static void usage(FILE *out)
             "  --seed N            noise seed (overrides the world file's)\n"
             "  --ready-fd FD       write \"ready PORT\\n\" to FD once listening (default: stdout)\n"
             "  --max-clients N     simultaneous clients (default %d)\n"
+            "  --counts FILE       at exit, write the exchanges served and the commands\n"
+            "                      received non-finite or outside the stroke (bad_commands)\n"
             "  --log-level LEVEL   error, warn, info (default), debug\n"
             "  --generate OUT.h5   record the plan's runs into a campaign file, no network\n"
             "  --plan FILE         the plan (profiles.h5 from 'kneebench profile'); default:\n"
@@ -82,6 +84,8 @@ typedef struct server {
     int clients[FD_SETSIZE];
     int nclients, max_clients;
     unsigned long exchanges;
+    unsigned long bad_commands; /* position_cmd or safe_position writes non-finite or
+                                   outside the stroke (count_bad_command) */
 } server;
 
 static void sync_map(server *s)
@@ -115,6 +119,33 @@ static int reply_exception(server *s, const uint8_t *q, int code)
     return 0;
 }
 
+/* A write that sets position_cmd or safe_position to a value that is not finite or
+ * lies outside the stroke the info block advertises: the commands a client must never
+ * send (issue 16). The frame refuses or clamps them; counting them, refused or not,
+ * lets the end-to-end tests assert that the daemon sent none (--counts). */
+static void count_bad_command(server *s, int addr, int n, const uint16_t *vals)
+{
+    static const int at[] = {KB_REG_CMD_BASE + KB_CMD_POSITION,
+                             KB_REG_INFO_BASE + KB_INFO_SAFE_POSITION};
+    const uint16_t *r = kb_emu_regs(s->emu);
+    double lo = kb_reg_get_f32(r + KB_REG_INFO_BASE + KB_INFO_STROKE_MIN);
+    double hi = kb_reg_get_f32(r + KB_REG_INFO_BASE + KB_INFO_STROKE_MAX);
+    for (size_t k = 0; k < sizeof at / sizeof at[0]; k++) {
+        if (at[k] + 1 < addr || at[k] >= addr + n)
+            continue; /* this write leaves the value alone */
+        uint16_t w[2];
+        for (int j = 0; j < 2; j++)
+            w[j] = at[k] + j >= addr && at[k] + j < addr + n ? vals[at[k] + j - addr] : r[at[k] + j];
+        double x = kb_reg_get_f32(w);
+        if (isfinite(x) && x >= lo && x <= hi)
+            continue;
+        if (!s->bad_commands++)
+            kb_warn("a client wrote %s = %g m: not finite or outside the stroke [%g, %g] m "
+                    "(counted; only the first is logged)", k ? "safe_position" : "position_cmd",
+                    x, lo, hi);
+    }
+}
+
 /* Apply a write request's registers to the frame; an exception for what the map or
  * the frame refuses. Returns 1 when the write was applied, 0 when an exception was
  * sent, -1 on a link error. */
@@ -127,6 +158,7 @@ static int apply_write(server *s, const uint8_t *q, int addr, int n, const uint8
     }
     for (int i = 0; i < n; i++)
         vals[i] = (uint16_t)get16(bytes + 2 * i);
+    count_bad_command(s, addr, n, vals);
     int rc = kb_emu_write(s->emu, addr, n, vals);
     if (rc) {
         kb_debug("refused write at %d: %s", addr, kb_strerror(rc));
@@ -279,8 +311,19 @@ static int serve(server *s)
             /* len == 0: a request for another unit id, ignored */
         }
     }
-    kb_info("stopping on signal %d after %lu exchanges", (int)stop_signal, s->exchanges);
+    kb_info("stopping on signal %d after %lu exchanges, %lu bad commands", (int)stop_signal,
+            s->exchanges, s->bad_commands);
     return KB_EXIT_OK;
+}
+
+/* --counts FILE: what the clients did, one "name value" line each, for the tests. */
+static int write_counts(const server *s, const char *path)
+{
+    FILE *f = fopen(path, "w");
+    if (!f)
+        return -1;
+    fprintf(f, "exchanges %lu\nbad_commands %lu\n", s->exchanges, s->bad_commands);
+    return fclose(f) == 0 ? 0 : -1;
 }
 
 static int parse_listen(const char *arg, char *addr, size_t alen, int *port)
@@ -301,16 +344,18 @@ static int parse_listen(const char *arg, char *addr, size_t alen, int *port)
 
 int main(int argc, char **argv)
 {
-    enum { O_LISTEN = 256, O_CLOCK, O_WORLD, O_CLEAN, O_SEED, O_READY, O_MAXC, O_LOG, O_GEN, O_PLAN };
+    enum { O_LISTEN = 256, O_CLOCK, O_WORLD, O_CLEAN, O_SEED, O_READY, O_MAXC, O_LOG, O_GEN, O_PLAN,
+           O_COUNTS };
     static const struct option opts[] = {
         {"listen", required_argument, 0, O_LISTEN}, {"clock", required_argument, 0, O_CLOCK},
         {"world", required_argument, 0, O_WORLD},   {"clean", no_argument, 0, O_CLEAN},
         {"seed", required_argument, 0, O_SEED},     {"ready-fd", required_argument, 0, O_READY},
         {"max-clients", required_argument, 0, O_MAXC}, {"log-level", required_argument, 0, O_LOG},
         {"generate", required_argument, 0, O_GEN},  {"plan", required_argument, 0, O_PLAN},
+        {"counts", required_argument, 0, O_COUNTS},
         {"help", no_argument, 0, 'h'},              {"version", no_argument, 0, 'V'},
         {0, 0, 0, 0}};
-    const char *world_path = NULL, *gen_out = NULL, *plan_path = NULL;
+    const char *world_path = NULL, *gen_out = NULL, *plan_path = NULL, *counts_path = NULL;
     char addr[256] = "127.0.0.1";
     int port = 1502, clock_mode = KB_CLOCK_REALTIME, ready_fd = -1, clean = 0, have_seed = 0;
     int max_clients = MAX_CLIENTS_DEFAULT, c, rc;
@@ -372,6 +417,7 @@ int main(int argc, char **argv)
         }
         case O_GEN: gen_out = optarg; break;
         case O_PLAN: plan_path = optarg; break;
+        case O_COUNTS: counts_path = optarg; break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case 'V': kb_cli_version(PROG); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -479,6 +525,10 @@ int main(int argc, char **argv)
     }
 
     rc = serve(&s);
+    if (counts_path && write_counts(&s, counts_path) < 0) {
+        kb_err("--counts %s: %s", counts_path, strerror(errno));
+        rc = KB_EXIT_FAIL;
+    }
     for (int i = 0; i < s.nclients; i++)
         close(s.clients[i]);
     close(s.listen_fd);

@@ -8,12 +8,24 @@ T=${TMPDIR:-/tmp}
 # Debian's python (python3-h5py, python3-pymodbus), whatever python3 comes first in PATH.
 PY=${KB_PYTHON:-/usr/bin/python3}
 MY_PIDS=""
+FRAME_COUNTS_FILES="" # every emulator started writes its counts there at exit
 cleanup() {
+    local rc=$? f bad
     for p in $MY_PIDS; do
         kill "$p" 2>/dev/null
         wait "$p" 2>/dev/null
     done
-    return 0
+    # No test may make the daemon send a command that is not finite or is outside the
+    # stroke (issue 16): the emulator counts them (kneebench-frame --counts).
+    for f in $FRAME_COUNTS_FILES; do
+        [ -f "$f" ] || continue # killed by SIGKILL, or never started: no counts
+        bad=$(sed -n 's/^bad_commands //p' "$f")
+        if [ "${bad:-0}" != 0 ]; then
+            echo "FAIL: the emulator received $bad commands non-finite or outside its stroke ($f)"
+            rc=1
+        fi
+    done
+    exit $rc
 }
 trap cleanup EXIT
 fail() {
@@ -32,14 +44,19 @@ make_plan() {
     [ -f "$d/profiles.h5" ] || fail "no $d/profiles.h5"
 }
 
-# start_frame NAME [frame options]: sets FRAME_PID and FRAME_PORT.
+# start_frame NAME [frame options]: sets FRAME_PID, FRAME_PORT and FRAME_COUNTS (the
+# file the emulator writes its counts to when it stops; checked at exit).
+FRAME_STARTS=0
 start_frame() {
     local name=$1 fifo="$T/$1.ready" line
     shift
     rm -f "$fifo"
     mkfifo "$fifo"
     exec 7<>"$fifo"
-    "$B/kneebench-frame" --ready-fd 3 "$@" 3>"$fifo" >>"$T/$name.log" 2>&1 &
+    FRAME_STARTS=$((FRAME_STARTS + 1))
+    FRAME_COUNTS="$T/$name.$FRAME_STARTS.counts"
+    FRAME_COUNTS_FILES="$FRAME_COUNTS_FILES $FRAME_COUNTS"
+    "$B/kneebench-frame" --ready-fd 3 --counts "$FRAME_COUNTS" "$@" 3>"$fifo" >>"$T/$name.log" 2>&1 &
     FRAME_PID=$!
     MY_PIDS="$MY_PIDS $FRAME_PID"
     read -r -t 20 -u 7 line || fail "frame $name not ready"
