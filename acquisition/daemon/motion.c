@@ -87,8 +87,8 @@ static void nap(double s)
  * exchange succeeds again (exchange_paced clears a->lost_since): a frame that accepts
  * the connection and drops the exchange again and again is still lost, and given up
  * on give_up_s after the first loss. The first attempt of a fresh loss is always made,
- * and once more when a->final_try asks for it (the move to safety after giving up). A
- * stop request ends it (KB_EINTR). */
+ * and once more when a->final_try asks for it (the move to safety after giving up or a
+ * stop request); otherwise a stop request ends it (KB_EINTR). */
 static int link_retry(struct acq *a, int arm, int flexion, int extension, int *tries)
 {
     const kb_config *c = a->cfg;
@@ -99,7 +99,10 @@ static int link_retry(struct acq *a, int arm, int flexion, int extension, int *t
     a->final_try = 0;
     for (*tries = 0;; (*tries)++) {
         int over = now_mono() - a->lost_since >= c->reconnect_give_up_s;
-        if (over && !(*tries == 0 && (fresh || last_chance)))
+        int first = *tries == 0 && (fresh || last_chance);
+        if (atomic_load(&g_stop) && !(*tries == 0 && last_chance))
+            return kb_error(KB_EINTR, "stopped by %s while reconnecting", stop_signal_name());
+        if (over && !first)
             return KB_ELINK;
         if (*tries > 0) {
             nap(wait);
@@ -113,10 +116,6 @@ static int link_retry(struct acq *a, int arm, int flexion, int extension, int *t
         if (rc != KB_ELINK) {
             (*tries)++;
             return rc;
-        }
-        if (atomic_load(&g_stop)) {
-            (*tries)++;
-            return KB_EINTR;
         }
     }
 }
