@@ -6,6 +6,10 @@
 #  B. SIGINT while the daemon reconnects (the hostile frame drops every exchange): the
 #     run is aborted with stop_reason SIGINT (not "SIGTERM"), exit 6, and SAFE was
 #     commanded after the fault.
+#  C. An actuator that does not move at all (hostile frame, stuck from the first exchange,
+#     echoing its position as the command in effect) on the approach to the first run:
+#     the bounded approach ends in an interlock ("did not reach"), exit 5, nothing
+#     recorded, no bad command.
 # Readiness and the states come from the daemon's ready fd and status socket (bounded
 # polling), never a sleep.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
@@ -70,4 +74,21 @@ assert g.attrs["stop_reason"] == "SIGINT", g.attrs["stop_reason"]
 print("ok: B: run aborted, stop_reason %s, %d samples" % (g.attrs["stop_reason"], g["time"].shape[0]))
 PYEOF
 ok "B: SIGINT while reconnecting: exit 6, stop_reason SIGINT, SAFE commanded ($SAFECMD)"
+# ---- C: the approach does not get there ----
+start_hostile_frame frameC --counts "$T/c.counts" --fault stuck-actuator --from 0
+# The plan starts 0.26 mm from where the frame stands: beyond a 0.1 mm tracking limit.
+printf 'limits = { tracking_error_max_m = 0.0001; };\n' >"$T/c.conf"
+start_daemon daemonC -c "$T/c.conf" --lockstep --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" \
+    -o "$T/c.h5" --run-dir "$T/runC" --runs "$RUN" || fail "C: daemon did not start ($DAEMON_RC)"
+wait_daemon
+stop_pid "$FRAME_PID"
+[ "$DAEMON_RC" -eq 5 ] || fail "C: exit $DAEMON_RC for an approach that never arrives, want 5"
+grep -q "before run $RUN: interlock: the frame did not reach 0.000256 m within 3.0 s" "$T/daemonC.log" ||
+    fail "C: no 'did not reach' in the log: $(grep -i error "$T/daemonC.log")"
+grep -q "^bad_commands 0$" "$T/c.counts" || fail "C: bad commands: $(cat "$T/c.counts")"
+"$PY" - "$T/c.h5" <<'PYEOF' || fail "C: file"
+import sys, h5py
+assert len(h5py.File(sys.argv[1], "r")["runs"]) == 0, "a run was recorded"
+PYEOF
+ok "C: $(grep -o 'interlock: the frame did not reach.*' "$T/daemonC.log" | head -1)"
 echo PASS
