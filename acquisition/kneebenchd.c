@@ -110,9 +110,9 @@ static void live_hook(const kb_sample *s, int run_index, void *ctx)
                    NULL);
 }
 
-static int live_start(const char *listen, size_t nruns)
+static int live_start(const char *listen, int allow_remote, size_t nruns)
 {
-    kb_live_options lo = {.listen = listen};
+    kb_live_options lo = {.listen = listen, .allow_remote = allow_remote};
     /* The server's threads leave the signals to the acquisition loop, like the writer. */
     sigset_t all, old;
     sigfillset(&all);
@@ -909,9 +909,9 @@ static char g_pid_path[KB_CONFIG_PATH_MAX];
 static int write_pidfile(const char *path)
 {
     char buf[32];
-    int fd = open(path, O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    int fd = kb_open_regular(path, O_RDWR | O_CREAT, 0644);
     if (fd < 0) {
-        kb_err("pidfile %s: %s", path, strerror(errno));
+        kb_err("pidfile %s: %s", path, kb_open_strerror(errno));
         return -1;
     }
     if (flock(fd, LOCK_EX | LOCK_NB) < 0) {
@@ -962,6 +962,7 @@ static void usage(FILE *out)
             "      --log FILE        log to FILE (reopened on SIGHUP)\n"
             "      --log-level L     error|warn|info|debug\n"
             "      --summary FILE    at the end, write a table of the runs recorded\n"
+            "      --http-remote     allow --http on an address that is not loopback\n"
             "      --http ADDR       serve the live view on ADDR (HOST:PORT, loopback; port 0:\n"
             "                        any free port, logged)\n"
             "  -h, --help, --version\n\n"
@@ -1074,13 +1075,13 @@ int main(int argc, char **argv)
     char *ovr_frame = NULL, *ovr_plan = NULL, *ovr_out = NULL, *ovr_rundir = NULL;
     char *ovr_pid = NULL, *ovr_log = NULL, *ovr_level = NULL, *summary_path = NULL;
     const char *http_listen = NULL;
-    int foreground = 0, lockstep = 0, overwrite = 0, rc, code = KB_EXIT_OK;
+    int foreground = 0, lockstep = 0, overwrite = 0, http_remote = 0, rc, code = KB_EXIT_OK;
     const char **ids_p = NULL;
     int h5_broken = 0; /* a write to the campaign file failed (disk full) */
     struct run_summary *summ = NULL;
     size_t nsumm = 0;
     enum { O_READY = 256, O_LOCKSTEP, O_NOPAUSE, O_FRAME, O_PLAN, O_RUNS, O_RUNDIR, O_PID, O_LOG,
-           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP, O_OVERWRITE };
+           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP, O_OVERWRITE, O_HTTP_REMOTE };
     static const struct option opts[] = {
         {"config", required_argument, 0, 'c'}, {"foreground", no_argument, 0, 'f'},
         {"ready-fd", required_argument, 0, O_READY}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -1091,7 +1092,7 @@ int main(int argc, char **argv)
         {"log-level", required_argument, 0, O_LEVEL}, {"help", no_argument, 0, 'h'},
         {"summary", required_argument, 0, O_SUMMARY}, {"http", required_argument, 0, O_HTTP},
         {"version", no_argument, 0, O_VERSION}, {"overwrite", no_argument, 0, O_OVERWRITE},
-        {0, 0, 0, 0}};
+        {"http-remote", no_argument, 0, O_HTTP_REMOTE}, {0, 0, 0, 0}};
 
     kb_log_init(argv[0], KB_LOG_INFO);
     int o;
@@ -1113,6 +1114,7 @@ int main(int argc, char **argv)
         case O_SUMMARY: summary_path = optarg; break;
         case O_HTTP: http_listen = optarg; break;
         case O_OVERWRITE: overwrite = 1; break;
+        case O_HTTP_REMOTE: http_remote = 1; break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case O_VERSION: kb_cli_version("kneebenchd"); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -1123,14 +1125,6 @@ int main(int argc, char **argv)
         usage(stderr);
         return KB_EXIT_USAGE;
     }
-    if (http_listen) {
-        char host[128];
-        unsigned port;
-        if ((rc = kb_live_parse_listen(http_listen, host, sizeof host, &port)) != KB_OK) {
-            kb_err("%s", kb_strerror(rc));
-            return KB_EXIT_USAGE;
-        }
-    }
     if (g_ready_fd >= 0 && fcntl(g_ready_fd, F_GETFD) < 0) {
         kb_err("--ready-fd %d is not an open file descriptor", g_ready_fd);
         return KB_EXIT_USAGE;
@@ -1139,8 +1133,7 @@ int main(int argc, char **argv)
     kb_config_defaults(&cfg);
     if (!getenv("KNEEBENCHD_SYSTEM_RUNDIR") && geteuid() != 0) {
         /* /run/kneebench is root's; others get a directory of their own. */
-        const char *x = getenv("XDG_RUNTIME_DIR");
-        snprintf(cfg.run_dir, sizeof cfg.run_dir, "%s/kneebench", x && *x ? x : "/tmp");
+        kb_ds_user_run_dir(cfg.run_dir, sizeof cfg.run_dir);
     }
     if (config_path && (rc = kb_config_read(config_path, &cfg)) != KB_OK) {
         kb_err("%s", kb_strerror(rc));
@@ -1171,6 +1164,11 @@ int main(int argc, char **argv)
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_USAGE;
     }
+    http_remote |= cfg.live_allow_remote;
+    if (http_listen && (rc = kb_live_check_listen(http_listen, http_remote, NULL)) != KB_OK) {
+        kb_err("%s", kb_strerror(rc));
+        return KB_EXIT_USAGE;
+    }
     /* The campaign file is created anew (truncated): an existing one holds recorded
      * runs, so it is replaced only when asked, before anything moves. An empty file
      * (mktemp) holds nothing and is taken as it is. */
@@ -1190,13 +1188,13 @@ int main(int argc, char **argv)
             return KB_EXIT_USAGE;
         }
     }
-    if (mkdir(cfg.run_dir, 0755) < 0 && errno != EEXIST) {
-        kb_err("run directory %s: %s", cfg.run_dir, strerror(errno));
-        return KB_EXIT_FAIL;
+    if ((rc = kb_ds_prepare_run_dir(cfg.run_dir, cfg.status_group)) != KB_OK) {
+        kb_err("%s", kb_strerror(rc));
+        return rc == KB_EIO ? KB_EXIT_FAIL : KB_EXIT_USAGE;
     }
     if (cfg.log_file[0] && kb_log_open(cfg.log_file) < 0) {
-        kb_err("log file %s: %s", cfg.log_file, strerror(errno));
-        return KB_EXIT_FAIL;
+        kb_err("log file %s: %s", cfg.log_file, kb_open_strerror(errno));
+        return errno == ELOOP || errno == EINVAL ? KB_EXIT_USAGE : KB_EXIT_FAIL;
     }
 
     /* The plan and which runs. */
@@ -1334,7 +1332,7 @@ int main(int argc, char **argv)
     }
     a.w = &w;
 
-    if (http_listen && live_start(http_listen, a.nsel) < 0) {
+    if (http_listen && live_start(http_listen, http_remote, a.nsel) < 0) {
         code = KB_EXIT_USAGE;
         goto out_stop_writer;
     }
@@ -1354,6 +1352,7 @@ int main(int argc, char **argv)
     g_st.lockstep = a.lockstep;
     g_st.emulator = a.emulator;
     g_st.progress_interval_s = a.lockstep ? 1.0 : 2.0;
+    snprintf(g_st.group, sizeof g_st.group, "%s", cfg.status_group);
     char sock[KB_CONFIG_PATH_MAX + 32];
     snprintf(sock, sizeof sock, "%s/%s", cfg.run_dir, KB_STATUS_SOCKET);
     if (kb_dstatus_start(&g_st, sock) < 0) {

@@ -8,12 +8,15 @@
 #include <microhttpd.h>
 #include <netdb.h>
 #include <netinet/in.h>
+#include <pthread.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <time.h>
+#include <unistd.h>
 
 #include <jansson.h>
 
@@ -31,14 +34,26 @@
  * several events of one tick rather than one huge allocation). */
 #define BATCH_MAX 4096
 
+typedef struct stream stream;
+
 struct kb_live {
     struct MHD_Daemon *mhd;
     kb_lring *ring;
     unsigned port;
     char url[192];
-    int loopback;           /* bound to a loopback address: check Host (DNS rebinding) */
+    int loopback;           /* bound to a loopback address */
+    char hostname[256];     /* this machine's name, also a valid Host header */
     unsigned tick_ms, max_streams;
     atomic_int stopping;
+    /* Event streams wait for their next tick suspended (MHD_suspend_connection); the
+     * ticker thread resumes them. lock guards slots[] and each stream's suspended flag,
+     * so that a stream is resumed only when suspended and none is left suspended at
+     * MHD_stop_daemon (both undefined behaviour in libmicrohttpd). */
+    pthread_mutex_t lock;
+    stream **slots;         /* max_streams entries, NULL when free */
+    pthread_t ticker;
+    atomic_int ticker_quit;
+    int ticker_started;
     atomic_uint streams;
     _Atomic uint64_t streams_total;
     /* Producer-private copy of the status, published whole after each change. */
@@ -88,6 +103,56 @@ int kb_live_parse_listen(const char *spec, char *host, size_t hostlen, unsigned 
     return KB_OK;
 }
 
+static int addr_is_loopback(const struct addrinfo *ai)
+{
+    if (ai->ai_family == AF_INET)
+        return (ntohl(((struct sockaddr_in *)ai->ai_addr)->sin_addr.s_addr) >> 24) == 127;
+    if (ai->ai_family == AF_INET6)
+        return IN6_IS_ADDR_LOOPBACK(&((struct sockaddr_in6 *)ai->ai_addr)->sin6_addr);
+    return 0;
+}
+
+/* Parse and resolve spec; *ai is the first address (freeaddrinfo it). */
+static int resolve_listen(const char *spec, char *host, size_t hostlen, unsigned *port,
+                          struct addrinfo **ai)
+{
+    int rc = kb_live_parse_listen(spec, host, hostlen, port);
+    if (rc)
+        return rc;
+    struct addrinfo hints = {0};
+    hints.ai_family = AF_UNSPEC;
+    hints.ai_socktype = SOCK_STREAM;
+    hints.ai_flags = AI_NUMERICSERV;
+    char portstr[8];
+    snprintf(portstr, sizeof portstr, "%u", *port);
+    int gai = getaddrinfo(host, portstr, &hints, ai);
+    if (gai)
+        return kb_error(KB_EINVAL, "--http %s: cannot resolve %s: %s", spec ? spec : "", host,
+                        gai_strerror(gai));
+    return KB_OK;
+}
+
+int kb_live_check_listen(const char *spec, int allow_remote, int *loopback)
+{
+    char host[128];
+    unsigned port;
+    struct addrinfo *ai = NULL;
+    int rc = resolve_listen(spec, host, sizeof host, &port, &ai);
+    if (rc)
+        return rc;
+    int lo = addr_is_loopback(ai);
+    freeaddrinfo(ai);
+    if (loopback)
+        *loopback = lo;
+    if (!lo && !allow_remote)
+        return kb_error(KB_EINVAL, "--http %s: %s is not a loopback address, and the live view "
+                        "has no authentication: anyone who can reach it would watch the "
+                        "recording. Use 127.0.0.1 and an SSH tunnel, or pass --http-remote "
+                        "(live.allow_remote = true) to serve it on a network anyway",
+                        spec ? spec : "", host);
+    return KB_OK;
+}
+
 /* ------------------------------------------------------------------ JSON */
 
 static json_t *jnum(double v)
@@ -133,18 +198,21 @@ static json_t *status_json(const kb_live *lv, const kb_lring_status *st)
 
 /* ------------------------------------------------------------------ one event stream */
 
-typedef struct stream {
+struct stream {
     kb_live *lv;
+    struct MHD_Connection *conn;
+    size_t slot;           /* index in lv->slots */
+    int suspended;         /* under lv->lock */
+    atomic_int due;        /* the ticker resumed it: a tick is due */
     uint64_t cursor;       /* next ring sequence number to send */
     uint32_t run_sent;     /* run generation whose "run" event was sent (0: none) */
     int hello_sent;
     int final_sent;        /* the server is stopping and the last tick went out */
     uint64_t dropped_total;
-    struct timespec next_tick;
     char *out;             /* pending output: out[off..len) */
     size_t len, off, cap;
     kb_lring_sample batch[BATCH_MAX];
-} stream;
+};
 
 static int out_add(stream *s, const char *p, size_t n)
 {
@@ -202,18 +270,6 @@ static int out_samples(stream *s, size_t a, size_t b)
         json_array_append_new(fl, json_integer(q->flags));
     }
     return out_event(s, "samples", j);
-}
-
-static void ts_add_ms(struct timespec *t, unsigned ms)
-{
-    t->tv_nsec += (long)(ms % 1000) * 1000000L;
-    t->tv_sec += ms / 1000 + t->tv_nsec / 1000000000L;
-    t->tv_nsec %= 1000000000L;
-}
-
-static int ts_before(const struct timespec *a, const struct timespec *b)
-{
-    return a->tv_sec < b->tv_sec || (a->tv_sec == b->tv_sec && a->tv_nsec < b->tv_nsec);
 }
 
 /* Build the output of one tick: the run event when a new run began, the samples since
@@ -285,51 +341,87 @@ static int stream_tick(stream *s)
     return 0;
 }
 
-/* libmicrohttpd content reader. One thread per connection (MHD_USE_THREAD_PER_CONNECTION)
- * so waiting here for the next tick holds only this client's thread. */
+/* Suspend s until the ticker resumes it, unless the server is stopping (then no stream
+ * may stay suspended). Returns 1 when suspended. */
+static int stream_wait(stream *s)
+{
+    kb_live *lv = s->lv;
+    int waiting = 0;
+    pthread_mutex_lock(&lv->lock);
+    if (!atomic_load(&lv->stopping)) {
+        MHD_suspend_connection(s->conn);
+        s->suspended = waiting = 1;
+    }
+    pthread_mutex_unlock(&lv->lock);
+    return waiting;
+}
+
+/* libmicrohttpd content reader, called from an event-loop thread: it must never wait.
+ * With nothing left to send, the stream builds its next tick when one is due (the
+ * ticker resumed it) and otherwise suspends itself and returns 0 (libmicrohttpd's way
+ * to say "later"). */
 static ssize_t stream_read(void *cls, uint64_t pos, char *buf, size_t max)
 {
     stream *s = cls;
     kb_live *lv = s->lv;
     if (s->off == s->len) {
         s->off = s->len = 0;
-        if (s->hello_sent) {
-            for (;;) {
-                if (atomic_load(&lv->stopping)) {
-                    /* One last tick, so a page sees how the campaign ended. */
-                    if (s->final_sent)
-                        return MHD_CONTENT_READER_END_OF_STREAM;
-                    s->final_sent = 1;
-                    if (stream_tick(s) ||
-                        out_event(s, "end", json_pack("{s:s}", "reason", "server stopping")))
-                        return MHD_CONTENT_READER_END_WITH_ERROR;
-                    goto copy;
-                }
-                struct timespec now;
-                clock_gettime(CLOCK_MONOTONIC, &now);
-                if (!ts_before(&now, &s->next_tick))
-                    break;
-                struct timespec nap = {0, 10 * 1000000L}; /* re-check stopping often */
-                nanosleep(&nap, NULL);
-            }
-        }
-        clock_gettime(CLOCK_MONOTONIC, &s->next_tick);
-        ts_add_ms(&s->next_tick, lv->tick_ms);
-        if (stream_tick(s))
+        if (s->final_sent)
+            return MHD_CONTENT_READER_END_OF_STREAM;
+        int due = !s->hello_sent || atomic_exchange(&s->due, 0);
+        if (!due && !atomic_load(&lv->stopping) && stream_wait(s))
+            return 0;
+        if (atomic_load(&lv->stopping)) {
+            /* One last tick, so a page sees how the campaign ended. */
+            s->final_sent = 1;
+            if (stream_tick(s) ||
+                out_event(s, "end", json_pack("{s:s}", "reason", "server stopping")))
+                return MHD_CONTENT_READER_END_WITH_ERROR;
+        } else if (stream_tick(s))
             return MHD_CONTENT_READER_END_WITH_ERROR;
     }
-copy:;
     size_t k = s->len - s->off < max ? s->len - s->off : max;
     memcpy(buf, s->out + s->off, k);
     s->off += k;
     return (ssize_t)k;
 }
 
+/* Resume every suspended stream (due: it is time for their tick). */
+static void resume_streams(kb_live *lv)
+{
+    for (unsigned i = 0; i < lv->max_streams; i++) {
+        stream *s = lv->slots[i];
+        if (s && s->suspended) {
+            s->suspended = 0;
+            atomic_store(&s->due, 1);
+            MHD_resume_connection(s->conn);
+        }
+    }
+}
+
+static void *ticker_main(void *arg)
+{
+    kb_live *lv = arg;
+    while (!atomic_load(&lv->ticker_quit)) {
+        struct timespec nap = {lv->tick_ms / 1000, (long)(lv->tick_ms % 1000) * 1000000L};
+        nanosleep(&nap, NULL);
+        pthread_mutex_lock(&lv->lock);
+        resume_streams(lv);
+        pthread_mutex_unlock(&lv->lock);
+    }
+    return NULL;
+}
+
 static void stream_free(void *cls)
 {
     stream *s = cls;
-    atomic_fetch_sub(&s->lv->streams, 1);
-    kb_debug("live view: event stream closed (%u open)", atomic_load(&s->lv->streams));
+    kb_live *lv = s->lv;
+    pthread_mutex_lock(&lv->lock);
+    if (lv->slots[s->slot] == s)
+        lv->slots[s->slot] = NULL;
+    pthread_mutex_unlock(&lv->lock);
+    atomic_fetch_sub(&lv->streams, 1);
+    kb_debug("live view: event stream closed (%u open)", atomic_load(&lv->streams));
     free(s->out);
     free(s);
 }
@@ -351,9 +443,11 @@ static enum MHD_Result reply_text(struct MHD_Connection *c, unsigned code, const
     return ret;
 }
 
-/* A page on loopback must not be readable by a web site that rebinds its own name to
- * 127.0.0.1: accept only Host headers naming an address or localhost. */
-static int host_ok(const char *host)
+/* The page must not be readable by a web site that rebinds its own name to this
+ * machine's address (127.0.0.1, or its LAN address when remote access is allowed):
+ * accept only Host headers naming an address, localhost or this machine's own name,
+ * which a rebinding site cannot make a browser send. */
+static int host_ok(const kb_live *lv, const char *host)
 {
     if (!host)
         return 1; /* HTTP/1.0 */
@@ -367,10 +461,32 @@ static int host_ok(const char *host)
     char *colon = strrchr(h, ':');
     if (colon)
         *colon = 0;
-    if (strcmp(h, "localhost") == 0)
+    if (strcmp(h, "localhost") == 0 || (lv->hostname[0] && strcasecmp(h, lv->hostname) == 0))
         return 1;
     struct in_addr a;
     return inet_pton(AF_INET, h, &a) == 1;
+}
+
+/* A new event stream in a free slot; NULL (503) when max_streams are open or the
+ * server is stopping. */
+static stream *stream_new(kb_live *lv, struct MHD_Connection *c)
+{
+    stream *s = NULL;
+    pthread_mutex_lock(&lv->lock);
+    for (unsigned i = 0; i < lv->max_streams && !atomic_load(&lv->stopping); i++)
+        if (!lv->slots[i]) {
+            if ((s = calloc(1, sizeof *s))) {
+                s->lv = lv;
+                s->conn = c;
+                s->slot = i;
+                lv->slots[i] = s;
+                atomic_fetch_add(&lv->streams, 1);
+                atomic_fetch_add(&lv->streams_total, 1);
+            }
+            break;
+        }
+    pthread_mutex_unlock(&lv->lock);
+    return s;
 }
 
 static enum MHD_Result on_request(void *cls, struct MHD_Connection *c, const char *url,
@@ -385,23 +501,17 @@ static enum MHD_Result on_request(void *cls, struct MHD_Connection *c, const cha
                           "405 the live view is read-only: only GET and HEAD\n", "GET, HEAD");
     if (*upload_data_size) /* a GET with a body: not ours */
         return reply_text(c, MHD_HTTP_BAD_REQUEST, "400 unexpected request body\n", NULL);
-    if (lv->loopback &&
-        !host_ok(MHD_lookup_connection_value(c, MHD_HEADER_KIND, MHD_HTTP_HEADER_HOST)))
+    if (!host_ok(lv, MHD_lookup_connection_value(c, MHD_HEADER_KIND, MHD_HTTP_HEADER_HOST)))
         return reply_text(c, MHD_HTTP_FORBIDDEN, "403 unexpected Host header\n", NULL);
 
     if (strcmp(url, "/events") == 0) {
-        if (atomic_fetch_add(&lv->streams, 1) >= lv->max_streams) {
-            atomic_fetch_sub(&lv->streams, 1);
+        stream *s = stream_new(lv, c);
+        if (!s)
             return reply_text(c, MHD_HTTP_SERVICE_UNAVAILABLE, "503 too many live streams\n",
                               NULL);
-        }
-        stream *s = calloc(1, sizeof *s);
-        if (!s) {
-            atomic_fetch_sub(&lv->streams, 1);
-            return MHD_NO;
-        }
-        s->lv = lv;
-        atomic_fetch_add(&lv->streams_total, 1);
+        /* A stream makes progress every tick: one that made none for this long has a
+         * client that stopped reading. */
+        MHD_set_connection_option(c, MHD_CONNECTION_OPTION_TIMEOUT, (unsigned)30);
         struct MHD_Response *r =
             MHD_create_response_from_callback(MHD_SIZE_UNKNOWN, 64 * 1024, stream_read, s,
                                               stream_free);
@@ -475,6 +585,57 @@ static void mhd_log(void *cls, const char *fmt, va_list ap)
 
 /* ------------------------------------------------------------------ start / stop */
 
+/* Connections at once: what was asked, and fewer when the descriptor limit is low. The
+ * process keeps its descriptors below 1024 that way (with the default soft limit), which
+ * matters: libmodbus waits for the frame with select(), which cannot take a higher fd. */
+static unsigned connection_limit(unsigned want)
+{
+    struct rlimit rl;
+    if (getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY &&
+        rl.rlim_cur < (rlim_t)want + 128)
+        want = rl.rlim_cur > 160 ? (unsigned)(rl.rlim_cur - 128) : 32;
+    return want;
+}
+
+static void live_free(kb_live *lv)
+{
+    if (lv->ticker_started) {
+        atomic_store(&lv->ticker_quit, 1);
+        pthread_join(lv->ticker, NULL);
+    }
+    if (lv->mhd)
+        MHD_stop_daemon(lv->mhd); /* closes every connection */
+    pthread_mutex_destroy(&lv->lock);
+    kb_lring_free(lv->ring);
+    free(lv->slots);
+    free(lv);
+}
+
+static kb_live *live_new(const kb_live_options *o)
+{
+    kb_live *lv = calloc(1, sizeof *lv);
+    if (!lv)
+        return NULL;
+    lv->tick_ms = o->tick_ms ? o->tick_ms : 50;
+    lv->max_streams = o->max_streams ? o->max_streams : 16;
+    atomic_init(&lv->stopping, 0);
+    atomic_init(&lv->streams, 0);
+    atomic_init(&lv->streams_total, 0);
+    atomic_init(&lv->ticker_quit, 0);
+    pthread_mutex_init(&lv->lock, NULL);
+    if (gethostname(lv->hostname, sizeof lv->hostname) < 0)
+        lv->hostname[0] = 0;
+    lv->hostname[sizeof lv->hostname - 1] = 0;
+    lv->slots = calloc(lv->max_streams, sizeof *lv->slots);
+    if (!lv->slots || kb_lring_new(o->ring_capacity ? o->ring_capacity : 16384, &lv->ring)) {
+        free(lv->slots);
+        free(lv);
+        return NULL;
+    }
+    kb_lring_get_status(lv->ring, &lv->st);
+    return lv;
+}
+
 int kb_live_start(const kb_live_options *opt, kb_live **out)
 {
     *out = NULL;
@@ -483,68 +644,63 @@ int kb_live_start(const kb_live_options *opt, kb_live **out)
         o = *opt;
     char host[128];
     unsigned port;
-    int rc = kb_live_parse_listen(o.listen, host, sizeof host, &port);
-    if (rc)
+    struct addrinfo *ai = NULL;
+    int loopback, rc = kb_live_check_listen(o.listen, o.allow_remote, &loopback);
+    if (rc || (rc = resolve_listen(o.listen, host, sizeof host, &port, &ai)))
         return rc;
-    struct addrinfo hints = {0}, *ai = NULL;
-    hints.ai_family = AF_UNSPEC;
-    hints.ai_socktype = SOCK_STREAM;
-    hints.ai_flags = AI_NUMERICSERV;
-    char portstr[8];
-    snprintf(portstr, sizeof portstr, "%u", port);
-    int gai = getaddrinfo(host, portstr, &hints, &ai);
-    if (gai)
-        return kb_error(KB_EINVAL, "--http %s: cannot resolve %s: %s", o.listen ? o.listen : "",
-                        host, gai_strerror(gai));
-
-    kb_live *lv = calloc(1, sizeof *lv);
+    kb_live *lv = live_new(&o);
     if (!lv) {
         freeaddrinfo(ai);
         return kb_error(KB_ENOMEM, "live view: out of memory");
     }
-    lv->tick_ms = o.tick_ms ? o.tick_ms : 50;
-    lv->max_streams = o.max_streams ? o.max_streams : 16;
-    atomic_init(&lv->stopping, 0);
-    atomic_init(&lv->streams, 0);
-    atomic_init(&lv->streams_total, 0);
-    rc = kb_lring_new(o.ring_capacity ? o.ring_capacity : 16384, &lv->ring);
-    if (rc) {
-        free(lv);
-        freeaddrinfo(ai);
-        return rc;
-    }
-    kb_lring_get_status(lv->ring, &lv->st);
+    lv->loopback = loopback;
 
-    unsigned flags = MHD_USE_THREAD_PER_CONNECTION | MHD_USE_INTERNAL_POLLING_THREAD |
+    /* Event loops (epoll on Linux), not a thread per connection: an idle or slowloris
+     * connection then holds a socket and its 32 KiB buffer, never a thread, and the
+     * limit can be in the hundreds. Two loops, so that building one stream's tick does
+     * not delay a /status on the other. */
+    unsigned flags = MHD_USE_AUTO | MHD_USE_INTERNAL_POLLING_THREAD | MHD_ALLOW_SUSPEND_RESUME |
                      MHD_USE_ERROR_LOG | MHD_USE_ITC;
     if (ai->ai_family == AF_INET6)
         flags |= MHD_USE_IPv6;
-    if (ai->ai_family == AF_INET)
-        lv->loopback = (ntohl(((struct sockaddr_in *)ai->ai_addr)->sin_addr.s_addr) >> 24) == 127;
-    else if (ai->ai_family == AF_INET6)
-        lv->loopback = IN6_IS_ADDR_LOOPBACK(&((struct sockaddr_in6 *)ai->ai_addr)->sin6_addr);
+    unsigned limit = connection_limit(o.max_connections ? o.max_connections : 512);
+    /* On a network, one client address cannot take every connection; on loopback every
+     * client is 127.0.0.1 (an SSH tunnel too), so no such limit there. */
+    unsigned per_ip = loopback ? 0 : 32;
     lv->mhd = MHD_start_daemon(
         flags, (uint16_t)port, NULL, NULL, on_request, lv,
         MHD_OPTION_EXTERNAL_LOGGER, mhd_log, NULL, /* first, so that it gets every message */
         MHD_OPTION_SOCK_ADDR, ai->ai_addr,
-        MHD_OPTION_CONNECTION_LIMIT, (unsigned)(lv->max_streams + 8),
-        /* A client that stops reading altogether is closed after this; a slow one
-         * keeps making progress and stays (dropping samples). */
-        MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)30, MHD_OPTION_END);
+        MHD_OPTION_THREAD_POOL_SIZE, (unsigned)2,
+        MHD_OPTION_CONNECTION_LIMIT, limit,
+        MHD_OPTION_PER_IP_CONNECTION_LIMIT, per_ip,
+        /* A connection that sends nothing (an idle or half-open one) for this long is
+         * closed; a slow stream reader keeps making progress and stays (dropping samples). */
+        MHD_OPTION_CONNECTION_TIMEOUT, o.idle_timeout_s ? o.idle_timeout_s : 10u,
+        MHD_OPTION_END);
     int family = ai->ai_family;
     freeaddrinfo(ai);
     if (!lv->mhd) {
-        kb_lring_free(lv->ring);
-        free(lv);
+        live_free(lv);
         return kb_error(KB_EIO, "live view: cannot listen on %s port %u (in use, or not an "
                         "address of this machine)", host, port);
     }
+    if ((rc = pthread_create(&lv->ticker, NULL, ticker_main, lv)) != 0) {
+        live_free(lv);
+        return kb_error(KB_EIO, "live view: cannot start its ticker thread: %s", strerror(rc));
+    }
+    lv->ticker_started = 1;
     const union MHD_DaemonInfo *di = MHD_get_daemon_info(lv->mhd, MHD_DAEMON_INFO_BIND_PORT);
     lv->port = di ? di->port : port;
     if (family == AF_INET6)
         snprintf(lv->url, sizeof lv->url, "http://[%s]:%u/", host, lv->port);
     else
         snprintf(lv->url, sizeof lv->url, "http://%s:%u/", host, lv->port);
+    if (!loopback)
+        kb_warn("live view on %s port %u, not a loopback address (--http-remote): anyone who "
+                "can reach this machine can watch the recording, there is no authentication",
+                host, lv->port);
+    kb_debug("live view: at most %u connections, %u event streams", limit, lv->max_streams);
     *out = lv;
     return KB_OK;
 }
@@ -553,16 +709,18 @@ void kb_live_stop(kb_live *lv)
 {
     if (!lv)
         return;
+    /* Stopping, and every waiting stream resumed: from now on none suspends again. */
+    pthread_mutex_lock(&lv->lock);
     atomic_store(&lv->stopping, 1);
+    resume_streams(lv);
+    pthread_mutex_unlock(&lv->lock);
     /* Give open streams up to 2 s to send their last tick and "end" (a client that
      * does not read is not waited for longer), then close everything. */
     for (int i = 0; i < 100 && atomic_load(&lv->streams) > 0; i++) {
         struct timespec nap = {0, 20 * 1000000L};
         nanosleep(&nap, NULL);
     }
-    MHD_stop_daemon(lv->mhd); /* joins every connection thread */
-    kb_lring_free(lv->ring);
-    free(lv);
+    live_free(lv);
 }
 
 unsigned kb_live_port(const kb_live *lv) { return lv ? lv->port : 0; }

@@ -8,9 +8,16 @@
  *     take a lock and make no system call: they store into a lock-free ring
  *     (live_ring.h) that the web side reads. A NULL kb_live is accepted and ignored, so
  *     the daemon calls them unconditionally.
- *   - libmicrohttpd runs one thread per web connection. An event stream reads the ring
- *     with its own cursor at 20 Hz; when it fell so far behind that samples were
- *     overwritten it skips them and sends a "dropped" event with the count.
+ *   - libmicrohttpd serves every connection from two event-loop threads (epoll), so an
+ *     idle or slow connection costs a socket and a little memory, never a thread: 300
+ *     of them do not keep /status from answering. An event stream reads the ring with
+ *     its own cursor at 20 Hz (suspended between ticks, resumed by a ticker thread);
+ *     when it fell so far behind that samples were overwritten it skips them and sends
+ *     a "dropped" event with the count.
+ *   - Limits: max_connections at once, idle connections closed after idle_timeout_s,
+ *     max_streams event streams (each closed after 30 s without progress), and on a
+ *     non-loopback address 32 connections per client address. The Host header is
+ *     checked on every address (DNS rebinding).
  *
  * Read-only by construction: only GET and HEAD exist, on a fixed list of routes; no
  * route reaches the frame or the daemon's state.
@@ -38,6 +45,10 @@ typedef struct kb_live_options {
     size_t ring_capacity; /* samples kept for readers; 0: 16384 (45 s at 361.4 Hz) */
     unsigned max_streams; /* event streams at once; 0: 16 */
     unsigned tick_ms;     /* stream update period; 0: 50 ms (20 updates a second) */
+    int allow_remote;     /* a listen address that is not loopback is refused unless set
+                             (--http-remote, live.allow_remote): there is no authentication */
+    unsigned max_connections; /* connections at once; 0: 512 (fewer if RLIMIT_NOFILE is low) */
+    unsigned idle_timeout_s;  /* a connection silent this long is closed; 0: 10 s */
 } kb_live_options;
 
 /* Counters the daemon keeps for the current run, published with every sample. */
@@ -54,7 +65,14 @@ typedef struct kb_live kb_live;
  * 127.0.0.1). Returns KB_OK or KB_EINVAL with a message. */
 int kb_live_parse_listen(const char *spec, char *host, size_t hostlen, unsigned *port);
 
-/* Start serving. Errors: KB_EINVAL (bad address), KB_EIO (cannot bind: port in use...). */
+/* Check a --http argument before anything starts: it parses and resolves, and it is a
+ * loopback address unless allow_remote. KB_OK, or KB_EINVAL with a message naming the
+ * problem (and the option that allows a remote address). *loopback (may be NULL) tells
+ * which it is. */
+int kb_live_check_listen(const char *spec, int allow_remote, int *loopback);
+
+/* Start serving (kb_live_check_listen first; a remote address logs a warning). Errors:
+ * KB_EINVAL (bad or remote address), KB_EIO (cannot bind: port in use...). */
 int kb_live_start(const kb_live_options *opt, kb_live **out);
 /* Stop serving: open streams end, every connection thread is joined, memory freed. */
 void kb_live_stop(kb_live *lv);

@@ -30,3 +30,9 @@ KB_TESTS += tests/test_live
 KB_TESTS += tests/live_view.sh
 EXTRA_DIST += tests/live_view.sh tests/live/package.json tests/live/package-lock.json \
 	tests/live/page.mjs tests/live/clients.py
+
+# Live view under many idle or slow connections; a non-loopback address (issue 16).
+KB_TESTS += tests/live_limits.sh
+EXTRA_DIST += tests/live_limits.sh
+
+include acquisition/status.mk

@@ -22,7 +22,8 @@ static void usage(FILE *out)
     fprintf(out, "usage: kneebench status [--socket PATH | --run-dir DIR | --config FILE] "
                  "[--json] [--continue]\n"
                  "Print the progress of a running kneebenchd; --continue confirms the dials.\n"
-                 "Exit: 0 answered, 1 no daemon answers, 2 usage, 6 --continue while the daemon\n"
+                 "Exit: 0 answered, 1 no daemon answers or it refused, 2 usage (or a run directory\n"
+                 "that is not ours), 6 --continue while the daemon\n"
                  "is not waiting for the operator.\n");
 }
 
@@ -59,10 +60,8 @@ int main(int argc, char **argv)
         snprintf(path, sizeof path, "%s", sock);
     else {
         kb_config_defaults(&cfg);
-        if (geteuid() != 0) { /* the daemon's default for non-root users */
-            const char *x = getenv("XDG_RUNTIME_DIR");
-            snprintf(cfg.run_dir, sizeof cfg.run_dir, "%s/kneebench", x && *x ? x : "/tmp");
-        }
+        if (geteuid() != 0) /* the daemon's default for non-root users */
+            kb_ds_user_run_dir(cfg.run_dir, sizeof cfg.run_dir);
         if (config) {
             int rc = kb_config_read(config, &cfg);
             if (rc != KB_OK) {
@@ -70,7 +69,15 @@ int main(int argc, char **argv)
                 return KB_EXIT_USAGE;
             }
         }
-        snprintf(path, sizeof path, "%s/%s", rundir ? rundir : cfg.run_dir, KB_STATUS_SOCKET);
+        /* A socket in a directory someone else controls may be theirs, answering for a
+         * daemon: not asked (a --socket named outright is the user's choice). */
+        const char *dir = rundir ? rundir : cfg.run_dir;
+        int rc = kb_ds_check_run_dir(dir);
+        if (rc != KB_OK && rc != KB_ENOENT) {
+            kb_err("%s", kb_strerror(rc));
+            return KB_EXIT_USAGE;
+        }
+        snprintf(path, sizeof path, "%s/%s", dir, KB_STATUS_SOCKET);
     }
     struct sockaddr_un a = {.sun_family = AF_UNIX};
     if (strlen(path) >= sizeof a.sun_path) {
@@ -101,6 +108,10 @@ int main(int argc, char **argv)
     buf[n] = 0;
     if (!n) {
         kb_err("kneebenchd at %s did not answer", path);
+        return KB_EXIT_FAIL;
+    }
+    if (!strncmp(buf, "error: ", 7)) { /* refused: not ours, or a request it does not know */
+        kb_err("kneebenchd at %s: %s", path, strtok(buf + 7, "\n"));
         return KB_EXIT_FAIL;
     }
     fputs(buf, stdout);

@@ -1,12 +1,15 @@
 #include "kb_log.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <time.h>
+#include <unistd.h>
 
 static const char *kb_log_prog = "kneebench";
 static enum kb_log_level kb_log_lvl = KB_LOG_INFO;
@@ -34,13 +37,49 @@ int kb_log_parse_level(const char *s)
 
 void kb_log_set_level(enum kb_log_level level) { kb_log_lvl = level; }
 
+int kb_open_regular(const char *path, int flags, mode_t mode)
+{
+    int fd = open(path, flags | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC, mode);
+    if (fd < 0) {
+        if (errno == ENXIO) /* a FIFO without a reader, a device without its driver */
+            errno = EINVAL;
+        return -1;
+    }
+    struct stat st;
+    int bad = fstat(fd, &st) < 0 ? errno : !S_ISREG(st.st_mode) ? EINVAL : 0;
+    if (bad) {
+        close(fd);
+        errno = bad;
+        return -1;
+    }
+    /* O_NONBLOCK only kept open() from waiting for a FIFO's reader. */
+    if (!(flags & O_NONBLOCK))
+        fcntl(fd, F_SETFL, fcntl(fd, F_GETFL) & ~O_NONBLOCK);
+    return fd;
+}
+
+const char *kb_open_strerror(int err)
+{
+    switch (err) {
+    case ELOOP: return "a symbolic link: refused (not followed, it could point anywhere)";
+    case EINVAL: return "not a regular file: refused";
+    default: return strerror(err);
+    }
+}
+
 int kb_log_open(const char *path)
 {
     FILE *f = NULL;
     if (path) {
-        f = fopen(path, "a");
-        if (!f)
+        int fd = kb_open_regular(path, O_WRONLY | O_APPEND | O_CREAT, 0640);
+        if (fd < 0)
             return -1;
+        if (!(f = fdopen(fd, "a"))) {
+            int e = errno;
+            close(fd);
+            errno = e;
+            return -1;
+        }
         setvbuf(f, NULL, _IOLBF, 0);
     }
     pthread_mutex_lock(&kb_log_lock);

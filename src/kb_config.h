@@ -48,6 +48,8 @@ typedef struct kb_config {
     char pid_file[KB_CONFIG_PATH_MAX]; /* empty: none */
     char run_dir[KB_CONFIG_PATH_MAX];  /* the status socket lives here */
     double flush_interval_s;           /* <= 0.5 */
+    char status_group[64];             /* status.group: may use the status socket ("" none) */
+    int live_allow_remote;             /* live.allow_remote: the live view on a non-loopback address */
 
     int pause_operator;   /* on real hardware, wait for the operator between dial settings */
     double settle_s;      /* pause between runs (the cylinder settles, the oil rests) */

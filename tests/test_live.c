@@ -684,6 +684,140 @@ static void test_self_count(void)
 }
 
 /* More streams than allowed: the extra one is refused (503), the others unaffected. */
+/* --http addresses: a row per case (legend: spec, allow_remote, want accepted, want
+ * loopback). A remote address needs the explicit option. */
+static const struct {
+    const char *spec;
+    int allow_remote, ok, loopback;
+} listen_cases[] = {
+    {"127.0.0.1:0", 0, 1, 1},
+    {"0", 0, 1, 1},
+    {"127.1.2.3:0", 0, 1, 1},
+    {"[::1]:0", 0, 1, 1},
+    {"localhost:0", 0, 1, 1},
+    {"0.0.0.0:0", 0, 0, 0},
+    {"0.0.0.0:0", 1, 1, 0},
+    {"[::]:0", 0, 0, 0},
+    {"[::]:0", 1, 1, 0},
+    {"127.0.0.1:99999", 1, 0, 1},
+};
+
+static void test_check_listen(void)
+{
+    for (size_t i = 0; i < sizeof listen_cases / sizeof listen_cases[0]; i++) {
+        int lo = -1, rc = kb_live_check_listen(listen_cases[i].spec, listen_cases[i].allow_remote, &lo);
+        KB_CHECK((rc == KB_OK) == listen_cases[i].ok, "listen row %zu (%s, remote %d): %s", i,
+                 listen_cases[i].spec, listen_cases[i].allow_remote, kb_strerror(rc));
+        if (rc == KB_OK)
+            KB_CHECK(lo == listen_cases[i].loopback, "listen row %zu: loopback %d", i, lo);
+        if (!listen_cases[i].ok && listen_cases[i].loopback == 0)
+            KB_CHECK(strstr(kb_strerror(rc), "--http-remote") != NULL,
+                     "refusal names the option: %s", kb_strerror(rc));
+    }
+    kb_live *lv = NULL;
+    kb_live_options o = {.listen = "0.0.0.0:0"};
+    KB_CHECK(kb_live_start(&o, &lv) == KB_EINVAL && !lv, "0.0.0.0 served without allow_remote");
+}
+
+static int host_code(unsigned port, const char *host)
+{
+    int fd = connect_to(port, 0);
+    char req[256], b[256] = {0};
+    snprintf(req, sizeof req, "GET /status HTTP/1.0\r\nHost: %s\r\n\r\n", host);
+    send_all(fd, req, strlen(req));
+    struct pollfd p = {fd, POLLIN, 0};
+    poll(&p, 1, 5000);
+    recv(fd, b, sizeof b - 1, 0);
+    close(fd);
+    int code = 0;
+    sscanf(b, "HTTP/1.%*d %d", &code);
+    return code;
+}
+
+/* Allowed on all addresses, the Host check stays on (DNS rebinding to a LAN address). */
+static void test_remote(void)
+{
+    kb_live *lv = NULL;
+    kb_live_options o = {.listen = "0.0.0.0:0", .allow_remote = 1};
+    int rc = kb_live_start(&o, &lv);
+    KB_CHECK(rc == KB_OK && lv, "0.0.0.0 with allow_remote: %s", kb_strerror(rc));
+    if (!lv)
+        return;
+    unsigned port = kb_live_port(lv);
+    char h[300], name[256];
+    snprintf(h, sizeof h, "127.0.0.1:%u", port);
+    KB_CHECK(host_code(port, h) == 200, "Host %s", h);
+    KB_CHECK(host_code(port, "attacker.example") == 403, "foreign Host on a remote server");
+    KB_CHECK(host_code(port, "attacker.example:80") == 403, "foreign Host with port");
+    if (gethostname(name, sizeof name) == 0) {
+        name[sizeof name - 1] = 0;
+        snprintf(h, sizeof h, "%s:%u", name, port);
+        KB_CHECK(host_code(port, h) == 200, "this machine's name %s", h);
+    }
+    kb_live_stop(lv);
+}
+
+/* Many idle connections: served beside them (functional; the 1 s bound is checked end
+ * to end in tests/live_limits.sh); beyond the limit refused; idle ones closed after
+ * idle_timeout_s. */
+static void test_idle_connections(void)
+{
+    enum { N = 300 };
+    static int fds[N];
+    kb_live *lv = NULL;
+    kb_live_options o = {.idle_timeout_s = 1};
+    KB_CHECK(kb_live_start(&o, &lv) == 0, "server starts");
+    if (!lv)
+        return;
+    unsigned port = kb_live_port(lv);
+    int n = 0;
+    for (int i = 0; i < N; i++)
+        n += (fds[i] = connect_to(port, 0)) >= 0;
+    send_all(fds[0], "GET /sta", 8); /* one slowloris among them */
+    char *r;
+    int code = http(port, "GET", "/status", NULL, &r);
+    KB_CHECK(code == 200, "/status beside %d idle connections: %d", n, code);
+    free(r);
+    /* The idle ones are closed by the server after idle_timeout_s (bounded wait). */
+    int closed = 0;
+    double end = now_s() + 10;
+    for (int i = 0; i < N && now_s() < end; i++) {
+        struct pollfd p = {fds[i], POLLIN, 0};
+        char b[64];
+        if (fds[i] >= 0 && poll(&p, 1, (int)((end - now_s()) * 1000)) == 1 && recv(fds[i], b, sizeof b, 0) <= 0)
+            closed++;
+    }
+    KB_CHECK(closed == n, "%d of %d idle connections closed by the server", closed, n);
+    for (int i = 0; i < N; i++)
+        if (fds[i] >= 0)
+            close(fds[i]);
+    kb_live_stop(lv);
+
+    /* A limit of 8: with eight idle connections a ninth waits in the backlog, and is
+     * served once idle ones timed out (at least one already closed when its answer
+     * comes; the limit is split between the two event loops, so one loop's four may
+     * free before the other's). */
+    kb_live_options o8 = {.max_connections = 8, .idle_timeout_s = 1};
+    KB_CHECK(kb_live_start(&o8, &lv) == 0, "server starts");
+    if (!lv)
+        return;
+    port = kb_live_port(lv);
+    for (int i = 0; i < 8; i++)
+        fds[i] = connect_to(port, 0);
+    code = http(port, "GET", "/status", NULL, &r);
+    free(r);
+    closed = 0;
+    for (int i = 0; i < 8; i++) {
+        struct pollfd p = {fds[i], POLLIN, 0};
+        char b[64];
+        closed += poll(&p, 1, 0) == 1 && recv(fds[i], b, sizeof b, 0) <= 0;
+        close(fds[i]);
+    }
+    KB_CHECK(code == 200 && closed >= 1,
+             "limit 8: the ninth answered %d with %d of the 8 idle ones closed before", code, closed);
+    kb_live_stop(lv);
+}
+
 static void test_stream_limit(void)
 {
     kb_live *lv = NULL;
@@ -720,5 +854,8 @@ int main(void)
     test_server();
     test_self_count();
     test_stream_limit();
+    test_check_listen();
+    test_remote();
+    test_idle_connections();
     return kb_test_done("test_live");
 }
