@@ -161,6 +161,9 @@ typedef struct kb_ds_client {
     size_t nin;
     char *out;       /* the answer, once known: out[off..len) still to send */
     size_t len, off;
+    int closing;     /* answered: waiting for the client's EOF (see kb_mon_write) */
+    int denied;      /* its credentials do not allow it (why says so) */
+    char why[160];
 } kb_ds_client;
 
 static kb_ds_client kb_mon_cl[KB_DS_CLIENTS];
@@ -215,7 +218,7 @@ static char *kb_mon_answer(kb_dstatus *st, enum kb_ds_req r)
         if (atomic_load(&st->state) != KB_DS_OPERATOR)
             return strdup("not waiting\n");
         atomic_store(&st->continue_request, 1);
-        kb_info("status socket: the operator confirmed the dials");
+        kb_info("status socket: continue accepted");
         return strdup("ok\n");
     case KB_DS_REQ_JSON: return kb_dstatus_format(st, 1);
     case KB_DS_REQ_STATUS: return kb_dstatus_format(st, 0);
@@ -238,15 +241,17 @@ static void kb_mon_accept(void)
         return;
     c->fd = fd;
     c->deadline = kb_mon_now() + KB_DS_DEADLINE_S;
-    char why[160];
-    if (!kb_mon_peer_ok(fd, why, sizeof why)) {
-        kb_warn("status socket: refused a client: %s", why);
-        if (asprintf(&c->out, "error: permission denied: %s\n", why) < 0)
-            c->out = NULL;
-        c->len = c->out ? strlen(c->out) : 0;
-        if (!c->out)
-            kb_mon_drop(c);
-    }
+    /* A peer that may not is still read to the end of its request, so that it gets
+     * its refusal (closing on unread data would reset the connection and lose it). */
+    c->denied = !kb_mon_peer_ok(fd, c->why, sizeof c->why);
+}
+
+static const char *kb_mon_req_name(enum kb_ds_req q)
+{
+    for (size_t i = 0; i < sizeof kb_ds_requests / sizeof kb_ds_requests[0]; i++)
+        if (kb_ds_requests[i].req == q)
+            return kb_ds_requests[i].text;
+    return "a malformed request";
 }
 
 static void kb_mon_read(kb_dstatus *st, kb_ds_client *c)
@@ -266,23 +271,43 @@ static void kb_mon_read(kb_dstatus *st, kb_ds_client *c)
     enum kb_ds_req q = kb_ds_parse_request(c->in, c->nin, r == 0);
     if (q == KB_DS_REQ_INCOMPLETE)
         return;
-    if (q == KB_DS_REQ_BAD)
-        kb_warn("status socket: refused a malformed request (%zu bytes)", c->nin);
-    c->out = kb_mon_answer(st, q);
+    if (c->denied) {
+        kb_warn("status socket: refused %s from a client: %s", kb_mon_req_name(q), c->why);
+        if (asprintf(&c->out, "error: permission denied: %s\n", c->why) < 0)
+            c->out = NULL;
+    } else {
+        if (q == KB_DS_REQ_BAD)
+            kb_warn("status socket: refused a malformed request (%zu bytes)", c->nin);
+        c->out = kb_mon_answer(st, q);
+    }
     c->len = c->out ? strlen(c->out) : 0;
     if (!c->out)
         kb_mon_drop(c);
 }
 
+/* Send the answer; then shut down our side and wait (within the deadline) for the
+ * client to close, discarding what it still sends: closing a UNIX socket with unread
+ * data resets the connection, and the client might lose the answer. */
 static void kb_mon_write(kb_ds_client *c)
 {
+    if (c->closing) {
+        char junk[256];
+        ssize_t r = recv(c->fd, junk, sizeof junk, 0);
+        if (r == 0 || (r < 0 && errno != EAGAIN && errno != EINTR))
+            kb_mon_drop(c);
+        return;
+    }
     ssize_t w = send(c->fd, c->out + c->off, c->len - c->off, MSG_NOSIGNAL);
     if (w < 0 && (errno == EAGAIN || errno == EINTR))
         return;
     if (w > 0)
         c->off += (size_t)w;
-    if (w < 0 || c->off == c->len)
-        kb_mon_drop(c); /* answered (or gone): one request per connection */
+    if (w < 0)
+        kb_mon_drop(c);
+    else if (c->off == c->len) { /* answered: one request per connection */
+        shutdown(c->fd, SHUT_WR);
+        c->closing = 1;
+    }
 }
 static void kb_mon_progress(kb_dstatus *st)
 {
@@ -315,7 +340,8 @@ static void *kb_mon_main(void *arg)
                 continue;
             }
             pc[np] = c;
-            p[np++] = (struct pollfd){.fd = c->fd, .events = c->out ? POLLOUT : POLLIN};
+            short ev = c->out && !c->closing ? POLLOUT : POLLIN;
+            p[np++] = (struct pollfd){.fd = c->fd, .events = ev};
             wake = fmin(wake, c->deadline);
         }
         nfds_t ncl = np;
