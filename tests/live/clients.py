@@ -11,10 +11,20 @@
                                         ROUNDS times; prints how many got samples
   clients.py streams HOST PORT WANT     waits (bounded) until /status says WANT event
                                         streams are open; prints the count
+  clients.py flood HOST PORT N SECONDS  N connections, half idle (connected, silent),
+                                        half slowloris (a request header one byte a
+                                        second, never finished; reopened when the server
+                                        closes one), for SECONDS; prints "ready N" once
+                                        all N are open, and how many the server closed
+  clients.py timed HOST PORT K BOUND    K requests for /status one after another, each
+                                        bounded by BOUND s (socket timeout): prints the
+                                        slowest and exits 1 unless all K answered 200
+                                        within BOUND (a functional bound, not a benchmark)
 
 Only loopback addresses are used by the test. Every wait is bounded.
 """
 import json
+import select
 import socket
 import struct
 import sys
@@ -140,6 +150,70 @@ def streams(host, port, want):
     return 0 if n == want else 1
 
 
+def flood(host, port, n, seconds):
+    end = time.monotonic() + seconds
+    head = b"GET /status HTTP/1.1\r\nHost: %s:%d\r\nX-Slow: " % (host.encode(), port)
+
+    def conn():
+        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        s.setblocking(False)
+        s.connect_ex((host, port))
+        return s
+
+    idle = [conn() for _ in range(n // 2)]
+    slow = [[conn(), 0] for _ in range(n - n // 2)]
+    # every connect completed (writable) before "ready", bounded by 20 s
+    pending = set(idle) | set(c for c, _ in slow)
+    deadline = time.monotonic() + 20
+    while pending and time.monotonic() < deadline:
+        _, w, _ = select.select([], list(pending), [], 0.5)
+        for s in w:
+            if s.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR):
+                raise SystemExit("flood: a connection failed")
+            pending.discard(s)
+    if pending:
+        raise SystemExit("flood: %d connections never completed" % len(pending))
+    print("ready %d" % n, flush=True)
+    closed = 0
+    while time.monotonic() < end:
+        for c in slow:
+            try:
+                c[0].send(head[c[1]:c[1] + 1] if c[1] < len(head) else b"a")
+                c[1] += 1
+            except OSError:  # closed by the server: come back, as an attacker would
+                closed += 1
+                c[0].close()
+                c[0], c[1] = conn(), 0
+        time.sleep(1.0)  # the slowness under test (one byte a second), bounded by end
+    for s in idle + [c for c, _ in slow]:
+        s.close()
+    print("flood: %d connections for %.0f s, %d slowloris ones closed by the server" %
+          (n, seconds, closed))
+
+
+def timed(host, port, k, bound):
+    worst, ok = 0.0, 0
+    for _ in range(k):
+        t0 = time.monotonic()
+        try:
+            s = socket.create_connection((host, port), timeout=bound)
+            s.sendall(b"GET /status HTTP/1.0\r\nHost: %s:%d\r\n\r\n" % (host.encode(), port))
+            data = b""
+            while True:
+                c = s.recv(65536)
+                if not c:
+                    break
+                data += c
+            s.close()
+            ok += data.startswith(b"HTTP/1.") and b" 200 " in data.split(b"\r\n", 1)[0]
+        except OSError as e:
+            print("request failed: %s" % e)
+        dt = time.monotonic() - t0
+        worst = max(worst, dt)
+    print("/status: %d of %d answered 200, slowest %.3f s (bound %.1f s)" % (ok, k, worst, bound))
+    return 0 if ok == k and worst < bound else 1
+
+
 if __name__ == "__main__":
     cmd = sys.argv[1]
     if cmd == "slow":
@@ -148,5 +222,9 @@ if __name__ == "__main__":
         vanish(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]))
     elif cmd == "streams":
         sys.exit(streams(sys.argv[2], int(sys.argv[3]), int(sys.argv[4])))
+    elif cmd == "flood":
+        flood(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5]))
+    elif cmd == "timed":
+        sys.exit(timed(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])))
     else:
-        sys.exit("usage: clients.py slow|vanish|streams ...")
+        sys.exit("usage: clients.py slow|vanish|streams|flood|timed ...")
