@@ -53,9 +53,9 @@ static void live_hook(const kb_sample *s, int run_index, void *ctx)
                    NULL);
 }
 
-int live_start(const char *listen, size_t nruns)
+int live_start(const char *listen, int allow_remote, size_t nruns)
 {
-    kb_live_options lo = {.listen = listen};
+    kb_live_options lo = {.listen = listen, .allow_remote = allow_remote};
     /* The server's threads leave the signals to the acquisition loop, like the writer. */
     sigset_t all, old;
     sigfillset(&all);

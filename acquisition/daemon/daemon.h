@@ -144,5 +144,5 @@ struct campaign {
 };
 int campaign_run(struct acq *a, struct campaign *c);
 void campaign_finish(struct acq *a, struct campaign *c, const char *summary_path);
-int live_start(const char *listen, size_t nruns);
+int live_start(const char *listen, int allow_remote, size_t nruns);
 #endif

@@ -25,7 +25,7 @@
 struct options {
     const char *config_path, *runs_arg, *summary_path, *http_listen;
     char *frame, *plan, *out, *run_dir, *pid, *log, *level;
-    int foreground, lockstep, overwrite, no_pause;
+    int foreground, lockstep, overwrite, no_pause, http_remote;
 };
 
 static void usage(FILE *out)
@@ -48,6 +48,7 @@ static void usage(FILE *out)
             "      --log FILE        log to FILE (reopened on SIGHUP)\n"
             "      --log-level L     error|warn|info|debug\n"
             "      --summary FILE    at the end, write a table of the runs recorded\n"
+            "      --http-remote     allow --http on an address that is not loopback\n"
             "      --http ADDR       serve the live view on ADDR (HOST:PORT, loopback; port 0:\n"
             "                        any free port, logged)\n"
             "  -h, --help, --version\n\n"
@@ -61,7 +62,7 @@ static void usage(FILE *out)
 static int parse_options(int argc, char **argv, struct options *o)
 {
     enum { O_READY = 256, O_LOCKSTEP, O_NOPAUSE, O_FRAME, O_PLAN, O_RUNS, O_RUNDIR, O_PID, O_LOG,
-           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP, O_OVERWRITE };
+           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP, O_OVERWRITE, O_HTTP_REMOTE };
     static const struct option opts[] = {
         {"config", required_argument, 0, 'c'}, {"foreground", no_argument, 0, 'f'},
         {"ready-fd", required_argument, 0, O_READY}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -72,7 +73,7 @@ static int parse_options(int argc, char **argv, struct options *o)
         {"log-level", required_argument, 0, O_LEVEL}, {"help", no_argument, 0, 'h'},
         {"summary", required_argument, 0, O_SUMMARY}, {"http", required_argument, 0, O_HTTP},
         {"version", no_argument, 0, O_VERSION}, {"overwrite", no_argument, 0, O_OVERWRITE},
-        {0, 0, 0, 0}};
+        {"http-remote", no_argument, 0, O_HTTP_REMOTE}, {0, 0, 0, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "c:fo:h", opts, NULL)) != -1) {
         switch (c) {
@@ -92,6 +93,7 @@ static int parse_options(int argc, char **argv, struct options *o)
         case O_SUMMARY: o->summary_path = optarg; break;
         case O_HTTP: o->http_listen = optarg; break;
         case O_OVERWRITE: o->overwrite = 1; break;
+        case O_HTTP_REMOTE: o->http_remote = 1; break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case O_VERSION: kb_cli_version("kneebenchd"); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -102,15 +104,6 @@ static int parse_options(int argc, char **argv, struct options *o)
         usage(stderr);
         return KB_EXIT_USAGE;
     }
-    if (o->http_listen) {
-        char host[128];
-        unsigned port;
-        int rc = kb_live_parse_listen(o->http_listen, host, sizeof host, &port);
-        if (rc != KB_OK) {
-            kb_err("%s", kb_strerror(rc));
-            return KB_EXIT_USAGE;
-        }
-    }
     if (g_ready_fd >= 0 && fcntl(g_ready_fd, F_GETFD) < 0) {
         kb_err("--ready-fd %d is not an open file descriptor", g_ready_fd);
         return KB_EXIT_USAGE;
@@ -119,14 +112,13 @@ static int parse_options(int argc, char **argv, struct options *o)
 }
 
 /* The defaults, the file, the command line over both, checked together. */
-static int load_config(const struct options *o, kb_config *cfg)
+static int load_config(struct options *o, kb_config *cfg)
 {
     int rc;
     kb_config_defaults(cfg);
     if (!getenv("KNEEBENCHD_SYSTEM_RUNDIR") && geteuid() != 0) {
         /* /run/kneebench is root's; others get a directory of their own. */
-        const char *x = getenv("XDG_RUNTIME_DIR");
-        snprintf(cfg->run_dir, sizeof cfg->run_dir, "%s/kneebench", x && *x ? x : "/tmp");
+        kb_ds_user_run_dir(cfg->run_dir, sizeof cfg->run_dir);
     }
     if (o->config_path && (rc = kb_config_read(o->config_path, cfg)) != KB_OK) {
         kb_err("%s", kb_strerror(rc));
@@ -158,6 +150,11 @@ static int load_config(const struct options *o, kb_config *cfg)
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_USAGE;
     }
+    o->http_remote |= cfg->live_allow_remote;
+    if (o->http_listen && (rc = kb_live_check_listen(o->http_listen, o->http_remote, NULL)) != KB_OK) {
+        kb_err("%s", kb_strerror(rc));
+        return KB_EXIT_USAGE;
+    }
     kb_log_set_level((enum kb_log_level)kb_log_parse_level(cfg->log_level));
     return KB_EXIT_OK;
 }
@@ -186,13 +183,14 @@ static int make_run_dir(kb_config *cfg, int foreground)
         kb_err("run directory path too long: %s", cfg->run_dir);
         return KB_EXIT_USAGE;
     }
-    if (mkdir(cfg->run_dir, 0755) < 0 && errno != EEXIST) {
-        kb_err("run directory %s: %s", cfg->run_dir, strerror(errno));
-        return KB_EXIT_FAIL;
+    int rc = kb_ds_prepare_run_dir(cfg->run_dir, cfg->status_group);
+    if (rc != KB_OK) {
+        kb_err("%s", kb_strerror(rc));
+        return rc == KB_EIO ? KB_EXIT_FAIL : KB_EXIT_USAGE;
     }
     if (cfg->log_file[0] && kb_log_open(cfg->log_file) < 0) {
-        kb_err("log file %s: %s", cfg->log_file, strerror(errno));
-        return KB_EXIT_FAIL;
+        kb_err("log file %s: %s", cfg->log_file, kb_open_strerror(errno));
+        return errno == ELOOP || errno == EINVAL ? KB_EXIT_USAGE : KB_EXIT_FAIL;
     }
     return KB_EXIT_OK;
 }
@@ -289,7 +287,7 @@ static int status_start(struct acq *a, const struct options *o)
 {
     const kb_config *cfg = a->cfg;
     char sock[KB_CONFIG_PATH_MAX + 32];
-    if (o->http_listen && live_start(o->http_listen, a->nsel) < 0)
+    if (o->http_listen && live_start(o->http_listen, o->http_remote, a->nsel) < 0)
         return KB_EXIT_USAGE;
     if (!(g_run_ids = calloc(a->nsel ? a->nsel : 1, sizeof *g_run_ids))) {
         kb_err("out of memory");
@@ -305,6 +303,7 @@ static int status_start(struct acq *a, const struct options *o)
     g_st.lockstep = a->lockstep;
     g_st.emulator = a->emulator;
     g_st.progress_interval_s = a->lockstep ? 1.0 : 2.0;
+    snprintf(g_st.group, sizeof g_st.group, "%s", cfg->status_group);
     snprintf(sock, sizeof sock, "%s/%s", cfg->run_dir, KB_STATUS_SOCKET);
     if (kb_dstatus_start(&g_st, sock) < 0)
         return KB_EXIT_FAIL;

@@ -143,9 +143,9 @@ int service_daemonize(void)
 int service_pidfile(const char *path)
 {
     char buf[32];
-    int fd = open(path, O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    int fd = kb_open_regular(path, O_RDWR | O_CREAT, 0644);
     if (fd < 0) {
-        kb_err("pidfile %s: %s", path, strerror(errno));
+        kb_err("pidfile %s: %s", path, kb_open_strerror(errno));
         return -1;
     }
     if (flock(fd, LOCK_EX | LOCK_NB) < 0) {
