@@ -17,6 +17,10 @@
 #include "kb_log.h"
 #include "kb_plot.h"
 
+/* The shortest run kb_diagnose analyses (it refuses shorter ones with a usage code, so
+ * the reader asks first: a short run is bad data, exit 3). */
+#define DIAG_MIN_SAMPLES 32
+
 static void usage(FILE *out)
 {
     fprintf(out,
@@ -551,6 +555,15 @@ int main(int argc, char **argv)
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);
     }
+    /* Too short a run is refused (or, unfinished, left out) from the file's metadata,
+     * before any run is read; kb_diagnose needs DIAG_MIN_SAMPLES of each run it uses. */
+    if ((rc = kb_file_require_samples(f, DIAG_MIN_SAMPLES, "diagnose (the velocity estimate and its edges)"))) {
+        kb_err("%s: %s", path, kb_strerror(rc));
+        kb_file_close(f);
+        return kb_exit_code(rc);
+    }
+    for (size_t i = 0; i < kb_file_nnotes(f); i++)
+        kb_warn("%s", kb_file_note(f, i));
     size_t nruns = kb_file_nruns(f);
     kb_run **runs = calloc(nruns ? nruns : 1, sizeof *runs);
     if (!runs) {
@@ -564,8 +577,8 @@ int main(int argc, char **argv)
             goto out;
         }
     if (nruns == 0) {
-        rc = KB_EINVAL;
-        kb_err("%s: no runs", path);
+        rc = KB_ENOENT; /* bad input data, like a file without /runs */
+        kb_err("%s: no runs with samples (%zu left out)", path, kb_file_nnotes(f));
         goto out;
     }
     kb_info("%s: %zu runs", path, nruns);

@@ -103,7 +103,7 @@ static const kb_ident_eval *find_eval(const kb_identify *id, const kb_ident_sett
     return NULL;
 }
 
-static void print_text(const kb_identify *id, int compare)
+static void print_text(const kb_file *f, const kb_identify *id, int compare)
 {
     const kb_identify_opts *o = kb_identify_options(id);
     size_t ns = kb_identify_nsettings(id), nc = kb_identify_ncadences(id);
@@ -213,6 +213,8 @@ static void print_text(const kb_identify *id, int compare)
             }
         }
     }
+    for (size_t i = 0; i < kb_file_nnotes(f); i++)
+        printf("\nNote: %s", kb_file_note(f, i));
     for (size_t i = 0; i < kb_identify_nnotes(id); i++)
         printf("\nNote: %s", kb_identify_note(id, i));
     printf("\nUnits of ME and RMSE are N, R^2 is in %%; metrics over the %s of each run. The %s column "
@@ -264,7 +266,7 @@ static void print_csv(const kb_identify *id)
 /* JSON has no NaN: non-finite numbers become null. */
 static json_t *jnum(double v) { return isfinite(v) ? json_real(v) : json_null(); }
 
-static int print_json(const kb_identify *id, const char *path)
+static int print_json(const kb_file *f, const kb_identify *id, const char *path)
 {
     const kb_identify_opts *o = kb_identify_options(id);
     json_t *root = json_object(), *models = json_array();
@@ -325,6 +327,8 @@ static int print_json(const kb_identify *id, const char *path)
     }
     json_object_set_new(root, "models", models);
     json_t *notes = json_array();
+    for (size_t i = 0; i < kb_file_nnotes(f); i++)
+        json_array_append_new(notes, json_string(kb_file_note(f, i)));
     for (size_t i = 0; i < kb_identify_nnotes(id); i++)
         json_array_append_new(notes, json_string(kb_identify_note(id, i)));
     json_object_set_new(root, "left_out", notes);
@@ -413,6 +417,15 @@ static int plot_settings(const kb_identify *id, const char *dir)
         if (rc)
             return rc;
     }
+    return KB_OK;
+}
+
+/* Every run left out by the reader rules (kb_file.h) is not "no runs": say why. */
+static int runs_left(const kb_file *f)
+{
+    if (kb_file_nruns(f) == 0 && kb_file_nnotes(f) > 0)
+        return kb_error(KB_ENOENT, "no run of the campaign has samples to fit (%zu left out; %s)",
+                        kb_file_nnotes(f), kb_file_note(f, 0));
     return KB_OK;
 }
 
@@ -534,11 +547,21 @@ int main(int argc, char **argv)
     const char *path = argv[optind];
     kb_file *f = NULL;
     kb_identify *id = NULL;
+    char need[96];
+    snprintf(need, sizeof need, "the velocity estimate (a degree-%d polynomial)", o.sg.order);
     rc = kb_file_open(path, save, &f);
     if (rc) {
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);
     }
+    if ((rc = kb_file_require_samples(f, (size_t)o.sg.order + 1, need)) ||
+        (rc = runs_left(f))) {
+        kb_err("%s: %s", path, kb_strerror(rc));
+        kb_file_close(f);
+        return kb_exit_code(rc);
+    }
+    for (size_t i = 0; i < kb_file_nnotes(f); i++)
+        kb_warn("%s", kb_file_note(f, i));
     rc = kb_identify_campaign(f, &o, models, nmodels, &id);
     if (rc) {
         kb_err("%s: %s", path, kb_strerror(rc));
@@ -554,10 +577,10 @@ int main(int argc, char **argv)
                 kb_warn("%s, %s model: %s", kb_identify_setting(id, s)->name, kb_model_name(fit->kind), fit->note);
         }
     if (fmt == FMT_TEXT)
-        print_text(id, compare);
+        print_text(f, id, compare);
     else if (fmt == FMT_CSV)
         print_csv(id);
-    else if ((rc = print_json(id, path)) != KB_OK)
+    else if ((rc = print_json(f, id, path)) != KB_OK)
         kb_err("cannot write JSON: %s", kb_strerror(rc));
     if (rc == KB_OK && save) {
         rc = kb_identify_save(f, id, prefix);

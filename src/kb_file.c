@@ -6,6 +6,7 @@
 #include "kb_h5.h"
 
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -14,12 +15,26 @@
 #define PACKAGE_VERSION "unknown"
 #endif
 
+/* One run of the listing, with what the reader rules need before reading it. */
+typedef struct kb_file_entry {
+    char *name;
+    char status[16];   /* "" when the attribute cannot be read (reading the run says why) */
+    long long samples; /* entries of 'time'; -1 when it cannot be told */
+    int has_samples;   /* some dataset of the run has an entry */
+} kb_file_entry;
+
 struct kb_file {
     hid_t fid;
     hid_t runs; /* /runs group */
     kb_geometry geom;
     size_t nruns;
-    char **names; /* in recording order */
+    char **names; /* the listing, in recording order (runs left out are not in it) */
+    size_t nall;
+    kb_file_entry *all; /* every run of /runs, in recording order */
+    size_t min_samples; /* kb_file_require_samples: runs not complete and shorter are left out */
+    char need[128];     /* ... and what needs them */
+    size_t nnotes;
+    char **notes; /* one per run left out */
 };
 
 kb_run *kb_run_new(size_t n, int with_host_time)
@@ -68,13 +83,24 @@ void kb_run_id(char *buf, size_t len, int dial_flexion, int dial_extension, cons
     snprintf(buf, len, "F%03dE%03d_%s", dial_flexion, dial_extension, cadence);
 }
 
+static void kb_file_forget_runs(kb_file *f)
+{
+    for (size_t i = 0; i < f->nall; i++)
+        free(f->all[i].name);
+    for (size_t i = 0; i < f->nnotes; i++)
+        free(f->notes[i]);
+    free(f->all);
+    free(f->names);
+    free(f->notes);
+    f->all = NULL, f->names = f->notes = NULL;
+    f->nall = f->nruns = f->nnotes = 0;
+}
+
 static void kb_file_free(kb_file *f)
 {
     if (!f)
         return;
-    for (size_t i = 0; i < f->nruns; i++)
-        free(f->names[i]);
-    free(f->names);
+    kb_file_forget_runs(f);
     if (f->runs >= 0)
         H5Gclose(f->runs);
     if (f->fid >= 0)
@@ -96,21 +122,104 @@ size_t kb_file_nruns(const kb_file *f) { return f->nruns; }
 
 const char *kb_file_run_name(const kb_file *f, size_t i) { return i < f->nruns ? f->names[i] : NULL; }
 
+size_t kb_file_nnotes(const kb_file *f) { return f->nnotes; }
+
+const char *kb_file_note(const kb_file *f, size_t i) { return i < f->nnotes ? f->notes[i] : NULL; }
+
 static herr_t kb_file_collect(hid_t g, const char *name, const H5L_info_t *info, void *data)
 {
     kb_file *f = data;
-    char **nn = realloc(f->names, (f->nruns + 1) * sizeof *nn);
+    kb_file_entry *nn = realloc(f->all, (f->nall + 1) * sizeof *nn);
     if (!nn)
         return -1;
-    f->names = nn;
-    if (!(f->names[f->nruns] = strdup(name)))
+    f->all = nn;
+    memset(&f->all[f->nall], 0, sizeof *nn);
+    if (!(f->all[f->nall].name = strdup(name)))
         return -1;
-    f->nruns++;
+    f->nall++;
+    return 0;
+}
+
+/* What the reader rules need of a run, from its metadata alone (nothing is read): its
+ * status, the length 'time' claims, and whether any dataset has an entry. Whatever
+ * cannot be told stays unknown; kb_file_read_run then names the problem. */
+static void kb_file_survey(kb_file *f, kb_file_entry *e)
+{
+    static const char *const dsets[] = {"time", "position_cmd", "position", "force", "phase",
+                                        "cycle", "flags", "host_time"};
+    hid_t g;
+    e->samples = -1;
+    e->has_samples = 1;
+    if (H5Lexists(f->runs, e->name, H5P_DEFAULT) <= 0 || H5Oexists_by_name(f->runs, e->name, H5P_DEFAULT) <= 0 ||
+        (g = H5Gopen2(f->runs, e->name, H5P_DEFAULT)) < 0) {
+        H5Eclear2(H5E_DEFAULT);
+        return;
+    }
+    if (kb_h5_attr_get_string(g, "status", e->status, sizeof e->status, e->name) != KB_OK)
+        e->status[0] = '\0';
+    e->has_samples = 0;
+    for (size_t k = 0; k < sizeof dsets / sizeof dsets[0]; k++) {
+        hid_t ds, space;
+        hssize_t np = -1;
+        if (H5Lexists(g, dsets[k], H5P_DEFAULT) <= 0 || (ds = H5Dopen2(g, dsets[k], H5P_DEFAULT)) < 0)
+            continue;
+        if ((space = H5Dget_space(ds)) >= 0) {
+            np = H5Sget_simple_extent_npoints(space);
+            H5Sclose(space);
+        }
+        H5Dclose(ds);
+        e->has_samples |= np != 0;
+        if (k == 0)
+            e->samples = np;
+    }
+    H5Gclose(g);
+    H5Eclear2(H5E_DEFAULT);
+}
+
+/* The reader rule for a run that holds too little: one that did not complete (aborted,
+ * or incomplete after a crash and kneebench recover: the crash came before its first
+ * flush) is left out of the listing with a note, since it has nothing to analyse and
+ * the other runs are whole; a "complete" run that short stays listed and its reader
+ * refuses it (a contradiction: bad data). Empty runs always; shorter than
+ * f->min_samples once a program asked (kb_file_require_samples). */
+static int kb_file_left_out_rule(const kb_file *f, const kb_file_entry *e, char *why, size_t len)
+{
+    int ended_early = e->status[0] && strcmp(e->status, "complete");
+    if (!ended_early)
+        return 0;
+    if (!e->has_samples) {
+        snprintf(why, len, "the run is empty (0 samples)");
+        return 1;
+    }
+    if (e->samples >= 0 && (size_t)e->samples < f->min_samples) {
+        snprintf(why, len, "%lld sample%s; %s needs at least %zu", e->samples, e->samples == 1 ? "" : "s",
+                 f->need, f->min_samples);
+        return 1;
+    }
+    return 0;
+}
+
+static int kb_file_add_note(kb_file *f, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static int kb_file_add_note(kb_file *f, const char *fmt, ...)
+{
+    char buf[512];
+    va_list ap;
+    char **nn = realloc(f->notes, (f->nnotes + 1) * sizeof *nn);
+    if (!nn)
+        return -1;
+    f->notes = nn;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    if (!(f->notes[f->nnotes] = strdup(buf)))
+        return -1;
+    f->nnotes++;
     return 0;
 }
 
 /* Runs in creation order when the group tracks it (our writers do), otherwise by name
- * (files written by other tools, e.g. h5py without track_order). */
+ * (files written by other tools, e.g. h5py without track_order); then the listing: the
+ * runs the reader rule does not leave out. */
 static int kb_file_list_runs(kb_file *f)
 {
     hid_t gcpl = H5Gget_create_plist(f->runs);
@@ -118,11 +227,35 @@ static int kb_file_list_runs(kb_file *f)
     H5Pget_link_creation_order(gcpl, &crt);
     H5Pclose(gcpl);
     H5_index_t idx = (crt & H5P_CRT_ORDER_INDEXED) ? H5_INDEX_CRT_ORDER : H5_INDEX_NAME;
-    for (size_t i = 0; i < f->nruns; i++)
-        free(f->names[i]);
-    f->nruns = 0;
+    kb_file_forget_runs(f);
     if (H5Literate(f->runs, idx, H5_ITER_INC, NULL, kb_file_collect, f) < 0)
         return kb_h5_fail(KB_EFORMAT, "cannot list the runs in /runs");
+    if (f->nall && !(f->names = calloc(f->nall, sizeof *f->names)))
+        return kb_error(KB_ENOMEM, "out of memory");
+    for (size_t i = 0; i < f->nall; i++) {
+        char why[256];
+        kb_file_survey(f, &f->all[i]);
+        if (!kb_file_left_out_rule(f, &f->all[i], why, sizeof why))
+            f->names[f->nruns++] = f->all[i].name;
+        else if (kb_file_add_note(f, "run %s (%s) left out: %s", f->all[i].name, f->all[i].status, why) < 0)
+            return kb_error(KB_ENOMEM, "out of memory");
+    }
+    return KB_OK;
+}
+
+int kb_file_require_samples(kb_file *f, size_t min, const char *need)
+{
+    int rc;
+    f->min_samples = min;
+    snprintf(f->need, sizeof f->need, "%s", need);
+    if ((rc = kb_file_list_runs(f)))
+        return rc;
+    for (size_t i = 0; i < f->nall; i++) {
+        const kb_file_entry *e = &f->all[i];
+        if (!strcmp(e->status, "complete") && e->samples > 0 && (size_t)e->samples < min)
+            return kb_error(KB_EFORMAT, "run %s: %lld sample%s; %s needs at least %zu", e->name, e->samples,
+                            e->samples == 1 ? "" : "s", need, min);
+    }
     return KB_OK;
 }
 
@@ -260,6 +393,14 @@ static int kb_check_finite(const double *v, size_t n, const char *what, const ch
     return KB_OK;
 }
 
+static int kb_check_increasing(const double *t, size_t n, const char *what)
+{
+    for (size_t i = 1; i < n; i++)
+        if (!(t[i] > t[i - 1]))
+            return kb_error(KB_EFORMAT, "%s: dataset 'time' does not increase at sample %zu", what, i);
+    return KB_OK;
+}
+
 int kb_file_read_run(kb_file *f, const char *id, kb_run **out)
 {
     static const char *const fnames[] = {"time", "position_cmd", "position", "force", "phase"};
@@ -310,14 +451,17 @@ int kb_file_read_run(kb_file *f, const char *id, kb_run **out)
         if ((rc = kb_h5_read_1d(g, fnames[k], H5T_NATIVE_DOUBLE, H5T_FLOAT, &n, &data, what)))
             goto fail;
         *fdst[k] = data;
-        if (k == 0)
-            n0 = n;
-        else if (n != n0) {
+        if (k > 0 && n != n0) {
             rc = kb_error(KB_EFORMAT, "%s: dataset '%s' has %zu samples but 'time' has %zu", what, fnames[k], n, n0);
             goto fail;
         }
         if ((rc = kb_check_finite(data, n, what, fnames[k])))
             goto fail;
+        /* Time before the rest is read: filler behind a claimed length ends here. */
+        if (k == 0 && (rc = kb_check_increasing(r->time, n, what)))
+            goto fail;
+        if (k == 0)
+            n0 = n;
     }
     r->n = n0;
     if ((rc = kb_h5_read_1d(g, "cycle", H5T_NATIVE_INT32, H5T_INTEGER, &n, &data, what)))
@@ -347,11 +491,6 @@ int kb_file_read_run(kb_file *f, const char *id, kb_run **out)
         rc = kb_error(KB_EFORMAT, "%s: the run is empty (0 samples)", what);
         goto fail;
     }
-    for (size_t i = 1; i < n0; i++)
-        if (!(r->time[i] > r->time[i - 1])) {
-            rc = kb_error(KB_EFORMAT, "%s: dataset 'time' does not increase at sample %zu", what, i);
-            goto fail;
-        }
     H5Gclose(g);
     *out = r;
     return KB_OK;

@@ -59,9 +59,21 @@ int kb_file_open(const char *path, int writable, kb_file **out);
 void kb_file_close(kb_file *f);
 
 int kb_file_geometry(const kb_file *f, kb_geometry *geom);
-/* Runs in recording order (creation order; name order for files without it). */
+/* Runs in recording order (creation order; name order for files without it), without
+ * the runs the reader rule leaves out: a run that did not complete (status aborted or
+ * incomplete: a crash before its first flush, then kneebench recover) and holds no
+ * sample has nothing to analyse, so it is not listed, and a note says so
+ * ("run ID (incomplete) left out: the run is empty (0 samples)") for the program to
+ * warn with. A "complete" run without samples stays listed; reading it fails. */
 size_t kb_file_nruns(const kb_file *f);
 const char *kb_file_run_name(const kb_file *f, size_t i);
+size_t kb_file_nnotes(const kb_file *f);
+const char *kb_file_note(const kb_file *f, size_t i);
+/* A program's own minimum run length (e.g. the velocity estimate's polynomial), the same
+ * rule from the runs' metadata, before any run is read: runs that did not complete and
+ * have fewer than min samples are left out with a note; a complete run with fewer is
+ * refused (KB_EFORMAT, "run ID: N samples; NEED needs at least MIN"). */
+int kb_file_require_samples(kb_file *f, size_t min, const char *need);
 
 /* Read a run, checking every required dataset (present, 1-D, right type class, equal
  * lengths, finite where it must be) and attribute; errors name run and dataset. */

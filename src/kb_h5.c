@@ -186,6 +186,63 @@ int kb_h5_write_1d(hid_t loc, const char *name, hid_t memtype, hid_t filetype, s
     return status;
 }
 
+/* Whether the file holds the n entries a 1-D dataset claims, asked before allocating
+ * for them: the extent is one number in the file, and a damaged or hostile file can set
+ * it to anything (a 3.7 MB campaign claiming 99 999 999 samples made identify allocate
+ * 5.3 GB and spend 25 s before refusing it). HDF5 reads whatever the file does not
+ * store as the fill value, so the claim is compared with what is stored:
+ *  - contiguous data is stored uncompressed: n entries need n * size bytes, which a
+ *    file smaller than that cannot hold (data in external files is not checked here);
+ *  - chunked data may be compressed, so its bytes say little (deflate packs a run of
+ *    zeros 1000:1), but every chunk a writer wrote is allocated, and chunks never
+ *    written (the fill value) are not: the extent needs ceil(n / chunk) chunks. Our
+ *    recorder, compaction, kb_file_write_run and h5py all write every chunk they cover;
+ *  - compact data lives in the object header (at most 64 kB): nothing to check. */
+static int kb_h5_check_stored(hid_t ds, hsize_t n, const char *what, const char *name)
+{
+    hid_t dcpl = H5Dget_create_plist(ds), ftype = H5Dget_type(ds), file = H5Iget_file_id(ds);
+    hsize_t chunk[1] = {0}, filesize = 0, nchunks = 0, need;
+    size_t esize = H5Tget_size(ftype);
+    int status = KB_OK;
+
+    if (dcpl < 0 || ftype < 0 || file < 0 || H5Fget_filesize(file, &filesize) < 0) {
+        status = kb_h5_fail(KB_EFORMAT, "%s: cannot inspect dataset '%s'", what, name);
+    } else if (n == 0) {
+        /* nothing claimed */
+    } else if (H5Pget_layout(dcpl) == H5D_CONTIGUOUS && H5Pget_external_count(dcpl) == 0) {
+        if (esize == 0 || n > filesize / esize)
+            status = kb_error(KB_EFORMAT, "%s: dataset '%s' claims %llu entries of %zu bytes, more than the "
+                              "whole file holds (%llu bytes): damaged file", what, name,
+                              (unsigned long long)n, esize, (unsigned long long)filesize);
+    } else if (H5Pget_layout(dcpl) == H5D_CHUNKED) {
+        if (H5Pget_chunk(dcpl, 1, chunk) != 1 || chunk[0] == 0) {
+            status = kb_h5_fail(KB_EFORMAT, "%s: dataset '%s': cannot read its chunk size", what, name);
+        } else {
+            hid_t space = H5Dget_space(ds);
+            /* H5S_ALL is mishandled by H5Dget_num_chunks in 1.10 (its documentation):
+             * the dataset's own dataspace counts every stored chunk. */
+            herr_t hr = H5Dget_num_chunks(ds, space, &nchunks);
+            H5Sclose(space);
+            need = n / chunk[0] + (n % chunk[0] != 0);
+            if (hr < 0)
+                status = kb_h5_fail(KB_EFORMAT, "%s: dataset '%s': cannot count its chunks", what, name);
+            else if (nchunks < need)
+                status = kb_error(KB_EFORMAT, "%s: dataset '%s' claims %llu entries, but only %llu of the %llu "
+                                  "chunks of %llu entries they need are stored (the rest were never written): "
+                                  "damaged file", what, name, (unsigned long long)n,
+                                  (unsigned long long)nchunks, (unsigned long long)need,
+                                  (unsigned long long)chunk[0]);
+        }
+    }
+    if (file >= 0)
+        H5Fclose(file);
+    if (ftype >= 0)
+        H5Tclose(ftype);
+    if (dcpl >= 0)
+        H5Pclose(dcpl);
+    return status;
+}
+
 int kb_h5_read_1d(hid_t loc, const char *name, hid_t memtype, H5T_class_t want, size_t *n,
                   void **data, const char *what)
 {
@@ -212,9 +269,11 @@ int kb_h5_read_1d(hid_t loc, const char *name, hid_t memtype, H5T_class_t want, 
         if (dims[0] > KB_H5_MAX_LEN)
             status = kb_error(KB_EFORMAT, "%s: dataset '%s' claims %llu entries (more than %llu): "
                               "damaged file", what, name, (unsigned long long)dims[0], KB_H5_MAX_LEN);
-        else if (!(*data = malloc(dims[0] ? dims[0] * H5Tget_size(memtype) : 1)))
+        else
+            status = kb_h5_check_stored(ds, dims[0], what, name); /* before allocating */
+        if (!status && !(*data = malloc(dims[0] ? dims[0] * H5Tget_size(memtype) : 1)))
             status = kb_error(KB_ENOMEM, "%s: out of memory reading '%s'", what, name);
-        else if (dims[0] && H5Dread(ds, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, *data) < 0)
+        else if (!status && dims[0] && H5Dread(ds, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, *data) < 0)
             status = kb_h5_fail(KB_EFORMAT, "%s: cannot read dataset '%s'", what, name);
     }
     H5Tclose(ftype);
