@@ -867,6 +867,10 @@ static void signal_failure(int code)
 
 /* Classic double fork; the original process waits until the daemon is ready (or has
  * failed) and exits with that status, so an init script or a shell knows. */
+/* The campaign file's claim (kb_record.h), released at exit. */
+static kb_claim *g_claim;
+static void release_claim(void) { kb_record_claim_free(g_claim); }
+
 static int daemonize(void)
 {
     int p[2];
@@ -1171,16 +1175,14 @@ int main(int argc, char **argv)
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_USAGE;
     }
-    /* The campaign file is created anew (truncated): an existing one holds recorded
-     * runs, so it is replaced only when asked, before anything moves. An empty file
-     * (mktemp) holds nothing and is taken as it is. */
-    struct stat out_st;
-    if (!overwrite && lstat(cfg.output, &out_st) == 0 && (!S_ISREG(out_st.st_mode) || out_st.st_size > 0)) {
-        kb_err("campaign file %s already exists; not overwriting it (its runs would be lost): "
-               "give another file with -o/--out (or output in the configuration), move it away, "
-               "or pass --overwrite to replace it", cfg.output);
-        return KB_EXIT_USAGE;
+    /* One writer per campaign file, claimed before anything else (kb_record.h): a file
+     * being recorded, an existing one without --overwrite, a symlink, a missing or
+     * unwritable directory are refused here, before the frame is contacted. */
+    if ((rc = kb_record_claim(cfg.output, overwrite, &g_claim)) != KB_OK) {
+        kb_err("%s", kb_strerror(rc));
+        return rc == KB_EINVAL ? KB_EXIT_USAGE : KB_EXIT_FAIL;
     }
+    atexit(release_claim);
     kb_log_set_level((enum kb_log_level)kb_log_parse_level(cfg.log_level));
     if (!foreground && !cfg.log_file[0]) {
         /* Detached, stderr goes nowhere: log next to the status socket. */
@@ -1204,8 +1206,13 @@ int main(int argc, char **argv)
     size_t nids = 0;
     char *runs_copy = runs_arg ? strdup(runs_arg) : NULL;
     if (runs_copy) {
-        for (char *t = strtok(runs_copy, ","); t && nids < KB_CONFIG_MAX_RUNS; t = strtok(NULL, ","))
+        for (char *t = strtok(runs_copy, ","); t; t = strtok(NULL, ",")) {
+            if (nids == KB_CONFIG_MAX_RUNS) {
+                kb_err("--runs: more than %d run ids; record the campaign in parts", KB_CONFIG_MAX_RUNS);
+                return KB_EXIT_USAGE;
+            }
             ids[nids++] = t;
+        }
     } else
         for (size_t i = 0; i < cfg.nruns; i++)
             ids[nids++] = cfg.runs[i];
@@ -1226,6 +1233,7 @@ int main(int argc, char **argv)
         kb_err("cannot detach: %s", strerror(errno));
         return KB_EXIT_FAIL;
     }
+    kb_record_claim_here(g_claim); /* detached: this process holds the claim */
     if (cfg.pid_file[0] && write_pidfile(cfg.pid_file) < 0) {
         signal_failure(KB_EXIT_FAIL);
         return KB_EXIT_FAIL;

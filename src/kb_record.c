@@ -12,6 +12,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -1046,7 +1047,258 @@ int kb_record_recover(const char *path, kb_recover_report *rep)
     if (!rep)
         rep = &dummy;
     memset(rep, 0, sizeof *rep);
+    long pid = 0;
+    if ((rc = kb_record_being_recorded(path, &pid)) == 1)
+        return kb_error(KB_EINVAL, "%s is being recorded (pid %ld holds %s.lock): not recovering a file "
+                        "while its writer runs", path, pid, path);
     H5E_BEGIN_TRY { rc = kb_rec_recover(path, rep); }
     H5E_END_TRY;
     return rc;
+}
+
+/* ---- one writer per campaign file ---- */
+
+/* Why a lock file next to the campaign file, and not a lock on the file itself: the
+ * compaction at run end renames FILE.compact~ over FILE, so the file is a new inode
+ * after every run and a lock on the old one would guard nothing; and HDF5 1.10 takes
+ * its own flock() on the files it opens, which a lock of ours on the same file from
+ * another descriptor would collide with. FILE.lock is never renamed. flock() rather
+ * than fcntl() locks: an fcntl lock belongs to the process, so it is lost in the fork
+ * that detaches the daemon and dropped when any descriptor of the file in the process
+ * closes; a flock belongs to the open file description, survives the fork and is
+ * released by the kernel however the holder ends (SIGKILL included: a lock file left
+ * behind is not held, and the next claim takes it). The file holds the holder's pid,
+ * for the message of the refused one. */
+struct kb_claim {
+    char *path, *lock;
+    int fd;           /* the lock file, flock()ed */
+    pid_t holder;     /* the process that removes the lock file at the end */
+    int created;      /* the claim created the (empty) campaign file */
+    dev_t dev;
+    ino_t ino;        /* the campaign file as claimed */
+};
+
+/* A path problem the user fixes (exit 2) or a failure of the system (exit 1). */
+static int kb_claim_errno_status(int e)
+{
+    switch (e) {
+    case EACCES: case EPERM: case ENOENT: case ENOTDIR: case EISDIR: case ELOOP: case EROFS:
+    case ENAMETOOLONG: case EEXIST:
+        return KB_EINVAL;
+    default:
+        return KB_EIO;
+    }
+}
+
+static void kb_claim_write_pid(int fd)
+{
+    char buf[32];
+    int n = snprintf(buf, sizeof buf, "%ld\n", (long)getpid());
+    if (ftruncate(fd, 0) == 0 && pwrite(fd, buf, (size_t)n, 0) == n)
+        return; /* the pid only improves the message of a refused claim */
+}
+
+static long kb_claim_read_pid(int fd)
+{
+    char buf[32] = "";
+    ssize_t n = pread(fd, buf, sizeof buf - 1, 0);
+    if (n <= 0)
+        return -1;
+    buf[n] = '\0';
+    return strtol(buf, NULL, 10);
+}
+
+/* Take LOCK (create it when create): *fd its descriptor, flock()ed; or *fd = -1 and
+ * *busy = 1 when another process holds it (*pid: the pid it wrote, 0 when unknown), or
+ * *busy = 0 when there is no lock file (create = 0). A lock file removed or replaced
+ * between our open and our flock (its holder ending) is opened again, so two claims
+ * never lock two different files of one name. */
+static int kb_claim_lock(const char *path, const char *lock, int create, int *fd, int *busy, long *pid)
+{
+    *fd = -1;
+    *busy = 0;
+    *pid = 0;
+    for (int attempt = 0; attempt < 8; attempt++) {
+        struct stat a, b;
+        int d = open(lock, O_RDWR | O_CLOEXEC | O_NOFOLLOW | (create ? O_CREAT : 0), 0644);
+        if (d < 0) {
+            if (!create && errno == ENOENT)
+                return KB_OK;
+            return kb_error(kb_claim_errno_status(errno), "campaign file %s: cannot %s its lock file %s: %s",
+                            path, create ? "create" : "open", lock, strerror(errno));
+        }
+        if (flock(d, LOCK_EX | LOCK_NB) != 0) {
+            int e = errno;
+            if (e == EWOULDBLOCK) {
+                long p = kb_claim_read_pid(d);
+                *pid = p > 0 ? p : 0;
+                *busy = 1;
+            }
+            close(d);
+            if (e == EWOULDBLOCK)
+                return KB_OK;
+            return kb_error(KB_EIO, "campaign file %s: cannot lock %s: %s", path, lock, strerror(e));
+        }
+        if (fstat(d, &a) == 0 && lstat(lock, &b) == 0 && a.st_dev == b.st_dev && a.st_ino == b.st_ino) {
+            *fd = d;
+            return KB_OK;
+        }
+        close(d); /* the holder removed it as we opened it: again */
+    }
+    return kb_error(KB_EIO, "campaign file %s: its lock file %s keeps changing", path, lock);
+}
+
+static int kb_claim_refuse_busy(const char *path, const char *lock, long pid)
+{
+    char who[48] = "another process";
+    if (pid > 0)
+        snprintf(who, sizeof who, "another process (pid %ld)", pid);
+    return kb_error(KB_EINVAL, "campaign file %s is being recorded by %s, which holds %s: not writing to it "
+                    "(its runs would be lost); wait until that campaign ends or give another file", path, who, lock);
+}
+
+/* The directory the campaign file goes into: present, a directory, writable. */
+static int kb_claim_check_dir(const char *path)
+{
+    char *dir = strdup(path), *slash;
+    struct stat sb;
+    int rc = KB_OK;
+    if (!dir)
+        return kb_error(KB_ENOMEM, "out of memory");
+    slash = strrchr(dir, '/');
+    if (!slash)
+        snprintf(dir, strlen(dir) + 1, ".");
+    else
+        slash[slash == dir ? 1 : 0] = '\0';
+    if (stat(dir, &sb) != 0)
+        rc = kb_error(kb_claim_errno_status(errno), "campaign file %s: its directory %s: %s", path, dir,
+                      strerror(errno));
+    else if (!S_ISDIR(sb.st_mode))
+        rc = kb_error(KB_EINVAL, "campaign file %s: %s is not a directory", path, dir);
+    else if (access(dir, W_OK | X_OK) != 0)
+        rc = kb_error(kb_claim_errno_status(errno), "campaign file %s: cannot write in its directory %s: %s "
+                      "(the recorder creates the file and its compacted copy there)", path, dir, strerror(errno));
+    free(dir);
+    return rc;
+}
+
+/* The campaign file itself, under the lock: never through a symbolic link, a regular
+ * file or nothing, an existing one replaced only when asked (and not when it has other
+ * names: replacing it would change those too), writable. Nothing is truncated here: the
+ * recorder creates the file anew once the frame is there. */
+static int kb_claim_check_file(kb_claim *c, int overwrite)
+{
+    struct stat sb;
+    int fd;
+    if (lstat(c->path, &sb) != 0) {
+        if (errno != ENOENT)
+            return kb_error(kb_claim_errno_status(errno), "campaign file %s: %s", c->path, strerror(errno));
+        fd = open(c->path, O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0644);
+        if (fd < 0)
+            return kb_error(kb_claim_errno_status(errno), "campaign file %s: cannot create it: %s", c->path,
+                            strerror(errno));
+        c->created = 1;
+    } else if (S_ISLNK(sb.st_mode)) {
+        char to[512] = "";
+        ssize_t n = readlink(c->path, to, sizeof to - 1);
+        to[n > 0 ? n : 0] = '\0';
+        return kb_error(KB_EINVAL, "campaign file %s is a symbolic link (to %s): not writing through it; give "
+                        "the path of the file itself", c->path, to);
+    } else if (S_ISDIR(sb.st_mode)) {
+        return kb_error(KB_EINVAL, "campaign file %s is a directory", c->path);
+    } else if (!S_ISREG(sb.st_mode)) {
+        return kb_error(KB_EINVAL, "campaign file %s is not a regular file", c->path);
+    } else if (sb.st_size > 0 && !overwrite) {
+        return kb_error(KB_EINVAL, "campaign file %s already exists; not overwriting it (its runs would be "
+                        "lost): give another file with -o/--out (or output in the configuration), move it "
+                        "away, or pass --overwrite to replace it", c->path);
+    } else if (sb.st_size > 0 && sb.st_nlink > 1) {
+        return kb_error(KB_EINVAL, "campaign file %s has %lu other hard links: replacing it would replace "
+                        "them too; remove the other names or give another file", c->path,
+                        (unsigned long)sb.st_nlink - 1);
+    } else if ((fd = open(c->path, O_WRONLY | O_NOFOLLOW | O_CLOEXEC)) < 0) {
+        return kb_error(kb_claim_errno_status(errno), "campaign file %s: cannot write to it: %s", c->path,
+                        strerror(errno));
+    }
+    if (fstat(fd, &sb) == 0)
+        c->dev = sb.st_dev, c->ino = sb.st_ino;
+    close(fd);
+    return KB_OK;
+}
+
+int kb_record_claim(const char *path, int overwrite, kb_claim **out)
+{
+    kb_claim *c;
+    long held;
+    int rc, busy;
+
+    *out = NULL;
+    if (!path || !path[0])
+        return kb_error(KB_EINVAL, "no campaign file given");
+    if (!(c = calloc(1, sizeof *c)) || !(c->path = strdup(path)) ||
+        !(c->lock = malloc(strlen(path) + sizeof ".lock"))) {
+        kb_record_claim_free(c);
+        return kb_error(KB_ENOMEM, "out of memory");
+    }
+    c->fd = -1;
+    c->holder = getpid();
+    sprintf(c->lock, "%s.lock", path);
+    if ((rc = kb_claim_check_dir(path)) || (rc = kb_claim_lock(path, c->lock, 1, &c->fd, &busy, &held)))
+        goto fail;
+    if (busy) {
+        rc = kb_claim_refuse_busy(path, c->lock, held);
+        goto fail;
+    }
+    kb_claim_write_pid(c->fd);
+    if ((rc = kb_claim_check_file(c, overwrite)))
+        goto fail;
+    *out = c;
+    return KB_OK;
+fail:
+    kb_record_claim_free(c);
+    return rc;
+}
+
+void kb_record_claim_here(kb_claim *c)
+{
+    if (!c || c->fd < 0)
+        return;
+    c->holder = getpid();
+    kb_claim_write_pid(c->fd);
+}
+
+void kb_record_claim_free(kb_claim *c)
+{
+    struct stat sb;
+    if (!c)
+        return;
+    if (c->fd >= 0 && getpid() == c->holder) {
+        /* An empty file the claim made and nothing recorded into: not left behind. */
+        if (c->created && lstat(c->path, &sb) == 0 && S_ISREG(sb.st_mode) && sb.st_size == 0 &&
+            sb.st_dev == c->dev && sb.st_ino == c->ino)
+            unlink(c->path);
+        unlink(c->lock); /* still locked: a claim that opened it meanwhile sees it gone */
+    }
+    if (c->fd >= 0)
+        close(c->fd);
+    free(c->lock);
+    free(c->path);
+    free(c);
+}
+
+int kb_record_being_recorded(const char *path, long *pid)
+{
+    char *lock = malloc(strlen(path) + sizeof ".lock");
+    int fd, rc, busy;
+    long held;
+    if (!lock)
+        return kb_error(KB_ENOMEM, "out of memory");
+    sprintf(lock, "%s.lock", path);
+    rc = kb_claim_lock(path, lock, 0, &fd, &busy, &held);
+    if (fd >= 0)
+        close(fd); /* ours for a moment: nobody records; a lock file left behind stays */
+    free(lock);
+    if (pid)
+        *pid = held;
+    return rc ? rc : busy;
 }

@@ -123,13 +123,42 @@ typedef struct kb_recover_report {
     char unmarked_run[KB_RUN_ID_MAX]; /* the last of them */
 } kb_recover_report;
 
-/* Make a file left by a crashed writer readable: clear the superblock's writer mark
+/* Make a file left by a crashed writer readable (refused, KB_EINVAL, while a recorder
+ * holds its claim: clearing the writer's mark under a live writer would corrupt it): clear the superblock's writer mark
  * keeping every flushed chunk (EOA = max(EOA, EOF), as `h5clear -s --increment=0`),
  * trim each run's datasets to their common length, and mark runs without a final
  * status "incomplete" (attribute recovered = time of recovery). A run the crash caught
  * while its metadata was being written, before any sample, is removed. Harmless on a
  * file that was closed properly. */
 int kb_record_recover(const char *path, kb_recover_report *rep);
+
+/* One writer per campaign file. A recording program claims its output first, before
+ * it contacts anything: the claim takes an exclusive lock on PATH.lock (a lock file
+ * next to the campaign file, which the compaction's rename never replaces; held until
+ * kb_record_claim_free or the process ends, however it ends; the file holds the
+ * holder's pid), then checks the campaign file under that lock, so every problem of
+ * the output path is found before anything moves and named with the system's reason:
+ *   - its directory missing, not a directory or not writable;
+ *   - PATH being recorded by another process (its lock held);
+ *   - PATH a symbolic link (never followed, --overwrite or not), a directory, not a
+ *     regular file, not writable;
+ *   - PATH non-empty without overwrite (its runs would be lost), or with other hard
+ *     links (replacing it would replace them).
+ * A missing PATH is created empty (and removed again by kb_record_claim_free when still
+ * empty: nothing was recorded); nothing is truncated, kb_record_open(create) does that.
+ * Errors: KB_EINVAL for what the user fixes (exit 2), KB_EIO for system failures. The
+ * lock is on the open file description, so it survives fork (a daemon detaching);
+ * the process that goes on calls kb_record_claim_here. */
+typedef struct kb_claim kb_claim;
+int kb_record_claim(const char *path, int overwrite, kb_claim **out);
+/* After a fork: this process is the holder (its pid into the lock file; only the
+ * holder removes the lock file in kb_record_claim_free, other processes just close). */
+void kb_record_claim_here(kb_claim *c);
+void kb_record_claim_free(kb_claim *c);
+/* 1 when another process holds PATH's claim (*pid: its pid, 0 when unknown), 0 when
+ * none does, or a status. For tools that must not touch a file being recorded
+ * (kb_record_recover asks). */
+int kb_record_being_recorded(const char *path, long *pid);
 
 /* Current UTC time as ISO 8601 ("2026-01-31T12:00:00Z"). */
 void kb_record_iso8601(char *buf, size_t len);
