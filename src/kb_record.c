@@ -1071,8 +1071,7 @@ int kb_record_recover(const char *path, kb_recover_report *rep)
  * for the message of the refused one. */
 struct kb_claim {
     char *path, *lock;
-    int fd;           /* the lock file, flock()ed */
-    pid_t holder;     /* the process that removes the lock file at the end */
+    int fd;           /* the lock file, flock()ed; it names the holder (its pid) */
     int created;      /* the claim created the (empty) campaign file */
     dev_t dev;
     ino_t ino;        /* the campaign file as claimed */
@@ -1241,7 +1240,6 @@ int kb_record_claim(const char *path, int overwrite, kb_claim **out)
         return kb_error(KB_ENOMEM, "out of memory");
     }
     c->fd = -1;
-    c->holder = getpid();
     sprintf(c->lock, "%s.lock", path);
     if ((rc = kb_claim_check_dir(path)) || (rc = kb_claim_lock(path, c->lock, 1, &c->fd, &busy, &held)))
         goto fail;
@@ -1261,10 +1259,8 @@ fail:
 
 void kb_record_claim_here(kb_claim *c)
 {
-    if (!c || c->fd < 0)
-        return;
-    c->holder = getpid();
-    kb_claim_write_pid(c->fd);
+    if (c && c->fd >= 0)
+        kb_claim_write_pid(c->fd);
 }
 
 void kb_record_claim_free(kb_claim *c)
@@ -1272,7 +1268,9 @@ void kb_record_claim_free(kb_claim *c)
     struct stat sb;
     if (!c)
         return;
-    if (c->fd >= 0 && getpid() == c->holder) {
+    /* Only the holder the lock file names ends the claim for all: after a fork the
+     * other process (the one that detached, or a compaction child) just closes. */
+    if (c->fd >= 0 && kb_claim_read_pid(c->fd) == (long)getpid()) {
         /* An empty file the claim made and nothing recorded into: not left behind. */
         if (c->created && lstat(c->path, &sb) == 0 && S_ISREG(sb.st_mode) && sb.st_size == 0 &&
             sb.st_dev == c->dev && sb.st_ino == c->ino)

@@ -151,8 +151,9 @@ int kb_record_recover(const char *path, kb_recover_report *rep);
  * the process that goes on calls kb_record_claim_here. */
 typedef struct kb_claim kb_claim;
 int kb_record_claim(const char *path, int overwrite, kb_claim **out);
-/* After a fork: this process is the holder (its pid into the lock file; only the
- * holder removes the lock file in kb_record_claim_free, other processes just close). */
+/* After a fork: this process is the holder (its pid into the lock file). Only the
+ * process the lock file names removes it in kb_record_claim_free; any other process
+ * sharing the claim just closes its descriptor. */
 void kb_record_claim_here(kb_claim *c);
 void kb_record_claim_free(kb_claim *c);
 /* 1 when another process holds PATH's claim (*pid: its pid, 0 when unknown), 0 when

@@ -1,5 +1,6 @@
 /* test_record — the streaming recorder (kb_record.h): SPEC §5 layout, SWMR live reading
- * from another process, recovery after a writer crash, and a full disk (a file size
+ * from another process, recovery after a writer crash (also before a run's first flush,
+ * read back by the campaign reader), the output claim, and a full disk (a file size
  * limit stands in for it: write() then fails with EFBIG exactly as with ENOSPC). The file
  * is read back with plain HDF5 calls, independent of the code under test. */
 #include "kb_error.h"
@@ -8,6 +9,7 @@
 #include "kb_test.h"
 
 #include <hdf5.h>
+#include <stdio.h>
 #include <signal.h>
 #include <string.h>
 #include <sys/resource.h>
@@ -622,6 +624,189 @@ static void test_compression(void)
     }
 }
 
+
+/* A crash before the first flush of a run (the daemon killed as run 2 began): after
+ * recovery the file has that run with 0 samples, status "incomplete". The campaign
+ * reader leaves it out with a note and reads every other run (kb_file.h); before, it
+ * listed the run and reading it refused the whole file. */
+static void test_crash_before_first_flush(void)
+{
+    kb_geometry g = kb_geometry_default();
+    char p[1100];
+    snprintf(p, sizeof p, "%s/early.h5", getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp");
+    pid_t w = fork();
+    if (w == 0) {
+        kb_recorder *r;
+        kb_run_info b = info_for("F000E000_slow");
+        if (kb_record_open(p, &g, 1, &r))
+            _exit(2);
+        record_run(r, "F090E180_normal", 2000, 500);
+        if (kb_record_run_begin(r, &b))
+            _exit(3);
+        append_range(r, 0, 50); /* buffered, never flushed */
+        raise(SIGKILL);
+        _exit(4);
+    }
+    int st;
+    waitpid(w, &st, 0);
+    KB_CHECK(WIFSIGNALED(st), "writer killed (status %d)", st);
+    kb_recover_report rep;
+    int rc = kb_record_recover(p, &rep);
+    KB_CHECK(rc == KB_OK && rep.nruns == 2, "recover: %s (%zu runs)", kb_strerror(rc), rep.nruns);
+    kb_file *f = NULL;
+    rc = kb_file_open(p, 0, &f);
+    KB_CHECK(rc == KB_OK, "open after recovery: %s", kb_strerror(rc));
+    if (rc)
+        return;
+    KB_CHECK(kb_file_nruns(f) == 1 && !strcmp(kb_file_run_name(f, 0), "F090E180_normal"),
+             "listed: the complete run only (%zu runs)", kb_file_nruns(f));
+    KB_CHECK(kb_file_nnotes(f) == 1 && strstr(kb_file_note(f, 0), "F000E000_slow (incomplete) left out") &&
+                 strstr(kb_file_note(f, 0), "empty"),
+             "note: %s", kb_file_nnotes(f) ? kb_file_note(f, 0) : "(none)");
+    for (size_t i = 0; i < kb_file_nruns(f); i++) {
+        kb_run *run = NULL;
+        rc = kb_file_read_run(f, kb_file_run_name(f, i), &run);
+        KB_CHECK(rc == KB_OK && run->n == 2000, "read %s: %s", kb_file_run_name(f, i), kb_strerror(rc));
+        kb_run_free(run);
+    }
+    /* A program's minimum (the velocity estimate): the complete run passes, and a
+     * minimum above it is bad data, named. */
+    KB_CHECK(kb_file_require_samples(f, 9, "the test") == KB_OK, "2000 samples pass a minimum of 9");
+    rc = kb_file_require_samples(f, 5000, "the test");
+    KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "F090E180_normal") && strstr(kb_strerror(rc), "5000"),
+             "a complete run below the minimum: %s", kb_strerror(rc));
+    kb_file_close(f);
+}
+
+static int exists(const char *p)
+{
+    struct stat sb;
+    return lstat(p, &sb) == 0;
+}
+
+static long file_size(const char *p)
+{
+    struct stat sb;
+    return stat(p, &sb) == 0 ? (long)sb.st_size : -1;
+}
+
+/* kb_record_claim: one table row per refusal (legend: what the path is, overwrite,
+ * a fragment the message must hold), then the lock itself: exclusive, the pid in the
+ * message, kept across a fork by the process that goes on, released and removed at
+ * the end, a stale lock file no obstacle. */
+static void test_claim(void)
+{
+    const char *tmp = getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp";
+    char dir[1024], out[1100], lock[1200], p[1100], q[1100];
+    snprintf(dir, sizeof dir, "%s/claim", tmp);
+    mkdir(dir, 0755);
+    snprintf(out, sizeof out, "%s/camp.h5", dir);
+    snprintf(lock, sizeof lock, "%s.lock", out);
+    unlink(out);
+    unlink(lock);
+
+    /* kinds of path */
+    snprintf(p, sizeof p, "%s/full.h5", dir);
+    FILE *fp = fopen(p, "w");
+    fputs("runs worth keeping", fp);
+    fclose(fp);
+    snprintf(q, sizeof q, "%s/link.h5", dir);
+    unlink(q);
+    KB_CHECK(symlink(p, q) == 0, "symlink");
+    char hard[1100], sub[1100], nodir[1100];
+    snprintf(hard, sizeof hard, "%s/hard.h5", dir);
+    unlink(hard);
+    KB_CHECK(link(p, hard) == 0, "hard link");
+    snprintf(sub, sizeof sub, "%s/sub", dir);
+    mkdir(sub, 0755);
+    snprintf(nodir, sizeof nodir, "%s/no/such/c.h5", dir);
+    static const struct {
+        int which; /* 0 the full file, 1 the symlink to it, 2 a directory, 3 a missing directory, 4 hard-linked */
+        int overwrite;
+        const char *needle;
+    } rows[] = {
+        {0, 0, "already exists"},
+        {1, 1, "symbolic link"},
+        {1, 0, "symbolic link"},
+        {2, 1, "is a directory"},
+        {3, 0, "No such file or directory"},
+        {4, 1, "hard link"},
+    };
+    for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
+        const char *paths[] = {p, q, sub, nodir, hard};
+        kb_claim *c = NULL;
+        int rc = kb_record_claim(paths[rows[i].which], rows[i].overwrite, &c);
+        KB_CHECK(rc == KB_EINVAL && !c && strstr(kb_strerror(rc), rows[i].needle),
+                 "row %zu (%s, overwrite %d): refused with '%s': %s", i, paths[rows[i].which], rows[i].overwrite,
+                 rows[i].needle, kb_strerror(rc));
+    }
+    KB_CHECK(file_size(p) == 18, "the refused paths left the file alone (%ld bytes)", file_size(p));
+    unlink(hard);
+    kb_claim *c0 = NULL;
+    KB_CHECK(kb_record_claim(p, 1, &c0) == KB_OK, "overwrite claims a lone file: %s", kb_strerror(KB_EINVAL));
+    KB_CHECK(file_size(p) == 18, "a claim truncates nothing (%ld bytes)", file_size(p));
+    kb_record_claim_free(c0);
+    KB_CHECK(exists(p), "the existing file stays after the claim ends");
+
+    /* the lock */
+    kb_claim *c = NULL, *c2 = NULL;
+    int rc = kb_record_claim(out, 0, &c);
+    KB_CHECK(rc == KB_OK && exists(out) && file_size(out) == 0 && exists(lock), "claim a new file: %s",
+             kb_strerror(rc));
+    for (int ow = 0; ow <= 1; ow++) {
+        char want[64];
+        snprintf(want, sizeof want, "pid %ld", (long)getpid());
+        rc = kb_record_claim(out, ow, &c2);
+        KB_CHECK(rc == KB_EINVAL && !c2 && strstr(kb_strerror(rc), "being recorded") && strstr(kb_strerror(rc), want),
+                 "second claim (overwrite %d) refused, naming the holder: %s", ow, kb_strerror(rc));
+    }
+    long pid = 0;
+    KB_CHECK(kb_record_being_recorded(out, &pid) == 1 && pid == getpid(), "being recorded by us (%ld)", pid);
+    kb_recover_report rep;
+    rc = kb_record_recover(out, &rep);
+    KB_CHECK(rc == KB_EINVAL && strstr(kb_strerror(rc), "being recorded"), "recover refused: %s", kb_strerror(rc));
+
+    /* detaching: the child goes on holding it, the parent lets go */
+    int go[2], said[2];
+    KB_CHECK(pipe(go) == 0 && pipe(said) == 0, "pipes");
+    pid_t ch = fork();
+    if (ch == 0) {
+        char x;
+        kb_record_claim_here(c);
+        if (write(said[1], "h", 1) != 1 || read(go[0], &x, 1) != 1)
+            _exit(2);
+        kb_record_claim_free(c);
+        _exit(0);
+    }
+    char x;
+    KB_CHECK(read(said[0], &x, 1) == 1, "child holds the claim");
+    kb_record_claim_free(c); /* the parent, no longer the holder: closes only */
+    KB_CHECK(exists(lock) && kb_record_being_recorded(out, &pid) == 1 && pid == ch,
+             "after the parent let go the child holds it (pid %ld, child %ld)", pid, (long)ch);
+    KB_CHECK(write(go[1], "g", 1) == 1, "tell the child");
+    int st;
+    waitpid(ch, &st, 0);
+    KB_CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0, "child ended (%d)", st);
+    KB_CHECK(!exists(lock) && !exists(out), "the holder removed the lock and the empty file it created");
+    KB_CHECK(kb_record_being_recorded(out, &pid) == 0, "nobody records it now");
+
+    /* a holder killed leaves its lock file, unlocked: no obstacle */
+    ch = fork();
+    if (ch == 0) {
+        kb_claim *k = NULL;
+        if (kb_record_claim(out, 0, &k) != KB_OK)
+            _exit(2);
+        raise(SIGKILL);
+        _exit(3);
+    }
+    waitpid(ch, &st, 0);
+    KB_CHECK(WIFSIGNALED(st) && exists(lock), "a killed holder left its lock file");
+    rc = kb_record_claim(out, 0, &c);
+    KB_CHECK(rc == KB_OK, "a stale lock file is taken: %s", kb_strerror(rc));
+    kb_record_claim_free(c);
+    close(go[0]), close(go[1]), close(said[0]), close(said[1]);
+}
+
 int main(void)
 {
     test_layout();
@@ -630,6 +815,8 @@ int main(void)
     test_crash();
     test_full_disk();
     test_not_campaign();
+    test_crash_before_first_flush();
+    test_claim();
     KB_CHECK(kb_record_recover("/nonexistent/x.h5", NULL) != KB_OK, "missing file refused");
     return kb_test_done("test_record");
 }
