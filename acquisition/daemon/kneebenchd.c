@@ -159,17 +159,17 @@ static int load_config(struct options *o, kb_config *cfg)
     return KB_EXIT_OK;
 }
 
-/* The campaign file, before anything else: it is created anew (truncated), and an
- * existing one holds recorded runs, so it is replaced only when asked. An empty file
- * (mktemp) holds nothing and is taken as it is. */
+static kb_claim *g_claim; /* the campaign file's, released in teardown */
+
+/* One writer per campaign file, claimed before anything else (kb_record.h): a file
+ * being recorded, an existing one without --overwrite, a symlink, a missing or
+ * unwritable directory are refused here, before the frame is contacted. */
 static int claim_output(const struct options *o, const kb_config *cfg)
 {
-    struct stat st;
-    if (!o->overwrite && lstat(cfg->output, &st) == 0 && (!S_ISREG(st.st_mode) || st.st_size > 0)) {
-        kb_err("campaign file %s already exists; not overwriting it (its runs would be lost): "
-               "give another file with -o/--out (or output in the configuration), move it away, "
-               "or pass --overwrite to replace it", cfg->output);
-        return KB_EXIT_USAGE;
+    int rc = kb_record_claim(cfg->output, o->overwrite, &g_claim);
+    if (rc != KB_OK) {
+        kb_err("%s", kb_strerror(rc));
+        return rc == KB_EINVAL ? KB_EXIT_USAGE : KB_EXIT_FAIL;
     }
     return KB_EXIT_OK;
 }
@@ -202,8 +202,14 @@ static int open_plan(const struct options *o, kb_config *cfg, struct acq *a)
     size_t nids = 0;
     int rc;
     if (copy) {
-        for (char *t = strtok(copy, ","); t && nids < KB_CONFIG_MAX_RUNS; t = strtok(NULL, ","))
+        for (char *t = strtok(copy, ","); t; t = strtok(NULL, ",")) {
+            if (nids == KB_CONFIG_MAX_RUNS) {
+                kb_err("--runs: more than %d run ids; record the campaign in parts", KB_CONFIG_MAX_RUNS);
+                free(copy);
+                return KB_EXIT_USAGE;
+            }
             ids[nids++] = t;
+        }
     } else
         for (size_t i = 0; i < cfg->nruns; i++)
             ids[nids++] = cfg->runs[i];
@@ -233,6 +239,7 @@ static int start_service(const struct options *o, const kb_config *cfg)
         kb_err("cannot detach: %s", strerror(errno));
         return KB_EXIT_FAIL;
     }
+    kb_record_claim_here(g_claim); /* detached: this process holds the claim */
     if (cfg->pid_file[0] && service_pidfile(cfg->pid_file) < 0)
         return KB_EXIT_FAIL;
     service_signals();
@@ -329,6 +336,7 @@ static int teardown(struct acq *a, struct writer *w, struct campaign *c, int cod
     free(a->sel);
     free(g_run_ids);
     free(c->summ);
+    kb_record_claim_free(g_claim);
     service_end();
     kb_log_finish();
     /* After a failed write HDF5 keeps a half-closed file that its exit-time cleanup
