@@ -7,7 +7,8 @@
  *   case        what the row tries
  *   pos, force  the measurement, m and N
  *   time        frame time of the sample, s
- *   prev_pos, prev_time  the previous sample (IL_HISTORY rows)
+ *   prev_pos, prev_time  the previous sample (IL_HISTORY rows); the frame time step
+ *               must lie in [P/2, 3P/2], P one period (a lockstep frame's window)
  *   terr        tracking error against the commands sent, m
  *   status      the frame's status word (KB_ST_INTERLOCK: latched by the frame)
  *   checks      IL_* besides plausibility and the latch
@@ -32,7 +33,6 @@ static const struct interlock_limits L = {
     .plausible_max_m = 0.032,
     .load_cell_range_n = 10000.0,
     .rate_max_m_s = 1.0,
-    .time_tol_s = 0.5 * P,
 };
 
 struct row {
@@ -96,7 +96,8 @@ int main(void)
                            .run_time = r->time};
         struct interlock_in in = {.m = &m, .time = r->time, .checks = r->checks,
                                   .tracking_error = r->terr, .prev_time = r->prev_time,
-                                  .prev_position = r->prev_pos, .expected_dt = P};
+                                  .prev_position = r->prev_pos, .dt_lo = 0.5 * P,
+                                  .dt_hi = 1.5 * P};
         char why[512];
         int got = interlock_check(&L, &in, why, sizeof why);
         KB_CHECK(got == r->want, "%s: verdict %s, want %s (%s)", r->name, verdict[got],

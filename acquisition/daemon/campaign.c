@@ -220,6 +220,7 @@ struct run {
     struct tracker trk;
     uint64_t k, samples, late_n, missed, gaps;
     uint64_t last_k;          /* slot of the last stored sample */
+    double last_send, last_recv; /* host clock around its exchange */
     double base, offset, last_time, last_host, last_position, t_run0, last_sent;
     int first, pending_gap, have_sent;
 };
@@ -266,6 +267,25 @@ static int run_gap(struct acq *a, struct run *r)
     return rc;
 }
 
+/* The frame time step since the last stored sample that the host's clock allows: on a
+ * lockstep frame one period per slot (within half a period); in real time the frame
+ * took each measurement between the host's send and its read of the answer, so the step
+ * lies between (send now - read then) and (read now - send then), widened by
+ * FRAME_TIME_SLACK_S for the frame's own latency. A stalled frame (or host) thus
+ * widens it by the stall, whereas a frame clock that jumps or lags does not fit. */
+#define FRAME_TIME_SLACK_S 0.1
+static void frame_step_window(const struct acq *a, const struct run *r, double *lo, double *hi)
+{
+    if (a->lockstep) {
+        double want = (double)(r->k - r->last_k) * a->period_s;
+        *lo = want - 0.5 * a->period_s;
+        *hi = want + 0.5 * a->period_s;
+        return;
+    }
+    *lo = a->t_send - r->last_recv - FRAME_TIME_SLACK_S;
+    *hi = a->t_recv - r->last_send + FRAME_TIME_SLACK_S;
+}
+
 /* The measurement of slot r->k, sent command x: checked by interlock_check, stored
  * unless implausible (an implausible measurement is never data: it ends the run). */
 static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, double x, int late,
@@ -300,8 +320,8 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
     struct interlock_in in = {
         .m = m, .time = s.time, .checks = history ? IL_RUN : IL_RUN & ~IL_HISTORY,
         .tracking_error = tracking_error(&r->trk, s.time, m->position),
-        .prev_time = r->last_time, .prev_position = r->last_position,
-        .expected_dt = a->lockstep ? (double)(r->k - r->last_k) * a->period_s : t_host - r->last_host};
+        .prev_time = r->last_time, .prev_position = r->last_position};
+    frame_step_window(a, r, &in.dt_lo, &in.dt_hi);
     int verdict = interlock_check(&a->il, &in, why, sizeof why);
     if (verdict == IL_IMPLAUSIBLE) {
         snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.200s at sample %llu", why,
@@ -332,6 +352,8 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
     r->last_time = s.time;
     r->last_host = t_host;
     r->last_position = m->position;
+    r->last_send = a->t_send;
+    r->last_recv = a->t_recv;
     r->last_k = r->k++;
     if (verdict == IL_TRIP) {
         snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.240s", why);

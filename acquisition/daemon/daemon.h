@@ -112,6 +112,7 @@ struct acq {
     int last_plausible;   /* it passed the plausibility checks: a move may start there */
     double lost_since;    /* the link failed then, and no exchange has succeeded since; 0: up */
     int final_try;        /* one more connection attempt, even after giving up */
+    double t_send, t_recv; /* host clock: the last command sent, its answer read */
     struct writer *w;
     char stop_reason[256];
 };

@@ -42,11 +42,13 @@ static int plausible(const struct interlock_limits *l, const struct interlock_in
     int time_finite = isfinite(in->time); /* the first sample of a stretch too */
     int time_forward = !history || !time_finite || dt > 0;
     int time_period = !history || !time_finite || !time_forward ||
-                      fabs(dt - in->expected_dt) <= l->time_tol_s;
-    /* The rate over the frame's own step when that is sound, else the host's. */
-    double rdt = time_finite && time_forward && time_period ? dt : in->expected_dt;
-    double rate = history && pos_finite ? fabs(m->position - in->prev_position) / rdt : 0;
-    int rate_ok = !history || !pos_finite || !pos_in_stroke || !(rate > l->rate_max_m_s);
+                      (dt >= in->dt_lo && dt <= in->dt_hi);
+    /* The rate over the frame's own step, when that is sound (else the time is what is
+     * wrong, and said so). */
+    int time_ok = time_finite && time_forward && time_period;
+    double rate = history && pos_finite && time_ok ? fabs(m->position - in->prev_position) / dt : 0;
+    int rate_ok = !history || !pos_finite || !pos_in_stroke || !time_ok ||
+                  !(rate > l->rate_max_m_s);
 
     int ok = pos_finite && pos_in_stroke && rate_ok && force_finite && force_in_range &&
              time_finite && time_forward && time_period;
@@ -71,7 +73,7 @@ static int plausible(const struct interlock_limits *l, const struct interlock_in
     if (!time_forward)
         SAY("frame time %.6f s not after %.6f s", in->time, in->prev_time);
     if (!time_period)
-        SAY("frame time step %.6f s, expected %.6f s", dt, in->expected_dt);
+        SAY("frame time step %.6f s outside [%.6f, %.6f] s", dt, in->dt_lo, in->dt_hi);
 #undef SAY
     return 0;
 }

@@ -19,7 +19,6 @@ struct interlock_limits {
     double plausible_min_m, plausible_max_m; /* the stroke with a margin */
     double load_cell_range_n;                /* |force| the load cell can report */
     double rate_max_m_s;                     /* a position rate the actuator can have */
-    double time_tol_s;                       /* frame time step vs the expected step */
 };
 
 /* Which checks apply besides plausibility and the frame's own latch (always). */
@@ -36,9 +35,10 @@ struct interlock_in {
     double time;            /* frame time of this sample, s (the run time, as stored) */
     unsigned checks;        /* IL_* */
     double tracking_error;  /* m (IL_TRACKING) */
-    /* IL_HISTORY: the previous sample of this stretch (same run, no gap between) */
+    /* IL_HISTORY: the previous sample of this stretch (same run, no gap between), and
+     * the frame time step the host's clock allows since it: [dt_lo, dt_hi] s */
     double prev_time, prev_position;
-    double expected_dt;     /* s the host counts between the two exchanges */
+    double dt_lo, dt_hi;
 };
 
 enum interlock_verdict {

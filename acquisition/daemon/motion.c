@@ -58,9 +58,6 @@ int profile_limits(struct acq *a)
         .plausible_max_m = fmax(l.smax, c->position_max_m) + STROKE_MARGIN_M,
         .load_cell_range_n = fmax(c->load_cell_range_n, c->force_max_n),
         .rate_max_m_s = RATE_FACTOR * vact,
-        /* Lockstep: every exchange is one period exactly. Real time: the frame's clock
-         * against the host's, with room for a loaded host's scheduling. */
-        .time_tol_s = a->lockstep ? 0.5 * a->period_s : 0.5 + 0.5 * a->period_s,
     };
     return KB_OK;
 }
@@ -194,14 +191,17 @@ int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t
 {
     kb_frame_cmd c = {.control = control, .run = a->runno, .seq = ++a->seq, .position_cmd = x};
     int rc = command_guard(a, x);
-    if (rc == KB_OK)
+    if (rc == KB_OK) {
+        a->t_send = now_mono();
         rc = kb_link_send(a->link, &c);
+    }
     if (rc != KB_OK)
         return rc;
     if (p)
         pacer_sleep_until(p, next);
     if ((rc = kb_link_receive(a->link, m)) != KB_OK)
         return rc;
+    a->t_recv = now_mono();
     char why[256];
     struct interlock_in in = {.m = m};
     a->last = *m;
