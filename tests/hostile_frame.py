@@ -155,25 +155,24 @@ class Frame:
             x = math.nan
         elif fault == "absurd-position":
             x = 1e30
-        elif fault == "time-backwards":
-            if self.time_offset == 0.0:
-                self.time_offset = -10 * DT
-            clock, run_time = self.clock + self.time_offset, self.run_time + self.time_offset
         elif fault == "time-stuck":
-            if self.frozen is None:
-                self.frozen = (clock, run_time)
             clock, run_time = self.frozen
         elif fault == "time-nan":
             clock = run_time = math.nan
-        elif fault == "stuck-actuator":
-            if self.stuck_x is None:
-                self.stuck_x = self.x
-            echo = self.stuck_x
-        if fault != "time-stuck" and self.frozen is not None:
-            self.frozen = None
         return ([status, 0, self.seq, self.run] + words(">I", self.sample & 0xFFFFFFFF) +
                 words(">d", clock) + words(">d", run_time) + words(">f", x) +
                 words(">f", force) + words(">f", echo) + words(">I", self.run_sample & 0xFFFFFFFF))
+
+    def fault_step(self, fault):
+        """The state a fault keeps, once per FC 0x17 reply (fault None: a normal one)."""
+        if fault == "time-backwards" and self.time_offset == 0.0:
+            self.time_offset = -10 * DT  # one step back, then on from there
+        if fault == "time-stuck" and self.frozen is None:
+            self.frozen = (self.clock + self.time_offset, self.run_time + self.time_offset)
+        if fault != "time-stuck":
+            self.frozen = None
+        if fault == "stuck-actuator" and self.stuck_x is None:
+            self.stuck_x = self.x  # and for ever: the actuator does not follow
 
     def read(self, addr, n, fault=None):
         regs = [0] * MAP_SIZE
@@ -311,6 +310,7 @@ def serve_request(fr, adu):
             e = fr.write(wa, list(struct.unpack(">%dH" % wn, pdu[9:9 + nb])))
             if e:
                 return [exception(head, fc, e)]
+            fr.fault_step(kind if fault else None)
             regs = fr.read(ra, rn, kind if fault else None)
             count = 2 * rn - 2 if fault and kind == "bad-byte-count" else 2 * rn
             rsp = head(2 + 2 * rn) + bytes([fc, count]) + struct.pack(">%dH" % rn, *regs)
