@@ -11,7 +11,8 @@
 #   group    which make-check script runs it
 #   frame    hostile_frame.py options: the fault and its cue. @LAST@ is the run's last
 #            sample (the answer the ramp to the safe position starts from)
-#   give_up  reconnect.give_up_s for the daemon [s]
+#   config   the daemon's settings besides the defaults, NAME=VALUE: give_up_s
+#            (reconnect.give_up_s [s]), register_base (frame.register_base)
 #   exit     the exit status kneebenchd must end with (kneebench(1) codes)
 #   says     an extended regex the daemon's log or output must match ('-': none)
 #   never    an extended regex they must not match ('-': none); in both, ';' separates
@@ -24,7 +25,8 @@
 #              safe         the actuator is at the safe position when the frame stops
 #              safecmd      SAFE was commanded after the fault began
 #              took:S       the daemon kept trying at least S seconds (give_up_s)
-# Every row also requires: the daemon ends within $BOUND s (a move must be bounded); the
+# clean and wrong_register_base are control rows: no fault; the frame is right and the
+# configuration is not. Every row also requires: the daemon ends within $BOUND s (a move must be bounded); the
 # frame received no command non-finite or outside its stroke (bad_commands 0); the fault
 # was injected (faults > 0); every stored dataset finite and time strictly increasing.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
@@ -33,29 +35,31 @@ BOUND=${KB_FAULT_BOUND:-12}
 RUN=F000E000_normal
 
 ROWS=$(grep -v '^#' <<'EOF'
-# row               | group      | frame                                                   | give_up | exit | says                                      | never                                  | checks
-nan_force           | measure    | --fault nan-force --in-run 1 --from 300 --count 5       | 5   | 5 | -                                          | -                                      | aborted:force safe safecmd
-nan_position        | measure    | --fault nan-position --in-run 1 --from 300 --count 5    | 5   | 5 | -                                          | -                                      | aborted:position safe safecmd
-absurd_position     | measure    | --fault absurd-position --in-run 1 --from 300 --count 5 | 5   | 5 | -                                          | -                                      | aborted:position safe safecmd
-time_backwards      | measure    | --fault time-backwards --in-run 1 --from 300            | 5   | 5 | -                                          | -                                      | aborted:time safecmd
-time_stuck          | measure    | --fault time-stuck --in-run 1 --from 300 --count 5      | 5   | 5 | -                                          | -                                      | aborted:time safe safecmd
-time_nan            | measure    | --fault time-nan --in-run 1 --from 300 --count 5        | 5   | 5 | -                                          | -                                      | aborted:time safe safecmd
-stuck_actuator      | measure    | --fault stuck-actuator --in-run 1 --from 300            | 5   | 5 | -                                          | -                                      | aborted:tracking safecmd
-approach_nan        | moves      | --fault nan-position --from 0 --count 3                 | 5   | 5 | interlock                                  | -                                      | -
-approach_absurd     | moves      | --fault absurd-position --from 0 --count 3              | 5   | 5 | interlock                                  | -                                      | -
-safe_ramp_nan       | moves      | --fault nan-position --in-run 1 --from @LAST@ --count 1 | 5   | 5 | interlock                                  | -                                      | aborted:position
-safe_ramp_absurd    | moves      | --fault absurd-position --in-run 1 --from @LAST@ --count 1 | 5 | 5 | interlock                                  | -                                      | aborted:position
-no_at_safe          | moves      | --fault no-at-safe                                      | 5   | 5 | error: .*safe                              | frame at the safe position             | safecmd
-busy_short          | exceptions | --fault exception --code 6 --in-run 1 --from 300 --count 4   | 5 | 0 | server device busy                   | register_base                          | complete
-gateway_path_short  | exceptions | --fault exception --code 10 --in-run 1 --from 300 --count 4  | 5 | 0 | gateway path unavailable             | register_base                          | complete
-gateway_target_short| exceptions | --fault exception --code 11 --in-run 1 --from 300 --count 4  | 5 | 0 | gateway target device failed to respond | register_base                       | complete
-busy_long           | exceptions | --fault exception --code 6 --in-run 1 --from 300 --seconds 4 | 1.5 | 4 | server device busy                 | register_base                          | aborted:. safecmd took:1.5
-exception_12        | exceptions | --fault exception --code 12 --in-run 1 --from 300 --count 3  | 5 | 4 | exception code 12 \(not defined by the Modbus specification\) | Invalid CRC;Unknown error;register_base | aborted:.
-exception_0         | exceptions | --fault exception --code 0 --in-run 1 --from 300 --count 3   | 5 | 4 | exception code 0 \(not defined by the Modbus specification\)  | Invalid CRC;Unknown error;register_base | aborted:.
-byte_count          | stream     | --fault bad-byte-count --in-run 1 --from 300 --count 1  | 5   | 0 | byte count 42.*expected 44                 | -                                      | complete
-duplicate_reply     | stream     | --fault duplicate-reply --in-run 1 --from 300 --count 1 | 5   | 0 | -                                          | -                                      | complete whole safe
-drop_flaky_short    | stream     | --fault drop --in-run 1 --from 300 --seconds 2          | 5   | 0 | link back                                  | -                                      | complete safe
-drop_flaky_long     | stream     | --fault drop --in-run 1 --from 300 --seconds 6          | 1.5 | 4 | -                                          | -                                      | aborted:. safecmd took:1.5
+# row                | group      | frame                                                        | config            | exit | says                                                          | never                                   | checks
+clean                | measure    | --fault none                                                 | give_up_s=5       | 0    | -                                                             | -                                       | complete whole safe
+wrong_register_base  | exceptions | --fault none                                                 | register_base=100 | 2    | register_base                                                 | -                                       | -
+nan_force            | measure    | --fault nan-force --in-run 1 --from 300 --count 5            | give_up_s=5       | 5    | -                                                             | -                                       | aborted:force safe safecmd
+nan_position         | measure    | --fault nan-position --in-run 1 --from 300 --count 5         | give_up_s=5       | 5    | -                                                             | -                                       | aborted:position safe safecmd
+absurd_position      | measure    | --fault absurd-position --in-run 1 --from 300 --count 5      | give_up_s=5       | 5    | -                                                             | -                                       | aborted:position safe safecmd
+time_backwards       | measure    | --fault time-backwards --in-run 1 --from 300                 | give_up_s=5       | 5    | -                                                             | -                                       | aborted:time safecmd
+time_stuck           | measure    | --fault time-stuck --in-run 1 --from 300 --count 5           | give_up_s=5       | 5    | -                                                             | -                                       | aborted:time safe safecmd
+time_nan             | measure    | --fault time-nan --in-run 1 --from 300 --count 5             | give_up_s=5       | 5    | -                                                             | -                                       | aborted:time safe safecmd
+stuck_actuator       | measure    | --fault stuck-actuator --in-run 1 --from 300                 | give_up_s=5       | 5    | -                                                             | -                                       | aborted:tracking safecmd
+approach_nan         | moves      | --fault nan-position --from 0 --count 3                      | give_up_s=5       | 5    | interlock                                                     | -                                       | -
+approach_absurd      | moves      | --fault absurd-position --from 0 --count 3                   | give_up_s=5       | 5    | interlock                                                     | -                                       | -
+safe_ramp_nan        | moves      | --fault nan-position --in-run 1 --from @LAST@ --count 1      | give_up_s=5       | 5    | interlock                                                     | -                                       | aborted:position
+safe_ramp_absurd     | moves      | --fault absurd-position --in-run 1 --from @LAST@ --count 1   | give_up_s=5       | 5    | interlock                                                     | -                                       | aborted:position
+no_at_safe           | moves      | --fault no-at-safe                                           | give_up_s=5       | 5    | error: .*safe                                                 | frame at the safe position              | safecmd
+busy_short           | exceptions | --fault exception --code 6 --in-run 1 --from 300 --count 4   | give_up_s=5       | 0    | server device busy                                            | register_base                           | complete
+gateway_path_short   | exceptions | --fault exception --code 10 --in-run 1 --from 300 --count 4  | give_up_s=5       | 0    | gateway path unavailable                                      | register_base                           | complete
+gateway_target_short | exceptions | --fault exception --code 11 --in-run 1 --from 300 --count 4  | give_up_s=5       | 0    | gateway target device failed to respond                       | register_base                           | complete
+busy_long            | exceptions | --fault exception --code 6 --in-run 1 --from 300 --seconds 4 | give_up_s=1.5     | 4    | server device busy                                            | register_base                           | aborted:. safecmd took:1.5
+exception_12         | exceptions | --fault exception --code 12 --in-run 1 --from 300 --count 3  | give_up_s=5       | 4    | exception code 12 \(not defined by the Modbus specification\) | Invalid CRC;Unknown error;register_base | aborted:.
+exception_0          | exceptions | --fault exception --code 0 --in-run 1 --from 300 --count 3   | give_up_s=5       | 4    | exception code 0 \(not defined by the Modbus specification\)  | Invalid CRC;Unknown error;register_base | aborted:.
+byte_count           | stream     | --fault bad-byte-count --in-run 1 --from 300 --count 1       | give_up_s=5       | 0    | byte count 42.*expected 44                                    | -                                       | complete
+duplicate_reply      | stream     | --fault duplicate-reply --in-run 1 --from 300 --count 1      | give_up_s=5       | 0    | -                                                             | -                                       | complete whole safe
+drop_flaky_short     | stream     | --fault drop --in-run 1 --from 300 --seconds 2               | give_up_s=5       | 0    | link back                                                     | -                                       | complete safe
+drop_flaky_long      | stream     | --fault drop --in-run 1 --from 300 --seconds 6               | give_up_s=1.5     | 4    | -                                                             | -                                       | aborted:. safecmd took:1.5
 EOF
 )
 
@@ -103,11 +107,19 @@ PYEOF
 # run_row NAME OPTS GIVE_UP EXIT SAYS NEVER CHECKS: one fault, one campaign; prints why
 # it failed and returns 1, or returns 0.
 run_row() {
-    local name=$1 opts=${2//@LAST@/$LAST} give_up=$3 want=$4 says=${5//;/|} never=${6//;/|} checks=$7
-    local d="$T/$name" counts rc t0 t1 msg
+    local name=$1 opts=${2//@LAST@/$LAST} config=$3 want=$4 says=${5//;/|} never=${6//;/|} checks=$7
+    local d="$T/$name" counts rc t0 t1 msg give_up=5 base=0 kv
     mkdir -p "$d"
     counts="$d/counts"
-    printf 'frame = { timeout_s = 0.3; };\nreconnect = { give_up_s = %s; };\n' "$give_up" >"$d/kneebenchd.conf"
+    for kv in $config; do
+        case $kv in
+        give_up_s=*) give_up=${kv#*=} ;;
+        register_base=*) base=${kv#*=} ;;
+        *) fail "row $name: unknown setting '$kv'" ;;
+        esac
+    done
+    printf 'frame = { timeout_s = 0.3; register_base = %s; };\nreconnect = { give_up_s = %s; };\n' \
+        "$base" "$give_up" >"$d/kneebenchd.conf"
     # shellcheck disable=SC2086
     start_hostile_frame "$name" --counts "$counts" $opts
     t0=$(date +%s.%N)
@@ -129,7 +141,10 @@ run_row() {
     safe=$(sed -n 's/^at_safe //p' "$counts")
     safecmd=$(sed -n 's/^safe_after_fault //p' "$counts")
     [ "$bad" = 0 ] || { echo "  $name: FAIL: the frame received $bad commands non-finite or outside its stroke"; return 1; }
-    [ "${faults:-0}" -gt 0 ] || { echo "  $name: FAIL: the fault was never injected (cue not reached)"; return 1; }
+    case " $opts " in
+    *" --fault none "*) ;; # the control rows: nothing to inject
+    *) [ "${faults:-0}" -gt 0 ] || { echo "  $name: FAIL: the fault was never injected (cue not reached)"; return 1; } ;;
+    esac
     [ "$rc" -eq "$want" ] || { echo "  $name: FAIL: exit $rc, want $want"; return 1; }
     [ "$says" = - ] || grep -qiE -- "$says" "$d/out" || { echo "  $name: FAIL: nothing in the log matches '$says'"; return 1; }
     [ "$never" = - ] || ! grep -qiE -- "$never" "$d/out" ||
@@ -160,11 +175,11 @@ select_rows() {
 }
 
 failed="" n=0
-while IFS='|' read -r name group opts give_up want says never checks; do
+while IFS='|' read -r name group opts config want says never checks; do
     name=$(trim "$name")
     [ -n "$name" ] || continue
     n=$((n + 1))
-    if run_row "$name" "$(trim "$opts")" "$(trim "$give_up")" "$(trim "$want")" "$(trim "$says")" \
+    if run_row "$name" "$(trim "$opts")" "$(trim "$config")" "$(trim "$want")" "$(trim "$says")" \
         "$(trim "$never")" "$(trim "$checks")"; then
         echo "ok: $name"
     else
