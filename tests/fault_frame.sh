@@ -70,37 +70,48 @@ LAST=$("$PY" -c 'import sys, h5py; print(h5py.File(sys.argv[1], "r")["runs/" + s
 
 trim() { local s=$1; s=${s#"${s%%[![:space:]]*}"}; printf '%s' "${s%"${s##*[![:space:]]}"}"; }
 
-# check_file FILE CHECKS: the campaign file's run against the row's checks (h5py).
-check_file() {
-    "$PY" - "$1" "$PLAN" "$RUN" "$2" <<'PYEOF'
+# check_files LIST: each row's campaign file against its checks (h5py), one process for
+# all rows (importing h5py costs a second on a loaded machine). LIST: lines "ROW FILE
+# CHECKS...". Prints "ok ROW: ..." or "FAIL ROW: why" for each.
+check_files() {
+    "$PY" - "$1" "$PLAN" "$RUN" <<'PYEOF'
 import os, re, sys
 import h5py, numpy as np
-path, plan, run, checks = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4].split()
-want = [c for c in checks if c.split(":")[0] in ("aborted", "complete", "whole")]
-if not os.path.exists(path) or os.path.getsize(path) == 0 or "runs/" + run not in h5py.File(path, "r"):
-    assert not want, "no run recorded, but the row wants %s" % want
-    sys.exit(0)
-g = h5py.File(path, "r")["runs/" + run]
-n = g["time"].shape[0]
-for d in g:
-    v = g[d][:]
-    assert v.shape == (n,), (d, v.shape, n)
-    if v.dtype.kind == "f":
-        bad = np.flatnonzero(~np.isfinite(v))
-        assert not len(bad), "dataset %s: %d non-finite values stored, first at %d" % (d, len(bad), bad[0])
-t = g["time"][:]
-assert np.all(np.diff(t) > 0), "time not strictly increasing at sample %d" % np.flatnonzero(np.diff(t) <= 0)[0]
-status, reason = g.attrs["status"], g.attrs.get("stop_reason", "")
-for c in want:
-    if c.startswith("aborted:"):
-        assert status == "aborted", "run %s, want aborted" % status
-        assert re.search(c[8:], reason, re.I), "stop_reason %r does not name %r" % (reason, c[8:])
-    elif c == "complete":
-        assert status == "complete", "run %s (%s), want complete" % (status, reason)
-    elif c == "whole":
-        planned = h5py.File(plan, "r")["runs/" + run + "/position_cmd"].shape[0]
-        assert n == planned, "%d samples of %d planned" % (n, planned)
-print("file: run %s, %d samples, stop_reason %r" % (status, n, reason))
+planned = h5py.File(sys.argv[2], "r")["runs/" + sys.argv[3] + "/position_cmd"].shape[0]
+run = sys.argv[3]
+
+def check(path, checks):
+    want = [c for c in checks if c.split(":")[0] in ("aborted", "complete", "whole")]
+    if not os.path.exists(path) or os.path.getsize(path) == 0 or "runs/" + run not in h5py.File(path, "r"):
+        assert not want, "no run recorded, but the row wants %s" % want
+        return "no run recorded"
+    g = h5py.File(path, "r")["runs/" + run]
+    n = g["time"].shape[0]
+    for d in g:
+        v = g[d][:]
+        assert v.shape == (n,), (d, v.shape, n)
+        if v.dtype.kind == "f":
+            bad = np.flatnonzero(~np.isfinite(v))
+            assert not len(bad), "dataset %s: %d non-finite values stored, first at %d" % (d, len(bad), bad[0])
+    t = g["time"][:]
+    assert np.all(np.diff(t) > 0), "time not strictly increasing at sample %d" % np.flatnonzero(np.diff(t) <= 0)[0]
+    status, reason = g.attrs["status"], g.attrs.get("stop_reason", "")
+    for c in want:
+        if c.startswith("aborted:"):
+            assert status == "aborted", "run %s, want aborted" % status
+            assert re.search(c[8:], reason, re.I), "stop_reason %r does not name %r" % (reason, c[8:])
+        elif c == "complete":
+            assert status == "complete", "run %s (%s), want complete" % (status, reason)
+        elif c == "whole":
+            assert n == planned, "%d samples of %d planned" % (n, planned)
+    return "run %s, %d samples, stop_reason %r" % (status, n, reason)
+
+for line in open(sys.argv[1]):
+    row, path, *checks = line.split()
+    try:
+        print("ok %s: file: %s" % (row, check(path, checks)))
+    except AssertionError as e:
+        print("FAIL %s: the campaign file: %s" % (row, e))
 PYEOF
 }
 
@@ -158,8 +169,7 @@ run_row() {
                 { echo "  $name: FAIL: gave up before ${took#took:} s"; return 1; } ;;
         esac
     done
-    check_file "$d/campaign.h5" "$checks" 2>&1 | tail -n 2 | sed 's/^/    /'
-    [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "  $name: FAIL: the campaign file"; return 1; }
+    echo "$name $d/campaign.h5 $checks" >>"$T/file_checks"
     return 0
 }
 
@@ -181,11 +191,17 @@ while IFS='|' read -r name group opts config want says never checks; do
     n=$((n + 1))
     if run_row "$name" "$(trim "$opts")" "$(trim "$config")" "$(trim "$want")" "$(trim "$says")" \
         "$(trim "$never")" "$(trim "$checks")"; then
-        echo "ok: $name"
+        echo "  $name: daemon and frame as expected (file checked below)"
     else
         failed="$failed $name"
     fi
 done <<<"$(select_rows "$@")"
 [ "$n" -gt 0 ] || fail "no row selected by '$*'"
+if [ -s "$T/file_checks" ]; then
+    check_files "$T/file_checks" >"$T/file_results" 2>&1 || fail "checking the files: $(tail -n 3 "$T/file_results")"
+    sed 's/^/  /' "$T/file_results"
+    failed="$failed $(sed -n 's/^FAIL \([^:]*\):.*/\1/p' "$T/file_results" | tr '\n' ' ')"
+    failed=$(echo $failed)
+fi
 [ -z "$failed" ] || { echo "FAIL:$failed ($(echo $failed | wc -w) of $n rows)"; exit 1; }
 echo "PASS ($n rows)"
