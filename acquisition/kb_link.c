@@ -1,5 +1,6 @@
-/* The frame link over libmodbus. Floats are packed by kb_regmap (libmodbus 3.1.6's
- * modbus_set_float_* have the wrong word order, SPEC §9). */
+/* The frame link: libmodbus connects, the requests and answers are ours (why: before
+ * link_send_pdu). Floats are packed by kb_regmap (libmodbus 3.1.6's modbus_set_float_*
+ * have the wrong word order, SPEC §9). */
 #define _GNU_SOURCE /* ppoll */
 #include "kb_link.h"
 #include "kb_error.h"
@@ -178,11 +179,6 @@ static int link_send_pdu(kb_link *l, const uint8_t *pdu, int len, const char *wh
     return KB_OK;
 }
 
-/* The next whole ADU of the stream into adu (its length returned), reading the socket
- * only when the bytes in hand do not hold one. recv takes whatever is waiting: when
- * the answer is there, as it is by design (kb_link.h), that is one system call; bytes
- * past the ADU stay for the next. Errors set errno: ETIMEDOUT past `deadline`
- * (CLOCK_MONOTONIC), ECONNRESET (closed), EMBBADDATA (a length no ADU can have). */
 static double mono_s(void)
 {
     struct timespec t;
@@ -190,6 +186,11 @@ static double mono_s(void)
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
+/* The next whole ADU of the stream into adu (its length returned), reading the socket
+ * only when the bytes in hand do not hold one. recv takes whatever is waiting: when
+ * the answer is there, as it is by design (kb_link.h), that is one system call; bytes
+ * past the ADU stay for the next. Errors set errno: ETIMEDOUT past `deadline`
+ * (CLOCK_MONOTONIC), ECONNRESET (closed), EMBBADDATA (a length no ADU can have). */
 static int link_next_adu(kb_link *l, uint8_t *adu, double deadline)
 {
     int fd = modbus_get_socket(l->ctx);
