@@ -142,7 +142,7 @@ run_row() {
     stop_pid "$FRAME_PID"
     cat "$d/kneebenchd.log" >>"$d/out" 2>/dev/null
     msg=$(grep -E 'error|warning' "$d/out" | head -n 3 | cut -c 1-240)
-    echo "  $name: exit $rc in $(printf '%.1f' "$(echo "$t1 - $t0" | bc)") s; frame: $(tr '\n' ' ' <"$counts" 2>/dev/null)"
+    echo "  $name: exit $rc in $(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.1f", b - a }') s; frame: $(tr '\n' ' ' <"$counts" 2>/dev/null)"
     [ -n "$msg" ] && printf '%s\n' "$msg" | sed 's/^/    log: /'
     [ "$rc" -ne 124 ] && [ "$rc" -ne 137 ] || { echo "  $name: FAIL: kneebenchd still running after $BOUND s (killed)"; return 1; }
     [ -f "$counts" ] || { echo "  $name: FAIL: the frame wrote no counts"; return 1; }
@@ -165,7 +165,7 @@ run_row() {
     local took
     for took in $checks; do
         case $took in took:*)
-            [ "$(echo "$t1 - $t0 >= ${took#took:}" | bc)" = 1 ] ||
+            awk -v a="$t0" -v b="$t1" -v m="${took#took:}" 'BEGIN { exit !(b - a >= m) }' ||
                 { echo "  $name: FAIL: gave up before ${took#took:} s"; return 1; } ;;
         esac
     done
