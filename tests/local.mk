@@ -105,3 +105,6 @@ KB_TESTS += tests/fault_frame_measure.sh tests/fault_frame_moves.sh \
             tests/fault_frame_exceptions.sh tests/fault_frame_stream.sh
 EXTRA_DIST += tests/fault_frame.sh tests/hostile_frame.py tests/fault_frame_measure.sh \
               tests/fault_frame_moves.sh tests/fault_frame_exceptions.sh tests/fault_frame_stream.sh
+# the bad-command counts of both test frames, and daemon_lib.sh failing a test on them
+KB_TESTS += tests/frame_counts.sh
+EXTRA_DIST += tests/frame_counts.sh
