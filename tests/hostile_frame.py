@@ -331,6 +331,59 @@ def write_counts(fr):
             f.write("%s %d\n" % (k, v))
 
 
+class Stop(Exception):
+    """SIGTERM or SIGINT: raised at once, not at the next turn of the loop (a stop
+    request would otherwise wait for select's timeout)."""
+
+
+def on_signal(*_):
+    raise Stop
+
+
+def serve_client(fr, bufs, s):
+    """Answer every whole request that client s has sent; False when it is gone."""
+    try:
+        data = s.recv(4096)
+    except OSError:
+        data = b""
+    if not data:
+        return False
+    bufs[s] += data
+    while len(bufs[s]) >= 7:
+        n = 6 + struct.unpack(">H", bufs[s][4:6])[0]
+        if n < 8 or n > 260:
+            return False
+        if len(bufs[s]) < n:
+            break
+        adu, bufs[s] = bufs[s][:n], bufs[s][n:]
+        replies = serve_request(fr, adu)
+        if replies is None:
+            return False
+        try:
+            for rsp in replies:
+                s.sendall(rsp)
+        except OSError:
+            return False
+    return True
+
+
+def serve(fr, ls):
+    """Every client from one select loop, until a signal (Stop)."""
+    bufs = {}
+    while True:
+        r, _, _ = select.select([ls] + list(bufs), [], [])
+        for s in r:
+            if s is ls:
+                c, _ = ls.accept()
+                c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                bufs[c] = b""
+                fr.counts["connections"] += 1
+            elif not serve_client(fr, bufs, s):
+                del bufs[s]
+                s.close()
+                write_counts(fr)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--port", type=int, default=0)
@@ -348,50 +401,13 @@ def main():
     ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     ls.bind(("127.0.0.1", a.port))
     ls.listen(8)
-    stop = []
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     print("ready", ls.getsockname()[1], flush=True)
-    bufs = {}
-    while not stop:
-        try:
-            r, _, _ = select.select([ls] + list(bufs), [], [], 0.5)
-        except InterruptedError:
-            continue
-        for s in r:
-            if s is ls:
-                c, _ = ls.accept()
-                c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                bufs[c] = b""
-                fr.counts["connections"] += 1
-                continue
-            try:
-                data = s.recv(4096)
-            except OSError:
-                data = b""
-            bufs[s] += data
-            gone = not data
-            while not gone and len(bufs[s]) >= 7:
-                n = 6 + struct.unpack(">H", bufs[s][4:6])[0]
-                if n < 8 or n > 260:
-                    gone = True
-                    break
-                if len(bufs[s]) < n:
-                    break
-                adu, bufs[s] = bufs[s][:n], bufs[s][n:]
-                replies = serve_request(fr, adu)
-                if replies is None:
-                    gone = True
-                    break
-                try:
-                    for rsp in replies:
-                        s.sendall(rsp)
-                except OSError:
-                    gone = True
-            if gone:
-                del bufs[s]
-                s.close()
-                write_counts(fr)
+    try:
+        serve(fr, ls)
+    except Stop:
+        pass
     write_counts(fr)
     return 0
 
