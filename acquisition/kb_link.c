@@ -250,12 +250,16 @@ static int link_receive_pdu(kb_link *l, uint8_t fc, uint8_t *pdu, const char *wh
 {
     uint8_t adu[MODBUS_TCP_MAX_ADU_LENGTH];
     double deadline = mono_s() + l->timeout_s;
-    for (;;) {
+    for (int skipped = 0;; skipped++) {
         int n = link_next_adu(l, adu, deadline);
         if (n < 0) {
-            int rc = kb_link_fail(l, what);
             l->connected = 0;
-            return rc;
+            if (!skipped)
+                return kb_link_fail(l, what);
+            /* e.g. a gateway that answers every request with the same id */
+            return kb_error(KB_ELINK, "frame %s:%d: %s: %s, after skipping %d answer%s with an "
+                            "earlier transaction id than %u's", l->host, l->port, what,
+                            modbus_strerror(errno), skipped, skipped == 1 ? "" : "s", l->tid);
         }
         uint16_t tid = (uint16_t)(adu[0] << 8 | adu[1]);
         if (tid_earlier(tid, l->tid))

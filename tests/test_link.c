@@ -34,6 +34,8 @@ enum mode {
     M_DUPLICATE,  /* the answer, then the same answer again (stale for the next one) */
     M_STALEFIRST, /* the previous answer resent, then this one, in one segment */
     M_BADTID,     /* a transaction id that was never sent */
+    M_OLDTID,     /* the right answer under an earlier transaction id (a gateway that
+                     does not echo it): skipped until the timeout, and said so */
     M_TOOLONG,    /* an MBAP length no answer can have */
     M_SILENT,     /* no answer (timeout) */
     M_CLOSE       /* the connection closed */
@@ -131,8 +133,8 @@ static int answer(const uint8_t *q, uint8_t *a, int mode)
         }
         n = 9 + 2 * count - (mode == M_BADCOUNT ? 2 : 0);
     }
-    if (mode == M_BADTID) { /* the next id: never sent yet */
-        int t = ((q[0] << 8 | q[1]) + 1) & 0xFFFF;
+    if (mode == M_BADTID || mode == M_OLDTID) { /* the next id, never sent yet; or the last */
+        int t = ((q[0] << 8 | q[1]) + (mode == M_BADTID ? 1 : -1)) & 0xFFFF;
         a[0] = (uint8_t)(t >> 8);
         a[1] = (uint8_t)t;
     }
@@ -273,6 +275,8 @@ static const struct row {
     {M_STALEFIRST, 0, KB_OK, NULL, NULL, "a stale answer ahead of the right one, in one read"},
     {M_OK, 0, KB_OK, NULL, NULL, "after the stale answer"},
     {M_BADTID, 0, KB_ELINK, "transaction", NULL, "a transaction id never sent"},
+    {M_OLDTID, 0, KB_ELINK, "after skipping 1 answer with an earlier transaction id", NULL,
+     "only answers with an earlier transaction id"},
     {M_TOOLONG, 0, KB_ELINK, NULL, NULL, "an impossible length"},
     {M_SILENT, 0, KB_ELINK, NULL, NULL, "no answer (timeout)"},
     {M_CLOSE, 0, KB_ELINK, NULL, NULL, "the frame hangs up"},
