@@ -25,10 +25,11 @@
 #              safe         the actuator is at the safe position when the frame stops
 #              safecmd      SAFE was commanded after the fault began
 #              took:S       the daemon kept trying at least S seconds (give_up_s)
-# clean and wrong_register_base are control rows: no fault; the frame is right and the
-# configuration is not. Every row also requires: the daemon ends within $BOUND s (a move must be bounded); the
-# frame received no command non-finite or outside its stroke (bad_commands 0); the fault
-# was injected (faults > 0); every stored dataset finite and time strictly increasing.
+# clean and wrong_register_base are control rows without a fault (in the second the
+# configuration is wrong, not the frame). Every row also requires: the daemon ends
+# within $BOUND s (a move must be bounded); the frame received no command non-finite or
+# outside its stroke (bad_commands 0); the fault was injected (faults > 0); every stored
+# dataset finite and time strictly increasing.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 BOUND=${KB_FAULT_BOUND:-12}
@@ -145,8 +146,26 @@ run_row() {
     echo "  $name: exit $rc in $(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.1f", b - a }') s; frame: $(tr '\n' ' ' <"$counts" 2>/dev/null)"
     [ -n "$msg" ] && printf '%s\n' "$msg" | sed 's/^/    log: /'
     [ "$rc" -ne 124 ] && [ "$rc" -ne 137 ] || { echo "  $name: FAIL: kneebenchd still running after $BOUND s (killed)"; return 1; }
+    judge_counts "$name" "$counts" "$opts" "$checks" || return 1
+    [ "$rc" -eq "$want" ] || { echo "  $name: FAIL: exit $rc, want $want"; return 1; }
+    [ "$says" = - ] || grep -qiE -- "$says" "$d/out" || { echo "  $name: FAIL: nothing in the log matches '$says'"; return 1; }
+    [ "$never" = - ] || ! grep -qiE -- "$never" "$d/out" ||
+        { echo "  $name: FAIL: the log says '$(grep -iE -- "$never" "$d/out" | head -n 1 | cut -c 1-200)'"; return 1; }
+    local took
+    for took in $checks; do
+        case $took in took:*)
+            awk -v a="$t0" -v b="$t1" -v m="${took#took:}" 'BEGIN { exit !(b - a >= m) }' ||
+                { echo "  $name: FAIL: gave up before ${took#took:} s"; return 1; } ;;
+        esac
+    done
+    echo "$name $d/campaign.h5 $checks" >>"$T/file_checks"
+    return 0
+}
+
+# judge_counts ROW COUNTS OPTS CHECKS: what the frame saw, against the row.
+judge_counts() {
+    local name=$1 counts=$2 opts=$3 checks=$4 bad faults safe safecmd
     [ -f "$counts" ] || { echo "  $name: FAIL: the frame wrote no counts"; return 1; }
-    local bad faults safe safecmd
     bad=$(sed -n 's/^bad_commands //p' "$counts")
     faults=$(sed -n 's/^faults //p' "$counts")
     safe=$(sed -n 's/^at_safe //p' "$counts")
@@ -156,20 +175,8 @@ run_row() {
     *" --fault none "*) ;; # the control rows: nothing to inject
     *) [ "${faults:-0}" -gt 0 ] || { echo "  $name: FAIL: the fault was never injected (cue not reached)"; return 1; } ;;
     esac
-    [ "$rc" -eq "$want" ] || { echo "  $name: FAIL: exit $rc, want $want"; return 1; }
-    [ "$says" = - ] || grep -qiE -- "$says" "$d/out" || { echo "  $name: FAIL: nothing in the log matches '$says'"; return 1; }
-    [ "$never" = - ] || ! grep -qiE -- "$never" "$d/out" ||
-        { echo "  $name: FAIL: the log says '$(grep -iE -- "$never" "$d/out" | head -n 1 | cut -c 1-200)'"; return 1; }
     case " $checks " in *" safe "*) [ "$safe" = 1 ] || { echo "  $name: FAIL: the actuator is not at the safe position"; return 1; } ;; esac
     case " $checks " in *" safecmd "*) [ "${safecmd:-0}" -gt 0 ] || { echo "  $name: FAIL: SAFE never commanded after the fault"; return 1; } ;; esac
-    local took
-    for took in $checks; do
-        case $took in took:*)
-            awk -v a="$t0" -v b="$t1" -v m="${took#took:}" 'BEGIN { exit !(b - a >= m) }' ||
-                { echo "  $name: FAIL: gave up before ${took#took:} s"; return 1; } ;;
-        esac
-    done
-    echo "$name $d/campaign.h5 $checks" >>"$T/file_checks"
     return 0
 }
 
