@@ -11,7 +11,8 @@
 #   group    which make-check script runs it
 #   frame    hostile_frame.py options: the fault and its cue. @LAST@ is the run's last
 #            sample (the answer the ramp to the safe position starts from)
-#   give_up  reconnect.give_up_s for the daemon [s]
+#   config   the daemon's settings besides the defaults, NAME=VALUE: give_up_s
+#            (reconnect.give_up_s [s]), register_base (frame.register_base)
 #   exit     the exit status kneebenchd must end with (kneebench(1) codes)
 #   says     an extended regex the daemon's log or output must match ('-': none)
 #   never    an extended regex they must not match ('-': none); in both, ';' separates
@@ -24,38 +25,42 @@
 #              safe         the actuator is at the safe position when the frame stops
 #              safecmd      SAFE was commanded after the fault began
 #              took:S       the daemon kept trying at least S seconds (give_up_s)
-# Every row also requires: the daemon ends within $BOUND s (a move must be bounded); the
-# frame received no command non-finite or outside its stroke (bad_commands 0); the fault
-# was injected (faults > 0); every stored dataset finite and time strictly increasing.
+# clean and wrong_register_base are control rows without a fault (in the second the
+# configuration is wrong, not the frame). Every row also requires: the daemon ends
+# within $BOUND s (a move must be bounded); the frame received no command non-finite or
+# outside its stroke (bad_commands 0); the fault was injected (faults > 0); every stored
+# dataset finite and time strictly increasing.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 BOUND=${KB_FAULT_BOUND:-12}
 RUN=F000E000_normal
 
 ROWS=$(grep -v '^#' <<'EOF'
-# row               | group      | frame                                                   | give_up | exit | says                                      | never                                  | checks
-nan_force           | measure    | --fault nan-force --in-run 1 --from 300 --count 5       | 5   | 5 | -                                          | -                                      | aborted:force safe safecmd
-nan_position        | measure    | --fault nan-position --in-run 1 --from 300 --count 5    | 5   | 5 | -                                          | -                                      | aborted:position safe safecmd
-absurd_position     | measure    | --fault absurd-position --in-run 1 --from 300 --count 5 | 5   | 5 | -                                          | -                                      | aborted:position safe safecmd
-time_backwards      | measure    | --fault time-backwards --in-run 1 --from 300            | 5   | 5 | -                                          | -                                      | aborted:time safecmd
-time_stuck          | measure    | --fault time-stuck --in-run 1 --from 300 --count 5      | 5   | 5 | -                                          | -                                      | aborted:time safe safecmd
-time_nan            | measure    | --fault time-nan --in-run 1 --from 300 --count 5        | 5   | 5 | -                                          | -                                      | aborted:time safe safecmd
-stuck_actuator      | measure    | --fault stuck-actuator --in-run 1 --from 300            | 5   | 5 | -                                          | -                                      | aborted:tracking safecmd
-approach_nan        | moves      | --fault nan-position --from 0 --count 3                 | 5   | 5 | interlock                                  | -                                      | -
-approach_absurd     | moves      | --fault absurd-position --from 0 --count 3              | 5   | 5 | interlock                                  | -                                      | -
-safe_ramp_nan       | moves      | --fault nan-position --in-run 1 --from @LAST@ --count 1 | 5   | 5 | interlock                                  | -                                      | aborted:position
-safe_ramp_absurd    | moves      | --fault absurd-position --in-run 1 --from @LAST@ --count 1 | 5 | 5 | interlock                                  | -                                      | aborted:position
-no_at_safe          | moves      | --fault no-at-safe                                      | 5   | 5 | error: .*safe                              | frame at the safe position             | safecmd
-busy_short          | exceptions | --fault exception --code 6 --in-run 1 --from 300 --count 4   | 5 | 0 | server device busy                   | register_base                          | complete
-gateway_path_short  | exceptions | --fault exception --code 10 --in-run 1 --from 300 --count 4  | 5 | 0 | gateway path unavailable             | register_base                          | complete
-gateway_target_short| exceptions | --fault exception --code 11 --in-run 1 --from 300 --count 4  | 5 | 0 | gateway target device failed to respond | register_base                       | complete
-busy_long           | exceptions | --fault exception --code 6 --in-run 1 --from 300 --seconds 4 | 1.5 | 4 | server device busy                 | register_base                          | aborted:. safecmd took:1.5
-exception_12        | exceptions | --fault exception --code 12 --in-run 1 --from 300 --count 3  | 5 | 4 | exception code 12 \(not defined by the Modbus specification\) | Invalid CRC;Unknown error;register_base | aborted:.
-exception_0         | exceptions | --fault exception --code 0 --in-run 1 --from 300 --count 3   | 5 | 4 | exception code 0 \(not defined by the Modbus specification\)  | Invalid CRC;Unknown error;register_base | aborted:.
-byte_count          | stream     | --fault bad-byte-count --in-run 1 --from 300 --count 1  | 5   | 0 | byte count 42.*expected 44                 | -                                      | complete
-duplicate_reply     | stream     | --fault duplicate-reply --in-run 1 --from 300 --count 1 | 5   | 0 | -                                          | -                                      | complete whole safe
-drop_flaky_short    | stream     | --fault drop --in-run 1 --from 300 --seconds 2          | 5   | 0 | link back                                  | -                                      | complete safe
-drop_flaky_long     | stream     | --fault drop --in-run 1 --from 300 --seconds 6          | 1.5 | 4 | -                                          | -                                      | aborted:. safecmd took:1.5
+# row                | group      | frame                                                        | config            | exit | says                                                          | never                                   | checks
+clean                | measure    | --fault none                                                 | give_up_s=5       | 0    | -                                                             | -                                       | complete whole safe
+wrong_register_base  | exceptions | --fault none                                                 | register_base=100 | 2    | register_base                                                 | -                                       | -
+nan_force            | measure    | --fault nan-force --in-run 1 --from 300 --count 5            | give_up_s=5       | 5    | -                                                             | -                                       | aborted:force safe safecmd
+nan_position         | measure    | --fault nan-position --in-run 1 --from 300 --count 5         | give_up_s=5       | 5    | -                                                             | -                                       | aborted:position safe safecmd
+absurd_position      | measure    | --fault absurd-position --in-run 1 --from 300 --count 5      | give_up_s=5       | 5    | -                                                             | -                                       | aborted:position safe safecmd
+time_backwards       | measure    | --fault time-backwards --in-run 1 --from 300                 | give_up_s=5       | 5    | -                                                             | -                                       | aborted:time safecmd
+time_stuck           | measure    | --fault time-stuck --in-run 1 --from 300 --count 5           | give_up_s=5       | 5    | -                                                             | -                                       | aborted:time safe safecmd
+time_nan             | measure    | --fault time-nan --in-run 1 --from 300 --count 5             | give_up_s=5       | 5    | -                                                             | -                                       | aborted:time safe safecmd
+stuck_actuator       | measure    | --fault stuck-actuator --in-run 1 --from 300                 | give_up_s=5       | 5    | -                                                             | -                                       | aborted:tracking safecmd
+approach_nan         | moves      | --fault nan-position --from 0 --count 3                      | give_up_s=5       | 5    | interlock                                                     | -                                       | -
+approach_absurd      | moves      | --fault absurd-position --from 0 --count 3                   | give_up_s=5       | 5    | interlock                                                     | -                                       | -
+safe_ramp_nan        | moves      | --fault nan-position --in-run 1 --from @LAST@ --count 1      | give_up_s=5       | 5    | interlock                                                     | -                                       | aborted:position
+safe_ramp_absurd     | moves      | --fault absurd-position --in-run 1 --from @LAST@ --count 1   | give_up_s=5       | 5    | interlock                                                     | -                                       | aborted:position
+no_at_safe           | moves      | --fault no-at-safe                                           | give_up_s=5       | 5    | error: .*safe                                                 | frame at the safe position              | safecmd
+busy_short           | exceptions | --fault exception --code 6 --in-run 1 --from 300 --count 4   | give_up_s=5       | 0    | server device busy                                            | register_base                           | complete
+gateway_path_short   | exceptions | --fault exception --code 10 --in-run 1 --from 300 --count 4  | give_up_s=5       | 0    | gateway path unavailable                                      | register_base                           | complete
+gateway_target_short | exceptions | --fault exception --code 11 --in-run 1 --from 300 --count 4  | give_up_s=5       | 0    | gateway target device failed to respond                       | register_base                           | complete
+busy_long            | exceptions | --fault exception --code 6 --in-run 1 --from 300 --seconds 4 | give_up_s=1.5     | 4    | server device busy                                            | register_base                           | aborted:. safecmd took:1.5
+exception_12         | exceptions | --fault exception --code 12 --in-run 1 --from 300 --count 3  | give_up_s=5       | 4    | exception code 12 \(not defined by the Modbus specification\) | Invalid CRC;Unknown error;register_base | aborted:.
+exception_0          | exceptions | --fault exception --code 0 --in-run 1 --from 300 --count 3   | give_up_s=5       | 4    | exception code 0 \(not defined by the Modbus specification\)  | Invalid CRC;Unknown error;register_base | aborted:.
+byte_count           | stream     | --fault bad-byte-count --in-run 1 --from 300 --count 1       | give_up_s=5       | 0    | byte count 42.*expected 44                                    | -                                       | complete
+duplicate_reply      | stream     | --fault duplicate-reply --in-run 1 --from 300 --count 1      | give_up_s=5       | 0    | -                                                             | -                                       | complete whole safe
+drop_flaky_short     | stream     | --fault drop --in-run 1 --from 300 --seconds 2               | give_up_s=5       | 0    | link back                                                     | -                                       | complete safe
+drop_flaky_long      | stream     | --fault drop --in-run 1 --from 300 --seconds 6               | give_up_s=1.5     | 4    | -                                                             | -                                       | aborted:. safecmd took:1.5
 EOF
 )
 
@@ -66,48 +71,67 @@ LAST=$("$PY" -c 'import sys, h5py; print(h5py.File(sys.argv[1], "r")["runs/" + s
 
 trim() { local s=$1; s=${s#"${s%%[![:space:]]*}"}; printf '%s' "${s%"${s##*[![:space:]]}"}"; }
 
-# check_file FILE CHECKS: the campaign file's run against the row's checks (h5py).
-check_file() {
-    "$PY" - "$1" "$PLAN" "$RUN" "$2" <<'PYEOF'
+# check_files LIST: each row's campaign file against its checks (h5py), one process for
+# all rows (importing h5py costs a second on a loaded machine). LIST: lines "ROW FILE
+# CHECKS...". Prints "ok ROW: ..." or "FAIL ROW: why" for each.
+check_files() {
+    "$PY" - "$1" "$PLAN" "$RUN" <<'PYEOF'
 import os, re, sys
 import h5py, numpy as np
-path, plan, run, checks = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4].split()
-want = [c for c in checks if c.split(":")[0] in ("aborted", "complete", "whole")]
-if not os.path.exists(path) or os.path.getsize(path) == 0 or "runs/" + run not in h5py.File(path, "r"):
-    assert not want, "no run recorded, but the row wants %s" % want
-    sys.exit(0)
-g = h5py.File(path, "r")["runs/" + run]
-n = g["time"].shape[0]
-for d in g:
-    v = g[d][:]
-    assert v.shape == (n,), (d, v.shape, n)
-    if v.dtype.kind == "f":
-        bad = np.flatnonzero(~np.isfinite(v))
-        assert not len(bad), "dataset %s: %d non-finite values stored, first at %d" % (d, len(bad), bad[0])
-t = g["time"][:]
-assert np.all(np.diff(t) > 0), "time not strictly increasing at sample %d" % np.flatnonzero(np.diff(t) <= 0)[0]
-status, reason = g.attrs["status"], g.attrs.get("stop_reason", "")
-for c in want:
-    if c.startswith("aborted:"):
-        assert status == "aborted", "run %s, want aborted" % status
-        assert re.search(c[8:], reason, re.I), "stop_reason %r does not name %r" % (reason, c[8:])
-    elif c == "complete":
-        assert status == "complete", "run %s (%s), want complete" % (status, reason)
-    elif c == "whole":
-        planned = h5py.File(plan, "r")["runs/" + run + "/position_cmd"].shape[0]
-        assert n == planned, "%d samples of %d planned" % (n, planned)
-print("file: run %s, %d samples, stop_reason %r" % (status, n, reason))
+planned = h5py.File(sys.argv[2], "r")["runs/" + sys.argv[3] + "/position_cmd"].shape[0]
+run = sys.argv[3]
+
+def check(path, checks):
+    want = [c for c in checks if c.split(":")[0] in ("aborted", "complete", "whole")]
+    if not os.path.exists(path) or os.path.getsize(path) == 0 or "runs/" + run not in h5py.File(path, "r"):
+        assert not want, "no run recorded, but the row wants %s" % want
+        return "no run recorded"
+    g = h5py.File(path, "r")["runs/" + run]
+    n = g["time"].shape[0]
+    for d in g:
+        v = g[d][:]
+        assert v.shape == (n,), (d, v.shape, n)
+        if v.dtype.kind == "f":
+            bad = np.flatnonzero(~np.isfinite(v))
+            assert not len(bad), "dataset %s: %d non-finite values stored, first at %d" % (d, len(bad), bad[0])
+    t = g["time"][:]
+    assert np.all(np.diff(t) > 0), "time not strictly increasing at sample %d" % np.flatnonzero(np.diff(t) <= 0)[0]
+    status, reason = g.attrs["status"], g.attrs.get("stop_reason", "")
+    for c in want:
+        if c.startswith("aborted:"):
+            assert status == "aborted", "run %s, want aborted" % status
+            assert re.search(c[8:], reason, re.I), "stop_reason %r does not name %r" % (reason, c[8:])
+        elif c == "complete":
+            assert status == "complete", "run %s (%s), want complete" % (status, reason)
+        elif c == "whole":
+            assert n == planned, "%d samples of %d planned" % (n, planned)
+    return "run %s, %d samples, stop_reason %r" % (status, n, reason)
+
+for line in open(sys.argv[1]):
+    row, path, *checks = line.split()
+    try:
+        print("ok %s: file: %s" % (row, check(path, checks)))
+    except AssertionError as e:
+        print("FAIL %s: the campaign file: %s" % (row, e))
 PYEOF
 }
 
 # run_row NAME OPTS GIVE_UP EXIT SAYS NEVER CHECKS: one fault, one campaign; prints why
 # it failed and returns 1, or returns 0.
 run_row() {
-    local name=$1 opts=${2//@LAST@/$LAST} give_up=$3 want=$4 says=${5//;/|} never=${6//;/|} checks=$7
-    local d="$T/$name" counts rc t0 t1 msg
+    local name=$1 opts=${2//@LAST@/$LAST} config=$3 want=$4 says=${5//;/|} never=${6//;/|} checks=$7
+    local d="$T/$name" counts rc t0 t1 msg give_up=5 base=0 kv
     mkdir -p "$d"
     counts="$d/counts"
-    printf 'frame = { timeout_s = 0.3; };\nreconnect = { give_up_s = %s; };\n' "$give_up" >"$d/kneebenchd.conf"
+    for kv in $config; do
+        case $kv in
+        give_up_s=*) give_up=${kv#*=} ;;
+        register_base=*) base=${kv#*=} ;;
+        *) fail "row $name: unknown setting '$kv'" ;;
+        esac
+    done
+    printf 'frame = { timeout_s = 0.3; register_base = %s; };\nreconnect = { give_up_s = %s; };\n' \
+        "$base" "$give_up" >"$d/kneebenchd.conf"
     # shellcheck disable=SC2086
     start_hostile_frame "$name" --counts "$counts" $opts
     t0=$(date +%s.%N)
@@ -119,32 +143,40 @@ run_row() {
     stop_pid "$FRAME_PID"
     cat "$d/kneebenchd.log" >>"$d/out" 2>/dev/null
     msg=$(grep -E 'error|warning' "$d/out" | head -n 3 | cut -c 1-240)
-    echo "  $name: exit $rc in $(printf '%.1f' "$(echo "$t1 - $t0" | bc)") s; frame: $(tr '\n' ' ' <"$counts" 2>/dev/null)"
+    echo "  $name: exit $rc in $(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.1f", b - a }') s; frame: $(tr '\n' ' ' <"$counts" 2>/dev/null)"
     [ -n "$msg" ] && printf '%s\n' "$msg" | sed 's/^/    log: /'
     [ "$rc" -ne 124 ] && [ "$rc" -ne 137 ] || { echo "  $name: FAIL: kneebenchd still running after $BOUND s (killed)"; return 1; }
+    judge_counts "$name" "$counts" "$opts" "$checks" || return 1
+    [ "$rc" -eq "$want" ] || { echo "  $name: FAIL: exit $rc, want $want"; return 1; }
+    [ "$says" = - ] || grep -qiE -- "$says" "$d/out" || { echo "  $name: FAIL: nothing in the log matches '$says'"; return 1; }
+    [ "$never" = - ] || ! grep -qiE -- "$never" "$d/out" ||
+        { echo "  $name: FAIL: the log says '$(grep -iE -- "$never" "$d/out" | head -n 1 | cut -c 1-200)'"; return 1; }
+    local took
+    for took in $checks; do
+        case $took in took:*)
+            awk -v a="$t0" -v b="$t1" -v m="${took#took:}" 'BEGIN { exit !(b - a >= m) }' ||
+                { echo "  $name: FAIL: gave up before ${took#took:} s"; return 1; } ;;
+        esac
+    done
+    echo "$name $d/campaign.h5 $checks" >>"$T/file_checks"
+    return 0
+}
+
+# judge_counts ROW COUNTS OPTS CHECKS: what the frame saw, against the row.
+judge_counts() {
+    local name=$1 counts=$2 opts=$3 checks=$4 bad faults safe safecmd
     [ -f "$counts" ] || { echo "  $name: FAIL: the frame wrote no counts"; return 1; }
-    local bad faults safe safecmd
     bad=$(sed -n 's/^bad_commands //p' "$counts")
     faults=$(sed -n 's/^faults //p' "$counts")
     safe=$(sed -n 's/^at_safe //p' "$counts")
     safecmd=$(sed -n 's/^safe_after_fault //p' "$counts")
     [ "$bad" = 0 ] || { echo "  $name: FAIL: the frame received $bad commands non-finite or outside its stroke"; return 1; }
-    [ "${faults:-0}" -gt 0 ] || { echo "  $name: FAIL: the fault was never injected (cue not reached)"; return 1; }
-    [ "$rc" -eq "$want" ] || { echo "  $name: FAIL: exit $rc, want $want"; return 1; }
-    [ "$says" = - ] || grep -qiE -- "$says" "$d/out" || { echo "  $name: FAIL: nothing in the log matches '$says'"; return 1; }
-    [ "$never" = - ] || ! grep -qiE -- "$never" "$d/out" ||
-        { echo "  $name: FAIL: the log says '$(grep -iE -- "$never" "$d/out" | head -n 1 | cut -c 1-200)'"; return 1; }
+    case " $opts " in
+    *" --fault none "*) ;; # the control rows: nothing to inject
+    *) [ "${faults:-0}" -gt 0 ] || { echo "  $name: FAIL: the fault was never injected (cue not reached)"; return 1; } ;;
+    esac
     case " $checks " in *" safe "*) [ "$safe" = 1 ] || { echo "  $name: FAIL: the actuator is not at the safe position"; return 1; } ;; esac
     case " $checks " in *" safecmd "*) [ "${safecmd:-0}" -gt 0 ] || { echo "  $name: FAIL: SAFE never commanded after the fault"; return 1; } ;; esac
-    local took
-    for took in $checks; do
-        case $took in took:*)
-            [ "$(echo "$t1 - $t0 >= ${took#took:}" | bc)" = 1 ] ||
-                { echo "  $name: FAIL: gave up before ${took#took:} s"; return 1; } ;;
-        esac
-    done
-    check_file "$d/campaign.h5" "$checks" 2>&1 | tail -n 2 | sed 's/^/    /'
-    [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "  $name: FAIL: the campaign file"; return 1; }
     return 0
 }
 
@@ -160,17 +192,23 @@ select_rows() {
 }
 
 failed="" n=0
-while IFS='|' read -r name group opts give_up want says never checks; do
+while IFS='|' read -r name group opts config want says never checks; do
     name=$(trim "$name")
     [ -n "$name" ] || continue
     n=$((n + 1))
-    if run_row "$name" "$(trim "$opts")" "$(trim "$give_up")" "$(trim "$want")" "$(trim "$says")" \
+    if run_row "$name" "$(trim "$opts")" "$(trim "$config")" "$(trim "$want")" "$(trim "$says")" \
         "$(trim "$never")" "$(trim "$checks")"; then
-        echo "ok: $name"
+        echo "  $name: daemon and frame as expected (file checked below)"
     else
         failed="$failed $name"
     fi
 done <<<"$(select_rows "$@")"
 [ "$n" -gt 0 ] || fail "no row selected by '$*'"
+if [ -s "$T/file_checks" ]; then
+    check_files "$T/file_checks" >"$T/file_results" 2>&1 || fail "checking the files: $(tail -n 3 "$T/file_results")"
+    sed 's/^/  /' "$T/file_results"
+    failed="$failed $(sed -n 's/^FAIL \([^:]*\):.*/\1/p' "$T/file_results" | tr '\n' ' ')"
+    failed=$(echo $failed)
+fi
 [ -z "$failed" ] || { echo "FAIL:$failed ($(echo $failed | wc -w) of $n rows)"; exit 1; }
 echo "PASS ($n rows)"
