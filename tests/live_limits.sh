@@ -78,7 +78,10 @@ fi
 part B || { echo PASS; exit 0; }
 
 # ---- B. 300 idle and slowloris connections -----------------------------------------------
-printf 'frame = { kind = "hardware"; };\n' >"$T/hw.conf"
+# A long response timeout: on a loaded shared machine (a sanitizer build) the emulator
+# can be starved for more than the default 0.5 s, a dropped link that is not this
+# test's subject.
+printf 'frame = { kind = "hardware"; timeout_s = 3.0; };\n' >"$T/hw.conf"
 start_daemon flood -c "$T/hw.conf" --frame "127.0.0.1:$FRAME_PORT" --plan "$T/plan/profiles.h5" \
     --runs "$RUN" -o "$T/f.h5" --run-dir "$T/rdf" --http 127.0.0.1:0 ||
     fail "B: daemon did not start (exit $DAEMON_RC)"
