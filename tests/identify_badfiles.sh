@@ -172,6 +172,14 @@ runs = {a["run"] for m in j["models"] for s in m["settings"] for a in s["accurac
 assert sys.argv[1] not in runs and len(runs) == 2, runs' "$ER" && echo "ok   recovered: JSON left_out names it, 2 runs used" ||
     { echo "FAIL recovered: JSON"; fail=1; }
 expect allempty 3 "no run" "left out"
+# moment reads the saved models, not the runs: a recovered file serves it too.
+cp "$T/recovered.h5" "$T/recmodel.h5"
+if ./kneebench-identify -q --save "$T/recmodel.h5" >/dev/null 2>&1 &&
+    ./kneebench-moment "$T/recmodel.h5" >"$T/moment.out" 2>"$T/moment.err"; then
+    echo "ok   moment on a recovered file: $(grep -m1 moment "$T/moment.out")"
+else
+    echo "FAIL moment on a recovered file: $(cat "$T/moment.err")"; fail=1
+fi
 expect onesample 3 "$SR" "1 sample" "needs at least"
 expect shortaborted 0 "warning" "F090E000_fast (aborted) left out" "needs at least"
 
