@@ -865,12 +865,12 @@ static void signal_failure(int code)
     }
 }
 
-/* Classic double fork; the original process waits until the daemon is ready (or has
- * failed) and exits with that status, so an init script or a shell knows. */
 /* The campaign file's claim (kb_record.h), released at exit. */
 static kb_claim *g_claim;
 static void release_claim(void) { kb_record_claim_free(g_claim); }
 
+/* Classic double fork; the original process waits until the daemon is ready (or has
+ * failed) and exits with that status, so an init script or a shell knows. */
 static int daemonize(void)
 {
     int p[2];
