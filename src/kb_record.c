@@ -857,6 +857,8 @@ void kb_record_free(kb_recorder *r)
 
 /* ---- recovery ---- */
 
+static int kb_claim_probe(const char *path, int remove_stale, long *pid);
+
 #define KB_CONFIG_DANGLING 32
 struct kb_rec_iter {
     hid_t runs;
@@ -1048,9 +1050,11 @@ int kb_record_recover(const char *path, kb_recover_report *rep)
         rep = &dummy;
     memset(rep, 0, sizeof *rep);
     long pid = 0;
-    if ((rc = kb_record_being_recorded(path, &pid)) == 1)
+    if ((rc = kb_claim_probe(path, 1, &pid)) == 1)
         return kb_error(KB_EINVAL, "%s is being recorded (pid %ld holds %s.lock): not recovering a file "
                         "while its writer runs", path, pid, path);
+    if (rc < 0)
+        return kb_error_prefix(rc, "not recovering it: cannot tell whether it is being recorded: ");
     H5E_BEGIN_TRY { rc = kb_rec_recover(path, rep); }
     H5E_END_TRY;
     return rc;
@@ -1284,7 +1288,10 @@ void kb_record_claim_free(kb_claim *c)
     free(c);
 }
 
-int kb_record_being_recorded(const char *path, long *pid)
+/* Whether another process holds PATH's claim; when none does and remove_stale, a lock
+ * file a crashed holder left is removed (under our lock: a claim that opened it
+ * meanwhile sees it replaced and opens the new one). */
+static int kb_claim_probe(const char *path, int remove_stale, long *pid)
 {
     char *lock = malloc(strlen(path) + sizeof ".lock");
     int fd, rc, busy;
@@ -1293,10 +1300,15 @@ int kb_record_being_recorded(const char *path, long *pid)
         return kb_error(KB_ENOMEM, "out of memory");
     sprintf(lock, "%s.lock", path);
     rc = kb_claim_lock(path, lock, 0, &fd, &busy, &held);
-    if (fd >= 0)
-        close(fd); /* ours for a moment: nobody records; a lock file left behind stays */
+    if (fd >= 0) {
+        if (remove_stale)
+            unlink(lock);
+        close(fd);
+    }
     free(lock);
     if (pid)
         *pid = held;
     return rc ? rc : busy;
 }
+
+int kb_record_being_recorded(const char *path, long *pid) { return kb_claim_probe(path, 0, pid); }

@@ -124,7 +124,8 @@ typedef struct kb_recover_report {
 } kb_recover_report;
 
 /* Make a file left by a crashed writer readable (refused, KB_EINVAL, while a recorder
- * holds its claim: clearing the writer's mark under a live writer would corrupt it): clear the superblock's writer mark
+ * holds its claim: clearing the writer's mark under a live writer would corrupt it; the
+ * lock file a crashed recorder left is removed): clear the superblock's writer mark
  * keeping every flushed chunk (EOA = max(EOA, EOF), as `h5clear -s --increment=0`),
  * trim each run's datasets to their common length, and mark runs without a final
  * status "incomplete" (attribute recovered = time of recovery). A run the crash caught

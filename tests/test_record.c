@@ -15,6 +15,7 @@
 #include <sys/resource.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
+#include <fcntl.h>
 #include <unistd.h>
 
 static char path[1024];
@@ -801,9 +802,15 @@ static void test_claim(void)
     }
     waitpid(ch, &st, 0);
     KB_CHECK(WIFSIGNALED(st) && exists(lock), "a killed holder left its lock file");
-    rc = kb_record_claim(out, 0, &c);
+    rc = kb_record_claim(out, 1, &c);
     KB_CHECK(rc == KB_OK, "a stale lock file is taken: %s", kb_strerror(rc));
     kb_record_claim_free(c);
+    /* ... and kneebench recover, run after such a crash, removes one */
+    int fd = open(lock, O_CREAT | O_WRONLY, 0644);
+    KB_CHECK(fd >= 0 && write(fd, "1\n", 2) == 2, "a stale lock file");
+    close(fd);
+    kb_record_recover(out, &rep); /* the empty file itself is not HDF5: refused after */
+    KB_CHECK(!exists(lock), "recover removed the stale lock file");
     close(go[0]), close(go[1]), close(said[0]), close(said[1]);
 }
 
