@@ -311,8 +311,10 @@ int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator
             return KB_EINTR;
         if (!started) {
             rc = move_begin(a, &mv, &p, wait_operator);
-            if (rc == KB_ELINK && (rc = reconnect(a, flexion, extension)) == KB_OK)
+            if (rc == KB_ELINK && (rc = reconnect(a, flexion, extension)) == KB_OK) {
+                a->have_last = 0; /* read where the frame is now */
                 continue;
+            }
             if (rc != KB_OK)
                 return rc;
             started = 1;
