@@ -24,6 +24,7 @@ static const char *const kb_commands[][2] = {
     {"recover", "make a campaign file readable again after a crash"},
     {"identify", "fit the 2-phase and 4-phase models, print thesis Tables 1-4"},
     {"moment", "knee moment from a model along a knee-angle trajectory"},
+    {"export", "a saved model as C, MEX, OpenSim or MuJoCo code for simulators"},
     {"import", "CSV data measured elsewhere into a campaign file"},
     {"diagnose", "what the model gets wrong, the cause, the extension, the gain"},
 };

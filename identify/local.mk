@@ -42,3 +42,9 @@ kneebench_diagnose_LDADD = $(KB_PROG_LIBS)
 KB_TESTS += tests/identify_emulator.sh
 EXTRA_DIST += tests/identify_emulator.sh
 dist_man_MANS += man/kneebench-diagnose.1
+# ---- export (kneebench-export(1)): the saved model for simulators ----
+# nettle for the sha256 of the run data in the provenance sidecar.
+bin_PROGRAMS += kneebench-export
+kneebench_export_SOURCES = identify/export.c
+kneebench_export_LDADD = $(KB_PROG_LIBS) -lnettle
+dist_man_MANS += man/kneebench-export.1

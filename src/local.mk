@@ -18,3 +18,4 @@ src_libkneebench_a_SOURCES += src/kb_world.c src/kb_world.h
 src_libkneebench_a_SOURCES += src/kb_profile.c src/kb_profile.h
 src_libkneebench_a_SOURCES += src/kb_identify.c src/kb_identify.h
 src_libkneebench_a_SOURCES += src/kb_diagnose.c src/kb_diagnose.h
+src_libkneebench_a_SOURCES += src/kb_export.c src/kb_export.h

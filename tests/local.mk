@@ -100,3 +100,7 @@ EXTRA_DIST += tests/daemon_overwrite.sh
 # ---- kb_record's compaction at run end when the disk is full for its copy ----
 KB_TESTS += tests/record_compact_full.sh
 EXTRA_DIST += tests/record_compact_full.sh
+# ---- export (kneebench-export(1)): generated code checked against kneebench ----
+# export_harness.c is compiled by the scripts with the generated code, at test time.
+KB_TESTS += tests/export_c.sh
+EXTRA_DIST += tests/export_c.sh tests/export_lib.sh tests/export_harness.c

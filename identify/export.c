@@ -1,0 +1,475 @@
+/* kneebench-export — a saved knee model handed to simulators: C99 functions with their
+ * Jacobian, a MATLAB/Octave MEX gateway, an OpenSim ForceSet, a MuJoCo actuator, and a
+ * provenance sidecar (kneebench-export(1)). The generation is kb_export.h; this program
+ * gathers what it needs from the campaign file: the model, the geometry, the runs of
+ * the dial setting (their hash, their range, the smoothing report). */
+#include <errno.h>
+#include <getopt.h>
+#include <math.h>
+#include <nettle/sha2.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#include "kb_cli.h"
+#include "kb_error.h"
+#include "kb_export.h"
+#include "kb_file.h"
+#include "kb_geometry.h"
+#include "kb_h5.h"
+#include "kb_identify.h"
+#include "kb_log.h"
+#include "kb_model.h"
+
+static void usage(FILE *out)
+{
+    fprintf(out,
+            "usage: kneebench export FILE.h5 --model 4phase|2phase [--dial FxxxExxx] --target TARGET --out DIR\n"
+            "Generate a saved cylinder model (kneebench identify --save) for a simulator, every target from\n"
+            "one description of the model.\n\n"
+            "  --model NAME        4phase or 2phase (extended: not yet, see kneebench-export(1))\n"
+            "  --group NAME        the saved model /models/NAME (default: the model's name)\n"
+            "  --dial FxxxExxx     dial setting (default: the only one saved)\n"
+            "  --target T          c (NAME.h, NAME.c), mex (+ NAME_mex.c), opensim (NAME_forceset.xml),\n"
+            "                      mujoco (+ NAME_mujoco.{c,h}, NAME_actuator.xml), c-complex (the\n"
+            "                      complex-step twin, for verification); a NAME.json sidecar with each\n"
+            "  --out DIR           where the files go (created if missing)\n"
+            "  --name NAME         C identifier prefix (default knee)\n"
+            "  --angle-sign S      +1 or -1: knee flexion theta = S*q + offset (default +1)\n"
+            "  --angle-offset DEG  offset of the simulator's knee angle (default 0)\n"
+            "  --latch L           fix the swing latch at L in [0, 1]: a stateless model (opensim)\n"
+            "  --smooth FACTOR     widen the switch constants v0 and x0 by FACTOR >= 1 (recorded; the\n"
+            "                      moment change on the campaign's data is reported)\n"
+            "  --coordinate NAME   OpenSim coordinate (default knee_angle_r)\n"
+            "  --joint NAME        MuJoCo hinge joint (default knee)\n"
+            "  --reference CSV     also write kneebench's own prediction along every run of the setting\n"
+            "  -q, --quiet; -h, --help; --version\n\n"
+            "Exit status: 0 ok, 1 failure, 2 usage (also: a stateful model asked for as opensim),\n"
+            "3 bad input data (no /models, no such dial setting). See kneebench-export(1).\n");
+}
+
+/* Options as given. */
+typedef struct opts {
+    const char *file, *model, *group, *dial, *target, *out, *reference;
+    kb_export_spec spec;
+    kb_export_target tgt;
+    double offset_deg;
+} opts;
+
+static int parse_double(const char *opt, const char *arg, double *v)
+{
+    char *end;
+    *v = strtod(arg, &end);
+    if (*end || end == arg || !isfinite(*v)) {
+        kb_err("%s: '%s' is not a number", opt, arg);
+        return -1;
+    }
+    return 0;
+}
+
+/* A dial setting F%03dE%03d with each dial 0, 90 or 180 (SPEC §1). */
+static int dial_ok(const char *d)
+{
+    int f, e;
+    char tail;
+    if (strlen(d) != 8 || sscanf(d, "F%3dE%3d%c", &f, &e, &tail) != 2)
+        return 0;
+    return (f == 0 || f == 90 || f == 180) && (e == 0 || e == 90 || e == 180) && d[1] >= '0' && d[5] >= '0';
+}
+
+static int parse_args(int argc, char **argv, opts *o)
+{
+    static const struct option lo[] = {
+        {"model", required_argument, 0, 'm'},      {"group", required_argument, 0, 'g'},
+        {"dial", required_argument, 0, 'd'},       {"target", required_argument, 0, 't'},
+        {"out", required_argument, 0, 'o'},        {"name", required_argument, 0, 'n'},
+        {"angle-sign", required_argument, 0, 'S'}, {"angle-offset", required_argument, 0, 'O'},
+        {"latch", required_argument, 0, 'L'},      {"smooth", required_argument, 0, 's'},
+        {"coordinate", required_argument, 0, 'c'}, {"joint", required_argument, 0, 'j'},
+        {"reference", required_argument, 0, 'r'},  {"quiet", no_argument, 0, 'q'},
+        {"help", no_argument, 0, 'h'},             {"version", no_argument, 0, 'V'},
+        {0, 0, 0, 0}};
+    int opt;
+    kb_export_spec *s = &o->spec;
+    while ((opt = getopt_long(argc, argv, "qh", lo, NULL)) != -1) {
+        switch (opt) {
+        case 'm': o->model = optarg; break;
+        case 'g': o->group = optarg; break;
+        case 'd': o->dial = optarg; break;
+        case 't': o->target = optarg; break;
+        case 'o': o->out = optarg; break;
+        case 'r': o->reference = optarg; break;
+        case 'n': snprintf(s->name, sizeof s->name, "%s", optarg); break;
+        case 'c': snprintf(s->coordinate, sizeof s->coordinate, "%s", optarg); break;
+        case 'j': snprintf(s->joint, sizeof s->joint, "%s", optarg); break;
+        case 'S':
+            if (parse_double("--angle-sign", optarg, &s->angle_sign))
+                return KB_EXIT_USAGE;
+            break;
+        case 'O':
+            if (parse_double("--angle-offset", optarg, &o->offset_deg))
+                return KB_EXIT_USAGE;
+            s->angle_offset = o->offset_deg * M_PI / 180;
+            break;
+        case 'L':
+            if (parse_double("--latch", optarg, &s->latch_value))
+                return KB_EXIT_USAGE;
+            s->latch_fixed = 1;
+            break;
+        case 's':
+            if (parse_double("--smooth", optarg, &s->smooth))
+                return KB_EXIT_USAGE;
+            break;
+        case 'q': kb_log_set_level(KB_LOG_ERROR); break;
+        case 'h': usage(stdout); return -1;
+        case 'V': kb_cli_version(argv[0]); return -1;
+        default: usage(stderr); return KB_EXIT_USAGE;
+        }
+    }
+    if (optind != argc - 1) {
+        kb_err("expected one campaign file with saved models");
+        usage(stderr);
+        return KB_EXIT_USAGE;
+    }
+    o->file = argv[optind];
+    if (!o->model) {
+        kb_err("--model is required (4phase or 2phase)");
+        return KB_EXIT_USAGE;
+    }
+    if (!strcmp(o->model, "extended")) {
+        kb_err("--model extended: the extended model (diagnose's extension) cannot be exported yet: its "
+               "engine is being rewritten and saves no model to export; export 4phase or 2phase");
+        return KB_EXIT_USAGE;
+    }
+    if (kb_model_parse(o->model, &s->kind) || (s->kind != KB_MODEL_2PHASE && s->kind != KB_MODEL_4PHASE)) {
+        kb_err("--model: '%s' is not 4phase or 2phase", o->model);
+        return KB_EXIT_USAGE;
+    }
+    if (o->dial && !dial_ok(o->dial)) {
+        kb_err("--dial: '%s' is not a dial setting FxxxExxx with each dial 000, 090 or 180 (e.g. F090E090)", o->dial);
+        return KB_EXIT_USAGE;
+    }
+    if (!o->target || !o->out) {
+        kb_err("--target and --out are required");
+        return KB_EXIT_USAGE;
+    }
+    if (kb_export_target_parse(o->target, &o->tgt)) {
+        kb_err("--target: %s", kb_strerror(KB_EINVAL));
+        return KB_EXIT_USAGE;
+    }
+    if (!o->group)
+        o->group = o->model;
+    int rc = kb_export_spec_check(s);
+    if (rc && rc != KB_ENUMERIC) {
+        kb_err("%s", kb_strerror(rc));
+        return KB_EXIT_USAGE;
+    }
+    return 0;
+}
+
+/* Little-endian float64 bytes into the hash, whatever the host's order. */
+static void hash_doubles(struct sha256_ctx *h, const double *v, size_t n)
+{
+    uint8_t b[8 * 64];
+    for (size_t i = 0; i < n;) {
+        size_t k = 0;
+        for (; k < 64 && i < n; k++, i++) {
+            uint64_t u;
+            memcpy(&u, &v[i], 8);
+            for (int j = 0; j < 8; j++)
+                b[8 * k + (size_t)j] = (uint8_t)(u >> (8 * j));
+        }
+        sha256_update(h, 8 * k, b);
+    }
+}
+
+/* The runs of the setting, prepared as identify prepared them. */
+typedef struct campaign {
+    size_t n;
+    kb_prep_run *run[KB_EXPORT_MAX_ROWS];
+} campaign;
+
+static void campaign_free(campaign *c)
+{
+    for (size_t i = 0; i < c->n; i++)
+        kb_prep_run_free(c->run[i]);
+}
+
+/* Read the model's velocity estimation and fit runs back, so the runs are prepared
+ * exactly as kneebench identify prepared them. */
+static int model_attrs(kb_file *f, const char *group, const char *setting, kb_identify_opts *io, kb_export_spec *s)
+{
+    hid_t fid = (hid_t)kb_file_hid(f), g, sg;
+    char path[160], what[200];
+    long long order, hw;
+    int rc;
+    snprintf(path, sizeof path, "/models/%s", group);
+    snprintf(what, sizeof what, "model %s", path);
+    if ((g = H5Gopen2(fid, path, H5P_DEFAULT)) < 0)
+        return kb_error(KB_ENOENT, "%s is not a group", path);
+    rc = kb_h5_attr_get_int(g, "sg_order", &order, what);
+    if (!rc)
+        rc = kb_h5_attr_get_int(g, "sg_half_window", &hw, what);
+    if (!rc && (sg = H5Gopen2(g, setting, H5P_DEFAULT)) >= 0) {
+        rc = kb_h5_attr_get_string(sg, "fit_runs", s->fit_runs, sizeof s->fit_runs, what);
+        H5Gclose(sg);
+    }
+    H5Gclose(g);
+    io->sg.order = (int)order;
+    io->sg.half_window = (int)hw;
+    return rc;
+}
+
+static void range_update(double *lo, double *hi, double v)
+{
+    if (v < *lo)
+        *lo = v;
+    if (v > *hi)
+        *hi = v;
+}
+
+static int load_runs(kb_file *f, const kb_saved_model *sm, const kb_identify_opts *io, campaign *c, kb_export_spec *s)
+{
+    struct sha256_ctx h;
+    uint8_t dg[SHA256_DIGEST_SIZE];
+    int rc = KB_OK;
+    sha256_init(&h);
+    s->theta_min = s->rate_min = s->x_min = s->v_min = INFINITY;
+    s->theta_max = s->rate_max = s->x_max = s->v_max = -INFINITY;
+    for (size_t i = 0; i < kb_file_nruns(f) && !rc; i++) {
+        kb_run *run = NULL;
+        if ((rc = kb_file_read_run(f, kb_file_run_name(f, i), &run)))
+            break;
+        if (run->info.dial_flexion == sm->dial_flexion && run->info.dial_extension == sm->dial_extension) {
+            if (c->n == KB_EXPORT_MAX_ROWS)
+                rc = kb_error(KB_ERANGE, "dial setting %s has more than %d runs", s->setting, KB_EXPORT_MAX_ROWS);
+            else if (!(rc = kb_prep_run_new(run, io, &c->run[c->n]))) {
+                size_t u = strlen(s->runs);
+                snprintf(s->runs + u, sizeof s->runs - u, "%s%s", c->n ? "," : "", run->info.id);
+                sha256_update(&h, strlen(run->info.id) + 1, (const uint8_t *)run->info.id);
+                hash_doubles(&h, run->time, run->n);
+                hash_doubles(&h, run->position, run->n);
+                hash_doubles(&h, run->force, run->n);
+                c->n++;
+            }
+        }
+        kb_run_free(run);
+    }
+    if (!rc && c->n == 0)
+        rc = kb_error(KB_ENOENT, "the file has no run of dial setting %s to check the model on", s->setting);
+    for (size_t k = 0; k < c->n && !rc; k++) {
+        const kb_prep_run *p = c->run[k];
+        for (size_t i = 0; i < p->n; i++) {
+            double th;
+            if (kb_geometry_theta(&s->geom, p->x[i], &th) != KB_OK)
+                continue;
+            range_update(&s->x_min, &s->x_max, p->x[i]);
+            range_update(&s->v_min, &s->v_max, p->v[i]);
+            range_update(&s->theta_min, &s->theta_max, th);
+            range_update(&s->rate_min, &s->rate_max, p->v[i] / kb_geometry_dx_dtheta(&s->geom, th));
+        }
+    }
+    sha256_digest(&h, sizeof dg, dg);
+    for (int i = 0; i < SHA256_DIGEST_SIZE; i++)
+        snprintf(s->sha256 + 2 * i, 3, "%02x", dg[i]);
+    return rc;
+}
+
+/* kneebench's own prediction along one run (kb_model.h, kb_geometry.h): latch, force,
+ * and moment at the knee angle of the measured position. */
+static int predict(kb_model_kind kind, const kb_switch_params *sw, const kb_geometry *g, const double *coef,
+                   const kb_prep_run *p, double *L, double *F, double *M, double *th)
+{
+    double *W = malloc(sizeof(double) * KB_MODEL_MAX_PHASES * p->n);
+    int rc;
+    if (!W)
+        return kb_error(KB_ENOMEM, "out of memory");
+    rc = kb_model_weights(kind, sw, p->n, p->t, p->x, p->v, W, L);
+    if (!rc) {
+        kb_model_force(kind, p->n, W, p->x, p->v, coef, F);
+        for (size_t i = 0; i < p->n && !rc; i++) {
+            if ((rc = kb_geometry_theta(g, p->x[i], &th[i])))
+                kb_error_prefix(rc, "run %s, sample %zu: ", p->info.id, i);
+            M[i] = kb_geometry_moment(g, th[i], F[i]);
+        }
+    }
+    free(W);
+    return rc;
+}
+
+typedef struct pred {
+    double *L, *F, *M, *th;
+} pred;
+
+static int pred_alloc(pred *q, size_t n)
+{
+    q->L = malloc(sizeof(double) * n);
+    q->F = malloc(sizeof(double) * n);
+    q->M = malloc(sizeof(double) * n);
+    q->th = malloc(sizeof(double) * n);
+    return q->L && q->F && q->M && q->th ? KB_OK : kb_error(KB_ENOMEM, "out of memory");
+}
+static void pred_free(pred *q) { free(q->L), free(q->F), free(q->M), free(q->th); }
+
+/* The moment with the widened switch constants against the fitted ones, per run. */
+static int smoothing_report(const campaign *c, kb_export_spec *s)
+{
+    kb_switch_params wide = kb_export_switch(s);
+    int rc = KB_OK;
+    for (size_t k = 0; k < c->n && !rc; k++) {
+        const kb_prep_run *p = c->run[k];
+        pred a = {0}, b = {0};
+        if (!(rc = pred_alloc(&a, p->n)) && !(rc = pred_alloc(&b, p->n)) &&
+            !(rc = predict(s->kind, &s->sw_fit, &s->geom, s->coef, p, a.L, a.F, a.M, a.th)) &&
+            !(rc = predict(s->kind, &wide, &s->geom, s->coef, p, b.L, b.F, b.M, b.th))) {
+            kb_export_smooth_row *w = &s->smooth_rows[s->nsmooth++];
+            double sdm = 0, sm = 0, sdf = 0;
+            memset(w, 0, sizeof *w);
+            snprintf(w->run, sizeof w->run, "%s", p->info.id);
+            for (size_t i = 0; i < p->n; i++) {
+                if (!p->sel[i])
+                    continue;
+                double dm = b.M[i] - a.M[i], df = b.F[i] - a.F[i];
+                w->n++;
+                sdm += dm * dm;
+                sm += a.M[i] * a.M[i];
+                sdf += df * df;
+                w->max_dM = fmax(w->max_dM, fabs(dm));
+                w->max_dF = fmax(w->max_dF, fabs(df));
+            }
+            w->rms_dM = sqrt(sdm / (double)w->n);
+            w->rms_M = sqrt(sm / (double)w->n);
+            w->rms_dF = sqrt(sdf / (double)w->n);
+        }
+        pred_free(&a);
+        pred_free(&b);
+    }
+    return rc;
+}
+
+static int write_reference(const char *path, const campaign *c, const kb_export_spec *s)
+{
+    FILE *fp = fopen(path, "w");
+    int rc = KB_OK;
+    if (!fp)
+        return kb_error(KB_EIO, "%s: cannot write: %s", path, strerror(errno));
+    fprintf(fp, "# kneebench's own prediction, /models/%s/%s of %s\n"
+                "run,i,time_s,position_m,velocity_m_per_s,theta_rad,thetadot_rad_per_s,latch,force_N,moment_Nm\n",
+            s->model_group, s->setting, s->source);
+    for (size_t k = 0; k < c->n && !rc; k++) {
+        const kb_prep_run *p = c->run[k];
+        pred a = {0};
+        if (!(rc = pred_alloc(&a, p->n)) && !(rc = predict(s->kind, &s->sw_fit, &s->geom, s->coef, p, a.L, a.F, a.M, a.th)))
+            for (size_t i = 0; i < p->n; i++)
+                fprintf(fp, "%s,%zu,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", p->info.id, i, p->t[i], p->x[i],
+                        p->v[i], a.th[i], p->v[i] / kb_geometry_dx_dtheta(&s->geom, a.th[i]), a.L[i], a.F[i], a.M[i]);
+        pred_free(&a);
+    }
+    if (fclose(fp) && !rc)
+        rc = kb_error(KB_EIO, "%s: write failed: %s", path, strerror(errno));
+    return rc;
+}
+
+static int make_dir(const char *dir)
+{
+    if (mkdir(dir, 0777) && errno != EEXIST)
+        return kb_error(KB_EIO, "--out %s: cannot create the directory: %s", dir, strerror(errno));
+    return KB_OK;
+}
+
+static int write_files(const char *dir, const kb_export_file *files, size_t n)
+{
+    for (size_t i = 0; i < n; i++) {
+        char path[4096];
+        snprintf(path, sizeof path, "%s/%s", dir, files[i].name);
+        FILE *fp = fopen(path, "w");
+        if (!fp)
+            return kb_error(KB_EIO, "%s: cannot write: %s", path, strerror(errno));
+        size_t w = fwrite(files[i].text, 1, files[i].len, fp);
+        if (fclose(fp) || w != files[i].len)
+            return kb_error(KB_EIO, "%s: write failed: %s", path, strerror(errno));
+    }
+    return KB_OK;
+}
+
+static void print_smoothing(const kb_export_spec *s)
+{
+    kb_switch_params w = kb_export_switch(s);
+    printf("smoothing: v0 %.3g -> %.3g m/s, x0 %.3g -> %.3g m (x %.4g); coefficients not refitted\n", s->sw_fit.v0, w.v0,
+           s->sw_fit.x0, w.x0, s->smooth);
+    printf("  %-18s %6s %12s %12s %12s %10s %10s\n", "run", "n", "RMS dM N*m", "max dM N*m", "RMS M N*m", "RMS dF N",
+           "max dF N");
+    for (size_t i = 0; i < s->nsmooth; i++) {
+        const kb_export_smooth_row *r = &s->smooth_rows[i];
+        printf("  %-18s %6zu %12.4f %12.4f %12.3f %10.3f %10.3f   (%.2f %% of RMS M)\n", r->run, r->n, r->rms_dM,
+               r->max_dM, r->rms_M, r->rms_dF, r->max_dF, r->rms_M > 0 ? 100 * r->rms_dM / r->rms_M : 0.0);
+    }
+}
+
+static int run(opts *o)
+{
+    kb_export_spec *s = &o->spec;
+    kb_file *f = NULL;
+    kb_saved_model sm;
+    kb_identify_opts io = kb_identify_default();
+    campaign c = {0};
+    kb_export_file *files = NULL;
+    size_t nfiles = 0;
+    const char *base = strrchr(o->file, '/');
+    int rc;
+
+    snprintf(s->source, sizeof s->source, "%s", base ? base + 1 : o->file);
+    snprintf(s->version, sizeof s->version, "%s", PACKAGE_VERSION);
+    snprintf(s->model_group, sizeof s->model_group, "%s", o->group);
+    if (!(rc = kb_file_open(o->file, 0, &f)) && !(rc = kb_file_geometry(f, &s->geom)) &&
+        !(rc = kb_saved_model_read(f, o->group, o->dial, &sm))) {
+        if (sm.kind != s->kind)
+            rc = kb_error(KB_EFORMAT, "/models/%s holds a %s model, not %s", o->group, kb_model_name(sm.kind), o->model);
+        snprintf(s->setting, sizeof s->setting, "F%03dE%03d", sm.dial_flexion, sm.dial_extension);
+        s->sw_fit = sm.sw;
+        memcpy(s->coef, sm.coef, sizeof s->coef);
+        io.sw = sm.sw;
+        if (!rc && !(rc = model_attrs(f, o->group, s->setting, &io, s)))
+            rc = load_runs(f, &sm, &io, &c, s);
+    }
+    kb_file_close(f);
+    if (!rc && s->smooth != 1)
+        rc = smoothing_report(&c, s);
+    if (!rc)
+        rc = make_dir(o->out);
+    if (!rc && o->reference)
+        rc = write_reference(o->reference, &c, s);
+    if (!rc && !(rc = kb_export_render(s, o->tgt, &files, &nfiles)))
+        rc = write_files(o->out, files, nfiles);
+    if (rc) {
+        kb_err("%s: %s", o->file, kb_strerror(rc));
+        campaign_free(&c);
+        kb_export_files_free(files, nfiles);
+        return rc == KB_ESTATE ? KB_EXIT_USAGE : kb_exit_code(rc);
+    }
+    printf("exported /models/%s/%s (%s) of %s as %s into %s:", o->group, s->setting, kb_model_name(s->kind), s->source,
+           o->target, o->out);
+    for (size_t i = 0; i < nfiles; i++)
+        printf(" %s", files[i].name);
+    printf("\nrun data sha256 %s (%s)\n", s->sha256, s->runs);
+    printf("valid range: knee flexion %.2f .. %.2f deg, rate %.1f .. %.1f deg/s\n", s->theta_min * 180 / M_PI,
+           s->theta_max * 180 / M_PI, s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI);
+    if (s->smooth != 1)
+        print_smoothing(s);
+    campaign_free(&c);
+    kb_export_files_free(files, nfiles);
+    return KB_EXIT_OK;
+}
+
+int main(int argc, char **argv)
+{
+    opts o;
+    int rc;
+    memset(&o, 0, sizeof o);
+    kb_export_spec_init(&o.spec);
+    kb_log_init(argv[0], KB_LOG_INFO);
+    if ((rc = parse_args(argc, argv, &o)))
+        return rc < 0 ? KB_EXIT_OK : rc;
+    return run(&o);
+}

@@ -1,0 +1,1199 @@
+/* kb_export.c — one expression graph of the knee model, and the targets generated from
+ * it (kb_export.h, kneebench-export(1)).
+ *
+ * Why a hand-written expression graph: the targets need the same formula as C code,
+ * as its analytic Jacobian, as a complex-step twin and as a Lepton string, and no
+ * C library in Debian does symbolic differentiation with code emission (GiNaC and
+ * SymEngine are C++ and would bring a CAS for a dozen operators). The graph is
+ * hash-consed (a shared subexpression is one node, emitted once as a temporary) and
+ * differentiated by the chain rule node by node. */
+#include "kb_export.h"
+
+#include <jansson.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "kb_error.h"
+
+/* ---- expression graph ------------------------------------------------------------ */
+
+typedef enum xop { X_CONST, X_VAR, X_ADD, X_SUB, X_MUL, X_DIV, X_NEG, X_TANH, X_SQRT, X_SIN, X_COS, X_EXP, X_COSH, X_SINH } xop;
+
+typedef struct xnode {
+    xop op;
+    int a, b;      /* operands (node indices), -1 when unused */
+    double val;    /* X_CONST */
+    int var;       /* X_VAR: input index */
+    char name[40]; /* X_CONST: a named parameter (kept symbolic, emitted by name) */
+} xnode;
+
+#define XG_MAX 8192
+enum { V_Q, V_QD, V_QDD, V_L, V_X, V_XD, V_XDD, V_COUNT };
+
+typedef struct xg {
+    xnode *n;
+    int nn;
+    int full;
+} xg;
+
+static int xg_node(xg *g, xop op, int a, int b, double val, int var, const char *name)
+{
+    if (!name)
+        name = "";
+    for (int i = 0; i < g->nn; i++) {
+        const xnode *p = &g->n[i];
+        if (p->op == op && p->a == a && p->b == b && p->var == var && !memcmp(&p->val, &val, sizeof val) &&
+            !strcmp(p->name, name))
+            return i;
+    }
+    if (g->nn == XG_MAX) {
+        g->full = 1;
+        return 0;
+    }
+    xnode *p = &g->n[g->nn];
+    p->op = op;
+    p->a = a;
+    p->b = b;
+    p->val = val;
+    p->var = var;
+    snprintf(p->name, sizeof p->name, "%s", name);
+    return g->nn++;
+}
+
+static int xc(xg *g, double v) { return xg_node(g, X_CONST, -1, -1, v, -1, NULL); }
+static int xk(xg *g, const char *name, double v) { return xg_node(g, X_CONST, -1, -1, v, -1, name); }
+static int xvar(xg *g, int var) { return xg_node(g, X_VAR, -1, -1, 0, var, NULL); }
+/* An unnamed constant: the only kind folded and simplified (parameters stay symbolic). */
+static int xg_lit(const xg *g, int i, double *v)
+{
+    if (g->n[i].op != X_CONST || g->n[i].name[0])
+        return 0;
+    *v = g->n[i].val;
+    return 1;
+}
+
+static double xg_apply(xop op, double a, double b)
+{
+    switch (op) {
+    case X_ADD: return a + b;
+    case X_SUB: return a - b;
+    case X_MUL: return a * b;
+    case X_DIV: return a / b;
+    case X_NEG: return -a;
+    case X_TANH: return tanh(a);
+    case X_SQRT: return sqrt(a);
+    case X_SIN: return sin(a);
+    case X_COS: return cos(a);
+    case X_EXP: return exp(a);
+    case X_COSH: return cosh(a);
+    case X_SINH: return sinh(a);
+    default: return NAN;
+    }
+}
+
+static int xneg(xg *g, int a)
+{
+    double va;
+    if (xg_lit(g, a, &va))
+        return xc(g, -va);
+    if (g->n[a].op == X_NEG)
+        return g->n[a].a;
+    return xg_node(g, X_NEG, a, -1, 0, -1, NULL);
+}
+
+/* Binary node with the identities that keep derivatives small (x+0, x*1, x*0, ...). */
+static int xbin(xg *g, xop op, int a, int b)
+{
+    double va = 0, vb = 0;
+    int la = xg_lit(g, a, &va), lb = xg_lit(g, b, &vb);
+    if (la && lb)
+        return xc(g, xg_apply(op, va, vb));
+    switch (op) {
+    case X_ADD:
+        if (la && va == 0) return b;
+        if (lb && vb == 0) return a;
+        break;
+    case X_SUB:
+        if (lb && vb == 0) return a;
+        if (la && va == 0) return xneg(g, b);
+        if (a == b) return xc(g, 0);
+        break;
+    case X_MUL:
+        if ((la && va == 0) || (lb && vb == 0)) return xc(g, 0);
+        if (la && va == 1) return b;
+        if (lb && vb == 1) return a;
+        if (la && va == -1) return xneg(g, b);
+        if (lb && vb == -1) return xneg(g, a);
+        break;
+    case X_DIV:
+        if (la && va == 0) return xc(g, 0);
+        if (lb && vb == 1) return a;
+        break;
+    default: break;
+    }
+    return xg_node(g, op, a, b, 0, -1, NULL);
+}
+static int xadd(xg *g, int a, int b) { return xbin(g, X_ADD, a, b); }
+static int xsub(xg *g, int a, int b) { return xbin(g, X_SUB, a, b); }
+static int xmul(xg *g, int a, int b) { return xbin(g, X_MUL, a, b); }
+static int xdiv(xg *g, int a, int b) { return xbin(g, X_DIV, a, b); }
+static int xfn(xg *g, xop op, int a)
+{
+    double va;
+    if (xg_lit(g, a, &va))
+        return xc(g, xg_apply(op, va, 0));
+    return xg_node(g, op, a, -1, 0, -1, NULL);
+}
+
+/* d(node i)/d(input var), memoised per variable (memo[XG_MAX], -1 = not yet). */
+static int xdiff(xg *g, int i, int var, int *memo)
+{
+    if (memo[i] >= 0)
+        return memo[i];
+    const xnode n = g->n[i];
+    int d, da = -1, db = -1;
+    if (n.a >= 0)
+        da = xdiff(g, n.a, var, memo);
+    if (n.b >= 0)
+        db = xdiff(g, n.b, var, memo);
+    switch (n.op) {
+    case X_CONST: d = xc(g, 0); break;
+    case X_VAR: d = xc(g, n.var == var ? 1 : 0); break;
+    case X_ADD: d = xadd(g, da, db); break;
+    case X_SUB: d = xsub(g, da, db); break;
+    case X_MUL: d = xadd(g, xmul(g, da, n.b), xmul(g, n.a, db)); break;
+    case X_DIV: d = xsub(g, xdiv(g, da, n.b), xdiv(g, xmul(g, i, db), n.b)); break; /* (a' - (a/b) b')/b */
+    case X_NEG: d = xneg(g, da); break;
+    case X_TANH: { /* sech^2 a, not 1 - tanh^2 a: no cancellation where the switch saturates */
+        int ch = xfn(g, X_COSH, n.a);
+        d = xdiv(g, da, xmul(g, ch, ch));
+        break;
+    }
+    case X_SQRT: d = xdiv(g, da, xmul(g, xc(g, 2), i)); break;
+    case X_SIN: d = xmul(g, xfn(g, X_COS, n.a), da); break;
+    case X_COS: d = xneg(g, xmul(g, xfn(g, X_SIN, n.a), da)); break;
+    case X_EXP: d = xmul(g, i, da); break;
+    case X_COSH: d = xmul(g, xfn(g, X_SINH, n.a), da); break;
+    case X_SINH: d = xmul(g, xfn(g, X_COSH, n.a), da); break;
+    default: d = xc(g, NAN); break;
+    }
+    if (g->full)
+        return 0;
+    memo[i] = d;
+    return d;
+}
+
+static int xd(xg *g, int i, int var)
+{
+    int *memo = malloc(sizeof(int) * XG_MAX), d;
+    if (!memo) {
+        g->full = 1;
+        return 0;
+    }
+    for (int k = 0; k < XG_MAX; k++)
+        memo[k] = -1;
+    d = xdiff(g, i, var, memo);
+    free(memo);
+    return d;
+}
+
+/* Whether node i depends on input var. */
+static int xg_uses(const xg *g, int i, int var)
+{
+    const xnode *n = &g->n[i];
+    if (n->op == X_VAR)
+        return n->var == var;
+    return (n->a >= 0 && xg_uses(g, n->a, var)) || (n->b >= 0 && xg_uses(g, n->b, var));
+}
+
+/* Numeric value of every node for the given inputs (vals[nn]). */
+static void xg_eval(const xg *g, const double *in, double *vals)
+{
+    for (int i = 0; i < g->nn; i++) {
+        const xnode *n = &g->n[i];
+        if (n->op == X_CONST)
+            vals[i] = n->val;
+        else if (n->op == X_VAR)
+            vals[i] = in[n->var];
+        else
+            vals[i] = xg_apply(n->op, vals[n->a], n->b >= 0 ? vals[n->b] : 0);
+    }
+}
+
+/* ---- the model ------------------------------------------------------------------- */
+
+/* Everything the targets take from the graph. Joint level: inputs q, qd, qdd, L;
+ * piston level: x, xd, xdd, L. */
+typedef struct xmodel {
+    xg g;
+    int stateful;
+    int M, Ldot_q;            /* joint outputs */
+    int xq, vq, aq;           /* kinematics x(q), xd(q, qd), xdd(q, qd, qdd) */
+    int F, Ldot_p, ra, rb;    /* piston outputs, latch set and reset rates */
+    int jac_q[2][4], jac_p[2][4];
+} xmodel;
+
+static const char *const kb_x_cname[V_COUNT] = {"q", "qd", "qdd", "L", "x", "xd", "xdd"};
+
+/* Piston force (SPEC §4, the same operations in the same order as kb_model.c): the
+ * switches S1, H, R, the latch rates a = k_set H, b = k_reset R (1 - S1) and
+ * dL/dt = a (1 - L) - b L, the phase weights and F = sum_p W_p (c_p xd + k_p x + f_p). */
+static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int L, int *F, int *ra, int *rb,
+                          int *Ldot)
+{
+    xg *g = &m->g;
+    kb_switch_params sw = kb_export_switch(s);
+    int one = xc(g, 1), half = xc(g, 0.5), w[KB_MODEL_MAX_PHASES], np = kb_model_nphases(s->kind);
+    int v0 = xk(g, "v0", sw.v0), x0 = xk(g, "x0", sw.x0), xhy = xk(g, "x_hy", sw.x_hy),
+        xr = xk(g, "x_r", sw.x_hy + 4.0 * sw.x0), kset = xk(g, "k_set", sw.k_set), kreset = xk(g, "k_reset", sw.k_reset);
+    int s1 = xmul(g, half, xadd(g, one, xfn(g, X_TANH, xdiv(g, V, v0))));
+    int H = xmul(g, half, xsub(g, one, xfn(g, X_TANH, xdiv(g, xsub(g, X, xhy), x0))));
+    int R = xmul(g, half, xadd(g, one, xfn(g, X_TANH, xdiv(g, xsub(g, X, xr), x0))));
+    *ra = xmul(g, kset, H);
+    *rb = xmul(g, xmul(g, kreset, R), xsub(g, one, s1));
+    *Ldot = xsub(g, xmul(g, *ra, xsub(g, one, L)), xmul(g, *rb, L));
+    if (s->kind == KB_MODEL_2PHASE) {
+        w[1] = xmul(g, s1, xsub(g, one, L));
+        w[0] = xsub(g, one, w[1]);
+    } else if (s->kind == KB_MODEL_4PHASE) {
+        int s8 = xsub(g, one, H);
+        w[0] = xmul(g, xmul(g, s1, xsub(g, one, L)), s8);
+        w[1] = xmul(g, xmul(g, s1, L), s8);
+        w[2] = xmul(g, xsub(g, one, s1), s8);
+        w[3] = xsub(g, one, s8);
+    } else {
+        w[0] = one;
+    }
+    int f = xc(g, 0);
+    for (int p = 0; p < np; p++) {
+        char cn[3][40];
+        static const char *const suffix[3] = {"c", "k", "f"};
+        for (int j = 0; j < 3; j++)
+            snprintf(cn[j], sizeof cn[j], "%s_%s", kb_model_phase_name(s->kind, p), suffix[j]);
+        int c = xk(g, cn[0], s->coef[3 * p]), k = xk(g, cn[1], s->coef[3 * p + 1]), ff = xk(g, cn[2], s->coef[3 * p + 2]);
+        f = xadd(g, f, xmul(g, w[p], xadd(g, xadd(g, xmul(g, c, V), xmul(g, k, X)), ff)));
+    }
+    *F = f;
+}
+
+/* Joint level (thesis Eq. 5.4–5.6 as kb_geometry.c computes them): theta = sign q +
+ * offset, alpha = theta + pi/2, x = bc(alpha) - bc(pi/2), xd = dbc/dalpha thetad,
+ * xdd = dxd/dt by the chain rule, moment on q = sign (-F dbc/dalpha). */
+static void xmodel_joint(xmodel *m, const kb_export_spec *s, int L)
+{
+    xg *g = &m->g;
+    int Q = xvar(g, V_Q), QD = xvar(g, V_QD), QDD = xvar(g, V_QDD), neg = s->angle_sign < 0;
+    int th = neg ? xneg(g, Q) : Q, thd = neg ? xneg(g, QD) : QD;
+    if (s->angle_offset != 0)
+        th = xadd(g, th, xk(g, "angle_offset", s->angle_offset));
+    int ac = xk(g, "ac", s->geom.ac), ab = xk(g, "ab", s->geom.ab);
+    int alpha = xadd(g, th, xc(g, 1.57079632679489661923)); /* M_PI_2 */
+    int bc = xfn(g, X_SQRT, xsub(g, xadd(g, xmul(g, ac, ac), xmul(g, ab, ab)),
+                                 xmul(g, xmul(g, xmul(g, xc(g, 2), ac), ab), xfn(g, X_COS, alpha))));
+    int bc0 = xk(g, "bc0", kb_geometry_bc(&s->geom, M_PI_2));
+    int dxdth = xdiv(g, xmul(g, xmul(g, ac, ab), xfn(g, X_SIN, alpha)), bc);
+    m->xq = xsub(g, bc, bc0);
+    m->vq = xmul(g, dxdth, thd);
+    m->aq = xadd(g, xmul(g, xd(g, m->vq, V_Q), QD), xmul(g, xd(g, m->vq, V_QD), QDD));
+    int F, ra, rb;
+    xmodel_piston(m, s, m->xq, m->vq, L, &F, &ra, &rb, &m->Ldot_q);
+    int M = xmul(g, xneg(g, F), dxdth);
+    m->M = neg ? xneg(g, M) : M;
+}
+
+static int xmodel_build(const kb_export_spec *s, xmodel *m)
+{
+    memset(m, 0, sizeof *m);
+    m->g.n = calloc(XG_MAX, sizeof(xnode));
+    if (!m->g.n)
+        return kb_error(KB_ENOMEM, "export: out of memory");
+    m->stateful = !s->latch_fixed;
+    xg *g = &m->g;
+    int L = m->stateful ? xvar(g, V_L) : xk(g, "L_fixed", s->latch_value);
+    xmodel_joint(m, s, L);
+    xmodel_piston(m, s, xvar(g, V_X), xvar(g, V_XD), L, &m->F, &m->ra, &m->rb, &m->Ldot_p);
+    int yq[2] = {m->M, m->Ldot_q}, yp[2] = {m->F, m->Ldot_p};
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 4; j++) {
+            m->jac_q[i][j] = xd(g, yq[i], V_Q + j);
+            m->jac_p[i][j] = xd(g, yp[i], V_X + (j < 3 ? j : V_L - V_X));
+        }
+    if (g->full) {
+        free(g->n);
+        g->n = NULL;
+        return kb_error(KB_ENOMEM, "export: the model's expression graph exceeds %d nodes", XG_MAX);
+    }
+    return KB_OK;
+}
+
+static void xmodel_free(xmodel *m) { free(m->g.n); }
+
+/* ---- text output ----------------------------------------------------------------- */
+
+typedef struct sbuf {
+    char *p;
+    size_t len, cap;
+    int oom;
+} sbuf;
+
+static void sb_printf(sbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void sb_printf(sbuf *b, const char *fmt, ...)
+{
+    va_list ap;
+    if (b->oom)
+        return;
+    for (;;) {
+        va_start(ap, fmt);
+        int n = vsnprintf(b->p ? b->p + b->len : NULL, b->p ? b->cap - b->len : 0, fmt, ap);
+        va_end(ap);
+        if (n < 0) {
+            b->oom = 1;
+            return;
+        }
+        if (b->p && b->len + (size_t)n < b->cap) {
+            b->len += (size_t)n;
+            return;
+        }
+        size_t cap = (b->cap ? b->cap * 2 : 4096) + (size_t)n;
+        char *q = realloc(b->p, cap);
+        if (!q) {
+            b->oom = 1;
+            return;
+        }
+        b->p = q;
+        b->cap = cap;
+    }
+}
+
+/* A literal that reads back to the same double (%.17g) and is never an int in C. */
+static void fmt_num(double v, char *out, size_t len)
+{
+    char t[40];
+    snprintf(t, sizeof t, "%.17g", v);
+    if (!strpbrk(t, ".eEni"))
+        strcat(t, ".0");
+    snprintf(out, len, v < 0 ? "(%s)" : "%s", t);
+}
+
+/* Emission flavours: C double, C complex (the twin), reached through names. */
+typedef struct xflavour {
+    const char *type;
+    const char *fn[X_SINH + 1];
+} xflavour;
+static const xflavour kb_c_double = {"double", {[X_TANH] = "tanh", [X_SQRT] = "sqrt", [X_SIN] = "sin",
+                                                [X_COS] = "cos", [X_EXP] = "exp", [X_COSH] = "cosh", [X_SINH] = "sinh"}};
+static const xflavour kb_c_complex = {"double complex", {[X_TANH] = "ctanh", [X_SQRT] = "csqrt", [X_SIN] = "csin",
+                                                         [X_COS] = "ccos", [X_EXP] = "cexp", [X_COSH] = "ccosh", [X_SINH] = "csinh"}};
+
+typedef struct xemit {
+    const xg *g;
+    int *tmp;       /* node -> temporary number, -1 none */
+    int ntmp;
+    unsigned char *mark;
+} xemit;
+
+static void xe_ref(const xemit *e, int i, char *out, size_t len)
+{
+    const xnode *n = &e->g->n[i];
+    if (n->op == X_CONST && n->name[0])
+        snprintf(out, len, "%s", n->name);
+    else if (n->op == X_CONST)
+        fmt_num(n->val, out, len);
+    else if (n->op == X_VAR)
+        snprintf(out, len, "%s", kb_x_cname[n->var]);
+    else
+        snprintf(out, len, "t%d", e->tmp[i]);
+}
+
+static void xe_mark(xemit *e, int i, unsigned char m)
+{
+    if (e->mark[i])
+        return;
+    e->mark[i] = m;
+    if (e->g->n[i].a >= 0)
+        xe_mark(e, e->g->n[i].a, m);
+    if (e->g->n[i].b >= 0)
+        xe_mark(e, e->g->n[i].b, m);
+}
+
+static void xe_temps(sbuf *b, xemit *e, const xflavour *fl, unsigned char m, const char *indent)
+{
+    static const char opc[] = {[X_ADD] = '+', [X_SUB] = '-', [X_MUL] = '*', [X_DIV] = '/'};
+    for (int i = 0; i < e->g->nn; i++) {
+        const xnode *n = &e->g->n[i];
+        char ra[48], rb[48];
+        if (e->mark[i] != m || n->op == X_CONST || n->op == X_VAR)
+            continue;
+        e->tmp[i] = e->ntmp++;
+        xe_ref(e, n->a, ra, sizeof ra);
+        if (n->b >= 0)
+            xe_ref(e, n->b, rb, sizeof rb);
+        if (n->op == X_NEG)
+            sb_printf(b, "%sconst %s t%d = -%s;\n", indent, fl->type, e->tmp[i], ra);
+        else if (n->b >= 0)
+            sb_printf(b, "%sconst %s t%d = %s %c %s;\n", indent, fl->type, e->tmp[i], ra, opc[n->op], rb);
+        else
+            sb_printf(b, "%sconst %s t%d = %s(%s);\n", indent, fl->type, e->tmp[i], fl->fn[n->op], ra);
+    }
+}
+
+/* One function body: the named parameters and inputs it uses, the temporaries of the
+ * outputs (roots[0..nval-1], assigned to lhs), then — only when the caller passes a
+ * Jacobian — the temporaries the Jacobian entries need and the entries. */
+static void xe_body(sbuf *b, const xg *g, const xflavour *fl, const char *inarr, const char *const *inidx,
+                    const int *invar, int nin, const int *roots, const char *const *lhs, int nval, int njac,
+                    const char *jacname)
+{
+    xemit e = {g, malloc(sizeof(int) * (size_t)g->nn), 0, calloc((size_t)g->nn, 1)};
+    if (!e.tmp || !e.mark) {
+        b->oom = 1;
+        free(e.tmp);
+        free(e.mark);
+        return;
+    }
+    for (int i = 0; i < g->nn; i++)
+        e.tmp[i] = -1;
+    for (int r = 0; r < nval; r++)
+        xe_mark(&e, roots[r], 1);
+    for (int r = nval; r < nval + njac; r++)
+        xe_mark(&e, roots[r], 2);
+    for (int i = 0; i < g->nn; i++)
+        if (e.mark[i] && g->n[i].op == X_CONST && g->n[i].name[0]) {
+            char lit[48];
+            fmt_num(g->n[i].val, lit, sizeof lit);
+            sb_printf(b, "    const double %s = %s;\n", g->n[i].name, lit);
+        }
+    for (int k = 0; k < nin; k++)
+        for (int i = 0; i < g->nn; i++)
+            if (e.mark[i] && g->n[i].op == X_VAR && g->n[i].var == invar[k]) {
+                sb_printf(b, "    const %s %s = %s[%s];\n", fl->type, kb_x_cname[invar[k]], inarr, inidx[k]);
+                break;
+            }
+    xe_temps(b, &e, fl, 1, "    ");
+    for (int r = 0; r < nval; r++) {
+        char ref[48];
+        xe_ref(&e, roots[r], ref, sizeof ref);
+        sb_printf(b, "    %s = %s;\n", lhs[r], ref);
+    }
+    if (njac) {
+        sb_printf(b, "    if (!%s)\n        return;\n    {\n", jacname);
+        xe_temps(b, &e, fl, 2, "        ");
+        for (int r = nval; r < nval + njac; r++) {
+            char ref[48];
+            xe_ref(&e, roots[r], ref, sizeof ref);
+            sb_printf(b, "        %s = %s;\n", lhs[r], ref);
+        }
+        sb_printf(b, "    }\n");
+    }
+    free(e.tmp);
+    free(e.mark);
+}
+
+/* Lepton (OpenSim) text of node i, fully parenthesised and inlined. */
+static void xe_lepton(sbuf *b, const xg *g, int i)
+{
+    static const char *const fn[] = {[X_TANH] = "tanh", [X_SQRT] = "sqrt", [X_SIN] = "sin", [X_COS] = "cos",
+                                     [X_EXP] = "exp", [X_COSH] = "cosh", [X_SINH] = "sinh"};
+    static const char opc[] = {[X_ADD] = '+', [X_SUB] = '-', [X_MUL] = '*', [X_DIV] = '/'};
+    const xnode *n = &g->n[i];
+    char lit[48];
+    switch (n->op) {
+    case X_CONST: fmt_num(n->val, lit, sizeof lit); sb_printf(b, "%s", lit); break;
+    case X_VAR: sb_printf(b, "%s", n->var == V_Q ? "q" : n->var == V_QD ? "qdot" : "UNSUPPORTED"); break;
+    case X_NEG: sb_printf(b, "(-"); xe_lepton(b, g, n->a); sb_printf(b, ")"); break;
+    case X_ADD: case X_SUB: case X_MUL: case X_DIV:
+        sb_printf(b, "(");
+        xe_lepton(b, g, n->a);
+        sb_printf(b, "%c", opc[n->op]);
+        xe_lepton(b, g, n->b);
+        sb_printf(b, ")");
+        break;
+    default: sb_printf(b, "%s(", fn[n->op]); xe_lepton(b, g, n->a); sb_printf(b, ")"); break;
+    }
+}
+
+/* ---- the spec -------------------------------------------------------------------- */
+
+void kb_export_spec_init(kb_export_spec *s)
+{
+    memset(s, 0, sizeof *s);
+    snprintf(s->name, sizeof s->name, "knee");
+    s->kind = KB_MODEL_4PHASE;
+    s->sw_fit = kb_switch_default();
+    s->smooth = 1;
+    s->geom = kb_geometry_default();
+    s->angle_sign = 1;
+    snprintf(s->coordinate, sizeof s->coordinate, "knee_angle_r");
+    snprintf(s->joint, sizeof s->joint, "knee");
+    snprintf(s->version, sizeof s->version, "unknown");
+}
+
+kb_switch_params kb_export_switch(const kb_export_spec *s)
+{
+    kb_switch_params sw = s->sw_fit;
+    sw.v0 *= s->smooth;
+    sw.x0 *= s->smooth;
+    return sw;
+}
+
+static int kb_is_ident(const char *p)
+{
+    if (!*p || !(*p == '_' || (*p >= 'a' && *p <= 'z') || (*p >= 'A' && *p <= 'Z')))
+        return 0;
+    for (; *p; p++)
+        if (!(*p == '_' || (*p >= 'a' && *p <= 'z') || (*p >= 'A' && *p <= 'Z') || (*p >= '0' && *p <= '9')))
+            return 0;
+    return 1;
+}
+
+int kb_export_spec_check(const kb_export_spec *s)
+{
+    kb_switch_params sw = kb_export_switch(s);
+    int rc;
+    if (!kb_is_ident(s->name) || strlen(s->name) > 40)
+        return kb_error(KB_EINVAL, "export name '%s' is not a C identifier of at most 40 characters", s->name);
+    if (s->kind != KB_MODEL_2PHASE && s->kind != KB_MODEL_4PHASE)
+        return kb_error(KB_EINVAL, "export: model %s cannot be exported (2phase or 4phase)", kb_model_name(s->kind));
+    if (s->angle_sign != 1 && s->angle_sign != -1)
+        return kb_error(KB_EINVAL, "export: angle sign must be +1 or -1, not %g", s->angle_sign);
+    if (!isfinite(s->angle_offset) || fabs(s->angle_offset) > M_PI)
+        return kb_error(KB_EINVAL, "export: angle offset %g rad is not within +-pi", s->angle_offset);
+    if (!(s->smooth >= 1) || !(s->smooth <= 1000))
+        return kb_error(KB_EINVAL, "export: smoothing factor %g is not in [1, 1000] (it widens v0 and x0)", s->smooth);
+    if (s->latch_fixed && !(s->latch_value >= 0 && s->latch_value <= 1))
+        return kb_error(KB_EINVAL, "export: a fixed latch must be in [0, 1], not %g", s->latch_value);
+    if ((rc = kb_geometry_check(&s->geom)) || (rc = kb_switch_check(&sw)))
+        return rc;
+    for (int i = 0; i < 3 * kb_model_nphases(s->kind); i++)
+        if (!isfinite(s->coef[i]))
+            return kb_error(KB_ENUMERIC, "export: coefficient %d is not finite", i);
+    return KB_OK;
+}
+
+int kb_export_target_parse(const char *name, kb_export_target *t)
+{
+    static const struct { const char *n; kb_export_target t; } tab[] = {
+        {"c", KB_EXPORT_C}, {"mex", KB_EXPORT_MEX}, {"opensim", KB_EXPORT_OPENSIM},
+        {"mujoco", KB_EXPORT_MUJOCO}, {"c-complex", KB_EXPORT_C_COMPLEX}};
+    for (size_t i = 0; i < sizeof tab / sizeof tab[0]; i++)
+        if (!strcmp(name, tab[i].n)) {
+            *t = tab[i].t;
+            return KB_OK;
+        }
+    return kb_error(KB_EINVAL, "unknown target '%s' (known: c, mex, opensim, mujoco, c-complex)", name);
+}
+
+int kb_export_eval(const kb_export_spec *s, const double *u, double *y, double *jac)
+{
+    xmodel m;
+    int rc = kb_export_spec_check(s);
+    if (rc || (rc = xmodel_build(s, &m)))
+        return rc;
+    double in[V_COUNT] = {u[0], u[1], u[2], u[3], 0, 0, 0}, *v = malloc(sizeof(double) * (size_t)m.g.nn);
+    if (!v) {
+        xmodel_free(&m);
+        return kb_error(KB_ENOMEM, "export: out of memory");
+    }
+    xg_eval(&m.g, in, v);
+    y[0] = v[m.M];
+    y[1] = m.stateful ? v[m.Ldot_q] : 0;
+    if (jac)
+        for (int i = 0; i < 2; i++)
+            for (int j = 0; j < 4; j++)
+                jac[4 * i + j] = (i == 1 && !m.stateful) || (j == 3 && !m.stateful) ? 0 : v[m.jac_q[i][j]];
+    free(v);
+    xmodel_free(&m);
+    return KB_OK;
+}
+
+/* ---- names, units, descriptions of the generated interface ------------------------ */
+
+typedef struct kb_port {
+    const char *id, *sym, *units, *what;
+} kb_port;
+
+static const kb_port kb_in_q[] = {
+    {"Q", "q", "rad", "knee angle in the simulator's convention: knee flexion theta = sign*q + offset"},
+    {"QD", "qd", "rad/s", "rate of q"},
+    {"QDD", "qdd", "rad/s^2", "acceleration of q (unused: the model has no inertia term)"},
+    {"L", "L", "1", "swing latch (the balance wheel, thesis S2), in [0, 1]; 0 at the start of a run"}};
+static const kb_port kb_in_p[] = {
+    {"X", "x", "m", "piston displacement, 0 at full extension, growing with flexion"},
+    {"XD", "xd", "m/s", "piston velocity, > 0 in knee flexion"},
+    {"XDD", "xdd", "m/s^2", "piston acceleration (unused: the model has no inertia term)"},
+    {"L", "L", "1", "swing latch, in [0, 1]"}};
+static const kb_port kb_out_q[] = {
+    {"M", "moment", "N*m", "knee moment as the generalized force on q: sign*M, M = -F dbc/dalpha (thesis Eq. 5.6)"},
+    {"LDOT", "dL/dt", "1/s", "latch derivative, k_set H (1 - L) - k_reset R (1 - S1) L (SPEC 4)"}};
+static const kb_port kb_out_p[] = {
+    {"F", "force", "N", "cylinder force, positive when it resists increasing x"},
+    {"LDOT", "dL/dt", "1/s", "latch derivative, k_set H (1 - L) - k_reset R (1 - S1) L (SPEC 4)"}};
+
+typedef struct kb_render {
+    const kb_export_spec *s;
+    xmodel m;
+    char up[64]; /* NAME in capitals, for the enums */
+    int nin, nout;
+} kb_render;
+
+static void kb_ports_enum(sbuf *b, const kb_render *r, const char *prefix, const kb_port *p, int n, const char *count,
+                          const char *doc)
+{
+    sb_printf(b, "/* %s */\nenum {\n", doc);
+    for (int i = 0; i < n; i++)
+        sb_printf(b, "    %s_%s%s = %d, /* %s [%s]: %s */\n", r->up, prefix, p[i].id, i, p[i].sym, p[i].units, p[i].what);
+    sb_printf(b, "    %s_%s = %d\n};\n\n", r->up, count, n);
+}
+
+/* The block comment every generated file starts with: what, from where, how. */
+static void kb_provenance(sbuf *b, const kb_render *r, const char *file, const char *what)
+{
+    const kb_export_spec *s = r->s;
+    kb_switch_params sw = kb_export_switch(s);
+    sb_printf(b, "/* %s — %s\n *\n", file, what);
+    sb_printf(b, " * Generated by kneebench %s (kneebench export): do not edit, export again.\n", s->version);
+    sb_printf(b, " * Model: %s, dial setting %s, from /models/%s of %s\n", kb_model_name(s->kind), s->setting,
+              s->model_group, s->source);
+    sb_printf(b, " * (fit runs %s; run data sha256 %s).\n", s->fit_runs, s->sha256);
+    sb_printf(b, " * Switch constants: v0 = %.17g m/s, x0 = %.17g m, x_hy = %.17g m, k_set = %.17g /s,\n"
+                 " * k_reset = %.17g /s", sw.v0, sw.x0, sw.x_hy, sw.k_set, sw.k_reset);
+    if (s->smooth != 1)
+        sb_printf(b, " (v0 and x0 widened %.17g x from the fit's: an explicit --smooth)", s->smooth);
+    sb_printf(b, ".\n * Geometry: ac = %.17g m, ab = %.17g m. Angle map: theta = %s*q%s%.17g rad.\n", s->geom.ac,
+              s->geom.ab, s->angle_sign < 0 ? "-1" : "+1", s->angle_offset < 0 ? " - " : " + ", fabs(s->angle_offset));
+    if (s->latch_fixed)
+        sb_printf(b, " * Latch fixed at L = %.17g (stateless).\n", s->latch_value);
+    sb_printf(b, " * Valid range (the recorded data): knee flexion %.3f .. %.3f deg, rate %.1f .. %.1f deg/s.\n */\n",
+              s->theta_min * 180 / M_PI, s->theta_max * 180 / M_PI, s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI);
+}
+
+static void kb_render_h(sbuf *b, kb_render *r)
+{
+    const char *n = r->s->name, *U = r->up;
+    char file[80];
+    snprintf(file, sizeof file, "%s.h", n);
+    kb_provenance(b, r, file, "Mauch S-N-S knee cylinder model, C99, <math.h> only");
+    sb_printf(b, "/*\n * Every function is pure: no globals, no allocation, reentrant. Arrays are indexed by the\n"
+                 " * enums below; a Jacobian is row-major, jac[i * NIN + j] = d y[i] / d u[j], and may be NULL.\n");
+    if (r->m.stateful)
+        sb_printf(b, " * The latch L is the model's state: integrate dL/dt with the simulator, or step it exactly\n"
+                     " * over a sample interval as kneebench does (%s_latch_step, inputs held).\n", n);
+    sb_printf(b, " */\n#ifndef %s_H\n#define %s_H\n\n#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n", U, U);
+    kb_ports_enum(b, r, "IN_", kb_in_q, r->nin, "NIN", "joint-level inputs u[]");
+    kb_ports_enum(b, r, "OUT_", kb_out_q, r->nout, "NOUT", "joint-level outputs y[]");
+    kb_ports_enum(b, r, "P_", kb_in_p, r->nin, "NP", "piston-level inputs p[]");
+    kb_ports_enum(b, r, "PO_", kb_out_p, r->nout, "NPO", "piston-level outputs y[]");
+    sb_printf(b, "enum { %s_NSTATE = %d };\n\n", U, r->m.stateful);
+    sb_printf(b, "/* Knee moment%s and the full Jacobian, from the knee angle. */\n", r->m.stateful ? ", latch derivative" : "");
+    sb_printf(b, "void %s_eval(const double u[%s_NIN], double y[%s_NOUT], double jac[%s_NOUT * %s_NIN]);\n\n", n, U, U, U, U);
+    sb_printf(b, "/* Cylinder force F(x, xd, xdd%s)%s and the full Jacobian, at the piston. */\n",
+              r->m.stateful ? ", L" : "", r->m.stateful ? ", latch derivative" : "");
+    sb_printf(b, "void %s_force(const double p[%s_NP], double y[%s_NPO], double jac[%s_NPO * %s_NP]);\n\n", n, U, U, U, U);
+    sb_printf(b, "/* Piston inputs from joint inputs: x = bc(theta + pi/2) - bc(pi/2), xd, xdd by the chain rule. */\n");
+    sb_printf(b, "void %s_kinematics(const double u[%s_NIN], double p[%s_NP]);\n\n", n, U, U);
+    if (r->m.stateful) {
+        sb_printf(b, "/* The latch after an interval dt with x and xd held (the exact solution of the linear\n"
+                     " * latch ODE, SPEC 4; bounded in [0, 1] however stiff the rates). */\n");
+        sb_printf(b, "double %s_latch_step(const double p[%s_NP], double dt);\n", n, U);
+        sb_printf(b, "double %s_latch_step_q(const double u[%s_NIN], double dt);\n\n", n, U);
+    }
+    sb_printf(b, "#ifdef __cplusplus\n}\n#endif\n#endif\n");
+}
+
+static void kb_idx(char out[4][96], const char *U, const char *prefix, const kb_port *p, int n)
+{
+    for (int i = 0; i < n; i++)
+        snprintf(out[i], 96, "%s_%s%s", U, prefix, p[i].id);
+}
+
+/* One function from the graph: inputs arr[idx], outputs y[] and (njac) the Jacobian. */
+static void kb_fn(sbuf *b, kb_render *r, const xflavour *fl, const char *arr, const char *prefix, const kb_port *ports,
+                  const int *vars, const int *vals, const int (*jac)[4], int with_jac, const char *yname,
+                  const char *opre)
+{
+    char idx[4][96], lhs_s[12][400], oidx[4][96];
+    const char *inidx[4], *lhs[12];
+    int roots[12], nv = r->nout, nj = with_jac ? r->nout * r->nin : 0;
+    kb_idx(idx, r->up, prefix, ports, r->nin);
+    kb_idx(oidx, r->up, opre, ports == kb_in_q ? kb_out_q : kb_out_p, r->nout);
+    for (int i = 0; i < r->nin; i++)
+        inidx[i] = idx[i];
+    for (int i = 0; i < nv; i++) {
+        roots[i] = vals[i];
+        snprintf(lhs_s[i], sizeof lhs_s[i], "%s[%s]", yname, oidx[i]);
+    }
+    for (int i = 0; i < nj; i++) {
+        roots[nv + i] = jac[i / r->nin][i % r->nin];
+        snprintf(lhs_s[nv + i], sizeof lhs_s[0], "jac[%d]", i);
+    }
+    for (int i = 0; i < nv + nj; i++)
+        lhs[i] = lhs_s[i];
+    xe_body(b, &r->m.g, fl, arr, inidx, vars, r->nin, roots, lhs, nv, nj, "jac");
+}
+
+static const int kb_vars_q[4] = {V_Q, V_QD, V_QDD, V_L}, kb_vars_p[4] = {V_X, V_XD, V_XDD, V_L};
+
+static void kb_render_c(sbuf *b, kb_render *r)
+{
+    const char *n = r->s->name, *U = r->up;
+    char file[80];
+    int yq[2] = {r->m.M, r->m.Ldot_q}, yp[2] = {r->m.F, r->m.Ldot_p};
+    snprintf(file, sizeof file, "%s.c", n);
+    kb_provenance(b, r, file, "the knee model's functions (see the header)");
+    sb_printf(b, "#include <math.h>\n\n#include \"%s.h\"\n\n", n);
+    sb_printf(b, "void %s_eval(const double u[%s_NIN], double y[%s_NOUT], double jac[%s_NOUT * %s_NIN])\n{\n", n, U, U, U, U);
+    kb_fn(b, r, &kb_c_double, "u", "IN_", kb_in_q, kb_vars_q, yq, r->m.jac_q, 1, "y", "OUT_");
+    sb_printf(b, "}\n\nvoid %s_force(const double p[%s_NP], double y[%s_NPO], double jac[%s_NPO * %s_NP])\n{\n", n, U, U, U, U);
+    kb_fn(b, r, &kb_c_double, "p", "P_", kb_in_p, kb_vars_p, yp, r->m.jac_p, 1, "y", "PO_");
+    sb_printf(b, "}\n\nvoid %s_kinematics(const double u[%s_NIN], double p[%s_NP])\n{\n", n, U, U);
+    {
+        char idx[4][96];
+        const char *inidx[4] = {idx[0], idx[1], idx[2], idx[3]}, *lhs[4];
+        char l[4][96];
+        int roots[4] = {r->m.xq, r->m.vq, r->m.aq, xvar(&r->m.g, V_L)};
+        kb_idx(idx, U, "IN_", kb_in_q, r->nin);
+        for (int i = 0; i < r->nin; i++) {
+            snprintf(l[i], sizeof l[i], "p[%s_P_%s]", U, kb_in_p[i].id);
+            lhs[i] = l[i];
+        }
+        xe_body(b, &r->m.g, &kb_c_double, "u", inidx, kb_vars_q, r->nin, roots, lhs, r->nin, 0, NULL);
+    }
+    sb_printf(b, "}\n");
+    if (!r->m.stateful)
+        return;
+    sb_printf(b, "\n/* Latch set rate a = k_set H and reset rate b = k_reset R (1 - S1). */\n");
+    sb_printf(b, "static void %s_latch_rates(const double p[%s_NP], double r[2])\n{\n", n, U);
+    {
+        char idx[4][96];
+        const char *inidx[4] = {idx[0], idx[1], idx[2], idx[3]}, *lhs[2] = {"r[0]", "r[1]"};
+        int roots[2] = {r->m.ra, r->m.rb};
+        kb_idx(idx, U, "P_", kb_in_p, r->nin);
+        xe_body(b, &r->m.g, &kb_c_double, "p", inidx, kb_vars_p, r->nin, roots, lhs, 2, 0, NULL);
+    }
+    sb_printf(b, "}\n\n"
+                 "double %s_latch_step(const double p[%s_NP], double dt)\n{\n"
+                 "    double r[2], s, Linf;\n"
+                 "    %s_latch_rates(p, r);\n"
+                 "    s = r[0] + r[1];\n"
+                 "    if (s <= 0.0)\n        return p[%s_P_L];\n"
+                 "    Linf = r[0] / s;\n"
+                 "    return Linf + (p[%s_P_L] - Linf) * exp(-s * dt);\n}\n\n"
+                 "double %s_latch_step_q(const double u[%s_NIN], double dt)\n{\n"
+                 "    double p[%s_NP];\n"
+                 "    %s_kinematics(u, p);\n"
+                 "    return %s_latch_step(p, dt);\n}\n",
+              n, U, n, U, U, n, U, U, n, n);
+}
+
+static void kb_render_cs(sbuf *b, kb_render *r)
+{
+    const char *n = r->s->name, *U = r->up;
+    char file[80];
+    int yq[2] = {r->m.M, r->m.Ldot_q}, yp[2] = {r->m.F, r->m.Ldot_p};
+    snprintf(file, sizeof file, "%s_cs.c", n);
+    kb_provenance(b, r, file, "complex-step twin of the C target, for verification only");
+    sb_printf(b, "#include <complex.h>\n#include <math.h>\n\n#include \"%s.h\"\n\n", n);
+    sb_printf(b, "void %s_cs_eval(const double complex u[%s_NIN], double complex y[%s_NOUT]);\n", n, U, U);
+    sb_printf(b, "void %s_cs_force(const double complex p[%s_NP], double complex y[%s_NPO]);\n\n", n, U, U);
+    sb_printf(b, "void %s_cs_eval(const double complex u[%s_NIN], double complex y[%s_NOUT])\n{\n", n, U, U);
+    kb_fn(b, r, &kb_c_complex, "u", "IN_", kb_in_q, kb_vars_q, yq, r->m.jac_q, 0, "y", "OUT_");
+    sb_printf(b, "}\n\nvoid %s_cs_force(const double complex p[%s_NP], double complex y[%s_NPO])\n{\n", n, U, U);
+    kb_fn(b, r, &kb_c_complex, "p", "P_", kb_in_p, kb_vars_p, yp, r->m.jac_p, 0, "y", "PO_");
+    sb_printf(b, "}\n");
+}
+
+/* ---- glue that only calls the C target ------------------------------------------- */
+
+static void kb_render_mex(sbuf *b, kb_render *r)
+{
+    const char *n = r->s->name, *U = r->up;
+    char file[80];
+    snprintf(file, sizeof file, "%s_mex.c", n);
+    kb_provenance(b, r, file, "MATLAB / GNU Octave gateway to the C target");
+    sb_printf(b,
+              "/*\n * Build:  mkoctfile --mex %s_mex.c %s.c   (GNU Octave)\n"
+              " *         mex %s_mex.c %s.c               (MATLAB)\n"
+              " * Use:    [y, J] = %s_mex(u)            joint level: u is %s_NIN x N (rows in the order of the\n"
+              " *                                          %s_IN_* enum), y is NOUT x N, J is NOUT x NIN x N\n"
+              " *         [y, J] = %s_mex(p, 'piston')  piston level (rows %s_P_*, outputs %s_PO_*)\n"
+              " *         Lnext = %s_mex(u, 'step', dt)  the latch after dt, inputs held (stateful models)\n */\n",
+              n, n, n, n, n, U, U, n, U, U, n);
+    sb_printf(b, "#include <string.h>\n\n#include \"mex.h\"\n#include \"%s.h\"\n\n", n);
+    sb_printf(b,
+              "void mexFunction(int nlhs, mxArray *plhs[], int nrhs, const mxArray *prhs[])\n{\n"
+              "    char mode[16] = \"joint\";\n"
+              "    size_t nin = %s_NIN, n, i, j, k;\n"
+              "    const double *u;\n"
+              "    double *y, *J = NULL, jac[%s_NOUT * %s_NIN];\n"
+              "    int piston, step;\n\n"
+              "    if (nrhs < 1 || nrhs > 3)\n"
+              "        mexErrMsgIdAndTxt(\"%s:usage\", \"usage: [y, J] = %s_mex(u [, 'joint' | 'piston' | 'step', dt])\");\n"
+              "    if (nrhs >= 2 && (!mxIsChar(prhs[1]) || mxGetString(prhs[1], mode, sizeof mode)))\n"
+              "        mexErrMsgIdAndTxt(\"%s:usage\", \"the second argument is 'joint', 'piston' or 'step'\");\n"
+              "    piston = !strcmp(mode, \"piston\");\n"
+              "    step = !strcmp(mode, \"step\");\n"
+              "    if (!piston && !step && strcmp(mode, \"joint\"))\n"
+              "        mexErrMsgIdAndTxt(\"%s:usage\", \"unknown mode '%%s' (joint, piston, step)\", mode);\n"
+              "    if (piston)\n        nin = %s_NP;\n"
+              "    if (!mxIsDouble(prhs[0]) || mxIsComplex(prhs[0]) || mxGetM(prhs[0]) != nin)\n"
+              "        mexErrMsgIdAndTxt(\"%s:input\", \"u must be a real %%d x N matrix\", (int)nin);\n"
+              "    n = mxGetN(prhs[0]);\n"
+              "    u = mxGetPr(prhs[0]);\n",
+              U, U, U, n, n, n, n, U, n);
+    if (r->m.stateful)
+        sb_printf(b,
+                  "    if (step) {\n"
+                  "        double dt;\n"
+                  "        if (nrhs != 3 || !mxIsDouble(prhs[2]) || mxGetNumberOfElements(prhs[2]) != 1)\n"
+                  "            mexErrMsgIdAndTxt(\"%s:usage\", \"'step' takes the interval dt [s] as a scalar\");\n"
+                  "        dt = mxGetScalar(prhs[2]);\n"
+                  "        plhs[0] = mxCreateDoubleMatrix(1, n, mxREAL);\n"
+                  "        y = mxGetPr(plhs[0]);\n"
+                  "        for (i = 0; i < n; i++)\n"
+                  "            y[i] = %s_latch_step_q(u + i * nin, dt);\n"
+                  "        return;\n    }\n",
+                  n, n);
+    else
+        sb_printf(b, "    if (step)\n        mexErrMsgIdAndTxt(\"%s:usage\", \"the model is stateless: no latch to step\");\n", n);
+    sb_printf(b,
+              "    plhs[0] = mxCreateDoubleMatrix(%s_NOUT, n, mxREAL);\n"
+              "    y = mxGetPr(plhs[0]);\n"
+              "    if (nlhs > 1) {\n"
+              "        mwSize dims[3];\n"
+              "        dims[0] = %s_NOUT;\n        dims[1] = nin;\n        dims[2] = n;\n"
+              "        plhs[1] = mxCreateNumericArray(3, dims, mxDOUBLE_CLASS, mxREAL);\n"
+              "        J = mxGetPr(plhs[1]);\n    }\n"
+              "    for (i = 0; i < n; i++) {\n"
+              "        if (piston)\n            %s_force(u + i * nin, y + i * %s_NOUT, J ? jac : NULL);\n"
+              "        else\n            %s_eval(u + i * nin, y + i * %s_NOUT, J ? jac : NULL);\n"
+              "        if (J) /* row-major C to column-major MATLAB */\n"
+              "            for (j = 0; j < %s_NOUT; j++)\n"
+              "                for (k = 0; k < nin; k++)\n"
+              "                    J[i * %s_NOUT * nin + k * %s_NOUT + j] = jac[j * nin + k];\n"
+              "    }\n}\n",
+              U, U, n, U, n, U, U, U, U);
+}
+
+static void kb_render_mujoco_h(sbuf *b, kb_render *r)
+{
+    const char *n = r->s->name, *U = r->up;
+    char file[80];
+    snprintf(file, sizeof file, "%s_mujoco.h", n);
+    kb_provenance(b, r, file, "MuJoCo callbacks for the exported knee actuator");
+    sb_printf(b,
+              "/*\n * The actuator named \"%s\" in %s_actuator.xml (dyntype, biastype \"user\", gain 0) gets\n"
+              " * its force from %s_eval at the hinge's qpos and qvel and its activation, the latch L, from\n"
+              " * dL/dt. MuJoCo integrates act explicitly: with the stiff latch rates (k_set + k_reset = %.6g /s)\n"
+              " * keep the time step below 2/(k_set + k_reset) or define %s_MJ_EXACT_STEP to return the\n"
+              " * rate that makes an Euler step the exact latch step over opt.timestep (as kneebench does).\n"
+              " * Other actuators are left to the callbacks installed before (chained).\n */\n",
+              n, n, n, kb_export_switch(r->s).k_set + kb_export_switch(r->s).k_reset, U);
+    sb_printf(b, "#ifndef %s_MUJOCO_H\n#define %s_MUJOCO_H\n\n#include <mujoco/mujoco.h>\n\n", U, U);
+    sb_printf(b, "/* Installs the callbacks, keeping the previous ones (in prev[2]: act_dyn, act_bias) for the\n"
+                 " * other actuators. */\nvoid %s_mujoco_install(mjfAct prev[2]);\n", n);
+    sb_printf(b, "mjtNum %s_mujoco_act_dyn(const mjModel *m, const mjData *d, int id);\n", n);
+    sb_printf(b, "mjtNum %s_mujoco_act_bias(const mjModel *m, const mjData *d, int id);\n\n#endif\n", n);
+}
+
+static void kb_render_mujoco_c(sbuf *b, kb_render *r)
+{
+    const char *n = r->s->name, *U = r->up;
+    char file[80];
+    snprintf(file, sizeof file, "%s_mujoco.c", n);
+    kb_provenance(b, r, file, "MuJoCo callbacks for the exported knee actuator");
+    sb_printf(b, "#include <string.h>\n\n#include \"%s.h\"\n#include \"%s_mujoco.h\"\n\n", n, n);
+    /* The previous callbacks are MuJoCo's own process-wide state; chaining needs them
+     * kept somewhere, and the caller owns that storage. */
+    sb_printf(b,
+              "static mjfAct *%s_prev;\n\n"
+              "static int %s_mine(const mjModel *m, int id)\n{\n"
+              "    const char *name = mj_id2name(m, mjOBJ_ACTUATOR, id);\n"
+              "    return name && !strcmp(name, \"%s\") && m->actuator_trntype[id] == mjTRN_JOINT;\n}\n\n"
+              "/* Joint inputs of the actuator's hinge: q, qd, qdd (the last step's), L = its activation. */\n"
+              "static void %s_inputs(const mjModel *m, const mjData *d, int id, double u[%s_NIN])\n{\n"
+              "    int j = m->actuator_trnid[2 * id];\n"
+              "    u[%s_IN_Q] = d->qpos[m->jnt_qposadr[j]];\n"
+              "    u[%s_IN_QD] = d->qvel[m->jnt_dofadr[j]];\n"
+              "    u[%s_IN_QDD] = d->qacc[m->jnt_dofadr[j]];\n",
+              n, n, n, n, U, U, U, U);
+    if (r->m.stateful)
+        sb_printf(b,
+                  "#if mjVERSION_HEADER >= 230\n"
+                  "    u[%s_IN_L] = d->act[m->actuator_actadr[id]];\n"
+                  "#else /* before 2.3 the activations are those of the last na actuators */\n"
+                  "    u[%s_IN_L] = d->act[id - (m->nu - m->na)];\n"
+                  "#endif\n",
+                  U, U);
+    sb_printf(b, "}\n\n");
+    sb_printf(b,
+              "mjtNum %s_mujoco_act_dyn(const mjModel *m, const mjData *d, int id)\n{\n"
+              "    double u[%s_NIN], y[%s_NOUT];\n"
+              "    if (!%s_mine(m, id))\n        return %s_prev && %s_prev[0] ? %s_prev[0](m, d, id) : 0;\n"
+              "    %s_inputs(m, d, id, u);\n",
+              n, U, U, n, n, n, n, n);
+    if (r->m.stateful)
+        sb_printf(b,
+                  "#ifdef %s_MJ_EXACT_STEP\n"
+                  "    return (%s_latch_step_q(u, m->opt.timestep) - u[%s_IN_L]) / m->opt.timestep;\n"
+                  "#else\n"
+                  "    %s_eval(u, y, NULL);\n"
+                  "    return y[%s_OUT_LDOT];\n"
+                  "#endif\n}\n\n",
+                  U, n, U, n, U);
+    else
+        sb_printf(b, "    (void)y;\n    return 0;\n}\n\n");
+    sb_printf(b,
+              "mjtNum %s_mujoco_act_bias(const mjModel *m, const mjData *d, int id)\n{\n"
+              "    double u[%s_NIN], y[%s_NOUT];\n"
+              "    if (!%s_mine(m, id))\n        return %s_prev && %s_prev[1] ? %s_prev[1](m, d, id) : 0;\n"
+              "    %s_inputs(m, d, id, u);\n"
+              "    %s_eval(u, y, NULL);\n"
+              "    return y[%s_OUT_M];\n}\n\n"
+              "void %s_mujoco_install(mjfAct prev[2])\n{\n"
+              "    prev[0] = mjcb_act_dyn;\n    prev[1] = mjcb_act_bias;\n"
+              "    %s_prev = prev;\n"
+              "    mjcb_act_dyn = %s_mujoco_act_dyn;\n    mjcb_act_bias = %s_mujoco_act_bias;\n}\n",
+              n, U, U, n, n, n, n, n, n, U, n, n, n, n);
+}
+
+static void kb_xml_comment(sbuf *b, kb_render *r, const char *file, const char *what)
+{
+    sbuf t = {0};
+    kb_provenance(&t, r, file, what);
+    if (t.oom || !t.p) {
+        b->oom = 1;
+        return;
+    }
+    /* the C comment as an XML comment: no "--" inside, and none in our text */
+    sb_printf(b, "<!--\n");
+    char *save = NULL;
+    for (char *line = strtok_r(t.p, "\n", &save); line; line = strtok_r(NULL, "\n", &save)) {
+        while (*line == '/' || *line == '*' || *line == ' ')
+            line++;
+        if (*line)
+            sb_printf(b, "  %s\n", line);
+    }
+    sb_printf(b, "-->\n");
+    free(t.p);
+}
+
+static void kb_render_mujoco_xml(sbuf *b, kb_render *r)
+{
+    char file[96];
+    snprintf(file, sizeof file, "%s_actuator.xml", r->s->name);
+    sb_printf(b, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+    kb_xml_comment(b, r, file, "MJCF actuator fragment (include it in the model)");
+    sb_printf(b,
+              "<mujoco>\n  <actuator>\n"
+              "    <!-- force = bias (the knee moment from %s_eval), activation = the latch L;\n"
+              "         the callbacks come from %s_mujoco.c -->\n"
+              "    <general name=\"%s\" joint=\"%s\" dyntype=\"%s\" gaintype=\"fixed\" gainprm=\"0\"\n"
+              "             biastype=\"user\" ctrllimited=\"false\" forcelimited=\"false\"/>\n"
+              "  </actuator>\n</mujoco>\n",
+              r->s->name, r->s->name, r->s->name, r->s->joint, r->m.stateful ? "user" : "none");
+}
+
+/* The stateful refusal names the state, its equation and the ways out. */
+static int kb_opensim_refuse(const kb_export_spec *s)
+{
+    return kb_error(KB_ESTATE,
+                    "model %s (%s) is stateful: the swing latch L (the balance wheel, dL/dt = k_set H (1 - L) - "
+                    "k_reset R (1 - S1) L) carries the gait history, and an OpenSim ExpressionBasedCoordinateForce "
+                    "sees only q and qdot. Fix the latch with --latch 0 (stance: high flexion resistance) or "
+                    "--latch 1 (swing), or take the c target into an OpenSim plugin (a Force with the latch as a "
+                    "state variable), or use --target mujoco",
+                    kb_model_name(s->kind), s->setting);
+}
+
+static void kb_render_opensim(sbuf *b, kb_render *r)
+{
+    char file[96];
+    snprintf(file, sizeof file, "%s_forceset.xml", r->s->name);
+    sb_printf(b, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+    kb_xml_comment(b, r, file, "OpenSim ForceSet: the knee cylinder as an ExpressionBasedCoordinateForce");
+    sb_printf(b,
+              "<OpenSimDocument Version=\"40000\">\n"
+              "  <ForceSet name=\"%s\">\n    <objects>\n"
+              "      <ExpressionBasedCoordinateForce name=\"%s\">\n"
+              "        <!-- generalized force on the coordinate [N*m]: q [rad], qdot [rad/s] -->\n"
+              "        <coordinate>%s</coordinate>\n        <expression>",
+              r->s->name, r->s->name, r->s->coordinate);
+    xe_lepton(b, &r->m.g, r->m.M);
+    sb_printf(b, "</expression>\n      </ExpressionBasedCoordinateForce>\n    </objects>\n"
+                 "    <groups/>\n  </ForceSet>\n</OpenSimDocument>\n");
+}
+
+/* ---- the sidecar ----------------------------------------------------------------- */
+
+static json_t *kb_range(double lo, double hi) { return json_pack("[f, f]", lo, hi); }
+
+static json_t *kb_ports_json(const kb_port *p, int n)
+{
+    json_t *a = json_array();
+    for (int i = 0; i < n; i++)
+        json_array_append_new(a, json_pack("{s:s, s:s, s:s}", "name", p[i].sym, "units", p[i].units, "meaning", p[i].what));
+    return a;
+}
+
+static json_t *kb_switch_json(const kb_switch_params *sw)
+{
+    return json_pack("{s:f, s:f, s:f, s:f, s:f, s:f}", "v0_m_per_s", sw->v0, "x0_m", sw->x0, "x_hy_m", sw->x_hy,
+                     "x_r_m", sw->x_hy + 4.0 * sw->x0, "k_set_per_s", sw->k_set, "k_reset_per_s", sw->k_reset);
+}
+
+static char *kb_render_json(kb_render *r)
+{
+    const kb_export_spec *s = r->s;
+    kb_switch_params sw = kb_export_switch(s);
+    json_t *o = json_object(), *coef = json_object(), *phases = json_array(), *rows = json_array();
+    double sg = s->angle_sign, q1 = (s->theta_min - s->angle_offset) * sg, q2 = (s->theta_max - s->angle_offset) * sg;
+    for (int p = 0; p < kb_model_nphases(s->kind); p++) {
+        json_array_append_new(phases, json_string(kb_model_phase_name(s->kind, p)));
+        json_object_set_new(coef, kb_model_phase_name(s->kind, p),
+                            json_pack("{s:f, s:f, s:f}", "c_Ns_per_m", s->coef[3 * p], "k_N_per_m", s->coef[3 * p + 1],
+                                      "f_N", s->coef[3 * p + 2]));
+    }
+    for (size_t i = 0; i < s->nsmooth; i++) {
+        const kb_export_smooth_row *w = &s->smooth_rows[i];
+        json_array_append_new(rows, json_pack("{s:s, s:I, s:f, s:f, s:f, s:f, s:f}", "run", w->run, "n", (json_int_t)w->n,
+                                              "rms_dM_Nm", w->rms_dM, "max_dM_Nm", w->max_dM, "rms_M_Nm", w->rms_M,
+                                              "rms_dF_N", w->rms_dF, "max_dF_N", w->max_dF));
+    }
+    json_object_set_new(o, "format", json_string("kneebench-export"));
+    json_object_set_new(o, "format_version", json_integer(1));
+    json_object_set_new(o, "name", json_string(s->name));
+    json_object_set_new(o, "model", json_string(kb_model_name(s->kind)));
+    json_object_set_new(o, "model_group", json_sprintf("/models/%s", s->model_group));
+    json_object_set_new(o, "setting", json_string(s->setting));
+    json_object_set_new(o, "phases", phases);
+    json_object_set_new(o, "coefficients", coef);
+    json_object_set_new(o, "switch", kb_switch_json(&sw));
+    json_object_set_new(o, "switch_as_fitted", kb_switch_json(&s->sw_fit));
+    json_object_set_new(o, "smoothing", json_pack("{s:f, s:s, s:o}", "factor", s->smooth, "what",
+                                                  "v0 and x0 multiplied by factor; coefficients not refitted",
+                                                  "moment_change_on_campaign_data", rows));
+    json_object_set_new(o, "latch", s->latch_fixed ? json_pack("{s:b, s:f}", "state", 0, "fixed_value", s->latch_value)
+                                                   : json_pack("{s:b, s:s}", "state", 1, "initial", "0 at run start"));
+    json_object_set_new(o, "geometry", json_pack("{s:f, s:f, s:f}", "ac_m", s->geom.ac, "ab_m", s->geom.ab, "bc0_m",
+                                                 kb_geometry_bc(&s->geom, M_PI_2)));
+    json_object_set_new(o, "angle_map", json_pack("{s:s, s:f, s:f, s:f}", "convention",
+                                                  "knee flexion theta = sign * q + offset; moment on q = sign * M",
+                                                  "sign", s->angle_sign, "offset_rad", s->angle_offset, "offset_deg",
+                                                  s->angle_offset * 180 / M_PI));
+    json_object_set_new(
+        o, "valid_range",
+        json_pack("{s:o, s:o, s:o, s:o, s:o, s:o, s:s}", "knee_flexion_deg",
+                  kb_range(s->theta_min * 180 / M_PI, s->theta_max * 180 / M_PI), "knee_rate_deg_per_s",
+                  kb_range(s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI), "q_rad", kb_range(fmin(q1, q2), fmax(q1, q2)),
+                  "qd_rad_per_s", kb_range(fmin(sg * s->rate_min, sg * s->rate_max), fmax(sg * s->rate_min, sg * s->rate_max)),
+                  "piston_position_m", kb_range(s->x_min, s->x_max), "piston_velocity_m_per_s", kb_range(s->v_min, s->v_max),
+                  "from", "every sample of the runs listed in source.runs"));
+    json_object_set_new(o, "inputs", kb_ports_json(kb_in_q, r->nin));
+    json_object_set_new(o, "outputs", kb_ports_json(kb_out_q, r->nout));
+    json_object_set_new(o, "piston_inputs", kb_ports_json(kb_in_p, r->nin));
+    json_object_set_new(o, "piston_outputs", kb_ports_json(kb_out_p, r->nout));
+    json_object_set_new(
+        o, "source",
+        json_pack("{s:s, s:s, s:s, s:s, s:s}", "file", s->source, "runs", s->runs, "fit_runs", s->fit_runs,
+                  "run_data_sha256", s->sha256, "hash_recipe",
+                  "sha256 over the runs in source.runs, in that order: for each, its id and a NUL byte, then the "
+                  "datasets time, position and force as little-endian float64"));
+    json_object_set_new(o, "toolkit", json_sprintf("kneebench %s", s->version));
+    char *text = json_dumps(o, JSON_INDENT(2) | JSON_REAL_PRECISION(17));
+    json_decref(o);
+    return text;
+}
+
+/* ---- rendering ------------------------------------------------------------------- */
+
+static int kb_add_file(kb_export_file **files, size_t *n, const char *name, sbuf *b)
+{
+    kb_export_file *f = realloc(*files, sizeof **files * (*n + 1));
+    if (!f || b->oom || !b->p) {
+        free(b->p);
+        if (f)
+            *files = f;
+        return kb_error(KB_ENOMEM, "export: out of memory writing %s", name);
+    }
+    *files = f;
+    snprintf(f[*n].name, sizeof f[*n].name, "%s", name);
+    f[*n].text = b->p;
+    f[*n].len = b->len;
+    (*n)++;
+    memset(b, 0, sizeof *b);
+    return KB_OK;
+}
+
+typedef void (*kb_renderer)(sbuf *b, kb_render *r);
+
+static int kb_emit(kb_export_file **files, size_t *n, kb_render *r, const char *suffix, kb_renderer fn)
+{
+    sbuf b = {0};
+    char name[128];
+    snprintf(name, sizeof name, "%s%s", r->s->name, suffix);
+    fn(&b, r);
+    return kb_add_file(files, n, name, &b);
+}
+
+int kb_export_render(const kb_export_spec *s, kb_export_target t, kb_export_file **files, size_t *nfiles)
+{
+    kb_render r;
+    int rc;
+    *files = NULL;
+    *nfiles = 0;
+    if ((rc = kb_export_spec_check(s)))
+        return rc;
+    if (t == KB_EXPORT_OPENSIM && !s->latch_fixed)
+        return kb_opensim_refuse(s);
+    memset(&r, 0, sizeof r);
+    r.s = s;
+    for (size_t i = 0; s->name[i] && i + 1 < sizeof r.up; i++)
+        r.up[i] = (char)(s->name[i] >= 'a' && s->name[i] <= 'z' ? s->name[i] - 32 : s->name[i]);
+    if ((rc = xmodel_build(s, &r.m)))
+        return rc;
+    r.nin = r.m.stateful ? 4 : 3;
+    r.nout = r.m.stateful ? 2 : 1;
+    if (t == KB_EXPORT_OPENSIM && xg_uses(&r.m.g, r.m.M, V_QDD))
+        rc = kb_error(KB_ESTATE, "model %s depends on the knee acceleration, which an ExpressionBasedCoordinateForce "
+                                 "does not see", kb_model_name(s->kind));
+    if (!rc && (t == KB_EXPORT_C || t == KB_EXPORT_MEX || t == KB_EXPORT_MUJOCO))
+        if (!(rc = kb_emit(files, nfiles, &r, ".h", kb_render_h)))
+            rc = kb_emit(files, nfiles, &r, ".c", kb_render_c);
+    if (!rc && t == KB_EXPORT_MEX)
+        rc = kb_emit(files, nfiles, &r, "_mex.c", kb_render_mex);
+    if (!rc && t == KB_EXPORT_MUJOCO && !(rc = kb_emit(files, nfiles, &r, "_mujoco.h", kb_render_mujoco_h)) &&
+        !(rc = kb_emit(files, nfiles, &r, "_mujoco.c", kb_render_mujoco_c)))
+        rc = kb_emit(files, nfiles, &r, "_actuator.xml", kb_render_mujoco_xml);
+    if (!rc && t == KB_EXPORT_OPENSIM)
+        rc = kb_emit(files, nfiles, &r, "_forceset.xml", kb_render_opensim);
+    if (!rc && t == KB_EXPORT_C_COMPLEX)
+        rc = kb_emit(files, nfiles, &r, "_cs.c", kb_render_cs);
+    if (!rc && t != KB_EXPORT_C_COMPLEX) {
+        char *js = kb_render_json(&r), name[128];
+        sbuf b = {0};
+        snprintf(name, sizeof name, "%s.json", s->name);
+        if (js)
+            sb_printf(&b, "%s\n", js);
+        free(js);
+        if (!js)
+            b.oom = 1;
+        rc = kb_add_file(files, nfiles, name, &b);
+    }
+    xmodel_free(&r.m);
+    if (rc) {
+        kb_export_files_free(*files, *nfiles);
+        *files = NULL;
+        *nfiles = 0;
+    }
+    return rc;
+}
+
+void kb_export_files_free(kb_export_file *files, size_t nfiles)
+{
+    for (size_t i = 0; i < nfiles; i++)
+        free(files[i].text);
+    free(files);
+}

@@ -1,0 +1,103 @@
+/* kb_export.h — the identified knee handed to simulators (kneebench-export(1)).
+ *
+ * One description of the model, built once as an expression graph from the saved
+ * model (SPEC §4 switches and latch, §2 geometry, thesis Eq. 5.2–5.6), is what every
+ * target is generated from: the C99 functions (value and analytic Jacobian by symbolic
+ * differentiation of the same graph), their test-only complex twin, the OpenSim Lepton
+ * expression, and the numeric evaluator kb_export_eval. MEX and MuJoCo glue only call
+ * the C target, so the targets cannot drift apart.
+ *
+ * Angles: the simulator's coordinate q maps to knee flexion theta = sign·q + offset
+ * (rad); the exported moment is the generalized force on q, sign·M with M = −F dbc/dα.
+ */
+#ifndef KB_EXPORT_H
+#define KB_EXPORT_H
+
+#include <stddef.h>
+
+#include "kb_geometry.h"
+#include "kb_model.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+typedef enum kb_export_target {
+    KB_EXPORT_C = 1,       /* NAME.h, NAME.c */
+    KB_EXPORT_MEX,         /* + NAME_mex.c (MATLAB / Octave gateway) */
+    KB_EXPORT_OPENSIM,     /* NAME_forceset.xml (stateless only) */
+    KB_EXPORT_MUJOCO,      /* + NAME_mujoco.{c,h}, NAME_actuator.xml */
+    KB_EXPORT_C_COMPLEX    /* NAME_cs.c: the complex-step twin, for verification */
+} kb_export_target;
+
+/* "c", "mex", "opensim", "mujoco", "c-complex" <-> target. */
+int kb_export_target_parse(const char *name, kb_export_target *t);
+
+/* Moment change on one run when the switch constants are widened. */
+typedef struct kb_export_smooth_row {
+    char run[64];
+    size_t n;
+    double rms_dM, max_dM, rms_M; /* N·m */
+    double rms_dF, max_dF;        /* N */
+} kb_export_smooth_row;
+
+#define KB_EXPORT_MAX_ROWS 64
+
+typedef struct kb_export_spec {
+    char name[64];              /* C identifier prefix of everything generated */
+    kb_model_kind kind;         /* 2phase or 4phase */
+    char model_group[64];       /* /models/<group> it came from */
+    char setting[16];           /* F090E090 */
+    kb_switch_params sw_fit;    /* switch constants of the fit */
+    double smooth;              /* v0 and x0 multiplied by this (1: as fitted) */
+    double coef[3 * KB_MODEL_MAX_PHASES]; /* per phase [c, k, f] */
+    kb_geometry geom;
+    double angle_sign;          /* +1 or -1 */
+    double angle_offset;        /* rad: theta = sign·q + offset */
+    int latch_fixed;            /* 1: the latch is a constant (stateless model) */
+    double latch_value;
+    char coordinate[64];        /* OpenSim coordinate name */
+    char joint[64];             /* MuJoCo hinge joint name */
+    /* provenance, written to comments and the sidecar */
+    char source[256];           /* campaign file name (no directory) */
+    char sha256[65];            /* of the run data used (kneebench-export(1)) */
+    char runs[512];             /* the runs hashed and checked, comma separated */
+    char fit_runs[256];
+    char version[32];
+    double theta_min, theta_max, rate_min, rate_max; /* valid range: knee flexion, rad, rad/s */
+    double x_min, x_max, v_min, v_max;               /* the same at the piston, m, m/s */
+    size_t nsmooth;
+    kb_export_smooth_row smooth_rows[KB_EXPORT_MAX_ROWS];
+} kb_export_spec;
+
+/* Defaults: name "knee", sign +1, offset 0, smooth 1, latch free, coordinate
+ * "knee_angle_r", joint "knee". */
+void kb_export_spec_init(kb_export_spec *s);
+/* The switch constants as exported (sw_fit with v0, x0 widened by smooth). */
+kb_switch_params kb_export_switch(const kb_export_spec *s);
+/* KB_EINVAL naming the problem: bad name, sign, smoothing, model kind. */
+int kb_export_spec_check(const kb_export_spec *s);
+
+/* One generated file. */
+typedef struct kb_export_file {
+    char name[128];
+    char *text;
+    size_t len;
+} kb_export_file;
+
+/* Render a target (and the sidecar NAME.json with it, except for c-complex). A
+ * stateful model asked for as opensim fails with KB_ESTATE saying what is stateful. */
+int kb_export_render(const kb_export_spec *s, kb_export_target t, kb_export_file **files, size_t *nfiles);
+void kb_export_files_free(kb_export_file *files, size_t nfiles);
+
+/* Joint-level interface (the C target's NAME_eval): inputs u = [q, qd, qdd, L]
+ * (L ignored when the latch is fixed), outputs y = [moment on q, dL/dt], jac (may be
+ * NULL) 2x4 row-major dy_i/du_j. Evaluated from the same graph the code is generated
+ * from. */
+enum { KB_EXPORT_NIN = 4, KB_EXPORT_NOUT = 2 };
+int kb_export_eval(const kb_export_spec *s, const double *u, double *y, double *jac);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

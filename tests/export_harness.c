@@ -1,0 +1,288 @@
+/* export_harness.c — compiled by the export tests together with the generated knee.c
+ * (kneebench export --name knee) and, for "jac", its complex-step twin knee_cs.c.
+ * Strict C99 like the code under test: it must build with -std=c99 -pedantic.
+ *
+ *   export_harness ref REF.csv SIGN OFFSET_RAD   replay kneebench's own prediction
+ *       (kneebench export --reference) through the exported functions, the latch
+ *       stepped exactly as kneebench steps it; report and check the largest
+ *       normwise relative error of force, moment and latch per run (tolerance 1e-12).
+ *   export_harness jac REF.csv SIGN OFFSET_RAD   Jacobians on a grid of knee states and on
+ *       samples of the runs: against complex-step derivatives of the twin (1e-10) and
+ *       central differences (1e-6), element by element, relative to |J_ij| floored
+ *       at 1e-5 of that entry's largest magnitude over the points (see jac_judge).
+ *   export_harness eval SIGN OFFSET_RAD          read "q qd L" lines, print the moment.
+ */
+#include <complex.h>
+#include <float.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "knee.h"
+
+#ifndef STATELESS
+void knee_cs_eval(const double complex u[KNEE_NIN], double complex y[KNEE_NOUT]);
+void knee_cs_force(const double complex p[KNEE_NP], double complex y[KNEE_NPO]);
+#endif
+
+static double g_sign = 1, g_off = 0;
+
+static double q_of(double theta) { return (theta - g_off) / g_sign; }
+
+typedef struct sample {
+    char run[64];
+    double t, x, v, th, thd, L, F, M;
+} sample;
+
+static sample *read_ref(const char *path, size_t *n)
+{
+    FILE *fp = fopen(path, "r");
+    char line[1024];
+    size_t cap = 0;
+    sample *s = NULL;
+    *n = 0;
+    if (!fp) {
+        perror(path);
+        exit(2);
+    }
+    while (fgets(line, sizeof line, fp)) {
+        sample r;
+        char *c;
+        if (line[0] == '#' || !strncmp(line, "run,", 4))
+            continue;
+        c = strchr(line, ',');
+        if (!c || (size_t)(c - line) >= sizeof r.run)
+            exit(2);
+        memcpy(r.run, line, (size_t)(c - line));
+        r.run[c - line] = 0;
+        if (sscanf(c, ",%*d,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &r.t, &r.x, &r.v, &r.th, &r.thd, &r.L, &r.F, &r.M) != 8)
+            exit(2);
+        if (*n == cap) {
+            cap = cap ? 2 * cap : 4096;
+            s = realloc(s, cap * sizeof *s);
+            if (!s)
+                exit(2);
+        }
+        s[(*n)++] = r;
+    }
+    fclose(fp);
+    return s;
+}
+
+#ifndef STATELESS
+/* One run [i0, i1): the piston-level functions on kneebench's x, xd, and the joint-level
+ * ones on the knee angle, each with its own latch stepped over the sample intervals. */
+static int check_run(const sample *s, size_t i0, size_t i1, double tol)
+{
+    double Lp = 0, Lq = 0, dF = 0, dM = 0, dL = 0, Fmax = 0, Mmax = 0;
+    for (size_t i = i0; i < i1; i++) {
+        double p[KNEE_NP] = {s[i].x, s[i].v, 0, 0}, u[KNEE_NIN], y[KNEE_NPO], yq[KNEE_NOUT];
+        u[KNEE_IN_Q] = q_of(s[i].th);
+        u[KNEE_IN_QD] = s[i].thd / g_sign;
+        u[KNEE_IN_QDD] = 0;
+        if (i > i0) {
+            p[KNEE_P_L] = Lp;
+            u[KNEE_IN_L] = Lq;
+            Lp = knee_latch_step(p, s[i].t - s[i - 1].t);
+            Lq = knee_latch_step_q(u, s[i].t - s[i - 1].t);
+        }
+        p[KNEE_P_L] = Lp;
+        u[KNEE_IN_L] = Lq;
+        knee_force(p, y, NULL);
+        knee_eval(u, yq, NULL);
+        /* the moment from the piston force through the same Eq. 5.6 as kneebench */
+        dF = fmax(dF, fabs(y[KNEE_PO_F] - s[i].F));
+        dM = fmax(dM, fabs(g_sign * yq[KNEE_OUT_M] - s[i].M));
+        dL = fmax(dL, fmax(fabs(Lp - s[i].L), fabs(Lq - s[i].L)));
+        Fmax = fmax(Fmax, fabs(s[i].F));
+        Mmax = fmax(Mmax, fabs(s[i].M));
+    }
+    printf("%-18s %6zu samples: force %.2e, moment %.2e (relative to the run's largest), latch %.2e\n", s[i0].run,
+           i1 - i0, dF / Fmax, dM / Mmax, dL);
+    return dF / Fmax <= tol && dM / Mmax <= tol && dL <= tol;
+}
+
+static int mode_ref(const char *path)
+{
+    size_t n, i0 = 0, runs = 0;
+    int ok = 1;
+    sample *s = read_ref(path, &n);
+    for (size_t i = 1; i <= n; i++)
+        if (i == n || strcmp(s[i].run, s[i0].run)) {
+            ok &= check_run(s, i0, i, 1e-12);
+            runs++;
+            i0 = i;
+        }
+    free(s);
+    printf("%zu runs: %s (tolerance 1e-12)\n", runs, ok ? "ok" : "FAIL");
+    return ok && runs > 0 ? 0 : 1;
+}
+
+/* All Jacobians of one level over the test points: analytic, complex step, central
+ * differences. Judged after the sweep, so each entry's floor (1e-5 of its largest
+ * magnitude over the points) is known: an entry that is zero to rounding at one point
+ * (a saturated switch, where 0.5 (1 - tanh z) keeps only absolute accuracy) is judged
+ * on the scale it has where it matters. Central differences are not asked to beat
+ * their own rounding, 10 eps |y| / h. */
+#define MAXPTS 4096
+typedef struct jstat {
+    size_t n;
+    double J[MAXPTS][8], cs[MAXPTS][8], cd[MAXPTS][8], noise[MAXPTS][8];
+} jstat;
+
+static void jac_collect(int piston, const double *u0, jstat *st)
+{
+    const int nin = piston ? KNEE_NP : KNEE_NIN, nout = piston ? KNEE_NPO : KNEE_NOUT;
+    /* steps at ~1/200 of each input's switch scale (x0 = 20 um, v0 = 2 mm/s, through
+     * dx/dtheta ~ 0.03 m/rad at the knee); Richardson's extrapolation of two central
+     * differences keeps the truncation at O(h^4) */
+    const double hq[4] = {3e-6, 3e-4, 1e-3, 1e-3}, hp[4] = {1e-7, 1e-5, 1e-3, 1e-3};
+    double y[KNEE_NOUT];
+    if (st->n == MAXPTS)
+        return;
+    if (piston)
+        knee_force(u0, y, st->J[st->n]);
+    else
+        knee_eval(u0, y, st->J[st->n]);
+    for (int j = 0; j < nin; j++) {
+        double complex uc[KNEE_NIN], yc[KNEE_NOUT];
+        double h = piston ? hp[j] : hq[j], d[2][KNEE_NOUT], big[KNEE_NOUT] = {0};
+        for (int k = 0; k < nin; k++)
+            uc[k] = u0[k];
+        uc[j] += I * 1e-30;
+        if (piston)
+            knee_cs_force(uc, yc);
+        else
+            knee_cs_eval(uc, yc);
+        for (int r = 0; r < 2; r++) {
+            double up[KNEE_NIN], um[KNEE_NIN], yp[KNEE_NOUT], ym[KNEE_NOUT], hr = (r + 1) * h;
+            for (int k = 0; k < nin; k++)
+                up[k] = um[k] = u0[k];
+            up[j] += hr;
+            um[j] -= hr;
+            if (piston) {
+                knee_force(up, yp, NULL);
+                knee_force(um, ym, NULL);
+            } else {
+                knee_eval(up, yp, NULL);
+                knee_eval(um, ym, NULL);
+            }
+            for (int i = 0; i < nout; i++) {
+                d[r][i] = (yp[i] - ym[i]) / (2 * hr);
+                big[i] = fmax(big[i], fmax(fabs(yp[i]), fabs(ym[i])));
+            }
+        }
+        for (int i = 0; i < nout; i++) {
+            st->cs[st->n][i * nin + j] = cimag(yc[i]) / 1e-30;
+            st->cd[st->n][i * nin + j] = (4 * d[0][i] - d[1][i]) / 3;
+            st->noise[st->n][i * nin + j] = 10 * DBL_EPSILON * big[i] / h;
+        }
+    }
+    st->n++;
+}
+
+static int jac_judge(const char *what, const jstat *st, int nent)
+{
+    double top[8] = {0}, ecs = 0, ecd = 0;
+    size_t wcs = 0, wcd = 0;
+    int ecs_j = 0, ecd_j = 0;
+    for (size_t k = 0; k < st->n; k++)
+        for (int e = 0; e < nent; e++)
+            top[e] = fmax(top[e], fabs(st->cs[k][e]));
+    for (size_t k = 0; k < st->n; k++)
+        for (int e = 0; e < nent; e++) {
+            double scale = fmax(fabs(st->cs[k][e]), 1e-5 * top[e]), a, b;
+            if (scale == 0)
+                scale = 1;
+            a = fabs(st->J[k][e] - st->cs[k][e]) / scale;
+            b = fabs(st->J[k][e] - st->cd[k][e]) / fmax(scale, st->noise[k][e]);
+            if (!(a <= ecs)) {
+                ecs = isnan(a) ? INFINITY : a;
+                wcs = k;
+                ecs_j = e;
+            }
+            if (!(b <= ecd)) {
+                ecd = isnan(b) ? INFINITY : b;
+                wcd = k;
+                ecd_j = e;
+            }
+        }
+    printf("%s Jacobian, %zu points: complex step %.2e (tol 1e-10; worst entry %d at point %zu), central "
+           "differences %.2e (tol 1e-6; entry %d at point %zu)\n",
+           what, st->n, ecs, ecs_j, wcs, ecd, ecd_j, wcd);
+    return ecs <= 1e-10 && ecd <= 1e-6;
+}
+
+static void jac_point(double th, double thd, double L, jstat *sq, jstat *sp)
+{
+    double u[KNEE_NIN], p[KNEE_NP];
+    u[KNEE_IN_Q] = q_of(th);
+    u[KNEE_IN_QD] = thd / g_sign;
+    u[KNEE_IN_QDD] = 0.3;
+    u[KNEE_IN_L] = L;
+    jac_collect(0, u, sq);
+    knee_kinematics(u, p);
+    jac_collect(1, p, sp);
+}
+
+static int mode_jac(const char *path)
+{
+    static const double th_deg[] = {-2, -0.5, 0, 0.05, 0.08, 0.1, 0.15, 0.25, 0.5, 1, 5, 20, 40, 60};
+    static const double rate_deg[] = {-300, -50, -5, -0.5, -0.05, 0, 0.05, 0.5, 5, 50, 300};
+    static const double Ls[] = {0, 0.25, 1};
+    static jstat sq, sp;
+    size_t n;
+    int ok;
+    sample *s = read_ref(path, &n);
+    for (size_t a = 0; a < sizeof th_deg / sizeof th_deg[0]; a++)
+        for (size_t b = 0; b < sizeof rate_deg / sizeof rate_deg[0]; b++)
+            for (size_t c = 0; c < sizeof Ls / sizeof Ls[0]; c++)
+                jac_point(th_deg[a] * 3.14159265358979323846 / 180, rate_deg[b] * 3.14159265358979323846 / 180, Ls[c],
+                          &sq, &sp);
+    for (size_t i = 0; i < n; i += 11)
+        jac_point(s[i].th, s[i].thd, s[i].L, &sq, &sp);
+    free(s);
+    ok = jac_judge("joint", &sq, KNEE_NOUT * KNEE_NIN);
+    ok &= jac_judge("piston", &sp, KNEE_NPO * KNEE_NP);
+    return ok ? 0 : 1;
+}
+#endif
+
+static int mode_eval(void)
+{
+    double q, qd, L;
+    while (scanf("%lf %lf %lf", &q, &qd, &L) == 3) {
+        double u[KNEE_NIN], y[KNEE_NOUT];
+        u[KNEE_IN_Q] = q;
+        u[KNEE_IN_QD] = qd;
+        u[KNEE_IN_QDD] = 0;
+#ifndef STATELESS
+        u[KNEE_IN_L] = L;
+#endif
+        knee_eval(u, y, NULL);
+        printf("%.17g\n", y[KNEE_OUT_M]);
+    }
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    if (argc >= 4 && !strcmp(argv[1], "eval")) {
+        g_sign = atof(argv[2]);
+        g_off = atof(argv[3]);
+        return mode_eval();
+    }
+#ifndef STATELESS
+    if (argc == 5) {
+        g_sign = atof(argv[3]);
+        g_off = atof(argv[4]);
+        if (!strcmp(argv[1], "ref"))
+            return mode_ref(argv[2]);
+        if (!strcmp(argv[1], "jac"))
+            return mode_jac(argv[2]);
+    }
+#endif
+    fprintf(stderr, "usage: export_harness ref|jac REF.csv SIGN OFFSET_RAD | eval SIGN OFFSET_RAD\n");
+    return 2;
+}
