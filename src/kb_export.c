@@ -930,21 +930,22 @@ static void kb_render_mujoco_c(sbuf *b, kb_render *r)
     sb_printf(b, "}\n\n");
     sb_printf(b,
               "mjtNum %s_mujoco_act_dyn(const mjModel *m, const mjData *d, int id)\n{\n"
-              "    double u[%s_NIN], y[%s_NOUT];\n"
+              "    double u[%s_NIN];\n"
               "    if (!%s_mine(m, id))\n        return %s_prev && %s_prev[0] ? %s_prev[0](m, d, id) : 0;\n"
               "    %s_inputs(m, d, id, u);\n",
-              n, U, U, n, n, n, n, n);
+              n, U, n, n, n, n, n);
     if (r->m.stateful)
         sb_printf(b,
                   "#ifdef %s_MJ_EXACT_STEP\n"
                   "    return (%s_latch_step_q(u, m->opt.timestep) - u[%s_IN_L]) / m->opt.timestep;\n"
                   "#else\n"
-                  "    %s_eval(u, y, NULL);\n"
-                  "    return y[%s_OUT_LDOT];\n"
+                  "    {\n        double y[%s_NOUT];\n"
+                  "        %s_eval(u, y, NULL);\n"
+                  "        return y[%s_OUT_LDOT];\n    }\n"
                   "#endif\n}\n\n",
-                  U, n, U, n, U);
+                  U, n, U, U, n, U);
     else
-        sb_printf(b, "    (void)y;\n    return 0;\n}\n\n");
+        sb_printf(b, "    return 0; /* stateless: no activation */\n}\n\n");
     sb_printf(b,
               "mjtNum %s_mujoco_act_bias(const mjModel *m, const mjData *d, int id)\n{\n"
               "    double u[%s_NIN], y[%s_NOUT];\n"

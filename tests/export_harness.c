@@ -11,6 +11,9 @@
  *       central differences (1e-6), element by element, relative to |J_ij| floored
  *       at 1e-5 of that entry's largest magnitude over the points (see jac_judge).
  *   export_harness eval SIGN OFFSET_RAD          read "q qd L" lines, print the moment.
+ *   export_harness grid DIR                      write a grid of joint inputs with the
+ *       outputs and Jacobians (DIR/joint.txt), the same at the piston (DIR/piston.txt)
+ *       and the latch steps (DIR/step.txt), for the MEX and MuJoCo comparisons.
  */
 #include <complex.h>
 #include <float.h>
@@ -28,6 +31,7 @@ void knee_cs_force(const double complex p[KNEE_NP], double complex y[KNEE_NPO]);
 
 static double g_sign = 1, g_off = 0;
 
+#ifndef STATELESS
 static double q_of(double theta) { return (theta - g_off) / g_sign; }
 
 typedef struct sample {
@@ -70,7 +74,6 @@ static sample *read_ref(const char *path, size_t *n)
     return s;
 }
 
-#ifndef STATELESS
 /* One run [i0, i1): the piston-level functions on kneebench's x, xd, and the joint-level
  * ones on the knee angle, each with its own latch stepped over the sample intervals. */
 static int check_run(const sample *s, size_t i0, size_t i1, double tol)
@@ -134,10 +137,10 @@ typedef struct jstat {
 static void jac_collect(int piston, const double *u0, jstat *st)
 {
     const int nin = piston ? KNEE_NP : KNEE_NIN, nout = piston ? KNEE_NPO : KNEE_NOUT;
-    /* steps at ~1/200 of each input's switch scale (x0 = 20 um, v0 = 2 mm/s, through
+    /* steps at 1/200 (positions) and 1/700 (rates) of each switch scale (x0 = 20 um, v0 = 2 mm/s, through
      * dx/dtheta ~ 0.03 m/rad at the knee); Richardson's extrapolation of two central
      * differences keeps the truncation at O(h^4) */
-    const double hq[4] = {3e-6, 3e-4, 1e-3, 1e-3}, hp[4] = {1e-7, 1e-5, 1e-3, 1e-3};
+    const double hq[4] = {3e-6, 1e-4, 1e-3, 1e-3}, hp[4] = {1e-7, 3e-6, 1e-3, 1e-3};
     double y[KNEE_NOUT];
     if (st->n == MAXPTS)
         return;
@@ -249,6 +252,57 @@ static int mode_jac(const char *path)
 }
 #endif
 
+#ifndef STATELESS
+static FILE *open_out(const char *dir, const char *name)
+{
+    char path[4096];
+    FILE *fp;
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    if (!(fp = fopen(path, "w"))) {
+        perror(path);
+        exit(2);
+    }
+    return fp;
+}
+
+static void put_row(FILE *fp, const double *u, int nin, const double *y, int nout, const double *J)
+{
+    for (int i = 0; i < nin; i++)
+        fprintf(fp, "%.17g ", u[i]);
+    for (int i = 0; i < nout; i++)
+        fprintf(fp, "%.17g ", y[i]);
+    for (int i = 0; i < nout * nin; i++)
+        fprintf(fp, "%.17g%s", J[i], i + 1 < nout * nin ? " " : "\n");
+}
+
+static int mode_grid(const char *dir)
+{
+    static const double th_deg[] = {-1, 0, 0.08, 0.1, 0.2, 1, 10, 30, 60};
+    static const double rate_deg[] = {-200, -5, -0.1, 0, 0.1, 5, 200};
+    static const double Ls[] = {0, 0.5, 1};
+    FILE *fj = open_out(dir, "joint.txt"), *fp = open_out(dir, "piston.txt"), *fs = open_out(dir, "step.txt");
+    for (size_t a = 0; a < sizeof th_deg / sizeof th_deg[0]; a++)
+        for (size_t b = 0; b < sizeof rate_deg / sizeof rate_deg[0]; b++)
+            for (size_t c = 0; c < sizeof Ls / sizeof Ls[0]; c++) {
+                double u[KNEE_NIN], p[KNEE_NP], y[KNEE_NOUT], J[KNEE_NOUT * KNEE_NIN];
+                u[KNEE_IN_Q] = th_deg[a] * 3.14159265358979323846 / 180;
+                u[KNEE_IN_QD] = rate_deg[b] * 3.14159265358979323846 / 180;
+                u[KNEE_IN_QDD] = 0.5;
+                u[KNEE_IN_L] = Ls[c];
+                knee_eval(u, y, J);
+                put_row(fj, u, KNEE_NIN, y, KNEE_NOUT, J);
+                knee_kinematics(u, p);
+                knee_force(p, y, J);
+                put_row(fp, p, KNEE_NP, y, KNEE_NPO, J);
+                fprintf(fs, "%.17g\n", knee_latch_step_q(u, 1 / 361.4));
+            }
+    fclose(fj);
+    fclose(fp);
+    fclose(fs);
+    return 0;
+}
+#endif
+
 static int mode_eval(void)
 {
     double q, qd, L;
@@ -274,6 +328,8 @@ int main(int argc, char **argv)
         return mode_eval();
     }
 #ifndef STATELESS
+    if (argc == 3 && !strcmp(argv[1], "grid"))
+        return mode_grid(argv[2]);
     if (argc == 5) {
         g_sign = atof(argv[3]);
         g_off = atof(argv[4]);
