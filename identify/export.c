@@ -41,6 +41,7 @@ static void usage(FILE *out)
             "  --latch L           fix the swing latch at L in [0, 1]: a stateless model (opensim)\n"
             "  --smooth FACTOR     widen the switch constants v0 and x0 by FACTOR >= 1 (recorded; the\n"
             "                      moment change on the campaign's data is reported)\n"
+            "  --refit             with --smooth: refit the coefficients with the widened constants\n"
             "  --coordinate NAME   OpenSim coordinate (default knee_angle_r)\n"
             "  --joint NAME        MuJoCo hinge joint (default knee)\n"
             "  --reference CSV     also write kneebench's own prediction along every run of the setting\n"
@@ -88,6 +89,7 @@ static int parse_args(int argc, char **argv, opts *o)
         {"latch", required_argument, 0, 'L'},      {"smooth", required_argument, 0, 's'},
         {"coordinate", required_argument, 0, 'c'}, {"joint", required_argument, 0, 'j'},
         {"reference", required_argument, 0, 'r'},  {"quiet", no_argument, 0, 'q'},
+        {"refit", no_argument, 0, 'R'},
         {"help", no_argument, 0, 'h'},             {"version", no_argument, 0, 'V'},
         {0, 0, 0, 0}};
     int opt;
@@ -121,6 +123,7 @@ static int parse_args(int argc, char **argv, opts *o)
             if (parse_double("--smooth", optarg, &s->smooth))
                 return KB_EXIT_USAGE;
             break;
+        case 'R': s->refit = 1; break;
         case 'q': kb_log_set_level(KB_LOG_ERROR); break;
         case 'h': usage(stdout); return -1;
         case 'V': kb_cli_version(argv[0]); return -1;
@@ -160,6 +163,10 @@ static int parse_args(int argc, char **argv, opts *o)
     }
     if (!o->group)
         o->group = o->model;
+    if (s->refit && s->smooth == 1) {
+        kb_err("--refit refits with widened switch constants: give --smooth FACTOR > 1 too");
+        return KB_EXIT_USAGE;
+    }
     int rc = kb_export_spec_check(s);
     if (rc && rc != KB_ENUMERIC) {
         kb_err("%s", kb_strerror(rc));
@@ -208,9 +215,19 @@ static int model_attrs(kb_file *f, const char *group, const char *setting, kb_id
     snprintf(what, sizeof what, "model %s", path);
     if ((g = H5Gopen2(fid, path, H5P_DEFAULT)) < 0)
         return kb_error(KB_ENOENT, "%s is not a group", path);
+    char cycles[16];
+    long long fc;
     rc = kb_h5_attr_get_int(g, "sg_order", &order, what);
     if (!rc)
         rc = kb_h5_attr_get_int(g, "sg_half_window", &hw, what);
+    if (!rc)
+        rc = kb_h5_attr_get_string(g, "fit_cadence", io->fit_cadence, sizeof io->fit_cadence, what);
+    if (!rc)
+        rc = kb_h5_attr_get_string(g, "fit_cycles", cycles, sizeof cycles, what);
+    if (!rc)
+        rc = kb_h5_attr_get_int(g, "fit_cycle", &fc, what);
+    io->cycles_all = !rc && !strcmp(cycles, "all");
+    io->fit_cycle = rc ? 2 : (int)fc;
     if (!rc && (sg = H5Gopen2(g, setting, H5P_DEFAULT)) >= 0) {
         rc = kb_h5_attr_get_string(sg, "fit_runs", s->fit_runs, sizeof s->fit_runs, what);
         H5Gclose(sg);
@@ -312,8 +329,38 @@ static int pred_alloc(pred *q, size_t n)
 }
 static void pred_free(pred *q) { free(q->L), free(q->F), free(q->M), free(q->th); }
 
-/* The moment with the widened switch constants against the fitted ones, per run. */
-static int smoothing_report(const campaign *c, kb_export_spec *s)
+static double rmse_sel(const kb_prep_run *p, const double *F)
+{
+    double ss = 0;
+    for (size_t i = 0; i < p->n; i++)
+        if (p->sel[i])
+            ss += (F[i] - p->F[i]) * (F[i] - p->F[i]);
+    return sqrt(ss / (double)p->nsel);
+}
+
+/* --refit: the coefficients again, one least-squares problem over the fit runs (the
+ * saved model's fit cadence and cycle selection), with the widened constants. */
+static int refit(const campaign *c, const kb_identify_opts *io, kb_export_spec *s)
+{
+    kb_prep_run *fitset[KB_EXPORT_MAX_ROWS];
+    kb_switch_params wide = kb_export_switch(s);
+    kb_fit fit;
+    size_t n = 0;
+    for (size_t k = 0; k < c->n; k++)
+        if (!strcmp(c->run[k]->info.cadence, io->fit_cadence))
+            fitset[n++] = c->run[k];
+    if (n == 0)
+        return kb_error(KB_ENOENT, "--refit: no %s run of %s to fit", io->fit_cadence, s->setting);
+    int rc = kb_fit_runs(s->kind, &wide, 0, fitset, n, &fit);
+    if (rc && rc != KB_ERANK)
+        return rc;
+    memcpy(s->coef, fit.coef, sizeof(double) * (size_t)fit.ncoef);
+    return KB_OK;
+}
+
+/* The moment as exported (widened constants, coefficients as saved or refitted)
+ * against the model as saved, per run over the samples that count. */
+static int smoothing_report(const campaign *c, const double *coef_saved, kb_export_spec *s)
 {
     kb_switch_params wide = kb_export_switch(s);
     int rc = KB_OK;
@@ -321,7 +368,7 @@ static int smoothing_report(const campaign *c, kb_export_spec *s)
         const kb_prep_run *p = c->run[k];
         pred a = {0}, b = {0};
         if (!(rc = pred_alloc(&a, p->n)) && !(rc = pred_alloc(&b, p->n)) &&
-            !(rc = predict(s->kind, &s->sw_fit, &s->geom, s->coef, p, a.L, a.F, a.M, a.th)) &&
+            !(rc = predict(s->kind, &s->sw_fit, &s->geom, coef_saved, p, a.L, a.F, a.M, a.th)) &&
             !(rc = predict(s->kind, &wide, &s->geom, s->coef, p, b.L, b.F, b.M, b.th))) {
             kb_export_smooth_row *w = &s->smooth_rows[s->nsmooth++];
             double sdm = 0, sm = 0, sdf = 0;
@@ -341,6 +388,8 @@ static int smoothing_report(const campaign *c, kb_export_spec *s)
             w->rms_dM = sqrt(sdm / (double)w->n);
             w->rms_M = sqrt(sm / (double)w->n);
             w->rms_dF = sqrt(sdf / (double)w->n);
+            w->rmse_fit = rmse_sel(p, a.F);
+            w->rmse_export = rmse_sel(p, b.F);
         }
         pred_free(&a);
         pred_free(&b);
@@ -396,14 +445,16 @@ static int write_files(const char *dir, const kb_export_file *files, size_t n)
 static void print_smoothing(const kb_export_spec *s)
 {
     kb_switch_params w = kb_export_switch(s);
-    printf("smoothing: v0 %.3g -> %.3g m/s, x0 %.3g -> %.3g m (x %.4g); coefficients not refitted\n", s->sw_fit.v0, w.v0,
-           s->sw_fit.x0, w.x0, s->smooth);
-    printf("  %-18s %6s %12s %12s %12s %10s %10s\n", "run", "n", "RMS dM N*m", "max dM N*m", "RMS M N*m", "RMS dF N",
-           "max dF N");
+    printf("smoothing: v0 %.3g -> %.3g m/s, x0 %.3g -> %.3g m (x %.4g); coefficients %s\n", s->sw_fit.v0, w.v0,
+           s->sw_fit.x0, w.x0, s->smooth, s->refit ? "refitted" : "as saved");
+    printf("moment change against the model as saved, on the samples that count:\n");
+    printf("  %-18s %5s %10s %10s %10s %9s %9s %13s\n", "run", "n", "RMS dM", "max dM", "RMS M", "RMS dF", "max dF",
+           "RMSE saved/exp");
     for (size_t i = 0; i < s->nsmooth; i++) {
         const kb_export_smooth_row *r = &s->smooth_rows[i];
-        printf("  %-18s %6zu %12.4f %12.4f %12.3f %10.3f %10.3f   (%.2f %% of RMS M)\n", r->run, r->n, r->rms_dM,
-               r->max_dM, r->rms_M, r->rms_dF, r->max_dF, r->rms_M > 0 ? 100 * r->rms_dM / r->rms_M : 0.0);
+        printf("  %-18s %5zu %8.3fNm %8.3fNm %8.3fNm %8.2fN %8.2fN %6.1f/%6.1fN  (%.1f %% of RMS M)\n", r->run, r->n,
+               r->rms_dM, r->max_dM, r->rms_M, r->rms_dF, r->max_dF, r->rmse_fit, r->rmse_export,
+               r->rms_M > 0 ? 100 * r->rms_dM / r->rms_M : 0.0);
     }
 }
 
@@ -434,8 +485,10 @@ static int run(opts *o)
             rc = load_runs(f, &sm, &io, &c, s);
     }
     kb_file_close(f);
+    if (!rc && s->refit)
+        rc = refit(&c, &io, s);
     if (!rc && s->smooth != 1)
-        rc = smoothing_report(&c, s);
+        rc = smoothing_report(&c, sm.coef, s);
     if (!rc)
         rc = make_dir(o->out);
     if (!rc && o->reference)
@@ -443,7 +496,11 @@ static int run(opts *o)
     if (!rc && !(rc = kb_export_render(s, o->tgt, &files, &nfiles)))
         rc = write_files(o->out, files, nfiles);
     if (rc) {
-        kb_err("%s: %s", o->file, kb_strerror(rc));
+        const char *msg = kb_strerror(rc);
+        if (strstr(msg, o->file))
+            kb_err("%s", msg);
+        else
+            kb_err("%s: %s", o->file, msg);
         campaign_free(&c);
         kb_export_files_free(files, nfiles);
         return rc == KB_ESTATE ? KB_EXIT_USAGE : kb_exit_code(rc);

@@ -661,7 +661,8 @@ static void kb_provenance(sbuf *b, const kb_render *r, const char *file, const c
     sb_printf(b, " * Switch constants: v0 = %.17g m/s, x0 = %.17g m, x_hy = %.17g m, k_set = %.17g /s,\n"
                  " * k_reset = %.17g /s", sw.v0, sw.x0, sw.x_hy, sw.k_set, sw.k_reset);
     if (s->smooth != 1)
-        sb_printf(b, " (v0 and x0 widened %.17g x from the fit's: an explicit --smooth)", s->smooth);
+        sb_printf(b, " (v0 and x0 widened %.17g x from the fit's: an explicit --smooth%s)", s->smooth,
+                  s->refit ? " --refit, coefficients refitted" : "");
     sb_printf(b, ".\n * Geometry: ac = %.17g m, ab = %.17g m. Angle map: theta = %s*q%s%.17g rad.\n", s->geom.ac,
               s->geom.ab, s->angle_sign < 0 ? "-1" : "+1", s->angle_offset < 0 ? " - " : " + ", fabs(s->angle_offset));
     if (s->latch_fixed)
@@ -1059,9 +1060,11 @@ static char *kb_render_json(kb_render *r)
     }
     for (size_t i = 0; i < s->nsmooth; i++) {
         const kb_export_smooth_row *w = &s->smooth_rows[i];
-        json_array_append_new(rows, json_pack("{s:s, s:I, s:f, s:f, s:f, s:f, s:f}", "run", w->run, "n", (json_int_t)w->n,
-                                              "rms_dM_Nm", w->rms_dM, "max_dM_Nm", w->max_dM, "rms_M_Nm", w->rms_M,
-                                              "rms_dF_N", w->rms_dF, "max_dF_N", w->max_dF));
+        json_array_append_new(rows, json_pack("{s:s, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "run", w->run, "n",
+                                              (json_int_t)w->n, "rms_dM_Nm", w->rms_dM, "max_dM_Nm", w->max_dM,
+                                              "rms_M_Nm", w->rms_M, "rms_dF_N", w->rms_dF, "max_dF_N", w->max_dF,
+                                              "rmse_measured_as_saved_N", w->rmse_fit,
+                                              "rmse_measured_as_exported_N", w->rmse_export));
     }
     json_object_set_new(o, "format", json_string("kneebench-export"));
     json_object_set_new(o, "format_version", json_integer(1));
@@ -1073,9 +1076,11 @@ static char *kb_render_json(kb_render *r)
     json_object_set_new(o, "coefficients", coef);
     json_object_set_new(o, "switch", kb_switch_json(&sw));
     json_object_set_new(o, "switch_as_fitted", kb_switch_json(&s->sw_fit));
-    json_object_set_new(o, "smoothing", json_pack("{s:f, s:s, s:o}", "factor", s->smooth, "what",
-                                                  "v0 and x0 multiplied by factor; coefficients not refitted",
-                                                  "moment_change_on_campaign_data", rows));
+    json_object_set_new(o, "smoothing",
+                        json_pack("{s:f, s:b, s:s, s:o}", "factor", s->smooth, "refitted", s->refit, "what",
+                                  s->refit ? "v0 and x0 multiplied by factor; coefficients refitted on the fit runs"
+                                           : "v0 and x0 multiplied by factor; coefficients as saved",
+                                  "moment_change_on_campaign_data", rows));
     json_object_set_new(o, "latch", s->latch_fixed ? json_pack("{s:b, s:f}", "state", 0, "fixed_value", s->latch_value)
                                                    : json_pack("{s:b, s:s}", "state", 1, "initial", "0 at run start"));
     json_object_set_new(o, "geometry", json_pack("{s:f, s:f, s:f}", "ac_m", s->geom.ac, "ab_m", s->geom.ab, "bc0_m",

@@ -39,6 +39,7 @@ typedef struct kb_export_smooth_row {
     size_t n;
     double rms_dM, max_dM, rms_M; /* N·m */
     double rms_dF, max_dF;        /* N */
+    double rmse_fit, rmse_export; /* N: against the measured force, model as saved / as exported */
 } kb_export_smooth_row;
 
 #define KB_EXPORT_MAX_ROWS 64
@@ -50,6 +51,7 @@ typedef struct kb_export_spec {
     char setting[16];           /* F090E090 */
     kb_switch_params sw_fit;    /* switch constants of the fit */
     double smooth;              /* v0 and x0 multiplied by this (1: as fitted) */
+    int refit;                  /* coefficients refitted with the widened constants */
     double coef[3 * KB_MODEL_MAX_PHASES]; /* per phase [c, k, f] */
     kb_geometry geom;
     double angle_sign;          /* +1 or -1 */
