@@ -104,5 +104,5 @@ EXTRA_DIST += tests/record_compact_full.sh
 # export_harness.c is compiled by the scripts with the generated code, at test time.
 KB_TESTS += tests/export_c.sh
 EXTRA_DIST += tests/export_c.sh tests/export_lib.sh tests/export_harness.c
-KB_TESTS += tests/export_mex.sh tests/export_mujoco.sh tests/export_opensim.py tests/export_cli.py
-EXTRA_DIST += tests/export_mex.sh tests/export_mujoco.sh tests/export_mujoco_check.c tests/export_opensim.py tests/export_cli.py
+KB_TESTS += tests/export_mex.sh tests/export_mujoco.sh tests/export_opensim.py tests/export_cli.py tests/export_swing.sh
+EXTRA_DIST += tests/export_mex.sh tests/export_mujoco.sh tests/export_mujoco_check.c tests/export_opensim.py tests/export_cli.py tests/export_swing.sh
