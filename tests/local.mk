@@ -106,3 +106,7 @@ KB_TESTS += tests/export_c.sh
 EXTRA_DIST += tests/export_c.sh tests/export_lib.sh tests/export_harness.c
 KB_TESTS += tests/export_mex.sh tests/export_mujoco.sh tests/export_opensim.py tests/export_cli.py tests/export_swing.sh
 EXTRA_DIST += tests/export_mex.sh tests/export_mujoco.sh tests/export_mujoco_check.c tests/export_opensim.py tests/export_cli.py tests/export_swing.sh
+check_PROGRAMS += tests/test_export
+tests_test_export_SOURCES = tests/test_export.c
+tests_test_export_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_export
