@@ -56,6 +56,7 @@ typedef struct opts {
     kb_export_spec spec;
     kb_export_target tgt;
     double offset_deg;
+    int quiet;
 } opts;
 
 static int parse_double(const char *opt, const char *arg, double *v)
@@ -124,7 +125,10 @@ static int parse_args(int argc, char **argv, opts *o)
                 return KB_EXIT_USAGE;
             break;
         case 'R': s->refit = 1; break;
-        case 'q': kb_log_set_level(KB_LOG_ERROR); break;
+        case 'q':
+            kb_log_set_level(KB_LOG_ERROR);
+            o->quiet = 1;
+            break;
         case 'h': usage(stdout); return -1;
         case 'V': kb_cli_version(argv[0]); return -1;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -504,6 +508,11 @@ static int run(opts *o)
         campaign_free(&c);
         kb_export_files_free(files, nfiles);
         return rc == KB_ESTATE ? KB_EXIT_USAGE : kb_exit_code(rc);
+    }
+    if (o->quiet) {
+        campaign_free(&c);
+        kb_export_files_free(files, nfiles);
+        return KB_EXIT_OK;
     }
     printf("exported /models/%s/%s (%s) of %s as %s into %s:", o->group, s->setting, kb_model_name(s->kind), s->source,
            o->target, o->out);

@@ -909,6 +909,8 @@ static void kb_render_mujoco_c(sbuf *b, kb_render *r)
     /* The previous callbacks are MuJoCo's own process-wide state; chaining needs them
      * kept somewhere, and the caller owns that storage. */
     sb_printf(b,
+              "/* MuJoCo's callbacks are process-wide; chaining to the previous ones needs this one\n"
+              " * pointer to the caller's prev[2]. The C target itself keeps no state. */\n"
               "static mjfAct *%s_prev;\n\n"
               "static int %s_mine(const mjModel *m, int id)\n{\n"
               "    const char *name = mj_id2name(m, mjOBJ_ACTUATOR, id);\n"
