@@ -13,10 +13,19 @@ set -eu
 . "${KB_SRCDIR:-..}/tests/export_lib.sh"
 campaign
 fail=0
+# the harness is compiled once (against the first export's header: the enums are the
+# same for every 2- and 4-phase export), the generated code per export
+HARNESS=
 build() { # DIR [CFLAGS...]
     d=$1
     shift
-    $CC $STRICT "$@" -I"$d" -o "$d/h" "$SRC/tests/export_harness.c" "$d/knee.c" "$d/knee_cs.c" -lm
+    if [ -z "$HARNESS" ] || [ $# -gt 0 ]; then
+        $CC $STRICT "$@" -I"$d" -c -o "$d/harness.o" "$SRC/tests/export_harness.c"
+        [ $# -gt 0 ] || HARNESS=$d/harness.o
+    fi
+    h=${HARNESS:-$d/harness.o}
+    [ $# -gt 0 ] && h=$d/harness.o
+    $CC $STRICT "$@" -I"$d" -o "$d/h" "$h" "$d/knee.c" "$d/knee_cs.c" -lm
 }
 for m in 4phase 2phase; do
     for f in 000 090 180; do
