@@ -145,8 +145,9 @@ static int parse_args(int argc, char **argv, opts *o)
         return KB_EXIT_USAGE;
     }
     if (!strcmp(o->model, "extended")) {
-        kb_err("--model extended: the extended model (diagnose's extension) cannot be exported yet: its "
-               "engine is being rewritten and saves no model to export; export 4phase or 2phase");
+        kb_err("--model extended: the extended model (diagnose's extension) cannot be exported yet: "
+               "kneebench diagnose --save keeps the causes and their parameters under /diagnoses, but not the "
+               "base coefficients refitted with them, nor per dial setting; export 4phase or 2phase");
         return KB_EXIT_USAGE;
     }
     if (kb_model_parse(o->model, &s->kind) || (s->kind != KB_MODEL_2PHASE && s->kind != KB_MODEL_4PHASE)) {
