@@ -108,3 +108,13 @@ EXTRA_DIST += tests/fault_frame.sh tests/hostile_frame.py tests/fault_frame_meas
 # the bad-command counts of both test frames, and daemon_lib.sh failing a test on them
 KB_TESTS += tests/frame_counts.sh
 EXTRA_DIST += tests/frame_counts.sh
+# ---- export (kneebench-export(1)): generated code checked against kneebench ----
+# export_harness.c is compiled by the scripts with the generated code, at test time.
+KB_TESTS += tests/export_c.sh
+EXTRA_DIST += tests/export_c.sh tests/export_lib.sh tests/export_harness.c
+KB_TESTS += tests/export_mex.sh tests/export_mujoco.sh tests/export_opensim.py tests/export_cli.py tests/export_swing.sh
+EXTRA_DIST += tests/export_mex.sh tests/export_mujoco.sh tests/export_mujoco_check.c tests/export_opensim.py tests/export_cli.py tests/export_swing.sh
+check_PROGRAMS += tests/test_export
+tests_test_export_SOURCES = tests/test_export.c
+tests_test_export_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_export
