@@ -216,9 +216,9 @@ int kb_file_open(const char *path, int writable, kb_file **out)
     }
     if ((rc = kb_h5_attr_get_int(f->fid, "format_version", &ver, "file")))
         goto fail;
-    if (ver != KB_FORMAT_VERSION) {
-        rc = kb_error(KB_EFORMAT, "file: format_version %lld is not supported (this is version %d)", ver,
-                      KB_FORMAT_VERSION);
+    if (ver < KB_FORMAT_VERSION_MIN || ver > KB_FORMAT_VERSION) {
+        rc = kb_error(KB_EFORMAT, "file: format_version %lld is not supported (this reader knows %d to %d)", ver,
+                      KB_FORMAT_VERSION_MIN, KB_FORMAT_VERSION);
         goto fail;
     }
     if (H5Lexists(f->fid, "geometry", H5P_DEFAULT) <= 0) {

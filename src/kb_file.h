@@ -1,4 +1,4 @@
-/* kb_file.h — the kneebench campaign file, HDF5 format version 1 (SPEC §5, normative;
+/* kb_file.h — the kneebench campaign file, HDF5 format version 2 (SPEC §5, normative, plus /metadata;
  * kneebench-file(5)).
  *
  * Whole-run access: write a run at once (import, tests, generators) and read runs back
@@ -18,7 +18,10 @@ extern "C" {
 #endif
 
 #define KB_FORMAT_NAME "kneebench"
-#define KB_FORMAT_VERSION 1
+/* Version 2 adds /metadata (kb_meta.h) and provenance attributes on /models and
+ * /diagnoses (kb_prov.h); everything of version 1 is unchanged, so readers take both. */
+#define KB_FORMAT_VERSION 2
+#define KB_FORMAT_VERSION_MIN 1
 #define KB_RUN_ID_MAX 64
 
 /* Flags per sample (dataset "flags"). */

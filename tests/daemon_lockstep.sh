@@ -16,7 +16,7 @@ grep -q "^runs 27 of 27, samples [0-9]*, late 0, missed 0, gaps 0" "$T/demo/summ
 import sys, h5py, numpy as np
 f = h5py.File(sys.argv[1], "r")
 p = h5py.File(sys.argv[2], "r")
-assert f.attrs["format"] == "kneebench" and int(f.attrs["format_version"]) == 1
+assert f.attrs["format"] == "kneebench" and int(f.attrs["format_version"]) == 2
 runs = list(f["runs"])
 plan = list(p["runs"])
 assert len(runs) == 27 and sorted(runs) == sorted(plan), (len(runs), len(plan))

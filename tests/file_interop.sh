@@ -10,7 +10,7 @@ import sys, h5py, numpy as np
 ours, theirs = sys.argv[1], sys.argv[2]
 with h5py.File(ours, "r") as f:
     assert f.attrs["format"] == "kneebench", f.attrs["format"]
-    assert int(f.attrs["format_version"]) == 1
+    assert int(f.attrs["format_version"]) == 2  # version 2: + /metadata, provenance
     assert "T" in f.attrs["created"] and f.attrs["software"].startswith("kneebench")
     assert abs(f["geometry"].attrs["ac_m"] - 0.031) < 1e-15
     runs = list(f["runs"])

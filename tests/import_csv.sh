@@ -18,7 +18,7 @@ if [ -f "$EMPS/emps_train.csv" ]; then
 import sys, h5py, numpy as np
 path, emps = sys.argv[1:]
 with h5py.File(path, "r") as f:
-    assert f.attrs["format"] == "kneebench" and int(f.attrs["format_version"]) == 1
+    assert f.attrs["format"] == "kneebench" and int(f.attrs["format_version"]) == 2
     assert list(f["runs"]) == ["emps_pulses", "emps_train"] or sorted(f["runs"]) == ["emps_pulses", "emps_train"]
     for run, cad, src in (("emps_train", "normal", "emps_train.csv"), ("emps_pulses", "pulses", "emps_pulses.csv")):
         g = f["runs"][run]

@@ -205,7 +205,7 @@ static void test_layout(void)
     KB_CHECK(f >= 0, "plain (non-SWMR) open after close");
     read_str(f, "format", s, sizeof s);
     KB_CHECK(!strcmp(s, "kneebench"), "format=%s", s);
-    KB_CHECK(read_int_attr(f, "format_version") == 1, "format_version");
+    KB_CHECK(read_int_attr(f, "format_version") == 2, "format_version");
     hid_t geo = H5Gopen2(f, "geometry", H5P_DEFAULT);
     double ac = 0;
     hid_t at = H5Aopen(geo, "ac_m", H5P_DEFAULT);
