@@ -25,6 +25,7 @@
 #include "kb_config.h"
 #include "kb_dstatus.h"
 #include "kb_error.h"
+#include "kb_meta.h"
 #include "kb_file.h"
 #include "kb_link.h"
 #include "kb_log.h"
@@ -956,6 +957,8 @@ static void usage(FILE *out)
             "      --plan FILE       the plan from kneebench profile\n"
             "  -o, --out FILE        the campaign file to write (must not exist, or be empty)\n"
             "      --overwrite       replace the campaign file if it exists (its runs are lost)\n"
+            "      --meta KEY=VALUE  specimen/test metadata for the file, over the config's\n"
+            "                        specimen/test groups (kneebench-file(5))\n"
             "      --runs ID,ID...   record only these runs\n"
             "      --run-dir DIR     where the status socket lives\n"
             "      --pidfile FILE    write the pid there (locked while running)\n"
@@ -1065,6 +1068,22 @@ static int select_runs(struct acq *a, char *const *ids, size_t nids)
     return KB_OK;
 }
 
+/* The campaign's specimen/test metadata: the config's specimen/test groups, then
+ * --meta over them (kb_meta.h). Read with the config, so a typo stops the daemon
+ * before it touches the frame; written into the file before the first run. */
+static int campaign_meta(const char *config_path, kb_meta **io)
+{
+    kb_meta *m = kb_meta_new();
+    int rc = m && *io ? KB_OK : kb_error(KB_ENOMEM, "out of memory");
+    if (rc == KB_OK && config_path)
+        rc = kb_config_read_meta(config_path, m);
+    if (rc == KB_OK)
+        rc = kb_meta_merge(m, *io);
+    kb_meta_free(*io);
+    *io = m;
+    return rc;
+}
+
 int main(int argc, char **argv)
 {
     static kb_config cfg;
@@ -1080,7 +1099,7 @@ int main(int argc, char **argv)
     struct run_summary *summ = NULL;
     size_t nsumm = 0;
     enum { O_READY = 256, O_LOCKSTEP, O_NOPAUSE, O_FRAME, O_PLAN, O_RUNS, O_RUNDIR, O_PID, O_LOG,
-           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP, O_OVERWRITE };
+           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP, O_OVERWRITE, O_META };
     static const struct option opts[] = {
         {"config", required_argument, 0, 'c'}, {"foreground", no_argument, 0, 'f'},
         {"ready-fd", required_argument, 0, O_READY}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -1091,7 +1110,8 @@ int main(int argc, char **argv)
         {"log-level", required_argument, 0, O_LEVEL}, {"help", no_argument, 0, 'h'},
         {"summary", required_argument, 0, O_SUMMARY}, {"http", required_argument, 0, O_HTTP},
         {"version", no_argument, 0, O_VERSION}, {"overwrite", no_argument, 0, O_OVERWRITE},
-        {0, 0, 0, 0}};
+        {"meta", required_argument, 0, O_META}, {0, 0, 0, 0}};
+    kb_meta *meta_cli = kb_meta_new(); /* --meta: over the config's specimen/test */
 
     kb_log_init(argv[0], KB_LOG_INFO);
     int o;
@@ -1113,6 +1133,12 @@ int main(int argc, char **argv)
         case O_SUMMARY: summary_path = optarg; break;
         case O_HTTP: http_listen = optarg; break;
         case O_OVERWRITE: overwrite = 1; break;
+        case O_META:
+            if ((rc = kb_meta_set_kv(meta_cli, optarg)) != KB_OK) {
+                kb_err("--meta: %s", kb_strerror(rc));
+                return KB_EXIT_USAGE;
+            }
+            break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case O_VERSION: kb_cli_version("kneebenchd"); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -1145,6 +1171,10 @@ int main(int argc, char **argv)
     if (config_path && (rc = kb_config_read(config_path, &cfg)) != KB_OK) {
         kb_err("%s", kb_strerror(rc));
         return rc == KB_ENOENT ? KB_EXIT_USAGE : KB_EXIT_USAGE;
+    }
+    if ((rc = campaign_meta(config_path, &meta_cli)) != KB_OK) {
+        kb_err("%s", kb_strerror(rc));
+        return KB_EXIT_USAGE;
     }
     if (ovr_frame) {
         char *colon = strrchr(ovr_frame, ':');
@@ -1301,6 +1331,13 @@ int main(int argc, char **argv)
 
     /* The campaign file, the writer, the status socket. */
     if ((rc = kb_record_open(cfg.output, &a.plan->geom, 1, &w.rec)) != KB_OK) {
+        kb_err("%s", kb_strerror(rc));
+        code = KB_EXIT_FAIL;
+        goto out_early;
+    }
+    rc = kb_record_write_meta(w.rec, meta_cli);
+    kb_meta_free(meta_cli);
+    if (rc != KB_OK) {
         kb_err("%s", kb_strerror(rc));
         code = KB_EXIT_FAIL;
         goto out_early;

@@ -42,3 +42,6 @@ kneebench_diagnose_LDADD = $(KB_PROG_LIBS)
 KB_TESTS += tests/identify_emulator.sh
 EXTRA_DIST += tests/identify_emulator.sh
 dist_man_MANS += man/kneebench-diagnose.1
+# ---- metadata, provenance, info, report, compare (issue 15) ----
+KB_TESTS += tests/meta_campaign.sh
+EXTRA_DIST += tests/meta_campaign.sh

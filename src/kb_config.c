@@ -2,6 +2,7 @@
  * keys and wrong types are errors with their line (config_setting_source_line). */
 #include "kb_config.h"
 #include "kb_error.h"
+#include "kb_meta.h"
 
 #include <libconfig.h>
 #include <math.h>
@@ -222,6 +223,8 @@ static int kb_cfg_apply(const char *path, config_setting_t *s, const struct kb_c
                     *full ? "." : "", k->name, want ? want : "a value", kb_cfg_typename(t));
 }
 
+static int kb_cfg_is_meta(const char *name) { return !strcmp(name, "specimen") || !strcmp(name, "test"); }
+
 static int kb_cfg_walk(const char *path, config_setting_t *grp, const char *gname, kb_config *c)
 {
     int n = config_setting_length(grp);
@@ -231,6 +234,8 @@ static int kb_cfg_walk(const char *path, config_setting_t *grp, const char *gnam
         int line = config_setting_source_line(s);
         const struct kb_cfg_key *k = kb_cfg_find(gname, name ? name : "");
         int rc;
+        if (!gname && name && kb_cfg_is_meta(name))
+            continue; /* specimen / test: free keys, read by kb_config_read_meta */
         if (!k)
             return kb_error(KB_EFORMAT, "%s:%d: unknown setting '%s%s%s'", path, line,
                             gname ? gname : "", gname ? "." : "", name ? name : "?");
@@ -290,4 +295,50 @@ int kb_config_check(const kb_config *c)
         return kb_error(KB_ERANGE, "log_level \"%s\" is not error, warn, info or debug",
                         c->log_level);
     return KB_OK;
+}
+
+/* ---- specimen / test: the campaign's metadata (kb_meta.h) ----
+ * Keys are free (any name kb_meta accepts), so they are not in the schema; known keys
+ * are typed by kb_meta (a number key given a string is an error with its line). */
+int kb_config_read_meta(const char *path, struct kb_meta *m)
+{
+    config_t cfg;
+    int rc = KB_OK;
+    config_init(&cfg);
+    if (config_read_file(&cfg, path) != CONFIG_TRUE) {
+        rc = kb_error(KB_EFORMAT, "%s:%d: %s", path, config_error_line(&cfg), config_error_text(&cfg));
+        config_destroy(&cfg);
+        return rc;
+    }
+    static const char *const sections[] = {"specimen", "test"};
+    for (int s = 0; s < 2 && rc == KB_OK; s++) {
+        config_setting_t *g = config_lookup(&cfg, sections[s]);
+        if (!g)
+            continue;
+        if (config_setting_type(g) != CONFIG_TYPE_GROUP) {
+            rc = kb_error(KB_EFORMAT, "%s:%d: %s must be a group { ... }", path, config_setting_source_line(g),
+                          sections[s]);
+            break;
+        }
+        for (int i = 0; i < config_setting_length(g) && rc == KB_OK; i++) {
+            config_setting_t *e = config_setting_get_elem(g, i);
+            int t = config_setting_type(e);
+            char num[40];
+            const char *v = NULL;
+            if (t == CONFIG_TYPE_STRING)
+                v = config_setting_get_string(e);
+            else if (t == CONFIG_TYPE_FLOAT)
+                snprintf(num, sizeof num, "%.17g", config_setting_get_float(e)), v = num;
+            else if (t == CONFIG_TYPE_INT || t == CONFIG_TYPE_INT64)
+                snprintf(num, sizeof num, "%lld", (long long)config_setting_get_int64(e)), v = num;
+            if (!v)
+                rc = kb_error(KB_EFORMAT, "%s:%d: %s.%s must be a string or a number, not %s", path,
+                              config_setting_source_line(e), sections[s], config_setting_name(e),
+                              kb_cfg_typename(t));
+            else if ((rc = kb_meta_set(m, sections[s], config_setting_name(e), v)) != KB_OK)
+                kb_error_prefix(rc, "%s:%d: ", path, config_setting_source_line(e));
+        }
+    }
+    config_destroy(&cfg);
+    return rc;
 }

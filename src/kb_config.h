@@ -67,6 +67,11 @@ int kb_config_read(const char *path, kb_config *c);
 /* Check the values together (limits ordered, rate and intervals positive). */
 int kb_config_check(const kb_config *c);
 
+struct kb_meta;
+/* The config file's specimen = { ... }; test = { ... }; groups into m (kb_meta.h):
+ * free keys, known keys typed; errors name the file and line. Absent groups: nothing. */
+int kb_config_read_meta(const char *path, struct kb_meta *m);
+
 #ifdef __cplusplus
 }
 #endif

@@ -3,6 +3,7 @@
  * kb_record.h. */
 #include "kb_record.h"
 #include "kb_error.h"
+#include "kb_meta.h"
 #include "kb_h5.h"
 
 #include <errno.h>
@@ -231,6 +232,13 @@ int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_rec
 }
 
 void kb_record_set_flush_interval(kb_recorder *r, double s) { r->flush_interval_s = s; }
+
+/* Before the first run: SWMR (from kb_record_run_begin on) allows no new attributes. */
+int kb_record_write_meta(kb_recorder *r, const struct kb_meta *m)
+{
+    int rc = kb_meta_write((long long)r->file, m);
+    return rc == KB_OK && H5Fflush(r->file, H5F_SCOPE_LOCAL) < 0 ? kb_rec_fail(r, "flush the metadata") : rc;
+}
 
 void kb_record_set_compress_live(kb_recorder *r, int on) { r->compress_live = on != 0; }
 

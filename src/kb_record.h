@@ -76,6 +76,11 @@ typedef struct kb_recorder kb_recorder;
  * the file with the id of a new run are refused by kb_record_run_begin. */
 int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_recorder **out);
 
+struct kb_meta;
+/* Write the campaign's specimen/test metadata (kb_meta.h) into the file; only before
+ * the first kb_record_run_begin. */
+int kb_record_write_meta(kb_recorder *r, const struct kb_meta *m);
+
 /* Seconds between flushes the caller intends (stored as attribute flush_interval_s). */
 void kb_record_set_flush_interval(kb_recorder *r, double seconds);
 
