@@ -5,7 +5,7 @@ AM_CPPFLAGS = -I$(top_srcdir)/src -I$(top_srcdir)/common -DKB_DATADIR='"$(pkgdat
 	-DKB_SRCDIR='"$(abs_top_srcdir)"' -DKB_BUILDDIR='"$(abs_top_builddir)"'
 AM_CFLAGS = -std=gnu11 -Wall -Wextra -Wno-unused-parameter -O2 -g $(SAN_CFLAGS) \
 	$(MODBUS_CFLAGS) $(HDF5_CFLAGS) $(GSL_CFLAGS) $(LAPACKE_CFLAGS) $(LIBCONFIG_CFLAGS) \
-	$(JANSSON_CFLAGS) $(PLPLOT_CFLAGS) $(MHD_CFLAGS)
+	$(JANSSON_CFLAGS) $(PLPLOT_CFLAGS) $(MHD_CFLAGS) $(NETTLE_CFLAGS)
 AM_LDFLAGS = $(SAN_LDFLAGS)
 
 bin_PROGRAMS =
@@ -22,7 +22,7 @@ KB_BENCH =
 
 # The library and the programs' support code link these.
 KB_LIBS = src/libkneebench.a $(MODBUS_LIBS) $(HDF5_LIBS) -lhdf5_hl $(GSL_LIBS) $(LAPACKE_LIBS) \
-	-llapack -lblas $(LIBCONFIG_LIBS) $(JANSSON_LIBS) -lm -lpthread
+	-llapack -lblas $(LIBCONFIG_LIBS) $(JANSSON_LIBS) $(NETTLE_LIBS) -lm -lpthread
 KB_PROG_LIBS = common/libkbprog.a $(KB_LIBS) $(PLPLOT_LIBS) $(MHD_LIBS)
 
 include src/local.mk

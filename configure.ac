@@ -25,6 +25,17 @@ KB_REQUIRE([JANSSON], [jansson >= 2.12], [libjansson-dev])
 KB_REQUIRE([PLPLOT], [plplot >= 5.13], [libplplot-dev plplot-driver-cairo])
 KB_REQUIRE([MHD], [libmicrohttpd >= 0.9.70], [libmicrohttpd-dev])
 KB_REQUIRE([SYSTEMD], [libsystemd >= 247], [libsystemd-dev])
+# SHA-256 for provenance (kb_prov.h): nettle is already in the process through GnuTLS
+# (libmicrohttpd), and nettle-dev comes with libmicrohttpd-dev.
+KB_REQUIRE([NETTLE], [nettle >= 3.4], [nettle-dev])
+
+# The commit the build comes from, recorded in the provenance of derived results. Taken
+# at configure time ("-dirty" when the tree had uncommitted changes then).
+KB_GIT_COMMIT=`cd "$srcdir" && git rev-parse --short=12 HEAD 2>/dev/null`
+AS_IF([test -n "$KB_GIT_COMMIT"],
+  [(cd "$srcdir" && git diff --quiet HEAD 2>/dev/null) || KB_GIT_COMMIT="$KB_GIT_COMMIT-dirty"],
+  [KB_GIT_COMMIT=unknown])
+AC_DEFINE_UNQUOTED([KB_GIT_COMMIT], ["$KB_GIT_COMMIT"], [git commit at configure time])
 
 AC_ARG_ENABLE([sanitizers],
   [AS_HELP_STRING([--enable-sanitizers], [build with AddressSanitizer and UndefinedBehaviorSanitizer])],

@@ -26,6 +26,9 @@ static const char *const kb_commands[][2] = {
     {"moment", "knee moment from a model along a knee-angle trajectory"},
     {"import", "CSV data measured elsewhere into a campaign file"},
     {"diagnose", "what the model gets wrong, the cause, the extension, the gain"},
+    {"info", "what a campaign file holds: metadata, runs, provenance of models and diagnoses"},
+    {"report", "one self-contained HTML report of a campaign (and PDF)"},
+    {"compare", "two campaigns side by side: coefficients, significant differences"},
 };
 
 static void usage(FILE *out)

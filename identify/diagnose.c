@@ -16,6 +16,7 @@
 #include "kb_file.h"
 #include "kb_log.h"
 #include "kb_plot.h"
+#include "kb_prov.h"
 
 static void usage(FILE *out)
 {
@@ -436,6 +437,26 @@ static int plot_runs(const char *dir, const kb_diag_report *r)
     return KB_OK;
 }
 
+/* Provenance of the saved diagnosis (kb_prov.h): every run it read, their hash, this
+ * build and command line, the base model's switch constants and the velocity estimate. */
+static int save_provenance(kb_file *f, const char *name, kb_run *const *runs, size_t nruns,
+                           const kb_diag_options *o, const kb_diag_report *rep, int argc, char **argv)
+{
+    const char **ids = malloc((nruns ? nruns : 1) * sizeof *ids);
+    char path[160];
+    kb_prov p;
+    int rc;
+    if (!ids)
+        return kb_error(KB_ENOMEM, "out of memory");
+    for (size_t i = 0; i < nruns; i++)
+        ids[i] = runs[i]->info.id;
+    rc = kb_prov_init(&p, f, ids, nruns, argc, argv);
+    free(ids);
+    kb_prov_set_method(&p, &o->sw, "", rep->velocity_method);
+    snprintf(path, sizeof path, "/diagnoses/%s", name);
+    return rc ? rc : kb_prov_write(f, path, &p);
+}
+
 int main(int argc, char **argv)
 {
     enum { O_VALIDATE = 256, O_CYCLES, O_EFFECTS, O_SWITCHES, O_SWITCH, O_ALPHA, O_MINGAIN, O_NOSTAB, O_SGO, O_SGH,
@@ -584,7 +605,7 @@ int main(int argc, char **argv)
         kb_info("figures in %s", plotdir);
     if (!rc && save) {
         const char *name = savename ? savename : kb_model_name(o.model);
-        if ((rc = kb_diag_save(f, name, rep)))
+        if ((rc = kb_diag_save(f, name, rep)) || (rc = save_provenance(f, name, runs, nruns, &o, rep, argc, argv)))
             kb_err("--save: %s", kb_strerror(rc));
         else
             kb_info("saved under /diagnoses/%s", name);

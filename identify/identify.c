@@ -15,6 +15,7 @@
 #include "kb_identify.h"
 #include "kb_log.h"
 #include "kb_plot.h"
+#include "kb_prov.h"
 #include "kb_thesis.h"
 
 enum { FMT_TEXT, FMT_CSV, FMT_JSON };
@@ -416,6 +417,31 @@ static int plot_settings(const kb_identify *id, const char *dir)
     return KB_OK;
 }
 
+/* Provenance of each saved model (kb_prov.h): the runs identify read, their hash, this
+ * build and command line, the switch constants and the velocity estimate. */
+static int save_provenance(kb_file *f, const kb_identify *id, const char *prefix, int argc, char **argv)
+{
+    size_t n = kb_identify_nruns(id);
+    const char **runs = malloc((n ? n : 1) * sizeof *runs);
+    const kb_identify_opts *o = kb_identify_options(id);
+    char vel[128], path[160];
+    kb_prov p;
+    int rc;
+    if (!runs)
+        return kb_error(KB_ENOMEM, "out of memory");
+    for (size_t i = 0; i < n; i++)
+        runs[i] = kb_identify_run(id, i)->info.id;
+    rc = kb_prov_init(&p, f, runs, n, argc, argv);
+    free(runs);
+    snprintf(vel, sizeof vel, "savitzky-golay order %d half-window %d", o->sg.order, o->sg.half_window);
+    kb_prov_set_method(&p, &o->sw, o->sw_preset, vel);
+    for (int k = 0; rc == KB_OK && k < kb_identify_nmodels(id); k++) {
+        snprintf(path, sizeof path, "/models/%s%s", prefix ? prefix : "", kb_model_name(kb_identify_model(id, k)));
+        rc = kb_prov_write(f, path, &p);
+    }
+    return rc;
+}
+
 int main(int argc, char **argv)
 {
     static const struct option lo[] = {
@@ -561,6 +587,8 @@ int main(int argc, char **argv)
         kb_err("cannot write JSON: %s", kb_strerror(rc));
     if (rc == KB_OK && save) {
         rc = kb_identify_save(f, id, prefix);
+        if (rc == KB_OK)
+            rc = save_provenance(f, id, prefix, argc, argv);
         if (rc)
             kb_err("%s: %s", path, kb_strerror(rc));
         else

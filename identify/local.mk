@@ -45,3 +45,11 @@ dist_man_MANS += man/kneebench-diagnose.1
 # ---- metadata, provenance, info, report, compare (issue 15) ----
 KB_TESTS += tests/meta_campaign.sh
 EXTRA_DIST += tests/meta_campaign.sh
+noinst_LIBRARIES += identify/libkbcampaign.a
+identify_libkbcampaign_a_SOURCES = identify/kb_campaign.c identify/kb_campaign.h
+bin_PROGRAMS += kneebench-info
+kneebench_info_SOURCES = identify/info.c
+kneebench_info_LDADD = identify/libkbcampaign.a $(KB_PROG_LIBS)
+KB_TESTS += tests/info_provenance.sh
+EXTRA_DIST += tests/info_provenance.sh
+dist_man_MANS += man/kneebench-info.1

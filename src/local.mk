@@ -20,3 +20,4 @@ src_libkneebench_a_SOURCES += src/kb_identify.c src/kb_identify.h
 src_libkneebench_a_SOURCES += src/kb_diagnose.c src/kb_diagnose.h
 # specimen/test metadata (format version 2) and provenance of derived results
 src_libkneebench_a_SOURCES += src/kb_meta.c src/kb_meta.h
+src_libkneebench_a_SOURCES += src/kb_prov.c src/kb_prov.h

@@ -1,0 +1,201 @@
+/* kneebench-info — what a campaign file holds (kneebench-info(1)): its format, the
+ * specimen and test metadata, the runs with their acquisition quality, and the models
+ * and diagnoses with their provenance, saying when one no longer matches the data it
+ * was computed from. */
+#include <getopt.h>
+#include <hdf5.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "kb_campaign.h"
+#include "kb_cli.h"
+#include "kb_error.h"
+#include "kb_file.h"
+#include "kb_log.h"
+#include "kb_meta.h"
+#include "kb_prov.h"
+
+static void usage(FILE *out)
+{
+    fprintf(out, "usage: kneebench info [--check] FILE.h5\n"
+                 "What a campaign file holds: format, specimen and test metadata, runs and their\n"
+                 "acquisition quality, models and diagnoses with their provenance; a saved result\n"
+                 "whose data changed since it was computed is flagged DATA CHANGED.\n\n"
+                 "  --check      exit 1 when a saved result no longer matches its data\n"
+                 "  -h, --help;  --version\n\n"
+                 "Exit status: 0 ok, 1 (with --check) a result is stale, 2 usage, 3 bad file.\n");
+}
+
+static void root_str(hid_t fid, const char *name, char *buf, size_t len)
+{
+    buf[0] = '\0';
+    if (H5Aexists(fid, name) <= 0)
+        return;
+    hid_t a = H5Aopen(fid, name, H5P_DEFAULT), t = H5Aget_type(a), mt = H5Tcopy(H5T_C_S1);
+    if (H5Tget_class(t) == H5T_STRING && H5Tis_variable_str(t) > 0) {
+        char *s = NULL;
+        H5Tset_size(mt, H5T_VARIABLE);
+        if (H5Aread(a, mt, &s) >= 0 && s)
+            snprintf(buf, len, "%s", s);
+        H5free_memory(s);
+    } else if (H5Tget_class(t) == H5T_STRING) {
+        H5Tset_size(mt, len);
+        H5Aread(a, mt, buf);
+    } else if (H5Tget_class(t) == H5T_INTEGER) {
+        long long v = 0;
+        H5Aread(a, H5T_NATIVE_LLONG, &v);
+        snprintf(buf, len, "%lld", v);
+    }
+    H5Tclose(mt);
+    H5Tclose(t);
+    H5Aclose(a);
+}
+
+static void print_meta(const kb_meta *m, const char *indent)
+{
+    static const char *const sections[] = {"specimen", "test"};
+    for (int s = 0; s < 2; s++) {
+        int any = 0;
+        for (size_t i = 0; i < kb_meta_count(m); i++) {
+            if (strcmp(kb_meta_section(m, i), sections[s]))
+                continue;
+            if (!any++)
+                printf("%s%s\n", indent, s ? "Test" : "Specimen");
+            const kb_meta_known *k = kb_meta_known_find(kb_meta_key(m, i));
+            printf("%s  %-22s %s%s%s\n", indent, kb_meta_key(m, i), kb_meta_value(m, i),
+                   k && *k->unit ? " " : "", k && *k->unit ? k->unit : "");
+        }
+    }
+}
+
+static int print_runs(kb_file *f)
+{
+    size_t n = kb_file_nruns(f);
+    printf("\nRuns (%zu)\n", n);
+    printf("  %-22s %-9s %-8s %8s %9s %8s %-10s %6s %6s %5s %9s\n", "run", "dials", "cadence", "samples",
+           "duration", "rate", "status", "late", "missed", "gaps", "interlock");
+    for (size_t i = 0; i < n; i++) {
+        kb_run_quality q;
+        int rc = kb_run_quality_read(f, i, &q);
+        if (rc)
+            return rc;
+        char dials[24], late[24], missed[24], gaps[24];
+        snprintf(dials, sizeof dials, "F%dE%d", q.info.dial_flexion, q.info.dial_extension);
+        snprintf(late, sizeof late, q.late >= 0 ? "%lld" : "-", q.late);
+        snprintf(missed, sizeof missed, q.missed >= 0 ? "%lld" : "-", q.missed);
+        snprintf(gaps, sizeof gaps, q.gaps >= 0 ? "%lld" : "-", q.gaps);
+        printf("  %-22s %-9s %-8s %8zu %7.2f s %8.6g %-10s %6s %6s %5s %9zu\n", q.info.id, dials, q.info.cadence,
+               q.n, q.duration_s, q.info.rate_hz, q.info.status, late, missed, gaps, q.flag_interlock);
+        if (q.stop_reason[0])
+            printf("    stopped: %s\n", q.stop_reason);
+        if (q.imported_columns[0])
+            printf("    imported: %s\n", q.imported_columns);
+        if (kb_meta_count(q.meta))
+            print_meta(q.meta, "    ");
+        kb_run_quality_clear(&q);
+    }
+    return KB_OK;
+}
+
+/* One result's provenance; returns 1 when its data changed. */
+static int print_result(const kb_result *r)
+{
+    printf("  %s%s%s%s\n", r->path, r->kind[0] ? " (" : "", r->kind, r->kind[0] ? ")" : "");
+    if (!r->has_prov) {
+        printf("    provenance  none (saved before format version 2): cannot say which data it came from\n");
+        return 0;
+    }
+    const kb_prov *p = &r->prov;
+    size_t nr = p->data_runs[0] ? 1 : 0;
+    for (const char *c = p->data_runs; *c; c++)
+        nr += *c == ',';
+    if (r->same)
+        printf("    data        %zu run(s), sha256 %s: matches the data in the file\n", nr, p->data_sha256);
+    else
+        printf("    DATA CHANGED  %s\n", r->why);
+    printf("    created     %s\n", p->created);
+    printf("    software    %s, commit %s\n", p->software, p->git_commit);
+    printf("    command     %s\n", p->command_line);
+    if (p->has_switches)
+        printf("    switches    v0 %.6g m/s, x0 %.6g m, x_hy %.6g m, k_set %.6g /s, k_reset %.6g /s%s%s\n", p->sw.v0,
+               p->sw.x0, p->sw.x_hy, p->sw.k_set, p->sw.k_reset, p->switch_preset[0] ? ", preset " : "",
+               p->switch_preset);
+    if (p->velocity_method[0])
+        printf("    velocity    %s\n", p->velocity_method);
+    return !r->same;
+}
+
+static int print_results(kb_file *f, const char *group, const char *title, int *stale)
+{
+    kb_result *res;
+    size_t n;
+    int rc = kb_results_list(f, group, &res, &n);
+    if (rc)
+        return rc;
+    printf("\n%s (%zu)\n", title, n);
+    for (size_t i = 0; i < n; i++)
+        *stale += print_result(&res[i]);
+    free(res);
+    return KB_OK;
+}
+
+int main(int argc, char **argv)
+{
+    static const struct option lo[] = {{"check", no_argument, 0, 'c'},
+                                       {"help", no_argument, 0, 'h'},
+                                       {"version", no_argument, 0, 'V'},
+                                       {0, 0, 0, 0}};
+    int opt, check = 0, stale = 0, rc;
+    kb_log_init(argv[0], KB_LOG_INFO);
+    while ((opt = getopt_long(argc, argv, "h", lo, NULL)) != -1) {
+        switch (opt) {
+        case 'c': check = 1; break;
+        case 'h': usage(stdout); return KB_EXIT_OK;
+        case 'V': kb_cli_version(argv[0]); return KB_EXIT_OK;
+        default: usage(stderr); return KB_EXIT_USAGE;
+        }
+    }
+    if (optind + 1 != argc) {
+        usage(stderr);
+        return KB_EXIT_USAGE;
+    }
+    const char *path = argv[optind];
+    kb_file *f;
+    if ((rc = kb_file_open(path, 0, &f))) {
+        kb_err("%s", kb_strerror(rc));
+        return kb_exit_code(rc);
+    }
+    hid_t fid = (hid_t)kb_file_hid(f);
+    char ver[16], created[64], software[128];
+    kb_geometry g;
+    kb_meta *m = NULL;
+    root_str(fid, "format_version", ver, sizeof ver);
+    root_str(fid, "created", created, sizeof created);
+    root_str(fid, "software", software, sizeof software);
+    kb_file_geometry(f, &g);
+    printf("file       %s\nformat     kneebench, version %s, created %s by %s\n", path, ver, created, software);
+    printf("geometry   ac %.6g mm, ab %.6g mm\n", g.ac * 1e3, g.ab * 1e3);
+    if ((rc = kb_meta_read(kb_file_hid(f), &m)) == KB_OK) {
+        printf("\n");
+        if (kb_meta_count(m))
+            print_meta(m, "");
+        else
+            printf("Specimen and test: no metadata in the file\n");
+        kb_meta_free(m);
+    }
+    if (rc == KB_OK)
+        rc = print_runs(f);
+    if (rc == KB_OK)
+        rc = print_results(f, "models", "Models", &stale);
+    if (rc == KB_OK)
+        rc = print_results(f, "diagnoses", "Diagnoses", &stale);
+    kb_file_close(f);
+    if (rc) {
+        kb_err("%s: %s", path, kb_strerror(rc));
+        return kb_exit_code(rc);
+    }
+    if (stale)
+        kb_warn("%d saved result(s) no longer match the data in %s", stale, path);
+    return check && stale ? KB_EXIT_FAIL : KB_EXIT_OK;
+}
