@@ -1,0 +1,952 @@
+/* kneebench-report — one self-contained HTML report of a campaign (kneebench-report(1)):
+ * specimen and provenance, the test plan with its profiles, acquisition quality per
+ * run, thesis Tables 1-4 with the thesis's values beside, measured against predicted
+ * force per dial setting, the diagnosis, the knee moment (thesis figure 14), and with
+ * --compare a second campaign side by side. CSS inline and figures embedded (data:
+ * PNG), so the file opens anywhere without network; --pdf prints it through headless
+ * Chromium.
+ *
+ * The numbers come from the programs themselves: identify --format json, diagnose
+ * --json, moment --plot and compare --json run on a private copy of the file (so the
+ * user's file is never written), and the report renders their JSON. So the report says
+ * exactly what those commands say, and every number carries its full-precision value
+ * in a data-v attribute (with a data-key naming it) for checking against them.
+ */
+#include <errno.h>
+#include <fcntl.h>
+#include <getopt.h>
+#include <hdf5.h>
+#include <jansson.h>
+#include <limits.h>
+#include <math.h>
+#include <nettle/base64.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "kb_campaign.h"
+#include "kb_cli.h"
+#include "kb_error.h"
+#include "kb_file.h"
+#include "kb_log.h"
+#include "kb_meta.h"
+#include "kb_plot.h"
+#include "kb_prov.h"
+#include "kb_thesis.h"
+
+static void usage(FILE *out)
+{
+    fprintf(out,
+            "usage: kneebench report FILE.h5 -o REPORT.html [--pdf] [--compare B.h5] [options]\n"
+            "One self-contained HTML report of a campaign: specimen and provenance, test plan,\n"
+            "acquisition quality, Tables 1-4 beside the thesis, measured vs predicted force, the\n"
+            "diagnosis, the knee moment; no network needed to open or print it.\n\n"
+            "  -o, --out FILE       the HTML report (required)\n"
+            "  --pdf                also print it to FILE.pdf (REPORT.html -> REPORT.pdf) with\n"
+            "                       headless Chromium (KB_CHROMIUM, chromium, chromium-browser)\n"
+            "  --compare B.h5       a section comparing the campaign with B (kneebench compare)\n"
+            "  --no-diagnose        leave the diagnosis out (it takes the longest)\n"
+            "  --title TEXT         the report's title (default: the file name)\n"
+            "  -q, --quiet          only errors;  -h, --help;  --version\n\n"
+            "Exit status: 0 ok, 1 failure (a step failed, Chromium missing for --pdf), 2 usage,\n"
+            "3 bad campaign file.\n");
+}
+
+typedef struct report {
+    const char *file, *out, *compare, *title;
+    char work[PATH_MAX], copy[PATH_MAX + 32], self_dir[PATH_MAX];
+    int diagnose, argc;
+    char **argv;
+    json_t *ident, *diag, *cmp;
+    kb_file *f;
+    FILE *h;
+} report;
+
+/* ---- running the other programs ---- */
+
+/* Run kneebench-NAME with args (NULL-terminated), stdout into out_path (NULL: the
+ * work directory's log), stderr into the log. The programs are looked for next to
+ * this one first (a build tree), then $KNEEBENCH_EXEC_PATH, then PATH. */
+static int run_prog(report *r, const char *name, const char *out_path, const char *const *args)
+{
+    char prog[PATH_MAX + 64], log[PATH_MAX + 16];
+    const char *argv[32];
+    int n = 0, st;
+    snprintf(prog, sizeof prog, "%s/kneebench-%s", r->self_dir, name);
+    if (access(prog, X_OK) != 0) {
+        const char *e = getenv("KNEEBENCH_EXEC_PATH");
+        snprintf(prog, sizeof prog, "%s/kneebench-%s", e && *e ? e : "/usr/local/bin", name);
+        if (access(prog, X_OK) != 0)
+            snprintf(prog, sizeof prog, "kneebench-%s", name);
+    }
+    argv[n++] = prog;
+    for (; args[n - 1] && n < 31; n++)
+        argv[n] = args[n - 1];
+    argv[n] = NULL;
+    snprintf(log, sizeof log, "%s/steps.log", r->work);
+    pid_t pid = fork();
+    if (pid < 0)
+        return kb_error(KB_EIO, "cannot start kneebench-%s: %s", name, strerror(errno));
+    if (pid == 0) {
+        int lo = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+        int so = out_path ? open(out_path, O_WRONLY | O_CREAT | O_TRUNC, 0644) : lo;
+        if (lo < 0 || so < 0)
+            _exit(127);
+        dup2(so, 1);
+        dup2(lo, 2);
+        execvp(prog, (char *const *)argv);
+        _exit(127);
+    }
+    if (waitpid(pid, &st, 0) < 0 || !WIFEXITED(st) || WEXITSTATUS(st) != 0)
+        return kb_error(KB_EIO, "kneebench %s failed (exit %d); its messages are in %s", name,
+                        WIFEXITED(st) ? WEXITSTATUS(st) : -1, log);
+    return KB_OK;
+}
+
+static int load_json(const char *path, json_t **out)
+{
+    json_error_t e;
+    *out = json_load_file(path, 0, &e);
+    return *out ? KB_OK : kb_error(KB_EFORMAT, "%s:%d: %s", path, e.line, e.text);
+}
+
+static int copy_file(const char *from, const char *to)
+{
+    FILE *a = fopen(from, "rb"), *b = a ? fopen(to, "wb") : NULL;
+    char buf[1 << 16];
+    size_t k;
+    int ok = a && b;
+    while (ok && (k = fread(buf, 1, sizeof buf, a)) > 0)
+        ok = fwrite(buf, 1, k, b) == k;
+    ok = ok && !ferror(a);
+    if (a)
+        fclose(a);
+    if (b && fclose(b) != 0)
+        ok = 0;
+    return ok ? KB_OK : kb_error(KB_EIO, "cannot copy %s to %s: %s", from, to, strerror(errno));
+}
+
+/* ---- HTML output helpers ---- */
+
+static void esc(FILE *h, const char *s)
+{
+    for (; s && *s; s++) {
+        switch (*s) {
+        case '<': fputs("&lt;", h); break;
+        case '>': fputs("&gt;", h); break;
+        case '&': fputs("&amp;", h); break;
+        case '"': fputs("&quot;", h); break;
+        default: fputc(*s, h);
+        }
+    }
+}
+
+/* A table cell with a number: shown with fmt, its full value and its key in data
+ * attributes (the test reads them back). Non-finite or absent: a dash. */
+static void num_cell(FILE *h, const char *cls, const char *key, double v, const char *fmt)
+{
+    fprintf(h, "<td class=\"n%s%s\"", cls ? " " : "", cls ? cls : "");
+    if (key && isfinite(v)) {
+        fputs(" data-key=\"", h);
+        esc(h, key);
+        fprintf(h, "\" data-v=\"%.17g\"", v);
+    }
+    fputc('>', h);
+    if (isfinite(v))
+        fprintf(h, fmt, v);
+    else
+        fputs("&ndash;", h);
+    fputs("</td>", h);
+}
+
+static double jnum(const json_t *o, const char *k)
+{
+    json_t *v = json_object_get(o, k);
+    return json_is_number(v) ? json_number_value(v) : NAN;
+}
+
+static const char *jstr(const json_t *o, const char *k)
+{
+    json_t *v = json_object_get(o, k);
+    return json_is_string(v) ? json_string_value(v) : "";
+}
+
+/* A PNG file embedded as a data: URI (nettle's base64, which the build links already). */
+static int embed_png(report *r, const char *png, const char *alt, const char *id)
+{
+    FILE *p = fopen(png, "rb");
+    if (!p)
+        return kb_error(KB_ENOENT, "figure %s was not written", png);
+    fseek(p, 0, SEEK_END);
+    long len = ftell(p);
+    fseek(p, 0, SEEK_SET);
+    uint8_t *raw = malloc(len > 0 ? (size_t)len : 1);
+    char *b64 = malloc(BASE64_ENCODE_RAW_LENGTH((size_t)(len > 0 ? len : 1)) + 1);
+    int ok = raw && b64 && len > 0 && fread(raw, 1, (size_t)len, p) == (size_t)len;
+    fclose(p);
+    if (ok) {
+        base64_encode_raw(b64, (size_t)len, raw);
+        b64[BASE64_ENCODE_RAW_LENGTH((size_t)len)] = '\0';
+        fprintf(r->h, "<figure><img class=\"fig\" id=\"%s\" alt=\"", id);
+        esc(r->h, alt);
+        fprintf(r->h, "\" src=\"data:image/png;base64,%s\"><figcaption>", b64);
+        esc(r->h, alt);
+        fputs("</figcaption></figure>\n", r->h);
+    }
+    free(raw);
+    free(b64);
+    return ok ? KB_OK : kb_error(KB_EIO, "cannot read figure %s", png);
+}
+
+static const char kb_report_css[] =
+    "body{font:14px/1.45 'DejaVu Sans',Helvetica,Arial,sans-serif;color:#111;margin:2em auto;max-width:1180px;"
+    "padding:0 1em}h1{font-size:1.7em;margin-bottom:.2em}h2{border-bottom:2px solid #345;padding-bottom:.2em;"
+    "margin-top:2em}h3{margin-bottom:.3em}table{border-collapse:collapse;margin:.5em 0 1em}"
+    "th,td{border:1px solid #bbb;padding:2px 6px}th{background:#e8edf2;text-align:left}td.n{text-align:right;"
+    "font-variant-numeric:tabular-nums}tr.thesis td{color:#666;font-style:italic;background:#fafafa}"
+    "td.bad,span.bad{color:#b00;font-weight:bold}.meta td:first-child{font-weight:bold}"
+    "figure{margin:1em 0}img.fig{max-width:100%;border:1px solid #ccc}figcaption{color:#555;font-size:.9em}"
+    ".small{color:#555;font-size:.9em}code{font-size:.92em}nav a{margin-right:1em}"
+    "@media print{body{margin:0;max-width:none;font-size:11px}h2{break-before:page}h2.first{break-before:auto}"
+    "figure,table{break-inside:avoid}nav{display:none}}";
+
+static const char *const section_ids[][2] = {
+    {"specimen", "Specimen and provenance"}, {"plan", "Test plan"},
+    {"quality", "Acquisition quality"},      {"tables", "Tables 1\xe2\x80\x93" "4"},
+    {"fits", "Measured and predicted force"}, {"diagnosis", "Diagnosis"},
+    {"moment", "Knee moment"},               {"compare", "Comparison"},
+};
+
+static void section(report *r, int k)
+{
+    fprintf(r->h, "<h2 id=\"%s\"%s>%s</h2>\n", section_ids[k][0], k == 0 ? " class=\"first\"" : "",
+            section_ids[k][1]);
+}
+
+/* ---- sections ---- */
+
+static void meta_rows(FILE *h, const kb_meta *m, const char *sec)
+{
+    for (size_t i = 0; i < kb_meta_count(m); i++) {
+        if (strcmp(kb_meta_section(m, i), sec))
+            continue;
+        const kb_meta_known *k = kb_meta_known_find(kb_meta_key(m, i));
+        fputs("<tr><td>", h);
+        esc(h, kb_meta_key(m, i));
+        fputs("</td><td>", h);
+        esc(h, kb_meta_value(m, i));
+        if (k && *k->unit)
+            fprintf(h, " %s", !strcmp(k->unit, "degC") ? "&deg;C" : k->unit);
+        fputs("</td></tr>\n", h);
+    }
+}
+
+static void prov_rows(FILE *h, const kb_prov *p)
+{
+    const char *rows[][2] = {{"data (sha256)", p->data_sha256}, {"created", p->created},
+                             {"software", p->software},        {"git commit", p->git_commit},
+                             {"command line", p->command_line}, {"velocity", p->velocity_method}};
+    for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
+        fprintf(h, "<tr><td>%s</td><td><code>", rows[i][0]);
+        esc(h, rows[i][1]);
+        fputs("</code></td></tr>\n", h);
+    }
+    if (p->has_switches)
+        fprintf(h, "<tr><td>switches</td><td>v0 %.6g m/s, x0 %.6g m, x_hy %.6g m, k_set %.6g /s, k_reset %.6g /s</td></tr>\n",
+                p->sw.v0, p->sw.x0, p->sw.x_hy, p->sw.k_set, p->sw.k_reset);
+}
+
+static int sec_specimen(report *r)
+{
+    kb_meta *m;
+    int rc = kb_meta_read(kb_file_hid(r->f), &m);
+    if (rc)
+        return rc;
+    section(r, 0);
+    if (!kb_meta_count(m))
+        fputs("<p>The file holds no specimen or test metadata (kneebenchd's <code>specimen</code>/"
+              "<code>test</code> config groups, <code>--meta</code>).</p>\n", r->h);
+    for (int s = 0; s < 2; s++) {
+        fprintf(r->h, "<h3>%s</h3><table class=\"meta\">\n", s ? "Test" : "Specimen");
+        meta_rows(r->h, m, s ? "test" : "specimen");
+        fputs("</table>\n", r->h);
+    }
+    kb_meta_free(m);
+    /* This report's own provenance: the runs it was made from, this build, the command. */
+    size_t n = kb_file_nruns(r->f);
+    const char **ids = malloc((n ? n : 1) * sizeof *ids);
+    kb_prov p;
+    if (!ids)
+        return kb_error(KB_ENOMEM, "out of memory");
+    for (size_t i = 0; i < n; i++)
+        ids[i] = kb_file_run_name(r->f, i);
+    rc = kb_prov_init(&p, r->f, ids, n, r->argc, r->argv);
+    free(ids);
+    if (rc)
+        return rc;
+    /* The method identify used (its JSON options), for the tables and figures. */
+    const json_t *opt = json_object_get(r->ident, "options"), *sw = json_object_get(opt, "switch"),
+                 *vel = json_object_get(opt, "velocity");
+    kb_switch_params swp = {jnum(sw, "v0_m_per_s"), jnum(sw, "x0_m"), jnum(sw, "x_hy_m"), jnum(sw, "k_set_per_s"),
+                            jnum(sw, "k_reset_per_s")};
+    char vm[128];
+    snprintf(vm, sizeof vm, "identify: %s order %.0f half-window %.0f%s%s", jstr(vel, "method"), jnum(vel, "order"),
+             jnum(vel, "half_window"), r->diag ? "; diagnose: " : "", r->diag ? jstr(r->diag, "velocity_method") : "");
+    kb_prov_set_method(&p, sw ? &swp : NULL, jstr(sw, "preset"), vm);
+    fputs("<h3>Provenance of this report</h3><table class=\"meta\" id=\"provenance\">\n", r->h);
+    fputs("<tr><td>file</td><td>", r->h);
+    esc(r->h, r->file);
+    fprintf(r->h, " (%zu runs)</td></tr>\n", n);
+    prov_rows(r->h, &p);
+    fputs("</table>\n", r->h);
+    /* What the file itself holds, and whether it still matches. */
+    static const char *const groups[] = {"models", "diagnoses"};
+    for (int g = 0; g < 2; g++) {
+        kb_result *res;
+        size_t nr;
+        if ((rc = kb_results_list(r->f, groups[g], &res, &nr)))
+            return rc;
+        for (size_t i = 0; i < nr; i++) {
+            fputs("<h3>Saved in the file: ", r->h);
+            esc(r->h, res[i].path);
+            fputs("</h3><table class=\"meta\">\n", r->h);
+            if (!res[i].has_prov)
+                fputs("<tr><td>provenance</td><td>none (saved before format version 2)</td></tr>\n", r->h);
+            else {
+                fprintf(r->h, "<tr><td>data</td><td>%s", res[i].same ? "matches the data in the file"
+                                                                      : "<span class=\"bad\">DATA CHANGED</span>: ");
+                if (!res[i].same)
+                    esc(r->h, res[i].why);
+                fputs("</td></tr>\n", r->h);
+                prov_rows(r->h, &res[i].prov);
+            }
+            fputs("</table>\n", r->h);
+        }
+        free(res);
+    }
+    return KB_OK;
+}
+
+/* The profiles as played: commanded displacement over one gait cycle for each cadence
+ * of the first dial setting (cycle 2 when there is one, else the whole run). */
+static int plan_figure(report *r, const char *png)
+{
+    kb_plot *pl;
+    int rc = kb_plot_new(1, 1, 1000, 420, &pl), series = 0;
+    if (rc)
+        return rc;
+    kb_plot_panel(pl, 0, "Commanded piston displacement, one gait cycle (first dial setting)",
+                  "time from heel strike [s]", "x command [mm]");
+    char first[16] = "";
+    for (size_t i = 0; i < kb_file_nruns(r->f) && rc == KB_OK; i++) {
+        kb_run *run;
+        if ((rc = kb_file_read_run(r->f, kb_file_run_name(r->f, i), &run)))
+            break;
+        char dial[16];
+        snprintf(dial, sizeof dial, "F%dE%d", run->info.dial_flexion, run->info.dial_extension);
+        if (!first[0])
+            snprintf(first, sizeof first, "%s", dial);
+        if (!strcmp(dial, first)) {
+            int want = run->info.cycles > 2 ? 2 : 0;
+            double *x = malloc(sizeof(double) * run->n), *y = malloc(sizeof(double) * run->n);
+            size_t m = 0;
+            double t0 = NAN;
+            for (size_t k = 0; x && y && k < run->n; k++)
+                if (run->cycle[k] == want) {
+                    if (!isfinite(t0))
+                        t0 = run->time[k];
+                    x[m] = run->time[k] - t0;
+                    y[m++] = 1e3 * run->position_cmd[k];
+                }
+            if (m)
+                kb_plot_series(pl, 0, run->info.cadence, m, x, y,
+                               &(kb_plot_style){.color = 1 + series++ % 7, .width = 2.0});
+            free(x);
+            free(y);
+        }
+        kb_run_free(run);
+    }
+    if (rc == KB_OK)
+        rc = kb_plot_write(pl, png);
+    kb_plot_free(pl);
+    return rc;
+}
+
+static int sec_plan(report *r)
+{
+    char png[PATH_MAX + 16];
+    section(r, 1);
+    fputs("<table id=\"plan-table\"><tr><th>run</th><th>dials</th><th>cadence</th><th>period [s]</th>"
+          "<th>cycles</th><th>rate [Hz]</th></tr>\n",
+          r->h);
+    for (size_t i = 0; i < kb_file_nruns(r->f); i++) {
+        kb_run_quality q;
+        int rc = kb_run_quality_read(r->f, i, &q);
+        if (rc)
+            return rc;
+        fputs("<tr><td>", r->h);
+        esc(r->h, q.info.id);
+        fprintf(r->h, "</td><td>F%d E%d</td><td>", q.info.dial_flexion, q.info.dial_extension);
+        esc(r->h, q.info.cadence);
+        fprintf(r->h, "</td><td class=\"n\">%.4f</td><td class=\"n\">%d</td><td class=\"n\">%.6g</td></tr>\n",
+                q.info.cycle_period_s, q.info.cycles, q.info.rate_hz);
+        kb_run_quality_clear(&q);
+    }
+    fputs("</table>\n", r->h);
+    snprintf(png, sizeof png, "%s/plan.png", r->work);
+    int rc = plan_figure(r, png);
+    return rc ? rc : embed_png(r, png, "The profiles as played: commanded piston displacement per cadence", "fig-plan");
+}
+
+static int sec_quality(report *r)
+{
+    section(r, 2);
+    fputs("<p class=\"small\">Late: samples sent after their deadline; missed: sample slots skipped; gaps: link "
+          "interruptions; interlock: samples flagged by an interlock (kneebenchd(8)). Imported runs have no "
+          "recorder counters (&ndash;).</p>\n<table id=\"quality-table\"><tr><th>run</th><th>status</th>"
+          "<th>samples</th><th>duration [s]</th><th>late</th><th>missed</th><th>gaps</th><th>interlock</th>"
+          "<th>note</th></tr>\n",
+          r->h);
+    for (size_t i = 0; i < kb_file_nruns(r->f); i++) {
+        kb_run_quality q;
+        char key[96];
+        int rc = kb_run_quality_read(r->f, i, &q);
+        if (rc)
+            return rc;
+        fputs("<tr><td>", r->h);
+        esc(r->h, q.info.id);
+        fprintf(r->h, "</td><td class=\"%s\">", strcmp(q.info.status, "complete") ? "bad" : "");
+        esc(r->h, q.info.status);
+        fputs("</td>", r->h);
+        snprintf(key, sizeof key, "q:%s:samples", q.info.id);
+        num_cell(r->h, NULL, key, (double)q.n, "%.0f");
+        num_cell(r->h, NULL, NULL, q.duration_s, "%.2f");
+        const long long c[] = {q.late, q.missed, q.gaps};
+        const char *names[] = {"late", "missed", "gaps"};
+        for (int k = 0; k < 3; k++) {
+            snprintf(key, sizeof key, "q:%s:%s", q.info.id, names[k]);
+            num_cell(r->h, c[k] > 0 ? "bad" : NULL, key, c[k] >= 0 ? (double)c[k] : NAN, "%.0f");
+        }
+        snprintf(key, sizeof key, "q:%s:interlock", q.info.id);
+        num_cell(r->h, q.flag_interlock ? "bad" : NULL, key, (double)q.flag_interlock, "%.0f");
+        fputs("<td>", r->h);
+        esc(r->h, q.stop_reason[0] ? q.stop_reason : q.imported_columns);
+        fputs("</td></tr>\n", r->h);
+        kb_run_quality_clear(&q);
+    }
+    fputs("</table>\n", r->h);
+    return KB_OK;
+}
+
+/* Table 1 or 2: coefficients per dial setting and phase, the thesis's below each. */
+static void table_coef(report *r, const json_t *model, int tno)
+{
+    const char *kind = jstr(model, "model");
+    kb_model_kind mk = !strcmp(kind, "2phase") ? KB_MODEL_2PHASE : KB_MODEL_4PHASE;
+    const json_t *phases = json_object_get(model, "phases"), *settings = json_object_get(model, "settings");
+    static const char *const cols[] = {"c_Ns_per_m", "k_N_per_m", "f_N"};
+    size_t np = json_array_size(phases), i;
+    json_t *s;
+    fprintf(r->h, "<h3>Table %d: %s model coefficients (c [N&middot;s/m], k [N/m], f [N], &plusmn; standard error)"
+                  "</h3>\n<table id=\"table%d\"><tr><th>setting</th>",
+            tno, kind, tno);
+    for (size_t p = 0; p < np; p++)
+        fprintf(r->h, "<th colspan=\"3\">%s</th>", json_string_value(json_array_get(phases, p)));
+    fputs("</tr>\n", r->h);
+    json_array_foreach(settings, i, s) {
+        const char *set = jstr(s, "setting");
+        double th[48];
+        int have_th = kb_thesis_coef(mk, (int)jnum(s, "dial_flexion"), (int)jnum(s, "dial_extension"), th) == KB_OK;
+        kb_error_clear();
+        fprintf(r->h, "<tr><td>%s</td>", set);
+        for (size_t p = 0; p < np; p++) {
+            const char *ph = json_string_value(json_array_get(phases, p));
+            const json_t *c = json_object_get(json_object_get(s, "coefficients"), ph);
+            for (int k = 0; k < 3; k++) {
+                char key[128], sek[24];
+                snprintf(key, sizeof key, "id:%s:%s:%s:%s", kind, set, ph, cols[k]);
+                num_cell(r->h, NULL, key, jnum(c, cols[k]), "%.4g");
+                snprintf(sek, sizeof sek, "se_%s", cols[k]);
+                (void)sek;
+            }
+        }
+        fputs("</tr>\n<tr class=\"se\"><td>&plusmn; SE</td>", r->h);
+        for (size_t p = 0; p < np; p++) {
+            const char *ph = json_string_value(json_array_get(phases, p));
+            const json_t *c = json_object_get(json_object_get(s, "coefficients"), ph);
+            for (int k = 0; k < 3; k++) {
+                char key[128], sek[24];
+                snprintf(sek, sizeof sek, "se_%s", cols[k]);
+                snprintf(key, sizeof key, "id:%s:%s:%s:%s", kind, set, ph, sek);
+                num_cell(r->h, NULL, key, jnum(c, sek), "%.2g");
+            }
+        }
+        fputs("</tr>\n<tr class=\"thesis\"><td>thesis</td>", r->h);
+        for (size_t p = 0; p < np; p++)
+            for (int k = 0; k < 3; k++)
+                num_cell(r->h, NULL, NULL, have_th ? th[3 * p + k] : NAN, "%.4g");
+        fputs("</tr>\n", r->h);
+    }
+    fputs("</table>\n", r->h);
+}
+
+/* Table 3 or 4: ME, RMSE, R² per setting and cadence, the thesis's below. */
+static void table_acc(report *r, const json_t *model, int tno)
+{
+    const char *kind = jstr(model, "model");
+    kb_model_kind mk = !strcmp(kind, "2phase") ? KB_MODEL_2PHASE : KB_MODEL_4PHASE;
+    static const char *const cads[] = {"fast", "normal", "slow"};
+    static const char *const met[] = {"ME_N", "RMSE_N", "R2_pct"};
+    size_t i;
+    json_t *s;
+    fprintf(r->h, "<h3>Table %d: accuracy of the %s model (ME [N], RMSE [N], R&sup2; [%%]; fitted on the normal "
+                  "cadence)</h3>\n<table id=\"table%d\"><tr><th>setting</th>",
+            tno, kind, tno);
+    for (int c = 0; c < 3; c++)
+        fprintf(r->h, "<th colspan=\"3\">%s gait</th>", cads[c]);
+    fputs("</tr>\n", r->h);
+    json_array_foreach(json_object_get(model, "settings"), i, s) {
+        const char *set = jstr(s, "setting");
+        fprintf(r->h, "<tr><td>%s</td>", set);
+        for (int c = 0; c < 3; c++) {
+            const json_t *a = NULL, *e;
+            size_t j;
+            json_array_foreach(json_object_get(s, "accuracy"), j, e) if (!strcmp(jstr(e, "cadence"), cads[c])) a = e;
+            for (int k = 0; k < 3; k++) {
+                char key[160];
+                snprintf(key, sizeof key, "acc:%s:%s:%s", kind, a ? jstr(a, "run") : "", met[k]);
+                num_cell(r->h, NULL, a ? key : NULL, a ? jnum(a, met[k]) : NAN, k == 2 ? "%.1f" : "%.1f");
+            }
+        }
+        fputs("</tr>\n<tr class=\"thesis\"><td>thesis</td>", r->h);
+        for (int c = 0; c < 3; c++) {
+            double v[3] = {NAN, NAN, NAN};
+            if (kb_thesis_accuracy(mk, (int)jnum(s, "dial_flexion"), (int)jnum(s, "dial_extension"), cads[c], &v[0],
+                                   &v[1], &v[2]) != KB_OK)
+                v[0] = v[1] = v[2] = NAN;
+            kb_error_clear();
+            for (int k = 0; k < 3; k++)
+                num_cell(r->h, NULL, NULL, v[k], "%.1f");
+        }
+        fputs("</tr>\n", r->h);
+    }
+    fputs("</table>\n", r->h);
+}
+
+static int sec_tables(report *r)
+{
+    const json_t *models = json_object_get(r->ident, "models"), *m;
+    size_t i;
+    section(r, 3);
+    fputs("<p class=\"small\">As <code>kneebench identify --format json</code> gives them (SPEC &sect;4: one joint "
+          "least-squares fit per dial setting on the normal cadence, validated on slow and fast); the second line "
+          "per setting is the standard error, the third the thesis's value (its Tables 1&ndash;4).</p>\n",
+          r->h);
+    for (int pass = 0; pass < 2; pass++)
+        json_array_foreach(models, i, m) {
+            int four = !strcmp(jstr(m, "model"), "4phase");
+            if (strcmp(jstr(m, "model"), "2phase") && !four)
+                continue;
+            if (pass == 0)
+                table_coef(r, m, four ? 2 : 1);
+            else
+                table_acc(r, m, four ? 4 : 3);
+        }
+    return KB_OK;
+}
+
+static int sec_fits(report *r)
+{
+    size_t i;
+    json_t *s;
+    const json_t *m = json_array_get(json_object_get(r->ident, "models"), 0);
+    section(r, 4);
+    json_array_foreach(json_object_get(m, "settings"), i, s) {
+        char png[PATH_MAX + 48], alt[96], id[40];
+        snprintf(png, sizeof png, "%s/fits/%s.png", r->work, jstr(s, "setting"));
+        snprintf(alt, sizeof alt, "Measured and predicted force, dial setting %s", jstr(s, "setting"));
+        snprintf(id, sizeof id, "fig-fit-%s", jstr(s, "setting"));
+        int rc = embed_png(r, png, alt, id);
+        if (rc)
+            return rc;
+    }
+    return KB_OK;
+}
+
+static void metrics_cells(report *r, const char *prefix, const json_t *m)
+{
+    static const char *const k3[] = {"ME", "RMSE", "R2"};
+    for (int k = 0; k < 3; k++) {
+        char key[160];
+        snprintf(key, sizeof key, "%s:%s", prefix, k3[k]);
+        num_cell(r->h, NULL, key, jnum(m, k3[k]), "%.1f");
+    }
+}
+
+static int sec_diagnosis(report *r)
+{
+    const json_t *d = r->diag, *e;
+    size_t i;
+    section(r, 5);
+    if (!d) {
+        fputs("<p>Left out (<code>--no-diagnose</code>).</p>\n", r->h);
+        return KB_OK;
+    }
+    fputs("<p class=\"small\">As <code>kneebench diagnose --json</code> gives it (SPEC &sect;8). Base model ", r->h);
+    esc(r->h, jstr(d, "base_model"));
+    fputs(", held out: ", r->h);
+    esc(r->h, jstr(d, "heldout"));
+    fputs("; velocity: ", r->h);
+    esc(r->h, jstr(d, "velocity_method"));
+    fputs(".</p>\n<h3>What is wrong: the causes, in order</h3>\n", r->h);
+    if (!json_array_size(json_object_get(d, "causes")))
+        fputs("<p id=\"no-causes\">None: no effect improves the held-out error significantly.</p>\n", r->h);
+    else
+        fputs("<table id=\"causes\"><tr><th>#</th><th>effect</th><th>parameter</th><th>value</th><th>&plusmn;</th>"
+              "<th>held-out gain [%]</th><th>p</th><th>RMSE before [N]</th><th>after [N]</th></tr>\n",
+              r->h);
+    json_array_foreach(json_object_get(d, "causes"), i, e) {
+        const char *eff = jstr(e, "effect"), *pk;
+        json_t *pv;
+        int first = 1;
+        json_object_foreach(json_object_get(e, "parameters"), pk, pv) {
+            char key[160];
+            fprintf(r->h, "<tr><td>%s</td><td>", first ? "" : "&nbsp;");
+            if (first)
+                fprintf(r->h, "%zu. ", i + 1);
+            esc(r->h, first ? eff : "");
+            fputs("</td><td>", r->h);
+            esc(r->h, pk);
+            fprintf(r->h, " [%s]</td>", jstr(json_object_get(e, "units"), pk));
+            snprintf(key, sizeof key, "dg:cause:%s:%s", eff, pk);
+            num_cell(r->h, NULL, key, json_number_value(pv), "%.4g");
+            snprintf(key, sizeof key, "dg:cause:%s:se_%s", eff, pk);
+            num_cell(r->h, NULL, key, jnum(json_object_get(e, "uncertainty"), pk), "%.2g");
+            if (first) {
+                snprintf(key, sizeof key, "dg:cause:%s:gain_pct", eff);
+                num_cell(r->h, NULL, key, 100 * jnum(e, "gain"), "%.1f");
+                snprintf(key, sizeof key, "dg:cause:%s:p_value", eff);
+                num_cell(r->h, NULL, key, jnum(e, "p_value"), "%.2g");
+                snprintf(key, sizeof key, "dg:cause:%s:rmse_before", eff);
+                num_cell(r->h, NULL, key, jnum(e, "rmse_before"), "%.2f");
+                snprintf(key, sizeof key, "dg:cause:%s:rmse_after", eff);
+                num_cell(r->h, NULL, key, jnum(e, "rmse_after"), "%.2f");
+            } else
+                fputs("<td></td><td></td><td></td><td></td>", r->h);
+            fputs("</tr>\n", r->h);
+            first = 0;
+        }
+    }
+    if (json_array_size(json_object_get(d, "causes")))
+        fputs("</table>\n", r->h);
+    if (json_array_size(json_object_get(d, "confounded"))) {
+        fputs("<p>Confounded with the base model (not named as causes): ", r->h);
+        json_array_foreach(json_object_get(d, "confounded"), i, e) {
+            fputs(i ? ", " : "", r->h);
+            esc(r->h, jstr(e, "effect"));
+            fputs(" (", r->h);
+            esc(r->h, jstr(e, "detail"));
+            fputs(")", r->h);
+        }
+        fputs(".</p>\n", r->h);
+    }
+    const json_t *hm = json_object_get(d, "heldout_metrics");
+    fputs("<h3>Before and after (ME [N], RMSE [N], R&sup2; [%])</h3>\n<table id=\"before-after\"><tr><th>run</th>"
+          "<th>role</th><th colspan=\"3\">base model</th><th colspan=\"3\">extended model</th></tr>\n"
+          "<tr><td><b>all held-out</b></td><td></td>",
+          r->h);
+    metrics_cells(r, "dg:heldout:before", json_object_get(hm, "before"));
+    metrics_cells(r, "dg:heldout:after", json_object_get(hm, "after"));
+    fputs("</tr>\n", r->h);
+    json_array_foreach(json_object_get(d, "runs"), i, e) {
+        char pre[160];
+        fputs("<tr><td>", r->h);
+        esc(r->h, jstr(e, "id"));
+        fputs("</td><td>", r->h);
+        esc(r->h, jstr(e, "role"));
+        fputs("</td>", r->h);
+        snprintf(pre, sizeof pre, "dg:run:%s:before", jstr(e, "id"));
+        metrics_cells(r, pre, json_object_get(e, "before"));
+        snprintf(pre, sizeof pre, "dg:run:%s:after", jstr(e, "id"));
+        metrics_cells(r, pre, json_object_get(e, "after"));
+        fputs("</tr>\n", r->h);
+    }
+    fputs("</table>\n", r->h);
+    return KB_OK;
+}
+
+static int sec_moment(report *r)
+{
+    char png[PATH_MAX + 16];
+    section(r, 6);
+    fputs("<p class=\"small\">The saved 2-phase and 4-phase models of the first dial setting played along Winter's "
+          "natural-cadence knee angle; M = &minus;F&middot;dbc/d&alpha; (thesis Eq. 5.6), as thesis figure 14 "
+          "(<code>kneebench moment --plot</code>).</p>\n",
+          r->h);
+    snprintf(png, sizeof png, "%s/fig14.png", r->work);
+    return embed_png(r, png, "Knee moment from the 2-phase and 4-phase models (cf. thesis figure 14)", "fig-moment");
+}
+
+/* Rendered from `kneebench compare --json` (kneebench-compare(1)). */
+static int sec_compare(report *r)
+{
+    const json_t *c = r->cmp, *row;
+    size_t i;
+    section(r, 7);
+    fputs("<p class=\"small\">This campaign (A) against ", r->h);
+    esc(r->h, r->compare);
+    fprintf(r->h, " (B), as <code>kneebench compare --json</code> gives it: coefficients per dial setting and "
+                  "phase with standard errors; a difference is flagged when |A &minus; B| / sqrt(SE<sub>A</sub>&sup2; "
+                  "+ SE<sub>B</sub>&sup2;) exceeds %.3g (%s).</p>\n",
+            jnum(c, "z_threshold"), jstr(c, "test"));
+    fputs("<table id=\"compare-table\"><tr><th>model</th><th>setting</th><th>phase</th><th>coefficient</th><th>A</th>"
+          "<th>&plusmn;</th><th>B</th><th>&plusmn;</th><th>z</th><th></th></tr>\n",
+          r->h);
+    json_array_foreach(json_object_get(c, "coefficients"), i, row) {
+        int sig = json_is_true(json_object_get(row, "significant"));
+        char key[200];
+        fputs("<tr><td>", r->h);
+        esc(r->h, jstr(row, "model"));
+        fputs("</td><td>", r->h);
+        esc(r->h, jstr(row, "setting"));
+        fputs("</td><td>", r->h);
+        esc(r->h, jstr(row, "phase"));
+        fputs("</td><td>", r->h);
+        esc(r->h, jstr(row, "coefficient"));
+        fputs("</td>", r->h);
+        const char *f[] = {"a", "se_a", "b", "se_b", "z"};
+        for (int k = 0; k < 5; k++) {
+            snprintf(key, sizeof key, "cmp:%s:%s:%s:%s:%s", jstr(row, "model"), jstr(row, "setting"), jstr(row, "phase"),
+                     jstr(row, "coefficient"), f[k]);
+            num_cell(r->h, k == 4 && sig ? "bad" : NULL, key, jnum(row, f[k]), k == 4 ? "%.2f" : "%.4g");
+        }
+        fprintf(r->h, "<td>%s</td></tr>\n", sig ? "<span class=\"bad\">differs</span>" : "");
+    }
+    fputs("</table>\n<h3>Accuracy on each other's data (RMSE [N], R&sup2; [%])</h3>\n<table id=\"cross\">"
+          "<tr><th>model</th><th>setting</th><th>fitted on</th><th>evaluated on</th><th>RMSE</th><th>R&sup2;</th></tr>\n",
+          r->h);
+    json_array_foreach(json_object_get(c, "cross_accuracy"), i, row) {
+        char key[200];
+        fputs("<tr><td>", r->h);
+        esc(r->h, jstr(row, "model"));
+        fputs("</td><td>", r->h);
+        esc(r->h, jstr(row, "setting"));
+        fputs("</td><td>", r->h);
+        esc(r->h, jstr(row, "fitted_on"));
+        fputs("</td><td>", r->h);
+        esc(r->h, jstr(row, "evaluated_on"));
+        fputs("</td>", r->h);
+        snprintf(key, sizeof key, "cross:%s:%s:%s:%s:RMSE_N", jstr(row, "model"), jstr(row, "setting"),
+                 jstr(row, "fitted_on"), jstr(row, "evaluated_on"));
+        num_cell(r->h, NULL, key, jnum(row, "RMSE_N"), "%.1f");
+        snprintf(key, sizeof key, "cross:%s:%s:%s:%s:R2_pct", jstr(row, "model"), jstr(row, "setting"),
+                 jstr(row, "fitted_on"), jstr(row, "evaluated_on"));
+        num_cell(r->h, NULL, key, jnum(row, "R2_pct"), "%.1f");
+        fputs("</tr>\n", r->h);
+    }
+    fputs("</table>\n", r->h);
+    return KB_OK;
+}
+
+/* ---- the steps ---- */
+
+/* Everything the report shows, computed by the programs on a private copy. */
+static int compute(report *r)
+{
+    char ij[PATH_MAX + 32], dj[PATH_MAX + 32], cj[PATH_MAX + 32], fits[PATH_MAX + 16], fig[PATH_MAX + 16];
+    int rc;
+    snprintf(r->copy, sizeof r->copy, "%s/campaign.h5", r->work);
+    snprintf(ij, sizeof ij, "%s/identify.json", r->work);
+    snprintf(dj, sizeof dj, "%s/diagnose.json", r->work);
+    snprintf(cj, sizeof cj, "%s/compare.json", r->work);
+    snprintf(fits, sizeof fits, "%s/fits", r->work);
+    snprintf(fig, sizeof fig, "%s/fig14.png", r->work);
+    if ((rc = copy_file(r->file, r->copy)))
+        return rc;
+    kb_info("identify (Tables 1-4, fits)");
+    if ((rc = run_prog(r, "identify", ij, (const char *[]){"--format", "json", "--save", "--plot", fits, r->copy, NULL})) ||
+        (rc = load_json(ij, &r->ident)))
+        return rc;
+    kb_info("moment (thesis figure 14)");
+    if ((rc = run_prog(r, "moment", NULL, (const char *[]){"-q", "--plot", fig, r->copy, NULL})))
+        return rc;
+    if (r->diagnose) {
+        kb_info("diagnose (the longest step)");
+        if ((rc = run_prog(r, "diagnose", dj, (const char *[]){"-q", "--json", r->copy, NULL})) ||
+            (rc = load_json(dj, &r->diag)))
+            return rc;
+    }
+    if (r->compare) {
+        kb_info("compare with %s", r->compare);
+        if ((rc = run_prog(r, "compare", cj, (const char *[]){"--json", r->file, r->compare, NULL})) ||
+            (rc = load_json(cj, &r->cmp)))
+            return rc;
+    }
+    return KB_OK;
+}
+
+static int write_html(report *r)
+{
+    char now[40];
+    int rc = KB_OK;
+    if (!(r->h = fopen(r->out, "w")))
+        return kb_error(KB_EIO, "%s: cannot write: %s", r->out, strerror(errno));
+    kb_prov p;
+    memset(&p, 0, sizeof p);
+    time_t t = time(NULL);
+    strftime(now, sizeof now, "%Y-%m-%dT%H:%M:%SZ", gmtime(&t));
+    fputs("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n"
+          "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; img-src data:; "
+          "style-src 'unsafe-inline'\">\n<title>",
+          r->h);
+    esc(r->h, r->title);
+    fprintf(r->h, "</title>\n<style>%s</style></head><body>\n<h1>", kb_report_css);
+    esc(r->h, r->title);
+    fprintf(r->h, "</h1>\n<p class=\"small\">Campaign report by %s (commit %s), %s. ", kb_prov_software(),
+            kb_prov_commit(), now);
+    fputs("Every number below is what the kneebench commands give on this file.</p>\n<nav>", r->h);
+    for (int k = 0; k < 8; k++)
+        if (k != 7 || r->cmp)
+            fprintf(r->h, "<a href=\"#%s\">%s</a>", section_ids[k][0], section_ids[k][1]);
+    fputs("</nav>\n", r->h);
+    int (*const steps[])(report *) = {sec_specimen, sec_plan, sec_quality, sec_tables, sec_fits, sec_diagnosis,
+                                      sec_moment};
+    for (size_t k = 0; k < sizeof steps / sizeof steps[0] && rc == KB_OK; k++)
+        rc = steps[k](r);
+    if (rc == KB_OK && r->cmp)
+        rc = sec_compare(r);
+    fputs("</body></html>\n", r->h);
+    if (fclose(r->h) != 0 && rc == KB_OK)
+        rc = kb_error(KB_EIO, "%s: write failed: %s", r->out, strerror(errno));
+    r->h = NULL;
+    return rc;
+}
+
+/* --pdf: Chromium prints the page as a reader would (the print CSS above). */
+static int write_pdf(report *r)
+{
+    const char *cands[] = {getenv("KB_CHROMIUM"), "/usr/bin/chromium", "/usr/bin/chromium-browser",
+                           "/usr/bin/google-chrome"};
+    const char *chrome = NULL;
+    char pdf[PATH_MAX], url[PATH_MAX + 16], arg[PATH_MAX + 32], abs_out[PATH_MAX];
+    for (size_t i = 0; i < 4 && !chrome; i++)
+        if (cands[i] && *cands[i] && access(cands[i], X_OK) == 0)
+            chrome = cands[i];
+    if (!chrome)
+        return kb_error(KB_ENOENT, "--pdf needs Chromium (apt-get install chromium, or KB_CHROMIUM=PATH); "
+                                   "the HTML report is written");
+    if (!realpath(r->out, abs_out))
+        return kb_error(KB_EIO, "%s: %s", r->out, strerror(errno));
+    snprintf(pdf, sizeof pdf, "%s", r->out);
+    char *dot = strrchr(pdf, '.');
+    if (dot && strchr(dot, '/') == NULL)
+        *dot = '\0';
+    strncat(pdf, ".pdf", sizeof pdf - strlen(pdf) - 1);
+    snprintf(url, sizeof url, "file://%s", abs_out);
+    snprintf(arg, sizeof arg, "--print-to-pdf=%s", pdf);
+    char home[PATH_MAX + 32];
+    snprintf(home, sizeof home, "--user-data-dir=%s/chromium", r->work);
+    pid_t pid = fork();
+    int st;
+    if (pid == 0) {
+        int dn = open("/dev/null", O_WRONLY);
+        if (dn >= 0) {
+            dup2(dn, 1);
+            dup2(dn, 2);
+        }
+        execl(chrome, chrome, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+              "--disable-background-networking", "--no-pdf-header-footer", home, arg, url, (char *)NULL);
+        _exit(127);
+    }
+    if (pid < 0 || waitpid(pid, &st, 0) < 0 || !WIFEXITED(st) || WEXITSTATUS(st) != 0 || access(pdf, R_OK) != 0)
+        return kb_error(KB_EIO, "Chromium (%s) did not print %s", chrome, pdf);
+    kb_info("wrote %s", pdf);
+    return KB_OK;
+}
+
+static void rm_rf(const char *dir)
+{
+    pid_t pid = fork();
+    if (pid == 0) {
+        execlp("rm", "rm", "-rf", "--", dir, (char *)NULL);
+        _exit(127);
+    }
+    if (pid > 0)
+        waitpid(pid, NULL, 0);
+}
+
+int main(int argc, char **argv)
+{
+    static const struct option lo[] = {{"out", required_argument, 0, 'o'},   {"pdf", no_argument, 0, 'p'},
+                                       {"compare", required_argument, 0, 'c'}, {"no-diagnose", no_argument, 0, 'n'},
+                                       {"title", required_argument, 0, 't'}, {"quiet", no_argument, 0, 'q'},
+                                       {"help", no_argument, 0, 'h'},        {"version", no_argument, 0, 'V'},
+                                       {0, 0, 0, 0}};
+    report r = {0};
+    int opt, pdf = 0, rc;
+    char title[PATH_MAX + 32];
+    r.diagnose = 1;
+    r.argc = argc;
+    r.argv = argv;
+    kb_log_init(argv[0], KB_LOG_INFO);
+    while ((opt = getopt_long(argc, argv, "o:qh", lo, NULL)) != -1) {
+        switch (opt) {
+        case 'o': r.out = optarg; break;
+        case 'p': pdf = 1; break;
+        case 'c': r.compare = optarg; break;
+        case 'n': r.diagnose = 0; break;
+        case 't': r.title = optarg; break;
+        case 'q': kb_log_set_level(KB_LOG_ERROR); break;
+        case 'h': usage(stdout); return KB_EXIT_OK;
+        case 'V': kb_cli_version(argv[0]); return KB_EXIT_OK;
+        default: usage(stderr); return KB_EXIT_USAGE;
+        }
+    }
+    if (optind + 1 != argc || !r.out) {
+        kb_err(!r.out ? "no report file given (-o REPORT.html)" : "give one campaign file");
+        usage(stderr);
+        return KB_EXIT_USAGE;
+    }
+    r.file = argv[optind];
+    snprintf(title, sizeof title, "kneebench report: %s", r.file);
+    if (!r.title)
+        r.title = title;
+    ssize_t len = readlink("/proc/self/exe", r.self_dir, sizeof r.self_dir - 1);
+    if (len > 0) {
+        r.self_dir[len] = '\0';
+        char *sl = strrchr(r.self_dir, '/');
+        if (sl)
+            *sl = '\0';
+    }
+    if ((rc = kb_file_open(r.file, 0, &r.f))) {
+        kb_err("%s", kb_strerror(rc));
+        return kb_exit_code(rc);
+    }
+    const char *tmp = getenv("TMPDIR");
+    snprintf(r.work, sizeof r.work, "%s/kneebench-report.XXXXXX", tmp && *tmp ? tmp : "/tmp");
+    if (!mkdtemp(r.work)) {
+        kb_err("cannot create a work directory in %s: %s", tmp && *tmp ? tmp : "/tmp", strerror(errno));
+        kb_file_close(r.f);
+        return KB_EXIT_FAIL;
+    }
+    rc = compute(&r);
+    if (rc == KB_OK)
+        rc = write_html(&r);
+    if (rc == KB_OK)
+        kb_info("wrote %s", r.out);
+    if (rc == KB_OK && pdf)
+        rc = write_pdf(&r);
+    if (rc)
+        kb_err("%s", kb_strerror(rc));
+    else
+        rm_rf(r.work); /* kept after a failure: the steps' messages are in it */
+    json_decref(r.ident);
+    json_decref(r.diag);
+    json_decref(r.cmp);
+    kb_file_close(r.f);
+    return rc == KB_OK ? KB_EXIT_OK : rc == KB_ENOENT && pdf ? KB_EXIT_FAIL : kb_exit_code(rc);
+}
