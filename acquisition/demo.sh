@@ -7,7 +7,7 @@
 # the helpers below; return non-zero to fail the demo) and append NAME to STEPS.
 set -euo pipefail
 
-STEPS="profile frame acquire summary identify diagnose"
+STEPS="profile frame acquire summary identify diagnose report"
 
 usage() {
     cat <<EOF
@@ -111,7 +111,9 @@ step_acquire() {
     esac
     "$KB/kneebenchd" --foreground --no-pause --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" \
         --out "$CAMPAIGN" --overwrite --run-dir "$OUT/run" --log "$OUT/kneebenchd.log" \
-        --summary "$OUT/summary.txt" ${RUNS:+--runs "$RUNS"} ${HTTP:+--http "$HTTP"} || rc=$?
+        --summary "$OUT/summary.txt" ${RUNS:+--runs "$RUNS"} ${HTTP:+--http "$HTTP"} \
+        --meta specimen.model="emulated S-N-S (kneebench frame)" --meta test.frame="kneebench frame, $CLOCK clock" \
+        --meta test.operator="kneebench demo" || rc=$?
     if [ $rc -ne 0 ]; then
         echo "kneebench-demo: kneebenchd failed (exit $rc); last lines of $OUT/kneebenchd.log:" >&2
         tail -n 5 "$OUT/kneebenchd.log" >&2
@@ -147,6 +149,16 @@ step_diagnose() {
     "$KB/kneebench-diagnose" -q --save --plot "$OUT/diagnose" "$CAMPAIGN" | tee "$OUT/diagnose.txt"
     "$KB/kneebench-diagnose" -q --json "$CAMPAIGN" >"$OUT/diagnose.json"
     echo "plots: $OUT/diagnose/*.png (measured, base and extended force; residual against gait phase)"
+}
+
+# report (issue 15): everything above in one self-contained HTML file (and a PDF when
+# Chromium is installed).
+step_report() {
+    say "report: one self-contained HTML report -> $OUT/report.html"
+    local pdf=""
+    [ -x /usr/bin/chromium ] || [ -n "${KB_CHROMIUM:-}" ] && pdf=--pdf
+    "$KB/kneebench-report" -q "$CAMPAIGN" -o "$OUT/report.html" $pdf
+    echo "open $OUT/report.html in a browser${pdf:+ (and $OUT/report.pdf)}"
 }
 
 for step in $STEPS; do

@@ -1,0 +1,279 @@
+/* kneebench-compare — two campaigns side by side (kneebench-compare(1)): two specimens,
+ * or one knee before and after a durability test. Each campaign is identified as
+ * `kneebench identify` does; then per model, dial setting, phase and coefficient the
+ * two values with their standard errors, the difference in standard errors
+ *   z = (a - b) / sqrt(se_a² + se_b²),
+ * flagged significant when |z| exceeds the two-sided normal quantile at level alpha
+ * with a Bonferroni correction over every coefficient compared (so with nothing
+ * changed the chance of any flag is at most alpha); and each model's accuracy on the
+ * other campaign's data (same dial setting, every cadence, the evaluation samples of
+ * SPEC §4), beside its accuracy on its own.
+ *
+ * The standard errors are the regression's (white residuals assumed); a coefficient
+ * whose standard error is not defined (outside the numerical rank) is shown but never
+ * flagged. With more than two files each is compared with the first.
+ */
+#include <getopt.h>
+#include <gsl/gsl_cdf.h>
+#include <jansson.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "kb_cli.h"
+#include "kb_error.h"
+#include "kb_file.h"
+#include "kb_identify.h"
+#include "kb_log.h"
+#include "kb_regress.h"
+
+static void usage(FILE *out)
+{
+    fprintf(out,
+            "usage: kneebench compare [options] A.h5 B.h5 [C.h5 ...]\n"
+            "Two campaigns side by side: coefficients per dial setting and phase with their\n"
+            "standard errors, the significant differences flagged, and each model's accuracy on\n"
+            "the other's data. More files: each compared with the first.\n\n"
+            "  --model NAME     2phase or 4phase (repeatable; default both)\n"
+            "  --alpha P        family-wise level of the flags (default 0.01, Bonferroni)\n"
+            "  --cycles one|all fit set as kneebench identify (default one: cycle 2)\n"
+            "  --json           one JSON object (kneebench-compare(1)) instead of text\n"
+            "  -q, --quiet;  -h, --help;  --version\n\n"
+            "Exit status: 0 ok (differences or not), 1 failure, 2 usage, 3 bad campaign file.\n");
+}
+
+typedef struct campaign {
+    const char *path;
+    kb_file *f;
+    kb_identify *id;
+} campaign;
+
+/* The setting of id with these dials, or NULL. */
+static const kb_ident_setting *find_setting(const kb_identify *id, int df, int de)
+{
+    for (size_t s = 0; s < kb_identify_nsettings(id); s++) {
+        const kb_ident_setting *st = kb_identify_setting(id, s);
+        if (st->dial_flexion == df && st->dial_extension == de)
+            return st;
+    }
+    return NULL;
+}
+
+/* Accuracy of fit (model k of a campaign) on the runs of setting st of campaign `on`,
+ * pooled over the evaluation samples of every cadence. */
+static int cross_metrics(const campaign *from, int k, const kb_fit *fit, const campaign *on,
+                         const kb_ident_setting *st, kb_metrics *m)
+{
+    const kb_switch_params *sw = &kb_identify_options(from->id)->sw;
+    size_t tot = 0, at = 0;
+    for (size_t e = 0; e < st->neval; e++)
+        tot += kb_identify_run(on->id, st->eval[e].run)->n;
+    double *meas = malloc(sizeof(double) * (tot ? tot : 1)), *pred = malloc(sizeof(double) * (tot ? tot : 1));
+    unsigned char *mask = malloc(tot ? tot : 1);
+    int rc = meas && pred && mask ? KB_OK : kb_error(KB_ENOMEM, "out of memory");
+    for (size_t e = 0; e < st->neval && rc == KB_OK; e++) {
+        const kb_prep_run *p = kb_identify_run(on->id, st->eval[e].run);
+        if ((rc = kb_fit_predict(fit, sw, p, pred + at)))
+            break;
+        memcpy(meas + at, p->F, sizeof(double) * p->n);
+        memcpy(mask + at, p->sel, p->n);
+        at += p->n;
+    }
+    if (rc == KB_OK)
+        rc = kb_metrics_compute(tot, meas, pred, mask, m);
+    (void)k;
+    free(meas);
+    free(pred);
+    free(mask);
+    return rc;
+}
+
+static const char *const coef_names[3] = {"c_Ns_per_m", "k_N_per_m", "f_N"};
+
+/* Count the coefficients compared (for the Bonferroni correction). */
+static size_t count_compared(const campaign *a, const campaign *b, int nmodels)
+{
+    size_t m = 0;
+    for (size_t s = 0; s < kb_identify_nsettings(a->id); s++) {
+        const kb_ident_setting *sa = kb_identify_setting(a->id, s);
+        const kb_ident_setting *sb = find_setting(b->id, sa->dial_flexion, sa->dial_extension);
+        for (int k = 0; sb && k < nmodels; k++)
+            for (int c = 0; c < sa->fit[k].ncoef; c++)
+                m += isfinite(sa->fit[k].se[c]) && isfinite(sb->fit[k].se[c]);
+    }
+    return m;
+}
+
+/* Compare a with b: rows into coefs and cross (JSON arrays), text to stdout when !json.
+ * *nflag: significant differences. */
+static int compare_pair(const campaign *a, const campaign *b, int nmodels, double alpha, int json, json_t *coefs,
+                        json_t *cross, double *zthr, size_t *nflag)
+{
+    size_t m = count_compared(a, b, nmodels);
+    *zthr = m ? gsl_cdf_ugaussian_Qinv(alpha / (2.0 * (double)m)) : INFINITY;
+    *nflag = 0;
+    if (!json)
+        printf("A = %s\nB = %s\n%zu coefficients compared; |z| > %.3f is significant (alpha %g, Bonferroni)\n\n"
+               "%-7s %-9s %-16s %-11s %12s %10s %12s %10s %8s\n",
+               a->path, b->path, m, *zthr, alpha, "model", "setting", "phase", "coefficient", "A", "+-", "B", "+-",
+               "z");
+    for (size_t s = 0; s < kb_identify_nsettings(a->id); s++) {
+        const kb_ident_setting *sa = kb_identify_setting(a->id, s);
+        const kb_ident_setting *sb = find_setting(b->id, sa->dial_flexion, sa->dial_extension);
+        if (!sb) {
+            kb_warn("dial setting %s is in %s only: not compared", sa->name, a->path);
+            continue;
+        }
+        for (int k = 0; k < nmodels; k++) {
+            const kb_fit *fa = &sa->fit[k], *fb = &sb->fit[k];
+            const char *mname = kb_model_name(fa->kind);
+            for (int c = 0; c < fa->ncoef; c++) {
+                const char *ph = kb_model_phase_name(fa->kind, c / 3);
+                double va = fa->coef[c], vb = fb->coef[c], sea = fa->se[c], seb = fb->se[c];
+                double z = (va - vb) / sqrt(sea * sea + seb * seb);
+                int sig = isfinite(z) && fabs(z) > *zthr;
+                *nflag += sig;
+                if (json) {
+                    json_t *row = json_pack("{s:s,s:s,s:s,s:s,s:f,s:f,s:f,s:f,s:b}", "model", mname, "setting",
+                                            sa->name, "phase", ph, "coefficient", coef_names[c % 3], "a", va, "b",
+                                            vb, "diff", va - vb, "z", isfinite(z) ? z : 0.0, "significant", sig);
+                    json_object_set_new(row, "se_a", isfinite(sea) ? json_real(sea) : json_null());
+                    json_object_set_new(row, "se_b", isfinite(seb) ? json_real(seb) : json_null());
+                    if (!isfinite(z))
+                        json_object_set_new(row, "z", json_null());
+                    json_array_append_new(coefs, row);
+                } else
+                    printf("%-7s %-9s %-16s %-11s %12.5g %10.3g %12.5g %10.3g %8.2f%s\n", mname, sa->name, ph,
+                           coef_names[c % 3], va, sea, vb, seb, z, sig ? "  DIFFERS" : "");
+            }
+            /* accuracy on each other's data, beside each on its own */
+            const struct {
+                const campaign *from, *on;
+                const kb_fit *fit;
+                const kb_ident_setting *st;
+            } pairs[4] = {{a, a, fa, sa}, {a, b, fa, sb}, {b, b, fb, sb}, {b, a, fb, sa}};
+            for (int p = 0; p < 4; p++) {
+                kb_metrics mt;
+                int rc = cross_metrics(pairs[p].from, k, pairs[p].fit, pairs[p].on, pairs[p].st, &mt);
+                if (rc)
+                    return kb_error_prefix(rc, "%s %s: ", mname, sa->name);
+                const char *fo = pairs[p].from == a ? "A" : "B", *eo = pairs[p].on == a ? "A" : "B";
+                if (json)
+                    json_array_append_new(cross, json_pack("{s:s,s:s,s:s,s:s,s:I,s:f,s:f,s:f}", "model", mname,
+                                                           "setting", sa->name, "fitted_on", fo, "evaluated_on", eo,
+                                                           "n", (json_int_t)mt.n, "ME_N", mt.me, "RMSE_N", mt.rmse,
+                                                           "R2_pct", mt.r2_pct));
+                else
+                    printf("        %-9s %s model on %s's data: ME %.1f N, RMSE %.1f N, R2 %.1f %%\n", sa->name, fo,
+                           eo, mt.me, mt.rmse, mt.r2_pct);
+            }
+        }
+    }
+    if (!json)
+        printf("\n%zu significant difference(s)\n", *nflag);
+    return KB_OK;
+}
+
+int main(int argc, char **argv)
+{
+    static const struct option lo[] = {{"model", required_argument, 0, 'm'}, {"alpha", required_argument, 0, 'a'},
+                                       {"cycles", required_argument, 0, 'c'}, {"json", no_argument, 0, 'j'},
+                                       {"quiet", no_argument, 0, 'q'},        {"help", no_argument, 0, 'h'},
+                                       {"version", no_argument, 0, 'V'},      {0, 0, 0, 0}};
+    kb_model_kind models[2];
+    int nmodels = 0, json = 0, opt, rc = KB_OK;
+    double alpha = 0.01;
+    kb_identify_opts o = kb_identify_default();
+    kb_log_init(argv[0], KB_LOG_INFO);
+    while ((opt = getopt_long(argc, argv, "qh", lo, NULL)) != -1) {
+        switch (opt) {
+        case 'm':
+            if (nmodels == 2 || kb_model_parse(optarg, &models[nmodels]) || models[nmodels] == KB_MODEL_LINEAR) {
+                kb_err("--model: '%s' is not 2phase or 4phase (at most two)", optarg);
+                return KB_EXIT_USAGE;
+            }
+            nmodels++;
+            break;
+        case 'a': {
+            char *end;
+            alpha = strtod(optarg, &end);
+            if (*end || !(alpha > 0 && alpha < 1)) {
+                kb_err("--alpha: '%s' is not a level in (0, 1)", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        }
+        case 'c':
+            if (strcmp(optarg, "one") && strcmp(optarg, "all")) {
+                kb_err("--cycles: '%s' is not one or all", optarg);
+                return KB_EXIT_USAGE;
+            }
+            o.cycles_all = !strcmp(optarg, "all");
+            break;
+        case 'j': json = 1; break;
+        case 'q': kb_log_set_level(KB_LOG_ERROR); break;
+        case 'h': usage(stdout); return KB_EXIT_OK;
+        case 'V': kb_cli_version(argv[0]); return KB_EXIT_OK;
+        default: usage(stderr); return KB_EXIT_USAGE;
+        }
+    }
+    if (!nmodels) {
+        models[0] = KB_MODEL_2PHASE;
+        models[1] = KB_MODEL_4PHASE;
+        nmodels = 2;
+    }
+    int nf = argc - optind;
+    if (nf < 2) {
+        kb_err("give two campaign files or more");
+        usage(stderr);
+        return KB_EXIT_USAGE;
+    }
+    campaign *c = calloc((size_t)nf, sizeof *c);
+    if (!c)
+        return KB_EXIT_FAIL;
+    for (int i = 0; i < nf && rc == KB_OK; i++) {
+        c[i].path = argv[optind + i];
+        if ((rc = kb_file_open(c[i].path, 0, &c[i].f)) == KB_OK &&
+            (rc = kb_identify_campaign(c[i].f, &o, models, nmodels, &c[i].id)) != KB_OK)
+            kb_error_prefix(rc, "%s: ", c[i].path);
+    }
+    json_t *root = json ? json_object() : NULL, *pairs = json ? json_array() : NULL;
+    size_t total = 0;
+    for (int i = 1; i < nf && rc == KB_OK; i++) {
+        json_t *coefs = json ? json_array() : NULL, *cross = json ? json_array() : NULL;
+        double zthr;
+        size_t nflag;
+        if (!json && i > 1)
+            printf("\n");
+        rc = compare_pair(&c[0], &c[i], nmodels, alpha, json, coefs, cross, &zthr, &nflag);
+        total += nflag;
+        if (json)
+            json_array_append_new(pairs, json_pack("{s:s,s:s,s:f,s:f,s:s,s:I,s:o,s:o}", "a", c[0].path, "b", c[i].path,
+                                                   "alpha", alpha, "z_threshold", zthr, "test",
+                                                   "two-sided normal, Bonferroni over the coefficients compared",
+                                                   "significant", (json_int_t)nflag, "coefficients", coefs,
+                                                   "cross_accuracy", cross));
+    }
+    if (rc == KB_OK && json) {
+        /* Two files: the pair's fields at the top level too, for the one case most use. */
+        if (nf == 2)
+            json_object_update(root, json_array_get(pairs, 0));
+        json_object_set_new(root, "software", json_string("kneebench " PACKAGE_VERSION));
+        json_object_set(root, "pairs", pairs);
+        json_dumpf(root, stdout, JSON_INDENT(1) | JSON_REAL_PRECISION(17));
+        printf("\n");
+    }
+    json_decref(pairs);
+    json_decref(root);
+    if (rc)
+        kb_err("%s", kb_strerror(rc));
+    for (int i = 0; i < nf; i++) {
+        kb_identify_free(c[i].id);
+        if (c[i].f)
+            kb_file_close(c[i].f);
+    }
+    free(c);
+    (void)total;
+    return kb_exit_code(rc);
+}
