@@ -305,29 +305,42 @@ static int sec_specimen(report *r)
     fputs("</table>\n", r->h);
     /* What the file itself holds, and whether it still matches. */
     static const char *const groups[] = {"models", "diagnoses"};
+    int header = 0;
     for (int g = 0; g < 2; g++) {
         kb_result *res;
         size_t nr;
         if ((rc = kb_results_list(r->f, groups[g], &res, &nr)))
             return rc;
         for (size_t i = 0; i < nr; i++) {
-            fputs("<h3>Saved in the file: ", r->h);
+            if (!header++)
+                fputs("<h3>Saved in the file</h3>\n<table id=\"saved\"><tr><th>result</th><th>data</th>"
+                      "<th>created</th><th>software</th><th>command line</th></tr>\n",
+                      r->h);
+            fputs("<tr><td>", r->h);
             esc(r->h, res[i].path);
-            fputs("</h3><table class=\"meta\">\n", r->h);
+            fputs("</td><td>", r->h);
             if (!res[i].has_prov)
-                fputs("<tr><td>provenance</td><td>none (saved before format version 2)</td></tr>\n", r->h);
+                fputs("no provenance (saved before format version 2)", r->h);
+            else if (res[i].same)
+                fputs("matches the data in the file", r->h);
             else {
-                fprintf(r->h, "<tr><td>data</td><td>%s", res[i].same ? "matches the data in the file"
-                                                                      : "<span class=\"bad\">DATA CHANGED</span>: ");
-                if (!res[i].same)
-                    esc(r->h, res[i].why);
-                fputs("</td></tr>\n", r->h);
-                prov_rows(r->h, &res[i].prov);
+                fputs("<span class=\"bad\">DATA CHANGED</span>: ", r->h);
+                esc(r->h, res[i].why);
             }
-            fputs("</table>\n", r->h);
+            fputs("</td><td>", r->h);
+            esc(r->h, res[i].prov.created);
+            fputs("</td><td>", r->h);
+            esc(r->h, res[i].prov.software);
+            fputs(res[i].has_prov ? ", " : "", r->h);
+            esc(r->h, res[i].prov.git_commit);
+            fputs("</td><td><code>", r->h);
+            esc(r->h, res[i].prov.command_line);
+            fputs("</code></td></tr>\n", r->h);
         }
         free(res);
     }
+    if (header)
+        fputs("</table>\n", r->h);
     return KB_OK;
 }
 
@@ -454,8 +467,12 @@ static void table_coef(report *r, const json_t *model, int tno)
     fprintf(r->h, "<h3>Table %d: %s model coefficients (c [N&middot;s/m], k [N/m], f [N], &plusmn; standard error)"
                   "</h3>\n<table id=\"table%d\"><tr><th>setting</th>",
             tno, kind, tno);
+    static const char *const fmt[3] = {"%.0f", "%.0f", "%.1f"};
     for (size_t p = 0; p < np; p++)
         fprintf(r->h, "<th colspan=\"3\">%s</th>", json_string_value(json_array_get(phases, p)));
+    fputs("</tr>\n<tr><th></th>", r->h);
+    for (size_t p = 0; p < np; p++)
+        fputs("<th>c</th><th>k</th><th>f</th>", r->h);
     fputs("</tr>\n", r->h);
     json_array_foreach(settings, i, s) {
         const char *set = jstr(s, "setting");
@@ -467,11 +484,9 @@ static void table_coef(report *r, const json_t *model, int tno)
             const char *ph = json_string_value(json_array_get(phases, p));
             const json_t *c = json_object_get(json_object_get(s, "coefficients"), ph);
             for (int k = 0; k < 3; k++) {
-                char key[128], sek[24];
+                char key[128];
                 snprintf(key, sizeof key, "id:%s:%s:%s:%s", kind, set, ph, cols[k]);
-                num_cell(r->h, NULL, key, jnum(c, cols[k]), "%.4g");
-                snprintf(sek, sizeof sek, "se_%s", cols[k]);
-                (void)sek;
+                num_cell(r->h, NULL, key, jnum(c, cols[k]), fmt[k]);
             }
         }
         fputs("</tr>\n<tr class=\"se\"><td>&plusmn; SE</td>", r->h);
@@ -482,13 +497,13 @@ static void table_coef(report *r, const json_t *model, int tno)
                 char key[128], sek[24];
                 snprintf(sek, sizeof sek, "se_%s", cols[k]);
                 snprintf(key, sizeof key, "id:%s:%s:%s:%s", kind, set, ph, sek);
-                num_cell(r->h, NULL, key, jnum(c, sek), "%.2g");
+                num_cell(r->h, NULL, key, jnum(c, sek), fmt[k]);
             }
         }
         fputs("</tr>\n<tr class=\"thesis\"><td>thesis</td>", r->h);
         for (size_t p = 0; p < np; p++)
             for (int k = 0; k < 3; k++)
-                num_cell(r->h, NULL, NULL, have_th ? th[3 * p + k] : NAN, "%.4g");
+                num_cell(r->h, NULL, NULL, have_th ? th[3 * p + k] : NAN, fmt[k]);
         fputs("</tr>\n", r->h);
     }
     fputs("</table>\n", r->h);
@@ -508,6 +523,9 @@ static void table_acc(report *r, const json_t *model, int tno)
             tno, kind, tno);
     for (int c = 0; c < 3; c++)
         fprintf(r->h, "<th colspan=\"3\">%s gait</th>", cads[c]);
+    fputs("</tr>\n<tr><th></th>", r->h);
+    for (int c = 0; c < 3; c++)
+        fputs("<th>ME</th><th>RMSE</th><th>R&sup2;</th>", r->h);
     fputs("</tr>\n", r->h);
     json_array_foreach(json_object_get(model, "settings"), i, s) {
         const char *set = jstr(s, "setting");

@@ -89,7 +89,7 @@ text = open(f"{d}/r.txt").read()
 for s in seen["sections"]:
     assert s["title"] in text, f"section '{s['title']}' not in the PDF"
 for t in ("Table 1", "Table 2", "Table 3", "Table 4", "<SNS & 42>", "J. Doe", "Provenance of this report",
-          "Saved in the file: /models/4phase", "matches the data in the file"):
+          "Saved in the file", "/models/4phase", "matches the data in the file"):
     assert t in text, f"'{t}' not in the PDF"
 print(f"report: {checked} numbers equal to identify/diagnose JSON; {len(ids)} sections in HTML and PDF; "
       f"{len(seen['images'])} figures")
