@@ -64,3 +64,7 @@ kneebench_compare_LDADD = $(KB_PROG_LIBS)
 KB_TESTS += tests/compare_campaigns.sh
 EXTRA_DIST += tests/compare_campaigns.sh
 dist_man_MANS += man/kneebench-report.1 man/kneebench-compare.1
+check_PROGRAMS += tests/test_meta
+tests_test_meta_SOURCES = tests/test_meta.c
+tests_test_meta_LDADD = $(KB_LIBS)
+KB_TESTS += tests/test_meta

@@ -18,7 +18,9 @@ SEED=${KB_SEED:-$(od -An -N2 -tu2 /dev/urandom | tr -d ' ')}
 echo "seed $SEED"
 
 make_plan "$T/plan" --cycles 3 --hold 0.2   # cycle 2 exists (the thesis fit set), the rest kept short
-"$B/kneebench-frame" --generate "$T/c.h5" --plan "$T/plan/profiles.h5" --seed "$SEED" >"$T/gen.log" 2>&1 ||
+# three dial settings of the nine keep the diagnosis (run twice here) short
+"$B/tests/kb-plan-subset" "$T/plan/profiles.h5" "$T/plan3.h5" F000E000 F090E090 F180E180 || fail "plan subset"
+"$B/kneebench-frame" --generate "$T/c.h5" --plan "$T/plan3.h5" --seed "$SEED" >"$T/gen.log" 2>&1 ||
     fail "frame --generate"
 "$PY" - "$T/c.h5" <<'PY' || fail "adding metadata"
 import sys, h5py
@@ -79,15 +81,15 @@ assert not missing, f"{len(missing)} values of the JSON not in the report, e.g. 
 bad = [(k, vals[k], want[k]) for k in want if k in vals and vals[k] != want[k]]
 assert not bad, f"{len(bad)} report numbers differ from the JSON, e.g. {bad[:5]}"
 checked = sum(1 for k in want if k in vals)
-assert checked > 500, checked
+assert checked > 200, checked
 assert len(diag["causes"]) >= 1, "the default world hides effects: the diagnosis should name some"
 ids = [s["id"] for s in seen["sections"]]
 assert ids == ["specimen", "plan", "quality", "tables", "fits", "diagnosis", "moment"], ids
-assert len(seen["images"]) == 1 + 9 + 1, len(seen["images"])   # plan, 9 settings, figure 14
+assert len(seen["images"]) == 1 + 3 + 1, len(seen["images"])   # plan, 3 settings, figure 14
 assert not seen["requests"] and not seen["errors"] and seen["scripts"] == 0
-text = open(f"{d}/r.txt").read()
+text = " ".join(open(f"{d}/r.txt").read().split())  # table cells wrap: compare words
 for s in seen["sections"]:
-    assert s["title"] in text, f"section '{s['title']}' not in the PDF"
+    assert " ".join(s["title"].split()) in text, f"section '{s['title']}' not in the PDF"
 for t in ("Table 1", "Table 2", "Table 3", "Table 4", "<SNS & 42>", "J. Doe", "Provenance of this report",
           "Saved in the file", "/models/4phase", "matches the data in the file"):
     assert t in text, f"'{t}' not in the PDF"
