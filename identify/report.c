@@ -701,7 +701,7 @@ static int sec_moment(report *r)
 {
     char png[PATH_MAX + 16];
     section(r, 6);
-    fputs("<p class=\"small\">The saved 2-phase and 4-phase models of the first dial setting played along Winter's "
+    fputs("<p class=\"small\">The 2-phase and 4-phase models of the first dial setting played along Winter's "
           "natural-cadence knee angle; M = &minus;F&middot;dbc/d&alpha; (thesis Eq. 5.6), as thesis figure 14 "
           "(<code>kneebench moment --plot</code>).</p>\n",
           r->h);
@@ -790,7 +790,11 @@ static int compute(report *r)
         (rc = load_json(ij, &r->ident)))
         return rc;
     kb_info("moment (thesis figure 14)");
-    if ((rc = run_prog(r, "moment", NULL, (const char *[]){"-q", "--plot", fig, r->copy, NULL})))
+    const char *first = jstr(json_array_get(json_object_get(json_array_get(json_object_get(r->ident, "models"), 0),
+                                                            "settings"),
+                                            0),
+                             "setting");
+    if ((rc = run_prog(r, "moment", NULL, (const char *[]){"-q", "--setting", first, "--plot", fig, r->copy, NULL})))
         return rc;
     if (r->diagnose) {
         kb_info("diagnose (the longest step)");

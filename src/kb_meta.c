@@ -293,11 +293,11 @@ static herr_t kb_meta_read_attr(hid_t g, const char *name, const H5A_info_t *ai,
         it->rc = kb_h5_attr_get_double(g, name, &v, "metadata");
         snprintf(buf, sizeof buf, "%.17g", v);
     }
-    if (it->rc == KB_OK) {
-        if (kb_meta_key_ok(name))
-            it->rc = kb_meta_set(it->m, it->section, name, buf);
-        else /* another tool's name we would not accept as input: kept, as a string */
-            it->rc = kb_meta_put(it->m, it->section, name, buf, KB_META_STRING);
+    if (it->rc == KB_OK && kb_meta_set(it->m, it->section, name, buf) != KB_OK) {
+        /* Another tool's name, or a known key in another section or not a number: a
+         * reader keeps what it finds, as text (kb_meta_get_double still refuses it). */
+        kb_error_clear();
+        it->rc = kb_meta_put(it->m, it->section, name, buf, KB_META_STRING);
     }
     return it->rc ? -1 : 0;
 }
