@@ -27,6 +27,10 @@ import sys, h5py
 with h5py.File(sys.argv[1], "r+") as f:
     f.create_group("metadata/specimen").attrs.update(model="Mauch S-N-S", serial="<SNS & 42>", moving_mass_kg=0.35)
     f.create_group("metadata/test").attrs.update(operator="J. Doe", lab="Gait lab 2")
+    # one run as a recording that went wrong: aborted, with the recorder's counters
+    f["runs/F090E090_fast"].attrs.update(status="aborted", late_samples=3, missed_slots=5, gaps=1)
+    fl = f["runs/F090E090_fast/flags"]
+    v = fl[:]; v[100:104] |= 4; fl[:] = v          # four samples flagged by an interlock
 PY
 "$B/kneebench-identify" -q --save "$T/c.h5" >/dev/null || fail "identify --save"
 sha_before=$(sha256sum "$T/c.h5" | cut -d' ' -f1)
@@ -93,6 +97,10 @@ for s in seen["sections"]:
 for t in ("Table 1", "Table 2", "Table 3", "Table 4", "<SNS & 42>", "J. Doe", "Provenance of this report",
           "Saved in the file", "/models/4phase", "matches the data in the file"):
     assert t in text, f"'{t}' not in the PDF"
+q = {k: vals[f"q:F090E090_fast:{k}"] for k in ("late", "missed", "gaps", "interlock")}
+assert q == {"late": 3, "missed": 5, "gaps": 1, "interlock": 4}, q
+html = open(f"{d}/r.html").read()
+assert '<td class="bad">aborted</td>' in html, "the aborted run is not marked"
 print(f"report: {checked} numbers equal to identify/diagnose JSON; {len(ids)} sections in HTML and PDF; "
       f"{len(seen['images'])} figures")
 PY
