@@ -1069,18 +1069,21 @@ static int select_runs(struct acq *a, char *const *ids, size_t nids)
 }
 
 /* The campaign's specimen/test metadata: the config's specimen/test groups, then
- * --meta over them (kb_meta.h). Read with the config, so a typo stops the daemon
- * before it touches the frame; written into the file before the first run. */
-static int campaign_meta(const char *config_path, kb_meta **io)
+ * --meta over them (kb_meta.h); written into the file before the first run. */
+static int campaign_meta(const char *config_path, const char *const *kv, size_t nkv, kb_meta **out)
 {
     kb_meta *m = kb_meta_new();
-    int rc = m && *io ? KB_OK : kb_error(KB_ENOMEM, "out of memory");
+    int rc = m ? KB_OK : kb_error(KB_ENOMEM, "out of memory");
     if (rc == KB_OK && config_path)
         rc = kb_config_read_meta(config_path, m);
-    if (rc == KB_OK)
-        rc = kb_meta_merge(m, *io);
-    kb_meta_free(*io);
-    *io = m;
+    for (size_t i = 0; rc == KB_OK && i < nkv; i++)
+        if ((rc = kb_meta_set_kv(m, kv[i])) != KB_OK)
+            kb_error_prefix(rc, "--meta: ");
+    if (rc) {
+        kb_meta_free(m);
+        m = NULL;
+    }
+    *out = m;
     return rc;
 }
 
@@ -1111,7 +1114,9 @@ int main(int argc, char **argv)
         {"summary", required_argument, 0, O_SUMMARY}, {"http", required_argument, 0, O_HTTP},
         {"version", no_argument, 0, O_VERSION}, {"overwrite", no_argument, 0, O_OVERWRITE},
         {"meta", required_argument, 0, O_META}, {0, 0, 0, 0}};
-    kb_meta *meta_cli = kb_meta_new(); /* --meta: over the config's specimen/test */
+    const char *metas[64]; /* --meta, over the config's specimen/test (campaign_meta) */
+    size_t nmeta = 0;
+    kb_meta *meta_cli = NULL;
 
     kb_log_init(argv[0], KB_LOG_INFO);
     int o;
@@ -1134,10 +1139,11 @@ int main(int argc, char **argv)
         case O_HTTP: http_listen = optarg; break;
         case O_OVERWRITE: overwrite = 1; break;
         case O_META:
-            if ((rc = kb_meta_set_kv(meta_cli, optarg)) != KB_OK) {
-                kb_err("--meta: %s", kb_strerror(rc));
+            if (nmeta == sizeof metas / sizeof metas[0]) {
+                kb_err("--meta: at most %zu", nmeta);
                 return KB_EXIT_USAGE;
             }
+            metas[nmeta++] = optarg;
             break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case O_VERSION: kb_cli_version("kneebenchd"); return KB_EXIT_OK;
@@ -1172,10 +1178,13 @@ int main(int argc, char **argv)
         kb_err("%s", kb_strerror(rc));
         return rc == KB_ENOENT ? KB_EXIT_USAGE : KB_EXIT_USAGE;
     }
-    if ((rc = campaign_meta(config_path, &meta_cli)) != KB_OK) {
+    /* Checked now, so a typo stops the daemon before the frame is touched; read again
+     * where it is written (nothing held across the early exits between). */
+    if ((rc = campaign_meta(config_path, metas, nmeta, &meta_cli)) != KB_OK) {
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_USAGE;
     }
+    kb_meta_free(meta_cli);
     if (ovr_frame) {
         char *colon = strrchr(ovr_frame, ':');
         if (colon) {
@@ -1335,7 +1344,8 @@ int main(int argc, char **argv)
         code = KB_EXIT_FAIL;
         goto out_early;
     }
-    rc = kb_record_write_meta(w.rec, meta_cli);
+    if ((rc = campaign_meta(config_path, metas, nmeta, &meta_cli)) == KB_OK)
+        rc = kb_record_write_meta(w.rec, meta_cli);
     kb_meta_free(meta_cli);
     if (rc != KB_OK) {
         kb_err("%s", kb_strerror(rc));

@@ -774,7 +774,8 @@ int main(int argc, char **argv)
     size_t ncsv = 0;
     int replace = 0, opt, rc = KB_OK;
     kb_geometry g = kb_geometry_default();
-    kb_meta *meta = kb_meta_new();
+    const char *metas[64]; /* --meta, parsed after the options (no allocation to leak on a usage error) */
+    size_t nmeta = 0;
 
     kb_log_init(argv[0], KB_LOG_INFO);
     memset(&ro, 0, sizeof ro);
@@ -844,10 +845,11 @@ int main(int argc, char **argv)
                 break;
             }
             case 11:
-                if ((rc = kb_meta_set_kv(meta, optarg)) != KB_OK) {
-                    kb_err("--meta: %s", kb_strerror(rc));
+                if (nmeta == sizeof metas / sizeof metas[0]) {
+                    kb_err("--meta: at most %zu", nmeta);
                     return KB_EXIT_USAGE;
                 }
+                metas[nmeta++] = optarg;
                 break;
             case 'q': kb_log_set_level(KB_LOG_ERROR); break;
             case 'h': usage(stdout); return KB_EXIT_OK;
@@ -882,6 +884,17 @@ int main(int argc, char **argv)
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_USAGE;
     }
+    kb_meta *meta = kb_meta_new();
+    for (size_t i = 0; meta && i < nmeta; i++)
+        if ((rc = kb_meta_set_kv(meta, metas[i])) != KB_OK) {
+            kb_err("--meta: %s", kb_strerror(rc));
+            kb_meta_free(meta);
+            for (size_t k = 0; k < ncsv; k++)
+                free(per[k].starts);
+            return KB_EXIT_USAGE;
+        }
+    if (!meta)
+        return KB_EXIT_FAIL;
     kb_file *f = NULL;
     if (!replace && access(out, F_OK) == 0)
         rc = kb_file_open(out, 1, &f);
