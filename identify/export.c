@@ -6,7 +6,6 @@
 #include <errno.h>
 #include <getopt.h>
 #include <math.h>
-#include <nettle/sha2.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -21,6 +20,7 @@
 #include "kb_identify.h"
 #include "kb_log.h"
 #include "kb_model.h"
+#include "kb_prov.h"
 
 static void usage(FILE *out)
 {
@@ -180,22 +180,6 @@ static int parse_args(int argc, char **argv, opts *o)
     return 0;
 }
 
-/* Little-endian float64 bytes into the hash, whatever the host's order. */
-static void hash_doubles(struct sha256_ctx *h, const double *v, size_t n)
-{
-    uint8_t b[8 * 64];
-    for (size_t i = 0; i < n;) {
-        size_t k = 0;
-        for (; k < 64 && i < n; k++, i++) {
-            uint64_t u;
-            memcpy(&u, &v[i], 8);
-            for (int j = 0; j < 8; j++)
-                b[8 * k + (size_t)j] = (uint8_t)(u >> (8 * j));
-        }
-        sha256_update(h, 8 * k, b);
-    }
-}
-
 /* The runs of the setting, prepared as identify prepared them. */
 typedef struct campaign {
     size_t n;
@@ -253,10 +237,7 @@ static void range_update(double *lo, double *hi, double v)
 
 static int load_runs(kb_file *f, const kb_saved_model *sm, const kb_identify_opts *io, campaign *c, kb_export_spec *s)
 {
-    struct sha256_ctx h;
-    uint8_t dg[SHA256_DIGEST_SIZE];
     int rc = KB_OK;
-    sha256_init(&h);
     s->theta_min = s->rate_min = s->x_min = s->v_min = INFINITY;
     s->theta_max = s->rate_max = s->x_max = s->v_max = -INFINITY;
     for (size_t i = 0; i < kb_file_nruns(f) && !rc; i++) {
@@ -269,10 +250,6 @@ static int load_runs(kb_file *f, const kb_saved_model *sm, const kb_identify_opt
             else if (!(rc = kb_prep_run_new(run, io, &c->run[c->n]))) {
                 size_t u = strlen(s->runs);
                 snprintf(s->runs + u, sizeof s->runs - u, "%s%s", c->n ? "," : "", run->info.id);
-                sha256_update(&h, strlen(run->info.id) + 1, (const uint8_t *)run->info.id);
-                hash_doubles(&h, run->time, run->n);
-                hash_doubles(&h, run->position, run->n);
-                hash_doubles(&h, run->force, run->n);
                 c->n++;
             }
         }
@@ -292,9 +269,10 @@ static int load_runs(kb_file *f, const kb_saved_model *sm, const kb_identify_opt
             range_update(&s->rate_min, &s->rate_max, p->v[i] / kb_geometry_dx_dtheta(&s->geom, th));
         }
     }
-    sha256_digest(&h, sizeof dg, dg);
-    for (int i = 0; i < SHA256_DIGEST_SIZE; i++)
-        snprintf(s->sha256 + 2 * i, 3, "%02x", dg[i]);
+    /* The same hash as the provenance of /models and /diagnoses (kb_prov.h), so that
+     * kneebench info and a reviewer check an export the same way. */
+    if (!rc)
+        rc = kb_prov_hash_list(f, s->runs, s->sha256);
     return rc;
 }
 

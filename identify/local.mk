@@ -24,8 +24,8 @@ EXTRA_DIST += tests/identify_recovery.sh tests/identify_badfiles.sh
 bin_PROGRAMS += kneebench-import
 kneebench_import_SOURCES = identify/import.c
 kneebench_import_LDADD = $(KB_PROG_LIBS)
-KB_TESTS += tests/import_csv.sh
-EXTRA_DIST += tests/import_csv.sh
+KB_TESTS += tests/import_csv.sh tests/import_frame_export.sh
+EXTRA_DIST += tests/import_csv.sh tests/import_frame_export.sh
 
 bin_PROGRAMS += kneebench-moment
 kneebench_moment_SOURCES = identify/moment.c
@@ -43,8 +43,33 @@ KB_TESTS += tests/identify_emulator.sh
 EXTRA_DIST += tests/identify_emulator.sh
 dist_man_MANS += man/kneebench-diagnose.1
 # ---- export (kneebench-export(1)): the saved model for simulators ----
-# nettle for the sha256 of the run data in the provenance sidecar.
 bin_PROGRAMS += kneebench-export
 kneebench_export_SOURCES = identify/export.c
-kneebench_export_LDADD = $(KB_PROG_LIBS) -lnettle
+kneebench_export_LDADD = $(KB_PROG_LIBS)
 dist_man_MANS += man/kneebench-export.1
+# ---- metadata, provenance, info, report, compare (issue 15) ----
+KB_TESTS += tests/meta_campaign.sh
+EXTRA_DIST += tests/meta_campaign.sh
+noinst_LIBRARIES += identify/libkbcampaign.a
+identify_libkbcampaign_a_SOURCES = identify/kb_campaign.c identify/kb_campaign.h
+bin_PROGRAMS += kneebench-info
+kneebench_info_SOURCES = identify/info.c
+kneebench_info_LDADD = identify/libkbcampaign.a $(KB_PROG_LIBS)
+KB_TESTS += tests/info_provenance.sh
+EXTRA_DIST += tests/info_provenance.sh
+dist_man_MANS += man/kneebench-info.1
+bin_PROGRAMS += kneebench-report
+kneebench_report_SOURCES = identify/report.c
+kneebench_report_LDADD = identify/libkbcampaign.a identify/libkbthesis.a $(KB_PROG_LIBS)
+KB_TESTS += tests/report_html.sh
+EXTRA_DIST += tests/report_html.sh tests/live/report.mjs
+bin_PROGRAMS += kneebench-compare
+kneebench_compare_SOURCES = identify/compare.c
+kneebench_compare_LDADD = $(KB_PROG_LIBS)
+KB_TESTS += tests/compare_campaigns.sh
+EXTRA_DIST += tests/compare_campaigns.sh
+dist_man_MANS += man/kneebench-report.1 man/kneebench-compare.1
+check_PROGRAMS += tests/test_meta
+tests_test_meta_SOURCES = tests/test_meta.c
+tests_test_meta_LDADD = $(KB_LIBS)
+KB_TESTS += tests/test_meta

@@ -1107,8 +1107,10 @@ static char *kb_render_json(kb_render *r)
         o, "source",
         json_pack("{s:s, s:s, s:s, s:s, s:s}", "file", s->source, "runs", s->runs, "fit_runs", s->fit_runs,
                   "run_data_sha256", s->sha256, "hash_recipe",
-                  "sha256 over the runs in source.runs, in that order: for each, its id and a NUL byte, then the "
-                  "datasets time, position and force as little-endian float64"));
+                  "sha256 over the runs in source.runs, in that order, as for provenance_data_sha256 "
+                  "(kneebench-file(5), PROVENANCE): for each, its id and a NUL byte, the sample count as "
+                  "uint64 LE, then time, position_cmd, position, force as float64 LE, cycle as int32 LE, "
+                  "flags as uint16 LE"));
     json_object_set_new(o, "toolkit", json_sprintf("kneebench %s", s->version));
     char *text = json_dumps(o, JSON_INDENT(2) | JSON_REAL_PRECISION(17));
     json_decref(o);

@@ -71,8 +71,10 @@ def main():
         for n in order:
             g = f["/runs"][n]
             h.update(n.encode() + b"\0")
-            for ds in ("time", "position", "force"):
-                h.update(np.asarray(g[ds][()], dtype="<f8").tobytes())
+            h.update(np.uint64(g["time"].shape[0]).tobytes())
+            for ds, t in (("time", "<f8"), ("position_cmd", "<f8"), ("position", "<f8"), ("force", "<f8"),
+                          ("cycle", "<i4"), ("flags", "<u2")):
+                h.update(np.asarray(g[ds][()]).astype(t).tobytes())
     checks = [
         ("sha256 of the run data", J["source"]["run_data_sha256"] == h.hexdigest()),
         ("the runs of the setting", sorted(order) == sorted(runs) and len(runs) == 3),

@@ -22,6 +22,7 @@
 #include "kb_config.h"
 #include "kb_dstatus.h"
 #include "kb_link.h"
+#include "kb_meta.h"
 #include "kb_plan.h"
 #include "kb_record.h"
 #include "kb_ring.h"
@@ -82,7 +83,8 @@ struct writer {
     int started;
     int broken;           /* a write to the campaign file failed (disk full) */
 };
-int writer_start(struct writer *w, const kb_config *cfg, const kb_geometry *geom, int lockstep);
+int writer_start(struct writer *w, const kb_config *cfg, const kb_geometry *geom,
+                 const kb_meta *meta, int lockstep);
 void writer_drain(struct writer *w);
 void writer_lost(struct writer *w, const char *why, const char *output);
 int writer_stop(struct writer *w);

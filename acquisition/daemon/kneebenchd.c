@@ -10,6 +10,7 @@
 #include "kb_cli.h"
 #include "kb_error.h"
 #include "kb_log.h"
+#include "kb_meta.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -25,6 +26,8 @@ struct options {
     const char *config_path, *runs_arg, *summary_path, *http_listen;
     char *frame, *plan, *out, *run_dir, *pid, *log, *level;
     int foreground, lockstep, overwrite, no_pause, http_remote;
+    const char *metas[64]; /* --meta KEY=VALUE, over the config's specimen/test groups */
+    size_t nmeta;
 };
 
 static void usage(FILE *out)
@@ -41,6 +44,8 @@ static void usage(FILE *out)
             "      --plan FILE       the plan from kneebench profile\n"
             "  -o, --out FILE        the campaign file to write (must not exist, or be empty)\n"
             "      --overwrite       replace the campaign file if it exists (its runs are lost)\n"
+            "      --meta KEY=VALUE  specimen/test metadata for the file, over the config's\n"
+            "                        specimen/test groups (kneebench-file(5))\n"
             "      --runs ID,ID...   record only these runs\n"
             "      --run-dir DIR     where the status socket lives\n"
             "      --pidfile FILE    write the pid there (locked while running)\n"
@@ -61,7 +66,7 @@ static void usage(FILE *out)
 static int parse_options(int argc, char **argv, struct options *o)
 {
     enum { O_READY = 256, O_LOCKSTEP, O_NOPAUSE, O_FRAME, O_PLAN, O_RUNS, O_RUNDIR, O_PID, O_LOG,
-           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP, O_OVERWRITE, O_HTTP_REMOTE };
+           O_LEVEL, O_VERSION, O_SUMMARY, O_HTTP, O_OVERWRITE, O_HTTP_REMOTE, O_META };
     static const struct option opts[] = {
         {"config", required_argument, 0, 'c'}, {"foreground", no_argument, 0, 'f'},
         {"ready-fd", required_argument, 0, O_READY}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -72,7 +77,8 @@ static int parse_options(int argc, char **argv, struct options *o)
         {"log-level", required_argument, 0, O_LEVEL}, {"help", no_argument, 0, 'h'},
         {"summary", required_argument, 0, O_SUMMARY}, {"http", required_argument, 0, O_HTTP},
         {"version", no_argument, 0, O_VERSION}, {"overwrite", no_argument, 0, O_OVERWRITE},
-        {"http-remote", no_argument, 0, O_HTTP_REMOTE}, {0, 0, 0, 0}};
+        {"http-remote", no_argument, 0, O_HTTP_REMOTE}, {"meta", required_argument, 0, O_META},
+        {0, 0, 0, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "c:fo:h", opts, NULL)) != -1) {
         switch (c) {
@@ -93,6 +99,13 @@ static int parse_options(int argc, char **argv, struct options *o)
         case O_HTTP: o->http_listen = optarg; break;
         case O_OVERWRITE: o->overwrite = 1; break;
         case O_HTTP_REMOTE: o->http_remote = 1; break;
+        case O_META:
+            if (o->nmeta == sizeof o->metas / sizeof o->metas[0]) {
+                kb_err("--meta: at most %zu", o->nmeta);
+                return KB_EXIT_USAGE;
+            }
+            o->metas[o->nmeta++] = optarg;
+            break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case O_VERSION: kb_cli_version("kneebenchd"); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -159,6 +172,26 @@ static int load_config(struct options *o, kb_config *cfg)
 }
 
 static kb_claim *g_claim; /* the campaign file's, released in teardown */
+static kb_meta *g_meta;   /* the campaign's specimen/test metadata, freed in teardown */
+
+/* The campaign's specimen/test metadata: the config's specimen/test groups, then --meta
+ * over them (kb_meta.h). Read with the configuration, so that a typo stops the daemon
+ * before the frame is touched; written into the file before the first run. */
+static int campaign_meta(const struct options *o)
+{
+    int rc = (g_meta = kb_meta_new()) ? KB_OK : kb_error(KB_ENOMEM, "out of memory");
+    if (rc == KB_OK && o->config_path)
+        rc = kb_config_read_meta(o->config_path, g_meta);
+    for (size_t i = 0; rc == KB_OK && i < o->nmeta; i++)
+        if ((rc = kb_meta_set_kv(g_meta, o->metas[i])) != KB_OK)
+            kb_error_prefix(rc, "--meta: ");
+    if (rc != KB_OK) {
+        kb_err("%s", kb_strerror(rc));
+        return rc == KB_ENOMEM ? KB_EXIT_FAIL : KB_EXIT_USAGE;
+    }
+    return KB_EXIT_OK;
+}
+
 
 /* One writer per campaign file, claimed before anything else (kb_record.h): a file
  * being recorded, an existing one without --overwrite, a symlink, a missing or
@@ -336,6 +369,7 @@ static int teardown(struct acq *a, struct writer *w, struct campaign *c, int cod
     free(g_run_ids);
     free(c->summ);
     kb_record_claim_free(g_claim);
+    kb_meta_free(g_meta);
     service_end();
     kb_log_finish();
     /* After a failed write HDF5 keeps a half-closed file that its exit-time cleanup
@@ -356,11 +390,13 @@ int main(int argc, char **argv)
     int code = parse_options(argc, argv, &o);
     if (code >= 0)
         return code;
-    if ((code = load_config(&o, &cfg)) != KB_EXIT_OK)
+    if ((code = load_config(&o, &cfg)) != KB_EXIT_OK || (code = campaign_meta(&o)) != KB_EXIT_OK) {
+        kb_meta_free(g_meta);
         return code;
+    }
     if (!(code = claim_output(&o, &cfg)) && !(code = make_run_dir(&cfg, o.foreground)) &&
         !(code = open_plan(&o, &cfg, &a)) && !(code = start_service(&o, &cfg)) &&
-        !(code = frame_ready(&a)) && !(code = writer_start(&w, &cfg, &a.plan->geom, a.lockstep))) {
+        !(code = frame_ready(&a)) && !(code = writer_start(&w, &cfg, &a.plan->geom, g_meta, a.lockstep))) {
         a.w = &w;
         if (!(code = status_start(&a, &o))) {
             campaign_run(&a, &c);

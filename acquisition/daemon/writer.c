@@ -70,9 +70,12 @@ static void *writer_main(void *arg)
 }
 
 /* The campaign file opened, the ring, the thread. Returns an exit status. */
-int writer_start(struct writer *w, const kb_config *cfg, const kb_geometry *geom, int lockstep)
+int writer_start(struct writer *w, const kb_config *cfg, const kb_geometry *geom,
+                 const kb_meta *meta, int lockstep)
 {
     int rc = kb_record_open(cfg->output, geom, 1, &w->rec);
+    if (rc == KB_OK) /* the specimen and test, before the first run (kneebench-file(5)) */
+        rc = kb_record_write_meta(w->rec, meta);
     if (rc != KB_OK) {
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_FAIL;
