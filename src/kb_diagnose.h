@@ -25,6 +25,7 @@
 
 #include <stddef.h>
 
+#include "kb_effects.h"
 #include "kb_file.h"
 #include "kb_model.h"
 #include "kb_regress.h"
@@ -33,28 +34,7 @@
 extern "C" {
 #endif
 
-/* Effects that can be tested (SPEC §7 names, plus the switch constants). */
-typedef enum kb_effect {
-    KB_EFFECT_COULOMB = 0,   /* coulomb_friction      + Fc tanh(v/vc) */
-    KB_EFFECT_ASYMMETRIC,    /* asymmetric_friction   Fc+ / Fc- per direction */
-    KB_EFFECT_QUADRATIC,     /* quadratic_damping     + q_p W_p v|v| */
-    KB_EFFECT_LATCH_DELAY,   /* latch_delay           k_set = 1/tau */
-    KB_EFFECT_FORCE_LAG,     /* force_lag             measured = lag_tau(F) */
-    KB_EFFECT_INERTIA,       /* inertia               + m a */
-    KB_EFFECT_VISCOSITY,     /* viscosity_drift       c_p (1 + beta t) */
-    KB_EFFECT_OFFSET_DRIFT,  /* offset_drift          + d t */
-    KB_EFFECT_MAINS_HUM,     /* mains_hum             + A sin(2 pi f t + phi) */
-    KB_EFFECT_STIFFNESS2,    /* stiffness_nonlinear   + k2 x^2 */
-    KB_EFFECT_SWITCH_XHY,    /* switch_x_hy           hyperextension position */
-    KB_EFFECT_SWITCH_X0,     /* switch_x0             hyperextension zone width */
-    KB_EFFECT_SWITCH_V0,     /* switch_v0             flexion switch velocity */
-    KB_EFFECT_LATCH_RESET,   /* latch_reset           k_reset = 1/tau */
-    KB_EFFECT_COUNT
-} kb_effect;
-
-const char *kb_effect_name(kb_effect e);
-/* KB_EINVAL for an unknown name. */
-int kb_effect_parse(const char *name, kb_effect *out);
+/* kb_effect, kb_effect_name, kb_effect_parse: the one list of effects (kb_effects.h). */
 
 /* Velocity/acceleration estimate used for the model inputs. */
 typedef struct kb_diag_options {
@@ -114,9 +94,32 @@ typedef struct kb_diag_effect {
                                  second velocity estimate (NaN when not applicable) */
     int round;                /* greedy round it was tested in (0-based) */
     int selected;             /* 1: kept as a cause */
-    char verdict[24];         /* cause | not_significant | small_gain | confounded |
-                                 unstable | not_applicable */
+    unsigned tested, failed;  /* bit masks over kb_diag_test: tests made and failed */
+    char verdict[24];         /* cause | the verdict word of the first failed test
+                                 (kb_diag_test_verdict) | confounded | not_best */
 } kb_diag_effect;
+
+/* The named tests of a verdict, in the order they are made and reported (chrony
+ * style: each a boolean, combined in one line). A candidate is a cause when it is the
+ * best eligible one of its round and passes them all. */
+typedef enum kb_diag_test {
+    KB_DIAG_TEST_GAIN = 0,   /* held-out gain >= min_gain and >= min_explained */
+    KB_DIAG_TEST_SIGNIFICANT,/* bootstrap p <= alpha / candidates, and the fit improves */
+    KB_DIAG_TEST_RESOLVED,   /* theta inside its admissible range (not at an end), a lag
+                                of at least a quarter sample */
+    KB_DIAG_TEST_PHYSICAL,   /* its own parameters have the sign (and size) physics
+                                allows */
+    KB_DIAG_TEST_BASE,       /* the base coefficients stay physical with it (c > 0) */
+    KB_DIAG_TEST_INVARIANT,  /* its parameter agrees across runs (blocks) */
+    KB_DIAG_TEST_STABLE,     /* it survives a second velocity estimate */
+    KB_DIAG_TEST_COUNT
+} kb_diag_test;
+
+/* "gain", "significant", ... ; the verdict word when it fails: "small_gain",
+ * "not_significant", "unresolved", "unphysical", "base_unphysical", "not_invariant",
+ * "unstable". */
+const char *kb_diag_test_name(kb_diag_test t);
+const char *kb_diag_test_verdict(kb_diag_test t);
 
 typedef struct kb_diag_run {
     char id[KB_RUN_ID_MAX];

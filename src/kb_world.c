@@ -266,9 +266,13 @@ static int read_text_file(const char *path, char **out)
 /* effects = { NAME = { params }; ... } — see kneebench-frame(1), WORLD FILE. */
 static int parse_effects(const config_setting_t *g, const char *name, kb_world_effects *fx)
 {
-    static const char *const names[] = {"coulomb_friction", "asymmetric_friction", "quadratic_damping",
-                                        "latch_delay", "force_lag", "inertia", "viscosity_drift",
-                                        "offset_drift", "mains_hum", "stiffness_nonlinear", NULL};
+    /* the effects the world can hide: the one list (kb_effects.h) */
+    const char *names[KB_EFFECT_COUNT + 1];
+    int nn = 0;
+    for (int k = 0; k < KB_EFFECT_COUNT; k++)
+        if (kb_effect_in_world((kb_effect)k))
+            names[nn++] = kb_effect_name((kb_effect)k);
+    names[nn] = NULL;
     int rc = check_keys(g, names, name, "effects");
     if (rc)
         return rc;

@@ -14,6 +14,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "kb_effects.h"
 #include "kb_model.h"
 
 #ifdef __cplusplus
@@ -33,7 +34,8 @@ typedef struct kb_servo_params {
                             * velocity limit would overload the load cell) */
 } kb_servo_params;
 
-/* Effects (SPEC §7). Each is off unless its `on` is set. */
+/* Effects (SPEC §7; their names: the one list in kb_effects.h, in_world 1). Each is
+ * off unless its `on` is set. */
 typedef struct kb_world_effects {
     struct { int on; double fc, vc; } coulomb_friction;               /* + fc tanh(v/vc) */
     struct { int on; double fc_plus, fc_minus, vc; } asymmetric_friction; /* per direction */

@@ -17,4 +17,10 @@ src_libkneebench_a_SOURCES += src/kb_config.c src/kb_config.h
 src_libkneebench_a_SOURCES += src/kb_world.c src/kb_world.h
 src_libkneebench_a_SOURCES += src/kb_profile.c src/kb_profile.h
 src_libkneebench_a_SOURCES += src/kb_identify.c src/kb_identify.h
-src_libkneebench_a_SOURCES += src/kb_diagnose.c src/kb_diagnose.h
+src_libkneebench_a_SOURCES += src/kb_effects.c src/kb_effects.h
+# diagnose: the engine in parts (src/diagnose/internal.h says which does what)
+src_libkneebench_a_SOURCES += src/kb_diagnose.h src/diagnose/internal.h \
+	src/diagnose/effects.c src/diagnose/fit.c src/diagnose/search.c \
+	src/diagnose/bootstrap.c src/diagnose/candidate.c src/diagnose/select.c \
+	src/diagnose/setup.c src/diagnose/where.c src/diagnose/report.c \
+	src/diagnose/save.c src/diagnose/diagnose.c

@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include "diag_synth.h"
+#include "diagnose/internal.h"
 #include "kb_error.h"
 #include "kb_test.h"
 
@@ -93,8 +94,84 @@ static void check_cause(const char *what, const outcome *o, kb_effect want, cons
     }
 }
 
+/* ---- the engine's parts on closed-form cases ---- */
+
+static double parabola(double u, void *p)
+{
+    double u0 = *(double *)p;
+    return (u - u0) * (u - u0) + 1.0;
+}
+
+/* Grid + Brent: the minimum of a parabola inside the range, to the tolerance; at an
+ * end of the range when the minimum lies outside (grid index 0 reported). */
+static void test_grid_brent(void)
+{
+    double u0 = 0.3718, fmin;
+    int bi;
+    double u = kbd_grid_brent(parabola, &u0, 0.0, 1.0, 14, 1e-6, &fmin, &bi);
+    KB_CHECK_CLOSE(u, u0, 1e-5, "grid+Brent minimiser of (u - 0.3718)^2");
+    KB_CHECK_CLOSE(fmin, 1.0, 1e-9, "its minimum");
+    KB_CHECK(bi > 0 && bi < 13, "interior grid point (%d)", bi);
+    u0 = -0.5;
+    u = kbd_grid_brent(parabola, &u0, 0.0, 1.0, 14, 1e-6, &fmin, &bi);
+    KB_CHECK(u == 0.0 && bi == 0, "minimum outside the range: at its lower end (u %g, grid %d)", u, bi);
+}
+
+/* Projection: y = 2 + 3 t + r with r orthogonal to [1, t] on a symmetric grid (the
+ * Legendre P2 there, centred) comes out as r exactly; a repeated column costs rank. */
+static void test_projection(void)
+{
+    enum { M = 41, NB = 3 };
+    double A[M * NB], U[M * NB], work[M * NB], s[NB], vt[NB * NB], y[M], yt[M], r[M], mean = 0;
+    for (int i = 0; i < M; i++) {
+        double t = -1 + 2.0 * i / (M - 1);
+        r[i] = 1.5 * t * t;
+        mean += r[i] / M;
+    }
+    for (int i = 0; i < M; i++) {
+        double t = -1 + 2.0 * i / (M - 1);
+        r[i] -= mean;
+        A[i * NB] = 1, A[i * NB + 1] = t, A[i * NB + 2] = 2 * t; /* third column = 2 x second */
+        y[i] = 2 + 3 * t + r[i];
+    }
+    int rank = kbd_orth_basis(M, NB, A, work, s, vt, U);
+    KB_CHECK(rank == 2, "rank of [1, t, 2t] is 2 (%d)", rank);
+    kbd_project_off(M, NB, rank, U, y, yt);
+    double err = 0;
+    for (int i = 0; i < M; i++)
+        err = fmax(err, fabs(yt[i] - r[i]));
+    KB_CHECK(err < 1e-12, "projected force is the orthogonal part (max error %g)", err);
+}
+
+/* Block bootstrap: every block halved gives gain 0.5 in every replicate (p at its
+ * floor 1/(B+1), interval [0.5, 0.5]); no change: gain 0, p = 1; half the blocks
+ * better and half as much worse: gain 0 on average, p near one half. */
+static void test_bootstrap(void)
+{
+    enum { NBL = 40, B = 999 };
+    double cur[NBL], nw[NBL], gain, p, lo, hi;
+    gsl_rng *rng = gsl_rng_alloc(gsl_rng_mt19937);
+    for (int b = 0; b < NBL; b++)
+        cur[b] = 1.0 + b % 3, nw[b] = 0.5 * cur[b];
+    kbd_block_bootstrap(rng, 7, B, NBL, cur, nw, &gain, &p, &lo, &hi);
+    KB_CHECK_CLOSE(gain, 0.5, 1e-12, "halved: gain");
+    KB_CHECK_CLOSE(p, 1.0 / (B + 1), 1e-12, "halved: p at its floor");
+    KB_CHECK(fabs(lo - 0.5) < 1e-12 && fabs(hi - 0.5) < 1e-12, "halved: interval [%g, %g]", lo, hi);
+    kbd_block_bootstrap(rng, 7, B, NBL, cur, cur, &gain, &p, &lo, &hi);
+    KB_CHECK(gain == 0 && p == 1.0, "unchanged: gain %g, p %g", gain, p);
+    for (int b = 0; b < NBL; b++)
+        cur[b] = 1.0, nw[b] = b % 2 ? 0.5 : 1.5;
+    kbd_block_bootstrap(rng, 7, B, NBL, cur, nw, &gain, &p, &lo, &hi);
+    KB_CHECK(fabs(gain) < 1e-12 && p > 0.4 && p < 0.7 && lo < 0 && hi > 0,
+             "balanced: gain %g, p %g, interval [%g, %g]", gain, p, lo, hi);
+    gsl_rng_free(rng);
+}
+
 int main(void)
 {
+    test_grid_brent();
+    test_projection();
+    test_bootstrap();
     synth_fx fx;
     outcome o;
 

@@ -1,0 +1,157 @@
+/* diagnose.c — the diagnosis as an outline (SPEC §7–§8; kneebench-diagnose(1)):
+ * set up, fit the base model, select causes on held-out data, refit the extended
+ * model, report. The steps are in the other files of src/diagnose/ (internal.h). */
+#include <dlfcn.h>
+#include <gsl/gsl_errno.h>
+#include <lapacke.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+#include "kb_error.h"
+
+void kb_diag_options_default(kb_diag_options *o)
+{
+    memset(o, 0, sizeof *o);
+    o->model = KB_MODEL_4PHASE;
+    o->sw = kb_switch_default();
+    o->max_causes = 6;
+    o->alpha = 0.01;
+    o->min_gain = 0.02;
+    o->min_explained = 1e-5;
+    o->confound_r2 = 0.995;
+    o->n_boot = 2000;
+    o->seed = 20261213UL;
+    o->check_stability = 1;
+    o->all_cycles = 1;
+    /* The switch constants are tested only on request: see kneebench-diagnose(1). */
+    o->effects = ((1u << KB_EFFECT_COUNT) - 1) & ~((1u << KB_EFFECT_SWITCH_XHY) | (1u << KB_EFFECT_SWITCH_X0) |
+                                                   (1u << KB_EFFECT_SWITCH_V0) | (1u << KB_EFFECT_LATCH_RESET));
+}
+
+void kbd_progress(ctx *c, const char *fmt, ...)
+{
+    va_list ap;
+    if (!c->opt->progress)
+        return;
+    va_start(ap, fmt);
+    vsnprintf(c->msg, sizeof c->msg, fmt, ap);
+    va_end(ap);
+    c->opt->progress(c->opt->progress_ctx, c->msg);
+}
+
+/* Process-wide settings the engine changes while it runs and gives back after. Every
+ * problem here is small (thousands of rows, a dozen columns): BLAS threads only cost
+ * (spinning and yielding on a shared machine), and LAPACKE's NaN scan of every input
+ * repeats what kb_lsq and build_run already guarantee. GSL must not abort on a
+ * failed minimiser step (its status is checked). */
+typedef struct lib_state {
+    gsl_error_handler_t *gsl_handler;
+    int nancheck;
+    int threads;              /* OpenBLAS threads before (0: not OpenBLAS) */
+    void (*set_threads)(int);
+} lib_state;
+
+static void lib_enter(lib_state *s)
+{
+    int (*get_threads)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "openblas_get_num_threads");
+    s->set_threads = (void (*)(int))dlsym(RTLD_DEFAULT, "openblas_set_num_threads");
+    s->threads = get_threads && s->set_threads ? get_threads() : 0;
+    if (s->threads > 1)
+        s->set_threads(1);
+    s->gsl_handler = gsl_set_error_handler_off();
+    s->nancheck = LAPACKE_get_nancheck();
+    LAPACKE_set_nancheck(0);
+}
+
+static void lib_leave(const lib_state *s)
+{
+    LAPACKE_set_nancheck(s->nancheck);
+    gsl_set_error_handler(s->gsl_handler);
+    if (s->threads > 1)
+        s->set_threads(s->threads);
+}
+
+static void report_header(const ctx *c, kb_diag_report *rep)
+{
+    rep->model = c->kind;
+    for (size_t r = 0; r < c->nruns; r++)
+        if (c->runs[r].role != ROLE_UNUSED && c->runs[r].gait)
+            rep->gait = 1;
+    snprintf(rep->velocity_method, sizeof rep->velocity_method, "%s", c->vdesc);
+    if (c->opt->validate_run)
+        snprintf(rep->heldout_desc, sizeof rep->heldout_desc, "run %s", c->opt->validate_run);
+    else
+        snprintf(rep->heldout_desc, sizeof rep->heldout_desc, "the other cadences of each dial setting");
+}
+
+static int diagnose_steps(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_options *opt,
+                          kb_diag_report *rep)
+{
+    spec model = {0};
+    fitres fr;
+    int rc;
+    if ((rc = kbd_setup(c, runs, nruns, opt)))
+        return rc;
+    report_header(c, rep);
+    kbd_progress(c, "fitting the %s base model on %zu samples", kb_model_name(c->kind), c->nfit_total);
+    if ((rc = kbd_fit_spec(c, &model, &fr)) || (rc = kbd_predict(c, &model, &fr, 0)) ||
+        (rc = kbd_report_base(c, rep)))
+        return rc;
+    if ((rc = kbd_select_causes(c, rep, &model)) || (rc = kbd_backfit(c, &model)))
+        return rc;
+    if ((rc = kbd_report_final(c, rep, &model)) || (rc = kbd_report_runs(c, rep)))
+        return rc;
+    kbd_report_where(c, rep);
+    return KB_OK;
+}
+
+int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in, kb_diag_report **out)
+{
+    kb_diag_options optd;
+    const kb_diag_options *opt = opt_in;
+    ctx c;
+    lib_state ls;
+    *out = NULL;
+    if (!opt) {
+        kb_diag_options_default(&optd);
+        opt = &optd;
+    }
+    kb_diag_report *rep = calloc(1, sizeof *rep);
+    if (!rep)
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    memset(&c, 0, sizeof c);
+    c.opt = opt;
+    lib_enter(&ls);
+    int rc = diagnose_steps(&c, runs, nruns, opt, rep);
+    lib_leave(&ls);
+    kbd_ctx_free(&c);
+    if (rc) {
+        kb_diag_report_free(rep);
+        return rc;
+    }
+    *out = rep;
+    return KB_OK;
+}
+
+void kb_diag_report_free(kb_diag_report *rep)
+{
+    if (!rep)
+        return;
+    if (rep->runs)
+        for (size_t r = 0; r < rep->nruns; r++) {
+            free(rep->runs[r].time);
+            free(rep->runs[r].gait_phase);
+            free(rep->runs[r].measured);
+            free(rep->runs[r].base);
+            free(rep->runs[r].extended);
+        }
+    free(rep->runs);
+    free(rep->groups);
+    free(rep->causes);
+    free(rep->tested);
+    free(rep->confounded);
+    free(rep);
+}

@@ -1,0 +1,255 @@
+/* effects.c — the table of effects diagnose can test: one const struct of operations
+ * per effect (SPEC §7 forms; kneebench-diagnose(1), EFFECTS).
+ *
+ * Recipe: adding an effect
+ *  1. Its name: one X(...) line in KB_EFFECT_LIST (src/kb_effects.h); in_world 1 if
+ *     the emulator should be able to hide it.
+ *  2. Its operations: one entry in `table` below. Linear in its coefficients: ncols +
+ *     columns (the regressors over a run window) + params (coefficients -> SI
+ *     parameters). A parameter inside (time constant, rate): search (SEARCH_LOG or
+ *     SEARCH_LIN), lo/hi (the admissible range; a minimum at its edge is reported
+ *     unresolved), theta_name/unit; columns get theta. Changes the base model
+ *     instead (switch constants, lag, drift): derive. after_lag if it enters the
+ *     signal chain after the cylinder (the load cell's own drift, mains pickup).
+ *     admissible: the sign its physics allows.
+ *  3. The emulator: its world-file group in parse_effects and its force in
+ *     cylinder_force or sensor_force (src/kb_world.c), a field in kb_world_effects.
+ *  4. Its tests: a case in tests/test_diagnose.c (diag_synth.h) and in
+ *     tests/diagnose_hidden.py (hidden in the emulator's world), a world-file case
+ *     in tests/test_world.c; its row in SPEC §7's form in kneebench-diagnose(1) and
+ *     kneebench-frame(1).
+ */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "internal.h"
+
+/* ---------------------------------------------------------------- column makers */
+
+static int one(const ctx *c) { (void)c; return 1; }
+static int two(const ctx *c) { (void)c; return 2; }
+/* not in hyperextension: the piston is (nearly) still there, v|v| ~ 0, and the
+ * column only soaks up switch-transition error */
+static int quad_ncols(const ctx *c) { return c->kind == KB_MODEL_4PHASE ? 3 : c->np; }
+
+static void coulomb_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
+{
+    (void)c;
+    for (size_t i = 0; i < in->nw; i++)
+        Z[i * kz] = tanh(in->v[i] / th);
+}
+
+static void asym_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
+{
+    (void)c;
+    for (size_t i = 0; i < in->nw; i++) {
+        double T = tanh(in->v[i] / th);
+        Z[i * kz] = T > 0 ? T : 0;
+        Z[i * kz + 1] = T < 0 ? T : 0;
+    }
+}
+
+static void quad_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
+{
+    int nc = quad_ncols(c);
+    (void)th;
+    for (size_t i = 0; i < in->nw; i++)
+        for (int p = 0; p < nc; p++)
+            Z[i * kz + p] = in->W[i * in->np + p] * in->v[i] * fabs(in->v[i]);
+}
+
+static void inertia_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
+{
+    (void)c, (void)th;
+    for (size_t i = 0; i < in->nw; i++)
+        Z[i * kz] = in->a[i];
+}
+
+static void drift_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
+{
+    (void)c, (void)th;
+    for (size_t i = 0; i < in->nw; i++)
+        Z[i * kz] = in->t[i];
+}
+
+static void hum_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
+{
+    (void)c;
+    for (size_t i = 0; i < in->nw; i++) {
+        double ph = 2 * M_PI * th * in->t[i];
+        Z[i * kz] = sin(ph);
+        Z[i * kz + 1] = cos(ph);
+    }
+}
+
+static void stiff2_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
+{
+    (void)c, (void)th;
+    for (size_t i = 0; i < in->nw; i++)
+        Z[i * kz] = in->x[i] * in->x[i];
+}
+
+/* ---------------------------------------------------------------- base changes */
+
+static void d_latch(double th, derived *d) { d->sw.k_set = 1.0 / th; }
+static void d_reset(double th, derived *d) { d->sw.k_reset = 1.0 / th; }
+static void d_xhy(double th, derived *d) { d->sw.x_hy = th; }
+static void d_x0(double th, derived *d) { d->sw.x0 = th; }
+static void d_v0(double th, derived *d) { d->sw.v0 = th; }
+static void d_lag(double th, derived *d) { d->lag = th; }
+static void d_visc(double th, derived *d) { d->visc = th; }
+
+/* ---------------------------------------------------------------- parameters */
+
+void kbd_add_param(kb_diag_effect *e, const char *name, const char *unit, double value, double se)
+{
+    if (e->nparam >= KB_DIAG_MAX_PARAMS)
+        return;
+    kb_diag_param *P = &e->param[e->nparam++];
+    snprintf(P->name, sizeof P->name, "%s", name);
+    snprintf(P->unit, sizeof P->unit, "%s", unit);
+    P->value = value;
+    P->se = se;
+}
+
+#define UNUSED_P (void)c, (void)gm, (void)se, (void)ncol, (void)th, (void)th_se
+static void p_coulomb(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
+                      kb_diag_effect *o)
+{
+    UNUSED_P;
+    kbd_add_param(o, "Fc", "N", gm[0], se[0]);
+    kbd_add_param(o, "vc", "m/s", th, th_se);
+}
+
+static void p_asym(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
+                   kb_diag_effect *o)
+{
+    UNUSED_P;
+    kbd_add_param(o, "Fc_plus", "N", gm[0], se[0]);
+    kbd_add_param(o, "Fc_minus", "N", gm[1], se[1]);
+    kbd_add_param(o, "vc", "m/s", th, th_se);
+}
+
+/* q per phase; the detail lists the phases where it is clearly there (3 se and a
+ * tenth of the largest) */
+static void p_quad(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
+                   kb_diag_effect *o)
+{
+    char nm[24], det[96] = "phases:";
+    double qmax = 0;
+    UNUSED_P;
+    for (int j = 0; j < ncol; j++)
+        qmax = fmax(qmax, fabs(gm[j]));
+    for (int p = 0; p < ncol; p++) {
+        if (c->np == 1)
+            snprintf(nm, sizeof nm, "q");
+        else
+            snprintf(nm, sizeof nm, "q_%s", kb_model_phase_name(c->kind, p));
+        kbd_add_param(o, nm, "N*s^2/m^2", gm[p], se[p]);
+        if (fabs(gm[p]) > 3 * se[p] && fabs(gm[p]) >= 0.1 * qmax && strlen(det) + 24 < sizeof det) {
+            strcat(det, " ");
+            strcat(det, kb_model_phase_name(c->kind, p));
+        }
+    }
+    if (c->np > 1)
+        snprintf(o->detail, sizeof o->detail, "%s", det);
+}
+
+static void p_hum(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
+                  kb_diag_effect *o)
+{
+    double a = gm[0], b = gm[1], A = hypot(a, b);
+    /* a sin + b cos = A sin(2 pi f t + phi) */
+    double sA = A > 0 ? sqrt(a * a * se[0] * se[0] + b * b * se[1] * se[1]) / A : NAN;
+    UNUSED_P;
+    kbd_add_param(o, "A", "N", A, sA);
+    kbd_add_param(o, "f", "Hz", th, th_se);
+    kbd_add_param(o, "phi", "rad", atan2(b, a), A > 0 ? sA / A : NAN);
+}
+
+/* one linear coefficient, or theta alone: named by the table's theta_name or below */
+#define P_LIN(fn, nm, un)                                                                                   \
+    static void fn(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,   \
+                   kb_diag_effect *o)                                                                        \
+    {                                                                                                        \
+        UNUSED_P;                                                                                            \
+        kbd_add_param(o, nm, un, gm[0], se[0]);                                                              \
+    }
+P_LIN(p_inertia, "m", "kg")
+P_LIN(p_drift, "d", "N/s")
+P_LIN(p_stiff2, "k2", "N/m^2")
+#undef P_LIN
+
+static void p_theta(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
+                    kb_diag_effect *o);
+
+/* ---------------------------------------------------------------- physics signs */
+
+/* A cause must have the sign its physics allows: a positive mass, friction that
+ * dissipates (Fc > 0, both directions), quadratic damping that dissipates in the phase
+ * where it is best determined. A negative "mass" that wins is a symptom of something
+ * else (a force lag looks like -tau dF/dt) and is not named. */
+static int a_first_positive(const kb_diag_effect *e) { return e->param[0].value > 0; }
+static int a_both_positive(const kb_diag_effect *e) { return e->param[0].value > 0 && e->param[1].value > 0; }
+static int a_quad(const kb_diag_effect *e)
+{
+    int b = 0;
+    double bt = -1;
+    for (int k = 0; k < e->nparam; k++) {
+        double t = e->param[k].se > 0 ? fabs(e->param[k].value) / e->param[k].se : 0;
+        if (t > bt)
+            bt = t, b = k;
+    }
+    return e->param[b].value > 0;
+}
+
+/* ---------------------------------------------------------------- the table */
+
+/* id, search, lo, hi, theta name, unit, needs_latch, xfit, after_lag, ncols, columns, derive,
+ * params, admissible */
+static const effect_ops table[KB_EFFECT_COUNT] = {
+    [KB_EFFECT_COULOMB] = {KB_EFFECT_COULOMB, SEARCH_LOG, 1e-4, 3e-2, "vc", "m/s", 0, 0, 0, one, coulomb_cols,
+                           NULL, p_coulomb, a_first_positive},
+    [KB_EFFECT_ASYMMETRIC] = {KB_EFFECT_ASYMMETRIC, SEARCH_LOG, 1e-4, 3e-2, "vc", "m/s", 0, 0, 0, two,
+                              asym_cols, NULL, p_asym, a_both_positive},
+    [KB_EFFECT_QUADRATIC] = {KB_EFFECT_QUADRATIC, SEARCH_NONE, 0, 0, NULL, NULL, 0, 0, 0, quad_ncols, quad_cols,
+                             NULL, p_quad, a_quad},
+    [KB_EFFECT_LATCH_DELAY] = {KB_EFFECT_LATCH_DELAY, SEARCH_LOG, 1e-4, 0.5, "tau", "s", 1, 1, 0, NULL, NULL,
+                               d_latch, p_theta, NULL},
+    [KB_EFFECT_FORCE_LAG] = {KB_EFFECT_FORCE_LAG, SEARCH_LOG, 1e-5, 0.1, "tau", "s", 0, 0, 0, NULL, NULL, d_lag,
+                             p_theta, NULL},
+    [KB_EFFECT_INERTIA] = {KB_EFFECT_INERTIA, SEARCH_NONE, 0, 0, NULL, NULL, 0, 0, 0, one, inertia_cols, NULL,
+                           p_inertia, a_first_positive},
+    /* range: +-1.5 / (longest run) at search time (search.c) */
+    [KB_EFFECT_VISCOSITY] = {KB_EFFECT_VISCOSITY, SEARCH_LIN, -0.2, 0.2, "beta", "1/s", 0, 0, 0, NULL, NULL,
+                             d_visc, p_theta, NULL},
+    [KB_EFFECT_OFFSET_DRIFT] = {KB_EFFECT_OFFSET_DRIFT, SEARCH_NONE, 0, 0, NULL, NULL, 0, 0, 1, one, drift_cols,
+                                NULL, p_drift, NULL},
+    [KB_EFFECT_MAINS_HUM] = {KB_EFFECT_MAINS_HUM, SEARCH_LIN, 49.0, 61.0, "f", "Hz", 0, 0, 1, two, hum_cols,
+                             NULL, p_hum, NULL},
+    [KB_EFFECT_STIFFNESS2] = {KB_EFFECT_STIFFNESS2, SEARCH_NONE, 0, 0, NULL, NULL, 0, 0, 0, one, stiff2_cols,
+                              NULL, p_stiff2, NULL},
+    [KB_EFFECT_SWITCH_XHY] = {KB_EFFECT_SWITCH_XHY, SEARCH_LIN, 0.0, 3e-4, "x_hy", "m", 1, 0, 0, NULL, NULL,
+                              d_xhy, p_theta, NULL},
+    [KB_EFFECT_SWITCH_X0] = {KB_EFFECT_SWITCH_X0, SEARCH_LOG, 2e-6, 2e-4, "x0", "m", 1, 0, 0, NULL, NULL, d_x0,
+                             p_theta, NULL},
+    [KB_EFFECT_SWITCH_V0] = {KB_EFFECT_SWITCH_V0, SEARCH_LOG, 2e-4, 2e-2, "v0", "m/s", 1, 0, 0, NULL, NULL,
+                             d_v0, p_theta, NULL},
+    [KB_EFFECT_LATCH_RESET] = {KB_EFFECT_LATCH_RESET, SEARCH_LOG, 1e-4, 0.5, "tau", "s", 1, 1, 0, NULL, NULL,
+                               d_reset, p_theta, NULL},
+};
+
+/* an effect whose only parameter is its theta */
+static void p_theta(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
+                    kb_diag_effect *o)
+{
+    UNUSED_P;
+    kbd_add_param(o, table[o->effect].theta_name, table[o->effect].theta_unit, th, th_se);
+}
+#undef UNUSED_P
+
+const effect_ops *kbd_effect(kb_effect e)
+{
+    return &table[(unsigned)e < KB_EFFECT_COUNT ? e : 0];
+}

@@ -1,0 +1,503 @@
+/* fit.c — the linear problem of a spec for fixed theta: base design and effect
+ * columns of a run window, the base projection per group (Frisch–Waugh–Lovell), the
+ * shared effect coefficients, predictions, and the statistics of a fit. */
+#include <lapacke.h>
+#include <math.h>
+#include <string.h>
+
+#include "internal.h"
+#include "kb_error.h"
+
+int kbd_ncols(const ctx *c, kb_effect e)
+{
+    const effect_ops *op = kbd_effect(e);
+    return op->ncols ? op->ncols(c) : 0;
+}
+
+int kbd_spec_kz(const ctx *c, const spec *s)
+{
+    int k = 0;
+    for (int i = 0; i < s->n; i++)
+        k += kbd_ncols(c, s->a[i].e);
+    return k;
+}
+
+/* Switch constants, lag and viscosity drift implied by a spec. */
+void kbd_spec_derive(const ctx *c, const spec *s, derived *dv)
+{
+    dv->sw = c->opt->sw;
+    dv->lag = 0;
+    dv->visc = 0;
+    for (int i = 0; i < s->n; i++) {
+        const effect_ops *op = kbd_effect(s->a[i].e);
+        if (op->derive)
+            op->derive(s->a[i].theta, dv);
+    }
+}
+
+int kbd_spec_has(const spec *s, kb_effect e)
+{
+    for (int i = 0; i < s->n; i++)
+        if (s->a[i].e == e)
+            return 1;
+    return 0;
+}
+
+void kbd_spec_remove(spec *s, kb_effect e)
+{
+    for (int i = 0; i < s->n; i++)
+        if (s->a[i].e == e) {
+            memmove(&s->a[i], &s->a[i + 1], sizeof s->a[0] * (size_t)(s->n - i - 1));
+            s->n--;
+            return;
+        }
+}
+
+static int sw_equal(const kb_switch_params *a, const kb_switch_params *b)
+{
+    return a->v0 == b->v0 && a->x0 == b->x0 && a->x_hy == b->x_hy && a->k_set == b->k_set &&
+           a->k_reset == b->k_reset;
+}
+
+static int derived_equal(const derived *a, const derived *b)
+{
+    return sw_equal(&a->sw, &b->sw) && a->lag == b->lag && a->visc == b->visc;
+}
+
+/* First-order lag of a column sampled at times t, the input taken linear between
+ * samples (exact for ramps: a ramp comes out delayed by exactly tau), started
+ * settled on its first value. stride: distance between consecutive samples. */
+void kbd_lag_filter(size_t n, const double *t, double tau, double *col, size_t stride)
+{
+    if (n == 0 || !(tau > 0))
+        return;
+    double y = col[0], uprev = col[0], dtp = -1, al = 0;
+    for (size_t i = 1; i < n; i++) {
+        double dt = t[i] - t[i - 1];
+        if (dt != dtp) /* uniform sampling: one exp per column */
+            al = exp(-dt / tau), dtp = dt;
+        double u = col[i * stride];
+        y = al * y + u - al * uprev - (u - uprev) * (tau / dt) * (1.0 - al);
+        uprev = u;
+        col[i * stride] = y;
+    }
+}
+
+/* Weights over the window for switch constants sw (the latch integrated over the whole
+ * run from its start, SPEC §4). */
+static int weights_for(ctx *c, drun *d, const kb_switch_params *sw, const double **Wout)
+{
+    if (sw_equal(sw, &c->opt->sw) && c->alt == 0) {
+        *Wout = d->Wdef[0];
+        return KB_OK;
+    }
+    int rc = kb_model_weights(c->kind, sw, d->n, d->r->time, d->xs[c->alt], d->v[c->alt], c->scratchW, NULL);
+    if (rc)
+        return rc;
+    memcpy(d->W, c->scratchW + d->w0 * (size_t)c->np, sizeof(double) * d->nw * (size_t)c->np);
+    *Wout = d->W;
+    return KB_OK;
+}
+
+/* Base design A of one run window for the spec's derived changes: the model design on
+ * the weights; viscosity_drift scales every phase's damping column by (1 + beta t),
+ * t from run start, so the drift multiplies whatever c_p the fit finds (SPEC §7);
+ * force_lag filters every column (the lag is linear: lag(A b) = lag(A) b). */
+static void base_design(ctx *c, drun *d, const derived *dv, const double *W)
+{
+    size_t nw = d->nw;
+    const double *t = d->r->time + d->w0;
+    kb_model_design(c->kind, nw, W, d->xs[c->alt] + d->w0, d->v[c->alt] + d->w0, d->A);
+    if (dv->visc != 0)
+        for (size_t i = 0; i < nw; i++)
+            for (int p = 0; p < c->np; p++)
+                d->A[i * c->nb + KB_COEF_PER_PHASE * p + KB_COEF_C] *= 1.0 + dv->visc * t[i];
+    if (dv->lag > 0)
+        for (int j = 0; j < c->nb; j++)
+            kbd_lag_filter(nw, t, dv->lag, d->A + j, (size_t)c->nb);
+}
+
+/* Base design A (want_A) and effect columns Z (kz of them) of one run window for a
+ * spec. The lag belongs to the cylinder and the load path (compliance, entrained
+ * air): the cylinder's force effects go through it; effects of the signal chain
+ * (after_lag: mains hum, load-cell drift) do not. */
+static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
+{
+    derived dv;
+    const double *W;
+    int rc;
+    size_t w0 = d->w0;
+    colin in = {d->nw, d->r->time + w0, d->xs[c->alt] + w0, d->v[c->alt] + w0, d->acc[c->alt] + w0, NULL, c->np};
+
+    kbd_spec_derive(c, s, &dv);
+    if ((rc = weights_for(c, d, &dv.sw, &W)))
+        return rc;
+    in.W = W;
+    if (want_A)
+        base_design(c, d, &dv, W);
+    int col = 0;
+    for (int k = 0; k < s->n && kz > 0; k++) {
+        const effect_ops *op = kbd_effect(s->a[k].e);
+        int nc = kbd_ncols(c, s->a[k].e);
+        if (nc == 0)
+            continue;
+        op->columns(c, &in, s->a[k].theta, d->Z + col, kz);
+        if (dv.lag > 0 && !op->after_lag)
+            for (int j = col; j < col + nc; j++)
+                kbd_lag_filter(in.nw, in.t, dv.lag, d->Z + j, (size_t)kz);
+        col += nc;
+    }
+    return KB_OK;
+}
+
+int kbd_orth_basis(size_t m, int nb, const double *A, double *a_work, double *s_work, double *vt_work,
+                   double *U)
+{
+    double scale[3 * KB_MODEL_MAX_PHASES + KZ_MAX];
+    for (int j = 0; j < nb; j++) {
+        double ss = 0;
+        for (size_t i = 0; i < m; i++)
+            ss += A[i * nb + j] * A[i * nb + j];
+        scale[j] = ss > 0 ? sqrt(ss) : 1.0;
+    }
+    for (size_t i = 0; i < m; i++)
+        for (int j = 0; j < nb; j++)
+            a_work[i * nb + j] = A[i * nb + j] / scale[j];
+    lapack_int info =
+        LAPACKE_dgesdd(LAPACK_ROW_MAJOR, 'S', (lapack_int)m, nb, a_work, nb, s_work, U, nb, vt_work, nb);
+    if (info != 0)
+        return -1;
+    int rank = 0;
+    for (int j = 0; j < nb; j++)
+        if (s_work[j] > 1e-10 * s_work[0])
+            rank++;
+    return rank;
+}
+
+void kbd_project_off(size_t m, int ld, int r, const double *U, const double *y, double *yt)
+{
+    if (yt != y)
+        memcpy(yt, y, sizeof(double) * m);
+    for (int k = 0; k < r; k++) {
+        double dot = 0;
+        for (size_t i = 0; i < m; i++)
+            dot += U[i * ld + k] * y[i];
+        for (size_t i = 0; i < m; i++)
+            yt[i] -= dot * U[i * ld + k];
+    }
+}
+
+/* Orthonormal basis U of each group's base design (thin SVD of the column-scaled fit
+ * rows, LAPACK dgesdd; directions below 1e-10 s_max dropped, so a phase absent from a
+ * group's fit data costs rank, not accuracy) and the force projected off it. Cached:
+ * only the derived changes and the velocity estimate change it. */
+static int base_projection(ctx *c, const spec *s)
+{
+    derived dv;
+    int nb = c->nb, rc;
+
+    kbd_spec_derive(c, s, &dv);
+    if (c->cache_valid && derived_equal(&dv, &c->cache_dv) && c->alt == c->cache_alt)
+        return KB_OK;
+    for (size_t gi = 0; gi < c->ngroups; gi++)
+        c->g[gi].nfit = 0;
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role != ROLE_FIT)
+            continue;
+        if ((rc = build_run(c, d, s, 1, 0)))
+            return rc;
+        dgroup *g = &c->g[d->group];
+        for (size_t i = 0; i < d->nw; i++) {
+            if (!d->sel[i])
+                continue;
+            memcpy(g->A + g->nfit * nb, d->A + i * nb, sizeof(double) * nb);
+            g->y[g->nfit] = d->r->force[d->w0 + i];
+            g->nfit++;
+        }
+    }
+    for (size_t gi = 0; gi < c->ngroups; gi++) {
+        dgroup *g = &c->g[gi];
+        if (g->nfit < (size_t)nb)
+            return kb_error(KB_EINVAL, "dial setting F%03dE%03d: %zu fit samples for %d coefficients",
+                            g->df, g->de, g->nfit, nb);
+        g->rank = kbd_orth_basis(g->nfit, nb, g->A, c->svd_a, c->svd_s, c->svd_vt, g->U);
+        if (g->rank < 0)
+            return kb_error(KB_ENUMERIC, "dial setting F%03dE%03d: SVD of the base design failed", g->df,
+                            g->de);
+        kbd_project_off(g->nfit, nb, g->rank, g->U, g->y, g->yt);
+    }
+    c->cache_valid = 1;
+    c->cache_dv = dv;
+    c->cache_alt = c->alt;
+    return KB_OK;
+}
+
+/* Fit a spec on the fit set: shared effect coefficients gamma (with standard errors
+ * and each column's R² on the base design and the other columns), fit RSS. */
+int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
+{
+    int rc, kz = kbd_spec_kz(c, s), nb = c->nb;
+    memset(fr, 0, sizeof *fr);
+    fr->kz = kz;
+    if (kz > KZ_MAX)
+        return kb_error(KB_EINVAL, "too many effect columns (%d)", kz);
+    if ((rc = base_projection(c, s)))
+        return rc;
+    if (kz == 0) {
+        double rss = 0;
+        for (size_t gi = 0; gi < c->ngroups; gi++)
+            for (size_t i = 0; i < c->g[gi].nfit; i++)
+                rss += c->g[gi].yt[i] * c->g[gi].yt[i];
+        fr->rss = rss;
+        fr->rank_ok = 1;
+        return KB_OK;
+    }
+    /* effect columns on the fit rows, group by group */
+    for (size_t gi = 0; gi < c->ngroups; gi++)
+        c->g[gi].nfit = 0;
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role != ROLE_FIT)
+            continue;
+        if ((rc = build_run(c, d, s, 0, kz)))
+            return rc;
+        dgroup *g = &c->g[d->group];
+        for (size_t i = 0; i < d->nw; i++) {
+            if (!d->sel[i])
+                continue;
+            memcpy(g->Z + g->nfit * kz, d->Z + i * kz, sizeof(double) * kz);
+            g->nfit++;
+        }
+    }
+    double sstot[KZ_MAX] = {0};
+    size_t N = 0;
+    for (size_t gi = 0; gi < c->ngroups; gi++) {
+        dgroup *g = &c->g[gi];
+        size_t m = g->nfit;
+        for (int j = 0; j < kz; j++) {
+            double mean = 0, ss = 0;
+            for (size_t i = 0; i < m; i++)
+                mean += g->Z[i * kz + j];
+            mean /= (double)m;
+            for (size_t i = 0; i < m; i++) {
+                double dz = g->Z[i * kz + j] - mean;
+                ss += dz * dz;
+            }
+            sstot[j] += ss;
+        }
+        for (size_t i = 0; i < m; i++) {
+            memcpy(c->Zt + (N + i) * kz, g->Z + i * kz, sizeof(double) * kz);
+            c->yt[N + i] = g->yt[i];
+        }
+        for (int k = 0; k < g->rank; k++)
+            for (int j = 0; j < kz; j++) {
+                double dot = 0;
+                for (size_t i = 0; i < m; i++)
+                    dot += g->U[i * nb + k] * g->Z[i * kz + j];
+                for (size_t i = 0; i < m; i++)
+                    c->Zt[(N + i) * kz + j] -= dot * g->U[i * nb + k];
+            }
+        N += m;
+    }
+    kb_lsq_info info;
+    rc = kb_lsq_solve(c->lsq, N, (size_t)kz, c->Zt, c->yt, 0, fr->gamma, fr->se, &info);
+    if (rc && rc != KB_ERANK)
+        return rc;
+    fr->rank_ok = rc == KB_OK;
+    kb_error_clear();
+    fr->rss = info.rss;
+    /* Standard errors: degrees of freedom of the whole problem, not just gamma's. */
+    size_t pt = (size_t)kz;
+    for (size_t gi = 0; gi < c->ngroups; gi++)
+        pt += (size_t)c->g[gi].rank;
+    double dof_fix = N > pt ? sqrt((double)(N - kz) / (double)(N - pt)) : NAN;
+    for (int j = 0; j < kz; j++)
+        fr->se[j] *= dof_fix;
+    /* R² of each column on the base and the other columns: from the inverse Gram
+     * matrix of the projected columns, 1/(G^-1)_jj is the residual sum of squares of
+     * column j regressed on the others (ratio to its centred sum of squares). */
+    double G[KZ_MAX * KZ_MAX];
+    for (int j = 0; j < kz; j++)
+        for (int k = 0; k <= j; k++) {
+            double sum = 0;
+            for (size_t i = 0; i < N; i++)
+                sum += c->Zt[i * kz + j] * c->Zt[i * kz + k];
+            G[j * kz + k] = G[k * kz + j] = sum;
+        }
+    double Gs[KZ_MAX * KZ_MAX], dsc[KZ_MAX];
+    for (int j = 0; j < kz; j++)
+        dsc[j] = G[j * kz + j] > 0 ? sqrt(G[j * kz + j]) : 1;
+    for (int j = 0; j < kz; j++)
+        for (int k = 0; k < kz; k++)
+            Gs[j * kz + k] = G[j * kz + k] / (dsc[j] * dsc[k]);
+    int ok = LAPACKE_dpotrf(LAPACK_ROW_MAJOR, 'L', kz, Gs, kz) == 0 &&
+             LAPACKE_dpotri(LAPACK_ROW_MAJOR, 'L', kz, Gs, kz) == 0;
+    for (int j = 0; j < kz; j++) {
+        double resid = ok ? 1.0 / (Gs[j * kz + j] / (dsc[j] * dsc[j])) : 0;
+        if (ok && !(Gs[j * kz + j] > 0))
+            resid = 0;
+        fr->r2col[j] = sstot[j] > 0 ? 1.0 - resid / sstot[j] : 1.0;
+        if (fr->r2col[j] < 0)
+            fr->r2col[j] = 0;
+    }
+    return KB_OK;
+}
+
+/* After fit_spec: base coefficients per group given gamma, and predictions with their
+ * errors on every run window (into d->e_new, and force into d->p_ext). */
+int kbd_predict(ctx *c, const spec *s, const fitres *fr, int heldout_only)
+{
+    int rc, kz = fr->kz, nb = c->nb;
+    kb_lsq_info info;
+    /* base_projection left the fit rows of A_g, y_g (and fit_spec Z_g) in place */
+    for (size_t gi = 0; gi < c->ngroups; gi++) {
+        dgroup *g = &c->g[gi];
+        for (size_t i = 0; i < g->nfit; i++) {
+            double r = g->y[i];
+            for (int j = 0; j < kz; j++)
+                r -= g->Z[i * kz + j] * fr->gamma[j];
+            c->tmp[i] = r;
+        }
+        rc = kb_lsq_solve(c->lsq, g->nfit, (size_t)nb, g->A, c->tmp, 0, g->beta, g->se, &info);
+        if (rc && rc != KB_ERANK)
+            return rc;
+        kb_error_clear();
+    }
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role == ROLE_UNUSED || (heldout_only && d->role != ROLE_HELDOUT))
+            continue;
+        if ((rc = build_run(c, d, s, 1, kz)))
+            return rc;
+        const dgroup *g = &c->g[d->group];
+        for (size_t i = 0; i < d->nw; i++) {
+            double f = 0;
+            for (int j = 0; j < nb; j++)
+                f += d->A[i * nb + j] * g->beta[j];
+            for (int j = 0; j < kz; j++)
+                f += d->Z[i * kz + j] * fr->gamma[j];
+            d->p_ext[i] = f;
+            d->e_new[i] = d->r->force[d->w0 + i] - f;
+        }
+    }
+    return KB_OK;
+}
+
+/* R² of an effect's fitted contribution Z_e gamma_e on the base design and the other
+ * effects in the model: near 1 means the model could already produce (almost) the
+ * same force, so the data cannot tell the effect from the base (confounding). */
+double kbd_contrib_r2(ctx *c, const fitres *fr, int col0, int ncol)
+{
+    int kz = fr->kz, ko = kz - ncol;
+    size_t N = 0;
+    double sstot = 0, resid = 0;
+    for (size_t gi = 0; gi < c->ngroups; gi++) {
+        dgroup *g = &c->g[gi];
+        double mean = 0;
+        for (size_t i = 0; i < g->nfit; i++) {
+            double v = 0;
+            for (int j = 0; j < ncol; j++)
+                v += g->Z[i * kz + col0 + j] * fr->gamma[col0 + j];
+            mean += v;
+        }
+        mean /= (double)(g->nfit ? g->nfit : 1);
+        for (size_t i = 0; i < g->nfit; i++) {
+            double v = 0;
+            for (int j = 0; j < ncol; j++)
+                v += g->Z[i * kz + col0 + j] * fr->gamma[col0 + j];
+            sstot += (v - mean) * (v - mean);
+        }
+        N += g->nfit;
+    }
+    if (!(sstot > 0))
+        return NAN;
+    /* contribution projected off the base: Zt_e gamma_e */
+    double *cv = c->tmp, *Zo = c->svd_a;
+    for (size_t i = 0; i < N; i++) {
+        double v = 0;
+        for (int j = 0; j < ncol; j++)
+            v += c->Zt[i * kz + col0 + j] * fr->gamma[col0 + j];
+        cv[i] = v;
+    }
+    if (ko > 0) {
+        double gam[KZ_MAX], se[KZ_MAX];
+        kb_lsq_info info;
+        for (size_t i = 0; i < N; i++) {
+            int q = 0;
+            for (int j = 0; j < kz; j++)
+                if (j < col0 || j >= col0 + ncol)
+                    Zo[i * ko + q++] = c->Zt[i * kz + j];
+        }
+        int rc = kb_lsq_solve(c->lsq, N, (size_t)ko, Zo, cv, 0, gam, se, &info);
+        kb_error_clear();
+        if (rc && rc != KB_ERANK)
+            return NAN;
+        resid = info.rss;
+    } else {
+        for (size_t i = 0; i < N; i++)
+            resid += cv[i] * cv[i];
+    }
+    double r2 = 1 - resid / sstot;
+    return r2 < 0 ? 0 : r2;
+}
+/* Lag-1 autocorrelation of the fit-set residual e_new (for standard-error inflation)
+ * and the decorrelation time (first lag below 1/e). */
+void kbd_residual_corr(ctx *c, int role, double *rho1, double *tdec)
+{
+    double s0 = 0, s1 = 0;
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role != role)
+            continue;
+        for (size_t i = 0; i < d->nw; i++)
+            if (d->sel[i]) {
+                s0 += d->e_new[i] * d->e_new[i];
+                if (i + 1 < d->nw && d->sel[i + 1])
+                    s1 += d->e_new[i] * d->e_new[i + 1];
+            }
+    }
+    *rho1 = s0 > 0 ? s1 / s0 : 0;
+    *tdec = 0;
+    for (int lag = 1; lag < 2000; lag++) {
+        double a = 0, b = 0, dtsum = 0;
+        size_t cnt = 0;
+        for (size_t r = 0; r < c->nruns; r++) {
+            drun *d = &c->runs[r];
+            if (d->role != role)
+                continue;
+            for (size_t i = 0; i + lag < d->nw; i++)
+                if (d->sel[i] && d->sel[i + lag]) {
+                    a += d->e_new[i] * d->e_new[i + lag];
+                    b += d->e_new[i] * d->e_new[i];
+                    dtsum += d->r->time[d->w0 + i + lag] - d->r->time[d->w0 + i];
+                    cnt++;
+                }
+        }
+        if (!cnt || !(b > 0))
+            break;
+        if (a / b < exp(-1)) {
+            *tdec = dtsum / (double)cnt;
+            break;
+        }
+    }
+}
+
+void kbd_set_cur_from_new(ctx *c)
+{
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role != ROLE_UNUSED)
+            memcpy(d->e_cur, d->e_new, sizeof(double) * d->nw);
+    }
+}
+
+int kbd_refit_current(ctx *c, const spec *s, fitres *fr)
+{
+    int rc = kbd_fit_spec(c, s, fr);
+    if (!rc)
+        rc = kbd_predict(c, s, fr, 0);
+    if (!rc)
+        kbd_set_cur_from_new(c);
+    return rc;
+}

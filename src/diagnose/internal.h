@@ -1,0 +1,244 @@
+/* internal.h — the diagnosis engine's working state, shared by the files of
+ * src/diagnose/ (never installed; the API is kb_diagnose.h).
+ *
+ * Structure of every fit. Runs are grouped by dial setting g. The model force is
+ *     F = A_g(theta) beta_g + Z(theta) gamma
+ * with A_g the base design (kb_model_design on the phase weights), beta_g the base
+ * coefficients of group g, Z the regressors of the effects in the model (shared by all
+ * groups: one friction level, one mass, one lag for the whole campaign) and theta the
+ * parameters inside the effects (time constants, friction velocity, hum frequency,
+ * switch constants). For fixed theta this is linear; gamma is found after projecting
+ * Z and F on the orthogonal complement of each group's base design (Frisch–Waugh–
+ * Lovell, fit.c), which is exact and keeps every problem small. theta is found by a
+ * 1-D search of the fit-set residual sum of squares (search.c).
+ *
+ * Files: effects.c (the table of effects: one const struct of operations each),
+ * fit.c (design, projection, fit, prediction), search.c (theta), bootstrap.c (the
+ * held-out test), candidate.c (one candidate fitted and measured), select.c (the
+ * greedy rounds and the named tests of a verdict), setup.c (roles, velocity, buffers),
+ * where.c ("where wrong"), report.c (final parameters, per-run series), save.c,
+ * diagnose.c (the outline).
+ */
+#ifndef KB_DIAG_INTERNAL_H
+#define KB_DIAG_INTERNAL_H
+
+#include <gsl/gsl_rng.h>
+#include <stddef.h>
+
+#include "kb_diagnose.h"
+
+#define KZ_MAX 16
+#define ROLE_UNUSED 0
+#define ROLE_FIT 1
+#define ROLE_HELDOUT 2
+#define ROLE_OTHER 3
+
+typedef struct ctx ctx;
+typedef struct cand_eval cand_eval;
+
+/* What the effects of a spec change in the base model (derive operation). */
+typedef struct derived {
+    kb_switch_params sw; /* switch constants (latch rates, switch positions) */
+    double lag;          /* force_lag tau [s] (0: none) */
+    double visc;         /* viscosity_drift beta [1/s] (0: none) */
+} derived;
+
+/* One run window's inputs to an effect's columns. */
+typedef struct colin {
+    size_t nw;
+    const double *t, *x, *v, *a; /* time, smoothed position, velocity, acceleration */
+    const double *W;             /* nw x np phase weights */
+    int np;
+} colin;
+
+enum { SEARCH_NONE = 0, SEARCH_LOG = 1, SEARCH_LIN = 2 };
+
+/* An effect: how it enters the model (effects.c has the table and the recipe). */
+typedef struct effect_ops {
+    kb_effect id;
+    int search;                  /* SEARCH_*: how theta is searched */
+    double lo, hi;               /* admissible range of theta (search range) */
+    const char *theta_name, *theta_unit;
+    int needs_latch;             /* only for models with a latch (2- and 4-phase) */
+    int xfit;                    /* theta by cross-fitting on the held-out halves */
+    int after_lag;               /* enters the signal chain after force_lag */
+    /* regressor columns (NULL: none); col points at the effect's first column of a
+     * row-major nw x kz block */
+    int (*ncols)(const ctx *c);
+    void (*columns)(const ctx *c, const colin *in, double theta, double *col, int kz);
+    /* changes to the base model (NULL: none) */
+    void (*derive)(double theta, derived *dv);
+    /* parameters in SI from its coefficients gm (standard errors se, already
+     * inflated) and theta (th_se) */
+    void (*params)(const ctx *c, const double *gm, const double *se, int ncol, double theta, double th_se,
+                   kb_diag_effect *out);
+    /* the sign its physics allows (NULL: any) */
+    int (*admissible)(const kb_diag_effect *e);
+} effect_ops;
+
+const effect_ops *kbd_effect(kb_effect e);
+void kbd_add_param(kb_diag_effect *e, const char *name, const char *unit, double value, double se);
+
+typedef struct act {
+    kb_effect e;
+    double theta;
+} act;
+
+/* A model: the effects in it, in order (their columns in this order). */
+typedef struct spec {
+    int n;
+    act a[KB_EFFECT_COUNT];
+} spec;
+
+typedef struct drun {
+    const kb_run *r;
+    int group, role;
+    int gait;             /* 1: gait cycles; 0: one record (imported) */
+    size_t n;             /* whole run */
+    double *xs[2], *v[2], *acc[2]; /* smoothed position, velocity, acceleration per estimate */
+    size_t w0, nw;        /* work window [w0, w0 + nw) */
+    unsigned char *sel;   /* nw: sample is in the fit or evaluation selection */
+    double *Wdef[1];      /* nw x np: weights with the default switch constants (first
+                             velocity estimate) */
+    double *W, *A, *Z;    /* scratch shared by all runs (ctx), used right after building:
+                             weights of the spec, base design, effect columns */
+    double *e_base, *e_cur, *e_new, *p_base, *p_ext;
+    int *block;           /* nw: bootstrap block of held-out samples (-1 otherwise) */
+    int half;             /* held-out half for cross-fitting (0 or 1) */
+} drun;
+
+typedef struct dgroup {
+    int df, de;
+    size_t nfit;          /* fit rows */
+    double *A, *y, *Z, *U; /* nfit x nb, nfit, nfit x KZ_MAX, nfit x nb */
+    int rank;
+    double *yt;           /* y projected off the base (nfit) */
+    double beta[3 * KB_MODEL_MAX_PHASES], se[3 * KB_MODEL_MAX_PHASES];
+} dgroup;
+
+struct ctx {
+    const kb_diag_options *opt;
+    kb_model_kind kind;
+    int np, nb;
+    size_t nruns;
+    drun *runs;
+    size_t ngroups;
+    dgroup *g;
+    int alt;              /* which velocity estimate is in use */
+    kb_lsq *lsq;
+    size_t nfit_total, nmax_run;
+    double *Zt, *yt, *scratchW, *svd_a, *svd_s, *svd_vt, *tmp;
+    double *sW, *sA, *sZ; /* per-run scratch, one window long */
+    /* cache of the base projection */
+    int cache_valid;
+    derived cache_dv;
+    int cache_alt;
+    /* bootstrap */
+    int nblocks;
+    double block_s;
+    double *bs_cur, *bs_new; /* per block sums of squared errors */
+    gsl_rng *rng;
+    double ho_var;
+    int halves;           /* held-out runs fall into two halves (cross-fitting) */
+    double *xfit_e;       /* sum of nw over runs: scratch for cross-fitted errors */
+    double dt_med;        /* typical sample period of the fit runs [s] */
+    double t_max;         /* longest run time of the evaluated runs [s] */
+    char msg[256];
+    char vdesc[96];
+};
+
+typedef struct fitres {
+    int kz;
+    double gamma[KZ_MAX], se[KZ_MAX];
+    double rss;           /* fit set */
+    double r2col[KZ_MAX]; /* R² of each effect column on everything else */
+    int rank_ok;
+} fitres;
+
+/* One candidate effect fitted with the current model and measured on held-out data. */
+struct cand_eval {
+    int ok;
+    act a;
+    fitres fr;
+    double rss_fit, curv;
+    double gain, p, lo, hi, rmse_before, rmse_after;
+    double r2max;
+    int col0, ncol;
+    int xfit;
+    double xfit_se;
+    int at_edge;          /* theta at an end of its admissible range */
+};
+
+/* diagnose.c */
+void kbd_progress(ctx *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
+/* fit.c */
+int kbd_ncols(const ctx *c, kb_effect e);
+int kbd_spec_kz(const ctx *c, const spec *s);
+void kbd_spec_derive(const ctx *c, const spec *s, derived *dv);
+int kbd_spec_has(const spec *s, kb_effect e);
+void kbd_spec_remove(spec *s, kb_effect e);
+void kbd_lag_filter(size_t n, const double *t, double tau, double *col, size_t stride);
+int kbd_fit_spec(ctx *c, const spec *s, fitres *fr);
+int kbd_predict(ctx *c, const spec *s, const fitres *fr, int heldout_only);
+/* fit and predict the model, then its errors are the current ones (e_cur) */
+int kbd_refit_current(ctx *c, const spec *s, fitres *fr);
+void kbd_set_cur_from_new(ctx *c);
+double kbd_contrib_r2(ctx *c, const fitres *fr, int col0, int ncol);
+void kbd_residual_corr(ctx *c, int role, double *rho1, double *tdec);
+/* Orthonormal basis (thin SVD) of an m x nb row-major design, columns scaled to unit
+ * norm first; directions below 1e-10 s_max dropped. U: m x nb; returns the rank, or
+ * -1 when LAPACK fails. a_work: m x nb. */
+int kbd_orth_basis(size_t m, int nb, const double *A, double *a_work, double *s_work, double *vt_work,
+                   double *U);
+/* y - U_r U_r^T y (U: m x ld, first r columns), into yt */
+void kbd_project_off(size_t m, int ld, int r, const double *U, const double *y, double *yt);
+
+/* search.c */
+typedef struct search_win {
+    double lo, hi;        /* lo < hi: search only theta in [lo, hi] (fewer grid points) */
+} search_win;
+/* mode 0: fit-set RSS; 1, 2: held-out squared error of half 0, 1; 3: both halves.
+ * curv: RSS'' in theta at the minimum (mode 0; NaN otherwise). at_edge: the minimum
+ * is at an end of the admissible range (the data want a value outside it). */
+int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, double *rss_out,
+               double *curv, int *at_edge);
+/* Grid of ng points over [lo, hi], then Brent (GSL) around the best interior grid
+ * point to tolerance tol; f(u, p) is minimised. Returns the minimiser, *fmin its
+ * value, *bi the grid index of the best grid point. */
+double kbd_grid_brent(double (*f)(double, void *), void *p, double lo, double hi, int ng, double tol,
+                      double *fmin, int *bi);
+
+/* bootstrap.c */
+/* Block bootstrap of gain = 1 - sum(new) / sum(cur) over nb blocks: p = share of
+ * B replicates with gain <= 0 (plus one), lo/hi: its 95 % interval. */
+void kbd_block_bootstrap(gsl_rng *rng, unsigned long seed, int B, int nb, const double *cur,
+                         const double *nw, double *gain, double *p, double *lo, double *hi);
+void kbd_bootstrap(ctx *c, double *gain, double *p, double *lo, double *hi);
+double kbd_heldout_rmse(ctx *c, int which_new);
+
+/* candidate.c */
+int kbd_eval_candidate(ctx *c, const spec *model, kb_effect e, cand_eval *ce);
+void kbd_fill_effect(ctx *c, const cand_eval *ce, int round, double sigma2, double infl, kb_diag_effect *o);
+void kbd_effect_params(ctx *c, const cand_eval *ce, double sigma2_fit, double infl, kb_diag_effect *out);
+
+/* select.c */
+int kbd_select_causes(ctx *c, kb_diag_report *rep, spec *model);
+int kbd_backfit(ctx *c, spec *model);
+
+/* setup.c */
+int kbd_setup(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_options *opt);
+int kbd_make_blocks(ctx *c, double tdec);
+void kbd_ctx_free(ctx *c);
+
+/* where.c */
+void kbd_where_wrong(ctx *c, int use_ext, kb_diag_where *w);
+
+/* report.c */
+int kbd_report_base(ctx *c, kb_diag_report *rep);
+int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model);
+int kbd_report_runs(ctx *c, kb_diag_report *rep);
+void kbd_report_where(ctx *c, kb_diag_report *rep);
+int kbd_push_effect(kb_diag_effect **arr, size_t *n, size_t *cap, const kb_diag_effect *e);
+
+#endif

@@ -1,0 +1,257 @@
+/* report.c — the report of a diagnosis: the base model's coefficients and errors,
+ * the final parameters of the causes, per-run metrics and series, pooled metrics
+ * and "where wrong" before and after. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+#include "kb_error.h"
+
+int kbd_push_effect(kb_diag_effect **arr, size_t *n, size_t *cap, const kb_diag_effect *e)
+{
+    if (*n == *cap) {
+        size_t nc = *cap ? 2 * *cap : 16;
+        kb_diag_effect *na = realloc(*arr, nc * sizeof *na);
+        if (!na)
+            return kb_error(KB_ENOMEM, "diagnose: out of memory");
+        *arr = na;
+        *cap = nc;
+    }
+    (*arr)[(*n)++] = *e;
+    return KB_OK;
+}
+
+/* Held-out force variance about each run's mean (for explained shares). */
+static double heldout_variance(const ctx *c)
+{
+    double ss = 0;
+    size_t n = 0;
+    for (size_t r = 0; r < c->nruns; r++) {
+        const drun *d = &c->runs[r];
+        if (d->role != ROLE_HELDOUT)
+            continue;
+        double m = 0;
+        size_t k = 0;
+        for (size_t i = 0; i < d->nw; i++)
+            if (d->block[i] >= 0)
+                m += d->r->force[d->w0 + i], k++;
+        m /= (double)(k ? k : 1);
+        for (size_t i = 0; i < d->nw; i++)
+            if (d->block[i] >= 0)
+                ss += (d->r->force[d->w0 + i] - m) * (d->r->force[d->w0 + i] - m);
+        n += k;
+    }
+    return n ? ss / (double)n : 0;
+}
+
+/* After the base fit: its coefficients per group, its errors kept (e_base, p_base),
+ * the bootstrap blocks (from the held-out residual's correlation time). */
+int kbd_report_base(ctx *c, kb_diag_report *rep)
+{
+    double rho_ho, tdec;
+    int rc;
+    rep->ngroups = c->ngroups;
+    rep->groups = calloc(c->ngroups, sizeof *rep->groups);
+    if (!rep->groups)
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    for (size_t gi = 0; gi < c->ngroups; gi++) {
+        kb_diag_group *G = &rep->groups[gi];
+        G->dial_flexion = c->g[gi].df;
+        G->dial_extension = c->g[gi].de;
+        G->ncoef = c->nb;
+        memcpy(G->coef_before, c->g[gi].beta, sizeof(double) * c->nb);
+        memcpy(G->se_before, c->g[gi].se, sizeof(double) * c->nb);
+    }
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role == ROLE_UNUSED)
+            continue;
+        memcpy(d->e_base, d->e_new, sizeof(double) * d->nw);
+        memcpy(d->p_base, d->p_ext, sizeof(double) * d->nw);
+    }
+    kbd_set_cur_from_new(c);
+    kbd_residual_corr(c, ROLE_HELDOUT, &rho_ho, &tdec);
+    if ((rc = kbd_make_blocks(c, tdec)))
+        return rc;
+    rep->nblocks = c->nblocks;
+    c->ho_var = rep->heldout_var = heldout_variance(c);
+    rep->block_s = c->block_s;
+    if (c->nblocks < 4)
+        return kb_error(KB_EINVAL, "diagnose: only %d held-out blocks (cycles); too few to test anything",
+                        c->nblocks);
+    return KB_OK;
+}
+
+/* Final parameters of one cause from the final fit; the inner parameter keeps the
+ * standard error found when it was selected (its curvature, or the cross-fit spread). */
+static void final_params(ctx *c, const cand_eval *ce, double sigma2, double infl, kb_diag_effect *cause)
+{
+    const char *thn = kbd_effect(cause->effect)->theta_name;
+    double th_se = NAN;
+    char det[96];
+    for (int q = 0; q < cause->nparam; q++)
+        if (thn && !strcmp(cause->param[q].name, thn))
+            th_se = cause->param[q].se;
+    snprintf(det, sizeof det, "%s", cause->detail);
+    kbd_effect_params(c, ce, sigma2, infl, cause);
+    for (int q = 0; q < cause->nparam; q++)
+        if (thn && !strcmp(cause->param[q].name, thn))
+            cause->param[q].se = th_se;
+    if (det[0] && cause->effect != KB_EFFECT_QUADRATIC)
+        snprintf(cause->detail, sizeof cause->detail, "%s", det);
+}
+
+/* The extended model refitted: the causes' final parameters, switch constants and
+ * base coefficients after. */
+int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model)
+{
+    fitres fr;
+    double rho, tdec;
+    derived dv;
+    int rc = kbd_fit_spec(c, model, &fr);
+    if (rc || (rc = kbd_predict(c, model, &fr, 0)))
+        return rc;
+    kbd_residual_corr(c, ROLE_FIT, &rho, &tdec);
+    if (rho > 0.995)
+        rho = 0.995;
+    double infl = rho > 0 ? sqrt((1 + rho) / (1 - rho)) : 1;
+    double sigma2 = fr.rss / (double)(c->nfit_total > 1 ? c->nfit_total - 1 : 1);
+    int col = 0;
+    for (int i = 0; i < model->n; i++) {
+        cand_eval ce;
+        memset(&ce, 0, sizeof ce);
+        ce.a = model->a[i];
+        ce.fr = fr;
+        ce.col0 = col;
+        ce.ncol = kbd_ncols(c, model->a[i].e);
+        col += ce.ncol;
+        for (size_t j = 0; j < rep->ncauses; j++)
+            if (rep->causes[j].effect == model->a[i].e)
+                final_params(c, &ce, sigma2, infl, &rep->causes[j]);
+    }
+    kbd_spec_derive(c, model, &dv);
+    rep->sw_after = dv.sw;
+    for (size_t gi = 0; gi < c->ngroups; gi++) {
+        memcpy(rep->groups[gi].coef_after, c->g[gi].beta, sizeof(double) * c->nb);
+        memcpy(rep->groups[gi].se_after, c->g[gi].se, sizeof(double) * c->nb);
+    }
+    return KB_OK;
+}
+
+/* One run's metrics before and after and its series over the selected samples. */
+static int report_run(const drun *d, kb_diag_run *R)
+{
+    static const char *const roles[] = {"unused", "fit", "held-out", "other"};
+    snprintf(R->id, sizeof R->id, "%s", d->r->info.id);
+    snprintf(R->role, sizeof R->role, "%s", roles[d->role]);
+    R->group = d->group;
+    if (d->role == ROLE_UNUSED)
+        return KB_OK;
+    const double *y = d->r->force + d->w0;
+    kb_metrics_compute(d->nw, y, d->p_base, d->sel, &R->before);
+    kb_metrics_compute(d->nw, y, d->p_ext, d->sel, &R->after);
+    size_t ns = 0;
+    for (size_t i = 0; i < d->nw; i++)
+        ns += d->sel[i];
+    R->n = ns;
+    R->time = malloc(sizeof(double) * ns);
+    R->gait_phase = malloc(sizeof(double) * ns);
+    R->measured = malloc(sizeof(double) * ns);
+    R->base = malloc(sizeof(double) * ns);
+    R->extended = malloc(sizeof(double) * ns);
+    if (!R->time || !R->gait_phase || !R->measured || !R->base || !R->extended)
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    size_t k = 0;
+    for (size_t i = 0; i < d->nw; i++)
+        if (d->sel[i]) {
+            R->time[k] = d->r->time[d->w0 + i];
+            R->gait_phase[k] = d->r->phase[d->w0 + i];
+            R->measured[k] = y[i];
+            R->base[k] = d->p_base[i];
+            R->extended[k] = d->p_ext[i];
+            k++;
+        }
+    return KB_OK;
+}
+
+/* Metrics pooled over the runs of one role (from the per-run series). */
+static int pooled(ctx *c, const kb_diag_report *rep, int role, kb_metrics *mb, kb_metrics *ma)
+{
+    size_t n = 0, k = 0;
+    for (size_t r = 0; r < c->nruns; r++)
+        if (c->runs[r].role == role)
+            n += rep->runs[r].n;
+    double *ym = malloc(sizeof(double) * (n + 1)), *yb = malloc(sizeof(double) * (n + 1)),
+           *ye = malloc(sizeof(double) * (n + 1));
+    int rc = KB_OK;
+    memset(mb, 0, sizeof *mb);
+    memset(ma, 0, sizeof *ma);
+    if (!ym || !yb || !ye)
+        rc = kb_error(KB_ENOMEM, "diagnose: out of memory");
+    for (size_t r = 0; r < c->nruns && !rc; r++) {
+        if (c->runs[r].role != role)
+            continue;
+        memcpy(ym + k, rep->runs[r].measured, sizeof(double) * rep->runs[r].n);
+        memcpy(yb + k, rep->runs[r].base, sizeof(double) * rep->runs[r].n);
+        memcpy(ye + k, rep->runs[r].extended, sizeof(double) * rep->runs[r].n);
+        k += rep->runs[r].n;
+    }
+    if (!rc) {
+        kb_metrics_compute(n, ym, yb, NULL, mb);
+        kb_metrics_compute(n, ym, ye, NULL, ma);
+        kb_error_clear();
+    }
+    free(ym);
+    free(yb);
+    free(ye);
+    return rc;
+}
+
+int kbd_report_runs(ctx *c, kb_diag_report *rep)
+{
+    int rc;
+    rep->nruns = c->nruns;
+    rep->runs = calloc(c->nruns, sizeof *rep->runs);
+    if (!rep->runs)
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    for (size_t r = 0; r < c->nruns; r++)
+        if ((rc = report_run(&c->runs[r], &rep->runs[r])))
+            return rc;
+    if ((rc = pooled(c, rep, ROLE_HELDOUT, &rep->before.heldout, &rep->after.heldout)))
+        return rc;
+    return pooled(c, rep, ROLE_FIT, &rep->before.fit, &rep->after.fit);
+}
+
+static void swap_base_new(ctx *c)
+{
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role != ROLE_UNUSED) {
+            double *tmp = d->e_new;
+            d->e_new = d->e_base;
+            d->e_base = tmp;
+        }
+    }
+}
+
+/* "Where wrong" before and after (the pooled metrics kept), and the decorrelation
+ * times of both residuals. */
+void kbd_report_where(ctx *c, kb_diag_report *rep)
+{
+    kb_metrics h0 = rep->before.heldout, h1 = rep->after.heldout, f0 = rep->before.fit, f1 = rep->after.fit;
+    double rho, td;
+    kbd_where_wrong(c, 0, &rep->before);
+    kbd_where_wrong(c, 1, &rep->after);
+    rep->before.heldout = h0;
+    rep->after.heldout = h1;
+    rep->before.fit = f0;
+    rep->after.fit = f1;
+    swap_base_new(c);
+    kbd_residual_corr(c, ROLE_HELDOUT, &rho, &td);
+    rep->before.decorrelation_s = td;
+    swap_base_new(c);
+    kbd_residual_corr(c, ROLE_HELDOUT, &rho, &td);
+    rep->after.decorrelation_s = td;
+}

@@ -1,0 +1,192 @@
+/* search.c — theta, the parameter inside an effect: a grid over its admissible range
+ * (log or linear), then Brent (GSL) around the best grid point; the curvature of the
+ * objective there gives theta's standard error. */
+#include <gsl/gsl_errno.h>
+#include <gsl/gsl_min.h>
+#include <math.h>
+#include <string.h>
+
+#include "internal.h"
+#include "kb_error.h"
+
+typedef struct sctx {
+    ctx *c;
+    spec s;   /* the trial spec; the candidate is its last entry */
+    int bad;
+    int mode; /* 0: fit-set RSS; 1, 2: held-out squared error of half 0, 1; 3: both */
+} sctx;
+
+static double search_obj(double th, void *p)
+{
+    sctx *sc = p;
+    fitres fr;
+    sc->s.a[sc->s.n - 1].theta = th;
+    if (kbd_fit_spec(sc->c, &sc->s, &fr)) {
+        sc->bad = 1;
+        return HUGE_VAL;
+    }
+    if (sc->mode == 0)
+        return fr.rss;
+    if (kbd_predict(sc->c, &sc->s, &fr, 1)) {
+        sc->bad = 1;
+        return HUGE_VAL;
+    }
+    double ss = 0;
+    for (size_t r = 0; r < sc->c->nruns; r++) {
+        drun *d = &sc->c->runs[r];
+        if (d->role != ROLE_HELDOUT || (sc->mode != 3 && d->half != sc->mode - 1))
+            continue;
+        for (size_t i = 0; i < d->nw; i++)
+            if (d->block[i] >= 0)
+                ss += d->e_new[i] * d->e_new[i];
+    }
+    return ss;
+}
+
+static double to_u(const effect_ops *ed, double th) { return ed->search == SEARCH_LOG ? log(th) : th; }
+static double from_u(const effect_ops *ed, double u) { return ed->search == SEARCH_LOG ? exp(u) : u; }
+
+static double search_obj_u(double u, void *p)
+{
+    sctx *sc = p;
+    const effect_ops *ed = kbd_effect(sc->s.a[sc->s.n - 1].e);
+    return search_obj(from_u(ed, u), p);
+}
+
+
+/* Mains at 50 or 60 Hz, +-1 Hz. The fit RSS ripples in f with period ~1/record, so
+ * first a periodogram of the current fit residual on a 0.005 Hz grid (cheap: no
+ * refit); the full fits are then made around its peak. */
+static double hum_peak(const ctx *c)
+{
+    enum { NF = 401 };
+    double P[2][NF], bestP = -1, f0 = 50;
+    memset(P, 0, sizeof P);
+    for (size_t r = 0; r < c->nruns; r++) {
+        const drun *d = &c->runs[r];
+        if (d->role != ROLE_FIT)
+            continue;
+        double a[2][NF], b[2][NF];
+        memset(a, 0, sizeof a);
+        memset(b, 0, sizeof b);
+        for (size_t k = 0; k < d->nw; k++) {
+            if (!d->sel[k])
+                continue;
+            double tk = d->r->time[d->w0 + k], e = d->e_cur[k];
+            /* exp(i 2 pi f t) stepped in f by a rotor: two sincos per sample instead
+             * of one per sample and frequency */
+            double sd = sin(2 * M_PI * 0.005 * tk), cd = cos(2 * M_PI * 0.005 * tk);
+            for (int w = 0; w < 2; w++) {
+                double f = w ? 59.0 : 49.0, sn = sin(2 * M_PI * f * tk), cs = cos(2 * M_PI * f * tk);
+                for (int i = 0; i < NF; i++) {
+                    a[w][i] += e * sn;
+                    b[w][i] += e * cs;
+                    double s2 = sn * cd + cs * sd;
+                    cs = cs * cd - sn * sd;
+                    sn = s2;
+                }
+            }
+        }
+        for (int w = 0; w < 2; w++)
+            for (int i = 0; i < NF; i++)
+                P[w][i] += a[w][i] * a[w][i] + b[w][i] * b[w][i];
+    }
+    for (int w = 0; w < 2; w++)
+        for (int i = 0; i < NF; i++)
+            if (P[w][i] > bestP)
+                bestP = P[w][i], f0 = (w ? 59.0 : 49.0) + 0.005 * i;
+    return f0;
+}
+
+/* The grid of an effect's search, in u (log theta for SEARCH_LOG): its admissible
+ * range, except where the physics narrows it. */
+static void search_grid(const ctx *c, const effect_ops *ed, const search_win *win, double *lo, double *hi,
+                        int *ng)
+{
+    *lo = to_u(ed, ed->lo);
+    *hi = to_u(ed, ed->hi);
+    *ng = 14;
+    if (ed->id == KB_EFFECT_MAINS_HUM) {
+        double f0 = hum_peak(c);
+        *lo = f0 - 0.02, *hi = f0 + 0.02, *ng = 9;
+    }
+    if (ed->id == KB_EFFECT_SWITCH_XHY)
+        *lo = 0.2 * c->opt->sw.x_hy, *hi = 5 * c->opt->sw.x_hy;
+    if (ed->id == KB_EFFECT_VISCOSITY && c->t_max > 0) {
+        /* damping from 1/2.5 to 2.5 times its start value over the longest run; an odd
+         * grid has beta = 0 (no drift) on it */
+        *lo = -1.5 / c->t_max, *hi = 1.5 / c->t_max, *ng = 15;
+    }
+    if (win && win->hi > win->lo && win->lo > 0)
+        *lo = to_u(ed, win->lo), *hi = to_u(ed, win->hi), *ng = 7;
+}
+
+double kbd_grid_brent(double (*f)(double, void *), void *p, double lo, double hi, int ng, double tol,
+                      double *fmin, int *bi_out)
+{
+    double gu[64], gf[64], best = HUGE_VAL, bu = lo;
+    int bi = 0;
+    if (ng > 64)
+        ng = 64;
+    for (int i = 0; i < ng; i++) {
+        gu[i] = lo + (hi - lo) * i / (ng - 1);
+        gf[i] = f(gu[i], p);
+        if (gf[i] < best)
+            best = gf[i], bu = gu[i], bi = i;
+    }
+    *bi_out = bi;
+    if (bi > 0 && bi < ng - 1 && gf[bi] < gf[bi - 1] && gf[bi] < gf[bi + 1]) {
+        gsl_min_fminimizer *m = gsl_min_fminimizer_alloc(gsl_min_fminimizer_brent);
+        gsl_function F = {f, p};
+        if (m && gsl_min_fminimizer_set_with_values(m, &F, bu, gf[bi], gu[bi - 1], gf[bi - 1], gu[bi + 1],
+                                                    gf[bi + 1]) == GSL_SUCCESS) {
+            for (int it = 0; it < 40; it++) {
+                if (gsl_min_fminimizer_iterate(m) != GSL_SUCCESS)
+                    break;
+                double l = gsl_min_fminimizer_x_lower(m), u = gsl_min_fminimizer_x_upper(m);
+                if (gsl_min_test_interval(l, u, tol, 0) == GSL_SUCCESS)
+                    break;
+            }
+            bu = gsl_min_fminimizer_x_minimum(m);
+            best = gsl_min_fminimizer_f_minimum(m);
+        }
+        gsl_min_fminimizer_free(m);
+    }
+    *fmin = best;
+    return bu;
+}
+
+int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, double *rss_out,
+               double *curv, int *at_edge)
+{
+    sctx sc = {c, *s, 0, mode};
+    const effect_ops *ed = kbd_effect(sc.s.a[sc.s.n - 1].e);
+    double lo, hi, best;
+    int ng, bi;
+    search_grid(c, ed, win, &lo, &hi, &ng);
+    double h = (hi - lo) / (ng - 1);
+    /* beta's grid spans both signs, so a step is large against a small drift (1e-2 h
+     * would be 5 % of a 0.005 1/s drift); its RSS is smooth and Brent converges fast */
+    double tol = (ed->id == KB_EFFECT_VISCOSITY ? 1e-3 : 1e-2) * h;
+    double bu = kbd_grid_brent(search_obj_u, &sc, lo, hi, ng, tol, &best, &bi);
+    if (sc.bad && !isfinite(best))
+        return kb_error(KB_ENUMERIC, "%s: no valid fit over the search range", kb_effect_name(ed->id));
+    /* at an end of the admissible range itself (not of a narrowed window) */
+    if (at_edge)
+        *at_edge = (bi == 0 && fabs(lo - to_u(ed, ed->lo)) < 1e-12 * (1 + fabs(lo))) ||
+                   (bi == ng - 1 && fabs(hi - to_u(ed, ed->hi)) < 1e-12 * (1 + fabs(hi)));
+    double th = from_u(ed, bu);
+    *theta = th;
+    *rss_out = best;
+    *curv = NAN;
+    if (mode != 0)
+        return KB_OK;
+    /* curvature in theta (not u) for the standard error (fit-set searches only) */
+    double dh = ed->search == SEARCH_LOG ? 0.02 * th : 0.01 * h;
+    if (ed->search == SEARCH_LIN && ed->id != KB_EFFECT_MAINS_HUM && dh <= 0)
+        dh = 1e-9;
+    double fp = search_obj(th + dh, &sc),
+           fm = search_obj(th - dh > 0 || ed->search == SEARCH_LIN ? th - dh : th * 0.98, &sc);
+    *curv = (fp - 2 * best + fm) / (dh * dh);
+    return KB_OK;
+}

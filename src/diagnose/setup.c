@@ -1,0 +1,428 @@
+/* setup.c — the working state of a diagnosis: roles of the runs (fit, held out),
+ * groups by dial setting, velocity and acceleration estimates, selections, buffers,
+ * bootstrap blocks. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+#include "kb_error.h"
+#include "kb_regmap.h"
+#include "kb_signal.h"
+
+/* ---------------------------------------------------------------- setup */
+
+static void drun_free(drun *d)
+{
+    for (int k = 0; k < 2; k++) {
+        free(d->xs[k]);
+        free(d->v[k]);
+        free(d->acc[k]);
+    }
+    free(d->Wdef[0]);
+    free(d->sel);
+    free(d->e_base);
+    free(d->e_cur);
+    free(d->e_new);
+    free(d->p_base);
+    free(d->p_ext);
+    free(d->block);
+}
+
+void kbd_ctx_free(ctx *c)
+{
+    if (c->runs)
+        for (size_t r = 0; r < c->nruns; r++)
+            drun_free(&c->runs[r]);
+    free(c->runs);
+    if (c->g)
+        for (size_t gi = 0; gi < c->ngroups; gi++) {
+            free(c->g[gi].A);
+            free(c->g[gi].y);
+            free(c->g[gi].Z);
+            free(c->g[gi].U);
+            free(c->g[gi].yt);
+        }
+    free(c->g);
+    kb_lsq_free(c->lsq);
+    free(c->Zt);
+    free(c->yt);
+    free(c->scratchW);
+    free(c->sW);
+    free(c->sA);
+    free(c->sZ);
+    free(c->svd_a);
+    free(c->svd_s);
+    free(c->svd_vt);
+    free(c->tmp);
+    free(c->bs_cur);
+    free(c->bs_new);
+    free(c->xfit_e);
+    if (c->rng)
+        gsl_rng_free(c->rng);
+}
+
+static int max_cycle(const kb_run *r)
+{
+    int m = -1;
+    for (size_t i = 0; i < r->n; i++)
+        if (r->cycle[i] > m)
+            m = r->cycle[i];
+    return m;
+}
+
+static int is_selected(const drun *d, size_t i, int fit, int all_cycles, size_t edge)
+{
+    const kb_run *r = d->r;
+    if (r->flags[i] & (KB_FLAG_GAP | KB_FLAG_INTERLOCK))
+        return 0;
+    if (!d->gait)
+        return i >= edge && i + edge < r->n;
+    if (r->cycle[i] < 0)
+        return 0;
+    if (fit && !all_cycles && max_cycle(r) >= 2)
+        return r->cycle[i] == 2;
+    return 1;
+}
+
+/* Roles: the named run held out (--validate), or the other cadences; the normal
+ * cadence is fitted (every run but the held-out one when there is none). */
+static int assign_roles(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_options *opt)
+{
+    /* roles */
+    long vidx = -1;
+    if (opt->validate_run) {
+        for (size_t r = 0; r < nruns; r++)
+            if (!strcmp(runs[r]->info.id, opt->validate_run))
+                vidx = (long)r;
+        if (vidx < 0)
+            return kb_error(KB_ENOENT, "diagnose: no run '%s' to validate on", opt->validate_run);
+    }
+    size_t nfitruns = 0;
+    for (size_t r = 0; r < nruns; r++) {
+        drun *d = &c->runs[r];
+        d->r = runs[r];
+        d->n = runs[r]->n;
+        d->gait = max_cycle(runs[r]) >= 1;
+        if ((long)r == vidx)
+            d->role = ROLE_HELDOUT;
+        else if (!strcmp(runs[r]->info.cadence, "normal"))
+            d->role = ROLE_FIT, nfitruns++;
+        else
+            d->role = vidx >= 0 ? ROLE_OTHER : ROLE_HELDOUT;
+    }
+    if (nfitruns == 0) {
+        if (vidx < 0)
+            return kb_error(KB_EINVAL, "diagnose: no normal-cadence run to fit on (name a held-out run "
+                                       "with --validate RUN and the others are fitted)");
+        for (size_t r = 0; r < nruns; r++)
+            if ((long)r != vidx)
+                c->runs[r].role = ROLE_FIT, nfitruns++;
+    }
+    if (nfitruns == 0)
+        return kb_error(KB_EINVAL, "diagnose: nothing left to fit on besides the held-out run");
+    return KB_OK;
+}
+
+/* Groups by dial setting of the fit runs; a held-out run of a setting never fitted
+ * is unused. */
+static int make_groups(ctx *c)
+{
+    /* groups by dial setting of the fit runs */
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        int df = d->r->info.dial_flexion, de = d->r->info.dial_extension;
+        size_t gi;
+        for (gi = 0; gi < c->ngroups; gi++)
+            if (c->g[gi].df == df && c->g[gi].de == de)
+                break;
+        if (gi == c->ngroups) {
+            if (d->role != ROLE_FIT) {
+                d->group = -1;
+                continue;
+            }
+            c->g[gi].df = df;
+            c->g[gi].de = de;
+            c->ngroups++;
+        }
+        d->group = (int)gi;
+    }
+    size_t nheld = 0;
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->group < 0) {
+            /* later fit runs may have created the group */
+            for (size_t gi = 0; gi < c->ngroups; gi++)
+                if (c->g[gi].df == d->r->info.dial_flexion && c->g[gi].de == d->r->info.dial_extension)
+                    d->group = (int)gi;
+            if (d->group < 0)
+                d->role = ROLE_UNUSED;
+        }
+        if (d->role == ROLE_HELDOUT)
+            nheld++;
+    }
+    if (nheld == 0)
+        return kb_error(KB_EINVAL, "diagnose: no held-out run (no other cadence of a fitted dial setting; "
+                                   "use --validate RUN)");
+    return KB_OK;
+}
+
+/* Per run: velocity and acceleration (two estimates), the selection and the work
+ * window, the per-run buffers. */
+static int prepare_runs(ctx *c, const kb_diag_options *opt)
+{
+    int rc;
+    /* velocity and acceleration: Savitzky-Golay (kb_signal), window scaled with rate */
+    size_t maxn = 0;
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role == ROLE_UNUSED)
+            continue;
+        if (d->n < 32)
+            return kb_error(KB_EINVAL, "run %s: only %zu samples", d->r->info.id, d->n);
+        if (d->n > maxn)
+            maxn = d->n;
+        double rate = d->r->info.rate_hz > 0 ? d->r->info.rate_hz
+                                              : (d->n - 1) / (d->r->time[d->n - 1] - d->r->time[0]);
+        kb_sg_params sg = kb_sg_default();
+        sg.order = opt->sg_order > 0 ? opt->sg_order : 6;
+        sg.half_window = opt->sg_half_window > 0 ? opt->sg_half_window
+                                                 : (int)lround(KB_SG_HALF_WINDOW_DEFAULT * rate / KB_FRAME_RATE_HZ);
+        if (sg.half_window < (sg.order + 2) / 2)
+            sg.half_window = (sg.order + 2) / 2;
+        for (int k = 0; k < 2; k++) {
+            kb_sg_params p = sg;
+            if (k == 1)
+                p.half_window = (int)lround(1.6 * sg.half_window);
+            d->xs[k] = malloc(sizeof(double) * d->n);
+            d->v[k] = malloc(sizeof(double) * d->n);
+            d->acc[k] = malloc(sizeof(double) * d->n);
+            if (!d->xs[k] || !d->v[k] || !d->acc[k])
+                return kb_error(KB_ENOMEM, "diagnose: out of memory");
+            if ((rc = kb_signal_sg(d->n, d->r->time, 0, d->r->position, &p, d->xs[k], d->v[k], d->acc[k])))
+                return kb_error_prefix(rc, "run %s: ", d->r->info.id);
+            if (r == 0 || !c->nfit_total) {
+                if (k == 0)
+                    snprintf(c->vdesc, sizeof c->vdesc, "Savitzky-Golay degree %d over %d samples (%.1f ms)",
+                             p.order, 2 * p.half_window + 1, 1e3 * (2 * p.half_window) / rate);
+            }
+        }
+        /* selection and window */
+        size_t edge = 2 * (size_t)sg.half_window + 1, first = d->n, last = 0, nsel = 0;
+        for (size_t i = 0; i < d->n; i++)
+            if (is_selected(d, i, d->role == ROLE_FIT, opt->all_cycles, edge)) {
+                if (first == d->n)
+                    first = i;
+                last = i;
+                nsel++;
+            }
+        if (nsel < 16) {
+            /* e.g. a run the frame aborted on an interlock: left out, said in the report */
+            if (d->role == ROLE_FIT)
+                return kb_error(KB_EINVAL, "fit run %s: only %zu usable samples", d->r->info.id, nsel);
+            d->role = ROLE_UNUSED;
+            continue;
+        }
+        size_t margin = (size_t)lround(0.5 * rate);
+        d->w0 = first > margin ? first - margin : 0;
+        d->nw = last + 1 - d->w0;
+        d->sel = calloc(d->nw, 1);
+        d->e_base = malloc(sizeof(double) * d->nw);
+        d->e_cur = malloc(sizeof(double) * d->nw);
+        d->e_new = malloc(sizeof(double) * d->nw);
+        d->p_base = malloc(sizeof(double) * d->nw);
+        d->p_ext = malloc(sizeof(double) * d->nw);
+        d->block = malloc(sizeof(int) * d->nw);
+        if (!d->sel || !d->e_base || !d->e_cur || !d->e_new || !d->p_base ||
+            !d->p_ext || !d->block)
+            return kb_error(KB_ENOMEM, "diagnose: out of memory");
+        for (size_t i = 0; i < d->nw; i++) {
+            d->sel[i] = (unsigned char)is_selected(d, d->w0 + i, d->role == ROLE_FIT, opt->all_cycles, edge);
+            d->block[i] = -1;
+        }
+        if (d->role == ROLE_FIT) {
+            c->nfit_total += nsel;
+            c->dt_med = 1.0 / rate;
+        }
+        if (d->r->time[d->w0 + d->nw - 1] > c->t_max)
+            c->t_max = d->r->time[d->w0 + d->nw - 1];
+    }
+    c->nmax_run = maxn;
+    return KB_OK;
+}
+
+/* Scratch shared by the runs (one window long) and the default-switch weights. */
+static int alloc_scratch(ctx *c, const kb_diag_options *opt)
+{
+    int rc;
+    c->scratchW = malloc(sizeof(double) * c->nmax_run * (size_t)c->np);
+    size_t maxw = 0;
+    for (size_t r = 0; r < c->nruns; r++)
+        if (c->runs[r].role != ROLE_UNUSED && c->runs[r].nw > maxw)
+            maxw = c->runs[r].nw;
+    c->sW = malloc(sizeof(double) * maxw * (size_t)c->np);
+    c->sA = malloc(sizeof(double) * maxw * (size_t)c->nb);
+    c->sZ = malloc(sizeof(double) * maxw * KZ_MAX);
+    if (!c->scratchW || !c->sW || !c->sA || !c->sZ)
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    for (size_t r = 0; r < c->nruns; r++) {
+        c->runs[r].W = c->sW;
+        c->runs[r].A = c->sA;
+        c->runs[r].Z = c->sZ;
+    }
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role == ROLE_UNUSED)
+            continue;
+        /* weights with the default switches, first velocity estimate (the second
+         * estimate's are made on demand) */
+        d->Wdef[0] = malloc(sizeof(double) * d->nw * (size_t)c->np);
+        if (!d->Wdef[0])
+            return kb_error(KB_ENOMEM, "diagnose: out of memory");
+        if ((rc = kb_model_weights(c->kind, &opt->sw, d->n, d->r->time, d->xs[0], d->v[0], c->scratchW, NULL)))
+            return kb_error_prefix(rc, "run %s: ", d->r->info.id);
+        memcpy(d->Wdef[0], c->scratchW + d->w0 * (size_t)c->np, sizeof(double) * d->nw * (size_t)c->np);
+    }
+    return KB_OK;
+}
+
+/* Fit rows per group and the workspaces of the joint problem. */
+static int alloc_groups(ctx *c)
+{
+    /* group buffers */
+    size_t maxg = 0;
+    for (size_t gi = 0; gi < c->ngroups; gi++) {
+        size_t m = 0;
+        for (size_t r = 0; r < c->nruns; r++)
+            if (c->runs[r].role == ROLE_FIT && c->runs[r].group == (int)gi)
+                for (size_t i = 0; i < c->runs[r].nw; i++)
+                    m += c->runs[r].sel[i];
+        dgroup *g = &c->g[gi];
+        g->A = malloc(sizeof(double) * m * (size_t)c->nb);
+        g->U = malloc(sizeof(double) * m * (size_t)c->nb);
+        g->Z = malloc(sizeof(double) * m * KZ_MAX);
+        g->y = malloc(sizeof(double) * m);
+        g->yt = malloc(sizeof(double) * m);
+        if (!g->A || !g->U || !g->Z || !g->y || !g->yt)
+            return kb_error(KB_ENOMEM, "diagnose: out of memory");
+        if (m > maxg)
+            maxg = m;
+    }
+    size_t N = c->nfit_total;
+    c->lsq = kb_lsq_new(N, (size_t)(c->nb > KZ_MAX ? c->nb : KZ_MAX));
+    c->Zt = malloc(sizeof(double) * N * KZ_MAX);
+    c->yt = malloc(sizeof(double) * N);
+    c->svd_a = malloc(sizeof(double) * (N > maxg ? N : maxg) * KZ_MAX);
+    c->svd_s = malloc(sizeof(double) * KZ_MAX);
+    c->svd_vt = malloc(sizeof(double) * KZ_MAX * KZ_MAX);
+    c->tmp = malloc(sizeof(double) * (N > maxg ? N : maxg));
+    c->rng = gsl_rng_alloc(gsl_rng_mt19937);
+    if (!c->lsq || !c->Zt || !c->yt || !c->svd_a || !c->svd_s || !c->svd_vt || !c->tmp || !c->rng)
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    return KB_OK;
+}
+
+int kbd_setup(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_options *opt)
+{
+    int rc;
+    c->opt = opt;
+    c->kind = opt->model;
+    c->np = kb_model_nphases(opt->model);
+    c->nb = kb_model_ncoef(opt->model);
+    if (c->np < 1 || c->np > KB_MODEL_MAX_PHASES)
+        return kb_error(KB_EINVAL, "diagnose: unknown model kind %d", (int)opt->model);
+    if ((rc = kb_switch_check(&opt->sw)))
+        return rc;
+    if (nruns == 0)
+        return kb_error(KB_EINVAL, "diagnose: no runs");
+    c->nruns = nruns;
+    c->runs = calloc(nruns, sizeof *c->runs);
+    c->g = calloc(nruns, sizeof *c->g);
+    if (!c->runs || !c->g)
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    if ((rc = assign_roles(c, runs, nruns, opt)) || (rc = make_groups(c)) || (rc = prepare_runs(c, opt)) ||
+        (rc = alloc_scratch(c, opt)) || (rc = alloc_groups(c)))
+        return rc;
+    return KB_OK;
+}
+
+/* Bootstrap blocks over the held-out samples: gait cycles of held-out runs; for a
+ * record that is not gait cycles, consecutive blocks of ten residual correlation
+ * times (at least 1/50 of the record, at most 1/10 so there are ten or more). */
+int kbd_make_blocks(ctx *c, double tdec)
+{
+    int nb = 0;
+    c->block_s = 0;
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role != ROLE_HELDOUT)
+            continue;
+        if (d->gait) {
+            int lastcyc = -1000, cur = -1;
+            for (size_t i = 0; i < d->nw; i++) {
+                if (!d->sel[i])
+                    continue;
+                int cy = d->r->cycle[d->w0 + i];
+                if (cy != lastcyc) {
+                    cur = nb++;
+                    lastcyc = cy;
+                }
+                d->block[i] = cur;
+            }
+        } else {
+            size_t ns = 0;
+            for (size_t i = 0; i < d->nw; i++)
+                ns += d->sel[i];
+            double rate = (d->nw - 1) / (d->r->time[d->w0 + d->nw - 1] - d->r->time[d->w0]);
+            size_t L = (size_t)lround(10 * tdec * rate);
+            if (L < ns / 50)
+                L = ns / 50;
+            if (L > ns / 10)
+                L = ns / 10;
+            if (L < 1)
+                L = 1;
+            c->block_s = L / rate;
+            size_t k = 0;
+            int cur = nb;
+            for (size_t i = 0; i < d->nw; i++) {
+                if (!d->sel[i])
+                    continue;
+                if (k > 0 && k % L == 0 && ns - k >= L / 2)
+                    cur = ++nb;
+                d->block[i] = cur;
+                k++;
+            }
+            nb = cur + 1;
+        }
+    }
+    c->nblocks = nb;
+    /* halves for cross-fitting: alternate the held-out runs of each dial setting
+     * (slow / fast), or alternate globally when a setting has one */
+    {
+        int nho = 0, k = 0;
+        size_t tot = 0;
+        for (size_t r = 0; r < c->nruns; r++) {
+            tot += c->runs[r].nw;
+            if (c->runs[r].role == ROLE_HELDOUT)
+                nho++;
+        }
+        int cnt[2] = {0, 0};
+        for (size_t gi = 0; gi < c->ngroups; gi++)
+            for (size_t r = 0; r < c->nruns; r++) {
+                drun *d = &c->runs[r];
+                if (d->role == ROLE_HELDOUT && d->group == (int)gi) {
+                    d->half = k++ % 2;
+                    cnt[d->half]++;
+                }
+            }
+        c->halves = nho >= 2 && cnt[0] > 0 && cnt[1] > 0;
+        c->xfit_e = calloc(tot ? tot : 1, sizeof(double));
+        if (!c->xfit_e)
+            return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    }
+    c->bs_cur = calloc((size_t)nb, sizeof(double));
+    c->bs_new = calloc((size_t)nb, sizeof(double));
+    if (!c->bs_cur || !c->bs_new)
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    return KB_OK;
+}

@@ -1,0 +1,50 @@
+/* kb_effects.h — the one list of effect names (SPEC §7), shared by the diagnosis
+ * engine (kb_diagnose.h; the effects table in src/diagnose/effects.c says how each is
+ * fitted) and the emulator's world (kb_world.h; the world file's `effects` group).
+ *
+ * X(ID, name, in_world): ID gives KB_EFFECT_<ID>; name is the SPEC §7 word (also the
+ * world file's key); in_world: the emulator can hide it (the switch constants are
+ * the cylinder's own, set in the world file's `switch` group instead).
+ * Adding an effect: see the recipe at the top of src/diagnose/effects.c.
+ */
+#ifndef KB_EFFECTS_H
+#define KB_EFFECTS_H
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define KB_EFFECT_LIST(X)                          \
+    X(COULOMB, coulomb_friction, 1)                \
+    X(ASYMMETRIC, asymmetric_friction, 1)          \
+    X(QUADRATIC, quadratic_damping, 1)             \
+    X(LATCH_DELAY, latch_delay, 1)                 \
+    X(FORCE_LAG, force_lag, 1)                     \
+    X(INERTIA, inertia, 1)                         \
+    X(VISCOSITY, viscosity_drift, 1)               \
+    X(OFFSET_DRIFT, offset_drift, 1)               \
+    X(MAINS_HUM, mains_hum, 1)                     \
+    X(STIFFNESS2, stiffness_nonlinear, 1)          \
+    X(SWITCH_XHY, switch_x_hy, 0)                  \
+    X(SWITCH_X0, switch_x0, 0)                     \
+    X(SWITCH_V0, switch_v0, 0)                     \
+    X(LATCH_RESET, latch_reset, 0)
+
+typedef enum kb_effect {
+#define KB_X_ENUM(id, name, w) KB_EFFECT_##id,
+    KB_EFFECT_LIST(KB_X_ENUM)
+#undef KB_X_ENUM
+    KB_EFFECT_COUNT
+} kb_effect;
+
+/* The SPEC §7 name; "unknown" out of range. */
+const char *kb_effect_name(kb_effect e);
+/* KB_EINVAL for an unknown name. */
+int kb_effect_parse(const char *name, kb_effect *out);
+/* 1 when the emulator's world can hide the effect. */
+int kb_effect_in_world(kb_effect e);
+
+#ifdef __cplusplus
+}
+#endif
+#endif
