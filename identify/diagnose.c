@@ -186,6 +186,19 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
             first = 0;
         }
     printf("\n");
+    /* candidates that would help but physics refused (a test after gain and
+     * significance): every test each failed, and why (chrony style: all of them) */
+    unsigned physics = ~((1u << KB_DIAG_TEST_GAIN) | (1u << KB_DIAG_TEST_SIGNIFICANT));
+    for (size_t i = 0; i < r->ntested; i++) {
+        const kb_diag_effect *e = &r->tested[i];
+        if (!(e->failed & physics))
+            continue;
+        printf("    round %d refused %s: failed", e->round + 1, kb_effect_name(e->effect));
+        for (int t = 0; t < KB_DIAG_TEST_COUNT; t++)
+            if (e->failed & (1u << t))
+                printf(" %s", kb_diag_test_name((kb_diag_test)t));
+        printf("%s%s\n", e->detail[0] ? "; " : "", e->detail);
+    }
 
     printf("\n3. The extended model: %s", kb_model_name(r->model));
     if (r->ncauses == 0)
@@ -263,6 +276,12 @@ static json_t *jeffect(const kb_diag_effect *e)
     json_object_set_new(o, "collinearity_r2", jnum(e->collinearity_r2));
     json_object_set_new(o, "stability", jnum(e->stability));
     json_object_set_new(o, "verdict", json_string(e->verdict));
+    /* the named tests in their fixed order: true passed, false failed, null not made */
+    json_t *tests = json_object();
+    for (int t = 0; t < KB_DIAG_TEST_COUNT; t++)
+        json_object_set_new(tests, kb_diag_test_name((kb_diag_test)t),
+                            !(e->tested & (1u << t)) ? json_null() : json_boolean(!(e->failed & (1u << t))));
+    json_object_set_new(o, "tests", tests);
     json_object_set_new(o, "round", json_integer(e->round + 1));
     json_object_set_new(o, "detail", json_string(e->detail));
     return o;

@@ -1,6 +1,7 @@
 /* kb_effects.c — names of the effects, from the one list in kb_effects.h. */
 #include "kb_effects.h"
 
+#include <math.h>
 #include <string.h>
 
 #include "kb_error.h"
@@ -30,4 +31,10 @@ int kb_effect_parse(const char *name, kb_effect *out)
 int kb_effect_in_world(kb_effect e)
 {
     return (unsigned)e < KB_EFFECT_COUNT && in_world[e];
+}
+
+double kb_dahl_step(double w, double dx, double rho)
+{
+    double sgn = dx > 0 ? 1.0 : dx < 0 ? -1.0 : 0.0;
+    return sgn == 0 ? w : sgn + (w - sgn) * exp(-rho * fabs(dx));
 }

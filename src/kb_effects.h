@@ -25,6 +25,7 @@ extern "C" {
     X(OFFSET_DRIFT, offset_drift, 1)               \
     X(MAINS_HUM, mains_hum, 1)                     \
     X(STIFFNESS2, stiffness_nonlinear, 1)          \
+    X(HYSTERESIS, hysteresis, 1)                   \
     X(SWITCH_XHY, switch_x_hy, 0)                  \
     X(SWITCH_X0, switch_x0, 0)                     \
     X(SWITCH_V0, switch_v0, 0)                     \
@@ -43,6 +44,14 @@ const char *kb_effect_name(kb_effect e);
 int kb_effect_parse(const char *name, kb_effect *out);
 /* 1 when the emulator's world can hide the effect. */
 int kb_effect_in_world(kb_effect e);
+
+/* The forms both the emulator's world and diagnose compute. */
+
+/* Dahl pre-yield state (hysteresis): dw/dt = rho (v - |v| w), in position
+ * dw/dx = rho (sgn(dx) - w). Over a step dx in one direction w relaxes exactly to
+ * sgn(dx): w + dx -> sgn + (w - sgn) exp(-rho |dx|). No step-size error: exact
+ * whenever the position is monotone over the step. */
+double kb_dahl_step(double w, double dx, double rho);
 
 #ifdef __cplusplus
 }

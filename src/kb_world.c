@@ -184,6 +184,8 @@ int kb_world_params_check(const kb_world_params *p)
         return kb_error(KB_ERANGE, "mains_hum: f must be > 0");
     if (fx->inertia.on && !(fx->inertia.m >= 0))
         return kb_error(KB_ERANGE, "inertia: m must be >= 0");
+    if (fx->hysteresis.on && !(fx->hysteresis.rho > 0))
+        return kb_error(KB_ERANGE, "hysteresis: rho must be > 0");
     return KB_OK;
 }
 
@@ -325,6 +327,10 @@ static int parse_effects(const config_setting_t *g, const char *name, kb_world_e
     KB_FX_END
     KB_FX_BEGIN(stiffness_nonlinear, "k2")
         KB_FX_NUM(stiffness_nonlinear, k2, 1)
+    KB_FX_END
+    KB_FX_BEGIN(hysteresis, "fh", "rho")
+        KB_FX_NUM(hysteresis, fh, 1)
+        KB_FX_NUM(hysteresis, rho, 1)
     KB_FX_END
 
     /* quadratic_damping = { q = 2e5; phases = ["stance_flexion"]; }   (one q for the
@@ -516,6 +522,7 @@ struct kb_world {
     double x, v, a, u;     /* u: the command the servo ramps to */
     double u_from, t_cmd;  /* ramp start and time since the command arrived */
     double L, y_lag, force_model, force;
+    double w_dahl;           /* hysteresis state */
     double force_model_prev; /* the model force one sample earlier (for the lag) */
     int saturated, stopped;
     gsl_rng *rng;
@@ -586,6 +593,8 @@ static double cylinder_force(const kb_world *w)
         F += fx->inertia.m * w->a;
     if (fx->stiffness_nonlinear.on)
         F += fx->stiffness_nonlinear.k2 * x * x;
+    if (fx->hysteresis.on)
+        F += fx->hysteresis.fh * w->w_dahl;
     return F;
 }
 
@@ -669,6 +678,7 @@ void kb_world_place(kb_world *w, double x)
     w->t_cmd = KB_RAMP_T;
     w->v = w->a = 0.0;
     w->L = 0.0;
+    w->w_dahl = 0.0;
     w->stopped = w->saturated = 0;
     cylinder_settle(w);
 }
@@ -688,6 +698,7 @@ void kb_world_start_run(kb_world *w, unsigned run)
 {
     w->t_run = 0.0;
     w->L = 0.0;
+    w->w_dahl = 0.0;
     gsl_rng_set(w->rng, run_seed(w->p.seed, run));
     cylinder_settle(w);
 }
@@ -720,6 +731,7 @@ int kb_world_step(kb_world *w, double dt)
     double h = dt / (double)nsub;
     w->stopped = 0;
     for (long i = 0; i < nsub; i++) {
+        double x_before = y[0];
         if (gsl_odeiv2_step_apply(w->stepper, (double)i * h, h, y, yerr, NULL, NULL, &sys) != GSL_SUCCESS)
             return kb_error(KB_ENUMERIC, "world step: servo integration failed");
         if (y[1] > s->velocity_max || y[1] < -s->velocity_max) {
@@ -731,6 +743,8 @@ int kb_world_step(kb_world *w, double dt)
             y[1] = 0.0;
             w->stopped = w->saturated = 1;
         }
+        if (w->p.fx.hysteresis.on)
+            w->w_dahl = kb_dahl_step(w->w_dahl, y[0] - x_before, w->p.fx.hysteresis.rho);
     }
     w->x = y[0];
     w->v = y[1];
@@ -767,6 +781,7 @@ void kb_world_get_state(const kb_world *w, kb_world_state *st)
     st->a = w->a;
     st->u = w->u;
     st->L = w->L;
+    st->w = w->w_dahl;
     st->force_model = w->force_model;
     st->force = w->force;
     st->saturated = w->saturated;

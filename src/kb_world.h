@@ -47,6 +47,8 @@ typedef struct kb_world_effects {
     struct { int on; double d; } offset_drift;                        /* + d t */
     struct { int on; double a, f, phi; } mains_hum;                   /* + a sin(2 pi f t + phi) */
     struct { int on; double k2; } stiffness_nonlinear;                /* + k2 x^2 */
+    struct { int on; double fh, rho; } hysteresis;                    /* + fh w, Dahl:
+                                          dw/dt = rho (v - |v| w), w = 0 at run start */
 } kb_world_effects;
 
 typedef struct kb_world_params {
@@ -98,6 +100,7 @@ typedef struct kb_world_state {
     double x, v, a;        /* piston displacement, velocity, acceleration (servo state) */
     double u;              /* servo target in effect */
     double L;              /* swing latch */
+    double w;              /* Dahl hysteresis state (0 without the effect) */
     double force_model;    /* cylinder force before force_lag and sensor effects */
     double force;          /* noiseless force at the load cell */
     int saturated;         /* velocity limit or stroke stop reached since last cleared */
@@ -118,7 +121,8 @@ void kb_world_start_run(kb_world *w, unsigned run);
 /* Servo target (clamped to the stroke); returns 1 when it was clamped. */
 int kb_world_command(kb_world *w, double u);
 /* Advance servo and cylinder by dt > 0 (the servo in substeps of at most 1/8 of a
- * frame period, the latch and lag exactly over dt). */
+ * frame period, the latch and lag exactly over dt, the Dahl state exactly over each
+ * substep in which the piston moves one way: kb_dahl_step). */
 int kb_world_step(kb_world *w, double dt);
 void kb_world_get_state(const kb_world *w, kb_world_state *s);
 void kb_world_clear_saturated(kb_world *w);

@@ -20,6 +20,9 @@ fraction of the 2.77 ms period: the estimate resolves it to about half a period;
 the emulator integrates the lag exactly for a force linear over each period);
 inertia 10 % (a second derivative).
 
+Cases 35-37 hide a Dahl hysteresis (SPEC §7), Fh and rho within 15 %: two on the linear
+knee (--model linear), one on the 4-phase world.
+
 Cases 31-34 hide two effects at once: latch_delay with viscosity_drift, the pair that
 made the default world's 50 ms latch come out as 44 ms (the drift's regressor carried
 damping coefficients from a fit with an instant latch; and a latch named before the
@@ -45,6 +48,8 @@ B = os.environ.get("KB_BUILDDIR", ".")
 DT = 1 / 361.4
 LATCH_DWELL_TOL = DT / 0.085  # one sample period in the fast cadence's dwell (see above)
 NSINGLE = 31                  # cases 0..30 hide one effect (or none); then the pairs
+NPAIRS = 4                    # cases 31..34: latch_delay with viscosity_drift
+NHYST = 3                     # cases 35..37: Dahl hysteresis (appended: earlier draws unchanged)
 PHASES = ["stance_flexion", "swing_flexion", "extension"]
 DIALS = ["F%03dE%03d" % (f, e) for f in (0, 90, 180) for e in (0, 90, 180)]
 # INERTIA: the emulator ramps each setpoint over the frame period (first-order hold),
@@ -74,6 +79,14 @@ def make_case(i, rng):
                "inertia", "viscosity_drift", "offset_drift", "mains_hum", "stiffness_nonlinear"]
     case = {"id": i, "seed": rng.randrange(1, 10**6), "dials": rng.sample(DIALS, 2),
             "noise_f": round(rng.uniform(2, 8), 2), "model": "4phase", "linear_world": False, "switches": False}
+    if i >= NSINGLE + NPAIRS:
+        # Dahl hysteresis: a pre-yield displacement 1/rho of 0.2-2 mm (seals, a yield
+        # fluid), on the linear knee (--model linear) and on the 4-phase world
+        case["effect"] = "hysteresis"
+        case["linear_world"] = (i - NSINGLE - NPAIRS) < 2
+        case["model"] = "linear" if case["linear_world"] else "4phase"
+        case["world"] = {"fh": rng.uniform(20, 60), "rho": rng.uniform(500, 5000)}
+        return case
     if i >= NSINGLE:
         # a 25-50 ms latch with a drift of either sign (case 31 thins the oil, as in the
         # default world, case 32 thickens it) large enough that a drift regressor with
@@ -230,6 +243,9 @@ def check(case, rep):
         close("f", p["f"], w["f"], 0.05)
     elif eff == "stiffness_nonlinear":
         close("k2", p["k2"], w["k2"], 0.15 * abs(w["k2"]))
+    elif eff == "hysteresis":
+        close("Fh", p["Fh"], w["fh"], 0.15 * w["fh"])
+        close("rho", p["rho"], w["rho"], 0.15 * w["rho"])
     elif eff.startswith("switch_"):
         name = eff[len("switch_"):]
         close(name, p[name], w[name], 0.10 * w[name])
@@ -277,7 +293,7 @@ def main():
         return 1
     plan_all = os.path.join(prof, "profiles.h5")
     master = int(os.environ.get("KB_HIDDEN_SEED", "20261213"))
-    ncases = int(os.environ.get("KB_HIDDEN_CASES", str(NSINGLE + 4)))
+    ncases = int(os.environ.get("KB_HIDDEN_CASES", str(NSINGLE + NPAIRS + NHYST)))
     rng = random.Random(master)
     cases = [make_case(i, rng) for i in range(ncases)]
     only = os.environ.get("KB_HIDDEN_ONLY")  # debugging: "5,17"

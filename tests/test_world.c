@@ -29,7 +29,7 @@ static double traj(double t)
 }
 
 typedef struct rec {
-    double t[N], x[N], v[N], a[N], L[N], Fm[N], F[N], mx[N], mF[N];
+    double t[N], x[N], v[N], a[N], L[N], w[N], Fm[N], F[N], mx[N], mF[N];
 } rec;
 
 /* Drive a world along traj() the way the frame does: measure at t_i, command, step. */
@@ -50,6 +50,7 @@ static int drive(const kb_world_params *p, int df, int de, rec *r)
         r->v[i] = st.v;
         r->a[i] = st.a;
         r->L[i] = st.L;
+        r->w[i] = st.w;
         r->Fm[i] = st.force_model;
         r->F[i] = st.force;
         kb_world_measure(w, &r->mx[i], &r->mF[i]);
@@ -322,6 +323,36 @@ static void test_effects(void)
     for (int i = 0; i < N; i++) want[i] = 2e6 * c.x[i] * c.x[i];
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "stiffness_nonlinear = k2 x^2");
 
+    /* hysteresis: F += fh w with the Dahl state; w from the run's start at 0. The
+     * world steps w over each servo substep, exact for a piston moving one way in it;
+     * the same recurrence on the frame samples alone (kb_dahl_step) differs only where
+     * the piston reverses inside a sample period: the travel it misses there is about
+     * a dt^2 / 8 each way (a few m/s^2 on this path), rho times twice that is
+     * of order 0.01 (0.016 measured); bound 0.03. Forward Euler at the frame rate (rho v dt reaches 0.8 here)
+     * must be far worse, or the test would not tell exact from crude. */
+    p = p0; p.fx.hysteresis.on = 1; p.fx.hysteresis.fh = 40; p.fx.hysteresis.rho = 3000;
+    drive(&p, 90, 90, &e); DIFF();
+    for (int i = 0; i < N; i++) want[i] = 40 * e.w[i];
+    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "hysteresis = fh w");
+    {
+        double ws = 0, we = 0, worst = 0, worst_euler = 0, wmax = 0;
+        for (int i = 1; i < N; i++) {
+            ws = kb_dahl_step(ws, e.x[i] - e.x[i - 1], 3000);
+            we += 3000 * (e.v[i - 1] - fabs(e.v[i - 1]) * we) * DT;
+            worst = fmax(worst, fabs(ws - e.w[i]));
+            worst_euler = fmax(worst_euler, fabs(we - e.w[i]));
+            wmax = fmax(wmax, fabs(e.w[i]));
+        }
+        KB_CHECK(e.w[0] == 0 && wmax <= 1 && wmax > 0.9, "w starts at 0, stays in [-1, 1] and saturates (%g)", wmax);
+        KB_CHECK(worst < 0.03, "w against the exact recurrence on the samples: %g", worst);
+        KB_CHECK(worst_euler > 5 * worst, "forward Euler at the frame rate is worse (%g against %g)", worst_euler,
+                 worst);
+    }
+    /* closed form: from w = 0, a move one way by dx gives w = 1 - exp(-rho dx) */
+    KB_CHECK_CLOSE(kb_dahl_step(0, 2e-4, 3000), 1 - exp(-0.6), 1e-15, "Dahl step from rest");
+    KB_CHECK_CLOSE(kb_dahl_step(0.5, -1e-4, 3000), -1 + 1.5 * exp(-0.3), 1e-15, "Dahl step on reversal");
+    KB_CHECK(kb_dahl_step(0.25, 0, 3000) == 0.25, "no motion, no change");
+
     /* latch_delay: the latch follows the SPEC §4 ODE with k_set = 1/tau. */
     p = p0; p.fx.latch_delay.on = 1; p.fx.latch_delay.tau = 0.1;
     drive(&p, 90, 90, &e);
@@ -419,6 +450,7 @@ static void test_world_file(void)
         "  offset_drift = { d = 0.5; };\n"
         "  mains_hum = { a = 4; f = 60; phi = 1; };\n"
         "  stiffness_nonlinear = { k2 = 1e6; };\n"
+        "  hysteresis = { fh = 50; rho = 4.3e4; };\n"
         "};\n";
     KB_CHECK(kb_world_params_parse(text, "t.world", &p) == KB_OK, "full world parses: %s", kb_strerror(-1));
     KB_CHECK(p.seed == 9 && p.sw.v0 == 3e-3 && p.sw.x0 == 2e-5 && p.servo.bandwidth_hz == 25 &&
@@ -432,8 +464,11 @@ static void test_world_file(void)
     KB_CHECK(p.fx.mains_hum.on && p.fx.mains_hum.f == 60 && p.fx.mains_hum.phi == 1, "hum");
     KB_CHECK(p.fx.stiffness_nonlinear.k2 == 1e6 && p.fx.inertia.m == 1.5 && p.fx.latch_delay.tau == 0.02 &&
                  p.fx.force_lag.tau == 0.003 && p.fx.viscosity_drift.beta == 1e-3 && p.fx.offset_drift.d == 0.5 &&
-                 p.fx.asymmetric_friction.fc_minus == 10,
+                 p.fx.asymmetric_friction.fc_minus == 10 && p.fx.hysteresis.on && p.fx.hysteresis.fh == 50 &&
+                 p.fx.hysteresis.rho == 4.3e4,
              "all effects read");
+    KB_CHECK(kb_world_params_parse("effects = { hysteresis = { fh = 5; rho = 0; }; };", "h", &p) == KB_ERANGE,
+             "hysteresis rho = 0 refused");
     KB_CHECK(kb_world_params_parse("effects = { quadratic_damping = { q = [1.0, 2.0, 3.5, 4.0]; }; };", "q", &p) == KB_OK &&
                  p.fx.quadratic_damping.q[2] == 3.5,
              "q per phase as a list");

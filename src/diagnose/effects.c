@@ -90,6 +90,21 @@ static void stiff2_cols(const ctx *c, const colin *in, double th, double *Z, int
         Z[i * kz] = in->x[i] * in->x[i];
 }
 
+/* Dahl pre-yield hysteresis (SPEC §7), w by kb_dahl_step (exact for a position
+ * linear between samples), integrated from the run's start (w = 0 there) so the
+ * window sees the state its history left. */
+static void dahl_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
+{
+    const double *x0 = in->x - in->w0;
+    double w = 0;
+    (void)c;
+    for (size_t i = 1; i <= in->w0; i++)
+        w = kb_dahl_step(w, x0[i] - x0[i - 1], th);
+    Z[0] = w;
+    for (size_t i = 1; i < in->nw; i++)
+        Z[i * kz] = w = kb_dahl_step(w, in->x[i] - in->x[i - 1], th);
+}
+
 /* ---------------------------------------------------------------- base changes */
 
 static void d_latch(double th, derived *d) { d->sw.k_set = 1.0 / th; }
@@ -179,6 +194,14 @@ static void p_hum(const ctx *c, const double *gm, const double *se, int ncol, do
 P_LIN(p_inertia, "m", "kg")
 P_LIN(p_drift, "d", "N/s")
 P_LIN(p_stiff2, "k2", "N/m^2")
+
+static void p_dahl(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
+                   kb_diag_effect *o)
+{
+    UNUSED_P;
+    kbd_add_param(o, "Fh", "N", gm[0], se[0]);
+    kbd_add_param(o, "rho", "1/m", th, th_se);
+}
 #undef P_LIN
 
 static void p_theta(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
@@ -206,38 +229,49 @@ static int a_quad(const kb_diag_effect *e)
 
 /* ---------------------------------------------------------------- the table */
 
-/* id, search, lo, hi, theta name, unit, needs_latch, xfit, after_lag, ncols, columns, derive,
- * params, admissible */
+/* One entry per effect; fields left out are 0 / NULL (internal.h, effect_ops). */
 static const effect_ops table[KB_EFFECT_COUNT] = {
-    [KB_EFFECT_COULOMB] = {KB_EFFECT_COULOMB, SEARCH_LOG, 1e-4, 3e-2, "vc", "m/s", 0, 0, 0, one, coulomb_cols,
-                           NULL, p_coulomb, a_first_positive},
-    [KB_EFFECT_ASYMMETRIC] = {KB_EFFECT_ASYMMETRIC, SEARCH_LOG, 1e-4, 3e-2, "vc", "m/s", 0, 0, 0, two,
-                              asym_cols, NULL, p_asym, a_both_positive},
-    [KB_EFFECT_QUADRATIC] = {KB_EFFECT_QUADRATIC, SEARCH_NONE, 0, 0, NULL, NULL, 0, 0, 0, quad_ncols, quad_cols,
-                             NULL, p_quad, a_quad},
-    [KB_EFFECT_LATCH_DELAY] = {KB_EFFECT_LATCH_DELAY, SEARCH_LOG, 1e-4, 0.5, "tau", "s", 1, 1, 0, NULL, NULL,
-                               d_latch, p_theta, NULL},
-    [KB_EFFECT_FORCE_LAG] = {KB_EFFECT_FORCE_LAG, SEARCH_LOG, 1e-5, 0.1, "tau", "s", 0, 0, 0, NULL, NULL, d_lag,
-                             p_theta, NULL},
-    [KB_EFFECT_INERTIA] = {KB_EFFECT_INERTIA, SEARCH_NONE, 0, 0, NULL, NULL, 0, 0, 0, one, inertia_cols, NULL,
-                           p_inertia, a_first_positive},
+    [KB_EFFECT_COULOMB] = {.id = KB_EFFECT_COULOMB, .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
+        .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = one, .columns = coulomb_cols,
+        .params = p_coulomb,
+        .admissible = a_first_positive},
+    [KB_EFFECT_ASYMMETRIC] = {.id = KB_EFFECT_ASYMMETRIC, .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
+        .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = two, .columns = asym_cols,
+        .params = p_asym,
+        .admissible = a_both_positive},
+    [KB_EFFECT_QUADRATIC] = {.id = KB_EFFECT_QUADRATIC, .ncols = quad_ncols, .columns = quad_cols,
+        .params = p_quad, .admissible = a_quad},
+    [KB_EFFECT_LATCH_DELAY] = {.id = KB_EFFECT_LATCH_DELAY, .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
+        .theta_name = "tau", .theta_unit = "s", .needs_latch = 1, .xfit = 1, .derive = d_latch,
+        .params = p_theta},
+    [KB_EFFECT_FORCE_LAG] = {.id = KB_EFFECT_FORCE_LAG, .search = SEARCH_LOG, .lo = 1e-5, .hi = 0.1,
+        .theta_name = "tau", .theta_unit = "s", .derive = d_lag, .params = p_theta},
+    [KB_EFFECT_INERTIA] = {.id = KB_EFFECT_INERTIA, .ncols = one, .columns = inertia_cols, .params = p_inertia,
+        .admissible = a_first_positive},
     /* range: +-1.5 / (longest run) at search time (search.c) */
-    [KB_EFFECT_VISCOSITY] = {KB_EFFECT_VISCOSITY, SEARCH_LIN, -0.2, 0.2, "beta", "1/s", 0, 0, 0, NULL, NULL,
-                             d_visc, p_theta, NULL},
-    [KB_EFFECT_OFFSET_DRIFT] = {KB_EFFECT_OFFSET_DRIFT, SEARCH_NONE, 0, 0, NULL, NULL, 0, 0, 1, one, drift_cols,
-                                NULL, p_drift, NULL},
-    [KB_EFFECT_MAINS_HUM] = {KB_EFFECT_MAINS_HUM, SEARCH_LIN, 49.0, 61.0, "f", "Hz", 0, 0, 1, two, hum_cols,
-                             NULL, p_hum, NULL},
-    [KB_EFFECT_STIFFNESS2] = {KB_EFFECT_STIFFNESS2, SEARCH_NONE, 0, 0, NULL, NULL, 0, 0, 0, one, stiff2_cols,
-                              NULL, p_stiff2, NULL},
-    [KB_EFFECT_SWITCH_XHY] = {KB_EFFECT_SWITCH_XHY, SEARCH_LIN, 0.0, 3e-4, "x_hy", "m", 1, 0, 0, NULL, NULL,
-                              d_xhy, p_theta, NULL},
-    [KB_EFFECT_SWITCH_X0] = {KB_EFFECT_SWITCH_X0, SEARCH_LOG, 2e-6, 2e-4, "x0", "m", 1, 0, 0, NULL, NULL, d_x0,
-                             p_theta, NULL},
-    [KB_EFFECT_SWITCH_V0] = {KB_EFFECT_SWITCH_V0, SEARCH_LOG, 2e-4, 2e-2, "v0", "m/s", 1, 0, 0, NULL, NULL,
-                             d_v0, p_theta, NULL},
-    [KB_EFFECT_LATCH_RESET] = {KB_EFFECT_LATCH_RESET, SEARCH_LOG, 1e-4, 0.5, "tau", "s", 1, 1, 0, NULL, NULL,
-                               d_reset, p_theta, NULL},
+    [KB_EFFECT_VISCOSITY] = {.id = KB_EFFECT_VISCOSITY, .search = SEARCH_LIN, .lo = -0.2, .hi = 0.2,
+        .theta_name = "beta", .theta_unit = "1/s", .derive = d_visc, .params = p_theta},
+    [KB_EFFECT_OFFSET_DRIFT] = {.id = KB_EFFECT_OFFSET_DRIFT, .after_lag = 1, .ncols = one,
+        .columns = drift_cols, .params = p_drift},
+    [KB_EFFECT_MAINS_HUM] = {.id = KB_EFFECT_MAINS_HUM, .search = SEARCH_LIN, .lo = 49.0, .hi = 61.0,
+        .theta_name = "f", .theta_unit = "Hz", .after_lag = 1, .ncols = two, .columns = hum_cols,
+        .params = p_hum},
+    [KB_EFFECT_STIFFNESS2] = {.id = KB_EFFECT_STIFFNESS2, .ncols = one, .columns = stiff2_cols,
+        .params = p_stiff2},
+    /* rho: a pre-yield displacement 1/rho from 0.5 um to 0.1 m (at the upper end the
+     * force is Coulomb friction; below, more than any stroke) */
+    [KB_EFFECT_HYSTERESIS] = {.id = KB_EFFECT_HYSTERESIS, .search = SEARCH_LOG, .lo = 10.0, .hi = 2e6,
+        .theta_name = "rho", .theta_unit = "1/m", .theta_defines = 1, .ncols = one, .columns = dahl_cols,
+        .params = p_dahl, .admissible = a_first_positive},
+    [KB_EFFECT_SWITCH_XHY] = {.id = KB_EFFECT_SWITCH_XHY, .search = SEARCH_LIN, .lo = 0.0, .hi = 3e-4,
+        .theta_name = "x_hy", .theta_unit = "m", .needs_latch = 1, .derive = d_xhy, .params = p_theta},
+    [KB_EFFECT_SWITCH_X0] = {.id = KB_EFFECT_SWITCH_X0, .search = SEARCH_LOG, .lo = 2e-6, .hi = 2e-4,
+        .theta_name = "x0", .theta_unit = "m", .needs_latch = 1, .derive = d_x0, .params = p_theta},
+    [KB_EFFECT_SWITCH_V0] = {.id = KB_EFFECT_SWITCH_V0, .search = SEARCH_LOG, .lo = 2e-4, .hi = 2e-2,
+        .theta_name = "v0", .theta_unit = "m/s", .needs_latch = 1, .derive = d_v0, .params = p_theta},
+    [KB_EFFECT_LATCH_RESET] = {.id = KB_EFFECT_LATCH_RESET, .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
+        .theta_name = "tau", .theta_unit = "s", .needs_latch = 1, .xfit = 1, .derive = d_reset,
+        .params = p_theta},
 };
 
 /* an effect whose only parameter is its theta */

@@ -127,7 +127,7 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
     const double *W;
     int rc;
     size_t w0 = d->w0;
-    colin in = {d->nw, d->r->time + w0, d->xs[c->alt] + w0, d->v[c->alt] + w0, d->acc[c->alt] + w0, NULL, c->np};
+    colin in = {d->nw, w0, d->r->time + w0, d->xs[c->alt] + w0, d->v[c->alt] + w0, d->acc[c->alt] + w0, NULL, c->np};
 
     kbd_spec_derive(c, s, &dv);
     if ((rc = weights_for(c, d, &dv.sw, &W)))

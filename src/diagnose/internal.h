@@ -45,8 +45,9 @@ typedef struct derived {
 
 /* One run window's inputs to an effect's columns. */
 typedef struct colin {
-    size_t nw;
-    const double *t, *x, *v, *a; /* time, smoothed position, velocity, acceleration */
+    size_t nw, w0;               /* window length, its start in the run */
+    const double *t, *x, *v, *a; /* time, smoothed position, velocity, acceleration over
+                                    the window (x[-w0] is the run's first sample) */
     const double *W;             /* nw x np phase weights */
     int np;
 } colin;
@@ -62,6 +63,10 @@ typedef struct effect_ops {
     int needs_latch;             /* only for models with a latch (2- and 4-phase) */
     int xfit;                    /* theta by cross-fitting on the held-out halves */
     int after_lag;               /* enters the signal chain after force_lag */
+    int theta_defines;           /* theta is what tells it from a simpler effect: named
+                                    only when theta is determined (2 se < theta) */
+    int lo_is_limit;             /* the low end of the range is the resolution limit
+                                    (vc: "at most lo", a sharp friction), not a stand-in */
     /* regressor columns (NULL: none); col points at the effect's first column of a
      * row-major nw x kz block */
     int (*ncols)(const ctx *c);
@@ -166,7 +171,7 @@ struct cand_eval {
     int col0, ncol;
     int xfit;
     double xfit_se;
-    int at_edge;          /* theta at an end of its admissible range */
+    int at_edge;          /* theta at the low (-1) / high (+1) end of its range */
 };
 
 /* diagnose.c */
@@ -199,8 +204,9 @@ typedef struct search_win {
     double lo, hi;        /* lo < hi: search only theta in [lo, hi] (fewer grid points) */
 } search_win;
 /* mode 0: fit-set RSS; 1, 2: held-out squared error of half 0, 1; 3: both halves.
- * curv: RSS'' in theta at the minimum (mode 0; NaN otherwise). at_edge: the minimum
- * is at an end of the admissible range (the data want a value outside it). */
+ * curv: RSS'' in theta at the minimum (mode 0; NaN otherwise). at_edge: -1 / +1 when
+ * the minimum is at the low / high end of the admissible range (the data want a value
+ * outside it), else 0. */
 int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, double *rss_out,
                double *curv, int *at_edge);
 /* Grid of ng points over [lo, hi], then Brent (GSL) around the best interior grid

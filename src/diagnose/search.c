@@ -173,8 +173,9 @@ int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, 
         return kb_error(KB_ENUMERIC, "%s: no valid fit over the search range", kb_effect_name(ed->id));
     /* at an end of the admissible range itself (not of a narrowed window) */
     if (at_edge)
-        *at_edge = (bi == 0 && fabs(lo - to_u(ed, ed->lo)) < 1e-12 * (1 + fabs(lo))) ||
-                   (bi == ng - 1 && fabs(hi - to_u(ed, ed->hi)) < 1e-12 * (1 + fabs(hi)));
+        *at_edge = bi == 0 && fabs(lo - to_u(ed, ed->lo)) < 1e-12 * (1 + fabs(lo))         ? -1
+                   : bi == ng - 1 && fabs(hi - to_u(ed, ed->hi)) < 1e-12 * (1 + fabs(hi)) ? 1
+                                                                                          : 0;
     double th = from_u(ed, bu);
     *theta = th;
     *rss_out = best;

@@ -7,6 +7,7 @@
  * the first failed test, and its `failed` mask holds every test it failed.
  */
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -137,14 +138,27 @@ static int main_param(const kb_diag_effect *e)
     return b;
 }
 
-static void add_detail(kb_diag_effect *e, const char *fmt, double a, double b)
+static void add_detail(kb_diag_effect *e, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void add_detail(kb_diag_effect *e, const char *fmt, ...)
 {
+    va_list ap;
     size_t used = strlen(e->detail);
     if (used + 2 >= sizeof e->detail)
         return;
     if (used)
         used += (size_t)snprintf(e->detail + used, sizeof e->detail - used, "; ");
-    snprintf(e->detail + used, sizeof e->detail - used, fmt, a, b);
+    va_start(ap, fmt);
+    vsnprintf(e->detail + used, sizeof e->detail - used, fmt, ap);
+    va_end(ap);
+}
+
+/* theta's standard error among an effect's parameters (NaN: none) */
+static double theta_se(const kb_diag_effect *e, const effect_ops *op)
+{
+    for (int q = 0; op->theta_name && q < e->nparam; q++)
+        if (!strcmp(e->param[q].name, op->theta_name))
+            return e->param[q].se;
+    return NAN;
 }
 
 /* The same candidate with the second velocity estimate (1.6 x the window): unstable
@@ -175,12 +189,9 @@ static int stability(ctx *c, const spec *model, const round_st *rs, const cand_e
     be->stability = fabs(p2 - p1) / (fabs(p1) > 0 ? fabs(p1) : 1);
     int moved = be->stability > 0.25 && !(fabs(p2 - p1) <= 3 * be->param[mp].se);
     *stable = !(moved || ca.gain < 0.5 * c->opt->min_gain || ca.p > rs->level);
-    if (!*stable) {
-        char fmt[96];
-        snprintf(fmt, sizeof fmt, "with the second velocity estimate %s = %%.4g (gain %%.2f %%%%)",
-                 ea.param[mp].name);
-        add_detail(be, fmt, p2, 100 * ca.gain);
-    }
+    if (!*stable)
+        add_detail(be, "with the second velocity estimate %s = %.4g (gain %.2f %%)", ea.param[mp].name, p2,
+                   100 * ca.gain);
     return kbd_refit_current(c, model, &f1);
 }
 
@@ -200,7 +211,16 @@ static int verdict(ctx *c, const spec *model, const round_st *rs, const cand_eva
     /* a lag of a fraction of a sample cannot be told from timing and velocity error at
      * the sharp switch transitions (SPEC §9) */
     int sub_sample = ce->a.e == KB_EFFECT_FORCE_LAG && ce->a.theta < 0.25 * c->dt_med;
-    ok[KB_DIAG_TEST_RESOLVED] = !sub_sample;
+    /* a theta at an end of its admissible range is what the data want outside it: a
+     * stand-in, not a measurement */
+    int at_edge = ce->at_edge > 0 || (ce->at_edge < 0 && !op->lo_is_limit);
+    if (ce->at_edge < 0 && op->lo_is_limit)
+        add_detail(be, "%s at most %.3g %s (the resolution limit)", op->theta_name, op->lo, op->theta_unit);
+    /* an effect told from a simpler one only by theta (Dahl's rho: at rho -> inf it is
+     * Coulomb friction) is named only when theta is determined */
+    double th_se = theta_se(be, op);
+    int vague = op->theta_defines && !(2 * th_se < fabs(ce->a.theta));
+    ok[KB_DIAG_TEST_RESOLVED] = !sub_sample && !at_edge && !vague;
     ok[KB_DIAG_TEST_PHYSICAL] = !op->admissible || op->admissible(be);
     ok[KB_DIAG_TEST_BASE] = 1;
     ok[KB_DIAG_TEST_INVARIANT] = 1;
@@ -209,6 +229,11 @@ static int verdict(ctx *c, const spec *model, const round_st *rs, const cand_eva
     if (sub_sample)
         snprintf(be->detail, sizeof be->detail, "tau below a quarter of the sample period (%.2f ms)",
                  0.25e3 * c->dt_med);
+    if (at_edge)
+        add_detail(be, "%s = %.3g at an end of its range [%.3g, %.3g] %s", op->theta_name, ce->a.theta, op->lo,
+                   op->hi, op->theta_unit);
+    if (vague)
+        add_detail(be, "%s = %.3g +- %.2g not determined", op->theta_name, ce->a.theta, th_se);
     int pass = 1;
     for (int t = 0; t < KB_DIAG_TEST_STABLE; t++)
         pass = pass && ok[t];
