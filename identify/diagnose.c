@@ -14,6 +14,7 @@
 #include "kb_diagnose.h"
 #include "kb_error.h"
 #include "kb_file.h"
+#include "kb_h5.h"
 #include "kb_log.h"
 #include "kb_plot.h"
 
@@ -41,6 +42,22 @@ static void usage(FILE *out)
             "  -h, --help         this text;  --version  the version\n\n"
             "Exit status: 0 ok (also when no cause is found), 1 failure, 2 usage, 3 bad input\n"
             "data. See kneebench-diagnose(1).\n");
+}
+
+/* The specimen's moving mass and stroke, root attributes moving_mass_kg and stroke_m
+ * when the file has them (physical bounds of inertia and hysteresis); otherwise the
+ * engine's stated defaults. */
+static void specimen(kb_file *f, kb_diag_options *o)
+{
+    hid_t root = (hid_t)kb_file_hid(f);
+    double v;
+    if (kb_h5_attr_exists(root, "moving_mass_kg") > 0 &&
+        kb_h5_attr_get_double(root, "moving_mass_kg", &v, "moving_mass_kg") == KB_OK && v >= 0)
+        o->moving_mass_kg = v;
+    if (kb_h5_attr_exists(root, "stroke_m") > 0 && kb_h5_attr_get_double(root, "stroke_m", &v, "stroke_m") == KB_OK &&
+        v > 0)
+        o->stroke_m = v;
+    kb_error_clear();
 }
 
 static void on_progress(void *ctx, const char *msg)
@@ -134,7 +151,13 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
     printf("base model %s, %zu dial setting(s); fit on %zu run(s) (%s), held out: %s (%zu run(s), %d blocks)\n",
            kb_model_name(r->model), r->ngroups, nfit, o->all_cycles ? "all cycles" : "cycle 2", r->heldout_desc,
            nho, r->nblocks);
-    printf("velocity and acceleration: %s of the measured position\n\n", r->velocity_method);
+    printf("velocity and acceleration: %s of the measured position\n", r->velocity_method);
+    double rest = 0;
+    for (size_t i = 0; i < r->nruns; i++)
+        rest += r->runs[i].rest_s;
+    if (rest > 0)
+        printf("records at rest at their start or end: %.1f s left out of fit and evaluation\n", rest);
+    printf("\n");
 
     printf("1. What the %s model gets wrong\n", kb_model_name(r->model));
     print_where(r, &r->before, "before");
@@ -165,6 +188,9 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
                "     fit gain %.1f %%; R2 on the base %s; parameter change with the second velocity estimate %.1f %%%s%s\n",
                100 * e->gain, 100 * e->gain_lo, 100 * e->gain_hi, e->p_value, e->rmse_before, e->rmse_after,
                100 * e->fit_gain, r2b, 100 * e->stability, e->detail[0] ? "\n     " : "", e->detail);
+        if (e->spread_param[0])
+            printf("     per fit run: %s = %.4g, sd %.2g over %d runs (invariant)\n", e->spread_param, e->spread_mean,
+                   e->spread_sd, e->spread_n);
     }
     if (r->nconfounded) {
         printf("  confounded with the base model (not named as causes):\n");
@@ -282,6 +308,10 @@ static json_t *jeffect(const kb_diag_effect *e)
         json_object_set_new(tests, kb_diag_test_name((kb_diag_test)t),
                             !(e->tested & (1u << t)) ? json_null() : json_boolean(!(e->failed & (1u << t))));
     json_object_set_new(o, "tests", tests);
+    if (e->spread_param[0])
+        json_object_set_new(o, "invariance", json_pack("{s:s,s:i,s:o,s:o}", "parameter", e->spread_param, "runs",
+                                                       e->spread_n, "mean", jnum(e->spread_mean), "sd",
+                                                       jnum(e->spread_sd)));
     json_object_set_new(o, "round", json_integer(e->round + 1));
     json_object_set_new(o, "detail", json_string(e->detail));
     return o;
@@ -352,6 +382,7 @@ static int print_json(const char *path, const kb_diag_report *r, const kb_diag_o
         if (strcmp(R->role, "unused")) {
             json_object_set_new(jr, "before", jmetrics(&R->before));
             json_object_set_new(jr, "after", jmetrics(&R->after));
+            json_object_set_new(jr, "rest_s", jnum(R->rest_s));
         }
         json_array_append_new(runs, jr);
     }
@@ -588,6 +619,7 @@ int main(int argc, char **argv)
         goto out;
     }
     kb_info("%s: %zu runs", path, nruns);
+    specimen(f, &o);
     H5garbage_collect(); /* HDF5's free lists hold several MB we no longer need */
     kb_diag_report *rep = NULL;
     if ((rc = kb_diagnose(runs, nruns, &o, &rep))) {

@@ -63,12 +63,22 @@ typedef struct kb_diag_options {
     int sg_order;              /* polynomial degree; 0: 6 */
     int check_stability;       /* repeat the winner with a second velocity estimate
                                   (1.6 x the window) and reject unstable ones (1) */
+    /* The specimen (file metadata moving_mass_kg, stroke_m; NaN: unknown). An inertia
+       is admissible up to 2 x moving_mass_kg + 1 kg (fluid moving with the piston,
+       fixtures), or KB_DIAG_MAX_MASS_DEFAULT when unknown; a Dahl pre-yield
+       displacement 1/rho up to the stroke (unknown: the recorded position range). */
+    double moving_mass_kg, stroke_m;
     /* Progress for long work (programs print it; the library never does). */
     void (*progress)(void *ctx, const char *msg);
     void *progress_ctx;
 } kb_diag_options;
 
 void kb_diag_options_default(kb_diag_options *opt);
+
+/* The admissible inertia when the specimen's moving mass is not known: a servo-
+ * hydraulic actuator's piston, a fixture and a specimen; the moving parts of a knee
+ * cylinder weigh well under a kilogram. */
+#define KB_DIAG_MAX_MASS_DEFAULT 100.0
 
 #define KB_DIAG_MAX_PARAMS 10
 
@@ -92,6 +102,10 @@ typedef struct kb_diag_effect {
     double collinearity_r2;   /* max R² of its regressors on the base design */
     double stability;         /* relative change of its main parameter under the
                                  second velocity estimate (NaN when not applicable) */
+    /* invariance: its compared parameter estimated on each fit run alone */
+    char spread_param[24];    /* which ("" when not tested) */
+    int spread_n;             /* runs */
+    double spread_mean, spread_sd; /* of the per-run estimates */
     int round;                /* greedy round it was tested in (0-based) */
     int selected;             /* 1: kept as a cause */
     unsigned tested, failed;  /* bit masks over kb_diag_test: tests made and failed */
@@ -125,6 +139,8 @@ typedef struct kb_diag_run {
     char id[KB_RUN_ID_MAX];
     char role[12];            /* fit | held-out | unused */
     int group;
+    double rest_s;            /* a record at rest at its start and end: the time left
+                                 out (kneebench-diagnose(1), RECORDS AT REST) */
     kb_metrics before, after; /* on the selected samples */
     /* Series over the run's selected samples (for plots and --save). */
     size_t n;

@@ -78,6 +78,8 @@ tests_test_diagnose_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_diagnose
 KB_TESTS += tests/diagnose_emps.py
 EXTRA_DIST += tests/diagnose_emps.py
+KB_TESTS += tests/diagnose_mr.py
+EXTRA_DIST += tests/diagnose_mr.py
 
 # ---- fault tests owned by the harden work (docs/RELIABILITY.md) ----
 # libenospc.so: LD_PRELOAD shim that fills the disk on demand (tests/enospc_preload.c).

@@ -71,6 +71,20 @@ static int eval_plain(ctx *c, spec *s, cand_eval *ce)
     return kbd_predict(c, s, &ce->fr, 0);
 }
 
+/* After a candidate's fit (g->beta are its base coefficients): every damping c_p that
+ * is > 0 in the current model (c->beta_cur) stays > 0. An extension that needs a
+ * negative damping (a pump) to fit stands in for something else. */
+static int base_physical(const ctx *c)
+{
+    for (size_t gi = 0; gi < c->ngroups; gi++)
+        for (int p = 0; p < c->np; p++) {
+            int j = KB_COEF_PER_PHASE * p + KB_COEF_C;
+            if (c->beta_cur[gi * c->nb + j] > 0 && !(c->g[gi].beta[j] > 0))
+                return 0;
+        }
+    return 1;
+}
+
 int kbd_eval_candidate(ctx *c, const spec *model, kb_effect e, cand_eval *ce)
 {
     spec s = *model;
@@ -85,6 +99,7 @@ int kbd_eval_candidate(ctx *c, const spec *model, kb_effect e, cand_eval *ce)
     rc = kbd_effect(e)->xfit && c->halves ? eval_crossfit(c, &s, ce) : eval_plain(c, &s, ce);
     if (rc)
         return rc;
+    ce->base_ok = base_physical(c);
     ce->r2max = NAN;
     for (int j = 0; j < ce->ncol; j++)
         if (!(ce->r2max >= ce->fr.r2col[ce->col0 + j]))

@@ -4,6 +4,7 @@
 #include <dlfcn.h>
 #include <gsl/gsl_errno.h>
 #include <lapacke.h>
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -26,6 +27,8 @@ void kb_diag_options_default(kb_diag_options *o)
     o->seed = 20261213UL;
     o->check_stability = 1;
     o->all_cycles = 1;
+    o->moving_mass_kg = NAN;
+    o->stroke_m = NAN;
     /* The switch constants are tested only on request: see kneebench-diagnose(1). */
     o->effects = ((1u << KB_EFFECT_COUNT) - 1) & ~((1u << KB_EFFECT_SWITCH_XHY) | (1u << KB_EFFECT_SWITCH_X0) |
                                                    (1u << KB_EFFECT_SWITCH_V0) | (1u << KB_EFFECT_LATCH_RESET));

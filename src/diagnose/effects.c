@@ -209,22 +209,55 @@ static void p_theta(const ctx *c, const double *gm, const double *se, int ncol, 
 
 /* ---------------------------------------------------------------- physics signs */
 
-/* A cause must have the sign its physics allows: a positive mass, friction that
- * dissipates (Fc > 0, both directions), quadratic damping that dissipates in the phase
- * where it is best determined. A negative "mass" that wins is a symptom of something
- * else (a force lag looks like -tau dF/dt) and is not named. */
-static int a_first_positive(const kb_diag_effect *e) { return e->param[0].value > 0; }
-static int a_both_positive(const kb_diag_effect *e) { return e->param[0].value > 0 && e->param[1].value > 0; }
-static int a_quad(const kb_diag_effect *e)
+/* A cause must have the sign and size its physics allows: a positive mass no larger
+ * than the specimen's moving parts allow, friction that dissipates (Fc > 0, both
+ * directions), quadratic damping that dissipates in the phase where it is best
+ * determined, a pre-yield displacement 1/rho within the stroke. A negative "mass"
+ * that wins is a symptom of something else (a force lag looks like -tau dF/dt). */
+static int a_first_positive(const ctx *c, const kb_diag_effect *e, char *why, size_t len)
+{
+    (void)c;
+    snprintf(why, len, "%s = %.3g %s: must be > 0", e->param[0].name, e->param[0].value, e->param[0].unit);
+    return e->param[0].value > 0;
+}
+
+static int a_both_positive(const ctx *c, const kb_diag_effect *e, char *why, size_t len)
+{
+    (void)c;
+    snprintf(why, len, "both levels must be > 0 (%.3g, %.3g N)", e->param[0].value, e->param[1].value);
+    return e->param[0].value > 0 && e->param[1].value > 0;
+}
+
+static int a_quad(const ctx *c, const kb_diag_effect *e, char *why, size_t len)
 {
     int b = 0;
     double bt = -1;
+    (void)c;
     for (int k = 0; k < e->nparam; k++) {
         double t = e->param[k].se > 0 ? fabs(e->param[k].value) / e->param[k].se : 0;
         if (t > bt)
             bt = t, b = k;
     }
+    snprintf(why, len, "%s = %.3g: must be > 0", e->param[b].name, e->param[b].value);
     return e->param[b].value > 0;
+}
+
+static int a_mass(const ctx *c, const kb_diag_effect *e, char *why, size_t len)
+{
+    double m = e->param[0].value;
+    if (!(m > 0))
+        return a_first_positive(c, e, why, len);
+    snprintf(why, len, "m = %.3g kg above the %.3g kg the moving parts allow", m, c->max_mass);
+    return m <= c->max_mass;
+}
+
+static int a_dahl(const ctx *c, const kb_diag_effect *e, char *why, size_t len)
+{
+    if (!(e->param[0].value > 0))
+        return a_first_positive(c, e, why, len);
+    snprintf(why, len, "pre-yield displacement 1/rho = %.3g m beyond the %.3g m stroke", 1 / e->param[1].value,
+             c->stroke);
+    return !(c->stroke > 0) || 1 / e->param[1].value <= c->stroke;
 }
 
 /* ---------------------------------------------------------------- the table */
@@ -247,7 +280,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
     [KB_EFFECT_FORCE_LAG] = {.id = KB_EFFECT_FORCE_LAG, .search = SEARCH_LOG, .lo = 1e-5, .hi = 0.1,
         .theta_name = "tau", .theta_unit = "s", .derive = d_lag, .params = p_theta},
     [KB_EFFECT_INERTIA] = {.id = KB_EFFECT_INERTIA, .ncols = one, .columns = inertia_cols, .params = p_inertia,
-        .admissible = a_first_positive},
+        .admissible = a_mass},
     /* range: +-1.5 / (longest run) at search time (search.c) */
     [KB_EFFECT_VISCOSITY] = {.id = KB_EFFECT_VISCOSITY, .search = SEARCH_LIN, .lo = -0.2, .hi = 0.2,
         .theta_name = "beta", .theta_unit = "1/s", .derive = d_visc, .params = p_theta},
@@ -262,7 +295,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
      * force is Coulomb friction; below, more than any stroke) */
     [KB_EFFECT_HYSTERESIS] = {.id = KB_EFFECT_HYSTERESIS, .search = SEARCH_LOG, .lo = 10.0, .hi = 2e6,
         .theta_name = "rho", .theta_unit = "1/m", .theta_defines = 1, .ncols = one, .columns = dahl_cols,
-        .params = p_dahl, .admissible = a_first_positive},
+        .params = p_dahl, .admissible = a_dahl},
     [KB_EFFECT_SWITCH_XHY] = {.id = KB_EFFECT_SWITCH_XHY, .search = SEARCH_LIN, .lo = 0.0, .hi = 3e-4,
         .theta_name = "x_hy", .theta_unit = "m", .needs_latch = 1, .derive = d_xhy, .params = p_theta},
     [KB_EFFECT_SWITCH_X0] = {.id = KB_EFFECT_SWITCH_X0, .search = SEARCH_LOG, .lo = 2e-6, .hi = 2e-4,

@@ -8,6 +8,11 @@
 #include "internal.h"
 #include "kb_error.h"
 
+int kbd_fits(const ctx *c, size_t r)
+{
+    return c->runs[r].role == ROLE_FIT && (c->only_run < 0 || (size_t)c->only_run == r);
+}
+
 int kbd_ncols(const ctx *c, kb_effect e)
 {
     const effect_ops *op = kbd_effect(e);
@@ -197,13 +202,14 @@ static int base_projection(ctx *c, const spec *s)
     int nb = c->nb, rc;
 
     kbd_spec_derive(c, s, &dv);
-    if (c->cache_valid && derived_equal(&dv, &c->cache_dv) && c->alt == c->cache_alt)
+    if (c->cache_valid && derived_equal(&dv, &c->cache_dv) && c->alt == c->cache_alt &&
+        c->only_run == c->cache_only)
         return KB_OK;
     for (size_t gi = 0; gi < c->ngroups; gi++)
         c->g[gi].nfit = 0;
     for (size_t r = 0; r < c->nruns; r++) {
         drun *d = &c->runs[r];
-        if (d->role != ROLE_FIT)
+        if (!kbd_fits(c, r))
             continue;
         if ((rc = build_run(c, d, s, 1, 0)))
             return rc;
@@ -218,6 +224,10 @@ static int base_projection(ctx *c, const spec *s)
     }
     for (size_t gi = 0; gi < c->ngroups; gi++) {
         dgroup *g = &c->g[gi];
+        if (g->nfit == 0 && c->only_run >= 0) {
+            g->rank = 0; /* a group without the run: not in this fit */
+            continue;
+        }
         if (g->nfit < (size_t)nb)
             return kb_error(KB_EINVAL, "dial setting F%03dE%03d: %zu fit samples for %d coefficients",
                             g->df, g->de, g->nfit, nb);
@@ -230,6 +240,7 @@ static int base_projection(ctx *c, const spec *s)
     c->cache_valid = 1;
     c->cache_dv = dv;
     c->cache_alt = c->alt;
+    c->cache_only = c->only_run;
     return KB_OK;
 }
 
@@ -258,7 +269,7 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
         c->g[gi].nfit = 0;
     for (size_t r = 0; r < c->nruns; r++) {
         drun *d = &c->runs[r];
-        if (d->role != ROLE_FIT)
+        if (!kbd_fits(c, r))
             continue;
         if ((rc = build_run(c, d, s, 0, kz)))
             return rc;
@@ -275,6 +286,8 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
     for (size_t gi = 0; gi < c->ngroups; gi++) {
         dgroup *g = &c->g[gi];
         size_t m = g->nfit;
+        if (m == 0)
+            continue;
         for (int j = 0; j < kz; j++) {
             double mean = 0, ss = 0;
             for (size_t i = 0; i < m; i++)
@@ -353,6 +366,8 @@ int kbd_predict(ctx *c, const spec *s, const fitres *fr, int heldout_only)
     /* base_projection left the fit rows of A_g, y_g (and fit_spec Z_g) in place */
     for (size_t gi = 0; gi < c->ngroups; gi++) {
         dgroup *g = &c->g[gi];
+        if (g->nfit == 0)
+            continue;
         for (size_t i = 0; i < g->nfit; i++) {
             double r = g->y[i];
             for (int j = 0; j < kz; j++)

@@ -77,8 +77,8 @@ typedef struct effect_ops {
      * inflated) and theta (th_se) */
     void (*params)(const ctx *c, const double *gm, const double *se, int ncol, double theta, double th_se,
                    kb_diag_effect *out);
-    /* the sign its physics allows (NULL: any) */
-    int (*admissible)(const kb_diag_effect *e);
+    /* the sign (and size) its physics allows (NULL: any); why: a reason when not */
+    int (*admissible)(const ctx *c, const kb_diag_effect *e, char *why, size_t len);
 } effect_ops;
 
 const effect_ops *kbd_effect(kb_effect e);
@@ -102,6 +102,8 @@ typedef struct drun {
     size_t n;             /* whole run */
     double *xs[2], *v[2], *acc[2]; /* smoothed position, velocity, acceleration per estimate */
     size_t w0, nw;        /* work window [w0, w0 + nw) */
+    size_t m0, m1;        /* a record (not gait cycles): the span in motion, rest at
+                             its start and end left out of fit and evaluation */
     unsigned char *sel;   /* nw: sample is in the fit or evaluation selection */
     double *Wdef[1];      /* nw x np: weights with the default switch constants (first
                              velocity estimate) */
@@ -137,7 +139,11 @@ struct ctx {
     /* cache of the base projection */
     int cache_valid;
     derived cache_dv;
-    int cache_alt;
+    int cache_alt, cache_only;
+    long only_run;        /* >= 0: fit on this fit run alone (invariance test) */
+    double *beta_cur;     /* ngroups x nb: the current model's base coefficients */
+    double max_mass;      /* admissible inertia [kg] (options or the default) */
+    double stroke;        /* the specimen's stroke [m] (options or the recorded range) */
     /* bootstrap */
     int nblocks;
     double block_s;
@@ -172,12 +178,14 @@ struct cand_eval {
     int xfit;
     double xfit_se;
     int at_edge;          /* theta at the low (-1) / high (+1) end of its range */
+    int base_ok;          /* every damping c_p that was > 0 stays > 0 with it */
 };
 
 /* diagnose.c */
 void kbd_progress(ctx *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
 /* fit.c */
+int kbd_fits(const ctx *c, size_t r); /* run r's rows are in the fit */
 int kbd_ncols(const ctx *c, kb_effect e);
 int kbd_spec_kz(const ctx *c, const spec *s);
 void kbd_spec_derive(const ctx *c, const spec *s, derived *dv);
@@ -227,6 +235,17 @@ double kbd_heldout_rmse(ctx *c, int which_new);
 int kbd_eval_candidate(ctx *c, const spec *model, kb_effect e, cand_eval *ce);
 void kbd_fill_effect(ctx *c, const cand_eval *ce, int round, double sigma2, double infl, kb_diag_effect *o);
 void kbd_effect_params(ctx *c, const cand_eval *ce, double sigma2_fit, double infl, kb_diag_effect *out);
+
+/* invariance.c */
+#define KB_DIAG_MAX_RUNS_SHOWN 32
+typedef struct kbd_spread {
+    int n, sign_flips;              /* runs estimated; estimates of the other sign */
+    double value[KB_DIAG_MAX_RUNS_SHOWN];
+    double mean, sd, se_rms;        /* of the per-run estimates; their typical se */
+} kbd_spread;
+/* Parameter k of candidate ce (added to base) estimated on each fit run alone. */
+int kbd_invariance(ctx *c, const spec *base, const cand_eval *ce, const kb_diag_effect *joint, int k,
+                   kbd_spread *sp);
 
 /* select.c */
 int kbd_select_causes(ctx *c, kb_diag_report *rep, spec *model);

@@ -149,6 +149,7 @@ static int report_run(const drun *d, kb_diag_run *R)
     R->group = d->group;
     if (d->role == ROLE_UNUSED)
         return KB_OK;
+    R->rest_s = d->gait ? 0 : (d->r->time[d->m0] - d->r->time[0]) + (d->r->time[d->n - 1] - d->r->time[d->m1]);
     const double *y = d->r->force + d->w0;
     kb_metrics_compute(d->nw, y, d->p_base, d->sel, &R->before);
     kb_metrics_compute(d->nw, y, d->p_ext, d->sel, &R->after);

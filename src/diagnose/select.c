@@ -54,6 +54,8 @@ static int fit_noise(ctx *c, const spec *model, double *rss, double *sigma2, dou
     kbd_residual_corr(c, ROLE_FIT, &rho, &tdec);
     if (rho > 0.995)
         rho = 0.995;
+    for (size_t gi = 0; gi < c->ngroups; gi++)
+        memcpy(c->beta_cur + gi * c->nb, c->g[gi].beta, sizeof(double) * c->nb);
     *rss = f0.rss;
     *infl = rho > 0 ? sqrt((1 + rho) / (1 - rho)) : 1;
     *sigma2 = f0.rss / (double)(c->nfit_total > 1 ? c->nfit_total - 1 : 1);
@@ -195,6 +197,45 @@ static int stability(ctx *c, const spec *model, const round_st *rs, const cand_e
     return kbd_refit_current(c, model, &f1);
 }
 
+/* Invariance (invariance.c): made with three or more fit runs, on the parameter that
+ * defines the effect (theta when theta_defines, else the best determined one); not
+ * for cross-fitted thetas (chosen on held-out runs, not per fit run). The estimates
+ * agree when none has the other sign and their spread is within 30 % of their mean
+ * or within three of their typical standard errors. */
+static int invariant(ctx *c, const spec *model, const cand_eval *ce, kb_diag_effect *be, int *ok)
+{
+    const effect_ops *op = kbd_effect(ce->a.e);
+    spec base = *model;
+    kbd_spread sp;
+    int nfit = 0, k = main_param(be);
+    *ok = 1;
+    for (size_t r = 0; r < c->nruns; r++)
+        nfit += c->runs[r].role == ROLE_FIT;
+    if (nfit < 3 || op->xfit || be->nparam == 0)
+        return KB_OK;
+    if (op->theta_defines)
+        for (int q = 0; q < be->nparam; q++)
+            if (!strcmp(be->param[q].name, op->theta_name))
+                k = q;
+    if (ce->a.e == KB_EFFECT_ASYMMETRIC)
+        kbd_spec_remove(&base, KB_EFFECT_COULOMB);
+    int rc = kbd_invariance(c, &base, ce, be, k, &sp);
+    if (rc || sp.n < 3)
+        return rc;
+    be->tested |= 1u << KB_DIAG_TEST_INVARIANT;
+    memcpy(be->spread_param, be->param[k].name, sizeof be->spread_param);
+    be->spread_n = sp.n;
+    be->spread_mean = sp.mean;
+    be->spread_sd = sp.sd;
+    *ok = sp.sign_flips == 0 && (sp.sd <= 0.3 * fabs(sp.mean) || sp.sd <= 3 * sp.se_rms);
+    kbd_progress(c, "  invariance of %s %s: %d runs, mean %.4g sd %.3g (se %.3g), %d of the other sign -> %s",
+                 kb_effect_name(ce->a.e), be->param[k].name, sp.n, sp.mean, sp.sd, sp.se_rms, sp.sign_flips,
+                 *ok ? "invariant" : "not invariant");
+    if (!*ok)
+        add_detail(be, "%s per run %.3g +- %.2g (sd over %d runs)", be->param[k].name, sp.mean, sp.sd, sp.n);
+    return KB_OK;
+}
+
 /* The named tests of one candidate, chrony style: every cheap test computed as a
  * boolean, the costly stability test only when the others pass (it refits every
  * candidate with a second velocity estimate). Sets be->tested, be->failed and the
@@ -221,11 +262,16 @@ static int verdict(ctx *c, const spec *model, const round_st *rs, const cand_eva
     double th_se = theta_se(be, op);
     int vague = op->theta_defines && !(2 * th_se < fabs(ce->a.theta));
     ok[KB_DIAG_TEST_RESOLVED] = !sub_sample && !at_edge && !vague;
-    ok[KB_DIAG_TEST_PHYSICAL] = !op->admissible || op->admissible(be);
-    ok[KB_DIAG_TEST_BASE] = 1;
+    char why[96] = "";
+    ok[KB_DIAG_TEST_PHYSICAL] = !op->admissible || op->admissible(c, be, why, sizeof why);
+    if (!ok[KB_DIAG_TEST_PHYSICAL])
+        add_detail(be, "%s", why);
+    ok[KB_DIAG_TEST_BASE] = ce->base_ok;
+    if (!ce->base_ok)
+        add_detail(be, "a damping coefficient c_p of the base goes <= 0 with it");
     ok[KB_DIAG_TEST_INVARIANT] = 1;
     ok[KB_DIAG_TEST_STABLE] = 1;
-    be->tested = (1u << KB_DIAG_TEST_STABLE) - 1;
+    be->tested = (1u << KB_DIAG_TEST_INVARIANT) - 1;
     if (sub_sample)
         snprintf(be->detail, sizeof be->detail, "tau below a quarter of the sample period (%.2f ms)",
                  0.25e3 * c->dt_med);
@@ -235,8 +281,11 @@ static int verdict(ctx *c, const spec *model, const round_st *rs, const cand_eva
     if (vague)
         add_detail(be, "%s = %.3g +- %.2g not determined", op->theta_name, ce->a.theta, th_se);
     int pass = 1;
-    for (int t = 0; t < KB_DIAG_TEST_STABLE; t++)
+    for (int t = 0; t < KB_DIAG_TEST_INVARIANT; t++)
         pass = pass && ok[t];
+    if (pass && (*rc = invariant(c, model, ce, be, &ok[KB_DIAG_TEST_INVARIANT])))
+        return 0;
+    pass = pass && ok[KB_DIAG_TEST_INVARIANT];
     if (pass && c->opt->check_stability) {
         be->tested |= 1u << KB_DIAG_TEST_STABLE;
         if ((*rc = stability(c, model, rs, ce, be, &ok[KB_DIAG_TEST_STABLE])))

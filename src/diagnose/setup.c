@@ -45,6 +45,7 @@ void kbd_ctx_free(ctx *c)
         }
     free(c->g);
     kb_lsq_free(c->lsq);
+    free(c->beta_cur);
     free(c->Zt);
     free(c->yt);
     free(c->scratchW);
@@ -77,12 +78,38 @@ static int is_selected(const drun *d, size_t i, int fit, int all_cycles, size_t 
     if (r->flags[i] & (KB_FLAG_GAP | KB_FLAG_INTERLOCK))
         return 0;
     if (!d->gait)
-        return i >= edge && i + edge < r->n;
+        return i >= edge && i + edge < r->n && i >= d->m0 && i <= d->m1;
     if (r->cycle[i] < 0)
         return 0;
     if (fit && !all_cycles && max_cycle(r) >= 2)
         return r->cycle[i] == 2;
     return 1;
+}
+
+/* Rest at the start and end of a record (the piston still, the table not yet moving)
+ * is left out of fit and evaluation: there the model has only its offset to explain,
+ * every effect that depends on motion is zero, and a few seconds of rest would weigh
+ * on the offset and shrink every held-out error alike. The record is in motion from
+ * the first sample that has left its starting position by 2 % of the record's range
+ * to the last sample not yet within 2 % of its final one, widened by the velocity
+ * window (so the start and stop of motion are in). Dahl's state still integrates
+ * from the record's start. */
+static void motion_span(drun *d, size_t widen)
+{
+    const double *x = d->xs[0];
+    size_t n = d->n, a = 0, b = n - 1;
+    double lo = x[0], hi = x[0];
+    for (size_t i = 1; i < n; i++)
+        lo = fmin(lo, x[i]), hi = fmax(hi, x[i]);
+    double thr = 0.02 * (hi - lo);
+    while (a < n - 1 && !(fabs(x[a] - x[0]) > thr))
+        a++;
+    while (b > a && !(fabs(x[b] - x[n - 1]) > thr))
+        b--;
+    d->m0 = a > widen ? a - widen : 0;
+    d->m1 = b + widen < n - 1 ? b + widen : n - 1;
+    if (!(hi > lo))
+        d->m0 = 0, d->m1 = n - 1;
 }
 
 /* Roles: the named run held out (--validate), or the other cadences; the normal
@@ -209,6 +236,9 @@ static int prepare_runs(ctx *c, const kb_diag_options *opt)
         }
         /* selection and window */
         size_t edge = 2 * (size_t)sg.half_window + 1, first = d->n, last = 0, nsel = 0;
+        d->m0 = 0, d->m1 = d->n - 1;
+        if (!d->gait)
+            motion_span(d, edge);
         for (size_t i = 0; i < d->n; i++)
             if (is_selected(d, i, d->role == ROLE_FIT, opt->all_cycles, edge)) {
                 if (first == d->n)
@@ -317,9 +347,22 @@ static int alloc_groups(ctx *c)
     c->svd_vt = malloc(sizeof(double) * KZ_MAX * KZ_MAX);
     c->tmp = malloc(sizeof(double) * (N > maxg ? N : maxg));
     c->rng = gsl_rng_alloc(gsl_rng_mt19937);
-    if (!c->lsq || !c->Zt || !c->yt || !c->svd_a || !c->svd_s || !c->svd_vt || !c->tmp || !c->rng)
+    c->beta_cur = calloc(c->ngroups * (size_t)c->nb + 1, sizeof(double));
+    if (!c->beta_cur || !c->lsq || !c->Zt || !c->yt || !c->svd_a || !c->svd_s || !c->svd_vt || !c->tmp || !c->rng)
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
     return KB_OK;
+}
+
+/* Bounds that need the specimen: from the options (file metadata) when given, else
+ * the stated default (mass) or what the records show (stroke: the position range). */
+static void specimen_bounds(ctx *c, const kb_diag_options *opt)
+{
+    double lo = INFINITY, hi = -INFINITY;
+    c->max_mass = opt->moving_mass_kg >= 0 ? 2 * opt->moving_mass_kg + 1.0 : KB_DIAG_MAX_MASS_DEFAULT;
+    for (size_t r = 0; r < c->nruns; r++)
+        for (size_t i = 0; c->runs[r].role != ROLE_UNUSED && i < c->runs[r].n; i++)
+            lo = fmin(lo, c->runs[r].r->position[i]), hi = fmax(hi, c->runs[r].r->position[i]);
+    c->stroke = opt->stroke_m > 0 ? opt->stroke_m : hi > lo ? hi - lo : NAN;
 }
 
 int kbd_setup(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_options *opt)
@@ -340,9 +383,11 @@ int kbd_setup(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_options *
     c->g = calloc(nruns, sizeof *c->g);
     if (!c->runs || !c->g)
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    c->only_run = -1;
     if ((rc = assign_roles(c, runs, nruns, opt)) || (rc = make_groups(c)) || (rc = prepare_runs(c, opt)) ||
         (rc = alloc_scratch(c, opt)) || (rc = alloc_groups(c)))
         return rc;
+    specimen_bounds(c, opt);
     return KB_OK;
 }
 

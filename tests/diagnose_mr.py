@@ -1,0 +1,177 @@
+#!/usr/bin/env python3
+"""Real data (SPEC §8): an MR damper on a shaking table (shared/datasets/mr-damper,
+Vargas et al., Labcontrol UTFPR; its README has the published Dahl model), the ten
+0 V tests imported raw (each starts at rest for 1-3 s; nothing trimmed) and diagnosed
+with --model linear, one test held out, for three different held-out tests. For each:
+  - no inertia above 5 kg named (the moving parts weigh far less than a kilogram);
+  - no damping c <= 0 in the extended model;
+  - a friction or hysteresis cause whose yield level is within 30 % of the published
+    Kw = 50.24 N (the yield level: the sum of the saturation forces of the friction-like
+    causes named: hysteresis Fh, coulomb Fc, asymmetric (Fc+ + Fc-)/2);
+  - held-out RMSE no worse than the published Dahl model refitted on the same split
+    (rho = 42 745 /m as published; Kx, Kw, an offset and a stiffness free: the authors
+    centred their records), on the same samples (diagnose's in-motion selection, the
+    same count checked) and the same velocity estimate (Savitzky-Golay degree 6 over 9
+    samples, as diagnose says it uses at 100 Hz).
+And the same causes for every held-out test. The data live outside the tree:
+$KB_MR_DIR, or ../shared/datasets/mr-damper next to the source tree; skipped (77)
+when absent."""
+import csv
+import glob
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+
+B = os.environ.get("KB_BUILDDIR", ".")
+S = os.environ.get("KB_SRCDIR", ".")
+d = os.environ.get("KB_MR_DIR") or os.path.join(S, "..", "shared", "datasets", "mr-damper")
+files = sorted(glob.glob(os.path.join(d, "v0_e*_1.csv")))
+if len(files) < 4:
+    print("MR damper data not found in %s: skipped" % d)
+    sys.exit(77)
+HELDOUT = ["v0_e2_1", "v0_e5_1", "v0_e8_1"]
+KW, RHO = 50.24, 42745.0
+HALF, ORDER = 4, 6
+
+
+def solve(A, b):
+    """Gaussian elimination with partial pivoting (small dense systems)."""
+    n = len(b)
+    M = [row[:] + [b[i]] for i, row in enumerate(A)]
+    for c in range(n):
+        p = max(range(c, n), key=lambda r: abs(M[r][c]))
+        M[c], M[p] = M[p], M[c]
+        for r in range(n):
+            if r != c and M[c][c] != 0:
+                f = M[r][c] / M[c][c]
+                M[r] = [a - f * q for a, q in zip(M[r], M[c])]
+    return [M[i][n] / M[i][i] for i in range(n)]
+
+
+def sg_weights(deriv):
+    """Savitzky-Golay weights at the window centre (value or first derivative per sample)."""
+    ks = range(-HALF, HALF + 1)
+    G = [[sum(k ** (i + j) for k in ks) for j in range(ORDER + 1)] for i in range(ORDER + 1)]
+    e = [1.0 if i == deriv else 0.0 for i in range(ORDER + 1)]
+    a = solve(G, e)
+    return [sum(a[i] * k ** i for i in range(ORDER + 1)) for k in ks]
+
+
+W0, W1 = sg_weights(0), sg_weights(1)
+
+
+def load(path):
+    t, x, f = [], [], []
+    with open(path) as fh:
+        for row in csv.DictReader(line for line in fh if not line.startswith("#")):
+            t.append(float(row["time_s"]))
+            x.append(float(row["position_m"]))
+            f.append(float(row["force_N"]))
+    dt = (t[-1] - t[0]) / (len(t) - 1)
+    n = len(x)
+    xs, v = x[:], [0.0] * n
+    for i in range(HALF, n - HALF):
+        win = x[i - HALF:i + HALF + 1]
+        xs[i] = sum(w * q for w, q in zip(W0, win))
+        v[i] = sum(w * q for w, q in zip(W1, win)) / dt
+    # Dahl state from the start (w = 0), exact for a position linear between samples
+    w, s = [0.0] * n, 0.0
+    for i in range(1, n):
+        dx = xs[i] - xs[i - 1]
+        if dx != 0:
+            sg = 1.0 if dx > 0 else -1.0
+            s = sg + (s - sg) * math.exp(-RHO * abs(dx))
+        w[i] = s
+    # diagnose's selection: the in-motion span (2 % of the range), widened by the
+    # velocity window, and the filter's edges
+    lo, hi = min(xs), max(xs)
+    thr, edge = 0.02 * (hi - lo), 2 * HALF + 1
+    a = next(i for i in range(n) if abs(xs[i] - xs[0]) > thr)
+    b = next(i for i in range(n - 1, -1, -1) if abs(xs[i] - xs[-1]) > thr)
+    sel = [i for i in range(max(a - edge, edge), min(b + edge, n - 1) + 1) if i + edge < n]
+    return {"x": xs, "v": v, "w": w, "f": f, "sel": sel}
+
+
+def published_refit(runs, held):
+    """F = Kx v + Kw w + k x + f0 fitted on the other runs; RMSE on the held-out one."""
+    A = [[0.0] * 4 for _ in range(4)]
+    b = [0.0] * 4
+    for name, r in runs.items():
+        if name == held:
+            continue
+        for i in r["sel"]:
+            phi = (r["v"][i], r["w"][i], r["x"][i], 1.0)
+            for j in range(4):
+                b[j] += phi[j] * r["f"][i]
+                for k in range(4):
+                    A[j][k] += phi[j] * phi[k]
+    th = solve(A, b)
+    r = runs[held]
+    ss = sum((r["f"][i] - (th[0] * r["v"][i] + th[1] * r["w"][i] + th[2] * r["x"][i] + th[3])) ** 2
+             for i in r["sel"])
+    return math.sqrt(ss / len(r["sel"])), th, len(r["sel"])
+
+
+def yield_level(causes):
+    y = 0.0
+    for c in causes:
+        p = c["parameters"]
+        if c["effect"] == "hysteresis":
+            y += p["Fh"]
+        elif c["effect"] == "coulomb_friction":
+            y += p["Fc"]
+        elif c["effect"] == "asymmetric_friction":
+            y += 0.5 * (p["Fc_plus"] + p["Fc_minus"])
+    return y
+
+
+tmp = tempfile.mkdtemp(dir=os.environ.get("TMPDIR"))
+h5 = os.path.join(tmp, "mr0.h5")
+r = subprocess.run([os.path.join(B, "kneebench-import"), "-q", "-o", h5] + files, capture_output=True, text=True)
+if r.returncode:
+    print("import failed:", r.stderr)
+    sys.exit(1)
+runs = {os.path.basename(p)[:-4]: load(p) for p in files}
+fails, seen = [], []
+print("| held out | causes | parameters | yield [N] | c [N s/m] | RMSE base -> extended | published Dahl refit |")
+print("|---|---|---|---|---|---|---|")
+for held in HELDOUT:
+    r = subprocess.run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", "linear", "--validate",
+                        held, h5], capture_output=True, text=True)
+    if r.returncode:
+        fails.append("%s: diagnose failed (%d): %s" % (held, r.returncode, r.stderr.strip()))
+        continue
+    rep = json.loads(r.stdout)
+    causes = rep["causes"]
+    names = sorted(c["effect"] for c in causes)
+    seen.append(names)
+    for c in causes:
+        if c["effect"] == "inertia" and c["parameters"]["m"] > 5:
+            fails.append("%s: inertia %.3g kg named" % (held, c["parameters"]["m"]))
+    cs = [ph["c"] for g in rep["extended_model"]["groups"] for ph in g["after"].values()]
+    if not all(cv > 0 for cv in cs):
+        fails.append("%s: damping c <= 0 after the extension (%s)" % (held, cs))
+    y = yield_level(causes)
+    if not abs(y - KW) <= 0.3 * KW:
+        fails.append("%s: yield level %.1f N, want %.1f +- 30 %%" % (held, y, KW))
+    ho = next(x for x in rep["runs"] if x["id"] == held)
+    pub, th, npub = published_refit(runs, held)
+    if ho["after"]["n"] != npub:
+        fails.append("%s: %d held-out samples in diagnose, %d here: not the same selection" %
+                     (held, ho["after"]["n"], npub))
+    if not ho["after"]["RMSE"] <= pub:
+        fails.append("%s: held-out RMSE %.2f N worse than the published model's %.2f N" %
+                     (held, ho["after"]["RMSE"], pub))
+    par = "; ".join("%s %s" % (c["effect"], ", ".join("%s=%.4g" % kv for kv in c["parameters"].items()))
+                    for c in causes)
+    print("| %s | %s | %s | %.1f | %s | %.2f -> %.2f N | %.2f N (Kx %.0f, Kw %.1f) |" %
+          (held, ",".join(c["effect"] for c in causes), par, y, ",".join("%.0f" % cv for cv in cs),
+           ho["before"]["RMSE"], ho["after"]["RMSE"], pub, th[0], th[1]))
+if len(set(map(tuple, seen))) > 1:
+    fails.append("causes depend on the held-out test: %s" % seen)
+for f in fails:
+    print("FAIL:", f)
+sys.exit(1 if fails else 0)
