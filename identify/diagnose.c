@@ -26,6 +26,8 @@ static void usage(FILE *out)
             "held-out data, name the causes, and report the extended model and its gain.\n\n"
             "  --model M          4phase (default), 2phase, linear\n"
             "  --validate RUN     hold out this run (default: the cadences other than normal)\n"
+            "  --folds K|off      leave-one-run-out over K runs (default: on, K <= 10, when all runs\n"
+            "                     are one cadence and a dial setting has 3 or more)\n"
             "  --cycles all|one   fit on every gait cycle (default) or on cycle 2 (the thesis)\n"
             "  --effects LIST     comma-separated effects to test (default: every SPEC 7 effect)\n"
             "  --switches         also identify the switch constants (x_hy, x0, v0, latch reset)\n"
@@ -184,9 +186,10 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
             snprintf(r2b, sizeof r2b, "n/a (changes the model)");
         else
             snprintf(r2b, sizeof r2b, "%.3f", e->collinearity_r2);
-        printf("\n     held-out gain %.1f %% of the MSE (95 %% interval %.1f .. %.1f, p %.4f), RMSE %.2f -> %.2f N;\n"
+        printf("\n     held-out gain %.1f %% of the MSE (%s %.1f .. %.1f, p %.4f), RMSE %.2f -> %.2f N;\n"
                "     fit gain %.1f %%; R2 on the base %s; parameter change with the second velocity estimate %.1f %%%s%s\n",
-               100 * e->gain, 100 * e->gain_lo, 100 * e->gain_hi, e->p_value, e->rmse_before, e->rmse_after,
+               100 * e->gain, r->nfolds ? "range over the folds" : "95 % interval", 100 * e->gain_lo,
+               100 * e->gain_hi, e->p_value, e->rmse_before, e->rmse_after,
                100 * e->fit_gain, r2b, 100 * e->stability, e->detail[0] ? "\n     " : "", e->detail);
         if (e->spread_param[0])
             printf("     per fit run: %s = %.4g, sd %.2g over %d runs (invariant)\n", e->spread_param, e->spread_mean,
@@ -199,6 +202,21 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
             printf("    %s: %s (R2 on the base %.3f; held-out gain it would give %.1f %%)\n", kb_effect_name(e->effect),
                    e->detail, e->collinearity_r2, 100 * e->gain);
         }
+    }
+    if (r->nfolds) {
+        printf("  per fold (held-out run: causes selected, held-out RMSE before -> after):\n");
+        for (int f = 0; f < r->nfolds; f++) {
+            const kb_diag_fold *F = &r->folds[f];
+            printf("    %-20s", F->heldout);
+            for (int k = 0; k < F->ncauses; k++)
+                printf("%s%s", k ? ", " : " ", kb_effect_name(F->causes[k]));
+            printf("%s; %.2f -> %.2f N\n", F->ncauses ? "" : " none", F->before.rmse, F->after.rmse);
+        }
+        printf("  selected in how many of the %d folds:", r->nfolds);
+        for (int e = 0; e < KB_EFFECT_COUNT; e++)
+            if (r->fold_votes[e])
+                printf(" %s %d", kb_effect_name((kb_effect)e), r->fold_votes[e]);
+        printf(" (named: a majority)\n");
     }
     int last = -1;
     for (size_t i = 0; i < r->ntested; i++)
@@ -426,6 +444,22 @@ static int print_json(const char *path, const kb_diag_report *r, const kb_diag_o
                         json_pack("{s:o,s:o}", "before", jmetrics(&r->before.heldout), "after",
                                   jmetrics(&r->after.heldout)));
     json_object_set_new(root, "runs", runs);
+    if (r->nfolds) {
+        json_t *jf = json_array(), *votes = json_object();
+        for (int f = 0; f < r->nfolds; f++) {
+            json_t *cs = json_array();
+            for (int k = 0; k < r->folds[f].ncauses; k++)
+                json_array_append_new(cs, json_string(kb_effect_name(r->folds[f].causes[k])));
+            json_array_append_new(jf, json_pack("{s:s,s:o,s:o,s:o}", "heldout", r->folds[f].heldout, "causes", cs,
+                                                "before", jmetrics(&r->folds[f].before), "after",
+                                                jmetrics(&r->folds[f].after)));
+        }
+        for (int e = 0; e < KB_EFFECT_COUNT; e++)
+            if (r->fold_votes[e])
+                json_object_set_new(votes, kb_effect_name((kb_effect)e), json_integer(r->fold_votes[e]));
+        json_object_set_new(root, "folds", jf);
+        json_object_set_new(root, "fold_votes", votes);
+    }
     char *txt = json_dumps(root, JSON_INDENT(1) | JSON_PRESERVE_ORDER);
     json_decref(root);
     if (!txt)
@@ -489,7 +523,7 @@ static int plot_runs(const char *dir, const kb_diag_report *r)
 int main(int argc, char **argv)
 {
     enum { O_VALIDATE = 256, O_CYCLES, O_EFFECTS, O_SWITCHES, O_SWITCH, O_ALPHA, O_MINGAIN, O_NOSTAB, O_SGO, O_SGH,
-           O_JSON, O_PLOT, O_SAVE, O_VERSION };
+           O_JSON, O_PLOT, O_SAVE, O_VERSION, O_FOLDS };
     static const struct option lo[] = {
         {"model", required_argument, 0, 'm'},       {"validate", required_argument, 0, O_VALIDATE},
         {"cycles", required_argument, 0, O_CYCLES}, {"effects", required_argument, 0, O_EFFECTS},
@@ -499,7 +533,8 @@ int main(int argc, char **argv)
         {"sg-half-window", required_argument, 0, O_SGH}, {"json", no_argument, 0, O_JSON},
         {"plot", required_argument, 0, O_PLOT},     {"save", optional_argument, 0, O_SAVE},
         {"quiet", no_argument, 0, 'q'},             {"help", no_argument, 0, 'h'},
-        {"version", no_argument, 0, O_VERSION},     {0, 0, 0, 0}};
+        {"version", no_argument, 0, O_VERSION},     {"folds", required_argument, 0, O_FOLDS},
+        {0, 0, 0, 0}};
     kb_diag_options o;
     int opt, json = 0, save = 0, quiet = 0, rc;
     const char *plotdir = NULL, *savename = NULL;
@@ -516,6 +551,18 @@ int main(int argc, char **argv)
             }
             break;
         case O_VALIDATE: o.validate_run = optarg; break;
+        case O_FOLDS:
+            if (!strcmp(optarg, "off"))
+                o.folds = -1;
+            else {
+                long k = strtol(optarg, &end, 10);
+                if (*end || k < 2 || k > 1000) {
+                    kb_err("--folds: '%s' is not a number of folds (2 or more) or off", optarg);
+                    return KB_EXIT_USAGE;
+                }
+                o.folds = (int)k;
+            }
+            break;
         case O_CYCLES:
             if (!strcmp(optarg, "all")) o.all_cycles = 1;
             else if (!strcmp(optarg, "one") || !strcmp(optarg, "2")) o.all_cycles = 0;

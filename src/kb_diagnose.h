@@ -68,6 +68,11 @@ typedef struct kb_diag_options {
        fixtures), or KB_DIAG_MAX_MASS_DEFAULT when unknown; a Dahl pre-yield
        displacement 1/rho up to the stroke (unknown: the recorded position range). */
     double moving_mass_kg, stroke_m;
+    int folds;                 /* leave-one-run-out selection over K folds (K held-out
+                                  runs, evenly spread): 0 (default) automatic: 10 or the
+                                  number of runs when no run is named to hold out, no
+                                  run has another cadence than normal and a dial setting
+                                  has three runs or more; -1 off; K > 1: K folds */
     /* Progress for long work (programs print it; the library never does). */
     void (*progress)(void *ctx, const char *msg);
     void *progress_ctx;
@@ -194,6 +199,14 @@ typedef struct kb_diag_where {
     kb_metrics fit;                     /* pooled over fit samples */
 } kb_diag_where;
 
+/* One fold of a leave-one-run-out selection. */
+typedef struct kb_diag_fold {
+    char heldout[KB_RUN_ID_MAX];
+    int ncauses;
+    kb_effect causes[KB_EFFECT_COUNT]; /* in order of selection */
+    kb_metrics before, after;          /* on its held-out run */
+} kb_diag_fold;
+
 typedef struct kb_diag_report {
     kb_model_kind model;
     int gait;                    /* some evaluated run is gait cycles (bins mean something) */
@@ -214,6 +227,16 @@ typedef struct kb_diag_report {
     size_t nconfounded;
     kb_diag_effect *confounded;
     kb_diag_where before, after;
+    /* --folds: the per-fold selections. Then causes are those selected in a majority of
+       folds (the most often selected first), each parameter the mean over the
+       folds that selected it with se = their standard deviation (the spread), gain and
+       RMSE before/after the means, gain_lo/hi the range over those folds; runs[] hold
+       each held-out run's metrics from its own fold; before/after
+       .heldout pool the folds' held-out runs; the rest (where wrong, coefficients,
+       evidence) is from the first fold whose causes are the consensus. */
+    int nfolds;
+    kb_diag_fold *folds;
+    int fold_votes[KB_EFFECT_COUNT];   /* folds that selected each effect */
 } kb_diag_report;
 
 /* Diagnose runs (already read, e.g. kb_file_read_run). The runs are not modified

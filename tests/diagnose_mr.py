@@ -13,7 +13,8 @@ with --model linear, one test held out, for three different held-out tests. For 
     centred their records), on the same samples (diagnose's in-motion selection, the
     same count checked) and the same velocity estimate (Savitzky-Golay degree 6 over 9
     samples, as diagnose says it uses at 100 Hz).
-And the same causes for every held-out test. The data live outside the tree:
+And the same causes for every held-out test, and from --folds 4 (leave-one-run-out over
+four runs, named by majority). The data live outside the tree:
 $KB_MR_DIR, or ../shared/datasets/mr-damper next to the source tree; skipped (77)
 when absent."""
 import csv
@@ -172,6 +173,21 @@ for held in HELDOUT:
            ho["before"]["RMSE"], ho["after"]["RMSE"], pub, th[0], th[1]))
 if len(set(map(tuple, seen))) > 1:
     fails.append("causes depend on the held-out test: %s" % seen)
+# leave-one-run-out over 4 folds (the default on these runs is 10; 4 keeps the test
+# short): the majority's causes are those of the single splits, every fold reported
+r = subprocess.run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", "linear", "--folds", "4", h5],
+                   capture_output=True, text=True)
+if r.returncode:
+    fails.append("--folds 4: diagnose failed (%d): %s" % (r.returncode, r.stderr.strip()))
+else:
+    rep = json.loads(r.stdout)
+    names = sorted(c["effect"] for c in rep["causes"])
+    print("--folds 4: causes %s, votes %s, per fold %s" % (names, rep.get("fold_votes"),
+                                                          [(f["heldout"], f["causes"]) for f in rep.get("folds", [])]))
+    if len(rep.get("folds", [])) != 4 or len(set(f["heldout"] for f in rep["folds"])) != 4:
+        fails.append("--folds 4: want 4 folds with 4 different held-out runs: %s" % rep.get("folds"))
+    if seen and names != seen[0]:
+        fails.append("--folds 4: causes %s, the single splits gave %s" % (names, seen[0]))
 for f in fails:
     print("FAIL:", f)
 sys.exit(1 if fails else 0)

@@ -122,6 +122,9 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
         kb_diag_options_default(&optd);
         opt = &optd;
     }
+    int K = kbd_folds_wanted(runs, nruns, opt);
+    if (K > 1)
+        return kbd_diagnose_folds(runs, nruns, opt, K, out);
     kb_diag_report *rep = calloc(1, sizeof *rep);
     if (!rep)
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
@@ -156,5 +159,6 @@ void kb_diag_report_free(kb_diag_report *rep)
     free(rep->causes);
     free(rep->tested);
     free(rep->confounded);
+    free(rep->folds);
     free(rep);
 }

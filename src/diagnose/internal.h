@@ -247,6 +247,12 @@ typedef struct kbd_spread {
 int kbd_invariance(ctx *c, const spec *base, const cand_eval *ce, const kb_diag_effect *joint, int k,
                    kbd_spread *sp);
 
+/* folds.c */
+/* K folds wanted (0: none) for these runs and options */
+int kbd_folds_wanted(kb_run *const *runs, size_t nruns, const kb_diag_options *opt);
+int kbd_diagnose_folds(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, int K,
+                       kb_diag_report **out);
+
 /* select.c */
 int kbd_select_causes(ctx *c, kb_diag_report *rep, spec *model);
 int kbd_backfit(ctx *c, spec *model);
