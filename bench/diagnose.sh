@@ -2,7 +2,9 @@
 # diagnose's time and peak memory on a 27-run campaign (9 dial settings x 3 cadences,
 # five gait cycles each, 361.4 Hz) recorded by the emulated frame with its default
 # world (four hidden effects): the full effect set, all greedy rounds. Also the EMPS
-# benchmark (two 24841-sample records at 1 kHz) when its data are next to the tree.
+# benchmark (two 24841-sample records at 1 kHz) and the MR damper (ten 3001-sample
+# records at 100 Hz, one held out and 10 folds) when their data are next to the tree;
+# then tests/diagnose_coverage.py (a hidden inertia beside a force lag, seeded).
 # Targets (issue 5): <= 10 s and < 50 MB. Prints figures, never pass/fail: the machine
 # is shared, so compare runs on the same machine only (user time is the steadier one).
 set -u
@@ -44,3 +46,11 @@ E=${KB_EMPS_DIR:-$S/../shared/datasets/emps}
 if [ -f "$E/emps_train.csv" ] && "$B/kneebench-import" -q -o "$T/emps.h5" "$E/emps_train.csv" "$E/emps_pulses.csv"; then
     run "EMPS, linear" "$B/kneebench-diagnose" -q --model linear --validate emps_pulses "$T/emps.h5"
 fi
+M=${KB_MR_DIR:-$S/../shared/datasets/mr-damper}
+if [ -f "$M/v0_e1_1.csv" ] && "$B/kneebench-import" -q -o "$T/mr0.h5" "$M"/v0_e*_1.csv; then
+    run "MR damper, one held out" "$B/kneebench-diagnose" -q --model linear --validate v0_e5_1 "$T/mr0.h5"
+    run "MR damper, 10 folds" "$B/kneebench-diagnose" -q --model linear "$T/mr0.h5"
+fi
+# bias and 95 % coverage of a hidden inertia beside a force lag (a campaign per seed)
+KB_BUILDDIR=$B KB_COVERAGE_SEEDS=${KB_COVERAGE_SEEDS:-20} python3 "$S/tests/diagnose_coverage.py" ||
+    echo "(diagnose_coverage: a check failed, see above)"

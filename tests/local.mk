@@ -79,7 +79,7 @@ KB_TESTS += tests/test_diagnose
 KB_TESTS += tests/diagnose_emps.py
 EXTRA_DIST += tests/diagnose_emps.py
 KB_TESTS += tests/diagnose_mr.py
-EXTRA_DIST += tests/diagnose_mr.py
+EXTRA_DIST += tests/diagnose_mr.py tests/diagnose_coverage.py
 
 # ---- fault tests owned by the harden work (docs/RELIABILITY.md) ----
 # libenospc.so: LD_PRELOAD shim that fills the disk on demand (tests/enospc_preload.c).

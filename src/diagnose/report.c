@@ -103,6 +103,50 @@ static void final_params(ctx *c, const cand_eval *ce, double sigma2, double infl
         snprintf(cause->detail, sizeof cause->detail, "%s", det);
 }
 
+/* theta's standard error as found at selection (the curvature of the fit RSS) */
+static double selected_theta_se(const kb_diag_report *rep, kb_effect e)
+{
+    const char *thn = kbd_effect(e)->theta_name;
+    for (size_t j = 0; thn && j < rep->ncauses; j++)
+        for (int q = 0; rep->causes[j].effect == e && q < rep->causes[j].nparam; q++)
+            if (!strcmp(rep->causes[j].param[q].name, thn))
+                return rep->causes[j].param[q].se;
+    return NAN;
+}
+
+/* The linear coefficients' standard errors with the uncertainty of the searched
+ * thetas added (delta method on the profile): se² += (d gamma / d theta)² se_theta²,
+ * d gamma / d theta by a central difference of refits at theta +- se_theta / 4. At a
+ * fixed theta the least squares' se leaves out that a mass and a lag trade: with a
+ * 5 ms lag on the emulator, m moves by 0.9 kg over one se of tau, ten times its
+ * fixed-tau se. */
+static int propagate_theta(ctx *c, const kb_diag_report *rep, const spec *model, fitres *fr)
+{
+    for (int i = 0; i < model->n; i++) {
+        const effect_ops *ed = kbd_effect(model->a[i].e);
+        double se_th = selected_theta_se(rep, model->a[i].e), th = model->a[i].theta;
+        if (!ed->search || ed->xfit || !(se_th > 0) || !isfinite(se_th))
+            continue;
+        double h = 0.25 * se_th;
+        if (ed->search == SEARCH_LOG && th - h <= 0)
+            h = 0.5 * th;
+        fitres fp, fm;
+        spec s = *model;
+        s.a[i].theta = th + h;
+        int rc = kbd_fit_spec(c, &s, &fp);
+        s.a[i].theta = th - h;
+        if (!rc)
+            rc = kbd_fit_spec(c, &s, &fm);
+        if (rc)
+            return rc;
+        for (int j = 0; j < fr->kz; j++) {
+            double dg = (fp.gamma[j] - fm.gamma[j]) / (2 * h) * se_th;
+            fr->se[j] = sqrt(fr->se[j] * fr->se[j] + dg * dg);
+        }
+    }
+    return KB_OK;
+}
+
 /* The extended model refitted: the causes' final parameters, switch constants and
  * base coefficients after. */
 int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model)
@@ -118,6 +162,12 @@ int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model)
         rho = 0.995;
     double infl = rho > 0 ? sqrt((1 + rho) / (1 - rho)) : 1;
     double sigma2 = fr.rss / (double)(c->nfit_total > 1 ? c->nfit_total - 1 : 1);
+    /* (se already inflated by infl below: the propagated part is divided by it) */
+    fitres fr_se = fr;
+    if ((rc = propagate_theta(c, rep, model, &fr_se)))
+        return rc;
+    for (int j = 0; j < fr.kz; j++)
+        fr.se[j] = sqrt(fr.se[j] * fr.se[j] + (fr_se.se[j] * fr_se.se[j] - fr.se[j] * fr.se[j]) / (infl * infl));
     int col = 0;
     for (int i = 0; i < model->n; i++) {
         cand_eval ce;

@@ -350,6 +350,36 @@ static int record_round(kb_diag_report *rep, sel_st *st, round_st *rs)
     return KB_OK;
 }
 
+/* Every searched theta of the model again, with the effects named after it in place
+ * (two sweeps, each theta in turn around its value with the others fixed). Effects
+ * that lead or lag the force trade against each other (inertia m a and a force lag,
+ * lag(F) ~ F - tau dF/dt, with F mostly c v): a lag chosen before the inertia was in
+ * holds the part of the lead the inertia explains, and kept fixed it biased m by a
+ * quarter and tau by a tenth in our emulator trials. Cross-fitted thetas are left to
+ * kbd_backfit. */
+static int refine_thetas(ctx *c, spec *model)
+{
+    for (int sweep = 0; sweep < 2; sweep++)
+        for (int i = 0; i + 1 < model->n || (sweep > 0 && i < model->n); i++) {
+            const effect_ops *ed = kbd_effect(model->a[i].e);
+            if (!ed->search || ed->xfit)
+                continue;
+            spec s2 = *model;
+            act mine = s2.a[i];
+            memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
+            s2.a[s2.n - 1] = mine;
+            double th = mine.theta, rr, cv;
+            search_win win = {0, 0};
+            if (ed->search == SEARCH_LOG)
+                win.lo = fmax(th / 2, ed->lo), win.hi = fmin(th * 2, ed->hi);
+            int rc = kbd_search(c, &s2, 0, win.hi > win.lo ? &win : NULL, &th, &rr, &cv, NULL);
+            if (rc)
+                return rc;
+            model->a[i].theta = th;
+        }
+    return KB_OK;
+}
+
 /* The cause joins the model (asymmetric friction replacing coulomb friction). */
 static int take_cause(ctx *c, kb_diag_report *rep, sel_st *st, spec *model, const cand_eval *best,
                       kb_diag_effect cause)
@@ -372,6 +402,8 @@ static int take_cause(ctx *c, kb_diag_report *rep, sel_st *st, spec *model, cons
         return rc;
     kbd_progress(c, "cause %zu: %s (held-out gain %.1f %%)", rep->ncauses, kb_effect_name(best->a.e),
                  100 * best->gain);
+    if (model->n > 1 && (rc = refine_thetas(c, model)))
+        return rc;
     return kbd_refit_current(c, model, &fr);
 }
 
