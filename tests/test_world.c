@@ -469,6 +469,17 @@ static void test_world_file(void)
              "all effects read");
     KB_CHECK(kb_world_params_parse("effects = { hysteresis = { fh = 5; rho = 0; }; };", "h", &p) == KB_ERANGE,
              "hysteresis rho = 0 refused");
+    /* the world's effect names are the one list's (kb_effects.h): every in_world name
+     * is a known setting (an empty group fails for its missing parameters, not as
+     * unknown), the others are unknown settings */
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        char txt[128];
+        snprintf(txt, sizeof txt, "effects = { %s = { }; };", kb_effect_name((kb_effect)e));
+        int rc = kb_world_params_parse(txt, "names", &p);
+        int unknown = rc != KB_OK && strstr(kb_strerror(rc), "unknown setting") != NULL;
+        KB_CHECK(unknown == !kb_effect_in_world((kb_effect)e), "%s: %s", kb_effect_name((kb_effect)e),
+                 rc ? kb_strerror(rc) : "accepted");
+    }
     KB_CHECK(kb_world_params_parse("effects = { quadratic_damping = { q = [1.0, 2.0, 3.5, 4.0]; }; };", "q", &p) == KB_OK &&
                  p.fx.quadratic_damping.q[2] == 3.5,
              "q per phase as a list");
