@@ -57,4 +57,20 @@ h5dump -d /diagnoses/4phase/after_RMSE "$T/c.h5" >/dev/null 2>&1 || { echo "FAIL
 [ "$(ls "$T/plots"/*.png 2>/dev/null | wc -l)" -eq 6 ] && echo "ok   --plot: 6 figures" || { echo "FAIL --plot"; fail=1; }
 expect 0 "text report" "$D" -q "$T/c.h5"
 grep -q "none: nothing the model gets wrong" "$T/out" || { echo "FAIL text says none"; fail=1; }
+
+# the demo's world (the built-in default: 13 ms force lag, 50 ms latch delay, beta
+# -0.08 /s, 45 N of 50 Hz hum) on the same two dial settings: exactly those four, the
+# hum where it is (a refinement once moved it to a noise peak at 60 Hz)
+"$B/kneebench-frame" --generate "$T/d.h5" --plan "$T/plan.h5" >/dev/null 2>&1 || { echo "FAIL generate default"; exit 1; }
+expect 0 "default world" "$D" -q --json "$T/d.h5"
+python3 - "$T/out" <<'PY' || fail=1
+import json, sys
+d = json.load(open(sys.argv[1]))
+c = {x["effect"]: x["parameters"] for x in d["causes"]}
+assert sorted(c) == ["force_lag", "latch_delay", "mains_hum", "viscosity_drift"], sorted(c)
+assert abs(c["mains_hum"]["f"] - 50) < 0.05 and abs(c["mains_hum"]["A"] - 45) < 0.15 * 45, c["mains_hum"]
+assert abs(c["force_lag"]["tau"] - 0.013) < 0.1 * 0.013, c["force_lag"]
+assert abs(c["viscosity_drift"]["beta"] + 0.08) < 0.15 * 0.08, c["viscosity_drift"]
+print("ok   default world: force_lag, latch_delay, viscosity_drift, mains_hum at 50 Hz")
+PY
 exit $fail

@@ -117,7 +117,7 @@ static void search_grid(const ctx *c, const effect_ops *ed, const search_win *wi
          * grid has beta = 0 (no drift) on it */
         *lo = -1.5 / c->t_max, *hi = 1.5 / c->t_max, *ng = 15;
     }
-    if (win && win->hi > win->lo && win->lo > 0)
+    if (win && win->hi > win->lo && (win->lo > 0 || ed->search == SEARCH_LIN))
         *lo = to_u(ed, win->lo), *hi = to_u(ed, win->hi), *ng = 7;
 }
 

@@ -351,7 +351,8 @@ static int record_round(kb_diag_report *rep, sel_st *st, round_st *rs)
 }
 
 /* Every searched theta of the model again, with the effects named after it in place
- * (two sweeps, each theta in turn around its value with the others fixed). Effects
+ * (each earlier theta in turn, within a factor 1.5 of its value, the others fixed;
+ * the new cause's own theta was just searched with them in). Effects
  * that lead or lag the force trade against each other (inertia m a and a force lag,
  * lag(F) ~ F - tau dF/dt, with F mostly c v): a lag chosen before the inertia was in
  * holds the part of the lead the inertia explains, and kept fixed it biased m by a
@@ -359,8 +360,8 @@ static int record_round(kb_diag_report *rep, sel_st *st, round_st *rs)
  * kbd_backfit. */
 static int refine_thetas(ctx *c, spec *model)
 {
-    for (int sweep = 0; sweep < 2; sweep++)
-        for (int i = 0; i + 1 < model->n || (sweep > 0 && i < model->n); i++) {
+    for (int sweep = 0; sweep < 1; sweep++)
+        for (int i = 0; i + 1 < model->n; i++) {
             const effect_ops *ed = kbd_effect(model->a[i].e);
             if (!ed->search || ed->xfit)
                 continue;
@@ -371,7 +372,11 @@ static int refine_thetas(ctx *c, spec *model)
             double th = mine.theta, rr, cv;
             search_win win = {0, 0};
             if (ed->search == SEARCH_LOG)
-                win.lo = fmax(th / 2, ed->lo), win.hi = fmin(th * 2, ed->hi);
+                win.lo = fmax(th / 1.5, ed->lo), win.hi = fmin(th * 1.5, ed->hi);
+            /* the hum's grid comes from the residual's periodogram, which no longer has
+             * the hum once it is in: around its own value instead */
+            if (ed->id == KB_EFFECT_MAINS_HUM)
+                win.lo = th - 0.02, win.hi = th + 0.02;
             int rc = kbd_search(c, &s2, 0, win.hi > win.lo ? &win : NULL, &th, &rr, &cv, NULL);
             if (rc)
                 return rc;
