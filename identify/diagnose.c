@@ -14,7 +14,9 @@
 #include "kb_diagnose.h"
 #include "kb_error.h"
 #include "kb_file.h"
+#include "kb_h5.h"
 #include "kb_log.h"
+#include "kb_meta.h"
 #include "kb_plot.h"
 #include "kb_prov.h"
 
@@ -30,6 +32,8 @@ static void usage(FILE *out)
             "held-out data, name the causes, and report the extended model and its gain.\n\n"
             "  --model M          4phase (default), 2phase, linear\n"
             "  --validate RUN     hold out this run (default: the cadences other than normal)\n"
+            "  --folds K|off      leave-one-run-out over K runs (default: on, K <= 10, when all runs\n"
+            "                     are one cadence and a dial setting has 3 or more)\n"
             "  --cycles all|one   fit on every gait cycle (default) or on cycle 2 (the thesis)\n"
             "  --effects LIST     comma-separated effects to test (default: every SPEC 7 effect)\n"
             "  --switches         also identify the switch constants (x_hy, x0, v0, latch reset)\n"
@@ -46,6 +50,21 @@ static void usage(FILE *out)
             "  -h, --help         this text;  --version  the version\n\n"
             "Exit status: 0 ok (also when no cause is found), 1 failure, 2 usage, 3 bad input\n"
             "data. See kneebench-diagnose(1).\n");
+}
+
+/* The specimen's moving mass and stroke from the file's specimen metadata
+ * (/metadata/specimen moving_mass_kg, stroke_m: kb_meta.h), the physical bounds of
+ * inertia and hysteresis; absent, the engine's stated defaults (kb_diagnose.h). A bound
+ * present but not a number is bad input data. */
+static int specimen(kb_file *f, kb_diag_options *o)
+{
+    double mass, stroke;
+    int rc = kb_meta_physical_bounds(kb_file_hid(f), &mass, &stroke);
+    if (rc == KB_OK && mass >= 0)
+        o->moving_mass_kg = mass;
+    if (rc == KB_OK && stroke > 0)
+        o->stroke_m = stroke;
+    return rc;
 }
 
 static void on_progress(void *ctx, const char *msg)
@@ -139,7 +158,13 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
     printf("base model %s, %zu dial setting(s); fit on %zu run(s) (%s), held out: %s (%zu run(s), %d blocks)\n",
            kb_model_name(r->model), r->ngroups, nfit, o->all_cycles ? "all cycles" : "cycle 2", r->heldout_desc,
            nho, r->nblocks);
-    printf("velocity and acceleration: %s of the measured position\n\n", r->velocity_method);
+    printf("velocity and acceleration: %s of the measured position\n", r->velocity_method);
+    double rest = 0;
+    for (size_t i = 0; i < r->nruns; i++)
+        rest += r->runs[i].rest_s;
+    if (rest > 0)
+        printf("records at rest at their start or end: %.1f s left out of fit and evaluation\n", rest);
+    printf("\n");
 
     printf("1. What the %s model gets wrong\n", kb_model_name(r->model));
     print_where(r, &r->before, "before");
@@ -166,10 +191,14 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
             snprintf(r2b, sizeof r2b, "n/a (changes the model)");
         else
             snprintf(r2b, sizeof r2b, "%.3f", e->collinearity_r2);
-        printf("\n     held-out gain %.1f %% of the MSE (95 %% interval %.1f .. %.1f, p %.4f), RMSE %.2f -> %.2f N;\n"
+        printf("\n     held-out gain %.1f %% of the MSE (%s %.1f .. %.1f, p %.4f), RMSE %.2f -> %.2f N;\n"
                "     fit gain %.1f %%; R2 on the base %s; parameter change with the second velocity estimate %.1f %%%s%s\n",
-               100 * e->gain, 100 * e->gain_lo, 100 * e->gain_hi, e->p_value, e->rmse_before, e->rmse_after,
+               100 * e->gain, r->nfolds ? "range over the folds" : "95 % interval", 100 * e->gain_lo,
+               100 * e->gain_hi, e->p_value, e->rmse_before, e->rmse_after,
                100 * e->fit_gain, r2b, 100 * e->stability, e->detail[0] ? "\n     " : "", e->detail);
+        if (e->spread_param[0])
+            printf("     per fit run: %s = %.4g, sd %.2g over %d runs (invariant)\n", e->spread_param, e->spread_mean,
+                   e->spread_sd, e->spread_n);
     }
     if (r->nconfounded) {
         printf("  confounded with the base model (not named as causes):\n");
@@ -178,6 +207,21 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
             printf("    %s: %s (R2 on the base %.3f; held-out gain it would give %.1f %%)\n", kb_effect_name(e->effect),
                    e->detail, e->collinearity_r2, 100 * e->gain);
         }
+    }
+    if (r->nfolds) {
+        printf("  per fold (held-out run: causes selected, held-out RMSE before -> after):\n");
+        for (int f = 0; f < r->nfolds; f++) {
+            const kb_diag_fold *F = &r->folds[f];
+            printf("    %-20s", F->heldout);
+            for (int k = 0; k < F->ncauses; k++)
+                printf("%s%s", k ? ", " : " ", kb_effect_name(F->causes[k]));
+            printf("%s; %.2f -> %.2f N\n", F->ncauses ? "" : " none", F->before.rmse, F->after.rmse);
+        }
+        printf("  selected in how many of the %d folds:", r->nfolds);
+        for (int e = 0; e < KB_EFFECT_COUNT; e++)
+            if (r->fold_votes[e])
+                printf(" %s %d", kb_effect_name((kb_effect)e), r->fold_votes[e]);
+        printf(" (named: a majority)\n");
     }
     int last = -1;
     for (size_t i = 0; i < r->ntested; i++)
@@ -191,6 +235,19 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
             first = 0;
         }
     printf("\n");
+    /* candidates that would help but physics refused (a test after gain and
+     * significance): every test each failed, and why (chrony style: all of them) */
+    unsigned physics = ~((1u << KB_DIAG_TEST_GAIN) | (1u << KB_DIAG_TEST_SIGNIFICANT));
+    for (size_t i = 0; i < r->ntested; i++) {
+        const kb_diag_effect *e = &r->tested[i];
+        if (!(e->failed & physics))
+            continue;
+        printf("    round %d refused %s: failed", e->round + 1, kb_effect_name(e->effect));
+        for (int t = 0; t < KB_DIAG_TEST_COUNT; t++)
+            if (e->failed & (1u << t))
+                printf(" %s", kb_diag_test_name((kb_diag_test)t));
+        printf("%s%s\n", e->detail[0] ? "; " : "", e->detail);
+    }
 
     printf("\n3. The extended model: %s", kb_model_name(r->model));
     if (r->ncauses == 0)
@@ -268,6 +325,16 @@ static json_t *jeffect(const kb_diag_effect *e)
     json_object_set_new(o, "collinearity_r2", jnum(e->collinearity_r2));
     json_object_set_new(o, "stability", jnum(e->stability));
     json_object_set_new(o, "verdict", json_string(e->verdict));
+    /* the named tests in their fixed order: true passed, false failed, null not made */
+    json_t *tests = json_object();
+    for (int t = 0; t < KB_DIAG_TEST_COUNT; t++)
+        json_object_set_new(tests, kb_diag_test_name((kb_diag_test)t),
+                            !(e->tested & (1u << t)) ? json_null() : json_boolean(!(e->failed & (1u << t))));
+    json_object_set_new(o, "tests", tests);
+    if (e->spread_param[0])
+        json_object_set_new(o, "invariance", json_pack("{s:s,s:i,s:o,s:o}", "parameter", e->spread_param, "runs",
+                                                       e->spread_n, "mean", jnum(e->spread_mean), "sd",
+                                                       jnum(e->spread_sd)));
     json_object_set_new(o, "round", json_integer(e->round + 1));
     json_object_set_new(o, "detail", json_string(e->detail));
     return o;
@@ -338,6 +405,7 @@ static int print_json(const char *path, const kb_diag_report *r, const kb_diag_o
         if (strcmp(R->role, "unused")) {
             json_object_set_new(jr, "before", jmetrics(&R->before));
             json_object_set_new(jr, "after", jmetrics(&R->after));
+            json_object_set_new(jr, "rest_s", jnum(R->rest_s));
         }
         json_array_append_new(runs, jr);
     }
@@ -381,6 +449,22 @@ static int print_json(const char *path, const kb_diag_report *r, const kb_diag_o
                         json_pack("{s:o,s:o}", "before", jmetrics(&r->before.heldout), "after",
                                   jmetrics(&r->after.heldout)));
     json_object_set_new(root, "runs", runs);
+    if (r->nfolds) {
+        json_t *jf = json_array(), *votes = json_object();
+        for (int f = 0; f < r->nfolds; f++) {
+            json_t *cs = json_array();
+            for (int k = 0; k < r->folds[f].ncauses; k++)
+                json_array_append_new(cs, json_string(kb_effect_name(r->folds[f].causes[k])));
+            json_array_append_new(jf, json_pack("{s:s,s:o,s:o,s:o}", "heldout", r->folds[f].heldout, "causes", cs,
+                                                "before", jmetrics(&r->folds[f].before), "after",
+                                                jmetrics(&r->folds[f].after)));
+        }
+        for (int e = 0; e < KB_EFFECT_COUNT; e++)
+            if (r->fold_votes[e])
+                json_object_set_new(votes, kb_effect_name((kb_effect)e), json_integer(r->fold_votes[e]));
+        json_object_set_new(root, "folds", jf);
+        json_object_set_new(root, "fold_votes", votes);
+    }
     char *txt = json_dumps(root, JSON_INDENT(1) | JSON_PRESERVE_ORDER);
     json_decref(root);
     if (!txt)
@@ -464,7 +548,7 @@ static int save_provenance(kb_file *f, const char *name, kb_run *const *runs, si
 int main(int argc, char **argv)
 {
     enum { O_VALIDATE = 256, O_CYCLES, O_EFFECTS, O_SWITCHES, O_SWITCH, O_ALPHA, O_MINGAIN, O_NOSTAB, O_SGO, O_SGH,
-           O_JSON, O_PLOT, O_SAVE, O_VERSION };
+           O_JSON, O_PLOT, O_SAVE, O_VERSION, O_FOLDS };
     static const struct option lo[] = {
         {"model", required_argument, 0, 'm'},       {"validate", required_argument, 0, O_VALIDATE},
         {"cycles", required_argument, 0, O_CYCLES}, {"effects", required_argument, 0, O_EFFECTS},
@@ -474,7 +558,8 @@ int main(int argc, char **argv)
         {"sg-half-window", required_argument, 0, O_SGH}, {"json", no_argument, 0, O_JSON},
         {"plot", required_argument, 0, O_PLOT},     {"save", optional_argument, 0, O_SAVE},
         {"quiet", no_argument, 0, 'q'},             {"help", no_argument, 0, 'h'},
-        {"version", no_argument, 0, O_VERSION},     {0, 0, 0, 0}};
+        {"version", no_argument, 0, O_VERSION},     {"folds", required_argument, 0, O_FOLDS},
+        {0, 0, 0, 0}};
     kb_diag_options o;
     int opt, json = 0, save = 0, quiet = 0, rc;
     const char *plotdir = NULL, *savename = NULL;
@@ -491,6 +576,18 @@ int main(int argc, char **argv)
             }
             break;
         case O_VALIDATE: o.validate_run = optarg; break;
+        case O_FOLDS:
+            if (!strcmp(optarg, "off"))
+                o.folds = -1;
+            else {
+                long k = strtol(optarg, &end, 10);
+                if (*end || k < 2 || k > 1000) {
+                    kb_err("--folds: '%s' is not a number of folds (2 or more) or off", optarg);
+                    return KB_EXIT_USAGE;
+                }
+                o.folds = (int)k;
+            }
+            break;
         case O_CYCLES:
             if (!strcmp(optarg, "all")) o.all_cycles = 1;
             else if (!strcmp(optarg, "one") || !strcmp(optarg, "2")) o.all_cycles = 0;
@@ -603,6 +700,10 @@ int main(int argc, char **argv)
         goto out;
     }
     kb_info("%s: %zu runs", path, nruns);
+    if ((rc = specimen(f, &o))) {
+        kb_err("%s: specimen metadata: %s", path, kb_strerror(rc));
+        goto out;
+    }
     H5garbage_collect(); /* HDF5's free lists hold several MB we no longer need */
     kb_diag_report *rep = NULL;
     if ((rc = kb_diagnose(runs, nruns, &o, &rep))) {

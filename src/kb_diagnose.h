@@ -25,6 +25,7 @@
 
 #include <stddef.h>
 
+#include "kb_effects.h"
 #include "kb_file.h"
 #include "kb_model.h"
 #include "kb_regress.h"
@@ -33,28 +34,7 @@
 extern "C" {
 #endif
 
-/* Effects that can be tested (SPEC §7 names, plus the switch constants). */
-typedef enum kb_effect {
-    KB_EFFECT_COULOMB = 0,   /* coulomb_friction      + Fc tanh(v/vc) */
-    KB_EFFECT_ASYMMETRIC,    /* asymmetric_friction   Fc+ / Fc- per direction */
-    KB_EFFECT_QUADRATIC,     /* quadratic_damping     + q_p W_p v|v| */
-    KB_EFFECT_LATCH_DELAY,   /* latch_delay           k_set = 1/tau */
-    KB_EFFECT_FORCE_LAG,     /* force_lag             measured = lag_tau(F) */
-    KB_EFFECT_INERTIA,       /* inertia               + m a */
-    KB_EFFECT_VISCOSITY,     /* viscosity_drift       c_p (1 + beta t) */
-    KB_EFFECT_OFFSET_DRIFT,  /* offset_drift          + d t */
-    KB_EFFECT_MAINS_HUM,     /* mains_hum             + A sin(2 pi f t + phi) */
-    KB_EFFECT_STIFFNESS2,    /* stiffness_nonlinear   + k2 x^2 */
-    KB_EFFECT_SWITCH_XHY,    /* switch_x_hy           hyperextension position */
-    KB_EFFECT_SWITCH_X0,     /* switch_x0             hyperextension zone width */
-    KB_EFFECT_SWITCH_V0,     /* switch_v0             flexion switch velocity */
-    KB_EFFECT_LATCH_RESET,   /* latch_reset           k_reset = 1/tau */
-    KB_EFFECT_COUNT
-} kb_effect;
-
-const char *kb_effect_name(kb_effect e);
-/* KB_EINVAL for an unknown name. */
-int kb_effect_parse(const char *name, kb_effect *out);
+/* kb_effect, kb_effect_name, kb_effect_parse: the one list of effects (kb_effects.h). */
 
 /* Velocity/acceleration estimate used for the model inputs. */
 typedef struct kb_diag_options {
@@ -83,12 +63,27 @@ typedef struct kb_diag_options {
     int sg_order;              /* polynomial degree; 0: 6 */
     int check_stability;       /* repeat the winner with a second velocity estimate
                                   (1.6 x the window) and reject unstable ones (1) */
+    /* The specimen (file metadata moving_mass_kg, stroke_m; NaN: unknown). An inertia
+       is admissible up to 2 x moving_mass_kg + 1 kg (fluid moving with the piston,
+       fixtures), or KB_DIAG_MAX_MASS_DEFAULT when unknown; a Dahl pre-yield
+       displacement 1/rho up to the stroke (unknown: the recorded position range). */
+    double moving_mass_kg, stroke_m;
+    int folds;                 /* leave-one-run-out selection over K folds (K held-out
+                                  runs, evenly spread): 0 (default) automatic: 10 or the
+                                  number of runs when no run is named to hold out, no
+                                  run has another cadence than normal and a dial setting
+                                  has three runs or more; -1 off; K > 1: K folds */
     /* Progress for long work (programs print it; the library never does). */
     void (*progress)(void *ctx, const char *msg);
     void *progress_ctx;
 } kb_diag_options;
 
 void kb_diag_options_default(kb_diag_options *opt);
+
+/* The admissible inertia when the specimen's moving mass is not known: a servo-
+ * hydraulic actuator's piston, a fixture and a specimen; the moving parts of a knee
+ * cylinder weigh well under a kilogram. */
+#define KB_DIAG_MAX_MASS_DEFAULT 100.0
 
 #define KB_DIAG_MAX_PARAMS 10
 
@@ -112,16 +107,45 @@ typedef struct kb_diag_effect {
     double collinearity_r2;   /* max R² of its regressors on the base design */
     double stability;         /* relative change of its main parameter under the
                                  second velocity estimate (NaN when not applicable) */
+    /* invariance: its compared parameter estimated on each fit run alone */
+    char spread_param[24];    /* which ("" when not tested) */
+    int spread_n;             /* runs */
+    double spread_mean, spread_sd; /* of the per-run estimates */
     int round;                /* greedy round it was tested in (0-based) */
     int selected;             /* 1: kept as a cause */
-    char verdict[24];         /* cause | not_significant | small_gain | confounded |
-                                 unstable | not_applicable */
+    unsigned tested, failed;  /* bit masks over kb_diag_test: tests made and failed */
+    char verdict[24];         /* cause | the verdict word of the first failed test
+                                 (kb_diag_test_verdict) | confounded | not_best */
 } kb_diag_effect;
+
+/* The named tests of a verdict, in the order they are made and reported (chrony
+ * style: each a boolean, combined in one line). A candidate is a cause when it is the
+ * best eligible one of its round and passes them all. */
+typedef enum kb_diag_test {
+    KB_DIAG_TEST_GAIN = 0,   /* held-out gain >= min_gain and >= min_explained */
+    KB_DIAG_TEST_SIGNIFICANT,/* bootstrap p <= alpha / candidates, and the fit improves */
+    KB_DIAG_TEST_RESOLVED,   /* theta inside its admissible range (not at an end), a lag
+                                of at least a quarter sample */
+    KB_DIAG_TEST_PHYSICAL,   /* its own parameters have the sign (and size) physics
+                                allows */
+    KB_DIAG_TEST_BASE,       /* the base coefficients stay physical with it (c > 0) */
+    KB_DIAG_TEST_INVARIANT,  /* its parameter agrees across runs (blocks) */
+    KB_DIAG_TEST_STABLE,     /* it survives a second velocity estimate */
+    KB_DIAG_TEST_COUNT
+} kb_diag_test;
+
+/* "gain", "significant", ... ; the verdict word when it fails: "small_gain",
+ * "not_significant", "unresolved", "unphysical", "base_unphysical", "not_invariant",
+ * "unstable". */
+const char *kb_diag_test_name(kb_diag_test t);
+const char *kb_diag_test_verdict(kb_diag_test t);
 
 typedef struct kb_diag_run {
     char id[KB_RUN_ID_MAX];
     char role[12];            /* fit | held-out | unused */
     int group;
+    double rest_s;            /* a record at rest at its start and end: the time left
+                                 out (kneebench-diagnose(1), RECORDS AT REST) */
     kb_metrics before, after; /* on the selected samples */
     /* Series over the run's selected samples (for plots and --save). */
     size_t n;
@@ -175,6 +199,14 @@ typedef struct kb_diag_where {
     kb_metrics fit;                     /* pooled over fit samples */
 } kb_diag_where;
 
+/* One fold of a leave-one-run-out selection. */
+typedef struct kb_diag_fold {
+    char heldout[KB_RUN_ID_MAX];
+    int ncauses;
+    kb_effect causes[KB_EFFECT_COUNT]; /* in order of selection */
+    kb_metrics before, after;          /* on its held-out run */
+} kb_diag_fold;
+
 typedef struct kb_diag_report {
     kb_model_kind model;
     int gait;                    /* some evaluated run is gait cycles (bins mean something) */
@@ -195,6 +227,16 @@ typedef struct kb_diag_report {
     size_t nconfounded;
     kb_diag_effect *confounded;
     kb_diag_where before, after;
+    /* --folds: the per-fold selections. Then causes are those selected in a majority of
+       folds (the most often selected first), each parameter the mean over the
+       folds that selected it with se = their standard deviation (the spread), gain and
+       RMSE before/after the means, gain_lo/hi the range over those folds; runs[] hold
+       each held-out run's metrics from its own fold; before/after
+       .heldout pool the folds' held-out runs; the rest (where wrong, coefficients,
+       evidence) is from the first fold whose causes are the consensus. */
+    int nfolds;
+    kb_diag_fold *folds;
+    int fold_votes[KB_EFFECT_COUNT];   /* folds that selected each effect */
 } kb_diag_report;
 
 /* Diagnose runs (already read, e.g. kb_file_read_run). The runs are not modified

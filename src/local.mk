@@ -22,3 +22,10 @@ src_libkneebench_a_SOURCES += src/kb_export.c src/kb_export.h
 # specimen/test metadata (format version 2) and provenance of derived results
 src_libkneebench_a_SOURCES += src/kb_meta.c src/kb_meta.h
 src_libkneebench_a_SOURCES += src/kb_prov.c src/kb_prov.h
+src_libkneebench_a_SOURCES += src/kb_effects.c src/kb_effects.h
+# diagnose: the engine in parts (src/diagnose/internal.h says which does what)
+src_libkneebench_a_SOURCES += src/kb_diagnose.h src/diagnose/internal.h \
+	src/diagnose/effects.c src/diagnose/fit.c src/diagnose/search.c \
+	src/diagnose/bootstrap.c src/diagnose/candidate.c src/diagnose/invariance.c src/diagnose/select.c \
+	src/diagnose/setup.c src/diagnose/where.c src/diagnose/report.c \
+	src/diagnose/save.c src/diagnose/folds.c src/diagnose/diagnose.c
