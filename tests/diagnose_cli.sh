@@ -73,4 +73,34 @@ assert abs(c["force_lag"]["tau"] - 0.013) < 0.1 * 0.013, c["force_lag"]
 assert abs(c["viscosity_drift"]["beta"] + 0.08) < 0.15 * 0.08, c["viscosity_drift"]
 print("ok   default world: force_lag, latch_delay, viscosity_drift, mains_hum at 50 Hz")
 PY
+# the specimen bound (kneebench-diagnose(1), Specimen bounds): a hidden inertia drawn
+# from a seed is named on the campaign as generated; with /metadata/specimen saying the
+# moving parts weigh a tenth of it, the same data may not name it (2 x mass + 1 kg)
+seed=${KB_SEED:-$(od -An -N2 -tu2 /dev/urandom | tr -d ' ')}
+m=$(python3 -c "import random; print(round(random.Random($seed).uniform(8, 20), 3))")
+echo "     inertia seed $seed: m = $m kg (KB_SEED=$seed reproduces)"
+printf 'seed = %s;\nnoise = { position = 1.0e-6; force = 4.0; };\neffects = { inertia = { m = %s; }; };\n' \
+    "$seed" "$m" >"$T/m.world"
+"$B/kneebench-frame" --generate "$T/m.h5" --plan "$T/plan.h5" --world "$T/m.world" >/dev/null 2>&1 ||
+    { echo "FAIL generate inertia"; exit 1; }
+cp "$T/m.h5" "$T/light.h5"
+python3 - "$T/light.h5" "$m" <<'PY' || fail=1
+import h5py, sys
+with h5py.File(sys.argv[1], "r+") as f:
+    f.require_group("metadata/specimen").attrs["moving_mass_kg"] = float(sys.argv[2]) / 10
+PY
+for f in m light; do
+    expect 0 "hidden inertia, $f" "$D" -q --json "$T/$f.h5"
+    cp "$T/out" "$T/$f.json"
+done
+python3 - "$T/m.json" "$T/light.json" "$m" <<'PY' || fail=1
+import json, sys
+heavy, light, m = json.load(open(sys.argv[1])), json.load(open(sys.argv[2])), float(sys.argv[3])
+named = lambda d: {x["effect"]: x["parameters"] for x in d["causes"]}
+h, l = named(heavy), named(light)
+assert "inertia" in h and abs(h["inertia"]["m"] - m) < 0.1 * m, h
+assert "inertia" not in l, l
+print(f"ok   specimen bound: inertia {h['inertia']['m']:.2f} kg named without it, refused with moving_mass_kg {m/10:.2f}")
+PY
+
 exit $fail
