@@ -37,7 +37,9 @@ ok "kneebench status while recording: $(grep '^samples' "$T/status.txt")"
 
 # The loop's real-time priority, where it may have one, is not inherited by the
 # recorder's compaction child (SCHED_RESET_ON_FORK): main thread's tid = the pid.
-if [ "$(id -u)" -eq 0 ]; then
+# Where SCHED_FIFO is not permitted (no CAP_SYS_NICE, no RLIMIT_RTPRIO: a container,
+# a user without rights) the daemon runs at normal priority, and so is not checked.
+if chrt -f 1 true 2>/dev/null; then
     "$PY" -c 'import os, sys
 p = os.sched_getscheduler(int(sys.argv[1]))
 assert p == os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, hex(p)' "$DAEMON_PID" ||

@@ -10,14 +10,14 @@
 #    the plot's data grows while the run records, and the page's numbers (run id,
 #    run i of N, samples, late, gaps) are the file's. Screenshot:
 #    $KB_BUILDDIR/tests/artifacts/live.png.
-# Needs node, npm and /usr/bin/chromium (tests/packages; ./quickstart check installs
+# Needs node, npm and /usr/bin/chromium (debian-packages; ./quickstart check installs
 # them): without them this test FAILS, it does not skip.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
 command -v node >/dev/null || fail "node not found: the live view test needs Node.js and npm"
 command -v npm >/dev/null || fail "npm not found: the live view test needs npm"
-[ -x /usr/bin/chromium ] || fail "/usr/bin/chromium not found: apt-get install chromium (tests/packages)"
+[ -x /usr/bin/chromium ] || fail "/usr/bin/chromium not found: apt-get install chromium (debian-packages)"
 mkdir -p "$B/tests/artifacts"
 ART=$(cd "$B/tests/artifacts" && pwd)
 
