@@ -15,7 +15,7 @@ usage: kneebench demo [--out DIR] [--realtime] [--runs ID,ID...] [--seed N] [--h
 Run the whole campaign on the frame emulator: $STEPS.
 
   --out DIR       where everything goes (default: ./out)
-  --realtime      emulator on a real-time clock, paced at 361.4 Hz (about 3 minutes);
+  --realtime      emulator on a real-time clock, paced at the frame rate (about 3 minutes);
                   default: lockstep, as fast as the exchanges go (a few seconds)
   --runs LIST     record only these runs (comma-separated run ids)
   --seed N        emulator noise seed

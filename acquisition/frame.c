@@ -49,7 +49,7 @@ static void usage(FILE *out)
             "\n"
             "  --listen ADDR:PORT  where to listen (default 127.0.0.1:1502; port 0 picks a free port)\n"
             "  --clock MODE        realtime (default) or lockstep (each FC 0x17 command exchange\n"
-            "                      advances the frame by exactly 1/361.4 s)\n"
+            "                      advances the frame by exactly 1/" KB_FRAME_RATE_TEXT " s)\n"
             "  --world FILE        world file (effects, noise, seed; default: the built-in world)\n"
             "  --clean             the clean world: thesis Table 2 model, no effect, no noise\n"
             "  --seed N            noise seed (overrides the world file's)\n"

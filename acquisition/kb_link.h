@@ -24,7 +24,7 @@ int kb_link_read_info(kb_link *l, kb_frame_info *info);
 int kb_link_exchange(kb_link *l, const kb_frame_cmd *cmd, kb_frame_meas *meas);
 /* The same exchange in two halves: send the command, and later read its answer. One
  * command at a time (KB_EINVAL otherwise): the frame never sees two outstanding. The
- * daemon sleeps to the next deadline in between, so that at 361.4 Hz it wakes once per
+ * daemon sleeps to the next deadline in between, so that at the frame rate it wakes once per
  * sample rather than twice (the answer is waiting when it wakes). A link failure in
  * either half drops the connection (KB_ELINK). */
 int kb_link_send(kb_link *l, const kb_frame_cmd *cmd);

@@ -35,7 +35,7 @@ extern "C" {
 typedef struct kb_live_options {
     const char *listen;   /* "HOST:PORT", "[V6]:PORT" or "PORT" (on 127.0.0.1); port 0
                              picks a free one (kb_live_port tells which). NULL: default */
-    size_t ring_capacity; /* samples kept for readers; 0: 16384 (45 s at 361.4 Hz) */
+    size_t ring_capacity; /* samples kept for readers; 0: 16384 (45 s at the frame rate) */
     unsigned max_streams; /* event streams at once; 0: 16 */
     unsigned tick_ms;     /* stream update period; 0: 50 ms (20 updates a second) */
 } kb_live_options;

@@ -1,4 +1,4 @@
-# Live view of kneebenchd (issue 7): embedded HTTP server, sample ring, and the web page
+# Live view of kneebenchd: embedded HTTP server, sample ring, and the web page
 # compiled into the binary (acquisition/web/embed.sh), so the daemon finds its page
 # without any install path. Linked into kneebenchd and tests/test_live.
 KB_LIVE_WEB = index.html live.js live.css \

@@ -1,4 +1,5 @@
-# acquisition: build fragment (included from Makefile.am)
+# acquisition/: the daemon kneebenchd and its tools, the load-frame emulator, the live
+# view; one fragment each.
 include acquisition/daemon.mk
 include acquisition/frame.mk
 include acquisition/live.mk

@@ -1,3 +1,5 @@
+# bench/: `make bench` (bench/run-bench) runs each KB_BENCH script and prints its figures
+# (docs/BENCHMARKS.md); `make soak` below. Timing targets live here, never in `make check`.
 EXTRA_DIST += bench/run-bench
 KB_BENCH += bench/identify.sh
 EXTRA_DIST += bench/identify.sh
@@ -5,7 +7,7 @@ KB_BENCH += bench/frame.sh
 EXTRA_DIST += bench/frame.sh
 KB_BENCH += bench/diagnose.sh
 EXTRA_DIST += bench/diagnose.sh
-# ---- owned by the harden work: acquisition, lockstep, HDF5, numpy reference, soak ----
+# ---- acquisition, lockstep, HDF5, numpy reference, soak ----
 check_PROGRAMS += bench/bench_record
 bench_bench_record_SOURCES = bench/bench_record.c
 bench_bench_record_LDADD = $(KB_LIBS)

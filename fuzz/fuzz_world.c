@@ -1,6 +1,6 @@
 /* fuzz_world.c — the emulator's world-file parser (kb_world_params_parse): effects,
  * noise and seed for kneebench-frame --world. An accepted world must build an emulator
- * that runs a few samples with finite readings. Seeds: the files of acquisition/worlds. */
+ * that runs a few samples with finite readings. Seeds: src/data/default.world and others. */
 #include "kb_fuzz.h"
 
 #include "kb_error.h"

@@ -16,6 +16,7 @@
 #include "kb_file.h"
 #include "kb_log.h"
 #include "kb_plot.h"
+#include "kb_regmap.h"
 
 static void usage(FILE *out)
 {
@@ -32,7 +33,7 @@ static void usage(FILE *out)
             "  --alpha A          family-wise level of the held-out test (default 0.01)\n"
             "  --min-gain G       minimum relative held-out gain (default 0.02)\n"
             "  --no-stability     skip the second-velocity-estimate test (not advised)\n"
-            "  --sg-order N --sg-half-window M   velocity estimate (default 6; 7 at 361.4 Hz)\n"
+            "  --sg-order N --sg-half-window M   velocity estimate (default 6; 7 at " KB_FRAME_RATE_TEXT " Hz)\n"
             "  --json             the report as one JSON object (SPEC 8) on stdout\n"
             "  --plot DIR         residual against gait phase and measured/base/extended force\n"
             "  --save [NAME]      write the diagnosis into FILE under /diagnoses/NAME (default:\n"

@@ -1,5 +1,6 @@
-/* Reader of the thesis table CSVs (kb_thesis.h): "#" comment lines, one header row,
- * comma-separated values, columns found by name. */
+/* The thesis's tables (kb_thesis.h). Tables 1, 3 and 4 are read from their CSVs ("#"
+ * comment lines, one header row, comma-separated values, columns found by name);
+ * Table 2 comes from the library, which compiles it in (src/data). */
 #include "kb_thesis.h"
 
 #include <stdio.h>
@@ -9,6 +10,7 @@
 
 #include "kb_cli.h"
 #include "kb_error.h"
+#include "kb_world.h"
 
 /* Splits line into at most max fields in place; returns the count. */
 static int kb_split(char *line, char **f, int max)
@@ -95,11 +97,17 @@ static int kb_coef_row(char **hdr, int nh, char **f, int nf, void *vctx)
 
 int kb_thesis_coef(kb_model_kind kind, int dial_flexion, int dial_extension, double *coef)
 {
-    struct kb_coef_ctx c = {kind, dial_flexion, dial_extension, 0, coef};
-    const char *file = kind == KB_MODEL_2PHASE ? "thesis-table1-2phase.csv"
-                     : kind == KB_MODEL_4PHASE ? "thesis-table2-4phase.csv" : NULL;
-    if (!file)
+    /* Table 2 is compiled into the library (the emulator's truth): one copy in the tree. */
+    if (kind == KB_MODEL_4PHASE) {
+        int rc = kb_world_table2(dial_flexion, dial_extension, coef);
+        return rc == KB_EINVAL ? kb_error(KB_ENOENT, "thesis Table 2 has no entry for F%03dE%03d", dial_flexion,
+                                          dial_extension)
+                               : rc;
+    }
+    if (kind != KB_MODEL_2PHASE)
         return kb_error(KB_ENOENT, "the thesis has no %s model", kb_model_name(kind));
+    struct kb_coef_ctx c = {kind, dial_flexion, dial_extension, 0, coef};
+    const char *file = "thesis-table1-2phase.csv";
     int rc = kb_thesis_scan(file, kb_coef_row, &c);
     if (rc == KB_ENOENT && c.found != (1 << kb_model_nphases(kind)) - 1)
         return kb_error(KB_ENOENT, "%s has no complete entry for F%03dE%03d", file, dial_flexion, dial_extension);

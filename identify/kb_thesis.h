@@ -1,6 +1,7 @@
-/* kb_thesis.h — the thesis's own Tables 1-4 as shipped in identify/data (CSV copies of
- * shared/data), for `identify --compare-thesis` and the recovery test. Program-side
- * helper: it prints nothing and returns kb status codes. */
+/* kb_thesis.h — the thesis's own Tables 1-4 (CSV copies of shared/data: Tables 1, 3
+ * and 4 shipped in identify/data, Table 2 compiled into the library from src/data), for
+ * `identify --compare-thesis` and the recovery test. Program-side helper: it prints
+ * nothing and returns kb status codes. */
 #ifndef KB_THESIS_H
 #define KB_THESIS_H
 

@@ -8,9 +8,9 @@ bin_PROGRAMS += kneebench-identify
 kneebench_identify_SOURCES = identify/identify.c
 kneebench_identify_LDADD = identify/libkbthesis.a $(KB_PROG_LIBS)
 
-# The thesis's own tables (copies of shared/data, see identify/data/PROVENANCE).
-dist_pkgdata_DATA += identify/data/thesis-table1-2phase.csv identify/data/thesis-table2-4phase.csv \
-	identify/data/thesis-table3-4-accuracy.csv
+# The thesis's own Tables 1, 3 and 4 (copies of shared/data, see identify/data/PROVENANCE;
+# Table 2 is compiled into the library from src/data).
+dist_pkgdata_DATA += identify/data/thesis-table1-2phase.csv identify/data/thesis-table3-4-accuracy.csv
 EXTRA_DIST += identify/data/PROVENANCE
 
 # Synthetic campaign with a known truth (thesis Table 2), for tests and bench.
@@ -35,7 +35,7 @@ EXTRA_DIST += tests/identify_models.sh
 dist_man_MANS += man/kneebench-identify.1 man/kneebench-moment.1 man/kneebench-import.1
 KB_TESTS += tests/identify_rank.sh
 EXTRA_DIST += tests/identify_rank.sh
-# ---- diagnose (owned by the diagnose work; see kneebench-diagnose(1)) ----
+# ---- kneebench-diagnose: what a model gets wrong and why (kneebench-diagnose(1)) ----
 bin_PROGRAMS += kneebench-diagnose
 kneebench_diagnose_SOURCES = identify/diagnose.c
 kneebench_diagnose_LDADD = $(KB_PROG_LIBS)

@@ -20,6 +20,7 @@
 #include "kb_model.h"
 #include "kb_plot.h"
 #include "kb_profile.h"
+#include "kb_regmap.h"
 
 #define MAXM 4
 
@@ -39,7 +40,7 @@ static void usage(FILE *out)
             "                    starts at 0 and needs a cycle of history)\n"
             "  --modified        play the trajectory modified as for the load frame (SPEC §3:\n"
             "                    shifted into the hyperextension zone, floored, stance hold)\n"
-            "  --rate HZ         sample rate (default 361.4)\n"
+            "  --rate HZ         sample rate (default " KB_FRAME_RATE_TEXT ")\n"
             "  --step PCT        table step in %% of the cycle (default 5)\n"
             "  --csv FILE        the full trajectory and moments as CSV\n"
             "  --plot FILE.png   angle (top) and moments (bottom), like thesis figure 14\n"
@@ -67,7 +68,7 @@ int main(int argc, char **argv)
                                        {"version", no_argument, 0, 'V'},      {0, 0, 0, 0}};
     const char *names[MAXM], *setting = NULL, *angles = NULL, *csv = NULL, *plot = NULL;
     int nnames = 0, cycles = 3, modified = 0, opt, rc;
-    double period = KB_PERIOD_NORMAL_S, rate = 361.4, step = 5;
+    double period = KB_PERIOD_NORMAL_S, rate = KB_FRAME_RATE_HZ, step = 5;
     char *end;
 
     kb_log_init(argv[0], KB_LOG_INFO);

@@ -15,6 +15,7 @@
 #include "kb_plan.h"
 #include "kb_plot.h"
 #include "kb_profile.h"
+#include "kb_regmap.h"
 
 #include <errno.h>
 #include <getopt.h>
@@ -49,7 +50,7 @@ static void usage(FILE *out)
             "  --hold S            hold at x(0 %%) before and after the cycles [s] (default 0.5)\n"
             "  --hold-points N     stance hold over table points i-N..i+N (default 2)\n"
             "  --cycles N          gait cycles per run (default 5)\n"
-            "  --rate HZ           sample rate [Hz] (default 361.4)\n"
+            "  --rate HZ           sample rate [Hz] (default " KB_FRAME_RATE_TEXT ")\n"
             "  --log-level LEVEL   error, warn, info (default), debug\n"
             "  -h, --help          this help\n"
             "  --version           print the version\n\n"

@@ -2,6 +2,7 @@
  * keys and wrong types are errors with their line (config_setting_source_line). */
 #include "kb_config.h"
 #include "kb_error.h"
+#include "kb_regmap.h"
 
 #include <libconfig.h>
 #include <math.h>
@@ -72,7 +73,7 @@ void kb_config_defaults(kb_config *c)
     c->frame_kind = KB_FRAME_AUTO;
     c->register_base = 0;
     c->safe_position_m = 0.0;
-    c->rate_hz = 361.4;
+    c->rate_hz = KB_FRAME_RATE_HZ;
     /* The S-N-S stroke over 0-57 deg is about 23 mm (SPEC §2); the limits leave room
      * for the servo's overshoot but not for a runaway. */
     c->force_max_n = 5000.0;

@@ -31,7 +31,7 @@ typedef struct kb_config {
     int register_base;        /* added to every register address of kneebench-registers(7) */
     double safe_position_m;   /* where interlocks and the end of a campaign send the frame */
 
-    double rate_hz;           /* sample rate, 361.4 */
+    double rate_hz;           /* sample rate, KB_FRAME_RATE_HZ */
 
     /* limits: software interlocks and the profile check made before any motion */
     double force_max_n;           /* |force| above trips */

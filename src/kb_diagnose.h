@@ -78,7 +78,7 @@ typedef struct kb_diag_options {
     int n_boot;                /* bootstrap replicates (2000) */
     unsigned long seed;        /* bootstrap generator seed (fixed: reproducible) */
     int sg_half_window;        /* Savitzky-Golay half window for velocity and
-                                  acceleration; 0: 7 samples at 361.4 Hz, scaled
+                                  acceleration; 0: 7 samples at KB_FRAME_RATE_HZ, scaled
                                   with the sample rate (the same time span) */
     int sg_order;              /* polynomial degree; 0: 6 */
     int check_stability;       /* repeat the winner with a second velocity estimate

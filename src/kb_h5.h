@@ -15,7 +15,7 @@ void kb_h5_quiet(void);
 
 /* kb_error() with HDF5's innermost error description appended. */
 /* The longest 1-D dataset a reader accepts: a damaged file can claim any extent, and
- * allocating for it would be the failure. 1e8 samples are 77 h at 361.4 Hz. */
+ * allocating for it would be the failure. 1e8 samples are 77 h at the frame rate. */
 #define KB_H5_MAX_LEN 100000000ULL
 
 int kb_h5_fail(int status, const char *fmt, ...) __attribute__((format(printf, 2, 3)));

@@ -2,6 +2,7 @@
 #include "kb_profile.h"
 #include "kb_error.h"
 #include "kb_model.h"
+#include "kb_regmap.h"
 
 #include <ctype.h>
 #include <errno.h>
@@ -174,7 +175,7 @@ kb_profile_settings kb_profile_default(void)
         .hold_points = 2,
         .stance_from_pct = 20,
         .stance_to_pct = 60,
-        .rate_hz = 361.4,
+        .rate_hz = KB_FRAME_RATE_HZ,
         .cycles = 5,
         .hold_s = 0.5,
         .x_hy = kb_switch_default().x_hy,

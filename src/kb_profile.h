@@ -54,7 +54,7 @@ typedef struct kb_profile_settings {
     int hold_points;         /* stance hold over table points i-h … i+h, default 2 */
     double stance_from_pct;  /* window searched for the stance minimum, default 20 … */
     double stance_to_pct;    /* … 60 */
-    double rate_hz;          /* sample rate, default 361.4 */
+    double rate_hz;          /* sample rate, default KB_FRAME_RATE_HZ */
     int cycles;              /* gait cycles per run, default 5 */
     double hold_s;           /* hold at x(0 %) before and after the cycles, default 0.5 */
     double x_hy;             /* hyperextension position [m] (kb_switch_default().x_hy) */

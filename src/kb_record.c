@@ -20,7 +20,7 @@
 #define PACKAGE_VERSION "unknown"
 #endif
 
-/* Samples per chunk: 1024 samples are 2.8 s at 361.4 Hz, so a flush every 0.25 s
+/* Samples per chunk: 1024 samples are 2.8 s at the frame rate, so a flush every 0.25 s
  * rewrites at most one partial chunk per dataset, and a whole run is a few chunks.
  * Chunks are stored shuffled and deflated at rest; smaller ones would compress worse
  * (64 samples: 42 bytes/sample against 33 for 1024; docs/BENCHMARKS.md).
@@ -29,7 +29,7 @@
  * compressed by the compaction at run end (below). Why: every flush hands HDF5 the
  * partial chunk again, and a filtered chunk is compressed again each time, about 11
  * times over at 0.25 s flushes in real time: three quarters of the writer thread's CPU
- * and 0.26 % of a core at 361.4 Hz, against the daemon's 2 % budget (docs/BENCHMARKS.md).
+ * and 0.26 % of a core at the frame rate, against the daemon's 2 % budget (docs/BENCHMARKS.md).
  * An unfiltered chunk has a fixed size, so HDF5 rewrites it in place and SWMR leaves no
  * old copies behind either. Where flushes are rare (lockstep: a flush covers thousands
  * of samples) each chunk is compressed about once anyway and a compaction per run would

@@ -33,7 +33,7 @@
  *    1  17   u16    interlock      bits   KB_IL_*: latched frame interlock causes
  *    2  18   u16    seq            1      seq of the command applied last
  *    3  19   u16    run            1      run number in effect
- *    4  20   u32    sample         1      frame sample counter (ticks of 1/361.4 s)
+ *    4  20   u32    sample         1      frame sample counter (ticks of 1/KB_FRAME_RATE_HZ)
  *    6  22   f64    clock          s      frame clock since the frame started
  *   10  26   f64    run_time       s      frame clock since the current run started
  *   14  30   f32    position       m      measured piston displacement
@@ -51,7 +51,7 @@
  *    8  72   f32    stroke_max     m
  *   10  74   f32    velocity_max   m/s    servo velocity limit (RO)
  *   12  76   f32    force_max      N      load cell range; |force| beyond trips (RO)
- *   14  78   f32    rate_hz        Hz     the frame's sample rate, 361.4 (RO)
+ *   14  78   f32    rate_hz        Hz     the frame's sample rate, KB_FRAME_RATE_HZ (RO)
  *   16  80   u16    clock_mode     -      KB_CLOCK_REALTIME or KB_CLOCK_LOCKSTEP (RO)
  *   17  81   u16    reserved
  *  (map ends at register 82; KB_REG_MAP_SIZE)
@@ -60,7 +60,7 @@
  * - A measurement is taken at the moment the exchange is served, i.e. it reflects the
  *   commands of earlier exchanges; the command just written acts from then on. In
  *   lockstep each FC 0x17 exchange that writes the command block advances the frame by
- *   exactly one period 1/361.4 s after the reply is built; in real time the frame
+ *   exactly one period 1/KB_FRAME_RATE_HZ after the reply is built; in real time the frame
  *   follows CLOCK_MONOTONIC. Other reads (FC 0x03/0x04) never advance the clock.
  * - ENABLE clear: the servo holds the position it had. SAFE (or a latched interlock):
  *   the servo ramps from where it is to safe_position at a gentle speed (emulator:
@@ -82,7 +82,12 @@ extern "C" {
 
 #define KB_REGMAP_VERSION 1
 #define KB_REGMAP_MAGIC 0x4B42u
+/* The frame rate [Hz]: the thesis rig's sample rate, the one constant every default and
+ * help text takes it from (KB_FRAME_RATE_TEXT: the same as a string literal). */
 #define KB_FRAME_RATE_HZ 361.4
+#define KB_FRAME_RATE_TEXT KB_STRINGIFY_(KB_FRAME_RATE_HZ)
+#define KB_STRINGIFY_(x) KB_STRINGIFY__(x)
+#define KB_STRINGIFY__(x) #x
 
 /* FC 0x17 limits (Modbus application protocol v1.1b3, §6.17). */
 #define KB_FC17_MAX_WRITE 121

@@ -9,7 +9,7 @@
  *
  * Why not central differences: their O(h²·x''') error is a bias exactly where the
  * cylinder switches, and such artifacts masquerade as force_lag and inertia (SPEC §9).
- * The defaults (degree 8, half window 7: 15 samples, 41 ms at 361.4 Hz) keep the
+ * The defaults (degree 8, half window 7: 15 samples, 41 ms at the frame rate) keep the
  * velocity's error below 1e-8 of its amplitude at 5 Hz, 4e-7 at 10 Hz, 1e-4 at 20 Hz
  * and 0.2 % at 30 Hz (central differences: 0.13 %, 0.5 %, 2 %, 4.5 %), i.e. faithful
  * through the gait harmonics and the servo's ≈ 30 Hz bandwidth that shapes the

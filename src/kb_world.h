@@ -62,7 +62,7 @@ typedef struct kb_world_params {
 /* Clean world: Table 2 coefficients, SPEC switches, default servo, no effect, no noise,
  * seed 1. */
 int kb_world_params_clean(kb_world_params *p);
-/* The DEFAULT world (acquisition/worlds/default.world, built in): effects chosen so the
+/* The DEFAULT world (src/data/default.world, built in): effects chosen so the
  * toolkit's 4-phase fits look like the thesis's. */
 int kb_world_params_default(kb_world_params *p);
 /* Read a world file (libconfig syntax). Starts from the clean world: a file holds

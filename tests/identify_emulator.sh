@@ -16,7 +16,7 @@ PY=python3
 ./kneebench-profile --out "$T/p" >/dev/null 2>&1
 ./kneebench-frame --generate "$T/clean.h5" --plan "$T/p/profiles.h5" --clean 2>/dev/null
 ./kneebench-identify --model 4phase --format json "$T/clean.h5" >"$T/c.json"
-$PY - "$T/c.json" "${KB_SRCDIR:-..}/identify/data/thesis-table2-4phase.csv" <<'PY'
+$PY - "$T/c.json" "${KB_SRCDIR:-..}/src/data/thesis-table2-4phase.csv" <<'PY'
 import json, sys, csv
 J = json.load(open(sys.argv[1]))
 truth = {}

@@ -28,7 +28,7 @@ tests/kb-gen-identify --out "$T/c.h5" --seed 7 --force-noise 1 --position-noise 
 ./kneebench-identify --format json "$T/c.h5" >"$T/id.json"
 ./kneebench-identify --compare-thesis "$T/c.h5" >"$T/id.txt"
 ./kneebench-identify --format csv "$T/c.h5" >"$T/id.csv"
-KB_THESIS=${KB_SRCDIR:-..}/identify/data/thesis-table2-4phase.csv
+KB_THESIS=${KB_SRCDIR:-..}/src/data/thesis-table2-4phase.csv
 $PY - "$T/c.h5" "$T/id.json" "$T/id.txt" "$T/id.csv" "$KB_THESIS" <<'PY'
 import sys, json, csv, h5py, numpy as np
 h5, js, txt, csvp, table2 = sys.argv[1:]

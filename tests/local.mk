@@ -79,7 +79,7 @@ KB_TESTS += tests/test_diagnose
 KB_TESTS += tests/diagnose_emps.py
 EXTRA_DIST += tests/diagnose_emps.py
 
-# ---- fault tests owned by the harden work (docs/RELIABILITY.md) ----
+# ---- fault tests: the fault matrix of docs/RELIABILITY.md ----
 # libenospc.so: LD_PRELOAD shim that fills the disk on demand (tests/enospc_preload.c).
 check_PROGRAMS += tests/libenospc.so
 tests_libenospc_so_SOURCES = tests/enospc_preload.c
@@ -94,7 +94,7 @@ KB_TESTS += tests/fault_bad_inputs.sh
 EXTRA_DIST += tests/fault_bad_inputs.sh
 KB_TESTS += tests/diagnose_cli.sh
 EXTRA_DIST += tests/diagnose_cli.sh
-# ---- kneebenchd refuses to overwrite an existing campaign file (issue 6 d) ----
+# ---- kneebenchd refuses to overwrite an existing campaign file ----
 KB_TESTS += tests/daemon_overwrite.sh
 EXTRA_DIST += tests/daemon_overwrite.sh
 # ---- kb_record's compaction at run end when the disk is full for its copy ----

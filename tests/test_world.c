@@ -203,7 +203,7 @@ static void test_table(void)
 {
     char path[4096];
     const char *src = getenv("KB_SRCDIR");
-    snprintf(path, sizeof path, "%s/acquisition/data/thesis-table2-4phase.csv", src ? src : KB_SRCDIR);
+    snprintf(path, sizeof path, "%s/src/data/thesis-table2-4phase.csv", src ? src : KB_SRCDIR);
     FILE *f = fopen(path, "r");
     KB_CHECK(f != NULL, "open %s", path);
     if (!f)
