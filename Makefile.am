@@ -35,7 +35,7 @@ include tests/local.mk
 include bench/local.mk
 include fuzz/local.mk
 
-EXTRA_DIST += quickstart README.md docs
+EXTRA_DIST += quickstart debian-packages README.md HACKING.md .clang-format docs
 
 # Our own runner instead of Automake's harness: it ends with the plain line
 # "N passed, N failed" that CI reads, and prints where each failing test's log is.

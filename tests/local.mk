@@ -1,7 +1,7 @@
 # tests/: one unit test program per library module, and end-to-end program tests.
 # Add a unit test:  check_PROGRAMS += tests/test_X ; KB_TESTS += tests/test_X
 # Add a script test: KB_TESTS += tests/NAME.sh (or .py), run from the build tree.
-EXTRA_DIST += tests/run-tests tests/kb_test.h
+EXTRA_DIST += tests/run-tests tests/kb_test.h tests/fresh-machine.sh
 TEST_LDADD = $(KB_LIBS)
 
 check_PROGRAMS += tests/test_geometry
