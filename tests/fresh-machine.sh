@@ -130,7 +130,12 @@ chroot "$R" /usr/bin/env -i HOME=/root TERM="${TERM:-dumb}" LANG=C.UTF-8 CI=true
     PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
     NODE_EXTRA_CA_CERTS=/etc/host-ca-bundle.crt DEBIAN_FRONTEND=noninteractive \
     /bin/bash -c 'cd /srv/ci/kneebench && exec "$@"' fresh-machine "$@" </dev/null || rc=$?
+# The suite's logs outlive the root (a failure's log is what one needs next).
+if [ -d "$R/srv/ci/kneebench/build/tests/logs" ]; then
+    rm -rf "$CACHE/logs" && cp -r "$R/srv/ci/kneebench/build/tests/logs" "$CACHE/logs" &&
+        say "the tests' logs: $CACHE/logs"
+fi
 # What the root ended up with, for the record (Debian 12's own Node.js, not the host's).
-chroot "$R" /bin/sh -c 'echo "fresh-machine: in the root: node $(node --version 2>&1), $(chromium --version 2>&1), $(python3 -c "import pymodbus; print(\"pymodbus\", pymodbus.__version__)" 2>&1)"' </dev/null >&2 || true
+chroot "$R" /bin/sh -c 'echo "fresh-machine: in the root: node $(node --version 2>&1), $(chromium --version 2>/dev/null), $(python3 -c "import pymodbus; print(\"pymodbus\", pymodbus.__version__)" 2>&1)"' </dev/null >&2 || true
 say "'$*' exited $rc"
 exit "$rc"
