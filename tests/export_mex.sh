@@ -3,7 +3,7 @@
 # its outputs (moment, latch derivative, Jacobians at the knee and at the piston, the
 # latch step) equal the C target's on a grid of knee states (max relative difference
 # 1e-14 per row; they are the same compiled functions, so 0 is expected).
-# Needs octave and liboctave-dev (tests/packages); skips only when mkoctfile is absent.
+# Needs octave and liboctave-dev (debian-packages); skips only when mkoctfile is absent.
 set -eu
 command -v mkoctfile >/dev/null 2>&1 || { echo "skip: mkoctfile not found (Debian: octave liboctave-dev)"; exit 77; }
 command -v octave-cli >/dev/null 2>&1 || { echo "skip: octave-cli not found (Debian: octave)"; exit 77; }

@@ -1,7 +1,7 @@
 # tests/: one unit test program per library module, and end-to-end program tests.
 # Add a unit test:  check_PROGRAMS += tests/test_X ; KB_TESTS += tests/test_X
 # Add a script test: KB_TESTS += tests/NAME.sh (or .py), run from the build tree.
-EXTRA_DIST += tests/run-tests tests/kb_test.h
+EXTRA_DIST += tests/run-tests tests/kb_test.h tests/fresh-machine.sh
 TEST_LDADD = $(KB_LIBS)
 
 check_PROGRAMS += tests/test_geometry
@@ -81,7 +81,7 @@ EXTRA_DIST += tests/diagnose_emps.py
 KB_TESTS += tests/diagnose_mr.py
 EXTRA_DIST += tests/diagnose_mr.py tests/diagnose_coverage.py
 
-# ---- fault tests owned by the harden work (docs/RELIABILITY.md) ----
+# ---- fault tests: the fault matrix of docs/RELIABILITY.md ----
 # libenospc.so: LD_PRELOAD shim that fills the disk on demand (tests/enospc_preload.c).
 check_PROGRAMS += tests/libenospc.so
 tests_libenospc_so_SOURCES = tests/enospc_preload.c
@@ -96,7 +96,7 @@ KB_TESTS += tests/fault_bad_inputs.sh
 EXTRA_DIST += tests/fault_bad_inputs.sh
 KB_TESTS += tests/diagnose_cli.sh
 EXTRA_DIST += tests/diagnose_cli.sh
-# ---- kneebenchd refuses to overwrite an existing campaign file (issue 6 d) ----
+# ---- kneebenchd refuses to overwrite an existing campaign file ----
 KB_TESTS += tests/daemon_overwrite.sh
 EXTRA_DIST += tests/daemon_overwrite.sh
 # ---- kb_record's compaction at run end when the disk is full for its copy ----

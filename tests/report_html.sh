@@ -12,8 +12,8 @@
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 command -v node >/dev/null || fail "node not found: the report test needs Node.js and npm"
-[ -x /usr/bin/chromium ] || fail "/usr/bin/chromium not found: apt-get install chromium (tests/packages)"
-command -v pdftotext >/dev/null || fail "pdftotext not found: apt-get install poppler-utils (tests/packages)"
+[ -x /usr/bin/chromium ] || fail "/usr/bin/chromium not found: apt-get install chromium (debian-packages)"
+command -v pdftotext >/dev/null || fail "pdftotext not found: apt-get install poppler-utils (debian-packages)"
 SEED=${KB_SEED:-$(od -An -N2 -tu2 /dev/urandom | tr -d ' ')}
 echo "seed $SEED"
 
