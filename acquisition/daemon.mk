@@ -1,9 +1,5 @@
 # acquisition/daemon.mk: the acquisition daemon kneebenchd, kneebench recover, status and
 # demo, their tests and man pages (the frame emulator has its own fragment).
-check_PROGRAMS += tests/test_record
-tests_test_record_SOURCES = tests/test_record.c
-tests_test_record_LDADD = $(TEST_LDADD)
-KB_TESTS += tests/test_record
 
 # kb_link against a scripted fake frame (answers in pieces, exceptions, garbage, silence).
 check_PROGRAMS += tests/test_link
@@ -20,10 +16,6 @@ tests_test_interlock_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition/daemo
 tests_test_interlock_LDADD = -lm
 KB_TESTS += tests/test_interlock
 
-check_PROGRAMS += tests/test_config
-tests_test_config_SOURCES = tests/test_config.c
-tests_test_config_LDADD = $(TEST_LDADD)
-KB_TESTS += tests/test_config
 EXTRA_DIST += acquisition/kneebenchd.conf.example
 
 # kneebenchd links libsystemd for sd_notify (readiness and status under systemd

@@ -20,6 +20,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/eventfd.h>
+#include <sys/file.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -621,6 +622,44 @@ int kb_ds_prepare_run_dir(const char *path, const char *group)
                       strerror(errno));
     close(fd);
     return rc;
+}
+
+/* A flock rather than an fcntl lock: fcntl locks belong to the process and are lost by
+ * the detaching fork; a flock belongs to the open file, which the child inherits. */
+int kb_ds_lock_run_dir(const char *path, int *fd)
+{
+    char lp[4096], pid[32] = "";
+    if (snprintf(lp, sizeof lp, "%s/kneebenchd.lock", path) >= (int)sizeof lp)
+        return kb_error(KB_EINVAL, "run directory path too long: %s", path);
+    *fd = open(lp, O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0600);
+    if (*fd < 0)
+        return kb_error(errno == ELOOP ? KB_EINVAL : KB_EIO, "run directory lock %s: %s", lp,
+                        errno == ELOOP ? "a symbolic link: refused" : strerror(errno));
+    if (flock(*fd, LOCK_EX | LOCK_NB) == 0) {
+        kb_ds_run_dir_lock_here(*fd);
+        return KB_OK;
+    }
+    int err = errno;
+    ssize_t n = pread(*fd, pid, sizeof pid - 1, 0);
+    pid[n > 0 ? n : 0] = 0;
+    pid[strcspn(pid, "\n")] = 0;
+    close(*fd);
+    *fd = -1;
+    if (err != EWOULDBLOCK)
+        return kb_error(KB_EIO, "run directory lock %s: %s", lp, strerror(err));
+    return kb_error(KB_ESTATE, "run directory %s is in use by another kneebenchd (pid %s): give "
+                    "each daemon its own --run-dir (or run_dir in its configuration)", path,
+                    pid[0] ? pid : "unknown");
+}
+
+void kb_ds_run_dir_lock_here(int fd)
+{
+    char pid[32];
+    int n = snprintf(pid, sizeof pid, "%ld\n", (long)getpid());
+    /* The pid only serves the message of a refused second daemon: the lock holds
+     * whether or not it could be written. */
+    if (fd >= 0 && ftruncate(fd, 0) == 0)
+        (void)!pwrite(fd, pid, (size_t)n, 0);
 }
 
 int kb_ds_check_run_dir(const char *path)

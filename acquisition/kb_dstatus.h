@@ -81,6 +81,14 @@ void kb_ds_user_run_dir(char *buf, size_t n);
  * plant a symlinked log there. KB_OK; KB_EINVAL (not ours, unknown group) or KB_EIO
  * (cannot create it) with a message for kb_strerror naming the problem. */
 int kb_ds_prepare_run_dir(const char *path, const char *group);
+/* kneebenchd: hold the run directory for this daemon's life, before the frame is
+ * contacted: an exclusive flock on PATH/kneebenchd.lock (created 0600, no symlink
+ * followed), which holds the holder's pid. A second daemon on the same run directory
+ * would take over its status socket; it is refused here with KB_ESTATE naming the pid.
+ * *fd stays open (close-on-exec) until exit; a detached child keeps the lock (flock
+ * belongs to the open file) and says so with kb_ds_run_dir_lock_here. */
+int kb_ds_lock_run_dir(const char *path, int *fd);
+void kb_ds_run_dir_lock_here(int fd);
 /* kneebench status: the same checks on an existing PATH, which may also be root's (a
  * system daemon's). KB_OK, KB_ENOENT (missing), KB_EINVAL (not to be trusted). */
 int kb_ds_check_run_dir(const char *path);

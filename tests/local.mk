@@ -29,6 +29,16 @@ tests_test_plot_SOURCES = tests/test_plot.c
 tests_test_plot_LDADD = $(KB_PROG_LIBS)
 KB_TESTS += tests/test_plot
 
+check_PROGRAMS += tests/test_record
+tests_test_record_SOURCES = tests/test_record.c
+tests_test_record_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_record
+
+check_PROGRAMS += tests/test_config
+tests_test_config_SOURCES = tests/test_config.c
+tests_test_config_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_config
+
 check_PROGRAMS += tests/test_file
 tests_test_file_SOURCES = tests/test_file.c
 tests_test_file_LDADD = $(TEST_LDADD)

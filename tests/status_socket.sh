@@ -16,13 +16,16 @@
 #  E. run directory a symlink, another uid's, or world-writable: exit 2 before the frame
 #     is contacted; kneebench status refuses such a directory too (exit 2).
 #  F. log file or pidfile a symlink: exit 2, the file it points to untouched.
+#  G. a second kneebenchd on the first one's run directory (another campaign file):
+#     refused with exit 2 naming the first one's pid, before the frame is contacted;
+#     the first one's socket still answers and is still there.
 # Parts D and the other-owner row of E need root (or setpriv to nobody): without it they
 # are skipped with a note, the rest still runs. KB_STATUS_PARTS="B D" runs only those
 # checks (the daemon is started under umask 000 in any case).
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 CL="$S/tests/status_clients.py"
-part() { case " ${KB_STATUS_PARTS:-A B C D E F} " in *" $1 "*) return 0 ;; esac; return 1; }
+part() { case " ${KB_STATUS_PARTS:-A B C D E F G} " in *" $1 "*) return 0 ;; esac; return 1; }
 hex() { printf '%s' "$1" | od -An -tx1 | tr -d ' \n'; }
 # ask SOCK TEXT(printf format): the raw answer of the daemon to those bytes.
 ask() { "$PY" "$CL" ask "$1" "$(printf "$2" | od -An -tx1 | tr -d ' \n')"; }
@@ -126,6 +129,20 @@ if [ -n "$AS_NOBODY" ]; then
     ok "D: socket opened to all, nobody still refused: $out"
 elif part D; then
     echo "note: D skipped: not root or no setpriv, so no other uid to try (needs root in CI)"
+fi
+# ---- G. a second daemon on the same run directory -------------------------------------
+if part G; then
+    printf 'reconnect = { give_up_s = 0.0; };\n' >"$T/g2.conf"
+    "$B/kneebenchd" -f -c "$T/g2.conf" --frame 127.0.0.1:1 --plan "$T/plan/profiles.h5" \
+        -o "$T/second.h5" --run-dir "$RD" >"$T/second.out" 2>&1
+    rc=$?
+    [ $rc -eq 2 ] || fail "G: second daemon on the run directory: exit $rc, want 2: $(cat "$T/second.out")"
+    grep -q "in use by another kneebenchd (pid $DAEMON_PID)" "$T/second.out" ||
+        fail "G: the refusal does not name the first daemon (pid $DAEMON_PID): $(cat "$T/second.out")"
+    grep -q "frame unreachable" "$T/second.out" && fail "G: the second daemon contacted the frame"
+    [ -S "$SOCK" ] && "$B/kneebench-status" --socket "$SOCK" >/dev/null 2>&1 ||
+        fail "G: the first daemon's socket no longer answers after the attempt"
+    ok "G: a second daemon on the run directory refused: $(head -1 "$T/second.out")"
 fi
 [ "$(confirmations "$T/daemon.log")" -eq 0 ] || fail "a refused continue was taken"
 

@@ -172,6 +172,7 @@ static int load_config(struct options *o, kb_config *cfg)
 }
 
 static kb_claim *g_claim; /* the campaign file's, released in teardown */
+static int g_run_dir_lock = -1; /* the run directory's (kb_ds_lock_run_dir), until exit */
 static kb_meta *g_meta;   /* the campaign's specimen/test metadata, freed in teardown */
 
 /* The campaign's specimen/test metadata: the config's specimen/test groups, then --meta
@@ -216,6 +217,8 @@ static int make_run_dir(kb_config *cfg, int foreground)
         return KB_EXIT_USAGE;
     }
     int rc = kb_ds_prepare_run_dir(cfg->run_dir, cfg->status_group);
+    if (rc == KB_OK)
+        rc = kb_ds_lock_run_dir(cfg->run_dir, &g_run_dir_lock);
     if (rc != KB_OK) {
         kb_err("%s", kb_strerror(rc));
         return rc == KB_EIO ? KB_EXIT_FAIL : KB_EXIT_USAGE;
@@ -272,6 +275,7 @@ static int start_service(const struct options *o, const kb_config *cfg)
         return KB_EXIT_FAIL;
     }
     kb_record_claim_here(g_claim); /* detached: this process holds the claim */
+    kb_ds_run_dir_lock_here(g_run_dir_lock);
     if (cfg->pid_file[0] && service_pidfile(cfg->pid_file) < 0)
         return KB_EXIT_FAIL;
     service_signals();
