@@ -441,6 +441,26 @@ static void print_smoothing(const kb_export_spec *s)
     }
 }
 
+/* The saved model's provenance (kb_prov.h) copied into the sidecar, and whether the
+ * file's run data still hash as when the model was saved. */
+static int model_provenance(kb_file *f, const char *group, kb_export_spec *s)
+{
+    char path[160], why[512];
+    kb_prov p;
+    int rc;
+    snprintf(path, sizeof path, "/models/%s", group);
+    snprintf(s->commit, sizeof s->commit, "%s", kb_prov_commit());
+    if ((rc = kb_prov_read(f, path, &p, &s->model_saved)) || !s->model_saved)
+        return rc;
+    snprintf(s->model_created, sizeof s->model_created, "%s", p.created);
+    snprintf(s->model_commit, sizeof s->model_commit, "%s", p.git_commit);
+    snprintf(s->model_command, sizeof s->model_command, "%s", p.command_line);
+    snprintf(s->model_velocity, sizeof s->model_velocity, "%s", p.velocity_method);
+    if ((rc = kb_prov_check(f, &p, &s->model_data_matches, why, sizeof why)) == KB_OK && !s->model_data_matches)
+        kb_warn("%s: %s", path, why);
+    return rc;
+}
+
 static int run(opts *o)
 {
     kb_export_spec *s = &o->spec;
@@ -464,8 +484,8 @@ static int run(opts *o)
         s->sw_fit = sm.sw;
         memcpy(s->coef, sm.coef, sizeof s->coef);
         io.sw = sm.sw;
-        if (!rc && !(rc = model_attrs(f, o->group, s->setting, &io, s)))
-            rc = load_runs(f, &sm, &io, &c, s);
+        if (!rc && !(rc = model_attrs(f, o->group, s->setting, &io, s)) && !(rc = load_runs(f, &sm, &io, &c, s)))
+            rc = model_provenance(f, o->group, s);
     }
     kb_file_close(f);
     if (!rc && s->refit)

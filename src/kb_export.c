@@ -1112,6 +1112,12 @@ static char *kb_render_json(kb_render *r)
                   "uint64 LE, then time, position_cmd, position, force as float64 LE, cycle as int32 LE, "
                   "flags as uint16 LE"));
     json_object_set_new(o, "toolkit", json_sprintf("kneebench %s", s->version));
+    json_object_set_new(o, "toolkit_commit", json_string(s->commit));
+    if (s->model_saved)
+        json_object_set_new(o, "model_provenance",
+                            json_pack("{s:s, s:s, s:s, s:s, s:b}", "created", s->model_created, "git_commit",
+                                      s->model_commit, "command_line", s->model_command, "velocity_method",
+                                      s->model_velocity, "data_still_matches", s->model_data_matches));
     char *text = json_dumps(o, JSON_INDENT(2) | JSON_REAL_PRECISION(17));
     json_decref(o);
     return text;

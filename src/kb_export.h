@@ -66,6 +66,12 @@ typedef struct kb_export_spec {
     char runs[512];             /* the runs hashed and checked, comma separated */
     char fit_runs[256];
     char version[32];
+    char commit[64];            /* the toolkit's git commit (kb_prov_commit) */
+    /* the saved model's own provenance (/models/<group> provenance_*, kb_prov.h), so
+     * that an export says which identify run made its coefficients and whether the
+     * data still matches; model_saved = 0 when the model carries none (older files) */
+    int model_saved, model_data_matches;
+    char model_created[40], model_commit[64], model_command[4096], model_velocity[128];
     double theta_min, theta_max, rate_min, rate_max; /* valid range: knee flexion, rad, rad/s */
     double x_min, x_max, v_min, v_max;               /* the same at the piston, m, m/s */
     size_t nsmooth;

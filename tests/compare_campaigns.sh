@@ -16,7 +16,7 @@ S=${KB_SRCDIR:-..}
 SEED=${KB_SEED:-$(od -An -N2 -tu2 /dev/urandom | tr -d ' ')}
 echo "seed $SEED"
 ./kneebench-profile --out "$T/plan" --cycles 3 --hold 0.2 >/dev/null 2>&1
-$PY - "$S/acquisition/data/thesis-table2-4phase.csv" "$T" "$SEED" <<'PY'
+$PY - "$S/src/data/thesis-table2-4phase.csv" "$T" "$SEED" <<'PY'
 import sys, random, csv
 src, d, seed = sys.argv[1], sys.argv[2], int(sys.argv[3])
 rnd = random.Random(seed)

@@ -78,6 +78,9 @@ def main():
     checks = [
         ("sha256 of the run data", J["source"]["run_data_sha256"] == h.hexdigest()),
         ("the runs of the setting", sorted(order) == sorted(runs) and len(runs) == 3),
+        ("the saved model's provenance, its data unchanged",
+         J.get("model_provenance", {}).get("data_still_matches") is True
+         and "--save" in J["model_provenance"]["command_line"] and J["model_provenance"]["created"]),
         ("coefficients as saved", all(J["coefficients"][ph][k] == coef[p][j] for p, ph in enumerate(J["phases"])
                                       for j, k in enumerate(("c_Ns_per_m", "k_N_per_m", "f_N")))),
         ("geometry", J["geometry"]["ac_m"] == ac and J["geometry"]["ab_m"] == ab),
