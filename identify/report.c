@@ -175,6 +175,17 @@ static const char *jstr(const json_t *o, const char *k)
     return json_is_string(v) ? json_string_value(v) : "";
 }
 
+/* "<tr>" and one escaped text cell per key of a JSON row: the start of a table row. */
+static void text_cells(FILE *h, const json_t *row, const char *const *keys, size_t n)
+{
+    fputs("<tr>", h);
+    for (size_t k = 0; k < n; k++) {
+        fputs("<td>", h);
+        esc(h, jstr(row, keys[k]));
+        fputs("</td>", h);
+    }
+}
+
 /* A PNG file embedded as a data: URI (nettle's base64, which the build links already). */
 static int embed_png(report *r, const char *png, const char *alt, const char *id)
 {
@@ -682,11 +693,8 @@ static int sec_diagnosis(report *r)
     fputs("</tr>\n", r->h);
     json_array_foreach(json_object_get(d, "runs"), i, e) {
         char pre[160];
-        fputs("<tr><td>", r->h);
-        esc(r->h, jstr(e, "id"));
-        fputs("</td><td>", r->h);
-        esc(r->h, jstr(e, "role"));
-        fputs("</td>", r->h);
+        static const char *const text[] = {"id", "role"};
+        text_cells(r->h, e, text, 2);
         snprintf(pre, sizeof pre, "dg:run:%s:before", jstr(e, "id"));
         metrics_cells(r, pre, json_object_get(e, "before"));
         snprintf(pre, sizeof pre, "dg:run:%s:after", jstr(e, "id"));
@@ -727,15 +735,8 @@ static int sec_compare(report *r)
     json_array_foreach(json_object_get(c, "coefficients"), i, row) {
         int sig = json_is_true(json_object_get(row, "significant"));
         char key[200];
-        fputs("<tr><td>", r->h);
-        esc(r->h, jstr(row, "model"));
-        fputs("</td><td>", r->h);
-        esc(r->h, jstr(row, "setting"));
-        fputs("</td><td>", r->h);
-        esc(r->h, jstr(row, "phase"));
-        fputs("</td><td>", r->h);
-        esc(r->h, jstr(row, "coefficient"));
-        fputs("</td>", r->h);
+        static const char *const text[] = {"model", "setting", "phase", "coefficient"};
+        text_cells(r->h, row, text, 4);
         const char *f[] = {"a", "se_a", "b", "se_b", "z"};
         for (int k = 0; k < 5; k++) {
             snprintf(key, sizeof key, "cmp:%s:%s:%s:%s:%s", jstr(row, "model"), jstr(row, "setting"), jstr(row, "phase"),
@@ -749,15 +750,8 @@ static int sec_compare(report *r)
           r->h);
     json_array_foreach(json_object_get(c, "cross_accuracy"), i, row) {
         char key[200];
-        fputs("<tr><td>", r->h);
-        esc(r->h, jstr(row, "model"));
-        fputs("</td><td>", r->h);
-        esc(r->h, jstr(row, "setting"));
-        fputs("</td><td>", r->h);
-        esc(r->h, jstr(row, "fitted_on"));
-        fputs("</td><td>", r->h);
-        esc(r->h, jstr(row, "evaluated_on"));
-        fputs("</td>", r->h);
+        static const char *const text[] = {"model", "setting", "fitted_on", "evaluated_on"};
+        text_cells(r->h, row, text, 4);
         snprintf(key, sizeof key, "cross:%s:%s:%s:%s:RMSE_N", jstr(row, "model"), jstr(row, "setting"),
                  jstr(row, "fitted_on"), jstr(row, "evaluated_on"));
         num_cell(r->h, NULL, key, jnum(row, "RMSE_N"), "%.1f");
