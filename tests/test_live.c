@@ -10,6 +10,7 @@
 #include <arpa/inet.h>
 #include <errno.h>
 #include <netinet/in.h>
+#include <netdb.h>
 #include <poll.h>
 #include <pthread.h>
 #include <stdatomic.h>
@@ -702,10 +703,27 @@ static const struct {
     {"127.0.0.1:99999", 1, 0, 1},
 };
 
+/* Does this machine resolve NAME at all? A minimal root may have no /etc/hosts: then
+ * a name is refused as unresolvable, which is the right answer there too. */
+static int resolves(const char *name)
+{
+    struct addrinfo *ai = NULL;
+    int ok = getaddrinfo(name, NULL, NULL, &ai) == 0;
+    if (ai)
+        freeaddrinfo(ai);
+    return ok;
+}
+
 static void test_check_listen(void)
 {
     for (size_t i = 0; i < sizeof listen_cases / sizeof listen_cases[0]; i++) {
         int lo = -1, rc = kb_live_check_listen(listen_cases[i].spec, listen_cases[i].allow_remote, &lo);
+        if (!strncmp(listen_cases[i].spec, "localhost:", 10) && !resolves("localhost")) {
+            KB_CHECK(rc != KB_OK && strstr(kb_strerror(rc), "cannot resolve localhost"),
+                     "listen row %zu (%s) on a machine that does not resolve localhost: %s", i,
+                     listen_cases[i].spec, kb_strerror(rc));
+            continue;
+        }
         KB_CHECK((rc == KB_OK) == listen_cases[i].ok, "listen row %zu (%s, remote %d): %s", i,
                  listen_cases[i].spec, listen_cases[i].allow_remote, kb_strerror(rc));
         if (rc == KB_OK)
