@@ -192,6 +192,34 @@ void kbd_project_off(size_t m, int ld, int r, const double *U, const double *y, 
     }
 }
 
+/* The selected samples of the fit runs, group by group: with kz = 0 the base design A
+ * and the measured force y, otherwise the kz effect columns Z (same rows, same order). */
+static int gather_fit_rows(ctx *c, const spec *s, int kz)
+{
+    int nb = c->nb, rc;
+    for (size_t gi = 0; gi < c->ngroups; gi++)
+        c->g[gi].nfit = 0;
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (!kbd_fits(c, r))
+            continue;
+        if ((rc = build_run(c, d, s, kz == 0, kz)))
+            return rc;
+        dgroup *g = &c->g[d->group];
+        for (size_t i = 0; i < d->nw; i++) {
+            if (!d->sel[i])
+                continue;
+            if (kz == 0) {
+                memcpy(g->A + g->nfit * nb, d->A + i * nb, sizeof(double) * nb);
+                g->y[g->nfit] = d->r->force[d->w0 + i];
+            } else
+                memcpy(g->Z + g->nfit * kz, d->Z + i * kz, sizeof(double) * kz);
+            g->nfit++;
+        }
+    }
+    return KB_OK;
+}
+
 /* Orthonormal basis U of each group's base design (thin SVD of the column-scaled fit
  * rows, LAPACK dgesdd; directions below 1e-10 s_max dropped, so a phase absent from a
  * group's fit data costs rank, not accuracy) and the force projected off it. Cached:
@@ -205,23 +233,8 @@ static int base_projection(ctx *c, const spec *s)
     if (c->cache_valid && derived_equal(&dv, &c->cache_dv) && c->alt == c->cache_alt &&
         c->only_run == c->cache_only)
         return KB_OK;
-    for (size_t gi = 0; gi < c->ngroups; gi++)
-        c->g[gi].nfit = 0;
-    for (size_t r = 0; r < c->nruns; r++) {
-        drun *d = &c->runs[r];
-        if (!kbd_fits(c, r))
-            continue;
-        if ((rc = build_run(c, d, s, 1, 0)))
-            return rc;
-        dgroup *g = &c->g[d->group];
-        for (size_t i = 0; i < d->nw; i++) {
-            if (!d->sel[i])
-                continue;
-            memcpy(g->A + g->nfit * nb, d->A + i * nb, sizeof(double) * nb);
-            g->y[g->nfit] = d->r->force[d->w0 + i];
-            g->nfit++;
-        }
-    }
+    if ((rc = gather_fit_rows(c, s, 0)))
+        return rc;
     for (size_t gi = 0; gi < c->ngroups; gi++) {
         dgroup *g = &c->g[gi];
         if (g->nfit == 0 && c->only_run >= 0) {
@@ -264,23 +277,8 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
         fr->rank_ok = 1;
         return KB_OK;
     }
-    /* effect columns on the fit rows, group by group */
-    for (size_t gi = 0; gi < c->ngroups; gi++)
-        c->g[gi].nfit = 0;
-    for (size_t r = 0; r < c->nruns; r++) {
-        drun *d = &c->runs[r];
-        if (!kbd_fits(c, r))
-            continue;
-        if ((rc = build_run(c, d, s, 0, kz)))
-            return rc;
-        dgroup *g = &c->g[d->group];
-        for (size_t i = 0; i < d->nw; i++) {
-            if (!d->sel[i])
-                continue;
-            memcpy(g->Z + g->nfit * kz, d->Z + i * kz, sizeof(double) * kz);
-            g->nfit++;
-        }
-    }
+    if ((rc = gather_fit_rows(c, s, kz))) /* effect columns on the fit rows */
+        return rc;
     double sstot[KZ_MAX] = {0};
     size_t N = 0;
     for (size_t gi = 0; gi < c->ngroups; gi++) {

@@ -129,19 +129,26 @@ def vanish(host, port, n, rounds):
     print("vanishing clients: %d of %d got samples before they vanished" % (got, n * rounds))
 
 
-def streams(host, port, want):
-    deadline = time.monotonic() + 20
-    n = -1
-    while time.monotonic() < deadline:
-        s = socket.create_connection((host, port), timeout=5)
+def get_status(host, port, timeout):
+    """One GET /status (HTTP/1.0: the server closes), the whole raw answer."""
+    s = socket.create_connection((host, port), timeout=timeout)
+    try:
         s.sendall(b"GET /status HTTP/1.0\r\nHost: %s:%d\r\n\r\n" % (host.encode(), port))
         data = b""
         while True:
             c = s.recv(65536)
             if not c:
-                break
+                return data
             data += c
+    finally:
         s.close()
+
+
+def streams(host, port, want):
+    deadline = time.monotonic() + 20
+    n = -1
+    while time.monotonic() < deadline:
+        data = get_status(host, port, 5)
         n = json.loads(data.split(b"\r\n\r\n", 1)[1])["streams"]
         if n == want:
             break
@@ -196,15 +203,7 @@ def timed(host, port, k, bound):
     for _ in range(k):
         t0 = time.monotonic()
         try:
-            s = socket.create_connection((host, port), timeout=bound)
-            s.sendall(b"GET /status HTTP/1.0\r\nHost: %s:%d\r\n\r\n" % (host.encode(), port))
-            data = b""
-            while True:
-                c = s.recv(65536)
-                if not c:
-                    break
-                data += c
-            s.close()
+            data = get_status(host, port, bound)
             ok += data.startswith(b"HTTP/1.") and b" 200 " in data.split(b"\r\n", 1)[0]
         except OSError as e:
             print("request failed: %s" % e)
