@@ -21,10 +21,6 @@
 #include "kb_prov.h"
 #include "kb_regmap.h"
 
-/* The shortest run kb_diagnose analyses (it refuses shorter ones with a usage code, so
- * the reader asks first: a short run is bad data, exit 3). */
-#define DIAG_MIN_SAMPLES 32
-
 static void usage(FILE *out)
 {
     fprintf(out,
@@ -675,8 +671,8 @@ int main(int argc, char **argv)
         return kb_exit_code(rc);
     }
     /* Too short a run is refused (or, unfinished, left out) from the file's metadata,
-     * before any run is read; kb_diagnose needs DIAG_MIN_SAMPLES of each run it uses. */
-    if ((rc = kb_file_require_samples(f, DIAG_MIN_SAMPLES, "diagnose (the velocity estimate and its edges)"))) {
+     * before any run is read; kb_diagnose needs KB_DIAG_MIN_SAMPLES of each run it uses. */
+    if ((rc = kb_file_require_samples(f, KB_DIAG_MIN_SAMPLES, "diagnose (the velocity estimate and its edges)"))) {
         kb_err("%s: %s", path, kb_strerror(rc));
         kb_file_close(f);
         return kb_exit_code(rc);

@@ -86,6 +86,10 @@ void kb_diag_options_default(kb_diag_options *opt);
 #define KB_DIAG_MAX_MASS_DEFAULT 100.0
 
 #define KB_DIAG_MAX_PARAMS 10
+/* The shortest run kb_diagnose analyses (samples): the velocity estimate and its edges
+ * need them. A program asks the reader for it first (kb_file_require_samples), so that a
+ * short run is reported as bad data, not as a usage error. */
+#define KB_DIAG_MIN_SAMPLES 32
 
 typedef struct kb_diag_param {
     char name[24];    /* e.g. "Fc", "tau", "q_stance_flexion" */

@@ -205,7 +205,7 @@ static int prepare_runs(ctx *c, const kb_diag_options *opt)
         drun *d = &c->runs[r];
         if (d->role == ROLE_UNUSED)
             continue;
-        if (d->n < 32)
+        if (d->n < KB_DIAG_MIN_SAMPLES)
             return kb_error(KB_EINVAL, "run %s: only %zu samples", d->r->info.id, d->n);
         if (d->n > maxn)
             maxn = d->n;
