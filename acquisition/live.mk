@@ -35,8 +35,6 @@ EXTRA_DIST += tests/live_view.sh tests/live/package.json tests/live/package-lock
 KB_TESTS += tests/live_limits.sh
 EXTRA_DIST += tests/live_limits.sh
 
-include acquisition/status.mk
-
 # `make bench`: the same real-time run with and without 300 connections on the live view.
 KB_BENCH += bench/live_flood.sh
 EXTRA_DIST += bench/live_flood.sh
