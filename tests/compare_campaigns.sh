@@ -5,7 +5,14 @@
 # determined) and by how much (+-20..35 %) drawn from a seed the program never sees —
 # and independent noise. compare must flag exactly that coefficient and none of the
 # 35 unchanged 4-phase coefficients of its setting nor any of the other settings';
-# the report's --compare section shows the same single flag.
+# the report's --compare section shows the same flags as compare at its default level.
+#
+# The level: compare's flags are Bonferroni at family-wise alpha, so at the default 0.01
+# one run in a hundred flags an unchanged coefficient by design (seen: seed 24383,
+# swing-flexion k at z = 4.1 against a threshold of 3.9; the z of unchanged
+# coefficients over 13 seeds have sd 0.99, so the standard errors are honest). The
+# exact-flag check runs at alpha 1e-4 (threshold 4.9): a false flag in about one run
+# in 10 000, while the smallest change drawn (20 %) is still at z >= 9.
 set -eu
 T=${TMPDIR:-/tmp}/kb_compare.$$
 mkdir -p "$T"
@@ -40,8 +47,9 @@ PY
 read -r SET PHASE COEF FACTOR <"$T/truth"
 ./kneebench-frame --generate "$T/a.h5" --plan "$T/plan/profiles.h5" --world "$T/a.world" --seed $((SEED + 1)) >/dev/null 2>&1
 ./kneebench-frame --generate "$T/b.h5" --plan "$T/plan/profiles.h5" --world "$T/b.world" --seed $((SEED + 2)) >/dev/null 2>&1
-./kneebench-compare -q --model 4phase --json "$T/a.h5" "$T/b.h5" >"$T/cmp.json"
-./kneebench-compare -q --model 4phase "$T/a.h5" "$T/b.h5" >"$T/cmp.txt"
+./kneebench-compare -q --model 4phase --alpha 1e-4 --json "$T/a.h5" "$T/b.h5" >"$T/cmp.json"
+./kneebench-compare -q --model 4phase --alpha 1e-4 "$T/a.h5" "$T/b.h5" >"$T/cmp.txt"
+./kneebench-compare -q --json "$T/a.h5" "$T/b.h5" >"$T/cmp-default.json"
 $PY - "$T/cmp.json" "$SET" "$PHASE" "$COEF" "$FACTOR" <<'PY'
 import sys, json
 J = json.load(open(sys.argv[1]))
@@ -62,10 +70,18 @@ print(f"flagged exactly {st} {ph} {co} (x{fac:.3f}: A {r['a']:.5g}, B {r['b']:.5
 PY
 [ "$(grep -c DIFFERS "$T/cmp.txt")" -eq 1 ] || { echo "FAIL: text output flags $(grep -c DIFFERS "$T/cmp.txt")"; exit 1; }
 ./kneebench-report -q --no-diagnose "$T/a.h5" -o "$T/r.html" --compare "$T/b.h5"
-# (the report compares both models; the 2-phase model has no coefficient for the one
-# changed, so only its 4-phase rows are counted)
-n=$(grep '^<tr><td>4phase</td>' "$T/r.html" | grep -c 'class="bad">differs' || true)
-[ "$n" -eq 1 ] || { echo "FAIL: the report's comparison flags $n 4-phase rows, want 1"; exit 1; }
-grep '^<tr><td>4phase</td>' "$T/r.html" | grep 'class="bad">differs' | grep -q "<td>$SET</td><td>$PHASE</td><td>$COEF</td>" ||
-    { echo "FAIL: the report flags another row"; exit 1; }
-echo "ok: compare and the report's comparison flag the changed coefficient only"
+# The report runs compare at its default level: its 4-phase rows flagged "differs" must
+# be exactly compare's flags at that level (the changed coefficient among them).
+$PY - "$T/cmp-default.json" "$T/r.html" "$SET" "$PHASE" "$COEF" <<'PY'
+import sys, json, re
+J = json.load(open(sys.argv[1]))
+want = sorted((r["setting"], r["phase"], r["coefficient"]) for r in J["coefficients"]
+              if r["significant"] and r["model"] == "4phase")
+assert tuple(sys.argv[3:6]) in want, f"compare at the default level misses the change: {want}"
+got = sorted(tuple(m) for m in re.findall(
+    r'^<tr><td>4phase</td><td>([^<]*)</td><td>([^<]*)</td><td>([^<]*)</td>.*class="bad">differs',
+    open(sys.argv[2]).read(), re.M))
+assert got == want, f"the report flags {got}, compare flags {want}"
+print(f"the report flags the {len(got)} 4-phase row(s) compare flags at its default level")
+PY
+echo "ok: compare flags the changed coefficient only (alpha 1e-4); the report shows compare's flags"
