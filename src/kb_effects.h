@@ -53,6 +53,17 @@ int kb_effect_in_world(kb_effect e);
  * whenever the position is monotone over the step. */
 double kb_dahl_step(double w, double dx, double rho);
 
+/* First-order lag tau dy/dt = u - y (force_lag) over a step dt, exact for u linear
+ * between u0 and u1 over the step (first-order hold), with a = exp(-dt/tau) and
+ * tau_dt = tau/dt given (a caller with uniform steps computes the exp once):
+ * y <- a y + u1 - a u0 - (u1 - u0) tau_dt (1 - a). Holding u over the step instead
+ * would delay a ramp by about tau - dt/2. Inline: diagnose runs it over every sample
+ * of every lagged column. */
+static inline double kb_lag_step(double y, double u0, double u1, double a, double tau_dt)
+{
+    return a * y + u1 - a * u0 - (u1 - u0) * tau_dt * (1.0 - a);
+}
+
 #ifdef __cplusplus
 }
 #endif

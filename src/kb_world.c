@@ -9,6 +9,7 @@
 
 #include "kb_error.h"
 #include "kb_regmap.h"
+#include "kb_world_fx.h"
 
 #include <errno.h>
 #include <gsl/gsl_errno.h>
@@ -152,10 +153,31 @@ int kb_world_params_default(kb_world_params *p)
     return kb_world_params_parse(kb_world_default_text, "default.world", p);
 }
 
+/* Each effect that is on: its settings by their rules in the effects table. */
+static int effects_check(const kb_world_effects *fx)
+{
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        const kb_fx_world *o = kb_effect_world((kb_effect)e);
+        if (!o || !kb_fx_is_on(fx, o))
+            continue;
+        for (int k = 0; k < KB_FX_MAX_KEYS && o->key[k].name; k++) {
+            const kb_fx_key *key = &o->key[k];
+            const double *v = kb_fx_value((kb_world_effects *)fx, key);
+            for (int i = 0; i < (key->form == KB_FX_PER_PHASE ? KB_WORLD_NPHASES : 1); i++) {
+                int pos_ok = key->rule != KB_FX_POSITIVE || v[i] > 0;
+                int nonneg_ok = key->rule != KB_FX_NONNEG || v[i] >= 0;
+                if (!pos_ok || !nonneg_ok)
+                    return kb_error(KB_ERANGE, "%s: %s must be %s", kb_effect_name((kb_effect)e), key->name,
+                                    pos_ok ? ">= 0" : "> 0");
+            }
+        }
+    }
+    return KB_OK;
+}
+
 int kb_world_params_check(const kb_world_params *p)
 {
     const kb_servo_params *s = &p->servo;
-    const kb_world_effects *fx = &p->fx;
     int rc = kb_switch_check(&p->sw);
     if (rc)
         return rc;
@@ -172,21 +194,7 @@ int kb_world_params_check(const kb_world_params *p)
     if (!(p->noise_position >= 0) || !(p->noise_force >= 0) ||
         !isfinite(p->noise_position + p->noise_force))
         return kb_error(KB_ERANGE, "noise: standard deviations must be finite and >= 0");
-    if (fx->coulomb_friction.on && !(fx->coulomb_friction.vc > 0))
-        return kb_error(KB_ERANGE, "coulomb_friction: vc must be > 0");
-    if (fx->asymmetric_friction.on && !(fx->asymmetric_friction.vc > 0))
-        return kb_error(KB_ERANGE, "asymmetric_friction: vc must be > 0");
-    if (fx->latch_delay.on && !(fx->latch_delay.tau > 0))
-        return kb_error(KB_ERANGE, "latch_delay: tau must be > 0");
-    if (fx->force_lag.on && !(fx->force_lag.tau > 0))
-        return kb_error(KB_ERANGE, "force_lag: tau must be > 0");
-    if (fx->mains_hum.on && !(fx->mains_hum.f > 0))
-        return kb_error(KB_ERANGE, "mains_hum: f must be > 0");
-    if (fx->inertia.on && !(fx->inertia.m >= 0))
-        return kb_error(KB_ERANGE, "inertia: m must be >= 0");
-    if (fx->hysteresis.on && !(fx->hysteresis.rho > 0))
-        return kb_error(KB_ERANGE, "hysteresis: rho must be > 0");
-    return KB_OK;
+    return effects_check(&p->fx);
 }
 
 /* Settings the world file may hold, for typo detection (a setting we do not know is
@@ -265,133 +273,116 @@ static int read_text_file(const char *path, char **out)
     return KB_OK;
 }
 
-/* effects = { NAME = { params }; ... } — see kneebench-frame(1), WORLD FILE. */
+/* A per-phase setting (KB_FX_PER_PHASE) of effect `fxname`: KEY = [q1, q2, q3, q4] in
+ * Table 2 order, or KEY = q for the phases listed in `phases` (all four without it). */
+static int get_per_phase(const config_setting_t *e, const kb_fx_key *k, double *q, const char *name,
+                         const char *fxname)
+{
+    config_setting_t *m = config_setting_get_member(e, k->name), *ph = config_setting_get_member(e, "phases");
+    char where[64];
+    int rc;
+    snprintf(where, sizeof where, "effects.%s", fxname);
+    if (!m)
+        return k->required ? kb_error(KB_EFORMAT, "%s:%d: %s needs '%s'", name, config_setting_source_line(e),
+                                      where, k->name)
+                           : KB_OK;
+    if (config_setting_is_aggregate(m)) {
+        if (ph)
+            return kb_error(KB_EFORMAT, "%s:%d: %s: give either %s per phase or one %s with phases", name,
+                            config_setting_source_line(ph), fxname, k->name, k->name);
+        if (config_setting_length(m) != KB_WORLD_NPHASES)
+            return kb_error(KB_EFORMAT, "%s:%d: %s.%s: need %d values (one per phase)", name,
+                            config_setting_source_line(m), fxname, k->name, KB_WORLD_NPHASES);
+        for (int p = 0; p < KB_WORLD_NPHASES; p++) {
+            config_setting_t *el = config_setting_get_elem(m, (unsigned)p);
+            if (!config_setting_is_number(el))
+                return kb_error(KB_EFORMAT, "%s:%d: %s.%s: numbers expected", name, config_setting_source_line(m),
+                                fxname, k->name);
+            q[p] = config_setting_type(el) == CONFIG_TYPE_FLOAT ? config_setting_get_float(el)
+                                                                : (double)config_setting_get_int64(el);
+        }
+        return KB_OK;
+    }
+    double qv = 0;
+    if ((rc = get_num(e, k->name, &qv, 1, name, where)))
+        return rc;
+    if (!ph) {
+        for (int p = 0; p < KB_WORLD_NPHASES; p++)
+            q[p] = qv;
+        return KB_OK;
+    }
+    if (!config_setting_is_aggregate(ph))
+        return kb_error(KB_EFORMAT, "%s:%d: %s.phases must be a list of phase names", name,
+                        config_setting_source_line(ph), fxname);
+    for (int i = 0; i < config_setting_length(ph); i++) {
+        const char *pn = config_setting_get_string_elem(ph, (unsigned)i);
+        int p = pn ? phase_index(pn) : -1;
+        if (p < 0)
+            return kb_error(KB_EFORMAT, "%s:%d: %s.phases: '%s' is not a phase (stance_flexion, swing_flexion, "
+                            "extension, hyperextension)", name, config_setting_source_line(ph), fxname,
+                            pn ? pn : "?");
+        q[p] = qv;
+    }
+    return KB_OK;
+}
+
+/* One effect's group NAME = { settings } from the keys of its table entry
+ * (kb_world_fx.h): unknown settings refused, a missing required one named, the
+ * others at their defaults. */
+static int parse_effect(const config_setting_t *e, const char *name, const char *fxname, const kb_fx_world *o,
+                        kb_world_effects *fx)
+{
+    const char *keys[KB_FX_MAX_KEYS + 2];
+    char where[64];
+    int nk = 0, per_phase = 0, rc;
+    snprintf(where, sizeof where, "effects.%s", fxname);
+    if (!config_setting_is_group(e))
+        return kb_error(KB_EFORMAT, "%s:%d: %s must be a group { ... }", name, config_setting_source_line(e),
+                        where);
+    for (int k = 0; k < KB_FX_MAX_KEYS && o->key[k].name; k++) {
+        keys[nk++] = o->key[k].name;
+        per_phase |= o->key[k].form == KB_FX_PER_PHASE;
+    }
+    if (per_phase)
+        keys[nk++] = "phases";
+    keys[nk] = NULL;
+    if ((rc = check_keys(e, keys, name, where)))
+        return rc;
+    *kb_fx_on_flag(fx, o) = 1;
+    for (int k = 0; k < KB_FX_MAX_KEYS && o->key[k].name; k++) {
+        const kb_fx_key *key = &o->key[k];
+        double *v = kb_fx_value(fx, key);
+        if (key->form == KB_FX_PER_PHASE)
+            rc = get_per_phase(e, key, v, name, fxname);
+        else {
+            if (!key->required)
+                *v = key->def;
+            rc = get_num(e, key->name, v, key->required, name, where);
+        }
+        if (rc)
+            return rc;
+    }
+    return KB_OK;
+}
+
+/* effects = { NAME = { settings }; ... } — see kneebench-frame(1), WORLD FILE; the
+ * effects the world can hide and their settings: the effects table. */
 static int parse_effects(const config_setting_t *g, const char *name, kb_world_effects *fx)
 {
-    /* the effects the world can hide: the one list (kb_effects.h) */
     const char *names[KB_EFFECT_COUNT + 1];
-    int nn = 0;
+    int nn = 0, rc;
     for (int k = 0; k < KB_EFFECT_COUNT; k++)
-        if (kb_effect_in_world((kb_effect)k))
+        if (kb_effect_world((kb_effect)k))
             names[nn++] = kb_effect_name((kb_effect)k);
     names[nn] = NULL;
-    int rc = check_keys(g, names, name, "effects");
-    if (rc)
+    if ((rc = check_keys(g, names, name, "effects")))
         return rc;
-    config_setting_t *e;
-#define KB_FX_BEGIN(NAME, ...)                                                              \
-    if ((e = config_setting_get_member(g, #NAME))) {                                        \
-        static const char *const keys_[] = {__VA_ARGS__, NULL};                             \
-        if (!config_setting_is_group(e))                                                    \
-            return kb_error(KB_EFORMAT, "%s:%d: effects.%s must be a group { ... }", name,  \
-                            config_setting_source_line(e), #NAME);                          \
-        if ((rc = check_keys(e, keys_, name, "effects." #NAME)))                            \
-            return rc;                                                                      \
-        fx->NAME.on = 1;
-#define KB_FX_NUM(NAME, KEY, REQ)                                                           \
-        if ((rc = get_num(e, #KEY, &fx->NAME.KEY, REQ, name, "effects." #NAME)))            \
+    for (int k = 0; k < KB_EFFECT_COUNT; k++) {
+        const kb_fx_world *o = kb_effect_world((kb_effect)k);
+        config_setting_t *e = o ? config_setting_get_member(g, kb_effect_name((kb_effect)k)) : NULL;
+        if (e && (rc = parse_effect(e, name, kb_effect_name((kb_effect)k), o, fx)))
             return rc;
-#define KB_FX_END }
-
-    KB_FX_BEGIN(coulomb_friction, "fc", "vc")
-        fx->coulomb_friction.vc = 1e-3;
-        KB_FX_NUM(coulomb_friction, fc, 1)
-        KB_FX_NUM(coulomb_friction, vc, 0)
-    KB_FX_END
-    KB_FX_BEGIN(asymmetric_friction, "fc_plus", "fc_minus", "vc")
-        fx->asymmetric_friction.vc = 1e-3;
-        KB_FX_NUM(asymmetric_friction, fc_plus, 1)
-        KB_FX_NUM(asymmetric_friction, fc_minus, 1)
-        KB_FX_NUM(asymmetric_friction, vc, 0)
-    KB_FX_END
-    KB_FX_BEGIN(latch_delay, "tau")
-        KB_FX_NUM(latch_delay, tau, 1)
-    KB_FX_END
-    KB_FX_BEGIN(force_lag, "tau")
-        KB_FX_NUM(force_lag, tau, 1)
-    KB_FX_END
-    KB_FX_BEGIN(inertia, "m")
-        KB_FX_NUM(inertia, m, 1)
-    KB_FX_END
-    KB_FX_BEGIN(viscosity_drift, "beta")
-        KB_FX_NUM(viscosity_drift, beta, 1)
-    KB_FX_END
-    KB_FX_BEGIN(offset_drift, "d")
-        KB_FX_NUM(offset_drift, d, 1)
-    KB_FX_END
-    KB_FX_BEGIN(mains_hum, "a", "f", "phi")
-        fx->mains_hum.f = 50.0;
-        KB_FX_NUM(mains_hum, a, 1)
-        KB_FX_NUM(mains_hum, f, 0)
-        KB_FX_NUM(mains_hum, phi, 0)
-    KB_FX_END
-    KB_FX_BEGIN(stiffness_nonlinear, "k2")
-        KB_FX_NUM(stiffness_nonlinear, k2, 1)
-    KB_FX_END
-    KB_FX_BEGIN(hysteresis, "fh", "rho")
-        KB_FX_NUM(hysteresis, fh, 1)
-        KB_FX_NUM(hysteresis, rho, 1)
-    KB_FX_END
-
-    /* quadratic_damping = { q = 2e5; phases = ["stance_flexion"]; }   (one q for the
-     * listed phases, all four when phases is absent), or q = [q1, q2, q3, q4] per phase
-     * in Table 2 order. */
-    if ((e = config_setting_get_member(g, "quadratic_damping"))) {
-        static const char *const keys[] = {"q", "phases", NULL};
-        config_setting_t *q, *ph;
-        if (!config_setting_is_group(e))
-            return kb_error(KB_EFORMAT, "%s:%d: effects.quadratic_damping must be a group", name,
-                            config_setting_source_line(e));
-        if ((rc = check_keys(e, keys, name, "effects.quadratic_damping")))
-            return rc;
-        fx->quadratic_damping.on = 1;
-        if (!(q = config_setting_get_member(e, "q")))
-            return kb_error(KB_EFORMAT, "%s:%d: effects.quadratic_damping needs 'q'", name,
-                            config_setting_source_line(e));
-        ph = config_setting_get_member(e, "phases");
-        if (config_setting_is_aggregate(q)) {
-            if (ph)
-                return kb_error(KB_EFORMAT, "%s:%d: quadratic_damping: give either q per phase "
-                                "or one q with phases", name, config_setting_source_line(ph));
-            if (config_setting_length(q) != KB_WORLD_NPHASES)
-                return kb_error(KB_EFORMAT, "%s:%d: quadratic_damping.q: need %d values (one per "
-                                "phase)", name, config_setting_source_line(q), KB_WORLD_NPHASES);
-            for (int p = 0; p < KB_WORLD_NPHASES; p++) {
-                config_setting_t *el = config_setting_get_elem(q, (unsigned)p);
-                if (!config_setting_is_number(el))
-                    return kb_error(KB_EFORMAT, "%s:%d: quadratic_damping.q: numbers expected",
-                                    name, config_setting_source_line(q));
-                fx->quadratic_damping.q[p] = config_setting_type(el) == CONFIG_TYPE_FLOAT
-                                                 ? config_setting_get_float(el)
-                                                 : (double)config_setting_get_int64(el);
-            }
-        } else {
-            double qv = 0;
-            if ((rc = get_num(e, "q", &qv, 1, name, "effects.quadratic_damping")))
-                return rc;
-            if (!ph) {
-                for (int p = 0; p < KB_WORLD_NPHASES; p++)
-                    fx->quadratic_damping.q[p] = qv;
-            } else {
-                if (!config_setting_is_aggregate(ph))
-                    return kb_error(KB_EFORMAT, "%s:%d: quadratic_damping.phases must be a list "
-                                    "of phase names", name, config_setting_source_line(ph));
-                for (int i = 0; i < config_setting_length(ph); i++) {
-                    const char *pn = config_setting_get_string_elem(ph, (unsigned)i);
-                    int p = pn ? phase_index(pn) : -1;
-                    if (p < 0)
-                        return kb_error(KB_EFORMAT, "%s:%d: quadratic_damping.phases: '%s' is not "
-                                        "a phase (stance_flexion, swing_flexion, extension, "
-                                        "hyperextension)", name, config_setting_source_line(ph),
-                                        pn ? pn : "?");
-                    fx->quadratic_damping.q[p] = qv;
-                }
-            }
-        }
     }
-#undef KB_FX_BEGIN
-#undef KB_FX_NUM
-#undef KB_FX_END
     return KB_OK;
 }
 
@@ -521,9 +512,15 @@ struct kb_world {
     double t, t_run;
     double x, v, a, u;     /* u: the command the servo ramps to */
     double u_from, t_cmd;  /* ramp start and time since the command arrived */
-    double L, y_lag, force_model, force;
-    double w_dahl;           /* hysteresis state */
+    double L, y_lag, force_model, force; /* y_lag: the force after the LAG effects */
     double force_model_prev; /* the model force one sample earlier (for the lag) */
+    double z[KB_EFFECT_COUNT];     /* effects' internal states (Dahl w), 0 at run start */
+    double lag_y[KB_EFFECT_COUNT]; /* each LAG effect's output */
+    /* the effects that are on, in the one list's order (the order their forces are
+     * summed in) */
+    int nfx;
+    kb_effect fx_id[KB_EFFECT_COUNT];
+    const kb_fx_world *fx_op[KB_EFFECT_COUNT];
     int saturated, stopped;
     gsl_rng *rng;
     gsl_odeiv2_step *stepper;
@@ -566,48 +563,74 @@ static int servo_rhs(double t, const double y[], double dydt[], void *params)
     return GSL_SUCCESS;
 }
 
+static kb_fx_state fx_state(const kb_world *w, const double *W)
+{
+    kb_fx_state s = {w->x, w->v, w->a, w->t_run, W, w->z};
+    return s;
+}
+
 /* Cylinder force of the 4-phase model with the world's effects at the present state
- * (no latch or lag update): SPEC §4 4-phase F = Σ W_p (c_p ẋ + k_p x + f_p) and the
- * §7 forms for the effects acting on the piston. */
+ * (no latch or lag update): SPEC §4 4-phase F = Σ W_p (c_p ẋ + k_p x + f_p) with each
+ * c_p scaled by the DAMPING effects, the PHASE effects added to each phase's force and
+ * the PISTON effects to the sum (their §7 forms: the effects table). */
 static double cylinder_force(const kb_world *w)
 {
     const kb_world_effects *fx = &w->p.fx;
     double W[KB_WORLD_NPHASES], F = 0.0, visc = 1.0, v = w->v, x = w->x;
+    kb_fx_state st = fx_state(w, W);
     kb_model_phase_weights(KB_MODEL_4PHASE, &w->sw, x, v, w->L, W);
-    if (fx->viscosity_drift.on)
-        visc = fmax(KB_WORLD_VISC_FLOOR, 1.0 + fx->viscosity_drift.beta * w->t_run);
+    for (int i = 0; i < w->nfx; i++)
+        if (w->fx_op[i]->stage == KB_FX_DAMPING)
+            visc *= w->fx_op[i]->force(fx, &st);
     for (int p = 0; p < KB_WORLD_NPHASES; p++) {
         const double *c = w->coef + KB_COEF_PER_PHASE * p;
         double fp = visc * c[KB_COEF_C] * v + c[KB_COEF_K] * x + c[KB_COEF_F];
-        if (fx->quadratic_damping.on)
-            fp += fx->quadratic_damping.q[p] * v * fabs(v);
+        for (int i = 0; i < w->nfx; i++)
+            if (w->fx_op[i]->stage == KB_FX_PHASE)
+                fp += w->fx_op[i]->phase_force(fx, &st, p);
         F += W[p] * fp;
     }
-    if (fx->coulomb_friction.on)
-        F += fx->coulomb_friction.fc * tanh(v / fx->coulomb_friction.vc);
-    if (fx->asymmetric_friction.on) {
-        double s = tanh(v / fx->asymmetric_friction.vc);
-        F += s > 0 ? fx->asymmetric_friction.fc_plus * s : fx->asymmetric_friction.fc_minus * s;
-    }
-    if (fx->inertia.on)
-        F += fx->inertia.m * w->a;
-    if (fx->stiffness_nonlinear.on)
-        F += fx->stiffness_nonlinear.k2 * x * x;
-    if (fx->hysteresis.on)
-        F += fx->hysteresis.fh * w->w_dahl;
+    for (int i = 0; i < w->nfx; i++)
+        if (w->fx_op[i]->stage == KB_FX_PISTON)
+            F += w->fx_op[i]->force(fx, &st);
     return F;
 }
 
-/* Effects of the load cell and its signal chain, added after the force lag. */
+/* Effects of the load cell and its signal chain (SENSOR), added after the lag. */
 static double sensor_force(const kb_world *w, double lagged)
 {
-    const kb_world_effects *fx = &w->p.fx;
+    kb_fx_state st = fx_state(w, NULL);
     double F = lagged;
-    if (fx->offset_drift.on)
-        F += fx->offset_drift.d * w->t_run;
-    if (fx->mains_hum.on)
-        F += fx->mains_hum.a * sin(2.0 * M_PI * fx->mains_hum.f * w->t_run + fx->mains_hum.phi);
+    for (int i = 0; i < w->nfx; i++)
+        if (w->fx_op[i]->stage == KB_FX_SENSOR)
+            F += w->fx_op[i]->force(&w->p.fx, &st);
     return F;
+}
+
+/* The LAG effects in turn over dt, the cylinder force going from force_model_prev to
+ * force_model; each filter's input is the previous one's output. Returns the last
+ * output (the model force when no lag is on). */
+static double lag_chain(kb_world *w, double dt)
+{
+    double u0 = w->force_model_prev, u1 = w->force_model;
+    for (int i = 0; i < w->nfx; i++) {
+        kb_effect e = w->fx_id[i];
+        if (w->fx_op[i]->stage != KB_FX_LAG)
+            continue;
+        double y0 = w->lag_y[e];
+        w->lag_y[e] = w->fx_op[i]->lag(&w->p.fx, y0, u0, u1, dt);
+        u0 = y0;
+        u1 = w->lag_y[e];
+    }
+    return u1;
+}
+
+/* Internal states of the effects over a piston move dx (one servo substep). */
+static void fx_advance(kb_world *w, double dx)
+{
+    for (int i = 0; i < w->nfx; i++)
+        if (w->fx_op[i]->advance)
+            w->z[w->fx_id[i]] = w->fx_op[i]->advance(&w->p.fx, w->z[w->fx_id[i]], dx);
 }
 
 /* Force settled on the present state: lag output equals its input. */
@@ -615,6 +638,8 @@ static void cylinder_settle(kb_world *w)
 {
     w->force_model = cylinder_force(w);
     w->force_model_prev = w->force_model;
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        w->lag_y[e] = w->force_model;
     w->y_lag = w->force_model;
     w->force = sensor_force(w, w->y_lag);
 }
@@ -629,8 +654,15 @@ int kb_world_new(const kb_world_params *p, kb_world **out)
         return kb_error(KB_ENOMEM, "world: out of memory");
     w->p = *p;
     w->sw = p->sw;
-    if (p->fx.latch_delay.on)
-        w->sw.k_set = 1.0 / p->fx.latch_delay.tau;
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        const kb_fx_world *o = kb_effect_world((kb_effect)e);
+        if (!o || !kb_fx_is_on(&p->fx, o))
+            continue;
+        w->fx_id[w->nfx] = (kb_effect)e;
+        w->fx_op[w->nfx++] = o;
+        if (o->stage == KB_FX_SWITCH)
+            o->switches(&p->fx, &w->sw);
+    }
     w->rng = gsl_rng_alloc(gsl_rng_mt19937);
     w->stepper = gsl_odeiv2_step_alloc(gsl_odeiv2_step_rk4, 2);
     if (!w->rng || !w->stepper) {
@@ -678,7 +710,7 @@ void kb_world_place(kb_world *w, double x)
     w->t_cmd = KB_RAMP_T;
     w->v = w->a = 0.0;
     w->L = 0.0;
-    w->w_dahl = 0.0;
+    memset(w->z, 0, sizeof w->z);
     w->stopped = w->saturated = 0;
     cylinder_settle(w);
 }
@@ -698,7 +730,7 @@ void kb_world_start_run(kb_world *w, unsigned run)
 {
     w->t_run = 0.0;
     w->L = 0.0;
-    w->w_dahl = 0.0;
+    memset(w->z, 0, sizeof w->z);
     gsl_rng_set(w->rng, run_seed(w->p.seed, run));
     cylinder_settle(w);
 }
@@ -743,8 +775,7 @@ int kb_world_step(kb_world *w, double dt)
             y[1] = 0.0;
             w->stopped = w->saturated = 1;
         }
-        if (w->p.fx.hysteresis.on)
-            w->w_dahl = kb_dahl_step(w->w_dahl, y[0] - x_before, w->p.fx.hysteresis.rho);
+        fx_advance(w, y[0] - x_before);
     }
     w->x = y[0];
     w->v = y[1];
@@ -758,16 +789,9 @@ int kb_world_step(kb_world *w, double dt)
     w->L = kb_latch_step(&w->sw, w->L, w->x, w->v, dt);
     w->force_model_prev = w->force_model;
     w->force_model = cylinder_force(w);
-    /* First-order lag tau dy/dt = F - y, integrated exactly for F varying linearly
-     * over the sample (first-order hold): with a = exp(-dt/tau),
-     * y <- a y + F - a F_prev - (F - F_prev)(tau/dt)(1 - a). Holding F over the sample
-     * instead would delay a ramp by about tau - dt/2, so the recorded lag would not be
-     * the world file's tau. */
-    if (w->p.fx.force_lag.on) {
-        double tau = w->p.fx.force_lag.tau, a = exp(-dt / tau), F = w->force_model, F0 = w->force_model_prev;
-        w->y_lag = a * w->y_lag + F - a * F0 - (F - F0) * (tau / dt) * (1.0 - a);
-    } else
-        w->y_lag = w->force_model;
+    /* The lag takes the force as linear over the sample (kb_lag_step: exact for a
+     * ramp), so the recorded lag is the world file's tau. */
+    w->y_lag = lag_chain(w, dt);
     w->force = sensor_force(w, w->y_lag);
     return KB_OK;
 }
@@ -781,7 +805,7 @@ void kb_world_get_state(const kb_world *w, kb_world_state *st)
     st->a = w->a;
     st->u = w->u;
     st->L = w->L;
-    st->w = w->w_dahl;
+    st->w = w->z[KB_EFFECT_HYSTERESIS];
     st->force_model = w->force_model;
     st->force = w->force;
     st->saturated = w->saturated;

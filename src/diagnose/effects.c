@@ -25,30 +25,52 @@
 
 #include "internal.h"
 
-/* ---------------------------------------------------------------- column makers */
+/* ---------------------------------------------------------------- per effect
+ *
+ * For each effect, side by side: diagnose's regressor columns (over a run window,
+ * theta the searched parameter) and the world's contribution at one state (its
+ * parameters from kb_world_effects), computing the same SPEC §7 form. The world's
+ * functions keep the evaluation order the world always had, so a world's output does
+ * not change by a bit with this table. */
 
 static int one(const ctx *c) { (void)c; return 1; }
 static int two(const ctx *c) { (void)c; return 2; }
-/* not in hyperextension: the piston is (nearly) still there, v|v| ~ 0, and the
- * column only soaks up switch-transition error */
-static int quad_ncols(const ctx *c) { return c->kind == KB_MODEL_4PHASE ? 3 : c->np; }
+
+/* coulomb_friction, asymmetric_friction: the smooth sign tanh(v/vc) */
+static double friction_shape(double v, double vc) { return tanh(v / vc); }
 
 static void coulomb_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
 {
     (void)c;
     for (size_t i = 0; i < in->nw; i++)
-        Z[i * kz] = tanh(in->v[i] / th);
+        Z[i * kz] = friction_shape(in->v[i], th);
+}
+
+static double coulomb_world(const kb_world_effects *fx, const kb_fx_state *s)
+{
+    return fx->coulomb_friction.fc * friction_shape(s->v, fx->coulomb_friction.vc);
 }
 
 static void asym_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
 {
     (void)c;
     for (size_t i = 0; i < in->nw; i++) {
-        double T = tanh(in->v[i] / th);
+        double T = friction_shape(in->v[i], th);
         Z[i * kz] = T > 0 ? T : 0;
         Z[i * kz + 1] = T < 0 ? T : 0;
     }
 }
+
+static double asym_world(const kb_world_effects *fx, const kb_fx_state *s)
+{
+    double T = friction_shape(s->v, fx->asymmetric_friction.vc);
+    return T > 0 ? fx->asymmetric_friction.fc_plus * T : fx->asymmetric_friction.fc_minus * T;
+}
+
+/* quadratic_damping: W_p q_p v|v| per phase. Diagnose leaves out hyperextension: the
+ * piston is (nearly) still there, v|v| ~ 0, and the column only soaks up switch-
+ * transition error. */
+static int quad_ncols(const ctx *c) { return c->kind == KB_MODEL_4PHASE ? 3 : c->np; }
 
 static void quad_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
 {
@@ -59,6 +81,13 @@ static void quad_cols(const ctx *c, const colin *in, double th, double *Z, int k
             Z[i * kz + p] = in->W[i * in->np + p] * in->v[i] * fabs(in->v[i]);
 }
 
+/* added to phase p's force, which the world then weights by W_p */
+static double quad_world(const kb_world_effects *fx, const kb_fx_state *s, int p)
+{
+    return fx->quadratic_damping.q[p] * s->v * fabs(s->v);
+}
+
+/* inertia: m a */
 static void inertia_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
 {
     (void)c, (void)th;
@@ -66,6 +95,12 @@ static void inertia_cols(const ctx *c, const colin *in, double th, double *Z, in
         Z[i * kz] = in->a[i];
 }
 
+static double inertia_world(const kb_world_effects *fx, const kb_fx_state *s)
+{
+    return fx->inertia.m * s->a;
+}
+
+/* offset_drift: d t (the load cell's, after the lag) */
 static void drift_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
 {
     (void)c, (void)th;
@@ -73,6 +108,13 @@ static void drift_cols(const ctx *c, const colin *in, double th, double *Z, int 
         Z[i * kz] = in->t[i];
 }
 
+static double drift_world(const kb_world_effects *fx, const kb_fx_state *s)
+{
+    return fx->offset_drift.d * s->t_run;
+}
+
+/* mains_hum: A sin(2 pi f t + phi); diagnose fits it linearly as a sin + b cos at
+ * the searched f (p_hum turns a, b into A, phi) */
 static void hum_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
 {
     (void)c;
@@ -83,6 +125,12 @@ static void hum_cols(const ctx *c, const colin *in, double th, double *Z, int kz
     }
 }
 
+static double hum_world(const kb_world_effects *fx, const kb_fx_state *s)
+{
+    return fx->mains_hum.a * sin(2.0 * M_PI * fx->mains_hum.f * s->t_run + fx->mains_hum.phi);
+}
+
+/* stiffness_nonlinear: k2 x^2 */
 static void stiff2_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
 {
     (void)c, (void)th;
@@ -90,9 +138,15 @@ static void stiff2_cols(const ctx *c, const colin *in, double th, double *Z, int
         Z[i * kz] = in->x[i] * in->x[i];
 }
 
-/* Dahl pre-yield hysteresis (SPEC §7), w by kb_dahl_step (exact for a position
- * linear between samples), integrated from the run's start (w = 0 there) so the
- * window sees the state its history left. */
+static double stiff2_world(const kb_world_effects *fx, const kb_fx_state *s)
+{
+    return fx->stiffness_nonlinear.k2 * s->x * s->x;
+}
+
+/* Dahl pre-yield hysteresis (SPEC §7), w by kb_dahl_step in both: diagnose over the
+ * samples (exact for a position linear between them), integrated from the run's start
+ * (w = 0 there) so the window sees the state its history left; the world over each
+ * servo substep (dahl_advance), its force fh w. */
 static void dahl_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
 {
     const double *x0 = in->x - in->w0;
@@ -105,15 +159,48 @@ static void dahl_cols(const ctx *c, const colin *in, double th, double *Z, int k
         Z[i * kz] = w = kb_dahl_step(w, in->x[i] - in->x[i - 1], th);
 }
 
+static double dahl_advance(const kb_world_effects *fx, double w, double dx)
+{
+    return kb_dahl_step(w, dx, fx->hysteresis.rho);
+}
+
+static double dahl_world(const kb_world_effects *fx, const kb_fx_state *s)
+{
+    return fx->hysteresis.fh * s->z[KB_EFFECT_HYSTERESIS];
+}
+
 /* ---------------------------------------------------------------- base changes */
 
-static void d_latch(double th, derived *d) { d->sw.k_set = 1.0 / th; }
+/* latch_delay: the latch sets at k_set = 1/tau (diagnose searches tau) */
+static void latch_rate(double tau, kb_switch_params *sw) { sw->k_set = 1.0 / tau; }
+static void d_latch(double th, derived *d) { latch_rate(th, &d->sw); }
+static void latch_world(const kb_world_effects *fx, kb_switch_params *sw)
+{
+    latch_rate(fx->latch_delay.tau, sw);
+}
+
 static void d_reset(double th, derived *d) { d->sw.k_reset = 1.0 / th; }
 static void d_xhy(double th, derived *d) { d->sw.x_hy = th; }
 static void d_x0(double th, derived *d) { d->sw.x0 = th; }
 static void d_v0(double th, derived *d) { d->sw.v0 = th; }
+
+/* force_lag: diagnose lags the base design and the cylinder's columns by tau
+ * (kbd_lag_filter), the world its cylinder force; both by kb_lag_step */
 static void d_lag(double th, derived *d) { d->lag = th; }
+static double lag_world(const kb_world_effects *fx, double y, double u0, double u1, double dt)
+{
+    double tau = fx->force_lag.tau;
+    return kb_lag_step(y, u0, u1, exp(-dt / tau), tau / dt);
+}
+
+/* viscosity_drift: c_p (1 + beta t). Diagnose's base design takes the linear law
+ * over its runs; the world holds the factor at KB_WORLD_VISC_FLOOR once it gets
+ * there (kb_world.h says why). */
 static void d_visc(double th, derived *d) { d->visc = th; }
+static double visc_world(const kb_world_effects *fx, const kb_fx_state *s)
+{
+    return fmax(KB_WORLD_VISC_FLOOR, 1.0 + fx->viscosity_drift.beta * s->t_run);
+}
 
 /* ---------------------------------------------------------------- parameters */
 
@@ -262,40 +349,72 @@ static int a_dahl(const ctx *c, const kb_diag_effect *e, char *why, size_t len)
 
 /* ---------------------------------------------------------------- the table */
 
-/* One entry per effect; fields left out are 0 / NULL (internal.h, effect_ops). */
+/* One entry per effect; fields left out are 0 / NULL (internal.h, effect_ops; the
+ * world's part: kb_world_fx.h). W_ON, W_KEY: where its flag and its settings are in
+ * kb_world_effects, a key named as the field it sets. */
+#define W_ON(fx_) .on = offsetof(kb_world_effects, fx_.on)
+#define W_KEY(fx_, key_, unit_) .name = #key_, .unit = unit_, .off = offsetof(kb_world_effects, fx_.key_)
 static const effect_ops table[KB_EFFECT_COUNT] = {
     [KB_EFFECT_COULOMB] = {.id = KB_EFFECT_COULOMB, .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
         .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = one, .columns = coulomb_cols,
         .params = p_coulomb,
-        .admissible = a_first_positive},
+        .admissible = a_first_positive,
+        .world = {.stage = KB_FX_PISTON, W_ON(coulomb_friction), .force = coulomb_world,
+            .key = {{W_KEY(coulomb_friction, fc, "N"), .required = 1},
+                    {W_KEY(coulomb_friction, vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_ASYMMETRIC] = {.id = KB_EFFECT_ASYMMETRIC, .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
         .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = two, .columns = asym_cols,
         .params = p_asym,
-        .admissible = a_both_positive},
+        .admissible = a_both_positive,
+        .world = {.stage = KB_FX_PISTON, W_ON(asymmetric_friction), .force = asym_world,
+            .key = {{W_KEY(asymmetric_friction, fc_plus, "N"), .required = 1},
+                    {W_KEY(asymmetric_friction, fc_minus, "N"), .required = 1},
+                    {W_KEY(asymmetric_friction, vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_QUADRATIC] = {.id = KB_EFFECT_QUADRATIC, .ncols = quad_ncols, .columns = quad_cols,
-        .params = p_quad, .admissible = a_quad},
+        .params = p_quad, .admissible = a_quad,
+        .world = {.stage = KB_FX_PHASE, W_ON(quadratic_damping), .phase_force = quad_world,
+            .key = {{W_KEY(quadratic_damping, q, "N*s^2/m^2"), .required = 1, .form = KB_FX_PER_PHASE}}}},
     [KB_EFFECT_LATCH_DELAY] = {.id = KB_EFFECT_LATCH_DELAY, .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
         .theta_name = "tau", .theta_unit = "s", .needs_latch = 1, .xfit = 1, .derive = d_latch,
-        .params = p_theta},
+        .params = p_theta,
+        .world = {.stage = KB_FX_SWITCH, W_ON(latch_delay), .switches = latch_world,
+            .key = {{W_KEY(latch_delay, tau, "s"), .required = 1, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_FORCE_LAG] = {.id = KB_EFFECT_FORCE_LAG, .search = SEARCH_LOG, .lo = 1e-5, .hi = 0.1,
-        .theta_name = "tau", .theta_unit = "s", .derive = d_lag, .params = p_theta},
+        .theta_name = "tau", .theta_unit = "s", .derive = d_lag, .params = p_theta,
+        .world = {.stage = KB_FX_LAG, W_ON(force_lag), .lag = lag_world,
+            .key = {{W_KEY(force_lag, tau, "s"), .required = 1, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_INERTIA] = {.id = KB_EFFECT_INERTIA, .ncols = one, .columns = inertia_cols, .params = p_inertia,
-        .admissible = a_mass},
+        .admissible = a_mass,
+        .world = {.stage = KB_FX_PISTON, W_ON(inertia), .force = inertia_world,
+            .key = {{W_KEY(inertia, m, "kg"), .required = 1, .rule = KB_FX_NONNEG}}}},
     /* range: +-1.5 / (longest run) at search time (search.c) */
     [KB_EFFECT_VISCOSITY] = {.id = KB_EFFECT_VISCOSITY, .search = SEARCH_LIN, .lo = -0.2, .hi = 0.2,
-        .theta_name = "beta", .theta_unit = "1/s", .derive = d_visc, .params = p_theta},
-    [KB_EFFECT_OFFSET_DRIFT] = {.id = KB_EFFECT_OFFSET_DRIFT, .after_lag = 1, .ncols = one,
-        .columns = drift_cols, .params = p_drift},
+        .theta_name = "beta", .theta_unit = "1/s", .derive = d_visc, .params = p_theta,
+        .world = {.stage = KB_FX_DAMPING, W_ON(viscosity_drift), .force = visc_world,
+            .key = {{W_KEY(viscosity_drift, beta, "1/s"), .required = 1}}}},
+    [KB_EFFECT_OFFSET_DRIFT] = {.id = KB_EFFECT_OFFSET_DRIFT, .ncols = one,
+        .columns = drift_cols, .params = p_drift,
+        .world = {.stage = KB_FX_SENSOR, W_ON(offset_drift), .force = drift_world,
+            .key = {{W_KEY(offset_drift, d, "N/s"), .required = 1}}}},
     [KB_EFFECT_MAINS_HUM] = {.id = KB_EFFECT_MAINS_HUM, .search = SEARCH_LIN, .lo = 49.0, .hi = 61.0,
-        .theta_name = "f", .theta_unit = "Hz", .after_lag = 1, .ncols = two, .columns = hum_cols,
-        .params = p_hum},
+        .theta_name = "f", .theta_unit = "Hz", .ncols = two, .columns = hum_cols,
+        .params = p_hum,
+        .world = {.stage = KB_FX_SENSOR, W_ON(mains_hum), .force = hum_world,
+            .key = {{W_KEY(mains_hum, a, "N"), .required = 1},
+                    {W_KEY(mains_hum, f, "Hz"), .def = 50.0, .rule = KB_FX_POSITIVE},
+                    {W_KEY(mains_hum, phi, "rad"), .def = 0.0}}}},
     [KB_EFFECT_STIFFNESS2] = {.id = KB_EFFECT_STIFFNESS2, .ncols = one, .columns = stiff2_cols,
-        .params = p_stiff2},
+        .params = p_stiff2,
+        .world = {.stage = KB_FX_PISTON, W_ON(stiffness_nonlinear), .force = stiff2_world,
+            .key = {{W_KEY(stiffness_nonlinear, k2, "N/m^2"), .required = 1}}}},
     /* rho: a pre-yield displacement 1/rho from 0.5 um to 0.1 m (at the upper end the
      * force is Coulomb friction; below, more than any stroke) */
     [KB_EFFECT_HYSTERESIS] = {.id = KB_EFFECT_HYSTERESIS, .search = SEARCH_LOG, .lo = 10.0, .hi = 2e6,
         .theta_name = "rho", .theta_unit = "1/m", .theta_defines = 1, .ncols = one, .columns = dahl_cols,
-        .params = p_dahl, .admissible = a_dahl},
+        .params = p_dahl, .admissible = a_dahl,
+        .world = {.stage = KB_FX_PISTON, W_ON(hysteresis), .force = dahl_world, .advance = dahl_advance,
+            .key = {{W_KEY(hysteresis, fh, "N"), .required = 1},
+                    {W_KEY(hysteresis, rho, "1/m"), .required = 1, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_SWITCH_XHY] = {.id = KB_EFFECT_SWITCH_XHY, .search = SEARCH_LIN, .lo = 0.0, .hi = 3e-4,
         .theta_name = "x_hy", .theta_unit = "m", .needs_latch = 1, .derive = d_xhy, .params = p_theta},
     [KB_EFFECT_SWITCH_X0] = {.id = KB_EFFECT_SWITCH_X0, .search = SEARCH_LOG, .lo = 2e-6, .hi = 2e-4,
@@ -306,6 +425,8 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .theta_name = "tau", .theta_unit = "s", .needs_latch = 1, .xfit = 1, .derive = d_reset,
         .params = p_theta},
 };
+#undef W_ON
+#undef W_KEY
 
 /* an effect whose only parameter is its theta */
 static void p_theta(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
@@ -319,4 +440,9 @@ static void p_theta(const ctx *c, const double *gm, const double *se, int ncol, 
 const effect_ops *kbd_effect(kb_effect e)
 {
     return &table[(unsigned)e < KB_EFFECT_COUNT ? e : 0];
+}
+
+const kb_fx_world *kb_effect_world(kb_effect e)
+{
+    return (unsigned)e < KB_EFFECT_COUNT && table[e].world.stage != KB_FX_NONE ? &table[e].world : NULL;
 }

@@ -82,7 +82,7 @@ void kbd_lag_filter(size_t n, const double *t, double tau, double *col, size_t s
         if (dt != dtp) /* uniform sampling: one exp per column */
             al = exp(-dt / tau), dtp = dt;
         double u = col[i * stride];
-        y = al * y + u - al * uprev - (u - uprev) * (tau / dt) * (1.0 - al);
+        y = kb_lag_step(y, uprev, u, al, tau / dt);
         uprev = u;
         col[i * stride] = y;
     }
@@ -125,7 +125,7 @@ static void base_design(ctx *c, drun *d, const derived *dv, const double *W)
 /* Base design A (want_A) and effect columns Z (kz of them) of one run window for a
  * spec. The lag belongs to the cylinder and the load path (compliance, entrained
  * air): the cylinder's force effects go through it; effects of the signal chain
- * (after_lag: mains hum, load-cell drift) do not. */
+ * (the world's SENSOR stage: mains hum, load-cell drift) do not. */
 static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
 {
     derived dv;
@@ -147,7 +147,7 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
         if (nc == 0)
             continue;
         op->columns(c, &in, s->a[k].theta, d->Z + col, kz);
-        if (dv.lag > 0 && !op->after_lag)
+        if (dv.lag > 0 && op->world.stage != KB_FX_SENSOR)
             for (int j = col; j < col + nc; j++)
                 kbd_lag_filter(in.nw, in.t, dv.lag, d->Z + j, (size_t)kz);
         col += nc;

@@ -26,6 +26,7 @@
 #include <stddef.h>
 
 #include "kb_diagnose.h"
+#include "kb_world_fx.h"
 
 #define KZ_MAX 16
 #define ROLE_UNUSED 0
@@ -62,7 +63,6 @@ typedef struct effect_ops {
     const char *theta_name, *theta_unit;
     int needs_latch;             /* only for models with a latch (2- and 4-phase) */
     int xfit;                    /* theta by cross-fitting on the held-out halves */
-    int after_lag;               /* enters the signal chain after force_lag */
     int theta_defines;           /* theta is what tells it from a simpler effect: named
                                     only when theta is determined (2 se < theta) */
     int lo_is_limit;             /* the low end of the range is the resolution limit
@@ -79,6 +79,10 @@ typedef struct effect_ops {
                    kb_diag_effect *out);
     /* the sign (and size) its physics allows (NULL: any); why: a reason when not */
     int (*admissible)(const ctx *c, const kb_diag_effect *e, char *why, size_t len);
+    /* how the emulator's world applies it (kb_world_fx.h; stage KB_FX_NONE: it cannot).
+     * Its stage also tells diagnose where it enters: KB_FX_SENSOR effects (the load
+     * cell's own drift, mains pickup) join the signal chain after force_lag. */
+    kb_fx_world world;
 } effect_ops;
 
 const effect_ops *kbd_effect(kb_effect e);
