@@ -8,6 +8,7 @@
 #include "kb_regmap.h"
 #include "kb_test.h"
 #include "kb_world.h"
+#include "kb_world_fx.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -380,6 +381,192 @@ static void test_effects(void)
 #undef DIFF
 }
 
+/* The world's part of the effects table (kb_world_fx.h): every effect the world can
+ * hide has its operations, and only those; its world-file keys are those of
+ * kneebench-frame(1), WORLD FILE (the reference rows below), each read into its field of
+ * kb_world_effects, a missing required one and an unknown one refused, its sign rule
+ * enforced. */
+static void test_fx_table_keys(void)
+{
+#define K(id_, fx_, key_) KB_EFFECT_##id_, #key_, offsetof(kb_world_effects, fx_.key_)
+    static const struct key_row {
+        kb_effect e;
+        const char *key;
+        size_t off;   /* its field */
+        int required; /* else def when absent */
+        double def;
+        int rule;     /* KB_FX_POSITIVE: > 0, KB_FX_NONNEG: >= 0 */
+    } ref[] = {
+        /* effect     field                 key        required default rule */
+        {K(COULOMB, coulomb_friction, fc),                    1, 0,    KB_FX_ANY},
+        {K(COULOMB, coulomb_friction, vc),                    0, 1e-3, KB_FX_POSITIVE},
+        {K(ASYMMETRIC, asymmetric_friction, fc_plus),         1, 0,    KB_FX_ANY},
+        {K(ASYMMETRIC, asymmetric_friction, fc_minus),        1, 0,    KB_FX_ANY},
+        {K(ASYMMETRIC, asymmetric_friction, vc),              0, 1e-3, KB_FX_POSITIVE},
+        {K(QUADRATIC, quadratic_damping, q),                  1, 0,    KB_FX_ANY},
+        {K(LATCH_DELAY, latch_delay, tau),                    1, 0,    KB_FX_POSITIVE},
+        {K(FORCE_LAG, force_lag, tau),                        1, 0,    KB_FX_POSITIVE},
+        {K(INERTIA, inertia, m),                              1, 0,    KB_FX_NONNEG},
+        {K(VISCOSITY, viscosity_drift, beta),                 1, 0,    KB_FX_ANY},
+        {K(OFFSET_DRIFT, offset_drift, d),                    1, 0,    KB_FX_ANY},
+        {K(MAINS_HUM, mains_hum, a),                          1, 0,    KB_FX_ANY},
+        {K(MAINS_HUM, mains_hum, f),                          0, 50,   KB_FX_POSITIVE},
+        {K(MAINS_HUM, mains_hum, phi),                        0, 0,    KB_FX_ANY},
+        {K(STIFFNESS2, stiffness_nonlinear, k2),              1, 0,    KB_FX_ANY},
+        {K(HYSTERESIS, hysteresis, fh),                       1, 0,    KB_FX_ANY},
+        {K(HYSTERESIS, hysteresis, rho),                      1, 0,    KB_FX_POSITIVE},
+    };
+#undef K
+    const size_t nref = sizeof ref / sizeof ref[0];
+    kb_world_params p;
+    char txt[512];
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        const char *nm = kb_effect_name((kb_effect)e);
+        const kb_fx_world *o = kb_effect_world((kb_effect)e);
+        int in_world = kb_effect_in_world((kb_effect)e), nk = 0, nr = 0;
+        KB_CHECK((o != NULL) == in_world, "%s: world operations %s, in_world %d", nm, o ? "present" : "absent",
+                 in_world);
+        if (!o)
+            continue;
+        int op_ok = o->stage == KB_FX_PISTON || o->stage == KB_FX_SENSOR || o->stage == KB_FX_DAMPING
+                        ? o->force != NULL
+                    : o->stage == KB_FX_PHASE  ? o->phase_force != NULL
+                    : o->stage == KB_FX_SWITCH ? o->switches != NULL
+                    : o->stage == KB_FX_LAG    ? o->lag != NULL
+                                               : 0;
+        KB_CHECK(op_ok, "%s: stage %d has its operation", nm, o->stage);
+        /* the table's keys are the reference's, each with its field and rules */
+        for (; nk < KB_FX_MAX_KEYS && o->key[nk].name; nk++) {
+            const kb_fx_key *k = &o->key[nk];
+            const struct key_row *R = NULL;
+            for (size_t r = 0; r < nref; r++)
+                if (ref[r].e == e && !strcmp(ref[r].key, k->name))
+                    R = &ref[r];
+            KB_CHECK(R && k->unit && R->off == k->off && R->required == k->required && R->rule == k->rule &&
+                         (R->required || R->def == k->def),
+                     "%s.%s: in the reference with its field, rule and default", nm, k->name);
+        }
+        for (size_t r = 0; r < nref; r++)
+            nr += ref[r].e == e;
+        KB_CHECK(nk == nr && nk > 0, "%s: %d keys in the table, %d in the reference", nm, nk, nr);
+        snprintf(txt, sizeof txt, "effects = { %s = { %s = 1.5; no_such_key = 1; }; };", nm, o->key[0].name);
+        int rc = kb_world_params_parse(txt, "k.world", &p);
+        KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "unknown setting 'no_such_key'"), "%s -> %s", txt,
+                 kb_strerror(rc));
+    }
+    /* through the parser, by the reference alone: each key in turn at a value of its
+     * own (read into its field), left out (refused when required, else its default),
+     * at 0 and -1 (refused by its rule); the effect's other keys at 1.5 */
+    for (size_t r = 0; r < nref; r++) {
+        const struct key_row *R = &ref[r];
+        struct {
+            double v; /* NAN: left out */
+            int want_rc;
+        } cases[] = {
+            {2.75, KB_OK},
+            {NAN, R->required ? KB_EFORMAT : KB_OK},
+            {0.0, R->rule == KB_FX_POSITIVE ? KB_ERANGE : KB_OK},
+            {-1.0, R->rule == KB_FX_ANY ? KB_OK : KB_ERANGE},
+        };
+        for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+            int n = snprintf(txt, sizeof txt, "effects = { %s = { ", kb_effect_name(R->e));
+            for (size_t j = 0; j < nref; j++) {
+                double v = j == r ? cases[c].v : 1.5;
+                if (ref[j].e == R->e && !isnan(v))
+                    n += snprintf(txt + n, sizeof txt - (size_t)n, "%s = %.17g; ", ref[j].key, v);
+            }
+            snprintf(txt + n, sizeof txt - (size_t)n, "}; };");
+            int rc = kb_world_params_parse(txt, "k.world", &p);
+            double got = *(const double *)((const char *)&p.fx + R->off);
+            KB_CHECK(rc == cases[c].want_rc, "%s -> %s (want %d)", txt, rc ? kb_strerror(rc) : "ok",
+                     cases[c].want_rc);
+            if (rc == KB_OK)
+                KB_CHECK(got == (isnan(cases[c].v) ? R->def : cases[c].v), "%s.%s = %g in its field (%s)",
+                         kb_effect_name(R->e), R->key, got, txt);
+            if (rc == KB_EFORMAT)
+                KB_CHECK(strstr(kb_strerror(rc), R->key) != NULL, "the message names %s: %s", R->key,
+                         kb_strerror(rc));
+        }
+    }
+}
+
+/* Each effect's contribution from the table against SPEC §7's form computed by hand
+ * (reference values from the closed forms, legend below), at a few states. */
+static void test_fx_table_forces(void)
+{
+    enum { FORCE, ADVANCE };
+    static const struct fx_row {
+        kb_effect e;
+        const char *settings;   /* the effect's world-file group */
+        int op;                 /* FORCE: the operation of its stage; ADVANCE: its state */
+        double x, v, a, t_run;  /* state */
+        double W[KB_WORLD_NPHASES];
+        double z;               /* its internal state (Dahl w) */
+        double y, u0, u1, dt;   /* LAG: previous output, input from u0 to u1 over dt */
+        double dx;              /* ADVANCE: piston move */
+        double want, tol;
+        const char *form;
+    } rows[] = {
+        /* effect          settings                       op     x     v       a    t_run W                    z    y   u0  u1   dt           dx     want                 tol    form */
+        {KB_EFFECT_COULOMB, "fc = 20; vc = 1e-3;",        FORCE, 0,    2e-3,   0,   0,    {0},                 0,   0,  0,  0,   0,           0,     19.280551601516336,  1e-12, "Fc tanh(v/vc), v = 2 vc"},
+        {KB_EFFECT_COULOMB, "fc = 20;",                   FORCE, 0,    -5e-4,  0,   0,    {0},                 0,   0,  0,  0,   0,           0,     -9.242343145200195,  1e-12, "Fc tanh(v/vc), vc default 1e-3"},
+        {KB_EFFECT_ASYMMETRIC, "fc_plus = 30; fc_minus = 10; vc = 2e-3;", FORCE, 0, 4e-3, 0, 0, {0},         0,   0,  0,  0,   0,           0,     28.920827402274508,  1e-12, "Fc+ tanh(v/vc) in flexion"},
+        {KB_EFFECT_ASYMMETRIC, "fc_plus = 30; fc_minus = 10; vc = 2e-3;", FORCE, 0, -1e-3, 0, 0, {0},        0,   0,  0,  0,   0,           0,     -4.6211715726000975, 1e-12, "Fc- tanh(v/vc) in extension"},
+        {KB_EFFECT_QUADRATIC, "q = [1e5, 2e5, 3e4, 7.0];", FORCE, 0,   0.05,   0,   0,    {0.1, 0.6, 0.3, 0},  0,   0,  0,  0,   0,           0,     347.5,               1e-9,  "sum W_p q_p v|v|"},
+        {KB_EFFECT_QUADRATIC, "q = 2e5; phases = [\"extension\"];", FORCE, 0, -0.03, 0, 0, {0, 0.5, 0.5, 0},   0,   0,  0,  0,   0,           0,     -90.0,               1e-9,  "q in extension only"},
+        {KB_EFFECT_LATCH_DELAY, "tau = 0.05;",            FORCE, 0,    0,      0,   0,    {0},                 0,   0,  0,  0,   0,           0,     20.0,                1e-12, "k_set = 1/tau"},
+        {KB_EFFECT_FORCE_LAG, "tau = 0.013;",             FORCE, 0,    0,      0,   0,    {0},                 0,   0,  0,  100, 1 / 361.4,   0,     9.925833272661114,   1e-9,  "ramp from rest: (u1/dt)(dt - tau(1 - e^(-dt/tau)))"},
+        {KB_EFFECT_FORCE_LAG, "tau = 0.013;",             FORCE, 0,    0,      0,   0,    {0},                 0,   0,  50, 50,  1 / 361.4,   0,     9.586029407787972,   1e-9,  "step: u(1 - e^(-dt/tau))"},
+        {KB_EFFECT_FORCE_LAG, "tau = 0.013;",             FORCE, 0,    0,      0,   0,    {0},                 0,   80, 0,  0,   1 / 361.4,   0,     64.66235294753925,   1e-9,  "decay: y e^(-dt/tau)"},
+        {KB_EFFECT_INERTIA, "m = 1.5;",                   FORCE, 0,    0.1,    -12, 0,    {0},                 0,   0,  0,  0,   0,           0,     -18.0,               1e-12, "m a"},
+        {KB_EFFECT_VISCOSITY, "beta = -0.08;",            FORCE, 0,    0,      0,   2.0,  {0},                 0,   0,  0,  0,   0,           0,     0.84,                1e-12, "factor 1 + beta t"},
+        {KB_EFFECT_VISCOSITY, "beta = -0.08;",            FORCE, 0,    0,      0,   20.0, {0},                 0,   0,  0,  0,   0,           0,     KB_WORLD_VISC_FLOOR, 1e-12, "factor held at the floor"},
+        {KB_EFFECT_OFFSET_DRIFT, "d = 0.5;",              FORCE, 0,    0,      0,   3.0,  {0},                 0,   0,  0,  0,   0,           0,     1.5,                 1e-12, "d t"},
+        {KB_EFFECT_MAINS_HUM, "a = 4; f = 60; phi = 1;",  FORCE, 0,    0,      0,   0.01, {0},                 0,   0,  0,  0,   0,           0,     -3.993384216607684,  1e-12, "A sin(2 pi f t + phi)"},
+        {KB_EFFECT_MAINS_HUM, "a = 4;",                   FORCE, 0,    0,      0,   0.013, {0},                0,   0,  0,  0,   0,           0,     -3.2360679774997894, 1e-12, "f = 50 Hz, phi = 0 by default"},
+        {KB_EFFECT_STIFFNESS2, "k2 = 1e6;",               FORCE, 0.02, 0,      0,   0,    {0},                 0,   0,  0,  0,   0,           0,     400.0,               1e-9,  "k2 x^2"},
+        {KB_EFFECT_HYSTERESIS, "fh = 50; rho = 4.3e4;",   FORCE, 0,    0.1,    0,   0,    {0},                 0.3, 0,  0,  0,   0,           0,     15.0,                1e-12, "Fh w"},
+        {KB_EFFECT_HYSTERESIS, "fh = 50; rho = 4.3e4;",   ADVANCE, 0,  0,      0,   0,    {0},                 0,   0,  0,  0,   0,           1e-5,  0.3494909052766835,  1e-12, "w from 0 over dx: 1 - e^(-rho dx)"},
+        {KB_EFFECT_HYSTERESIS, "fh = 50; rho = 4.3e4;",   ADVANCE, 0,  0,      0,   0,    {0},                 0.3, 0,  0,  0,   0,           -2e-5, -0.4498892929869265, 1e-12, "reversal: -1 + (w + 1) e^(-rho |dx|)"},
+    };
+    int seen[KB_EFFECT_COUNT] = {0};
+    for (size_t r = 0; r < sizeof rows / sizeof rows[0]; r++) {
+        const struct fx_row *R = &rows[r];
+        const kb_fx_world *o = kb_effect_world(R->e);
+        kb_world_params p;
+        char txt[256];
+        double z[KB_EFFECT_COUNT] = {0}, got = NAN;
+        snprintf(txt, sizeof txt, "effects = { %s = { %s }; };", kb_effect_name(R->e), R->settings);
+        int rc = kb_world_params_parse(txt, "f.world", &p);
+        KB_CHECK(rc == KB_OK && o, "%s: %s", txt, rc ? kb_strerror(rc) : "no world operations");
+        if (rc || !o)
+            continue;
+        seen[R->e] = 1;
+        z[R->e] = R->z;
+        kb_fx_state st = {R->x, R->v, R->a, R->t_run, R->W, z};
+        kb_switch_params sw = p.sw;
+        if (R->op == ADVANCE)
+            got = o->advance ? o->advance(&p.fx, R->z, R->dx) : NAN;
+        else if (o->stage == KB_FX_PHASE) {
+            got = 0;
+            for (int ph = 0; ph < KB_WORLD_NPHASES; ph++)
+                got += R->W[ph] * o->phase_force(&p.fx, &st, ph);
+        } else if (o->stage == KB_FX_SWITCH) {
+            o->switches(&p.fx, &sw);
+            got = sw.k_set;
+        } else if (o->stage == KB_FX_LAG)
+            got = o->lag(&p.fx, R->y, R->u0, R->u1, R->dt);
+        else
+            got = o->force(&p.fx, &st);
+        char what[160];
+        snprintf(what, sizeof what, "%s: %s", kb_effect_name(R->e), R->form);
+        KB_CHECK_CLOSE(got, R->want, R->tol * fmax(1, fabs(R->want)), what);
+    }
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        KB_CHECK(seen[e] == kb_effect_in_world((kb_effect)e), "%s: a reference row for each effect the world hides",
+                 kb_effect_name((kb_effect)e));
+}
+
 static void test_noise_seed(void)
 {
     static rec a, b, d;
@@ -664,6 +851,8 @@ int main(void)
     test_effects();
     test_noise_seed();
     test_world_file();
+    test_fx_table_keys();
+    test_fx_table_forces();
     test_emu();
     return kb_test_done("test_world");
 }
