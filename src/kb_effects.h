@@ -3,8 +3,9 @@
  * fitted) and the emulator's world (kb_world.h; the world file's `effects` group).
  *
  * X(ID, name, in_world): ID gives KB_EFFECT_<ID>; name is the SPEC §7 word (also the
- * world file's key); in_world: the emulator can hide it (the switch constants are
- * the cylinder's own, set in the world file's `switch` group instead).
+ * world file's key); in_world: the emulator can hide it (its entry in the table has
+ * the world's operations, kb_world_fx.h; the switch constants are the cylinder's own,
+ * set in the world file's `switch` group instead).
  * Adding an effect: see the recipe at the top of src/diagnose/effects.c.
  */
 #ifndef KB_EFFECTS_H

@@ -160,7 +160,7 @@ static int effects_check(const kb_world_effects *fx)
         const kb_fx_world *o = kb_effect_world((kb_effect)e);
         if (!o || !kb_fx_is_on(fx, o))
             continue;
-        for (int k = 0; k < KB_FX_MAX_KEYS && o->key[k].name; k++) {
+        for (int k = 0; k < kb_fx_nkeys(o); k++) {
             const kb_fx_key *key = &o->key[k];
             const double *v = kb_fx_value((kb_world_effects *)fx, key);
             for (int i = 0; i < (key->form == KB_FX_PER_PHASE ? KB_WORLD_NPHASES : 1); i++) {
@@ -339,7 +339,7 @@ static int parse_effect(const config_setting_t *e, const char *name, const char 
     if (!config_setting_is_group(e))
         return kb_error(KB_EFORMAT, "%s:%d: %s must be a group { ... }", name, config_setting_source_line(e),
                         where);
-    for (int k = 0; k < KB_FX_MAX_KEYS && o->key[k].name; k++) {
+    for (int k = 0; k < kb_fx_nkeys(o); k++) {
         keys[nk++] = o->key[k].name;
         per_phase |= o->key[k].form == KB_FX_PER_PHASE;
     }
@@ -349,7 +349,7 @@ static int parse_effect(const config_setting_t *e, const char *name, const char 
     if ((rc = check_keys(e, keys, name, where)))
         return rc;
     *kb_fx_on_flag(fx, o) = 1;
-    for (int k = 0; k < KB_FX_MAX_KEYS && o->key[k].name; k++) {
+    for (int k = 0; k < kb_fx_nkeys(o); k++) {
         const kb_fx_key *key = &o->key[k];
         double *v = kb_fx_value(fx, key);
         if (key->form == KB_FX_PER_PHASE)

@@ -35,7 +35,9 @@ typedef struct kb_servo_params {
 } kb_servo_params;
 
 /* Effects (SPEC §7; their names: the one list in kb_effects.h, in_world 1). Each is
- * off unless its `on` is set. */
+ * off unless its `on` is set. Named as the effect, its fields as its world-file keys:
+ * the effects table (src/diagnose/effects.c) says where each key goes, how the world
+ * applies it and in which stage. */
 typedef struct kb_world_effects {
     struct { int on; double fc, vc; } coulomb_friction;               /* + fc tanh(v/vc) */
     struct { int on; double fc_plus, fc_minus, vc; } asymmetric_friction; /* per direction */

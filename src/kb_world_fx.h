@@ -92,6 +92,15 @@ static inline int *kb_fx_on_flag(kb_world_effects *fx, const kb_fx_world *o)
     return (int *)((char *)fx + o->on);
 }
 
+/* How many settings the effect has (its key list ends at the first NULL name). */
+static inline int kb_fx_nkeys(const kb_fx_world *o)
+{
+    int n = 0;
+    while (n < KB_FX_MAX_KEYS && o->key[n].name)
+        n++;
+    return n;
+}
+
 /* The setting's value (PER_PHASE: its first of KB_WORLD_NPHASES). */
 static inline double *kb_fx_value(kb_world_effects *fx, const kb_fx_key *k)
 {

@@ -1,23 +1,35 @@
-/* effects.c — the table of effects diagnose can test: one const struct of operations
- * per effect (SPEC §7 forms; kneebench-diagnose(1), EFFECTS).
+/* effects.c — the table of effects: one const struct of operations per effect, saying
+ * how diagnose fits it and how the emulator's world applies it (SPEC §7 forms;
+ * kneebench-diagnose(1), EFFECTS; kneebench-frame(1), WORLD FILE).
  *
  * Recipe: adding an effect
  *  1. Its name: one X(...) line in KB_EFFECT_LIST (src/kb_effects.h); in_world 1 if
  *     the emulator should be able to hide it.
- *  2. Its operations: one entry in `table` below. Linear in its coefficients: ncols +
- *     columns (the regressors over a run window) + params (coefficients -> SI
- *     parameters). A parameter inside (time constant, rate): search (SEARCH_LOG or
- *     SEARCH_LIN), lo/hi (the admissible range; a minimum at its edge is reported
- *     unresolved), theta_name/unit; columns get theta. Changes the base model
- *     instead (switch constants, lag, drift): derive. after_lag if it enters the
- *     signal chain after the cylinder (the load cell's own drift, mains pickup).
- *     admissible: the sign its physics allows.
- *  3. The emulator: its world-file group in parse_effects and its force in
- *     cylinder_force or sensor_force (src/kb_world.c), a field in kb_world_effects.
- *  4. Its tests: a case in tests/test_diagnose.c (diag_synth.h) and in
- *     tests/diagnose_hidden.py (hidden in the emulator's world), a world-file case
- *     in tests/test_world.c; its row in SPEC §7's form in kneebench-diagnose(1) and
- *     kneebench-frame(1).
+ *  2. Its entry in `table` below, its functions beside their neighbours' above it.
+ *     How diagnose fits it: linear in its coefficients: ncols + columns (the
+ *     regressors over a run window) + params (coefficients -> SI parameters). A
+ *     parameter inside (time constant, rate): search (SEARCH_LOG or SEARCH_LIN),
+ *     lo/hi (the admissible range; a minimum at its edge is reported unresolved),
+ *     theta_name/unit; columns get theta. Changes the base model instead (switch
+ *     constants, lag, drift): derive. admissible: the sign its physics allows.
+ *     How the world applies it (in_world 1; kb_world_fx.h): .world = {stage, W_ON,
+ *     key[] (W_KEY: the world-file key named as its field, unit, required or its
+ *     default, the sign rule kb_world_params_check enforces, KB_FX_PER_PHASE for a
+ *     value per phase), and the operation of its stage}: force (PISTON: on the piston;
+ *     SENSOR: at the load cell, after the lag, which also tells diagnose not to lag its
+ *     columns; DAMPING: the factor on every c_p), phase_force (PHASE), switches
+ *     (SWITCH), lag (LAG), plus advance if it has an internal state (Dahl w). Write
+ *     the world's function with the same form as diagnose's columns (a shared helper
+ *     where one fits: friction_shape, kb_dahl_step, kb_lag_step). The world's
+ *     parser, check and force loops (src/kb_world.c) take it from there: no code there.
+ *     Its parameters: a struct { int on; double ...; } named as the effect in
+ *     kb_world_effects (src/kb_world.h).
+ *  3. Its tests: a case in tests/test_diagnose.c (diag_synth.h) and in
+ *     tests/diagnose_hidden.py (hidden in the emulator's world); in tests/test_world.c
+ *     its keys in test_fx_table_keys' reference rows, its form at a few states in
+ *     test_fx_table_forces' rows and a trajectory case in test_effects; its row in
+ *     SPEC §7's form in kneebench-diagnose(1) and its group in kneebench-frame(1),
+ *     WORLD FILE.
  */
 #include <math.h>
 #include <stdio.h>
