@@ -563,6 +563,7 @@ static int servo_rhs(double t, const double y[], double dydt[], void *params)
     return GSL_SUCCESS;
 }
 
+/* What an effect's contribution may depend on (kb_world_fx.h), at the present state. */
 static kb_fx_state fx_state(const kb_world *w, const double *W)
 {
     kb_fx_state s = {w->x, w->v, w->a, w->t_run, W, w->z};
