@@ -3,8 +3,9 @@
  * fitted) and the emulator's world (kb_world.h; the world file's `effects` group).
  *
  * X(ID, name, in_world): ID gives KB_EFFECT_<ID>; name is the SPEC §7 word (also the
- * world file's key); in_world: the emulator can hide it (the switch constants are
- * the cylinder's own, set in the world file's `switch` group instead).
+ * world file's key); in_world: the emulator can hide it (its entry in the table has
+ * the world's operations, kb_world_fx.h; the switch constants are the cylinder's own,
+ * set in the world file's `switch` group instead).
  * Adding an effect: see the recipe at the top of src/diagnose/effects.c.
  */
 #ifndef KB_EFFECTS_H
@@ -52,6 +53,17 @@ int kb_effect_in_world(kb_effect e);
  * sgn(dx): w + dx -> sgn + (w - sgn) exp(-rho |dx|). No step-size error: exact
  * whenever the position is monotone over the step. */
 double kb_dahl_step(double w, double dx, double rho);
+
+/* First-order lag tau dy/dt = u - y (force_lag) over a step dt, exact for u linear
+ * between u0 and u1 over the step (first-order hold), with a = exp(-dt/tau) and
+ * tau_dt = tau/dt given (a caller with uniform steps computes the exp once):
+ * y <- a y + u1 - a u0 - (u1 - u0) tau_dt (1 - a). Holding u over the step instead
+ * would delay a ramp by about tau - dt/2. Inline: diagnose runs it over every sample
+ * of every lagged column. */
+static inline double kb_lag_step(double y, double u0, double u1, double a, double tau_dt)
+{
+    return a * y + u1 - a * u0 - (u1 - u0) * tau_dt * (1.0 - a);
+}
 
 #ifdef __cplusplus
 }
