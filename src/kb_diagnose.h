@@ -151,6 +151,8 @@ typedef struct kb_diag_run {
     double rest_s;            /* a record at rest at its start and end: the time left
                                  out (kneebench-diagnose(1), RECORDS AT REST) */
     kb_metrics before, after; /* on the selected samples */
+    size_t w0;                /* first sample of its analysis window: the force lag of
+                                 the prediction starts settled there (kb_ext_predict) */
     /* Series over the run's selected samples (for plots and --save). */
     size_t n;
     double *time, *gait_phase, *measured, *base, *extended;

@@ -20,7 +20,7 @@
 
 /* ---- expression graph ------------------------------------------------------------ */
 
-typedef enum xop { X_CONST, X_VAR, X_ADD, X_SUB, X_MUL, X_DIV, X_NEG, X_TANH, X_SQRT, X_SIN, X_COS, X_EXP, X_COSH, X_SINH } xop;
+typedef enum xop { X_CONST, X_VAR, X_ADD, X_SUB, X_MUL, X_DIV, X_NEG, X_TANH, X_SQRT, X_SIN, X_COS, X_EXP, X_COSH, X_SINH, X_ABS, X_SGN } xop;
 
 typedef struct xnode {
     xop op;
@@ -31,7 +31,7 @@ typedef struct xnode {
 } xnode;
 
 #define XG_MAX 8192
-enum { V_Q, V_QD, V_QDD, V_L, V_X, V_XD, V_XDD, V_COUNT };
+enum { V_Q, V_QD, V_QDD, V_L, V_X, V_XD, V_XDD, V_Y, V_W, V_COUNT };
 
 typedef struct xg {
     xnode *n;
@@ -90,6 +90,8 @@ static double xg_apply(xop op, double a, double b)
     case X_EXP: return exp(a);
     case X_COSH: return cosh(a);
     case X_SINH: return sinh(a);
+    case X_ABS: return fabs(a);
+    case X_SGN: return a > 0 ? 1.0 : a < 0 ? -1.0 : 0.0;
     default: return NAN;
     }
 }
@@ -178,6 +180,8 @@ static int xdiff(xg *g, int i, int var, int *memo)
     case X_EXP: d = xmul(g, i, da); break;
     case X_COSH: d = xmul(g, xfn(g, X_SINH, n.a), da); break;
     case X_SINH: d = xmul(g, xfn(g, X_COSH, n.a), da); break;
+    case X_ABS: d = xmul(g, xfn(g, X_SGN, n.a), da); break; /* sgn(0) = 0: a subgradient */
+    case X_SGN: d = xc(g, 0); break;
     default: d = xc(g, NAN); break;
     }
     if (g->full)
@@ -225,24 +229,80 @@ static void xg_eval(const xg *g, const double *in, double *vals)
 
 /* ---- the model ------------------------------------------------------------------- */
 
-/* Everything the targets take from the graph. Joint level: inputs q, qd, qdd, L;
- * piston level: x, xd, xdd, L. */
+/* Everything the targets take from the graph. Joint level: inputs q, qd, qdd and the
+ * states; piston level: x, xd, xdd and the states. States, those the model has, in
+ * this order: the latch L, the lagged force y (force_lag), the Dahl state w
+ * (hysteresis). Outputs: the moment (piston: the force the knee feels) and the
+ * states' derivatives. */
 typedef struct xmodel {
     xg g;
-    int stateful;
-    int M, Ldot_q;            /* joint outputs */
-    int xq, vq, aq;           /* kinematics x(q), xd(q, qd), xdd(q, qd, qdd) */
-    int F, Ldot_p, ra, rb;    /* piston outputs, latch set and reset rates */
-    int jac_q[2][4], jac_p[2][4];
+    int stateful, nstate, svar[3]; /* svar: V_L, V_Y, V_W of the states there are */
+    int nin, nout;
+    int yq[4], yp[4];             /* joint outputs, piston outputs */
+    int xq, vq, aq;               /* kinematics x(q), xd(q, qd), xdd(q, qd, qdd) */
+    int ra, rb, fcyl;             /* piston: latch set and reset rates, force before the lag */
+    int jac_q[4][6], jac_p[4][6];
 } xmodel;
 
-static const char *const kb_x_cname[V_COUNT] = {"q", "qd", "qdd", "L", "x", "xd", "xdd"};
+static const char *const kb_x_cname[V_COUNT] = {"q", "qd", "qdd", "L", "x", "xd", "xdd", "y", "w"};
+
+static int kb_has(const kb_export_spec *s, kb_effect e) { return s->extended && (s->fx.present & (1u << e)); }
+
+/* Piston outputs of xmodel_piston. */
+typedef struct xpiston {
+    int F, fcyl, ra, rb, Ldot, Ydot, Wdot;
+} xpiston;
+
+/* |v| as exported: exact (as diagnose computes it) unless the switches are widened
+ * (--smooth), then v tanh(v / v0) with the widened flexion switch scale v0, so that
+ * every sign in the model is smoothed on the same scale (kneebench-export(1)). */
+static int xabs_v(xg *g, const kb_export_spec *s, int V, int v0)
+{
+    return s->smooth == 1 ? xfn(g, X_ABS, V) : xmul(g, V, xfn(g, X_TANH, xdiv(g, V, v0)));
+}
+
+/* The extended model's effects at the piston (kb_extended.h): their force, added to
+ * the base's before the lag; the Dahl state's derivative. */
+static int xmodel_effects(xg *g, const kb_export_spec *s, int X, int V, int A, int Wd, const int *w, int v0,
+                          int *Wdot)
+{
+    const kb_ext_effects *fx = &s->fx;
+    int f = xc(g, 0), av = xabs_v(g, s, V, v0), np = kb_model_nphases(s->kind);
+    if (kb_has(s, KB_EFFECT_COULOMB))
+        f = xadd(g, f, xmul(g, xk(g, "Fc", fx->Fc), xfn(g, X_TANH, xdiv(g, V, xk(g, "vc", fx->vc)))));
+    if (kb_has(s, KB_EFFECT_ASYMMETRIC)) {
+        /* Fc+ max(T, 0) + Fc- min(T, 0) = Fc+ (T + |T|)/2 + Fc- (T - |T|)/2, |T| = tanh(|v|/vc) */
+        int vc = xk(g, "vc_asym", fx->vc_asym), T = xfn(g, X_TANH, xdiv(g, V, vc)), aT = xfn(g, X_TANH, xdiv(g, av, vc));
+        int half = xc(g, 0.5);
+        f = xadd(g, f, xmul(g, xk(g, "Fc_plus", fx->Fc_plus), xmul(g, half, xadd(g, T, aT))));
+        f = xadd(g, f, xmul(g, xk(g, "Fc_minus", fx->Fc_minus), xmul(g, half, xsub(g, T, aT))));
+    }
+    if (kb_has(s, KB_EFFECT_QUADRATIC))
+        for (int p = 0; p < np; p++) {
+            char nm[40];
+            if (fx->q[p] == 0)
+                continue;
+            snprintf(nm, sizeof nm, "q_%s", kb_model_phase_name(s->kind, p));
+            f = xadd(g, f, xmul(g, xmul(g, xmul(g, xk(g, nm, fx->q[p]), w[p]), V), av));
+        }
+    if (kb_has(s, KB_EFFECT_INERTIA))
+        f = xadd(g, f, xmul(g, xk(g, "mass", fx->m), A));
+    if (kb_has(s, KB_EFFECT_STIFFNESS2))
+        f = xadd(g, f, xmul(g, xk(g, "k2", fx->k2), xmul(g, X, X)));
+    if (kb_has(s, KB_EFFECT_HYSTERESIS)) {
+        int rho = xk(g, "rho", fx->rho);
+        f = xadd(g, f, xmul(g, xk(g, "Fh", fx->Fh), Wd));
+        *Wdot = xmul(g, rho, xsub(g, V, xmul(g, av, Wd)));
+    }
+    return f;
+}
 
 /* Piston force (SPEC §4, the same operations in the same order as kb_model.c): the
  * switches S1, H, R, the latch rates a = k_set H, b = k_reset R (1 - S1) and
- * dL/dt = a (1 - L) - b L, the phase weights and F = sum_p W_p (c_p xd + k_p x + f_p). */
-static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int L, int *F, int *ra, int *rb,
-                          int *Ldot)
+ * dL/dt = a (1 - L) - b L, the phase weights and F = sum_p W_p (c_p xd + k_p x + f_p);
+ * the extended model's effects added, then the force lag dy/dt = (F - y)/tau, the
+ * knee feeling y. */
+static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int A, int L, int Y, int Wd, xpiston *o)
 {
     xg *g = &m->g;
     kb_switch_params sw = kb_export_switch(s);
@@ -252,9 +312,10 @@ static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int 
     int s1 = xmul(g, half, xadd(g, one, xfn(g, X_TANH, xdiv(g, V, v0))));
     int H = xmul(g, half, xsub(g, one, xfn(g, X_TANH, xdiv(g, xsub(g, X, xhy), x0))));
     int R = xmul(g, half, xadd(g, one, xfn(g, X_TANH, xdiv(g, xsub(g, X, xr), x0))));
-    *ra = xmul(g, kset, H);
-    *rb = xmul(g, xmul(g, kreset, R), xsub(g, one, s1));
-    *Ldot = xsub(g, xmul(g, *ra, xsub(g, one, L)), xmul(g, *rb, L));
+    o->ra = xmul(g, kset, H);
+    o->rb = xmul(g, xmul(g, kreset, R), xsub(g, one, s1));
+    o->Ldot = xsub(g, xmul(g, o->ra, xsub(g, one, L)), xmul(g, o->rb, L));
+    o->Ydot = o->Wdot = -1;
     if (s->kind == KB_MODEL_2PHASE) {
         w[1] = xmul(g, s1, xsub(g, one, L));
         w[0] = xsub(g, one, w[1]);
@@ -276,13 +337,27 @@ static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int 
         int c = xk(g, cn[0], s->coef[3 * p]), k = xk(g, cn[1], s->coef[3 * p + 1]), ff = xk(g, cn[2], s->coef[3 * p + 2]);
         f = xadd(g, f, xmul(g, w[p], xadd(g, xadd(g, xmul(g, c, V), xmul(g, k, X)), ff)));
     }
-    *F = f;
+    if (s->extended)
+        f = xadd(g, f, xmodel_effects(g, s, X, V, A, Wd, w, v0, &o->Wdot));
+    o->fcyl = o->F = f;
+    if (Y >= 0) {
+        o->Ydot = xdiv(g, xsub(g, f, Y), xk(g, "tau_lag", s->fx.tau_lag));
+        o->F = Y;
+    }
+}
+
+/* Outputs of one level: the force or moment, then the derivative of each state. */
+static void xmodel_outputs(const xmodel *m, const xpiston *o, int first, int *y)
+{
+    y[0] = first;
+    for (int k = 0; k < m->nstate; k++)
+        y[1 + k] = m->svar[k] == V_L ? o->Ldot : m->svar[k] == V_Y ? o->Ydot : o->Wdot;
 }
 
 /* Joint level (thesis Eq. 5.4–5.6 as kb_geometry.c computes them): theta = sign q +
  * offset, alpha = theta + pi/2, x = bc(alpha) - bc(pi/2), xd = dbc/dalpha thetad,
  * xdd = dxd/dt by the chain rule, moment on q = sign (-F dbc/dalpha). */
-static void xmodel_joint(xmodel *m, const kb_export_spec *s, int L)
+static void xmodel_joint(xmodel *m, const kb_export_spec *s, int L, int Y, int Wd)
 {
     xg *g = &m->g;
     int Q = xvar(g, V_Q), QD = xvar(g, V_QD), QDD = xvar(g, V_QDD), neg = s->angle_sign < 0;
@@ -298,10 +373,10 @@ static void xmodel_joint(xmodel *m, const kb_export_spec *s, int L)
     m->xq = xsub(g, bc, bc0);
     m->vq = xmul(g, dxdth, thd);
     m->aq = xadd(g, xmul(g, xd(g, m->vq, V_Q), QD), xmul(g, xd(g, m->vq, V_QD), QDD));
-    int F, ra, rb;
-    xmodel_piston(m, s, m->xq, m->vq, L, &F, &ra, &rb, &m->Ldot_q);
-    int M = xmul(g, xneg(g, F), dxdth);
-    m->M = neg ? xneg(g, M) : M;
+    xpiston o;
+    xmodel_piston(m, s, m->xq, m->vq, m->aq, L, Y, Wd, &o);
+    int M = xmul(g, xneg(g, o.F), dxdth);
+    xmodel_outputs(m, &o, neg ? xneg(g, M) : M, m->yq);
 }
 
 static int xmodel_build(const kb_export_spec *s, xmodel *m)
@@ -310,16 +385,31 @@ static int xmodel_build(const kb_export_spec *s, xmodel *m)
     m->g.n = calloc(XG_MAX, sizeof(xnode));
     if (!m->g.n)
         return kb_error(KB_ENOMEM, "export: out of memory");
-    m->stateful = !s->latch_fixed;
     xg *g = &m->g;
-    int L = m->stateful ? xvar(g, V_L) : xk(g, "L_fixed", s->latch_value);
-    xmodel_joint(m, s, L);
-    xmodel_piston(m, s, xvar(g, V_X), xvar(g, V_XD), L, &m->F, &m->ra, &m->rb, &m->Ldot_p);
-    int yq[2] = {m->M, m->Ldot_q}, yp[2] = {m->F, m->Ldot_p};
-    for (int i = 0; i < 2; i++)
-        for (int j = 0; j < 4; j++) {
-            m->jac_q[i][j] = xd(g, yq[i], V_Q + j);
-            m->jac_p[i][j] = xd(g, yp[i], V_X + (j < 3 ? j : V_L - V_X));
+    if (!s->latch_fixed)
+        m->svar[m->nstate++] = V_L;
+    if (kb_has(s, KB_EFFECT_FORCE_LAG))
+        m->svar[m->nstate++] = V_Y;
+    if (kb_has(s, KB_EFFECT_HYSTERESIS))
+        m->svar[m->nstate++] = V_W;
+    m->stateful = m->nstate > 0;
+    m->nin = 3 + m->nstate;
+    m->nout = 1 + m->nstate;
+    int L = s->latch_fixed ? xk(g, "L_fixed", s->latch_value) : xvar(g, V_L);
+    int Y = kb_has(s, KB_EFFECT_FORCE_LAG) ? xvar(g, V_Y) : -1;
+    int Wd = kb_has(s, KB_EFFECT_HYSTERESIS) ? xvar(g, V_W) : -1;
+    xmodel_joint(m, s, L, Y, Wd);
+    xpiston o;
+    xmodel_piston(m, s, xvar(g, V_X), xvar(g, V_XD), xvar(g, V_XDD), L, Y, Wd, &o);
+    xmodel_outputs(m, &o, o.F, m->yp);
+    m->ra = o.ra;
+    m->rb = o.rb;
+    m->fcyl = o.fcyl;
+    for (int i = 0; i < m->nout; i++)
+        for (int j = 0; j < m->nin; j++) {
+            int vq = j < 3 ? V_Q + j : m->svar[j - 3], vp = j < 3 ? V_X + j : m->svar[j - 3];
+            m->jac_q[i][j] = xd(g, m->yq[i], vq);
+            m->jac_p[i][j] = xd(g, m->yp[i], vp);
         }
     if (g->full) {
         free(g->n);
@@ -381,12 +471,14 @@ static void fmt_num(double v, char *out, size_t len)
 /* Emission flavours: C double, C complex (the twin), reached through names. */
 typedef struct xflavour {
     const char *type;
-    const char *fn[X_SINH + 1];
+    const char *fn[X_SGN + 1];
 } xflavour;
 static const xflavour kb_c_double = {"double", {[X_TANH] = "tanh", [X_SQRT] = "sqrt", [X_SIN] = "sin",
-                                                [X_COS] = "cos", [X_EXP] = "exp", [X_COSH] = "cosh", [X_SINH] = "sinh"}};
+                                                [X_COS] = "cos", [X_EXP] = "exp", [X_COSH] = "cosh", [X_SINH] = "sinh",
+                                                [X_ABS] = "fabs", [X_SGN] = "kb_sgn"}};
 static const xflavour kb_c_complex = {"double complex", {[X_TANH] = "ctanh", [X_SQRT] = "csqrt", [X_SIN] = "csin",
-                                                         [X_COS] = "ccos", [X_EXP] = "cexp", [X_COSH] = "ccosh", [X_SINH] = "csinh"}};
+                                                         [X_COS] = "ccos", [X_EXP] = "cexp", [X_COSH] = "ccosh", [X_SINH] = "csinh",
+                                                         [X_ABS] = "kb_cabs", [X_SGN] = "kb_csgn"}};
 
 typedef struct xemit {
     const xg *g;
@@ -496,7 +588,7 @@ static void xe_body(sbuf *b, const xg *g, const xflavour *fl, const char *inarr,
 static void xe_lepton(sbuf *b, const xg *g, int i)
 {
     static const char *const fn[] = {[X_TANH] = "tanh", [X_SQRT] = "sqrt", [X_SIN] = "sin", [X_COS] = "cos",
-                                     [X_EXP] = "exp", [X_COSH] = "cosh", [X_SINH] = "sinh"};
+                                     [X_EXP] = "exp", [X_COSH] = "cosh", [X_SINH] = "sinh", [X_ABS] = "abs"};
     static const char opc[] = {[X_ADD] = '+', [X_SUB] = '-', [X_MUL] = '*', [X_DIV] = '/'};
     const xnode *n = &g->n[i];
     char lit[48];
@@ -549,6 +641,23 @@ static int kb_is_ident(const char *p)
     return 1;
 }
 
+/* The extended model's parameters the export uses: finite, and the scales positive. */
+static int kb_fx_check(const kb_export_spec *s)
+{
+    const kb_ext_effects *fx = &s->fx;
+    const double v[] = {fx->Fc, fx->Fc_plus, fx->Fc_minus, fx->q[0], fx->q[1], fx->q[2], fx->q[3], fx->m, fx->k2, fx->Fh};
+    for (size_t i = 0; i < sizeof v / sizeof v[0]; i++)
+        if (!isfinite(v[i]))
+            return kb_error(KB_ENUMERIC, "export: an effect's parameter is not finite");
+    if ((kb_has(s, KB_EFFECT_COULOMB) && !(fx->vc > 0)) || (kb_has(s, KB_EFFECT_ASYMMETRIC) && !(fx->vc_asym > 0)))
+        return kb_error(KB_EINVAL, "export: a friction velocity vc must be > 0");
+    if (kb_has(s, KB_EFFECT_FORCE_LAG) && !(fx->tau_lag > 0 && isfinite(fx->tau_lag)))
+        return kb_error(KB_EINVAL, "export: the force lag's tau must be > 0, not %g", fx->tau_lag);
+    if (kb_has(s, KB_EFFECT_HYSTERESIS) && !(fx->rho > 0 && isfinite(fx->rho)))
+        return kb_error(KB_EINVAL, "export: the Dahl rho must be > 0, not %g", fx->rho);
+    return KB_OK;
+}
+
 int kb_export_spec_check(const kb_export_spec *s)
 {
     kb_switch_params sw = kb_export_switch(s);
@@ -570,7 +679,7 @@ int kb_export_spec_check(const kb_export_spec *s)
     for (int i = 0; i < 3 * kb_model_nphases(s->kind); i++)
         if (!isfinite(s->coef[i]))
             return kb_error(KB_ENUMERIC, "export: coefficient %d is not finite", i);
-    return KB_OK;
+    return s->extended ? kb_fx_check(s) : KB_OK;
 }
 
 int kb_export_target_parse(const char *name, kb_export_target *t)
@@ -586,26 +695,46 @@ int kb_export_target_parse(const char *name, kb_export_target *t)
     return kb_error(KB_EINVAL, "unknown target '%s' (known: c, mex, opensim, mujoco, c-complex)", name);
 }
 
-int kb_export_eval(const kb_export_spec *s, const double *u, double *y, double *jac)
+int kb_export_eval_n(const kb_export_spec *s, const double *u, double *y, double *jac, int *nin, int *nout)
 {
     xmodel m;
     int rc = kb_export_spec_check(s);
     if (rc || (rc = xmodel_build(s, &m)))
         return rc;
-    double in[V_COUNT] = {u[0], u[1], u[2], u[3], 0, 0, 0}, *v = malloc(sizeof(double) * (size_t)m.g.nn);
+    double in[V_COUNT] = {0}, *v = malloc(sizeof(double) * (size_t)m.g.nn);
     if (!v) {
         xmodel_free(&m);
         return kb_error(KB_ENOMEM, "export: out of memory");
     }
+    for (int j = 0; j < m.nin; j++)
+        in[j < 3 ? V_Q + j : m.svar[j - 3]] = u[j];
     xg_eval(&m.g, in, v);
-    y[0] = v[m.M];
-    y[1] = m.stateful ? v[m.Ldot_q] : 0;
+    for (int i = 0; i < m.nout; i++) {
+        y[i] = v[m.yq[i]];
+        for (int j = 0; jac && j < m.nin; j++)
+            jac[m.nin * i + j] = v[m.jac_q[i][j]];
+    }
+    *nin = m.nin;
+    *nout = m.nout;
+    free(v);
+    xmodel_free(&m);
+    return KB_OK;
+}
+
+int kb_export_eval(const kb_export_spec *s, const double *u, double *y, double *jac)
+{
+    double yy[KB_EXPORT_MAX_NOUT], J[KB_EXPORT_MAX_NOUT * KB_EXPORT_MAX_NIN];
+    int nin, nout, rc;
+    if (s->extended)
+        return kb_error(KB_EINVAL, "kb_export_eval: an extended model has more states (kb_export_eval_n)");
+    if ((rc = kb_export_eval_n(s, u, yy, J, &nin, &nout)))
+        return rc;
+    y[0] = yy[0];
+    y[1] = nout > 1 ? yy[1] : 0;
     if (jac)
         for (int i = 0; i < 2; i++)
             for (int j = 0; j < 4; j++)
-                jac[4 * i + j] = (i == 1 && !m.stateful) || (j == 3 && !m.stateful) ? 0 : v[m.jac_q[i][j]];
-    free(v);
-    xmodel_free(&m);
+                jac[4 * i + j] = i < nout && j < nin ? J[nin * i + j] : 0;
     return KB_OK;
 }
 
@@ -618,26 +747,60 @@ typedef struct kb_port {
 static const kb_port kb_in_q[] = {
     {"Q", "q", "rad", "knee angle in the simulator's convention: knee flexion theta = sign*q + offset"},
     {"QD", "qd", "rad/s", "rate of q"},
-    {"QDD", "qdd", "rad/s^2", "acceleration of q (unused: the model has no inertia term)"},
-    {"L", "L", "1", "swing latch (the balance wheel, thesis S2), in [0, 1]; 0 at the start of a run"}};
+    {"QDD", "qdd", "rad/s^2", "acceleration of q (unused: the model has no inertia term)"}};
+static const kb_port kb_qdd_used = {"QDD", "qdd", "rad/s^2", "acceleration of q (the inertia term)"};
 static const kb_port kb_in_p[] = {
     {"X", "x", "m", "piston displacement, 0 at full extension, growing with flexion"},
     {"XD", "xd", "m/s", "piston velocity, > 0 in knee flexion"},
-    {"XDD", "xdd", "m/s^2", "piston acceleration (unused: the model has no inertia term)"},
-    {"L", "L", "1", "swing latch, in [0, 1]"}};
-static const kb_port kb_out_q[] = {
-    {"M", "moment", "N*m", "knee moment as the generalized force on q: sign*M, M = -F dbc/dalpha (thesis Eq. 5.6)"},
-    {"LDOT", "dL/dt", "1/s", "latch derivative, k_set H (1 - L) - k_reset R (1 - S1) L (SPEC 4)"}};
-static const kb_port kb_out_p[] = {
-    {"F", "force", "N", "cylinder force, positive when it resists increasing x"},
-    {"LDOT", "dL/dt", "1/s", "latch derivative, k_set H (1 - L) - k_reset R (1 - S1) L (SPEC 4)"}};
+    {"XDD", "xdd", "m/s^2", "piston acceleration (unused: the model has no inertia term)"}};
+static const kb_port kb_xdd_used = {"XDD", "xdd", "m/s^2", "piston acceleration (the inertia term m xdd)"};
+/* the states (latch, lag, Dahl) as inputs and their derivatives as outputs */
+static const kb_port kb_state_in[3] = {
+    {"L", "L", "1", "swing latch (the balance wheel, thesis S2), in [0, 1]; 0 at the start of a run"},
+    {"Y", "y", "N", "lagged cylinder force (force_lag): the force the knee feels; F at the start of a run"},
+    {"W", "w", "1", "Dahl pre-yield state (hysteresis), in [-1, 1]; 0 at the start of a run"}};
+static const kb_port kb_state_out[3] = {
+    {"LDOT", "dL/dt", "1/s", "latch derivative, k_set H (1 - L) - k_reset R (1 - S1) L (SPEC 4)"},
+    {"YDOT", "dy/dt", "N/s", "lag derivative, (F_cyl - y) / tau_lag, F_cyl the force before the lag"},
+    {"WDOT", "dw/dt", "1/s", "Dahl derivative, rho (xd - |xd| w)"}};
+static const kb_port kb_out_m = {"M", "moment", "N*m",
+                                 "knee moment as the generalized force on q: sign*M, M = -F dbc/dalpha (thesis Eq. 5.6)"};
+static const kb_port kb_out_f = {"F", "force", "N", "cylinder force, positive when it resists increasing x"};
+static const kb_port kb_out_fy = {"F", "force", "N",
+                                  "cylinder force the knee feels (the lagged y), positive when it resists increasing x"};
 
 typedef struct kb_render {
     const kb_export_spec *s;
     xmodel m;
     char up[64]; /* NAME in capitals, for the enums */
     int nin, nout;
+    kb_port in_q[6], in_p[6], out_q[4], out_p[4];
+    int vars_q[6], vars_p[6];
 } kb_render;
+
+static int kb_state_index(int var) { return var == V_L ? 0 : var == V_Y ? 1 : 2; }
+
+/* The ports of the model: the kinematic inputs, the states it has. */
+static void kb_render_ports(kb_render *r)
+{
+    int acc = xg_uses(&r->m.g, r->m.yp[0], V_XDD);
+    r->nin = r->m.nin;
+    r->nout = r->m.nout;
+    for (int j = 0; j < 3; j++) {
+        r->in_q[j] = j == 2 && acc ? kb_qdd_used : kb_in_q[j];
+        r->in_p[j] = j == 2 && acc ? kb_xdd_used : kb_in_p[j];
+        r->vars_q[j] = V_Q + j;
+        r->vars_p[j] = V_X + j;
+    }
+    r->out_q[0] = kb_out_m;
+    r->out_p[0] = kb_has(r->s, KB_EFFECT_FORCE_LAG) ? kb_out_fy : kb_out_f;
+    for (int k = 0; k < r->m.nstate; k++) {
+        int v = r->m.svar[k], i = kb_state_index(v);
+        r->in_q[3 + k] = r->in_p[3 + k] = kb_state_in[i];
+        r->out_q[1 + k] = r->out_p[1 + k] = kb_state_out[i];
+        r->vars_q[3 + k] = r->vars_p[3 + k] = v;
+    }
+}
 
 static void kb_ports_enum(sbuf *b, const kb_render *r, const char *prefix, const kb_port *p, int n, const char *count,
                           const char *doc)
@@ -648,15 +811,58 @@ static void kb_ports_enum(sbuf *b, const kb_render *r, const char *prefix, const
     sb_printf(b, "    %s_%s = %d\n};\n\n", r->up, count, n);
 }
 
+/* "coulomb_friction Fc = ... N, vc = ... m/s; ..." of the effects exported */
+static void kb_effects_text(sbuf *b, const kb_export_spec *s, const char *sep)
+{
+    const kb_ext_effects *fx = &s->fx;
+    if (kb_has(s, KB_EFFECT_COULOMB))
+        sb_printf(b, "%scoulomb_friction Fc = %.17g N, vc = %.17g m/s", sep, fx->Fc, fx->vc);
+    if (kb_has(s, KB_EFFECT_ASYMMETRIC))
+        sb_printf(b, "%sasymmetric_friction Fc+ = %.17g N, Fc- = %.17g N, vc = %.17g m/s", sep, fx->Fc_plus,
+                  fx->Fc_minus, fx->vc_asym);
+    if (kb_has(s, KB_EFFECT_QUADRATIC)) {
+        sb_printf(b, "%squadratic_damping", sep);
+        for (int p = 0; p < kb_model_nphases(s->kind); p++)
+            sb_printf(b, "%s q_%s = %.17g N*s^2/m^2", p ? "," : "", kb_model_phase_name(s->kind, p), fx->q[p]);
+    }
+    if (kb_has(s, KB_EFFECT_INERTIA))
+        sb_printf(b, "%sinertia m = %.17g kg", sep, fx->m);
+    if (kb_has(s, KB_EFFECT_STIFFNESS2))
+        sb_printf(b, "%sstiffness_nonlinear k2 = %.17g N/m^2", sep, fx->k2);
+    if (kb_has(s, KB_EFFECT_HYSTERESIS))
+        sb_printf(b, "%shysteresis (Dahl) Fh = %.17g N, rho = %.17g 1/m", sep, fx->Fh, fx->rho);
+    if (kb_has(s, KB_EFFECT_FORCE_LAG))
+        sb_printf(b, "%sforce_lag tau = %.17g s", sep, fx->tau_lag);
+    if (kb_has(s, KB_EFFECT_LATCH_DELAY))
+        sb_printf(b, "%slatch_delay tau = %.17g s (k_set = 1/tau)", sep, fx->tau_set);
+    if (kb_has(s, KB_EFFECT_LATCH_RESET))
+        sb_printf(b, "%slatch_reset tau = %.17g s (k_reset = 1/tau)", sep, fx->tau_reset);
+}
+
+/* Where the model came from in the campaign file. */
+static void kb_source_path(const kb_export_spec *s, char *out, size_t len)
+{
+    snprintf(out, len, s->extended ? "/diagnoses/%s/extended" : "/models/%s", s->model_group);
+}
+
 /* The block comment every generated file starts with: what, from where, how. */
 static void kb_provenance(sbuf *b, const kb_render *r, const char *file, const char *what)
 {
     const kb_export_spec *s = r->s;
     kb_switch_params sw = kb_export_switch(s);
+    char src[128];
+    kb_source_path(s, src, sizeof src);
     sb_printf(b, "/* %s — %s\n *\n", file, what);
     sb_printf(b, " * Generated by kneebench %s (kneebench export): do not edit, export again.\n", s->version);
-    sb_printf(b, " * Model: %s, dial setting %s, from /models/%s of %s\n", kb_model_name(s->kind), s->setting,
-              s->model_group, s->source);
+    sb_printf(b, " * Model: %s%s, dial setting %s, from %s of %s\n", s->extended ? "extended " : "",
+              kb_model_name(s->kind), s->setting, src, s->source);
+    if (s->extended) {
+        sb_printf(b, " * Effects:");
+        kb_effects_text(b, s, "\n *   ");
+        sb_printf(b, "%s\n", s->fx.present ? "" : " none");
+        if (s->left_out[0])
+            sb_printf(b, " * Left out (not the knee's): %s.\n", s->left_out);
+    }
     sb_printf(b, " * (fit runs %s; run data sha256 %s).\n", s->fit_runs, s->sha256);
     sb_printf(b, " * Switch constants: v0 = %.17g m/s, x0 = %.17g m, x_hy = %.17g m, k_set = %.17g /s,\n"
                  " * k_reset = %.17g /s", sw.v0, sw.x0, sw.x_hy, sw.k_set, sw.k_reset);
@@ -671,6 +877,8 @@ static void kb_provenance(sbuf *b, const kb_render *r, const char *file, const c
               s->theta_min * 180 / M_PI, s->theta_max * 180 / M_PI, s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI);
 }
 
+static int kb_has_latch(const kb_render *r) { return r->m.nstate > 0 && r->m.svar[0] == V_L; }
+
 static void kb_render_h(sbuf *b, kb_render *r)
 {
     const char *n = r->s->name, *U = r->up;
@@ -679,105 +887,135 @@ static void kb_render_h(sbuf *b, kb_render *r)
     kb_provenance(b, r, file, "Mauch S-N-S knee cylinder model, C99, <math.h> only");
     sb_printf(b, "/*\n * Every function is pure: no globals, no allocation, reentrant. Arrays are indexed by the\n"
                  " * enums below; a Jacobian is row-major, jac[i * NIN + j] = d y[i] / d u[j], and may be NULL.\n");
-    if (r->m.stateful)
+    if (r->m.nstate == 1 && kb_has_latch(r))
         sb_printf(b, " * The latch L is the model's state: integrate dL/dt with the simulator, or step it exactly\n"
                      " * over a sample interval as kneebench does (%s_latch_step, inputs held).\n", n);
+    else if (r->m.stateful)
+        sb_printf(b, " * The states (the inputs after the kinematic ones) are the model's: integrate their\n"
+                     " * derivatives (the outputs after the first) with the simulator, or step them over a\n"
+                     " * sample interval exactly as kneebench predicts them (%s_step).\n", n);
     sb_printf(b, " */\n#ifndef %s_H\n#define %s_H\n\n#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n", U, U);
-    kb_ports_enum(b, r, "IN_", kb_in_q, r->nin, "NIN", "joint-level inputs u[]");
-    kb_ports_enum(b, r, "OUT_", kb_out_q, r->nout, "NOUT", "joint-level outputs y[]");
-    kb_ports_enum(b, r, "P_", kb_in_p, r->nin, "NP", "piston-level inputs p[]");
-    kb_ports_enum(b, r, "PO_", kb_out_p, r->nout, "NPO", "piston-level outputs y[]");
-    sb_printf(b, "enum { %s_NSTATE = %d };\n\n", U, r->m.stateful);
-    sb_printf(b, "/* Knee moment%s and the full Jacobian, from the knee angle. */\n", r->m.stateful ? ", latch derivative" : "");
+    kb_ports_enum(b, r, "IN_", r->in_q, r->nin, "NIN", "joint-level inputs u[]");
+    kb_ports_enum(b, r, "OUT_", r->out_q, r->nout, "NOUT", "joint-level outputs y[]");
+    kb_ports_enum(b, r, "P_", r->in_p, r->nin, "NP", "piston-level inputs p[]");
+    kb_ports_enum(b, r, "PO_", r->out_p, r->nout, "NPO", "piston-level outputs y[]");
+    if (r->m.stateful)
+        kb_ports_enum(b, r, "S_", r->in_q + 3, r->m.nstate, "NSTATE", "states s[] (the inputs after the kinematic ones)");
+    else
+        sb_printf(b, "enum { %s_NSTATE = 0 };\n\n", U);
+    sb_printf(b, "/* Knee moment%s and the full Jacobian, from the knee angle. */\n",
+              r->m.stateful ? ", the states' derivatives" : "");
     sb_printf(b, "void %s_eval(const double u[%s_NIN], double y[%s_NOUT], double jac[%s_NOUT * %s_NIN]);\n\n", n, U, U, U, U);
     sb_printf(b, "/* Cylinder force F(x, xd, xdd%s)%s and the full Jacobian, at the piston. */\n",
-              r->m.stateful ? ", L" : "", r->m.stateful ? ", latch derivative" : "");
+              r->m.stateful ? ", states" : "", r->m.stateful ? ", the states' derivatives" : "");
     sb_printf(b, "void %s_force(const double p[%s_NP], double y[%s_NPO], double jac[%s_NPO * %s_NP]);\n\n", n, U, U, U, U);
     sb_printf(b, "/* Piston inputs from joint inputs: x = bc(theta + pi/2) - bc(pi/2), xd, xdd by the chain rule. */\n");
     sb_printf(b, "void %s_kinematics(const double u[%s_NIN], double p[%s_NP]);\n\n", n, U, U);
-    if (r->m.stateful) {
+    if (kb_has_latch(r)) {
         sb_printf(b, "/* The latch after an interval dt with x and xd held (the exact solution of the linear\n"
                      " * latch ODE, SPEC 4; bounded in [0, 1] however stiff the rates). */\n");
         sb_printf(b, "double %s_latch_step(const double p[%s_NP], double dt);\n", n, U);
         sb_printf(b, "double %s_latch_step_q(const double u[%s_NIN], double dt);\n\n", n, U);
     }
+    if (r->m.stateful) {
+        sb_printf(b, "/* The states s1 at the end of an interval dt from inputs p0 (with the states at its start)\n"
+                     " * to p1 (its states ignored), as kneebench predicts them: the latch exactly with p1's x, xd\n"
+                     " * held, the Dahl state exactly for x linear over the interval, the lag exactly for a force\n"
+                     " * linear over it (first-order hold). */\n");
+        sb_printf(b, "void %s_step(const double p0[%s_NP], const double p1[%s_NP], double dt, double s1[%s_NSTATE]);\n",
+                  n, U, U, U);
+        sb_printf(b, "void %s_step_q(const double u0[%s_NIN], const double u1[%s_NIN], double dt, double s1[%s_NSTATE]);\n\n",
+                  n, U, U, U);
+    }
     sb_printf(b, "#ifdef __cplusplus\n}\n#endif\n#endif\n");
 }
 
-static void kb_idx(char out[4][96], const char *U, const char *prefix, const kb_port *p, int n)
+static void kb_idx(char out[6][96], const char *U, const char *prefix, const kb_port *p, int n)
 {
     for (int i = 0; i < n; i++)
         snprintf(out[i], 96, "%s_%s%s", U, prefix, p[i].id);
 }
 
 /* One function from the graph: inputs arr[idx], outputs y[] and (njac) the Jacobian. */
-static void kb_fn(sbuf *b, kb_render *r, const xflavour *fl, const char *arr, const char *prefix, const kb_port *ports,
-                  const int *vars, const int *vals, const int (*jac)[4], int with_jac, const char *yname,
-                  const char *opre)
+static void kb_fn(sbuf *b, kb_render *r, const xflavour *fl, const char *arr, int piston, int with_jac, const char *yname)
 {
-    char idx[4][96], lhs_s[12][400], oidx[4][96];
-    const char *inidx[4], *lhs[12];
-    int roots[12], nv = r->nout, nj = with_jac ? r->nout * r->nin : 0;
-    kb_idx(idx, r->up, prefix, ports, r->nin);
-    kb_idx(oidx, r->up, opre, ports == kb_in_q ? kb_out_q : kb_out_p, r->nout);
+    char idx[6][96], lhs_s[28][200], oidx[6][96];
+    const char *inidx[6], *lhs[28];
+    int roots[28], nv = r->nout, nj = with_jac ? r->nout * r->nin : 0;
+    const int *vals = piston ? r->m.yp : r->m.yq;
+    kb_idx(idx, r->up, piston ? "P_" : "IN_", piston ? r->in_p : r->in_q, r->nin);
+    kb_idx(oidx, r->up, piston ? "PO_" : "OUT_", piston ? r->out_p : r->out_q, r->nout);
     for (int i = 0; i < r->nin; i++)
         inidx[i] = idx[i];
     for (int i = 0; i < nv; i++) {
         roots[i] = vals[i];
-        snprintf(lhs_s[i], sizeof lhs_s[i], "%s[%s]", yname, oidx[i]);
+        snprintf(lhs_s[i], sizeof lhs_s[i], "%.16s[%.95s]", yname, oidx[i]);
     }
     for (int i = 0; i < nj; i++) {
-        roots[nv + i] = jac[i / r->nin][i % r->nin];
+        roots[nv + i] = piston ? r->m.jac_p[i / r->nin][i % r->nin] : r->m.jac_q[i / r->nin][i % r->nin];
         snprintf(lhs_s[nv + i], sizeof lhs_s[0], "jac[%d]", i);
     }
     for (int i = 0; i < nv + nj; i++)
         lhs[i] = lhs_s[i];
-    xe_body(b, &r->m.g, fl, arr, inidx, vars, r->nin, roots, lhs, nv, nj, "jac");
+    xe_body(b, &r->m.g, fl, arr, inidx, piston ? r->vars_p : r->vars_q, r->nin, roots, lhs, nv, nj, "jac");
 }
 
-static const int kb_vars_q[4] = {V_Q, V_QD, V_QDD, V_L}, kb_vars_p[4] = {V_X, V_XD, V_XDD, V_L};
+static void kb_mark(const xg *g, int i, unsigned char *mk)
+{
+    if (mk[i])
+        return;
+    mk[i] = 1;
+    if (g->n[i].a >= 0)
+        kb_mark(g, g->n[i].a, mk);
+    if (g->n[i].b >= 0)
+        kb_mark(g, g->n[i].b, mk);
+}
 
-static void kb_render_c(sbuf *b, kb_render *r)
+/* Whether the outputs (and with_jac their Jacobians) use operation op: a helper to
+ * emit, only when it is called (-Werror knows unused static functions). */
+static int kb_needs_op(const xmodel *m, xop op, int with_jac)
+{
+    unsigned char *mk = calloc((size_t)m->g.nn, 1);
+    int found = 0;
+    if (!mk)
+        return 1;
+    for (int k = 0; k < m->nout; k++) {
+        kb_mark(&m->g, m->yq[k], mk);
+        kb_mark(&m->g, m->yp[k], mk);
+        for (int j = 0; with_jac && j < m->nin; j++) {
+            kb_mark(&m->g, m->jac_q[k][j], mk);
+            kb_mark(&m->g, m->jac_p[k][j], mk);
+        }
+    }
+    for (int i = 0; i < m->g.nn && !found; i++)
+        found = mk[i] && m->g.n[i].op == op;
+    free(mk);
+    return found;
+}
+
+/* The static inner function a state step needs: latch rates and the force before the lag. */
+static void kb_render_cyl(sbuf *b, kb_render *r)
 {
     const char *n = r->s->name, *U = r->up;
-    char file[80];
-    int yq[2] = {r->m.M, r->m.Ldot_q}, yp[2] = {r->m.F, r->m.Ldot_p};
-    snprintf(file, sizeof file, "%s.c", n);
-    kb_provenance(b, r, file, "the knee model's functions (see the header)");
-    sb_printf(b, "#include <math.h>\n\n#include \"%s.h\"\n\n", n);
-    sb_printf(b, "void %s_eval(const double u[%s_NIN], double y[%s_NOUT], double jac[%s_NOUT * %s_NIN])\n{\n", n, U, U, U, U);
-    kb_fn(b, r, &kb_c_double, "u", "IN_", kb_in_q, kb_vars_q, yq, r->m.jac_q, 1, "y", "OUT_");
-    sb_printf(b, "}\n\nvoid %s_force(const double p[%s_NP], double y[%s_NPO], double jac[%s_NPO * %s_NP])\n{\n", n, U, U, U, U);
-    kb_fn(b, r, &kb_c_double, "p", "P_", kb_in_p, kb_vars_p, yp, r->m.jac_p, 1, "y", "PO_");
-    sb_printf(b, "}\n\nvoid %s_kinematics(const double u[%s_NIN], double p[%s_NP])\n{\n", n, U, U);
-    {
-        char idx[4][96];
-        const char *inidx[4] = {idx[0], idx[1], idx[2], idx[3]}, *lhs[4];
-        char l[4][96];
-        int roots[4] = {r->m.xq, r->m.vq, r->m.aq, xvar(&r->m.g, V_L)};
-        kb_idx(idx, U, "IN_", kb_in_q, r->nin);
-        for (int i = 0; i < r->nin; i++) {
-            snprintf(l[i], sizeof l[i], "p[%s_P_%s]", U, kb_in_p[i].id);
-            lhs[i] = l[i];
-        }
-        xe_body(b, &r->m.g, &kb_c_double, "u", inidx, kb_vars_q, r->nin, roots, lhs, r->nin, 0, NULL);
-    }
+    char idx[6][96];
+    const char *inidx[6], *lhs[3] = {"r[0]", "r[1]", "r[2]"};
+    int roots[3] = {r->m.ra, r->m.rb, r->m.fcyl};
+    kb_idx(idx, U, "P_", r->in_p, r->nin);
+    for (int i = 0; i < r->nin; i++)
+        inidx[i] = idx[i];
+    sb_printf(b, "\n/* Latch set rate a = k_set H, reset rate b = k_reset R (1 - S1), cylinder force before the lag. */\n");
+    sb_printf(b, "static void %s_cyl(const double p[%s_NP], double r[3])\n{\n", n, U);
+    xe_body(b, &r->m.g, &kb_c_double, "p", inidx, r->vars_p, r->nin, roots, lhs, 3, 0, NULL);
     sb_printf(b, "}\n");
-    if (!r->m.stateful)
-        return;
-    sb_printf(b, "\n/* Latch set rate a = k_set H and reset rate b = k_reset R (1 - S1). */\n");
-    sb_printf(b, "static void %s_latch_rates(const double p[%s_NP], double r[2])\n{\n", n, U);
-    {
-        char idx[4][96];
-        const char *inidx[4] = {idx[0], idx[1], idx[2], idx[3]}, *lhs[2] = {"r[0]", "r[1]"};
-        int roots[2] = {r->m.ra, r->m.rb};
-        kb_idx(idx, U, "P_", kb_in_p, r->nin);
-        xe_body(b, &r->m.g, &kb_c_double, "p", inidx, kb_vars_p, r->nin, roots, lhs, 2, 0, NULL);
-    }
-    sb_printf(b, "}\n\n"
+}
+
+static void kb_render_latch_step(sbuf *b, kb_render *r)
+{
+    const char *n = r->s->name, *U = r->up;
+    sb_printf(b, "\n"
                  "double %s_latch_step(const double p[%s_NP], double dt)\n{\n"
-                 "    double r[2], s, Linf;\n"
-                 "    %s_latch_rates(p, r);\n"
+                 "    double r[3], s, Linf;\n"
+                 "    %s_cyl(p, r);\n"
                  "    s = r[0] + r[1];\n"
                  "    if (s <= 0.0)\n        return p[%s_P_L];\n"
                  "    Linf = r[0] / s;\n"
@@ -789,20 +1027,93 @@ static void kb_render_c(sbuf *b, kb_render *r)
               n, U, n, U, U, n, U, U, n, n);
 }
 
+/* The states over one interval, the same steps as kb_ext_predict (kb_extended.h). */
+static void kb_render_step(sbuf *b, kb_render *r)
+{
+    const char *n = r->s->name, *U = r->up;
+    char lit[48];
+    sb_printf(b, "\nvoid %s_step(const double p0[%s_NP], const double p1[%s_NP], double dt, double s1[%s_NSTATE])\n{\n"
+                 "    double p[%s_NP];\n    int i;\n"
+                 "    for (i = 0; i < 3; i++)\n        p[i] = p1[i];\n"
+                 "    for (i = 3; i < %s_NP; i++)\n        p[i] = p0[i];\n",
+              n, U, U, U, U, U);
+    if (kb_has_latch(r))
+        sb_printf(b, "    p[%s_P_L] = s1[%s_S_L] = %s_latch_step(p, dt);\n", U, U, n);
+    if (kb_has(r->s, KB_EFFECT_HYSTERESIS)) {
+        fmt_num(r->s->fx.rho, lit, sizeof lit);
+        sb_printf(b, "    {\n        const double rho = %s, dx = p1[%s_P_X] - p0[%s_P_X];\n"
+                     "        const double sg = dx > 0 ? 1.0 : dx < 0 ? -1.0 : 0.0;\n"
+                     "        p[%s_P_W] = s1[%s_S_W] = sg == 0.0 ? p0[%s_P_W] : sg + (p0[%s_P_W] - sg) * exp(-rho * fabs(dx));\n"
+                     "    }\n", lit, U, U, U, U, U, U);
+    }
+    if (kb_has(r->s, KB_EFFECT_FORCE_LAG)) {
+        fmt_num(r->s->fx.tau_lag, lit, sizeof lit);
+        sb_printf(b, "    {\n        const double tau_lag = %s, al = exp(-dt / tau_lag);\n"
+                     "        double r0[3], r1[3];\n"
+                     "        %s_cyl(p0, r0);\n        %s_cyl(p, r1);\n"
+                     "        s1[%s_S_Y] = al * p0[%s_P_Y] + r1[2] - al * r0[2] - (r1[2] - r0[2]) * (tau_lag / dt) * (1.0 - al);\n"
+                     "    }\n", lit, n, n, U, U);
+    }
+    sb_printf(b, "}\n\n"
+                 "void %s_step_q(const double u0[%s_NIN], const double u1[%s_NIN], double dt, double s1[%s_NSTATE])\n{\n"
+                 "    double p0[%s_NP], p1[%s_NP];\n"
+                 "    %s_kinematics(u0, p0);\n    %s_kinematics(u1, p1);\n"
+                 "    %s_step(p0, p1, dt, s1);\n}\n",
+              n, U, U, U, U, U, n, n, n);
+}
+
+static void kb_render_c(sbuf *b, kb_render *r)
+{
+    const char *n = r->s->name, *U = r->up;
+    char file[80];
+    snprintf(file, sizeof file, "%s.c", n);
+    kb_provenance(b, r, file, "the knee model's functions (see the header)");
+    sb_printf(b, "#include <math.h>\n\n#include \"%s.h\"\n\n", n);
+    if (kb_needs_op(&r->m, X_SGN, 1))
+        sb_printf(b, "static double kb_sgn(double a)\n{\n    return a > 0 ? 1.0 : a < 0 ? -1.0 : 0.0;\n}\n\n");
+    sb_printf(b, "void %s_eval(const double u[%s_NIN], double y[%s_NOUT], double jac[%s_NOUT * %s_NIN])\n{\n", n, U, U, U, U);
+    kb_fn(b, r, &kb_c_double, "u", 0, 1, "y");
+    sb_printf(b, "}\n\nvoid %s_force(const double p[%s_NP], double y[%s_NPO], double jac[%s_NPO * %s_NP])\n{\n", n, U, U, U, U);
+    kb_fn(b, r, &kb_c_double, "p", 1, 1, "y");
+    sb_printf(b, "}\n\nvoid %s_kinematics(const double u[%s_NIN], double p[%s_NP])\n{\n", n, U, U);
+    {
+        char idx[6][96], l[6][96];
+        const char *inidx[6], *lhs[6];
+        int roots[6] = {r->m.xq, r->m.vq, r->m.aq};
+        kb_idx(idx, U, "IN_", r->in_q, r->nin);
+        for (int i = 0; i < r->nin; i++) {
+            if (i >= 3)
+                roots[i] = xvar(&r->m.g, r->vars_q[i]);
+            snprintf(l[i], sizeof l[i], "p[%s_P_%s]", U, r->in_p[i].id);
+            lhs[i] = l[i];
+            inidx[i] = idx[i];
+        }
+        xe_body(b, &r->m.g, &kb_c_double, "u", inidx, r->vars_q, r->nin, roots, lhs, r->nin, 0, NULL);
+    }
+    sb_printf(b, "}\n");
+    if (!r->m.stateful)
+        return;
+    kb_render_cyl(b, r);
+    if (kb_has_latch(r))
+        kb_render_latch_step(b, r);
+    kb_render_step(b, r);
+}
+
 static void kb_render_cs(sbuf *b, kb_render *r)
 {
     const char *n = r->s->name, *U = r->up;
     char file[80];
-    int yq[2] = {r->m.M, r->m.Ldot_q}, yp[2] = {r->m.F, r->m.Ldot_p};
     snprintf(file, sizeof file, "%s_cs.c", n);
     kb_provenance(b, r, file, "complex-step twin of the C target, for verification only");
     sb_printf(b, "#include <complex.h>\n#include <math.h>\n\n#include \"%s.h\"\n\n", n);
     sb_printf(b, "void %s_cs_eval(const double complex u[%s_NIN], double complex y[%s_NOUT]);\n", n, U, U);
     sb_printf(b, "void %s_cs_force(const double complex p[%s_NP], double complex y[%s_NPO]);\n\n", n, U, U);
+    if (kb_needs_op(&r->m, X_ABS, 0)) /* |z| continued analytically: its derivative, not the modulus */
+        sb_printf(b, "static double complex kb_cabs(double complex a)\n{\n    return creal(a) < 0 ? -a : a;\n}\n\n");
     sb_printf(b, "void %s_cs_eval(const double complex u[%s_NIN], double complex y[%s_NOUT])\n{\n", n, U, U);
-    kb_fn(b, r, &kb_c_complex, "u", "IN_", kb_in_q, kb_vars_q, yq, r->m.jac_q, 0, "y", "OUT_");
+    kb_fn(b, r, &kb_c_complex, "u", 0, 0, "y");
     sb_printf(b, "}\n\nvoid %s_cs_force(const double complex p[%s_NP], double complex y[%s_NPO])\n{\n", n, U, U);
-    kb_fn(b, r, &kb_c_complex, "p", "P_", kb_in_p, kb_vars_p, yp, r->m.jac_p, 0, "y", "PO_");
+    kb_fn(b, r, &kb_c_complex, "p", 1, 0, "y");
     sb_printf(b, "}\n");
 }
 
@@ -844,7 +1155,7 @@ static void kb_render_mex(sbuf *b, kb_render *r)
               "    n = mxGetN(prhs[0]);\n"
               "    u = mxGetPr(prhs[0]);\n",
               U, U, U, n, n, n, n, U, n);
-    if (r->m.stateful)
+    if (kb_has_latch(r) && r->m.nstate == 1)
         sb_printf(b,
                   "    if (step) {\n"
                   "        double dt;\n"
@@ -858,7 +1169,9 @@ static void kb_render_mex(sbuf *b, kb_render *r)
                   "        return;\n    }\n",
                   n, n);
     else
-        sb_printf(b, "    if (step)\n        mexErrMsgIdAndTxt(\"%s:usage\", \"the model is stateless: no latch to step\");\n", n);
+        sb_printf(b, "    if (step)\n        mexErrMsgIdAndTxt(\"%s:usage\", \"%s\");\n", n,
+                  r->m.stateful ? "'step' steps a latch that is the only state; this model has more: call the C "
+                                  "target's _step" : "the model is stateless: no latch to step");
     sb_printf(b,
               "    plhs[0] = mxCreateDoubleMatrix(%s_NOUT, n, mxREAL);\n"
               "    y = mxGetPr(plhs[0]);\n"
@@ -1000,16 +1313,46 @@ static void kb_render_mujoco_xml(sbuf *b, kb_render *r)
               r->s->name, r->s->name, r->s->name, r->s->joint, r->m.stateful ? "user" : "none");
 }
 
-/* The stateful refusal names the state, its equation and the ways out. */
-static int kb_opensim_refuse(const kb_export_spec *s)
+/* What the model's states are, for the refusals: "the swing latch L (...), ...". */
+static void kb_states_text(const xmodel *m, char *out, size_t len)
 {
+    static const char *const what[3] = {
+        "the swing latch L (the balance wheel, dL/dt = k_set H (1 - L) - k_reset R (1 - S1) L)",
+        "the lagged force y (force_lag, dy/dt = (F - y)/tau)", "the Dahl state w (hysteresis, dw/dt = rho (xd - |xd| w))"};
+    out[0] = 0;
+    for (int k = 0; k < m->nstate; k++) {
+        size_t u = strlen(out);
+        snprintf(out + u, len - u, "%s%s", k ? (k + 1 == m->nstate ? " and " : ", ") : "", what[kb_state_index(m->svar[k])]);
+    }
+}
+
+/* The stateful refusal names the states, their equations and the ways out. */
+static int kb_opensim_refuse(const kb_export_spec *s, const xmodel *m)
+{
+    char st[512];
+    int others = m->nstate - (!s->latch_fixed);
+    kb_states_text(m, st, sizeof st);
     return kb_error(KB_ESTATE,
-                    "model %s (%s) is stateful: the swing latch L (the balance wheel, dL/dt = k_set H (1 - L) - "
-                    "k_reset R (1 - S1) L) carries the gait history, and an OpenSim ExpressionBasedCoordinateForce "
-                    "sees only q and qdot. Fix the latch with --latch 0 (stance: high flexion resistance) or "
-                    "--latch 1 (swing), or take the c target into an OpenSim plugin (a Force with the latch as a "
-                    "state variable), or use --target mujoco",
-                    kb_model_name(s->kind), s->setting);
+                    "model %s%s (%s) is stateful: %s carr%s the history, and an OpenSim "
+                    "ExpressionBasedCoordinateForce sees only q and qdot. %s%stake the c target into an OpenSim "
+                    "plugin (a Force with the state%s as state variable%s)%s",
+                    s->extended ? "extended " : "", kb_model_name(s->kind), s->setting, st, m->nstate > 1 ? "y" : "ies",
+                    s->latch_fixed ? "" : "Fix the latch with --latch 0 (stance: high flexion resistance) or --latch 1 "
+                                          "(swing), or ",
+                    others ? "(the force lag and the Dahl state cannot be fixed: they are what the effect is) " : "",
+                    m->nstate > 1 ? "s" : "", m->nstate > 1 ? "s" : "", others ? ", or use --target c" : ", or use --target mujoco");
+}
+
+/* MuJoCo 2.2 gives an actuator one activation: the latch fits, more states do not. */
+static int kb_mujoco_refuse(const kb_export_spec *s, const xmodel *m)
+{
+    char st[512];
+    kb_states_text(m, st, sizeof st);
+    return kb_error(KB_ESTATE,
+                    "model %s%s (%s) has %d states: %s; a MuJoCo 2.2 actuator carries one activation, the latch "
+                    "alone. Export it with --target c and integrate the states in the simulator's loop (%s_step), "
+                    "or leave the stateful effects out",
+                    s->extended ? "extended " : "", kb_model_name(s->kind), s->setting, m->nstate, st, s->name);
 }
 
 static void kb_render_opensim(sbuf *b, kb_render *r)
@@ -1025,7 +1368,7 @@ static void kb_render_opensim(sbuf *b, kb_render *r)
               "        <!-- generalized force on the coordinate [N*m]: q [rad], qdot [rad/s] -->\n"
               "        <coordinate>%s</coordinate>\n        <expression>",
               r->s->name, r->s->name, r->s->coordinate);
-    xe_lepton(b, &r->m.g, r->m.M);
+    xe_lepton(b, &r->m.g, r->m.yq[0]);
     sb_printf(b, "</expression>\n      </ExpressionBasedCoordinateForce>\n    </objects>\n"
                  "    <groups/>\n  </ForceSet>\n</OpenSimDocument>\n");
 }
@@ -1040,6 +1383,44 @@ static json_t *kb_ports_json(const kb_port *p, int n)
     for (int i = 0; i < n; i++)
         json_array_append_new(a, json_pack("{s:s, s:s, s:s}", "name", p[i].sym, "units", p[i].units, "meaning", p[i].what));
     return a;
+}
+
+/* One exported effect: its parameters (SI) and how it enters the exported model. */
+static void kb_fx_json(json_t *a, const char *name, const char *form, json_t *params)
+{
+    json_array_append_new(a, json_pack("{s:s, s:s, s:o}", "effect", name, "form", form, "parameters", params));
+}
+
+static json_t *kb_extended_json(const kb_export_spec *s)
+{
+    const kb_ext_effects *fx = &s->fx;
+    json_t *a = json_array(), *q = json_object();
+    if (kb_has(s, KB_EFFECT_COULOMB))
+        kb_fx_json(a, "coulomb_friction", "+ Fc tanh(xd/vc), before the lag", json_pack("{s:f, s:f}", "Fc_N", fx->Fc, "vc_m_per_s", fx->vc));
+    if (kb_has(s, KB_EFFECT_ASYMMETRIC))
+        kb_fx_json(a, "asymmetric_friction", "+ Fc_plus max(T, 0) + Fc_minus min(T, 0), T = tanh(xd/vc)",
+                   json_pack("{s:f, s:f, s:f}", "Fc_plus_N", fx->Fc_plus, "Fc_minus_N", fx->Fc_minus, "vc_m_per_s", fx->vc_asym));
+    for (int p = 0; p < kb_model_nphases(s->kind); p++)
+        json_object_set_new(q, kb_model_phase_name(s->kind, p), json_real(fx->q[p]));
+    if (kb_has(s, KB_EFFECT_QUADRATIC))
+        kb_fx_json(a, "quadratic_damping", "+ sum_p q_p W_p xd |xd| [N s^2/m^2 per phase]", json_incref(q));
+    json_decref(q);
+    if (kb_has(s, KB_EFFECT_INERTIA))
+        kb_fx_json(a, "inertia", "+ m xdd", json_pack("{s:f}", "m_kg", fx->m));
+    if (kb_has(s, KB_EFFECT_STIFFNESS2))
+        kb_fx_json(a, "stiffness_nonlinear", "+ k2 x^2", json_pack("{s:f}", "k2_N_per_m2", fx->k2));
+    if (kb_has(s, KB_EFFECT_HYSTERESIS))
+        kb_fx_json(a, "hysteresis", "+ Fh w; state w, dw/dt = rho (xd - |xd| w)",
+                   json_pack("{s:f, s:f}", "Fh_N", fx->Fh, "rho_per_m", fx->rho));
+    if (kb_has(s, KB_EFFECT_FORCE_LAG))
+        kb_fx_json(a, "force_lag", "state y, dy/dt = (F - y)/tau; the knee feels y",
+                   json_pack("{s:f}", "tau_s", fx->tau_lag));
+    if (kb_has(s, KB_EFFECT_LATCH_DELAY))
+        kb_fx_json(a, "latch_delay", "k_set = 1/tau (in switch)", json_pack("{s:f}", "tau_s", fx->tau_set));
+    if (kb_has(s, KB_EFFECT_LATCH_RESET))
+        kb_fx_json(a, "latch_reset", "k_reset = 1/tau (in switch)", json_pack("{s:f}", "tau_s", fx->tau_reset));
+    return json_pack("{s:s, s:o, s:s, s:s}", "diagnosis", s->model_group, "effects", a, "left_out", s->left_out,
+                     "abs_and_sign", s->smooth == 1 ? "exact |xd| (as diagnose)" : "|xd| ~ xd tanh(xd/v0), v0 as exported");
 }
 
 static json_t *kb_switch_json(const kb_switch_params *sw)
@@ -1071,8 +1452,11 @@ static char *kb_render_json(kb_render *r)
     json_object_set_new(o, "format", json_string("kneebench-export"));
     json_object_set_new(o, "format_version", json_integer(1));
     json_object_set_new(o, "name", json_string(s->name));
-    json_object_set_new(o, "model", json_string(kb_model_name(s->kind)));
-    json_object_set_new(o, "model_group", json_sprintf("/models/%s", s->model_group));
+    char src[128];
+    kb_source_path(s, src, sizeof src);
+    json_object_set_new(o, "model", json_string(s->extended ? "extended" : kb_model_name(s->kind)));
+    json_object_set_new(o, "base_model", json_string(kb_model_name(s->kind)));
+    json_object_set_new(o, "model_group", json_string(src));
     json_object_set_new(o, "setting", json_string(s->setting));
     json_object_set_new(o, "phases", phases);
     json_object_set_new(o, "coefficients", coef);
@@ -1099,10 +1483,13 @@ static char *kb_render_json(kb_render *r)
                   "qd_rad_per_s", kb_range(fmin(sg * s->rate_min, sg * s->rate_max), fmax(sg * s->rate_min, sg * s->rate_max)),
                   "piston_position_m", kb_range(s->x_min, s->x_max), "piston_velocity_m_per_s", kb_range(s->v_min, s->v_max),
                   "from", "every sample of the runs listed in source.runs"));
-    json_object_set_new(o, "inputs", kb_ports_json(kb_in_q, r->nin));
-    json_object_set_new(o, "outputs", kb_ports_json(kb_out_q, r->nout));
-    json_object_set_new(o, "piston_inputs", kb_ports_json(kb_in_p, r->nin));
-    json_object_set_new(o, "piston_outputs", kb_ports_json(kb_out_p, r->nout));
+    json_object_set_new(o, "inputs", kb_ports_json(r->in_q, r->nin));
+    json_object_set_new(o, "outputs", kb_ports_json(r->out_q, r->nout));
+    json_object_set_new(o, "piston_inputs", kb_ports_json(r->in_p, r->nin));
+    json_object_set_new(o, "piston_outputs", kb_ports_json(r->out_p, r->nout));
+    json_object_set_new(o, "states", kb_ports_json(r->in_q + 3, r->m.nstate));
+    if (s->extended)
+        json_object_set_new(o, "extended", kb_extended_json(s));
     json_object_set_new(
         o, "source",
         json_pack("{s:s, s:s, s:s, s:s, s:s}", "file", s->source, "runs", s->runs, "fit_runs", s->fit_runs,
@@ -1162,19 +1549,21 @@ int kb_export_render(const kb_export_spec *s, kb_export_target t, kb_export_file
     *nfiles = 0;
     if ((rc = kb_export_spec_check(s)))
         return rc;
-    if (t == KB_EXPORT_OPENSIM && !s->latch_fixed)
-        return kb_opensim_refuse(s);
     memset(&r, 0, sizeof r);
     r.s = s;
     for (size_t i = 0; s->name[i] && i + 1 < sizeof r.up; i++)
         r.up[i] = (char)(s->name[i] >= 'a' && s->name[i] <= 'z' ? s->name[i] - 32 : s->name[i]);
     if ((rc = xmodel_build(s, &r.m)))
         return rc;
-    r.nin = r.m.stateful ? 4 : 3;
-    r.nout = r.m.stateful ? 2 : 1;
-    if (t == KB_EXPORT_OPENSIM && xg_uses(&r.m.g, r.m.M, V_QDD))
+    kb_render_ports(&r);
+    if (t == KB_EXPORT_OPENSIM && r.m.stateful)
+        rc = kb_opensim_refuse(s, &r.m);
+    else if (t == KB_EXPORT_MUJOCO && r.m.nstate > (s->latch_fixed ? 0 : 1))
+        rc = kb_mujoco_refuse(s, &r.m);
+    else if (t == KB_EXPORT_OPENSIM && xg_uses(&r.m.g, r.m.yq[0], V_QDD))
         rc = kb_error(KB_ESTATE, "model %s depends on the knee acceleration, which an ExpressionBasedCoordinateForce "
-                                 "does not see", kb_model_name(s->kind));
+                                 "does not see (%s)", kb_model_name(s->kind),
+                      s->extended ? "the inertia m xdd: the coordinate's mass matrix in the OpenSim model can carry it" : "");
     if (!rc && (t == KB_EXPORT_C || t == KB_EXPORT_MEX || t == KB_EXPORT_MUJOCO))
         if (!(rc = kb_emit(files, nfiles, &r, ".h", kb_render_h)))
             rc = kb_emit(files, nfiles, &r, ".c", kb_render_c);

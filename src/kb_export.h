@@ -15,6 +15,7 @@
 
 #include <stddef.h>
 
+#include "kb_extended.h"
 #include "kb_geometry.h"
 #include "kb_model.h"
 
@@ -46,7 +47,11 @@ typedef struct kb_export_smooth_row {
 
 typedef struct kb_export_spec {
     char name[64];              /* C identifier prefix of everything generated */
-    kb_model_kind kind;         /* 2phase or 4phase */
+    kb_model_kind kind;         /* 2phase or 4phase (the base model when extended) */
+    int extended;               /* 1: the extended model of a diagnosis (fx) */
+    kb_ext_effects fx;          /* its effects in the knee (kb_ext_in_knee); the others are
+                                   left out, named in left_out */
+    char left_out[256];         /* "mains_hum (sensor), ..." */
     char model_group[64];       /* /models/<group> it came from */
     char setting[16];           /* F090E090 */
     kb_switch_params sw_fit;    /* switch constants of the fit */
@@ -101,9 +106,15 @@ void kb_export_files_free(kb_export_file *files, size_t nfiles);
 /* Joint-level interface (the C target's NAME_eval): inputs u = [q, qd, qdd, L]
  * (L ignored when the latch is fixed), outputs y = [moment on q, dL/dt], jac (may be
  * NULL) 2x4 row-major dy_i/du_j. Evaluated from the same graph the code is generated
- * from. */
+ * from. Base models only (an extended one: kb_export_eval_n). */
 enum { KB_EXPORT_NIN = 4, KB_EXPORT_NOUT = 2 };
 int kb_export_eval(const kb_export_spec *s, const double *u, double *y, double *jac);
+
+/* Any model: inputs u = [q, qd, qdd, states...] (*nin of them), outputs y = [moment,
+ * the states' derivatives...] (*nout), jac *nout x *nin row-major; states in the order
+ * latch L, lagged force y, Dahl state w, those the model has. */
+enum { KB_EXPORT_MAX_NIN = 6, KB_EXPORT_MAX_NOUT = 4 };
+int kb_export_eval_n(const kb_export_spec *s, const double *u, double *y, double *jac, int *nin, int *nout);
 
 #ifdef __cplusplus
 }

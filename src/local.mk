@@ -18,6 +18,7 @@ src_libkneebench_a_SOURCES += src/kb_world.c src/kb_world.h
 src_libkneebench_a_SOURCES += src/kb_profile.c src/kb_profile.h
 src_libkneebench_a_SOURCES += src/kb_identify.c src/kb_identify.h
 src_libkneebench_a_SOURCES += src/kb_export.c src/kb_export.h
+src_libkneebench_a_SOURCES += src/kb_extended.c src/kb_extended.h
 # specimen/test metadata (format version 2) and provenance of derived results
 src_libkneebench_a_SOURCES += src/kb_meta.c src/kb_meta.h
 src_libkneebench_a_SOURCES += src/kb_prov.c src/kb_prov.h

@@ -197,6 +197,7 @@ static int report_run(const drun *d, kb_diag_run *R)
     snprintf(R->id, sizeof R->id, "%s", d->r->info.id);
     snprintf(R->role, sizeof R->role, "%s", roles[d->role]);
     R->group = d->group;
+    R->w0 = d->w0;
     if (d->role == ROLE_UNUSED)
         return KB_OK;
     R->rest_s = d->gait ? 0 : (d->r->time[d->m0] - d->r->time[0]) + (d->r->time[d->n - 1] - d->r->time[d->m1]);

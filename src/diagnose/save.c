@@ -8,13 +8,15 @@
 
 #include "internal.h"
 #include "kb_error.h"
+#include "kb_extended.h"
 #include "kb_h5.h"
 
 /* /diagnoses/<name>: attributes base_model, created, velocity_method, heldout,
  * n_causes, causes (comma-separated names); a group causes/<k>_<effect> per cause with
  * attributes effect, gain, p_value, detail and one attribute per parameter (SI) plus
  * <name>_se; datasets per run: run_id (strings, in file order), role, and
- * before_/after_ ME, RMSE, R2. Plain attributes and 1-D datasets: h5py and MATLAB
+ * before_/after_ ME, RMSE, R2; the extended model in a group extended (kb_ext_write:
+ * base coefficients refitted per dial setting, effects, switch constants). Plain attributes and 1-D datasets: h5py and MATLAB
  * read them without kneebench. An earlier diagnosis of that name is replaced. */
 int kb_diag_save(kb_file *f, const char *name, const kb_diag_report *rep)
 {
@@ -122,6 +124,11 @@ int kb_diag_save(kb_file *f, const char *name, const kb_diag_report *rep)
         free(roles);
         for (int k = 0; k < 6; k++)
             free(v[k]);
+    }
+    if (!rc) { /* what kneebench export needs (kb_extended.h) */
+        kb_ext_model m;
+        if (!(rc = kb_ext_from_report(rep, &m)))
+            rc = kb_ext_write(f, name, &m);
     }
 out:
     if (cg >= 0) H5Gclose(cg);
