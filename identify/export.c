@@ -14,6 +14,7 @@
 #include "kb_cli.h"
 #include "kb_error.h"
 #include "kb_export.h"
+#include "kb_extended.h"
 #include "kb_file.h"
 #include "kb_geometry.h"
 #include "kb_h5.h"
@@ -25,11 +26,13 @@
 static void usage(FILE *out)
 {
     fprintf(out,
-            "usage: kneebench export FILE.h5 --model 4phase|2phase [--dial FxxxExxx] --target TARGET --out DIR\n"
+            "usage: kneebench export FILE.h5 --model 4phase|2phase|extended [--dial FxxxExxx] --target TARGET --out DIR\n"
             "Generate a saved cylinder model (kneebench identify --save) for a simulator, every target from\n"
             "one description of the model.\n\n"
-            "  --model NAME        4phase or 2phase (extended: not yet, see kneebench-export(1))\n"
-            "  --group NAME        the saved model /models/NAME (default: the model's name)\n"
+            "  --model NAME        4phase, 2phase, or extended (the extended model of a diagnosis,\n"
+            "                      kneebench diagnose --save: its base refitted with the effects)\n"
+            "  --group NAME        the saved model /models/NAME, with extended the diagnosis\n"
+            "                      /diagnoses/NAME (default: the model's name; extended: the only one)\n"
             "  --dial FxxxExxx     dial setting (default: the only one saved)\n"
             "  --target T          c (NAME.h, NAME.c), mex (+ NAME_mex.c), opensim (NAME_forceset.xml),\n"
             "                      mujoco (+ NAME_mujoco.{c,h}, NAME_actuator.xml), c-complex (the\n"
@@ -42,12 +45,14 @@ static void usage(FILE *out)
             "  --smooth FACTOR     widen the switch constants v0 and x0 by FACTOR >= 1 (recorded; the\n"
             "                      moment change on the campaign's data is reported)\n"
             "  --refit             with --smooth: refit the coefficients with the widened constants\n"
+            "                      (base models)\n"
             "  --coordinate NAME   OpenSim coordinate (default knee_angle_r)\n"
             "  --joint NAME        MuJoCo hinge joint (default knee)\n"
             "  --reference CSV     also write kneebench's own prediction along every run of the setting\n"
             "  -q, --quiet; -h, --help; --version\n\n"
             "Exit status: 0 ok, 1 failure, 2 usage (also: a stateful model asked for as opensim),\n"
-            "3 bad input data (no /models, no such dial setting). See kneebench-export(1).\n");
+            "3 bad input data (no /models or /diagnoses, no such dial setting, a diagnosis without\n"
+            "causes). See kneebench-export(1).\n");
 }
 
 /* Options as given. */
@@ -57,6 +62,8 @@ typedef struct opts {
     kb_export_target tgt;
     double offset_deg;
     int quiet;
+    char group_buf[64];
+    kb_ext_model ext;    /* --model extended: the diagnosis's model */
 } opts;
 
 static int parse_double(const char *opt, const char *arg, double *v)
@@ -144,14 +151,10 @@ static int parse_args(int argc, char **argv, opts *o)
         kb_err("--model is required (4phase or 2phase)");
         return KB_EXIT_USAGE;
     }
-    if (!strcmp(o->model, "extended")) {
-        kb_err("--model extended: the extended model (diagnose's extension) cannot be exported yet: "
-               "kneebench diagnose --save keeps the causes and their parameters under /diagnoses, but not the "
-               "base coefficients refitted with them, nor per dial setting; export 4phase or 2phase");
-        return KB_EXIT_USAGE;
-    }
-    if (kb_model_parse(o->model, &s->kind) || (s->kind != KB_MODEL_2PHASE && s->kind != KB_MODEL_4PHASE)) {
-        kb_err("--model: '%s' is not 4phase or 2phase", o->model);
+    s->extended = !strcmp(o->model, "extended");
+    if (!s->extended &&
+        (kb_model_parse(o->model, &s->kind) || (s->kind != KB_MODEL_2PHASE && s->kind != KB_MODEL_4PHASE))) {
+        kb_err("--model: '%s' is not 4phase, 2phase or extended", o->model);
         return KB_EXIT_USAGE;
     }
     if (o->dial && !dial_ok(o->dial)) {
@@ -166,8 +169,13 @@ static int parse_args(int argc, char **argv, opts *o)
         kb_err("--target: %s", kb_strerror(KB_EINVAL));
         return KB_EXIT_USAGE;
     }
-    if (!o->group)
+    if (!o->group && !s->extended)
         o->group = o->model;
+    if (s->refit && s->extended) {
+        kb_err("--refit refits a base model's coefficients; the extended model's were fitted with its effects "
+               "(kneebench diagnose)");
+        return KB_EXIT_USAGE;
+    }
     if (s->refit && s->smooth == 1) {
         kb_err("--refit refits with widened switch constants: give --smooth FACTOR > 1 too");
         return KB_EXIT_USAGE;
@@ -441,6 +449,20 @@ static void print_smoothing(const kb_export_spec *s)
     }
 }
 
+static void print_effects(const kb_export_spec *s)
+{
+    printf("extended model, dial setting %s; effects in the knee:", s->setting);
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        if (s->fx.present & (1u << e))
+            printf(" %s", kb_effect_name((kb_effect)e));
+    printf("\n");
+    if (s->left_out[0])
+        printf("left out: %s\n", s->left_out);
+    if (s->smooth != 1)
+        printf("smoothing: v0, x0 and |xd| widened %.4g x; the moment change is not computed for an extended model\n",
+               s->smooth);
+}
+
 /* The saved model's provenance (kb_prov.h) copied into the sidecar, and whether the
  * file's run data still hash as when the model was saved. */
 static int model_provenance(kb_file *f, const char *group, kb_export_spec *s)
@@ -448,7 +470,7 @@ static int model_provenance(kb_file *f, const char *group, kb_export_spec *s)
     char path[160], why[512];
     kb_prov p;
     int rc;
-    snprintf(path, sizeof path, "/models/%s", group);
+    snprintf(path, sizeof path, s->extended ? "/diagnoses/%s" : "/models/%s", group);
     snprintf(s->commit, sizeof s->commit, "%s", kb_prov_commit());
     if ((rc = kb_prov_read(f, path, &p, &s->model_saved)) || !s->model_saved)
         return rc;
@@ -458,6 +480,113 @@ static int model_provenance(kb_file *f, const char *group, kb_export_spec *s)
     snprintf(s->model_velocity, sizeof s->model_velocity, "%s", p.velocity_method);
     if ((rc = kb_prov_check(f, &p, &s->model_data_matches, why, sizeof why)) == KB_OK && !s->model_data_matches)
         kb_warn("%s: %s", path, why);
+    return rc;
+}
+
+/* Why an effect the diagnosis found is not in the exported knee (kneebench-export(1),
+ * EXTENDED MODEL). */
+static void left_out_note(kb_export_spec *s, kb_effect e, const kb_ext_effects *fx)
+{
+    size_t u = strlen(s->left_out);
+    char *p = s->left_out + u;
+    size_t len = sizeof s->left_out - u;
+    if (e == KB_EFFECT_VISCOSITY)
+        snprintf(p, len, "%sviscosity_drift (beta = %.4g 1/s, the damping's warm-up over a test: exported at t = 0, "
+                         "the start of a run, where c_p (1 + beta t) = c_p)", u ? "; " : "", fx->beta);
+    else if (e == KB_EFFECT_OFFSET_DRIFT)
+        snprintf(p, len, "%soffset_drift (d = %.4g N/s: the load cell's drift, not the knee's)", u ? "; " : "", fx->d);
+    else if (e == KB_EFFECT_MAINS_HUM)
+        snprintf(p, len, "%smains_hum (A = %.4g N at %.4g Hz: pickup in the force signal, not the knee's)", u ? "; " : "",
+                 fx->A, fx->f);
+}
+
+/* The extended model of a diagnosis (kb_extended.h) as the export's spec: the base
+ * coefficients of the dial setting refitted with the effects, the knee's effects (the
+ * others left out, each with why), the switch constants; the runs are prepared with
+ * diagnose's velocity estimate, so the reference is diagnose's prediction. */
+static int load_extended(kb_file *f, opts *o, kb_saved_model *sm, kb_identify_opts *io)
+{
+    kb_export_spec *s = &o->spec;
+    kb_ext_model *m = &o->ext;
+    const kb_ext_group *g = NULL;
+    int rc, df, de;
+    if (!o->group) {
+        if ((rc = kb_ext_only_name(f, o->group_buf, sizeof o->group_buf)))
+            return rc;
+        o->group = o->group_buf;
+    }
+    if ((rc = kb_ext_read(f, o->group, m)))
+        return rc;
+    if (!m->fx.present)
+        return kb_error(KB_ENOENT, "/diagnoses/%s named no cause: its extended model is the base model (export "
+                                   "--model %s from /models instead)", o->group, kb_model_name(m->kind));
+    if (o->dial) {
+        sscanf(o->dial, "F%3dE%3d", &df, &de);
+        rc = kb_ext_find_group(m, df, de, &g);
+    } else if (m->ngroups == 1)
+        g = &m->group[0];
+    else
+        rc = kb_error(KB_EINVAL, "/diagnoses/%s has %zu dial settings: name one with --dial", o->group, m->ngroups);
+    if (rc)
+        return rc;
+    s->kind = m->kind;
+    s->sw_fit = m->sw;
+    memcpy(s->coef, g->coef, sizeof s->coef);
+    snprintf(s->setting, sizeof s->setting, "F%03dE%03d", g->dial_flexion, g->dial_extension);
+    snprintf(s->model_group, sizeof s->model_group, "%s", o->group);
+    snprintf(s->fit_runs, sizeof s->fit_runs, "diagnose's (role in /diagnoses/%s)", o->group);
+    s->fx = m->fx;
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        if ((m->fx.present & (1u << e)) && !kb_ext_in_knee((kb_effect)e)) {
+            s->fx.present &= ~(1u << e);
+            left_out_note(s, (kb_effect)e, &m->fx);
+        }
+    memset(sm, 0, sizeof *sm);
+    sm->kind = m->kind;
+    sm->dial_flexion = g->dial_flexion;
+    sm->dial_extension = g->dial_extension;
+    io->sw = m->sw;
+    if (m->sg_order > 0) {
+        io->sg.order = m->sg_order;
+        io->sg.half_window = m->sg_half_window;
+    }
+    return KB_OK;
+}
+
+/* kneebench's own prediction of the extended model along every run of the setting
+ * (kb_ext_predict, the knee's effects, states from the run's start). */
+static int write_reference_ext(const char *path, const campaign *c, const kb_ext_model *m, const kb_export_spec *s)
+{
+    FILE *fp = fopen(path, "w");
+    int rc = KB_OK;
+    if (!fp)
+        return kb_error(KB_EIO, "%s: cannot write: %s", path, strerror(errno));
+    fprintf(fp, "# kneebench's own prediction, /diagnoses/%s/extended/%s of %s\n"
+                "run,i,time_s,position_m,velocity_m_per_s,acceleration_m_per_s2,theta_rad,thetadot_rad_per_s,latch,"
+                "dahl_w,lagged_force_N,force_N,moment_Nm\n",
+            s->model_group, s->setting, s->source);
+    for (size_t k = 0; k < c->n && !rc; k++) {
+        const kb_prep_run *p = c->run[k];
+        double *v[5];
+        int ok = 1;
+        for (int j = 0; j < 5; j++)
+            ok &= (v[j] = malloc(sizeof(double) * p->n)) != NULL;
+        rc = ok ? kb_ext_predict(m, s->coef, KB_EXT_KNEE, p->n, 0, p->t, p->x, p->v, p->a, v[0], v[1], v[2], v[3])
+                : kb_error(KB_ENOMEM, "out of memory");
+        for (size_t i = 0; i < p->n && !rc; i++) {
+            double th;
+            if ((rc = kb_geometry_theta(&s->geom, p->x[i], &th)))
+                kb_error_prefix(rc, "run %s, sample %zu: ", p->info.id, i);
+            else
+                fprintf(fp, "%s,%zu,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", p->info.id, i,
+                        p->t[i], p->x[i], p->v[i], p->a[i], th, p->v[i] / kb_geometry_dx_dtheta(&s->geom, th), v[1][i],
+                        v[2][i], v[3][i], v[0][i], kb_geometry_moment(&s->geom, th, v[0][i]));
+        }
+        for (int j = 0; j < 5; j++)
+            free(v[j]);
+    }
+    if (fclose(fp) && !rc)
+        rc = kb_error(KB_EIO, "%s: write failed: %s", path, strerror(errno));
     return rc;
 }
 
@@ -475,9 +604,14 @@ static int run(opts *o)
 
     snprintf(s->source, sizeof s->source, "%s", base ? base + 1 : o->file);
     snprintf(s->version, sizeof s->version, "%s", PACKAGE_VERSION);
-    snprintf(s->model_group, sizeof s->model_group, "%s", o->group);
-    if (!(rc = kb_file_open(o->file, 0, &f)) && !(rc = kb_file_geometry(f, &s->geom)) &&
-        !(rc = kb_saved_model_read(f, o->group, o->dial, &sm))) {
+    if (o->group)
+        snprintf(s->model_group, sizeof s->model_group, "%s", o->group);
+    if (s->extended) {
+        if (!(rc = kb_file_open(o->file, 0, &f)) && !(rc = kb_file_geometry(f, &s->geom)) &&
+            !(rc = load_extended(f, o, &sm, &io)) && !(rc = load_runs(f, &sm, &io, &c, s)))
+            rc = model_provenance(f, o->group, s);
+    } else if (!(rc = kb_file_open(o->file, 0, &f)) && !(rc = kb_file_geometry(f, &s->geom)) &&
+               !(rc = kb_saved_model_read(f, o->group, o->dial, &sm))) {
         if (sm.kind != s->kind)
             rc = kb_error(KB_EFORMAT, "/models/%s holds a %s model, not %s", o->group, kb_model_name(sm.kind), o->model);
         snprintf(s->setting, sizeof s->setting, "F%03dE%03d", sm.dial_flexion, sm.dial_extension);
@@ -490,12 +624,14 @@ static int run(opts *o)
     kb_file_close(f);
     if (!rc && s->refit)
         rc = refit(&c, &io, s);
-    if (!rc && s->smooth != 1)
+    if (!rc && s->smooth != 1 && !s->extended)
         rc = smoothing_report(&c, sm.coef, s);
     if (!rc)
         rc = make_dir(o->out);
+    if (!rc && o->reference && s->extended && s->latch_fixed)
+        rc = kb_error(KB_EINVAL, "--reference: kneebench's prediction has the latch free; leave out --latch");
     if (!rc && o->reference)
-        rc = write_reference(o->reference, &c, s);
+        rc = s->extended ? write_reference_ext(o->reference, &c, &o->ext, s) : write_reference(o->reference, &c, s);
     if (!rc && !(rc = kb_export_render(s, o->tgt, &files, &nfiles)))
         rc = write_files(o->out, files, nfiles);
     if (rc) {
@@ -513,14 +649,17 @@ static int run(opts *o)
         kb_export_files_free(files, nfiles);
         return KB_EXIT_OK;
     }
-    printf("exported /models/%s/%s (%s) of %s as %s into %s:", o->group, s->setting, kb_model_name(s->kind), s->source,
+    printf("exported %s/%s/%s (%s%s) of %s as %s into %s:", s->extended ? "/diagnoses" : "/models", o->group,
+           s->extended ? "extended" : s->setting, s->extended ? "extended " : "", kb_model_name(s->kind), s->source,
            o->target, o->out);
     for (size_t i = 0; i < nfiles; i++)
         printf(" %s", files[i].name);
     printf("\nrun data sha256 %s (%s)\n", s->sha256, s->runs);
     printf("valid range: knee flexion %.2f .. %.2f deg, rate %.1f .. %.1f deg/s\n", s->theta_min * 180 / M_PI,
            s->theta_max * 180 / M_PI, s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI);
-    if (s->smooth != 1)
+    if (s->extended)
+        print_effects(s);
+    if (s->smooth != 1 && !s->extended)
         print_smoothing(s);
     campaign_free(&c);
     kb_export_files_free(files, nfiles);

@@ -244,7 +244,7 @@ typedef struct xmodel {
     int jac_q[4][6], jac_p[4][6];
 } xmodel;
 
-static const char *const kb_x_cname[V_COUNT] = {"q", "qd", "qdd", "L", "x", "xd", "xdd", "y", "w"};
+static const char *const kb_x_cname[V_COUNT] = {"q", "qd", "qdd", "L", "x", "xd", "xdd", "y_lag", "w_dahl"};
 
 static int kb_has(const kb_export_spec *s, kb_effect e) { return s->extended && (s->fx.present & (1u << e)); }
 
@@ -1108,8 +1108,10 @@ static void kb_render_cs(sbuf *b, kb_render *r)
     sb_printf(b, "#include <complex.h>\n#include <math.h>\n\n#include \"%s.h\"\n\n", n);
     sb_printf(b, "void %s_cs_eval(const double complex u[%s_NIN], double complex y[%s_NOUT]);\n", n, U, U);
     sb_printf(b, "void %s_cs_force(const double complex p[%s_NP], double complex y[%s_NPO]);\n\n", n, U, U);
-    if (kb_needs_op(&r->m, X_ABS, 0)) /* |z| continued analytically: its derivative, not the modulus */
-        sb_printf(b, "static double complex kb_cabs(double complex a)\n{\n    return creal(a) < 0 ? -a : a;\n}\n\n");
+    if (kb_needs_op(&r->m, X_ABS, 0)) /* |z| continued analytically: its derivative, not the modulus; at 0
+                                          the subgradient 0 the C target's sgn(0) takes */
+        sb_printf(b, "static double complex kb_cabs(double complex a)\n{\n"
+                     "    return creal(a) < 0 ? -a : creal(a) > 0 ? a : (double complex)creal(a);\n}\n\n");
     sb_printf(b, "void %s_cs_eval(const double complex u[%s_NIN], double complex y[%s_NOUT])\n{\n", n, U, U);
     kb_fn(b, r, &kb_c_complex, "u", 0, 0, "y");
     sb_printf(b, "}\n\nvoid %s_cs_force(const double complex p[%s_NP], double complex y[%s_NPO])\n{\n", n, U, U);

@@ -295,6 +295,40 @@ static int read_effects(hid_t x, kb_ext_model *m, const char *effects, const cha
     return rc;
 }
 
+typedef struct names_ctx {
+    int n;
+    char first[64], all[256];
+} names_ctx;
+
+static herr_t add_name(hid_t g, const char *name, const H5L_info_t *info, void *p)
+{
+    names_ctx *c = p;
+    size_t u = strlen(c->all);
+    (void)g, (void)info;
+    if (!c->n++)
+        snprintf(c->first, sizeof c->first, "%s", name);
+    snprintf(c->all + u, sizeof c->all - u, "%s%s", u ? ", " : "", name);
+    return 0;
+}
+
+int kb_ext_only_name(kb_file *f, char *name, size_t len)
+{
+    hid_t fid = (hid_t)kb_file_hid(f), g;
+    names_ctx c = {0, "", ""};
+    hsize_t idx = 0;
+    kb_h5_quiet();
+    if (H5Lexists(fid, "diagnoses", H5P_DEFAULT) <= 0 || (g = H5Gopen2(fid, "diagnoses", H5P_DEFAULT)) < 0)
+        return kb_error(KB_ENOENT, "the file has no /diagnoses (run kneebench diagnose --save first)");
+    H5Literate(g, H5_INDEX_NAME, H5_ITER_INC, &idx, add_name, &c);
+    H5Gclose(g);
+    if (c.n == 0)
+        return kb_error(KB_ENOENT, "/diagnoses holds no diagnosis (run kneebench diagnose --save first)");
+    if (c.n > 1)
+        return kb_error(KB_EINVAL, "/diagnoses holds %d diagnoses (%s): name one with --group", c.n, c.all);
+    snprintf(name, len, "%s", c.first);
+    return KB_OK;
+}
+
 int kb_ext_read(kb_file *f, const char *name, kb_ext_model *m)
 {
     hid_t fid = (hid_t)kb_file_hid(f), x;

@@ -67,6 +67,9 @@ int kb_ext_from_report(const kb_diag_report *rep, kb_ext_model *m);
  * before the extended model was (kneebench diagnose --save again). */
 int kb_ext_read(kb_file *f, const char *name, kb_ext_model *m);
 int kb_ext_write(kb_file *f, const char *name, const kb_ext_model *m);
+/* The name of the only diagnosis in the file; KB_ENOENT when there is none, KB_EINVAL
+ * naming them when there are several. */
+int kb_ext_only_name(kb_file *f, char *name, size_t len);
 /* The group of a dial setting; KB_ENOENT naming the settings there are. */
 int kb_ext_find_group(const kb_ext_model *m, int dial_flexion, int dial_extension, const kb_ext_group **g);
 /* Which effects a knee model in a gait simulator keeps: the cylinder's own (not the
