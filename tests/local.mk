@@ -130,3 +130,7 @@ check_PROGRAMS += tests/test_export
 tests_test_export_SOURCES = tests/test_export.c
 tests_test_export_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_export
+check_PROGRAMS += tests/test_extended
+tests_test_extended_SOURCES = tests/test_extended.c tests/diag_synth.h
+tests_test_extended_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_extended
