@@ -2,7 +2,7 @@
 """kneebench export from the command line (kneebench-export(1)).
 
 Bad input gets a clear message and the kneebench(1) exit code: no /models (3), a dial
-setting not saved (3), a malformed dial (2), the extended model (2), a stateful model
+setting not saved (3), a malformed dial (2), the extended model of a file without /diagnoses (3), a stateful model
 to opensim (2), an unknown target (2), a missing file (3), --refit without --smooth (2).
 
 The sidecar: valid JSON with the model's coefficients as saved in /models (read here
@@ -36,7 +36,8 @@ def main():
          ["/models/none", "not in the file"]),
         ("malformed dial", [h5, "--model", "4phase", "--dial", "F045E090", "--target", "c", "--out", out], 2, ["F045E090", "000, 090 or 180"]),
         ("several dials, none named", [h5, "--model", "4phase", "--target", "c", "--out", out], 2, ["several dial settings"]),
-        ("extended", [h5, "--model", "extended", "--target", "c", "--out", out], 2, ["extended", "4phase or 2phase"]),
+        ("extended without a diagnosis", [h5, "--model", "extended", "--target", "c", "--out", out], 3,
+         ["no /diagnoses", "diagnose --save"]),
         ("stateful to opensim", [h5, "--model", "2phase", "--dial", "F000E000", "--target", "opensim", "--out", out], 2,
          ["stateful", "latch", "--latch"]),
         ("unknown target", [h5, "--model", "4phase", "--dial", "F000E000", "--target", "simulink", "--out", out], 2, ["simulink"]),
