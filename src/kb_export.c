@@ -1193,6 +1193,17 @@ static void kb_render_mex(sbuf *b, kb_render *r)
               U, U, n, U, n, U, U, U, U);
 }
 
+/* The MuJoCo actuator carrying state k: the knee's own (the moment, state 0) is NAME,
+ * the others NAME_<state> with no force of their own (MuJoCo 2.2: one activation per
+ * actuator). */
+static void kb_mj_name(const kb_render *r, int k, char *out, size_t len)
+{
+    if (k == 0)
+        snprintf(out, len, "%s", r->s->name);
+    else
+        snprintf(out, len, "%s_%s", r->s->name, r->in_q[3 + k].sym);
+}
+
 static void kb_render_mujoco_h(sbuf *b, kb_render *r)
 {
     const char *n = r->s->name, *U = r->up;
@@ -1207,6 +1218,16 @@ static void kb_render_mujoco_h(sbuf *b, kb_render *r)
               " * rate that makes an Euler step the exact latch step over opt.timestep (as kneebench does).\n"
               " * Other actuators are left to the callbacks installed before (chained).\n */\n",
               n, n, n, kb_export_switch(r->s).k_set + kb_export_switch(r->s).k_reset, U);
+    if (r->m.nstate > 1) {
+        char a1[96], a2[96];
+        kb_mj_name(r, 1, a1, sizeof a1);
+        kb_mj_name(r, r->m.nstate - 1, a2, sizeof a2);
+        sb_printf(b, "/* The model's other states ride on the activations of the force-less actuators %s%s%s that\n"
+                     " * follow it in the fragment (MuJoCo 2.2 gives an actuator one activation), integrated\n"
+                     " * explicitly too: keep the time step well below the lag's tau, and the Dahl state's\n"
+                     " * 1/(rho |xd|).\n */\n",
+                  a1, r->m.nstate > 2 ? ", " : "", r->m.nstate > 2 ? a2 : "");
+    }
     sb_printf(b, "#ifndef %s_MUJOCO_H\n#define %s_MUJOCO_H\n\n#include <mujoco/mujoco.h>\n\n", U, U);
     sb_printf(b, "/* Installs the callbacks, keeping the previous ones (in prev[2]: act_dyn, act_bias) for the\n"
                  " * other actuators. */\nvoid %s_mujoco_install(mjfAct prev[2]);\n", n);
@@ -1217,7 +1238,7 @@ static void kb_render_mujoco_h(sbuf *b, kb_render *r)
 static void kb_render_mujoco_c(sbuf *b, kb_render *r)
 {
     const char *n = r->s->name, *U = r->up;
-    char file[80];
+    char file[80], an[96];
     snprintf(file, sizeof file, "%s_mujoco.c", n);
     kb_provenance(b, r, file, "MuJoCo callbacks for the exported knee actuator");
     sb_printf(b, "#include <string.h>\n\n#include \"%s.h\"\n#include \"%s_mujoco.h\"\n\n", n, n);
@@ -1226,48 +1247,73 @@ static void kb_render_mujoco_c(sbuf *b, kb_render *r)
     sb_printf(b,
               "/* MuJoCo's callbacks are process-wide; chaining to the previous ones needs this one\n"
               " * pointer to the caller's prev[2]. The C target itself keeps no state. */\n"
-              "static mjfAct *%s_prev;\n\n"
-              "static int %s_mine(const mjModel *m, int id)\n{\n"
+              "static mjfAct *%s_prev;\n\n", n);
+    sb_printf(b, "/* The actuators of the states, in the order of the %s_S_* enum (the first is the knee's). */\n"
+                 "static const char *const %s_actuators[] = {", n, n);
+    for (int k = 0; k < (r->m.nstate ? r->m.nstate : 1); k++) {
+        kb_mj_name(r, k, an, sizeof an);
+        sb_printf(b, "%s\"%s\"", k ? ", " : "", an);
+    }
+    sb_printf(b, "};\n\n");
+    sb_printf(b,
+              "/* Which of ours actuator id is (its state's index), or -1. */\n"
+              "static int %s_which(const mjModel *m, int id)\n{\n"
               "    const char *name = mj_id2name(m, mjOBJ_ACTUATOR, id);\n"
-              "    return name && !strcmp(name, \"%s\") && m->actuator_trntype[id] == mjTRN_JOINT;\n}\n\n"
-              "/* Joint inputs of the actuator's hinge: q, qd, qdd (the last step's), L = its activation. */\n"
+              "    int k;\n"
+              "    if (!name || m->actuator_trntype[id] != mjTRN_JOINT)\n        return -1;\n"
+              "    for (k = 0; k < (int)(sizeof %s_actuators / sizeof %s_actuators[0]); k++)\n"
+              "        if (!strcmp(name, %s_actuators[k]))\n            return k;\n"
+              "    return -1;\n}\n\n",
+              n, n, n, n);
+    sb_printf(b,
+              "/* The activation of actuator id. */\n"
+              "static mjtNum %s_act(const mjModel *m, const mjData *d, int id)\n{\n"
+              "#if mjVERSION_HEADER >= 230\n"
+              "    return d->act[m->actuator_actadr[id]];\n"
+              "#else /* before 2.3 the activations are those of the last na actuators */\n"
+              "    return d->act[id - (m->nu - m->na)];\n"
+              "#endif\n}\n\n",
+              n);
+    sb_printf(b,
+              "/* Joint inputs of the actuators' hinge: q, qd, qdd (the last step's), the states = the\n"
+              " * activations of our actuators. */\n"
               "static void %s_inputs(const mjModel *m, const mjData *d, int id, double u[%s_NIN])\n{\n"
-              "    int j = m->actuator_trnid[2 * id];\n"
+              "    int j = m->actuator_trnid[2 * id], k;\n"
               "    u[%s_IN_Q] = d->qpos[m->jnt_qposadr[j]];\n"
               "    u[%s_IN_QD] = d->qvel[m->jnt_dofadr[j]];\n"
-              "    u[%s_IN_QDD] = d->qacc[m->jnt_dofadr[j]];\n",
-              n, n, n, n, U, U, U, U);
-    if (r->m.stateful)
-        sb_printf(b,
-                  "#if mjVERSION_HEADER >= 230\n"
-                  "    u[%s_IN_L] = d->act[m->actuator_actadr[id]];\n"
-                  "#else /* before 2.3 the activations are those of the last na actuators */\n"
-                  "    u[%s_IN_L] = d->act[id - (m->nu - m->na)];\n"
-                  "#endif\n",
-                  U, U);
-    sb_printf(b, "}\n\n");
+              "    u[%s_IN_QDD] = d->qacc[m->jnt_dofadr[j]];\n"
+              "    for (k = 3; k < %s_NIN; k++)\n"
+              "        u[k] = %s_act(m, d, mj_name2id(m, mjOBJ_ACTUATOR, %s_actuators[k - 3]));\n}\n\n",
+              n, U, U, U, U, U, n, n);
     sb_printf(b,
               "mjtNum %s_mujoco_act_dyn(const mjModel *m, const mjData *d, int id)\n{\n"
-              "    double u[%s_NIN];\n"
-              "    if (!%s_mine(m, id))\n        return %s_prev && %s_prev[0] ? %s_prev[0](m, d, id) : 0;\n"
-              "    %s_inputs(m, d, id, u);\n",
-              n, U, n, n, n, n, n);
-    if (r->m.stateful)
+              "    double u[%s_NIN], y[%s_NOUT];\n"
+              "    int k = %s_which(m, id);\n"
+              "    if (k < 0)\n        return %s_prev && %s_prev[0] ? %s_prev[0](m, d, id) : 0;\n",
+              n, U, U, n, n, n, n);
+    if (!r->m.stateful) {
+        sb_printf(b, "    (void)u, (void)y;\n    return 0; /* stateless: no activation */\n}\n\n");
+        goto bias;
+    }
+    sb_printf(b, "    %s_inputs(m, d, id, u);\n", n);
+    if (kb_has_latch(r))
         sb_printf(b,
                   "#ifdef %s_MJ_EXACT_STEP\n"
-                  "    return (%s_latch_step_q(u, m->opt.timestep) - u[%s_IN_L]) / m->opt.timestep;\n"
-                  "#else\n"
-                  "    {\n        double y[%s_NOUT];\n"
-                  "        %s_eval(u, y, NULL);\n"
-                  "        return y[%s_OUT_LDOT];\n    }\n"
-                  "#endif\n}\n\n",
-                  U, n, U, U, n, U);
+                  "    if (k == %s_S_L)\n"
+                  "        return (%s_latch_step_q(u, m->opt.timestep) - u[%s_IN_L]) / m->opt.timestep;\n"
+                  "#endif\n",
+                  U, U, n, U);
+    if (r->m.nstate == 1) /* k is 0: said so, or GCC sees y[1 + k] past y[] after the exact step */
+        sb_printf(b, "    %s_eval(u, y, NULL);\n    (void)k;\n    return y[1];\n}\n\n", n);
     else
-        sb_printf(b, "    return 0; /* stateless: no activation */\n}\n\n");
+        sb_printf(b, "    %s_eval(u, y, NULL);\n    return y[1 + k];\n}\n\n", n);
+bias:
     sb_printf(b,
               "mjtNum %s_mujoco_act_bias(const mjModel *m, const mjData *d, int id)\n{\n"
               "    double u[%s_NIN], y[%s_NOUT];\n"
-              "    if (!%s_mine(m, id))\n        return %s_prev && %s_prev[1] ? %s_prev[1](m, d, id) : 0;\n"
+              "    int k = %s_which(m, id);\n"
+              "    if (k < 0)\n        return %s_prev && %s_prev[1] ? %s_prev[1](m, d, id) : 0;\n"
+              "    if (k > 0)\n        return 0; /* a state's carrier: no force */\n"
               "    %s_inputs(m, d, id, u);\n"
               "    %s_eval(u, y, NULL);\n"
               "    return y[%s_OUT_M];\n}\n\n"
@@ -1301,18 +1347,28 @@ static void kb_xml_comment(sbuf *b, kb_render *r, const char *file, const char *
 
 static void kb_render_mujoco_xml(sbuf *b, kb_render *r)
 {
-    char file[96];
+    char file[96], an[96];
     snprintf(file, sizeof file, "%s_actuator.xml", r->s->name);
     sb_printf(b, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     kb_xml_comment(b, r, file, "MJCF actuator fragment (include it in the model)");
     sb_printf(b,
               "<mujoco>\n  <actuator>\n"
-              "    <!-- force = bias (the knee moment from %s_eval), activation = the latch L;\n"
+              "    <!-- force = bias (the knee moment from %s_eval), activation = the %s;\n"
               "         the callbacks come from %s_mujoco.c -->\n"
               "    <general name=\"%s\" joint=\"%s\" dyntype=\"%s\" gaintype=\"fixed\" gainprm=\"0\"\n"
-              "             biastype=\"user\" ctrllimited=\"false\" forcelimited=\"false\"/>\n"
-              "  </actuator>\n</mujoco>\n",
-              r->s->name, r->s->name, r->s->name, r->s->joint, r->m.stateful ? "user" : "none");
+              "             biastype=\"user\" ctrllimited=\"false\" forcelimited=\"false\"/>\n",
+              r->s->name, r->m.nstate ? r->in_q[3].what : "none (stateless)", r->s->name, r->s->name, r->s->joint,
+              r->m.stateful ? "user" : "none");
+    for (int k = 1; k < r->m.nstate; k++) {
+        kb_mj_name(r, k, an, sizeof an);
+        sb_printf(b,
+                  "    <!-- no force: its activation carries the state %s [%s] (MuJoCo 2.2: one per actuator);\n"
+                  "         keep these right after the knee's, in this order -->\n"
+                  "    <general name=\"%s\" joint=\"%s\" dyntype=\"user\" gaintype=\"fixed\" gainprm=\"0\"\n"
+                  "             biastype=\"none\" ctrllimited=\"false\" forcelimited=\"false\"/>\n",
+                  r->in_q[3 + k].sym, r->in_q[3 + k].units, an, r->s->joint);
+    }
+    sb_printf(b, "  </actuator>\n</mujoco>\n");
 }
 
 /* What the model's states are, for the refusals: "the swing latch L (...), ...". */
@@ -1343,18 +1399,6 @@ static int kb_opensim_refuse(const kb_export_spec *s, const xmodel *m)
                                           "(swing), or ",
                     others ? "(the force lag and the Dahl state cannot be fixed: they are what the effect is) " : "",
                     m->nstate > 1 ? "s" : "", m->nstate > 1 ? "s" : "", others ? ", or use --target c" : ", or use --target mujoco");
-}
-
-/* MuJoCo 2.2 gives an actuator one activation: the latch fits, more states do not. */
-static int kb_mujoco_refuse(const kb_export_spec *s, const xmodel *m)
-{
-    char st[512];
-    kb_states_text(m, st, sizeof st);
-    return kb_error(KB_ESTATE,
-                    "model %s%s (%s) has %d states: %s; a MuJoCo 2.2 actuator carries one activation, the latch "
-                    "alone. Export it with --target c and integrate the states in the simulator's loop (%s_step), "
-                    "or leave the stateful effects out",
-                    s->extended ? "extended " : "", kb_model_name(s->kind), s->setting, m->nstate, st, s->name);
 }
 
 static void kb_render_opensim(sbuf *b, kb_render *r)
@@ -1560,8 +1604,6 @@ int kb_export_render(const kb_export_spec *s, kb_export_target t, kb_export_file
     kb_render_ports(&r);
     if (t == KB_EXPORT_OPENSIM && r.m.stateful)
         rc = kb_opensim_refuse(s, &r.m);
-    else if (t == KB_EXPORT_MUJOCO && r.m.nstate > (s->latch_fixed ? 0 : 1))
-        rc = kb_mujoco_refuse(s, &r.m);
     else if (t == KB_EXPORT_OPENSIM && xg_uses(&r.m.g, r.m.yq[0], V_QDD))
         rc = kb_error(KB_ESTATE, "model %s depends on the knee acceleration, which an ExpressionBasedCoordinateForce "
                                  "does not see (%s)", kb_model_name(s->kind),

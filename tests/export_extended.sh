@@ -12,8 +12,9 @@
 # - the checks can fail: a Dahl rate or a lag derivative perturbed is caught;
 # - the sidecar lists the effects with their parameters, the states, what is left out
 #   (mains hum: the sensor's) and why; byte-identical files when exported twice;
-# - MEX (GNU Octave) equals C; opensim and mujoco refuse the stateful model naming its
-#   states; bad input: no /diagnoses, a diagnosis without causes, an unknown dial.
+# - MEX (GNU Octave) equals C; MuJoCo after mj_forward equals C (the latch on the knee
+#   actuator's activation, the lag and the Dahl state on force-less actuators' activations);
+#   opensim refuses the stateful model naming its states; bad input: no /diagnoses, a diagnosis without causes, an unknown dial.
 set -eu
 . "${KB_SRCDIR:-..}/tests/export_lib.sh"
 fail=0
@@ -111,6 +112,21 @@ else
     echo "(MEX not checked: no mkoctfile/octave-cli)"
 fi
 
+if [ -f /usr/include/mujoco/mujoco.h ]; then
+    echo "== MuJoCo: the knee actuator and the states' carriers after mj_forward equal C"
+    j=$T/mj
+    ./kneebench-export "$T/c.h5" -q --model extended --dial F090E090 --target mujoco --out "$j" >/dev/null
+    xmllint --noout "$j/knee_actuator.xml" || fail=1
+    shank_model "$j/model.xml"
+    for def in "" -DKNEE_MJ_EXACT_STEP; do
+        $CC -std=gnu99 -Wall -Wextra -Werror -O2 $def -I"$j" -o "$j/check" "$SRC/tests/export_mujoco_check.c" \
+            "$j/knee.c" "$j/knee_mujoco.c" -lmujoco -lm
+        (cd "$j" && ./check model.xml) || fail=1
+    done
+else
+    echo "(MuJoCo not checked: no libmujoco-dev)"
+fi
+
 # refusals and bad input: expect STATUS WORDS... -- ARGS
 expect() {
     want=$1 words=$2
@@ -129,7 +145,6 @@ expect() {
 echo "== refusals and bad input"
 expect 2 "stateful lagged Dahl latch" "$T/c.h5" --model extended --dial F090E090 --target opensim --out "$T/r1"
 [ ! -e "$T/r1/knee_forceset.xml" ] || { echo "FAIL: a refused export wrote files"; fail=1; }
-expect 2 "one activation lagged Dahl" "$T/c.h5" --model extended --dial F090E090 --target mujoco --out "$T/r2"
 expect 3 "no./diagnoses" "$T/nodiag.h5" --model extended --dial F090E090 --target c --out "$T/r3"
 expect 3 "F180E000 F090E090" "$T/c.h5" --model extended --dial F180E000 --target c --out "$T/r4"
 expect 2 "refit" "$T/c.h5" --model extended --dial F090E090 --target c --out "$T/r5" --smooth 2 --refit

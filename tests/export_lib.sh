@@ -71,3 +71,25 @@ OCT
     grep -v "ignoring const execution_exception" oct.err >&2 || true
     return $rc
 }
+# shank_model FILE: the MJCF pendulum the MuJoCo tests drive with knee_actuator.xml.
+shank_model() {
+    # Winter-like shank and foot of a 75 kg, 1.75 m subject: shank 0.0465 M = 3.5 kg, length
+    # 0.246 H = 0.43 m, centre of mass 0.433 from the knee; foot 0.0145 M = 1.1 kg.
+cat >"$1" <<'XML'
+<mujoco model="shank pendulum">
+  <option timestep="0.00005" gravity="0 0 -9.81"/>
+  <worldbody>
+    <body name="thigh" pos="0 0 1">
+      <body name="shank">
+        <joint name="knee" type="hinge" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.43" size="0.035" mass="3.5"/>
+        <body name="foot" pos="0 0 -0.43">
+          <geom type="box" pos="0.05 0 -0.04" size="0.1 0.04 0.03" mass="1.1"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <include file="knee_actuator.xml"/>
+</mujoco>
+XML
+}

@@ -12,25 +12,7 @@ campaign
 d=$T/mj
 ./kneebench-export "$T/c.h5" -q --model 4phase --dial F090E090 --target mujoco --out "$d" >/dev/null
 xmllint --noout "$d/knee_actuator.xml"
-# Winter-like shank and foot of a 75 kg, 1.75 m subject: shank 0.0465 M = 3.5 kg, length
-# 0.246 H = 0.43 m, centre of mass 0.433 from the knee; foot 0.0145 M = 1.1 kg.
-cat >"$d/model.xml" <<'XML'
-<mujoco model="shank pendulum">
-  <option timestep="0.00005" gravity="0 0 -9.81"/>
-  <worldbody>
-    <body name="thigh" pos="0 0 1">
-      <body name="shank">
-        <joint name="knee" type="hinge" axis="0 1 0"/>
-        <geom type="capsule" fromto="0 0 0 0 0 -0.43" size="0.035" mass="3.5"/>
-        <body name="foot" pos="0 0 -0.43">
-          <geom type="box" pos="0.05 0 -0.04" size="0.1 0.04 0.03" mass="1.1"/>
-        </body>
-      </body>
-    </body>
-  </worldbody>
-  <include file="knee_actuator.xml"/>
-</mujoco>
-XML
+shank_model "$d/model.xml"
 fail=0
 for variant in derivative exact-step; do
     def=

@@ -2,10 +2,12 @@
  * and knee_mujoco.c: a shank-and-foot pendulum hanging from a knee hinge (MODEL.xml,
  * which includes knee_actuator.xml), driven by the exported actuator.
  *
- * For a grid of knee states (qpos, qvel, latch activation), after mj_forward the
- * actuator force and the activation derivative must equal the C target's moment and
- * dL/dt to 1e-12 relative (to max(|value|, 1e-9)); built with KNEE_MJ_EXACT_STEP, the
- * activation derivative must instead be (knee_latch_step_q(dt) - L)/dt. Then a 0.3 s swing from 60 deg of
+ * For a grid of knee states (qpos, qvel, latch activation; an extended model's other
+ * states on the activations of the force-less actuators after it), after mj_forward
+ * the actuator force and the activation derivatives must equal the C target's moment
+ * and state derivatives to 1e-12 relative (to max(|value|, 1e-9)); built with
+ * KNEE_MJ_EXACT_STEP, the latch's activation derivative must instead be
+ * (knee_latch_step_q(dt) - L)/dt. Then a 0.3 s swing from 60 deg of
  * flexion must stay finite with the latch in [0, 1]. Exit 0 when all hold. */
 #include <math.h>
 #include <stdio.h>
@@ -38,8 +40,8 @@ int main(int argc, char **argv)
     }
     mjData *d = mj_makeData(m);
     int id = mj_name2id(m, mjOBJ_ACTUATOR, "knee");
-    if (id < 0 || m->na != 1) {
-        fprintf(stderr, "the model has no actuator 'knee' with one activation (na = %d)\n", m->na);
+    if (id < 0 || m->na != KNEE_NSTATE) {
+        fprintf(stderr, "the model has no actuator 'knee' with %d activations (na = %d)\n", KNEE_NSTATE, m->na);
         return 1;
     }
     knee_mujoco_install(prev);
@@ -51,6 +53,8 @@ int main(int argc, char **argv)
                 d->qpos[0] = u[KNEE_IN_Q] = th_deg[a] * M_PI / 180;
                 d->qvel[0] = u[KNEE_IN_QD] = rate_deg[b] * M_PI / 180;
                 d->act[0] = u[KNEE_IN_L] = Ls[c];
+                for (int k = 1; k < KNEE_NSTATE; k++) /* a lagged force [N] or a Dahl state */
+                    d->act[k] = u[3 + k] = k == 1 && KNEE_NIN > 5 ? 400 * Ls[c] - 150 : 0.7 - Ls[c];
                 u[KNEE_IN_QDD] = d->qacc[0];
                 mj_forward(m, d);
                 knee_eval(u, y, NULL);
@@ -60,6 +64,8 @@ int main(int argc, char **argv)
 #else
                 ea = fmax(ea, rel(d->act_dot[0], y[KNEE_OUT_LDOT]));
 #endif
+                for (int k = 1; k < KNEE_NSTATE; k++)
+                    ea = fmax(ea, rel(d->act_dot[k], y[1 + k]));
                 ok &= fabs(d->qfrc_actuator[0] - d->actuator_force[id]) <= 1e-12 * fmax(fabs(y[KNEE_OUT_M]), 1e-9);
                 n++;
             }
@@ -76,6 +82,8 @@ int main(int argc, char **argv)
     mj_resetData(m, d);
     d->qpos[0] = 60 * M_PI / 180;
     d->act[0] = 1;
+    for (int k = 1; k < KNEE_NSTATE; k++)
+        d->act[k] = 0;
     double qmin = d->qpos[0], Lmin = 1, Lmax = 0;
     int steps = (int)llround(0.3 / m->opt.timestep);
     for (int k = 0; k < steps; k++) {
