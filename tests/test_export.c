@@ -27,6 +27,74 @@ static double reference_moment(const kb_export_spec *s, double th, double thd, d
     return s->angle_sign * kb_geometry_moment(&s->geom, th, F);
 }
 
+/* An extended model (kb_extended.h) from the 4-phase coefficients: stateless effects
+ * (coulomb, quadratic damping in stance flexion, k2 x^2), the latch fixed at 0. */
+static void extended_stateless(kb_export_spec *s)
+{
+    kb_export_spec_init(s);
+    memcpy(s->coef, coef4, sizeof coef4);
+    s->extended = 1;
+    s->fx.present = 1u << KB_EFFECT_COULOMB | 1u << KB_EFFECT_QUADRATIC | 1u << KB_EFFECT_STIFFNESS2;
+    s->fx.Fc = 35, s->fx.vc = 2e-3, s->fx.q[0] = 9e4, s->fx.k2 = -3e5;
+    s->latch_fixed = 1;
+    s->latch_value = 0;
+}
+
+/* Its moment by hand (kb_model.c's weights, the effects' forms of kb_extended.h). */
+static double extended_moment(const kb_export_spec *s, double th, double thd)
+{
+    double w[4], x = kb_geometry_x(&s->geom, th), v = kb_geometry_dx_dtheta(&s->geom, th) * thd, F = 0;
+    kb_model_phase_weights(s->kind, &s->sw_fit, x, v, 0, w);
+    for (int p = 0; p < 4; p++)
+        F += w[p] * (s->coef[3 * p] * v + s->coef[3 * p + 1] * x + s->coef[3 * p + 2]);
+    F += s->fx.Fc * tanh(v / s->fx.vc) + s->fx.q[0] * w[0] * v * fabs(v) + s->fx.k2 * x * x;
+    return kb_geometry_moment(&s->geom, th, F);
+}
+
+/* The extended model: stateless to opensim, with inertia refused (the acceleration),
+ * stateful (lag, Dahl) refused naming the states; the ports and the state rates. */
+static void test_extended(void)
+{
+    static const double th_deg[] = {0, 0.1, 5, 40}, rate_deg[] = {-200, -1, 0, 1, 200};
+    kb_export_spec s;
+    kb_export_file *f = NULL;
+    size_t n = 0;
+    double u[6] = {0}, y[4], J[24], worst = 0;
+    int nin, nout;
+    extended_stateless(&s);
+    for (size_t a = 0; a < sizeof th_deg / sizeof th_deg[0]; a++)
+        for (size_t b = 0; b < sizeof rate_deg / sizeof rate_deg[0]; b++) {
+            u[0] = th_deg[a] * M_PI / 180, u[1] = rate_deg[b] * M_PI / 180;
+            KB_CHECK(kb_export_eval_n(&s, u, y, J, &nin, &nout) == KB_OK && nin == 3 && nout == 1, "stateless ports");
+            double want = extended_moment(&s, u[0], u[1]);
+            worst = fmax(worst, fabs(y[0] - want) / fmax(fabs(want), 1));
+        }
+    printf("extended, stateless: moment vs by hand %.2e\n", worst);
+    KB_CHECK(worst <= 1e-12, "the extended graph's moment equals the hand computation (%.3g)", worst);
+    KB_CHECK(kb_export_render(&s, KB_EXPORT_OPENSIM, &f, &n) == KB_OK && n == 2, "stateless extended to opensim");
+    KB_CHECK(n && strstr(f[0].text, "tanh(") && strstr(f[0].text, "abs(") && strstr(f[0].text, "coulomb_friction"),
+             "the Lepton expression has the friction and |qdot|, the comment the effect");
+    KB_CHECK(n == 2 && strstr(f[1].text, "\"coulomb_friction\"") && strstr(f[1].text, "\"Fc_N\""),
+             "the sidecar lists the effect and its parameters");
+    kb_export_files_free(f, n);
+    s.fx.present |= 1u << KB_EFFECT_INERTIA;
+    s.fx.m = 0.4;
+    KB_CHECK(kb_export_render(&s, KB_EXPORT_OPENSIM, &f, &n) == KB_ESTATE && strstr(kb_strerror(KB_ESTATE), "acceleration"),
+             "inertia to opensim refused: %s", kb_strerror(KB_ESTATE));
+    s.fx.present = 1u << KB_EFFECT_FORCE_LAG | 1u << KB_EFFECT_HYSTERESIS;
+    s.fx.tau_lag = 4e-3, s.fx.rho = 2500, s.fx.Fh = 40;
+    s.latch_fixed = 0;
+    KB_CHECK(kb_export_render(&s, KB_EXPORT_OPENSIM, &f, &n) == KB_ESTATE, "stateful extended to opensim refused");
+    const char *msg = kb_strerror(KB_ESTATE);
+    KB_CHECK(strstr(msg, "latch") && strstr(msg, "lagged force") && strstr(msg, "Dahl"), "names the states: %s", msg);
+    double th = 0.3, thd = 1.5, v = kb_geometry_dx_dtheta(&s.geom, th) * thd;
+    double uu[6] = {th, thd, 0, 0.2, -120, 0.3};
+    KB_CHECK(kb_export_eval_n(&s, uu, y, J, &nin, &nout) == KB_OK && nin == 6 && nout == 4, "stateful ports 6 x 4");
+    KB_CHECK_REL(y[0], kb_geometry_moment(&s.geom, th, -120), 1e-14, "the moment is the lagged force's");
+    KB_CHECK_REL(y[3], 2500 * (v - fabs(v) * 0.3), 1e-13, "dw/dt = rho (xd - |xd| w)");
+    KB_CHECK_REL(J[2 * 6 + 4], -1 / 4e-3, 1e-13, "d(dy/dt)/dy = -1/tau");
+}
+
 int main(void)
 {
     /* legend: model, angle sign, offset [deg], smoothing factor */
@@ -98,6 +166,7 @@ int main(void)
         b.latch_value = bad[i].latch;
         KB_CHECK(kb_export_spec_check(&b) == KB_EINVAL, "%s refused", bad[i].what);
     }
+    test_extended();
     kb_export_target t;
     KB_CHECK(kb_export_target_parse("mujoco", &t) == KB_OK && t == KB_EXPORT_MUJOCO, "target names");
     KB_CHECK(kb_export_target_parse("simulink", &t) == KB_EINVAL, "unknown target refused");
