@@ -349,18 +349,48 @@ static int refit(const campaign *c, const kb_identify_opts *io, kb_export_spec *
     return KB_OK;
 }
 
-/* The moment as exported (widened constants, coefficients as saved or refitted)
- * against the model as saved, per run over the samples that count. */
-static int smoothing_report(const campaign *c, const double *coef_saved, kb_export_spec *s)
+/* The extended model's prediction along a run (kb_ext_predict, the knee's effects),
+ * as saved or (wide) with the switch constants and |xd| widened as exported. */
+static int predict_ext(const kb_ext_model *em, const kb_export_spec *s, int wide, const kb_prep_run *p, pred *q)
 {
-    kb_switch_params wide = kb_export_switch(s);
+    kb_ext_model m = *em;
+    int rc;
+    m.fx = s->fx;
+    if (wide) {
+        m.sw = kb_export_switch(s);
+        m.abs_v0 = m.sw.v0;
+    }
+    rc = kb_ext_predict(&m, s->coef, KB_EXT_KNEE, p->n, 0, p->t, p->x, p->v, p->a, q->F, q->L, NULL, NULL);
+    for (size_t i = 0; i < p->n && !rc; i++) {
+        if ((rc = kb_geometry_theta(&s->geom, p->x[i], &q->th[i])))
+            kb_error_prefix(rc, "run %s, sample %zu: ", p->info.id, i);
+        q->M[i] = kb_geometry_moment(&s->geom, q->th[i], q->F[i]);
+    }
+    return rc;
+}
+
+/* The model as saved (wide = 0) or as exported (1) along a run. */
+static int predict_as(const kb_ext_model *em, const kb_export_spec *s, int wide, const double *coef,
+                      const kb_prep_run *p, pred *q)
+{
+    kb_switch_params sw = wide ? kb_export_switch(s) : s->sw_fit;
+    if (s->extended)
+        return predict_ext(em, s, wide, p, q);
+    return predict(s->kind, &sw, &s->geom, coef, p, q->L, q->F, q->M, q->th);
+}
+
+/* The moment as exported (widened constants and, extended, |xd|; coefficients as saved
+ * or refitted) against the model as saved, per run over the samples that count. An
+ * extended model's Dahl state is stepped exactly either way (kb_ext_predict), so the
+ * smoothing of its derivative is not in the figures. */
+static int smoothing_report(const campaign *c, const double *coef_saved, const kb_ext_model *em, kb_export_spec *s)
+{
     int rc = KB_OK;
     for (size_t k = 0; k < c->n && !rc; k++) {
         const kb_prep_run *p = c->run[k];
         pred a = {0}, b = {0};
         if (!(rc = pred_alloc(&a, p->n)) && !(rc = pred_alloc(&b, p->n)) &&
-            !(rc = predict(s->kind, &s->sw_fit, &s->geom, coef_saved, p, a.L, a.F, a.M, a.th)) &&
-            !(rc = predict(s->kind, &wide, &s->geom, s->coef, p, b.L, b.F, b.M, b.th))) {
+            !(rc = predict_as(em, s, 0, coef_saved, p, &a)) && !(rc = predict_as(em, s, 1, s->coef, p, &b))) {
             kb_export_smooth_row *w = &s->smooth_rows[s->nsmooth++];
             double sdm = 0, sm = 0, sdf = 0;
             memset(w, 0, sizeof *w);
@@ -458,9 +488,6 @@ static void print_effects(const kb_export_spec *s)
     printf("\n");
     if (s->left_out[0])
         printf("left out: %s\n", s->left_out);
-    if (s->smooth != 1)
-        printf("smoothing: v0, x0 and |xd| widened %.4g x; the moment change is not computed for an extended model\n",
-               s->smooth);
 }
 
 /* The saved model's provenance (kb_prov.h) copied into the sidecar, and whether the
@@ -624,8 +651,8 @@ static int run(opts *o)
     kb_file_close(f);
     if (!rc && s->refit)
         rc = refit(&c, &io, s);
-    if (!rc && s->smooth != 1 && !s->extended)
-        rc = smoothing_report(&c, sm.coef, s);
+    if (!rc && s->smooth != 1)
+        rc = smoothing_report(&c, s->extended ? s->coef : sm.coef, &o->ext, s);
     if (!rc)
         rc = make_dir(o->out);
     if (!rc && o->reference && s->extended && s->latch_fixed)
@@ -659,7 +686,7 @@ static int run(opts *o)
            s->theta_max * 180 / M_PI, s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI);
     if (s->extended)
         print_effects(s);
-    if (s->smooth != 1 && !s->extended)
+    if (s->smooth != 1)
         print_smoothing(s);
     campaign_free(&c);
     kb_export_files_free(files, nfiles);

@@ -394,13 +394,15 @@ static double cylinder_force(const kb_ext_model *m, const double *coef, int what
         F += W[p] * (coef[3 * p] * drift * v + coef[3 * p + 1] * x + coef[3 * p + 2]);
     if (fx->present & (1u << KB_EFFECT_COULOMB))
         F += fx->Fc * tanh(v / fx->vc);
+    double av = m->abs_v0 > 0 ? v * tanh(v / m->abs_v0) : fabs(v);
     if (fx->present & (1u << KB_EFFECT_ASYMMETRIC)) {
-        double T = tanh(v / fx->vc_asym);
-        F += fx->Fc_plus * (T > 0 ? T : 0) + fx->Fc_minus * (T < 0 ? T : 0);
+        double T = tanh(v / fx->vc_asym), aT = tanh(av / fx->vc_asym); /* aT = |T| when exact */
+        F += m->abs_v0 > 0 ? fx->Fc_plus * 0.5 * (T + aT) + fx->Fc_minus * 0.5 * (T - aT)
+                           : fx->Fc_plus * (T > 0 ? T : 0) + fx->Fc_minus * (T < 0 ? T : 0);
     }
     if (fx->present & (1u << KB_EFFECT_QUADRATIC))
         for (int p = 0; p < np; p++)
-            F += fx->q[p] * W[p] * v * fabs(v);
+            F += fx->q[p] * W[p] * v * av;
     if (fx->present & (1u << KB_EFFECT_INERTIA))
         F += fx->m * a;
     if (fx->present & (1u << KB_EFFECT_STIFFNESS2))

@@ -91,6 +91,13 @@ ok = ok and "mains_hum" in ext["left_out"] and "not the knee" in ext["left_out"]
 sys.exit(0 if ok else 1)
 PY
 
+echo "== --smooth 2: recorded, the moment change reported on every run of the setting"
+./kneebench-export "$T/c.h5" --model extended --dial F090E090 --target c --out "$T/smooth" --smooth 2 >"$T/smooth.txt"
+grep "RMS M)" "$T/smooth.txt"
+[ "$(grep -c "RMS M)" "$T/smooth.txt")" = 3 ] || { echo "FAIL: no moment change per run"; fail=1; }
+grep -q '"factor": 2.0' "$T/smooth/knee.json" && grep -q "xd tanh(xd/v0)" "$T/smooth/knee.json" ||
+    { echo "FAIL: the smoothing is not in the sidecar"; fail=1; }
+
 echo "== exporting twice gives byte-identical files"
 for t in c c-complex mex; do
     ./kneebench-export "$T/c.h5" -q --model extended --dial F090E090 --target $t --out "$T/twice1" >/dev/null
