@@ -98,6 +98,7 @@ int kb_ext_from_report(const kb_diag_report *rep, kb_ext_model *m)
         m->sg_half_window = (m->sg_half_window - 1) / 2;
     else
         m->sg_order = m->sg_half_window = 0;
+    m->nfolds = rep->nfolds;
     m->ngroups = rep->ngroups;
     for (size_t g = 0; g < rep->ngroups; g++) {
         m->group[g].dial_flexion = rep->groups[g].dial_flexion;
@@ -208,6 +209,7 @@ int kb_ext_write(kb_file *f, const char *name, const kb_ext_model *m)
     if (!rc) rc = kb_h5_attr_set_double(x, "k_reset_per_s", m->sw.k_reset);
     if (!rc) rc = kb_h5_attr_set_int(x, "sg_order", m->sg_order);
     if (!rc) rc = kb_h5_attr_set_int(x, "sg_half_window", m->sg_half_window);
+    if (!rc) rc = kb_h5_attr_set_int(x, "n_folds", m->nfolds);
     if (!rc) rc = write_effects(x, m->kind, &m->fx);
     for (size_t g = 0; g < m->ngroups && !rc; g++)
         rc = write_group(x, m->kind, &m->group[g]);
@@ -360,6 +362,11 @@ int kb_ext_read(kb_file *f, const char *name, kb_ext_model *m)
     if (!rc) rc = kb_h5_attr_get_double(x, "k_reset_per_s", &m->sw.k_reset, what);
     if (!rc) rc = kb_h5_attr_get_int(x, "sg_order", &order, what);
     if (!rc) rc = kb_h5_attr_get_int(x, "sg_half_window", &hw, what);
+    if (!rc && kb_h5_attr_exists(x, "n_folds")) {
+        long long nf;
+        if (!(rc = kb_h5_attr_get_int(x, "n_folds", &nf, what)))
+            m->nfolds = (int)nf;
+    }
     if (!rc) {
         m->sg_order = (int)order;
         m->sg_half_window = (int)hw;

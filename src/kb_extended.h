@@ -56,6 +56,9 @@ typedef struct kb_ext_model {
     kb_switch_params sw;   /* switch constants of the extended model */
     kb_ext_effects fx;
     int sg_order, sg_half_window; /* diagnose's velocity estimate (0: not recorded) */
+    int nfolds;            /* > 0: a --folds diagnosis: the effects' parameters are means over
+                              the folds that selected them, the base coefficients those
+                              of the first consensus fold (kneebench-diagnose(1)) */
     double abs_v0;         /* > 0: |v| in the stateless terms smoothed as v tanh(v/abs_v0),
                               as kneebench export --smooth exports it; 0 (as saved): exact */
     size_t ngroups;
