@@ -12,6 +12,8 @@
 # - the checks can fail: a Dahl rate or a lag derivative perturbed is caught;
 # - the sidecar lists the effects with their parameters, the states, what is left out
 #   (mains hum: the sensor's) and why; byte-identical files when exported twice;
+# - a stateless extended model (latch fixed, friction, quadratic damping) to opensim: its
+#   Lepton expression, evaluated independently (export_opensim.py --check), equals C;
 # - MEX (GNU Octave) equals C; MuJoCo after mj_forward equals C (the latch on the knee
 #   actuator's activation, the lag and the Dahl state on force-less actuators' activations);
 #   opensim refuses the stateful model naming its states; bad input: no /diagnoses, a diagnosis without causes, an unknown dial.
@@ -99,7 +101,7 @@ grep -q '"factor": 2.0' "$T/smooth/knee.json" && grep -q "xd tanh(xd/v0)" "$T/sm
     { echo "FAIL: the smoothing is not in the sidecar"; fail=1; }
 
 echo "== exporting twice gives byte-identical files"
-for t in c c-complex mex; do
+for t in c c-complex mex mujoco; do
     ./kneebench-export "$T/c.h5" -q --model extended --dial F090E090 --target $t --out "$T/twice1" >/dev/null
     ./kneebench-export "$T/c.h5" -q --model extended --dial F090E090 --target $t --out "$T/twice2" >/dev/null
 done
@@ -133,6 +135,26 @@ if [ -f /usr/include/mujoco/mujoco.h ]; then
 else
     echo "(MuJoCo not checked: no libmujoco-dev)"
 fi
+
+echo "== a stateless extended model (the latch fixed, friction and quadratic damping) to opensim"
+# made from the saved diagnosis: its stateful causes replaced by stateless ones
+cp "$T/c.h5" "$T/stateless.h5"
+$PY - "$T/stateless.h5" <<'PY'
+import h5py, sys
+with h5py.File(sys.argv[1], "r+") as f:
+    x = f["diagnoses/4phase/extended"]
+    x.attrs["effects"] = "coulomb_friction,quadratic_damping"
+    del x["effects"]
+    e = x.create_group("effects")
+    e.create_group("coulomb_friction").attrs.update({"Fc": 30.0, "vc": 2.5e-3})
+    e.create_group("quadratic_damping").attrs.update(
+        {"q_stance_flexion": 8e4, "q_swing_flexion": 0.0, "q_extension": 2e4, "q_hyperextension": 0.0})
+PY
+o=$T/osim
+for t in opensim c; do
+    ./kneebench-export "$T/stateless.h5" -q --model extended --dial F090E090 --latch 0 --target $t --out "$o" || fail=1
+done
+$PY "$SRC/tests/export_opensim.py" --check "$o" 1 || fail=1
 
 # refusals and bad input: expect STATUS WORDS... -- ARGS
 expect() {
