@@ -1212,12 +1212,13 @@ static void kb_render_mujoco_h(sbuf *b, kb_render *r)
     kb_provenance(b, r, file, "MuJoCo callbacks for the exported knee actuator");
     sb_printf(b,
               "/*\n * The actuator named \"%s\" in %s_actuator.xml (dyntype, biastype \"user\", gain 0) gets\n"
-              " * its force from %s_eval at the hinge's qpos and qvel and its activation, the latch L, from\n"
-              " * dL/dt. MuJoCo integrates act explicitly: with the stiff latch rates (k_set + k_reset = %.6g /s)\n"
+              " * its force from %s_eval at the hinge's qpos and qvel and its activation, %s, from\n"
+              " * its derivative. MuJoCo integrates act explicitly: with the stiff latch rates (k_set + k_reset = %.6g /s)\n"
               " * keep the time step below 2/(k_set + k_reset) or define %s_MJ_EXACT_STEP to return the\n"
               " * rate that makes an Euler step the exact latch step over opt.timestep (as kneebench does).\n"
               " * Other actuators are left to the callbacks installed before (chained).\n */\n",
-              n, n, n, kb_export_switch(r->s).k_set + kb_export_switch(r->s).k_reset, U);
+              n, n, n, r->m.nstate ? r->in_q[3].sym : "none (stateless)",
+              kb_export_switch(r->s).k_set + kb_export_switch(r->s).k_reset, U);
     if (r->m.nstate > 1) {
         char a1[96], a2[96];
         kb_mj_name(r, 1, a1, sizeof a1);
