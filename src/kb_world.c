@@ -521,6 +521,8 @@ struct kb_world {
     double t, t_run;
     double x, v, a, u;     /* u: the command the servo ramps to */
     double u_from, t_cmd;  /* ramp start and time since the command arrived */
+    double p_from, p_to;   /* the ramp before (the setpoint averages over both) */
+    double p_age;          /* time between the previous command and the present one */
     double L, y_lag, force_model, force;
     double w_dahl;           /* hysteresis state */
     double force_model_prev; /* the model force one sample earlier (for the lag) */
@@ -529,23 +531,54 @@ struct kb_world {
     gsl_odeiv2_step *stepper;
 };
 
-/* The command a frame period long ramp: like a controller's command interpolator, the
- * servo's setpoint goes linearly from where it was to each new command over one frame
- * period (first-order hold) instead of jumping (zero-order hold). A jump makes the
- * acceleration jump by wn² Δu at every sample, so the acceleration sampled at the
- * exchanges would differ from the motion's (an inertia effect would then appear as
- * about 0.6 m); with the ramp the acceleration is continuous. */
+/* The command interpolator: like a motion controller's, it never jumps. Each new
+ * command starts a ramp, one frame period T long, from where the ramped path is to the
+ * command (first-order hold), and the servo's setpoint is that path averaged over the
+ * last T (a quadratic B-spline of the commands, T/2 later): its velocity is
+ * continuous. A jump (zero-order hold) makes the acceleration jump by wn² Δu at every
+ * sample; the ramp alone still kinks the setpoint at every sample, so the acceleration
+ * carries a frame-rate sawtooth of about wn² u'' T²/8 that the exchanges sample at the
+ * same phase every time: the recorded inertia force m·a(t_i) was then that of a mass
+ * 1 % lighter than the motion the positions show (an inertia would come out 1 % low
+ * whatever estimates the acceleration; issue 12). The average over T cancels the
+ * sawtooth's frame-rate harmonics (sinc³ instead of sinc² at the images). */
 #define KB_RAMP_T (1.0 / KB_FRAME_RATE_HZ)
 
 struct servo_args {
-    double u_from, u_to, t0; /* ramp: setpoint at time t0 + t after the command */
+    double u_from, u_to, t0; /* present ramp: from u_from to u_to, t0 + t after the command */
+    double p_from, p_to, p_age; /* the ramp before it, begun p_age before the command */
     double wn, zeta, vmax;
 };
 
-static double servo_setpoint(const struct servo_args *s, double t)
+/* Area under a ramp from x0 (at s0) to x1 (at s0 + T, held after) over [a, b]. */
+static double ramp_area(double x0, double x1, double s0, double a, double b)
+{
+    double area = x0 * (b - a), d = x1 - x0, lo = fmax(a, s0 + KB_RAMP_T);
+    if (b > lo)
+        area += d * (b - lo);
+    lo = fmax(a, s0);
+    double hi = fmin(b, s0 + KB_RAMP_T);
+    if (hi > lo)
+        area += d * ((hi - s0) * (hi - s0) - (lo - s0) * (lo - s0)) / (2 * KB_RAMP_T);
+    return area;
+}
+
+/* The ramped path (first-order hold) t0 + t after the present command. */
+static double servo_path(const struct servo_args *s, double t)
 {
     double r = (s->t0 + t) / KB_RAMP_T;
     return r >= 1.0 ? s->u_to : s->u_from + (s->u_to - s->u_from) * r;
+}
+
+/* The setpoint: the path averaged over the last T (before the previous command, when
+ * commands come faster than T, the path is taken as the previous ramp's start). */
+static double servo_setpoint(const struct servo_args *s, double t)
+{
+    double tau = s->t0 + t, a = tau - KB_RAMP_T;
+    double area = ramp_area(s->u_from, s->u_to, 0.0, fmax(a, 0.0), tau);
+    if (a < 0)
+        area += ramp_area(s->p_from, s->p_to, -s->p_age, a, 0.0);
+    return area / KB_RAMP_T;
 }
 
 /* Servo closed loop: xdd = wn² (u − x) − 2 ζ wn xd, a second-order position loop of
@@ -674,8 +707,8 @@ void kb_world_place(kb_world *w, double x)
 {
     const kb_servo_params *s = &w->p.servo;
     x = fmin(fmax(x, s->stroke_min), s->stroke_max);
-    w->x = w->u = w->u_from = x;
-    w->t_cmd = KB_RAMP_T;
+    w->x = w->u = w->u_from = w->p_from = w->p_to = x;
+    w->t_cmd = w->p_age = KB_RAMP_T;
     w->v = w->a = 0.0;
     w->L = 0.0;
     w->w_dahl = 0.0;
@@ -707,8 +740,11 @@ int kb_world_command(kb_world *w, double u)
 {
     const kb_servo_params *s = &w->p.servo;
     double c = fmin(fmax(u, s->stroke_min), s->stroke_max);
-    struct servo_args now = {w->u_from, w->u, w->t_cmd, 0, 0, 0};
-    w->u_from = servo_setpoint(&now, 0.0); /* the ramp starts where the setpoint is */
+    struct servo_args now = {w->u_from, w->u, w->t_cmd, 0, 0, 0, 0, 0, 0};
+    w->p_from = w->u_from;
+    w->p_to = w->u;
+    w->p_age = w->t_cmd;
+    w->u_from = servo_path(&now, 0.0); /* the ramp starts where the path is */
     w->u = c;
     w->t_cmd = 0.0;
     return c != u;
@@ -717,8 +753,8 @@ int kb_world_command(kb_world *w, double u)
 int kb_world_step(kb_world *w, double dt)
 {
     const kb_servo_params *s = &w->p.servo;
-    struct servo_args args = {w->u_from, w->u, w->t_cmd, 2.0 * M_PI * s->bandwidth_hz, s->damping,
-                              s->velocity_max};
+    struct servo_args args = {w->u_from, w->u,      w->t_cmd, w->p_from, w->p_to, w->p_age,
+                              2.0 * M_PI * s->bandwidth_hz, s->damping, s->velocity_max};
     gsl_odeiv2_system sys = {servo_rhs, NULL, 2, &args};
     double y[2] = {w->x, w->v}, yerr[2];
     if (!(dt > 0) || !isfinite(dt))

@@ -79,41 +79,50 @@ static void test_servo(void)
     kb_world_params_clean(&p);
     kb_world_new(&p, &w);
 
-    /* Step command from rest. The setpoint ramps to a new command over one period T
-     * (first-order hold), so the response is (h/T)(r(t) - r(t-T)) with r the textbook
-     * ramp response of xdd = wn²(u-x) - 2 zeta wn xd,
-     *   r(t) = t - 2 zeta/wn + exp(-zeta wn t) (2 zeta/wn cos wd t + (2 zeta² - 1)/wd sin wd t),
-     * whose derivatives are the step and impulse responses (velocity, acceleration).
-     * 1 mm keeps the peak velocity (~0.1 m/s) under the limit. RK4 on 1/8-period
-     * substeps: local error ~(wn h)^5 ≈ 1e-6 relative, so 1e-8 m on a 1 mm step is a
-     * real bound that a wrong wn, zeta, ramp or integrator would break. */
+    /* Step command from rest. The path ramps to a new command over one period T and the
+     * setpoint is that path averaged over T (a quadratic B-spline, kb_world.c), so the
+     * setpoint is (h/T²)(q(t) - 2q(t-T) + q(t-2T)), q(t) = t²/2 for t > 0, and the
+     * response (h/T²)(Q(t) - 2Q(t-T) + Q(t-2T)) with Q the textbook response of
+     * xdd = wn²(u-x) - 2 zeta wn xd to u = t²/2, the integral of the ramp response
+     *   r(t) = t - 2 zeta/wn + exp(-zeta wn t) (2 zeta/wn cos wd t + (2 zeta² - 1)/wd sin wd t);
+     * r and its derivative are Q's velocity and acceleration. 1 mm keeps the peak
+     * velocity (~0.1 m/s) under the limit. RK4 on 1/8-period substeps: local error
+     * ~(wn h)^5 ≈ 1e-6 relative, so 1e-8 m on a 1 mm step is a real bound that a wrong
+     * wn, zeta, interpolator or integrator would break. */
     double wn = 2 * M_PI * p.servo.bandwidth_hz, z = p.servo.damping, wd = wn * sqrt(1 - z * z);
     double x0 = 0.005, step = 0.001, worst = 0, worst_v = 0, worst_a = 0;
     kb_world_place(w, x0);
     kb_world_command(w, x0 + step);
     for (int i = 1; i <= 200; i++) {
+        kb_world_command(w, x0 + step); /* the frame repeats the command every period */
         kb_world_step(w, DT);
         kb_world_get_state(w, &st);
-        double r[2], rv[2], ra[2];
-        for (int k = 0; k < 2; k++) {
-            double t = i * DT - k * DT, e = exp(-z * wn * t);
-            r[k] = t - 2 * z / wn + e * (2 * z / wn * cos(wd * t) + (2 * z * z - 1) / wd * sin(wd * t));
-            rv[k] = 1 - e * (cos(wd * t) + z / sqrt(1 - z * z) * sin(wd * t));
-            ra[k] = e * wn / sqrt(1 - z * z) * sin(wd * t);
+        double Q[3] = {0}, r[3] = {0}, ra[3] = {0};
+        for (int k = 0; k < 3; k++) {
+            double t = i * DT - k * DT, e = exp(-z * wn * t), A = 2 * z / wn, B = (2 * z * z - 1) / wd;
+            double al = z * wn, den = al * al + wd * wd;
+            if (t <= 0)
+                continue;
+            /* integral over [0, t] of e^{-al s}(A cos wd s + B sin wd s) */
+            double ic = (e * (-al * cos(wd * t) + wd * sin(wd * t)) + al) / den;
+            double is = (e * (-al * sin(wd * t) - wd * cos(wd * t)) + wd) / den;
+            Q[k] = t * t / 2 - 2 * z / wn * t + A * ic + B * is;
+            r[k] = t - 2 * z / wn + e * (A * cos(wd * t) + B * sin(wd * t));
+            ra[k] = 1 - e * (cos(wd * t) + z / sqrt(1 - z * z) * sin(wd * t));
         }
-        double g = step / DT;
-        worst = fmax(worst, fabs(st.x - (x0 + g * (r[0] - r[1]))));
-        worst_v = fmax(worst_v, fabs(st.v - g * (rv[0] - rv[1])));
-        worst_a = fmax(worst_a, fabs(st.a - g * (ra[0] - ra[1])));
+        double g = step / (DT * DT);
+        worst = fmax(worst, fabs(st.x - (x0 + g * (Q[0] - 2 * Q[1] + Q[2]))));
+        worst_v = fmax(worst_v, fabs(st.v - g * (r[0] - 2 * r[1] + r[2])));
+        worst_a = fmax(worst_a, fabs(st.a - g * (ra[0] - 2 * ra[1] + ra[2])));
     }
     KB_CHECK_CLOSE(worst, 0, 1e-8, "servo step response vs analytic [m]");
     KB_CHECK_CLOSE(worst_v, 0, 1e-5, "servo step velocity vs analytic [m/s]");
     KB_CHECK_CLOSE(worst_a, 0, 2e-2, "servo step acceleration (state, not differentiated) [m/s2]");
 
-    /* Sinusoid at 5 Hz: the setpoint is the command samples linearly interpolated one
-     * period late, whose fundamental is sinc²(wT/2) e^{-jwT}; so gain |H(jw)| sinc² and
-     * phase arg H(jw) - wT. Sampling images alias back at ~1e-5 relative, hence the
-     * 2e-3 tolerances. */
+    /* Sinusoid at 5 Hz: the setpoint is the command samples interpolated by a quadratic
+     * B-spline 1.5 periods late, whose fundamental is sinc³(wT/2) e^{-1.5jwT}; so gain
+     * |H(jw)| sinc³ and phase arg H(jw) - 1.5 wT. Sampling images alias back at ~1e-5
+     * relative, hence the 2e-3 tolerances. */
     double f = 5.0, w5 = 2 * M_PI * f, T = DT;
     kb_world_place(w, 0.01);
     double sc = 0, ss = 0;
@@ -131,12 +140,12 @@ static void test_servo(void)
     double amp = 2 * sqrt(sc * sc + ss * ss) / 1446 / 0.001, phase = atan2(sc, ss);
     double re = wn * wn - w5 * w5, im = 2 * z * wn * w5;
     double sn = sin(w5 * T / 2) / (w5 * T / 2);
-    double gain = wn * wn / sqrt(re * re + im * im) * sn * sn;
-    double lag = -atan2(im, re) - w5 * T;
+    double gain = wn * wn / sqrt(re * re + im * im) * sn * sn * sn;
+    double lag = -atan2(im, re) - 1.5 * w5 * T;
     KB_CHECK_CLOSE(amp, gain, 2e-3, "servo gain at 5 Hz");
     KB_CHECK_CLOSE(phase, lag, 2e-3, "servo phase at 5 Hz [rad]");
-    /* about a 30 Hz loop: the lag at 5 Hz is 0.236 rad (+ the ramp's 0.087) */
-    KB_CHECK(phase < -0.29 && phase > -0.35, "phase lag at 5 Hz is that of a 30 Hz loop: %g", phase);
+    /* about a 30 Hz loop: the lag at 5 Hz is 0.236 rad (+ the interpolator's 0.130) */
+    KB_CHECK(phase < -0.34 && phase > -0.40, "phase lag at 5 Hz is that of a 30 Hz loop: %g", phase);
 
     /* Velocity limit: a 20 mm step saturates at velocity_max exactly. */
     kb_world_place(w, 0.0);
