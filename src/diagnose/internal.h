@@ -253,6 +253,12 @@ int kbd_folds_wanted(kb_run *const *runs, size_t nruns, const kb_diag_options *o
 int kbd_diagnose_folds(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, int K,
                        kb_diag_report **out);
 
+/* refine.c */
+/* search the last effect of s around *theta, the window following the minimum */
+int kbd_search_follow(ctx *c, spec *s, int mode, double *theta);
+/* se of each searched theta of the final model (NaN: none), from its RSS curvature */
+int kbd_final_theta_se(ctx *c, const spec *model, double sigma2, double infl, double *se);
+
 /* select.c */
 int kbd_select_causes(ctx *c, kb_diag_report *rep, spec *model);
 int kbd_backfit(ctx *c, spec *model);

@@ -84,15 +84,16 @@ int kbd_report_base(ctx *c, kb_diag_report *rep)
     return KB_OK;
 }
 
-/* Final parameters of one cause from the final fit; the inner parameter keeps the
- * standard error found when it was selected (its curvature, or the cross-fit spread). */
-static void final_params(ctx *c, const cand_eval *ce, double sigma2, double infl, kb_diag_effect *cause)
+/* Final parameters of one cause from the final fit; the inner parameter's standard
+ * error th_se comes from the final fit too (refine.c) when it is searched there, else
+ * (cross-fitted) it keeps the one found when it was selected (the cross-fit spread). */
+static void final_params(ctx *c, const cand_eval *ce, double sigma2, double infl, double th_se,
+                         kb_diag_effect *cause)
 {
     const char *thn = kbd_effect(cause->effect)->theta_name;
-    double th_se = NAN;
     char det[96];
     for (int q = 0; q < cause->nparam; q++)
-        if (thn && !strcmp(cause->param[q].name, thn))
+        if (thn && !strcmp(cause->param[q].name, thn) && !isfinite(th_se))
             th_se = cause->param[q].se;
     snprintf(det, sizeof det, "%s", cause->detail);
     kbd_effect_params(c, ce, sigma2, infl, cause);
@@ -103,28 +104,17 @@ static void final_params(ctx *c, const cand_eval *ce, double sigma2, double infl
         snprintf(cause->detail, sizeof cause->detail, "%s", det);
 }
 
-/* theta's standard error as found at selection (the curvature of the fit RSS) */
-static double selected_theta_se(const kb_diag_report *rep, kb_effect e)
-{
-    const char *thn = kbd_effect(e)->theta_name;
-    for (size_t j = 0; thn && j < rep->ncauses; j++)
-        for (int q = 0; rep->causes[j].effect == e && q < rep->causes[j].nparam; q++)
-            if (!strcmp(rep->causes[j].param[q].name, thn))
-                return rep->causes[j].param[q].se;
-    return NAN;
-}
-
 /* The linear coefficients' standard errors with the uncertainty of the searched
- * thetas added (delta method on the profile): se² += (d gamma / d theta)² se_theta²,
- * d gamma / d theta by a central difference of refits at theta +- se_theta / 4. At a
- * fixed theta the least squares' se leaves out that a mass and a lag trade: with a
- * 5 ms lag on the emulator, m moves by 0.9 kg over one se of tau, ten times its
- * fixed-tau se. */
-static int propagate_theta(ctx *c, const kb_diag_report *rep, const spec *model, fitres *fr)
+ * thetas added (delta method on the profile, which for one theta is the Gauss–Newton
+ * variance of the joint fit): se² += (d gamma / d theta)² se_theta², d gamma / d theta
+ * by a central difference of refits at theta +- se_theta / 4, se_theta from the final
+ * model (refine.c). At a fixed theta the least squares' se leaves out that a mass and
+ * a lag trade: with a 5 ms lag on the emulator, m moves by 0.25 kg per 0.1 ms of tau. */
+static int propagate_theta(ctx *c, const double *th_se, const spec *model, fitres *fr)
 {
     for (int i = 0; i < model->n; i++) {
         const effect_ops *ed = kbd_effect(model->a[i].e);
-        double se_th = selected_theta_se(rep, model->a[i].e), th = model->a[i].theta;
+        double se_th = th_se[i], th = model->a[i].theta;
         if (!ed->search || ed->xfit || !(se_th > 0) || !isfinite(se_th))
             continue;
         double h = 0.25 * se_th;
@@ -164,7 +154,8 @@ int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model)
     double sigma2 = fr.rss / (double)(c->nfit_total > 1 ? c->nfit_total - 1 : 1);
     /* (se already inflated by infl below: the propagated part is divided by it) */
     fitres fr_se = fr;
-    if ((rc = propagate_theta(c, rep, model, &fr_se)))
+    double th_se[KB_EFFECT_COUNT];
+    if ((rc = kbd_final_theta_se(c, model, sigma2, infl, th_se)) || (rc = propagate_theta(c, th_se, model, &fr_se)))
         return rc;
     for (int j = 0; j < fr.kz; j++)
         fr.se[j] = sqrt(fr.se[j] * fr.se[j] + (fr_se.se[j] * fr_se.se[j] - fr.se[j] * fr.se[j]) / (infl * infl));
@@ -179,7 +170,7 @@ int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model)
         col += ce.ncol;
         for (size_t j = 0; j < rep->ncauses; j++)
             if (rep->causes[j].effect == model->a[i].e)
-                final_params(c, &ce, sigma2, infl, &rep->causes[j]);
+                final_params(c, &ce, sigma2, infl, th_se[i], &rep->causes[j]);
     }
     kbd_spec_derive(c, model, &dv);
     rep->sw_after = dv.sw;

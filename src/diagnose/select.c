@@ -351,7 +351,8 @@ static int record_round(kb_diag_report *rep, sel_st *st, round_st *rs)
 }
 
 /* Every searched theta of the model again, with the effects named after it in place
- * (each earlier theta in turn, within a factor 1.5 of its value, the others fixed;
+ * (each earlier theta in turn, within a factor 1.5 of its value, the window following
+ * the minimum when it lies at an end (refine.c), the others fixed;
  * the new cause's own theta was just searched with them in). Effects
  * that lead or lag the force trade against each other (inertia m a and a force lag,
  * lag(F) ~ F - tau dF/dt, with F mostly c v): a lag chosen before the inertia was in
@@ -369,15 +370,8 @@ static int refine_thetas(ctx *c, spec *model)
             act mine = s2.a[i];
             memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
             s2.a[s2.n - 1] = mine;
-            double th = mine.theta, rr, cv;
-            search_win win = {0, 0};
-            if (ed->search == SEARCH_LOG)
-                win.lo = fmax(th / 1.5, ed->lo), win.hi = fmin(th * 1.5, ed->hi);
-            /* the hum's grid comes from the residual's periodogram, which no longer has
-             * the hum once it is in: around its own value instead */
-            if (ed->id == KB_EFFECT_MAINS_HUM)
-                win.lo = th - 0.02, win.hi = th + 0.02;
-            int rc = kbd_search(c, &s2, 0, win.hi > win.lo ? &win : NULL, &th, &rr, &cv, NULL);
+            double th = mine.theta;
+            int rc = kbd_search_follow(c, &s2, 0, &th);
             if (rc)
                 return rc;
             model->a[i].theta = th;
@@ -456,10 +450,9 @@ int kbd_backfit(ctx *c, spec *model)
         act mine = s2.a[i];
         memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
         s2.a[s2.n - 1] = mine;
-        double th = mine.theta, rr, cv;
-        search_win win = {fmax(th / 1.5, ed->lo), fmin(th * 1.5, ed->hi)};
+        double th = mine.theta;
         kbd_progress(c, "back-fitting %s with the effects named after it", kb_effect_name(ed->id));
-        int rc = kbd_search(c, &s2, 3, &win, &th, &rr, &cv, NULL);
+        int rc = kbd_search_follow(c, &s2, 3, &th);
         if (rc)
             return rc;
         model->a[i].theta = th;
