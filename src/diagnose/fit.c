@@ -105,14 +105,14 @@ static int weights_for(ctx *c, drun *d, const kb_switch_params *sw, const double
 }
 
 /* Base design A of one run window for the spec's derived changes: the model design on
- * the weights; viscosity_drift scales every phase's damping column by (1 + beta t),
+ * the weights (the damping columns W_p v with the faithful velocity, setup.c); viscosity_drift scales every phase's damping column by (1 + beta t),
  * t from run start, so the drift multiplies whatever c_p the fit finds (SPEC §7);
  * force_lag filters every column (the lag is linear: lag(A b) = lag(A) b). */
 static void base_design(ctx *c, drun *d, const derived *dv, const double *W)
 {
     size_t nw = d->nw;
     const double *t = d->r->time + d->w0;
-    kb_model_design(c->kind, nw, W, d->xs[c->alt] + d->w0, d->v[c->alt] + d->w0, d->A);
+    kb_model_design(c->kind, nw, W, d->xs[c->alt] + d->w0, d->vf[c->alt] + d->w0, d->A);
     if (dv->visc != 0)
         for (size_t i = 0; i < nw; i++)
             for (int p = 0; p < c->np; p++)
@@ -132,7 +132,7 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
     const double *W;
     int rc;
     size_t w0 = d->w0;
-    colin in = {d->nw, w0, d->r->time + w0, d->xs[c->alt] + w0, d->v[c->alt] + w0, d->acc[c->alt] + w0, NULL, c->np};
+    colin in = {d->nw, w0, d->r->time + w0, d->xs[c->alt] + w0, d->v[c->alt] + w0, d->af[c->alt] + w0, NULL, c->np};
 
     kbd_spec_derive(c, s, &dv);
     if ((rc = weights_for(c, d, &dv.sw, &W)))

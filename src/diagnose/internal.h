@@ -101,6 +101,8 @@ typedef struct drun {
     int gait;             /* 1: gait cycles; 0: one record (imported) */
     size_t n;             /* whole run */
     double *xs[2], *v[2], *acc[2]; /* smoothed position, velocity, acceleration per estimate */
+    double *vf[2], *af[2]; /* the same, faithful (degree 8) where the window allows: for
+                              the regressors linear in them (setup.c) */
     size_t w0, nw;        /* work window [w0, w0 + nw) */
     size_t m0, m1;        /* a record (not gait cycles): the span in motion, rest at
                              its start and end left out of fit and evaluation */

@@ -18,6 +18,10 @@ static void drun_free(drun *d)
         free(d->xs[k]);
         free(d->v[k]);
         free(d->acc[k]);
+        if (d->vf[k] != d->v[k])
+            free(d->vf[k]);
+        if (d->af[k] != d->acc[k])
+            free(d->af[k]);
     }
     free(d->Wdef[0]);
     free(d->sel);
@@ -110,6 +114,36 @@ static void motion_span(drun *d, size_t widen)
     d->m1 = b + widen < n - 1 ? b + widen : n - 1;
     if (!(hi > lo))
         d->m0 = 0, d->m1 = n - 1;
+}
+
+/* The velocity and acceleration that enter the regressors linear in them (the damping
+ * columns W_p v, the inertia's a) come from degree 8 over the same window, the
+ * smoothed position, the phase weights, the latch and the other effects' columns from
+ * the smoother estimate (degree 6). Why two: a linear regressor's estimation error is
+ * a bias in proportion to the signal, and degree 6 over 15 samples gives the servo's
+ * 30 Hz motion 3 % too little velocity and 2 % too little acceleration (degree 8: 0.2
+ * and 0.1 %); with a force lag beside an inertia that made m 1 % low and tau 0.5 % low
+ * on the emulator (issue 12). A switch function of the velocity (the phase weights,
+ * tanh(v/vc), the Dahl state) needs little noise near v = 0 instead, where degree 8's
+ * 1.6 times larger velocity noise named a Dahl hysteresis beside a hidden friction.
+ * Below 15 samples degree 8 would barely smooth: the same estimate is used; and so it
+ * is for the second estimate (k = 1, the stability test), which is to differ from the
+ * first in how it smooths: with degree 8 in both, a Dahl hysteresis standing in for a
+ * hidden friction (1/rho of 4 um) passed it. */
+static int faithful_estimate(drun *d, int k, const kb_sg_params *p)
+{
+    kb_sg_params pf = *p;
+    pf.order = KB_SG_ORDER_DEFAULT;
+    if (k == 1 || p->order >= pf.order || p->half_window < KB_SG_HALF_WINDOW_DEFAULT) {
+        d->vf[k] = d->v[k];
+        d->af[k] = d->acc[k];
+        return KB_OK;
+    }
+    d->vf[k] = malloc(sizeof(double) * d->n);
+    d->af[k] = malloc(sizeof(double) * d->n);
+    if (!d->vf[k] || !d->af[k])
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    return kb_signal_sg(d->n, d->r->time, 0, d->r->position, &pf, NULL, d->vf[k], d->af[k]);
 }
 
 /* Roles: the named run held out (--validate), or the other cadences; the normal
@@ -227,6 +261,8 @@ static int prepare_runs(ctx *c, const kb_diag_options *opt)
             if (!d->xs[k] || !d->v[k] || !d->acc[k])
                 return kb_error(KB_ENOMEM, "diagnose: out of memory");
             if ((rc = kb_signal_sg(d->n, d->r->time, 0, d->r->position, &p, d->xs[k], d->v[k], d->acc[k])))
+                return kb_error_prefix(rc, "run %s: ", d->r->info.id);
+            if ((rc = faithful_estimate(d, k, &p)))
                 return kb_error_prefix(rc, "run %s: ", d->r->info.id);
             if (r == 0 || !c->nfit_total) {
                 if (k == 0)
