@@ -6,8 +6,11 @@ force lag tau, drawn per seed, diagnose must name both, the mean relative error 
 over the seeds must be within 3 % (no bias), and the stated 95 % interval
 (m +- 1.96 se) must cover the true m in at least 80 % of the seeds (about 95 %
 expected; 80 % is the lower end of what 20 seeds of a 95 % interval give, p ~ 0.02).
-Seeds: KB_COVERAGE_SEEDS (default 20), master seed KB_COVERAGE_SEED. Slow (a
-campaign per seed): run by `make bench`, not `make check`."""
+Seeds: KB_COVERAGE_SEEDS (default 20), master seed KB_COVERAGE_SEED; dial settings
+per campaign KB_COVERAGE_DIALS (default 2); the bias tolerance KB_COVERAGE_BIAS_TOL
+(default 0.03) and the least share covered KB_COVERAGE_MIN_COVER (default 0.8). Slow
+(a campaign per seed): 20 seeds run by `make bench`; a short version
+(tests/diagnose_coverage_quick.sh) by `make check`."""
 import json
 import os
 import random
@@ -32,6 +35,9 @@ def main():
         return 1
     rng = random.Random(int(os.environ.get("KB_COVERAGE_SEED", "20261216")))
     nseeds = int(os.environ.get("KB_COVERAGE_SEEDS", "20"))
+    ndials = int(os.environ.get("KB_COVERAGE_DIALS", "2"))
+    bias_tol = float(os.environ.get("KB_COVERAGE_BIAS_TOL", "0.03"))
+    min_cover = float(os.environ.get("KB_COVERAGE_MIN_COVER", "0.8"))
     rel, cover, tau_rel, fails = [], 0, [], []
     print("| seed | m | tau [ms] | m found | se | covered | tau found [ms] | causes |")
     print("|---|---|---|---|---|---|---|---|")
@@ -45,7 +51,7 @@ def main():
                     % (seed, rng.uniform(2, 6), m, tau))
         camp = os.path.join(work, "c.h5")
         if (run([os.path.join(B, "tests/kb-plan-subset"), os.path.join(prof, "profiles.h5"), plan] +
-                rng.sample(DIALS, 2)).returncode or
+                rng.sample(DIALS, ndials)).returncode or
                 run([os.path.join(B, "kneebench-frame"), "--generate", camp, "--plan", plan, "--world",
                      world]).returncode):
             fails.append("seed %d: campaign not made" % seed)
@@ -75,9 +81,11 @@ def main():
         bias = sum(rel) / len(rel)
         print("m: mean relative error %+.2f %%, 95 %% interval covers the truth in %d of %d seeds; "
               "tau: mean relative error %+.2f %%" % (100 * bias, cover, len(rel), 100 * sum(tau_rel) / len(tau_rel)))
-        if abs(bias) > 0.03:
+        sd = (sum((r - bias) ** 2 for r in rel) / max(1, len(rel) - 1)) ** 0.5
+        print("m: spread of the relative error over the seeds (sd) %.2f %%" % (100 * sd))
+        if abs(bias) > bias_tol:
             fails.append("m biased by %+.1f %%" % (100 * bias))
-        if cover < 0.8 * len(rel):
+        if cover < min_cover * len(rel):
             fails.append("coverage %d of %d" % (cover, len(rel)))
     for f in fails:
         print("FAIL:", f)

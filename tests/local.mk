@@ -90,6 +90,8 @@ KB_TESTS += tests/diagnose_emps.py
 EXTRA_DIST += tests/diagnose_emps.py
 KB_TESTS += tests/diagnose_mr.py
 EXTRA_DIST += tests/diagnose_mr.py tests/diagnose_coverage.py
+KB_TESTS += tests/diagnose_coverage_quick.sh
+EXTRA_DIST += tests/diagnose_coverage_quick.sh
 
 # ---- fault tests: the fault matrix of docs/RELIABILITY.md ----
 # libenospc.so: LD_PRELOAD shim that fills the disk on demand (tests/enospc_preload.c).
