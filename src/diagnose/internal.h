@@ -105,6 +105,8 @@ typedef struct drun {
     int gait;             /* 1: gait cycles; 0: one record (imported) */
     size_t n;             /* whole run */
     double *xs[2], *v[2], *acc[2]; /* smoothed position, velocity, acceleration per estimate */
+    double *vf[2], *af[2]; /* the same, faithful (degree 8) where the window allows: for
+                              the regressors linear in them (setup.c) */
     size_t w0, nw;        /* work window [w0, w0 + nw) */
     size_t m0, m1;        /* a record (not gait cycles): the span in motion, rest at
                              its start and end left out of fit and evaluation */
@@ -256,6 +258,12 @@ int kbd_invariance(ctx *c, const spec *base, const cand_eval *ce, const kb_diag_
 int kbd_folds_wanted(kb_run *const *runs, size_t nruns, const kb_diag_options *opt);
 int kbd_diagnose_folds(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, int K,
                        kb_diag_report **out);
+
+/* refine.c */
+/* search the last effect of s around *theta, the window following the minimum */
+int kbd_search_follow(ctx *c, spec *s, int mode, double *theta);
+/* se of each searched theta of the final model (NaN: none), from its RSS curvature */
+int kbd_final_theta_se(ctx *c, const spec *model, double sigma2, double infl, double *se);
 
 /* select.c */
 int kbd_select_causes(ctx *c, kb_diag_report *rep, spec *model);
