@@ -360,7 +360,7 @@ static int predict_ext(const kb_ext_model *em, const kb_export_spec *s, int wide
         m.sw = kb_export_switch(s);
         m.abs_v0 = m.sw.v0;
     }
-    rc = kb_ext_predict(&m, s->coef, KB_EXT_KNEE, p->n, 0, p->t, p->x, p->v, p->a, q->F, q->L, NULL, NULL);
+    rc = kb_ext_predict(&m, s->coef, KB_EXT_KNEE, p->n, 0, p->t, p->x, p->v, NULL, p->a, q->F, q->L, NULL, NULL);
     for (size_t i = 0; i < p->n && !rc; i++) {
         if ((rc = kb_geometry_theta(&s->geom, p->x[i], &q->th[i])))
             kb_error_prefix(rc, "run %s, sample %zu: ", p->info.id, i);
@@ -598,7 +598,7 @@ static int write_reference_ext(const char *path, const campaign *c, const kb_ext
         int ok = 1;
         for (int j = 0; j < 5; j++)
             ok &= (v[j] = malloc(sizeof(double) * p->n)) != NULL;
-        rc = ok ? kb_ext_predict(m, s->coef, KB_EXT_KNEE, p->n, 0, p->t, p->x, p->v, p->a, v[0], v[1], v[2], v[3])
+        rc = ok ? kb_ext_predict(m, s->coef, KB_EXT_KNEE, p->n, 0, p->t, p->x, p->v, NULL, p->a, v[0], v[1], v[2], v[3])
                 : kb_error(KB_ENOMEM, "out of memory");
         for (size_t i = 0; i < p->n && !rc; i++) {
             double th;

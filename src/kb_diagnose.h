@@ -218,6 +218,9 @@ typedef struct kb_diag_report {
     int gait;                    /* some evaluated run is gait cycles (bins mean something) */
     kb_switch_params sw_after;   /* switch constants of the extended model */
     char velocity_method[96];
+    int sg_order, sg_half_window; /* that estimate: the phase weights, the effects' columns */
+    int sg_order_linear;         /* its degree in the regressors linear in v or a (damping
+                                    c_p v, inertia m a) */
     char heldout_desc[96];       /* "slow and fast cadences" | "run X" */
     int nblocks;                 /* bootstrap blocks in the held-out set */
     double heldout_var;          /* held-out force variance [N²] (for explained shares) */

@@ -94,10 +94,9 @@ int kb_ext_from_report(const kb_diag_report *rep, kb_ext_model *m)
         for (int k = 0; k < e->nparam; k++)
             fx_set(m->kind, &m->fx, e->effect, e->param[k].name, e->param[k].value);
     }
-    if (sscanf(rep->velocity_method, "Savitzky-Golay degree %d over %d samples", &m->sg_order, &m->sg_half_window) == 2)
-        m->sg_half_window = (m->sg_half_window - 1) / 2;
-    else
-        m->sg_order = m->sg_half_window = 0;
+    m->sg_order = rep->sg_order;
+    m->sg_half_window = rep->sg_half_window;
+    m->sg_order_linear = rep->sg_order_linear;
     m->nfolds = rep->nfolds;
     m->ngroups = rep->ngroups;
     for (size_t g = 0; g < rep->ngroups; g++) {
@@ -209,6 +208,7 @@ int kb_ext_write(kb_file *f, const char *name, const kb_ext_model *m)
     if (!rc) rc = kb_h5_attr_set_double(x, "k_reset_per_s", m->sw.k_reset);
     if (!rc) rc = kb_h5_attr_set_int(x, "sg_order", m->sg_order);
     if (!rc) rc = kb_h5_attr_set_int(x, "sg_half_window", m->sg_half_window);
+    if (!rc) rc = kb_h5_attr_set_int(x, "sg_order_linear", m->sg_order_linear);
     if (!rc) rc = kb_h5_attr_set_int(x, "n_folds", m->nfolds);
     if (!rc) rc = write_effects(x, m->kind, &m->fx);
     for (size_t g = 0; g < m->ngroups && !rc; g++)
@@ -367,6 +367,12 @@ int kb_ext_read(kb_file *f, const char *name, kb_ext_model *m)
         if (!(rc = kb_h5_attr_get_int(x, "n_folds", &nf, what)))
             m->nfolds = (int)nf;
     }
+    if (!rc && kb_h5_attr_exists(x, "sg_order_linear")) { /* older files: one degree */
+        long long ol;
+        if (!(rc = kb_h5_attr_get_int(x, "sg_order_linear", &ol, what)))
+            m->sg_order_linear = (int)ol;
+    } else
+        m->sg_order_linear = (int)order;
     if (!rc) {
         m->sg_order = (int)order;
         m->sg_half_window = (int)hw;
@@ -392,13 +398,13 @@ int kb_ext_read(kb_file *f, const char *name, kb_ext_model *m)
 /* The cylinder's force at one sample before the lag: base with the drift of its damping
  * (what = KB_EXT_ALL), then the effects in the order of kb_extended.h. */
 static double cylinder_force(const kb_ext_model *m, const double *coef, int what, const double *W, double t, double x,
-                             double v, double a, double w)
+                             double v, double vd, double a, double w)
 {
     const kb_ext_effects *fx = &m->fx;
     int np = kb_model_nphases(m->kind);
     double drift = what == KB_EXT_ALL && (fx->present & (1u << KB_EFFECT_VISCOSITY)) ? 1.0 + fx->beta * t : 1.0, F = 0;
     for (int p = 0; p < np; p++)
-        F += W[p] * (coef[3 * p] * drift * v + coef[3 * p + 1] * x + coef[3 * p + 2]);
+        F += W[p] * (coef[3 * p] * drift * vd + coef[3 * p + 1] * x + coef[3 * p + 2]);
     if (fx->present & (1u << KB_EFFECT_COULOMB))
         F += fx->Fc * tanh(v / fx->vc);
     double av = m->abs_v0 > 0 ? v * tanh(v / m->abs_v0) : fabs(v);
@@ -430,7 +436,8 @@ static double sensor_force(const kb_ext_effects *fx, double t)
 }
 
 int kb_ext_predict(const kb_ext_model *m, const double *coef, int what, size_t n, size_t i0, const double *t,
-                   const double *x, const double *v, const double *a, double *F, double *L, double *w, double *y)
+                   const double *x, const double *v, const double *vd, const double *a, double *F, double *L,
+                   double *w, double *y)
 {
     int np = kb_model_nphases(m->kind), lag = (m->fx.present & (1u << KB_EFFECT_FORCE_LAG)) && m->fx.tau_lag > 0;
     int dahl = (m->fx.present & (1u << KB_EFFECT_HYSTERESIS)) != 0;
@@ -442,7 +449,8 @@ int kb_ext_predict(const kb_ext_model *m, const double *coef, int what, size_t n
     for (size_t i = 0; i < n && !rc; i++) {
         if (dahl && i > 0)
             wd = kb_dahl_step(wd, x[i] - x[i - 1], m->fx.rho);
-        double u = cylinder_force(m, coef, what, W + i * (size_t)np, t[i], x[i], v[i], a ? a[i] : 0, wd);
+        double u = cylinder_force(m, coef, what, W + i * (size_t)np, t[i], x[i], v[i], vd ? vd[i] : v[i], a ? a[i] : 0,
+                                  wd);
         if (!lag || i <= i0)
             yl = u;
         else { /* kbd_lag_filter's step, the same operations */

@@ -56,6 +56,7 @@ typedef struct kb_ext_model {
     kb_switch_params sw;   /* switch constants of the extended model */
     kb_ext_effects fx;
     int sg_order, sg_half_window; /* diagnose's velocity estimate (0: not recorded) */
+    int sg_order_linear;   /* its degree for the damping and inertia regressors */
     int nfolds;            /* > 0: a --folds diagnosis: the effects' parameters are means over
                               the folds that selected them, the base coefficients those
                               of the first consensus fold (kneebench-diagnose(1)) */
@@ -94,10 +95,12 @@ enum {
  * settled (y = F), with the input linear between samples (kbd_lag_filter: the exact
  * solution of dy/dt = (F - y)/tau for a piecewise linear F); before i0 F is unlagged.
  * Out (each n long, may be NULL but F): F, latch L, Dahl state w, lagged force y (= F
- * without the sensor terms). */
+ * without the sensor terms). vd: the velocity of the damping terms c_p v (NULL: v);
+ * diagnose estimates it, and a, with degree sg_order_linear (kneebench-diagnose(1)),
+ * a simulator has one velocity and passes NULL. */
 int kb_ext_predict(const kb_ext_model *m, const double *coef, int what, size_t n, size_t i0, const double *t,
-                   const double *x, const double *v, const double *a, double *F, double *L, double *w,
-                   double *y);
+                   const double *x, const double *v, const double *vd, const double *a, double *F, double *L,
+                   double *w, double *y);
 
 #ifdef __cplusplus
 }

@@ -33,14 +33,16 @@ static double compare_run(const kb_ext_model *m, const kb_diag_report *rep, size
     const kb_ext_group *g = NULL;
     size_t n = run->n;
     double *x = malloc(sizeof(double) * n), *v = malloc(sizeof(double) * n), *a = malloc(sizeof(double) * n),
-           *F = malloc(sizeof(double) * n), err = 0, Fmax = 0;
-    kb_sg_params sg = {m->sg_order, m->sg_half_window};
+           *vd = malloc(sizeof(double) * n), *F = malloc(sizeof(double) * n), err = 0, Fmax = 0;
+    kb_sg_params sg = {m->sg_order, m->sg_half_window}, sgl = {m->sg_order_linear, m->sg_half_window};
     int rc = kb_ext_find_group(m, run->info.dial_flexion, run->info.dial_extension, &g);
     KB_CHECK(rc == KB_OK, "group of run %s: %s", run->info.id, kb_strerror(rc));
     if (!rc)
-        rc = kb_signal_sg(n, run->time, 0, run->position, &sg, x, v, a);
+        rc = kb_signal_sg(n, run->time, 0, run->position, &sg, x, v, NULL);
+    if (!rc) /* the damping and inertia regressors' estimate (kb_diag_report) */
+        rc = kb_signal_sg(n, run->time, 0, run->position, &sgl, NULL, vd, a);
     if (!rc)
-        rc = kb_ext_predict(m, g->coef, KB_EXT_ALL, n, R->w0, run->time, x, v, a, F, NULL, NULL, NULL);
+        rc = kb_ext_predict(m, g->coef, KB_EXT_ALL, n, R->w0, run->time, x, v, vd, a, F, NULL, NULL, NULL);
     KB_CHECK(rc == KB_OK, "predict run %s: %s", run->info.id, kb_strerror(rc));
     for (size_t k = 0, i = R->w0; !rc && k < R->n; k++) {
         while (i < n && run->time[i] != R->time[k])
@@ -51,7 +53,7 @@ static double compare_run(const kb_ext_model *m, const kb_diag_report *rep, size
         err = fmax(err, fabs(F[i] - R->extended[k]));
         Fmax = fmax(Fmax, fabs(R->extended[k]));
     }
-    free(x), free(v), free(a), free(F);
+    free(x), free(v), free(a), free(vd), free(F);
     return Fmax > 0 ? err / Fmax : INFINITY;
 }
 
@@ -135,7 +137,8 @@ int main(void)
     printf("causes:");
     for (size_t i = 0; i < rep->ncauses; i++)
         printf(" %s", kb_effect_name(rep->causes[i].effect));
-    printf("; velocity SG degree %d, half window %d\n", m.sg_order, m.sg_half_window);
+    printf("; velocity SG degree %d (damping and inertia %d), half window %d\n", m.sg_order, m.sg_order_linear,
+           m.sg_half_window);
     KB_CHECK(m.fx.present & (1u << KB_EFFECT_FORCE_LAG), "the force lag is among the causes (a state to test)");
     KB_CHECK(m.sg_order > 0 && m.sg_half_window > 0, "diagnose's velocity estimate recorded");
     for (size_t r = 0; r < n; r++) {

@@ -162,6 +162,7 @@ struct ctx {
     double t_max;         /* longest run time of the evaluated runs [s] */
     char msg[256];
     char vdesc[96];
+    int sg_order, sg_half, sg_order_linear; /* the velocity estimate said in vdesc */
 };
 
 typedef struct fitres {

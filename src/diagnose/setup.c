@@ -265,9 +265,15 @@ static int prepare_runs(ctx *c, const kb_diag_options *opt)
             if ((rc = faithful_estimate(d, k, &p)))
                 return kb_error_prefix(rc, "run %s: ", d->r->info.id);
             if (r == 0 || !c->nfit_total) {
-                if (k == 0)
+                if (k == 0) {
+                    c->sg_order = p.order, c->sg_half = p.half_window;
+                    c->sg_order_linear = d->vf[0] != d->v[0] ? KB_SG_ORDER_DEFAULT : p.order;
                     snprintf(c->vdesc, sizeof c->vdesc, "Savitzky-Golay degree %d over %d samples (%.1f ms)",
                              p.order, 2 * p.half_window + 1, 1e3 * (2 * p.half_window) / rate);
+                    if (c->sg_order_linear != p.order)
+                        snprintf(c->vdesc + strlen(c->vdesc), sizeof c->vdesc - strlen(c->vdesc),
+                                 "; degree %d in the damping and inertia regressors", c->sg_order_linear);
+                }
             }
         }
         /* selection and window */
