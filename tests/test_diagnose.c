@@ -122,7 +122,8 @@ static void test_grid_brent(void)
 static void test_projection(void)
 {
     enum { M = 41, NB = 3 };
-    double A[M * NB], U[M * NB], work[M * NB], s[NB], vt[NB * NB], y[M], yt[M], r[M], mean = 0;
+    double A[M * NB], U[M * NB], s[NB], vt[NB * NB], scale[NB], y[M], yt[M], r[M], mean = 0;
+    kbd_svd w;
     for (int i = 0; i < M; i++) {
         double t = -1 + 2.0 * i / (M - 1);
         r[i] = 1.5 * t * t;
@@ -134,9 +135,12 @@ static void test_projection(void)
         A[i * NB] = 1, A[i * NB + 1] = t, A[i * NB + 2] = 2 * t; /* third column = 2 x second */
         y[i] = 2 + 3 * t + r[i];
     }
-    int rank = kbd_orth_basis(M, NB, A, work, s, vt, U);
+    KB_CHECK(kbd_svd_init(&w, M, NB) == 0, "SVD workspace");
+    int rank = kbd_orth_basis(&w, M, NB, A, U, s, vt, scale);
+    kbd_svd_free(&w);
     KB_CHECK(rank == 2, "rank of [1, t, 2t] is 2 (%d)", rank);
-    kbd_project_off(M, NB, rank, U, y, yt);
+    KB_CHECK_CLOSE(scale[1], sqrt(M * (M + 1) / (3.0 * (M - 1))), 1e-12, "column norm of t");
+    kbd_project_off(M, rank, U, y, yt);
     double err = 0;
     for (int i = 0; i < M; i++)
         err = fmax(err, fabs(yt[i] - r[i]));

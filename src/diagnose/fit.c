@@ -3,6 +3,7 @@
  * shared effect coefficients, predictions, and the statistics of a fit. */
 #include <lapacke.h>
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "internal.h"
@@ -155,41 +156,118 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
     return KB_OK;
 }
 
-int kbd_orth_basis(size_t m, int nb, const double *A, double *a_work, double *s_work, double *vt_work,
-                   double *U)
+int kbd_svd_init(kbd_svd *w, size_t m_max, int nb_max)
 {
-    double scale[3 * KB_MODEL_MAX_PHASES + KZ_MAX];
+    double q = 0;
+    memset(w, 0, sizeof *w);
+    if (m_max < (size_t)nb_max)
+        m_max = (size_t)nb_max;
+    lapack_int info = LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'S', (lapack_int)m_max, nb_max, NULL,
+                                          (lapack_int)m_max, NULL, NULL, (lapack_int)m_max, NULL, nb_max, &q,
+                                          -1, NULL);
+    w->m_max = m_max;
+    w->nb_max = nb_max;
+    w->lwork = info == 0 ? (size_t)q + 1 : 0;
+    w->a = malloc(sizeof(double) * m_max * (size_t)nb_max);
+    w->work = malloc(sizeof(double) * (w->lwork ? w->lwork : 1));
+    w->iwork = malloc(sizeof(lapack_int) * 8 * (size_t)nb_max);
+    if (info != 0 || !w->a || !w->work || !w->iwork) {
+        kbd_svd_free(w);
+        return -1;
+    }
+    return 0;
+}
+
+void kbd_svd_free(kbd_svd *w)
+{
+    free(w->a);
+    free(w->work);
+    free(w->iwork);
+    memset(w, 0, sizeof *w);
+}
+
+int kbd_orth_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *s, double *vt,
+                   double *scale)
+{
+    if (m > w->m_max || nb > w->nb_max || (size_t)nb > m)
+        return -1;
     for (int j = 0; j < nb; j++) {
         double ss = 0;
         for (size_t i = 0; i < m; i++)
             ss += A[i * nb + j] * A[i * nb + j];
         scale[j] = ss > 0 ? sqrt(ss) : 1.0;
     }
-    for (size_t i = 0; i < m; i++)
-        for (int j = 0; j < nb; j++)
-            a_work[i * nb + j] = A[i * nb + j] / scale[j];
-    lapack_int info =
-        LAPACKE_dgesdd(LAPACK_ROW_MAJOR, 'S', (lapack_int)m, nb, a_work, nb, s_work, U, nb, vt_work, nb);
+    for (int j = 0; j < nb; j++)
+        for (size_t i = 0; i < m; i++)
+            w->a[j * m + i] = A[i * nb + j] / scale[j];
+    lapack_int info = LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'S', (lapack_int)m, nb, w->a, (lapack_int)m, s, U,
+                                          (lapack_int)m, vt, nb, w->work, (lapack_int)w->lwork, w->iwork);
     if (info != 0)
         return -1;
     int rank = 0;
     for (int j = 0; j < nb; j++)
-        if (s_work[j] > 1e-10 * s_work[0])
+        if (s[j] > 1e-10 * s[0])
             rank++;
     return rank;
 }
 
-void kbd_project_off(size_t m, int ld, int r, const double *U, const double *y, double *yt)
+void kbd_project_off(size_t m, int r, const double *U, const double *y, double *yt)
 {
     if (yt != y)
         memcpy(yt, y, sizeof(double) * m);
     for (int k = 0; k < r; k++) {
+        const double *u = U + (size_t)k * m;
         double dot = 0;
         for (size_t i = 0; i < m; i++)
-            dot += U[i * ld + k] * y[i];
+            dot += u[i] * y[i];
         for (size_t i = 0; i < m; i++)
-            yt[i] -= dot * U[i * ld + k];
+            yt[i] -= dot * u[i];
     }
+}
+
+/* Base coefficients of group g for the force r on its fit rows, from the SVD that
+ * base_projection keeps (A D^-1 = U S V^T): the minimum-norm solution over the kept
+ * singular values, D^-1 V S^-1 U^T r, and se_j = sigma sqrt(sum_k V_jk^2 / s_k^2) / d_j
+ * (NaN for a column with weight in the null space) -- kb_lsq_solve's formulas
+ * (kb_regress.c) on the SVD it would compute again, identically, for every
+ * prediction. */
+static int group_solve(dgroup *g, int nb, const double *r)
+{
+    size_t m = g->nfit;
+    double tmp[NB_MAX], rss = 0;
+    for (size_t i = 0; i < m; i++)
+        if (!isfinite(r[i]))
+            return kb_error(KB_ENUMERIC, "dial setting F%03dE%03d: force row %zu is not finite", g->df, g->de, i);
+    for (int k = 0; k < g->rank; k++) {
+        const double *u = g->U + (size_t)k * m;
+        double d = 0;
+        for (size_t i = 0; i < m; i++)
+            d += u[i] * r[i];
+        tmp[k] = d / g->s[k];
+    }
+    for (int j = 0; j < nb; j++) {
+        double cj = 0;
+        for (int k = 0; k < g->rank; k++)
+            cj += g->vt[j * nb + k] * tmp[k];
+        g->beta[j] = cj / g->scale[j];
+    }
+    for (size_t i = 0; i < m; i++) {
+        double f = 0;
+        for (int j = 0; j < nb; j++)
+            f += g->A[i * nb + j] * g->beta[j];
+        rss += (r[i] - f) * (r[i] - f);
+    }
+    double sigma = m > (size_t)g->rank ? sqrt(rss / (double)(m - (size_t)g->rank)) : NAN;
+    for (int j = 0; j < nb; j++) {
+        double kept = 0, var = 0;
+        for (int k = 0; k < g->rank; k++) {
+            double v = g->vt[j * nb + k];
+            kept += v * v;
+            var += v * v / (g->s[k] * g->s[k]);
+        }
+        g->se[j] = 1.0 - kept > 1e-6 ? NAN : sigma * sqrt(var) / g->scale[j];
+    }
+    return KB_OK;
 }
 
 /* The selected samples of the fit runs, group by group: with kz = 0 the base design A
@@ -244,11 +322,11 @@ static int base_projection(ctx *c, const spec *s)
         if (g->nfit < (size_t)nb)
             return kb_error(KB_EINVAL, "dial setting F%03dE%03d: %zu fit samples for %d coefficients",
                             g->df, g->de, g->nfit, nb);
-        g->rank = kbd_orth_basis(g->nfit, nb, g->A, c->svd_a, c->svd_s, c->svd_vt, g->U);
+        g->rank = kbd_orth_basis(&c->svd, g->nfit, nb, g->A, g->U, g->s, g->vt, g->scale);
         if (g->rank < 0)
             return kb_error(KB_ENUMERIC, "dial setting F%03dE%03d: SVD of the base design failed", g->df,
                             g->de);
-        kbd_project_off(g->nfit, nb, g->rank, g->U, g->y, g->yt);
+        kbd_project_off(g->nfit, g->rank, g->U, g->y, g->yt);
     }
     c->cache_valid = 1;
     c->cache_dv = dv;
@@ -261,7 +339,7 @@ static int base_projection(ctx *c, const spec *s)
  * and each column's R² on the base design and the other columns), fit RSS. */
 int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
 {
-    int rc, kz = kbd_spec_kz(c, s), nb = c->nb;
+    int rc, kz = kbd_spec_kz(c, s);
     memset(fr, 0, sizeof *fr);
     fr->kz = kz;
     if (kz > KZ_MAX)
@@ -301,14 +379,16 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
             memcpy(c->Zt + (N + i) * kz, g->Z + i * kz, sizeof(double) * kz);
             c->yt[N + i] = g->yt[i];
         }
-        for (int k = 0; k < g->rank; k++)
+        for (int k = 0; k < g->rank; k++) {
+            const double *u = g->U + (size_t)k * m;
             for (int j = 0; j < kz; j++) {
                 double dot = 0;
                 for (size_t i = 0; i < m; i++)
-                    dot += g->U[i * nb + k] * g->Z[i * kz + j];
+                    dot += u[i] * g->Z[i * kz + j];
                 for (size_t i = 0; i < m; i++)
-                    c->Zt[(N + i) * kz + j] -= dot * g->U[i * nb + k];
+                    c->Zt[(N + i) * kz + j] -= dot * u[i];
             }
+        }
         N += m;
     }
     kb_lsq_info info;
@@ -360,8 +440,8 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
 int kbd_predict(ctx *c, const spec *s, const fitres *fr, int heldout_only)
 {
     int rc, kz = fr->kz, nb = c->nb;
-    kb_lsq_info info;
-    /* base_projection left the fit rows of A_g, y_g (and fit_spec Z_g) in place */
+    /* base_projection left the fit rows of A_g, y_g, their SVD (and fit_spec Z_g) in
+     * place */
     for (size_t gi = 0; gi < c->ngroups; gi++) {
         dgroup *g = &c->g[gi];
         if (g->nfit == 0)
@@ -372,10 +452,8 @@ int kbd_predict(ctx *c, const spec *s, const fitres *fr, int heldout_only)
                 r -= g->Z[i * kz + j] * fr->gamma[j];
             c->tmp[i] = r;
         }
-        rc = kb_lsq_solve(c->lsq, g->nfit, (size_t)nb, g->A, c->tmp, 0, g->beta, g->se, &info);
-        if (rc && rc != KB_ERANK)
+        if ((rc = group_solve(g, nb, c->tmp)))
             return rc;
-        kb_error_clear();
     }
     for (size_t r = 0; r < c->nruns; r++) {
         drun *d = &c->runs[r];

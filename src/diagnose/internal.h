@@ -23,17 +23,30 @@
 #define KB_DIAG_INTERNAL_H
 
 #include <gsl/gsl_rng.h>
+#include <lapacke.h>
 #include <stddef.h>
 
 #include "kb_diagnose.h"
 
 #define KZ_MAX 16
+#define NB_MAX (3 * KB_MODEL_MAX_PHASES)
 #define ROLE_UNUSED 0
 #define ROLE_FIT 1
 #define ROLE_HELDOUT 2
 #define ROLE_OTHER 3
 
 typedef struct ctx ctx;
+
+/* Workspace of LAPACK's dgesdd for thin SVDs of up to m_max x nb_max matrices,
+ * allocated once (LAPACKE_dgesdd allocates and transposes on every call, which was a
+ * fifth of diagnose's time). */
+typedef struct kbd_svd {
+    size_t m_max;
+    int nb_max;
+    double *a, *work;     /* column-major copy of the scaled matrix; dgesdd's work */
+    size_t lwork;
+    lapack_int *iwork;
+} kbd_svd;
 typedef struct cand_eval cand_eval;
 
 /* What the effects of a spec change in the base model (derive operation). */
@@ -117,7 +130,10 @@ typedef struct drun {
 typedef struct dgroup {
     int df, de;
     size_t nfit;          /* fit rows */
-    double *A, *y, *Z, *U; /* nfit x nb, nfit, nfit x KZ_MAX, nfit x nb */
+    double *A, *y, *Z;    /* nfit x nb, nfit, nfit x KZ_MAX (row-major) */
+    double *U;            /* nfit x nb, column-major: left singular vectors of A D^-1 */
+    double s[NB_MAX], vt[NB_MAX * NB_MAX], scale[NB_MAX]; /* the rest of that SVD (vt
+                             column-major nb x nb) and D, the column norms of A */
     int rank;
     double *yt;           /* y projected off the base (nfit) */
     double beta[3 * KB_MODEL_MAX_PHASES], se[3 * KB_MODEL_MAX_PHASES];
@@ -134,7 +150,8 @@ struct ctx {
     int alt;              /* which velocity estimate is in use */
     kb_lsq *lsq;
     size_t nfit_total, nmax_run;
-    double *Zt, *yt, *scratchW, *svd_a, *svd_s, *svd_vt, *tmp;
+    double *Zt, *yt, *scratchW, *svd_a, *tmp;
+    kbd_svd svd;          /* dgesdd workspace for the groups' base designs */
     double *sW, *sA, *sZ; /* per-run scratch, one window long */
     /* cache of the base projection */
     int cache_valid;
@@ -199,13 +216,16 @@ int kbd_refit_current(ctx *c, const spec *s, fitres *fr);
 void kbd_set_cur_from_new(ctx *c);
 double kbd_contrib_r2(ctx *c, const fitres *fr, int col0, int ncol);
 void kbd_residual_corr(ctx *c, int role, double *rho1, double *tdec);
-/* Orthonormal basis (thin SVD) of an m x nb row-major design, columns scaled to unit
- * norm first; directions below 1e-10 s_max dropped. U: m x nb; returns the rank, or
- * -1 when LAPACK fails. a_work: m x nb. */
-int kbd_orth_basis(size_t m, int nb, const double *A, double *a_work, double *s_work, double *vt_work,
-                   double *U);
-/* y - U_r U_r^T y (U: m x ld, first r columns), into yt */
-void kbd_project_off(size_t m, int ld, int r, const double *U, const double *y, double *yt);
+int kbd_svd_init(kbd_svd *w, size_t m_max, int nb_max);
+void kbd_svd_free(kbd_svd *w);
+/* Orthonormal basis (thin SVD) of an m x nb row-major design A, columns scaled to unit
+ * norm first: A D^-1 = U S V^T. U: m x nb column-major (column k at U + k m), s: nb,
+ * vt: nb x nb column-major, scale: the nb column norms D. Directions below 1e-10 s_max
+ * dropped: returns the rank, or -1 when LAPACK fails (or m, nb exceed w). */
+int kbd_orth_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *s, double *vt,
+                   double *scale);
+/* y - U_r U_r^T y (U: m x r or wider, column-major), into yt */
+void kbd_project_off(size_t m, int r, const double *U, const double *y, double *yt);
 
 /* search.c */
 typedef struct search_win {

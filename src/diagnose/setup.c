@@ -53,8 +53,7 @@ void kbd_ctx_free(ctx *c)
     free(c->sA);
     free(c->sZ);
     free(c->svd_a);
-    free(c->svd_s);
-    free(c->svd_vt);
+    kbd_svd_free(&c->svd);
     free(c->tmp);
     free(c->bs_cur);
     free(c->bs_new);
@@ -343,12 +342,11 @@ static int alloc_groups(ctx *c)
     c->Zt = malloc(sizeof(double) * N * KZ_MAX);
     c->yt = malloc(sizeof(double) * N);
     c->svd_a = malloc(sizeof(double) * (N > maxg ? N : maxg) * KZ_MAX);
-    c->svd_s = malloc(sizeof(double) * KZ_MAX);
-    c->svd_vt = malloc(sizeof(double) * KZ_MAX * KZ_MAX);
     c->tmp = malloc(sizeof(double) * (N > maxg ? N : maxg));
     c->rng = gsl_rng_alloc(gsl_rng_mt19937);
     c->beta_cur = calloc(c->ngroups * (size_t)c->nb + 1, sizeof(double));
-    if (!c->beta_cur || !c->lsq || !c->Zt || !c->yt || !c->svd_a || !c->svd_s || !c->svd_vt || !c->tmp || !c->rng)
+    if (!c->beta_cur || !c->lsq || !c->Zt || !c->yt || !c->svd_a || !c->tmp || !c->rng ||
+        kbd_svd_init(&c->svd, maxg, c->nb))
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
     return KB_OK;
 }
