@@ -70,38 +70,56 @@ static int derived_equal(const derived *a, const derived *b)
     return sw_equal(&a->sw, &b->sw) && a->lag == b->lag && a->visc == b->visc;
 }
 
-/* First-order lag of a column sampled at times t, the input taken linear between
- * samples (exact for ramps: a ramp comes out delayed by exactly tau), started
- * settled on its first value. stride: distance between consecutive samples. */
-void kbd_lag_filter(size_t n, const double *t, double tau, double *col, size_t stride)
+/* First-order lag of ncols adjacent columns sampled at times t, the input taken
+ * linear between samples (exact for ramps: a ramp comes out delayed by exactly tau),
+ * started settled on its first value. stride: distance between consecutive samples.
+ * All columns in one pass: the frame's time stamps jitter, so exp(-dt/tau) changes
+ * from sample to sample and is worth computing once for every column. */
+void kbd_lag_filter(size_t n, const double *t, double tau, double *col, int ncols, size_t stride)
 {
-    if (n == 0 || !(tau > 0))
+    double y[NB_MAX + KZ_MAX], uprev[NB_MAX + KZ_MAX];
+    if (n == 0 || !(tau > 0) || ncols < 1)
         return;
-    double y = col[0], uprev = col[0], dtp = -1, al = 0;
+    if (ncols > NB_MAX + KZ_MAX) {
+        kbd_lag_filter(n, t, tau, col + NB_MAX + KZ_MAX, ncols - (NB_MAX + KZ_MAX), stride);
+        ncols = NB_MAX + KZ_MAX;
+    }
+    for (int j = 0; j < ncols; j++)
+        y[j] = uprev[j] = col[j];
+    double dtp = -1, al = 0, q = 0, r = 0;
     for (size_t i = 1; i < n; i++) {
         double dt = t[i] - t[i - 1];
         if (dt != dtp) /* uniform sampling: one exp per column */
-            al = exp(-dt / tau), dtp = dt;
-        double u = col[i * stride];
-        y = al * y + u - al * uprev - (u - uprev) * (tau / dt) * (1.0 - al);
-        uprev = u;
-        col[i * stride] = y;
+            al = exp(-dt / tau), dtp = dt, q = tau / dt, r = 1.0 - al;
+        double *row = col + i * stride;
+        for (int j = 0; j < ncols; j++) {
+            double u = row[j];
+            y[j] = al * y[j] + u - al * uprev[j] - (u - uprev[j]) * q * r;
+            uprev[j] = u;
+            row[j] = y[j];
+        }
     }
 }
 
 /* Weights over the window for switch constants sw (the latch integrated over the whole
- * run from its start, SPEC §4). */
+ * run from its start, SPEC §4). The last set made is kept per run: a spec is built
+ * for the base projection, its effect columns and its prediction, and every candidate
+ * of a round after a switch-changing cause shares that cause's constants. */
 static int weights_for(ctx *c, drun *d, const kb_switch_params *sw, const double **Wout)
 {
     if (sw_equal(sw, &c->opt->sw) && c->alt == 0) {
         *Wout = d->Wdef[0];
         return KB_OK;
     }
-    int rc = kb_model_weights(c->kind, sw, d->n, d->r->time, d->xs[c->alt], d->v[c->alt], c->scratchW, NULL);
-    if (rc)
-        return rc;
-    memcpy(d->W, c->scratchW + d->w0 * (size_t)c->np, sizeof(double) * d->nw * (size_t)c->np);
-    *Wout = d->W;
+    if (!(d->Wc_ok && d->Wc_alt == c->alt && sw_equal(sw, &d->Wc_sw))) {
+        d->Wc_ok = 0;
+        int rc = kb_model_weights(c->kind, sw, d->n, d->r->time, d->xs[c->alt], d->v[c->alt], c->scratchW, NULL);
+        if (rc)
+            return rc;
+        memcpy(d->Wc, c->scratchW + d->w0 * (size_t)c->np, sizeof(double) * d->nw * (size_t)c->np);
+        d->Wc_sw = *sw, d->Wc_alt = c->alt, d->Wc_ok = 1;
+    }
+    *Wout = d->Wc;
     return KB_OK;
 }
 
@@ -119,8 +137,7 @@ static void base_design(ctx *c, drun *d, const derived *dv, const double *W)
             for (int p = 0; p < c->np; p++)
                 d->A[i * c->nb + KB_COEF_PER_PHASE * p + KB_COEF_C] *= 1.0 + dv->visc * t[i];
     if (dv->lag > 0)
-        for (int j = 0; j < c->nb; j++)
-            kbd_lag_filter(nw, t, dv->lag, d->A + j, (size_t)c->nb);
+        kbd_lag_filter(nw, t, dv->lag, d->A, c->nb, (size_t)c->nb);
 }
 
 /* Base design A (want_A) and effect columns Z (kz of them) of one run window for a
@@ -149,8 +166,7 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
             continue;
         op->columns(c, &in, s->a[k].theta, d->Z + col, kz);
         if (dv.lag > 0 && !op->after_lag)
-            for (int j = col; j < col + nc; j++)
-                kbd_lag_filter(in.nw, in.t, dv.lag, d->Z + j, (size_t)kz);
+            kbd_lag_filter(in.nw, in.t, dv.lag, d->Z + col, nc, (size_t)kz);
         col += nc;
     }
     return KB_OK;

@@ -120,8 +120,12 @@ typedef struct drun {
     unsigned char *sel;   /* nw: sample is in the fit or evaluation selection */
     double *Wdef[1];      /* nw x np: weights with the default switch constants (first
                              velocity estimate) */
-    double *W, *A, *Z;    /* scratch shared by all runs (ctx), used right after building:
-                             weights of the spec, base design, effect columns */
+    double *Wc;           /* nw x np: weights for other switch constants or the second
+                             velocity estimate, kept for the next build (Wc_sw, Wc_alt) */
+    kb_switch_params Wc_sw;
+    int Wc_alt, Wc_ok;
+    double *A, *Z;        /* scratch shared by all runs (ctx), used right after building:
+                             base design, effect columns */
     double *e_base, *e_cur, *e_new, *p_base, *p_ext;
     int *block;           /* nw: bootstrap block of held-out samples (-1 otherwise) */
     int half;             /* held-out half for cross-fitting (0 or 1) */
@@ -152,7 +156,7 @@ struct ctx {
     size_t nfit_total, nmax_run;
     double *Zt, *yt, *scratchW, *svd_a, *tmp;
     kbd_svd svd;          /* dgesdd workspace for the groups' base designs */
-    double *sW, *sA, *sZ; /* per-run scratch, one window long */
+    double *sA, *sZ;   /* per-run scratch, one window long */
     /* cache of the base projection */
     int cache_valid;
     derived cache_dv;
@@ -208,7 +212,7 @@ int kbd_spec_kz(const ctx *c, const spec *s);
 void kbd_spec_derive(const ctx *c, const spec *s, derived *dv);
 int kbd_spec_has(const spec *s, kb_effect e);
 void kbd_spec_remove(spec *s, kb_effect e);
-void kbd_lag_filter(size_t n, const double *t, double tau, double *col, size_t stride);
+void kbd_lag_filter(size_t n, const double *t, double tau, double *col, int ncols, size_t stride);
 int kbd_fit_spec(ctx *c, const spec *s, fitres *fr);
 int kbd_predict(ctx *c, const spec *s, const fitres *fr, int heldout_only);
 /* fit and predict the model, then its errors are the current ones (e_cur) */

@@ -20,6 +20,7 @@ static void drun_free(drun *d)
         free(d->acc[k]);
     }
     free(d->Wdef[0]);
+    free(d->Wc);
     free(d->sel);
     free(d->e_base);
     free(d->e_cur);
@@ -49,7 +50,6 @@ void kbd_ctx_free(ctx *c)
     free(c->Zt);
     free(c->yt);
     free(c->scratchW);
-    free(c->sW);
     free(c->sA);
     free(c->sZ);
     free(c->svd_a);
@@ -289,13 +289,11 @@ static int alloc_scratch(ctx *c, const kb_diag_options *opt)
     for (size_t r = 0; r < c->nruns; r++)
         if (c->runs[r].role != ROLE_UNUSED && c->runs[r].nw > maxw)
             maxw = c->runs[r].nw;
-    c->sW = malloc(sizeof(double) * maxw * (size_t)c->np);
     c->sA = malloc(sizeof(double) * maxw * (size_t)c->nb);
     c->sZ = malloc(sizeof(double) * maxw * KZ_MAX);
-    if (!c->scratchW || !c->sW || !c->sA || !c->sZ)
+    if (!c->scratchW || !c->sA || !c->sZ)
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
     for (size_t r = 0; r < c->nruns; r++) {
-        c->runs[r].W = c->sW;
         c->runs[r].A = c->sA;
         c->runs[r].Z = c->sZ;
     }
@@ -306,7 +304,8 @@ static int alloc_scratch(ctx *c, const kb_diag_options *opt)
         /* weights with the default switches, first velocity estimate (the second
          * estimate's are made on demand) */
         d->Wdef[0] = malloc(sizeof(double) * d->nw * (size_t)c->np);
-        if (!d->Wdef[0])
+        d->Wc = malloc(sizeof(double) * d->nw * (size_t)c->np);
+        if (!d->Wdef[0] || !d->Wc)
             return kb_error(KB_ENOMEM, "diagnose: out of memory");
         if ((rc = kb_model_weights(c->kind, &opt->sw, d->n, d->r->time, d->xs[0], d->v[0], c->scratchW, NULL)))
             return kb_error_prefix(rc, "run %s: ", d->r->info.id);
