@@ -98,6 +98,8 @@ static int diagnose_steps(ctx *c, kb_run *const *runs, size_t nruns, const kb_di
     int rc;
     if ((rc = kbd_setup(c, runs, nruns, opt)))
         return rc;
+    if (kbd_memo_bind(c->memo, c))
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
     report_header(c, rep);
     kbd_progress(c, "fitting the %s base model on %zu samples", kb_model_name(c->kind), c->nfit_total);
     if ((rc = kbd_fit_spec(c, &model, &fr)) || (rc = kbd_predict(c, &model, &fr, 0)) ||
@@ -115,8 +117,6 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
 {
     kb_diag_options optd;
     const kb_diag_options *opt = opt_in;
-    ctx c;
-    lib_state ls;
     *out = NULL;
     if (!opt) {
         kb_diag_options_default(&optd);
@@ -125,15 +125,30 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
     int K = kbd_folds_wanted(runs, nruns, opt);
     if (K > 1)
         return kbd_diagnose_folds(runs, nruns, opt, K, out);
+    return kbd_diagnose_one(runs, nruns, opt, NULL, out);
+}
+
+int kbd_diagnose_one(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, kbd_memo *memo,
+                     kb_diag_report **out)
+{
+    ctx c;
+    lib_state ls;
+    kbd_memo *own = memo ? NULL : kbd_memo_new();
     kb_diag_report *rep = calloc(1, sizeof *rep);
-    if (!rep)
+    *out = NULL;
+    if (!rep || (!memo && !own)) {
+        free(rep);
+        kbd_memo_free(own);
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    }
     memset(&c, 0, sizeof c);
     c.opt = opt;
+    c.memo = memo ? memo : own;
     lib_enter(&ls);
     int rc = diagnose_steps(&c, runs, nruns, opt, rep);
     lib_leave(&ls);
     kbd_ctx_free(&c);
+    kbd_memo_free(own);
     if (rc) {
         kb_diag_report_free(rep);
         return rc;

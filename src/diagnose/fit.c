@@ -5,6 +5,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <stdio.h>
 
 #include "internal.h"
 #include "kb_error.h"
@@ -327,6 +328,7 @@ static int base_projection(ctx *c, const spec *s)
     if (c->cache_valid && derived_equal(&dv, &c->cache_dv) && c->alt == c->cache_alt &&
         c->only_run == c->cache_only)
         return KB_OK;
+    if (getenv("KBD_TRACE")) fprintf(stderr, "MISS %d %.17g %.17g %.17g %.17g %d %ld\n", s->n ? (int)s->a[s->n-1].e : -1, dv.lag, dv.visc, dv.sw.k_set, dv.sw.k_reset, c->alt, c->only_run);
     if ((rc = gather_fit_rows(c, s, 0)))
         return rc;
     for (size_t gi = 0; gi < c->ngroups; gi++) {
@@ -592,6 +594,7 @@ void kbd_residual_corr(ctx *c, int role, double *rho1, double *tdec)
 
 void kbd_set_cur_from_new(ctx *c)
 {
+    c->cur_ok = 0;
     for (size_t r = 0; r < c->nruns; r++) {
         drun *d = &c->runs[r];
         if (d->role != ROLE_UNUSED)
@@ -604,7 +607,9 @@ int kbd_refit_current(ctx *c, const spec *s, fitres *fr)
     int rc = kbd_fit_spec(c, s, fr);
     if (!rc)
         rc = kbd_predict(c, s, fr, 0);
-    if (!rc)
+    if (!rc) {
         kbd_set_cur_from_new(c);
+        c->cur_spec = *s, c->cur_alt = c->alt, c->cur_ok = 1;
+    }
     return rc;
 }

@@ -162,7 +162,8 @@ int kbd_diagnose_folds(kb_run *const *runs, size_t nruns, const kb_diag_options 
                        kb_diag_report **out)
 {
     kb_diag_report **fr = calloc((size_t)K, sizeof *fr);
-    int rc = fr ? KB_OK : kb_error(KB_ENOMEM, "diagnose: out of memory");
+    kbd_memo *memo = kbd_memo_new(); /* the folds share the fits of their common fit runs */
+    int rc = fr && memo ? KB_OK : kb_error(KB_ENOMEM, "diagnose: out of memory");
     char msg[128];
     for (int f = 0; f < K && !rc; f++) {
         kb_diag_options o = *opt;
@@ -173,8 +174,9 @@ int kbd_diagnose_folds(kb_run *const *runs, size_t nruns, const kb_diag_options 
             snprintf(msg, sizeof msg, "fold %d of %d: holding out %s", f + 1, K, o.validate_run);
             opt->progress(opt->progress_ctx, msg);
         }
-        rc = kb_diagnose(runs, nruns, &o, &fr[f]);
+        rc = kbd_diagnose_one(runs, nruns, &o, memo, &fr[f]);
     }
+    kbd_memo_free(memo);
     int keep = rc ? -1 : representative(fr, K);
     if (!rc && !(rc = merge(fr, K, fr[keep])))
         *out = fr[keep];

@@ -17,7 +17,7 @@
  * held-out test), candidate.c (one candidate fitted and measured), select.c (the
  * greedy rounds and the named tests of a verdict), setup.c (roles, velocity, buffers),
  * where.c ("where wrong"), report.c (final parameters, per-run series), save.c,
- * diagnose.c (the outline).
+ * memo.c (objective values remembered by spec), diagnose.c (the outline).
  */
 #ifndef KB_DIAG_INTERNAL_H
 #define KB_DIAG_INTERNAL_H
@@ -48,6 +48,7 @@ typedef struct kbd_svd {
     lapack_int *iwork;
 } kbd_svd;
 typedef struct cand_eval cand_eval;
+typedef struct kbd_memo kbd_memo;
 
 /* What the effects of a spec change in the base model (derive operation). */
 typedef struct derived {
@@ -175,6 +176,9 @@ struct ctx {
     double *xfit_e;       /* sum of nw over runs: scratch for cross-fitted errors */
     double dt_med;        /* typical sample period of the fit runs [s] */
     double t_max;         /* longest run time of the evaluated runs [s] */
+    kbd_memo *memo;       /* objective values by spec (memo.c; NULL: none) */
+    spec cur_spec;        /* the model whose errors are e_cur (cur_ok), and its alt */
+    int cur_ok, cur_alt;
     char msg[256];
     char vdesc[96];
 };
@@ -203,6 +207,10 @@ struct cand_eval {
 };
 
 /* diagnose.c */
+/* kb_diagnose without folds, remembering objective values in memo (kept by the
+ * caller across the folds; NULL: one of its own) */
+int kbd_diagnose_one(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, kbd_memo *memo,
+                     kb_diag_report **out);
 void kbd_progress(ctx *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
 /* fit.c */
@@ -270,6 +278,18 @@ typedef struct kbd_spread {
 /* Parameter k of candidate ce (added to base) estimated on each fit run alone. */
 int kbd_invariance(ctx *c, const spec *base, const cand_eval *ce, const kb_diag_effect *joint, int k,
                    kbd_spread *sp);
+
+/* memo.c */
+kbd_memo *kbd_memo_new(void);
+void kbd_memo_free(kbd_memo *m);
+int kbd_memo_bind(kbd_memo *m, const ctx *c);
+/* mode 0: the fit-set RSS of spec s; 1, 2, 3: held-out sum of squares of half 0, 1,
+ * both (kbd_search's modes). Returns 1 when known. */
+int kbd_memo_get(kbd_memo *m, const ctx *c, const spec *s, int mode, double *val);
+void kbd_memo_put(kbd_memo *m, const ctx *c, const spec *s, double rss, const double *ho);
+/* the mains hum's periodogram peak of the residual of model cur */
+int kbd_memo_get_hum(kbd_memo *m, const ctx *c, const spec *cur, double *f0);
+void kbd_memo_put_hum(kbd_memo *m, const ctx *c, const spec *cur, double f0);
 
 /* folds.c */
 /* K folds wanted (0: none) for these runs and options */

@@ -16,31 +16,44 @@ typedef struct sctx {
     int mode; /* 0: fit-set RSS; 1, 2: held-out squared error of half 0, 1; 3: both */
 } sctx;
 
+/* The fit of the trial spec at theta: its fit-set RSS (mode 0), or its held-out sum
+ * of squares over half 0, half 1 or both (mode 1, 2, 3; all three are summed, and
+ * remembered, whichever is asked for). */
 static double search_obj(double th, void *p)
 {
     sctx *sc = p;
+    ctx *c = sc->c;
     fitres fr;
+    double val, ho[3] = {0, 0, 0};
     sc->s.a[sc->s.n - 1].theta = th;
-    if (kbd_fit_spec(sc->c, &sc->s, &fr)) {
+    if (kbd_memo_get(c->memo, c, &sc->s, sc->mode, &val))
+        return val;
+    if (kbd_fit_spec(c, &sc->s, &fr)) {
         sc->bad = 1;
         return HUGE_VAL;
     }
-    if (sc->mode == 0)
+    if (sc->mode == 0) {
+        kbd_memo_put(c->memo, c, &sc->s, fr.rss, NULL);
         return fr.rss;
-    if (kbd_predict(sc->c, &sc->s, &fr, 1)) {
+    }
+    if (kbd_predict(c, &sc->s, &fr, 1)) {
         sc->bad = 1;
         return HUGE_VAL;
     }
-    double ss = 0;
-    for (size_t r = 0; r < sc->c->nruns; r++) {
-        drun *d = &sc->c->runs[r];
-        if (d->role != ROLE_HELDOUT || (sc->mode != 3 && d->half != sc->mode - 1))
+    for (size_t r = 0; r < c->nruns; r++) {
+        drun *d = &c->runs[r];
+        if (d->role != ROLE_HELDOUT)
             continue;
+        double *h = &ho[d->half == 1];
         for (size_t i = 0; i < d->nw; i++)
-            if (d->block[i] >= 0)
-                ss += d->e_new[i] * d->e_new[i];
+            if (d->block[i] >= 0) {
+                double e2 = d->e_new[i] * d->e_new[i];
+                *h += e2;
+                ho[2] += e2;
+            }
     }
-    return ss;
+    kbd_memo_put(c->memo, c, &sc->s, fr.rss, ho);
+    return ho[sc->mode - 1];
 }
 
 static double to_u(const effect_ops *ed, double th) { return ed->search == SEARCH_LOG ? log(th) : th; }
@@ -100,14 +113,21 @@ static double hum_peak(const ctx *c)
 
 /* The grid of an effect's search, in u (log theta for SEARCH_LOG): its admissible
  * range, except where the physics narrows it. */
-static void search_grid(const ctx *c, const effect_ops *ed, const search_win *win, double *lo, double *hi,
+static void search_grid(ctx *c, const effect_ops *ed, const search_win *win, double *lo, double *hi,
                         int *ng)
 {
+    int windowed = win && win->hi > win->lo && (win->lo > 0 || ed->search == SEARCH_LIN);
     *lo = to_u(ed, ed->lo);
     *hi = to_u(ed, ed->hi);
     *ng = 14;
-    if (ed->id == KB_EFFECT_MAINS_HUM) {
-        double f0 = hum_peak(c);
+    if (ed->id == KB_EFFECT_MAINS_HUM && !windowed) {
+        double f0;
+        int keyed = c->cur_ok && c->cur_alt == c->alt; /* e_cur is cur_spec's residual */
+        if (!(keyed && kbd_memo_get_hum(c->memo, c, &c->cur_spec, &f0))) {
+            f0 = hum_peak(c);
+            if (keyed)
+                kbd_memo_put_hum(c->memo, c, &c->cur_spec, f0);
+        }
         *lo = f0 - 0.02, *hi = f0 + 0.02, *ng = 9;
     }
     if (ed->id == KB_EFFECT_SWITCH_XHY)
@@ -117,7 +137,7 @@ static void search_grid(const ctx *c, const effect_ops *ed, const search_win *wi
          * grid has beta = 0 (no drift) on it */
         *lo = -1.5 / c->t_max, *hi = 1.5 / c->t_max, *ng = 15;
     }
-    if (win && win->hi > win->lo && (win->lo > 0 || ed->search == SEARCH_LIN))
+    if (windowed)
         *lo = to_u(ed, win->lo), *hi = to_u(ed, win->hi), *ng = 7;
 }
 
