@@ -91,7 +91,7 @@ static void report_header(const ctx *c, kb_diag_report *rep)
 }
 
 static int diagnose_steps(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_options *opt,
-                          kb_diag_report *rep)
+                          kb_diag_report *rep, spec *model_out)
 {
     spec model = {0};
     fitres fr;
@@ -110,6 +110,8 @@ static int diagnose_steps(ctx *c, kb_run *const *runs, size_t nruns, const kb_di
     if ((rc = kbd_report_final(c, rep, &model)) || (rc = kbd_report_runs(c, rep)))
         return rc;
     kbd_report_where(c, rep);
+    if (model_out)
+        *model_out = model;
     return KB_OK;
 }
 
@@ -125,11 +127,11 @@ int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in
     int K = kbd_folds_wanted(runs, nruns, opt);
     if (K > 1)
         return kbd_diagnose_folds(runs, nruns, opt, K, out);
-    return kbd_diagnose_one(runs, nruns, opt, NULL, out);
+    return kbd_diagnose_one(runs, nruns, opt, NULL, NULL, out);
 }
 
 int kbd_diagnose_one(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, kbd_memo *memo,
-                     kb_diag_report **out)
+                     spec *model_out, kb_diag_report **out)
 {
     ctx c;
     lib_state ls;
@@ -145,7 +147,7 @@ int kbd_diagnose_one(kb_run *const *runs, size_t nruns, const kb_diag_options *o
     c.opt = opt;
     c.memo = memo ? memo : own;
     lib_enter(&ls);
-    int rc = diagnose_steps(&c, runs, nruns, opt, rep);
+    int rc = diagnose_steps(&c, runs, nruns, opt, rep, model_out);
     lib_leave(&ls);
     kbd_ctx_free(&c);
     kbd_memo_free(own);
@@ -155,6 +157,42 @@ int kbd_diagnose_one(kb_run *const *runs, size_t nruns, const kb_diag_options *o
     }
     *out = rep;
     return KB_OK;
+}
+
+/* The base fit and prediction as kbd_report_base makes them, then the model's as
+ * kbd_report_final: the same fits of the same rows, so the same series. */
+static int series_steps(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag_options *opt,
+                        const spec *model, kb_diag_report *rep)
+{
+    spec base = {0};
+    fitres fr;
+    int rc;
+    if ((rc = kbd_setup(c, runs, nruns, opt)) || (rc = kbd_fit_spec(c, &base, &fr)) ||
+        (rc = kbd_predict(c, &base, &fr, 0)))
+        return rc;
+    for (size_t r = 0; r < c->nruns; r++)
+        if (c->runs[r].role != ROLE_UNUSED)
+            memcpy(c->runs[r].p_base, c->runs[r].p_ext, sizeof(double) * c->runs[r].nw);
+    if ((rc = kbd_fit_spec(c, model, &fr)) || (rc = kbd_predict(c, model, &fr, 0)))
+        return rc;
+    for (size_t r = 0; r < c->nruns && r < rep->nruns; r++)
+        if (c->runs[r].role != ROLE_UNUSED && (rc = kbd_run_series(&c->runs[r], &rep->runs[r])))
+            return rc;
+    return KB_OK;
+}
+
+int kbd_report_series(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, const spec *model,
+                      kb_diag_report *rep)
+{
+    ctx c;
+    lib_state ls;
+    memset(&c, 0, sizeof c);
+    c.opt = opt;
+    lib_enter(&ls);
+    int rc = series_steps(&c, runs, nruns, opt, model, rep);
+    lib_leave(&ls);
+    kbd_ctx_free(&c);
+    return rc;
 }
 
 void kb_diag_report_free(kb_diag_report *rep)

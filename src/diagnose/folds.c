@@ -158,31 +158,63 @@ static int representative(kb_diag_report *const *fr, int K)
     return best;
 }
 
+/* A fold's per-run series (five numbers a sample of every run) are needed only for
+ * the representative, which is known once every fold is in: each fold's are freed
+ * when it is done and the representative's made again at the end (kbd_report_series),
+ * so K folds take the memory of one. */
+static void drop_series(kb_diag_report *r)
+{
+    for (size_t i = 0; i < r->nruns; i++) {
+        kb_diag_run *R = &r->runs[i];
+        free(R->time);
+        free(R->gait_phase);
+        free(R->measured);
+        free(R->base);
+        free(R->extended);
+        R->time = R->gait_phase = R->measured = R->base = R->extended = NULL;
+    }
+}
+
+static kb_diag_options fold_options(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, int K, int f)
+{
+    kb_diag_options o = *opt;
+    o.validate_run = runs[(size_t)f * nruns / (size_t)K]->info.id;
+    o.folds = -1;
+    return o;
+}
+
 int kbd_diagnose_folds(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, int K,
                        kb_diag_report **out)
 {
     kb_diag_report **fr = calloc((size_t)K, sizeof *fr);
+    spec *model = calloc((size_t)K, sizeof *model);
     kbd_memo *memo = kbd_memo_new(); /* the folds share the fits of their common fit runs */
-    int rc = fr && memo ? KB_OK : kb_error(KB_ENOMEM, "diagnose: out of memory");
+    int rc = fr && model && memo ? KB_OK : kb_error(KB_ENOMEM, "diagnose: out of memory");
     char msg[128];
     for (int f = 0; f < K && !rc; f++) {
-        kb_diag_options o = *opt;
-        size_t idx = (size_t)f * nruns / (size_t)K;
-        o.validate_run = runs[idx]->info.id;
-        o.folds = -1;
+        kb_diag_options o = fold_options(runs, nruns, opt, K, f);
         if (opt->progress) {
             snprintf(msg, sizeof msg, "fold %d of %d: holding out %s", f + 1, K, o.validate_run);
             opt->progress(opt->progress_ctx, msg);
         }
-        rc = kbd_diagnose_one(runs, nruns, &o, memo, &fr[f]);
+        if (!(rc = kbd_diagnose_one(runs, nruns, &o, memo, &model[f], &fr[f])))
+            drop_series(fr[f]);
     }
     kbd_memo_free(memo);
     int keep = rc ? -1 : representative(fr, K);
-    if (!rc && !(rc = merge(fr, K, fr[keep])))
-        *out = fr[keep];
+    if (!rc)
+        rc = merge(fr, K, fr[keep]);
     for (int f = 0; fr && f < K; f++)
         if (f != keep || rc)
             kb_diag_report_free(fr[f]);
+    if (!rc) {
+        kb_diag_options o = fold_options(runs, nruns, opt, K, keep);
+        if ((rc = kbd_report_series(runs, nruns, &o, &model[keep], fr[keep])))
+            kb_diag_report_free(fr[keep]);
+        else
+            *out = fr[keep];
+    }
+    free(model);
     free(fr);
     return rc;
 }

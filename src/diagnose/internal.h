@@ -210,7 +210,11 @@ struct cand_eval {
 /* kb_diagnose without folds, remembering objective values in memo (kept by the
  * caller across the folds; NULL: one of its own) */
 int kbd_diagnose_one(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, kbd_memo *memo,
-                     kb_diag_report **out);
+                     spec *model_out, kb_diag_report **out);
+/* The per-run series of a report of kbd_diagnose_one (opt, its final model) made
+ * again: the base and the model refitted, as they were when it reported. */
+int kbd_report_series(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, const spec *model,
+                      kb_diag_report *rep);
 void kbd_progress(ctx *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
 /* fit.c */
@@ -313,6 +317,8 @@ void kbd_where_wrong(ctx *c, int use_ext, kb_diag_where *w);
 int kbd_report_base(ctx *c, kb_diag_report *rep);
 int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model);
 int kbd_report_runs(ctx *c, kb_diag_report *rep);
+/* run d's series over its selected samples (measured, p_base, p_ext) into R */
+int kbd_run_series(const drun *d, kb_diag_run *R);
 void kbd_report_where(ctx *c, kb_diag_report *rep);
 int kbd_push_effect(kb_diag_effect **arr, size_t *n, size_t *cap, const kb_diag_effect *e);
 

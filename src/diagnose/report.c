@@ -203,6 +203,12 @@ static int report_run(const drun *d, kb_diag_run *R)
     const double *y = d->r->force + d->w0;
     kb_metrics_compute(d->nw, y, d->p_base, d->sel, &R->before);
     kb_metrics_compute(d->nw, y, d->p_ext, d->sel, &R->after);
+    return kbd_run_series(d, R);
+}
+
+int kbd_run_series(const drun *d, kb_diag_run *R)
+{
+    const double *y = d->r->force + d->w0;
     size_t ns = 0;
     for (size_t i = 0; i < d->nw; i++)
         ns += d->sel[i];
