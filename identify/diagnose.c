@@ -701,6 +701,10 @@ int main(int argc, char **argv)
         kb_err("%s: specimen metadata: %s", path, kb_strerror(rc));
         goto out;
     }
+    if (!save) { /* the runs are read: the file's caches are memory diagnose can use */
+        kb_file_close(f);
+        f = NULL;
+    }
     H5garbage_collect(); /* HDF5's free lists hold several MB we no longer need */
     kb_diag_report *rep = NULL;
     if ((rc = kb_diagnose(runs, nruns, &o, &rep))) {

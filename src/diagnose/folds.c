@@ -9,6 +9,9 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#ifdef __GLIBC__ /* (defined by the headers above) */
+#include <malloc.h>
+#endif
 
 #include "internal.h"
 #include "kb_error.h"
@@ -199,6 +202,13 @@ int kbd_diagnose_folds(kb_run *const *runs, size_t nruns, const kb_diag_options 
         }
         if (!(rc = kbd_diagnose_one(runs, nruns, &o, memo, &model[f], &fr[f])))
             drop_series(fr[f]);
+#ifdef __GLIBC__
+        /* glibc raises its mmap threshold to the size of each large block freed, so
+         * the next fold's buffers land on the heap beside what is still free there:
+         * without giving the freed pages back, K folds held a third more memory than
+         * one. malloc_trim only releases pages; it changes no setting. */
+        malloc_trim(0);
+#endif
     }
     kbd_memo_free(memo);
     int keep = rc ? -1 : representative(fr, K);
