@@ -136,8 +136,9 @@ static void test_projection(void)
         y[i] = 2 + 3 * t + r[i];
     }
     KB_CHECK(kbd_svd_init(&w, M, NB) == 0, "SVD workspace");
+    double Rinv[NB * NB];
+    KB_CHECK(kbd_qr_basis(&w, M, NB, A, U, Rinv, s, scale) == 0, "QR refuses the short rank of [1, t, 2t]");
     int rank = kbd_orth_basis(&w, M, NB, A, U, s, vt, scale);
-    kbd_svd_free(&w);
     KB_CHECK(rank == 2, "rank of [1, t, 2t] is 2 (%d)", rank);
     KB_CHECK_CLOSE(scale[1], sqrt(M * (M + 1) / (3.0 * (M - 1))), 1e-12, "column norm of t");
     kbd_project_off(M, rank, U, y, yt);
@@ -145,6 +146,26 @@ static void test_projection(void)
     for (int i = 0; i < M; i++)
         err = fmax(err, fabs(yt[i] - r[i]));
     KB_CHECK(err < 1e-12, "projected force is the orthogonal part (max error %g)", err);
+    /* full rank [1, t] (first two columns, ld NB): QR's basis projects the same, and
+     * R^-1 Q^T y / D are the coefficients 2 and 3 */
+    double A2[M * 2];
+    for (int i = 0; i < M; i++)
+        A2[i * 2] = A[i * NB], A2[i * 2 + 1] = A[i * NB + 1];
+    KB_CHECK(kbd_qr_basis(&w, M, 2, A2, U, Rinv, s, scale) == 2, "QR basis of [1, t]");
+    kbd_project_off(M, 2, U, y, yt);
+    err = 0;
+    for (int i = 0; i < M; i++)
+        err = fmax(err, fabs(yt[i] - r[i]));
+    KB_CHECK(err < 1e-12, "QR: projected force is the orthogonal part (max error %g)", err);
+    double qy[2] = {0, 0}, coef[2];
+    for (int k = 0; k < 2; k++)
+        for (int i = 0; i < M; i++)
+            qy[k] += U[k * M + i] * y[i];
+    for (int j = 0; j < 2; j++)
+        coef[j] = (Rinv[0 * 2 + j] * qy[0] + Rinv[1 * 2 + j] * qy[1]) / scale[j];
+    KB_CHECK_CLOSE(coef[0], 2.0, 1e-12, "QR: offset coefficient");
+    KB_CHECK_CLOSE(coef[1], 3.0, 1e-12, "QR: slope coefficient");
+    kbd_svd_free(&w);
 }
 
 /* Block bootstrap: every block halved gives gain 0.5 in every replicate (p at its

@@ -175,20 +175,29 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
 
 int kbd_svd_init(kbd_svd *w, size_t m_max, int nb_max)
 {
-    double q = 0;
+    double q[4] = {0, 0, 0, 0};
     memset(w, 0, sizeof *w);
     if (m_max < (size_t)nb_max)
         m_max = (size_t)nb_max;
-    lapack_int info = LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'S', (lapack_int)m_max, nb_max, NULL,
-                                          (lapack_int)m_max, NULL, NULL, (lapack_int)m_max, NULL, nb_max, &q,
-                                          -1, NULL);
+    lapack_int M = (lapack_int)m_max, n = nb_max, info[4];
+    /* the optimal workspace of each LAPACK call made here (their queries) */
+    info[0] = LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'S', M, n, NULL, M, NULL, NULL, M, NULL, n, &q[0], -1, NULL);
+    info[1] = LAPACKE_dgeqrf_work(LAPACK_COL_MAJOR, M, n, NULL, M, NULL, &q[1], -1);
+    info[2] = LAPACKE_dorgqr_work(LAPACK_COL_MAJOR, M, n, n, NULL, M, NULL, &q[2], -1);
+    info[3] = LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'N', n, n, NULL, n, NULL, NULL, 1, NULL, 1, &q[3], -1, NULL);
+    int ok = 1;
+    for (int k = 0; k < 4; k++) {
+        ok = ok && info[k] == 0;
+        w->lwork = (size_t)q[k] + 1 > w->lwork ? (size_t)q[k] + 1 : w->lwork;
+    }
     w->m_max = m_max;
     w->nb_max = nb_max;
-    w->lwork = info == 0 ? (size_t)q + 1 : 0;
     w->a = malloc(sizeof(double) * m_max * (size_t)nb_max);
     w->work = malloc(sizeof(double) * (w->lwork ? w->lwork : 1));
     w->iwork = malloc(sizeof(lapack_int) * 8 * (size_t)nb_max);
-    if (info != 0 || !w->a || !w->work || !w->iwork) {
+    w->tau = malloc(sizeof(double) * (size_t)nb_max);
+    w->r = malloc(sizeof(double) * (size_t)nb_max * (size_t)nb_max);
+    if (!ok || !w->a || !w->work || !w->iwork || !w->tau || !w->r) {
         kbd_svd_free(w);
         return -1;
     }
@@ -200,14 +209,14 @@ void kbd_svd_free(kbd_svd *w)
     free(w->a);
     free(w->work);
     free(w->iwork);
+    free(w->tau);
+    free(w->r);
     memset(w, 0, sizeof *w);
 }
 
-int kbd_orth_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *s, double *vt,
-                   double *scale)
+/* the column norms of A (m x nb row-major) and A D^-1 column-major into a */
+static void scale_columns(size_t m, int nb, const double *A, double *scale, double *a)
 {
-    if (m > w->m_max || nb > w->nb_max || (size_t)nb > m)
-        return -1;
     for (int j = 0; j < nb; j++) {
         double ss = 0;
         for (size_t i = 0; i < m; i++)
@@ -216,7 +225,37 @@ int kbd_orth_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, dou
     }
     for (int j = 0; j < nb; j++)
         for (size_t i = 0; i < m; i++)
-            w->a[j * m + i] = A[i * nb + j] / scale[j];
+            a[j * m + i] = A[i * nb + j] / scale[j];
+}
+
+int kbd_qr_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *Rinv, double *s,
+                 double *scale)
+{
+    lapack_int M = (lapack_int)m, n = nb, lw = (lapack_int)w->lwork;
+    if (m > w->m_max || nb > w->nb_max || (size_t)nb > m)
+        return -1;
+    scale_columns(m, nb, A, scale, U);
+    if (LAPACKE_dgeqrf_work(LAPACK_COL_MAJOR, M, n, U, M, w->tau, w->work, lw) != 0)
+        return -1;
+    for (int j = 0; j < nb; j++)
+        for (int i = 0; i < nb; i++)
+            Rinv[j * nb + i] = w->r[j * nb + i] = i <= j ? U[(size_t)j * m + i] : 0.0;
+    if (LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'N', n, n, w->r, n, s, NULL, 1, NULL, 1, w->work, lw, w->iwork) != 0)
+        return -1;
+    if (!(s[nb - 1] > 1e-10 * s[0]))
+        return 0;
+    if (LAPACKE_dtrtri_work(LAPACK_COL_MAJOR, 'U', 'N', n, Rinv, n) != 0 ||
+        LAPACKE_dorgqr_work(LAPACK_COL_MAJOR, M, n, n, U, M, w->tau, w->work, lw) != 0)
+        return -1;
+    return nb;
+}
+
+int kbd_orth_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *s, double *vt,
+                   double *scale)
+{
+    if (m > w->m_max || nb > w->nb_max || (size_t)nb > m)
+        return -1;
+    scale_columns(m, nb, A, scale, w->a);
     lapack_int info = LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'S', (lapack_int)m, nb, w->a, (lapack_int)m, s, U,
                                           (lapack_int)m, vt, nb, w->work, (lapack_int)w->lwork, w->iwork);
     if (info != 0)
@@ -242,12 +281,12 @@ void kbd_project_off(size_t m, int r, const double *U, const double *y, double *
     }
 }
 
-/* Base coefficients of group g for the force r on its fit rows, from the SVD that
- * base_projection keeps (A D^-1 = U S V^T): the minimum-norm solution over the kept
- * singular values, D^-1 V S^-1 U^T r, and se_j = sigma sqrt(sum_k V_jk^2 / s_k^2) / d_j
- * (NaN for a column with weight in the null space) -- kb_lsq_solve's formulas
- * (kb_regress.c) on the SVD it would compute again, identically, for every
- * prediction. */
+/* Base coefficients of group g for the force r on its fit rows, from the basis that
+ * base_projection keeps, and their standard errors (NaN for a column with weight in
+ * the null space): kb_lsq_solve's (kb_regress.c) minimum-norm solution and se_j =
+ * sigma sqrt(diag (A^T A)^+_jj), without factoring A again for every prediction. With
+ * full rank, A D^-1 = Q R: beta = D^-1 R^-1 Q^T r, (A^T A)^-1 = D^-1 R^-1 R^-T D^-1;
+ * else the SVD A D^-1 = U S V^T over the kept singular values: D^-1 V S^-1 U^T r. */
 static int group_solve(dgroup *g, int nb, const double *r)
 {
     size_t m = g->nfit;
@@ -260,12 +299,12 @@ static int group_solve(dgroup *g, int nb, const double *r)
         double d = 0;
         for (size_t i = 0; i < m; i++)
             d += u[i] * r[i];
-        tmp[k] = d / g->s[k];
+        tmp[k] = g->qr ? d : d / g->s[k];
     }
     for (int j = 0; j < nb; j++) {
         double cj = 0;
         for (int k = 0; k < g->rank; k++)
-            cj += g->vt[j * nb + k] * tmp[k];
+            cj += (g->qr ? g->Rinv[k * nb + j] : g->vt[j * nb + k]) * tmp[k];
         g->beta[j] = cj / g->scale[j];
     }
     for (size_t i = 0; i < m; i++) {
@@ -278,11 +317,11 @@ static int group_solve(dgroup *g, int nb, const double *r)
     for (int j = 0; j < nb; j++) {
         double kept = 0, var = 0;
         for (int k = 0; k < g->rank; k++) {
-            double v = g->vt[j * nb + k];
+            double v = g->qr ? g->Rinv[k * nb + j] : g->vt[j * nb + k];
             kept += v * v;
-            var += v * v / (g->s[k] * g->s[k]);
+            var += g->qr ? v * v : v * v / (g->s[k] * g->s[k]);
         }
-        g->se[j] = 1.0 - kept > 1e-6 ? NAN : sigma * sqrt(var) / g->scale[j];
+        g->se[j] = !g->qr && 1.0 - kept > 1e-6 ? NAN : sigma * sqrt(var) / g->scale[j];
     }
     return KB_OK;
 }
@@ -340,7 +379,12 @@ static int base_projection(ctx *c, const spec *s)
         if (g->nfit < (size_t)nb)
             return kb_error(KB_EINVAL, "dial setting F%03dE%03d: %zu fit samples for %d coefficients",
                             g->df, g->de, g->nfit, nb);
-        g->rank = kbd_orth_basis(&c->svd, g->nfit, nb, g->A, g->U, g->s, g->vt, g->scale);
+        /* QR when the design has full rank (always, in our campaigns and records):
+         * a third of the flops of the SVD, which is kept for a short rank */
+        g->rank = kbd_qr_basis(&c->svd, g->nfit, nb, g->A, g->U, g->Rinv, g->s, g->scale);
+        g->qr = g->rank == nb;
+        if (g->rank == 0)
+            g->rank = kbd_orth_basis(&c->svd, g->nfit, nb, g->A, g->U, g->s, g->vt, g->scale);
         if (g->rank < 0)
             return kb_error(KB_ENUMERIC, "dial setting F%03dE%03d: SVD of the base design failed", g->df,
                             g->de);

@@ -43,9 +43,10 @@ typedef struct ctx ctx;
 typedef struct kbd_svd {
     size_t m_max;
     int nb_max;
-    double *a, *work;     /* column-major copy of the scaled matrix; dgesdd's work */
+    double *a, *work;     /* column-major copy of the scaled matrix; LAPACK's work */
     size_t lwork;
     lapack_int *iwork;
+    double *tau, *r;      /* QR: the reflectors' scalars, a copy of R (nb_max^2) */
 } kbd_svd;
 typedef struct cand_eval cand_eval;
 typedef struct kbd_memo kbd_memo;
@@ -136,10 +137,12 @@ typedef struct dgroup {
     int df, de;
     size_t nfit;          /* fit rows */
     double *A, *y, *Z;    /* nfit x nb, nfit, nfit x KZ_MAX (row-major) */
-    double *U;            /* nfit x nb, column-major: left singular vectors of A D^-1 */
+    double *U;            /* nfit x nb, column-major: an orthonormal basis of A D^-1,
+                             Q of its QR (qr) or its left singular vectors */
     double s[NB_MAX], vt[NB_MAX * NB_MAX], scale[NB_MAX]; /* the rest of that SVD (vt
                              column-major nb x nb) and D, the column norms of A */
-    int rank;
+    double Rinv[NB_MAX * NB_MAX]; /* qr: R^-1, column-major upper triangular */
+    int rank, qr;
     double *yt;           /* y projected off the base (nfit) */
     double beta[3 * KB_MODEL_MAX_PHASES], se[3 * KB_MODEL_MAX_PHASES];
 } dgroup;
@@ -240,6 +243,12 @@ void kbd_svd_free(kbd_svd *w);
  * dropped: returns the rank, or -1 when LAPACK fails (or m, nb exceed w). */
 int kbd_orth_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *s, double *vt,
                    double *scale);
+/* The same basis by Householder QR (LAPACK dgeqrf, dorgqr) when A D^-1 has full rank
+ * (every singular value of R above 1e-10 s_max): Q into U, R^-1 into Rinv (nb x nb
+ * column-major), returns nb. Returns 0 when the rank is short (use kbd_orth_basis),
+ * -1 when LAPACK fails. */
+int kbd_qr_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *Rinv, double *s,
+                 double *scale);
 /* y - U_r U_r^T y (U: m x r or wider, column-major), into yt */
 void kbd_project_off(size_t m, int r, const double *U, const double *y, double *yt);
 
