@@ -91,11 +91,12 @@ static double kb_switch_r(const kb_switch_params *sp, double x)
 /* Bounded latch replacing thesis Eq. 4.5–4.6 (erratum: 4.6 has an unbounded
  * equilibrium). With inputs held over dt the ODE dL/dt = a(1-L) - bL is linear, so
  * it is integrated exactly: L -> L_inf + (L - L_inf) exp(-(a+b) dt). Exact
- * integration keeps L in [0, 1] however stiff k_set and k_reset are. */
-double kb_latch_step(const kb_switch_params *sp, double L, double x, double v, double dt)
+ * integration keeps L in [0, 1] however stiff k_set and k_reset are. h, r, s1: the
+ * switches H(x), R(x), S1(v) at the sample. */
+static double latch_step_sw(const kb_switch_params *sp, double L, double h, double r, double s1, double dt)
 {
-    double a = sp->k_set * kb_switch_h(sp, x);
-    double b = sp->k_reset * kb_switch_r(sp, x) * (1.0 - kb_switch_s1(sp, v));
+    double a = sp->k_set * h;
+    double b = sp->k_reset * r * (1.0 - s1);
     double s = a + b;
     if (s <= 0.0)
         return L;
@@ -103,14 +104,17 @@ double kb_latch_step(const kb_switch_params *sp, double L, double x, double v, d
     return Linf + (L - Linf) * exp(-s * dt);
 }
 
+double kb_latch_step(const kb_switch_params *sp, double L, double x, double v, double dt)
+{
+    return latch_step_sw(sp, L, kb_switch_h(sp, x), kb_switch_r(sp, x), kb_switch_s1(sp, v), dt);
+}
+
 /* Phase weights (SPEC §4). 2-phase: S_high = S1 (1 - L) is stance flexion (thesis
  * Eq. 4.3 with S3 = 1 - S_high). 4-phase by name (erratum: Eq. 4.13–4.14 swap S5/S6):
  * stance flexion S1 (1-L) S8, swing flexion S1 L S8, extension (1-S1) S8,
  * hyperextension 1 - S8 with S8 = 1 - H (Eq. 4.16). */
-void kb_model_phase_weights(kb_model_kind kind, const kb_switch_params *sp, double x, double v,
-                            double L, double *w)
+static void phase_weights_sw(kb_model_kind kind, double s1, double h, double L, double *w)
 {
-    double s1 = kb_switch_s1(sp, v);
     switch (kind) {
     case KB_MODEL_LINEAR:
         w[0] = 1.0;
@@ -120,7 +124,7 @@ void kb_model_phase_weights(kb_model_kind kind, const kb_switch_params *sp, doub
         w[0] = 1.0 - w[1];
         break;
     case KB_MODEL_4PHASE: {
-        double s8 = 1.0 - kb_switch_h(sp, x);
+        double s8 = 1.0 - h;
         w[0] = s1 * (1.0 - L) * s8;
         w[1] = s1 * L * s8;
         w[2] = (1.0 - s1) * s8;
@@ -130,10 +134,32 @@ void kb_model_phase_weights(kb_model_kind kind, const kb_switch_params *sp, doub
     }
 }
 
+void kb_model_phase_weights(kb_model_kind kind, const kb_switch_params *sp, double x, double v,
+                            double L, double *w)
+{
+    phase_weights_sw(kind, kb_switch_s1(sp, v), kind == KB_MODEL_4PHASE ? kb_switch_h(sp, x) : 0.0, L, w);
+}
+
+int kb_model_switches(const kb_switch_params *sp, size_t n, const double *x, const double *v, double *S)
+{
+    int rc = kb_switch_check(sp);
+    if (rc)
+        return rc;
+    for (size_t i = 0; i < n; i++) {
+        if (!isfinite(x[i]) || !isfinite(v[i]))
+            return kb_error(KB_ENUMERIC, "model switches: non-finite input at sample %zu", i);
+        S[3 * i] = kb_switch_s1(sp, v[i]);
+        S[3 * i + 1] = kb_switch_h(sp, x[i]);
+        S[3 * i + 2] = kb_switch_r(sp, x[i]);
+    }
+    return KB_OK;
+}
+
 /* The latch at sample i uses the inputs of sample i held over the interval that ends
- * there (t[i] - t[i-1]), so L[0] = 0 at the run start. */
-int kb_model_weights(kb_model_kind kind, const kb_switch_params *sp, size_t n, const double *t,
-                     const double *x, const double *v, double *W, double *L_out)
+ * there (t[i] - t[i-1]), so L[0] = 0 at the run start. The switches come from S
+ * (kb_model_switches) or, S NULL, from x and v. */
+static int weights_loop(kb_model_kind kind, const kb_switch_params *sp, size_t n, const double *t,
+                        const double *x, const double *v, const double *S, double *W, double *L_out)
 {
     int np = kb_model_nphases(kind);
     int rc = kb_switch_check(sp);
@@ -141,19 +167,34 @@ int kb_model_weights(kb_model_kind kind, const kb_switch_params *sp, size_t n, c
     if (rc)
         return rc;
     for (size_t i = 0; i < n; i++) {
-        if (!isfinite(x[i]) || !isfinite(v[i]) || !isfinite(t[i]))
+        if (!S && (!isfinite(x[i]) || !isfinite(v[i])))
             return kb_error(KB_ENUMERIC, "model weights: non-finite input at sample %zu", i);
+        if (!isfinite(t[i]))
+            return kb_error(KB_ENUMERIC, "model weights: non-finite input at sample %zu", i);
+        double s1 = S ? S[3 * i] : kb_switch_s1(sp, v[i]), h = S ? S[3 * i + 1] : kb_switch_h(sp, x[i]);
         if (i > 0) {
             double dt = t[i] - t[i - 1];
             if (!(dt > 0))
                 return kb_error(KB_EFORMAT, "model weights: time not increasing at sample %zu", i);
-            L = kb_latch_step(sp, L, x[i], v[i], dt);
+            L = latch_step_sw(sp, L, h, S ? S[3 * i + 2] : kb_switch_r(sp, x[i]), s1, dt);
         }
         if (L_out)
             L_out[i] = L;
-        kb_model_phase_weights(kind, sp, x[i], v[i], L, W + i * (size_t)np);
+        phase_weights_sw(kind, s1, h, L, W + i * (size_t)np);
     }
     return KB_OK;
+}
+
+int kb_model_weights(kb_model_kind kind, const kb_switch_params *sp, size_t n, const double *t,
+                     const double *x, const double *v, double *W, double *L_out)
+{
+    return weights_loop(kind, sp, n, t, x, v, NULL, W, L_out);
+}
+
+int kb_model_weights_sw(kb_model_kind kind, const kb_switch_params *sp, size_t n, const double *t,
+                        const double *S, double *W, double *L_out)
+{
+    return weights_loop(kind, sp, n, t, NULL, NULL, S, W, L_out);
 }
 
 void kb_model_design(kb_model_kind kind, size_t n, const double *W, const double *x,

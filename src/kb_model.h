@@ -64,6 +64,14 @@ void kb_model_phase_weights(kb_model_kind kind, const kb_switch_params *sp, doub
 int kb_model_weights(kb_model_kind kind, const kb_switch_params *sp, size_t n, const double *t,
                      const double *x, const double *v, double *W, double *L_out);
 
+/* The same from the switches S1(v), H(x), R(x) of each sample, computed once
+ * (kb_model_switches: S is n x 3, row-major) for a caller that integrates the latch
+ * many times with other latch rates k_set, k_reset and the same v0, x0, x_hy: the
+ * weights are those of kb_model_weights, bit for bit. */
+int kb_model_switches(const kb_switch_params *sp, size_t n, const double *x, const double *v, double *S);
+int kb_model_weights_sw(kb_model_kind kind, const kb_switch_params *sp, size_t n, const double *t,
+                        const double *S, double *W, double *L_out);
+
 /* Design matrix A (n x ncoef, row-major): columns 3p+{0,1,2} = W_p·{v, x, 1}. */
 void kb_model_design(kb_model_kind kind, size_t n, const double *W, const double *x,
                      const double *v, double *A);

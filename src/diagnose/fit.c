@@ -102,6 +102,23 @@ void kbd_lag_filter(size_t n, const double *t, double tau, double *col, int ncol
     }
 }
 
+/* The switch functions of run d's samples for sw's v0, x0, x_hy (kb_model_switches),
+ * kept per velocity estimate: a search of a latch rate integrates the latch again for
+ * every rate, and the switches were two thirds of that (five tanh a sample). */
+static int run_switches(ctx *c, drun *d, const kb_switch_params *sw)
+{
+    int a = c->alt;
+    if (d->S[a] && d->S_sw[a].v0 == sw->v0 && d->S_sw[a].x0 == sw->x0 && d->S_sw[a].x_hy == sw->x_hy)
+        return KB_OK;
+    if (!d->S[a] && !(d->S[a] = malloc(sizeof(double) * 3 * d->n)))
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    int rc = kb_model_switches(sw, d->n, d->xs[a], d->v[a], d->S[a]);
+    d->S_sw[a] = *sw;
+    if (rc)
+        d->S_sw[a].v0 = NAN; /* matches nothing */
+    return rc;
+}
+
 /* Weights over the window for switch constants sw (the latch integrated over the whole
  * run from its start, SPEC §4). The last set made is kept per run: a spec is built
  * for the base projection, its effect columns and its prediction, and every candidate
@@ -114,7 +131,9 @@ static int weights_for(ctx *c, drun *d, const kb_switch_params *sw, const double
     }
     if (!(d->Wc_ok && d->Wc_alt == c->alt && sw_equal(sw, &d->Wc_sw))) {
         d->Wc_ok = 0;
-        int rc = kb_model_weights(c->kind, sw, d->n, d->r->time, d->xs[c->alt], d->v[c->alt], c->scratchW, NULL);
+        int rc = run_switches(c, d, sw);
+        if (!rc)
+            rc = kb_model_weights_sw(c->kind, sw, d->n, d->r->time, d->S[c->alt], c->scratchW, NULL);
         if (rc)
             return rc;
         memcpy(d->Wc, c->scratchW + d->w0 * (size_t)c->np, sizeof(double) * d->nw * (size_t)c->np);

@@ -126,6 +126,9 @@ typedef struct drun {
                              velocity estimate, kept for the next build (Wc_sw, Wc_alt) */
     kb_switch_params Wc_sw;
     int Wc_alt, Wc_ok;
+    double *S[2];         /* n x 3 per velocity estimate: the switches S1, H, R of each
+                             sample for the v0, x0, x_hy of S_sw (NULL: none yet) */
+    kb_switch_params S_sw[2];
     double *A, *Z;        /* scratch shared by all runs (ctx), used right after building:
                              base design, effect columns */
     double *e_base, *e_cur, *e_new, *p_base, *p_ext;

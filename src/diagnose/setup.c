@@ -21,6 +21,8 @@ static void drun_free(drun *d)
     }
     free(d->Wdef[0]);
     free(d->Wc);
+    free(d->S[0]);
+    free(d->S[1]);
     free(d->sel);
     free(d->e_base);
     free(d->e_cur);
