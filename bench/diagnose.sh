@@ -1,12 +1,14 @@
 #!/bin/sh
 # diagnose's time and peak memory on a 27-run campaign (9 dial settings x 3 cadences,
 # five gait cycles each, 361.4 Hz) recorded by the emulated frame with its default
-# world (four hidden effects): the full effect set, all greedy rounds. Also the EMPS
-# benchmark (two 24841-sample records at 1 kHz) and the MR damper (ten 3001-sample
-# records at 100 Hz, one held out and 10 folds) when their data are next to the tree;
-# then tests/diagnose_coverage.py (a hidden inertia beside a force lag, seeded).
-# Targets (issue 5): <= 10 s and < 50 MB. Prints figures, never pass/fail: the machine
-# is shared, so compare runs on the same machine only (user time is the steadier one).
+# world (four hidden effects): the full effect set, all greedy rounds, held out as
+# designed (the other cadences) and with --folds 3 (three runs held out in turn, the
+# whole diagnosis each). Also the EMPS benchmark (two 24841-sample records at 1 kHz)
+# and the MR damper (ten 3001-sample records at 100 Hz, one held out and 10 folds)
+# when their data are next to the tree; then tests/diagnose_coverage.py (a hidden
+# inertia beside a force lag, seeded). Targets (issues 5 and 12): <= 10 s and < 50 MB,
+# with folds too. Prints figures, never pass/fail: the machine is shared, so compare
+# runs on the same machine only (user time is the steadier one).
 set -u
 T=$(mktemp -d)
 trap 'rm -rf "$T"' EXIT
@@ -42,6 +44,7 @@ if [ ! -x /usr/bin/time ]; then
 fi
 run "27 runs, all effects" "$B/kneebench-diagnose" -q "$T/c.h5"
 run "27 runs, all effects --json" "$B/kneebench-diagnose" -q --json "$T/c.h5"
+run "27 runs, --folds 3" "$B/kneebench-diagnose" -q --folds 3 "$T/c.h5"
 E=${KB_EMPS_DIR:-$S/../shared/datasets/emps}
 if [ -f "$E/emps_train.csv" ] && "$B/kneebench-import" -q -o "$T/emps.h5" "$E/emps_train.csv" "$E/emps_pulses.csv"; then
     run "EMPS, linear" "$B/kneebench-diagnose" -q --model linear --validate emps_pulses "$T/emps.h5"

@@ -236,14 +236,14 @@ void kbd_svd_free(kbd_svd *w)
 /* the column norms of A (m x nb row-major) and A D^-1 column-major into a */
 static void scale_columns(size_t m, int nb, const double *A, double *scale, double *a)
 {
-    for (int j = 0; j < nb; j++) {
-        double ss = 0;
-        for (size_t i = 0; i < m; i++)
-            ss += A[i * nb + j] * A[i * nb + j];
-        scale[j] = ss > 0 ? sqrt(ss) : 1.0;
-    }
+    double ss[NB_MAX] = {0};
+    for (size_t i = 0; i < m; i++) /* row by row: A is row-major */
+        for (int j = 0; j < nb; j++)
+            ss[j] += A[i * nb + j] * A[i * nb + j];
     for (int j = 0; j < nb; j++)
-        for (size_t i = 0; i < m; i++)
+        scale[j] = ss[j] > 0 ? sqrt(ss[j]) : 1.0;
+    for (size_t i = 0; i < m; i++)
+        for (int j = 0; j < nb; j++)
             a[j * m + i] = A[i * nb + j] / scale[j];
 }
 
@@ -460,15 +460,23 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
             memcpy(c->Zt + (N + i) * kz, g->Z + i * kz, sizeof(double) * kz);
             c->yt[N + i] = g->yt[i];
         }
+        /* Z off the basis, column by column of U; Z copied column-major first (zc) so
+         * the dot products run along memory */
+        double *zc = c->svd_a, dot[KZ_MAX];
+        for (size_t i = 0; i < m; i++)
+            for (int j = 0; j < kz; j++)
+                zc[j * m + i] = g->Z[i * kz + j];
         for (int k = 0; k < g->rank; k++) {
             const double *u = g->U + (size_t)k * m;
             for (int j = 0; j < kz; j++) {
-                double dot = 0;
+                double d = 0;
                 for (size_t i = 0; i < m; i++)
-                    dot += u[i] * g->Z[i * kz + j];
-                for (size_t i = 0; i < m; i++)
-                    c->Zt[(N + i) * kz + j] -= dot * u[i];
+                    d += u[i] * zc[j * m + i];
+                dot[j] = d;
             }
+            for (size_t i = 0; i < m; i++)
+                for (int j = 0; j < kz; j++)
+                    c->Zt[(N + i) * kz + j] -= dot[j] * u[i];
         }
         N += m;
     }
