@@ -111,6 +111,25 @@ int main(void)
             if (fabs(F1[i] - F2[i]) > worstf) worstf = fabs(F1[i] - F2[i]);
         }
         KB_CHECK_CLOSE(worstf, 0, 1e-8, "design x coef = force");
+        /* from the switches computed once, with other latch rates too: the same
+         * weights and latch, bit for bit */
+        double S[N * 3], W2[N * 4], L2[N];
+        kb_switch_params fast = sp;
+        fast.k_set = 3 * sp.k_set, fast.k_reset = 0.5 * sp.k_reset;
+        KB_CHECK(kb_model_switches(&sp, N, x, v, S) == KB_OK, "switches");
+        for (int r = 0; r < 2; r++) {
+            const kb_switch_params *q = r ? &fast : &sp;
+            KB_CHECK(kb_model_weights(kinds[m], q, N, tt, x, v, W, Lr) == KB_OK, "weights");
+            KB_CHECK(kb_model_weights_sw(kinds[m], q, N, tt, S, W2, L2) == KB_OK, "weights from switches");
+            int same = 1;
+            for (int i = 0; i < N; i++) {
+                same = same && L2[i] == Lr[i];
+                for (int p = 0; p < np; p++)
+                    same = same && W2[i * np + p] == W[i * np + p];
+            }
+            KB_CHECK(same, "%s, latch rates %g/%g: weights from switches are kb_model_weights'",
+                     kb_model_name(kinds[m]), q->k_set, q->k_reset);
+        }
     }
     KB_CHECK_CLOSE(Lr[0], 0, 0, "latch starts at 0");
     tt[5] = tt[4];

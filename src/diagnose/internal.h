@@ -37,9 +37,9 @@
 
 typedef struct ctx ctx;
 
-/* Workspace of LAPACK's dgesdd for thin SVDs of up to m_max x nb_max matrices,
- * allocated once (LAPACKE_dgesdd allocates and transposes on every call, which was a
- * fifth of diagnose's time). */
+/* Workspace of the LAPACK factorizations of the base designs (QR: dgeqrf, dorgqr;
+ * thin SVD: dgesdd) of up to m_max x nb_max matrices, allocated once (LAPACKE_dgesdd
+ * allocates and transposes on every call, which was a fifth of diagnose's time). */
 typedef struct kbd_svd {
     size_t m_max;
     int nb_max;
