@@ -3,7 +3,9 @@
  * shared effect coefficients, predictions, and the statistics of a fit. */
 #include <lapacke.h>
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
+#include <stdio.h>
 
 #include "internal.h"
 #include "kb_error.h"
@@ -69,38 +71,75 @@ static int derived_equal(const derived *a, const derived *b)
     return sw_equal(&a->sw, &b->sw) && a->lag == b->lag && a->visc == b->visc;
 }
 
-/* First-order lag of a column sampled at times t, the input taken linear between
- * samples (exact for ramps: a ramp comes out delayed by exactly tau), started
- * settled on its first value. stride: distance between consecutive samples. */
-void kbd_lag_filter(size_t n, const double *t, double tau, double *col, size_t stride)
+/* First-order lag of ncols adjacent columns sampled at times t, the input taken
+ * linear between samples (exact for ramps: a ramp comes out delayed by exactly tau),
+ * started settled on its first value. stride: distance between consecutive samples.
+ * All columns in one pass: the frame's time stamps jitter, so exp(-dt/tau) changes
+ * from sample to sample and is worth computing once for every column. */
+void kbd_lag_filter(size_t n, const double *t, double tau, double *col, int ncols, size_t stride)
 {
-    if (n == 0 || !(tau > 0))
+    double y[NB_MAX + KZ_MAX], uprev[NB_MAX + KZ_MAX];
+    if (n == 0 || !(tau > 0) || ncols < 1)
         return;
-    double y = col[0], uprev = col[0], dtp = -1, al = 0;
+    if (ncols > NB_MAX + KZ_MAX) {
+        kbd_lag_filter(n, t, tau, col + NB_MAX + KZ_MAX, ncols - (NB_MAX + KZ_MAX), stride);
+        ncols = NB_MAX + KZ_MAX;
+    }
+    for (int j = 0; j < ncols; j++)
+        y[j] = uprev[j] = col[j];
+    double dtp = -1, al = 0, q = 0;
     for (size_t i = 1; i < n; i++) {
         double dt = t[i] - t[i - 1];
         if (dt != dtp) /* uniform sampling: one exp per column */
-            al = exp(-dt / tau), dtp = dt;
-        double u = col[i * stride];
-        y = kb_lag_step(y, uprev, u, al, tau / dt);
-        uprev = u;
-        col[i * stride] = y;
+            al = exp(-dt / tau), dtp = dt, q = tau / dt;
+        double *row = col + i * stride;
+        for (int j = 0; j < ncols; j++) { /* the world's lag step (kb_effects.h) */
+            double u = row[j];
+            y[j] = kb_lag_step(y[j], uprev[j], u, al, q);
+            uprev[j] = u;
+            row[j] = y[j];
+        }
     }
 }
 
+/* The switch functions of run d's samples for sw's v0, x0, x_hy (kb_model_switches),
+ * kept per velocity estimate: a search of a latch rate integrates the latch again for
+ * every rate, and the switches were two thirds of that (five tanh a sample). */
+static int run_switches(ctx *c, drun *d, const kb_switch_params *sw)
+{
+    int a = c->alt;
+    if (d->S[a] && d->S_sw[a].v0 == sw->v0 && d->S_sw[a].x0 == sw->x0 && d->S_sw[a].x_hy == sw->x_hy)
+        return KB_OK;
+    if (!d->S[a] && !(d->S[a] = malloc(sizeof(double) * 3 * d->n)))
+        return kb_error(KB_ENOMEM, "diagnose: out of memory");
+    int rc = kb_model_switches(sw, d->n, d->xs[a], d->v[a], d->S[a]);
+    d->S_sw[a] = *sw;
+    if (rc)
+        d->S_sw[a].v0 = NAN; /* matches nothing */
+    return rc;
+}
+
 /* Weights over the window for switch constants sw (the latch integrated over the whole
- * run from its start, SPEC §4). */
+ * run from its start, SPEC §4). The last set made is kept per run: a spec is built
+ * for the base projection, its effect columns and its prediction, and every candidate
+ * of a round after a switch-changing cause shares that cause's constants. */
 static int weights_for(ctx *c, drun *d, const kb_switch_params *sw, const double **Wout)
 {
     if (sw_equal(sw, &c->opt->sw) && c->alt == 0) {
         *Wout = d->Wdef[0];
         return KB_OK;
     }
-    int rc = kb_model_weights(c->kind, sw, d->n, d->r->time, d->xs[c->alt], d->v[c->alt], c->scratchW, NULL);
-    if (rc)
-        return rc;
-    memcpy(d->W, c->scratchW + d->w0 * (size_t)c->np, sizeof(double) * d->nw * (size_t)c->np);
-    *Wout = d->W;
+    if (!(d->Wc_ok && d->Wc_alt == c->alt && sw_equal(sw, &d->Wc_sw))) {
+        d->Wc_ok = 0;
+        int rc = run_switches(c, d, sw);
+        if (!rc)
+            rc = kb_model_weights_sw(c->kind, sw, d->n, d->r->time, d->S[c->alt], c->scratchW, NULL);
+        if (rc)
+            return rc;
+        memcpy(d->Wc, c->scratchW + d->w0 * (size_t)c->np, sizeof(double) * d->nw * (size_t)c->np);
+        d->Wc_sw = *sw, d->Wc_alt = c->alt, d->Wc_ok = 1;
+    }
+    *Wout = d->Wc;
     return KB_OK;
 }
 
@@ -118,8 +157,7 @@ static void base_design(ctx *c, drun *d, const derived *dv, const double *W)
             for (int p = 0; p < c->np; p++)
                 d->A[i * c->nb + KB_COEF_PER_PHASE * p + KB_COEF_C] *= 1.0 + dv->visc * t[i];
     if (dv->lag > 0)
-        for (int j = 0; j < c->nb; j++)
-            kbd_lag_filter(nw, t, dv->lag, d->A + j, (size_t)c->nb);
+        kbd_lag_filter(nw, t, dv->lag, d->A, c->nb, (size_t)c->nb);
 }
 
 /* Base design A (want_A) and effect columns Z (kz of them) of one run window for a
@@ -148,48 +186,163 @@ static int build_run(ctx *c, drun *d, const spec *s, int want_A, int kz)
             continue;
         op->columns(c, &in, s->a[k].theta, d->Z + col, kz);
         if (dv.lag > 0 && op->world.stage != KB_FX_SENSOR)
-            for (int j = col; j < col + nc; j++)
-                kbd_lag_filter(in.nw, in.t, dv.lag, d->Z + j, (size_t)kz);
+            kbd_lag_filter(in.nw, in.t, dv.lag, d->Z + col, nc, (size_t)kz);
         col += nc;
     }
     return KB_OK;
 }
 
-int kbd_orth_basis(size_t m, int nb, const double *A, double *a_work, double *s_work, double *vt_work,
-                   double *U)
+int kbd_svd_init(kbd_svd *w, size_t m_max, int nb_max)
 {
-    double scale[3 * KB_MODEL_MAX_PHASES + KZ_MAX];
-    for (int j = 0; j < nb; j++) {
-        double ss = 0;
-        for (size_t i = 0; i < m; i++)
-            ss += A[i * nb + j] * A[i * nb + j];
-        scale[j] = ss > 0 ? sqrt(ss) : 1.0;
+    double q[4] = {0, 0, 0, 0};
+    memset(w, 0, sizeof *w);
+    if (m_max < (size_t)nb_max)
+        m_max = (size_t)nb_max;
+    lapack_int M = (lapack_int)m_max, n = nb_max, info[4];
+    /* the optimal workspace of each LAPACK call made here (their queries) */
+    info[0] = LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'S', M, n, NULL, M, NULL, NULL, M, NULL, n, &q[0], -1, NULL);
+    info[1] = LAPACKE_dgeqrf_work(LAPACK_COL_MAJOR, M, n, NULL, M, NULL, &q[1], -1);
+    info[2] = LAPACKE_dorgqr_work(LAPACK_COL_MAJOR, M, n, n, NULL, M, NULL, &q[2], -1);
+    info[3] = LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'N', n, n, NULL, n, NULL, NULL, 1, NULL, 1, &q[3], -1, NULL);
+    int ok = 1;
+    for (int k = 0; k < 4; k++) {
+        ok = ok && info[k] == 0;
+        w->lwork = (size_t)q[k] + 1 > w->lwork ? (size_t)q[k] + 1 : w->lwork;
     }
+    w->m_max = m_max;
+    w->nb_max = nb_max;
+    w->a = malloc(sizeof(double) * m_max * (size_t)nb_max);
+    w->work = malloc(sizeof(double) * (w->lwork ? w->lwork : 1));
+    w->iwork = malloc(sizeof(lapack_int) * 8 * (size_t)nb_max);
+    w->tau = malloc(sizeof(double) * (size_t)nb_max);
+    w->r = malloc(sizeof(double) * (size_t)nb_max * (size_t)nb_max);
+    if (!ok || !w->a || !w->work || !w->iwork || !w->tau || !w->r) {
+        kbd_svd_free(w);
+        return -1;
+    }
+    return 0;
+}
+
+void kbd_svd_free(kbd_svd *w)
+{
+    free(w->a);
+    free(w->work);
+    free(w->iwork);
+    free(w->tau);
+    free(w->r);
+    memset(w, 0, sizeof *w);
+}
+
+/* the column norms of A (m x nb row-major) and A D^-1 column-major into a */
+static void scale_columns(size_t m, int nb, const double *A, double *scale, double *a)
+{
+    double ss[NB_MAX] = {0};
+    for (size_t i = 0; i < m; i++) /* row by row: A is row-major */
+        for (int j = 0; j < nb; j++)
+            ss[j] += A[i * nb + j] * A[i * nb + j];
+    for (int j = 0; j < nb; j++)
+        scale[j] = ss[j] > 0 ? sqrt(ss[j]) : 1.0;
     for (size_t i = 0; i < m; i++)
         for (int j = 0; j < nb; j++)
-            a_work[i * nb + j] = A[i * nb + j] / scale[j];
-    lapack_int info =
-        LAPACKE_dgesdd(LAPACK_ROW_MAJOR, 'S', (lapack_int)m, nb, a_work, nb, s_work, U, nb, vt_work, nb);
+            a[j * m + i] = A[i * nb + j] / scale[j];
+}
+
+int kbd_qr_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *Rinv, double *s,
+                 double *scale)
+{
+    lapack_int M = (lapack_int)m, n = nb, lw = (lapack_int)w->lwork;
+    if (m > w->m_max || nb > w->nb_max || (size_t)nb > m)
+        return -1;
+    scale_columns(m, nb, A, scale, U);
+    if (LAPACKE_dgeqrf_work(LAPACK_COL_MAJOR, M, n, U, M, w->tau, w->work, lw) != 0)
+        return -1;
+    for (int j = 0; j < nb; j++)
+        for (int i = 0; i < nb; i++)
+            Rinv[j * nb + i] = w->r[j * nb + i] = i <= j ? U[(size_t)j * m + i] : 0.0;
+    if (LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'N', n, n, w->r, n, s, NULL, 1, NULL, 1, w->work, lw, w->iwork) != 0)
+        return -1;
+    if (!(s[nb - 1] > 1e-10 * s[0]))
+        return 0;
+    if (LAPACKE_dtrtri_work(LAPACK_COL_MAJOR, 'U', 'N', n, Rinv, n) != 0 ||
+        LAPACKE_dorgqr_work(LAPACK_COL_MAJOR, M, n, n, U, M, w->tau, w->work, lw) != 0)
+        return -1;
+    return nb;
+}
+
+int kbd_orth_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *s, double *vt,
+                   double *scale)
+{
+    if (m > w->m_max || nb > w->nb_max || (size_t)nb > m)
+        return -1;
+    scale_columns(m, nb, A, scale, w->a);
+    lapack_int info = LAPACKE_dgesdd_work(LAPACK_COL_MAJOR, 'S', (lapack_int)m, nb, w->a, (lapack_int)m, s, U,
+                                          (lapack_int)m, vt, nb, w->work, (lapack_int)w->lwork, w->iwork);
     if (info != 0)
         return -1;
     int rank = 0;
     for (int j = 0; j < nb; j++)
-        if (s_work[j] > 1e-10 * s_work[0])
+        if (s[j] > 1e-10 * s[0])
             rank++;
     return rank;
 }
 
-void kbd_project_off(size_t m, int ld, int r, const double *U, const double *y, double *yt)
+void kbd_project_off(size_t m, int r, const double *U, const double *y, double *yt)
 {
     if (yt != y)
         memcpy(yt, y, sizeof(double) * m);
     for (int k = 0; k < r; k++) {
+        const double *u = U + (size_t)k * m;
         double dot = 0;
         for (size_t i = 0; i < m; i++)
-            dot += U[i * ld + k] * y[i];
+            dot += u[i] * y[i];
         for (size_t i = 0; i < m; i++)
-            yt[i] -= dot * U[i * ld + k];
+            yt[i] -= dot * u[i];
     }
+}
+
+/* Base coefficients of group g for the force r on its fit rows, from the basis that
+ * base_projection keeps, and their standard errors (NaN for a column with weight in
+ * the null space): kb_lsq_solve's (kb_regress.c) minimum-norm solution and se_j =
+ * sigma sqrt(diag (A^T A)^+_jj), without factoring A again for every prediction. With
+ * full rank, A D^-1 = Q R: beta = D^-1 R^-1 Q^T r, (A^T A)^-1 = D^-1 R^-1 R^-T D^-1;
+ * else the SVD A D^-1 = U S V^T over the kept singular values: D^-1 V S^-1 U^T r. */
+static int group_solve(dgroup *g, int nb, const double *r)
+{
+    size_t m = g->nfit;
+    double tmp[NB_MAX], rss = 0;
+    for (size_t i = 0; i < m; i++)
+        if (!isfinite(r[i]))
+            return kb_error(KB_ENUMERIC, "dial setting F%03dE%03d: force row %zu is not finite", g->df, g->de, i);
+    for (int k = 0; k < g->rank; k++) {
+        const double *u = g->U + (size_t)k * m;
+        double d = 0;
+        for (size_t i = 0; i < m; i++)
+            d += u[i] * r[i];
+        tmp[k] = g->qr ? d : d / g->s[k];
+    }
+    for (int j = 0; j < nb; j++) {
+        double cj = 0;
+        for (int k = 0; k < g->rank; k++)
+            cj += (g->qr ? g->Rinv[k * nb + j] : g->vt[j * nb + k]) * tmp[k];
+        g->beta[j] = cj / g->scale[j];
+    }
+    for (size_t i = 0; i < m; i++) {
+        double f = 0;
+        for (int j = 0; j < nb; j++)
+            f += g->A[i * nb + j] * g->beta[j];
+        rss += (r[i] - f) * (r[i] - f);
+    }
+    double sigma = m > (size_t)g->rank ? sqrt(rss / (double)(m - (size_t)g->rank)) : NAN;
+    for (int j = 0; j < nb; j++) {
+        double kept = 0, var = 0;
+        for (int k = 0; k < g->rank; k++) {
+            double v = g->qr ? g->Rinv[k * nb + j] : g->vt[j * nb + k];
+            kept += v * v;
+            var += g->qr ? v * v : v * v / (g->s[k] * g->s[k]);
+        }
+        g->se[j] = !g->qr && 1.0 - kept > 1e-6 ? NAN : sigma * sqrt(var) / g->scale[j];
+    }
+    return KB_OK;
 }
 
 /* The selected samples of the fit runs, group by group: with kz = 0 the base design A
@@ -233,6 +386,7 @@ static int base_projection(ctx *c, const spec *s)
     if (c->cache_valid && derived_equal(&dv, &c->cache_dv) && c->alt == c->cache_alt &&
         c->only_run == c->cache_only)
         return KB_OK;
+    if (getenv("KBD_TRACE")) fprintf(stderr, "MISS %d %.17g %.17g %.17g %.17g %d %ld\n", s->n ? (int)s->a[s->n-1].e : -1, dv.lag, dv.visc, dv.sw.k_set, dv.sw.k_reset, c->alt, c->only_run);
     if ((rc = gather_fit_rows(c, s, 0)))
         return rc;
     for (size_t gi = 0; gi < c->ngroups; gi++) {
@@ -244,11 +398,16 @@ static int base_projection(ctx *c, const spec *s)
         if (g->nfit < (size_t)nb)
             return kb_error(KB_EINVAL, "dial setting F%03dE%03d: %zu fit samples for %d coefficients",
                             g->df, g->de, g->nfit, nb);
-        g->rank = kbd_orth_basis(g->nfit, nb, g->A, c->svd_a, c->svd_s, c->svd_vt, g->U);
+        /* QR when the design has full rank (always, in our campaigns and records):
+         * a third of the flops of the SVD, which is kept for a short rank */
+        g->rank = kbd_qr_basis(&c->svd, g->nfit, nb, g->A, g->U, g->Rinv, g->s, g->scale);
+        g->qr = g->rank == nb;
+        if (g->rank == 0)
+            g->rank = kbd_orth_basis(&c->svd, g->nfit, nb, g->A, g->U, g->s, g->vt, g->scale);
         if (g->rank < 0)
             return kb_error(KB_ENUMERIC, "dial setting F%03dE%03d: SVD of the base design failed", g->df,
                             g->de);
-        kbd_project_off(g->nfit, nb, g->rank, g->U, g->y, g->yt);
+        kbd_project_off(g->nfit, g->rank, g->U, g->y, g->yt);
     }
     c->cache_valid = 1;
     c->cache_dv = dv;
@@ -261,7 +420,7 @@ static int base_projection(ctx *c, const spec *s)
  * and each column's R² on the base design and the other columns), fit RSS. */
 int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
 {
-    int rc, kz = kbd_spec_kz(c, s), nb = c->nb;
+    int rc, kz = kbd_spec_kz(c, s);
     memset(fr, 0, sizeof *fr);
     fr->kz = kz;
     if (kz > KZ_MAX)
@@ -301,14 +460,24 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
             memcpy(c->Zt + (N + i) * kz, g->Z + i * kz, sizeof(double) * kz);
             c->yt[N + i] = g->yt[i];
         }
-        for (int k = 0; k < g->rank; k++)
+        /* Z off the basis, column by column of U; Z copied column-major first (zc) so
+         * the dot products run along memory */
+        double *zc = c->svd_a, dot[KZ_MAX];
+        for (size_t i = 0; i < m; i++)
+            for (int j = 0; j < kz; j++)
+                zc[j * m + i] = g->Z[i * kz + j];
+        for (int k = 0; k < g->rank; k++) {
+            const double *u = g->U + (size_t)k * m;
             for (int j = 0; j < kz; j++) {
-                double dot = 0;
+                double d = 0;
                 for (size_t i = 0; i < m; i++)
-                    dot += g->U[i * nb + k] * g->Z[i * kz + j];
-                for (size_t i = 0; i < m; i++)
-                    c->Zt[(N + i) * kz + j] -= dot * g->U[i * nb + k];
+                    d += u[i] * zc[j * m + i];
+                dot[j] = d;
             }
+            for (size_t i = 0; i < m; i++)
+                for (int j = 0; j < kz; j++)
+                    c->Zt[(N + i) * kz + j] -= dot[j] * u[i];
+        }
         N += m;
     }
     kb_lsq_info info;
@@ -360,8 +529,8 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
 int kbd_predict(ctx *c, const spec *s, const fitres *fr, int heldout_only)
 {
     int rc, kz = fr->kz, nb = c->nb;
-    kb_lsq_info info;
-    /* base_projection left the fit rows of A_g, y_g (and fit_spec Z_g) in place */
+    /* base_projection left the fit rows of A_g, y_g, their SVD (and fit_spec Z_g) in
+     * place */
     for (size_t gi = 0; gi < c->ngroups; gi++) {
         dgroup *g = &c->g[gi];
         if (g->nfit == 0)
@@ -372,10 +541,8 @@ int kbd_predict(ctx *c, const spec *s, const fitres *fr, int heldout_only)
                 r -= g->Z[i * kz + j] * fr->gamma[j];
             c->tmp[i] = r;
         }
-        rc = kb_lsq_solve(c->lsq, g->nfit, (size_t)nb, g->A, c->tmp, 0, g->beta, g->se, &info);
-        if (rc && rc != KB_ERANK)
+        if ((rc = group_solve(g, nb, c->tmp)))
             return rc;
-        kb_error_clear();
     }
     for (size_t r = 0; r < c->nruns; r++) {
         drun *d = &c->runs[r];
@@ -498,6 +665,7 @@ void kbd_residual_corr(ctx *c, int role, double *rho1, double *tdec)
 
 void kbd_set_cur_from_new(ctx *c)
 {
+    c->cur_ok = 0;
     for (size_t r = 0; r < c->nruns; r++) {
         drun *d = &c->runs[r];
         if (d->role != ROLE_UNUSED)
@@ -510,7 +678,9 @@ int kbd_refit_current(ctx *c, const spec *s, fitres *fr)
     int rc = kbd_fit_spec(c, s, fr);
     if (!rc)
         rc = kbd_predict(c, s, fr, 0);
-    if (!rc)
+    if (!rc) {
         kbd_set_cur_from_new(c);
+        c->cur_spec = *s, c->cur_alt = c->alt, c->cur_ok = 1;
+    }
     return rc;
 }

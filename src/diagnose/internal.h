@@ -17,25 +17,40 @@
  * held-out test), candidate.c (one candidate fitted and measured), select.c (the
  * greedy rounds and the named tests of a verdict), setup.c (roles, velocity, buffers),
  * where.c ("where wrong"), report.c (final parameters, per-run series), save.c,
- * diagnose.c (the outline).
+ * memo.c (objective values remembered by spec), diagnose.c (the outline).
  */
 #ifndef KB_DIAG_INTERNAL_H
 #define KB_DIAG_INTERNAL_H
 
 #include <gsl/gsl_rng.h>
+#include <lapacke.h>
 #include <stddef.h>
 
 #include "kb_diagnose.h"
 #include "kb_world_fx.h"
 
 #define KZ_MAX 16
+#define NB_MAX (3 * KB_MODEL_MAX_PHASES)
 #define ROLE_UNUSED 0
 #define ROLE_FIT 1
 #define ROLE_HELDOUT 2
 #define ROLE_OTHER 3
 
 typedef struct ctx ctx;
+
+/* Workspace of the LAPACK factorizations of the base designs (QR: dgeqrf, dorgqr;
+ * thin SVD: dgesdd) of up to m_max x nb_max matrices, allocated once (LAPACKE_dgesdd
+ * allocates and transposes on every call, which was a fifth of diagnose's time). */
+typedef struct kbd_svd {
+    size_t m_max;
+    int nb_max;
+    double *a, *work;     /* column-major copy of the scaled matrix; LAPACK's work */
+    size_t lwork;
+    lapack_int *iwork;
+    double *tau, *r;      /* QR: the reflectors' scalars, a copy of R (nb_max^2) */
+} kbd_svd;
 typedef struct cand_eval cand_eval;
+typedef struct kbd_memo kbd_memo;
 
 /* What the effects of a spec change in the base model (derive operation). */
 typedef struct derived {
@@ -113,8 +128,15 @@ typedef struct drun {
     unsigned char *sel;   /* nw: sample is in the fit or evaluation selection */
     double *Wdef[1];      /* nw x np: weights with the default switch constants (first
                              velocity estimate) */
-    double *W, *A, *Z;    /* scratch shared by all runs (ctx), used right after building:
-                             weights of the spec, base design, effect columns */
+    double *Wc;           /* nw x np: weights for other switch constants or the second
+                             velocity estimate, kept for the next build (Wc_sw, Wc_alt) */
+    kb_switch_params Wc_sw;
+    int Wc_alt, Wc_ok;
+    double *S[2];         /* n x 3 per velocity estimate: the switches S1, H, R of each
+                             sample for the v0, x0, x_hy of S_sw (NULL: none yet) */
+    kb_switch_params S_sw[2];
+    double *A, *Z;        /* scratch shared by all runs (ctx), used right after building:
+                             base design, effect columns */
     double *e_base, *e_cur, *e_new, *p_base, *p_ext;
     int *block;           /* nw: bootstrap block of held-out samples (-1 otherwise) */
     int half;             /* held-out half for cross-fitting (0 or 1) */
@@ -123,8 +145,13 @@ typedef struct drun {
 typedef struct dgroup {
     int df, de;
     size_t nfit;          /* fit rows */
-    double *A, *y, *Z, *U; /* nfit x nb, nfit, nfit x KZ_MAX, nfit x nb */
-    int rank;
+    double *A, *y, *Z;    /* nfit x nb, nfit, nfit x KZ_MAX (row-major) */
+    double *U;            /* nfit x nb, column-major: an orthonormal basis of A D^-1,
+                             Q of its QR (qr) or its left singular vectors */
+    double s[NB_MAX], vt[NB_MAX * NB_MAX], scale[NB_MAX]; /* the rest of that SVD (vt
+                             column-major nb x nb) and D, the column norms of A */
+    double Rinv[NB_MAX * NB_MAX]; /* qr: R^-1, column-major upper triangular */
+    int rank, qr;
     double *yt;           /* y projected off the base (nfit) */
     double beta[3 * KB_MODEL_MAX_PHASES], se[3 * KB_MODEL_MAX_PHASES];
 } dgroup;
@@ -140,8 +167,9 @@ struct ctx {
     int alt;              /* which velocity estimate is in use */
     kb_lsq *lsq;
     size_t nfit_total, nmax_run;
-    double *Zt, *yt, *scratchW, *svd_a, *svd_s, *svd_vt, *tmp;
-    double *sW, *sA, *sZ; /* per-run scratch, one window long */
+    double *Zt, *yt, *scratchW, *svd_a, *tmp;
+    kbd_svd svd;          /* dgesdd workspace for the groups' base designs */
+    double *sA, *sZ;   /* per-run scratch, one window long */
     /* cache of the base projection */
     int cache_valid;
     derived cache_dv;
@@ -160,6 +188,9 @@ struct ctx {
     double *xfit_e;       /* sum of nw over runs: scratch for cross-fitted errors */
     double dt_med;        /* typical sample period of the fit runs [s] */
     double t_max;         /* longest run time of the evaluated runs [s] */
+    kbd_memo *memo;       /* objective values by spec (memo.c; NULL: none) */
+    spec cur_spec;        /* the model whose errors are e_cur (cur_ok), and its alt */
+    int cur_ok, cur_alt;
     char msg[256];
     char vdesc[96];
     int sg_order, sg_half, sg_order_linear; /* the velocity estimate said in vdesc */
@@ -189,6 +220,14 @@ struct cand_eval {
 };
 
 /* diagnose.c */
+/* kb_diagnose without folds, remembering objective values in memo (kept by the
+ * caller across the folds; NULL: one of its own) */
+int kbd_diagnose_one(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, kbd_memo *memo,
+                     spec *model_out, kb_diag_report **out);
+/* The per-run series of a report of kbd_diagnose_one (opt, its final model) made
+ * again: the base and the model refitted, as they were when it reported. */
+int kbd_report_series(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, const spec *model,
+                      kb_diag_report *rep);
 void kbd_progress(ctx *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
 /* fit.c */
@@ -198,7 +237,7 @@ int kbd_spec_kz(const ctx *c, const spec *s);
 void kbd_spec_derive(const ctx *c, const spec *s, derived *dv);
 int kbd_spec_has(const spec *s, kb_effect e);
 void kbd_spec_remove(spec *s, kb_effect e);
-void kbd_lag_filter(size_t n, const double *t, double tau, double *col, size_t stride);
+void kbd_lag_filter(size_t n, const double *t, double tau, double *col, int ncols, size_t stride);
 int kbd_fit_spec(ctx *c, const spec *s, fitres *fr);
 int kbd_predict(ctx *c, const spec *s, const fitres *fr, int heldout_only);
 /* fit and predict the model, then its errors are the current ones (e_cur) */
@@ -206,13 +245,22 @@ int kbd_refit_current(ctx *c, const spec *s, fitres *fr);
 void kbd_set_cur_from_new(ctx *c);
 double kbd_contrib_r2(ctx *c, const fitres *fr, int col0, int ncol);
 void kbd_residual_corr(ctx *c, int role, double *rho1, double *tdec);
-/* Orthonormal basis (thin SVD) of an m x nb row-major design, columns scaled to unit
- * norm first; directions below 1e-10 s_max dropped. U: m x nb; returns the rank, or
- * -1 when LAPACK fails. a_work: m x nb. */
-int kbd_orth_basis(size_t m, int nb, const double *A, double *a_work, double *s_work, double *vt_work,
-                   double *U);
-/* y - U_r U_r^T y (U: m x ld, first r columns), into yt */
-void kbd_project_off(size_t m, int ld, int r, const double *U, const double *y, double *yt);
+int kbd_svd_init(kbd_svd *w, size_t m_max, int nb_max);
+void kbd_svd_free(kbd_svd *w);
+/* Orthonormal basis (thin SVD) of an m x nb row-major design A, columns scaled to unit
+ * norm first: A D^-1 = U S V^T. U: m x nb column-major (column k at U + k m), s: nb,
+ * vt: nb x nb column-major, scale: the nb column norms D. Directions below 1e-10 s_max
+ * dropped: returns the rank, or -1 when LAPACK fails (or m, nb exceed w). */
+int kbd_orth_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *s, double *vt,
+                   double *scale);
+/* The same basis by Householder QR (LAPACK dgeqrf, dorgqr) when A D^-1 has full rank
+ * (every singular value of R above 1e-10 s_max): Q into U, R^-1 into Rinv (nb x nb
+ * column-major), returns nb. Returns 0 when the rank is short (use kbd_orth_basis),
+ * -1 when LAPACK fails. */
+int kbd_qr_basis(kbd_svd *w, size_t m, int nb, const double *A, double *U, double *Rinv, double *s,
+                 double *scale);
+/* y - U_r U_r^T y (U: m x r or wider, column-major), into yt */
+void kbd_project_off(size_t m, int r, const double *U, const double *y, double *yt);
 
 /* search.c */
 typedef struct search_win {
@@ -254,6 +302,18 @@ typedef struct kbd_spread {
 int kbd_invariance(ctx *c, const spec *base, const cand_eval *ce, const kb_diag_effect *joint, int k,
                    kbd_spread *sp);
 
+/* memo.c */
+kbd_memo *kbd_memo_new(void);
+void kbd_memo_free(kbd_memo *m);
+int kbd_memo_bind(kbd_memo *m, const ctx *c);
+/* mode 0: the fit-set RSS of spec s; 1, 2, 3: held-out sum of squares of half 0, 1,
+ * both (kbd_search's modes). Returns 1 when known. */
+int kbd_memo_get(kbd_memo *m, const ctx *c, const spec *s, int mode, double *val);
+void kbd_memo_put(kbd_memo *m, const ctx *c, const spec *s, double rss, const double *ho);
+/* the mains hum's periodogram peak of the residual of model cur */
+int kbd_memo_get_hum(kbd_memo *m, const ctx *c, const spec *cur, double *f0);
+void kbd_memo_put_hum(kbd_memo *m, const ctx *c, const spec *cur, double f0);
+
 /* folds.c */
 /* K folds wanted (0: none) for these runs and options */
 int kbd_folds_wanted(kb_run *const *runs, size_t nruns, const kb_diag_options *opt);
@@ -282,6 +342,8 @@ void kbd_where_wrong(ctx *c, int use_ext, kb_diag_where *w);
 int kbd_report_base(ctx *c, kb_diag_report *rep);
 int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model);
 int kbd_report_runs(ctx *c, kb_diag_report *rep);
+/* run d's series over its selected samples (measured, p_base, p_ext) into R */
+int kbd_run_series(const drun *d, kb_diag_run *R);
 void kbd_report_where(ctx *c, kb_diag_report *rep);
 int kbd_push_effect(kb_diag_effect **arr, size_t *n, size_t *cap, const kb_diag_effect *e);
 

@@ -24,6 +24,9 @@ static void drun_free(drun *d)
             free(d->af[k]);
     }
     free(d->Wdef[0]);
+    free(d->Wc);
+    free(d->S[0]);
+    free(d->S[1]);
     free(d->sel);
     free(d->e_base);
     free(d->e_cur);
@@ -53,12 +56,10 @@ void kbd_ctx_free(ctx *c)
     free(c->Zt);
     free(c->yt);
     free(c->scratchW);
-    free(c->sW);
     free(c->sA);
     free(c->sZ);
     free(c->svd_a);
-    free(c->svd_s);
-    free(c->svd_vt);
+    kbd_svd_free(&c->svd);
     free(c->tmp);
     free(c->bs_cur);
     free(c->bs_new);
@@ -332,13 +333,11 @@ static int alloc_scratch(ctx *c, const kb_diag_options *opt)
     for (size_t r = 0; r < c->nruns; r++)
         if (c->runs[r].role != ROLE_UNUSED && c->runs[r].nw > maxw)
             maxw = c->runs[r].nw;
-    c->sW = malloc(sizeof(double) * maxw * (size_t)c->np);
     c->sA = malloc(sizeof(double) * maxw * (size_t)c->nb);
     c->sZ = malloc(sizeof(double) * maxw * KZ_MAX);
-    if (!c->scratchW || !c->sW || !c->sA || !c->sZ)
+    if (!c->scratchW || !c->sA || !c->sZ)
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
     for (size_t r = 0; r < c->nruns; r++) {
-        c->runs[r].W = c->sW;
         c->runs[r].A = c->sA;
         c->runs[r].Z = c->sZ;
     }
@@ -349,7 +348,8 @@ static int alloc_scratch(ctx *c, const kb_diag_options *opt)
         /* weights with the default switches, first velocity estimate (the second
          * estimate's are made on demand) */
         d->Wdef[0] = malloc(sizeof(double) * d->nw * (size_t)c->np);
-        if (!d->Wdef[0])
+        d->Wc = malloc(sizeof(double) * d->nw * (size_t)c->np);
+        if (!d->Wdef[0] || !d->Wc)
             return kb_error(KB_ENOMEM, "diagnose: out of memory");
         if ((rc = kb_model_weights(c->kind, &opt->sw, d->n, d->r->time, d->xs[0], d->v[0], c->scratchW, NULL)))
             return kb_error_prefix(rc, "run %s: ", d->r->info.id);
@@ -385,12 +385,11 @@ static int alloc_groups(ctx *c)
     c->Zt = malloc(sizeof(double) * N * KZ_MAX);
     c->yt = malloc(sizeof(double) * N);
     c->svd_a = malloc(sizeof(double) * (N > maxg ? N : maxg) * KZ_MAX);
-    c->svd_s = malloc(sizeof(double) * KZ_MAX);
-    c->svd_vt = malloc(sizeof(double) * KZ_MAX * KZ_MAX);
     c->tmp = malloc(sizeof(double) * (N > maxg ? N : maxg));
     c->rng = gsl_rng_alloc(gsl_rng_mt19937);
     c->beta_cur = calloc(c->ngroups * (size_t)c->nb + 1, sizeof(double));
-    if (!c->beta_cur || !c->lsq || !c->Zt || !c->yt || !c->svd_a || !c->svd_s || !c->svd_vt || !c->tmp || !c->rng)
+    if (!c->beta_cur || !c->lsq || !c->Zt || !c->yt || !c->svd_a || !c->tmp || !c->rng ||
+        kbd_svd_init(&c->svd, maxg, c->nb))
         return kb_error(KB_ENOMEM, "diagnose: out of memory");
     return KB_OK;
 }
