@@ -246,6 +246,11 @@ typedef struct kb_diag_report {
     int nfolds;
     kb_diag_fold *folds;
     int fold_votes[KB_EFFECT_COUNT];   /* folds that selected each effect */
+    /* --folds: that fold's own causes with the parameters it estimated: the model its
+       coefficients, runs[].extended and a saved extended model belong to (the means
+       above are no one fit's). NULL without folds: causes are the model's. */
+    size_t nmodel_causes;
+    kb_diag_effect *model_causes;
 } kb_diag_report;
 
 /* Diagnose runs (already read, e.g. kb_file_read_run). The runs are not modified

@@ -88,8 +88,12 @@ int kb_ext_from_report(const kb_diag_report *rep, kb_ext_model *m)
     m->sw = rep->sw_after;
     if (rep->ngroups > KB_EXT_MAX_GROUPS)
         return kb_error(KB_ERANGE, "extended model: %zu dial settings, at most %d", rep->ngroups, KB_EXT_MAX_GROUPS);
-    for (size_t i = 0; i < rep->ncauses; i++) {
-        const kb_diag_effect *e = &rep->causes[i];
+    /* a --folds diagnosis: the representative fold's own model, so the parameters
+       belong with its coefficients (the report's are means over the folds) */
+    const kb_diag_effect *causes = rep->model_causes ? rep->model_causes : rep->causes;
+    size_t ncauses = rep->model_causes ? rep->nmodel_causes : rep->ncauses;
+    for (size_t i = 0; i < ncauses; i++) {
+        const kb_diag_effect *e = &causes[i];
         m->fx.present |= 1u << e->effect;
         for (int k = 0; k < e->nparam; k++)
             fx_set(m->kind, &m->fx, e->effect, e->param[k].name, e->param[k].value);

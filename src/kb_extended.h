@@ -57,9 +57,9 @@ typedef struct kb_ext_model {
     kb_ext_effects fx;
     int sg_order, sg_half_window; /* diagnose's velocity estimate (0: not recorded) */
     int sg_order_linear;   /* its degree for the damping and inertia regressors */
-    int nfolds;            /* > 0: a --folds diagnosis: the effects' parameters are means over
-                              the folds that selected them, the base coefficients those
-                              of the first consensus fold (kneebench-diagnose(1)) */
+    int nfolds;            /* > 0: a --folds diagnosis: the model is its representative
+                              fold's (kb_diag_report.model_causes), parameters and
+                              coefficients as that fold estimated them */
     double abs_v0;         /* > 0: |v| in the stateless terms smoothed as v tanh(v/abs_v0),
                               as kneebench export --smooth exports it; 0 (as saved): exact */
     size_t ngroups;

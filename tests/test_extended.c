@@ -104,6 +104,35 @@ static void check_roundtrip(const char *path, const kb_diag_report *rep, const k
     kb_file_close(f);
 }
 
+/* A --folds diagnosis: the extended model is the representative fold's own (its
+ * parameters with its coefficients), so it predicts what the report's series hold; the
+ * fold means beside one fold's coefficients did not (1e-3 here). */
+static void check_folds(kb_run *const *runs, size_t n)
+{
+    kb_diag_options opt;
+    kb_diag_report *rep = NULL;
+    kb_ext_model m;
+    kb_diag_options_default(&opt);
+    opt.folds = 3;
+    int rc = kb_diagnose(runs, n, &opt, &rep);
+    KB_CHECK(rc == KB_OK && rep->nfolds == 3 && rep->model_causes, "diagnose --folds 3: %s", kb_strerror(rc));
+    if (rc || !rep->model_causes) {
+        kb_diag_report_free(rep);
+        return;
+    }
+    rc = kb_ext_from_report(rep, &m);
+    KB_CHECK(rc == KB_OK && m.nfolds == 3, "from a folds report: %s", kb_strerror(rc));
+    for (size_t r = 0; r < n && !rc; r++) {
+        if (!strcmp(rep->runs[r].role, "unused"))
+            continue;
+        double e = compare_run(&m, rep, r, runs[r]);
+        printf("folds: %-18s %-8s kb_ext_predict vs the report's series %.2e\n", runs[r]->info.id, rep->runs[r].role, e);
+        KB_CHECK(e <= 1e-12, "folds: run %s: the saved model differs from the report's series by %.3g",
+                 runs[r]->info.id, e);
+    }
+    kb_diag_report_free(rep);
+}
+
 int main(void)
 {
     gsl_rng *rng = gsl_rng_alloc(gsl_rng_mt19937);
@@ -154,6 +183,7 @@ int main(void)
     remove(path);
     check_errors(path, rep);
     remove(path);
+    check_folds(runs, 3); /* one dial setting's three cadences, each held out in turn */
     kb_diag_report_free(rep);
     for (size_t r = 0; r < n; r++)
         kb_run_free(runs[r]);

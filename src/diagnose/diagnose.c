@@ -211,6 +211,7 @@ void kb_diag_report_free(kb_diag_report *rep)
     free(rep->runs);
     free(rep->groups);
     free(rep->causes);
+    free(rep->model_causes);
     free(rep->tested);
     free(rep->confounded);
     free(rep->folds);

@@ -130,7 +130,8 @@ static int merge(kb_diag_report *const *fr, int K, kb_diag_report *rep)
         for (int e = 0; e < KB_EFFECT_COUNT; e++)
             if (rep->fold_votes[e] == votes)
                 consensus_cause(fr, K, (kb_effect)e, &causes[nc++]);
-    free(rep->causes);
+    rep->model_causes = rep->causes; /* the representative's own: its model */
+    rep->nmodel_causes = rep->ncauses;
     rep->causes = causes;
     rep->ncauses = nc;
     rep->folds = folds;
