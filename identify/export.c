@@ -284,6 +284,19 @@ static int load_runs(kb_file *f, const kb_saved_model *sm, const kb_identify_opt
     return rc;
 }
 
+/* The knee angle of the measured position and the moment of force F there, along a run
+ * (kb_geometry.h): the joint-level half of every prediction below. */
+static int joint_along(const kb_geometry *g, const kb_prep_run *p, const double *F, double *th, double *M)
+{
+    int rc = KB_OK;
+    for (size_t i = 0; i < p->n && !rc; i++) {
+        if ((rc = kb_geometry_theta(g, p->x[i], &th[i])))
+            kb_error_prefix(rc, "run %s, sample %zu: ", p->info.id, i);
+        M[i] = kb_geometry_moment(g, th[i], F[i]);
+    }
+    return rc;
+}
+
 /* kneebench's own prediction along one run (kb_model.h, kb_geometry.h): latch, force,
  * and moment at the knee angle of the measured position. */
 static int predict(kb_model_kind kind, const kb_switch_params *sw, const kb_geometry *g, const double *coef,
@@ -296,11 +309,7 @@ static int predict(kb_model_kind kind, const kb_switch_params *sw, const kb_geom
     rc = kb_model_weights(kind, sw, p->n, p->t, p->x, p->v, W, L);
     if (!rc) {
         kb_model_force(kind, p->n, W, p->x, p->v, coef, F);
-        for (size_t i = 0; i < p->n && !rc; i++) {
-            if ((rc = kb_geometry_theta(g, p->x[i], &th[i])))
-                kb_error_prefix(rc, "run %s, sample %zu: ", p->info.id, i);
-            M[i] = kb_geometry_moment(g, th[i], F[i]);
-        }
+        rc = joint_along(g, p, F, th, M);
     }
     free(W);
     return rc;
@@ -361,12 +370,7 @@ static int predict_ext(const kb_ext_model *em, const kb_export_spec *s, int wide
         m.abs_v0 = m.sw.v0;
     }
     rc = kb_ext_predict(&m, s->coef, KB_EXT_KNEE, p->n, 0, p->t, p->x, p->v, NULL, p->a, q->F, q->L, NULL, NULL);
-    for (size_t i = 0; i < p->n && !rc; i++) {
-        if ((rc = kb_geometry_theta(&s->geom, p->x[i], &q->th[i])))
-            kb_error_prefix(rc, "run %s, sample %zu: ", p->info.id, i);
-        q->M[i] = kb_geometry_moment(&s->geom, q->th[i], q->F[i]);
-    }
-    return rc;
+    return rc ? rc : joint_along(&s->geom, p, q->F, q->th, q->M);
 }
 
 /* The model as saved (wide = 0) or as exported (1) along a run. */
@@ -594,9 +598,9 @@ static int write_reference_ext(const char *path, const campaign *c, const kb_ext
             s->model_group, s->setting, s->source);
     for (size_t k = 0; k < c->n && !rc; k++) {
         const kb_prep_run *p = c->run[k];
-        double *v[5];
+        double *v[4]; /* force, latch, Dahl state, lagged force */
         int ok = 1;
-        for (int j = 0; j < 5; j++)
+        for (int j = 0; j < 4; j++)
             ok &= (v[j] = malloc(sizeof(double) * p->n)) != NULL;
         rc = ok ? kb_ext_predict(m, s->coef, KB_EXT_KNEE, p->n, 0, p->t, p->x, p->v, NULL, p->a, v[0], v[1], v[2], v[3])
                 : kb_error(KB_ENOMEM, "out of memory");
@@ -609,7 +613,7 @@ static int write_reference_ext(const char *path, const campaign *c, const kb_ext
                         p->t[i], p->x[i], p->v[i], p->a[i], th, p->v[i] / kb_geometry_dx_dtheta(&s->geom, th), v[1][i],
                         v[2][i], v[3][i], v[0][i], kb_geometry_moment(&s->geom, th, v[0][i]));
         }
-        for (int j = 0; j < 5; j++)
+        for (int j = 0; j < 4; j++)
             free(v[j]);
     }
     if (fclose(fp) && !rc)
