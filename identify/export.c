@@ -621,6 +621,40 @@ static int write_reference_ext(const char *path, const campaign *c, const kb_ext
     return rc;
 }
 
+/* The saved base model /models/<group> of the dial setting as the export's spec, and
+ * the identify options that prepare the runs as kneebench identify prepared them. */
+static int load_saved(kb_file *f, opts *o, kb_saved_model *sm, kb_identify_opts *io)
+{
+    kb_export_spec *s = &o->spec;
+    int rc = kb_saved_model_read(f, o->group, o->dial, sm);
+    if (rc)
+        return rc;
+    if (sm->kind != s->kind)
+        return kb_error(KB_EFORMAT, "/models/%s holds a %s model, not %s", o->group, kb_model_name(sm->kind), o->model);
+    snprintf(s->setting, sizeof s->setting, "F%03dE%03d", sm->dial_flexion, sm->dial_extension);
+    s->sw_fit = sm->sw;
+    memcpy(s->coef, sm->coef, sizeof s->coef);
+    io->sw = sm->sw;
+    return model_attrs(f, o->group, s->setting, io, s);
+}
+
+static void print_summary(const opts *o, const kb_export_file *files, size_t nfiles)
+{
+    const kb_export_spec *s = &o->spec;
+    printf("exported %s/%s/%s (%s%s) of %s as %s into %s:", s->extended ? "/diagnoses" : "/models", o->group,
+           s->extended ? "extended" : s->setting, s->extended ? "extended " : "", kb_model_name(s->kind), s->source,
+           o->target, o->out);
+    for (size_t i = 0; i < nfiles; i++)
+        printf(" %s", files[i].name);
+    printf("\nrun data sha256 %s (%s)\n", s->sha256, s->runs);
+    printf("valid range: knee flexion %.2f .. %.2f deg, rate %.1f .. %.1f deg/s\n", s->theta_min * 180 / M_PI,
+           s->theta_max * 180 / M_PI, s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI);
+    if (s->extended)
+        print_effects(s);
+    if (s->smooth != 1)
+        print_smoothing(s);
+}
+
 static int run(opts *o)
 {
     kb_export_spec *s = &o->spec;
@@ -637,21 +671,10 @@ static int run(opts *o)
     snprintf(s->version, sizeof s->version, "%s", PACKAGE_VERSION);
     if (o->group)
         snprintf(s->model_group, sizeof s->model_group, "%s", o->group);
-    if (s->extended) {
-        if (!(rc = kb_file_open(o->file, 0, &f)) && !(rc = kb_file_geometry(f, &s->geom)) &&
-            !(rc = load_extended(f, o, &sm, &io)) && !(rc = load_runs(f, &sm, &io, &c, s)))
-            rc = model_provenance(f, o->group, s);
-    } else if (!(rc = kb_file_open(o->file, 0, &f)) && !(rc = kb_file_geometry(f, &s->geom)) &&
-               !(rc = kb_saved_model_read(f, o->group, o->dial, &sm))) {
-        if (sm.kind != s->kind)
-            rc = kb_error(KB_EFORMAT, "/models/%s holds a %s model, not %s", o->group, kb_model_name(sm.kind), o->model);
-        snprintf(s->setting, sizeof s->setting, "F%03dE%03d", sm.dial_flexion, sm.dial_extension);
-        s->sw_fit = sm.sw;
-        memcpy(s->coef, sm.coef, sizeof s->coef);
-        io.sw = sm.sw;
-        if (!rc && !(rc = model_attrs(f, o->group, s->setting, &io, s)) && !(rc = load_runs(f, &sm, &io, &c, s)))
-            rc = model_provenance(f, o->group, s);
-    }
+    if (!(rc = kb_file_open(o->file, 0, &f)) && !(rc = kb_file_geometry(f, &s->geom)) &&
+        !(rc = s->extended ? load_extended(f, o, &sm, &io) : load_saved(f, o, &sm, &io)) &&
+        !(rc = load_runs(f, &sm, &io, &c, s)))
+        rc = model_provenance(f, o->group, s);
     kb_file_close(f);
     if (!rc && s->refit)
         rc = refit(&c, &io, s);
@@ -671,30 +694,11 @@ static int run(opts *o)
             kb_err("%s", msg);
         else
             kb_err("%s: %s", o->file, msg);
-        campaign_free(&c);
-        kb_export_files_free(files, nfiles);
-        return rc == KB_ESTATE ? KB_EXIT_USAGE : kb_exit_code(rc);
-    }
-    if (o->quiet) {
-        campaign_free(&c);
-        kb_export_files_free(files, nfiles);
-        return KB_EXIT_OK;
-    }
-    printf("exported %s/%s/%s (%s%s) of %s as %s into %s:", s->extended ? "/diagnoses" : "/models", o->group,
-           s->extended ? "extended" : s->setting, s->extended ? "extended " : "", kb_model_name(s->kind), s->source,
-           o->target, o->out);
-    for (size_t i = 0; i < nfiles; i++)
-        printf(" %s", files[i].name);
-    printf("\nrun data sha256 %s (%s)\n", s->sha256, s->runs);
-    printf("valid range: knee flexion %.2f .. %.2f deg, rate %.1f .. %.1f deg/s\n", s->theta_min * 180 / M_PI,
-           s->theta_max * 180 / M_PI, s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI);
-    if (s->extended)
-        print_effects(s);
-    if (s->smooth != 1)
-        print_smoothing(s);
+    } else if (!o->quiet)
+        print_summary(o, files, nfiles);
     campaign_free(&c);
     kb_export_files_free(files, nfiles);
-    return KB_EXIT_OK;
+    return !rc ? KB_EXIT_OK : rc == KB_ESTATE ? KB_EXIT_USAGE : kb_exit_code(rc);
 }
 
 int main(int argc, char **argv)
