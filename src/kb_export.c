@@ -1419,10 +1419,11 @@ static json_t *kb_ports_json(const kb_port *p, int n)
     return a;
 }
 
-/* One exported effect: its parameters (SI) and how it enters the exported model. */
-static void kb_fx_json(json_t *a, const char *name, const char *form, json_t *params)
+/* One exported effect, named as in the file (kb_effect_name): its parameters (SI) and
+ * how it enters the exported model. */
+static void kb_fx_json(json_t *a, kb_effect e, const char *form, json_t *params)
 {
-    json_array_append_new(a, json_pack("{s:s, s:s, s:o}", "effect", name, "form", form, "parameters", params));
+    json_array_append_new(a, json_pack("{s:s, s:s, s:o}", "effect", kb_effect_name(e), "form", form, "parameters", params));
 }
 
 static json_t *kb_extended_json(const kb_export_spec *s)
@@ -1430,29 +1431,29 @@ static json_t *kb_extended_json(const kb_export_spec *s)
     const kb_ext_effects *fx = &s->fx;
     json_t *a = json_array(), *q = json_object();
     if (kb_has(s, KB_EFFECT_COULOMB))
-        kb_fx_json(a, "coulomb_friction", "+ Fc tanh(xd/vc), before the lag", json_pack("{s:f, s:f}", "Fc_N", fx->Fc, "vc_m_per_s", fx->vc));
+        kb_fx_json(a, KB_EFFECT_COULOMB, "+ Fc tanh(xd/vc), before the lag", json_pack("{s:f, s:f}", "Fc_N", fx->Fc, "vc_m_per_s", fx->vc));
     if (kb_has(s, KB_EFFECT_ASYMMETRIC))
-        kb_fx_json(a, "asymmetric_friction", "+ Fc_plus max(T, 0) + Fc_minus min(T, 0), T = tanh(xd/vc)",
+        kb_fx_json(a, KB_EFFECT_ASYMMETRIC, "+ Fc_plus max(T, 0) + Fc_minus min(T, 0), T = tanh(xd/vc)",
                    json_pack("{s:f, s:f, s:f}", "Fc_plus_N", fx->Fc_plus, "Fc_minus_N", fx->Fc_minus, "vc_m_per_s", fx->vc_asym));
     for (int p = 0; p < kb_model_nphases(s->kind); p++)
         json_object_set_new(q, kb_model_phase_name(s->kind, p), json_real(fx->q[p]));
     if (kb_has(s, KB_EFFECT_QUADRATIC))
-        kb_fx_json(a, "quadratic_damping", "+ sum_p q_p W_p xd |xd| [N s^2/m^2 per phase]", json_incref(q));
+        kb_fx_json(a, KB_EFFECT_QUADRATIC, "+ sum_p q_p W_p xd |xd| [N s^2/m^2 per phase]", json_incref(q));
     json_decref(q);
     if (kb_has(s, KB_EFFECT_INERTIA))
-        kb_fx_json(a, "inertia", "+ m xdd", json_pack("{s:f}", "m_kg", fx->m));
+        kb_fx_json(a, KB_EFFECT_INERTIA, "+ m xdd", json_pack("{s:f}", "m_kg", fx->m));
     if (kb_has(s, KB_EFFECT_STIFFNESS2))
-        kb_fx_json(a, "stiffness_nonlinear", "+ k2 x^2", json_pack("{s:f}", "k2_N_per_m2", fx->k2));
+        kb_fx_json(a, KB_EFFECT_STIFFNESS2, "+ k2 x^2", json_pack("{s:f}", "k2_N_per_m2", fx->k2));
     if (kb_has(s, KB_EFFECT_HYSTERESIS))
-        kb_fx_json(a, "hysteresis", "+ Fh w; state w, dw/dt = rho (xd - |xd| w)",
+        kb_fx_json(a, KB_EFFECT_HYSTERESIS, "+ Fh w; state w, dw/dt = rho (xd - |xd| w)",
                    json_pack("{s:f, s:f}", "Fh_N", fx->Fh, "rho_per_m", fx->rho));
     if (kb_has(s, KB_EFFECT_FORCE_LAG))
-        kb_fx_json(a, "force_lag", "state y, dy/dt = (F - y)/tau; the knee feels y",
+        kb_fx_json(a, KB_EFFECT_FORCE_LAG, "state y, dy/dt = (F - y)/tau; the knee feels y",
                    json_pack("{s:f}", "tau_s", fx->tau_lag));
     if (kb_has(s, KB_EFFECT_LATCH_DELAY))
-        kb_fx_json(a, "latch_delay", "k_set = 1/tau (in switch)", json_pack("{s:f}", "tau_s", fx->tau_set));
+        kb_fx_json(a, KB_EFFECT_LATCH_DELAY, "k_set = 1/tau (in switch)", json_pack("{s:f}", "tau_s", fx->tau_set));
     if (kb_has(s, KB_EFFECT_LATCH_RESET))
-        kb_fx_json(a, "latch_reset", "k_reset = 1/tau (in switch)", json_pack("{s:f}", "tau_s", fx->tau_reset));
+        kb_fx_json(a, KB_EFFECT_LATCH_RESET, "k_reset = 1/tau (in switch)", json_pack("{s:f}", "tau_s", fx->tau_reset));
     return json_pack("{s:s, s:o, s:s, s:s}", "diagnosis", s->model_group, "effects", a, "left_out", s->left_out,
                      "abs_and_sign", s->smooth == 1 ? "exact |xd| (as diagnose)" : "|xd| ~ xd tanh(xd/v0), v0 as exported");
 }
