@@ -326,24 +326,33 @@ static void link_drain(kb_link *l)
         ;
 }
 
+/* A request that is not a sample (no command outstanding), start to end: the stream
+ * drained, the PDU sent, the answer of the same function code into rsp; its length
+ * returned, or a KB status (< 0). */
+static int link_request(kb_link *l, const uint8_t *pdu, int len, uint8_t *rsp, const char *what)
+{
+    int rc;
+    if (!l->connected)
+        return kb_error(KB_ELINK, "frame %s:%d: not connected", l->host, l->port);
+    link_drain(l);
+    if ((rc = link_send_pdu(l, pdu, len, what)) != KB_OK)
+        return rc;
+    return link_receive_pdu(l, pdu[0], rsp, what);
+}
+
 /* FC 0x10: write `count` registers at addr (offset from the register base). */
 static int link_write_registers(kb_link *l, int addr, int count, const uint16_t *regs,
                                 const char *what)
 {
     uint8_t pdu[6 + 2 * 123], rsp[MODBUS_TCP_MAX_ADU_LENGTH];
-    int rc, n;
-    if (!l->connected)
-        return kb_error(KB_ELINK, "frame %s:%d: not connected", l->host, l->port);
-    link_drain(l);
+    int n;
     pdu[0] = MODBUS_FC_WRITE_MULTIPLE_REGISTERS;
     put_u16(pdu + 1, l->base + addr);
     put_u16(pdu + 3, count);
     pdu[5] = (uint8_t)(2 * count);
     for (int i = 0; i < count; i++)
         put_u16(pdu + 6 + 2 * i, regs[i]);
-    if ((rc = link_send_pdu(l, pdu, 6 + 2 * count, what)) != KB_OK)
-        return rc;
-    if ((n = link_receive_pdu(l, MODBUS_FC_WRITE_MULTIPLE_REGISTERS, rsp, what)) < 0)
+    if ((n = link_request(l, pdu, 6 + 2 * count, rsp, what)) < 0)
         return n;
     if (n != 5 || memcmp(rsp + 1, pdu + 1, 4) != 0) {
         l->connected = 0;
@@ -359,15 +368,10 @@ int kb_link_read_info(kb_link *l, kb_frame_info *info)
     uint16_t regs[KB_REG_INFO_COUNT];
     const char *what = "read the info block";
     int rc, n;
-    if (!l->connected)
-        return kb_error(KB_ELINK, "frame %s:%d: not connected", l->host, l->port);
-    link_drain(l);
     pdu[0] = MODBUS_FC_READ_HOLDING_REGISTERS;
     put_u16(pdu + 1, l->base + KB_REG_INFO_BASE);
     put_u16(pdu + 3, KB_REG_INFO_COUNT);
-    if ((rc = link_send_pdu(l, pdu, 5, what)) != KB_OK)
-        return rc;
-    if ((n = link_receive_pdu(l, MODBUS_FC_READ_HOLDING_REGISTERS, rsp, what)) < 0)
+    if ((n = link_request(l, pdu, 5, rsp, what)) < 0)
         return n;
     if ((rc = link_check_read(l, rsp, n, KB_REG_INFO_COUNT, what)) != KB_OK)
         return rc;
