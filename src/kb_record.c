@@ -1089,6 +1089,15 @@ struct kb_claim {
     ino_t ino;        /* the campaign file as claimed */
 };
 
+/* PATH.lock, allocated (NULL: out of memory): the one name of a campaign file's lock. */
+static char *kb_claim_lock_name(const char *path)
+{
+    char *lock = malloc(strlen(path) + sizeof ".lock");
+    if (lock)
+        sprintf(lock, "%s.lock", path);
+    return lock;
+}
+
 /* A path problem the user fixes (exit 2) or a failure of the system (exit 1). */
 static int kb_claim_errno_status(int e)
 {
@@ -1246,13 +1255,11 @@ int kb_record_claim(const char *path, int overwrite, kb_claim **out)
     *out = NULL;
     if (!path || !path[0])
         return kb_error(KB_EINVAL, "no campaign file given");
-    if (!(c = calloc(1, sizeof *c)) || !(c->path = strdup(path)) ||
-        !(c->lock = malloc(strlen(path) + sizeof ".lock"))) {
+    if (!(c = calloc(1, sizeof *c)) || !(c->path = strdup(path)) || !(c->lock = kb_claim_lock_name(path))) {
         kb_record_claim_free(c);
         return kb_error(KB_ENOMEM, "out of memory");
     }
     c->fd = -1;
-    sprintf(c->lock, "%s.lock", path);
     if ((rc = kb_claim_check_dir(path)) || (rc = kb_claim_lock(path, c->lock, 1, &c->fd, &busy, &held)))
         goto fail;
     if (busy) {
@@ -1301,12 +1308,11 @@ void kb_record_claim_free(kb_claim *c)
  * meanwhile sees it replaced and opens the new one). */
 static int kb_claim_probe(const char *path, int remove_stale, long *pid)
 {
-    char *lock = malloc(strlen(path) + sizeof ".lock");
+    char *lock = kb_claim_lock_name(path);
     int fd, rc, busy;
     long held;
     if (!lock)
         return kb_error(KB_ENOMEM, "out of memory");
-    sprintf(lock, "%s.lock", path);
     rc = kb_claim_lock(path, lock, 0, &fd, &busy, &held);
     if (fd >= 0) {
         if (remove_stale)
