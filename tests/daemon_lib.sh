@@ -171,6 +171,16 @@ wait_status() {
     done
 }
 
+# wait_operator SOCKET: until the daemon waits for the operator (bounded: 20 s).
+wait_operator() {
+    local i=0
+    until [ "$(status_value "$1" state)" = waiting-for-operator ]; do
+        kill -0 "$DAEMON_PID" 2>/dev/null || fail "daemon exited before the operator pause"
+        i=$((i + 1)); [ $i -lt 400 ] || fail "no operator pause"
+        sleep 0.05 # bounded polling of the status socket
+    done
+}
+
 # read_frame PORT: the emulator's measurement block via an independent Modbus client
 # (pymodbus): prints "status position run".
 read_frame() {

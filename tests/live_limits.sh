@@ -28,14 +28,6 @@ s.sendall(b"GET /status HTTP/1.0\r\nHost: %s\r\n\r\n" % sys.argv[2].encode())
 print(s.recv(64).split(b" ")[1].decode())
 EOF
 }
-wait_operator() { # SOCK
-    local i=0
-    until [ "$(status_value "$1" state)" = waiting-for-operator ]; do
-        kill -0 "$DAEMON_PID" 2>/dev/null || fail "daemon exited before the operator pause"
-        i=$((i + 1)); [ $i -lt 400 ] || fail "no operator pause"
-        sleep 0.05 # bounded polling of the status socket
-    done
-}
 
 make_plan "$T/plan" --cycles 1 --hold 0.1
 RUN=F000E090_normal

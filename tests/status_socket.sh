@@ -30,15 +30,6 @@ hex() { printf '%s' "$1" | od -An -tx1 | tr -d ' \n'; }
 # ask SOCK TEXT(printf format): the raw answer of the daemon to those bytes.
 ask() { "$PY" "$CL" ask "$1" "$(printf "$2" | od -An -tx1 | tr -d ' \n')"; }
 state_of() { status_value "$1" state; }
-# wait_operator SOCK: until the daemon waits for the operator (bounded: 20 s).
-wait_operator() {
-    local i=0
-    until [ "$(state_of "$1")" = waiting-for-operator ]; do
-        kill -0 "$DAEMON_PID" 2>/dev/null || fail "daemon exited before the operator pause"
-        i=$((i + 1)); [ $i -lt 400 ] || fail "no operator pause"
-        sleep 0.05 # bounded polling of the status socket
-    done
-}
 # confirmations LOG: how many times the daemon took a continue.
 confirmations() { grep -c "operator confirmed the dials F" "$1"; }
 
