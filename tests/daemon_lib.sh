@@ -44,58 +44,65 @@ make_plan() {
     [ -f "$d/profiles.h5" ] || fail "no $d/profiles.h5"
 }
 
+# ready_pipe NAME: a new FIFO $T/NAME.ready for a frame's ready line, held open
+# read-write on fd 7 so that neither end's open blocks; sets READY_FIFO.
+ready_pipe() {
+    READY_FIFO="$T/$1.ready"
+    rm -f "$READY_FIFO"
+    mkfifo "$READY_FIFO"
+    exec 7<>"$READY_FIFO"
+}
+
+# ready_line SECONDS WHAT: the ready line from fd 7 (closed after) into READY_LINE; fails
+# with "WHAT not ready" when none comes within SECONDS.
+ready_line() {
+    read -r -t "$1" -u 7 READY_LINE || fail "$2 not ready"
+    exec 7<&-
+}
+
 # start_frame NAME [frame options]: sets FRAME_PID, FRAME_PORT and FRAME_COUNTS (the
 # file the emulator writes its counts to when it stops; checked at exit).
 FRAME_STARTS=0
 start_frame() {
-    local name=$1 fifo="$T/$1.ready" line
+    local name=$1
     shift
-    rm -f "$fifo"
-    mkfifo "$fifo"
-    exec 7<>"$fifo"
+    ready_pipe "$name"
     FRAME_STARTS=$((FRAME_STARTS + 1))
     FRAME_COUNTS="$T/$name.$FRAME_STARTS.counts"
     FRAME_COUNTS_FILES="$FRAME_COUNTS_FILES $FRAME_COUNTS"
-    "$B/kneebench-frame" --ready-fd 3 --counts "$FRAME_COUNTS" "$@" 3>"$fifo" >>"$T/$name.log" 2>&1 &
+    "$B/kneebench-frame" --ready-fd 3 --counts "$FRAME_COUNTS" "$@" 3>"$READY_FIFO" >>"$T/$name.log" 2>&1 &
     FRAME_PID=$!
     MY_PIDS="$MY_PIDS $FRAME_PID"
-    read -r -t 20 -u 7 line || fail "frame $name not ready"
-    exec 7<&-
-    FRAME_PORT=${line#ready }
-    [ -n "$FRAME_PORT" ] || fail "frame $name: bad ready line '$line'"
+    ready_line 20 "frame $name"
+    FRAME_PORT=${READY_LINE#ready }
+    [ -n "$FRAME_PORT" ] || fail "frame $name: bad ready line '$READY_LINE'"
 }
 
 # start_pyframe NAME [options]: the pymodbus frame; sets FRAME_PID and FRAME_PORT.
 start_pyframe() {
-    local name=$1 fifo="$T/$1.ready" line
+    local name=$1
     shift
-    rm -f "$fifo"
-    mkfifo "$fifo"
-    exec 7<>"$fifo"
-    "$PY" "$S/tests/pymodbus_frame.py" "$@" >"$fifo" 2>>"$T/$name.log" &
+    ready_pipe "$name"
+    "$PY" "$S/tests/pymodbus_frame.py" "$@" >"$READY_FIFO" 2>>"$T/$name.log" &
     FRAME_PID=$!
     MY_PIDS="$MY_PIDS $FRAME_PID"
-    read -r -t 30 -u 7 line || fail "pymodbus frame not ready"
-    exec 7<&-
-    FRAME_PORT=${line#port }
+    ready_line 30 "pymodbus frame"
+    FRAME_PORT=${READY_LINE#port }
 }
 
 # start_hostile_frame NAME [hostile_frame.py options]: the frame that misbehaves on cue
 # (tests/hostile_frame.py; pass --counts FILE to learn what it was sent); sets FRAME_PID
 # and FRAME_PORT.
 start_hostile_frame() {
-    local name=$1 fifo="$T/$1.ready" line
+    local name=$1
     shift
-    rm -f "$fifo"
-    mkfifo "$fifo"
-    exec 7<>"$fifo"
-    "$PY" "$S/tests/hostile_frame.py" "$@" </dev/null >"$fifo" 2>>"$T/$name.log" &
+    ready_pipe "$name"
+    "$PY" "$S/tests/hostile_frame.py" "$@" </dev/null >"$READY_FIFO" 2>>"$T/$name.log" &
     FRAME_PID=$!
     MY_PIDS="$MY_PIDS $FRAME_PID"
-    read -r -t 20 -u 7 line || fail "hostile frame $name not ready"
-    exec 7<&-
-    FRAME_PORT=${line#ready }
-    [ -n "$FRAME_PORT" ] || fail "hostile frame $name: bad ready line '$line'"
+    ready_line 20 "hostile frame $name"
+    FRAME_PORT=${READY_LINE#ready }
+    [ -n "$FRAME_PORT" ] || fail "hostile frame $name: bad ready line '$READY_LINE'"
 }
 
 stop_pid() {
