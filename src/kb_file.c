@@ -83,17 +83,25 @@ void kb_run_id(char *buf, size_t len, int dial_flexion, int dial_extension, cons
     snprintf(buf, len, "F%03dE%03d_%s", dial_flexion, dial_extension, cadence);
 }
 
-static void kb_file_forget_runs(kb_file *f)
+/* The listing and its notes (the names point into f->all). */
+static void kb_file_forget_listing(kb_file *f)
 {
-    for (size_t i = 0; i < f->nall; i++)
-        free(f->all[i].name);
     for (size_t i = 0; i < f->nnotes; i++)
         free(f->notes[i]);
-    free(f->all);
     free(f->names);
     free(f->notes);
-    f->all = NULL, f->names = f->notes = NULL;
-    f->nall = f->nruns = f->nnotes = 0;
+    f->names = f->notes = NULL;
+    f->nruns = f->nnotes = 0;
+}
+
+static void kb_file_forget_runs(kb_file *f)
+{
+    kb_file_forget_listing(f);
+    for (size_t i = 0; i < f->nall; i++)
+        free(f->all[i].name);
+    free(f->all);
+    f->all = NULL;
+    f->nall = 0;
 }
 
 static void kb_file_free(kb_file *f)
@@ -217,9 +225,26 @@ static int kb_file_add_note(kb_file *f, const char *fmt, ...)
     return 0;
 }
 
+/* The listing: the surveyed runs the reader rule (as it now stands) does not leave out,
+ * a note for each it does. */
+static int kb_file_select_runs(kb_file *f)
+{
+    kb_file_forget_listing(f);
+    if (f->nall && !(f->names = calloc(f->nall, sizeof *f->names)))
+        return kb_error(KB_ENOMEM, "out of memory");
+    for (size_t i = 0; i < f->nall; i++) {
+        char why[256];
+        if (!kb_file_left_out_rule(f, &f->all[i], why, sizeof why))
+            f->names[f->nruns++] = f->all[i].name;
+        else if (kb_file_add_note(f, "run %s (%s) left out: %s", f->all[i].name, f->all[i].status, why) < 0)
+            return kb_error(KB_ENOMEM, "out of memory");
+    }
+    return KB_OK;
+}
+
 /* Runs in creation order when the group tracks it (our writers do), otherwise by name
- * (files written by other tools, e.g. h5py without track_order); then the listing: the
- * runs the reader rule does not leave out. */
+ * (files written by other tools, e.g. h5py without track_order), each surveyed once;
+ * then the listing. */
 static int kb_file_list_runs(kb_file *f)
 {
     hid_t gcpl = H5Gget_create_plist(f->runs);
@@ -230,25 +255,19 @@ static int kb_file_list_runs(kb_file *f)
     kb_file_forget_runs(f);
     if (H5Literate(f->runs, idx, H5_ITER_INC, NULL, kb_file_collect, f) < 0)
         return kb_h5_fail(KB_EFORMAT, "cannot list the runs in /runs");
-    if (f->nall && !(f->names = calloc(f->nall, sizeof *f->names)))
-        return kb_error(KB_ENOMEM, "out of memory");
-    for (size_t i = 0; i < f->nall; i++) {
-        char why[256];
+    for (size_t i = 0; i < f->nall; i++)
         kb_file_survey(f, &f->all[i]);
-        if (!kb_file_left_out_rule(f, &f->all[i], why, sizeof why))
-            f->names[f->nruns++] = f->all[i].name;
-        else if (kb_file_add_note(f, "run %s (%s) left out: %s", f->all[i].name, f->all[i].status, why) < 0)
-            return kb_error(KB_ENOMEM, "out of memory");
-    }
-    return KB_OK;
+    return kb_file_select_runs(f);
 }
 
+/* A new minimum changes only the rule: the runs surveyed at open (or at the last
+ * write) are selected again, not read again. */
 int kb_file_require_samples(kb_file *f, size_t min, const char *need)
 {
     int rc;
     f->min_samples = min;
     snprintf(f->need, sizeof f->need, "%s", need);
-    if ((rc = kb_file_list_runs(f)))
+    if ((rc = kb_file_select_runs(f)))
         return rc;
     for (size_t i = 0; i < f->nall; i++) {
         const kb_file_entry *e = &f->all[i];
