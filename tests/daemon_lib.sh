@@ -188,6 +188,18 @@ wait_operator() {
     done
 }
 
+# wait_output FILE RE PID TRIES GONE LATE: until FILE, the output of the background
+# process PID, has a line matching RE (polled every 0.05 s, at most TRIES times). Fails
+# with "GONE: <what FILE holds>" when PID ends first, with LATE when the bound runs out.
+wait_output() {
+    local i=0
+    until grep -q "$2" "$1"; do
+        kill -0 "$3" 2>/dev/null || fail "$5: $(cat "$1")"
+        i=$((i + 1)); [ $i -lt "$4" ] || fail "$6"
+        sleep 0.05 # bounded polling of the process's output
+    done
+}
+
 # read_frame PORT: the emulator's measurement block via an independent Modbus client
 # (pymodbus): prints "status position run".
 read_frame() {

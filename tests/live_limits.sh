@@ -83,12 +83,8 @@ wait_operator "$SOCK"
 "$PY" "$CL" flood 127.0.0.1 "$PORT" 300 120 >"$T/flood.out" 2>&1 &
 FLOOD_PID=$!
 MY_PIDS="$MY_PIDS $FLOOD_PID"
-i=0
-until grep -q '^ready 300$' "$T/flood.out"; do
-    kill -0 "$FLOOD_PID" 2>/dev/null || fail "B: flood client: $(cat "$T/flood.out")"
-    i=$((i + 1)); [ $i -lt 400 ] || fail "B: the 300 connections never opened"
-    sleep 0.05 # bounded wait for the flood's "ready"
-done
+wait_output "$T/flood.out" '^ready 300$' "$FLOOD_PID" 400 "B: flood client" \
+    "B: the 300 connections never opened"
 "$PY" "$CL" timed 127.0.0.1 "$PORT" 10 1.0 >"$T/timed.out" 2>&1 || fail "B: $(cat "$T/timed.out")"
 ok "B: beside 300 idle/slowloris connections: $(tail -1 "$T/timed.out")"
 "$PY" - "$PORT" <<'EOF' || fail "B: no event stream beside the flood"

@@ -69,12 +69,7 @@ if part C; then
 "$PY" "$CL" slow "$SOCK" 8 30 >"$T/slow.out" 2>&1 &
 SLOW_PID=$!
 MY_PIDS="$MY_PIDS $SLOW_PID"
-i=0
-until grep -q '^ready$' "$T/slow.out"; do
-    kill -0 "$SLOW_PID" 2>/dev/null || fail "C: slow clients: $(cat "$T/slow.out")"
-    i=$((i + 1)); [ $i -lt 200 ] || fail "C: slow clients never connected"
-    sleep 0.05 # bounded wait for the clients' "ready"
-done
+wait_output "$T/slow.out" '^ready$' "$SLOW_PID" 200 "C: slow clients" "C: slow clients never connected"
 answered=0
 for n in 1 2 3 4 5 6 7 8; do
     "$B/kneebench-status" --socket "$SOCK" >"$T/op$n.txt" 2>&1 && grep -q '^state: ' "$T/op$n.txt" &&
