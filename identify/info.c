@@ -12,6 +12,7 @@
 #include "kb_cli.h"
 #include "kb_error.h"
 #include "kb_file.h"
+#include "kb_h5.h"
 #include "kb_log.h"
 #include "kb_meta.h"
 #include "kb_prov.h"
@@ -27,29 +28,17 @@ static void usage(FILE *out)
                  "Exit status: 0 ok, 1 (with --check) a result is stale, 2 usage, 3 bad file.\n");
 }
 
+/* A root attribute as text: a string as stored, an integer (format_version) in decimal,
+ * "" when absent. */
 static void root_str(hid_t fid, const char *name, char *buf, size_t len)
 {
+    long long v;
     buf[0] = '\0';
-    if (H5Aexists(fid, name) <= 0)
+    if (!kb_h5_attr_exists(fid, name) || kb_h5_attr_get_string(fid, name, buf, len, name) == KB_OK)
         return;
-    hid_t a = H5Aopen(fid, name, H5P_DEFAULT), t = H5Aget_type(a), mt = H5Tcopy(H5T_C_S1);
-    if (H5Tget_class(t) == H5T_STRING && H5Tis_variable_str(t) > 0) {
-        char *s = NULL;
-        H5Tset_size(mt, H5T_VARIABLE);
-        if (H5Aread(a, mt, &s) >= 0 && s)
-            snprintf(buf, len, "%s", s);
-        H5free_memory(s);
-    } else if (H5Tget_class(t) == H5T_STRING) {
-        H5Tset_size(mt, len);
-        H5Aread(a, mt, buf);
-    } else if (H5Tget_class(t) == H5T_INTEGER) {
-        long long v = 0;
-        H5Aread(a, H5T_NATIVE_LLONG, &v);
+    buf[0] = '\0';
+    if (kb_h5_attr_get_int(fid, name, &v, name) == KB_OK)
         snprintf(buf, len, "%lld", v);
-    }
-    H5Tclose(mt);
-    H5Tclose(t);
-    H5Aclose(a);
 }
 
 static void print_meta(const kb_meta *m, const char *indent)

@@ -1,53 +1,28 @@
 /* Run quality and derived results of a campaign file (kb_campaign.h). */
 #include "kb_campaign.h"
 #include "kb_error.h"
+#include "kb_h5.h"
 
 #include <hdf5.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-/* An optional attribute of loc/obj: integer into *v (-1 when absent), or a string. */
+/* Optional attributes: absent (or not a single number / string) reads as -1 / "". The
+ * readers are kb_h5's; only the absence is not an error here. */
 static long long attr_int(hid_t g, const char *name)
 {
     long long v = -1;
-    if (H5Aexists(g, name) > 0) {
-        hid_t a = H5Aopen(g, name, H5P_DEFAULT);
-        hid_t t = H5Aget_type(a);
-        if (H5Tget_class(t) == H5T_INTEGER || H5Tget_class(t) == H5T_FLOAT)
-            H5Aread(a, H5T_NATIVE_LLONG, &v);
-        H5Tclose(t);
-        H5Aclose(a);
-    }
+    if (kb_h5_attr_exists(g, name) && kb_h5_attr_get_int(g, name, &v, name) != KB_OK)
+        v = -1;
     return v;
 }
 
 static void attr_str(hid_t g, const char *name, char *buf, size_t len)
 {
     buf[0] = '\0';
-    if (H5Aexists(g, name) <= 0)
-        return;
-    hid_t a = H5Aopen(g, name, H5P_DEFAULT), ft = H5Aget_type(a);
-    if (H5Tget_class(ft) == H5T_STRING) {
-        hid_t mt = H5Tcopy(H5T_C_S1);
-        if (H5Tis_variable_str(ft) > 0) {
-            char *s = NULL;
-            H5Tset_size(mt, H5T_VARIABLE);
-            if (H5Aread(a, mt, &s) >= 0 && s)
-                snprintf(buf, len, "%s", s);
-            H5free_memory(s);
-        } else {
-            size_t sz = H5Tget_size(ft);
-            char *tmp = calloc(1, sz + 1);
-            H5Tset_size(mt, sz + 1);
-            if (tmp && H5Aread(a, mt, tmp) >= 0)
-                snprintf(buf, len, "%s", tmp);
-            free(tmp);
-        }
-        H5Tclose(mt);
-    }
-    H5Tclose(ft);
-    H5Aclose(a);
+    if (kb_h5_attr_exists(g, name) && kb_h5_attr_get_string(g, name, buf, len, name) != KB_OK)
+        buf[0] = '\0';
 }
 
 int kb_run_quality_read(kb_file *f, size_t i, kb_run_quality *q)
