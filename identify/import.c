@@ -21,6 +21,7 @@
 #include "kb_error.h"
 #include "kb_file.h"
 #include "kb_geometry.h"
+#include "kb_h5.h"
 #include "kb_log.h"
 #include "kb_meta.h"
 
@@ -579,22 +580,6 @@ static int cmp_d(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
-static void set_str_attr(hid_t g, const char *name, const char *value)
-{
-    hid_t st = H5Tcopy(H5T_C_S1), sp = H5Screate(H5S_SCALAR), a;
-    H5Tset_size(st, H5T_VARIABLE);
-    H5Tset_cset(st, H5T_CSET_UTF8);
-    if (H5Aexists(g, name) > 0)
-        H5Adelete(g, name);
-    a = H5Acreate2(g, name, st, sp, H5P_DEFAULT, H5P_DEFAULT);
-    if (a >= 0) {
-        H5Awrite(a, st, &value);
-        H5Aclose(a);
-    }
-    H5Sclose(sp);
-    H5Tclose(st);
-}
-
 static int import_one(kb_file *f, const char *path, const run_opts *ro)
 {
     table tb;
@@ -686,10 +671,12 @@ static int import_one(kb_file *f, const char *path, const run_opts *ro)
         snprintf(gpath, sizeof gpath, "/runs/%s", ri->id);
         hid_t g = H5Gopen2((hid_t)kb_file_hid(f), gpath, H5P_DEFAULT);
         if (g >= 0) {
-            set_str_attr(g, "imported_from", path);
-            set_str_attr(g, "imported_columns", tb.columns);
+            rc = kb_h5_attr_set_string(g, "imported_from", path);
+            if (rc == KB_OK)
+                rc = kb_h5_attr_set_string(g, "imported_columns", tb.columns);
             /* The export's own header lines: this run's test metadata. */
-            rc = kb_meta_write((long long)g, tb.meta);
+            if (rc == KB_OK)
+                rc = kb_meta_write((long long)g, tb.meta);
             H5Gclose(g);
         }
         kb_info("%s -> run %s: %zu samples at %.6g Hz, %d cycle(s), cadence %s, dials F%dE%d%s; %s%s%zu metadata line(s)",
