@@ -85,6 +85,21 @@ static herr_t collect(hid_t g, const char *name, const H5L_info_t *li, void *dat
     return 0;
 }
 
+/* Results saved from the same runs with the same recorded hash (identify --save writes
+ * 2phase and 4phase from one read of the data) have the same answer: take an earlier
+ * result's instead of reading and hashing all those runs again. */
+static int same_as_earlier(kb_result *res, size_t i)
+{
+    for (size_t j = 0; j < i; j++)
+        if (res[j].has_prov && !strcmp(res[j].prov.data_runs, res[i].prov.data_runs) &&
+            !strcmp(res[j].prov.data_sha256, res[i].prov.data_sha256)) {
+            res[i].same = res[j].same;
+            memcpy(res[i].why, res[j].why, sizeof res[i].why);
+            return 1;
+        }
+    return 0;
+}
+
 int kb_results_list(kb_file *f, const char *group, kb_result **out, size_t *n)
 {
     hid_t fid = (hid_t)kb_file_hid(f);
@@ -112,7 +127,7 @@ int kb_results_list(kb_file *f, const char *group, kb_result **out, size_t *n)
         attr_str(o, "created", r->created, sizeof r->created);
         H5Gclose(o);
         rc = kb_prov_read(f, r->path, &r->prov, &r->has_prov);
-        if (rc == KB_OK && r->has_prov)
+        if (rc == KB_OK && r->has_prov && !same_as_earlier(res, i))
             rc = kb_prov_check(f, &r->prov, &r->same, r->why, sizeof r->why);
     }
     H5Gclose(g);
