@@ -63,6 +63,8 @@ typedef struct report {
     char **argv;
     json_t *ident, *diag, *cmp;
     kb_file *f;
+    kb_run_quality *q;        /* per run, read once for the plan and quality sections */
+    size_t nq;
     FILE *h;
 } report;
 
@@ -407,18 +409,14 @@ static int sec_plan(report *r)
     fputs("<table id=\"plan-table\"><tr><th>run</th><th>dials</th><th>cadence</th><th>period [s]</th>"
           "<th>cycles</th><th>rate [Hz]</th></tr>\n",
           r->h);
-    for (size_t i = 0; i < kb_file_nruns(r->f); i++) {
-        kb_run_quality q;
-        int rc = kb_run_quality_read(r->f, i, &q);
-        if (rc)
-            return rc;
+    for (size_t i = 0; i < r->nq; i++) {
+        const kb_run_info *ri = &r->q[i].info;
         fputs("<tr><td>", r->h);
-        esc(r->h, q.info.id);
-        fprintf(r->h, "</td><td>F%d E%d</td><td>", q.info.dial_flexion, q.info.dial_extension);
-        esc(r->h, q.info.cadence);
+        esc(r->h, ri->id);
+        fprintf(r->h, "</td><td>F%d E%d</td><td>", ri->dial_flexion, ri->dial_extension);
+        esc(r->h, ri->cadence);
         fprintf(r->h, "</td><td class=\"n\">%.4f</td><td class=\"n\">%d</td><td class=\"n\">%.6g</td></tr>\n",
-                q.info.cycle_period_s, q.info.cycles, q.info.rate_hz);
-        kb_run_quality_clear(&q);
+                ri->cycle_period_s, ri->cycles, ri->rate_hz);
     }
     fputs("</table>\n", r->h);
     snprintf(png, sizeof png, "%s/plan.png", r->work);
@@ -435,32 +433,28 @@ static int sec_quality(report *r)
           "<th>samples</th><th>duration [s]</th><th>late</th><th>missed</th><th>gaps</th><th>interlock</th>"
           "<th>note</th></tr>\n",
           r->h);
-    for (size_t i = 0; i < kb_file_nruns(r->f); i++) {
-        kb_run_quality q;
+    for (size_t i = 0; i < r->nq; i++) {
+        const kb_run_quality *q = &r->q[i];
         char key[96];
-        int rc = kb_run_quality_read(r->f, i, &q);
-        if (rc)
-            return rc;
         fputs("<tr><td>", r->h);
-        esc(r->h, q.info.id);
-        fprintf(r->h, "</td><td class=\"%s\">", strcmp(q.info.status, "complete") ? "bad" : "");
-        esc(r->h, q.info.status);
+        esc(r->h, q->info.id);
+        fprintf(r->h, "</td><td class=\"%s\">", strcmp(q->info.status, "complete") ? "bad" : "");
+        esc(r->h, q->info.status);
         fputs("</td>", r->h);
-        snprintf(key, sizeof key, "q:%s:samples", q.info.id);
-        num_cell(r->h, NULL, key, (double)q.n, "%.0f");
-        num_cell(r->h, NULL, NULL, q.duration_s, "%.2f");
-        const long long c[] = {q.late, q.missed, q.gaps};
+        snprintf(key, sizeof key, "q:%s:samples", q->info.id);
+        num_cell(r->h, NULL, key, (double)q->n, "%.0f");
+        num_cell(r->h, NULL, NULL, q->duration_s, "%.2f");
+        const long long c[] = {q->late, q->missed, q->gaps};
         const char *names[] = {"late", "missed", "gaps"};
         for (int k = 0; k < 3; k++) {
-            snprintf(key, sizeof key, "q:%s:%s", q.info.id, names[k]);
+            snprintf(key, sizeof key, "q:%s:%s", q->info.id, names[k]);
             num_cell(r->h, c[k] > 0 ? "bad" : NULL, key, c[k] >= 0 ? (double)c[k] : NAN, "%.0f");
         }
-        snprintf(key, sizeof key, "q:%s:interlock", q.info.id);
-        num_cell(r->h, q.flag_interlock ? "bad" : NULL, key, (double)q.flag_interlock, "%.0f");
+        snprintf(key, sizeof key, "q:%s:interlock", q->info.id);
+        num_cell(r->h, q->flag_interlock ? "bad" : NULL, key, (double)q->flag_interlock, "%.0f");
         fputs("<td>", r->h);
-        esc(r->h, q.stop_reason[0] ? q.stop_reason : q.imported_columns);
+        esc(r->h, q->stop_reason[0] ? q->stop_reason : q->imported_columns);
         fputs("</td></tr>\n", r->h);
-        kb_run_quality_clear(&q);
     }
     fputs("</table>\n", r->h);
     return KB_OK;
@@ -766,6 +760,27 @@ static int sec_compare(report *r)
 
 /* ---- the steps ---- */
 
+/* Each run's quality (kb_campaign), read once: the plan and the quality sections show it. */
+static int read_quality(report *r)
+{
+    size_t n = kb_file_nruns(r->f);
+    if (!(r->q = calloc(n ? n : 1, sizeof *r->q)))
+        return kb_error(KB_ENOMEM, "out of memory");
+    for (; r->nq < n; r->nq++) {
+        int rc = kb_run_quality_read(r->f, r->nq, &r->q[r->nq]);
+        if (rc)
+            return rc;
+    }
+    return KB_OK;
+}
+
+static void free_quality(report *r)
+{
+    for (size_t i = 0; i < r->nq; i++)
+        kb_run_quality_clear(&r->q[i]);
+    free(r->q);
+}
+
 /* Everything the report shows, computed by the programs on a private copy. */
 static int compute(report *r)
 {
@@ -777,7 +792,7 @@ static int compute(report *r)
     snprintf(cj, sizeof cj, "%s/compare.json", r->work);
     snprintf(fits, sizeof fits, "%s/fits", r->work);
     snprintf(fig, sizeof fig, "%s/fig14.png", r->work);
-    if ((rc = copy_file(r->file, r->copy)))
+    if ((rc = read_quality(r)) || (rc = copy_file(r->file, r->copy)))
         return rc;
     kb_info("identify (Tables 1-4, fits)");
     if ((rc = run_prog(r, "identify", ij, (const char *[]){"--format", "json", "--save", "--plot", fits, r->copy, NULL})) ||
@@ -963,6 +978,7 @@ int main(int argc, char **argv)
     json_decref(r.ident);
     json_decref(r.diag);
     json_decref(r.cmp);
+    free_quality(&r);
     kb_file_close(r.f);
     return rc == KB_OK ? KB_EXIT_OK : rc == KB_ENOENT && pdf ? KB_EXIT_FAIL : kb_exit_code(rc);
 }
