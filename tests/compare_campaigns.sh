@@ -14,14 +14,8 @@
 # exact-flag check runs at alpha 1e-4 (threshold 4.9): a false flag in about one run
 # in 10 000, while the smallest change drawn (20 %) is still at z >= 9.
 set -eu
-T=${TMPDIR:-/tmp}/kb_compare.$$
-mkdir -p "$T"
-trap 'rm -rf "$T"' EXIT
-PY=python3
-[ -x /usr/bin/python3 ] && PY=/usr/bin/python3
 S=${KB_SRCDIR:-..}
-SEED=${KB_SEED:-$(od -An -N2 -tu2 /dev/urandom | tr -d ' ')}
-echo "seed $SEED"
+. "$S/tests/seed_lib.sh"
 ./kneebench-profile --out "$T/plan" --cycles 3 --hold 0.2 >/dev/null 2>&1
 $PY - "$S/src/data/thesis-table2-4phase.csv" "$T" "$SEED" <<'PY'
 import sys, random, csv

@@ -82,20 +82,7 @@ set -e
 if [ $rc -eq 0 ] || ! grep -q knee1 "$T/dup.err"; then echo "FAIL duplicate run: exit $rc"; cat "$T/dup.err"; fail=1; fi
 
 # Malformed CSVs: exit 3, message "FILE:LINE: column N (name) ...".
-bad() { # NAME CONTENT PATTERN...
-    name=$1 content=$2
-    shift 2
-    printf "$content" >"$T/$name.csv"
-    set +e
-    ./kneebench-import -q -o "$T/bad.h5" --replace "$T/$name.csv" 2>"$T/$name.err"
-    rc=$?
-    set -e
-    if [ $rc -ne 3 ]; then echo "FAIL $name: exit $rc, want 3"; cat "$T/$name.err"; fail=1; return; fi
-    for p in "$@"; do
-        grep -qF -- "$p" "$T/$name.err" || { echo "FAIL $name: no '$p' in:"; cat "$T/$name.err"; fail=1; return; }
-    done
-    echo "ok   $name: $(cat "$T/$name.err")"
-}
+. "$S/tests/import_lib.sh"
 bad notnum '# c\ntime_s,position_m,force_N\n0,0.1,1\n0.001,abc,2\n' "notnum.csv:4:" "column 2 (position_m)" "'abc'"
 bad fields 'time_s,position_m,force_N\n0,0.1,1\n0.001,0.2\n' "fields.csv:3:" "2 fields" "3 columns"
 bad nocol 'time_s,pos,force_N\n0,0.1,1\n' "nocol.csv:1:" "position_m"

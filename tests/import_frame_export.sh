@@ -16,13 +16,8 @@
 # the run's test metadata, --meta kept as the file's metadata; an unknown unit, a unit
 # of the wrong kind, and a channel without unit are refused (exit 3) naming the column.
 set -eu
-T=${TMPDIR:-/tmp}/kb_import_export.$$
-mkdir -p "$T"
-trap 'rm -rf "$T"' EXIT
-PY=python3
-[ -x /usr/bin/python3 ] && PY=/usr/bin/python3
-SEED=${KB_SEED:-$(od -An -N2 -tu2 /dev/urandom | tr -d ' ')}
-echo "seed $SEED"
+. "${KB_SRCDIR:-..}/tests/seed_lib.sh"
+. "${KB_SRCDIR:-..}/tests/import_lib.sh"
 fail=0
 
 $PY - "$T" "$SEED" <<'PY'
@@ -104,20 +99,6 @@ PY
 # The imported run is used by identify like any other.
 $B/kneebench-identify --model linear --format json "$T/x.h5" >"$T/x.json"
 
-bad() { # NAME CONTENT PATTERN...
-    name=$1 content=$2
-    shift 2
-    printf "$content" >"$T/$name.csv"
-    set +e
-    $B/kneebench-import -q -o "$T/bad.h5" --replace "$T/$name.csv" 2>"$T/$name.err"
-    rc=$?
-    set -e
-    if [ $rc -ne 3 ]; then echo "FAIL $name: exit $rc, want 3"; cat "$T/$name.err"; fail=1; return; fi
-    for p in "$@"; do
-        grep -qF -- "$p" "$T/$name.err" || { echo "FAIL $name: no '$p' in:"; cat "$T/$name.err"; fail=1; return; }
-    done
-    echo "ok   $name: $(cat "$T/$name.err")"
-}
 # An uncalibrated channel in volts: unknown as a force unit.
 bad volts 'Test: x\nTime (s),Axial Displacement (mm),Axial Force (V)\n0,1,2\n0.01,1,2\n' \
     "volts.csv:2:" "column 3 (Axial Force (V))" "unit 'V'" "force"

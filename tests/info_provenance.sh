@@ -8,13 +8,7 @@
 #  - after one sample of one run is changed with h5py (a sample drawn from a seed),
 #    info flags both saved results DATA CHANGED and --check exits 1.
 set -eu
-T=${TMPDIR:-/tmp}/kb_info.$$
-mkdir -p "$T"
-trap 'rm -rf "$T"' EXIT
-PY=python3
-[ -x /usr/bin/python3 ] && PY=/usr/bin/python3
-SEED=${KB_SEED:-$(od -An -N2 -tu2 /dev/urandom | tr -d ' ')}
-echo "seed $SEED"
+. "${KB_SRCDIR:-..}/tests/seed_lib.sh"
 ./kneebench-profile --out "$T/plan" --cycles 1 --hold 0.2 >/dev/null 2>&1
 ./kneebench-frame --generate "$T/c.h5" --plan "$T/plan/profiles.h5" --seed 3 >/dev/null 2>&1
 ./kneebench-identify -q --save --format json "$T/c.h5" >/dev/null
