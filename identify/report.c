@@ -6,9 +6,10 @@
  * PNG), so the file opens anywhere without network; --pdf prints it through headless
  * Chromium.
  *
- * The numbers come from the programs themselves: identify --format json, diagnose
- * --json, moment --plot and compare --json run on a private copy of the file (so the
- * user's file is never written), and the report renders their JSON. So the report says
+ * The numbers come from the programs themselves: identify --format json --save, moment
+ * --plot (it needs the saved models) and diagnose --json run on a private copy of the
+ * file (so the user's file is never written), compare --json reads the two files as
+ * given, and the report renders their JSON. So the report says
  * exactly what those commands say, and every number carries its full-precision value
  * in a data-v attribute (with a data-key naming it) for checking against them.
  */
@@ -58,7 +59,7 @@ static void usage(FILE *out)
 
 typedef struct report {
     const char *file, *out, *compare, *title;
-    char work[PATH_MAX], copy[PATH_MAX + 32], self_dir[PATH_MAX];
+    char work[PATH_MAX], self_dir[PATH_MAX];
     int diagnose, argc;
     char **argv;
     json_t *ident, *diag, *cmp;
@@ -784,18 +785,19 @@ static void free_quality(report *r)
 /* Everything the report shows, computed by the programs on a private copy. */
 static int compute(report *r)
 {
-    char ij[PATH_MAX + 32], dj[PATH_MAX + 32], cj[PATH_MAX + 32], fits[PATH_MAX + 16], fig[PATH_MAX + 16];
+    char copy[PATH_MAX + 32], ij[PATH_MAX + 32], dj[PATH_MAX + 32], cj[PATH_MAX + 32], fits[PATH_MAX + 16],
+        fig[PATH_MAX + 16];
     int rc;
-    snprintf(r->copy, sizeof r->copy, "%s/campaign.h5", r->work);
+    snprintf(copy, sizeof copy, "%s/campaign.h5", r->work);
     snprintf(ij, sizeof ij, "%s/identify.json", r->work);
     snprintf(dj, sizeof dj, "%s/diagnose.json", r->work);
     snprintf(cj, sizeof cj, "%s/compare.json", r->work);
     snprintf(fits, sizeof fits, "%s/fits", r->work);
     snprintf(fig, sizeof fig, "%s/fig14.png", r->work);
-    if ((rc = read_quality(r)) || (rc = copy_file(r->file, r->copy)))
+    if ((rc = read_quality(r)) || (rc = copy_file(r->file, copy)))
         return rc;
     kb_info("identify (Tables 1-4, fits)");
-    if ((rc = run_prog(r, "identify", ij, (const char *[]){"--format", "json", "--save", "--plot", fits, r->copy, NULL})) ||
+    if ((rc = run_prog(r, "identify", ij, (const char *[]){"--format", "json", "--save", "--plot", fits, copy, NULL})) ||
         (rc = load_json(ij, &r->ident)))
         return rc;
     kb_info("moment (thesis figure 14)");
@@ -803,11 +805,11 @@ static int compute(report *r)
                                                             "settings"),
                                             0),
                              "setting");
-    if ((rc = run_prog(r, "moment", NULL, (const char *[]){"-q", "--setting", first, "--plot", fig, r->copy, NULL})))
+    if ((rc = run_prog(r, "moment", NULL, (const char *[]){"-q", "--setting", first, "--plot", fig, copy, NULL})))
         return rc;
     if (r->diagnose) {
         kb_info("diagnose (the longest step)");
-        if ((rc = run_prog(r, "diagnose", dj, (const char *[]){"-q", "--json", r->copy, NULL})) ||
+        if ((rc = run_prog(r, "diagnose", dj, (const char *[]){"-q", "--json", copy, NULL})) ||
             (rc = load_json(dj, &r->diag)))
             return rc;
     }
@@ -826,8 +828,6 @@ static int write_html(report *r)
     int rc = KB_OK;
     if (!(r->h = fopen(r->out, "w")))
         return kb_error(KB_EIO, "%s: cannot write: %s", r->out, strerror(errno));
-    kb_prov p;
-    memset(&p, 0, sizeof p);
     time_t t = time(NULL);
     strftime(now, sizeof now, "%Y-%m-%dT%H:%M:%SZ", gmtime(&t));
     fputs("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n"
