@@ -26,6 +26,7 @@
 #include "kb_file.h"
 #include "kb_identify.h"
 #include "kb_log.h"
+#include "kb_prov.h"
 #include "kb_regress.h"
 
 static void usage(FILE *out)
@@ -60,9 +61,9 @@ static const kb_ident_setting *find_setting(const kb_identify *id, int df, int d
     return NULL;
 }
 
-/* Accuracy of fit (model k of a campaign) on the runs of setting st of campaign `on`,
- * pooled over the evaluation samples of every cadence. */
-static int cross_metrics(const campaign *from, int k, const kb_fit *fit, const campaign *on,
+/* Accuracy of fit (a model of campaign `from`) on the runs of setting st of campaign
+ * `on`, pooled over the evaluation samples of every cadence. */
+static int cross_metrics(const campaign *from, const kb_fit *fit, const campaign *on,
                          const kb_ident_setting *st, kb_metrics *m)
 {
     const kb_switch_params *sw = &kb_identify_options(from->id)->sw;
@@ -82,7 +83,6 @@ static int cross_metrics(const campaign *from, int k, const kb_fit *fit, const c
     }
     if (rc == KB_OK)
         rc = kb_metrics_compute(tot, meas, pred, mask, m);
-    (void)k;
     free(meas);
     free(pred);
     free(mask);
@@ -155,7 +155,7 @@ static int compare_pair(const campaign *a, const campaign *b, int nmodels, doubl
             } pairs[4] = {{a, a, fa, sa}, {a, b, fa, sb}, {b, b, fb, sb}, {b, a, fb, sa}};
             for (int p = 0; p < 4; p++) {
                 kb_metrics mt;
-                int rc = cross_metrics(pairs[p].from, k, pairs[p].fit, pairs[p].on, pairs[p].st, &mt);
+                int rc = cross_metrics(pairs[p].from, pairs[p].fit, pairs[p].on, pairs[p].st, &mt);
                 if (rc)
                     return kb_error_prefix(rc, "%s %s: ", mname, sa->name);
                 const char *fo = pairs[p].from == a ? "A" : "B", *eo = pairs[p].on == a ? "A" : "B";
@@ -239,7 +239,6 @@ int main(int argc, char **argv)
             kb_error_prefix(rc, "%s: ", c[i].path);
     }
     json_t *root = json ? json_object() : NULL, *pairs = json ? json_array() : NULL;
-    size_t total = 0;
     for (int i = 1; i < nf && rc == KB_OK; i++) {
         json_t *coefs = json ? json_array() : NULL, *cross = json ? json_array() : NULL;
         double zthr;
@@ -247,7 +246,6 @@ int main(int argc, char **argv)
         if (!json && i > 1)
             printf("\n");
         rc = compare_pair(&c[0], &c[i], nmodels, alpha, json, coefs, cross, &zthr, &nflag);
-        total += nflag;
         if (json)
             json_array_append_new(pairs, json_pack("{s:s,s:s,s:f,s:f,s:s,s:I,s:o,s:o}", "a", c[0].path, "b", c[i].path,
                                                    "alpha", alpha, "z_threshold", zthr, "test",
@@ -259,7 +257,7 @@ int main(int argc, char **argv)
         /* Two files: the pair's fields at the top level too, for the one case most use. */
         if (nf == 2)
             json_object_update(root, json_array_get(pairs, 0));
-        json_object_set_new(root, "software", json_string("kneebench " PACKAGE_VERSION));
+        json_object_set_new(root, "software", json_string(kb_prov_software()));
         json_object_set(root, "pairs", pairs);
         json_dumpf(root, stdout, JSON_INDENT(1) | JSON_REAL_PRECISION(17));
         printf("\n");
@@ -274,6 +272,5 @@ int main(int argc, char **argv)
             kb_file_close(c[i].f);
     }
     free(c);
-    (void)total;
     return kb_exit_code(rc);
 }
