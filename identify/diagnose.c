@@ -527,16 +527,10 @@ static int plot_runs(const char *dir, const kb_diag_report *r)
 static int save_provenance(kb_file *f, const char *name, kb_run *const *runs, size_t nruns,
                            const kb_diag_options *o, const kb_diag_report *rep, int argc, char **argv)
 {
-    const char **ids = malloc((nruns ? nruns : 1) * sizeof *ids);
     char path[160];
     kb_prov p;
-    int rc;
-    if (!ids)
-        return kb_error(KB_ENOMEM, "out of memory");
-    for (size_t i = 0; i < nruns; i++)
-        ids[i] = runs[i]->info.id;
-    rc = kb_prov_init(&p, f, ids, nruns, argc, argv);
-    free(ids);
+    /* the runs diagnose read (it does not change them): hashed here, not read again */
+    int rc = kb_prov_init_read(&p, (const kb_run *const *)runs, nruns, argc, argv);
     kb_prov_set_method(&p, &o->sw, "", rep->velocity_method);
     snprintf(path, sizeof path, "/diagnoses/%s", name);
     return rc ? rc : kb_prov_write(f, path, &p);

@@ -70,10 +70,17 @@ static void kb_prov_put_run(struct sha256_ctx *c, const kb_run *r)
     kb_prov_put_int(c, NULL, r->flags, r->n);
 }
 
+static void kb_prov_hex(struct sha256_ctx *c, char hex[KB_PROV_HEX])
+{
+    uint8_t d[SHA256_DIGEST_SIZE];
+    sha256_digest(c, sizeof d, d);
+    for (int i = 0; i < SHA256_DIGEST_SIZE; i++)
+        snprintf(hex + 2 * i, 3, "%02x", d[i]);
+}
+
 int kb_prov_hash_runs(kb_file *f, const char *const *runs, size_t nruns, char hex[KB_PROV_HEX])
 {
     struct sha256_ctx c;
-    uint8_t d[SHA256_DIGEST_SIZE];
     sha256_init(&c);
     for (size_t i = 0; i < nruns; i++) {
         kb_run *r = NULL;
@@ -83,10 +90,17 @@ int kb_prov_hash_runs(kb_file *f, const char *const *runs, size_t nruns, char he
         kb_prov_put_run(&c, r);
         kb_run_free(r);
     }
-    sha256_digest(&c, sizeof d, d);
-    for (int i = 0; i < SHA256_DIGEST_SIZE; i++)
-        snprintf(hex + 2 * i, 3, "%02x", d[i]);
+    kb_prov_hex(&c, hex);
     return KB_OK;
+}
+
+void kb_prov_hash_read(const kb_run *const *runs, size_t nruns, char hex[KB_PROV_HEX])
+{
+    struct sha256_ctx c;
+    sha256_init(&c);
+    for (size_t i = 0; i < nruns; i++)
+        kb_prov_put_run(&c, runs[i]);
+    kb_prov_hex(&c, hex);
 }
 
 /* Split a comma list into an array of pointers into a copy (free both with free()). */
@@ -152,12 +166,15 @@ static void kb_prov_quote(char *out, size_t len, int argc, char *const *argv)
     }
 }
 
-int kb_prov_init(kb_prov *p, kb_file *f, const char *const *runs, size_t nruns, int argc, char *const *argv)
+/* Everything of kb_prov_init but the hash; run i's id is ids[i], or runs[i]->info.id. */
+static int kb_prov_fill(kb_prov *p, const char *const *ids, const kb_run *const *runs, size_t nruns, int argc,
+                        char *const *argv)
 {
     size_t o = 0;
     memset(p, 0, sizeof *p);
     for (size_t i = 0; i < nruns; i++) {
-        int w = snprintf(p->data_runs + o, sizeof p->data_runs - o, "%s%s", i ? "," : "", runs[i]);
+        int w = snprintf(p->data_runs + o, sizeof p->data_runs - o, "%s%s", i ? "," : "",
+                         ids ? ids[i] : runs[i]->info.id);
         if (w < 0 || (size_t)w >= sizeof p->data_runs - o)
             return kb_error(KB_ERANGE, "provenance: the run list is longer than %zu characters",
                             sizeof p->data_runs - 1);
@@ -167,7 +184,21 @@ int kb_prov_init(kb_prov *p, kb_file *f, const char *const *runs, size_t nruns, 
     snprintf(p->git_commit, sizeof p->git_commit, "%s", kb_prov_commit());
     kb_prov_quote(p->command_line, sizeof p->command_line, argc, argv);
     kb_h5_now_iso8601(p->created, sizeof p->created);
-    return kb_prov_hash_runs(f, runs, nruns, p->data_sha256);
+    return KB_OK;
+}
+
+int kb_prov_init(kb_prov *p, kb_file *f, const char *const *runs, size_t nruns, int argc, char *const *argv)
+{
+    int rc = kb_prov_fill(p, runs, NULL, nruns, argc, argv);
+    return rc ? rc : kb_prov_hash_runs(f, runs, nruns, p->data_sha256);
+}
+
+int kb_prov_init_read(kb_prov *p, const kb_run *const *runs, size_t nruns, int argc, char *const *argv)
+{
+    int rc = kb_prov_fill(p, NULL, runs, nruns, argc, argv);
+    if (rc == KB_OK)
+        kb_prov_hash_read(runs, nruns, p->data_sha256);
+    return rc;
 }
 
 void kb_prov_set_method(kb_prov *p, const kb_switch_params *sw, const char *preset, const char *velocity_method)

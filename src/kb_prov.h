@@ -43,6 +43,8 @@ typedef struct kb_prov {
 
 /* SHA-256 (hex) of the listed runs' data, see above. Errors name the run. */
 int kb_prov_hash_runs(kb_file *f, const char *const *runs, size_t nruns, char hex[KB_PROV_HEX]);
+/* The same over runs already read (kb_file_read_run, unchanged): no second read. */
+void kb_prov_hash_read(const kb_run *const *runs, size_t nruns, char hex[KB_PROV_HEX]);
 /* The same over a comma-separated list. */
 int kb_prov_hash_list(kb_file *f, const char *runs_csv, char hex[KB_PROV_HEX]);
 
@@ -50,6 +52,8 @@ int kb_prov_hash_list(kb_file *f, const char *runs_csv, char hex[KB_PROV_HEX]);
  * software, commit, command line, time. Switches and velocity method are the caller's
  * (kb_prov_set_method). */
 int kb_prov_init(kb_prov *p, kb_file *f, const char *const *runs, size_t nruns, int argc, char *const *argv);
+/* The same for a result computed from these runs as read (their ids, their data). */
+int kb_prov_init_read(kb_prov *p, const kb_run *const *runs, size_t nruns, int argc, char *const *argv);
 void kb_prov_set_method(kb_prov *p, const kb_switch_params *sw, const char *preset, const char *velocity_method);
 
 /* Write p as attributes provenance_* on the group at path (e.g. "/models/4phase"). */
