@@ -33,6 +33,24 @@ fail() {
     for f in "$T"/*.log; do [ -f "$f" ] && { echo "--- $f"; tail -n 20 "$f"; }; done
     exit 1
 }
+
+# playwright_ready: playwright-core, pinned by tests/live/package-lock.json, installed in
+# NODE_DIR=$B/tests/live-node (never in git), reinstalled only when the lock file
+# changes. Under a lock: run-tests runs two tests at a time, and the live view's and
+# the report's tests installing into one folder at once would collide.
+playwright_ready() {
+    NODE_DIR="$B/tests/live-node"
+    mkdir -p "$NODE_DIR"
+    (
+        flock 9
+        if ! cmp -s "$S/tests/live/package-lock.json" "$NODE_DIR/package-lock.json" ||
+            [ ! -f "$NODE_DIR/node_modules/playwright-core/package.json" ]; then
+            cp "$S/tests/live/package.json" "$S/tests/live/package-lock.json" "$NODE_DIR/" &&
+                cd "$NODE_DIR" && { npm ci --offline --no-audit --no-fund >"$T/npm.log" 2>&1 ||
+                npm ci --no-audit --no-fund >>"$T/npm.log" 2>&1; }
+        fi
+    ) 9>"$NODE_DIR.lock" || fail "npm ci failed: $(tail -5 "$T/npm.log" 2>/dev/null)"
+}
 ok() { echo "ok: $*"; }
 forget_pid() { MY_PIDS=$(echo " $MY_PIDS " | sed "s/ $1 / /"); }
 

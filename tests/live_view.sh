@@ -21,16 +21,7 @@ command -v npm >/dev/null || fail "npm not found: the live view test needs npm"
 mkdir -p "$B/tests/artifacts"
 ART=$(cd "$B/tests/artifacts" && pwd)
 
-# playwright-core, pinned by tests/live/package-lock.json, installed in the build tree
-# (never in git); reinstalled only when the lock file changes.
-NODE_DIR="$B/tests/live-node"
-mkdir -p "$NODE_DIR"
-if ! cmp -s "$S/tests/live/package-lock.json" "$NODE_DIR/package-lock.json" ||
-    [ ! -f "$NODE_DIR/node_modules/playwright-core/package.json" ]; then
-    cp "$S/tests/live/package.json" "$S/tests/live/package-lock.json" "$NODE_DIR/"
-    (cd "$NODE_DIR" && { npm ci --offline --no-audit --no-fund >"$T/npm.log" 2>&1 ||
-        npm ci --no-audit --no-fund >>"$T/npm.log" 2>&1; }) || fail "npm ci failed: $(tail -5 "$T/npm.log")"
-fi
+playwright_ready
 cp "$S/tests/live/page.mjs" "$NODE_DIR/page.mjs"
 
 # url_of LOG: the address the daemon logged ("live view at http://HOST:PORT/").

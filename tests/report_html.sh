@@ -40,14 +40,7 @@ sha_before=$(sha256sum "$T/c.h5" | cut -d' ' -f1)
 "$B/kneebench-identify" --format json "$T/c.h5" >"$T/id.json" || fail "identify --format json"
 "$B/kneebench-diagnose" -q --json "$T/c.h5" >"$T/dg.json" || fail "diagnose --json"
 
-NODE_DIR="$B/tests/live-node"
-mkdir -p "$NODE_DIR"
-if ! cmp -s "$S/tests/live/package-lock.json" "$NODE_DIR/package-lock.json" ||
-    [ ! -f "$NODE_DIR/node_modules/playwright-core/package.json" ]; then
-    cp "$S/tests/live/package.json" "$S/tests/live/package-lock.json" "$NODE_DIR/"
-    (cd "$NODE_DIR" && { npm ci --offline --no-audit --no-fund >"$T/npm.log" 2>&1 ||
-        npm ci --no-audit --no-fund >>"$T/npm.log" 2>&1; }) || fail "npm ci failed: $(tail -5 "$T/npm.log")"
-fi
+playwright_ready
 cp "$S/tests/live/report.mjs" "$NODE_DIR/report.mjs"
 (cd "$NODE_DIR" && node report.mjs "$T/r.html" "$T/seen.json" "$T/shot.png") || fail "the report in Chromium"
 pdftotext "$T/r.pdf" "$T/r.txt" || fail "pdftotext"
