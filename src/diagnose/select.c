@@ -350,6 +350,23 @@ static int record_round(kb_diag_report *rep, sel_st *st, round_st *rs)
     return KB_OK;
 }
 
+/* Entry i's theta searched again (kbd_search_follow, objective `mode`) with every other
+ * entry of the model in place: kbd_search_follow searches the last entry, so i is
+ * moved last in a copy, the others keeping their order. */
+static int research_theta(ctx *c, spec *model, int i, int mode)
+{
+    spec s2 = *model;
+    act mine = s2.a[i];
+    memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
+    s2.a[s2.n - 1] = mine;
+    double th = mine.theta;
+    int rc = kbd_search_follow(c, &s2, mode, &th);
+    if (rc)
+        return rc;
+    model->a[i].theta = th;
+    return KB_OK;
+}
+
 /* Every searched theta of the model again, with the effects named after it in place
  * (each earlier theta in turn, within a factor 1.5 of its value, the window following
  * the minimum when it lies at an end (refine.c), the others fixed;
@@ -361,21 +378,12 @@ static int record_round(kb_diag_report *rep, sel_st *st, round_st *rs)
  * kbd_backfit. */
 static int refine_thetas(ctx *c, spec *model)
 {
-    for (int sweep = 0; sweep < 1; sweep++)
-        for (int i = 0; i + 1 < model->n; i++) {
-            const effect_ops *ed = kbd_effect(model->a[i].e);
-            if (!ed->search || ed->xfit)
-                continue;
-            spec s2 = *model;
-            act mine = s2.a[i];
-            memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
-            s2.a[s2.n - 1] = mine;
-            double th = mine.theta;
-            int rc = kbd_search_follow(c, &s2, 0, &th);
-            if (rc)
-                return rc;
-            model->a[i].theta = th;
-        }
+    for (int i = 0; i + 1 < model->n; i++) {
+        const effect_ops *ed = kbd_effect(model->a[i].e);
+        int rc;
+        if (ed->search && !ed->xfit && (rc = research_theta(c, model, i, 0)))
+            return rc;
+    }
     return KB_OK;
 }
 
@@ -446,16 +454,10 @@ int kbd_backfit(ctx *c, spec *model)
         const effect_ops *ed = kbd_effect(model->a[i].e);
         if (!ed->xfit || !c->halves)
             continue;
-        spec s2 = *model;
-        act mine = s2.a[i];
-        memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
-        s2.a[s2.n - 1] = mine;
-        double th = mine.theta;
         kbd_progress(c, "back-fitting %s with the effects named after it", kb_effect_name(ed->id));
-        int rc = kbd_search_follow(c, &s2, 3, &th);
+        int rc = research_theta(c, model, i, 3);
         if (rc)
             return rc;
-        model->a[i].theta = th;
     }
     return KB_OK;
 }
