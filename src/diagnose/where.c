@@ -101,6 +101,12 @@ static void note_transition(trans_acc *t, const drun *d, size_t i, int half, con
     }
 }
 
+/* Mean |e| around transition t of the base model's errors, or the extended's. */
+static double trans_mean(const trans_acc *t, int use_ext)
+{
+    return t->n ? (use_ext ? t->sum_a : t->sum_b) / t->n : 0;
+}
+
 /* Transitions of the dominant phase, the worst (mean |e|) first. */
 static void transitions(ctx *c, int use_ext, kb_diag_where *w)
 {
@@ -136,18 +142,12 @@ static void transitions(ctx *c, int use_ext, kb_diag_where *w)
     }
     /* transitions, worst mean |e| first */
     for (int a = 0; a < ntr; a++)
-        for (int b = a + 1; b < ntr; b++) {
-            double ma = tr[a].n ? tr[a].sum_b / tr[a].n : 0, mb = tr[b].n ? tr[b].sum_b / tr[b].n : 0;
-            if (use_ext) {
-                ma = tr[a].n ? tr[a].sum_a / tr[a].n : 0;
-                mb = tr[b].n ? tr[b].sum_a / tr[b].n : 0;
-            }
-            if (mb > ma) {
+        for (int b = a + 1; b < ntr; b++)
+            if (trans_mean(&tr[b], use_ext) > trans_mean(&tr[a], use_ext)) {
                 trans_acc t = tr[a];
                 tr[a] = tr[b];
                 tr[b] = t;
             }
-        }
     w->ntrans = ntr < KB_DIAG_TRANS ? ntr : KB_DIAG_TRANS;
     for (int k = 0; k < w->ntrans; k++) {
         kb_diag_transition *t = &w->trans[k];
