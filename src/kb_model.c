@@ -140,6 +140,14 @@ void kb_model_phase_weights(kb_model_kind kind, const kb_switch_params *sp, doub
     phase_weights_sw(kind, kb_switch_s1(sp, v), kind == KB_MODEL_4PHASE ? kb_switch_h(sp, x) : 0.0, L, w);
 }
 
+/* One sample's row of kb_model_switches: S1(v), H(x), R(x). */
+static void switch_row(const kb_switch_params *sp, double x, double v, double *s)
+{
+    s[0] = kb_switch_s1(sp, v);
+    s[1] = kb_switch_h(sp, x);
+    s[2] = kb_switch_r(sp, x);
+}
+
 int kb_model_switches(const kb_switch_params *sp, size_t n, const double *x, const double *v, double *S)
 {
     int rc = kb_switch_check(sp);
@@ -148,9 +156,7 @@ int kb_model_switches(const kb_switch_params *sp, size_t n, const double *x, con
     for (size_t i = 0; i < n; i++) {
         if (!isfinite(x[i]) || !isfinite(v[i]))
             return kb_error(KB_ENUMERIC, "model switches: non-finite input at sample %zu", i);
-        S[3 * i] = kb_switch_s1(sp, v[i]);
-        S[3 * i + 1] = kb_switch_h(sp, x[i]);
-        S[3 * i + 2] = kb_switch_r(sp, x[i]);
+        switch_row(sp, x[i], v[i], S + 3 * i);
     }
     return KB_OK;
 }
@@ -167,20 +173,21 @@ static int weights_loop(kb_model_kind kind, const kb_switch_params *sp, size_t n
     if (rc)
         return rc;
     for (size_t i = 0; i < n; i++) {
-        if (!S && (!isfinite(x[i]) || !isfinite(v[i])))
+        double own[3];
+        const double *sw = S ? S + 3 * i : own; /* S1, H, R */
+        if ((!S && (!isfinite(x[i]) || !isfinite(v[i]))) || !isfinite(t[i]))
             return kb_error(KB_ENUMERIC, "model weights: non-finite input at sample %zu", i);
-        if (!isfinite(t[i]))
-            return kb_error(KB_ENUMERIC, "model weights: non-finite input at sample %zu", i);
-        double s1 = S ? S[3 * i] : kb_switch_s1(sp, v[i]), h = S ? S[3 * i + 1] : kb_switch_h(sp, x[i]);
+        if (!S)
+            switch_row(sp, x[i], v[i], own);
         if (i > 0) {
             double dt = t[i] - t[i - 1];
             if (!(dt > 0))
                 return kb_error(KB_EFORMAT, "model weights: time not increasing at sample %zu", i);
-            L = latch_step_sw(sp, L, h, S ? S[3 * i + 2] : kb_switch_r(sp, x[i]), s1, dt);
+            L = latch_step_sw(sp, L, sw[1], sw[2], sw[0], dt);
         }
         if (L_out)
             L_out[i] = L;
-        phase_weights_sw(kind, s1, h, L, W + i * (size_t)np);
+        phase_weights_sw(kind, sw[0], sw[1], L, W + i * (size_t)np);
     }
     return KB_OK;
 }
