@@ -5,7 +5,6 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
-#include <stdio.h>
 
 #include "internal.h"
 #include "kb_error.h"
@@ -386,7 +385,6 @@ static int base_projection(ctx *c, const spec *s)
     if (c->cache_valid && derived_equal(&dv, &c->cache_dv) && c->alt == c->cache_alt &&
         c->only_run == c->cache_only)
         return KB_OK;
-    if (getenv("KBD_TRACE")) fprintf(stderr, "MISS %d %.17g %.17g %.17g %.17g %d %ld\n", s->n ? (int)s->a[s->n-1].e : -1, dv.lag, dv.visc, dv.sw.k_set, dv.sw.k_reset, c->alt, c->only_run);
     if ((rc = gather_fit_rows(c, s, 0)))
         return rc;
     for (size_t gi = 0; gi < c->ngroups; gi++) {
