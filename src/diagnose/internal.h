@@ -118,6 +118,7 @@ typedef struct drun {
     const kb_run *r;
     int group, role;
     int gait;             /* 1: gait cycles; 0: one record (imported) */
+    int last_cycle;       /* the run's highest cycle number (-1: none) */
     size_t n;             /* whole run */
     double *xs[2], *v[2], *acc[2]; /* smoothed position, velocity, acceleration per estimate */
     double *vf[2], *af[2]; /* the same, faithful (degree 8) where the window allows: for

@@ -86,7 +86,7 @@ static int is_selected(const drun *d, size_t i, int fit, int all_cycles, size_t 
         return i >= edge && i + edge < r->n && i >= d->m0 && i <= d->m1;
     if (r->cycle[i] < 0)
         return 0;
-    if (fit && !all_cycles && max_cycle(r) >= 2)
+    if (fit && !all_cycles && d->last_cycle >= 2)
         return r->cycle[i] == 2;
     return 1;
 }
@@ -165,7 +165,8 @@ static int assign_roles(ctx *c, kb_run *const *runs, size_t nruns, const kb_diag
         drun *d = &c->runs[r];
         d->r = runs[r];
         d->n = runs[r]->n;
-        d->gait = max_cycle(runs[r]) >= 1;
+        d->last_cycle = max_cycle(runs[r]);
+        d->gait = d->last_cycle >= 1;
         if ((long)r == vidx)
             d->role = ROLE_HELDOUT;
         else if (!strcmp(runs[r]->info.cadence, "normal"))
