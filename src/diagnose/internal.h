@@ -273,6 +273,11 @@ typedef struct search_win {
  * outside it), else 0. */
 int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, double *rss_out,
                double *curv, int *at_edge);
+/* The window of a search again around th: within a factor f of it for a log search
+ * (inside the admissible range), +-0.02 Hz for the hum (whose grid otherwise comes
+ * from the residual's periodogram, which no longer has the hum once it is in); none
+ * (hi = lo) for the other linear searches. */
+search_win kbd_search_around(const effect_ops *ed, double th, double f);
 /* Grid of ng points over [lo, hi], then Brent (GSL) around the best interior grid
  * point to tolerance tol; f(u, p) is minimised. Returns the minimiser, *fmin its
  * value, *bi the grid index of the best grid point. */

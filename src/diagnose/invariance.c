@@ -25,11 +25,9 @@ static int run_estimate(ctx *c, spec *s, int k, int search, double *value, doubl
     /* within a factor 3 of the joint value (a per-run theta further out is a spread
      * the test refuses anyway; the grid over the whole range costs twice) */
     const effect_ops *op = kbd_effect(ce.a.e);
-    search_win win = {fmax(ce.a.theta / 3, op->lo), fmin(ce.a.theta * 3, op->hi)};
-    if (op->id == KB_EFFECT_MAINS_HUM) /* its grid: around the campaign's peak */
-        win.lo = ce.a.theta - 0.02, win.hi = ce.a.theta + 0.02;
-    if (search && (rc = kbd_search(c, s, 0, op->search == SEARCH_LOG || op->id == KB_EFFECT_MAINS_HUM ? &win : NULL,
-                                   &ce.a.theta, &ce.rss_fit, &ce.curv, NULL)))
+    search_win win = kbd_search_around(op, ce.a.theta, 3);
+    if (search && (rc = kbd_search(c, s, 0, win.hi > win.lo ? &win : NULL, &ce.a.theta, &ce.rss_fit, &ce.curv,
+                                   NULL)))
         return rc;
     s->a[s->n - 1].theta = ce.a.theta;
     if ((rc = kbd_fit_spec(c, s, &ce.fr)))

@@ -24,13 +24,7 @@ int kbd_search_follow(ctx *c, spec *s, int mode, double *theta)
     const effect_ops *ed = kbd_effect(s->a[s->n - 1].e);
     double th = *theta, rr, cv;
     for (int move = 0; move < 8; move++) {
-        search_win win = {0, 0};
-        if (ed->search == SEARCH_LOG)
-            win.lo = fmax(th / 1.5, ed->lo), win.hi = fmin(th * 1.5, ed->hi);
-        /* the hum's grid comes from the residual's periodogram, which no longer has the
-         * hum once it is in: around its own value instead */
-        if (ed->id == KB_EFFECT_MAINS_HUM)
-            win.lo = th - 0.02, win.hi = th + 0.02;
+        search_win win = kbd_search_around(ed, th, 1.5);
         int rc = kbd_search(c, s, mode, win.hi > win.lo ? &win : NULL, &th, &rr, &cv, NULL);
         if (rc)
             return rc;

@@ -176,6 +176,16 @@ double kbd_grid_brent(double (*f)(double, void *), void *p, double lo, double hi
     return bu;
 }
 
+search_win kbd_search_around(const effect_ops *ed, double th, double f)
+{
+    search_win win = {0, 0};
+    if (ed->search == SEARCH_LOG)
+        win.lo = fmax(th / f, ed->lo), win.hi = fmin(th * f, ed->hi);
+    if (ed->id == KB_EFFECT_MAINS_HUM)
+        win.lo = th - 0.02, win.hi = th + 0.02;
+    return win;
+}
+
 int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, double *rss_out,
                double *curv, int *at_edge)
 {
