@@ -201,13 +201,8 @@ void kb_diag_report_free(kb_diag_report *rep)
     if (!rep)
         return;
     if (rep->runs)
-        for (size_t r = 0; r < rep->nruns; r++) {
-            free(rep->runs[r].time);
-            free(rep->runs[r].gait_phase);
-            free(rep->runs[r].measured);
-            free(rep->runs[r].base);
-            free(rep->runs[r].extended);
-        }
+        for (size_t r = 0; r < rep->nruns; r++)
+            kbd_run_series_free(&rep->runs[r]);
     free(rep->runs);
     free(rep->groups);
     free(rep->causes);

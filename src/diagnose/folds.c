@@ -168,15 +168,8 @@ static int representative(kb_diag_report *const *fr, int K)
  * so K folds take the memory of one. */
 static void drop_series(kb_diag_report *r)
 {
-    for (size_t i = 0; i < r->nruns; i++) {
-        kb_diag_run *R = &r->runs[i];
-        free(R->time);
-        free(R->gait_phase);
-        free(R->measured);
-        free(R->base);
-        free(R->extended);
-        R->time = R->gait_phase = R->measured = R->base = R->extended = NULL;
-    }
+    for (size_t i = 0; i < r->nruns; i++)
+        kbd_run_series_free(&r->runs[i]);
 }
 
 static kb_diag_options fold_options(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, int K, int f)

@@ -350,6 +350,8 @@ int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model);
 int kbd_report_runs(ctx *c, kb_diag_report *rep);
 /* run d's series over its selected samples (measured, p_base, p_ext) into R */
 int kbd_run_series(const drun *d, kb_diag_run *R);
+/* ...and freed (the pointers NULL after: made again by kbd_run_series) */
+void kbd_run_series_free(kb_diag_run *R);
 void kbd_report_where(ctx *c, kb_diag_report *rep);
 int kbd_push_effect(kb_diag_effect **arr, size_t *n, size_t *cap, const kb_diag_effect *e);
 

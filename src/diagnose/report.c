@@ -225,6 +225,16 @@ int kbd_run_series(const drun *d, kb_diag_run *R)
     return KB_OK;
 }
 
+void kbd_run_series_free(kb_diag_run *R)
+{
+    free(R->time);
+    free(R->gait_phase);
+    free(R->measured);
+    free(R->base);
+    free(R->extended);
+    R->time = R->gait_phase = R->measured = R->base = R->extended = NULL;
+}
+
 /* Metrics pooled over the runs of one role (from the per-run series). */
 static int pooled(ctx *c, const kb_diag_report *rep, int role, kb_metrics *mb, kb_metrics *ma)
 {
