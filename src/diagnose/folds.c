@@ -148,12 +148,12 @@ static int merge(kb_diag_report *const *fr, int K, kb_diag_report *rep)
  * report's body. */
 static int representative(kb_diag_report *const *fr, int K)
 {
-    int best = 0, bestd = 1 << 30;
+    int best = 0, bestd = 1 << 30, votes[KB_EFFECT_COUNT] = {0};
+    for (int g = 0; g < K; g++)
+        for (size_t i = 0; i < fr[g]->ncauses; i++)
+            votes[fr[g]->causes[i].effect]++;
     for (int f = 0; f < K; f++) {
-        int votes[KB_EFFECT_COUNT] = {0}, d = 0;
-        for (int g = 0; g < K; g++)
-            for (size_t i = 0; i < fr[g]->ncauses; i++)
-                votes[fr[g]->causes[i].effect]++;
+        int d = 0;
         for (int e = 0; e < KB_EFFECT_COUNT; e++)
             d += (votes[e] > K / 2) != (find_cause(fr[f], (kb_effect)e) != NULL);
         if (d < bestd)
