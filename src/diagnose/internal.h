@@ -118,6 +118,7 @@ typedef struct drun {
     const kb_run *r;
     int group, role;
     int gait;             /* 1: gait cycles; 0: one record (imported) */
+    int last_cycle;       /* the run's highest cycle number (-1: none) */
     size_t n;             /* whole run */
     double *xs[2], *v[2], *acc[2]; /* smoothed position, velocity, acceleration per estimate */
     double *vf[2], *af[2]; /* the same, faithful (degree 8) where the window allows: for
@@ -272,6 +273,11 @@ typedef struct search_win {
  * outside it), else 0. */
 int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, double *rss_out,
                double *curv, int *at_edge);
+/* The window of a search again around th: within a factor f of it for a log search
+ * (inside the admissible range), +-0.02 Hz for the hum (whose grid otherwise comes
+ * from the residual's periodogram, which no longer has the hum once it is in); none
+ * (hi = lo) for the other linear searches. */
+search_win kbd_search_around(const effect_ops *ed, double th, double f);
 /* Grid of ng points over [lo, hi], then Brent (GSL) around the best interior grid
  * point to tolerance tol; f(u, p) is minimised. Returns the minimiser, *fmin its
  * value, *bi the grid index of the best grid point. */
@@ -344,6 +350,8 @@ int kbd_report_final(ctx *c, kb_diag_report *rep, const spec *model);
 int kbd_report_runs(ctx *c, kb_diag_report *rep);
 /* run d's series over its selected samples (measured, p_base, p_ext) into R */
 int kbd_run_series(const drun *d, kb_diag_run *R);
+/* ...and freed (the pointers NULL after: made again by kbd_run_series) */
+void kbd_run_series_free(kb_diag_run *R);
 void kbd_report_where(ctx *c, kb_diag_report *rep);
 int kbd_push_effect(kb_diag_effect **arr, size_t *n, size_t *cap, const kb_diag_effect *e);
 
