@@ -9,6 +9,10 @@
  * keyed by the spec's exact bits; a fit-set value stays valid while the fit runs are
  * the same (kbd_memo_bind), a held-out value only within one diagnosis. The values
  * are what the computation would give again, bit for bit: the answers do not change.
+ *
+ * Why a hand-written table: none of the libraries we use (GSL, glib is not one of
+ * them) has a hash map, and an open-addressing table of fixed capacity keyed by the
+ * spec's bytes is thirty lines; a full table keeps nothing more (correct, only slower).
  */
 #include <stdint.h>
 #include <stdlib.h>
