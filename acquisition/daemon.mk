@@ -16,6 +16,14 @@ tests_test_interlock_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition/daemo
 tests_test_interlock_LDADD = -lm
 KB_TESTS += tests/test_interlock
 
+# The command envelope: one row per check, and the generator's commands all inside it.
+check_PROGRAMS += tests/test_envelope
+tests_test_envelope_SOURCES = tests/test_envelope.c acquisition/daemon/envelope.c \
+	acquisition/daemon/envelope.h
+tests_test_envelope_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition/daemon
+tests_test_envelope_LDADD = -lm
+KB_TESTS += tests/test_envelope
+
 EXTRA_DIST += acquisition/kneebenchd.conf.example
 
 # kneebenchd links libsystemd for sd_notify (readiness and status under systemd
@@ -25,6 +33,7 @@ bin_PROGRAMS += kneebenchd kneebench-recover kneebench-status
 kneebenchd_SOURCES = acquisition/daemon/kneebenchd.c acquisition/daemon/daemon.h \
 	acquisition/daemon/service.c acquisition/daemon/pacing.c acquisition/daemon/writer.c \
 	acquisition/daemon/motion.c acquisition/daemon/interlock.c acquisition/daemon/interlock.h \
+	acquisition/daemon/envelope.c acquisition/daemon/envelope.h \
 	acquisition/daemon/campaign.c \
 	acquisition/kb_link.c acquisition/kb_link.h \
 	acquisition/kb_dstatus.c acquisition/kb_dstatus.h acquisition/kb_ring.h
