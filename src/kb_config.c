@@ -46,6 +46,10 @@ static const struct kb_cfg_key kb_cfg_schema[] = {
     K("limits", "stroke_max_m", T_DOUBLE, stroke_max_m, -1, 1),
     K("limits", "velocity_max_m_s", T_DOUBLE, velocity_max_m_s, 0, 100),
     K("limits", "approach_velocity_m_s", T_DOUBLE, approach_velocity_m_s, 1e-6, 100),
+    K("limits", "acceleration_max_m_s2", T_DOUBLE, acceleration_max_m_s2, 1e-3, 1e4),
+    K("limits", "stuck_samples", T_INT, stuck_samples, 2, 1e7),
+    K("limits", "model_file", T_PATH, model_file, 0, 0),
+    K("limits", "model", T_STR, model, 0, 0),
     K(NULL, "plan", T_PATH, plan, 0, 0),
     K(NULL, "output", T_PATH, output, 0, 0),
     K(NULL, "log_file", T_PATH, log_file, 0, 0),
@@ -93,6 +97,13 @@ void kb_config_defaults(kb_config *c)
     c->stroke_max_m = 0.028;
     c->velocity_max_m_s = 0.5;
     c->approach_velocity_m_s = 0.02;
+    /* Winter's gait plans need 8.4 (slow), 11.9 (normal), 15.9 m/s^2 (fast) as second
+     * differences at 361.4 Hz; 25 leaves room for them and for the approach's ramps, and
+     * is far below what a servo-hydraulic frame of this class can do. */
+    c->acceleration_max_m_s2 = 25.0;
+    /* 0.5 s of motion at 361.4 Hz: see kneebenchd(8) STUCK CHANNELS for why. */
+    c->stuck_samples = 181;
+    snprintf(c->model, sizeof c->model, "4phase");
     snprintf(c->plan, sizeof c->plan, "profiles.h5");
     snprintf(c->output, sizeof c->output, "campaign.h5");
     snprintf(c->log_level, sizeof c->log_level, "info");
@@ -294,6 +305,11 @@ int kb_config_check(const kb_config *c)
     if (c->safe_position_m < c->stroke_min_m || c->safe_position_m > c->stroke_max_m)
         return kb_error(KB_ERANGE, "frame.safe_position_m %g is outside the stroke [%g, %g]",
                         c->safe_position_m, c->stroke_min_m, c->stroke_max_m);
+    /* Every speed against the speed limit: a move faster than the limit would be refused
+     * at its first command, halfway through a campaign. */
+    if (c->approach_velocity_m_s > c->velocity_max_m_s)
+        return kb_error(KB_ERANGE, "limits: approach_velocity_m_s %g is above velocity_max_m_s %g",
+                        c->approach_velocity_m_s, c->velocity_max_m_s);
     if (c->reconnect_initial_s > c->reconnect_max_s)
         return kb_error(KB_ERANGE, "reconnect: initial_s %g is above max_s %g",
                         c->reconnect_initial_s, c->reconnect_max_s);

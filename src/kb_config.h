@@ -41,6 +41,11 @@ typedef struct kb_config {
     double stroke_min_m, stroke_max_m;     /* a profile outside is refused */
     double velocity_max_m_s;      /* a profile faster is refused */
     double approach_velocity_m_s; /* speed of the moves to a run's start position */
+    double acceleration_max_m_s2; /* every command's second difference, and a plan's */
+    int stuck_samples;            /* identical readings while the command moves: stuck */
+    char model_file[KB_CONFIG_PATH_MAX]; /* "": none; else a saved model predicts each
+                                          * plan's force before any motion */
+    char model[64];               /* its /models/<model> group */
 
     char plan[KB_CONFIG_PATH_MAX];     /* profiles.h5 from kneebench profile */
     char output[KB_CONFIG_PATH_MAX];   /* the campaign file */

@@ -1,9 +1,9 @@
 #!/bin/bash
 # daemon_crash — faults during a real-time run, through the real daemon and emulator:
-#  A. the emulator is killed and restarted mid-run: the daemon reconnects, moves the
-#     actuator to the next gait-cycle start and resumes there (kneebenchd(8)); the gap is
-#     flagged (bit 1) on the first sample after it, no sample before it is lost, the run
-#     completes with recorded + missed = planned and the commands in plan order;
+#  A. the emulator is killed mid-swing and restarted (at its home, far from the last
+#     command): the daemon reconnects, sees the actuator is not where the last command
+#     put it and does not drive it back (issue 20): SAFE, run aborted, exit 5, every sample
+#     before the kill kept (a link drop with the frame up resumes: fault_link_drop.sh);
 #  B. the daemon is killed (SIGKILL): the file needs recovery, and after
 #     `kneebench recover` every sample the daemon had reported flushed is there, the run
 #     marked incomplete;
@@ -22,50 +22,37 @@ PLAN=$T/plan/profiles.h5
 printf 'limits = { force_max_n = 100000.0; tracking_error_max_m = 0.02; };\nframe = { timeout_s = 3.0; };\n' >"$T/wide.conf"
 
 # ---- A: emulator killed and restarted ----
+# Killed in swing (samples 280..375 of the plan lie 11-23 mm out), the restarted frame is
+# at its home, far from the last command: it must not be driven back there (issue 20).
 start_frame frameA --listen 127.0.0.1:0 --clock realtime
 PORT=$FRAME_PORT
 start_daemon daemonA -c "$T/wide.conf" --frame "127.0.0.1:$PORT" --plan "$PLAN" -o "$T/gap.h5" \
     --run-dir "$T/runA" --runs "$RUN" || fail "daemon A did not start ($DAEMON_RC)"
-wait_status "$T/runA/kneebenchd.sock" samples 250
+wait_status "$T/runA/kneebenchd.sock" samples 280
 BEFORE=$(status_value "$T/runA/kneebenchd.sock" samples)
 kill -KILL "$FRAME_PID"
 wait "$FRAME_PID" 2>/dev/null
 forget_pid "$FRAME_PID"
 start_frame frameA2 --listen "127.0.0.1:$PORT" --clock realtime
 wait_daemon
-[ "$DAEMON_RC" -eq 0 ] || fail "daemon A exit $DAEMON_RC after the frame came back"
+[ "$DAEMON_RC" -eq 5 ] || fail "daemon A exit $DAEMON_RC after the frame came back at home, want 5"
 grep -q "link back after" "$T/daemonA.log" || fail "no reconnect in the log"
+grep -q "not where the last command" "$T/daemonA.log" || fail "A: the refusal to drive it back is not logged"
+grep -q "frame at the safe position" "$T/daemonA.log" || fail "A: the restarted frame not sent to SAFE"
 stop_pid "$FRAME_PID"
 "$PY" - "$T/gap.h5" "$PLAN" "$RUN" "$BEFORE" <<'EOF' || fail "A: gap run"
 import sys, h5py, numpy as np
 g = h5py.File(sys.argv[1], "r")["runs/" + sys.argv[3]]
-planned = h5py.File(sys.argv[2], "r")["runs/%s/position_cmd" % sys.argv[3]].shape[0]
 before = int(sys.argv[4])
-a = g.attrs
 n = g["time"].shape[0]
-flags = g["flags"][:]
-gaps = np.flatnonzero(flags & 2)
-assert a["status"] == "complete", a["status"]
-assert int(a["gaps"]) >= 1 and len(gaps) == int(a["gaps"]), (a["gaps"], gaps)
-assert gaps[0] >= before, ("samples before the gap lost", gaps[0], before)
-assert n + int(a["missed_slots"]) == planned, (n, a["missed_slots"], planned)
-t = g["time"][:]
-assert np.all(np.diff(t) > 0), "time not increasing across the gap"
-slots = np.floor(g["host_time"][:] * 361.4).astype(int)
-# before the gap: one sample per slot except the slots counted as missed (late-flagged)
-pre = slots[:gaps[0]]
-assert np.all(np.diff(pre) >= 1)
-# commands: the plan in order, with only overrun slots left out
-plan = h5py.File(sys.argv[2], "r")["runs/%s/position_cmd" % sys.argv[3]][:]
-cmd = g["position_cmd"][:][(flags & 1) == 0]   # late ones may be catching up
-j = 0
-for x in cmd:
-    while j < planned and plan[j] != x:
-        j += 1
-    assert j < planned, "a recorded command is not the next plan sample"
-    j += 1
-print("ok: A gap flagged at sample %d (%d recorded before the kill), %d samples + %s missed = %d"
-      % (gaps[0], before, n, a["missed_slots"], planned))
+assert g.attrs["status"] == "aborted", g.attrs["status"]
+assert "after a gap" in g.attrs["stop_reason"], g.attrs["stop_reason"]
+assert n >= before, ("samples before the kill lost", n, before)
+cmd = g["position_cmd"][:]
+assert abs(cmd[-1]) > 0.005, "the last command %.6f m is near home: the test proves nothing" % cmd[-1]
+assert np.all(np.diff(g["time"][:]) > 0)
+print("ok: A frame restarted at home: not driven back to %.4f m, %d samples kept (%d before the kill)"
+      % (cmd[-1], n, before))
 EOF
 
 # ---- B: daemon SIGKILL ----

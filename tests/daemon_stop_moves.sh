@@ -8,7 +8,9 @@
 #     commanded after the fault.
 #  C. An actuator that does not move at all (hostile frame, stuck from the first exchange,
 #     echoing its position as the command in effect) on the approach to the first run:
-#     the bounded approach ends in an interlock ("did not reach"), exit 5, nothing
+#     the approach ends in an interlock as soon as the frame does not follow its commands
+#     (issue 20: "did not follow", measurement and echo against the command sent; the
+#     bound "did not reach" is the last resort), exit 5, nothing
 #     recorded, no bad command.
 # Readiness and the states come from the daemon's ready fd and status socket (bounded
 # polling), never a sleep.
@@ -83,12 +85,12 @@ start_daemon daemonC -c "$T/c.conf" --lockstep --frame "127.0.0.1:$FRAME_PORT" -
 wait_daemon
 stop_pid "$FRAME_PID"
 [ "$DAEMON_RC" -eq 5 ] || fail "C: exit $DAEMON_RC for an approach that never arrives, want 5"
-grep -q "before run $RUN: interlock: the frame did not reach 0.000256 m within 3.0 s" "$T/daemonC.log" ||
-    fail "C: no 'did not reach' in the log: $(grep -i error "$T/daemonC.log")"
+grep -qE "before run $RUN: interlock: the frame did not (follow the move to|reach) 0.000256 m" "$T/daemonC.log" ||
+    fail "C: no 'did not follow' in the log: $(grep -i error "$T/daemonC.log")"
 grep -q "^bad_commands 0$" "$T/c.counts" || fail "C: bad commands: $(cat "$T/c.counts")"
 "$PY" - "$T/c.h5" <<'PYEOF' || fail "C: file"
 import sys, h5py
 assert len(h5py.File(sys.argv[1], "r")["runs"]) == 0, "a run was recorded"
 PYEOF
-ok "C: $(grep -o 'interlock: the frame did not reach.*' "$T/daemonC.log" | head -1)"
+ok "C: $(grep -oE 'interlock: the frame did not (follow|reach).*' "$T/daemonC.log" | head -1)"
 echo PASS

@@ -87,8 +87,38 @@ static const struct row rows[] = {
      "latched (cause bits 0x0000); force 5001.0 N beyond the limit 5000.0 N; position 0.031000 m outside"},
 };
 
+/* The echo of the command in effect (IL_TRACKING), against the command sent. */
+static const struct {
+    const char *name;
+    double echo_error;
+    unsigned checks;
+    int want;
+} echo_rows[] = {
+    {"echo just inside", 0.005 - E, ALL, IL_OK},
+    {"echo just beyond", 0.005 + 1e-7, ALL, IL_TRIP},
+    {"echo NaN", NAN, ALL, IL_TRIP},
+    {"echo beyond, not checked", 0.02, IL_FORCE, IL_OK},
+};
+
+static void echo_part(void)
+{
+    for (size_t i = 0; i < sizeof echo_rows / sizeof echo_rows[0]; i++) {
+        kb_frame_meas m = {.position = 0.010, .force = 0.0, .run_time = T1};
+        struct interlock_in in = {.m = &m, .time = T1, .checks = echo_rows[i].checks,
+                                  .echo_error = echo_rows[i].echo_error, .prev_time = T1 - P,
+                                  .prev_position = 0.010, .dt_lo = 0.5 * P, .dt_hi = 1.5 * P};
+        char why[512];
+        int got = interlock_check(&L, &in, why, sizeof why);
+        KB_CHECK(got == echo_rows[i].want, "%s: verdict %d, want %d (%s)", echo_rows[i].name, got,
+                 echo_rows[i].want, why);
+        KB_CHECK(got == IL_OK || strstr(why, "frame echo of the command"), "%s: '%s'",
+                 echo_rows[i].name, why);
+    }
+}
+
 int main(void)
 {
+    echo_part();
     static const char *verdict[] = {"IL_OK", "IL_TRIP", "IL_IMPLAUSIBLE"};
     for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
         const struct row *r = &rows[i];

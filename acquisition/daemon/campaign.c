@@ -83,27 +83,43 @@ static void live_run_end(const char *status, uint64_t samples, const kb_record_s
 
 /* ---- profile check before any motion ------------------------------------------------ */
 
-/* One run's profile inside the limits (a->lim, profile_limits), sampled at the
- * daemon's rate. */
+/* One run's profile inside the limits (a->lim, profile_limits), sampled at the daemon's
+ * rate, and inside the command envelope as the daemon will send it: from rest at its
+ * first sample (the approach ends there) to rest after its last (the command then
+ * holds). The same envelope_check as at the send, so a plan that passes here is never
+ * refused there; the message says which limit in the plan's own terms. */
 static int check_run(const struct acq *a, const kb_plan_run *r)
 {
     const struct limits *l = &a->lim;
+    const double *x = r->position_cmd;
+    struct env_chain c = {0};
+    char why[512];
     if (fabs(r->rate_hz - a->rate) > 1e-9 * a->rate)
         return kb_error(KB_ERANGE, "run %s: profile sampled at %.4f Hz, the daemon runs at "
                         "%.4f Hz", r->id, r->rate_hz, a->rate);
-    for (size_t k = 0; k < r->n; k++) {
-        double x = r->position_cmd[k];
-        if (!isfinite(x) || x < l->smin || x > l->smax)
+    for (size_t k = 0; k <= r->n && r->n; k++) {
+        double xk = k < r->n ? x[k] : x[r->n - 1]; /* one more: the hold after the last */
+        if (!c.have && isfinite(xk))
+            envelope_seed(&c, xk);
+        if (envelope_check(&a->env, &c, xk, why, sizeof why)) {
+            envelope_sent(&c, xk);
+            continue;
+        }
+        size_t at = k < r->n ? k : r->n - 1;
+        double v = fabs(xk - c.x1) * a->rate, acc = fabs(xk - 2 * c.x1 + c.x2) * a->rate * a->rate;
+        if (!isfinite(xk) || xk < l->smin || xk > l->smax)
             return kb_error(KB_ERANGE, "run %s sample %zu: position %.6f m is outside the "
                             "stroke [%.6f, %.6f] m (%s): refused before any motion",
-                            r->id, k, x, l->smin, l->smax, l->src_s);
-        if (k > 0) {
-            double v = fabs(x - r->position_cmd[k - 1]) * a->rate;
-            if (v > l->vmax)
-                return kb_error(KB_ERANGE, "run %s sample %zu: velocity %.6f m/s is beyond "
-                                "%.6f m/s (%s): refused before any motion", r->id, k, v,
-                                l->vmax, l->src_v);
-        }
+                            r->id, at, xk, l->smin, l->smax, l->src_s);
+        if (v > l->vmax)
+            return kb_error(KB_ERANGE, "run %s sample %zu: velocity %.6f m/s is beyond "
+                            "%.6f m/s (%s): refused before any motion", r->id, at, v,
+                            l->vmax, l->src_v);
+        return kb_error(KB_ERANGE, "run %s sample %zu: acceleration %.3f m/s^2 is beyond %.3f "
+                        "m/s^2 (limits.acceleration_max_m_s2%s): refused before any motion",
+                        r->id, at, acc, a->env.a_max,
+                        k == r->n ? "; the plan must end at rest" : k == 1 ? "; the plan must "
+                        "start from rest" : "");
     }
     return KB_OK;
 }
@@ -187,29 +203,19 @@ static double tracking_error(const struct tracker *t, double now, double pos)
     return pos < lo ? lo - pos : pos > hi ? pos - hi : 0.0;
 }
 
-/* The command for sample k. Normally the plan's sample k. After an overrun the plan has
- * moved on while the frame held the last command; jumping there at once would make the
- * servo catch up at its velocity limit (against a damper: a force spike, on the
- * emulator enough to trip its load-cell interlock). So one sample's command never moves
- * more than twice the profile's own local step from the last one sent: the command
- * rejoins the time-true plan within about as many samples as were skipped, never
- * faster than twice the speed the profile has there. Inactive when nothing was skipped
- * (the profile's steps are within the limit by construction). */
-static double catch_up_limit(const kb_plan_run *pr, uint64_t k, int have_sent, double last_sent)
+/* The speed of a catch-up (envelope_next toward the plan after a stall or a gap): the
+ * plan's own speed there, doubled, and at least the approach speed, within the speed
+ * limit. Jumping to the time-true plan at once would make the servo catch up at its
+ * velocity limit (against a damper: a force spike); this rejoins the plan within about
+ * as many samples as were skipped. On the plan nothing is changed: envelope_next returns
+ * the plan's sample (the plan was checked against the envelope before any motion). */
+static double catch_up_speed(const struct acq *a, const kb_plan_run *pr, uint64_t k)
 {
-    double x = pr->position_cmd[k];
-    if (!have_sent)
-        return x;
     double step = 0;
     for (uint64_t j = k ? k - 1 : 0; j <= k + 1 && j < pr->n; j++)
         if (j > 0)
             step = fmax(step, fabs(pr->position_cmd[j] - pr->position_cmd[j - 1]));
-    double lim = 2.0 * step + 1e-6;
-    if (x > last_sent + lim)
-        return last_sent + lim;
-    if (x < last_sent - lim)
-        return last_sent - lim;
-    return x;
+    return fmin(a->lim.vmax, fmax(2.0 * step * a->rate, a->cfg->approach_velocity_m_s));
 }
 
 /* One run's loop state. */
@@ -221,8 +227,8 @@ struct run {
     uint64_t k, samples, late_n, missed, gaps;
     uint64_t last_k;          /* slot of the last stored sample */
     double last_send, last_recv; /* host clock around its exchange */
-    double base, offset, last_time, last_host, last_position, t_run0, last_sent;
-    int first, pending_gap, have_sent;
+    double base, offset, last_time, last_host, last_position, t_run0;
+    int first, pending_gap;
 };
 
 static void stop_reason(struct acq *a, const char *fmt, const char *what)
@@ -251,12 +257,12 @@ static int run_gap(struct acq *a, struct run *r)
             j = r->k; /* in the final hold: nothing to protect, resume in place */
         r->missed += j - r->k;
         r->k = j;
-        a->have_last = 0;
+        a->in_run = 0; /* a move: its own checks against the commands */
         rc = move_and_hold(a, pr->position_cmd[r->k], 0.0, 0, pr->dial_flexion,
                            pr->dial_extension, IL_FORCE);
+        a->in_run = 1;
         status_state(KB_DS_RECORDING);
         pacer_restart(&r->p, r->k);
-        r->last_sent = pr->position_cmd[r->k];
     }
     if (rc == KB_EINTR)
         stop_reason(a, "%s", stop_signal_name());
@@ -311,8 +317,6 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
     if (x != pr->position_cmd[r->k])
         late = 1;
     s.flags = (uint16_t)((late ? KB_FLAG_LATE : 0) | (r->pending_gap ? KB_FLAG_GAP : 0));
-    r->have_sent = 1;
-    r->last_sent = x;
     if (s.flags & (KB_FLAG_LATE | KB_FLAG_GAP))
         r->trk.relax_until = s.time + TRACK_RELAX_S;
     tracker_push(&r->trk, x);
@@ -320,6 +324,7 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
     struct interlock_in in = {
         .m = m, .time = s.time, .checks = history ? IL_RUN : IL_RUN & ~IL_HISTORY,
         .tracking_error = tracking_error(&r->trk, s.time, m->position),
+        .echo_error = m->status & KB_ST_ENABLED ? fabs(m->position_cmd - x) : 0.0,
         .prev_time = r->last_time, .prev_position = r->last_position};
     frame_step_window(a, r, &in.dt_lo, &in.dt_hi);
     int verdict = interlock_check(&a->il, &in, why, sizeof why);
@@ -329,8 +334,10 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
         return kb_error(KB_EINTERLOCK, "interlock: %s at sample %llu (not recorded)", why,
                         (unsigned long long)r->k);
     }
-    if (verdict == IL_TRIP)
+    if (verdict == IL_TRIP) {
         s.flags |= KB_FLAG_INTERLOCK;
+        a->coherent = 0; /* whatever tripped, the way to safety starts with a resync */
+    }
     if (!kb_ring_push(&a->w->ring, &s)) {
         stop_reason(a, "%s", "recorder overrun");
         return kb_error(KB_EIO, "%s: the recorder cannot keep up (ring of %zu samples full)",
@@ -388,6 +395,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
     status_state(KB_DS_RECORDING);
     pacer_start(&r.p, a->rate, a->lockstep);
     r.t_run0 = now_mono();
+    a->in_run = 1;
     while (r.k < pr->n && (rc = run_should_stop(a)) == KB_OK) {
         uint64_t slot = pacer_wait(&r.p, r.k, &late);
         if (atomic_load(&g_stop))
@@ -398,7 +406,8 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
         if (r.k >= pr->n)
             break;
         double t_host = now_mono() - r.t_run0;
-        double x = catch_up_limit(pr, r.k, r.have_sent, r.last_sent);
+        double x = command_toward(a, pr->position_cmd[r.k ? r.k - 1 : 0], pr->position_cmd[r.k],
+                                  catch_up_speed(a, pr, r.k));
         rc = exchange_paced(a, &r.p, r.k + 1, KB_CTL_ENABLE, x, &m);
         if (rc == KB_ELINK) {
             if ((rc = run_gap(a, &r)) != KB_OK)
@@ -412,6 +421,7 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
         if ((rc = run_sample(a, &r, &m, x, late, t_host)) != KB_OK)
             break;
     }
+    a->in_run = 0;
     atomic_fetch_add(&g_st.total_missed, r.missed);
     atomic_fetch_add(&g_st.total_gaps, r.gaps);
     atomic_store(&g_st.missed, r.missed);

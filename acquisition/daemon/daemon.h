@@ -4,7 +4,8 @@
  *   service.c     signals, detaching, pidfile, readiness (--ready-fd, sd_notify)
  *   pacing.c      the sample clock (SPEC §9)
  *   writer.c      the writer thread: ring -> recorder -> flushed file
- *   motion.c      the link: connect/reconnect, the command guard, moves, safe position
+ *   motion.c      the link: connect/reconnect, the one send point, moves, safe position
+ *   envelope.c    envelope_check(): the one verdict on each command (and its generator)
  *   interlock.c   interlock_check(): the one verdict on each measurement
  *   campaign.c    the profile check, the runs, one mapping from a run's end to the exit
  *
@@ -18,6 +19,7 @@
  */
 #ifndef KB_DAEMON_H
 #define KB_DAEMON_H
+#include "envelope.h"
 #include "interlock.h"
 #include "kb_config.h"
 #include "kb_dstatus.h"
@@ -105,6 +107,12 @@ struct acq {
     kb_link *link;
     kb_frame_info finfo;
     struct limits lim;    /* commands outside [smin, smax] are never sent */
+    struct envelope env;  /* ... nor outside the envelope after the commands sent */
+    struct env_chain chain; /* the commands the actuator followed (envelope.h) */
+    int coherent;         /* the actuator is where the last command put it: a ramp may start */
+    int in_run;           /* recording: the run's tracking interlock judges the measurement */
+    int clock_known;      /* a->last.clock is this connection's: a frame clock going back
+                           * is a restart */
     struct interlock_limits il;
     int lockstep, emulator, no_pause, interactive;
     double rate, period_s;
@@ -125,6 +133,8 @@ int reconnect(struct acq *a, int flexion, int extension);
 int profile_limits(struct acq *a);
 int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t control,
                    double x, kb_frame_meas *m);
+int resync(struct acq *a);
+double command_toward(struct acq *a, double target_prev, double target, double vcap);
 int exchange(struct acq *a, uint16_t control, kb_frame_meas *m);
 int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator, int flexion,
                   int extension, unsigned checks);

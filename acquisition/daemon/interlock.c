@@ -91,8 +91,11 @@ int interlock_check(const struct interlock_limits *l, const struct interlock_in 
     int position_ok = !(ch & IL_POSITION) || (m->position >= l->position_min_m &&
                                               m->position <= l->position_max_m);
     int tracking_ok = !(ch & IL_TRACKING) || !(in->tracking_error > l->tracking_error_max_m);
+    /* A frame applying another command than the one sent (a reset, a reboot to home, a
+     * gateway holding a stale value) is a tracking fault whatever the actuator does. */
+    int echo_ok = !(ch & IL_TRACKING) || in->echo_error <= l->tracking_error_max_m; /* NaN fails */
 
-    int ok = unlatched && force_ok && position_ok && tracking_ok;
+    int ok = unlatched && force_ok && position_ok && tracking_ok && echo_ok;
     if (ok)
         return IL_OK;
     if (!unlatched)
@@ -105,5 +108,8 @@ int interlock_check(const struct interlock_limits *l, const struct interlock_in 
     if (!tracking_ok)
         say(why, len, "; ", "tracking error %.6f m beyond the limit %.6f m", in->tracking_error,
             l->tracking_error_max_m);
+    if (!echo_ok)
+        say(why, len, "; ", "frame echo of the command %.6f m from the command sent, beyond the "
+            "tracking limit %.6f m", in->echo_error, l->tracking_error_max_m);
     return IL_TRIP;
 }

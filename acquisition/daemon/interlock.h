@@ -35,6 +35,8 @@ struct interlock_in {
     double time;            /* frame time of this sample, s (the run time, as stored) */
     unsigned checks;        /* IL_* */
     double tracking_error;  /* m (IL_TRACKING) */
+    double echo_error;      /* m (IL_TRACKING): the frame's echo of the command in effect
+                             * against the command sent (0 when it did not follow one) */
     /* IL_HISTORY: the previous sample of this stretch (same run, no gap between), and
      * the frame time step the host's clock allows since it: [dt_lo, dt_hi] s */
     double prev_time, prev_position;

@@ -1,11 +1,22 @@
 /* motion.c — everything that makes the actuator move: the link (first connection and
- * reconnection, one backoff for both), the command guard every command passes right
- * before it is sent, the moves between runs and the move to the safe position.
+ * reconnection, one backoff for both), the one send point every command passes (the
+ * command envelope, envelope.h), the moves between runs and the move to the safe
+ * position.
+ *
+ * Every command, whatever made it (plan, approach, catch-up, ramp to safety, resume after
+ * a reconnect), leaves through exchange_paced and is checked there against the commands
+ * SENT before it, never a measurement. A ramp starts only while the actuator is where
+ * the last command put it (a->coherent): after a discontinuity (a measurement or the
+ * frame's echo farther from the last command than the tracking limit, an implausible
+ * answer, a frame clock going back, a reconnect, SAFE) no ENABLE is sent until resync()
+ * has seen measurement and echo agree with the last command again; otherwise SAFE, the
+ * frame's own routine, and stop. The only start not taken from a command is the first,
+ * at connect: the measured position, once RESYNC_N consecutive readings agree.
  *
  * Every move is bounded: a ramp at the approach speed must bring the frame within the
  * tracking limit of its target in twice the time the distance takes plus MOVE_SLACK_S
  * (counted in exchanges on a lockstep frame, in seconds otherwise), or it ends in an
- * interlock. No move starts from a measurement that failed the plausibility checks. */
+ * interlock. */
 #include "daemon.h"
 #include "kb_cli.h"
 #include "kb_error.h"
@@ -20,6 +31,10 @@
                             * AT_SAFE is 10 um, kneebench-registers(7)) */
 #define STROKE_MARGIN_M 0.002 /* a measurement this far beyond the stroke cannot be true */
 #define RATE_FACTOR 2.0    /* the position rate a sample can show: this x the actuator's limit */
+#define RESYNC_N 3         /* consecutive answers that must agree before a ramp may start */
+#define RESYNC_S 0.5       /* ... within this long, or SAFE and stop */
+#define SEED_AGREE_M 5e-5  /* the first start: readings this close to each other (noise) */
+#define REST_PERIODS 2.5   /* real time: no command for this many periods, the servo rested */
 
 /* ---- limits ------------------------------------------------------------------------ */
 
@@ -45,7 +60,12 @@ int profile_limits(struct acq *a)
     if (c->safe_position_m < l.smin || c->safe_position_m > l.smax)
         return kb_error(KB_ERANGE, "safe position %.6f m is outside the stroke [%.6f, %.6f] m (%s)",
                         c->safe_position_m, l.smin, l.smax, l.src_s);
+    if (c->approach_velocity_m_s > l.vmax)
+        return kb_error(KB_ERANGE, "limits.approach_velocity_m_s %g m/s is above the velocity "
+                        "limit %g m/s (%s)", c->approach_velocity_m_s, l.vmax, l.src_v);
     a->lim = l;
+    a->env = (struct envelope){.smin = l.smin, .smax = l.smax, .v_max = l.vmax,
+                               .a_max = c->acceleration_max_m_s2, .rate = a->rate};
     /* The actuator's own speed: the frame's limit when it reports one. */
     double vact = isfinite(a->finfo.velocity_max) && a->finfo.velocity_max > 0
                       ? fmax(a->finfo.velocity_max, c->velocity_max_m_s) : c->velocity_max_m_s;
@@ -108,6 +128,10 @@ static int link_retry(struct acq *a, int arm, int flexion, int extension, int *t
         rc = a->link ? kb_link_reconnect(a->link)
                      : kb_link_open(c->frame_address, c->frame_port, c->frame_unit_id,
                                     c->frame_timeout_s, c->register_base, &a->link);
+        /* Whatever the frame did while unreachable (held, rebooted to home, was moved by
+         * hand), nothing moves it again before resync() has seen where it is. */
+        a->coherent = 0;
+        a->clock_known = 0;
         if (rc == KB_OK && arm)
             rc = arm_frame(a, flexion, extension);
         if (rc != KB_ELINK) {
@@ -164,16 +188,68 @@ int reconnect(struct acq *a, int flexion, int extension)
 
 /* ---- exchanges ------------------------------------------------------------------------ */
 
-/* The guard every command passes right before it is sent: finite and inside the stroke,
- * or it is not sent and that is an interlock. */
-static int command_guard(const struct acq *a, double x)
+/* A pause in real time with no command sent: the servo came to rest at the last one, so
+ * the chain restarts at zero speed (what the next command is checked against, and what
+ * the generator must start from). */
+static void chain_rest_if_paused(struct acq *a)
 {
-    int finite = isfinite(x), inside = finite && x >= a->lim.smin && x <= a->lim.smax;
-    if (finite && inside)
+    if (!a->lockstep && a->chain.have && now_mono() - a->t_send > REST_PERIODS * a->period_s)
+        envelope_rest(&a->chain);
+}
+
+/* The next command toward a target (fixed: target_prev = target; or along a plan), inside
+ * the envelope after the commands sent: what every caller that moves the actuator sends. */
+double command_toward(struct acq *a, double target_prev, double target, double vcap)
+{
+    chain_rest_if_paused(a);
+    return envelope_next(&a->env, &a->chain, target_prev, target, vcap);
+}
+
+/* The one send point's verdict on a command. ENABLE (and not SAFE): the actuator will
+ * follow x, so x must pass the envelope after the commands sent, and the actuator must be
+ * where the last one put it. Otherwise the servo holds or runs the frame's own SAFE
+ * routine and ignores the register, which then carries the last command sent (the safe
+ * position before any): never a value of its own. A refused command is not sent. */
+static int command_verdict(struct acq *a, uint16_t control, double *x)
+{
+    char why[512];
+    if (!(control & KB_CTL_ENABLE) || (control & KB_CTL_SAFE)) {
+        *x = a->chain.have ? a->chain.x1 : a->cfg->safe_position_m;
         return KB_OK;
-    return kb_error(KB_EINTERLOCK, "interlock: command %g m refused (not sent): %s the stroke "
-                    "[%.6f, %.6f] m (%s)", x, finite ? "outside" : "not finite, not inside",
-                    a->lim.smin, a->lim.smax, a->lim.src_s);
+    }
+    if (!a->coherent)
+        return kb_error(KB_EINTERLOCK, "interlock: command %.6f m refused (not sent): the "
+                        "actuator is not known to be where the last command put it", *x);
+    chain_rest_if_paused(a);
+    if (!envelope_check(&a->env, &a->chain, *x, why, sizeof why))
+        return kb_error(KB_EINTERLOCK, "interlock: command refused (not sent): %s (%s)", why,
+                        a->lim.src_v);
+    return KB_OK;
+}
+
+/* After each answer: is the actuator still where the last command put it? Lost on an
+ * implausible answer, a frame clock that went back (a restart), and in a move on a
+ * measurement farther from the last command than the tracking limit and the servo's lag
+ * (three samples' travel, the run tracker's window), or an echo (of an ENABLE) farther
+ * than the tracking limit. In a run, measurement and echo are the run's tracking
+ * interlock's to judge, and any interlock there ends coherence too (run_sample). */
+static void track_coherence(struct acq *a, uint16_t control, const kb_frame_meas *m)
+{
+    const double tol = a->cfg->tracking_error_max_m, lag = 3.0 * fabs(a->chain.x1 - a->chain.x2);
+    int follow = (control & KB_CTL_ENABLE) && !(control & KB_CTL_SAFE), judge = !a->in_run;
+    int plausible = a->last_plausible;
+    int restarted = a->clock_known && !(m->clock >= a->last.clock);
+    int at_cmd = !judge || !a->chain.have || fabs(m->position - a->chain.x1) <= tol + lag;
+    int echo_ok = !judge || !follow || !(m->status & KB_ST_ENABLED) ||
+                  fabs(m->position_cmd - a->chain.x1) <= tol;
+    int still = plausible && !restarted && at_cmd && echo_ok;
+    if (a->coherent && !still)
+        kb_warn("discontinuity:%s%s%s%s (last command %.6f m, measured %g m, echo %g m): no "
+                "ramp before the frame agrees again", plausible ? "" : " implausible answer",
+                restarted ? " frame clock went back" : "", at_cmd ? "" : " measurement far",
+                echo_ok ? "" : " echo far", a->chain.x1, m->position, m->position_cmd);
+    if (control & KB_CTL_SAFE || !still)
+        a->coherent = 0; /* under SAFE the frame moves on its own */
 }
 
 /* One paced sample: send the command, sleep until slot `next`'s deadline, then read the
@@ -184,19 +260,25 @@ static int command_guard(const struct acq *a, double x)
  * that deadline in either case, after the answer has been checked (interlocks), so the
  * daemon reacts as soon as before. The caller's pacer_wait(next) then finds its
  * deadline passed and returns at once. Lockstep: no sleep (the frame's clock is the
- * exchange); nor without a pacer (exchange(): one unpaced exchange). Every answer is
- * checked for plausibility here (a->last_plausible), whoever asked. */
+ * exchange); nor without a pacer (exchange(): one unpaced exchange). This is the one
+ * send point (command_verdict); every answer is checked for plausibility and coherence
+ * here, whoever asked. */
 int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t control,
                    double x, kb_frame_meas *m)
 {
+    int follow = (control & KB_CTL_ENABLE) && !(control & KB_CTL_SAFE);
+    int rc = command_verdict(a, control, &x);
     kb_frame_cmd c = {.control = control, .run = a->runno, .seq = ++a->seq, .position_cmd = x};
-    int rc = command_guard(a, x);
     if (rc == KB_OK) {
         a->t_send = now_mono();
         rc = kb_link_send(a->link, &c);
     }
     if (rc != KB_OK)
         return rc;
+    if (follow)
+        envelope_sent(&a->chain, x);
+    else
+        envelope_rest(&a->chain);
     if (p)
         pacer_sleep_until(p, next);
     if ((rc = kb_link_receive(a->link, m)) != KB_OK)
@@ -204,47 +286,102 @@ int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t
     a->t_recv = now_mono();
     char why[256];
     struct interlock_in in = {.m = m};
+    a->last_plausible = interlock_check(&a->il, &in, why, sizeof why) != IL_IMPLAUSIBLE;
+    track_coherence(a, control, m);
     a->last = *m;
     a->have_last = 1;
+    a->clock_known = 1;
     a->lost_since = 0;
-    a->last_plausible = interlock_check(&a->il, &in, why, sizeof why) != IL_IMPLAUSIBLE;
     return KB_OK;
 }
 
-/* ENABLE clear (the servo holds where it is): the command register gets the safe
- * position, inside the stroke, which the frame ignores. */
+/* ENABLE clear (the servo holds where it is): the command register carries the last
+ * command sent, which the frame ignores. */
 int exchange(struct acq *a, uint16_t control, kb_frame_meas *m)
 {
     return exchange_paced(a, NULL, 0, control, a->cfg->safe_position_m, m);
 }
 
+/* Does this answer agree with where the actuator should be? With a command sent: the
+ * measurement and the frame's echo within one envelope step of it (and the tracking
+ * limit), so that the first ENABLE after the wait moves the servo's setpoint by no more
+ * than a command could. Before any (the first start): within SEED_AGREE_M of the first
+ * reading of the streak. */
+static int agrees(const struct acq *a, const kb_frame_meas *m, double first)
+{
+    const double tol = fmin(a->cfg->tracking_error_max_m, a->env.v_max / a->env.rate);
+    if (!a->chain.have)
+        return !isfinite(first) || fabs(m->position - first) <= SEED_AGREE_M;
+    return fabs(m->position - a->chain.x1) <= tol && fabs(m->position_cmd - a->chain.x1) <= tol;
+}
+
+/* After a discontinuity (or before the first move): hold (ENABLE clear) until RESYNC_N
+ * consecutive answers agree, within RESYNC_S; then the chain restarts at rest from the
+ * last command sent (or, the first time, from the agreed reading) and ramps may start.
+ * Otherwise KB_EINTERLOCK naming what disagreed: a frame that rebooted to home, a reset
+ * position register or an actuator moved by hand is never driven back; an implausible
+ * answer ends the wait at once (a frame that answers so is not to be moved at all). */
+int resync(struct acq *a)
+{
+    const uint64_t n = (uint64_t)ceil(RESYNC_S * a->rate);
+    struct pacer p;
+    kb_frame_meas m = {0};
+    char why[256];
+    double first = NAN;
+    int late, rc, streak = 0;
+    pacer_start(&p, a->rate, a->lockstep);
+    p.steady = 1; /* a stop request must not cut short the wait before a move to safety */
+    for (uint64_t k = 0; k < n && streak < RESYNC_N; k++) {
+        pacer_wait(&p, k, &late);
+        if ((rc = exchange_paced(a, &p, k + 1, 0, 0.0, &m)) != KB_OK)
+            return rc;
+        if (!a->last_plausible) {
+            struct interlock_in in = {.m = &m};
+            interlock_check(&a->il, &in, why, sizeof why);
+            return kb_error(KB_EINTERLOCK, "interlock: %s before a move", why);
+        }
+        if (agrees(a, &m, first)) {
+            if (!streak++)
+                first = m.position;
+        } else {
+            streak = 0;
+            first = NAN;
+        }
+    }
+    if (streak < RESYNC_N) {
+        if (!a->chain.have)
+            return kb_error(KB_EINTERLOCK, "interlock: the frame's position does not settle "
+                            "(last reading %g m): no known start, not moving it", m.position);
+        return kb_error(KB_EINTERLOCK, "interlock: the actuator is not where the last command "
+                        "%.6f m put it: measured %g m, frame echo %g m, for %.2f s (a reset, a "
+                        "reboot or a glitch): not driving it back", a->chain.x1, m.position,
+                        m.position_cmd, RESYNC_S);
+    }
+    if (!a->chain.have)
+        envelope_seed(&a->chain, fmin(fmax(m.position, a->lim.smin), a->lim.smax));
+    envelope_rest(&a->chain);
+    a->coherent = 1;
+    return KB_OK;
+}
+
 /* ---- moves ---------------------------------------------------------------------------- */
 
 struct move {
-    double target, x, step;
+    double target, x;
     double t0, limit_s;
     uint64_t steps, max_steps;
     unsigned checks;
     int arrived;
 };
 
-/* Start (or restart after a reconnection) a ramp from where the frame is. */
+/* Start (or restart after a reconnection) a ramp from the last command sent, once the
+ * actuator is known to be there (resync). */
 static int move_begin(struct acq *a, struct move *mv, struct pacer *p, int realtime)
 {
-    kb_frame_meas m;
-    char why[256];
     int rc;
-    if (!a->have_last && (rc = exchange(a, 0, &m)) != KB_OK)
+    if (!a->coherent && (rc = resync(a)) != KB_OK)
         return rc;
-    if (!a->last_plausible) {
-        struct interlock_in in = {.m = &a->last};
-        interlock_check(&a->il, &in, why, sizeof why);
-        return kb_error(KB_EINTERLOCK, "interlock: %s at the start of a move to %.6f m", why,
-                        mv->target);
-    }
-    /* A plausible position may lie a margin outside the stroke: the ramp starts inside. */
-    mv->x = fmin(fmax(a->last.position, a->lim.smin), a->lim.smax);
-    mv->step = a->cfg->approach_velocity_m_s / a->rate;
+    mv->x = a->chain.x1;
     mv->limit_s = 2.0 * fabs(mv->target - mv->x) / a->cfg->approach_velocity_m_s + MOVE_SLACK_S;
     mv->max_steps = (uint64_t)ceil(mv->limit_s * a->rate);
     mv->steps = 0;
@@ -261,6 +398,11 @@ static int move_check(struct acq *a, struct move *mv, const kb_frame_meas *m, in
     struct interlock_in in = {.m = m, .checks = mv->checks};
     if (interlock_check(&a->il, &in, why, sizeof why) != IL_OK)
         return kb_error(KB_EINTERLOCK, "interlock: %s while moving to %.6f m", why, mv->target);
+    if (!a->coherent)
+        return kb_error(KB_EINTERLOCK, "interlock: the frame did not follow the move to %.6f m: "
+                        "measured %.6f m, echo %.6f m, command sent %.6f m (tracking limit "
+                        "%.6f m)", mv->target, m->position, m->position_cmd, a->chain.x1,
+                        a->cfg->tracking_error_max_m);
     mv->steps++;
     if (!mv->arrived)
         mv->arrived = mv->x == mv->target &&
@@ -311,23 +453,20 @@ int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator
             return KB_EINTR;
         if (!started) {
             rc = move_begin(a, &mv, &p, wait_operator);
-            if (rc == KB_ELINK && (rc = reconnect(a, flexion, extension)) == KB_OK) {
-                a->have_last = 0; /* read where the frame is now */
+            if (rc == KB_ELINK && (rc = reconnect(a, flexion, extension)) == KB_OK)
                 continue;
-            }
             if (rc != KB_OK)
                 return rc;
             started = 1;
             k = 0;
         }
         k = pacer_wait(&p, k, &late) + 1;
-        mv.x = fabs(target - mv.x) <= mv.step ? target : mv.x + (target > mv.x ? mv.step : -mv.step);
+        mv.x = command_toward(a, target, target, a->cfg->approach_velocity_m_s);
         rc = exchange_paced(a, &p, k, KB_CTL_ENABLE, mv.x, &m);
         if (rc == KB_ELINK) {
             if ((rc = reconnect(a, flexion, extension)) != KB_OK)
                 return rc;
-            a->have_last = 0; /* the frame may have moved: start again from where it is */
-            started = 0;
+            started = 0; /* the frame may have moved: resync before anything moves it */
             continue;
         }
         if (rc != KB_OK || (rc = move_check(a, &mv, &m, p.lockstep)) != KB_OK)
@@ -381,18 +520,19 @@ static int hold_safe(struct acq *a)
     return KB_OK;
 }
 
-/* Bring the frame to its safe position: a ramp at the approach speed (the frame's own
- * SAFE move may run at its velocity limit, which against a damper means a force spike),
- * then SAFE so the frame holds there on its own. No ramp when the frame has latched an
- * interlock (it is on its own way), when stopped by a signal, when the last measurement
- * was implausible (no known place to start from) or the link is down (the last try
- * goes to SAFE): SAFE at once. */
+/* Bring the frame to its safe position: a ramp at the approach speed from the last
+ * command sent (the frame's own SAFE move may run at its velocity limit, which against a
+ * damper means a force spike), then SAFE so the frame holds there on its own. The ramp
+ * needs the actuator where the last command put it (move_begin resyncs); when it is not
+ * (a glitch that does not pass, a frame that rebooted), or the frame has latched an
+ * interlock (it is on its own way), or on a stop request or a link down (the last try
+ * goes to SAFE): SAFE at once, the frame's own routine. */
 int go_safe(struct acq *a)
 {
     int latched = a->have_last && (a->last.status & KB_ST_INTERLOCK);
-    int known = !a->have_last || a->last_plausible, link_up = a->lost_since == 0;
+    int link_up = a->lost_since == 0;
     status_state(KB_DS_SAFE);
-    if (!latched && known && link_up && !atomic_load(&g_stop)) {
+    if (!latched && link_up && !atomic_load(&g_stop)) {
         int rc = move_and_hold(a, a->cfg->safe_position_m, 0.0, 0, -1, -1, 0);
         if (rc != KB_OK && rc != KB_EINTERLOCK && rc != KB_EINTR)
             kb_warn("ramp to the safe position: %s; commanding SAFE", kb_strerror(rc));
