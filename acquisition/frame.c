@@ -57,6 +57,8 @@ static void usage(FILE *out)
             "  --max-clients N     simultaneous clients (default %d)\n"
             "  --counts FILE       at exit, write the exchanges served and the commands\n"
             "                      received non-finite or outside the stroke (bad_commands)\n"
+            "                      or outside the command envelope (envelope_violations)\n"
+            "  --envelope-accel A  the envelope's acceleration limit, m/s^2 (default 25)\n"
             "  --log-level LEVEL   error, warn, info (default), debug\n"
             "  --generate OUT.h5   record the plan's runs into a campaign file, no network\n"
             "  --plan FILE         the plan (profiles.h5 from 'kneebench profile'); default:\n"
@@ -86,6 +88,13 @@ typedef struct server {
     unsigned long exchanges;
     unsigned long bad_commands; /* position_cmd or safe_position writes non-finite or
                                    outside the stroke (count_bad_command) */
+    struct observer {           /* the command envelope seen from the frame (observe_envelope) */
+        double vmax, amax;      /* m/s (the servo's limit), m/s^2 (--envelope-accel) */
+        double x1, x2;          /* the last two ENABLE commands */
+        int n;                  /* of them in a row (0: the servo holds or is in SAFE) */
+        double worst_v, worst_a;
+        unsigned long violations;
+    } obs;
 } server;
 
 static void sync_map(server *s)
@@ -146,6 +155,53 @@ static void count_bad_command(server *s, int addr, int n, const uint16_t *vals)
     }
 }
 
+static int touches_cmd(int addr, int n)
+{
+    return addr < KB_REG_CMD_BASE + KB_REG_CMD_COUNT && KB_REG_CMD_BASE < addr + n;
+}
+
+/* The command envelope of kneebenchd(8), checked from the frame's side so that no test
+ * trusts the daemon's own account (issue 20): per exchange at the frame rate, an ENABLE
+ * command's step from the one before must stay within the servo's velocity limit and its
+ * second difference within --envelope-accel (default 25 m/s^2, the daemon's default);
+ * the first ENABLE after a hold or SAFE is measured from where the actuator is, and may
+ * take two steps (the daemon resumes within one step of its last command). Counted in
+ * --counts as envelope_violations, with the worst speed and acceleration commanded. */
+static void observe_envelope(server *s, int addr, int n, const uint16_t *vals)
+{
+    struct observer *o = &s->obs;
+    const double r = KB_FRAME_RATE_HZ, slack = 1e-8;
+    uint16_t w[KB_REG_CMD_COUNT];
+    if (!touches_cmd(addr, n))
+        return;
+    memcpy(w, kb_emu_regs(s->emu) + KB_REG_CMD_BASE, sizeof w);
+    for (int i = 0; i < n; i++)
+        if (addr + i >= KB_REG_CMD_BASE && addr + i < KB_REG_CMD_BASE + KB_REG_CMD_COUNT)
+            w[addr + i - KB_REG_CMD_BASE] = vals[i];
+    kb_frame_cmd c;
+    kb_regmap_unpack_cmd(w, &c);
+    if (!(c.control & KB_CTL_ENABLE) || (c.control & KB_CTL_SAFE) || !isfinite(c.position_cmd)) {
+        o->n = 0;
+        return;
+    }
+    kb_world_state st;
+    kb_world_get_state(kb_emu_world(s->emu), &st);
+    double from = o->n ? o->x1 : st.x, step = fabs(c.position_cmd - from);
+    double acc = o->n ? fabs(c.position_cmd - 2 * o->x1 + o->x2) : 0.0;
+    int bad = step > (o->n ? 1.0 : 2.0) * o->vmax / r + slack || acc > o->amax / (r * r) + slack;
+    if (o->n) {
+        o->worst_v = fmax(o->worst_v, step * r);
+        o->worst_a = fmax(o->worst_a, acc * r * r);
+    }
+    if (bad && !o->violations++)
+        kb_warn("a client commanded a step of %.6f m (%.3f m/s), second difference %.3g m "
+                "(%.3g m/s^2): outside the envelope %.3f m/s, %.3g m/s^2 (counted; only the "
+                "first is logged)", step, step * r, acc, acc * r * r, o->vmax, o->amax);
+    o->x2 = o->n ? o->x1 : c.position_cmd;
+    o->x1 = c.position_cmd;
+    o->n++;
+}
+
 /* Apply a write request's registers to the frame; an exception for what the map or
  * the frame refuses. Returns 1 when the write was applied, 0 when an exception was
  * sent, -1 on a link error. */
@@ -159,6 +215,7 @@ static int apply_write(server *s, const uint8_t *q, int addr, int n, const uint8
     for (int i = 0; i < n; i++)
         vals[i] = (uint16_t)get16(bytes + 2 * i);
     count_bad_command(s, addr, n, vals);
+    observe_envelope(s, addr, n, vals);
     int rc = kb_emu_write(s->emu, addr, n, vals);
     if (rc) {
         kb_debug("refused write at %d: %s", addr, kb_strerror(rc));
@@ -167,11 +224,6 @@ static int apply_write(server *s, const uint8_t *q, int addr, int n, const uint8
                                           : MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE) < 0 ? -1 : 0;
     }
     return 1;
-}
-
-static int touches_cmd(int addr, int n)
-{
-    return addr < KB_REG_CMD_BASE + KB_REG_CMD_COUNT && KB_REG_CMD_BASE < addr + n;
 }
 
 /* One request from one client. -1: drop the client. */
@@ -323,6 +375,8 @@ static int write_counts(const server *s, const char *path)
     if (!f)
         return -1;
     fprintf(f, "exchanges %lu\nbad_commands %lu\n", s->exchanges, s->bad_commands);
+    fprintf(f, "envelope_violations %lu\nmax_command_speed_m_s %.6f\nmax_command_accel_m_s2 %.3f\n",
+            s->obs.violations, s->obs.worst_v, s->obs.worst_a);
     return fclose(f) == 0 ? 0 : -1;
 }
 
@@ -345,7 +399,7 @@ static int parse_listen(const char *arg, char *addr, size_t alen, int *port)
 int main(int argc, char **argv)
 {
     enum { O_LISTEN = 256, O_CLOCK, O_WORLD, O_CLEAN, O_SEED, O_READY, O_MAXC, O_LOG, O_GEN, O_PLAN,
-           O_COUNTS };
+           O_COUNTS, O_ENVA };
     static const struct option opts[] = {
         {"listen", required_argument, 0, O_LISTEN}, {"clock", required_argument, 0, O_CLOCK},
         {"world", required_argument, 0, O_WORLD},   {"clean", no_argument, 0, O_CLEAN},
@@ -353,9 +407,11 @@ int main(int argc, char **argv)
         {"max-clients", required_argument, 0, O_MAXC}, {"log-level", required_argument, 0, O_LOG},
         {"generate", required_argument, 0, O_GEN},  {"plan", required_argument, 0, O_PLAN},
         {"counts", required_argument, 0, O_COUNTS},
+        {"envelope-accel", required_argument, 0, O_ENVA},
         {"help", no_argument, 0, 'h'},              {"version", no_argument, 0, 'V'},
         {0, 0, 0, 0}};
     const char *world_path = NULL, *gen_out = NULL, *plan_path = NULL, *counts_path = NULL;
+    double env_accel = 25.0;
     char addr[256] = "127.0.0.1";
     int port = 1502, clock_mode = KB_CLOCK_REALTIME, ready_fd = -1, clean = 0, have_seed = 0;
     int max_clients = MAX_CLIENTS_DEFAULT, c, rc;
@@ -418,6 +474,15 @@ int main(int argc, char **argv)
         case O_GEN: gen_out = optarg; break;
         case O_PLAN: plan_path = optarg; break;
         case O_COUNTS: counts_path = optarg; break;
+        case O_ENVA: {
+            char *end;
+            env_accel = strtod(optarg, &end);
+            if (*end || !(env_accel > 0) || !isfinite(env_accel)) {
+                kb_err("--envelope-accel '%s': a positive number of m/s^2", optarg);
+                return KB_EXIT_USAGE;
+            }
+            break;
+        }
         case 'h': usage(stdout); return KB_EXIT_OK;
         case 'V': kb_cli_version(PROG); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -473,6 +538,8 @@ int main(int argc, char **argv)
     memset(&s, 0, sizeof s);
     s.clock_mode = clock_mode;
     s.max_clients = max_clients;
+    s.obs.vmax = wp.servo.velocity_max;
+    s.obs.amax = env_accel;
     if ((rc = kb_emu_new(&wp, clock_mode, &s.emu))) {
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);

@@ -28,7 +28,16 @@ struct kb_link {
      * read with the awaited one (link_next_adu). */
     uint8_t in[2 * MODBUS_TCP_MAX_ADU_LENGTH];
     int in_len;
+    /* The setup read within the exchange (kb_link_set_setup_every) */
+    unsigned setup_every, nsent;
+    int wide;               /* the pending exchange reads the info block too */
+    int setup_state;        /* of the last answer: 0 none, 1 read, -1 not a kneebench map */
+    kb_frame_info setup;
 };
+
+/* One read from the measurement block through the end of the info block: 66 registers,
+ * within FC 0x17's 125 (registers 38-63 between them are reserved and read as 0). */
+#define WIDE_COUNT (KB_REG_INFO_BASE + KB_REG_INFO_COUNT - KB_REG_MEAS_BASE)
 
 /* A failed system call on the link (errno: reset, timeout, refused): KB_ELINK, worth a
  * reconnect. The frame's own "no" (a Modbus exception) goes through link_exception. */
@@ -401,10 +410,11 @@ int kb_link_send(kb_link *l, const kb_frame_cmd *cmd)
         return kb_error(KB_EINVAL, "frame %s:%d: a command is already waiting for its answer",
                         l->host, l->port);
     kb_regmap_pack_cmd(cmd, w);
+    l->wide = l->setup_every && l->nsent++ % l->setup_every == 0;
     /* FC 0x17 request PDU (Modbus Application Protocol v1.1b3 §6.17). */
     pdu[0] = MODBUS_FC_WRITE_AND_READ_REGISTERS;
     put_u16(pdu + 1, l->base + KB_REG_MEAS_BASE);
-    put_u16(pdu + 3, KB_REG_MEAS_COUNT);
+    put_u16(pdu + 3, l->wide ? WIDE_COUNT : KB_REG_MEAS_COUNT);
     put_u16(pdu + 5, l->base + KB_REG_CMD_BASE);
     put_u16(pdu + 7, KB_REG_CMD_COUNT);
     pdu[9] = 2 * KB_REG_CMD_COUNT;
@@ -421,23 +431,40 @@ int kb_link_send(kb_link *l, const kb_frame_cmd *cmd)
 int kb_link_receive(kb_link *l, kb_frame_meas *meas)
 {
     uint8_t rsp[MODBUS_TCP_MAX_ADU_LENGTH];
-    uint16_t r[KB_REG_MEAS_COUNT];
-    int n, rc;
+    uint16_t r[WIDE_COUNT];
+    int n, rc, count = l->wide ? WIDE_COUNT : KB_REG_MEAS_COUNT;
     if (!l->pending)
         return kb_error(KB_EINVAL, "frame %s:%d: no command waiting for an answer", l->host,
                         l->port);
     l->pending = 0;
+    l->setup_state = 0;
     if ((n = link_receive_pdu(l, MODBUS_FC_WRITE_AND_READ_REGISTERS, rsp, "exchange")) < 0)
         return n;
-    if ((rc = link_check_read(l, rsp, n, KB_REG_MEAS_COUNT, "exchange")) != KB_OK)
+    if ((rc = link_check_read(l, rsp, n, count, "exchange")) != KB_OK)
         return rc;
-    regs_from_bytes(rsp + 2, KB_REG_MEAS_COUNT, r);
+    regs_from_bytes(rsp + 2, count, r);
     kb_regmap_unpack_meas(r, meas);
+    if (l->wide)
+        l->setup_state = kb_regmap_unpack_info(r + KB_REG_INFO_BASE - KB_REG_MEAS_BASE,
+                                               &l->setup) == KB_OK ? 1 : -1;
     if (meas->seq != l->seq)
         return kb_error(KB_EFRAME, "frame %s:%d: answered seq %u to command seq %u", l->host,
                         l->port, meas->seq, l->seq);
     l->proven = 1;
     return KB_OK;
+}
+
+void kb_link_set_setup_every(kb_link *l, unsigned n)
+{
+    l->setup_every = n;
+    l->nsent = 0;
+}
+
+int kb_link_setup(const kb_link *l, kb_frame_info *info)
+{
+    if (l->setup_state)
+        *info = l->setup;
+    return l->setup_state;
 }
 
 int kb_link_set_dials(kb_link *l, int flexion, int extension)

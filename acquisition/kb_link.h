@@ -35,6 +35,14 @@ int kb_link_exchange(kb_link *l, const kb_frame_cmd *cmd, kb_frame_meas *meas);
  * either half drops the connection (KB_ELINK). */
 int kb_link_send(kb_link *l, const kb_frame_cmd *cmd);
 int kb_link_receive(kb_link *l, kb_frame_meas *meas);
+/* Read the info block (the frame's setup) within every n-th exchange (0: never, the
+ * default): one FC 0x17 read of registers 16-81 instead of 16-37, so the setup is
+ * verified without an extra request. From the next kb_link_send on. */
+void kb_link_set_setup_every(kb_link *l, unsigned n);
+/* The setup that came with the last answer: 1 (*info filled), 0 when that exchange did
+ * not read it, -1 when the info block read is not a kneebench map (magic or version
+ * changed: *info holds what was read). */
+int kb_link_setup(const kb_link *l, kb_frame_info *info);
 /* Emulator only: the dial registers. */
 int kb_link_set_dials(kb_link *l, int flexion, int extension);
 int kb_link_set_safe_position(kb_link *l, double x);

@@ -24,9 +24,16 @@ EXTRA_DIST += bench/floor.sh bench/acq.py bench/acquisition.sh bench/lockstep.sh
 
 # `make soak` (not in check or CI): real-time acquisition for KB_SOAK_SECONDS (default
 # one hour) against the emulator, reporting lost (missed) and late samples.
-soak: all
+soak: all soak-faults
 	@KB_SRCDIR="$(abs_top_srcdir)" KB_BUILDDIR="$(abs_top_builddir)" \
 	  /usr/bin/python3 $(top_srcdir)/bench/acq.py soak $${KB_SOAK_SECONDS:-3600}
-.PHONY: soak
+# The property test of issue 20 over KB_SOAK_FAULT_SEEDS (default 1000) seeded fault
+# schedules (tests/fault_fuzz.sh; make check runs 24 of them). Log: soak-faults.log.
+soak-faults: all
+	@mkdir -p soak-faults.tmp && TMPDIR=$(abs_top_builddir)/soak-faults.tmp \
+	  KB_SRCDIR="$(abs_top_srcdir)" KB_BUILDDIR="$(abs_top_builddir)" \
+	  bash $(top_srcdir)/tests/fault_fuzz.sh 1 $${KB_SOAK_FAULT_SEEDS:-1000} >soak-faults.log 2>&1; \
+	  rc=$$?; tail -n 4 soak-faults.log; rm -rf soak-faults.tmp; exit $$rc
+.PHONY: soak soak-faults
 KB_BENCH += bench/programs.sh
 EXTRA_DIST += bench/programs.sh

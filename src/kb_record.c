@@ -432,6 +432,45 @@ int kb_record_flush(kb_recorder *r)
 uint64_t kb_record_flushed(const kb_recorder *r) { return r->flushed; }
 uint64_t kb_record_appended(const kb_recorder *r) { return r->written + r->nbuf; }
 
+/* The samples handed over are written first, so the last n are all in the dataset: one
+ * read-modify-write of their flags (SWMR allows raw data to change; only metadata may
+ * not). */
+int kb_record_flag_last(kb_recorder *r, uint64_t n, uint16_t bits)
+{
+    int rc;
+    if (!r->in_run)
+        return kb_error(KB_ESTATE, "%s: flag without a run", r->path);
+    H5E_BEGIN_TRY { rc = kb_rec_write(r); }
+    H5E_END_TRY;
+    if (rc != KB_OK || n == 0)
+        return rc;
+    hsize_t count = n < r->written ? n : r->written, start = r->written - count;
+    uint16_t *f = malloc(count * sizeof *f);
+    hid_t fs = -1, ms = -1;
+    if (!f)
+        return kb_error(KB_ENOMEM, "%s: out of memory", r->path);
+    int ok = 0;
+    H5E_BEGIN_TRY
+    {
+        ok = (fs = H5Dget_space(r->ds[D_FLAGS])) >= 0 &&
+             H5Sselect_hyperslab(fs, H5S_SELECT_SET, &start, NULL, &count, NULL) >= 0 &&
+             (ms = H5Screate_simple(1, &count, NULL)) >= 0 &&
+             H5Dread(r->ds[D_FLAGS], H5T_NATIVE_UINT16, ms, fs, H5P_DEFAULT, f) >= 0;
+        for (hsize_t i = 0; ok && i < count; i++)
+            f[i] |= bits;
+        ok = ok && H5Dwrite(r->ds[D_FLAGS], H5T_NATIVE_UINT16, ms, fs, H5P_DEFAULT, f) >= 0;
+    }
+    H5E_END_TRY;
+    if (fs >= 0)
+        H5Sclose(fs);
+    if (ms >= 0)
+        H5Sclose(ms);
+    free(f);
+    if (!ok)
+        KB_REC_FAIL(r, "flags");
+    return KB_OK;
+}
+
 static void kb_rec_close_ds(kb_recorder *r)
 {
     for (int d = 0; d < D_N; d++) {

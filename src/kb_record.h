@@ -104,6 +104,10 @@ int kb_record_flush(kb_recorder *r);
 uint64_t kb_record_flushed(const kb_recorder *r);
 /* Samples appended to the current run (flushed or not). */
 uint64_t kb_record_appended(const kb_recorder *r);
+/* OR bits into the flags of the last n samples appended to the current run (all of
+ * them when fewer): for a fault detected only after the samples that show it were
+ * handed over (a stuck channel). Written to the file with the next flush. */
+int kb_record_flag_last(kb_recorder *r, uint64_t n, uint16_t bits);
 /* End the run: flush, leave SWMR, write status ("complete" | "aborted" |
  * "incomplete"), the counters of st (may be NULL), samples and ended, and compact the
  * file when it pays (see above; the file is then a new inode, and needs room for a copy

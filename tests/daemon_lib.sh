@@ -16,12 +16,18 @@ cleanup() {
         wait "$p" 2>/dev/null
     done
     # No test may make the daemon send a command that is not finite or is outside the
-    # stroke (issue 16): the emulator counts them (kneebench-frame --counts).
+    # stroke (issue 16), or outside the command envelope (issue 20): the frames count
+    # them from their side (kneebench-frame and hostile_frame.py --counts).
     for f in $FRAME_COUNTS_FILES; do
         [ -f "$f" ] || continue # killed by SIGKILL, or never started: no counts
         bad=$(sed -n 's/^bad_commands //p' "$f")
         if [ "${bad:-0}" != 0 ]; then
-            echo "FAIL: the emulator received $bad commands non-finite or outside its stroke ($f)"
+            echo "FAIL: the frame received $bad commands non-finite or outside its stroke ($f)"
+            rc=1
+        fi
+        bad=$(sed -n 's/^envelope_violations //p' "$f")
+        if [ "${bad:-0}" != 0 ]; then
+            echo "FAIL: the frame received $bad commands outside the command envelope ($f: $(tr '\n' ' ' <"$f"))"
             rc=1
         fi
     done
@@ -117,6 +123,8 @@ start_hostile_frame() {
     ready_pipe "$name"
     "$PY" "$S/tests/hostile_frame.py" "$@" </dev/null >"$READY_FIFO" 2>>"$T/$name.log" &
     FRAME_PID=$!
+    local prev=""
+    for a in "$@"; do [ "$prev" = --counts ] && FRAME_COUNTS_FILES="$FRAME_COUNTS_FILES $a"; prev=$a; done
     MY_PIDS="$MY_PIDS $FRAME_PID"
     ready_line 20 "hostile frame $name"
     FRAME_PORT=${READY_LINE#ready }

@@ -4,7 +4,7 @@
 # tests/hostile_frame.py in lockstep, the fault injected on cue.
 #
 # usage: fault_frame.sh [GROUP|ROW ...]   (no argument: every row; make check runs one
-#        group per script: fault_frame_{measure,moves,exceptions,stream}.sh)
+#        group per script: fault_frame_{measure,moves,exceptions,stream,envelope}.sh)
 #
 # Legend of the table, one row per line, fields separated by '|':
 #   row      the fault's name (RELIABILITY.md names it in its test column)
@@ -12,7 +12,8 @@
 #   frame    hostile_frame.py options: the fault and its cue. @LAST@ is the run's last
 #            sample (the answer the ramp to the safe position starts from)
 #   config   the daemon's settings besides the defaults, NAME=VALUE: give_up_s
-#            (reconnect.give_up_s [s]), register_base (frame.register_base)
+#            (reconnect.give_up_s [s]), register_base (frame.register_base), safe
+#            (frame.safe_position_m [m]), run (the run recorded; default F000E000_normal)
 #   exit     the exit status kneebenchd must end with (kneebench(1) codes)
 #   says     an extended regex the daemon's log or output must match ('-': none)
 #   never    an extended regex they must not match ('-': none); in both, ';' separates
@@ -25,10 +26,16 @@
 #              safe         the actuator is at the safe position when the frame stops
 #              safecmd      SAFE was commanded after the fault began
 #              took:S       the daemon kept trying at least S seconds (give_up_s)
+#              slowsafe     from 40 exchanges after the fault on, the actuator never moved
+#                           faster than 1.5 x the approach speed (0.02 m/s): the way to
+#                           safety is a ramp, never a step (issue 20)
+#              flagged:N    the last N samples stored all carry the interlock flag (bit 2):
+#                           a fault found after the samples that show it
 # clean and wrong_register_base are control rows without a fault (in the second the
 # configuration is wrong, not the frame). Every row also requires: the daemon ends
 # within $BOUND s (a move must be bounded); the frame received no command non-finite or
-# outside its stroke (bad_commands 0); the fault was injected (faults > 0); every stored
+# outside its stroke (bad_commands 0) nor outside the command envelope
+# (envelope_violations 0, issue 20); the fault was injected (faults > 0); every stored
 # dataset finite and time strictly increasing.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
@@ -61,6 +68,14 @@ byte_count           | stream     | --fault bad-byte-count --in-run 1 --from 300
 duplicate_reply      | stream     | --fault duplicate-reply --in-run 1 --from 300 --count 1      | give_up_s=5       | 0    | -                                                             | -                                       | complete whole safe
 drop_flaky_short     | stream     | --fault drop --in-run 1 --from 300 --seconds 2               | give_up_s=5       | 0    | link back                                                     | -                                       | complete safe
 drop_flaky_long      | stream     | --fault drop --in-run 1 --from 300 --seconds 6               | give_up_s=1.5     | 4    | -                                                             | -                                       | aborted:. safecmd took:1.5
+glitch               | envelope   | --fault glitch --in-run 1 --from 240 --count 1               | give_up_s=5       | 5    | position rate                                                 | -                                       | aborted:position safe safecmd slowsafe
+glitch_held          | envelope   | --fault glitch --in-run 1 --from 240 --count 400             | give_up_s=5       | 5    | not where the last command                                    | -                                       | aborted:position safecmd slowsafe
+reset_position       | envelope   | --fault reset-position --in-run 1 --from 460                 | give_up_s=5       | 5    | not where the last command                                    | -                                       | aborted:position safecmd slowsafe
+reboot               | envelope   | --fault reboot --in-run 1 --from 460 --count 1               | give_up_s=5       | 5    | not where the last command                                    | -                                       | aborted:gap safecmd slowsafe
+frozen_force         | envelope   | --fault frozen-force --in-run 1 --from 240                   | give_up_s=5       | 5    | force stuck                                                   | -                                       | aborted:stuck flagged:181 safe safecmd
+frozen_position      | envelope   | --fault frozen-position --in-run 1 --from 240                | give_up_s=5       | 5    | -                                                             | -                                       | aborted:. safecmd
+setup_reset          | envelope   | --fault setup-reset --in-run 1 --from 300 --count 1          | give_up_s=5 safe=0.003 run=F090E090_normal | 5 | setup changed                         | -                                       | aborted:setup safe safecmd flagged:1
+late_answers         | envelope   | --fault late --in-run 1 --from 300 --count 20                | give_up_s=5       | 0    | -                                                             | -                                       | complete whole safe
 EOF
 )
 
@@ -73,16 +88,15 @@ trim() { local s=$1; s=${s#"${s%%[![:space:]]*}"}; printf '%s' "${s%"${s##*[![:s
 
 # check_files LIST: each row's campaign file against its checks (h5py), one process for
 # all rows (importing h5py costs a second on a loaded machine). LIST: lines "ROW FILE
-# CHECKS...". Prints "ok ROW: ..." or "FAIL ROW: why" for each.
+# RUN CHECKS...". Prints "ok ROW: ..." or "FAIL ROW: why" for each.
 check_files() {
-    "$PY" - "$1" "$PLAN" "$RUN" <<'PYEOF'
+    "$PY" - "$1" "$PLAN" <<'PYEOF'
 import os, re, sys
 import h5py, numpy as np
-planned = h5py.File(sys.argv[2], "r")["runs/" + sys.argv[3] + "/position_cmd"].shape[0]
-run = sys.argv[3]
 
-def check(path, checks):
-    want = [c for c in checks if c.split(":")[0] in ("aborted", "complete", "whole")]
+def check(path, run, checks):
+    planned = h5py.File(sys.argv[2], "r")["runs/" + run + "/position_cmd"].shape[0]
+    want = [c for c in checks if c.split(":")[0] in ("aborted", "complete", "whole", "flagged")]
     if not os.path.exists(path) or os.path.getsize(path) == 0 or "runs/" + run not in h5py.File(path, "r"):
         assert not want, "no run recorded, but the row wants %s" % want
         return "no run recorded"
@@ -105,12 +119,16 @@ def check(path, checks):
             assert status == "complete", "run %s (%s), want complete" % (status, reason)
         elif c == "whole":
             assert n == planned, "%d samples of %d planned" % (n, planned)
+        elif c.startswith("flagged:"):
+            k = int(c[8:])
+            fl = g["flags"][:]
+            assert n >= k and np.all(fl[n - k:] & 4), "of the last %d samples %d carry the interlock flag" % (k, np.count_nonzero(fl[max(0, n - k):] & 4))
     return "run %s, %d samples, stop_reason %r" % (status, n, reason)
 
 for line in open(sys.argv[1]):
-    row, path, *checks = line.split()
+    row, path, run, *checks = line.split()
     try:
-        print("ok %s: file: %s" % (row, check(path, checks)))
+        print("ok %s: file: %s" % (row, check(path, run, checks)))
     except AssertionError as e:
         print("FAIL %s: the campaign file: %s" % (row, e))
 PYEOF
@@ -120,24 +138,26 @@ PYEOF
 # it failed and returns 1, or returns 0.
 run_row() {
     local name=$1 opts=${2//@LAST@/$LAST} config=$3 want=$4 says=${5//;/|} never=${6//;/|} checks=$7
-    local d="$T/$name" counts rc t0 t1 msg give_up=5 base=0 kv
+    local d="$T/$name" counts rc t0 t1 msg give_up=5 base=0 safe=0.0 run=$RUN kv
     mkdir -p "$d"
     counts="$d/counts"
     for kv in $config; do
         case $kv in
         give_up_s=*) give_up=${kv#*=} ;;
         register_base=*) base=${kv#*=} ;;
+        safe=*) safe=${kv#*=} ;;
+        run=*) run=${kv#*=} ;;
         *) fail "row $name: unknown setting '$kv'" ;;
         esac
     done
-    printf 'frame = { timeout_s = 0.3; register_base = %s; };\nreconnect = { give_up_s = %s; };\n' \
-        "$base" "$give_up" >"$d/kneebenchd.conf"
+    printf 'frame = { timeout_s = 0.3; register_base = %s; safe_position_m = %s; };\nreconnect = { give_up_s = %s; };\n' \
+        "$base" "$safe" "$give_up" >"$d/kneebenchd.conf"
     # shellcheck disable=SC2086
     start_hostile_frame "$name" --counts "$counts" $opts
     t0=$(date +%s.%N)
     timeout -k 3 "$BOUND" "$B/kneebenchd" --foreground -c "$d/kneebenchd.conf" --lockstep \
         --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" -o "$d/campaign.h5" --run-dir "$d/run" \
-        --runs "$RUN" --log "$d/kneebenchd.log" </dev/null >"$d/out" 2>&1
+        --runs "$run" --log "$d/kneebenchd.log" </dev/null >"$d/out" 2>&1
     rc=$?
     t1=$(date +%s.%N)
     stop_pid "$FRAME_PID"
@@ -158,14 +178,21 @@ run_row() {
                 { echo "  $name: FAIL: gave up before ${took#took:} s"; return 1; } ;;
         esac
     done
-    echo "$name $d/campaign.h5 $checks" >>"$T/file_checks"
+    echo "$name $d/campaign.h5 $run $checks" >>"$T/file_checks"
     return 0
 }
 
 # judge_counts ROW COUNTS OPTS CHECKS: what the frame saw, against the row.
 judge_counts() {
-    local name=$1 counts=$2 opts=$3 checks=$4 bad faults safe safecmd
+    local name=$1 counts=$2 opts=$3 checks=$4 bad faults safe safecmd env speed
     [ -f "$counts" ] || { echo "  $name: FAIL: the frame wrote no counts"; return 1; }
+    env=$(sed -n 's/^envelope_violations //p' "$counts")
+    speed=$(sed -n 's/^max_speed_after_fault_m_s //p' "$counts")
+    [ "$env" = 0 ] || { echo "  $name: FAIL: the frame received $env commands outside the command envelope (worst $(sed -n 's/^max_command_speed_m_s //p' "$counts") m/s, $(sed -n 's/^max_command_accel_m_s2 //p' "$counts") m/s^2)"; return 1; }
+    case " $checks " in *" slowsafe "*)
+        awk -v v="$speed" 'BEGIN { exit !(v <= 0.03) }' ||
+            { echo "  $name: FAIL: the actuator moved at $speed m/s on the way to safety (approach speed 0.02 m/s)"; return 1; } ;;
+    esac
     bad=$(sed -n 's/^bad_commands //p' "$counts")
     faults=$(sed -n 's/^faults //p' "$counts")
     safe=$(sed -n 's/^at_safe //p' "$counts")

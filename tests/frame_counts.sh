@@ -5,7 +5,10 @@
 # refused or not, and daemon_lib.sh's exit trap fails a test whose emulator counted one.
 # A raw-socket client sends, to each frame: position_cmd NaN (refused), 0.5 m (outside
 # the stroke [-0.005, 0.045] m: clamped), safe_position 0.5 m (refused), 0.01 m and one
-# FC 0x17 exchange with 0.02 m (both fine): 3 bad commands, 1 exchange.
+# FC 0x17 exchange with 0.02 m (both inside the stroke): 3 bad commands, 1 exchange. The
+# three finite ENABLE commands also step 0.5, 0.49 and 0.01 m at once, far beyond the
+# command envelope (issue 20: 0.5 m/s at 361.4 Hz is 1.4 mm a sample): 3 envelope
+# violations, which the same exit trap fails a test on.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
@@ -28,28 +31,31 @@ print(" ".join("%02x" % a[7] for a in answers))
 EOF
 }
 
-# check_counts FILE WANT_EXCHANGES WANT_BAD
+# check_counts FILE WANT_EXCHANGES WANT_BAD WANT_ENVELOPE
 check_counts() {
-    local ex bad
+    local ex bad env
     ex=$(sed -n 's/^exchanges //p' "$1")
     bad=$(sed -n 's/^bad_commands //p' "$1")
-    [ "$ex" = "$2" ] && [ "$bad" = "$3" ] || fail "$1: exchanges $ex, bad_commands $bad; want $2 and $3"
+    env=$(sed -n 's/^envelope_violations //p' "$1")
+    [ "$ex" = "$2" ] && [ "$bad" = "$3" ] && [ "$env" = "$4" ] ||
+        fail "$1: exchanges $ex, bad_commands $bad, envelope_violations $env; want $2, $3 and $4"
 }
 
 start_frame emu --listen 127.0.0.1:0 --clock lockstep
 fc=$(send_commands "$FRAME_PORT") || fail "client"
 [ "$fc" = "90 10 90 10 17" ] || fail "emulator answered '$fc', want '90 10 90 10 17'"
 stop_pid "$FRAME_PID"
-check_counts "$FRAME_COUNTS" 1 3
+check_counts "$FRAME_COUNTS" 1 3 3
 grep -q "position_cmd = nan m: not finite or outside the stroke" "$T/emu.log" || fail "no warning in $T/emu.log"
-ok "kneebench-frame counted 3 bad commands of 5 requests, 1 exchange"
+ok "kneebench-frame counted 3 bad commands and 3 envelope violations of 5 requests, 1 exchange"
 FRAME_COUNTS_FILES="" # sent on purpose: not this test's failure
 
 start_hostile_frame hostile --counts "$T/hostile.counts"
 fc=$(send_commands "$FRAME_PORT") || fail "client"
 [ "$fc" = "90 10 90 10 17" ] || fail "hostile frame answered '$fc', want '90 10 90 10 17'"
 stop_pid "$FRAME_PID"
-check_counts "$T/hostile.counts" 1 3
+FRAME_COUNTS_FILES=""
+check_counts "$T/hostile.counts" 1 3 3
 ok "hostile_frame.py counted the same"
 
 # The exit trap of a test that let a bad command through fails it.
@@ -72,7 +78,8 @@ echo go >"$T/child.go" # the child ends its test once the commands are in
 wait $CHILD
 rc=$?
 forget_pid $CHILD
-[ $rc -ne 0 ] && grep -q "FAIL: the emulator received 3 commands" "$T/child.out" ||
+[ $rc -ne 0 ] && grep -q "FAIL: the frame received 3 commands non-finite" "$T/child.out" &&
+    grep -q "FAIL: the frame received 3 commands outside the command envelope" "$T/child.out" ||
     fail "a test whose frame got 3 bad commands exited $rc: $(cat "$T/child.out")"
 ok "daemon_lib.sh failed the test whose frame got them (exit $rc)"
 echo PASS

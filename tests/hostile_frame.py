@@ -31,6 +31,25 @@ S of wall time from its start, or (neither given) for ever. Faults:
   drop               the connection closed instead of an FC 0x17 reply (the command
                      not applied); other requests (setup writes at a reconnect) are
                      answered, and reconnections accepted: a flaky link
+ (issue 20)
+  glitch             measured position 21 mm off, toward the inside of [0, 29] mm (the
+                     daemon's default stroke: plausible alone)
+  reset-position     measured position re-zeroed where the actuator is (a transducer or
+                     position register reset): an offset for as long as the fault lasts
+  reboot             the frame reboots once: clock, counters and run restart at 0, the
+                     setup (safe position, dials) back to defaults, the actuator at home
+                     (0 m), the connection closed; it then answers normally again
+  setup-reset        the setup alone back to defaults once (safe position 0, dials 0/0)
+  frozen-force       the force register repeats its last value, bit for bit
+  frozen-position    the position register repeats its last value
+  late               each faulty FC 0x17 reply sent --delay S seconds late (0.05)
+
+--schedule SEED draws a random schedule instead of one fault: --faults K (default 3)
+faults of the kinds above, each at a drawn exchange or run sample, for a drawn count;
+the schedule is printed on stderr and into --counts ("schedule ..."); --runs R and
+--span N bound the cues to runs 1..R and their first N samples. --faulted FILE lists
+the FC 0x17 replies that are not good data (DATA_FAULTS; a setup reset taints the rest
+of its run): "RUN RUN_TIME POSITION FORCE" as reported, for a checker of the file.
 
 usage: hostile_frame.py [--port P] [--fault F] [--from N] [--in-run R] [--count K]
                         [--seconds S] [--code C] [--safe X] [--counts FILE]
@@ -43,6 +62,13 @@ writes its counters to --counts FILE (also after every disconnection) and exits 
   safe_after_fault  commands with the SAFE bit received since the fault began
   at_safe        1 if the actuator is within 10 um of safe_position at exit
   connections    TCP connections accepted
+  envelope_violations  ENABLE commands whose step from the one before exceeds
+                 --envelope-speed / 361.4 (0.5 m/s) or whose second difference exceeds
+                 --envelope-accel / 361.4^2 (25 m/s^2); the first ENABLE after a hold or
+                 SAFE is measured from the actuator and may take two steps
+  max_command_speed_m_s, max_command_accel_m_s2   the worst commanded
+  max_speed_after_fault_m_s  the actuator's fastest motion from 40 exchanges after the
+                 first fault began (the way to safety, once the servo has stopped)
 Python 3 standard library only.
 """
 import argparse
@@ -64,7 +90,24 @@ STROKE_MIN, STROKE_MAX, VMAX, FORCE_MAX = -0.005, 0.045, 0.5, 5000.0
 SAFE_V, DAMPING, BANDWIDTH = 0.02, 3000.0, 30.0  # m/s, N s/m, Hz
 FAULTS = ("none", "nan-force", "nan-position", "absurd-position", "time-backwards",
           "time-stuck", "time-nan", "stuck-actuator", "no-at-safe", "exception",
-          "bad-byte-count", "duplicate-reply", "drop")
+          "bad-byte-count", "duplicate-reply", "drop", "glitch", "reset-position", "reboot",
+          "setup-reset", "frozen-force", "frozen-position", "late")
+# What --schedule draws from: every fault the daemon must survive in a campaign
+# (no-at-safe and exception codes other than busy are configuration-like, left out).
+SCHEDULED = ("nan-force", "nan-position", "absurd-position", "time-backwards", "time-stuck",
+             "time-nan", "stuck-actuator", "exception", "bad-byte-count", "duplicate-reply",
+             "drop", "glitch", "reset-position", "reboot", "setup-reset", "frozen-force",
+             "frozen-position", "late")
+# Faults whose replies are not good data and that a daemon can tell from good data: with
+# --faulted FILE each such FC 0x17 reply is listed (run number, run time, position, force
+# as reported), so a checker can tell whether one was stored as good. A setup reset
+# taints every reply of its run from there on; a position reset counts when its offset
+# is beyond --tracking (the daemon's tracking limit: within it, a re-zeroed transducer
+# looks like servo lag). Frozen channels are the checker's to judge from the file (a
+# short freeze is what a live channel can do).
+DATA_FAULTS = ("nan-force", "nan-position", "absurd-position", "time-backwards", "time-stuck",
+               "time-nan", "glitch", "reset-position", "setup-reset")
+GRACE = 40  # exchanges after a fault before the actuator's speed counts (it stops first)
 
 
 def words(fmt, v):
@@ -81,39 +124,68 @@ def f32(regs):
 
 
 class Cue:
-    """When the fault is on: from the cue, for count replies or seconds, or for ever."""
+    """When one fault is on: from its cue, for count replies or seconds, or for ever."""
 
-    def __init__(self, a):
-        self.a = a
+    def __init__(self, fault, in_run=None, start=0, count=None, seconds=None, code=6):
+        self.fault, self.in_run, self.start = fault, in_run, start
+        self.count, self.seconds, self.code = count, seconds, code
         self.started = None  # wall time of the first faulty reply
         self.made = 0
 
     def reached(self, frame):
-        if self.a.in_run is not None:
-            return frame.run == self.a.in_run and frame.run_sample >= self.a.start
-        return frame.sample >= self.a.start
+        if self.in_run is not None:
+            return frame.run == self.in_run and frame.run_sample >= self.start
+        return frame.sample >= self.start
 
     def on(self, frame):
         """Is the fault on for the request being served? Counts it if so."""
-        a = self.a
-        if a.fault == "none":
+        if self.fault == "none":
             return False
         if self.started is None:
             if not self.reached(frame):
                 return False
             self.started = time.monotonic()
-        if a.count is not None and self.made >= a.count:
+        if self.count is not None and self.made >= self.count:
             return False
-        if a.seconds is not None and time.monotonic() - self.started > a.seconds:
+        if self.seconds is not None and time.monotonic() - self.started > self.seconds:
             return False
         self.made += 1
         return True
+
+    def __str__(self):
+        at = "run%d:%d" % (self.in_run, self.start) if self.in_run is not None else \
+            "exchange:%d" % self.start
+        return "%s@%s*%s" % (self.fault, at, self.count if self.count is not None else "inf")
+
+
+def draw_schedule(seed, k, runs, span):
+    """K faults at random cues: a seeded, reproducible schedule over the first span
+    samples of runs 1..runs."""
+    import random
+    rnd = random.Random(seed)
+    cues = []
+    for _ in range(k):
+        fault = rnd.choice(SCHEDULED)
+        count = rnd.choice((1, 1, 2, 3, 5, 20, 400))
+        if fault in ("reboot", "setup-reset"):
+            count = 1
+        cues.append(Cue(fault, in_run=rnd.randint(1, runs), start=rnd.randint(0, span),
+                        count=count, code=rnd.choice((6, 10, 11))))
+    return cues
 
 
 class Frame:
     def __init__(self, a):
         self.a = a
-        self.cue = Cue(a)
+        if a.schedule is not None:
+            self.cues = draw_schedule(a.schedule, a.faults, a.runs, a.span)
+        else:
+            self.cues = [Cue(a.fault, a.in_run, a.start, a.count, a.seconds, a.code)]
+        self.first_fault = None   # exchange number when the first fault began
+        self.faulted, self.tainted, self.reported = [], None, (0.0, 0.0)
+        self.obs = dict(x1=0.0, x2=0.0, n=0)
+        self.frozen_f = self.frozen_pos = self.pos_offset = None
+        self.last_f = self.last_pos = 0.0
         self.safe = a.safe
         self.dials = [0, 0]
         self.x = self.v = 0.0
@@ -125,7 +197,19 @@ class Frame:
         self.frozen = None      # time-stuck: (clock, run_time)
         self.stuck_x = None     # stuck-actuator
         self.counts = dict(exchanges=0, bad_commands=0, faults=0, safe_after_fault=0,
-                           at_safe=0, connections=0)
+                           at_safe=0, connections=0, envelope_violations=0,
+                           max_command_speed_m_s=0.0, max_command_accel_m_s2=0.0,
+                           max_speed_after_fault_m_s=0.0)
+
+    def active(self, is17):
+        """The fault on for this request (exceptions hit every request, the others only
+        FC 0x17 exchanges), or None."""
+        for c in self.cues:
+            if (c.fault == "exception" or is17) and c.on(self):
+                if self.first_fault is None:
+                    self.first_fault = self.counts["exchanges"]
+                return c
+        return None
 
     # ---- what the map says ----
     def info_regs(self):
@@ -159,6 +243,16 @@ class Frame:
             clock, run_time = self.frozen
         elif fault == "time-nan":
             clock = run_time = math.nan
+        elif fault == "glitch":
+            x = x + 0.021 if x + 0.021 < 0.029 else x - 0.021  # inside the daemon's default stroke
+        elif fault == "reset-position":
+            x = x - self.pos_offset
+        elif fault == "frozen-force":
+            force = self.frozen_f
+        elif fault == "frozen-position":
+            x = self.frozen_pos
+        self.last_f, self.last_pos = force, x
+        self.reported = (f32(words(">f", x)), f32(words(">f", force)))
         return ([status, 0, self.seq, self.run] + words(">I", self.sample & 0xFFFFFFFF) +
                 words(">d", clock) + words(">d", run_time) + words(">f", x) +
                 words(">f", force) + words(">f", echo) + words(">I", self.run_sample & 0xFFFFFFFF))
@@ -173,6 +267,30 @@ class Frame:
             self.frozen = None
         if fault == "stuck-actuator" and self.stuck_x is None:
             self.stuck_x = self.x  # and for ever: the actuator does not follow
+        if fault == "reset-position" and self.pos_offset is None:
+            self.pos_offset = self.x
+        if fault != "reset-position":
+            self.pos_offset = None
+        if fault == "frozen-force" and self.frozen_f is None:
+            self.frozen_f = self.last_f
+        if fault != "frozen-force":
+            self.frozen_f = None
+        if fault == "frozen-position" and self.frozen_pos is None:
+            self.frozen_pos = self.last_pos
+        if fault != "frozen-position":
+            self.frozen_pos = None
+        if fault == "setup-reset":
+            self.safe, self.dials = 0.0, [0, 0]
+
+    def reboot(self):
+        """Power cycle: everything to its start, the actuator at home."""
+        self.safe, self.dials = 0.0, [0, 0]
+        self.x = self.v = self.cmd = 0.0
+        self.control = self.run = self.seq = 0
+        self.clock = self.run_time = 0.0
+        self.sample = self.run_sample = 0
+        self.time_offset, self.frozen, self.stuck_x = 0.0, None, None
+        self.obs["n"] = 0
 
     def read(self, addr, n, fault=None):
         regs = [0] * MAP_SIZE
@@ -210,8 +328,27 @@ class Frame:
             return 3
         if regs[CMD + 1] != self.run:
             self.run, self.run_time, self.run_sample = regs[CMD + 1], 0.0, 0
+        self.observe(regs[CMD], cmd)
         self.control, self.seq, self.cmd = regs[CMD], regs[CMD + 2], cmd
         return None
+
+    def observe(self, control, x):
+        """The command envelope of kneebenchd(8) from the frame's side (see counts)."""
+        o, c = self.obs, self.counts
+        if not control & ENABLE or control & SAFE:
+            o["n"] = 0
+            return
+        step_max, acc_max, slack = self.a.envelope_speed / RATE, self.a.envelope_accel / RATE ** 2, 1e-8
+        step = abs(x - (o["x1"] if o["n"] else self.x))
+        acc = abs(x - 2 * o["x1"] + o["x2"]) if o["n"] else 0.0
+        if step > (1.0 if o["n"] else 2.0) * step_max + slack or acc > acc_max + slack:
+            c["envelope_violations"] += 1
+        if o["n"]:
+            c["max_command_speed_m_s"] = max(c["max_command_speed_m_s"], step * RATE)
+            c["max_command_accel_m_s2"] = max(c["max_command_accel_m_s2"], acc * RATE ** 2)
+        o["x2"] = o["x1"] if o["n"] else x
+        o["x1"] = x
+        o["n"] += 1
 
     def advance(self):
         """One lockstep period: the command acts from now on."""
@@ -226,6 +363,9 @@ class Frame:
             step = (target - self.x) * (1.0 - math.exp(-2 * math.pi * BANDWIDTH * DT))
             self.x += max(-VMAX * DT, min(VMAX * DT, step))
         self.v = (self.x - x0) / DT
+        if self.first_fault is not None and self.counts["exchanges"] > self.first_fault + GRACE:
+            self.counts["max_speed_after_fault_m_s"] = max(self.counts["max_speed_after_fault_m_s"],
+                                                           abs(self.v))
         self.clock += DT
         self.run_time += DT
         self.sample += 1
@@ -257,7 +397,7 @@ def inspect(fr, fc, pdu):
             x = f32([regs.get(lo, have[0]), regs.get(lo + 1, have[1])])
             if fr.bad(x):
                 fr.counts["bad_commands"] += 1
-    if CMD in regs and regs[CMD] & SAFE and fr.cue.started is not None:
+    if CMD in regs and regs[CMD] & SAFE and fr.first_fault is not None:
         fr.counts["safe_after_fault"] += 1
 
 
@@ -277,15 +417,19 @@ def serve_request(fr, adu):
     if is17:
         fr.counts["exchanges"] += 1
     inspect(fr, fc, pdu)
-    kind = a.fault
-    # exceptions hit every request; the other faults only FC 0x17 exchanges
-    fault = fr.cue.on(fr) if (kind == "exception" or is17) and kind != "none" else False
+    cue = fr.active(is17)
+    fault, kind = cue is not None, cue.fault if cue else "none"
     if fault:
         fr.counts["faults"] += 1
     if fault and kind == "exception":
-        return [exception(head, fc, a.code)]
+        return [exception(head, fc, cue.code)]
     if fault and kind == "drop":
         return None
+    if fault and kind == "reboot":
+        fr.reboot()
+        return None
+    if fault and kind == "late":
+        time.sleep(a.delay)
     try:
         if fc in (0x03, 0x04):
             addr, n = struct.unpack(">HH", pdu[:4])
@@ -312,6 +456,15 @@ def serve_request(fr, adu):
                 return [exception(head, fc, e)]
             fr.fault_step(kind if fault else None)
             regs = fr.read(ra, rn, kind if fault else None)
+            if fault and kind == "setup-reset":
+                fr.tainted = fr.run
+            # a re-zero within the tracking limit looks like lag; time-stuck's first reply
+            # still carries the true time (only the ones after it repeat it)
+            detectable = (kind != "reset-position" or abs(fr.pos_offset or 0.0) > a.tracking) and \
+                not (kind == "time-stuck" and cue.made == 1)
+            if (fault and kind in DATA_FAULTS and detectable) or \
+                    (fr.tainted is not None and fr.tainted == fr.run):
+                fr.faulted.append((fr.run, fr.run_time + fr.time_offset) + fr.reported)
             count = 2 * rn - 2 if fault and kind == "bad-byte-count" else 2 * rn
             rsp = head(2 + 2 * rn) + bytes([fc, count]) + struct.pack(">%dH" % rn, *regs)
             if wa <= CMD < wa + wn:
@@ -328,7 +481,12 @@ def write_counts(fr):
     fr.counts["at_safe"] = int(fr.at_safe())
     with open(fr.a.counts, "w") as f:
         for k, v in fr.counts.items():
-            f.write("%s %d\n" % (k, v))
+            f.write(("%s %.6f\n" if isinstance(v, float) else "%s %d\n") % (k, v))
+        f.write("schedule %s\n" % " ".join(str(c) for c in fr.cues))
+    if fr.a.faulted:
+        with open(fr.a.faulted, "w") as f:
+            for run, t, x, force in fr.faulted:
+                f.write("%d %r %r %r\n" % (run, t, x, force))
 
 
 class Stop(Exception):
@@ -395,8 +553,19 @@ def main():
     ap.add_argument("--code", type=int, default=6)
     ap.add_argument("--safe", type=float, default=0.0)
     ap.add_argument("--counts")
+    ap.add_argument("--delay", type=float, default=0.05)
+    ap.add_argument("--envelope-speed", type=float, default=VMAX)
+    ap.add_argument("--envelope-accel", type=float, default=25.0)
+    ap.add_argument("--schedule", type=int)
+    ap.add_argument("--faults", type=int, default=3)
+    ap.add_argument("--runs", type=int, default=1)
+    ap.add_argument("--span", type=int, default=900)
+    ap.add_argument("--faulted")
+    ap.add_argument("--tracking", type=float, default=0.005)
     a = ap.parse_args()
     fr = Frame(a)
+    if a.schedule is not None:
+        print("schedule %d: %s" % (a.schedule, " ".join(str(c) for c in fr.cues)), file=sys.stderr)
     ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     ls.bind(("127.0.0.1", a.port))

@@ -116,9 +116,13 @@ KB_TESTS += tests/record_compact_full.sh
 EXTRA_DIST += tests/record_compact_full.sh
 # ---- a frame that misbehaves on cue (issue 16): tests/hostile_frame.py, one row per fault ----
 KB_TESTS += tests/fault_frame_measure.sh tests/fault_frame_moves.sh \
-            tests/fault_frame_exceptions.sh tests/fault_frame_stream.sh
+            tests/fault_frame_exceptions.sh tests/fault_frame_stream.sh tests/fault_frame_envelope.sh
 EXTRA_DIST += tests/fault_frame.sh tests/hostile_frame.py tests/fault_frame_measure.sh \
-              tests/fault_frame_moves.sh tests/fault_frame_exceptions.sh tests/fault_frame_stream.sh
+              tests/fault_frame_moves.sh tests/fault_frame_exceptions.sh tests/fault_frame_stream.sh \
+              tests/fault_frame_envelope.sh
+# the property test of issue 20: seeded random fault schedules (1000 in make soak)
+KB_TESTS += tests/fault_fuzz.sh
+EXTRA_DIST += tests/fault_fuzz.sh
 # the bad-command counts of both test frames, and daemon_lib.sh failing a test on them
 KB_TESTS += tests/frame_counts.sh
 EXTRA_DIST += tests/frame_counts.sh

@@ -33,6 +33,7 @@ static const struct interlock_limits L = {
     .plausible_max_m = 0.032,
     .load_cell_range_n = 10000.0,
     .rate_max_m_s = 1.0,
+    .stuck_samples = 181,
 };
 
 struct row {
@@ -87,38 +88,50 @@ static const struct row rows[] = {
      "latched (cause bits 0x0000); force 5001.0 N beyond the limit 5000.0 N; position 0.031000 m outside"},
 };
 
-/* The echo of the command in effect (IL_TRACKING), against the command sent. */
+/* Issue 20's checks on a sample that is otherwise nominal: the echo of the command in
+ * effect against the command sent (IL_TRACKING), and channels repeating one reading while
+ * the command moves (IL_STUCK: the count includes this reading; 181 trips).
+ *   case, echo error [m], identical force readings, identical positions, checks, want, says */
 static const struct {
     const char *name;
     double echo_error;
+    unsigned long stuck_f, stuck_x;
     unsigned checks;
     int want;
-} echo_rows[] = {
-    {"echo just inside", 0.005 - E, ALL, IL_OK},
-    {"echo just beyond", 0.005 + 1e-7, ALL, IL_TRIP},
-    {"echo NaN", NAN, ALL, IL_TRIP},
-    {"echo beyond, not checked", 0.02, IL_FORCE, IL_OK},
+    const char *says;
+} extra_rows[] = {
+    {"echo just inside", 0.005 - E, 1, 1, ALL, IL_OK, ""},
+    {"echo just beyond", 0.005 + 1e-7, 1, 1, ALL, IL_TRIP, "frame echo of the command"},
+    {"echo NaN", NAN, 1, 1, ALL, IL_TRIP, "frame echo of the command"},
+    {"echo beyond, not checked", 0.02, 1, 1, IL_FORCE, IL_OK, ""},
+    {"force stuck just inside", 0.0, 180, 1, ALL, IL_OK, ""},
+    {"force stuck just beyond", 0.0, 181, 1, ALL, IL_TRIP, "force stuck at 100 N for 181 readings"},
+    {"position stuck just beyond", 0.0, 1, 181, ALL, IL_TRIP, "position stuck at 0.01 m"},
+    {"stuck, not checked", 0.0, 5000, 5000, IL_RUN & ~IL_STUCK, IL_OK, ""},
 };
 
-static void echo_part(void)
+static void extra_part(void)
 {
-    for (size_t i = 0; i < sizeof echo_rows / sizeof echo_rows[0]; i++) {
-        kb_frame_meas m = {.position = 0.010, .force = 0.0, .run_time = T1};
-        struct interlock_in in = {.m = &m, .time = T1, .checks = echo_rows[i].checks,
-                                  .echo_error = echo_rows[i].echo_error, .prev_time = T1 - P,
+    for (size_t i = 0; i < sizeof extra_rows / sizeof extra_rows[0]; i++) {
+        kb_frame_meas m = {.position = 0.010, .force = 100.0, .run_time = T1};
+        struct interlock_in in = {.m = &m, .time = T1, .checks = extra_rows[i].checks,
+                                  .echo_error = extra_rows[i].echo_error,
+                                  .stuck_force = extra_rows[i].stuck_f,
+                                  .stuck_position = extra_rows[i].stuck_x, .prev_time = T1 - P,
                                   .prev_position = 0.010, .dt_lo = 0.5 * P, .dt_hi = 1.5 * P};
         char why[512];
         int got = interlock_check(&L, &in, why, sizeof why);
-        KB_CHECK(got == echo_rows[i].want, "%s: verdict %d, want %d (%s)", echo_rows[i].name, got,
-                 echo_rows[i].want, why);
-        KB_CHECK(got == IL_OK || strstr(why, "frame echo of the command"), "%s: '%s'",
-                 echo_rows[i].name, why);
+        KB_CHECK(got == extra_rows[i].want, "%s: verdict %d, want %d (%s)", extra_rows[i].name,
+                 got, extra_rows[i].want, why);
+        KB_CHECK(got == IL_OK ? why[0] == 0 : strstr(why, extra_rows[i].says) != NULL,
+                 "%s: '%s' lacks '%s'", extra_rows[i].name, why, extra_rows[i].says);
+        printf("%-32s %d %s\n", extra_rows[i].name, got, why);
     }
 }
 
 int main(void)
 {
-    echo_part();
+    extra_part();
     static const char *verdict[] = {"IL_OK", "IL_TRIP", "IL_IMPLAUSIBLE"};
     for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
         const struct row *r = &rows[i];

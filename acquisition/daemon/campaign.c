@@ -218,6 +218,21 @@ static double catch_up_speed(const struct acq *a, const kb_plan_run *pr, uint64_
     return fmin(a->lim.vmax, fmax(2.0 * step * a->rate, a->cfg->approach_velocity_m_s));
 }
 
+/* A channel's streak of identical readings (bit for bit: the f32 the frame sent) while
+ * the command moves (kneebenchd(8) STUCK CHANNELS): counted only on samples whose command
+ * differs from the one before, so a rest (the plan's dwells) neither counts nor ends it;
+ * a new value ends it. Returns the streak's length, this reading included. */
+static unsigned long stuck_streak(double *first, unsigned long *n, double v, int moved)
+{
+    if (*n == 0 || memcmp(&v, first, sizeof v)) {
+        *first = v;
+        return *n = 1;
+    }
+    if (moved)
+        (*n)++;
+    return *n;
+}
+
 /* One run's loop state. */
 struct run {
     const kb_plan_run *pr;
@@ -228,6 +243,9 @@ struct run {
     uint64_t last_k;          /* slot of the last stored sample */
     double last_send, last_recv; /* host clock around its exchange */
     double base, offset, last_time, last_host, last_position, t_run0;
+    double last_cmd;             /* the command of the last stored sample */
+    double stuck_f, stuck_x;     /* the readings the streaks repeat */
+    unsigned long n_stuck_f, n_stuck_x;
     int first, pending_gap;
 };
 
@@ -320,15 +338,24 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
     if (s.flags & (KB_FLAG_LATE | KB_FLAG_GAP))
         r->trk.relax_until = s.time + TRACK_RELAX_S;
     tracker_push(&r->trk, x);
-    int history = !r->first && !r->pending_gap;
+    int history = !r->first && !r->pending_gap, moved = history && x != r->last_cmd;
     struct interlock_in in = {
+        .stuck_force = stuck_streak(&r->stuck_f, &r->n_stuck_f, m->force, moved),
+        .stuck_position = stuck_streak(&r->stuck_x, &r->n_stuck_x, m->position, moved),
         .m = m, .time = s.time, .checks = history ? IL_RUN : IL_RUN & ~IL_HISTORY,
         .tracking_error = tracking_error(&r->trk, s.time, m->position),
         .echo_error = m->status & KB_ST_ENABLED ? fabs(m->position_cmd - x) : 0.0,
         .prev_time = r->last_time, .prev_position = r->last_position};
     frame_step_window(a, r, &in.dt_lo, &in.dt_hi);
     int verdict = interlock_check(&a->il, &in, why, sizeof why);
+    if (verdict == IL_OK && a->setup_bad) {
+        /* Recorded under another setup than the run's: flagged, back to the last match. */
+        verdict = IL_TRIP;
+        snprintf(why, sizeof why, "the frame's setup changed: %.400s", a->setup_why);
+        a->flag_back = a->since_setup;
+    }
     if (verdict == IL_IMPLAUSIBLE) {
+        a->coherent = 0; /* nothing known of where the actuator is: resync first */
         snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.200s at sample %llu", why,
                  (unsigned long long)r->k);
         return kb_error(KB_EINTERLOCK, "interlock: %s at sample %llu (not recorded)", why,
@@ -337,6 +364,9 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
     if (verdict == IL_TRIP) {
         s.flags |= KB_FLAG_INTERLOCK;
         a->coherent = 0; /* whatever tripped, the way to safety starts with a resync */
+        /* A stuck channel was stuck before it could be called so: those samples too. */
+        if (in.stuck_force >= a->il.stuck_samples || in.stuck_position >= a->il.stuck_samples)
+            a->flag_back = in.stuck_force > in.stuck_position ? in.stuck_force : in.stuck_position;
     }
     if (!kb_ring_push(&a->w->ring, &s)) {
         stop_reason(a, "%s", "recorder overrun");
@@ -359,6 +389,7 @@ static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, doub
     r->last_time = s.time;
     r->last_host = t_host;
     r->last_position = m->position;
+    r->last_cmd = x;
     r->last_send = a->t_send;
     r->last_recv = a->t_recv;
     r->last_k = r->k++;
@@ -538,7 +569,14 @@ static int run_prepare(struct acq *a, size_t si, int *prev_f, int *prev_e)
     int rc;
     if ((rc = kb_plan_load_run(a->plan, a->sel[si])) != KB_OK || (rc = check_run(a, pr)) != KB_OK)
         return rc;
-    if (a->emulator && (rc = kb_link_set_dials(a->link, pr->dial_flexion, pr->dial_extension)) != KB_OK)
+    if (a->emulator) {
+        if ((rc = kb_link_set_dials(a->link, pr->dial_flexion, pr->dial_extension)) != KB_OK)
+            return rc;
+        a->want_setup.dial_flexion = (uint16_t)pr->dial_flexion;
+        a->want_setup.dial_extension = (uint16_t)pr->dial_extension;
+        a->dials_set = 1;
+    }
+    if ((rc = setup_verify(a)) != KB_OK) /* every run starts on a verified setup */
         return rc;
     status_state(KB_DS_APPROACH);
     int operator_wait = !a->emulator && a->cfg->pause_operator && !a->no_pause &&
@@ -602,7 +640,9 @@ static int run_close(struct acq *a, size_t si, struct campaign *c, const char *s
         /* The file cannot take more: leave it for kneebench recover. */
         writer_lost(w, w->errmsg, a->cfg->output);
         rc = KB_EIO;
-    } else if ((rc = kb_record_run_end(w->rec, status, stats)) != KB_OK) {
+    } else if ((a->flag_back && (rc = kb_record_flag_last(w->rec, a->flag_back,
+                                                          KB_FLAG_INTERLOCK)) != KB_OK) ||
+               (rc = kb_record_run_end(w->rec, status, stats)) != KB_OK) {
         writer_lost(w, kb_strerror(rc), a->cfg->output);
         rc = KB_EIO;
     } else {
@@ -621,6 +661,28 @@ static int run_close(struct acq *a, size_t si, struct campaign *c, const char *s
     return rc;
 }
 
+/* However the run ended, the frame's setup once more: a change since the last match (up
+ * to SETUP_EVERY samples, not yet read within the exchanges) flags those samples and the
+ * run is not complete. The link may be down (a gap given up): then nothing to read. */
+static int run_end_setup(struct acq *a, int rc, kb_record_stats *stats)
+{
+    if (rc == KB_ELINK || a->lost_since != 0 || !a->setup_armed)
+        return rc;
+    uint64_t since = a->since_setup;
+    int vrc = setup_verify(a);
+    if (vrc != KB_EINTERLOCK)
+        return rc;
+    if (since > a->flag_back)
+        a->flag_back = since;
+    if (rc == KB_OK || !a->stop_reason[0])
+        snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: the frame's setup changed: "
+                 "%.200s", a->setup_why);
+    kb_err("run end: %s", kb_strerror(vrc));
+    stats->stop_reason = a->stop_reason;
+    a->setup_bad = 1;
+    return rc == KB_OK ? vrc : rc;
+}
+
 /* Run si recorded: opened, sampled, closed. The file's failure outranks the run's. */
 static int run_record(struct acq *a, size_t si, struct campaign *c)
 {
@@ -631,6 +693,7 @@ static int run_record(struct acq *a, size_t si, struct campaign *c)
         return rc;
     atomic_store(&a->w->active, 1);
     rc = run_one(a, si, &stats);
+    rc = run_end_setup(a, rc, &stats);
     writer_drain(a->w);
     atomic_store(&a->w->active, 0);
     if (rc == KB_EINTR)
@@ -653,6 +716,7 @@ int campaign_run(struct acq *a, struct campaign *c)
     for (size_t si = 0; si < a->nsel && rc == KB_OK; si++) {
         status_run(si, &a->plan->runs[a->sel[si]]);
         a->stop_reason[0] = 0;
+        a->flag_back = 0;
         if ((rc = run_prepare(a, si, &prev_f, &prev_e)) == KB_OK)
             rc = run_record(a, si, c);
         else if (rc != KB_EINTR)

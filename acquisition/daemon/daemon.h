@@ -124,6 +124,13 @@ struct acq {
     int final_try;        /* one more connection attempt, even after giving up */
     double t_send, t_recv; /* host clock: the last command sent, its answer read */
     struct writer *w;
+    uint64_t flag_back;   /* at run end, flag this many last samples (a stuck channel) */
+    kb_frame_info want_setup; /* what the frame's info block must say (setup_check) */
+    int setup_armed;      /* want_setup is set: verify every setup the link reads */
+    int dials_set;        /* the emulator's dials were set for the run: verify them too */
+    int setup_bad;        /* the last setup read differs: setup_why says how */
+    char setup_why[512];
+    uint64_t since_setup; /* exchanges since the last setup that matched */
     char stop_reason[256];
 };
 
@@ -134,6 +141,8 @@ int profile_limits(struct acq *a);
 int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t control,
                    double x, kb_frame_meas *m);
 int resync(struct acq *a);
+int setup_arm(struct acq *a);
+int setup_verify(struct acq *a);
 double command_toward(struct acq *a, double target_prev, double target, double vcap);
 int exchange(struct acq *a, uint16_t control, kb_frame_meas *m);
 int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator, int flexion,

@@ -94,8 +94,13 @@ int interlock_check(const struct interlock_limits *l, const struct interlock_in 
     /* A frame applying another command than the one sent (a reset, a reboot to home, a
      * gateway holding a stale value) is a tracking fault whatever the actuator does. */
     int echo_ok = !(ch & IL_TRACKING) || in->echo_error <= l->tracking_error_max_m; /* NaN fails */
+    /* A live channel changes while the actuator moves; one that repeats itself is frozen
+     * (a load cell amplifier or a gateway serving a stale register). */
+    int force_live = !(ch & IL_STUCK) || in->stuck_force < l->stuck_samples;
+    int position_live = !(ch & IL_STUCK) || in->stuck_position < l->stuck_samples;
 
-    int ok = unlatched && force_ok && position_ok && tracking_ok && echo_ok;
+    int ok = unlatched && force_ok && position_ok && tracking_ok && echo_ok && force_live &&
+             position_live;
     if (ok)
         return IL_OK;
     if (!unlatched)
@@ -111,5 +116,50 @@ int interlock_check(const struct interlock_limits *l, const struct interlock_in 
     if (!echo_ok)
         say(why, len, "; ", "frame echo of the command %.6f m from the command sent, beyond the "
             "tracking limit %.6f m", in->echo_error, l->tracking_error_max_m);
+    if (!force_live)
+        say(why, len, "; ", "force stuck at %g N for %lu readings while the command moved "
+            "(limits.stuck_samples %lu)", m->force, in->stuck_force, l->stuck_samples);
+    if (!position_live)
+        say(why, len, "; ", "position stuck at %g m for %lu readings while the command moved "
+            "(limits.stuck_samples %lu)", m->position, in->stuck_position, l->stuck_samples);
     return IL_TRIP;
+}
+
+int setup_check(const kb_frame_info *want, const kb_frame_info *got, int dials, char *why,
+                size_t len)
+{
+    /* Values travel as f32 both times: equal means bit for bit, no tolerance. */
+    int map_ok = got->magic == want->magic && got->version == want->version;
+    int safe_ok = got->safe_position == want->safe_position;
+    int stroke_ok = got->stroke_min == want->stroke_min && got->stroke_max == want->stroke_max;
+    int speed_ok = got->velocity_max == want->velocity_max;
+    int cell_ok = got->force_max == want->force_max;
+    int clock_ok = got->rate_hz == want->rate_hz && got->clock_mode == want->clock_mode;
+    int dials_ok = !dials || (got->dial_flexion == want->dial_flexion &&
+                              got->dial_extension == want->dial_extension);
+
+    int ok = map_ok && safe_ok && stroke_ok && speed_ok && cell_ok && clock_ok && dials_ok;
+    why[0] = 0;
+    if (ok)
+        return 1;
+    if (!map_ok)
+        say(why, len, "; ", "map magic 0x%04x version %u, read 0x%04x version %u at connect",
+            got->magic, got->version, want->magic, want->version);
+    if (!safe_ok)
+        say(why, len, "; ", "safe_position %g m, set %g m", got->safe_position, want->safe_position);
+    if (!stroke_ok)
+        say(why, len, "; ", "stroke [%g, %g] m, [%g, %g] m at connect", got->stroke_min,
+            got->stroke_max, want->stroke_min, want->stroke_max);
+    if (!speed_ok)
+        say(why, len, "; ", "velocity_max %g m/s, %g m/s at connect", got->velocity_max,
+            want->velocity_max);
+    if (!cell_ok)
+        say(why, len, "; ", "force_max %g N, %g N at connect", got->force_max, want->force_max);
+    if (!clock_ok)
+        say(why, len, "; ", "rate %g Hz clock %u, %g Hz clock %u at connect", got->rate_hz,
+            got->clock_mode, want->rate_hz, want->clock_mode);
+    if (!dials_ok)
+        say(why, len, "; ", "dials F%u E%u, set F%u E%u", got->dial_flexion, got->dial_extension,
+            want->dial_flexion, want->dial_extension);
+    return 0;
 }

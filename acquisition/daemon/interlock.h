@@ -19,6 +19,8 @@ struct interlock_limits {
     double plausible_min_m, plausible_max_m; /* the stroke with a margin */
     double load_cell_range_n;                /* |force| the load cell can report */
     double rate_max_m_s;                     /* a position rate the actuator can have */
+    unsigned long stuck_samples;             /* identical readings in a row, the command
+                                              * moving, that a live channel cannot give */
 };
 
 /* Which checks apply besides plausibility and the frame's own latch (always). */
@@ -27,7 +29,8 @@ enum {
     IL_POSITION = 1u << 1, /* position within limits.position_min_m/position_max_m */
     IL_TRACKING = 1u << 2, /* tracking error against the commands sent */
     IL_HISTORY = 1u << 3,  /* frame time and position rate against the previous sample */
-    IL_RUN = IL_FORCE | IL_POSITION | IL_TRACKING | IL_HISTORY /* a recorded sample */
+    IL_STUCK = 1u << 4,    /* a channel repeating one reading while the command moves */
+    IL_RUN = IL_FORCE | IL_POSITION | IL_TRACKING | IL_HISTORY | IL_STUCK /* a recorded sample */
 };
 
 struct interlock_in {
@@ -41,6 +44,9 @@ struct interlock_in {
      * the frame time step the host's clock allows since it: [dt_lo, dt_hi] s */
     double prev_time, prev_position;
     double dt_lo, dt_hi;
+    /* IL_STUCK: how many readings in a row, this one included, equal the first of them
+     * bit for bit while the command moved (stuck_streak) */
+    unsigned long stuck_force, stuck_position;
 };
 
 enum interlock_verdict {
@@ -54,4 +60,10 @@ enum interlock_verdict {
  * 5000.0 N"). */
 int interlock_check(const struct interlock_limits *l, const struct interlock_in *in, char *why,
                     size_t len);
+/* The frame's setup (the info block) against what the daemon set and read at connect:
+ * everything it relies on, each a named test, every difference named with both values
+ * ("safe_position 0 m, set 0.003 m; dial_flexion 0, set 90"). dials: compare the dial
+ * registers too (the emulator, whose dials the daemon sets). Returns 1 when equal. */
+int setup_check(const kb_frame_info *want, const kb_frame_info *got, int dials, char *why,
+                size_t len);
 #endif

@@ -303,7 +303,8 @@ static int frame_ready(struct acq *a)
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_DATA;
     }
-    if ((rc = kb_link_set_safe_position(a->link, cfg->safe_position_m)) != KB_OK) {
+    if ((rc = kb_link_set_safe_position(a->link, cfg->safe_position_m)) != KB_OK ||
+        (rc = setup_arm(a)) != KB_OK) {
         kb_err("frame: %s", kb_strerror(rc));
         return kb_exit_code(rc);
     }

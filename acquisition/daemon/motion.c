@@ -35,6 +35,7 @@
 #define RESYNC_S 0.5       /* ... within this long, or SAFE and stop */
 #define SEED_AGREE_M 5e-5  /* the first start: readings this close to each other (noise) */
 #define REST_PERIODS 2.5   /* real time: no command for this many periods, the servo rested */
+#define SETUP_EVERY 16     /* the frame's setup read within every 16th exchange (< 20) */
 
 /* ---- limits ------------------------------------------------------------------------ */
 
@@ -78,6 +79,7 @@ int profile_limits(struct acq *a)
         .plausible_max_m = fmax(l.smax, c->position_max_m) + STROKE_MARGIN_M,
         .load_cell_range_n = fmax(c->load_cell_range_n, c->force_max_n),
         .rate_max_m_s = RATE_FACTOR * vact,
+        .stuck_samples = (unsigned long)c->stuck_samples,
     };
     return KB_OK;
 }
@@ -90,6 +92,8 @@ static int arm_frame(struct acq *a, int flexion, int extension)
     int rc = kb_link_set_safe_position(a->link, a->cfg->safe_position_m);
     if (rc == KB_OK && a->emulator && flexion >= 0)
         rc = kb_link_set_dials(a->link, flexion, extension);
+    if (rc == KB_OK && a->setup_armed)
+        rc = setup_verify(a);
     return rc;
 }
 
@@ -252,6 +256,57 @@ static void track_coherence(struct acq *a, uint16_t control, const kb_frame_meas
         a->coherent = 0; /* under SAFE the frame moves on its own */
 }
 
+/* The setup that came with this answer, if any, against what the daemon set: a frame that
+ * reset its setup (rebooted, or reconfigured by someone else) is named within
+ * SETUP_EVERY exchanges. */
+static void setup_seen(struct acq *a)
+{
+    kb_frame_info got;
+    int st = kb_link_setup(a->link, &got);
+    a->since_setup++;
+    if (!st || !a->setup_armed)
+        return;
+    if (st > 0 && setup_check(&a->want_setup, &got, a->emulator && a->dials_set, a->setup_why,
+                              sizeof a->setup_why)) {
+        a->since_setup = 0;
+        return;
+    }
+    if (st < 0)
+        snprintf(a->setup_why, sizeof a->setup_why, "the info block is no longer a kneebench "
+                 "map (magic 0x%04x, version %u)", got.magic, got.version);
+    if (!a->setup_bad)
+        kb_warn("the frame's setup changed: %s", a->setup_why);
+    a->setup_bad = 1;
+}
+
+/* What the frame's setup must be from now on: as read at connect, with the safe position
+ * the daemon wrote; and from now on the link reads it within the exchanges. */
+int setup_arm(struct acq *a)
+{
+    a->want_setup = a->finfo;
+    a->want_setup.safe_position = kb_reg_f32_round(a->cfg->safe_position_m);
+    a->setup_armed = 1;
+    kb_link_set_setup_every(a->link, SETUP_EVERY);
+    return setup_verify(a);
+}
+
+/* Read the setup now (a run's start) and check it: KB_EINTERLOCK naming both values. */
+int setup_verify(struct acq *a)
+{
+    kb_frame_info got;
+    int rc = kb_link_read_info(a->link, &got);
+    if (rc == KB_EFORMAT)
+        return kb_error(KB_EINTERLOCK, "interlock: the frame's setup: %s", kb_strerror(rc));
+    if (rc != KB_OK)
+        return rc;
+    if (!setup_check(&a->want_setup, &got, a->emulator && a->dials_set, a->setup_why,
+                     sizeof a->setup_why))
+        return kb_error(KB_EINTERLOCK, "interlock: the frame's setup changed: %s", a->setup_why);
+    a->setup_bad = 0;
+    a->since_setup = 0;
+    return KB_OK;
+}
+
 /* One paced sample: send the command, sleep until slot `next`'s deadline, then read the
  * answer, which has been waiting since a fraction of a millisecond after the send. The
  * alternative, blocking for the answer and then sleeping, wakes the thread twice per
@@ -284,6 +339,7 @@ int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t
     if ((rc = kb_link_receive(a->link, m)) != KB_OK)
         return rc;
     a->t_recv = now_mono();
+    setup_seen(a);
     char why[256];
     struct interlock_in in = {.m = m};
     a->last_plausible = interlock_check(&a->il, &in, why, sizeof why) != IL_IMPLAUSIBLE;
@@ -398,6 +454,8 @@ static int move_check(struct acq *a, struct move *mv, const kb_frame_meas *m, in
     struct interlock_in in = {.m = m, .checks = mv->checks};
     if (interlock_check(&a->il, &in, why, sizeof why) != IL_OK)
         return kb_error(KB_EINTERLOCK, "interlock: %s while moving to %.6f m", why, mv->target);
+    if (a->setup_bad && mv->checks)
+        return kb_error(KB_EINTERLOCK, "interlock: the frame's setup changed: %s", a->setup_why);
     if (!a->coherent)
         return kb_error(KB_EINTERLOCK, "interlock: the frame did not follow the move to %.6f m: "
                         "measured %.6f m, echo %.6f m, command sent %.6f m (tracking limit "
@@ -532,6 +590,12 @@ int go_safe(struct acq *a)
     int latched = a->have_last && (a->last.status & KB_ST_INTERLOCK);
     int link_up = a->lost_since == 0;
     status_state(KB_DS_SAFE);
+    /* A frame whose setup changed would take SAFE to its own default: set it again. */
+    if (a->setup_bad && link_up && kb_link_set_safe_position(a->link, a->cfg->safe_position_m) == KB_OK) {
+        a->dials_set = 0;
+        if (setup_verify(a) != KB_OK)
+            kb_err("the frame's setup: %s", kb_strerror(KB_EINTERLOCK));
+    }
     if (!latched && link_up && !atomic_load(&g_stop)) {
         int rc = move_and_hold(a, a->cfg->safe_position_m, 0.0, 0, -1, -1, 0);
         if (rc != KB_OK && rc != KB_EINTERLOCK && rc != KB_EINTR)
