@@ -34,7 +34,7 @@ kneebenchd_SOURCES = acquisition/daemon/kneebenchd.c acquisition/daemon/daemon.h
 	acquisition/daemon/service.c acquisition/daemon/pacing.c acquisition/daemon/writer.c \
 	acquisition/daemon/motion.c acquisition/daemon/interlock.c acquisition/daemon/interlock.h \
 	acquisition/daemon/envelope.c acquisition/daemon/envelope.h \
-	acquisition/daemon/campaign.c \
+	acquisition/daemon/campaign.c acquisition/daemon/plancheck.c \
 	acquisition/kb_link.c acquisition/kb_link.h \
 	acquisition/kb_dstatus.c acquisition/kb_dstatus.h acquisition/kb_ring.h
 kneebenchd_CPPFLAGS = $(AM_CPPFLAGS) -I$(top_srcdir)/acquisition -I$(top_srcdir)/acquisition/daemon
@@ -60,9 +60,9 @@ EXTRA_DIST += acquisition/demo.sh
 EXTRA_DIST += tests/daemon_lib.sh
 KB_TESTS += tests/daemon_lockstep.sh tests/daemon_realtime.sh tests/daemon_crash.sh \
 	tests/daemon_errors.sh tests/daemon_pymodbus.sh tests/daemon_plan_changed.sh \
-	tests/daemon_stop_moves.sh
+	tests/daemon_stop_moves.sh tests/daemon_envelope.sh
 dist_man_MANS += man/kneebenchd.8 man/kneebench-recover.1 man/kneebench-status.1 \
 	man/kneebench-demo.1
 EXTRA_DIST += tests/daemon_lockstep.sh tests/daemon_realtime.sh tests/daemon_crash.sh \
 	tests/daemon_errors.sh tests/daemon_pymodbus.sh tests/daemon_plan_changed.sh \
-	tests/daemon_stop_moves.sh
+	tests/daemon_stop_moves.sh tests/daemon_envelope.sh

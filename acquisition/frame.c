@@ -59,6 +59,7 @@ static void usage(FILE *out)
             "                      received non-finite or outside the stroke (bad_commands)\n"
             "                      or outside the command envelope (envelope_violations)\n"
             "  --envelope-accel A  the envelope's acceleration limit, m/s^2 (default 25)\n"
+            "  --envelope-speed V  the envelope's speed limit, m/s (default: the servo's)\n"
             "  --log-level LEVEL   error, warn, info (default), debug\n"
             "  --generate OUT.h5   record the plan's runs into a campaign file, no network\n"
             "  --plan FILE         the plan (profiles.h5 from 'kneebench profile'); default:\n"
@@ -399,7 +400,7 @@ static int parse_listen(const char *arg, char *addr, size_t alen, int *port)
 int main(int argc, char **argv)
 {
     enum { O_LISTEN = 256, O_CLOCK, O_WORLD, O_CLEAN, O_SEED, O_READY, O_MAXC, O_LOG, O_GEN, O_PLAN,
-           O_COUNTS, O_ENVA };
+           O_COUNTS, O_ENVA, O_ENVV };
     static const struct option opts[] = {
         {"listen", required_argument, 0, O_LISTEN}, {"clock", required_argument, 0, O_CLOCK},
         {"world", required_argument, 0, O_WORLD},   {"clean", no_argument, 0, O_CLEAN},
@@ -408,10 +409,11 @@ int main(int argc, char **argv)
         {"generate", required_argument, 0, O_GEN},  {"plan", required_argument, 0, O_PLAN},
         {"counts", required_argument, 0, O_COUNTS},
         {"envelope-accel", required_argument, 0, O_ENVA},
+        {"envelope-speed", required_argument, 0, O_ENVV},
         {"help", no_argument, 0, 'h'},              {"version", no_argument, 0, 'V'},
         {0, 0, 0, 0}};
     const char *world_path = NULL, *gen_out = NULL, *plan_path = NULL, *counts_path = NULL;
-    double env_accel = 25.0;
+    double env_accel = 25.0, env_speed = 0.0; /* 0: the servo's velocity limit */
     char addr[256] = "127.0.0.1";
     int port = 1502, clock_mode = KB_CLOCK_REALTIME, ready_fd = -1, clean = 0, have_seed = 0;
     int max_clients = MAX_CLIENTS_DEFAULT, c, rc;
@@ -474,13 +476,16 @@ int main(int argc, char **argv)
         case O_GEN: gen_out = optarg; break;
         case O_PLAN: plan_path = optarg; break;
         case O_COUNTS: counts_path = optarg; break;
-        case O_ENVA: {
+        case O_ENVA:
+        case O_ENVV: {
             char *end;
-            env_accel = strtod(optarg, &end);
-            if (*end || !(env_accel > 0) || !isfinite(env_accel)) {
-                kb_err("--envelope-accel '%s': a positive number of m/s^2", optarg);
+            double v = strtod(optarg, &end);
+            if (*end || !(v > 0) || !isfinite(v)) {
+                kb_err("--envelope-%s '%s': a positive number", c == O_ENVA ? "accel" : "speed",
+                       optarg);
                 return KB_EXIT_USAGE;
             }
+            *(c == O_ENVA ? &env_accel : &env_speed) = v;
             break;
         }
         case 'h': usage(stdout); return KB_EXIT_OK;
@@ -538,7 +543,7 @@ int main(int argc, char **argv)
     memset(&s, 0, sizeof s);
     s.clock_mode = clock_mode;
     s.max_clients = max_clients;
-    s.obs.vmax = wp.servo.velocity_max;
+    s.obs.vmax = env_speed > 0 ? env_speed : wp.servo.velocity_max;
     s.obs.amax = env_accel;
     if ((rc = kb_emu_new(&wp, clock_mode, &s.emu))) {
         kb_err("%s", kb_strerror(rc));

@@ -81,62 +81,6 @@ static void live_run_end(const char *status, uint64_t samples, const kb_record_s
     kb_live_run_end(g_live, status, &c);
 }
 
-/* ---- profile check before any motion ------------------------------------------------ */
-
-/* One run's profile inside the limits (a->lim, profile_limits), sampled at the daemon's
- * rate, and inside the command envelope as the daemon will send it: from rest at its
- * first sample (the approach ends there) to rest after its last (the command then
- * holds). The same envelope_check as at the send, so a plan that passes here is never
- * refused there; the message says which limit in the plan's own terms. */
-static int check_run(const struct acq *a, const kb_plan_run *r)
-{
-    const struct limits *l = &a->lim;
-    const double *x = r->position_cmd;
-    struct env_chain c = {0};
-    char why[512];
-    if (fabs(r->rate_hz - a->rate) > 1e-9 * a->rate)
-        return kb_error(KB_ERANGE, "run %s: profile sampled at %.4f Hz, the daemon runs at "
-                        "%.4f Hz", r->id, r->rate_hz, a->rate);
-    for (size_t k = 0; k <= r->n && r->n; k++) {
-        double xk = k < r->n ? x[k] : x[r->n - 1]; /* one more: the hold after the last */
-        if (!c.have && isfinite(xk))
-            envelope_seed(&c, xk);
-        if (envelope_check(&a->env, &c, xk, why, sizeof why)) {
-            envelope_sent(&c, xk);
-            continue;
-        }
-        size_t at = k < r->n ? k : r->n - 1;
-        double v = fabs(xk - c.x1) * a->rate, acc = fabs(xk - 2 * c.x1 + c.x2) * a->rate * a->rate;
-        if (!isfinite(xk) || xk < l->smin || xk > l->smax)
-            return kb_error(KB_ERANGE, "run %s sample %zu: position %.6f m is outside the "
-                            "stroke [%.6f, %.6f] m (%s): refused before any motion",
-                            r->id, at, xk, l->smin, l->smax, l->src_s);
-        if (v > l->vmax)
-            return kb_error(KB_ERANGE, "run %s sample %zu: velocity %.6f m/s is beyond "
-                            "%.6f m/s (%s): refused before any motion", r->id, at, v,
-                            l->vmax, l->src_v);
-        return kb_error(KB_ERANGE, "run %s sample %zu: acceleration %.3f m/s^2 is beyond %.3f "
-                        "m/s^2 (limits.acceleration_max_m_s2%s): refused before any motion",
-                        r->id, at, acc, a->env.a_max,
-                        k == r->n ? "; the plan must end at rest" : k == 1 ? "; the plan must "
-                        "start from rest" : "");
-    }
-    return KB_OK;
-}
-
-/* Every selected run checked before any motion. The runs' samples are read one at a
- * time (kb_plan_read_index): the daemon's memory does not grow with the plan. */
-int check_profiles(struct acq *a)
-{
-    int rc = KB_OK;
-    for (size_t i = 0; rc == KB_OK && i < a->nsel; i++) {
-        if ((rc = kb_plan_load_run(a->plan, a->sel[i])) == KB_OK)
-            rc = check_run(a, &a->plan->runs[a->sel[i]]);
-        kb_plan_unload_run(a->plan, a->sel[i]);
-    }
-    return rc;
-}
-
 int select_runs(struct acq *a, char *const *ids, size_t nids)
 {
     a->sel = calloc(a->plan->nruns ? a->plan->nruns : 1, sizeof *a->sel);
@@ -567,7 +511,8 @@ static int run_prepare(struct acq *a, size_t si, int *prev_f, int *prev_e)
 {
     const kb_plan_run *pr = &a->plan->runs[a->sel[si]];
     int rc;
-    if ((rc = kb_plan_load_run(a->plan, a->sel[si])) != KB_OK || (rc = check_run(a, pr)) != KB_OK)
+    if ((rc = kb_plan_load_run(a->plan, a->sel[si])) != KB_OK || (rc = check_run(a, pr)) != KB_OK ||
+        (rc = check_run_force(a, pr)) != KB_OK)
         return rc;
     if (a->emulator) {
         if ((rc = kb_link_set_dials(a->link, pr->dial_flexion, pr->dial_extension)) != KB_OK)

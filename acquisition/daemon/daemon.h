@@ -7,7 +7,8 @@
  *   motion.c      the link: connect/reconnect, the one send point, moves, safe position
  *   envelope.c    envelope_check(): the one verdict on each command (and its generator)
  *   interlock.c   interlock_check(): the one verdict on each measurement
- *   campaign.c    the profile check, the runs, one mapping from a run's end to the exit
+ *   plancheck.c   every run checked before any motion (stroke, envelope, predicted force)
+ *   campaign.c    the runs, one mapping from a run's end to the exit
  *
  * Threads:
  *   main     the acquisition loop: pacing, one FC 0x17 exchange per sample, interlocks.
@@ -149,9 +150,13 @@ int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator
                   int extension, unsigned checks);
 int go_safe(struct acq *a);
 
+/* ---- plancheck.c ------------------------------------------------------------------- */
+int check_run(const struct acq *a, const kb_plan_run *r);
+int check_run_force(const struct acq *a, const kb_plan_run *r);
+int check_profiles(struct acq *a);
+
 /* ---- campaign.c -------------------------------------------------------------------- */
 int select_runs(struct acq *a, char *const *ids, size_t nids);
-int check_profiles(struct acq *a);
 struct run_summary {
     size_t run;
     char status[16];

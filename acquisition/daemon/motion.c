@@ -61,8 +61,8 @@ int profile_limits(struct acq *a)
     if (c->safe_position_m < l.smin || c->safe_position_m > l.smax)
         return kb_error(KB_ERANGE, "safe position %.6f m is outside the stroke [%.6f, %.6f] m (%s)",
                         c->safe_position_m, l.smin, l.smax, l.src_s);
-    if (c->approach_velocity_m_s > l.vmax)
-        return kb_error(KB_ERANGE, "limits.approach_velocity_m_s %g m/s is above the velocity "
+    if (c->approach_velocity_m_s > l.vmax) /* the config to fix: exit 2 */
+        return kb_error(KB_EINVAL, "limits.approach_velocity_m_s %g m/s is above the velocity "
                         "limit %g m/s (%s)", c->approach_velocity_m_s, l.vmax, l.src_v);
     a->lim = l;
     a->env = (struct envelope){.smin = l.smin, .smax = l.smax, .v_max = l.vmax,
