@@ -85,6 +85,11 @@ int main(void)
     expect_error("frame = { kind = \"emulater\"; };\n", KB_EFORMAT, "bad.conf:1:", "emulater");
     expect_error("rate_hz = 361.4;\nplan = = \"x\";\n", KB_EFORMAT, "bad.conf:2:", "syntax"); /* syntax error */
     expect_error("limits = { position_min_m = 0.05; };\n", KB_ERANGE, "bad.conf", "position_min_m");
+    /* issue 20: every speed against the speed limit, at load */
+    expect_error("limits = { approach_velocity_m_s = 5.0; };\n", KB_ERANGE, "bad.conf",
+                 "approach_velocity_m_s 5 is above velocity_max_m_s 0.5");
+    expect_error("limits = { acceleration_max_m_s2 = 0.0; };\n", KB_ERANGE, "bad.conf:1:",
+                 "acceleration_max_m_s2");
     expect_error("frame = 3;\n", KB_EFORMAT, "bad.conf:1:", "frame must be a group");
     expect_error("runs = [1, 2];\n", KB_EFORMAT, "bad.conf:1:", "runs");
 
