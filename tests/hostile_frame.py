@@ -105,8 +105,10 @@ SCHEDULED = ("nan-force", "nan-position", "absurd-position", "time-backwards", "
 # is beyond --tracking (the daemon's tracking limit: within it, a re-zeroed transducer
 # looks like servo lag). Frozen channels are the checker's to judge from the file (a
 # short freeze is what a live channel can do).
-DATA_FAULTS = ("nan-force", "nan-position", "absurd-position", "time-backwards", "time-stuck",
-               "time-nan", "glitch", "reset-position", "setup-reset")
+DATA_FAULTS = ("nan-force", "nan-position", "absurd-position", "time-nan", "glitch",
+               "reset-position", "setup-reset")
+# (A time that steps back or sticks repeats an earlier sample's time and may repeat its
+# values too, at rest: the checker's strictly increasing time is what judges those.)
 GRACE = 40  # exchanges after a fault before the actuator's speed counts (it stops first)
 
 
@@ -169,6 +171,8 @@ def draw_schedule(seed, k, runs, span):
         count = rnd.choice((1, 1, 2, 3, 5, 20, 400))
         if fault in ("reboot", "setup-reset"):
             count = 1
+        if fault == "late":
+            count = min(count, 20)  # 20 x 0.05 s: a daemon waiting on them is no fault
         cues.append(Cue(fault, in_run=rnd.randint(1, runs), start=rnd.randint(0, span),
                         count=count, code=rnd.choice((6, 10, 11))))
     return cues
@@ -458,10 +462,8 @@ def serve_request(fr, adu):
             regs = fr.read(ra, rn, kind if fault else None)
             if fault and kind == "setup-reset":
                 fr.tainted = fr.run
-            # a re-zero within the tracking limit looks like lag; time-stuck's first reply
-            # still carries the true time (only the ones after it repeat it)
-            detectable = (kind != "reset-position" or abs(fr.pos_offset or 0.0) > a.tracking) and \
-                not (kind == "time-stuck" and cue.made == 1)
+            # a re-zero within the tracking limit looks like lag
+            detectable = kind != "reset-position" or abs(fr.pos_offset or 0.0) > a.tracking
             if (fault and kind in DATA_FAULTS and detectable) or \
                     (fr.tainted is not None and fr.tainted == fr.run):
                 fr.faulted.append((fr.run, fr.run_time + fr.time_offset) + fr.reported)

@@ -112,8 +112,10 @@ struct acq {
     struct env_chain chain; /* the commands the actuator followed (envelope.h) */
     int coherent;         /* the actuator is where the last command put it: a ramp may start */
     int in_run;           /* recording: the run's tracking interlock judges the measurement */
-    int clock_known;      /* a->last.clock is this connection's: a frame clock going back
-                           * is a restart */
+    int clock_known;      /* a->last.clock holds a frame clock: one going back (on this
+                           * connection or the next) is a restart */
+    int frame_restarted;  /* ... seen: no ramp ever again, SAFE (restart_why says how) */
+    char restart_why[128];
     struct interlock_limits il;
     int lockstep, emulator, no_pause, interactive;
     double rate, period_s;

@@ -133,9 +133,9 @@ static int link_retry(struct acq *a, int arm, int flexion, int extension, int *t
                      : kb_link_open(c->frame_address, c->frame_port, c->frame_unit_id,
                                     c->frame_timeout_s, c->register_base, &a->link);
         /* Whatever the frame did while unreachable (held, rebooted to home, was moved by
-         * hand), nothing moves it again before resync() has seen where it is. */
+         * hand), nothing moves it again before resync() has seen where it is. The frame
+         * clock is kept: a frame that restarted answers with a smaller one. */
         a->coherent = 0;
-        a->clock_known = 0;
         if (rc == KB_OK && arm)
             rc = arm_frame(a, flexion, extension);
         if (rc != KB_ELINK) {
@@ -254,6 +254,10 @@ static void track_coherence(struct acq *a, uint16_t control, const kb_frame_meas
                 echo_ok ? "" : " echo far", a->chain.x1, m->position, m->position_cmd);
     if (control & KB_CTL_SAFE || !still)
         a->coherent = 0; /* under SAFE the frame moves on its own */
+    if (restarted && !a->frame_restarted)
+        snprintf(a->restart_why, sizeof a->restart_why, "the frame's clock went from %.6f s to "
+                 "%g s (a restart or a faulty clock)", a->last.clock, m->clock);
+    a->frame_restarted |= restarted; /* for good: its state is unknown, never driven again */
 }
 
 /* The setup that came with this answer, if any, against what the daemon set: a frame that
@@ -372,7 +376,8 @@ static int agrees(const struct acq *a, const kb_frame_meas *m, double first)
 }
 
 /* After a discontinuity (or before the first move): hold (ENABLE clear) until RESYNC_N
- * consecutive answers agree, within RESYNC_S; then the chain restarts at rest from the
+ * consecutive answers agree, within RESYNC_S (never, once the frame has restarted: its
+ * clock went back, across a reconnect too); then the chain restarts at rest from the
  * last command sent (or, the first time, from the agreed reading) and ramps may start.
  * Otherwise KB_EINTERLOCK naming what disagreed: a frame that rebooted to home, a reset
  * position register or an actuator moved by hand is never driven back; an implausible
@@ -391,6 +396,9 @@ int resync(struct acq *a)
         pacer_wait(&p, k, &late);
         if ((rc = exchange_paced(a, &p, k + 1, 0, 0.0, &m)) != KB_OK)
             return rc;
+        if (a->frame_restarted)
+            return kb_error(KB_EINTERLOCK, "interlock: %s: its state is unknown, not driving it",
+                            a->restart_why);
         if (!a->last_plausible) {
             struct interlock_in in = {.m = &m};
             interlock_check(&a->il, &in, why, sizeof why);
