@@ -23,6 +23,8 @@ src_libkneebench_a_SOURCES += src/kb_extended.c src/kb_extended.h
 src_libkneebench_a_SOURCES += src/kb_meta.c src/kb_meta.h
 src_libkneebench_a_SOURCES += src/kb_prov.c src/kb_prov.h
 src_libkneebench_a_SOURCES += src/kb_effects.c src/kb_effects.h
+# names are data, never code: the identifier check and the escaper of each output language
+src_libkneebench_a_SOURCES += src/kb_names.c src/kb_names.h
 # diagnose: the engine in parts (src/diagnose/internal.h says which does what)
 src_libkneebench_a_SOURCES += src/kb_diagnose.h src/diagnose/internal.h \
 	src/diagnose/effects.c src/diagnose/fit.c src/diagnose/search.c \

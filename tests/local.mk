@@ -44,6 +44,11 @@ tests_test_file_SOURCES = tests/test_file.c
 tests_test_file_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_file tests/file_interop.sh
 EXTRA_DIST += tests/file_interop.sh
+check_PROGRAMS += tests/test_names
+tests_test_names_SOURCES = tests/test_names.c
+tests_test_names_LDADD = $(TEST_LDADD)
+KB_TESTS += tests/test_names
+
 check_PROGRAMS += tests/test_regress
 tests_test_regress_SOURCES = tests/test_regress.c
 tests_test_regress_LDADD = $(TEST_LDADD)
