@@ -11,6 +11,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "kb_names.h"
+
 static const char *kb_log_prog = "kneebench";
 static enum kb_log_level kb_log_lvl = KB_LOG_INFO;
 static FILE *kb_log_file;
@@ -106,12 +108,28 @@ int kb_log_reopen(void)
 
 void kb_log_finish(void) { kb_log_open(NULL); }
 
+/* The message is formatted first and goes out escaped for a terminal (kb_esc_term):
+ * run ids, file names and attributes reach it through kb_strerror and the arguments,
+ * and neither an escape sequence nor a newline (a forged log line) may pass. */
 void kb_log(enum kb_log_level level, const char *fmt, ...)
 {
     va_list ap;
     int saved = errno;
+    char msg[2048], esc[4096], *big = NULL, *ebig = NULL;
+    const char *text = msg, *out_text = esc;
     if (level > kb_log_lvl)
         return;
+    va_start(ap, fmt);
+    int n = vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    if (n >= (int)sizeof msg && (big = malloc((size_t)n + 1))) {
+        va_start(ap, fmt);
+        vsnprintf(big, (size_t)n + 1, fmt, ap);
+        va_end(ap);
+        text = big;
+    }
+    if (kb_esc_term(esc, sizeof esc, text) >= sizeof esc && (ebig = kb_esc_dup(kb_esc_term, text)))
+        out_text = ebig;
     pthread_mutex_lock(&kb_log_lock);
     FILE *out = kb_log_file ? kb_log_file : stderr;
     if (kb_log_file) {
@@ -123,12 +141,25 @@ void kb_log(enum kb_log_level level, const char *fmt, ...)
         strftime(ts, sizeof ts, "%Y-%m-%dT%H:%M:%S", &tm);
         fprintf(out, "%s.%03ldZ ", ts, now.tv_nsec / 1000000L);
     }
-    fprintf(out, "%s: %s: ", kb_log_prog, kb_log_names[level]);
-    va_start(ap, fmt);
-    vfprintf(out, fmt, ap);
-    va_end(ap);
-    fputc('\n', out);
+    fprintf(out, "%s: %s: %s\n", kb_log_prog, kb_log_names[level], out_text);
     fflush(out);
     pthread_mutex_unlock(&kb_log_lock);
+    free(big);
+    free(ebig);
     errno = saved;
+}
+
+/* Rotating buffers: a printf may show several escaped strings at once. Per thread, so
+ * the daemon's threads do not share them. */
+#define KB_TTY_SLOTS 8
+#define KB_TTY_LEN 2048
+
+const char *kb_tty(const char *s)
+{
+    static _Thread_local char slot[KB_TTY_SLOTS][KB_TTY_LEN];
+    static _Thread_local unsigned next;
+    char *b = slot[next++ % KB_TTY_SLOTS];
+    if (kb_esc_term(b, KB_TTY_LEN - 4, s) >= KB_TTY_LEN - 4)
+        strcat(b, "...");
+    return b;
 }

@@ -2,7 +2,8 @@
  *
  * Messages go to stderr, or to a log file (the daemon; reopened on SIGHUP), with a
  * level filter. Format: "PROGRAM: LEVEL: message", and a UTC timestamp when logging
- * to a file.
+ * to a file. The message is escaped for a terminal (kb_esc_term): one line, no
+ * control characters, whatever names and attributes it holds.
  */
 #ifndef KB_LOG_H
 #define KB_LOG_H
@@ -33,6 +34,12 @@ const char *kb_open_strerror(int err);
 void kb_log_finish(void);
 
 void kb_log(enum kb_log_level level, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+/* s escaped for a terminal (kb_esc_term, kb_names.h), for printing what came from a
+ * file or the command line to stdout. The text is in one of 8 buffers of this thread
+ * that the following calls reuse in turn: up to 8 may appear in one printf; longer
+ * than about 2 kB it is cut, ending "...". */
+const char *kb_tty(const char *s);
+
 #define kb_err(...) kb_log(KB_LOG_ERROR, __VA_ARGS__)
 #define kb_warn(...) kb_log(KB_LOG_WARN, __VA_ARGS__)
 #define kb_info(...) kb_log(KB_LOG_INFO, __VA_ARGS__)

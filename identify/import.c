@@ -24,6 +24,7 @@
 #include "kb_h5.h"
 #include "kb_log.h"
 #include "kb_meta.h"
+#include "kb_names.h"
 
 static void usage(FILE *out)
 {
@@ -39,7 +40,8 @@ static void usage(FILE *out)
             "  --replace            create FILE anew even if it exists\n"
             "  --ac M --ab M        geometry of a new file [m] (default 0.030, 0.150)\n"
             "run options (apply to the CSV files after them):\n"
-            "  --run ID             run id (default: the CSV's file name without .csv)\n"
+            "  --run ID             run id (default: the CSV's file name without .csv, spaces as _);\n"
+            "                       ids and cadences are A-Z a-z 0-9 . _ -, not first - or .\n"
             "  --dial-flexion N     flexion dial [deg] (default 0)\n"
             "  --dial-extension N   extension dial [deg] (default 0)\n"
             "  --cadence NAME       cadence (default normal: the cadence identify fits on)\n"
@@ -605,8 +607,16 @@ static int import_one(kb_file *f, const char *path, const run_opts *ro)
         if (dot && (!strcmp(dot, ".csv") || !strcmp(dot, ".txt") || !strcmp(dot, ".dat") || !strcmp(dot, ".tsv")))
             *dot = '\0';
         for (char *c = ri->id; *c; c++)
-            if (*c == '/' || *c == ' ')
+            if (*c == ' ')
                 *c = '_';
+        /* O-ring_5bar_a.csv gives a run id; =cmd.csv does not (kneebench-file(5), NAMES) */
+        if ((rc = kb_name_check(KB_NAME_RUN, ri->id))) {
+            kb_error_prefix(rc, "%s: the run id from the file name (give one with --run): ", path);
+            kb_run_free(run);
+            free(d);
+            table_free(&tb);
+            return rc;
+        }
     }
     ri->dial_flexion = ro->df;
     ri->dial_extension = ro->de;
@@ -781,10 +791,10 @@ int main(int argc, char **argv)
                     return KB_EXIT_USAGE;
                 }
                 break;
-            case 3:
-                if (!*optarg || strchr(optarg, '/') || strlen(optarg) >= KB_RUN_ID_MAX) {
-                    kb_err("--run: '%s' is not a run id (non-empty, no '/', < %d characters)", optarg, KB_RUN_ID_MAX);
-                    return KB_EXIT_USAGE;
+            case 3: /* a run id is data: refused as bad data (exit 3), the character named */
+                if ((rc = kb_name_check(KB_NAME_RUN, optarg))) {
+                    kb_err("--run: %s", kb_strerror(rc));
+                    return KB_EXIT_DATA;
                 }
                 snprintf(ro.run, sizeof ro.run, "%s", optarg);
                 break;
@@ -796,9 +806,9 @@ int main(int argc, char **argv)
                 }
                 break;
             case 6:
-                if (!*optarg || strlen(optarg) >= sizeof ro.cadence) {
-                    kb_err("--cadence: '%s' must be 1..%zu characters", optarg, sizeof ro.cadence - 1);
-                    return KB_EXIT_USAGE;
+                if ((rc = kb_name_check(KB_NAME_CADENCE, optarg))) {
+                    kb_err("--cadence: %s", kb_strerror(rc));
+                    return KB_EXIT_DATA;
                 }
                 snprintf(ro.cadence, sizeof ro.cadence, "%s", optarg);
                 break;

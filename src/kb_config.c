@@ -3,6 +3,7 @@
 #include "kb_config.h"
 #include "kb_error.h"
 #include "kb_meta.h"
+#include "kb_names.h"
 #include "kb_regmap.h"
 
 #include <libconfig.h>
@@ -220,7 +221,11 @@ static int kb_cfg_apply(const char *path, config_setting_t *s, const struct kb_c
             if (config_setting_type(e) != CONFIG_TYPE_STRING)
                 return kb_error(KB_EFORMAT, "%s:%d: runs: element %d must be a run id string",
                                 path, line, i + 1);
-            snprintf(c->runs[i], sizeof c->runs[i], "%s", config_setting_get_string(e));
+            const char *id = config_setting_get_string(e);
+            int rc = kb_name_check(KB_NAME_RUN, id);
+            if (rc)
+                return kb_error_prefix(rc, "%s:%d: runs: element %d: ", path, line, i + 1);
+            snprintf(c->runs[i], sizeof c->runs[i], "%s", id);
         }
         c->nruns = (size_t)n;
         return KB_OK;

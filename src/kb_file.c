@@ -4,6 +4,7 @@
 #include "kb_file.h"
 #include "kb_error.h"
 #include "kb_h5.h"
+#include "kb_names.h"
 
 #include <math.h>
 #include <stdarg.h>
@@ -163,8 +164,11 @@ static void kb_file_survey(kb_file *f, kb_file_entry *e)
         H5Eclear2(H5E_DEFAULT);
         return;
     }
-    if (kb_h5_attr_get_string(g, "status", e->status, sizeof e->status, e->name) != KB_OK)
+    /* a status that is not a name is unknown here; reading the run refuses it */
+    if (kb_h5_attr_get_string(g, "status", e->status, sizeof e->status, e->name) != KB_OK ||
+        kb_name_check(KB_NAME_STATUS, e->status) != KB_OK)
         e->status[0] = '\0';
+    kb_error_clear();
     e->has_samples = 0;
     for (size_t k = 0; k < sizeof dsets / sizeof dsets[0]; k++) {
         hid_t ds, space;
@@ -255,6 +259,13 @@ static int kb_file_list_runs(kb_file *f)
     kb_file_forget_runs(f);
     if (H5Literate(f->runs, idx, H5_ITER_INC, NULL, kb_file_collect, f) < 0)
         return kb_h5_fail(KB_EFORMAT, "cannot list the runs in /runs");
+    /* Run ids reach generated code, CSV and terminals: one that is not a name is
+     * refused before anything uses it (kneebench-file(5), NAMES). */
+    for (size_t i = 0; i < f->nall; i++) {
+        int rc = kb_name_check(KB_NAME_RUN, f->all[i].name);
+        if (rc)
+            return kb_error_prefix(rc, "/runs: ");
+    }
     for (size_t i = 0; i < f->nall; i++)
         kb_file_survey(f, &f->all[i]);
     return kb_file_select_runs(f);
@@ -459,6 +470,11 @@ int kb_file_read_run(kb_file *f, const char *id, kb_run **out)
         (rc = kb_h5_attr_get_double(g, "cycle_period_s", &r->info.cycle_period_s, what)) ||
         (rc = kb_h5_attr_get_double(g, "rate_hz", &r->info.rate_hz, what)))
         goto fail;
+    if ((rc = kb_name_check(KB_NAME_CADENCE, r->info.cadence)) ||
+        (rc = kb_name_check(KB_NAME_STATUS, r->info.status))) {
+        kb_error_prefix(rc, "%s: ", what);
+        goto fail;
+    }
     if (!(r->info.rate_hz > 0) || !isfinite(r->info.rate_hz)) {
         rc = kb_error(KB_EFORMAT, "%s: attribute 'rate_hz' must be positive (it is %g)", what, r->info.rate_hz);
         goto fail;
@@ -525,8 +541,12 @@ int kb_file_write_run(kb_file *f, const kb_run *r)
     hid_t g;
     int rc;
 
+    int rc0;
     if (!id[0])
         return kb_error(KB_EINVAL, "run without an id");
+    if ((rc0 = kb_name_check(KB_NAME_RUN, id)) || (rc0 = kb_name_check(KB_NAME_CADENCE, r->info.cadence)) ||
+        (r->info.status[0] && (rc0 = kb_name_check(KB_NAME_STATUS, r->info.status))))
+        return rc0;
     if (H5Lexists(f->runs, id, H5P_DEFAULT) > 0)
         return kb_error(KB_EINVAL, "run %s is already in the file", id);
     g = H5Gcreate2(f->runs, id, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);

@@ -14,6 +14,7 @@
 #include "kb_plan.h"
 #include "kb_error.h"
 #include "kb_h5.h"
+#include "kb_names.h"
 
 #include <hdf5.h>
 #include <math.h>
@@ -151,8 +152,11 @@ static int check_plan(const kb_plan *p)
                         KB_PLAN_MAX_RUNS);
     for (size_t i = 0; i < p->nruns; i++) {
         const kb_plan_run *r = &p->runs[i];
-        if (!r->id[0] || strchr(r->id, '/'))
-            return kb_error(KB_EINVAL, "plan: run %zu has no valid id ('%s')", i, r->id);
+        int rc2 = kb_name_check(KB_NAME_RUN, r->id);
+        if (!rc2)
+            rc2 = kb_name_check(KB_NAME_CADENCE, r->cadence);
+        if (rc2)
+            return kb_error_prefix(rc2, "plan: run %zu: ", i);
         if (r->n && (!r->time || !r->position_cmd || !r->phase || !r->cycle))
             return kb_error(KB_EINVAL, "plan: run %s has missing arrays", r->id);
         for (size_t j = 0; j < i; j++)
@@ -433,6 +437,8 @@ static int read_run(const reader *rd, hid_t runs, const char *id, kb_plan_run *r
         rc = get_num(rd, g, where, "dial_extension", H5T_NATIVE_INT, &r->dial_extension);
     if (!rc)
         rc = get_string(rd, g, where, "cadence", r->cadence, sizeof r->cadence, 0);
+    if (!rc && (rc = kb_name_check(KB_NAME_CADENCE, r->cadence)))
+        kb_error_prefix(rc, "%s: run %s: ", rd->path, id);
     if (!rc)
         rc = get_num(rd, g, where, "cycle_period_s", H5T_NATIVE_DOUBLE, &r->cycle_period_s);
     if (!rc)
@@ -553,13 +559,13 @@ static int read_all(reader *rd, kb_plan **out, int samples)
         get_num(rd, plan, "/plan", "stance_to_pct", H5T_NATIVE_DOUBLE, &p->stance_to_pct);
 
     for (size_t i = 0; i < n && !rc; i++) {
-        /* An id is one link name in /runs, as kb_plan_write requires: with a '/' it is an
+        /* An id is a name (kb_names.h), as kb_plan_write requires: with a '/' it is an
          * HDF5 path ("/runs/X", "X/") that finds a run under another name, so the
          * duplicate check below misses it and the daemon would record the run under a
-         * name kb_plan_write and kb_file refuse (fuzz_h5plan's round trip found it). */
-        if (strchr(ids[i], '/')) {
-            rc = kb_error(KB_EFORMAT, "%s: /plan/run_order entry %zu ('%s') is not a run name", rd->path, i,
-                          ids[i]);
+         * name kb_plan_write and kb_file refuse (fuzz_h5plan's round trip found it); and
+         * it goes into the campaign file, the log and the status answer. */
+        if ((rc = kb_name_check(KB_NAME_RUN, ids[i]))) {
+            kb_error_prefix(rc, "%s: /plan/run_order entry %zu: ", rd->path, i);
             break;
         }
         for (size_t j = 0; j < i; j++)
