@@ -1,7 +1,8 @@
 /* kneebench-info — what a campaign file holds (kneebench-info(1)): its format, the
  * specimen and test metadata, the runs with their acquisition quality, and the models
  * and diagnoses with their provenance, saying when one no longer matches the data it
- * was computed from. */
+ * was computed from. What the file holds as text is shown escaped for the terminal
+ * (kb_tty): another tool's attribute may carry escape sequences. */
 #include <getopt.h>
 #include <hdf5.h>
 #include <stdio.h>
@@ -52,7 +53,7 @@ static void print_meta(const kb_meta *m, const char *indent)
             if (!any++)
                 printf("%s%s\n", indent, s ? "Test" : "Specimen");
             const kb_meta_known *k = kb_meta_known_find(kb_meta_key(m, i));
-            printf("%s  %-22s %s%s%s\n", indent, kb_meta_key(m, i), kb_meta_value(m, i),
+            printf("%s  %-22s %s%s%s\n", indent, kb_tty(kb_meta_key(m, i)), kb_tty(kb_meta_value(m, i)),
                    k && *k->unit ? " " : "", k && *k->unit ? k->unit : "");
         }
     }
@@ -74,12 +75,13 @@ static int print_runs(kb_file *f)
         snprintf(late, sizeof late, q.late >= 0 ? "%lld" : "-", q.late);
         snprintf(missed, sizeof missed, q.missed >= 0 ? "%lld" : "-", q.missed);
         snprintf(gaps, sizeof gaps, q.gaps >= 0 ? "%lld" : "-", q.gaps);
-        printf("  %-22s %-9s %-8s %8zu %7.2f s %8.6g %-10s %6s %6s %5s %9zu\n", q.info.id, dials, q.info.cadence,
-               q.n, q.duration_s, q.info.rate_hz, q.info.status, late, missed, gaps, q.flag_interlock);
+        printf("  %-22s %-9s %-8s %8zu %7.2f s %8.6g %-10s %6s %6s %5s %9zu\n", kb_tty(q.info.id), dials,
+               kb_tty(q.info.cadence), q.n, q.duration_s, q.info.rate_hz, kb_tty(q.info.status), late, missed, gaps,
+               q.flag_interlock);
         if (q.stop_reason[0])
-            printf("    stopped: %s\n", q.stop_reason);
+            printf("    stopped: %s\n", kb_tty(q.stop_reason));
         if (q.imported_columns[0])
-            printf("    imported: %s\n", q.imported_columns);
+            printf("    imported: %s\n", kb_tty(q.imported_columns));
         if (kb_meta_count(q.meta))
             print_meta(q.meta, "    ");
         kb_run_quality_clear(&q);
@@ -90,7 +92,7 @@ static int print_runs(kb_file *f)
 /* One result's provenance; returns 1 when its data changed. */
 static int print_result(const kb_result *r)
 {
-    printf("  %s%s%s%s\n", r->path, r->kind[0] ? " (" : "", r->kind, r->kind[0] ? ")" : "");
+    printf("  %s%s%s%s\n", kb_tty(r->path), r->kind[0] ? " (" : "", kb_tty(r->kind), r->kind[0] ? ")" : "");
     if (!r->has_prov) {
         printf("    provenance  none (saved before format version 2): cannot say which data it came from\n");
         return 0;
@@ -100,18 +102,18 @@ static int print_result(const kb_result *r)
     for (const char *c = p->data_runs; *c; c++)
         nr += *c == ',';
     if (r->same)
-        printf("    data        %zu run(s), sha256 %s: matches the data in the file\n", nr, p->data_sha256);
+        printf("    data        %zu run(s), sha256 %s: matches the data in the file\n", nr, kb_tty(p->data_sha256));
     else
-        printf("    DATA CHANGED  %s\n", r->why);
-    printf("    created     %s\n", p->created);
-    printf("    software    %s, commit %s\n", p->software, p->git_commit);
-    printf("    command     %s\n", p->command_line);
+        printf("    DATA CHANGED  %s\n", kb_tty(r->why));
+    printf("    created     %s\n", kb_tty(p->created));
+    printf("    software    %s, commit %s\n", kb_tty(p->software), kb_tty(p->git_commit));
+    printf("    command     %s\n", kb_tty(p->command_line));
     if (p->has_switches)
         printf("    switches    v0 %.6g m/s, x0 %.6g m, x_hy %.6g m, k_set %.6g /s, k_reset %.6g /s%s%s\n", p->sw.v0,
                p->sw.x0, p->sw.x_hy, p->sw.k_set, p->sw.k_reset, p->switch_preset[0] ? ", preset " : "",
-               p->switch_preset);
+               kb_tty(p->switch_preset));
     if (p->velocity_method[0])
-        printf("    velocity    %s\n", p->velocity_method);
+        printf("    velocity    %s\n", kb_tty(p->velocity_method));
     return !r->same;
 }
 
@@ -163,7 +165,8 @@ int main(int argc, char **argv)
     root_str(fid, "created", created, sizeof created);
     root_str(fid, "software", software, sizeof software);
     kb_file_geometry(f, &g);
-    printf("file       %s\nformat     kneebench, version %s, created %s by %s\n", path, ver, created, software);
+    printf("file       %s\nformat     kneebench, version %s, created %s by %s\n", kb_tty(path), kb_tty(ver),
+           kb_tty(created), kb_tty(software));
     printf("geometry   ac %.6g mm, ab %.6g mm\n", g.ac * 1e3, g.ab * 1e3);
     if ((rc = kb_meta_read(kb_file_hid(f), &m)) == KB_OK) {
         printf("\n");

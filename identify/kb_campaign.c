@@ -2,6 +2,7 @@
 #include "kb_campaign.h"
 #include "kb_error.h"
 #include "kb_h5.h"
+#include "kb_names.h"
 
 #include <hdf5.h>
 #include <stdio.h>
@@ -116,7 +117,11 @@ int kb_results_list(kb_file *f, const char *group, kb_result **out, size_t *n)
         free(nm.v);
         return kb_error(KB_EFORMAT, "/%s: cannot list its groups", group);
     }
-    kb_result *res = calloc(nm.n ? nm.n : 1, sizeof *res);
+    /* a result's name is shown and exported (the C comment of an export): a name */
+    for (size_t i = 0; i < nm.n && rc == KB_OK; i++)
+        if ((rc = kb_name_check(KB_NAME_GROUP, nm.v[i])))
+            kb_error_prefix(rc, "/%s: ", group);
+    kb_result *res = rc ? NULL : calloc(nm.n ? nm.n : 1, sizeof *res);
     for (size_t i = 0; res && i < nm.n && rc == KB_OK; i++) {
         kb_result *r = &res[i];
         snprintf(r->path, sizeof r->path, "/%s/%s", group, nm.v[i]);
@@ -132,6 +137,8 @@ int kb_results_list(kb_file *f, const char *group, kb_result **out, size_t *n)
     }
     H5Gclose(g);
     free(nm.v);
+    if (rc && !res)
+        return rc;
     if (!res)
         return kb_error(KB_ENOMEM, "out of memory");
     if (rc) {

@@ -35,6 +35,7 @@
 #include "kb_file.h"
 #include "kb_log.h"
 #include "kb_meta.h"
+#include "kb_names.h"
 #include "kb_plot.h"
 #include "kb_prov.h"
 #include "kb_thesis.h"
@@ -135,17 +136,15 @@ static int copy_file(const char *from, const char *to)
 
 /* ---- HTML output helpers ---- */
 
+/* Text and attribute values alike, through the one XML escaper (kb_names.h): & < > " '
+ * as entities, control characters and bidi overrides shown as \xNN. */
 static void esc(FILE *h, const char *s)
 {
-    for (; s && *s; s++) {
-        switch (*s) {
-        case '<': fputs("&lt;", h); break;
-        case '>': fputs("&gt;", h); break;
-        case '&': fputs("&amp;", h); break;
-        case '"': fputs("&quot;", h); break;
-        default: fputc(*s, h);
-        }
-    }
+    char buf[1024], *big = NULL;
+    if (kb_esc_xml_attr(buf, sizeof buf, s) >= sizeof buf)
+        big = kb_esc_dup(kb_esc_xml_attr, s);
+    fputs(big ? big : buf, h);
+    free(big);
 }
 
 /* A table cell with a number: shown with fmt, its full value and its key in data
@@ -474,8 +473,11 @@ static void table_coef(report *r, const json_t *model, int tno)
                   "</h3>\n<table id=\"table%d\"><tr><th>setting</th>",
             tno, kind, tno);
     static const char *const fmt[3] = {"%.0f", "%.0f", "%.1f"};
-    for (size_t p = 0; p < np; p++)
-        fprintf(r->h, "<th colspan=\"3\">%s</th>", json_string_value(json_array_get(phases, p)));
+    for (size_t p = 0; p < np; p++) {
+        fputs("<th colspan=\"3\">", r->h);
+        esc(r->h, json_string_value(json_array_get(phases, p)));
+        fputs("</th>", r->h);
+    }
     fputs("</tr>\n<tr><th></th>", r->h);
     for (size_t p = 0; p < np; p++)
         fputs("<th>c</th><th>k</th><th>f</th>", r->h);

@@ -2,6 +2,7 @@
 #include "kb_prov.h"
 #include "kb_error.h"
 #include "kb_h5.h"
+#include "kb_names.h"
 
 #include <math.h>
 #include <stddef.h>
@@ -265,6 +266,9 @@ int kb_prov_read(kb_file *f, const char *path, kb_prov *p, int *present)
         p->has_switches = kb_h5_attr_exists(g, kb_prov_dbls[0].name) > 0;
         for (size_t i = 0; i < KB_NDBL && rc == KB_OK && p->has_switches; i++)
             rc = kb_h5_attr_get_double(g, kb_prov_dbls[i].name, (double *)((char *)&p->sw + kb_prov_dbls[i].off), path);
+        /* the runs are names, read back like input; the rest is free text */
+        if (rc == KB_OK && (rc = kb_name_check_list(KB_NAME_RUN, p->data_runs)))
+            kb_error_prefix(rc, "%s: provenance_data_runs: ", path);
     }
     H5Oclose(g);
     return rc;
