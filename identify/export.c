@@ -21,6 +21,7 @@
 #include "kb_identify.h"
 #include "kb_log.h"
 #include "kb_model.h"
+#include "kb_names.h"
 #include "kb_prov.h"
 
 static void usage(FILE *out)
@@ -100,12 +101,18 @@ static int parse_args(int argc, char **argv, opts *o)
         {"refit", no_argument, 0, 'R'},
         {"help", no_argument, 0, 'h'},             {"version", no_argument, 0, 'V'},
         {0, 0, 0, 0}};
-    int opt;
+    int opt, rc;
     kb_export_spec *s = &o->spec;
     while ((opt = getopt_long(argc, argv, "qh", lo, NULL)) != -1) {
         switch (opt) {
         case 'm': o->model = optarg; break;
-        case 'g': o->group = optarg; break;
+        case 'g':
+            if ((rc = kb_name_check(KB_NAME_GROUP, optarg))) {
+                kb_err("--group: %s", kb_strerror(rc));
+                return KB_EXIT_DATA;
+            }
+            o->group = optarg;
+            break;
         case 'd': o->dial = optarg; break;
         case 't': o->target = optarg; break;
         case 'o': o->out = optarg; break;
@@ -180,10 +187,10 @@ static int parse_args(int argc, char **argv, opts *o)
         kb_err("--refit refits with widened switch constants: give --smooth FACTOR > 1 too");
         return KB_EXIT_USAGE;
     }
-    int rc = kb_export_spec_check(s);
+    rc = kb_export_spec_check(s);
     if (rc && rc != KB_ENUMERIC) {
         kb_err("%s", kb_strerror(rc));
-        return KB_EXIT_USAGE;
+        return rc == KB_EFORMAT ? KB_EXIT_DATA : KB_EXIT_USAGE; /* a name refused: bad data */
     }
     return 0;
 }
@@ -227,6 +234,9 @@ static int model_attrs(kb_file *f, const char *group, const char *setting, kb_id
     io->fit_cycle = rc ? 2 : (int)fc;
     if (!rc && (sg = H5Gopen2(g, setting, H5P_DEFAULT)) >= 0) {
         rc = kb_h5_attr_get_string(sg, "fit_runs", s->fit_runs, sizeof s->fit_runs, what);
+        /* run ids, read back like input: they go into every generated file's comment */
+        if (!rc && (rc = kb_name_check_list(KB_NAME_RUN, s->fit_runs)))
+            kb_error_prefix(rc, "%s/%s: attribute 'fit_runs': ", path, setting);
         H5Gclose(sg);
     }
     H5Gclose(g);
@@ -422,21 +432,33 @@ static int smoothing_report(const campaign *c, const double *coef_saved, const k
     return rc;
 }
 
+/* The reference's first line, one "#" cell whatever the file and group are called
+ * (kb_esc_csv_comment): "# kneebench's own prediction, /models/4phase/F000E000 of c.h5". */
+static void csv_comment(FILE *fp, const char *where, const kb_export_spec *s)
+{
+    char *g = kb_esc_dup(kb_esc_csv_comment, s->model_group), *src = kb_esc_dup(kb_esc_csv_comment, s->source);
+    fprintf(fp, "# kneebench's own prediction: %s%s%s/%s of %s\n", where, g ? g : "?", s->extended ? "/extended" : "",
+            s->setting, src ? src : "?");
+    free(g);
+    free(src);
+}
+
 static int write_reference(const char *path, const campaign *c, const kb_export_spec *s)
 {
     FILE *fp = fopen(path, "w");
     int rc = KB_OK;
     if (!fp)
         return kb_error(KB_EIO, "%s: cannot write: %s", path, strerror(errno));
-    fprintf(fp, "# kneebench's own prediction, /models/%s/%s of %s\n"
-                "run,i,time_s,position_m,velocity_m_per_s,theta_rad,thetadot_rad_per_s,latch,force_N,moment_Nm\n",
-            s->model_group, s->setting, s->source);
+    csv_comment(fp, "/models/", s);
+    fprintf(fp, "run,i,time_s,position_m,velocity_m_per_s,theta_rad,thetadot_rad_per_s,latch,force_N,moment_Nm\n");
     for (size_t k = 0; k < c->n && !rc; k++) {
         const kb_prep_run *p = c->run[k];
         pred a = {0};
+        char id[4 * KB_RUN_ID_MAX];
+        kb_esc_csv(id, sizeof id, p->info.id);
         if (!(rc = pred_alloc(&a, p->n)) && !(rc = predict(s->kind, &s->sw_fit, &s->geom, s->coef, p, a.L, a.F, a.M, a.th)))
             for (size_t i = 0; i < p->n; i++)
-                fprintf(fp, "%s,%zu,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", p->info.id, i, p->t[i], p->x[i],
+                fprintf(fp, "%s,%zu,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", id, i, p->t[i], p->x[i],
                         p->v[i], a.th[i], p->v[i] / kb_geometry_dx_dtheta(&s->geom, a.th[i]), a.L[i], a.F[i], a.M[i]);
         pred_free(&a);
     }
@@ -477,8 +499,8 @@ static void print_smoothing(const kb_export_spec *s)
            "RMSE saved/exp");
     for (size_t i = 0; i < s->nsmooth; i++) {
         const kb_export_smooth_row *r = &s->smooth_rows[i];
-        printf("  %-18s %5zu %8.3fNm %8.3fNm %8.3fNm %8.2fN %8.2fN %6.1f/%6.1fN  (%.1f %% of RMS M)\n", r->run, r->n,
-               r->rms_dM, r->max_dM, r->rms_M, r->rms_dF, r->max_dF, r->rmse_fit, r->rmse_export,
+        printf("  %-18s %5zu %8.3fNm %8.3fNm %8.3fNm %8.2fN %8.2fN %6.1f/%6.1fN  (%.1f %% of RMS M)\n", kb_tty(r->run),
+               r->n, r->rms_dM, r->max_dM, r->rms_M, r->rms_dF, r->max_dF, r->rmse_fit, r->rmse_export,
                r->rms_M > 0 ? 100 * r->rms_dM / r->rms_M : 0.0);
     }
 }
@@ -491,7 +513,7 @@ static void print_effects(const kb_export_spec *s)
             printf(" %s", kb_effect_name((kb_effect)e));
     printf("\n");
     if (s->left_out[0])
-        printf("left out: %s\n", s->left_out);
+        printf("left out: %s\n", kb_tty(s->left_out));
 }
 
 /* The saved model's provenance (kb_prov.h) copied into the sidecar, and whether the
@@ -592,14 +614,15 @@ static int write_reference_ext(const char *path, const campaign *c, const kb_ext
     int rc = KB_OK;
     if (!fp)
         return kb_error(KB_EIO, "%s: cannot write: %s", path, strerror(errno));
-    fprintf(fp, "# kneebench's own prediction, /diagnoses/%s/extended/%s of %s\n"
-                "run,i,time_s,position_m,velocity_m_per_s,acceleration_m_per_s2,theta_rad,thetadot_rad_per_s,latch,"
-                "dahl_w,lagged_force_N,force_N,moment_Nm\n",
-            s->model_group, s->setting, s->source);
+    csv_comment(fp, "/diagnoses/", s);
+    fprintf(fp, "run,i,time_s,position_m,velocity_m_per_s,acceleration_m_per_s2,theta_rad,thetadot_rad_per_s,latch,"
+                "dahl_w,lagged_force_N,force_N,moment_Nm\n");
     for (size_t k = 0; k < c->n && !rc; k++) {
         const kb_prep_run *p = c->run[k];
         double *v[4]; /* force, latch, Dahl state, lagged force */
+        char id[4 * KB_RUN_ID_MAX];
         int ok = 1;
+        kb_esc_csv(id, sizeof id, p->info.id);
         for (int j = 0; j < 4; j++)
             ok &= (v[j] = malloc(sizeof(double) * p->n)) != NULL;
         rc = ok ? kb_ext_predict(m, s->coef, KB_EXT_KNEE, p->n, 0, p->t, p->x, p->v, NULL, p->a, v[0], v[1], v[2], v[3])
@@ -609,7 +632,7 @@ static int write_reference_ext(const char *path, const campaign *c, const kb_ext
             if ((rc = kb_geometry_theta(&s->geom, p->x[i], &th)))
                 kb_error_prefix(rc, "run %s, sample %zu: ", p->info.id, i);
             else
-                fprintf(fp, "%s,%zu,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", p->info.id, i,
+                fprintf(fp, "%s,%zu,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", id, i,
                         p->t[i], p->x[i], p->v[i], p->a[i], th, p->v[i] / kb_geometry_dx_dtheta(&s->geom, th), v[1][i],
                         v[2][i], v[3][i], v[0][i], kb_geometry_moment(&s->geom, th, v[0][i]));
         }
@@ -641,12 +664,12 @@ static int load_saved(kb_file *f, opts *o, kb_saved_model *sm, kb_identify_opts 
 static void print_summary(const opts *o, const kb_export_file *files, size_t nfiles)
 {
     const kb_export_spec *s = &o->spec;
-    printf("exported %s/%s/%s (%s%s) of %s as %s into %s:", s->extended ? "/diagnoses" : "/models", o->group,
-           s->extended ? "extended" : s->setting, s->extended ? "extended " : "", kb_model_name(s->kind), s->source,
-           o->target, o->out);
+    printf("exported %s/%s/%s (%s%s) of %s as %s into %s:", s->extended ? "/diagnoses" : "/models", kb_tty(o->group),
+           s->extended ? "extended" : s->setting, s->extended ? "extended " : "", kb_model_name(s->kind),
+           kb_tty(s->source), kb_tty(o->target), kb_tty(o->out));
     for (size_t i = 0; i < nfiles; i++)
-        printf(" %s", files[i].name);
-    printf("\nrun data sha256 %s (%s)\n", s->sha256, s->runs);
+        printf(" %s", kb_tty(files[i].name));
+    printf("\nrun data sha256 %s (%s)\n", s->sha256, kb_tty(s->runs));
     printf("valid range: knee flexion %.2f .. %.2f deg, rate %.1f .. %.1f deg/s\n", s->theta_min * 180 / M_PI,
            s->theta_max * 180 / M_PI, s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI);
     if (s->extended)

@@ -18,6 +18,7 @@
 #include "kb_identify.h"
 #include "kb_log.h"
 #include "kb_model.h"
+#include "kb_names.h"
 #include "kb_plot.h"
 #include "kb_profile.h"
 #include "kb_regmap.h"
@@ -255,8 +256,8 @@ int main(int argc, char **argv)
     size_t i0 = n - per;
     printf("Knee moment from the cylinder force, M = -F dbc/dalpha (thesis Eq. 5.6); geometry ac %.4g m, ab %.4g m\n",
            g.ac, g.ab);
-    printf("Trajectory: %s%s, period %.4g s, cycle %d of %d at %.4g Hz\n", angles, modified ? " (modified, SPEC §3)" : "",
-           period, cycles, cycles, rate);
+    printf("Trajectory: %s%s, period %.4g s, cycle %d of %d at %.4g Hz\n", kb_tty(angles),
+           modified ? " (modified, SPEC §3)" : "", period, cycles, cycles, rate);
     for (int k = 0; k < nm; k++) {
         double mn = INFINITY, mx = -INFINITY, ss = 0;
         for (size_t i = i0; i < n; i++) {
@@ -304,8 +305,12 @@ int main(int argc, char **argv)
             kb_err("%s: cannot write: %s", csv, strerror(errno));
             return KB_EXIT_FAIL;
         }
-        fprintf(fp, "# kneebench moment: %s, trajectory %s\ntime_s,cycle_pct,knee_deg,position_m,velocity_m_per_s", path,
-                angles);
+        /* the comment line stays one "#" cell whatever the paths hold (kb_esc_csv_comment) */
+        char *ep = kb_esc_dup(kb_esc_csv_comment, path), *ea = kb_esc_dup(kb_esc_csv_comment, angles);
+        fprintf(fp, "# kneebench moment: %s; trajectory %s\ntime_s,cycle_pct,knee_deg,position_m,velocity_m_per_s",
+                ep ? ep : "?", ea ? ea : "?");
+        free(ep);
+        free(ea);
         for (int k = 0; k < nm; k++)
             fprintf(fp, ",force_%s_N,moment_%s_Nm", mname[k], mname[k]);
         fprintf(fp, "\n");

@@ -76,8 +76,6 @@ int kb_name_check(kb_name_kind kind, const char *name)
     /* the name as the message shows it: escaped for a terminal, cut if long */
     if (kb_esc_term(shown, sizeof shown - 4, name) >= sizeof shown - 4)
         strcat(shown, "...");
-    if (n > max)
-        return kb_error(KB_EFORMAT, "%s '%s': %zu bytes, longer than the %zu a %s may have", what, shown, n, max, what);
     for (size_t i = 0; i < n; i++) {
         const unsigned char *c = (const unsigned char *)name + i;
         if (kb_name_char_ok(*c) && !(i == 0 && (*c == '-' || *c == '.')))
@@ -86,6 +84,8 @@ int kb_name_check(kb_name_kind kind, const char *name)
         return kb_error(KB_EFORMAT, "%s '%s': character %s at position %zu is not allowed (%s)", what, shown, ch, i + 1,
                         rule);
     }
+    if (n > max) /* after the characters: a long attack is better told by its first bad one */
+        return kb_error(KB_EFORMAT, "%s '%s': %zu bytes, longer than the %zu a %s may have", what, shown, n, max, what);
     return KB_OK;
 }
 

@@ -1,14 +1,15 @@
 /* kb_export (kb_export.h): the model's expression graph against kb_model.c and
  * kb_geometry.c (an independent implementation of SPEC §4 and Eq. 5.6), its Jacobian
  * against central differences, and the rendering contract: the targets it makes, the
- * stateful refusal, the checks of the spec, determinism. Table-driven: one row per
- * model and angle map. */
+ * stateful refusal, the checks of the spec, determinism, and that names never change
+ * the code (test_hostile_names). Table-driven: one row per model and angle map. */
 #include "kb_error.h"
 #include "kb_export.h"
 #include "kb_geometry.h"
 #include "kb_model.h"
 #include "kb_test.h"
 
+#include <stdio.h>
 #include <string.h>
 
 /* Thesis Table 2 F090E090-like coefficients (per phase c, k, f). */
@@ -25,6 +26,78 @@ static double reference_moment(const kb_export_spec *s, double th, double thd, d
     for (int p = 0; p < kb_model_nphases(s->kind); p++)
         F += w[p] * (s->coef[3 * p] * v + s->coef[3 * p + 1] * x + s->coef[3 * p + 2]);
     return s->angle_sign * kb_geometry_moment(&s->geom, th, F);
+}
+
+/* text without its comments (C: block and line; XML: <!-- -->) and with every string
+ * literal emptied: what a compiler or a parser sees of a file. */
+static void code_only(const char *t, int xml, char *out, size_t len)
+{
+    size_t k = 0;
+    for (const char *p = t; *p && k + 3 < len;) {
+        const char *end;
+        if (xml && !strncmp(p, "<!--", 4)) {
+            end = strstr(p + 4, "-->");
+            p = end ? end + 3 : p + strlen(p);
+        } else if (!xml && !strncmp(p, "/*", 2)) {
+            end = strstr(p + 2, "*/");
+            p = end ? end + 2 : p + strlen(p);
+        } else if (!xml && !strncmp(p, "//", 2)) {
+            p += strcspn(p, "\n");
+        } else if (!xml && *p == '"') {
+            for (p++; *p && *p != '"'; p++)
+                if (*p == '\\' && p[1])
+                    p++;
+            p += *p == '"';
+            out[k++] = '"', out[k++] = '"';
+        } else
+            out[k++] = *p++;
+    }
+    out[k] = '\0';
+}
+
+/* Names are data, never code (issue 20): a campaign file name and a fit_runs list that
+ * close the C comment around an injected constructor, close the XML comment around an
+ * added actuator, and carry escape sequences change nothing but the comments: each
+ * rendered file, without its comments and string literals, is the same as with clean
+ * names, and every XML comment is still one comment. */
+static void test_hostile_names(void)
+{
+    static const char pwn[] = "c.h5 */\n#ifndef PWN\n#define PWN\n__attribute__((constructor)) static void pwn(void) "
+                              "{ __builtin_printf(\"PWNED\\n\"); }\n#endif\n/* --> <general name=\"evil\"/> <!-- "
+                              "\x1b[2J\x1b]0;title\x07 *";
+    static const kb_export_target targets[] = {KB_EXPORT_MUJOCO, KB_EXPORT_MEX, KB_EXPORT_OPENSIM, KB_EXPORT_C_COMPLEX};
+    static char a[1 << 17], b[1 << 17];
+    for (size_t t = 0; t < sizeof targets / sizeof targets[0]; t++) {
+        kb_export_spec clean, evil;
+        kb_export_file *f = NULL, *g = NULL;
+        size_t n = 0, m = 0;
+        kb_export_spec_init(&clean);
+        memcpy(clean.coef, coef4, sizeof coef4);
+        clean.latch_fixed = targets[t] == KB_EXPORT_OPENSIM;
+        snprintf(clean.source, sizeof clean.source, "c.h5");
+        snprintf(clean.fit_runs, sizeof clean.fit_runs, "F000E000_normal");
+        evil = clean;
+        snprintf(evil.source, sizeof evil.source, "%s", pwn);
+        snprintf(evil.fit_runs, sizeof evil.fit_runs, "%s", pwn);
+        KB_CHECK(kb_export_render(&clean, targets[t], &f, &n) == KB_OK &&
+                     kb_export_render(&evil, targets[t], &g, &m) == KB_OK && n == m,
+                 "target %zu rendered with both names (%s)", t, kb_strerror(KB_EINVAL));
+        for (size_t i = 0; i < n && i < m; i++) {
+            int xml = strstr(f[i].name, ".xml") != NULL, json = strstr(f[i].name, ".json") != NULL;
+            if (json)
+                continue; /* jansson escapes JSON */
+            code_only(f[i].text, xml, a, sizeof a);
+            code_only(g[i].text, xml, b, sizeof b);
+            KB_CHECK(!strcmp(a, b), "%s: the same code whatever the names", g[i].name);
+            KB_CHECK(!strstr(g[i].text, "\x1b") && !strstr(g[i].text, "\x07"), "%s: no raw control byte", g[i].name);
+            for (const char *c = xml ? strstr(g[i].text, "<!--") : NULL; c; c = strstr(c + 1, "<!--")) {
+                const char *e = strstr(c + 4, "-->"), *dd = strstr(c + 4, "--");
+                KB_CHECK(e && dd == e, "%s: an XML comment holds \"--\" before its end", g[i].name);
+            }
+        }
+        kb_export_files_free(f, n);
+        kb_export_files_free(g, m);
+    }
 }
 
 /* An extended model (kb_extended.h) from the 4-phase coefficients: stateless effects
@@ -167,6 +240,7 @@ int main(void)
         KB_CHECK(kb_export_spec_check(&b) == KB_EINVAL, "%s refused", bad[i].what);
     }
     test_extended();
+    test_hostile_names();
     kb_export_target t;
     KB_CHECK(kb_export_target_parse("mujoco", &t) == KB_OK && t == KB_EXPORT_MUJOCO, "target names");
     KB_CHECK(kb_export_target_parse("simulink", &t) == KB_EINVAL, "unknown target refused");
