@@ -73,3 +73,6 @@ check_PROGRAMS += tests/test_meta
 tests_test_meta_SOURCES = tests/test_meta.c
 tests_test_meta_LDADD = $(KB_LIBS)
 KB_TESTS += tests/test_meta
+# names are data, never code (issue 20, item 7): hostile names and attributes end to end
+KB_TESTS += tests/names_hostile.sh
+EXTRA_DIST += tests/names_hostile.sh
