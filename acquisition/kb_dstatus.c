@@ -6,6 +6,7 @@
 #include "kb_dstatus.h"
 #include "kb_error.h"
 #include "kb_log.h"
+#include "kb_names.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -84,17 +85,21 @@ char *kb_dstatus_format(kb_dstatus *st, int json)
         }
         return out;
     }
+    /* one "key: value" line each: a newline or an escape sequence in a path cannot
+     * forge a key or reach the operator's terminal (kb_esc_term) */
+    char eid[256], eout[4 * sizeof st->output], eframe[4 * sizeof st->frame];
+    kb_esc_term(eid, sizeof eid, id);
+    kb_esc_term(eout, sizeof eout, st->output);
+    kb_esc_term(eframe, sizeof eframe, st->frame);
     if (asprintf(&out,
                  "state: %s\nrun: %d of %d %s\ndials: F%03d E%03d\ncycle: %d\nsamples: %llu of %llu\n"
                  "late: %llu\nmissed: %llu\ngaps: %llu\nflushed: %llu\ncampaign_samples: %llu\n"
                  "campaign_late: %llu\ncampaign_missed: %llu\ncampaign_gaps: %llu\noutput: %s\n"
                  "frame: %s%s%s\npid: %d\n",
-                 kb_dstate_name(atomic_load(&st->state)), ri + 1, st->nruns, id,
-                 atomic_load(&st->dial_flexion), atomic_load(&st->dial_extension),
-                 atomic_load(&st->cycle), LD(samples), LD(planned), LD(late), LD(missed), LD(gaps),
-                 LD(flushed), LD(total_samples), LD(total_late), LD(total_missed), LD(total_gaps),
-                 st->output, st->frame, st->emulator ? " (emulator)" : "",
-                 st->lockstep ? " (lockstep)" : "", (int)getpid()) < 0)
+                 kb_dstate_name(atomic_load(&st->state)), ri + 1, st->nruns, eid, atomic_load(&st->dial_flexion),
+                 atomic_load(&st->dial_extension), atomic_load(&st->cycle), LD(samples), LD(planned), LD(late),
+                 LD(missed), LD(gaps), LD(flushed), LD(total_samples), LD(total_late), LD(total_missed), LD(total_gaps),
+                 eout, eframe, st->emulator ? " (emulator)" : "", st->lockstep ? " (lockstep)" : "", (int)getpid()) < 0)
         return NULL;
     return out;
 }

@@ -114,7 +114,14 @@ int main(int argc, char **argv)
         kb_err("kneebenchd at %s: %s", path, strtok(buf + 7, "\n"));
         return KB_EXIT_FAIL;
     }
-    fputs(buf, stdout);
+    /* the daemon's answer as it came, each line escaped for the terminal (kb_tty): a
+     * socket someone else listens on may send anything */
+    for (char *line = buf, *nl; *line; line = nl ? nl + 1 : line + strlen(line)) {
+        nl = strchr(line, '\n');
+        if (nl)
+            *nl = '\0';
+        printf("%s\n", kb_tty(line));
+    }
     if (cont && strncmp(buf, "ok", 2))
         return KB_EXIT_STOPPED;
     return KB_EXIT_OK;

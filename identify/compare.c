@@ -116,8 +116,8 @@ static int compare_pair(const campaign *a, const campaign *b, int nmodels, doubl
     if (!json)
         printf("A = %s\nB = %s\n%zu coefficients compared; |z| > %.3f is significant (alpha %g, Bonferroni)\n\n"
                "%-7s %-9s %-16s %-11s %12s %10s %12s %10s %8s\n",
-               a->path, b->path, m, *zthr, alpha, "model", "setting", "phase", "coefficient", "A", "+-", "B", "+-",
-               "z");
+               kb_tty(a->path), kb_tty(b->path), m, *zthr, alpha, "model", "setting", "phase", "coefficient", "A", "+-",
+               "B", "+-", "z");
     for (size_t s = 0; s < kb_identify_nsettings(a->id); s++) {
         const kb_ident_setting *sa = kb_identify_setting(a->id, s);
         const kb_ident_setting *sb = find_setting(b->id, sa->dial_flexion, sa->dial_extension);

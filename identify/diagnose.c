@@ -17,6 +17,7 @@
 #include "kb_h5.h"
 #include "kb_log.h"
 #include "kb_meta.h"
+#include "kb_names.h"
 #include "kb_plot.h"
 #include "kb_prov.h"
 #include "kb_regmap.h"
@@ -151,7 +152,7 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
         if (!strcmp(r->runs[i].role, "fit")) nfit++;
         if (!strcmp(r->runs[i].role, "held-out")) nho++;
     }
-    printf("kneebench diagnose %s\n", path);
+    printf("kneebench diagnose %s\n", kb_tty(path));
     printf("base model %s, %zu dial setting(s); fit on %zu run(s) (%s), held out: %s (%zu run(s), %d blocks)\n",
            kb_model_name(r->model), r->ngroups, nfit, o->all_cycles ? "all cycles" : "cycle 2", r->heldout_desc,
            nho, r->nblocks);
@@ -639,7 +640,11 @@ int main(int argc, char **argv)
         }
         case O_JSON: json = 1; break;
         case O_PLOT: plotdir = optarg; break;
-        case O_SAVE:
+        case O_SAVE: /* /diagnoses/NAME: a name, which export and info take back */
+            if (optarg && (rc = kb_name_check(KB_NAME_GROUP, optarg))) {
+                kb_err("--save: %s", kb_strerror(rc));
+                return KB_EXIT_DATA;
+            }
             save = 1;
             savename = optarg;
             break;

@@ -226,6 +226,8 @@ static int model_attrs(kb_file *f, const char *group, const char *setting, kb_id
         rc = kb_h5_attr_get_int(g, "sg_half_window", &hw, what);
     if (!rc)
         rc = kb_h5_attr_get_string(g, "fit_cadence", io->fit_cadence, sizeof io->fit_cadence, what);
+    if (!rc && (rc = kb_name_check(KB_NAME_CADENCE, io->fit_cadence)))
+        kb_error_prefix(rc, "%s: attribute 'fit_cadence': ", path);
     if (!rc)
         rc = kb_h5_attr_get_string(g, "fit_cycles", cycles, sizeof cycles, what);
     if (!rc)

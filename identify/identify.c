@@ -14,6 +14,7 @@
 #include "kb_file.h"
 #include "kb_identify.h"
 #include "kb_log.h"
+#include "kb_names.h"
 #include "kb_plot.h"
 #include "kb_prov.h"
 #include "kb_thesis.h"
@@ -215,9 +216,9 @@ static void print_text(const kb_file *f, const kb_identify *id, int compare)
         }
     }
     for (size_t i = 0; i < kb_file_nnotes(f); i++)
-        printf("\nNote: %s", kb_file_note(f, i));
+        printf("\nNote: %s", kb_tty(kb_file_note(f, i)));
     for (size_t i = 0; i < kb_identify_nnotes(id); i++)
-        printf("\nNote: %s", kb_identify_note(id, i));
+        printf("\nNote: %s", kb_tty(kb_identify_note(id, i)));
     printf("\nUnits of ME and RMSE are N, R^2 is in %%; metrics over the %s of each run. The %s column "
            "is the fit itself, the others are validation.\n",
            o->cycles_all ? "gait cycles" : "selected gait cycle", o->fit_cadence);
@@ -257,9 +258,12 @@ static void print_csv(const kb_identify *id)
             for (size_t e = 0; e < st->neval; e++) {
                 const kb_prep_run *p = kb_identify_run(id, st->eval[e].run);
                 const kb_metrics *m = &st->eval[e].m[k];
+                char cad[4 * sizeof p->info.cadence], run[4 * KB_RUN_ID_MAX]; /* text cells (kb_esc_csv) */
+                kb_esc_csv(cad, sizeof cad, p->info.cadence);
+                kb_esc_csv(run, sizeof run, p->info.id);
                 printf("%s,%d,%d,%s,%.17g,%.17g,%.17g,%s,%d,%zu\n", kb_model_name(kb_identify_model(id, k)),
-                       st->dial_flexion, st->dial_extension, p->info.cadence, m->me, m->rmse, m->r2_pct, p->info.id,
-                       st->eval[e].fitted_on, m->n);
+                       st->dial_flexion, st->dial_extension, cad, m->me, m->rmse, m->r2_pct, run, st->eval[e].fitted_on,
+                       m->n);
             }
         }
 }
@@ -488,7 +492,11 @@ int main(int argc, char **argv)
                 return KB_EXIT_USAGE;
             }
             break;
-        case 'C':
+        case 'C': /* saved with the models and matched against the runs' cadences */
+            if ((rc = kb_name_check(KB_NAME_CADENCE, optarg))) {
+                kb_err("--fit-cadence: %s", kb_strerror(rc));
+                return KB_EXIT_DATA;
+            }
             snprintf(o.fit_cadence, sizeof o.fit_cadence, "%s", optarg);
             break;
         case 'c':
@@ -549,7 +557,17 @@ int main(int argc, char **argv)
             break;
         case 8: compare = 1; break;
         case 9: save = 1; break;
-        case 10: save = 1; prefix = optarg; break;
+        case 10: { /* /models/<P><model> must be a name: P4phase is checked */
+            char g[128];
+            snprintf(g, sizeof g, "%s4phase", optarg);
+            if ((rc = kb_name_check(KB_NAME_GROUP, g))) {
+                kb_err("--save-prefix: %s", kb_strerror(rc));
+                return KB_EXIT_DATA;
+            }
+            save = 1;
+            prefix = optarg;
+            break;
+        }
         case 'p': plotdir = optarg; break;
         case 'q': kb_log_set_level(KB_LOG_ERROR); break;
         case 'h': usage(stdout); return KB_EXIT_OK;

@@ -283,9 +283,10 @@ static void print_summary(kb_profile *const p[NCAD], const kb_profile_settings *
            p[1]->theta_min_deg, p[1]->pct[p[1]->i_min], p[1]->i_min, p[1]->pct[p[1]->hold_from],
            p[1]->pct[p[1]->hold_to], s->x_hy);
     for (int k = 0; k < NCAD; k++)
-        printf("angles %-6s %s%s\n", cad_name[k], files[k] ? files[k] : natural,
+        printf("angles %-6s %s%s\n", cad_name[k], kb_tty(files[k] ? files[k] : natural),
                files[k] || k == 1 ? "" : "  (Winter's table for this cadence not available: natural, time-scaled)");
-    printf("wrote %s/profiles.h5, %s/csv/*.csv (%d files), %s/profiles.png\n", out, out, 9 * NCAD, out);
+    const char *o = kb_tty(out);
+    printf("wrote %s/profiles.h5, %s/csv/*.csv (%d files), %s/profiles.png\n", o, o, 9 * NCAD, o);
 }
 
 int main(int argc, char **argv)

@@ -1,7 +1,8 @@
 /* test_dstatus — the pieces of kneebenchd's status socket (kb_dstatus.h) and the file
  * opening of kb_log.h: what a request is, who may talk, which run directory is ours,
  * which log file is opened; then the monitor itself in this process, under umask 000,
- * with clients that send junk or nothing at all. tests/status_socket.sh does the same
+ * with clients that send junk or nothing at all; and names with escape sequences in the
+ * answer and the log (test_names_inert). tests/status_socket.sh does the same
  * through the real daemon and another uid. */
 #define _GNU_SOURCE
 #include "kb_dstatus.h"
@@ -298,6 +299,60 @@ static void test_monitor(void)
     kb_dstatus_stop(&st2);
 }
 
+/* No control byte but the line ends in s: what reaches a terminal or a log. */
+static int text_inert(const char *s)
+{
+    for (const unsigned char *p = (const unsigned char *)s; *p; p++)
+        if ((*p < 0x20 && *p != '\n') || *p == 0x7f || (*p == 0xc2 && p[1] >= 0x80 && p[1] <= 0x9f))
+            return 0;
+    return 1;
+}
+
+/* Names are data (issue 20): a run id, an output path and a frame address with line
+ * breaks and escape sequences neither forge a key of the status answer nor reach the
+ * terminal raw; a log message is one line with its controls shown as \xNN. */
+static void test_names_inert(void)
+{
+    static const char *const ids[] = {"F000E000_normal\nstate: done\x1b[2J"};
+    static kb_dstatus st;
+    memset(&st, 0, sizeof st);
+    st.nruns = 1;
+    st.run_ids = ids;
+    atomic_store(&st.run_index, 0);
+    snprintf(st.output, sizeof st.output, "/tmp/c.h5\nstate: done\x1b]0;pwned\x07");
+    snprintf(st.frame, sizeof st.frame,
+             "127.0.0.1:502\rstate: done\xc2\x9b"
+             "2J");
+    char *out = kb_dstatus_format(&st, 0);
+    KB_CHECK(out != NULL, "status text");
+    if (out) {
+        int states = 0;
+        for (const char *l = out; l; l = strchr(l, '\n') ? strchr(l, '\n') + 1 : NULL)
+            states += !strncmp(l, "state:", 6);
+        KB_CHECK(states == 1, "one state line, not %d: the names forged none", states);
+        KB_CHECK(text_inert(out), "no raw control byte in the status answer");
+        KB_CHECK(strstr(out, "output: /tmp/c.h5\\x0astate: done\\x1b]0;pwned\\x07\n") != NULL,
+                 "the output path shown escaped: %s", out);
+    }
+    free(out);
+
+    char path[600], line[1024];
+    snprintf(path, sizeof path, "%s/names.log", tmp);
+    KB_CHECK(kb_log_open(path) == 0, "log file %s", path);
+    kb_err("run %s refused", "x\x1b[2J\nkneebenchd: error: forged");
+    kb_log_open(NULL);
+    FILE *fp = fopen(path, "r");
+    int lines = 0, inert = 1;
+    while (fp && fgets(line, sizeof line, fp)) {
+        lines++;
+        inert &= text_inert(line);
+        KB_CHECK(strstr(line, "run x\\x1b[2J\\x0akneebenchd: error: forged refused") != NULL, "logged: %s", line);
+    }
+    if (fp)
+        fclose(fp);
+    KB_CHECK(lines == 1 && inert, "the message is one inert line (%d lines)", lines);
+}
+
 int main(void)
 {
     const char *t = getenv("TMPDIR");
@@ -312,5 +367,6 @@ int main(void)
     test_run_dirs();
     test_open_regular();
     test_monitor();
+    test_names_inert();
     return kb_test_done("test_dstatus");
 }
