@@ -48,8 +48,8 @@ int main(int argc, char **argv)
         }
         if (!quiet)
             printf("%s: %s; %zu runs, %zu marked incomplete (%llu samples kept), %zu trimmed to "
-                   "equal length\n", argv[i],
-                   rep.was_open ? "was left open by a writer, now readable" : "was closed properly",
+                   "equal length\n",
+                   kb_tty(argv[i]), rep.was_open ? "was left open by a writer, now readable" : "was closed properly",
                    rep.nruns, rep.repaired, (unsigned long long)rep.samples, rep.trimmed);
         if (rep.removed)
             kb_warn("%s: removed %zu run(s) the crash caught before any sample, their metadata "

@@ -165,6 +165,47 @@ static void dmg_fixed_cadence(hid_t g)
     H5Tclose(t);
 }
 
+/* A cadence that clears the screen and retitles the window (issue 20): not a name. */
+static void dmg_osc_cadence(hid_t g)
+{
+    H5Adelete(g, "cadence");
+    hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, H5T_VARIABLE);
+    hid_t s = H5Screate(H5S_SCALAR);
+    hid_t a = H5Acreate2(g, "cadence", t, s, H5P_DEFAULT, H5P_DEFAULT);
+    const char *v = "slow\x1b]0;pwned\x07";
+    H5Awrite(a, t, &v);
+    H5Aclose(a);
+    H5Sclose(s);
+    H5Tclose(t);
+}
+
+/* The writer refuses what its reader would (kb_names.h): legend: run id, cadence, want. */
+static void test_write_names(void)
+{
+    static const struct {
+        const char *id, *cadence;
+        int want;
+    } rows[] = {
+        {"O-ring_5bar_a", "normal", KB_OK}, {"a,b", "normal", KB_EFORMAT}, {"-x", "normal", KB_EFORMAT},
+        {"x\x1b[2J", "normal", KB_EFORMAT}, {"ok", "a b", KB_EFORMAT},     {"ok2", "", KB_EFORMAT},
+    };
+    kb_geometry geom = kb_geometry_default();
+    kb_file *f = NULL;
+    int rc = kb_file_create(tmp_path("names.h5"), &geom, &f);
+    KB_CHECK(rc == KB_OK, "create: %s", kb_strerror(rc));
+    for (size_t i = 0; f && i < sizeof rows / sizeof rows[0]; i++) {
+        kb_run *r = make_run("normal", 10);
+        snprintf(r->info.id, sizeof r->info.id, "%s", rows[i].id);
+        snprintf(r->info.cadence, sizeof r->info.cadence, "%s", rows[i].cadence);
+        rc = kb_file_write_run(f, r);
+        KB_CHECK(rc == rows[i].want, "write run %zu: status %d, want %d (%s)", i, rc, rows[i].want, kb_strerror(rc));
+        kb_run_free(r);
+    }
+    KB_CHECK(f && kb_file_nruns(f) == 1, "only the good run was written");
+    kb_file_close(f);
+}
+
 static int write_mode(const char *path)
 {
     kb_geometry geom = {0.031, 0.152};
@@ -268,6 +309,8 @@ int main(int argc, char **argv)
     check_damage("missing attribute", dmg_no_cadence, KB_ENOENT, "cadence");
     check_damage("string number", dmg_string_rate, KB_EFORMAT, "rate_hz");
     check_damage("fixed-length string is fine", dmg_fixed_cadence, KB_OK, "");
+    check_damage("cadence with escape sequences", dmg_osc_cadence, KB_EFORMAT, "'\\x1b' at position 5");
+    test_write_names();
 
     /* Not a campaign file at all. */
     char *junk = tmp_path("junk.h5");
