@@ -150,16 +150,24 @@ void kb_log(enum kb_log_level level, const char *fmt, ...)
 }
 
 /* Rotating buffers: a printf may show several escaped strings at once. Per thread, so
- * the daemon's threads do not share them. */
+ * the daemon's threads do not share them; allocated on first use and kept, so a
+ * thread that never calls this carries only the pointers. */
 #define KB_TTY_SLOTS 8
-#define KB_TTY_LEN 2048
 
 const char *kb_tty(const char *s)
 {
-    static _Thread_local char slot[KB_TTY_SLOTS][KB_TTY_LEN];
+    static _Thread_local char *slot[KB_TTY_SLOTS];
+    static _Thread_local size_t cap[KB_TTY_SLOTS];
     static _Thread_local unsigned next;
-    char *b = slot[next++ % KB_TTY_SLOTS];
-    if (kb_esc_term(b, KB_TTY_LEN - 4, s) >= KB_TTY_LEN - 4)
-        strcat(b, "...");
-    return b;
+    unsigned k = next++ % KB_TTY_SLOTS;
+    size_t need = kb_esc_term(NULL, 0, s) + 1;
+    if (need > cap[k]) {
+        char *p = realloc(slot[k], need);
+        if (!p)
+            return "(out of memory)";
+        slot[k] = p;
+        cap[k] = need;
+    }
+    kb_esc_term(slot[k], cap[k], s);
+    return slot[k];
 }

@@ -36,8 +36,7 @@ void kb_log_finish(void);
 void kb_log(enum kb_log_level level, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 /* s escaped for a terminal (kb_esc_term, kb_names.h), for printing what came from a
  * file or the command line to stdout. The text is in one of 8 buffers of this thread
- * that the following calls reuse in turn: up to 8 may appear in one printf; longer
- * than about 2 kB it is cut, ending "...". */
+ * that the following calls reuse in turn: up to 8 may appear in one printf. */
 const char *kb_tty(const char *s);
 
 #define kb_err(...) kb_log(KB_LOG_ERROR, __VA_ARGS__)
