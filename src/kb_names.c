@@ -229,9 +229,9 @@ static size_t kb_run(kb_core core, size_t keep, char *dst, size_t len, const cha
 
 /* ---- the escapers -------------------------------------------------------------------- */
 
-/* Display text in which two characters of `pair` may not touch (C comment: "*" with
- * "/", XML comment: "-" with "-"), nor one of them begin or end the text: a space goes
- * between or beside them. */
+/* Display text in which no two characters that `touch` pairs may meet (C comment: "*"
+ * with "/" either way, XML comment: "-" with "-"), and none of `ends` may begin or end
+ * the text, where it could meet the caller's own: a space goes between or beside. */
 static void kb_core_padded(kb_out *o, const char *src, int (*touch)(char prev, char c), const char *ends)
 {
     char prev = '\0'; /* the last character kept as it is ('x' after anything else) */
