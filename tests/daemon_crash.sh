@@ -37,7 +37,8 @@ start_frame frameA2 --listen "127.0.0.1:$PORT" --clock realtime
 wait_daemon
 [ "$DAEMON_RC" -eq 5 ] || fail "daemon A exit $DAEMON_RC after the frame came back at home, want 5"
 grep -q "link back after" "$T/daemonA.log" || fail "no reconnect in the log"
-grep -q "not where the last command" "$T/daemonA.log" || fail "A: the refusal to drive it back is not logged"
+grep -qE "not where the last command|clock went from .* not driving it" "$T/daemonA.log" ||
+    fail "A: the refusal to drive it back is not logged"
 grep -q "frame at the safe position" "$T/daemonA.log" || fail "A: the restarted frame not sent to SAFE"
 stop_pid "$FRAME_PID"
 "$PY" - "$T/gap.h5" "$PLAN" "$RUN" "$BEFORE" <<'EOF' || fail "A: gap run"

@@ -7,9 +7,11 @@
  *   |x - x1| <= v_max / r                    (speed),
  *   |x - 2 x1 + x2| <= a_max / r^2           (acceleration),
  * where x1, x2 are the last two commands SENT (never a measurement: a glitching
- * transducer must not move the start of anything). After a rest (the servo held: ENABLE
- * clear, or a pause in real time with no command sent) the chain restarts at zero speed,
- * x2 = x1. The limits allow 1e-8 m beyond them for the f32 rounding of the command
+ * transducer must not move the start of anything), command by command whatever the time
+ * between them: after a stall in real time the sequence goes on where it was (the frame
+ * held the last command meanwhile), so the frame never sees a step beyond the limits
+ * from one command to the next. After a rest (ENABLE clear: the servo held) the chain
+ * restarts at zero speed, x2 = x1. The limits allow 1e-8 m beyond them for the f32 rounding of the command
  * register (the frame sees f32: 2 ulps at 30 mm); nothing else.
  *
  * Pure: no I/O, no state besides the chain the caller keeps, no clock. The table test

@@ -34,7 +34,6 @@
 #define RESYNC_N 3         /* consecutive answers that must agree before a ramp may start */
 #define RESYNC_S 0.5       /* ... within this long, or SAFE and stop */
 #define SEED_AGREE_M 5e-5  /* the first start: readings this close to each other (noise) */
-#define REST_PERIODS 2.5   /* real time: no command for this many periods, the servo rested */
 #define SETUP_EVERY 16     /* the frame's setup read within every 16th exchange (< 20) */
 
 /* ---- limits ------------------------------------------------------------------------ */
@@ -192,20 +191,10 @@ int reconnect(struct acq *a, int flexion, int extension)
 
 /* ---- exchanges ------------------------------------------------------------------------ */
 
-/* A pause in real time with no command sent: the servo came to rest at the last one, so
- * the chain restarts at zero speed (what the next command is checked against, and what
- * the generator must start from). */
-static void chain_rest_if_paused(struct acq *a)
-{
-    if (!a->lockstep && a->chain.have && now_mono() - a->t_send > REST_PERIODS * a->period_s)
-        envelope_rest(&a->chain);
-}
-
 /* The next command toward a target (fixed: target_prev = target; or along a plan), inside
  * the envelope after the commands sent: what every caller that moves the actuator sends. */
 double command_toward(struct acq *a, double target_prev, double target, double vcap)
 {
-    chain_rest_if_paused(a);
     return envelope_next(&a->env, &a->chain, target_prev, target, vcap);
 }
 
@@ -224,7 +213,6 @@ static int command_verdict(struct acq *a, uint16_t control, double *x)
     if (!a->coherent)
         return kb_error(KB_EINTERLOCK, "interlock: command %.6f m refused (not sent): the "
                         "actuator is not known to be where the last command put it", *x);
-    chain_rest_if_paused(a);
     if (!envelope_check(&a->env, &a->chain, *x, why, sizeof why))
         return kb_error(KB_EINTERLOCK, "interlock: command refused (not sent): %s (%s)", why,
                         a->lim.src_v);
