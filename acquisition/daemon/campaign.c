@@ -254,89 +254,113 @@ static void frame_step_window(const struct acq *a, const struct run *r, double *
     *hi = a->t_recv - r->last_send + FRAME_TIME_SLACK_S;
 }
 
-/* The measurement of slot r->k, sent command x: checked by interlock_check, stored
- * unless implausible (an implausible measurement is never data: it ends the run). */
-static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, double x, int late,
-                      double t_host)
+/* The sample of slot r->k as stored: time from the frame's clock from run start (after a
+ * gap the frame may have restarted its clock, so time continues by the host's measure of
+ * the outage instead), the command sent, the flags for lateness and gaps. */
+static void sample_of(const struct acq *a, struct run *r, const kb_frame_meas *m, double x,
+                      int late, double t_host, kb_sample *s)
 {
     const kb_plan_run *pr = r->pr;
-    kb_sample s;
-    char why[512];
-    /* Frame clock from run start; after a gap the frame may have restarted its clock,
-     * so time continues by the host's measure of the outage instead. */
     if (r->first || r->pending_gap) {
         r->base = m->run_time;
         r->offset = r->first ? 0.0 : r->last_time + fmax(t_host - r->last_host, 1.0 / a->rate);
     }
-    s.time = m->run_time - r->base + r->offset;
-    s.position_cmd = x; /* what was sent: the plan's sample, or on its way to it */
-    s.position = m->position;
-    s.force = m->force;
-    s.phase = pr->phase[r->k];
-    s.cycle = pr->cycle[r->k];
-    s.host_time = t_host;
+    s->time = m->run_time - r->base + r->offset;
+    s->position_cmd = x; /* what was sent: the plan's sample, or on its way to it */
+    s->position = m->position;
+    s->force = m->force;
+    s->phase = pr->phase[r->k];
+    s->cycle = pr->cycle[r->k];
+    s->host_time = t_host;
     /* Still catching up after an overrun: not the plan's command, so late too. */
     if (x != pr->position_cmd[r->k])
         late = 1;
-    s.flags = (uint16_t)((late ? KB_FLAG_LATE : 0) | (r->pending_gap ? KB_FLAG_GAP : 0));
-    if (s.flags & (KB_FLAG_LATE | KB_FLAG_GAP))
-        r->trk.relax_until = s.time + TRACK_RELAX_S;
+    s->flags = (uint16_t)((late ? KB_FLAG_LATE : 0) | (r->pending_gap ? KB_FLAG_GAP : 0));
+}
+
+/* The one verdict on a run's sample (interlock_check with the run's history: tracking
+ * against the commands sent, stuck streaks, the frame time step), and the frame's setup
+ * as last read. A trip or an implausible sample ends coherence (the way to safety
+ * starts with a resync); a stuck channel or a changed setup flags the samples before
+ * too (a->flag_back, applied when the run closes). */
+static int sample_verdict(struct acq *a, struct run *r, const kb_frame_meas *m, kb_sample *s,
+                          char *why, size_t len)
+{
+    double x = s->position_cmd;
+    if (s->flags & (KB_FLAG_LATE | KB_FLAG_GAP))
+        r->trk.relax_until = s->time + TRACK_RELAX_S;
     tracker_push(&r->trk, x);
     int history = !r->first && !r->pending_gap, moved = history && x != r->last_cmd;
     struct interlock_in in = {
         .stuck_force = stuck_streak(&r->stuck_f, &r->n_stuck_f, m->force, moved),
         .stuck_position = stuck_streak(&r->stuck_x, &r->n_stuck_x, m->position, moved),
-        .m = m, .time = s.time, .checks = history ? IL_RUN : IL_RUN & ~IL_HISTORY,
-        .tracking_error = tracking_error(&r->trk, s.time, m->position),
+        .m = m, .time = s->time, .checks = history ? IL_RUN : IL_RUN & ~IL_HISTORY,
+        .tracking_error = tracking_error(&r->trk, s->time, m->position),
         .echo_error = m->status & KB_ST_ENABLED ? fabs(m->position_cmd - x) : 0.0,
         .prev_time = r->last_time, .prev_position = r->last_position};
     frame_step_window(a, r, &in.dt_lo, &in.dt_hi);
-    int verdict = interlock_check(&a->il, &in, why, sizeof why);
+    int verdict = interlock_check(&a->il, &in, why, len);
     if (verdict == IL_OK && a->setup_bad) {
-        /* Recorded under another setup than the run's: flagged, back to the last match. */
-        verdict = IL_TRIP;
-        snprintf(why, sizeof why, "the frame's setup changed: %.400s", a->setup_why);
+        verdict = IL_TRIP; /* recorded under another setup than the run's */
+        snprintf(why, len, "the frame's setup changed: %.400s", a->setup_why);
         a->flag_back = a->since_setup;
     }
-    if (verdict == IL_IMPLAUSIBLE) {
-        a->coherent = 0; /* nothing known of where the actuator is: resync first */
-        snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.200s at sample %llu", why,
-                 (unsigned long long)r->k);
-        return kb_error(KB_EINTERLOCK, "interlock: %s at sample %llu (not recorded)", why,
-                        (unsigned long long)r->k);
-    }
+    if (verdict != IL_OK)
+        a->coherent = 0;
     if (verdict == IL_TRIP) {
-        s.flags |= KB_FLAG_INTERLOCK;
-        a->coherent = 0; /* whatever tripped, the way to safety starts with a resync */
-        /* A stuck channel was stuck before it could be called so: those samples too. */
+        s->flags |= KB_FLAG_INTERLOCK;
         if (in.stuck_force >= a->il.stuck_samples || in.stuck_position >= a->il.stuck_samples)
             a->flag_back = in.stuck_force > in.stuck_position ? in.stuck_force : in.stuck_position;
     }
-    if (!kb_ring_push(&a->w->ring, &s)) {
-        stop_reason(a, "%s", "recorder overrun");
-        return kb_error(KB_EIO, "%s: the recorder cannot keep up (ring of %zu samples full)",
-                        a->cfg->output, a->w->ring.mask + 1);
-    }
+    return verdict;
+}
+
+/* A stored sample counted, in the status and for the next sample's history. */
+static void sample_stored(struct acq *a, struct run *r, const kb_sample *s, double t_host)
+{
     for (int h = 0; h < kb_nhooks; h++)
-        kb_hooks[h].fn(&s, (int)r->si, kb_hooks[h].ctx);
+        kb_hooks[h].fn(s, (int)r->si, kb_hooks[h].ctx);
     r->samples++;
-    if (s.flags & KB_FLAG_LATE) {
+    if (s->flags & KB_FLAG_LATE) {
         r->late_n++;
         atomic_fetch_add(&g_st.total_late, 1);
     }
     atomic_store(&g_st.samples, r->samples);
     atomic_store(&g_st.late, r->late_n);
     atomic_store(&g_st.missed, r->missed);
-    atomic_store(&g_st.cycle, s.cycle);
+    atomic_store(&g_st.cycle, s->cycle);
     atomic_fetch_add(&g_st.total_samples, 1);
     r->first = r->pending_gap = 0;
-    r->last_time = s.time;
+    r->last_time = s->time;
     r->last_host = t_host;
-    r->last_position = m->position;
-    r->last_cmd = x;
+    r->last_position = s->position;
+    r->last_cmd = s->position_cmd;
     r->last_send = a->t_send;
     r->last_recv = a->t_recv;
     r->last_k = r->k++;
+}
+
+/* The measurement of slot r->k, sent command x: judged (sample_verdict), stored unless
+ * implausible (an implausible measurement is never data: it ends the run), counted. */
+static int run_sample(struct acq *a, struct run *r, const kb_frame_meas *m, double x, int late,
+                      double t_host)
+{
+    kb_sample s;
+    char why[512];
+    sample_of(a, r, m, x, late, t_host, &s);
+    int verdict = sample_verdict(a, r, m, &s, why, sizeof why);
+    if (verdict == IL_IMPLAUSIBLE) {
+        snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.200s at sample %llu", why,
+                 (unsigned long long)r->k);
+        return kb_error(KB_EINTERLOCK, "interlock: %s at sample %llu (not recorded)", why,
+                        (unsigned long long)r->k);
+    }
+    if (!kb_ring_push(&a->w->ring, &s)) {
+        stop_reason(a, "%s", "recorder overrun");
+        return kb_error(KB_EIO, "%s: the recorder cannot keep up (ring of %zu samples full)",
+                        a->cfg->output, a->w->ring.mask + 1);
+    }
+    sample_stored(a, r, &s, t_host);
     if (verdict == IL_TRIP) {
         snprintf(a->stop_reason, sizeof a->stop_reason, "interlock: %.240s", why);
         return kb_error(KB_EINTERLOCK, "sample %llu: interlock: %s", (unsigned long long)r->k - 1,
