@@ -2,9 +2,10 @@
  * The life cycle and why the file is closed and reopened around each run are in
  * kb_record.h. */
 #include "kb_record.h"
+#include "kb_claim.h"
 #include "kb_error.h"
-#include "kb_meta.h"
 #include "kb_h5.h"
+#include "kb_meta.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -55,7 +56,10 @@ static const struct {
 
 struct kb_recorder {
     char *path;
-    hid_t file;          /* open between runs too (not SWMR) */
+    kb_claim *claim; /* its own claim when the caller held none (kb_claim_ensure) */
+    hid_t file;      /* open between runs too (SWMR writing, on an unchanged file) */
+    dev_t dev;
+    ino_t ino;           /* the file it writes: a reopen must find this one */
     hid_t ds[D_N];       /* datasets of the current run */
     int in_run, swmr;
     int compress_live;   /* runs' chunks filtered while recording (else at compaction) */
@@ -131,33 +135,96 @@ static int kb_rec_fail(const kb_recorder *r, const char *what)
 
 void kb_record_iso8601(char *buf, size_t len) { kb_h5_now_iso8601(buf, len); }
 
-/* SWMR needs the 1.10 file format (superblock version 3). */
-static hid_t kb_rec_fapl(void)
+/* SWMR needs the 1.10 file format (superblock version 3). hdf5_lock 0: without HDF5's
+ * own file lock, which the recorder must never take (kb_claim.h: a reader holding the
+ * file open, or opening it at that instant, made the reopen at a run boundary fail;
+ * the claim keeps other writers out instead). Recovery keeps it (kb_rec_recover). */
+static hid_t kb_rec_fapl(int hdf5_lock)
 {
     hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
-    if (fapl >= 0 && H5Pset_libver_bounds(fapl, H5F_LIBVER_LATEST, H5F_LIBVER_LATEST) < 0) {
+    if (fapl >= 0 && (H5Pset_libver_bounds(fapl, H5F_LIBVER_LATEST, H5F_LIBVER_LATEST) < 0 ||
+                      (!hdf5_lock && H5Pset_file_locking(fapl, 0, 1) < 0))) {
         H5Pclose(fapl);
         return -1;
     }
     return fapl;
 }
 
+/* The inode r->file is (0 when it cannot be told). */
+static int kb_rec_identity(const kb_recorder *r, dev_t *dev, ino_t *ino)
+{
+    void *handle = NULL;
+    struct stat sb;
+    *dev = 0;
+    *ino = 0;
+    if (H5Fget_vfd_handle(r->file, H5P_DEFAULT, &handle) < 0 || !handle || fstat(*(int *)handle, &sb) != 0)
+        return -1;
+    *dev = sb.st_dev;
+    *ino = sb.st_ino;
+    return 0;
+}
+
+/* Open r->path for writing again: it must be the file the recorder wrote (or the
+ * compacted copy it renamed there), never one another program put in its place. */
 static int kb_rec_reopen(kb_recorder *r)
 {
-    hid_t fapl = kb_rec_fapl();
+    hid_t fapl = kb_rec_fapl(0);
+    dev_t dev;
+    ino_t ino;
     if (fapl < 0)
         KB_REC_FAIL(r, "file access property list");
     r->file = H5Fopen(r->path, H5F_ACC_RDWR, fapl);
     H5Pclose(fapl);
     if (r->file < 0)
-        KB_REC_FAIL(r, "cannot open for writing (another writer, or left by a crash: "
+        KB_REC_FAIL(r, "cannot open for writing (marked open by another writer, or left by a crash: "
                        "run kneebench recover)");
+    if (kb_rec_identity(r, &dev, &ino) == 0 && r->ino && (dev != r->dev || ino != r->ino)) {
+        H5Fclose(r->file);
+        r->file = -1;
+        return kb_error(KB_EIO,
+                        "%s: replaced by another file while it was being recorded: not writing to "
+                        "that one",
+                        r->path);
+    }
+    if (!r->ino)
+        kb_rec_identity(r, &r->dev, &r->ino);
     return KB_OK;
+}
+
+/* Readers may open the file from here on (SWMR), and see everything written so far.
+ * Between runs too: a recorder waits there for the operator, sometimes for hours, and
+ * a file open for writing without SWMR refuses every reader. */
+static int kb_rec_publish(kb_recorder *r)
+{
+    if (r->swmr)
+        return KB_OK;
+    if (H5Fflush(r->file, H5F_SCOPE_LOCAL) < 0)
+        KB_REC_FAIL(r, "flush");
+    if (H5Fstart_swmr_write(r->file) < 0)
+        KB_REC_FAIL(r, "start SWMR writing");
+    r->swmr = 1;
+    return KB_OK;
+}
+
+/* Groups and attributes may be created and changed from here on: SWMR writing ends
+ * only with the file's close (HDF5 1.10), so close and reopen. Readers are refused
+ * until kb_rec_publish (kb_file_open waits that out). */
+static int kb_rec_edit(kb_recorder *r)
+{
+    if (!r->swmr && r->file >= 0)
+        return KB_OK;
+    if (r->file >= 0 && H5Fclose(r->file) < 0) {
+        r->file = -1;
+        KB_REC_FAIL(r, "close after SWMR writing");
+    }
+    r->file = -1;
+    r->swmr = 0;
+    return kb_rec_reopen(r);
 }
 
 static int kb_rec_create(kb_recorder *r, const kb_geometry *geom)
 {
-    hid_t fapl = kb_rec_fapl(), g;
+    hid_t fapl = kb_rec_fapl(0), g;
     char now[40];
     int bad = 0;
     if (fapl < 0)
@@ -166,6 +233,7 @@ static int kb_rec_create(kb_recorder *r, const kb_geometry *geom)
     H5Pclose(fapl);
     if (r->file < 0)
         KB_REC_FAIL(r, "cannot create");
+    kb_rec_identity(r, &r->dev, &r->ino);
     kb_record_iso8601(now, sizeof now);
     bad |= kb_h5_attr_set_string(r->file, "format", KB_FORMAT_NAME);
     bad |= kb_h5_attr_set_int(r->file, "format_version", KB_FORMAT_VERSION);
@@ -217,11 +285,18 @@ int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_rec
     for (int d = 0; d < D_N; d++)
         r->ds[d] = -1;
     r->flush_interval_s = 0.25;
+    /* Before the file is touched: kneebenchd claimed it already (kb_record_claim); any
+     * other program recording takes the claim here. */
+    if ((rc = kb_record_hdf5_lock_check()) == KB_OK)
+        rc = kb_claim_ensure(path, KB_CLAIM_RECORD, "recording into it", &r->claim);
     H5E_BEGIN_TRY
     {
-        rc = create ? kb_rec_create(r, geom) : kb_rec_reopen(r);
+        if (rc == KB_OK)
+            rc = create ? kb_rec_create(r, geom) : kb_rec_reopen(r);
         if (rc == KB_OK && !create)
             rc = kb_rec_check_existing(r);
+        if (rc == KB_OK)
+            rc = kb_rec_publish(r);
     }
     H5E_END_TRY;
     if (rc != KB_OK) {
@@ -234,11 +309,19 @@ int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_rec
 
 void kb_record_set_flush_interval(kb_recorder *r, double s) { r->flush_interval_s = s; }
 
-/* Before the first run: SWMR (from kb_record_run_begin on) allows no new attributes. */
+/* Before the first run: the file leaves SWMR writing for it (kb_rec_edit). */
 int kb_record_write_meta(kb_recorder *r, const struct kb_meta *m)
 {
-    int rc = kb_meta_write((long long)r->file, m);
-    return rc == KB_OK && H5Fflush(r->file, H5F_SCOPE_LOCAL) < 0 ? kb_rec_fail(r, "flush the metadata") : rc;
+    int rc;
+    if (r->in_run)
+        return kb_error(KB_ESTATE, "%s: metadata only before the first run", r->path);
+    H5E_BEGIN_TRY
+    {
+        if ((rc = kb_rec_edit(r)) == KB_OK && (rc = kb_meta_write((long long)r->file, m)) == KB_OK)
+            rc = kb_rec_publish(r);
+    }
+    H5E_END_TRY;
+    return rc;
 }
 
 void kb_record_set_compress_live(kb_recorder *r, int on) { r->compress_live = on != 0; }
@@ -280,12 +363,13 @@ static int kb_rec_begin(kb_recorder *r, const kb_run_info *info)
     hid_t runs, g;
     char now[40];
     int bad = 0;
-    if (r->file < 0 && kb_rec_reopen(r) != KB_OK)
+    if (kb_rec_edit(r) != KB_OK)
         return KB_EIO;
     if ((runs = H5Gopen2(r->file, "runs", H5P_DEFAULT)) < 0)
         KB_REC_FAIL(r, "open /runs");
     if (H5Lexists(runs, info->id, H5P_DEFAULT) > 0) {
         H5Gclose(runs);
+        kb_rec_publish(r); /* nothing changed: readers welcome again */
         return kb_error(KB_ESTATE, "%s: run %s is already in the file", r->path, info->id);
     }
     g = H5Gcreate2(runs, info->id, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
@@ -312,11 +396,10 @@ static int kb_rec_begin(kb_recorder *r, const kb_run_info *info)
     H5Gclose(g);
     if (bad)
         KB_REC_FAIL(r, "create attributes and datasets");
-    if (H5Fstart_swmr_write(r->file) < 0)
-        KB_REC_FAIL(r, "start SWMR writing");
+    if (kb_rec_publish(r) != KB_OK)
+        return KB_EIO;
     if (!r->compress_live)
         r->raw_pending = 1;
-    r->swmr = 1;
     r->written = r->flushed = 0;
     if (H5Fget_filesize(r->file, &r->size_begin) < 0)
         r->size_begin = 0;
@@ -671,7 +754,7 @@ static herr_t kb_rec_copy_link(hid_t loc, const char *name, const H5L_info_t *li
  * of kb_rec_copy_in_child). */
 static int kb_rec_copy_to(kb_recorder *r, const char *tmp, mode_t mode)
 {
-    hid_t fapl = kb_rec_fapl(), dst;
+    hid_t fapl = kb_rec_fapl(0), dst;
     int ok, fd;
     if (fapl < 0)
         return -1;
@@ -733,17 +816,23 @@ static int kb_rec_compact(kb_recorder *r)
     if (!(tmp = malloc(n)))
         return KB_OK;
     snprintf(tmp, n, "%s.compact~", r->path);
+    struct stat copy;
     if (lstat(r->path, &sb) != 0 || !S_ISREG(sb.st_mode) || sb.st_nlink != 1 ||
-        kb_rec_copy_in_child(r, tmp, sb.st_mode) != 0) {
+        kb_rec_copy_in_child(r, tmp, sb.st_mode) != 0 || stat(tmp, &copy) != 0) {
         unlink(tmp);
         free(tmp);
         return KB_OK;
     }
+    /* Closed before the rename, and reopened by name after it: from here on the
+     * recorder writes the copy. A reader still holding the old file keeps reading it,
+     * complete and no longer changing; one that opens after the rename finds the copy. */
     H5Fclose(r->file);
     r->file = -1;
     if (rename(tmp, r->path) != 0)
         unlink(tmp);
     else {
+        r->dev = copy.st_dev;
+        r->ino = copy.st_ino;
         r->waste = 0;
         r->raw_pending = 0;
         if ((dir = strdup(r->path))) {
@@ -780,14 +869,8 @@ static int kb_rec_end(kb_recorder *r, const char *status, const kb_record_stats 
             r->waste += size_end - r->size_begin - live;
     }
     kb_rec_close_ds(r);
-    /* Closing ends SWMR writing: only then may attributes change. */
-    if (H5Fclose(r->file) < 0) {
-        r->file = -1;
-        KB_REC_FAIL(r, "close after SWMR writing");
-    }
-    r->file = -1;
-    r->swmr = 0;
-    if (kb_rec_reopen(r) != KB_OK)
+    /* Only out of SWMR writing may attributes change. */
+    if (kb_rec_edit(r) != KB_OK)
         return KB_EIO;
     snprintf(path, sizeof path, "runs/%s", r->run_id);
     if ((g = H5Gopen2(r->file, path, H5P_DEFAULT)) < 0)
@@ -809,7 +892,9 @@ static int kb_rec_end(kb_recorder *r, const char *status, const kb_record_stats 
         KB_REC_FAIL(r, "write final run attributes");
     if (H5Fflush(r->file, H5F_SCOPE_LOCAL) < 0)
         KB_REC_FAIL(r, "flush");
-    return kb_rec_compact(r);
+    if (kb_rec_compact(r) != KB_OK)
+        return KB_EIO;
+    return kb_rec_publish(r);
 }
 
 int kb_record_run_end(kb_recorder *r, const char *status, const kb_record_stats *st)
@@ -859,13 +944,12 @@ void kb_record_free(kb_recorder *r)
             H5Fclose(r->file);
     }
     H5E_END_TRY;
+    kb_claim_free(r->claim);
     free(r->path);
     free(r);
 }
 
 /* ---- recovery ---- */
-
-static int kb_claim_probe(const char *path, int remove_stale, long *pid);
 
 #define KB_CONFIG_DANGLING 32
 struct kb_rec_iter {
@@ -980,7 +1064,7 @@ static herr_t kb_rec_fix_run(hid_t runs, const char *name, const H5L_info_t *inf
  * nothing beyond the old EOA (the chunks flushed by SWMR) is truncated on close. */
 static int kb_rec_recover(const char *path, kb_recover_report *rep)
 {
-    hid_t fapl = kb_rec_fapl(), fid, runs;
+    hid_t fapl = kb_rec_fapl(1), fid, runs;
     hbool_t yes = 1;
     struct kb_rec_iter it = {.rep = rep, .rc = KB_OK, .path = path};
     char fmt[32];
@@ -1053,276 +1137,20 @@ static int kb_rec_recover(const char *path, kb_recover_report *rep)
 int kb_record_recover(const char *path, kb_recover_report *rep)
 {
     kb_recover_report dummy;
+    kb_claim *claim = NULL;
     int rc;
     if (!rep)
         rep = &dummy;
     memset(rep, 0, sizeof *rep);
-    long pid = 0;
-    if ((rc = kb_claim_probe(path, 1, &pid)) == 1)
-        return kb_error(KB_EINVAL, "%s is being recorded (pid %ld holds %s.lock): not recovering a file "
-                        "while its writer runs", path, pid, path);
-    if (rc < 0)
-        return kb_error_prefix(rc, "not recovering it: cannot tell whether it is being recorded: ");
+    if (access(path, F_OK) != 0)
+        return kb_error(KB_ENOENT, "%s: no such file", path);
+    /* Recovery rewrites the superblock and trims datasets: under a claim, like any
+     * writer, so that it never runs beside a live recorder (clearing the writer's mark
+     * under it would corrupt the file) and no recorder starts on the file meanwhile. */
+    if ((rc = kb_claim_take(path, KB_CLAIM_WRITE, "recovering it while its writer runs", &claim)) != KB_OK)
+        return rc;
     H5E_BEGIN_TRY { rc = kb_rec_recover(path, rep); }
     H5E_END_TRY;
+    kb_claim_free(claim);
     return rc;
 }
-
-/* ---- one writer per campaign file ---- */
-
-/* Why a lock file next to the campaign file, and not a lock on the file itself: the
- * compaction at run end renames FILE.compact~ over FILE, so the file is a new inode
- * after every run and a lock on the old one would guard nothing; and HDF5 1.10 takes
- * its own flock() on the files it opens, which a lock of ours on the same file from
- * another descriptor would collide with. FILE.lock is never renamed. flock() rather
- * than fcntl() locks: an fcntl lock belongs to the process, so it is lost in the fork
- * that detaches the daemon and dropped when any descriptor of the file in the process
- * closes; a flock belongs to the open file description, survives the fork and is
- * released by the kernel however the holder ends (SIGKILL included: a lock file left
- * behind is not held, and the next claim takes it). The file holds the holder's pid,
- * for the message of the refused one. */
-struct kb_claim {
-    char *path, *lock;
-    int fd;           /* the lock file, flock()ed; it names the holder (its pid) */
-    int created;      /* the claim created the (empty) campaign file */
-    dev_t dev;
-    ino_t ino;        /* the campaign file as claimed */
-};
-
-/* PATH.lock, allocated (NULL: out of memory): the one name of a campaign file's lock. */
-static char *kb_claim_lock_name(const char *path)
-{
-    char *lock = malloc(strlen(path) + sizeof ".lock");
-    if (lock)
-        sprintf(lock, "%s.lock", path);
-    return lock;
-}
-
-/* A path problem the user fixes (exit 2) or a failure of the system (exit 1). */
-static int kb_claim_errno_status(int e)
-{
-    switch (e) {
-    case EACCES: case EPERM: case ENOENT: case ENOTDIR: case EISDIR: case ELOOP: case EROFS:
-    case ENAMETOOLONG: case EEXIST:
-        return KB_EINVAL;
-    default:
-        return KB_EIO;
-    }
-}
-
-static void kb_claim_write_pid(int fd)
-{
-    char buf[32];
-    int n = snprintf(buf, sizeof buf, "%ld\n", (long)getpid());
-    if (ftruncate(fd, 0) == 0 && pwrite(fd, buf, (size_t)n, 0) == n)
-        return; /* the pid only improves the message of a refused claim */
-}
-
-static long kb_claim_read_pid(int fd)
-{
-    char buf[32] = "";
-    ssize_t n = pread(fd, buf, sizeof buf - 1, 0);
-    if (n <= 0)
-        return -1;
-    buf[n] = '\0';
-    return strtol(buf, NULL, 10);
-}
-
-/* Take LOCK (create it when create): *fd its descriptor, flock()ed; or *fd = -1 and
- * *busy = 1 when another process holds it (*pid: the pid it wrote, 0 when unknown), or
- * *busy = 0 when there is no lock file (create = 0). A lock file removed or replaced
- * between our open and our flock (its holder ending) is opened again, so two claims
- * never lock two different files of one name. */
-static int kb_claim_lock(const char *path, const char *lock, int create, int *fd, int *busy, long *pid)
-{
-    *fd = -1;
-    *busy = 0;
-    *pid = 0;
-    for (int attempt = 0; attempt < 8; attempt++) {
-        struct stat a, b;
-        int d = open(lock, O_RDWR | O_CLOEXEC | O_NOFOLLOW | (create ? O_CREAT : 0), 0644);
-        if (d < 0) {
-            if (!create && errno == ENOENT)
-                return KB_OK;
-            return kb_error(kb_claim_errno_status(errno), "campaign file %s: cannot %s its lock file %s: %s",
-                            path, create ? "create" : "open", lock, strerror(errno));
-        }
-        if (flock(d, LOCK_EX | LOCK_NB) != 0) {
-            int e = errno;
-            if (e == EWOULDBLOCK) {
-                long p = kb_claim_read_pid(d);
-                *pid = p > 0 ? p : 0;
-                *busy = 1;
-            }
-            close(d);
-            if (e == EWOULDBLOCK)
-                return KB_OK;
-            return kb_error(KB_EIO, "campaign file %s: cannot lock %s: %s", path, lock, strerror(e));
-        }
-        if (fstat(d, &a) == 0 && lstat(lock, &b) == 0 && a.st_dev == b.st_dev && a.st_ino == b.st_ino) {
-            *fd = d;
-            return KB_OK;
-        }
-        close(d); /* the holder removed it as we opened it: again */
-    }
-    return kb_error(KB_EIO, "campaign file %s: its lock file %s keeps changing", path, lock);
-}
-
-static int kb_claim_refuse_busy(const char *path, const char *lock, long pid)
-{
-    char who[48] = "another process";
-    if (pid > 0)
-        snprintf(who, sizeof who, "another process (pid %ld)", pid);
-    return kb_error(KB_EINVAL, "campaign file %s is being recorded by %s, which holds %s: not writing to it "
-                    "(its runs would be lost); wait until that campaign ends or give another file", path, who, lock);
-}
-
-/* The directory the campaign file goes into: present, a directory, writable. */
-static int kb_claim_check_dir(const char *path)
-{
-    char *dir = strdup(path), *slash;
-    struct stat sb;
-    int rc = KB_OK;
-    if (!dir)
-        return kb_error(KB_ENOMEM, "out of memory");
-    slash = strrchr(dir, '/');
-    if (!slash)
-        snprintf(dir, strlen(dir) + 1, ".");
-    else
-        slash[slash == dir ? 1 : 0] = '\0';
-    if (stat(dir, &sb) != 0)
-        rc = kb_error(kb_claim_errno_status(errno), "campaign file %s: its directory %s: %s", path, dir,
-                      strerror(errno));
-    else if (!S_ISDIR(sb.st_mode))
-        rc = kb_error(KB_EINVAL, "campaign file %s: %s is not a directory", path, dir);
-    else if (access(dir, W_OK | X_OK) != 0)
-        rc = kb_error(kb_claim_errno_status(errno), "campaign file %s: cannot write in its directory %s: %s "
-                      "(the recorder creates the file and its compacted copy there)", path, dir, strerror(errno));
-    free(dir);
-    return rc;
-}
-
-/* The campaign file itself, under the lock: never through a symbolic link, a regular
- * file or nothing, an existing one replaced only when asked (and not when it has other
- * names: replacing it would change those too), writable. Nothing is truncated here: the
- * recorder creates the file anew once the frame is there. */
-static int kb_claim_check_file(kb_claim *c, int overwrite)
-{
-    struct stat sb;
-    int fd;
-    if (lstat(c->path, &sb) != 0) {
-        if (errno != ENOENT)
-            return kb_error(kb_claim_errno_status(errno), "campaign file %s: %s", c->path, strerror(errno));
-        fd = open(c->path, O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0644);
-        if (fd < 0)
-            return kb_error(kb_claim_errno_status(errno), "campaign file %s: cannot create it: %s", c->path,
-                            strerror(errno));
-        c->created = 1;
-    } else if (S_ISLNK(sb.st_mode)) {
-        char to[512] = "";
-        ssize_t n = readlink(c->path, to, sizeof to - 1);
-        to[n > 0 ? n : 0] = '\0';
-        return kb_error(KB_EINVAL, "campaign file %s is a symbolic link (to %s): not writing through it; give "
-                        "the path of the file itself", c->path, to);
-    } else if (S_ISDIR(sb.st_mode)) {
-        return kb_error(KB_EINVAL, "campaign file %s is a directory", c->path);
-    } else if (!S_ISREG(sb.st_mode)) {
-        return kb_error(KB_EINVAL, "campaign file %s is not a regular file", c->path);
-    } else if (sb.st_size > 0 && !overwrite) {
-        return kb_error(KB_EINVAL, "campaign file %s already exists; not overwriting it (its runs would be "
-                        "lost): give another file with -o/--out (or output in the configuration), move it "
-                        "away, or pass --overwrite to replace it", c->path);
-    } else if (sb.st_size > 0 && sb.st_nlink > 1) {
-        return kb_error(KB_EINVAL, "campaign file %s has %lu other hard links: replacing it would replace "
-                        "them too; remove the other names or give another file", c->path,
-                        (unsigned long)sb.st_nlink - 1);
-    } else if ((fd = open(c->path, O_WRONLY | O_NOFOLLOW | O_CLOEXEC)) < 0) {
-        return kb_error(kb_claim_errno_status(errno), "campaign file %s: cannot write to it: %s", c->path,
-                        strerror(errno));
-    }
-    if (fstat(fd, &sb) == 0)
-        c->dev = sb.st_dev, c->ino = sb.st_ino;
-    close(fd);
-    return KB_OK;
-}
-
-int kb_record_claim(const char *path, int overwrite, kb_claim **out)
-{
-    kb_claim *c;
-    long held;
-    int rc, busy;
-
-    *out = NULL;
-    if (!path || !path[0])
-        return kb_error(KB_EINVAL, "no campaign file given");
-    if (!(c = calloc(1, sizeof *c)) || !(c->path = strdup(path)) || !(c->lock = kb_claim_lock_name(path))) {
-        kb_record_claim_free(c);
-        return kb_error(KB_ENOMEM, "out of memory");
-    }
-    c->fd = -1;
-    if ((rc = kb_claim_check_dir(path)) || (rc = kb_claim_lock(path, c->lock, 1, &c->fd, &busy, &held)))
-        goto fail;
-    if (busy) {
-        rc = kb_claim_refuse_busy(path, c->lock, held);
-        goto fail;
-    }
-    kb_claim_write_pid(c->fd);
-    if ((rc = kb_claim_check_file(c, overwrite)))
-        goto fail;
-    *out = c;
-    return KB_OK;
-fail:
-    kb_record_claim_free(c);
-    return rc;
-}
-
-void kb_record_claim_here(kb_claim *c)
-{
-    if (c && c->fd >= 0)
-        kb_claim_write_pid(c->fd);
-}
-
-void kb_record_claim_free(kb_claim *c)
-{
-    struct stat sb;
-    if (!c)
-        return;
-    /* Only the holder the lock file names ends the claim for all: after a fork the
-     * other process (the one that detached, or a compaction child) just closes. */
-    if (c->fd >= 0 && kb_claim_read_pid(c->fd) == (long)getpid()) {
-        /* An empty file the claim made and nothing recorded into: not left behind. */
-        if (c->created && lstat(c->path, &sb) == 0 && S_ISREG(sb.st_mode) && sb.st_size == 0 &&
-            sb.st_dev == c->dev && sb.st_ino == c->ino)
-            unlink(c->path);
-        unlink(c->lock); /* still locked: a claim that opened it meanwhile sees it gone */
-    }
-    if (c->fd >= 0)
-        close(c->fd);
-    free(c->lock);
-    free(c->path);
-    free(c);
-}
-
-/* Whether another process holds PATH's claim; when none does and remove_stale, a lock
- * file a crashed holder left is removed (under our lock: a claim that opened it
- * meanwhile sees it replaced and opens the new one). */
-static int kb_claim_probe(const char *path, int remove_stale, long *pid)
-{
-    char *lock = kb_claim_lock_name(path);
-    int fd, rc, busy;
-    long held;
-    if (!lock)
-        return kb_error(KB_ENOMEM, "out of memory");
-    rc = kb_claim_lock(path, lock, 0, &fd, &busy, &held);
-    if (fd >= 0) {
-        if (remove_stale)
-            unlink(lock);
-        close(fd);
-    }
-    free(lock);
-    if (pid)
-        *pid = held;
-    return rc ? rc : busy;
-}
-
-int kb_record_being_recorded(const char *path, long *pid) { return kb_claim_probe(path, 0, pid); }

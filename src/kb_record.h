@@ -2,35 +2,41 @@
  * kb_file.h writes whole; kneebench-file(5)), live-readable while it records (HDF5 SWMR).
  *
  * How SWMR and the run status fit together (HDF5 1.10: every group, dataset and
- * attribute must exist before H5Fstart_swmr_write, and no attribute may change while
- * SWMR writing lasts):
+ * attribute must exist before H5Fstart_swmr_write, no attribute may change while SWMR
+ * writing lasts, and only closing the file ends it):
  *
- *   kb_record_run_begin  opens the file read-write (latest format), creates
- *                        /runs/<id> with every attribute (status = "incomplete") and
- *                        every dataset (chunked, unlimited length, length 0; not
- *                        compressed unless kb_record_set_compress_live), then starts
- *                        SWMR writing;
+ *   kb_record_open       claims the file (kb_claim.h) unless this process holds its
+ *                        claim already (kneebenchd), creates or opens it read-write
+ *                        (latest format) and starts SWMR writing;
+ *   kb_record_run_begin  leaves SWMR writing (close, reopen), creates /runs/<id> with
+ *                        every attribute (status = "incomplete") and every dataset
+ *                        (chunked, unlimited length, length 0; not compressed unless
+ *                        kb_record_set_compress_live), then starts SWMR writing;
  *   kb_record_append     buffers samples in memory (no HDF5 call until the buffer fills);
  *   kb_record_flush      extends the datasets, writes the buffered samples and flushes
  *                        the file, so a SWMR reader sees them and a crash keeps them;
- *   kb_record_run_end    flushes, closes the file (ending SWMR writing), reopens it
- *                        without SWMR, writes the final status and counters, then
- *                        compacts the file when the run was stored uncompressed, or
- *                        when more than a fifth of the file is unused (SWMR never frees
- *                        the old copies of the compressed chunks each flush rewrites:
- *                        7x the data with 0.25 s flushes in real time, a few % in
- *                        lockstep): the file's objects are copied, uncompressed run
- *                        datasets shuffled and deflated on the way, into
+ *   kb_record_run_end    flushes, leaves SWMR writing, writes the final status and
+ *                        counters, then compacts the file when the run was stored
+ *                        uncompressed, or when more than a fifth of the file is unused
+ *                        (SWMR never frees the old copies of the compressed chunks each
+ *                        flush rewrites: 7x the data with 0.25 s flushes in real time, a
+ *                        few % in lockstep): the file's objects are copied, uncompressed
+ *                        run datasets shuffled and deflated on the way, into
  *                        "<file>.compact~", synced and renamed over the file (atomic:
- *                        a crash leaves the old file or the new one, never less). Not
- *                        done (the file kept as it is) when the path is a symlink or has
- *                        other hard links, or the copy fails (a full disk, say).
+ *                        a crash leaves the old file or the new one, never less), and
+ *                        starts SWMR writing again. The compaction is not done (the file
+ *                        kept as it is) when the path is a symlink or has other hard
+ *                        links, or the copy fails (a full disk, say).
  *
- * So one campaign file holds every run; between runs the file is closed and ordinary
- * readers can open it. A crash during a run leaves status = "incomplete" on that run and
- * the superblock marked as open for writing; kb_record_recover() clears the mark the way
- * `h5clear -s --increment=0` does (keeping every flushed chunk) and trims the run's
- * datasets to their common flushed length.
+ * So one campaign file holds every run, and SWMR readers can open it at any time but
+ * the moments the recorder spends out of SWMR writing (a run's metadata, a compaction;
+ * kb_file_open waits those out): between runs too, where a daemon may wait hours for
+ * the operator. The recorder opens the file without HDF5's own file lock (kb_claim.h
+ * says why: a reader's lock made its reopens fail), and every reopen must find the
+ * file it wrote, or the copy it renamed there. A crash during a run leaves status =
+ * "incomplete" on that run and the superblock marked as open for writing;
+ * kb_record_recover() clears the mark the way `h5clear -s --increment=0` does (keeping
+ * every flushed chunk) and trims the run's datasets to their common flushed length.
  *
  * One recorder is used by one thread at a time.
  */
@@ -40,6 +46,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "kb_claim.h"
 #include "kb_file.h"
 #include "kb_geometry.h"
 
@@ -128,9 +135,10 @@ typedef struct kb_recover_report {
     char unmarked_run[KB_RUN_ID_MAX]; /* the last of them */
 } kb_recover_report;
 
-/* Make a file left by a crashed writer readable (refused, KB_EINVAL, while a recorder
- * holds its claim: clearing the writer's mark under a live writer would corrupt it; the
- * lock file a crashed recorder left is removed): clear the superblock's writer mark
+/* Make a file left by a crashed writer readable (it claims the file for the while, so
+ * it is refused, KB_EINVAL, while a recorder or another writer holds its claim: clearing
+ * the writer's mark under a live writer would corrupt it; a lock file a crashed
+ * recorder left is no obstacle and is removed): clear the superblock's writer mark
  * keeping every flushed chunk (EOA = max(EOA, EOF), as `h5clear -s --increment=0`),
  * trim each run's datasets to their common length, and mark runs without a final
  * status "incomplete" (attribute recovered = time of recovery). A run the crash caught
@@ -138,14 +146,14 @@ typedef struct kb_recover_report {
  * file that was closed properly. */
 int kb_record_recover(const char *path, kb_recover_report *rep);
 
-/* One writer per campaign file. A recording program claims its output first, before
- * it contacts anything: the claim takes an exclusive lock on PATH.lock (a lock file
- * next to the campaign file, which the compaction's rename never replaces; held until
- * kb_record_claim_free or the process ends, however it ends; the file holds the
- * holder's pid), then checks the campaign file under that lock, so every problem of
- * the output path is found before anything moves and named with the system's reason:
+/* One writer per campaign file (kb_claim.h). kneebenchd claims its output first,
+ * before it contacts anything: the claim (kind KB_CLAIM_RECORD, held until
+ * kb_record_claim_free or the process ends, however it ends) is taken, then the
+ * campaign file is checked under it, so every problem of the output path is found
+ * before anything moves and named with the system's reason:
  *   - its directory missing, not a directory or not writable;
- *   - PATH being recorded by another process (its lock held);
+ *   - PATH being recorded or written by another process (its claim held: the message
+ *     names it, "being recorded by kneebenchd, pid N");
  *   - PATH a symbolic link (never followed, --overwrite or not), a directory, not a
  *     regular file, not writable;
  *   - PATH non-empty without overwrite (its runs would be lost), or with other hard
@@ -153,18 +161,19 @@ int kb_record_recover(const char *path, kb_recover_report *rep);
  * A missing PATH is created empty (and removed again by kb_record_claim_free when still
  * empty: nothing was recorded); nothing is truncated, kb_record_open(create) does that.
  * Errors: KB_EINVAL for what the user fixes (exit 2), KB_EIO for system failures. The
- * lock is on the open file description, so it survives fork (a daemon detaching);
- * the process that goes on calls kb_record_claim_here. */
-typedef struct kb_claim kb_claim;
+ * claim survives fork (a daemon detaching); the process that goes on calls
+ * kb_record_claim_here. A recorder (kb_record_open) opened by the process holding the
+ * claim writes under it; opened by a process without one, it takes its own. */
 int kb_record_claim(const char *path, int overwrite, kb_claim **out);
-/* After a fork: this process is the holder (its pid into the lock file). Only the
- * process the lock file names removes it in kb_record_claim_free; any other process
- * sharing the claim just closes its descriptor. */
+/* After a fork: this process is the holder (kb_claim_here). */
 void kb_record_claim_here(kb_claim *c);
+/* KB_EINVAL when HDF5_USE_FILE_LOCKING in the environment would turn HDF5's own file
+ * lock back on for the recorder (it overrides the recorder's setting; kb_claim.h says
+ * why that lock must stay off); kb_record_claim and kb_record_open refuse then. */
+int kb_record_hdf5_lock_check(void);
 void kb_record_claim_free(kb_claim *c);
-/* 1 when another process holds PATH's claim (*pid: its pid, 0 when unknown), 0 when
- * none does, or a status. For tools that must not touch a file being recorded
- * (kb_record_recover asks). */
+/* 1 when a claim holds PATH (*pid: its holder's pid, 0 when unknown), 0 when none
+ * does, or a status (kb_claim_holder_of says more). */
 int kb_record_being_recorded(const char *path, long *pid);
 
 /* Current UTC time as ISO 8601 ("2026-01-31T12:00:00Z"). */

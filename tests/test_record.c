@@ -551,7 +551,12 @@ static int filters_of(const char *fn, const char *run, const char *ds, int *defl
     int n = -1;
     *deflate = 0;
     snprintf(p, sizeof p, "/runs/%s/%s", run, ds);
-    hid_t f = H5Fopen(fn, H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, H5P_DEFAULT), d = -1, dcpl = -1;
+    /* Without HDF5's file lock, as the recorder opened it: HDF5 refuses a second open of
+     * a file in one process with another locking setting. */
+    hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+    H5Pset_file_locking(fapl, 0, 1);
+    hid_t f = H5Fopen(fn, H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, fapl), d = -1, dcpl = -1;
+    H5Pclose(fapl);
     if (f >= 0 && (d = H5Dopen2(f, p, H5P_DEFAULT)) >= 0 && (dcpl = H5Dget_create_plist(d)) >= 0) {
         n = H5Pget_nfilters(dcpl);
         for (int i = 0; i < n; i++) {
