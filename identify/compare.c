@@ -234,8 +234,9 @@ int main(int argc, char **argv)
         return KB_EXIT_FAIL;
     for (int i = 0; i < nf && rc == KB_OK; i++) {
         c[i].path = argv[optind + i];
-        if ((rc = kb_file_open(c[i].path, 0, &c[i].f)) == KB_OK &&
-            (rc = kb_identify_campaign(c[i].f, &o, models, nmodels, &c[i].id)) != KB_OK)
+        if ((rc = kb_file_open(c[i].path, 0, &c[i].f)) == KB_OK && kb_file_live(c[i].f))
+            kb_warn("%s", kb_file_live(c[i].f));
+        if (rc == KB_OK && (rc = kb_identify_campaign(c[i].f, &o, models, nmodels, &c[i].id)) != KB_OK)
             kb_error_prefix(rc, "%s: ", c[i].path);
     }
     json_t *root = json ? json_object() : NULL, *pairs = json ? json_array() : NULL;

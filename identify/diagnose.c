@@ -671,6 +671,8 @@ int main(int argc, char **argv)
         kb_file_close(f);
         return kb_exit_code(rc);
     }
+    if (kb_file_live(f))
+        kb_warn("%s", kb_file_live(f));
     for (size_t i = 0; i < kb_file_nnotes(f); i++)
         kb_warn("%s", kb_file_note(f, i));
     size_t nruns = kb_file_nruns(f);

@@ -675,6 +675,8 @@ static int run(opts *o)
         !(rc = s->extended ? load_extended(f, o, &sm, &io) : load_saved(f, o, &sm, &io)) &&
         !(rc = load_runs(f, &sm, &io, &c, s)))
         rc = model_provenance(f, o->group, s);
+    if (f && kb_file_live(f))
+        kb_warn("%s", kb_file_live(f));
     kb_file_close(f);
     if (!rc && s->refit)
         rc = refit(&c, &io, s);

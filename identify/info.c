@@ -84,6 +84,10 @@ static int print_runs(kb_file *f)
             print_meta(q.meta, "    ");
         kb_run_quality_clear(&q);
     }
+    long long so_far;
+    const char *now = kb_file_recording(f, &so_far);
+    if (now) /* its datasets grow one after another: only its count is worth showing */
+        printf("  %-22s %-9s %-8s %8lld %9s %8s %-10s\n", now, "-", "-", so_far, "-", "-", "recording");
     return KB_OK;
 }
 
@@ -165,6 +169,8 @@ int main(int argc, char **argv)
     kb_file_geometry(f, &g);
     printf("file       %s\nformat     kneebench, version %s, created %s by %s\n", path, ver, created, software);
     printf("geometry   ac %.6g mm, ab %.6g mm\n", g.ac * 1e3, g.ab * 1e3);
+    if (kb_file_live(f))
+        printf("live       %s\n", kb_file_live(f));
     if ((rc = kb_meta_read(kb_file_hid(f), &m)) == KB_OK) {
         printf("\n");
         if (kb_meta_count(m))

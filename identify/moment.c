@@ -148,6 +148,8 @@ int main(int argc, char **argv)
         kb_file_close(f);
         return kb_exit_code(rc);
     }
+    if (kb_file_live(f))
+        kb_warn("%s", kb_file_live(f));
     for (int k = 0; k < nnames; k++) {
         const char *st = setting;
         rc = kb_saved_model_read(f, names[k], st ? st : "F000E000", &sm[nm]);

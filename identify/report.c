@@ -957,6 +957,8 @@ int main(int argc, char **argv)
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);
     }
+    if (kb_file_live(r.f))
+        kb_warn("%s", kb_file_live(r.f));
     const char *tmp = getenv("TMPDIR");
     snprintf(r.work, sizeof r.work, "%s/kneebench-report.XXXXXX", tmp && *tmp ? tmp : "/tmp");
     if (!mkdtemp(r.work)) {

@@ -2,6 +2,7 @@
  * analysis relies on and names the run and dataset when something is wrong, because
  * files come from the daemon, from import and from other people's scripts. */
 #include "kb_file.h"
+#include "kb_claim.h"
 #include "kb_error.h"
 #include "kb_h5.h"
 
@@ -10,6 +11,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <time.h>
 
 #ifndef PACKAGE_VERSION
 #define PACKAGE_VERSION "unknown"
@@ -21,6 +24,7 @@ typedef struct kb_file_entry {
     char status[16];   /* "" when the attribute cannot be read (reading the run says why) */
     long long samples; /* entries of 'time'; -1 when it cannot be told */
     int has_samples;   /* some dataset of the run has an entry */
+    int ended;         /* its recorder ended it (attribute ended), or recovery did */
 } kb_file_entry;
 
 struct kb_file {
@@ -35,6 +39,12 @@ struct kb_file {
     char need[128];     /* ... and what needs them */
     size_t nnotes;
     char **notes; /* one per run left out */
+    kb_claim *claim;        /* opened for writing: held until kb_file_close */
+    int live;               /* being recorded when opened: read with SWMR, as it stood */
+    kb_claim_holder holder; /* ... by whom */
+    char live_note[512];    /* kb_file_live */
+    const char *recording;  /* the run being recorded then (a name in all[]), or NULL */
+    long long recording_samples;
 };
 
 kb_run *kb_run_new(size_t n, int with_host_time)
@@ -113,6 +123,7 @@ static void kb_file_free(kb_file *f)
         H5Gclose(f->runs);
     if (f->fid >= 0)
         H5Fclose(f->fid);
+    kb_claim_free(f->claim);
     free(f);
 }
 
@@ -165,6 +176,7 @@ static void kb_file_survey(kb_file *f, kb_file_entry *e)
     }
     if (kb_h5_attr_get_string(g, "status", e->status, sizeof e->status, e->name) != KB_OK)
         e->status[0] = '\0';
+    e->ended = kb_h5_attr_exists(g, "ended") || kb_h5_attr_exists(g, "recovered");
     e->has_samples = 0;
     for (size_t k = 0; k < sizeof dsets / sizeof dsets[0]; k++) {
         hid_t ds, space;
@@ -184,6 +196,14 @@ static void kb_file_survey(kb_file *f, kb_file_entry *e)
     H5Eclear2(H5E_DEFAULT);
 }
 
+/* The run a recorder is recording as the file was opened: in a live file, one not
+ * ended yet ("incomplete" is its status from its start, kb_record.h). Its datasets grow
+ * one after another, so they need not even have one length. */
+static int kb_file_in_progress(const kb_file *f, const kb_file_entry *e)
+{
+    return f->live && !strcmp(e->status, "incomplete") && !e->ended;
+}
+
 /* The reader rule for a run that holds too little: one that did not complete (aborted,
  * or incomplete after a crash and kneebench recover: the crash came before its first
  * flush) is left out of the listing with a note, since it has nothing to analyse and
@@ -195,6 +215,12 @@ static int kb_file_left_out_rule(const kb_file *f, const kb_file_entry *e, char 
     int ended_early = e->status[0] && strcmp(e->status, "complete");
     if (!ended_early)
         return 0;
+    if (kb_file_in_progress(f, e)) {
+        char who[96];
+        snprintf(why, len, "%s now (%lld samples so far)", kb_claim_describe(&f->holder, who, sizeof who),
+                 e->samples > 0 ? e->samples : 0);
+        return 1;
+    }
     if (!e->has_samples) {
         snprintf(why, len, "the run is empty (0 samples)");
         return 1;
@@ -232,8 +258,13 @@ static int kb_file_select_runs(kb_file *f)
     kb_file_forget_listing(f);
     if (f->nall && !(f->names = calloc(f->nall, sizeof *f->names)))
         return kb_error(KB_ENOMEM, "out of memory");
+    f->recording = NULL;
     for (size_t i = 0; i < f->nall; i++) {
         char why[256];
+        if (kb_file_in_progress(f, &f->all[i])) {
+            f->recording = f->all[i].name;
+            f->recording_samples = f->all[i].samples > 0 ? f->all[i].samples : 0;
+        }
         if (!kb_file_left_out_rule(f, &f->all[i], why, sizeof why))
             f->names[f->nruns++] = f->all[i].name;
         else if (kb_file_add_note(f, "run %s (%s) left out: %s", f->all[i].name, f->all[i].status, why) < 0)
@@ -292,10 +323,17 @@ int kb_file_create(const char *path, const kb_geometry *geom, kb_file **out)
     if (!(f = calloc(1, sizeof *f)))
         return kb_error(KB_ENOMEM, "out of memory");
     f->runs = -1;
+    f->fid = -1;
     f->geom = *geom;
+    /* Claimed before the truncation: creating a file another program records would
+     * empty it under that program (HDF5 truncates before it would notice). */
+    if ((rc = kb_claim_ensure(path, KB_CLAIM_WRITE, "replacing it", &f->claim)) != KB_OK) {
+        kb_file_free(f);
+        return rc;
+    }
     f->fid = H5Fcreate(path, H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
     if (f->fid < 0) {
-        free(f);
+        kb_file_free(f);
         return kb_h5_fail(KB_EIO, "%s: cannot create file", path);
     }
     kb_h5_now_iso8601(now, sizeof now);
@@ -331,6 +369,133 @@ fail:
     return rc;
 }
 
+/* HDF5's innermost message for the failure just seen (cleared). */
+static herr_t kb_file_walk(unsigned n, const H5E_error2_t *e, void *data)
+{
+    char *buf = data;
+    (void)n;
+    if (!buf[0] && e->desc && e->desc[0])
+        snprintf(buf, 256, "%s", e->desc);
+    return 0;
+}
+
+/* Why a file no claim holds could not be opened, in words the user can act on: marked
+ * open by a writer that is gone (a crashed recording), held by a program that is not
+ * kneebench (HDF5's file lock), or truncated or damaged. */
+static int kb_file_open_failed(const char *path)
+{
+    char m[256] = "";
+    H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, kb_file_walk, m);
+    H5Eclear2(H5E_DEFAULT);
+    if (strstr(m, "unable to lock file"))
+        return kb_error(KB_ESTATE,
+                        "%s: cannot open: another program has it open (HDF5 file lock: %s); try again "
+                        "once it has closed the file",
+                        path, m);
+    if (strstr(m, "already open for write"))
+        return kb_error(KB_EFORMAT,
+                        "%s: cannot open: it is marked open by a writer, and no kneebench program "
+                        "records it: a crashed recording? try 'kneebench recover %s' (HDF5: %s)",
+                        path, path, m);
+    /* An HDF5 signature but no openable file: bad input data (exit 3), the way out named. */
+    return kb_error(KB_EFORMAT,
+                    "%s: cannot open: truncated or damaged (a crashed recording? try 'kneebench "
+                    "recover %s') (HDF5: %s)",
+                    path, path, m[0] ? m : "no detail");
+}
+
+static int kb_file_open_plain(kb_file *f, const char *path, int writable)
+{
+    if (H5Fis_hdf5(path) <= 0) {
+        FILE *probe = fopen(path, "rb");
+        H5Eclear2(H5E_DEFAULT);
+        if (!probe)
+            return kb_error(KB_ENOENT, "%s: no such file or not readable", path);
+        fclose(probe);
+        return kb_error(KB_EFORMAT, "%s: not an HDF5 file", path);
+    }
+    f->fid = H5Fopen(path, writable ? H5F_ACC_RDWR : H5F_ACC_RDONLY, H5P_DEFAULT);
+    return f->fid < 0 ? kb_file_open_failed(path) : KB_OK;
+}
+
+/* How long a reader of a file being recorded waits for its recorder to let readers in
+ * again: a recorder leaves SWMR writing only to write the metadata of a run's start or
+ * end and to compact the file (kb_record.h), milliseconds to a second. */
+#define KB_FILE_LIVE_WAIT_S 20.0
+
+static void kb_file_pause(double s)
+{
+    struct timespec ts = {0, (long)(s * 1e9)};
+    while (nanosleep(&ts, &ts) != 0)
+        ;
+}
+
+/* A file being recorded (f->holder): read with SWMR, as it stands. Without HDF5's file
+ * lock: the recorder takes none either, and a lock held here could only get in a
+ * writer's way. A recorder between states refuses SWMR readers for a moment: waited
+ * out; a recording that ends meanwhile leaves an ordinary file. */
+static int kb_file_open_live(kb_file *f, const char *path)
+{
+    char who[96];
+    struct stat sb;
+    kb_claim_describe(&f->holder, who, sizeof who);
+    for (double waited = 0, step = 0.002;; waited += step, step = step < 0.05 ? step * 2 : step) {
+        if (stat(path, &sb) == 0 && sb.st_size == 0)
+            return kb_error(KB_ESTATE, "%s is %s: nothing is recorded in it yet", path, who);
+        hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+        if (fapl >= 0 && H5Pset_file_locking(fapl, 0, 1) >= 0)
+            f->fid = H5Fopen(path, H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, fapl);
+        if (fapl >= 0)
+            H5Pclose(fapl);
+        if (f->fid >= 0)
+            return KB_OK;
+        H5Eclear2(H5E_DEFAULT);
+        if (kb_claim_holder_of(path, &f->holder) != 1) {
+            f->live = 0; /* the recording ended */
+            return kb_file_open_plain(f, path, 0);
+        }
+        if (waited >= KB_FILE_LIVE_WAIT_S)
+            return kb_error(KB_ESTATE, "%s is %s, which has not let readers in for %.0f s: try again", path, who,
+                            waited);
+        kb_file_pause(step);
+    }
+}
+
+/* Writers claim the file first (kb_claim.h: refused when another program records or
+ * writes it). Readers ask who holds it: a recorder's file is read live, a file being
+ * written whole is not read until it is done. */
+static int kb_file_h5open(kb_file *f, const char *path, int writable)
+{
+    char who[96];
+    int rc;
+    if (writable) {
+        if ((rc = kb_claim_ensure(path, KB_CLAIM_WRITE, "writing to it", &f->claim)) != KB_OK)
+            return rc;
+        return kb_file_open_plain(f, path, 1);
+    }
+    if (kb_claim_holder_of(path, &f->holder) != 1 || kb_claim_is_ours(&f->holder))
+        return kb_file_open_plain(f, path, 0);
+    if (f->holder.kind == KB_CLAIM_WRITE)
+        return kb_error(KB_ESTATE,
+                        "%s is %s, which changes it outside SWMR: not reading it until that has "
+                        "finished; try again then",
+                        path, kb_claim_describe(&f->holder, who, sizeof who));
+    f->live = 1;
+    return kb_file_open_live(f, path);
+}
+
+/* The sentence kb_file_live returns. */
+static void kb_file_live_note(kb_file *f, const char *path)
+{
+    char who[96];
+    size_t done = f->nruns;
+    int n = snprintf(f->live_note, sizeof f->live_note, "%s is %s: read as it stood (HDF5 SWMR), %zu finished run%s",
+                     path, kb_claim_describe(&f->holder, who, sizeof who), done, done == 1 ? "" : "s");
+    if (f->recording && n > 0 && (size_t)n < sizeof f->live_note)
+        snprintf(f->live_note + n, sizeof f->live_note - (size_t)n, "; run %s in progress (%lld samples so far)",
+                 f->recording, f->recording_samples);
+}
+
 int kb_file_open(const char *path, int writable, kb_file **out)
 {
     kb_file *f;
@@ -341,24 +506,13 @@ int kb_file_open(const char *path, int writable, kb_file **out)
 
     *out = NULL;
     kb_h5_quiet();
-    if (H5Fis_hdf5(path) <= 0) {
-        FILE *probe = fopen(path, "rb");
-        if (!probe)
-            return kb_error(KB_ENOENT, "%s: no such file or not readable", path);
-        fclose(probe);
-        return kb_error(KB_EFORMAT, "%s: not an HDF5 file", path);
-    }
     if (!(f = calloc(1, sizeof *f)))
         return kb_error(KB_ENOMEM, "out of memory");
     f->runs = -1;
-    f->fid = H5Fopen(path, writable ? H5F_ACC_RDWR : H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (f->fid < 0) {
-        free(f);
-        /* An HDF5 signature but no openable file: truncated, damaged, or a recording
-         * that crashed. That is bad input data (exit 3), with the way out named. */
-        return kb_h5_fail(KB_EFORMAT,
-                          "%s: cannot open: truncated or damaged (a crashed recording? try 'kneebench recover %s')",
-                          path, path);
+    f->fid = -1;
+    if ((rc = kb_file_h5open(f, path, writable)) != KB_OK) {
+        kb_file_free(f);
+        return rc;
     }
     if ((rc = kb_h5_attr_get_string(f->fid, "format", fmt, sizeof fmt, "file")))
         goto fail;
@@ -395,12 +549,23 @@ int kb_file_open(const char *path, int writable, kb_file **out)
     }
     if ((rc = kb_file_list_runs(f)))
         goto fail;
+    if (f->live)
+        kb_file_live_note(f, path);
     *out = f;
     return KB_OK;
 fail:
     kb_error_prefix(rc, "%s: ", path);
     kb_file_free(f);
     return rc;
+}
+
+const char *kb_file_live(const kb_file *f) { return f->live ? f->live_note : NULL; }
+
+const char *kb_file_recording(const kb_file *f, long long *samples)
+{
+    if (samples)
+        *samples = f->recording ? f->recording_samples : 0;
+    return f->recording;
 }
 
 static int kb_check_finite(const double *v, size_t n, const char *what, const char *name)

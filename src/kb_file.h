@@ -55,11 +55,33 @@ void kb_run_id(char *buf, size_t len, int dial_flexion, int dial_extension, cons
 
 typedef struct kb_file kb_file;
 
-/* Create (truncate) a campaign file with the root attributes and /geometry. */
+/* Create (truncate) a campaign file with the root attributes and /geometry (claimed
+ * first: see kb_file_open). */
 int kb_file_create(const char *path, const kb_geometry *geom, kb_file **out);
-/* Open an existing file; its root attributes are checked. writable: for adding runs. */
+/* Open an existing file; its root attributes are checked. writable: for adding runs.
+ *
+ * One writer per file (kb_claim.h): kb_file_create and kb_file_open(writable) claim
+ * the file first, until kb_file_close, and are refused (KB_EINVAL: "FILE is being
+ * recorded by kneebenchd, pid N (it holds FILE.lock): not writing to it ...") while
+ * another program records or writes it; the file is not touched then.
+ *
+ * A reader of a file being recorded (its claim held by a recorder, kb_record.h) reads
+ * it live with HDF5 SWMR, as it stands when opened: the runs finished by then, the run
+ * in progress left out with a note ("run ID (incomplete) left out: being recorded by
+ * kneebenchd, pid N now (M samples so far)"); kb_file_live says so. A recorder lets
+ * no reader in for the moments it spends writing a run's start or end and compacting
+ * the file: the open waits those out (up to 20 s, then KB_ESTATE). Nothing recorded
+ * yet, or a file being written whole by another program: KB_ESTATE, the holder named.
+ * The reader takes no lock a writer could trip on. */
 int kb_file_open(const char *path, int writable, kb_file **out);
 void kb_file_close(kb_file *f);
+/* NULL, or for a file being recorded when it was opened the sentence that says so:
+ * "FILE is being recorded by kneebenchd, pid N: read as it stood (HDF5 SWMR), 3
+ * finished runs; run ID in progress (M samples so far)". */
+const char *kb_file_live(const kb_file *f);
+/* The run being recorded when the file was opened (NULL: none), and its samples
+ * flushed by then. */
+const char *kb_file_recording(const kb_file *f, long long *samples);
 
 int kb_file_geometry(const kb_file *f, kb_geometry *geom);
 /* Runs in recording order (creation order; name order for files without it), without
