@@ -1,8 +1,11 @@
 /* test_record — the streaming recorder (kb_record.h): SPEC §5 layout, SWMR live reading
  * from another process, recovery after a writer crash (also before a run's first flush,
- * read back by the campaign reader), the output claim, and a full disk (a file size
+ * read back by the campaign reader), the output claim and the claims of other writers
+ * (kb_claim.h), the campaign reader of a live file, and a full disk (a file size
  * limit stands in for it: write() then fails with EFBIG exactly as with ENOSPC). The file
  * is read back with plain HDF5 calls, independent of the code under test. */
+#define _GNU_SOURCE /* F_OFD_SETLK: a lock file as an older kneebench held it */
+#include "kb_claim.h"
 #include "kb_error.h"
 #include "kb_h5.h"
 #include "kb_record.h"
@@ -819,6 +822,194 @@ static void test_claim(void)
     close(go[0]), close(go[1]), close(said[0]), close(said[1]);
 }
 
+/* One byte over a pipe, each way: the stages of a child writer. */
+static void say(int fd, char c) { KB_CHECK(write(fd, &c, 1) == 1, "pipe write"); }
+static char hear(int fd)
+{
+    char c = 0;
+    return read(fd, &c, 1) == 1 ? c : 0;
+}
+
+/* A file being recorded, read by the campaign reader at each stage of a recorder in
+ * another process (kb_file.h): before any run, during run 1 (the run in progress left
+ * out with a note, its flushed samples counted), between runs (the finished run read
+ * whole: the recorder lets SWMR readers in there too), during run 2, and after the
+ * recorder closed it (an ordinary file). At every live stage the reader says who
+ * records it, and every writer is refused with the file left as it was. */
+static void test_live_reader(void)
+{
+    const char *tmp = getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp";
+    char fn[1000], who[1100];
+    int down[2], up[2];
+    kb_geometry g = kb_geometry_default();
+    snprintf(fn, sizeof fn, "%s/live.h5", tmp);
+    unlink(fn);
+    KB_CHECK(pipe(down) == 0 && pipe(up) == 0, "pipes");
+    pid_t w = fork();
+    if (w == 0) {
+        kb_recorder *r;
+        kb_run_info a = info_for("F090E180_normal"), b = info_for("F000E000_slow");
+        if (kb_record_open(fn, &g, 1, &r))
+            _exit(2);
+        say(up[1], '1'), hear(down[0]);
+        if (kb_record_run_begin(r, &a))
+            _exit(3);
+        append_range(r, 0, 3000);
+        if (kb_record_flush(r))
+            _exit(4);
+        append_range(r, 3000, 3500); /* buffered: not on disk yet */
+        say(up[1], '2'), hear(down[0]);
+        if (kb_record_run_end(r, "complete", NULL))
+            _exit(5);
+        say(up[1], '3'), hear(down[0]);
+        if (kb_record_run_begin(r, &b))
+            _exit(6);
+        append_range(r, 0, 100);
+        if (kb_record_flush(r))
+            _exit(7);
+        say(up[1], '4'), hear(down[0]);
+        _exit(kb_record_close(r) == KB_OK ? 0 : 8);
+    }
+    snprintf(who, sizeof who, "%s is being recorded by test_record, pid %ld", fn, (long)w);
+    static const struct {
+        char stage;
+        size_t nruns;         /* finished runs listed */
+        const char *progress; /* the run in progress, or NULL */
+        long long so_far;     /* its samples flushed */
+    } rows[] = {
+        {'1', 0, NULL, 0},
+        {'2', 0, "F090E180_normal", 3000},
+        {'3', 1, NULL, 0},
+        {'4', 1, "F000E000_slow", 100},
+    };
+    for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
+        KB_CHECK(hear(up[0]) == rows[i].stage, "recorder reached stage %c", rows[i].stage);
+        kb_file *f = NULL, *wf = NULL;
+        long long so_far = -1;
+        struct stat before, after;
+        int rc = kb_file_open(fn, 0, &f);
+        KB_CHECK(rc == KB_OK, "stage %c: live read: %s", rows[i].stage, kb_strerror(rc));
+        if (rc == KB_OK) {
+            const char *now = kb_file_recording(f, &so_far), *live = kb_file_live(f);
+            KB_CHECK(live && strstr(live, who), "stage %c: says it is live: %s", rows[i].stage, live ? live : "NULL");
+            KB_CHECK(kb_file_nruns(f) == rows[i].nruns, "stage %c: %zu finished runs listed, want %zu", rows[i].stage,
+                     kb_file_nruns(f), rows[i].nruns);
+            KB_CHECK(rows[i].progress ? now && !strcmp(now, rows[i].progress) && so_far == rows[i].so_far : !now,
+                     "stage %c: in progress %s (%lld so far)", rows[i].stage, now ? now : "none", so_far);
+            KB_CHECK(!rows[i].progress || (kb_file_nnotes(f) == 1 && strstr(kb_file_note(f, 0), "being recorded by")),
+                     "stage %c: the run in progress left out with a note: %s", rows[i].stage,
+                     kb_file_nnotes(f) ? kb_file_note(f, 0) : "(none)");
+            for (size_t k = 0; k < kb_file_nruns(f); k++) {
+                kb_run *run = NULL;
+                rc = kb_file_read_run(f, kb_file_run_name(f, k), &run);
+                KB_CHECK(rc == KB_OK && run->n == 3500, "stage %c: finished run read whole: %s", rows[i].stage,
+                         kb_strerror(rc));
+                kb_run_free(run);
+            }
+            kb_file_close(f);
+        }
+        /* every writer refused, the file as it was */
+        KB_CHECK(stat(fn, &before) == 0, "stat");
+        rc = kb_file_open(fn, 1, &wf);
+        KB_CHECK(rc == KB_EINVAL && !wf && strstr(kb_strerror(rc), who), "stage %c: open for writing refused: %s",
+                 rows[i].stage, kb_strerror(rc));
+        rc = kb_file_create(fn, &g, &wf);
+        KB_CHECK(rc == KB_EINVAL && !wf && strstr(kb_strerror(rc), who), "stage %c: create refused: %s", rows[i].stage,
+                 kb_strerror(rc));
+        rc = kb_record_recover(fn, NULL);
+        KB_CHECK(rc == KB_EINVAL && strstr(kb_strerror(rc), who), "stage %c: recover refused: %s", rows[i].stage,
+                 kb_strerror(rc));
+        KB_CHECK(stat(fn, &after) == 0 && after.st_size == before.st_size && after.st_ino == before.st_ino &&
+                     after.st_mtime == before.st_mtime,
+                 "stage %c: the refused writers left the file alone", rows[i].stage);
+        say(down[1], 'g');
+    }
+    int st;
+    waitpid(w, &st, 0);
+    KB_CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0, "recorder ended (%d)", st);
+    kb_file *f = NULL;
+    int rc = kb_file_open(fn, 0, &f);
+    KB_CHECK(rc == KB_OK && !kb_file_live(f) && kb_file_nruns(f) == 2, "closed: an ordinary file, 2 runs: %s",
+             kb_strerror(rc));
+    kb_file_close(f);
+    close(down[0]), close(down[1]), close(up[0]), close(up[1]);
+}
+
+/* Claims other than a recorder's (kb_claim.h): a program writing a file whole keeps
+ * readers out (it changes the file outside SWMR) and names itself; a lock file of an
+ * older kneebench (a pid only) still refuses writers; a dead holder blocks nobody; and
+ * HDF5_USE_FILE_LOCKING turned on is refused before a recorder starts. */
+static void test_claim_kinds(void)
+{
+    const char *tmp = getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp";
+    char fn[1000], lock[1100], want[1200];
+    int down[2], up[2];
+    kb_geometry g = kb_geometry_default();
+    kb_file *f = NULL;
+    snprintf(fn, sizeof fn, "%s/whole.h5", tmp);
+    snprintf(lock, sizeof lock, "%s.lock", fn);
+    KB_CHECK(kb_file_create(fn, &g, &f) == KB_OK, "create %s", fn);
+    kb_file_close(f);
+    KB_CHECK(!exists(lock), "kb_file_close ended the claim");
+    KB_CHECK(pipe(down) == 0 && pipe(up) == 0, "pipes");
+    for (int old = 0; old <= 1; old++) {
+        pid_t w = fork();
+        if (w == 0) {
+            kb_claim *c = NULL;
+            if (!old && kb_claim_take(fn, KB_CLAIM_WRITE, NULL, &c) != KB_OK)
+                _exit(2);
+            if (old) { /* what an older kneebench wrote: the pid alone */
+                struct flock fl = {.l_type = F_WRLCK, .l_whence = SEEK_SET};
+                int d = open(lock, O_RDWR | O_CREAT, 0644);
+                if (d < 0 || fcntl(d, F_OFD_SETLK, &fl) != 0 || write(d, "4242\n", 5) != 5)
+                    _exit(3);
+            }
+            say(up[1], 'h'), hear(down[0]);
+            kb_claim_free(c);
+            _exit(0);
+        }
+        KB_CHECK(hear(up[0]) == 'h', "holder ready");
+        kb_claim_holder h;
+        KB_CHECK(kb_claim_holder_of(fn, &h) == 1, "held");
+        if (old)
+            snprintf(want, sizeof want, "%s is being recorded by another process, pid 4242", fn);
+        else
+            snprintf(want, sizeof want, "%s is being written by test_record, pid %ld", fn, (long)w);
+        /* the reader: kept out of a file being written whole; a holder of unknown kind was
+         * a recorder (all an older kneebench claimed with), so the file is read live */
+        int rc = kb_file_open(fn, 0, &f);
+        if (old)
+            KB_CHECK(rc == KB_OK && kb_file_live(f) && strstr(kb_file_live(f), want), "old %d: the reader: %s", old,
+                     rc == KB_OK ? kb_file_live(f) : kb_strerror(rc));
+        else
+            KB_CHECK(rc == KB_ESTATE && strstr(kb_strerror(rc), want), "old %d: the reader: %s", old, kb_strerror(rc));
+        if (rc == KB_OK)
+            kb_file_close(f);
+        f = NULL;
+        rc = kb_file_open(fn, 1, &f);
+        KB_CHECK(rc == KB_EINVAL && strstr(kb_strerror(rc), want), "old %d: a second writer refused: %s", old,
+                 kb_strerror(rc));
+        say(down[1], 'g');
+        int st;
+        waitpid(w, &st, 0);
+        KB_CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0, "holder ended (%d)", st);
+    }
+    /* the old holder's lock file is left, unlocked: readers and writers go on */
+    KB_CHECK(exists(lock), "a lock file left behind");
+    KB_CHECK(kb_file_open(fn, 1, &f) == KB_OK && !kb_file_live(f), "a stale lock file blocks nobody: %s",
+             kb_strerror(KB_EINVAL));
+    kb_file_close(f);
+    KB_CHECK(!exists(lock), "the next writer removed it when done");
+    setenv("HDF5_USE_FILE_LOCKING", "TRUE", 1);
+    kb_claim *c = NULL;
+    int rc = kb_record_claim(fn, 1, &c);
+    KB_CHECK(rc == KB_EINVAL && strstr(kb_strerror(rc), "HDF5_USE_FILE_LOCKING"), "file locking forced on: %s",
+             kb_strerror(rc));
+    kb_record_claim_free(c);
+    unsetenv("HDF5_USE_FILE_LOCKING");
+    close(down[0]), close(down[1]), close(up[0]), close(up[1]);
+}
+
 int main(void)
 {
     test_layout();
@@ -829,6 +1020,8 @@ int main(void)
     test_not_campaign();
     test_crash_before_first_flush();
     test_claim();
+    test_live_reader();
+    test_claim_kinds();
     KB_CHECK(kb_record_recover("/nonexistent/x.h5", NULL) != KB_OK, "missing file refused");
     return kb_test_done("test_record");
 }
