@@ -11,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <time.h>
 #include <unistd.h>
 
 struct kb_claim {
@@ -23,6 +24,26 @@ struct kb_claim {
 };
 
 static const char *const kb_claim_kinds[] = {"unknown", "record", "write"};
+
+/* The bytes of PATH.lock that are locked (beyond its text: POSIX locks may lie past the
+ * end of a file): the claim; the reading lock, shared by kneebench readers of a file
+ * being recorded and exclusive while the recorder is out of SWMR writing; and the gate
+ * a recorder closes while it waits for the readers to leave, so that no new one comes. */
+enum { KB_CLAIM_BYTE = 0, KB_READING_BYTE = 1, KB_GATE_BYTE = 2 };
+
+/* One byte of fd locked (type F_RDLCK, F_WRLCK) or unlocked (F_UNLCK), without waiting. */
+static int kb_claim_byte(int fd, int byte, int type)
+{
+    struct flock fl = {.l_type = (short)type, .l_whence = SEEK_SET, .l_start = byte, .l_len = 1};
+    return fcntl(fd, F_OFD_SETLK, &fl);
+}
+
+static void kb_claim_nap(double s)
+{
+    struct timespec ts = {(time_t)s, (long)((s - (double)(time_t)s) * 1e9)};
+    while (nanosleep(&ts, &ts) != 0 && errno == EINTR)
+        ;
+}
 
 /* PATH.lock, allocated (NULL: out of memory): the one name of a campaign file's lock. */
 static char *kb_claim_lock_name(const char *path)
@@ -97,12 +118,11 @@ static int kb_claim_lock(const char *path, const char *lock, int path_einval, in
     *busy = 0;
     memset(h, 0, sizeof *h);
     for (int attempt = 0; attempt < 8; attempt++) {
-        struct flock fl = {.l_type = F_WRLCK, .l_whence = SEEK_SET};
         int d = open(lock, O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0644);
         if (d < 0)
             return kb_error(path_einval ? kb_claim_errno_status(errno) : KB_EIO,
                             "campaign file %s: cannot create its lock file %s: %s", path, lock, strerror(errno));
-        if (fcntl(d, F_OFD_SETLK, &fl) != 0) {
+        if (kb_claim_byte(d, KB_CLAIM_BYTE, F_WRLCK) != 0) {
             int e = errno;
             if ((e == EAGAIN || e == EACCES) && kb_claim_same_file(d, lock)) {
                 kb_claim_read_holder(d, h);
@@ -231,7 +251,7 @@ void kb_claim_free(kb_claim *c)
 
 int kb_claim_holder_of(const char *path, kb_claim_holder *h)
 {
-    struct flock fl = {.l_type = F_WRLCK, .l_whence = SEEK_SET};
+    struct flock fl = {.l_type = F_WRLCK, .l_whence = SEEK_SET, .l_start = KB_CLAIM_BYTE, .l_len = 1};
     char *lock = kb_claim_lock_name(path);
     int fd, rc = 0;
     memset(h, 0, sizeof *h);
@@ -252,6 +272,76 @@ int kb_claim_holder_of(const char *path, kb_claim_holder *h)
         close(fd);
     free(lock);
     return rc;
+}
+
+/* ---- readers of a file being recorded, and the recorder's edits (kb_claim.h) ---- */
+
+int kb_claim_read_lock(const char *path, int *fd)
+{
+    char *lock = kb_claim_lock_name(path);
+    int d, rc = 0;
+    *fd = -1;
+    if (!lock)
+        return kb_error(KB_ENOMEM, "out of memory");
+    if ((d = open(lock, O_RDONLY | O_CLOEXEC | O_NOFOLLOW)) < 0) {
+        rc = errno == ENOENT
+                 ? 0
+                 : kb_error(KB_EIO, "campaign file %s: cannot read its lock file %s: %s", path, lock, strerror(errno));
+        free(lock);
+        return rc;
+    }
+    free(lock);
+    /* Through the gate (shut while the recorder waits or edits), then the reading lock,
+     * then the gate left open behind us. */
+    if (kb_claim_byte(d, KB_GATE_BYTE, F_RDLCK) == 0) {
+        if (kb_claim_byte(d, KB_READING_BYTE, F_RDLCK) == 0)
+            rc = 1;
+        kb_claim_byte(d, KB_GATE_BYTE, F_UNLCK);
+    }
+    if (rc == 1)
+        *fd = d;
+    else
+        close(d);
+    return rc;
+}
+
+void kb_claim_read_unlock(int fd)
+{
+    if (fd >= 0)
+        close(fd); /* the lock goes with the open file description */
+}
+
+int kb_claim_edit_open(const char *path)
+{
+    char *lock = kb_claim_lock_name(path);
+    int d = lock ? open(lock, O_RDWR | O_CLOEXEC | O_NOFOLLOW) : -1;
+    free(lock);
+    return d;
+}
+
+int kb_claim_edit_lock(int fd, double wait_s)
+{
+    double waited = 0, step = 0.0002;
+    int gate = 0;
+    if (fd < 0)
+        return 0;
+    for (;; waited += step, step = step < 0.005 ? step * 2 : step) {
+        if (!gate)
+            gate = kb_claim_byte(fd, KB_GATE_BYTE, F_WRLCK) == 0;
+        if (gate && kb_claim_byte(fd, KB_READING_BYTE, F_WRLCK) == 0)
+            return 1;
+        if (waited >= wait_s)
+            return 0; /* a reader that stays: the edit goes ahead without it */
+        kb_claim_nap(step);
+    }
+}
+
+void kb_claim_edit_unlock(int fd)
+{
+    if (fd < 0)
+        return;
+    kb_claim_byte(fd, KB_READING_BYTE, F_UNLCK);
+    kb_claim_byte(fd, KB_GATE_BYTE, F_UNLCK);
 }
 
 /* ---- kneebenchd's claim of its output (kb_record.h) ---- */

@@ -73,6 +73,29 @@ const char *kb_claim_describe(const kb_claim_holder *h, char *buf, unsigned long
  * (it holds PATH.lock): not DOING (...)" and returns KB_EINVAL. */
 int kb_claim_refuse(const char *path, const kb_claim_holder *h, const char *doing);
 
+/* Readers of a file being recorded, and the recorder's moments out of SWMR writing.
+ * HDF5 1.10 lets a recorder change attributes and create runs only outside SWMR
+ * writing, in place: metadata freed, moved and rewritten (the global heap of the
+ * string attributes, /runs' link index), under any reader that has the file open and
+ * follows its old addresses ("address of object past end of allocation"). So kneebench
+ * readers hold a shared reading lock (a byte of PATH.lock) while they have a live file
+ * open, and the recorder takes it exclusive for those moments: it shuts a gate first,
+ * so that no new reader comes, waits for the readers in it to leave, at most wait_s,
+ * and then goes ahead whether or not they have (a reader can delay a run boundary,
+ * never stop it). Readers never wait here: they try again. */
+
+/* Reader: 1 and *fd holding the reading lock (kb_claim_read_unlock), 0 when the
+ * recorder is editing now or there is no lock file (try again; ask
+ * kb_claim_holder_of whether the recording ended), or a status. */
+int kb_claim_read_lock(const char *path, int *fd);
+void kb_claim_read_unlock(int fd);
+/* Recorder: a descriptor of PATH.lock to edit with (-1: none; every call below is then
+ * a no-op); the edit lock, 1 when the readers have left, 0 when wait_s ran out first;
+ * and its end. */
+int kb_claim_edit_open(const char *path);
+int kb_claim_edit_lock(int fd, double wait_s);
+void kb_claim_edit_unlock(int fd);
+
 /* For writers that may run inside a program that already claimed the file (a recorder
  * opened by kneebenchd, kb_file opened for writing by the program recording it): take
  * a claim of kind into *out, or, when this process already holds PATH's claim, leave

@@ -6,6 +6,7 @@
 #include "kb_error.h"
 #include "kb_h5.h"
 
+#include <errno.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -40,6 +41,7 @@ struct kb_file {
     size_t nnotes;
     char **notes; /* one per run left out */
     kb_claim *claim;        /* opened for writing: held until kb_file_close */
+    int reading;            /* a live file: the reading lock, held until kb_file_close */
     int live;               /* being recorded when opened: read with SWMR, as it stood */
     kb_claim_holder holder; /* ... by whom */
     char live_note[512];    /* kb_file_live */
@@ -124,6 +126,7 @@ static void kb_file_free(kb_file *f)
     if (f->fid >= 0)
         H5Fclose(f->fid);
     kb_claim_free(f->claim);
+    kb_claim_read_unlock(f->reading);
     free(f);
 }
 
@@ -324,6 +327,7 @@ int kb_file_create(const char *path, const kb_geometry *geom, kb_file **out)
         return kb_error(KB_ENOMEM, "out of memory");
     f->runs = -1;
     f->fid = -1;
+    f->reading = -1;
     f->geom = *geom;
     /* Claimed before the truncation: creating a file another program records would
      * empty it under that program (HDF5 truncates before it would notice). */
@@ -426,14 +430,27 @@ static int kb_file_open_plain(kb_file *f, const char *path, int writable)
 static void kb_file_pause(double s)
 {
     struct timespec ts = {0, (long)(s * 1e9)};
-    while (nanosleep(&ts, &ts) != 0)
+    while (nanosleep(&ts, &ts) != 0 && errno == EINTR)
         ;
 }
 
-/* A file being recorded (f->holder): read with SWMR, as it stands. Without HDF5's file
- * lock: the recorder takes none either, and a lock held here could only get in a
- * writer's way. A recorder between states refuses SWMR readers for a moment: waited
- * out; a recording that ends meanwhile leaves an ordinary file. */
+/* The SWMR open of a live file, without HDF5's file lock: the recorder takes none
+ * either, and one held here could only get in a writer's way. */
+static hid_t kb_file_swmr_open(const char *path)
+{
+    hid_t fapl = H5Pcreate(H5P_FILE_ACCESS), fid = -1;
+    if (fapl >= 0 && H5Pset_file_locking(fapl, 0, 1) >= 0)
+        fid = H5Fopen(path, H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, fapl);
+    if (fapl >= 0)
+        H5Pclose(fapl);
+    H5Eclear2(H5E_DEFAULT);
+    return fid;
+}
+
+/* A file being recorded (f->holder): read with SWMR, as it stands, holding the reading
+ * lock until kb_file_close so that the recorder does not change it in place meanwhile
+ * (kb_claim.h). A recorder between states keeps readers out for a moment: waited out;
+ * a recording that ends meanwhile leaves an ordinary file. */
 static int kb_file_open_live(kb_file *f, const char *path)
 {
     char who[96];
@@ -442,14 +459,11 @@ static int kb_file_open_live(kb_file *f, const char *path)
     for (double waited = 0, step = 0.002;; waited += step, step = step < 0.05 ? step * 2 : step) {
         if (stat(path, &sb) == 0 && sb.st_size == 0)
             return kb_error(KB_ESTATE, "%s is %s: nothing is recorded in it yet", path, who);
-        hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
-        if (fapl >= 0 && H5Pset_file_locking(fapl, 0, 1) >= 0)
-            f->fid = H5Fopen(path, H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, fapl);
-        if (fapl >= 0)
-            H5Pclose(fapl);
-        if (f->fid >= 0)
-            return KB_OK;
-        H5Eclear2(H5E_DEFAULT);
+        int got = kb_claim_read_lock(path, &f->reading);
+        if (got != 0 && (f->fid = kb_file_swmr_open(path)) >= 0)
+            return KB_OK; /* (no lock file to lock, got < 0: read without) */
+        kb_claim_read_unlock(f->reading);
+        f->reading = -1;
         if (kb_claim_holder_of(path, &f->holder) != 1) {
             f->live = 0; /* the recording ended */
             return kb_file_open_plain(f, path, 0);
@@ -510,6 +524,7 @@ int kb_file_open(const char *path, int writable, kb_file **out)
         return kb_error(KB_ENOMEM, "out of memory");
     f->runs = -1;
     f->fid = -1;
+    f->reading = -1;
     if ((rc = kb_file_h5open(f, path, writable)) != KB_OK) {
         kb_file_free(f);
         return rc;

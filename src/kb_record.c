@@ -42,6 +42,11 @@
 #define KB_REC_COPY_BLOCK 65536
 /* Samples buffered in memory before they are handed to HDF5 without a flush. */
 #define KB_REC_BUF 4096
+/* The longest a recorder waits, at a run's start and end, for the kneebench readers
+ * that have the file open to leave before it changes the file under them (kb_claim.h):
+ * the frame holds its position meanwhile, and a run end already takes that long to
+ * compact in real time. */
+#define KB_REC_READERS_WAIT_S 0.5
 
 enum { D_TIME, D_CMD, D_POS, D_FORCE, D_CYCLE, D_PHASE, D_FLAGS, D_HOST, D_N };
 
@@ -57,6 +62,7 @@ static const struct {
 struct kb_recorder {
     char *path;
     kb_claim *claim; /* its own claim when the caller held none (kb_claim_ensure) */
+    int lockfd;      /* PATH.lock, for the edit lock that keeps kneebench readers out */
     hid_t file;      /* open between runs too (SWMR writing, on an unchanged file) */
     dev_t dev;
     ino_t ino;           /* the file it writes: a reopen must find this one */
@@ -203,16 +209,20 @@ static int kb_rec_publish(kb_recorder *r)
     if (H5Fstart_swmr_write(r->file) < 0)
         KB_REC_FAIL(r, "start SWMR writing");
     r->swmr = 1;
+    kb_claim_edit_unlock(r->lockfd);
     return KB_OK;
 }
 
 /* Groups and attributes may be created and changed from here on: SWMR writing ends
  * only with the file's close (HDF5 1.10), so close and reopen. Readers are refused
- * until kb_rec_publish (kb_file_open waits that out). */
+ * until kb_rec_publish (kb_file_open waits that out), and the kneebench readers that
+ * have the file open are waited for first (kb_claim_edit_lock), since the changes
+ * happen in place under them. */
 static int kb_rec_edit(kb_recorder *r)
 {
     if (!r->swmr && r->file >= 0)
         return KB_OK;
+    kb_claim_edit_lock(r->lockfd, KB_REC_READERS_WAIT_S);
     if (r->file >= 0 && H5Fclose(r->file) < 0) {
         r->file = -1;
         KB_REC_FAIL(r, "close after SWMR writing");
@@ -282,6 +292,7 @@ int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_rec
         return kb_error(KB_ENOMEM, "kb_record_open: out of memory");
     }
     r->file = -1;
+    r->lockfd = -1;
     for (int d = 0; d < D_N; d++)
         r->ds[d] = -1;
     r->flush_interval_s = 0.25;
@@ -289,6 +300,8 @@ int kb_record_open(const char *path, const kb_geometry *geom, int create, kb_rec
      * other program recording takes the claim here. */
     if ((rc = kb_record_hdf5_lock_check()) == KB_OK)
         rc = kb_claim_ensure(path, KB_CLAIM_RECORD, "recording into it", &r->claim);
+    if (rc == KB_OK)
+        r->lockfd = kb_claim_edit_open(path); /* -1 only if it went: readers then wait nothing */
     H5E_BEGIN_TRY
     {
         if (rc == KB_OK)
@@ -944,6 +957,8 @@ void kb_record_free(kb_recorder *r)
             H5Fclose(r->file);
     }
     H5E_END_TRY;
+    if (r->lockfd >= 0)
+        close(r->lockfd);
     kb_claim_free(r->claim);
     free(r->path);
     free(r);

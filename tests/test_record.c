@@ -958,8 +958,8 @@ static void test_claim_kinds(void)
             kb_claim *c = NULL;
             if (!old && kb_claim_take(fn, KB_CLAIM_WRITE, NULL, &c) != KB_OK)
                 _exit(2);
-            if (old) { /* what an older kneebench wrote: the pid alone */
-                struct flock fl = {.l_type = F_WRLCK, .l_whence = SEEK_SET};
+            if (old) { /* the claim's byte locked, the pid alone in the file (kb_claim.c) */
+                struct flock fl = {.l_type = F_WRLCK, .l_whence = SEEK_SET, .l_start = 0, .l_len = 1};
                 int d = open(lock, O_RDWR | O_CREAT, 0644);
                 if (d < 0 || fcntl(d, F_OFD_SETLK, &fl) != 0 || write(d, "4242\n", 5) != 5)
                     _exit(3);
@@ -1010,6 +1010,48 @@ static void test_claim_kinds(void)
     close(down[0]), close(down[1]), close(up[0]), close(up[1]);
 }
 
+/* The reading lock (kb_claim.h): a reader in it makes the recorder's edit wait, never
+ * fail (it goes ahead after its wait); while the recorder edits, or waits to, no reader
+ * gets in; a reader's lock keeps no writer from claiming the file. Lock states only, no
+ * times: two open file descriptions of one process conflict as two processes would. */
+static void test_reading_lock(void)
+{
+    const char *tmp = getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp";
+    char fn[1000], lock[1100];
+    kb_claim *c = NULL;
+    int e, r1 = -1, r2 = -1;
+    snprintf(fn, sizeof fn, "%s/reading.h5", tmp);
+    snprintf(lock, sizeof lock, "%s.lock", fn);
+    KB_CHECK(kb_claim_take(fn, KB_CLAIM_RECORD, NULL, &c) == KB_OK, "claim");
+    KB_CHECK((e = kb_claim_edit_open(fn)) >= 0, "the recorder's descriptor");
+    KB_CHECK(kb_claim_read_lock(fn, &r1) == 1 && r1 >= 0, "a reader gets in");
+    KB_CHECK(kb_claim_read_lock(fn, &r2) == 1, "and another beside it");
+    kb_claim_read_unlock(r2);
+    KB_CHECK(kb_claim_edit_lock(e, 0.02) == 0, "a reader that stays: the edit gives up waiting, goes ahead");
+    KB_CHECK(kb_claim_read_lock(fn, &r2) == 0 && r2 < 0, "no new reader while the recorder edits");
+    kb_claim_edit_unlock(e);
+    kb_claim_read_unlock(r1);
+    KB_CHECK(kb_claim_edit_lock(e, 0.02) == 1, "no reader: the edit lock at once");
+    KB_CHECK(kb_claim_read_lock(fn, &r2) == 0, "readers kept out of the edit");
+    kb_claim_edit_unlock(e);
+    KB_CHECK(kb_claim_read_lock(fn, &r2) == 1, "let in again after it");
+    kb_claim_holder h;
+    KB_CHECK(kb_claim_holder_of(fn, &h) == 1 && kb_claim_is_ours(&h) && h.kind == KB_CLAIM_RECORD,
+             "readers and edits leave the claim alone");
+    close(e);
+    kb_claim_free(c); /* its lock file goes; the reader still has the old one open */
+    c = NULL;
+    int fd = open(lock, O_CREAT | O_WRONLY, 0644); /* a lock file left behind, a reader in it */
+    KB_CHECK(fd >= 0, "a lock file");
+    close(fd);
+    kb_claim_read_unlock(r2);
+    KB_CHECK(kb_claim_read_lock(fn, &r1) == 1, "a reader in the left lock file");
+    KB_CHECK(kb_claim_take(fn, KB_CLAIM_WRITE, NULL, &c) == KB_OK, "a reader keeps no writer out: %s",
+             kb_strerror(KB_EINVAL));
+    kb_claim_read_unlock(r1);
+    kb_claim_free(c);
+}
+
 int main(void)
 {
     test_layout();
@@ -1022,6 +1064,7 @@ int main(void)
     test_claim();
     test_live_reader();
     test_claim_kinds();
+    test_reading_lock();
     KB_CHECK(kb_record_recover("/nonexistent/x.h5", NULL) != KB_OK, "missing file refused");
     return kb_test_done("test_record");
 }
