@@ -10,8 +10,9 @@ the same requests in the same order, so the campaign is the one recorded without
 prints "port PORT" once listening, then "held N" (N: the request's number among all)
 at each hold. A HOLD is
     xN   the Nth sample exchange (FC 0x17 write-and-read): during a run or an approach;
-    wK   the Kth register write (FC 0x10) after the first exchange: the emulator's dials
-         set for the next run, so the run before has ended and the next not begun.
+    wK   the Kth register write (FC 0x10) that follows a run (100 exchanges or more
+         since the write before; the writes at connection follow one): the emulator's
+         dials set for the next run, so the run before has ended and the next not begun.
 """
 import select
 import socket
@@ -30,7 +31,7 @@ def main():
     u = socket.create_connection(("127.0.0.1", up))
     for x in (c, u):
         x.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    buf, nreq, count = b"", 0, {"x": 0, "w": 0}
+    buf, nreq, count, since_write = b"", 0, {"x": 0, "w": 0}, 0
     while True:
         r, _, _ = select.select([c, u], [], [], 60)
         if not r:
@@ -49,11 +50,16 @@ def main():
                 n = 6 + (buf[4] << 8 | buf[5])
                 nreq += 1
                 fc = buf[7]
+                kind = ""
                 if fc == 0x17:
                     count["x"] += 1
-                elif fc == 0x10 and count["x"] > 0:
-                    count["w"] += 1
-                kind = "x" if fc == 0x17 else "w" if fc == 0x10 else ""
+                    since_write += 1
+                    kind = "x"
+                elif fc == 0x10:
+                    if since_write >= 100:
+                        count["w"] += 1
+                        kind = "w"
+                    since_write = 0
                 if holds and kind == holds[0][0] and count[kind] == holds[0][1]:
                     holds.pop(0)
                     print("held %d" % nreq, flush=True)

@@ -8,7 +8,8 @@
 #   3. during run 2 (after that compaction: a new file under the same name),
 # each of kneebench import -o (appending), import --replace -o, identify --save,
 # diagnose --save and recover is refused: exit status not 0, and its message says
-# "FILE is being recorded by kneebenchd, pid N" with the daemon's pid. Then the
+# "FILE is being recorded by kneebenchd, pid N" with the daemon's pid; and kneebench
+# info there says the same, exit 0, listing the runs finished by then. Then the
 # campaign must end complete, and its runs be bit-identical to a baseline campaign
 # recorded through the same proxy without the attempts: no run lost, none foreign.
 # Before the fix: import --replace truncated the live file, the others failed with
@@ -91,8 +92,13 @@ attempts() {
     refused "identify --save" "$B/kneebench-identify" --save "$CAMP"
     refused "diagnose --save" "$B/kneebench-diagnose" --save "$CAMP"
     refused "recover" "$B/kneebench-recover" "$CAMP"
+    # and a reader, there, is told the truth and reads the finished runs
+    "$B/kneebench-info" "$CAMP" >"$T/info.out" 2>&1 || fail "point $1: info on the live file: $(cat "$T/info.out")"
+    grep -qF "$WANT" "$T/info.out" || fail "point $1: info does not say '$WANT': $(cat "$T/info.out")"
+    [ "$(grep -c ' complete ' "$T/info.out")" -eq $(($2 - 1)) ] ||
+        fail "point $1: info does not list the $(($2 - 1)) finished run(s): $(cat "$T/info.out")"
     echo go >&6
-    ok "point $1 (request ${line#held }, run $run, $samples samples): import -o, import --replace, identify --save, diagnose --save, recover refused: $(head -c 300 "$T/attempt.out")"
+    ok "point $1 (request ${line#held }, run $run, $samples samples, inode ${INO[$1]}): import -o, import --replace, identify --save, diagnose --save, recover refused: $(head -c 300 "$T/attempt.out"); info: $(grep '^live' "$T/info.out")"
 }
 attempts 1 1 some
 attempts 2 2 0

@@ -11,9 +11,9 @@
 #     locking, as a user's script has it);
 #   - `kneebench info` in a tight loop, as a user checking progress would.
 # The campaign must end complete (exit 0), every run with exactly its profile's samples;
-# info must never call the live file "truncated or damaged", must say it is "being
-# recorded by kneebenchd, pid N" (the daemon's), and must list finished runs while the
-# campaign records; the loop readers must have run across at least one compaction.
+# info must exit 0 every time, never call the live file "truncated or damaged", say it
+# is "being recorded by kneebenchd, pid N" (the daemon's) and list finished runs while
+# the campaign records; the loop readers must have run across at least one compaction.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
@@ -125,16 +125,16 @@ PYEOF
 ninfo=$(wc -l <"$T/info.rc")
 bad=$(grep -l "truncated or damaged" "$T"/info.*.out | head -1)
 [ -z "$bad" ] || fail "info called the live file truncated or damaged: $(cat "$bad")"
-# Each info while the daemon lived: exit 0, or a refusal that says who records it.
+# Every info exit 0: the recorder keeps the file SWMR-readable between runs, and waits
+# for kneebench readers before it changes the file in place (kb_claim.h), so none reads
+# a half-changed file. While the daemon lived, each says who records it.
 live=0 listed=0
 while read -r i rc; do
     out=$T/info.$i.out
+    [ "$rc" -eq 0 ] || fail "info $i on the live file: exit $rc: $(head -c 800 "$out")"
     if grep -qF "being recorded by kneebenchd, pid $DPID" "$out"; then
         live=$((live + 1))
         grep -q " complete " "$out" && listed=$((listed + 1))
-    elif [ "$rc" -ne 0 ]; then
-        # after the daemon ended a loop iteration may read the finished file: only exit 0 then
-        fail "info $i exit $rc without naming the recording: $(head -c 600 "$out")"
     fi
 done <"$T/info.rc"
 [ "$live" -gt 0 ] || fail "no info of the $ninfo said the file is being recorded by kneebenchd, pid $DPID: $(head -c 600 "$T/info.1.out")"
