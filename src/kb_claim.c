@@ -77,7 +77,8 @@ static void kb_claim_write_holder(const kb_claim *c)
     char buf[96];
     int n = snprintf(buf, sizeof buf, "%ld %s %s\n", (long)getpid(), program_invocation_short_name,
                      kb_claim_kinds[c->kind]);
-    if (n > 0 && n < (int)sizeof buf && ftruncate(c->fd, 0) == 0 && pwrite(c->fd, buf, (size_t)n, 0) == n)
+    /* Written over the old line, then cut to length: a reader never finds it empty. */
+    if (n > 0 && n < (int)sizeof buf && pwrite(c->fd, buf, (size_t)n, 0) == n && ftruncate(c->fd, n) == 0)
         return;
 }
 

@@ -487,7 +487,16 @@ static int kb_file_h5open(kb_file *f, const char *path, int writable)
             return rc;
         return kb_file_open_plain(f, path, 1);
     }
-    if (kb_claim_holder_of(path, &f->holder) != 1 || kb_claim_is_ours(&f->holder))
+    int held = kb_claim_holder_of(path, &f->holder);
+    if (held < 0) { /* FILE.lock unreadable (another user's umask): say so if it matters */
+        char why[512], msg[1024];
+        snprintf(why, sizeof why, "%s", kb_strerror(held));
+        if ((rc = kb_file_open_plain(f, path, 0)) == KB_OK)
+            return KB_OK;
+        snprintf(msg, sizeof msg, "%s", kb_strerror(rc)); /* kb_error rewrites the buffer it points into */
+        return kb_error(rc, "%s (and whether it is being recorded cannot be told: %s)", msg, why);
+    }
+    if (held == 0 || kb_claim_is_ours(&f->holder))
         return kb_file_open_plain(f, path, 0);
     if (f->holder.kind == KB_CLAIM_WRITE)
         return kb_error(KB_ESTATE,
