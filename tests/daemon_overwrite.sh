@@ -82,49 +82,14 @@ RUNS2=F000E000_fast,F090E000_fast,F180E000_fast
 make_plan "$T/plan20" --cycles 20 --hold 0.2
 PLAN20=$T/plan20/profiles.h5
 printf 'frame = { timeout_s = 30.0; };\n' >"$T/hold.conf"
-# A transparent proxy between the first daemon and its frame that holds the daemon's
-# Nth Modbus request (N from its arguments) until told "go" on stdin, printing "held N":
+# A transparent proxy between the first daemon and its frame (tests/hold_proxy.py) that
+# holds the daemon's Nth Modbus request (rN) until told "go" on stdin, printing "held N":
 # the daemon then waits for its answer (frame.timeout_s = 30) at a known point of the
 # campaign, whatever the machine's load. Nothing else changes: the lockstep frame sees
 # the same requests in the same order, so the campaign is the baseline's.
-cat >"$T/hold_proxy.py" <<'PYEOF'
-import select, socket, sys
-up, holds = int(sys.argv[1]), sorted(int(a) for a in sys.argv[2:])
-ls = socket.socket(); ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-ls.bind(("127.0.0.1", 0)); ls.listen(1)
-print("port %d" % ls.getsockname()[1], flush=True)
-c, _ = ls.accept()
-u = socket.create_connection(("127.0.0.1", up))
-for x in (c, u):
-    x.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-buf, nreq = b"", 0
-while True:
-    r, _, _ = select.select([c, u], [], [], 60)
-    if not r:
-        break
-    if u in r:
-        d = u.recv(65536)
-        if not d:
-            break
-        c.sendall(d)
-    if c in r:
-        d = c.recv(65536)
-        if not d:
-            break
-        buf += d
-        while len(buf) >= 6 and len(buf) >= 6 + (buf[4] << 8 | buf[5]):
-            n = 6 + (buf[4] << 8 | buf[5])
-            nreq += 1
-            if holds and nreq == holds[0]:
-                holds.pop(0)
-                print("held %d" % nreq, flush=True)
-                if sys.stdin.readline().strip() != "go":
-                    sys.exit(1)
-            u.sendall(buf[:n]); buf = buf[n:]
-PYEOF
 # start_proxy UPSTREAM_PORT HOLD...: the proxy as a coprocess; sets PROXY_PORT.
 start_proxy() {
-    coproc PROXY { "$PY" "$T/hold_proxy.py" "$@" 2>>"$T/proxy.log"; }
+    coproc PROXY { "$PY" "$S/tests/hold_proxy.py" "$@" 2>>"$T/proxy.log"; }
     # bash forgets PROXY_PID and the PROXY descriptors once the coprocess ends: copies
     PXPID=$PROXY_PID
     exec 5<&"${PROXY[0]}" 6>&"${PROXY[1]}"
@@ -148,7 +113,7 @@ start_frame frameOther --listen 127.0.0.1:0 --clock lockstep
 OTHER_PID=$FRAME_PID OTHER_PORT=$FRAME_PORT
 start_frame frameD --listen 127.0.0.1:0 --clock lockstep
 # Held at request 3000 (run 1) and 12000 (run 2: run 1 complete and compacted).
-start_proxy "$FRAME_PORT" 3000 12000
+start_proxy "$FRAME_PORT" r3000 r12000
 start_daemon first -c "$T/hold.conf" --lockstep --frame "127.0.0.1:$PROXY_PORT" --plan "$PLAN20" \
     -o "$T/camp.h5" --runs "$RUNS2" --run-dir "$T/runD" || fail "first daemon did not start ($DAEMON_RC)"
 FIRST_PID=$DAEMON_PID
@@ -186,26 +151,7 @@ exec 5<&- 6>&-
 grep -q "after 0 exchanges" "$T/frameOther.log" ||
     fail "the refused daemons exchanged with their frame: $(grep exchanges "$T/frameOther.log")"
 [ -e "$T/camp.h5.lock" ] && fail "the lock file outlived the daemon"
-"$PY" - "$T/base.h5" "$T/camp.h5" <<'PYEOF' || fail "the first campaign differs from the baseline"
-import sys, h5py
-a, b = h5py.File(sys.argv[1], "r"), h5py.File(sys.argv[2], "r")
-assert list(a["runs"]) == list(b["runs"]) and len(a["runs"]) == 3, (list(a["runs"]), list(b["runs"]))
-n = 0
-for run in a["runs"]:
-    ga, gb = a["runs"][run], b["runs"][run]
-    assert ga.attrs["status"] == gb.attrs["status"] == "complete", run
-    for d in sorted(set(ga) | set(gb)):
-        if d == "host_time":
-            continue  # the host's clock: the one dataset two campaigns never share
-        x, y = ga[d][:], gb[d][:]
-        assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), (run, d, x.shape, y.shape)
-        n += 1
-    for k in set(ga.attrs) | set(gb.attrs):
-        if k not in ("started", "ended"):
-            assert str(ga.attrs.get(k)) == str(gb.attrs.get(k)), (run, k, ga.attrs.get(k), gb.attrs.get(k))
-    print(f"   {run}: {ga['time'].shape[0]} samples, bit-identical to the baseline")
-print(f"ok: D: {n} datasets and every attribute but the times identical to the baseline")
-PYEOF
+"$PY" "$S/tests/same_campaign.py" "$T/base.h5" "$T/camp.h5" 3 || fail "D: the first campaign differs from the baseline"
 
 # ---- E: output-path problems, before the frame sees any exchange ----
 start_frame frameE --listen 127.0.0.1:0 --clock lockstep

@@ -9,6 +9,7 @@ the same requests in the same order, so the campaign is the one recorded without
 
 prints "port PORT" once listening, then "held N" (N: the request's number among all)
 at each hold. A HOLD is
+    rN   the Nth request of any kind;
     xN   the Nth sample exchange (FC 0x17 write-and-read): during a run or an approach;
     wK   the Kth register write (FC 0x10) that follows a run (100 exchanges or more
          since the write before; the writes at connection follow one): the emulator's
@@ -31,7 +32,7 @@ def main():
     u = socket.create_connection(("127.0.0.1", up))
     for x in (c, u):
         x.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    buf, nreq, count, since_write = b"", 0, {"x": 0, "w": 0}, 0
+    buf, nreq, count, since_write = b"", 0, {"r": 0, "x": 0, "w": 0}, 0
     while True:
         r, _, _ = select.select([c, u], [], [], 60)
         if not r:
@@ -49,6 +50,7 @@ def main():
             while len(buf) >= 8 and len(buf) >= 6 + (buf[4] << 8 | buf[5]):
                 n = 6 + (buf[4] << 8 | buf[5])
                 nreq += 1
+                count["r"] = nreq
                 fc = buf[7]
                 kind = ""
                 if fc == 0x17:
@@ -60,6 +62,8 @@ def main():
                         count["w"] += 1
                         kind = "w"
                     since_write = 0
+                if holds and holds[0][0] == "r" and nreq == holds[0][1]:
+                    kind = "r"
                 if holds and kind == holds[0][0] and count[kind] == holds[0][1]:
                     holds.pop(0)
                     print("held %d" % nreq, flush=True)

@@ -121,7 +121,8 @@ KB_TESTS += tests/record_compact_full.sh
 EXTRA_DIST += tests/record_compact_full.sh
 # ---- one writer per campaign file, readers harmless (issue 20, item 6) ----
 KB_TESTS += tests/record_foreign_writers.sh tests/record_readers.sh
-EXTRA_DIST += tests/record_foreign_writers.sh tests/record_readers.sh tests/hold_proxy.py
+EXTRA_DIST += tests/record_foreign_writers.sh tests/record_readers.sh tests/hold_proxy.py \
+              tests/same_campaign.py
 # ---- a frame that misbehaves on cue (issue 16): tests/hostile_frame.py, one row per fault ----
 KB_TESTS += tests/fault_frame_measure.sh tests/fault_frame_moves.sh \
             tests/fault_frame_exceptions.sh tests/fault_frame_stream.sh tests/fault_frame_envelope.sh

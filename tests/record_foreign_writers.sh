@@ -109,27 +109,6 @@ stop_pid "$FRAME_PID"
 end_proxy
 [ "${INO[2]}" != "${INO[3]}" ] || [ "${INO[1]}" != "${INO[2]}" ] ||
     fail "no compaction replaced the file during the campaign (inode ${INO[1]} throughout)"
-"$PY" - "$T/base.h5" "$CAMP" <<'PYEOF' || fail "the campaign differs from the baseline"
-import sys, h5py
-a, b = h5py.File(sys.argv[1], "r"), h5py.File(sys.argv[2], "r")
-assert list(a["runs"]) == list(b["runs"]) and len(a["runs"]) == 3, (list(a["runs"]), list(b["runs"]))
-assert sorted(b) == sorted(a), ("groups", sorted(a), sorted(b))
-n = 0
-for run in a["runs"]:
-    ga, gb = a["runs"][run], b["runs"][run]
-    assert ga.attrs["status"] == gb.attrs["status"] == "complete", run
-    assert sorted(ga) == sorted(gb), (run, sorted(ga), sorted(gb))
-    for d in ga:
-        if d == "host_time":
-            continue  # the host's clock: the one dataset two campaigns never share
-        x, y = ga[d][:], gb[d][:]
-        assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), (run, d, x.shape, y.shape)
-        n += 1
-    for k in set(ga.attrs) | set(gb.attrs):
-        if k not in ("started", "ended"):
-            assert str(ga.attrs.get(k)) == str(gb.attrs.get(k)), (run, k, ga.attrs.get(k), gb.attrs.get(k))
-    print(f"   {run}: {ga['time'].shape[0]} samples, bit-identical to the baseline")
-print(f"ok: {n} datasets and every attribute but the times identical to the baseline; no foreign run")
-PYEOF
+"$PY" "$S/tests/same_campaign.py" "$T/base.h5" "$CAMP" 3 || fail "the campaign differs from the baseline"
 [ -e "$CAMP.lock" ] && fail "the lock file outlived the daemon"
 echo PASS
