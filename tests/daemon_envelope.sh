@@ -4,6 +4,8 @@
 #  A. speeds in the config against the speed limit: an approach_velocity_m_s of 5 m/s
 #     beside a 0.5 m/s velocity_max_m_s, and one above the frame's own limit: refused,
 #     exit 2, the frame never enabled;
+#  A2. an actuator that starts outside the stroke (plausible, 31 mm beside a 28 mm
+#     stroke): no start is made up by clamping it in (a 3 mm step): refused, exit 5;
 #  B. plans checked for dynamics before motion: a zigzag at 345 m/s^2 and a bang-bang
 #     start (rest to 0.3 m/s in one sample), both inside the stroke and the speed limit:
 #     refused, exit 3, naming the run, the sample and the acceleration;
@@ -40,6 +42,21 @@ printf 'limits = { approach_velocity_m_s = 5.0; };\n' >"$T/a1.conf"
 refused approach_above_vmax 2 "approach_velocity_m_s 5 is above velocity_max_m_s 0.5" "$T/a1.conf" "$PLAN"
 printf 'limits = { velocity_max_m_s = 2.0; approach_velocity_m_s = 0.8; };\n' >"$T/a2.conf"
 refused approach_above_frame 2 "approach_velocity_m_s 0.8 m/s is above the velocity limit 0.5 m/s \(the frame's velocity limit\)" "$T/a2.conf" "$PLAN"
+
+# ---- A2: the first start, outside the stroke ----
+stop_pid "$FRAME_PID"
+printf 'servo = { safe_position = 0.031; };\n' >"$T/outside.world"
+start_frame outside --listen 127.0.0.1:0 --clock lockstep --world "$T/outside.world"
+printf '\n' >"$T/a3.conf"
+"$B/kneebenchd" -f -c "$T/a3.conf" --lockstep --frame "127.0.0.1:$FRAME_PORT" --plan "$PLAN" \
+    -o "$T/outside.campaign.h5" --run-dir "$T/run-outside" --runs "$RUN" >"$T/outside.out" 2>&1
+rc=$?
+[ "$rc" -eq 5 ] || fail "A2: exit $rc, want 5: $(cat "$T/outside.out")"
+grep -q "the actuator is at 0.031 m, outside the stroke \[-0.001000, 0.028000\] m (config limits): no start inside it" "$T/outside.out" ||
+    fail "A2: $(cat "$T/outside.out")"
+ok "A2: $(grep -o 'the actuator is at.*' "$T/outside.out" | head -1)"
+stop_pid "$FRAME_PID"
+start_frame envelope2 --listen 127.0.0.1:0 --clock lockstep
 
 # ---- B: plans with dynamics no cylinder should see ----
 "$PY" - "$PLAN" "$T" "$RUN" <<'EOF' || fail "making the plans"

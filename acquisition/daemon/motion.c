@@ -409,8 +409,13 @@ int resync(struct acq *a)
                         "reboot or a glitch): not driving it back", a->chain.x1, m.position,
                         m.position_cmd, RESYNC_S);
     }
+    /* Clamping a start outside the stroke into it would be a step: refuse instead. */
+    if (!a->chain.have && !(m.position >= a->lim.smin && m.position <= a->lim.smax))
+        return kb_error(KB_EINTERLOCK, "interlock: the actuator is at %g m, outside the stroke "
+                        "[%.6f, %.6f] m (%s): no start inside it, not moving it", m.position,
+                        a->lim.smin, a->lim.smax, a->lim.src_s);
     if (!a->chain.have)
-        envelope_seed(&a->chain, fmin(fmax(m.position, a->lim.smin), a->lim.smax));
+        envelope_seed(&a->chain, m.position);
     envelope_rest(&a->chain);
     a->coherent = 1;
     return KB_OK;
