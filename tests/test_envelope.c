@@ -30,8 +30,7 @@
 #define DA (AMAX / (R * R)) /* the second-difference limit, m */
 #define J 2e-8              /* "just beyond": past the 1e-8 m rounding allowance */
 
-static const struct envelope E = {.smin = -0.001, .smax = 0.028, .v_max = VMAX, .a_max = AMAX,
-                                  .rate = R};
+static const struct envelope E = {.smin = -0.001, .smax = 0.028, .v_max = VMAX, .a_max = AMAX, .rate = R};
 
 struct row {
     const char *name;
@@ -43,26 +42,28 @@ struct row {
 };
 
 #define X0 0.010
+/* clang-format off: one row a line, columns aligned */
 static const struct row rows[] = {
     /* case                          x2              x1              have x                          want says */
-    {"hold",                         X0,             X0,             1,   X0,                        1, ""},
-    {"from rest, accel just inside", X0,             X0,             1,   X0 + DA,                   1, ""},
-    {"from rest, accel just beyond", X0,             X0,             1,   X0 + DA + J,               0, "second difference"},
-    {"from rest, backwards beyond",  X0,             X0,             1,   X0 - DA - J,               0, "second difference"},
-    {"at speed, step just inside",   X0 - DX + DA,   X0,             1,   X0 + DX,                   1, ""},
-    {"at speed, step just beyond",   X0 - DX + DA,   X0,             1,   X0 + DX + J,               0, "step"},
-    {"at speed, stop at once",       X0 - DX,        X0,             1,   X0,                        0, "second difference"},
-    {"at speed, decelerate",         X0 - DX,        X0,             1,   X0 + DX - DA,              1, ""},
-    {"glitch: a 21 mm step",         X0,             X0,             1,   X0 + 0.021,                0, "step 0.021000 m"},
-    {"bang-bang reversal",           X0 - DX,        X0,             1,   X0 - DX,                   0, "second difference"},
-    {"stroke max just inside",       0.028,          0.028,          1,   0.028,                     1, ""},
-    {"stroke max just beyond",       0.028,          0.028,          1,   0.028 + 1e-9,              0, "outside the stroke"},
-    {"stroke min just beyond",       -0.001,         -0.001,         1,   -0.001 - 1e-9,             0, "outside the stroke"},
-    {"NaN",                          X0,             X0,             1,   NAN,                       0, "not finite"},
-    {"infinite",                     X0,             X0,             1,   INFINITY,                  0, "not finite"},
-    {"nothing sent before",          0,              0,              0,   X0,                        0, "no command sent"},
-    {"all named together",           X0,             X0,             1,   0.05,                      0, "outside the stroke [-0.001000, 0.028000] m, step"},
+    {"hold", X0, X0, 1, X0, 1, ""},
+    {"from rest, accel just inside", X0, X0, 1, X0 + DA, 1, ""},
+    {"from rest, accel just beyond", X0, X0, 1, X0 + DA + J, 0, "second difference"},
+    {"from rest, backwards beyond", X0, X0, 1, X0 - DA - J, 0, "second difference"},
+    {"at speed, step just inside", X0 - DX + DA, X0, 1, X0 + DX, 1, ""},
+    {"at speed, step just beyond", X0 - DX + DA, X0, 1, X0 + DX + J, 0, "step"},
+    {"at speed, stop at once", X0 - DX, X0, 1, X0, 0, "second difference"},
+    {"at speed, decelerate", X0 - DX, X0, 1, X0 + DX - DA, 1, ""},
+    {"glitch: a 21 mm step", X0, X0, 1, X0 + 0.021, 0, "step 0.021000 m"},
+    {"bang-bang reversal", X0 - DX, X0, 1, X0 - DX, 0, "second difference"},
+    {"stroke max just inside", 0.028, 0.028, 1, 0.028, 1, ""},
+    {"stroke max just beyond", 0.028, 0.028, 1, 0.028 + 1e-9, 0, "outside the stroke"},
+    {"stroke min just beyond", -0.001, -0.001, 1, -0.001 - 1e-9, 0, "outside the stroke"},
+    {"NaN", X0, X0, 1, NAN, 0, "not finite"},
+    {"infinite", X0, X0, 1, INFINITY, 0, "not finite"},
+    {"nothing sent before", 0, 0, 0, X0, 0, "no command sent"},
+    {"all named together", X0, X0, 1, 0.05, 0, "outside the stroke [-0.001000, 0.028000] m, step"},
 };
+/* clang-format on */
 
 static void part_check(void)
 {
@@ -73,8 +74,8 @@ static void part_check(void)
         int got = envelope_check(&E, &c, r->x, why, sizeof why);
         KB_CHECK(got == r->want, "%s: %s, want %s (%s)", r->name, got ? "inside" : "refused",
                  r->want ? "inside" : "refused", why);
-        KB_CHECK(r->want ? why[0] == 0 : strstr(why, r->says) != NULL,
-                 "%s: message '%s' lacks '%s'", r->name, why, r->says);
+        KB_CHECK(r->want ? why[0] == 0 : strstr(why, r->says) != NULL, "%s: message '%s' lacks '%s'", r->name, why,
+                 r->says);
         printf("%-32s %-8s %s\n", r->name, got ? "inside" : "refused", why);
     }
 }
@@ -125,15 +126,14 @@ static void part_fixed_targets(void)
                 worst = fmax(worst, fabs(c.x1 - target));
         }
         if (at < 5)
-            printf("unreached: start %.9f speed %.3g target %.9f vcap %.4f: at %.9f after %d\n",
-                   x, v, target, vcap, c.x1, k);
+            printf("unreached: start %.9f speed %.3g target %.9f vcap %.4f: at %.9f after %d\n", x, v, target, vcap,
+                   c.x1, k);
         unreached += at < 5;
         overshoot += worst > DA + 1e-9;
     }
     KB_CHECK(refused == 0, "%d generated commands refused", refused);
     KB_CHECK(unreached == 0, "%d of 2000 fixed targets not reached and held", unreached);
-    KB_CHECK(overshoot == 0, "%d of 1000 approaches from rest overshot by more than one acceleration step",
-             overshoot);
+    KB_CHECK(overshoot == 0, "%d of 1000 approaches from rest overshot by more than one acceleration step", overshoot);
 }
 
 /* A gait-like path (two sines, inside the limits): followed exactly once on it; after a
@@ -164,10 +164,11 @@ static void part_path(void)
             joined = k - 2040;
     }
     KB_CHECK(refused == 0, "%d commands refused along the path", refused);
-    KB_CHECK(joined >= 0 && joined < 200, "rejoined the path after a 40-sample stall in %d "
-             "samples (want < 200)", joined);
-    printf("path: off %d samples; catch-up after a 40-sample stall rejoined in %d samples\n",
-           off, joined);
+    KB_CHECK(joined >= 0 && joined < 200,
+             "rejoined the path after a 40-sample stall in %d "
+             "samples (want < 200)",
+             joined);
+    printf("path: off %d samples; catch-up after a 40-sample stall rejoined in %d samples\n", off, joined);
 }
 
 int main(void)

@@ -29,8 +29,7 @@ static void say(char *why, size_t len, const char *fmt, ...)
     va_end(ap);
 }
 
-int envelope_check(const struct envelope *e, const struct env_chain *c, double x, char *why,
-                   size_t len)
+int envelope_check(const struct envelope *e, const struct env_chain *c, double x, char *why, size_t len)
 {
     const double step_max = e->v_max / e->rate, acc_max = e->a_max / (e->rate * e->rate);
     double d1 = c->have ? x - c->x1 : 0.0, d2 = c->have ? x - 2.0 * c->x1 + c->x2 : 0.0;
@@ -52,11 +51,12 @@ int envelope_check(const struct envelope *e, const struct env_chain *c, double x
     if (!started)
         say(why, len, "no command sent before it (no known start)");
     if (!speed_ok)
-        say(why, len, "step %.6f m from the last command %.6f m beyond %.6f m (%.3f m/s at "
-            "%.1f Hz)", d1, c->x1, step_max, e->v_max, e->rate);
+        say(why, len,
+            "step %.6f m from the last command %.6f m beyond %.6f m (%.3f m/s at "
+            "%.1f Hz)",
+            d1, c->x1, step_max, e->v_max, e->rate);
     if (!accel_ok)
-        say(why, len, "second difference %.3g m beyond %.3g m (%.3g m/s^2 at %.1f Hz)", d2,
-            acc_max, e->a_max, e->rate);
+        say(why, len, "second difference %.3g m beyond %.3g m (%.3g m/s^2 at %.1f Hz)", d2, acc_max, e->a_max, e->rate);
     return 0;
 }
 
@@ -83,8 +83,8 @@ static double clamp(double v, double lo, double hi) { return v < lo ? lo : v > h
  * gives v = sqrt(da^2/4 + 2 da |p|) - da/2), taken da/2 lower so that the discrete steps
  * never overshoot, at least da so that the last fraction of a step is closed, and never
  * faster than the gap itself. */
-double envelope_next(const struct envelope *e, const struct env_chain *c, double target_prev,
-                     double target, double vcap)
+double envelope_next(const struct envelope *e, const struct env_chain *c, double target_prev, double target,
+                     double vcap)
 {
     const double dv = fmin(vcap, e->v_max) / e->rate * AIM;
     const double da = e->a_max / (e->rate * e->rate) * AIM;
@@ -97,7 +97,7 @@ double envelope_next(const struct envelope *e, const struct env_chain *c, double
     double p = c->x1 - target_prev; /* ahead (> 0) or behind the path */
     double brake = fmin(fabs(p), fmax(da, sqrt(0.25 * da * da + 2.0 * da * fabs(p)) - da));
     double v = vt - copysign(brake, p);
-    v = clamp(v, -dv, dv);              /* the speed cap ... */
-    v = clamp(v, v1 - da, v1 + da);     /* ... reached by accelerating, not by a jump */
+    v = clamp(v, -dv, dv);          /* the speed cap ... */
+    v = clamp(v, v1 - da, v1 + da); /* ... reached by accelerating, not by a jump */
     return clamp(c->x1 + v, e->smin, e->smax);
 }

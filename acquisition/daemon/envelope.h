@@ -34,8 +34,7 @@ struct env_chain {
 
 /* 1 when x is inside the envelope after chain c; else 0 and why[] names every failed
  * test with its value and limit ("step 0.021000 m beyond 0.001384 m (v_max 0.500 m/s)"). */
-int envelope_check(const struct envelope *e, const struct env_chain *c, double x, char *why,
-                   size_t len);
+int envelope_check(const struct envelope *e, const struct env_chain *c, double x, char *why, size_t len);
 /* x was sent and the actuator follows it. */
 void envelope_sent(struct env_chain *c, double x);
 /* The servo held (or no command for more than a period in real time): zero speed. */
@@ -50,6 +49,6 @@ void envelope_seed(struct env_chain *c, double x);
  * time-optimal approach (braking curve), which never overshoots a fixed target by more
  * than one acceleration step. On a path that is inside the envelope and started on, it
  * returns the path exactly. */
-double envelope_next(const struct envelope *e, const struct env_chain *c, double target_prev,
-                     double target, double vcap);
+double envelope_next(const struct envelope *e, const struct env_chain *c, double target_prev, double target,
+                     double vcap);
 #endif

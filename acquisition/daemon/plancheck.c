@@ -25,8 +25,10 @@ int check_run(const struct acq *a, const kb_plan_run *r)
     struct env_chain c = {0};
     char why[512];
     if (fabs(r->rate_hz - a->rate) > 1e-9 * a->rate)
-        return kb_error(KB_ERANGE, "run %s: profile sampled at %.4f Hz, the daemon runs at "
-                        "%.4f Hz", r->id, r->rate_hz, a->rate);
+        return kb_error(KB_ERANGE,
+                        "run %s: profile sampled at %.4f Hz, the daemon runs at "
+                        "%.4f Hz",
+                        r->id, r->rate_hz, a->rate);
     for (size_t k = 0; k <= r->n && r->n; k++) {
         double xk = k < r->n ? x[k] : x[r->n - 1]; /* one more: the hold after the last */
         if (!c.have && isfinite(xk))
@@ -38,18 +40,23 @@ int check_run(const struct acq *a, const kb_plan_run *r)
         size_t at = k < r->n ? k : r->n - 1;
         double v = fabs(xk - c.x1) * a->rate, acc = fabs(xk - 2 * c.x1 + c.x2) * a->rate * a->rate;
         if (!isfinite(xk) || xk < l->smin || xk > l->smax)
-            return kb_error(KB_ERANGE, "run %s sample %zu: position %.6f m is outside the "
+            return kb_error(KB_ERANGE,
+                            "run %s sample %zu: position %.6f m is outside the "
                             "stroke [%.6f, %.6f] m (%s): refused before any motion",
                             r->id, at, xk, l->smin, l->smax, l->src_s);
         if (v > l->vmax)
-            return kb_error(KB_ERANGE, "run %s sample %zu: velocity %.6f m/s is beyond "
-                            "%.6f m/s (%s): refused before any motion", r->id, at, v,
-                            l->vmax, l->src_v);
-        return kb_error(KB_ERANGE, "run %s sample %zu: acceleration %.3f m/s^2 is beyond %.3f "
+            return kb_error(KB_ERANGE,
+                            "run %s sample %zu: velocity %.6f m/s is beyond "
+                            "%.6f m/s (%s): refused before any motion",
+                            r->id, at, v, l->vmax, l->src_v);
+        return kb_error(KB_ERANGE,
+                        "run %s sample %zu: acceleration %.3f m/s^2 is beyond %.3f "
                         "m/s^2 (limits.acceleration_max_m_s2%s): refused before any motion",
                         r->id, at, acc, a->env.a_max,
-                        k == r->n ? "; the plan must end at rest" : k == 1 ? "; the plan must "
-                        "start from rest" : "");
+                        k == r->n ? "; the plan must end at rest"
+                        : k == 1  ? "; the plan must "
+                                    "start from rest"
+                                  : "");
     }
     return KB_OK;
 }
@@ -68,7 +75,6 @@ int check_profiles(struct acq *a)
     return rc;
 }
 
-
 /* The force the saved model (limits.model_file, group limits.model, the run's dial
  * setting) predicts along the run's commands, velocity by central differences of the
  * plan (it is exact: the plan is what will be sent), against the load cell's range: a
@@ -82,8 +88,8 @@ static int check_force(const struct acq *a, const kb_plan_run *r, kb_file *f)
     snprintf(setting, sizeof setting, "F%03dE%03d", r->dial_flexion, r->dial_extension);
     int rc = kb_saved_model_read(f, a->cfg->model, setting, &sm);
     if (rc != KB_OK) {
-        kb_info("run %s: no saved model %s for %s in %s (%s): force not predicted", r->id,
-                a->cfg->model, setting, a->cfg->model_file, kb_strerror(rc));
+        kb_info("run %s: no saved model %s for %s in %s (%s): force not predicted", r->id, a->cfg->model, setting,
+                a->cfg->model_file, kb_strerror(rc));
         return KB_OK;
     }
     size_t n = r->n, np = (size_t)kb_model_nphases(sm.kind);
@@ -103,10 +109,11 @@ static int check_force(const struct acq *a, const kb_plan_run *r, kb_file *f)
         for (size_t k = 1; k < n; k++)
             worst = fabs(F[k]) > fabs(F[worst]) ? k : worst;
         if (n && !(fabs(F[worst]) <= a->il.load_cell_range_n))
-            rc = kb_error(KB_ERANGE, "run %s sample %zu: the saved model %s (%s) predicts a force "
+            rc = kb_error(KB_ERANGE,
+                          "run %s sample %zu: the saved model %s (%s) predicts a force "
                           "of %.1f N, beyond the load-cell range %.1f N: refused before any "
-                          "motion", r->id, worst, a->cfg->model, a->cfg->model_file, F[worst],
-                          a->il.load_cell_range_n);
+                          "motion",
+                          r->id, worst, a->cfg->model, a->cfg->model_file, F[worst], a->il.load_cell_range_n);
     }
     free(t);
     free(v);
