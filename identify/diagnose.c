@@ -590,7 +590,7 @@ int main(int argc, char **argv)
             break;
         case O_EFFECTS: {
             char buf[512], *tok, *save_ptr = NULL;
-            unsigned mask = 0;
+            kb_effect_mask mask = 0;
             snprintf(buf, sizeof buf, "%s", optarg);
             for (tok = strtok_r(buf, ",", &save_ptr); tok; tok = strtok_r(NULL, ",", &save_ptr)) {
                 kb_effect e;
@@ -598,13 +598,12 @@ int main(int argc, char **argv)
                     kb_err("--effects: '%s' is not an effect (see kneebench-diagnose(1))", tok);
                     return KB_EXIT_USAGE;
                 }
-                mask |= 1u << e;
+                mask |= KB_EFFECT_BIT(e);
             }
             o.effects = mask;
             break;
         }
-        case O_SWITCHES: o.effects |= (1u << KB_EFFECT_SWITCH_XHY) | (1u << KB_EFFECT_SWITCH_X0) |
-                                      (1u << KB_EFFECT_SWITCH_V0) | (1u << KB_EFFECT_LATCH_RESET);
+        case O_SWITCHES: o.effects |= kb_diag_effects_by_default(1);
             break;
         case O_SWITCH:
             if (kb_switch_preset(optarg, &o.sw)) {

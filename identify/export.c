@@ -511,7 +511,7 @@ static void print_effects(const kb_export_spec *s)
 {
     printf("extended model, dial setting %s; effects in the knee:", s->setting);
     for (int e = 0; e < KB_EFFECT_COUNT; e++)
-        if (s->fx.present & (1u << e))
+        if (s->fx.present & KB_EFFECT_BIT(e))
             printf(" %s", kb_effect_name((kb_effect)e));
     printf("\n");
     if (s->left_out[0])
@@ -592,8 +592,8 @@ static int load_extended(kb_file *f, opts *o, kb_saved_model *sm, kb_identify_op
     snprintf(s->fit_runs, sizeof s->fit_runs, "diagnose's (role in /diagnoses/%s)", o->group);
     s->fx = m->fx;
     for (int e = 0; e < KB_EFFECT_COUNT; e++)
-        if ((m->fx.present & (1u << e)) && !kb_ext_in_knee((kb_effect)e)) {
-            s->fx.present &= ~(1u << e);
+        if ((m->fx.present & KB_EFFECT_BIT(e)) && !kb_ext_in_knee((kb_effect)e)) {
+            s->fx.present &= ~KB_EFFECT_BIT(e);
             left_out_note(s, (kb_effect)e, &m->fx);
         }
     memset(sm, 0, sizeof *sm);

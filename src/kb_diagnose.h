@@ -44,7 +44,7 @@ typedef struct kb_diag_options {
     int all_cycles;            /* fit set: 1 (default) every cycle of the fit runs, so
                                   drifts in time can be told from the base; 0: the
                                   SPEC §4 thesis choice, cycle 2 */
-    unsigned effects;          /* bit mask of kb_effect to test; 0 = all */
+    kb_effect_mask effects;    /* KB_EFFECT_BIT(e) of each kb_effect to test; 0 = all */
     int max_causes;            /* greedy rounds (default 6) */
     double alpha;              /* family-wise level of the bootstrap test (0.01) */
     double min_gain;           /* minimum relative held-out MSE gain (0.02) */
@@ -79,6 +79,9 @@ typedef struct kb_diag_options {
 } kb_diag_options;
 
 void kb_diag_options_default(kb_diag_options *opt);
+/* The effects tested by default (on_request 0) or only on request (1: --switches, the
+ * cylinder's own switch constants; kneebench-diagnose(1)), from the effects table. */
+kb_effect_mask kb_diag_effects_by_default(int on_request);
 
 /* The admissible inertia when the specimen's moving mass is not known: a servo-
  * hydraulic actuator's piston, a fixture and a specimen; the moving parts of a knee

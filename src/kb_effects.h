@@ -11,6 +11,8 @@
 #ifndef KB_EFFECTS_H
 #define KB_EFFECTS_H
 
+#include <limits.h>
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -38,6 +40,18 @@ typedef enum kb_effect {
 #undef KB_X_ENUM
     KB_EFFECT_COUNT
 } kb_effect;
+
+/* A set of effects, bit e for kb_effect e (diagnose's --effects, the extended model's
+ * effects present). Its width follows the list: the assertion stops the build, naming
+ * what to do, the day the list outgrows it. */
+typedef unsigned long long kb_effect_mask;
+#define KB_EFFECT_BIT(e) ((kb_effect_mask)1 << (e))
+#define KB_EFFECT_MASK_BITS ((int)(sizeof(kb_effect_mask) * CHAR_BIT))
+#define KB_EFFECT_ALL (~(kb_effect_mask)0 >> (KB_EFFECT_MASK_BITS - KB_EFFECT_COUNT))
+#ifndef __cplusplus
+_Static_assert(KB_EFFECT_COUNT <= KB_EFFECT_MASK_BITS,
+               "more effects than kb_effect_mask has bits: make it an array of words");
+#endif
 
 /* The SPEC §7 name; "unknown" out of range. */
 const char *kb_effect_name(kb_effect e);

@@ -247,7 +247,7 @@ typedef struct xmodel {
 
 static const char *const kb_x_cname[V_COUNT] = {"q", "qd", "qdd", "L", "x", "xd", "xdd", "y_lag", "w_dahl"};
 
-static int kb_has(const kb_export_spec *s, kb_effect e) { return s->extended && (s->fx.present & (1u << e)); }
+static int kb_has(const kb_export_spec *s, kb_effect e) { return s->extended && (s->fx.present & KB_EFFECT_BIT(e)); }
 
 /* Piston outputs of xmodel_piston. */
 typedef struct xpiston {

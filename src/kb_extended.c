@@ -94,7 +94,7 @@ int kb_ext_from_report(const kb_diag_report *rep, kb_ext_model *m)
     size_t ncauses = rep->model_causes ? rep->nmodel_causes : rep->ncauses;
     for (size_t i = 0; i < ncauses; i++) {
         const kb_diag_effect *e = &causes[i];
-        m->fx.present |= 1u << e->effect;
+        m->fx.present |= KB_EFFECT_BIT(e->effect);
         for (int k = 0; k < e->nparam; k++)
             fx_set(m->kind, &m->fx, e->effect, e->param[k].name, e->param[k].value);
     }
@@ -140,7 +140,7 @@ static int write_effects(hid_t x, kb_model_kind kind, const kb_ext_effects *fx)
     hid_t eg = H5Gcreate2(x, "effects", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
     int rc = eg < 0 ? kb_h5_fail(KB_EIO, "cannot create the extended model's effects") : KB_OK;
     for (int e = 0; e < KB_EFFECT_COUNT && !rc; e++) {
-        if (!(fx->present & (1u << e)))
+        if (!(fx->present & KB_EFFECT_BIT(e)))
             continue;
         hid_t g = H5Gcreate2(eg, kb_effect_name((kb_effect)e), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
         char units[256] = "";
@@ -198,7 +198,7 @@ int kb_ext_write(kb_file *f, const char *name, const kb_ext_model *m)
     if ((x = H5Gcreate2(fid, path, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT)) < 0)
         return kb_h5_fail(KB_EIO, "cannot create %s", path);
     for (int e = 0; e < KB_EFFECT_COUNT; e++)
-        if (m->fx.present & (1u << e)) {
+        if (m->fx.present & KB_EFFECT_BIT(e)) {
             size_t u = strlen(list);
             snprintf(list + u, sizeof list - u, "%s%s", u ? "," : "", kb_effect_name((kb_effect)e));
         }
@@ -286,7 +286,7 @@ static int read_effects(hid_t x, kb_ext_model *m, const char *effects, const cha
             rc = kb_h5_fail(KB_EFORMAT, "%s: effect %s listed but not there", what, tok);
             break;
         }
-        m->fx.present |= 1u << e;
+        m->fx.present |= KB_EFFECT_BIT(e);
         for (size_t i = 0; i < NFX && !rc; i++)
             if (fx_params[i].e == e)
                 rc = kb_h5_attr_get_double(g, fx_params[i].name, fx_field(&m->fx, &fx_params[i]), what);

@@ -29,7 +29,7 @@ extern "C" {
 /* Parameters of the effects, SI; an effect absent has its bit clear in `present`
  * (bit e for kb_effect e) and zero parameters. */
 typedef struct kb_ext_effects {
-    unsigned present;
+    kb_effect_mask present;
     double Fc, vc;                     /* coulomb_friction [N, m/s] */
     double Fc_plus, Fc_minus, vc_asym; /* asymmetric_friction [N, N, m/s] */
     double q[KB_MODEL_MAX_PHASES];     /* quadratic_damping per phase [N s^2/m^2] */

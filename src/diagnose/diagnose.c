@@ -30,8 +30,7 @@ void kb_diag_options_default(kb_diag_options *o)
     o->moving_mass_kg = NAN;
     o->stroke_m = NAN;
     /* The switch constants are tested only on request: see kneebench-diagnose(1). */
-    o->effects = ((1u << KB_EFFECT_COUNT) - 1) & ~((1u << KB_EFFECT_SWITCH_XHY) | (1u << KB_EFFECT_SWITCH_X0) |
-                                                   (1u << KB_EFFECT_SWITCH_V0) | (1u << KB_EFFECT_LATCH_RESET));
+    o->effects = kb_diag_effects_by_default(0);
 }
 
 void kbd_progress(ctx *c, const char *fmt, ...)

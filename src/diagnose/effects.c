@@ -214,6 +214,31 @@ static double visc_world(const kb_world_effects *fx, const kb_fx_state *s)
     return fmax(KB_WORLD_VISC_FLOOR, 1.0 + fx->viscosity_drift.beta * s->t_run);
 }
 
+/* ---------------------------------------------------------------- search grids */
+
+/* mains_hum: +-0.02 Hz around the residual's periodogram peak (the admissible range is
+ * 12 Hz wide, the peak a fraction of a bin) */
+static void hum_grid(ctx *c, double *lo, double *hi, int *ng)
+{
+    double f0 = kbd_hum_peak(c);
+    *lo = f0 - 0.02, *hi = f0 + 0.02, *ng = 9;
+}
+
+/* switch_x_hy: a factor of 5 either side of the switch constant assumed */
+static void xhy_grid(ctx *c, double *lo, double *hi, int *ng)
+{
+    (void)ng;
+    *lo = 0.2 * c->opt->sw.x_hy, *hi = 5 * c->opt->sw.x_hy;
+}
+
+/* viscosity_drift: damping from 1/2.5 to 2.5 times its start value over the longest
+ * run; an odd grid has beta = 0 (no drift) on it */
+static void visc_grid(ctx *c, double *lo, double *hi, int *ng)
+{
+    if (c->t_max > 0)
+        *lo = -1.5 / c->t_max, *hi = 1.5 / c->t_max, *ng = 15;
+}
+
 /* ---------------------------------------------------------------- parameters */
 
 void kbd_add_param(kb_diag_effect *e, const char *name, const char *unit, double value, double se)
@@ -369,21 +394,21 @@ static int a_dahl(const ctx *c, const kb_diag_effect *e, char *why, size_t len)
 static const effect_ops table[KB_EFFECT_COUNT] = {
     [KB_EFFECT_COULOMB] = {.id = KB_EFFECT_COULOMB, .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
         .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = one, .columns = coulomb_cols,
-        .params = p_coulomb,
+        .params = p_coulomb, .offsets_absorb = 1,
         .admissible = a_first_positive,
         .world = {.stage = KB_FX_PISTON, W_ON(coulomb_friction), .force = coulomb_world,
             .key = {{W_KEY(coulomb_friction, fc, "N"), .required = 1},
                     {W_KEY(coulomb_friction, vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_ASYMMETRIC] = {.id = KB_EFFECT_ASYMMETRIC, .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
         .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = two, .columns = asym_cols,
-        .params = p_asym,
+        .params = p_asym, .offsets_absorb = 1, .refines = 1 + KB_EFFECT_COULOMB,
         .admissible = a_both_positive,
         .world = {.stage = KB_FX_PISTON, W_ON(asymmetric_friction), .force = asym_world,
             .key = {{W_KEY(asymmetric_friction, fc_plus, "N"), .required = 1},
                     {W_KEY(asymmetric_friction, fc_minus, "N"), .required = 1},
                     {W_KEY(asymmetric_friction, vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_QUADRATIC] = {.id = KB_EFFECT_QUADRATIC, .ncols = quad_ncols, .columns = quad_cols,
-        .params = p_quad, .admissible = a_quad,
+        .params = p_quad, .params_detail = 1, .admissible = a_quad,
         .world = {.stage = KB_FX_PHASE, W_ON(quadratic_damping), .phase_force = quad_world,
             .key = {{W_KEY(quadratic_damping, q, "N*s^2/m^2"), .required = 1, .form = KB_FX_PER_PHASE}}}},
     [KB_EFFECT_LATCH_DELAY] = {.id = KB_EFFECT_LATCH_DELAY, .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
@@ -392,7 +417,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .world = {.stage = KB_FX_SWITCH, W_ON(latch_delay), .switches = latch_world,
             .key = {{W_KEY(latch_delay, tau, "s"), .required = 1, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_FORCE_LAG] = {.id = KB_EFFECT_FORCE_LAG, .search = SEARCH_LOG, .lo = 1e-5, .hi = 0.1,
-        .theta_name = "tau", .theta_unit = "s", .derive = d_lag, .params = p_theta,
+        .theta_name = "tau", .theta_unit = "s", .derive = d_lag, .params = p_theta, .min_theta_samples = 0.25,
         .world = {.stage = KB_FX_LAG, W_ON(force_lag), .lag = lag_world,
             .key = {{W_KEY(force_lag, tau, "s"), .required = 1, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_INERTIA] = {.id = KB_EFFECT_INERTIA, .ncols = one, .columns = inertia_cols, .params = p_inertia,
@@ -401,7 +426,10 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
             .key = {{W_KEY(inertia, m, "kg"), .required = 1, .rule = KB_FX_NONNEG}}}},
     /* range: +-1.5 / (longest run) at search time (search.c) */
     [KB_EFFECT_VISCOSITY] = {.id = KB_EFFECT_VISCOSITY, .search = SEARCH_LIN, .lo = -0.2, .hi = 0.2,
-        .theta_name = "beta", .theta_unit = "1/s", .derive = d_visc, .params = p_theta,
+        .theta_name = "beta", .theta_unit = "1/s", .derive = d_visc, .params = p_theta, .grid = visc_grid,
+        /* its grid spans both signs, so a step is large against a small drift (1e-2 of a
+         * step would be 5 % of a 0.005 1/s drift); its RSS is smooth, Brent fast */
+        .tol = 1e-3,
         .world = {.stage = KB_FX_DAMPING, W_ON(viscosity_drift), .force = visc_world,
             .key = {{W_KEY(viscosity_drift, beta, "1/s"), .required = 1}}}},
     [KB_EFFECT_OFFSET_DRIFT] = {.id = KB_EFFECT_OFFSET_DRIFT, .ncols = one,
@@ -410,7 +438,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
             .key = {{W_KEY(offset_drift, d, "N/s"), .required = 1}}}},
     [KB_EFFECT_MAINS_HUM] = {.id = KB_EFFECT_MAINS_HUM, .search = SEARCH_LIN, .lo = 49.0, .hi = 61.0,
         .theta_name = "f", .theta_unit = "Hz", .ncols = two, .columns = hum_cols,
-        .params = p_hum,
+        .params = p_hum, .grid = hum_grid, .around = 0.02,
         .world = {.stage = KB_FX_SENSOR, W_ON(mains_hum), .force = hum_world,
             .key = {{W_KEY(mains_hum, a, "N"), .required = 1},
                     {W_KEY(mains_hum, f, "Hz"), .def = 50.0, .rule = KB_FX_POSITIVE},
@@ -428,14 +456,17 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
             .key = {{W_KEY(hysteresis, fh, "N"), .required = 1},
                     {W_KEY(hysteresis, rho, "1/m"), .required = 1, .rule = KB_FX_POSITIVE}}}},
     [KB_EFFECT_SWITCH_XHY] = {.id = KB_EFFECT_SWITCH_XHY, .search = SEARCH_LIN, .lo = 0.0, .hi = 3e-4,
-        .theta_name = "x_hy", .theta_unit = "m", .needs_latch = 1, .derive = d_xhy, .params = p_theta},
+        .theta_name = "x_hy", .theta_unit = "m", .needs_latch = 1, .derive = d_xhy, .params = p_theta,
+        .grid = xhy_grid, .on_request = 1},
     [KB_EFFECT_SWITCH_X0] = {.id = KB_EFFECT_SWITCH_X0, .search = SEARCH_LOG, .lo = 2e-6, .hi = 2e-4,
-        .theta_name = "x0", .theta_unit = "m", .needs_latch = 1, .derive = d_x0, .params = p_theta},
+        .theta_name = "x0", .theta_unit = "m", .needs_latch = 1, .derive = d_x0, .params = p_theta,
+        .on_request = 1},
     [KB_EFFECT_SWITCH_V0] = {.id = KB_EFFECT_SWITCH_V0, .search = SEARCH_LOG, .lo = 2e-4, .hi = 2e-2,
-        .theta_name = "v0", .theta_unit = "m/s", .needs_latch = 1, .derive = d_v0, .params = p_theta},
+        .theta_name = "v0", .theta_unit = "m/s", .needs_latch = 1, .derive = d_v0, .params = p_theta,
+        .on_request = 1},
     [KB_EFFECT_LATCH_RESET] = {.id = KB_EFFECT_LATCH_RESET, .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
         .theta_name = "tau", .theta_unit = "s", .needs_latch = 1, .xfit = 1, .derive = d_reset,
-        .params = p_theta},
+        .params = p_theta, .on_request = 1},
 };
 #undef W_ON
 #undef W_KEY
@@ -457,4 +488,13 @@ const effect_ops *kbd_effect(kb_effect e)
 const kb_fx_world *kb_effect_world(kb_effect e)
 {
     return (unsigned)e < KB_EFFECT_COUNT && table[e].world.stage != KB_FX_NONE ? &table[e].world : NULL;
+}
+
+kb_effect_mask kb_diag_effects_by_default(int on_request)
+{
+    kb_effect_mask m = 0;
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        if (!table[e].on_request == !on_request)
+            m |= KB_EFFECT_BIT(e);
+    return m;
 }

@@ -82,6 +82,20 @@ typedef struct effect_ops {
                                     only when theta is determined (2 se < theta) */
     int lo_is_limit;             /* the low end of the range is the resolution limit
                                     (vc: "at most lo", a sharp friction), not a stand-in */
+    int on_request;              /* tested only when asked (--switches: the cylinder's own
+                                    switch constants, kneebench-diagnose(1)); else by default */
+    int refines;                 /* 1 + the effect it refines (0: none): tested once that one
+                                    is in the model or confounded, and replacing it */
+    int offsets_absorb;          /* the 4-phase model's per-phase offsets span its force
+                                    whatever its size: structurally confounded there */
+    double min_theta_samples;    /* theta below this many sample periods cannot be told
+                                    from timing error at the switch transitions (0: any) */
+    int params_detail;           /* params writes the cause's detail itself */
+    /* the search grid in u where the physics narrows the admissible range (NULL: the
+     * range, 14 points); around: a linear search again within +- around of theta
+     * (kbd_search_around; 0: none); tol: Brent's tolerance in grid steps (0: 1e-2) */
+    void (*grid)(ctx *c, double *lo, double *hi, int *ng);
+    double around, tol;
     /* regressor columns (NULL: none); col points at the effect's first column of a
      * row-major nw x kz block */
     int (*ncols)(const ctx *c);
@@ -101,6 +115,8 @@ typedef struct effect_ops {
 } effect_ops;
 
 const effect_ops *kbd_effect(kb_effect e);
+/* the effect e refines (-1: none) */
+static inline int kbd_refined(kb_effect e) { return kbd_effect(e)->refines - 1; }
 void kbd_add_param(kb_diag_effect *e, const char *name, const char *unit, double value, double se);
 
 typedef struct act {
@@ -278,6 +294,9 @@ int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, 
  * from the residual's periodogram, which no longer has the hum once it is in); none
  * (hi = lo) for the other linear searches. */
 search_win kbd_search_around(const effect_ops *ed, double th, double f);
+/* The frequency of the largest periodogram peak of the current residual in the mains
+ * bands, remembered per model (the mains hum's grid is around it). */
+double kbd_hum_peak(ctx *c);
 /* Grid of ng points over [lo, hi], then Brent (GSL) around the best interior grid
  * point to tolerance tol; f(u, p) is minimised. Returns the minimiser, *fmin its
  * value, *bi the grid index of the best grid point. */

@@ -100,7 +100,7 @@ static void final_params(ctx *c, const cand_eval *ce, double sigma2, double infl
     for (int q = 0; q < cause->nparam; q++)
         if (thn && !strcmp(cause->param[q].name, thn))
             cause->param[q].se = th_se;
-    if (det[0] && cause->effect != KB_EFFECT_QUADRATIC)
+    if (det[0] && !kbd_effect(cause->effect)->params_detail)
         snprintf(cause->detail, sizeof cause->detail, "%s", det);
 }
 

@@ -111,6 +111,18 @@ static double hum_peak(const ctx *c)
     return f0;
 }
 
+double kbd_hum_peak(ctx *c)
+{
+    double f0;
+    int keyed = c->cur_ok && c->cur_alt == c->alt; /* e_cur is cur_spec's residual */
+    if (!(keyed && kbd_memo_get_hum(c->memo, c, &c->cur_spec, &f0))) {
+        f0 = hum_peak(c);
+        if (keyed)
+            kbd_memo_put_hum(c->memo, c, &c->cur_spec, f0);
+    }
+    return f0;
+}
+
 /* The grid of an effect's search, in u (log theta for SEARCH_LOG): its admissible
  * range, except where the physics narrows it. */
 static void search_grid(ctx *c, const effect_ops *ed, const search_win *win, double *lo, double *hi,
@@ -120,23 +132,8 @@ static void search_grid(ctx *c, const effect_ops *ed, const search_win *win, dou
     *lo = to_u(ed, ed->lo);
     *hi = to_u(ed, ed->hi);
     *ng = 14;
-    if (ed->id == KB_EFFECT_MAINS_HUM && !windowed) {
-        double f0;
-        int keyed = c->cur_ok && c->cur_alt == c->alt; /* e_cur is cur_spec's residual */
-        if (!(keyed && kbd_memo_get_hum(c->memo, c, &c->cur_spec, &f0))) {
-            f0 = hum_peak(c);
-            if (keyed)
-                kbd_memo_put_hum(c->memo, c, &c->cur_spec, f0);
-        }
-        *lo = f0 - 0.02, *hi = f0 + 0.02, *ng = 9;
-    }
-    if (ed->id == KB_EFFECT_SWITCH_XHY)
-        *lo = 0.2 * c->opt->sw.x_hy, *hi = 5 * c->opt->sw.x_hy;
-    if (ed->id == KB_EFFECT_VISCOSITY && c->t_max > 0) {
-        /* damping from 1/2.5 to 2.5 times its start value over the longest run; an odd
-         * grid has beta = 0 (no drift) on it */
-        *lo = -1.5 / c->t_max, *hi = 1.5 / c->t_max, *ng = 15;
-    }
+    if (ed->grid && !windowed)
+        ed->grid(c, lo, hi, ng);
     if (windowed)
         *lo = to_u(ed, win->lo), *hi = to_u(ed, win->hi), *ng = 7;
 }
@@ -181,8 +178,8 @@ search_win kbd_search_around(const effect_ops *ed, double th, double f)
     search_win win = {0, 0};
     if (ed->search == SEARCH_LOG)
         win.lo = fmax(th / f, ed->lo), win.hi = fmin(th * f, ed->hi);
-    if (ed->id == KB_EFFECT_MAINS_HUM)
-        win.lo = th - 0.02, win.hi = th + 0.02;
+    if (ed->around > 0)
+        win.lo = th - ed->around, win.hi = th + ed->around;
     return win;
 }
 
@@ -195,9 +192,7 @@ int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, 
     int ng, bi;
     search_grid(c, ed, win, &lo, &hi, &ng);
     double h = (hi - lo) / (ng - 1);
-    /* beta's grid spans both signs, so a step is large against a small drift (1e-2 h
-     * would be 5 % of a 0.005 1/s drift); its RSS is smooth and Brent converges fast */
-    double tol = (ed->id == KB_EFFECT_VISCOSITY ? 1e-3 : 1e-2) * h;
+    double tol = (ed->tol > 0 ? ed->tol : 1e-2) * h;
     double bu = kbd_grid_brent(search_obj_u, &sc, lo, hi, ng, tol, &best, &bi);
     if (sc.bad && !isfinite(best))
         return kb_error(KB_ENUMERIC, "%s: no valid fit over the search range", kb_effect_name(ed->id));
@@ -214,7 +209,7 @@ int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, 
         return KB_OK;
     /* curvature in theta (not u) for the standard error (fit-set searches only) */
     double dh = ed->search == SEARCH_LOG ? 0.02 * th : 0.01 * h;
-    if (ed->search == SEARCH_LIN && ed->id != KB_EFFECT_MAINS_HUM && dh <= 0)
+    if (ed->search == SEARCH_LIN && !(ed->around > 0) && dh <= 0)
         dh = 1e-9;
     double fp = search_obj(th + dh, &sc),
            fm = search_obj(th - dh > 0 || ed->search == SEARCH_LIN ? th - dh : th * 0.98, &sc);

@@ -38,7 +38,7 @@ typedef struct round_st {
 } round_st;
 
 typedef struct sel_st {
-    int coulomb_confounded; /* coulomb was confounded: asymmetric is tested (to report) */
+    kb_effect_mask confounded; /* found confounded: what refines them is tested (to report) */
     size_t cap_t, cap_c, cap_f;
 } sel_st;
 
@@ -62,22 +62,36 @@ static int fit_noise(ctx *c, const spec *model, double *rss, double *sigma2, dou
     return KB_OK;
 }
 
-/* The model a candidate is added to: asymmetric friction is the refinement of
- * coulomb_friction, tested once that is in (and replacing it), or to report it
- * confounded too. 0: not a candidate this round. */
+/* The model a candidate is added to: an effect that refines another (asymmetric
+ * friction, coulomb_friction) is tested once that is in (and replacing it), or to
+ * report it confounded too; the refined one is not tested again once its refinement
+ * is in. 0: not a candidate this round. */
 static int candidate_base(const ctx *c, const sel_st *st, const spec *model, kb_effect e, spec *base)
 {
-    if (!(c->opt->effects & (1u << e)) || kbd_spec_has(model, e))
+    int r = kbd_refined(e);
+    if (!(c->opt->effects & KB_EFFECT_BIT(e)) || kbd_spec_has(model, e))
         return 0;
     if (kbd_effect(e)->needs_latch && c->kind == KB_MODEL_LINEAR)
         return 0;
     *base = *model;
-    if (e == KB_EFFECT_ASYMMETRIC) {
-        if (!kbd_spec_has(model, KB_EFFECT_COULOMB) && !st->coulomb_confounded)
+    if (r >= 0) {
+        if (!kbd_spec_has(model, (kb_effect)r) && !(st->confounded & KB_EFFECT_BIT(r)))
             return 0;
-        kbd_spec_remove(base, KB_EFFECT_COULOMB);
+        kbd_spec_remove(base, (kb_effect)r);
     }
-    return !(e == KB_EFFECT_COULOMB && kbd_spec_has(model, KB_EFFECT_ASYMMETRIC));
+    for (int k = 0; k < model->n; k++)
+        if (kbd_refined(model->a[k].e) == (int)e)
+            return 0;
+    return 1;
+}
+
+/* The model without what candidate e refines (it replaces it). */
+static spec base_for(const spec *model, kb_effect e)
+{
+    spec base = *model;
+    if (kbd_refined(e) >= 0)
+        kbd_spec_remove(&base, (kb_effect)kbd_refined(e));
+    return base;
 }
 
 /* Fit every candidate of the round; the R² of its force on the base (confounding). */
@@ -93,9 +107,10 @@ static int test_candidates(ctx *c, const sel_st *st, const spec *model, round_st
         cand_eval *x = &rs->ce[rs->nce];
         if ((rc = kbd_eval_candidate(c, &base, (kb_effect)e, x)))
             return rc;
-        /* asymmetric: the direction that separates it from coulomb, each column on the
-         * rest (kbd_eval_candidate's r2max); others: their whole force on the base */
-        if (e != KB_EFFECT_ASYMMETRIC)
+        /* a refinement: the direction that separates it from what it refines, each
+         * column on the rest (kbd_eval_candidate's r2max); others: their whole force on
+         * the base */
+        if (kbd_refined((kb_effect)e) < 0)
             x->r2max = x->ncol > 0 ? kbd_contrib_r2(c, &x->fr, x->col0, x->ncol) : NAN;
         x->rss_fit = x->fr.rss;
         rs->nce++;
@@ -109,14 +124,13 @@ static int test_candidates(ctx *c, const sel_st *st, const spec *model, round_st
  * estimation error lives. Structural confounding (SPEC §7), whatever the numbers say. */
 static int confounded(ctx *c, sel_st *st, const cand_eval *ce, kb_diag_effect *eff)
 {
-    int friction = ce->a.e == KB_EFFECT_COULOMB || ce->a.e == KB_EFFECT_ASYMMETRIC;
+    int friction = kbd_effect(ce->a.e)->offsets_absorb;
     int structural = c->kind == KB_MODEL_4PHASE && friction;
     if (!structural && !(ce->r2max > c->opt->confound_r2))
         return 0;
     snprintf(eff->verdict, sizeof eff->verdict, "confounded");
     if (friction) {
-        if (ce->a.e == KB_EFFECT_COULOMB)
-            st->coulomb_confounded = 1;
+        st->confounded |= KB_EFFECT_BIT(ce->a.e);
         snprintf(eff->detail, sizeof eff->detail, "%s",
                  c->kind == KB_MODEL_4PHASE ? "absorbed by the per-phase offsets f_p (tanh(v/vc) ~ 2 S1 - 1)"
                                             : "not separable from the offsets f");
@@ -170,11 +184,9 @@ static int stability(ctx *c, const spec *model, const round_st *rs, const cand_e
                      int *stable)
 {
     cand_eval ca;
-    spec base = *model;
+    spec base = base_for(model, ce->a.e);
     fitres f1;
     int rc;
-    if (ce->a.e == KB_EFFECT_ASYMMETRIC)
-        kbd_spec_remove(&base, KB_EFFECT_COULOMB);
     c->alt = 1;
     c->cache_valid = 0;
     rc = kbd_refit_current(c, model, &f1);
@@ -205,7 +217,7 @@ static int stability(ctx *c, const spec *model, const round_st *rs, const cand_e
 static int invariant(ctx *c, const spec *model, const cand_eval *ce, kb_diag_effect *be, int *ok)
 {
     const effect_ops *op = kbd_effect(ce->a.e);
-    spec base = *model;
+    spec base = base_for(model, ce->a.e);
     kbd_spread sp;
     int nfit = 0, k = main_param(be);
     *ok = 1;
@@ -217,8 +229,6 @@ static int invariant(ctx *c, const spec *model, const cand_eval *ce, kb_diag_eff
         for (int q = 0; q < be->nparam; q++)
             if (!strcmp(be->param[q].name, op->theta_name))
                 k = q;
-    if (ce->a.e == KB_EFFECT_ASYMMETRIC)
-        kbd_spec_remove(&base, KB_EFFECT_COULOMB);
     int rc = kbd_invariance(c, &base, ce, be, k, &sp);
     if (rc || sp.n < 3)
         return rc;
@@ -251,7 +261,7 @@ static int verdict(ctx *c, const spec *model, const round_st *rs, const cand_eva
     ok[KB_DIAG_TEST_SIGNIFICANT] = ce->p <= rs->level && (be->fit_gain > 0 || ce->xfit);
     /* a lag of a fraction of a sample cannot be told from timing and velocity error at
      * the sharp switch transitions (SPEC §9) */
-    int sub_sample = ce->a.e == KB_EFFECT_FORCE_LAG && ce->a.theta < 0.25 * c->dt_med;
+    int sub_sample = op->min_theta_samples > 0 && ce->a.theta < op->min_theta_samples * c->dt_med;
     /* a theta at an end of its admissible range is what the data want outside it: a
      * stand-in, not a measurement */
     int at_edge = ce->at_edge > 0 || (ce->at_edge < 0 && !op->lo_is_limit);
@@ -393,15 +403,16 @@ static int take_cause(ctx *c, kb_diag_report *rep, sel_st *st, spec *model, cons
 {
     fitres fr;
     cause.selected = 1;
-    if (best->a.e == KB_EFFECT_ASYMMETRIC) {
-        kbd_spec_remove(model, KB_EFFECT_COULOMB);
+    int r = kbd_refined(best->a.e);
+    if (r >= 0) {
+        kbd_spec_remove(model, (kb_effect)r);
         for (size_t j = 0; j < rep->ncauses; j++)
-            if (rep->causes[j].effect == KB_EFFECT_COULOMB) {
+            if ((int)rep->causes[j].effect == r) {
                 memmove(&rep->causes[j], &rep->causes[j + 1], sizeof rep->causes[0] * (rep->ncauses - j - 1));
                 rep->ncauses--;
                 break;
             }
-        snprintf(cause.detail, sizeof cause.detail, "replaces coulomb_friction");
+        snprintf(cause.detail, sizeof cause.detail, "replaces %s", kb_effect_name((kb_effect)r));
     }
     model->a[model->n++] = best->a;
     int rc = kbd_push_effect(&rep->causes, &rep->ncauses, &st->cap_c, &cause);
