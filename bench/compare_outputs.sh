@@ -24,7 +24,7 @@ M=${KB_MR_DIR:-$S/../shared/datasets/mr-damper}
 # provenance out: commits, times, command lines, versions, the temporary paths
 scrub() {
     sed -E -e "s#$T/(old|new)#DIR#g" -e "s#$OLD|$NEW#BUILD#g" \
-        -e 's/[0-9a-f]{40}(-dirty)?/COMMIT/g' -e 's/[0-9]{4}-[0-9]{2}-[0-9]{2}[T ][0-9:.]+Z?/TIME/g' \
+        -e 's/\b[0-9a-f]{40}(-dirty)?\b/COMMIT/g' -e 's/\b[0-9a-f]{12}(-dirty)?\b/COMMIT/g' -e 's/[0-9]{4}-[0-9]{2}-[0-9]{2}[T ][0-9:.]+Z?/TIME/g' \
         -e 's/(kneebench|version)[ "=:]+[0-9][0-9A-Za-z.+~-]*/\1 VERSION/g' \
         -e 's/("?command_line"?[^"]*")[^"]*"/\1CMD"/g' \
         -e 's/(in|took) [0-9.]+ ?(s|ms)\b/\1 N s/g'

@@ -543,16 +543,9 @@ static int model_provenance(kb_file *f, const char *group, kb_export_spec *s)
 static void left_out_note(kb_export_spec *s, kb_effect e, const kb_ext_effects *fx)
 {
     size_t u = strlen(s->left_out);
-    char *p = s->left_out + u;
-    size_t len = sizeof s->left_out - u;
-    if (e == KB_EFFECT_VISCOSITY)
-        snprintf(p, len, "%sviscosity_drift (beta = %.4g 1/s, the damping's warm-up over a test: exported at t = 0, "
-                         "the start of a run, where c_p (1 + beta t) = c_p)", u ? "; " : "", fx->beta);
-    else if (e == KB_EFFECT_OFFSET_DRIFT)
-        snprintf(p, len, "%soffset_drift (d = %.4g N/s: the load cell's drift, not the knee's)", u ? "; " : "", fx->d);
-    else if (e == KB_EFFECT_MAINS_HUM)
-        snprintf(p, len, "%smains_hum (A = %.4g N at %.4g Hz: pickup in the force signal, not the knee's)", u ? "; " : "",
-                 fx->A, fx->f);
+    char why[256];
+    kb_ext_why_not(e, fx, why, sizeof why);
+    snprintf(s->left_out + u, sizeof s->left_out - u, "%s%s", u ? "; " : "", why);
 }
 
 /* The extended model of a diagnosis (kb_extended.h) as the export's spec: the base

@@ -17,6 +17,7 @@
 #include <string.h>
 
 #include "kb_error.h"
+#include "kb_ext_fx.h"
 #include "kb_names.h"
 
 /* ---- expression graph ------------------------------------------------------------ */
@@ -32,7 +33,8 @@ typedef struct xnode {
 } xnode;
 
 #define XG_MAX 8192
-enum { V_Q, V_QD, V_QDD, V_L, V_X, V_XD, V_XDD, V_Y, V_W, V_COUNT };
+/* the inputs; an effect e's state (kb_ext_fx.h) is V_FX0 + e */
+enum { V_Q, V_QD, V_QDD, V_L, V_X, V_XD, V_XDD, V_FX0, V_COUNT = V_FX0 + KB_EFFECT_COUNT };
 
 typedef struct xg {
     xnode *n;
@@ -237,7 +239,7 @@ static void xg_eval(const xg *g, const double *in, double *vals)
  * states' derivatives. */
 typedef struct xmodel {
     xg g;
-    int stateful, nstate, svar[3]; /* svar: V_L, V_Y, V_W of the states there are */
+    int stateful, nstate, svar[3]; /* svar: V_L, then the effects' V_FX0 + e */
     int nin, nout;
     int yq[4], yp[4];             /* joint outputs, piston outputs */
     int xq, vq, aq;               /* kinematics x(q), xd(q, qd), xdd(q, qd, qdd) */
@@ -245,13 +247,34 @@ typedef struct xmodel {
     int jac_q[4][6], jac_p[4][6];
 } xmodel;
 
-static const char *const kb_x_cname[V_COUNT] = {"q", "qd", "qdd", "L", "x", "xd", "xdd", "y_lag", "w_dahl"};
+static const char *kb_x_cname(int var)
+{
+    static const char *const in[V_FX0] = {"q", "qd", "qdd", "L", "x", "xd", "xdd"};
+    return var < V_FX0 ? in[var] : kb_effect_ext((kb_effect)(var - V_FX0))->state_cname;
+}
 
-static int kb_has(const kb_export_spec *s, kb_effect e) { return s->extended && (s->fx.present & KB_EFFECT_BIT(e)); }
+/* The extended part of effect e when the model exports it (the knee's effects). */
+static const kb_ext_fx *kb_has(const kb_export_spec *s, int e)
+{
+    const kb_ext_fx *x;
+    if (!s->extended || !(s->fx.present & KB_EFFECT_BIT(e)) || !(x = kb_effect_ext((kb_effect)e)) || !x->in_knee)
+        return NULL;
+    return x;
+}
 
-/* Piston outputs of xmodel_piston. */
+/* ... at stage st */
+static const kb_ext_fx *kb_has_at(const kb_export_spec *s, int e, kb_ext_stage st)
+{
+    const kb_ext_fx *x = kb_has(s, e);
+    return x && x->stage == st ? x : NULL;
+}
+
+/* 1 when the effect carries a state in the exported model */
+static int kb_fx_state(const kb_ext_fx *x) { return x->stage == KB_EXT_LAG || (x->stage == KB_EXT_CYLINDER && x->advance); }
+
+/* Piston outputs of xmodel_piston; sdot: each effect state's derivative. */
 typedef struct xpiston {
-    int F, fcyl, ra, rb, Ldot, Ydot, Wdot;
+    int F, fcyl, ra, rb, Ldot, sdot[KB_EFFECT_COUNT];
 } xpiston;
 
 /* |v| as exported: exact (as diagnose computes it) unless the switches are widened
@@ -262,38 +285,33 @@ static int xabs_v(xg *g, const kb_export_spec *s, int V, int v0)
     return s->smooth == 1 ? xfn(g, X_ABS, V) : xmul(g, V, xfn(g, X_TANH, xdiv(g, V, v0)));
 }
 
-/* The extended model's effects at the piston (kb_extended.h): their force, added to
- * the base's before the lag; the Dahl state's derivative. */
-static int xmodel_effects(xg *g, const kb_export_spec *s, int X, int V, int A, int Wd, const int *w, int v0,
-                          int *Wdot)
+/* The graph's operations for the effects' terms (kb_ext_fx.h). */
+static int xb_c(void *g, double v) { return xc(g, v); }
+static int xb_k(void *g, const char *name, double v) { return xk(g, name, v); }
+static int xb_add(void *g, int a, int b) { return xadd(g, a, b); }
+static int xb_sub(void *g, int a, int b) { return xsub(g, a, b); }
+static int xb_mul(void *g, int a, int b) { return xmul(g, a, b); }
+static int xb_div(void *g, int a, int b) { return xdiv(g, a, b); }
+static int xb_tanh(void *g, int a) { return xfn(g, X_TANH, a); }
+
+static kb_xb xb_of(xg *g)
 {
-    const kb_ext_effects *fx = &s->fx;
+    kb_xb b = {g, xb_c, xb_k, xb_add, xb_sub, xb_mul, xb_div, xb_tanh};
+    return b;
+}
+
+/* The extended model's effects at the piston (kb_extended.h): their force, added to
+ * the base's before the lag, in the table's order; their states' derivatives. */
+static int xmodel_effects(xg *g, const kb_export_spec *s, int X, int V, int A, const int *zn, const int *w, int v0,
+                          int *sdot)
+{
+    kb_xb b = xb_of(g);
     int f = xc(g, 0), av = xabs_v(g, s, V, v0), np = kb_model_nphases(s->kind);
-    if (kb_has(s, KB_EFFECT_COULOMB))
-        f = xadd(g, f, xmul(g, xk(g, "Fc", fx->Fc), xfn(g, X_TANH, xdiv(g, V, xk(g, "vc", fx->vc)))));
-    if (kb_has(s, KB_EFFECT_ASYMMETRIC)) {
-        /* Fc+ max(T, 0) + Fc- min(T, 0) = Fc+ (T + |T|)/2 + Fc- (T - |T|)/2, |T| = tanh(|v|/vc) */
-        int vc = xk(g, "vc_asym", fx->vc_asym), T = xfn(g, X_TANH, xdiv(g, V, vc)), aT = xfn(g, X_TANH, xdiv(g, av, vc));
-        int half = xc(g, 0.5);
-        f = xadd(g, f, xmul(g, xk(g, "Fc_plus", fx->Fc_plus), xmul(g, half, xadd(g, T, aT))));
-        f = xadd(g, f, xmul(g, xk(g, "Fc_minus", fx->Fc_minus), xmul(g, half, xsub(g, T, aT))));
-    }
-    if (kb_has(s, KB_EFFECT_QUADRATIC))
-        for (int p = 0; p < np; p++) {
-            char nm[40];
-            if (fx->q[p] == 0)
-                continue;
-            snprintf(nm, sizeof nm, "q_%s", kb_model_phase_name(s->kind, p));
-            f = xadd(g, f, xmul(g, xmul(g, xmul(g, xk(g, nm, fx->q[p]), w[p]), V), av));
-        }
-    if (kb_has(s, KB_EFFECT_INERTIA))
-        f = xadd(g, f, xmul(g, xk(g, "mass", fx->m), A));
-    if (kb_has(s, KB_EFFECT_STIFFNESS2))
-        f = xadd(g, f, xmul(g, xk(g, "k2", fx->k2), xmul(g, X, X)));
-    if (kb_has(s, KB_EFFECT_HYSTERESIS)) {
-        int rho = xk(g, "rho", fx->rho);
-        f = xadd(g, f, xmul(g, xk(g, "Fh", fx->Fh), Wd));
-        *Wdot = xmul(g, rho, xsub(g, V, xmul(g, av, Wd)));
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        const kb_ext_fx *x = kb_has_at(s, e, KB_EXT_CYLINDER);
+        kb_xin in = {X, V, A, av, w, np, s->kind, -1, zn[e]};
+        if (x && x->xterm)
+            f = x->xterm(&b, &s->fx, &in, f, &sdot[e]);
     }
     return f;
 }
@@ -303,7 +321,7 @@ static int xmodel_effects(xg *g, const kb_export_spec *s, int X, int V, int A, i
  * dL/dt = a (1 - L) - b L, the phase weights and F = sum_p W_p (c_p xd + k_p x + f_p);
  * the extended model's effects added, then the force lag dy/dt = (F - y)/tau, the
  * knee feeling y. */
-static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int A, int L, int Y, int Wd, xpiston *o)
+static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int A, int L, const int *zn, xpiston *o)
 {
     xg *g = &m->g;
     kb_switch_params sw = kb_export_switch(s);
@@ -316,7 +334,8 @@ static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int 
     o->ra = xmul(g, kset, H);
     o->rb = xmul(g, xmul(g, kreset, R), xsub(g, one, s1));
     o->Ldot = xsub(g, xmul(g, o->ra, xsub(g, one, L)), xmul(g, o->rb, L));
-    o->Ydot = o->Wdot = -1;
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        o->sdot[e] = -1;
     if (s->kind == KB_MODEL_2PHASE) {
         w[1] = xmul(g, s1, xsub(g, one, L));
         w[0] = xsub(g, one, w[1]);
@@ -339,11 +358,14 @@ static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int 
         f = xadd(g, f, xmul(g, w[p], xadd(g, xadd(g, xmul(g, c, V), xmul(g, k, X)), ff)));
     }
     if (s->extended)
-        f = xadd(g, f, xmodel_effects(g, s, X, V, A, Wd, w, v0, &o->Wdot));
+        f = xadd(g, f, xmodel_effects(g, s, X, V, A, zn, w, v0, o->sdot));
     o->fcyl = o->F = f;
-    if (Y >= 0) {
-        o->Ydot = xdiv(g, xsub(g, f, Y), xk(g, "tau_lag", s->fx.tau_lag));
-        o->F = Y;
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        const kb_ext_fx *x = kb_has_at(s, e, KB_EXT_LAG);
+        kb_xb b = xb_of(g);
+        kb_xin in = {X, V, A, -1, w, np, s->kind, f, zn[e]};
+        if (x)
+            o->F = x->xterm(&b, &s->fx, &in, o->F, &o->sdot[e]);
     }
 }
 
@@ -352,13 +374,13 @@ static void xmodel_outputs(const xmodel *m, const xpiston *o, int first, int *y)
 {
     y[0] = first;
     for (int k = 0; k < m->nstate; k++)
-        y[1 + k] = m->svar[k] == V_L ? o->Ldot : m->svar[k] == V_Y ? o->Ydot : o->Wdot;
+        y[1 + k] = m->svar[k] == V_L ? o->Ldot : o->sdot[m->svar[k] - V_FX0];
 }
 
 /* Joint level (thesis Eq. 5.4–5.6 as kb_geometry.c computes them): theta = sign q +
  * offset, alpha = theta + pi/2, x = bc(alpha) - bc(pi/2), xd = dbc/dalpha thetad,
  * xdd = dxd/dt by the chain rule, moment on q = sign (-F dbc/dalpha). */
-static void xmodel_joint(xmodel *m, const kb_export_spec *s, int L, int Y, int Wd)
+static void xmodel_joint(xmodel *m, const kb_export_spec *s, int L, const int *zn)
 {
     xg *g = &m->g;
     int Q = xvar(g, V_Q), QD = xvar(g, V_QD), QDD = xvar(g, V_QDD), neg = s->angle_sign < 0;
@@ -375,7 +397,7 @@ static void xmodel_joint(xmodel *m, const kb_export_spec *s, int L, int Y, int W
     m->vq = xmul(g, dxdth, thd);
     m->aq = xadd(g, xmul(g, xd(g, m->vq, V_Q), QD), xmul(g, xd(g, m->vq, V_QD), QDD));
     xpiston o;
-    xmodel_piston(m, s, m->xq, m->vq, m->aq, L, Y, Wd, &o);
+    xmodel_piston(m, s, m->xq, m->vq, m->aq, L, zn, &o);
     int M = xmul(g, xneg(g, o.F), dxdth);
     xmodel_outputs(m, &o, neg ? xneg(g, M) : M, m->yq);
 }
@@ -389,19 +411,31 @@ static int xmodel_build(const kb_export_spec *s, xmodel *m)
     xg *g = &m->g;
     if (!s->latch_fixed)
         m->svar[m->nstate++] = V_L;
-    if (kb_has(s, KB_EFFECT_FORCE_LAG))
-        m->svar[m->nstate++] = V_Y;
-    if (kb_has(s, KB_EFFECT_HYSTERESIS))
-        m->svar[m->nstate++] = V_W;
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        const kb_ext_fx *x = kb_has(s, e);
+        if (!x || !kb_fx_state(x))
+            continue;
+        if (m->nstate == 3) {
+            free(g->n);
+            g->n = NULL;
+            return kb_error(KB_EINVAL, "export: %s would be a third effect state (the targets carry the latch and two)",
+                            kb_effect_name((kb_effect)e));
+        }
+        m->svar[m->nstate++] = V_FX0 + e;
+    }
     m->stateful = m->nstate > 0;
     m->nin = 3 + m->nstate;
     m->nout = 1 + m->nstate;
     int L = s->latch_fixed ? xk(g, "L_fixed", s->latch_value) : xvar(g, V_L);
-    int Y = kb_has(s, KB_EFFECT_FORCE_LAG) ? xvar(g, V_Y) : -1;
-    int Wd = kb_has(s, KB_EFFECT_HYSTERESIS) ? xvar(g, V_W) : -1;
-    xmodel_joint(m, s, L, Y, Wd);
+    int zn[KB_EFFECT_COUNT];
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        zn[e] = -1;
+    for (int k = 0; k < m->nstate; k++)
+        if (m->svar[k] >= V_FX0)
+            zn[m->svar[k] - V_FX0] = xvar(g, m->svar[k]);
+    xmodel_joint(m, s, L, zn);
     xpiston o;
-    xmodel_piston(m, s, xvar(g, V_X), xvar(g, V_XD), xvar(g, V_XDD), L, Y, Wd, &o);
+    xmodel_piston(m, s, xvar(g, V_X), xvar(g, V_XD), xvar(g, V_XDD), L, zn, &o);
     xmodel_outputs(m, &o, o.F, m->yp);
     m->ra = o.ra;
     m->rb = o.rb;
@@ -510,7 +544,7 @@ static void xe_ref(const xemit *e, int i, char *out, size_t len)
     else if (n->op == X_CONST)
         fmt_num(n->val, out, len);
     else if (n->op == X_VAR)
-        snprintf(out, len, "%s", kb_x_cname[n->var]);
+        snprintf(out, len, "%s", kb_x_cname(n->var));
     else
         snprintf(out, len, "t%d", e->tmp[i]);
 }
@@ -576,7 +610,7 @@ static void xe_body(sbuf *b, const xg *g, const xflavour *fl, const char *inarr,
     for (int k = 0; k < nin; k++)
         for (int i = 0; i < g->nn; i++)
             if (e.mark[i] && g->n[i].op == X_VAR && g->n[i].var == invar[k]) {
-                sb_printf(b, "    const %s %s = %s[%s];\n", fl->type, kb_x_cname[invar[k]], inarr, inidx[k]);
+                sb_printf(b, "    const %s %s = %s[%s];\n", fl->type, kb_x_cname(invar[k]), inarr, inidx[k]);
                 break;
             }
     xe_temps(b, &e, fl, 1, "    ");
@@ -659,17 +693,26 @@ static int kb_is_ident(const char *p)
 /* The extended model's parameters the export uses: finite, and the scales positive. */
 static int kb_fx_check(const kb_export_spec *s)
 {
-    const kb_ext_effects *fx = &s->fx;
-    const double v[] = {fx->Fc, fx->Fc_plus, fx->Fc_minus, fx->q[0], fx->q[1], fx->q[2], fx->q[3], fx->m, fx->k2, fx->Fh};
-    for (size_t i = 0; i < sizeof v / sizeof v[0]; i++)
-        if (!isfinite(v[i]))
-            return kb_error(KB_ENUMERIC, "export: an effect's parameter is not finite");
-    if ((kb_has(s, KB_EFFECT_COULOMB) && !(fx->vc > 0)) || (kb_has(s, KB_EFFECT_ASYMMETRIC) && !(fx->vc_asym > 0)))
-        return kb_error(KB_EINVAL, "export: a friction velocity vc must be > 0");
-    if (kb_has(s, KB_EFFECT_FORCE_LAG) && !(fx->tau_lag > 0 && isfinite(fx->tau_lag)))
-        return kb_error(KB_EINVAL, "export: the force lag's tau must be > 0, not %g", fx->tau_lag);
-    if (kb_has(s, KB_EFFECT_HYSTERESIS) && !(fx->rho > 0 && isfinite(fx->rho)))
-        return kb_error(KB_EINVAL, "export: the Dahl rho must be > 0, not %g", fx->rho);
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        const kb_ext_fx *x = kb_has(s, e);
+        for (int k = 0; x && k < kb_ext_nparams(x); k++) {
+            const kb_ext_param *p = &x->param[k];
+            const double *v = kb_ext_value((kb_ext_effects *)&s->fx, p);
+            for (int ph = 0; ph < (p->per_phase ? kb_model_nphases(s->kind) : 1); ph++) {
+                if (!isfinite(v[ph]))
+                    return kb_error(KB_ENUMERIC, "export: %s's %s is not finite", kb_effect_name((kb_effect)e), p->name);
+                if (p->positive && !(v[ph] > 0))
+                    return kb_error(KB_EINVAL, "export: %s's %s must be > 0, not %g", kb_effect_name((kb_effect)e),
+                                    p->name, v[ph]);
+            }
+        }
+        if (x && kb_fx_state(x) && (!x->xterm || !x->c_step || !x->state_cname))
+            return kb_error(KB_EINVAL, "export: effect %s has a state but no export term, step or state name in "
+                                       "the effects table (src/diagnose/effects.c, .ext)", kb_effect_name((kb_effect)e));
+        if (x && x->stage == KB_EXT_CYLINDER && !x->xterm)
+            return kb_error(KB_EINVAL, "export: effect %s has no export term in the effects table "
+                                       "(src/diagnose/effects.c, .ext.xterm)", kb_effect_name((kb_effect)e));
+    }
     return KB_OK;
 }
 
@@ -776,15 +819,12 @@ static const kb_port kb_in_p[] = {
     {"XD", "xd", "m/s", "piston velocity, > 0 in knee flexion"},
     {"XDD", "xdd", "m/s^2", "piston acceleration (unused: the model has no inertia term)"}};
 static const kb_port kb_xdd_used = {"XDD", "xdd", "m/s^2", "piston acceleration (the inertia term m xdd)"};
-/* the states (latch, lag, Dahl) as inputs and their derivatives as outputs */
-static const kb_port kb_state_in[3] = {
-    {"L", "L", "1", "swing latch (the balance wheel, thesis S2), in [0, 1]; 0 at the start of a run"},
-    {"Y", "y", "N", "lagged cylinder force (force_lag): the force the knee feels; F at the start of a run"},
-    {"W", "w", "1", "Dahl pre-yield state (hysteresis), in [-1, 1]; 0 at the start of a run"}};
-static const kb_port kb_state_out[3] = {
-    {"LDOT", "dL/dt", "1/s", "latch derivative, k_set H (1 - L) - k_reset R (1 - S1) L (SPEC 4)"},
-    {"YDOT", "dy/dt", "N/s", "lag derivative, (F_cyl - y) / tau_lag, F_cyl the force before the lag"},
-    {"WDOT", "dw/dt", "1/s", "Dahl derivative, rho (xd - |xd| w)"}};
+/* the latch as an input and its derivative as an output (the effects' states: their
+ * ports in the effects table) */
+static const kb_port kb_latch_in = {"L", "L", "1",
+                                    "swing latch (the balance wheel, thesis S2), in [0, 1]; 0 at the start of a run"};
+static const kb_port kb_latch_out = {"LDOT", "dL/dt", "1/s",
+                                     "latch derivative, k_set H (1 - L) - k_reset R (1 - S1) L (SPEC 4)"};
 static const kb_port kb_out_m = {"M", "moment", "N*m",
                                  "knee moment as the generalized force on q: sign*M, M = -F dbc/dalpha (thesis Eq. 5.6)"};
 static const kb_port kb_out_f = {"F", "force", "N", "cylinder force, positive when it resists increasing x"};
@@ -801,7 +841,28 @@ typedef struct kb_render {
     char file[128]; /* the file being rendered, named once by kb_emit */
 } kb_render;
 
-static int kb_state_index(int var) { return var == V_L ? 0 : var == V_Y ? 1 : 2; }
+static kb_port kb_port_of(const kb_ext_port *p)
+{
+    kb_port q = {p->id, p->sym, p->units, p->what};
+    return q;
+}
+
+/* the input and output ports of state var */
+static void kb_state_ports(int var, kb_port *in, kb_port *out)
+{
+    const kb_ext_fx *x = var >= V_FX0 ? kb_effect_ext((kb_effect)(var - V_FX0)) : NULL;
+    *in = x ? kb_port_of(&x->state_in) : kb_latch_in;
+    *out = x ? kb_port_of(&x->state_out) : kb_latch_out;
+}
+
+/* 1 when the knee feels a lagged force (an effect at the LAG stage) */
+static int kb_lagged(const kb_export_spec *s)
+{
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        if (kb_has_at(s, e, KB_EXT_LAG))
+            return 1;
+    return 0;
+}
 
 /* The ports of the model: the kinematic inputs, the states it has. */
 static void kb_render_ports(kb_render *r)
@@ -816,11 +877,12 @@ static void kb_render_ports(kb_render *r)
         r->vars_p[j] = V_X + j;
     }
     r->out_q[0] = kb_out_m;
-    r->out_p[0] = kb_has(r->s, KB_EFFECT_FORCE_LAG) ? kb_out_fy : kb_out_f;
+    r->out_p[0] = kb_lagged(r->s) ? kb_out_fy : kb_out_f;
     for (int k = 0; k < r->m.nstate; k++) {
-        int v = r->m.svar[k], i = kb_state_index(v);
-        r->in_q[3 + k] = r->in_p[3 + k] = kb_state_in[i];
-        r->out_q[1 + k] = r->out_p[1 + k] = kb_state_out[i];
+        int v = r->m.svar[k];
+        kb_state_ports(v, &r->in_q[3 + k], &r->out_q[1 + k]);
+        r->in_p[3 + k] = r->in_q[3 + k];
+        r->out_p[1 + k] = r->out_q[1 + k];
         r->vars_q[3 + k] = r->vars_p[3 + k] = v;
     }
 }
@@ -834,32 +896,40 @@ static void kb_ports_enum(sbuf *b, const kb_render *r, const char *prefix, const
     sb_printf(b, "    %s_%s = %d\n};\n\n", r->up, count, n);
 }
 
+/* The order the export lists the effects in: the cylinder's terms, the lag, what is in
+ * the switch constants (the signal path's order, then the table's). */
+static const kb_ext_stage kb_list_order[] = {KB_EXT_CYLINDER, KB_EXT_LAG, KB_EXT_SWITCH};
+#define KB_NLIST (sizeof kb_list_order / sizeof kb_list_order[0])
+
+/* The i-th effect exported with parameters of its own, in list order (-1: no more). */
+static int kb_listed(const kb_export_spec *s, int i, const kb_ext_fx **x)
+{
+    for (size_t o = 0; o < KB_NLIST; o++)
+        for (int e = 0; e < KB_EFFECT_COUNT; e++)
+            if ((*x = kb_has_at(s, e, kb_list_order[o])) && !(*x)->sw_only && i-- == 0)
+                return e;
+    return -1;
+}
+
 /* "coulomb_friction Fc = ... N, vc = ... m/s; ..." of the effects exported */
 static void kb_effects_text(sbuf *b, const kb_export_spec *s, const char *sep)
 {
-    const kb_ext_effects *fx = &s->fx;
-    if (kb_has(s, KB_EFFECT_COULOMB))
-        sb_printf(b, "%scoulomb_friction Fc = %.17g N, vc = %.17g m/s", sep, fx->Fc, fx->vc);
-    if (kb_has(s, KB_EFFECT_ASYMMETRIC))
-        sb_printf(b, "%sasymmetric_friction Fc+ = %.17g N, Fc- = %.17g N, vc = %.17g m/s", sep, fx->Fc_plus,
-                  fx->Fc_minus, fx->vc_asym);
-    if (kb_has(s, KB_EFFECT_QUADRATIC)) {
-        sb_printf(b, "%squadratic_damping", sep);
-        for (int p = 0; p < kb_model_nphases(s->kind); p++)
-            sb_printf(b, "%s q_%s = %.17g N*s^2/m^2", p ? "," : "", kb_model_phase_name(s->kind, p), fx->q[p]);
+    const kb_ext_fx *x;
+    for (int i = 0, e; (e = kb_listed(s, i, &x)) >= 0; i++) {
+        int n = 0;
+        sb_printf(b, "%s%s", sep, x->label ? x->label : kb_effect_name((kb_effect)e));
+        for (int k = 0; k < kb_ext_nparams(x); k++) {
+            const kb_ext_param *p = &x->param[k];
+            const double *v = kb_ext_value((kb_ext_effects *)&s->fx, p);
+            for (int ph = 0; ph < (p->per_phase ? kb_model_nphases(s->kind) : 1); ph++, n++) {
+                sb_printf(b, "%s %s", n ? "," : "", p->text ? p->text : p->name);
+                if (p->per_phase)
+                    sb_printf(b, "_%s", kb_model_phase_name(s->kind, ph));
+                sb_printf(b, " = %.17g %s", v[ph], p->unit);
+            }
+        }
+        sb_printf(b, "%s", x->note ? x->note : "");
     }
-    if (kb_has(s, KB_EFFECT_INERTIA))
-        sb_printf(b, "%sinertia m = %.17g kg", sep, fx->m);
-    if (kb_has(s, KB_EFFECT_STIFFNESS2))
-        sb_printf(b, "%sstiffness_nonlinear k2 = %.17g N/m^2", sep, fx->k2);
-    if (kb_has(s, KB_EFFECT_HYSTERESIS))
-        sb_printf(b, "%shysteresis (Dahl) Fh = %.17g N, rho = %.17g 1/m", sep, fx->Fh, fx->rho);
-    if (kb_has(s, KB_EFFECT_FORCE_LAG))
-        sb_printf(b, "%sforce_lag tau = %.17g s", sep, fx->tau_lag);
-    if (kb_has(s, KB_EFFECT_LATCH_DELAY))
-        sb_printf(b, "%slatch_delay tau = %.17g s (k_set = 1/tau)", sep, fx->tau_set);
-    if (kb_has(s, KB_EFFECT_LATCH_RESET))
-        sb_printf(b, "%slatch_reset tau = %.17g s (k_reset = 1/tau)", sep, fx->tau_reset);
 }
 
 /* Where the model came from in the campaign file (the sidecar's model_group). */
@@ -1071,6 +1141,26 @@ static void kb_render_latch_step(sbuf *b, kb_render *r)
               n, U, n, U, U, n, U, U, n, n);
 }
 
+/* sb_printf for the table's c_step (kb_xprintf): formatted once, then appended */
+static void kb_sb_printf(void *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void kb_sb_printf(void *b, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    int n = vsnprintf(NULL, 0, fmt, ap);
+    va_end(ap);
+    char *text = n >= 0 ? malloc((size_t)n + 1) : NULL;
+    if (!text) {
+        ((sbuf *)b)->oom = 1;
+        return;
+    }
+    va_start(ap, fmt);
+    vsnprintf(text, (size_t)n + 1, fmt, ap);
+    va_end(ap);
+    sb_printf(b, "%s", text);
+    free(text);
+}
+
 /* The states over one interval, the same steps as kb_ext_predict (kb_extended.h). */
 static void kb_render_step(sbuf *b, kb_render *r)
 {
@@ -1083,21 +1173,15 @@ static void kb_render_step(sbuf *b, kb_render *r)
               n, U, U, U, U, U);
     if (kb_has_latch(r))
         sb_printf(b, "    p[%s_P_L] = s1[%s_S_L] = %s_latch_step(p, dt);\n", U, U, n);
-    if (kb_has(r->s, KB_EFFECT_HYSTERESIS)) {
-        fmt_num(r->s->fx.rho, lit, sizeof lit);
-        sb_printf(b, "    {\n        const double rho = %s, dx = p1[%s_P_X] - p0[%s_P_X];\n"
-                     "        const double sg = dx > 0 ? 1.0 : dx < 0 ? -1.0 : 0.0;\n"
-                     "        p[%s_P_W] = s1[%s_S_W] = sg == 0.0 ? p0[%s_P_W] : sg + (p0[%s_P_W] - sg) * exp(-rho * fabs(dx));\n"
-                     "    }\n", lit, U, U, U, U, U, U);
-    }
-    if (kb_has(r->s, KB_EFFECT_FORCE_LAG)) {
-        fmt_num(r->s->fx.tau_lag, lit, sizeof lit);
-        sb_printf(b, "    {\n        const double tau_lag = %s, al = exp(-dt / tau_lag);\n"
-                     "        double r0[3], r1[3];\n"
-                     "        %s_cyl(p0, r0);\n        %s_cyl(p, r1);\n"
-                     "        s1[%s_S_Y] = al * p0[%s_P_Y] + r1[2] - al * r0[2] - (r1[2] - r0[2]) * (tau_lag / dt) * (1.0 - al);\n"
-                     "    }\n", lit, n, n, U, U);
-    }
+    /* the piston's states first: the lag's step sees the force with their new values */
+    for (size_t o = 0; o < 2; o++)
+        for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+            const kb_ext_fx *x = kb_has_at(r->s, e, kb_list_order[o]);
+            if (!x || !kb_fx_state(x))
+                continue;
+            fmt_num(*kb_ext_value((kb_ext_effects *)&r->s->fx, &x->param[x->step_param]), lit, sizeof lit);
+            x->c_step(kb_sb_printf, b, n, U, lit);
+        }
     sb_printf(b, "}\n\n"
                  "void %s_step_q(const double u0[%s_NIN], const double u1[%s_NIN], double dt, double s1[%s_NSTATE])\n{\n"
                  "    double p0[%s_NP], p1[%s_NP];\n"
@@ -1105,6 +1189,7 @@ static void kb_render_step(sbuf *b, kb_render *r)
                  "    %s_step(p0, p1, dt, s1);\n}\n",
               n, U, U, U, U, U, n, n, n);
 }
+
 
 static void kb_render_c(sbuf *b, kb_render *r)
 {
@@ -1421,13 +1506,13 @@ static void kb_render_mujoco_xml(sbuf *b, kb_render *r)
 /* What the model's states are, for the refusals: "the swing latch L (...), ...". */
 static void kb_states_text(const xmodel *m, char *out, size_t len)
 {
-    static const char *const what[3] = {
-        "the swing latch L (the balance wheel, dL/dt = k_set H (1 - L) - k_reset R (1 - S1) L)",
-        "the lagged force y (force_lag, dy/dt = (F - y)/tau)", "the Dahl state w (hysteresis, dw/dt = rho (xd - |xd| w))"};
     out[0] = 0;
     for (int k = 0; k < m->nstate; k++) {
         size_t u = strlen(out);
-        snprintf(out + u, len - u, "%s%s", k ? (k + 1 == m->nstate ? " and " : ", ") : "", what[kb_state_index(m->svar[k])]);
+        int v = m->svar[k];
+        snprintf(out + u, len - u, "%s%s", k ? (k + 1 == m->nstate ? " and " : ", ") : "",
+                 v >= V_FX0 ? kb_effect_ext((kb_effect)(v - V_FX0))->state_text
+                            : "the swing latch L (the balance wheel, dL/dt = k_set H (1 - L) - k_reset R (1 - S1) L)");
     }
 }
 
@@ -1484,34 +1569,30 @@ static void kb_fx_json(json_t *a, kb_effect e, const char *form, json_t *params)
     json_array_append_new(a, json_pack("{s:s, s:s, s:o}", "effect", kb_effect_name(e), "form", form, "parameters", params));
 }
 
+/* An effect's parameters in the sidecar: key unit-suffixed (json), per phase an object
+ * by phase. */
+static json_t *kb_fx_params_json(const kb_export_spec *s, const kb_ext_fx *x)
+{
+    json_t *o = json_object();
+    for (int k = 0; k < kb_ext_nparams(x); k++) {
+        const kb_ext_param *p = &x->param[k];
+        const double *v = kb_ext_value((kb_ext_effects *)&s->fx, p);
+        if (!p->per_phase) {
+            json_object_set_new(o, p->json ? p->json : p->name, json_real(v[0]));
+            continue;
+        }
+        for (int ph = 0; ph < kb_model_nphases(s->kind); ph++)
+            json_object_set_new(o, kb_model_phase_name(s->kind, ph), json_real(v[ph]));
+    }
+    return o;
+}
+
 static json_t *kb_extended_json(const kb_export_spec *s)
 {
-    const kb_ext_effects *fx = &s->fx;
-    json_t *a = json_array(), *q = json_object();
-    if (kb_has(s, KB_EFFECT_COULOMB))
-        kb_fx_json(a, KB_EFFECT_COULOMB, "+ Fc tanh(xd/vc), before the lag", json_pack("{s:f, s:f}", "Fc_N", fx->Fc, "vc_m_per_s", fx->vc));
-    if (kb_has(s, KB_EFFECT_ASYMMETRIC))
-        kb_fx_json(a, KB_EFFECT_ASYMMETRIC, "+ Fc_plus max(T, 0) + Fc_minus min(T, 0), T = tanh(xd/vc)",
-                   json_pack("{s:f, s:f, s:f}", "Fc_plus_N", fx->Fc_plus, "Fc_minus_N", fx->Fc_minus, "vc_m_per_s", fx->vc_asym));
-    for (int p = 0; p < kb_model_nphases(s->kind); p++)
-        json_object_set_new(q, kb_model_phase_name(s->kind, p), json_real(fx->q[p]));
-    if (kb_has(s, KB_EFFECT_QUADRATIC))
-        kb_fx_json(a, KB_EFFECT_QUADRATIC, "+ sum_p q_p W_p xd |xd| [N s^2/m^2 per phase]", json_incref(q));
-    json_decref(q);
-    if (kb_has(s, KB_EFFECT_INERTIA))
-        kb_fx_json(a, KB_EFFECT_INERTIA, "+ m xdd", json_pack("{s:f}", "m_kg", fx->m));
-    if (kb_has(s, KB_EFFECT_STIFFNESS2))
-        kb_fx_json(a, KB_EFFECT_STIFFNESS2, "+ k2 x^2", json_pack("{s:f}", "k2_N_per_m2", fx->k2));
-    if (kb_has(s, KB_EFFECT_HYSTERESIS))
-        kb_fx_json(a, KB_EFFECT_HYSTERESIS, "+ Fh w; state w, dw/dt = rho (xd - |xd| w)",
-                   json_pack("{s:f, s:f}", "Fh_N", fx->Fh, "rho_per_m", fx->rho));
-    if (kb_has(s, KB_EFFECT_FORCE_LAG))
-        kb_fx_json(a, KB_EFFECT_FORCE_LAG, "state y, dy/dt = (F - y)/tau; the knee feels y",
-                   json_pack("{s:f}", "tau_s", fx->tau_lag));
-    if (kb_has(s, KB_EFFECT_LATCH_DELAY))
-        kb_fx_json(a, KB_EFFECT_LATCH_DELAY, "k_set = 1/tau (in switch)", json_pack("{s:f}", "tau_s", fx->tau_set));
-    if (kb_has(s, KB_EFFECT_LATCH_RESET))
-        kb_fx_json(a, KB_EFFECT_LATCH_RESET, "k_reset = 1/tau (in switch)", json_pack("{s:f}", "tau_s", fx->tau_reset));
+    json_t *a = json_array();
+    const kb_ext_fx *x;
+    for (int i = 0, e; (e = kb_listed(s, i, &x)) >= 0; i++)
+        kb_fx_json(a, (kb_effect)e, x->form ? x->form : "", kb_fx_params_json(s, x));
     return json_pack("{s:s, s:o, s:s, s:s}", "diagnosis", s->model_group, "effects", a, "left_out", s->left_out,
                      "abs_and_sign", s->smooth == 1 ? "exact |xd| (as diagnose)" : "|xd| ~ xd tanh(xd/v0), v0 as exported");
 }

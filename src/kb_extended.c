@@ -11,74 +11,65 @@
 #include <string.h>
 
 #include "kb_error.h"
+#include "kb_ext_fx.h"
 #include "kb_h5.h"
 
-/* Where each effect's parameters go: (effect, parameter name as diagnose reports it,
- * offset of the field in kb_ext_effects). One row per parameter, one loop reads or
- * writes them all. Quadratic damping's per-phase q are named by phase (below). */
-typedef struct fx_param {
-    kb_effect e;
-    const char *name, *unit;
-    size_t off;
-} fx_param;
-
-#define FX(e, n, u, field) {KB_EFFECT_##e, n, u, offsetof(kb_ext_effects, field)}
-static const fx_param fx_params[] = {
-    FX(COULOMB, "Fc", "N", Fc),
-    FX(COULOMB, "vc", "m/s", vc),
-    FX(ASYMMETRIC, "Fc_plus", "N", Fc_plus),
-    FX(ASYMMETRIC, "Fc_minus", "N", Fc_minus),
-    FX(ASYMMETRIC, "vc", "m/s", vc_asym),
-    FX(INERTIA, "m", "kg", m),
-    FX(STIFFNESS2, "k2", "N/m^2", k2),
-    FX(HYSTERESIS, "Fh", "N", Fh),
-    FX(HYSTERESIS, "rho", "1/m", rho),
-    FX(FORCE_LAG, "tau", "s", tau_lag),
-    FX(LATCH_DELAY, "tau", "s", tau_set),
-    FX(LATCH_RESET, "tau", "s", tau_reset),
-    FX(VISCOSITY, "beta", "1/s", beta),
-    FX(OFFSET_DRIFT, "d", "N/s", d),
-    FX(MAINS_HUM, "A", "N", A),
-    FX(MAINS_HUM, "f", "Hz", f),
-    FX(MAINS_HUM, "phi", "rad", phi),
-};
-#undef FX
-#define NFX (sizeof fx_params / sizeof fx_params[0])
-
-static double *fx_field(kb_ext_effects *fx, const fx_param *p) { return (double *)((char *)fx + p->off); }
-
-/* quadratic damping: "q" (one phase) or "q_<phase>" */
-static void quad_name(kb_model_kind kind, int p, char *out, size_t len)
+/* Each effect's parameters are its extended part in the effects table (kb_ext_fx.h):
+ * one loop reads, writes or sets them all. An effect without that part, or a
+ * parameter it does not list, is an error naming it: a diagnosis is never exported
+ * without one of its causes. */
+static int ext_of(kb_effect e, const kb_ext_fx **x)
 {
-    if (kb_model_nphases(kind) == 1)
-        snprintf(out, len, "q");
-    else
-        snprintf(out, len, "q_%s", kb_model_phase_name(kind, p));
+    if (!(*x = kb_effect_ext(e)))
+        return kb_error(KB_EINVAL, "effect %s has no extended model (its entry in src/diagnose/effects.c has no .ext)",
+                        kb_effect_name(e));
+    return KB_OK;
 }
 
-/* Set a parameter of effect e by name; 0 when it is not one the model uses (the
- * switch effects' own parameters are in the switch constants). */
+/* How many values parameter p has in the model, and the name of the one of phase ph:
+ * "q" with one phase, "q_<phase>" with several. */
+static int param_count(kb_model_kind kind, const kb_ext_param *p) { return p->per_phase ? kb_model_nphases(kind) : 1; }
+
+static void param_name(kb_model_kind kind, const kb_ext_param *p, int ph, char *out, size_t len)
+{
+    if (!p->per_phase || kb_model_nphases(kind) == 1)
+        snprintf(out, len, "%s", p->name);
+    else
+        snprintf(out, len, "%s_%s", p->name, kb_model_phase_name(kind, ph));
+}
+
 static int fx_set(kb_model_kind kind, kb_ext_effects *fx, kb_effect e, const char *name, double v)
 {
-    for (size_t i = 0; i < NFX; i++)
-        if (fx_params[i].e == e && !strcmp(fx_params[i].name, name)) {
-            *fx_field(fx, &fx_params[i]) = v;
-            return 1;
+    const kb_ext_fx *x;
+    int rc = ext_of(e, &x);
+    if (rc || x->sw_only) /* the switch effects' own parameters are in the switch constants */
+        return rc;
+    for (int k = 0; k < kb_ext_nparams(x); k++)
+        for (int ph = 0; ph < param_count(kind, &x->param[k]); ph++) {
+            char nm[40];
+            param_name(kind, &x->param[k], ph, nm, sizeof nm);
+            if (!strcmp(nm, name)) {
+                kb_ext_value(fx, &x->param[k])[ph] = v;
+                return KB_OK;
+            }
         }
-    for (int p = 0; e == KB_EFFECT_QUADRATIC && p < kb_model_nphases(kind); p++) {
-        char nm[32];
-        quad_name(kind, p, nm, sizeof nm);
-        if (!strcmp(nm, name)) {
-            fx->q[p] = v;
-            return 1;
-        }
-    }
-    return 0;
+    return kb_error(KB_EINVAL, "effect %s: parameter %s is not in its extended model (src/diagnose/effects.c, .ext.param)",
+                    kb_effect_name(e), name);
 }
 
 int kb_ext_in_knee(kb_effect e)
 {
-    return e != KB_EFFECT_VISCOSITY && e != KB_EFFECT_OFFSET_DRIFT && e != KB_EFFECT_MAINS_HUM;
+    const kb_ext_fx *x = kb_effect_ext(e);
+    return x && x->in_knee;
+}
+
+void kb_ext_why_not(kb_effect e, const kb_ext_effects *fx, char *out, size_t len)
+{
+    const kb_ext_fx *x = kb_effect_ext(e);
+    if (x && x->why_not)
+        x->why_not(fx, out, len);
+    else
+        snprintf(out, len, "%s", kb_effect_name(e));
 }
 
 int kb_ext_from_report(const kb_diag_report *rep, kb_ext_model *m)
@@ -94,9 +85,12 @@ int kb_ext_from_report(const kb_diag_report *rep, kb_ext_model *m)
     size_t ncauses = rep->model_causes ? rep->nmodel_causes : rep->ncauses;
     for (size_t i = 0; i < ncauses; i++) {
         const kb_diag_effect *e = &causes[i];
+        int rc = KB_OK;
         m->fx.present |= KB_EFFECT_BIT(e->effect);
-        for (int k = 0; k < e->nparam; k++)
-            fx_set(m->kind, &m->fx, e->effect, e->param[k].name, e->param[k].value);
+        for (int k = 0; k < e->nparam && !rc; k++)
+            rc = fx_set(m->kind, &m->fx, e->effect, e->param[k].name, e->param[k].value);
+        if (rc)
+            return rc;
     }
     m->sg_order = rep->sg_order;
     m->sg_half_window = rep->sg_half_window;
@@ -135,6 +129,22 @@ int kb_ext_find_group(const kb_ext_model *m, int df, int de, const kb_ext_group 
  * one attribute per parameter (SI, a units attribute listing them); a group per dial
  * setting FxxxExxx with attributes dial_flexion, dial_extension and datasets coef and
  * coef_before ([c, k, f] per phase, kneebench-file(5)). */
+/* its parameters as attributes, their units listed in units */
+static int write_params(hid_t g, kb_model_kind kind, const kb_ext_effects *fx, kb_effect e, char *units, size_t len)
+{
+    const kb_ext_fx *x;
+    int rc = ext_of(e, &x);
+    for (int k = 0; !rc && !x->sw_only && k < kb_ext_nparams(x); k++)
+        for (int ph = 0; ph < param_count(kind, &x->param[k]) && !rc; ph++) {
+            char nm[40];
+            size_t u = strlen(units);
+            param_name(kind, &x->param[k], ph, nm, sizeof nm);
+            snprintf(units + u, len - u, "%s%s [%s]", u ? ", " : "", nm, x->param[k].unit);
+            rc = kb_h5_attr_set_double(g, nm, kb_ext_value((kb_ext_effects *)fx, &x->param[k])[ph]);
+        }
+    return rc;
+}
+
 static int write_effects(hid_t x, kb_model_kind kind, const kb_ext_effects *fx)
 {
     hid_t eg = H5Gcreate2(x, "effects", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
@@ -148,19 +158,7 @@ static int write_effects(hid_t x, kb_model_kind kind, const kb_ext_effects *fx)
             rc = kb_h5_fail(KB_EIO, "cannot create the group of effect %s", kb_effect_name((kb_effect)e));
             break;
         }
-        for (size_t i = 0; i < NFX && !rc; i++)
-            if (fx_params[i].e == (kb_effect)e) {
-                size_t u = strlen(units);
-                snprintf(units + u, sizeof units - u, "%s%s [%s]", u ? ", " : "", fx_params[i].name, fx_params[i].unit);
-                rc = kb_h5_attr_set_double(g, fx_params[i].name, *fx_field((kb_ext_effects *)fx, &fx_params[i]));
-            }
-        for (int p = 0; e == KB_EFFECT_QUADRATIC && p < kb_model_nphases(kind) && !rc; p++) {
-            char nm[32];
-            size_t u = strlen(units);
-            quad_name(kind, p, nm, sizeof nm);
-            snprintf(units + u, sizeof units - u, "%s%s [N*s^2/m^2]", u ? ", " : "", nm);
-            rc = kb_h5_attr_set_double(g, nm, fx->q[p]);
-        }
+        rc = write_params(g, kind, fx, (kb_effect)e, units, sizeof units);
         if (!rc)
             rc = kb_h5_attr_set_string(g, "units", units);
         H5Gclose(g);
@@ -269,6 +267,19 @@ static herr_t read_one_group(hid_t x, const char *name, const H5L_info_t *info, 
     return r->rc ? 1 : 0;
 }
 
+static int read_params(hid_t g, kb_ext_model *m, kb_effect e, const char *what)
+{
+    const kb_ext_fx *x;
+    int rc = ext_of(e, &x);
+    for (int k = 0; !rc && !x->sw_only && k < kb_ext_nparams(x); k++)
+        for (int ph = 0; ph < param_count(m->kind, &x->param[k]) && !rc; ph++) {
+            char nm[40];
+            param_name(m->kind, &x->param[k], ph, nm, sizeof nm);
+            rc = kb_h5_attr_get_double(g, nm, kb_ext_value(&m->fx, &x->param[k]) + ph, what);
+        }
+    return rc;
+}
+
 static int read_effects(hid_t x, kb_ext_model *m, const char *effects, const char *what)
 {
     char list[512], *save = NULL;
@@ -287,14 +298,7 @@ static int read_effects(hid_t x, kb_ext_model *m, const char *effects, const cha
             break;
         }
         m->fx.present |= KB_EFFECT_BIT(e);
-        for (size_t i = 0; i < NFX && !rc; i++)
-            if (fx_params[i].e == e)
-                rc = kb_h5_attr_get_double(g, fx_params[i].name, fx_field(&m->fx, &fx_params[i]), what);
-        for (int p = 0; e == KB_EFFECT_QUADRATIC && p < kb_model_nphases(m->kind) && !rc; p++) {
-            char nm[32];
-            quad_name(m->kind, p, nm, sizeof nm);
-            rc = kb_h5_attr_get_double(g, nm, &m->fx.q[p], what);
-        }
+        rc = read_params(g, m, e, what);
         H5Gclose(g);
     }
     H5Gclose(eg);
@@ -399,74 +403,96 @@ int kb_ext_read(kb_file *f, const char *name, kb_ext_model *m)
 
 /* ---- prediction ------------------------------------------------------------------- */
 
-/* The cylinder's force at one sample before the lag: base with the drift of its damping
- * (what = KB_EXT_ALL), then the effects in the order of kb_extended.h. */
-static double cylinder_force(const kb_ext_model *m, const double *coef, int what, const double *W, double t, double x,
-                             double v, double vd, double a, double w)
+/* The effects present at a stage, in the table's order (the order of kb_extended.h). */
+static int at_stage(const kb_ext_model *m, int e, kb_ext_stage st, const kb_ext_fx **x)
 {
-    const kb_ext_effects *fx = &m->fx;
-    int np = kb_model_nphases(m->kind);
-    double drift = what == KB_EXT_ALL && (fx->present & (1u << KB_EFFECT_VISCOSITY)) ? 1.0 + fx->beta * t : 1.0, F = 0;
-    for (int p = 0; p < np; p++)
-        F += W[p] * (coef[3 * p] * drift * vd + coef[3 * p + 1] * x + coef[3 * p + 2]);
-    if (fx->present & (1u << KB_EFFECT_COULOMB))
-        F += fx->Fc * tanh(v / fx->vc);
-    double av = m->abs_v0 > 0 ? v * tanh(v / m->abs_v0) : fabs(v);
-    if (fx->present & (1u << KB_EFFECT_ASYMMETRIC)) {
-        double T = tanh(v / fx->vc_asym), aT = tanh(av / fx->vc_asym); /* aT = |T| when exact */
-        F += m->abs_v0 > 0 ? fx->Fc_plus * 0.5 * (T + aT) + fx->Fc_minus * 0.5 * (T - aT)
-                           : fx->Fc_plus * (T > 0 ? T : 0) + fx->Fc_minus * (T < 0 ? T : 0);
-    }
-    if (fx->present & (1u << KB_EFFECT_QUADRATIC))
-        for (int p = 0; p < np; p++)
-            F += fx->q[p] * W[p] * v * av;
-    if (fx->present & (1u << KB_EFFECT_INERTIA))
-        F += fx->m * a;
-    if (fx->present & (1u << KB_EFFECT_STIFFNESS2))
-        F += fx->k2 * x * x;
-    if (fx->present & (1u << KB_EFFECT_HYSTERESIS))
-        F += fx->Fh * w;
+    return (m->fx.present & KB_EFFECT_BIT(e)) && (*x = kb_effect_ext((kb_effect)e)) && (*x)->stage == st;
+}
+
+/* The cylinder's force at one sample before the lag: base with the drift of its damping
+ * (what = KB_EXT_ALL), then the effects. */
+static double cylinder_force(const kb_ext_model *m, const double *coef, int what, double vd, const kb_ext_at *s)
+{
+    const kb_ext_fx *x;
+    double drift = 1.0, F = 0;
+    for (int e = 0; e < KB_EFFECT_COUNT && what == KB_EXT_ALL; e++)
+        if (at_stage(m, e, KB_EXT_DAMPING, &x))
+            drift *= x->factor(&m->fx, s->t);
+    for (int p = 0; p < s->np; p++)
+        F += s->W[p] * (coef[3 * p] * drift * vd + coef[3 * p + 1] * s->x + coef[3 * p + 2]);
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        if (at_stage(m, e, KB_EXT_CYLINDER, &x))
+            F = x->add(&m->fx, s, F);
     return F;
 }
 
-static double sensor_force(const kb_ext_effects *fx, double t)
+static double sensor_force(const kb_ext_model *m, const kb_ext_at *s)
 {
+    const kb_ext_fx *x;
     double F = 0;
-    if (fx->present & (1u << KB_EFFECT_OFFSET_DRIFT))
-        F += fx->d * t;
-    if (fx->present & (1u << KB_EFFECT_MAINS_HUM))
-        F += fx->A * sin(2 * M_PI * fx->f * t + fx->phi);
+    for (int e = 0; e < KB_EFFECT_COUNT; e++)
+        if (at_stage(m, e, KB_EXT_SENSOR, &x))
+            F = x->add(&m->fx, s, F);
     return F;
+}
+
+/* Every effect the model has must have its extended part (KB_EINVAL naming it); the
+ * lag, if any; the effect whose state is reported as w (the first that has one). */
+static int predict_parts(const kb_ext_model *m, const kb_ext_fx **lag, int *zout)
+{
+    *lag = NULL;
+    *zout = -1;
+    for (int e = 0; e < KB_EFFECT_COUNT; e++) {
+        const kb_ext_fx *x;
+        int rc;
+        if (!(m->fx.present & KB_EFFECT_BIT(e)))
+            continue;
+        if ((rc = ext_of((kb_effect)e, &x)))
+            return rc;
+        if (x->stage == KB_EXT_LAG)
+            *lag = x;
+        if (x->advance && *zout < 0)
+            *zout = e;
+    }
+    return KB_OK;
+}
+
+/* The states over the interval ending at sample i (0 at sample 0). */
+static void advance_states(const kb_ext_model *m, const double *x, size_t i, double *z)
+{
+    for (int e = 0; e < KB_EFFECT_COUNT && i > 0; e++) {
+        const kb_ext_fx *p;
+        if ((m->fx.present & KB_EFFECT_BIT(e)) && (p = kb_effect_ext((kb_effect)e)) && p->advance)
+            z[e] = p->advance(&m->fx, z[e], x[i] - x[i - 1]);
+    }
 }
 
 int kb_ext_predict(const kb_ext_model *m, const double *coef, int what, size_t n, size_t i0, const double *t,
                    const double *x, const double *v, const double *vd, const double *a, double *F, double *L,
                    double *w, double *y)
 {
-    int np = kb_model_nphases(m->kind), lag = (m->fx.present & (1u << KB_EFFECT_FORCE_LAG)) && m->fx.tau_lag > 0;
-    int dahl = (m->fx.present & (1u << KB_EFFECT_HYSTERESIS)) != 0;
+    int np = kb_model_nphases(m->kind), zw;
+    const kb_ext_fx *lag;
     double *W = malloc(sizeof(double) * (size_t)np * (n ? n : 1)), *Lw = malloc(sizeof(double) * (n ? n : 1));
     int rc = W && Lw ? KB_OK : kb_error(KB_ENOMEM, "extended model: out of memory");
     if (!rc)
+        rc = predict_parts(m, &lag, &zw);
+    if (!rc)
         rc = kb_model_weights(m->kind, &m->sw, n, t, x, v, W, Lw);
-    double wd = 0, yl = 0, uprev = 0;
+    double z[KB_EFFECT_COUNT] = {0}, yl = 0, uprev = 0;
     for (size_t i = 0; i < n && !rc; i++) {
-        if (dahl && i > 0)
-            wd = kb_dahl_step(wd, x[i] - x[i - 1], m->fx.rho);
-        double u = cylinder_force(m, coef, what, W + i * (size_t)np, t[i], x[i], v[i], vd ? vd[i] : v[i], a ? a[i] : 0,
-                                  wd);
-        if (!lag || i <= i0)
-            yl = u;
-        else { /* kbd_lag_filter's step, the same operations */
-            double dt = t[i] - t[i - 1], al = exp(-dt / m->fx.tau_lag);
-            yl = al * yl + u - al * uprev - (u - uprev) * (m->fx.tau_lag / dt) * (1.0 - al);
-        }
+        advance_states(m, x, i, z);
+        kb_ext_at s = {.t = t[i], .x = x[i], .v = v[i], .a = a ? a[i] : 0, .smooth = m->abs_v0 > 0,
+                       .W = W + i * (size_t)np, .np = np, .z = z};
+        s.av = m->abs_v0 > 0 ? v[i] * tanh(v[i] / m->abs_v0) : fabs(v[i]);
+        double u = cylinder_force(m, coef, what, vd ? vd[i] : v[i], &s);
+        yl = !lag || i <= i0 ? u : lag->filter(&m->fx, yl, uprev, u, t[i] - t[i - 1]);
         uprev = u;
-        F[i] = yl + (what == KB_EXT_ALL ? sensor_force(&m->fx, t[i]) : 0);
+        F[i] = yl + (what == KB_EXT_ALL ? sensor_force(m, &s) : 0);
         if (L)
             L[i] = Lw[i];
         if (w)
-            w[i] = wd;
+            w[i] = zw >= 0 ? z[zw] : 0;
         if (y)
             y[i] = yl;
     }

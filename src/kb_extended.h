@@ -81,6 +81,9 @@ int kb_ext_find_group(const kb_ext_model *m, int dial_flexion, int dial_extensio
 /* Which effects a knee model in a gait simulator keeps: the cylinder's own (not the
  * sensor chain's, not the warm-up drift over a test). */
 int kb_ext_in_knee(kb_effect e);
+/* Why effect e is not in the knee (kb_ext_in_knee 0), with its parameters from fx:
+ * "mains_hum (A = ... N at ... Hz: pickup in the force signal, not the knee's)". */
+void kb_ext_why_not(kb_effect e, const kb_ext_effects *fx, char *out, size_t len);
 
 enum {
     KB_EXT_KNEE = 0,  /* the knee's effects only (what kneebench export exports) */

@@ -239,6 +239,164 @@ static void visc_grid(ctx *c, double *lo, double *hi, int *ng)
         *lo = -1.5 / c->t_max, *hi = 1.5 / c->t_max, *ng = 15;
 }
 
+/* ---------------------------------------------------------------- extended model, export
+ *
+ * The extended model's force (kb_ext_predict) and the exported graph's term of each
+ * effect, SPEC §7's forms again: each adds its term to F in the order the extended
+ * model always had, so neither output changes by a bit with this table. */
+
+static double coulomb_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
+{
+    return F + fx->Fc * tanh(s->v / fx->vc);
+}
+
+static int coulomb_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
+{
+    void *g = b->g;
+    (void)sd;
+    return b->add(g, f, b->mul(g, b->k(g, "Fc", fx->Fc), b->tanh(g, b->div(g, in->V, b->k(g, "vc", fx->vc)))));
+}
+
+/* smoothed, Fc+ max(T, 0) + Fc- min(T, 0) = Fc+ (T + |T|)/2 + Fc- (T - |T|)/2 with
+ * |T| = tanh(|v|/vc) */
+static double asym_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
+{
+    double T = tanh(s->v / fx->vc_asym), aT = tanh(s->av / fx->vc_asym); /* aT = |T| when exact */
+    return F + (s->smooth ? fx->Fc_plus * 0.5 * (T + aT) + fx->Fc_minus * 0.5 * (T - aT)
+                          : fx->Fc_plus * (T > 0 ? T : 0) + fx->Fc_minus * (T < 0 ? T : 0));
+}
+
+static int asym_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
+{
+    void *g = b->g;
+    int vc = b->k(g, "vc_asym", fx->vc_asym), T = b->tanh(g, b->div(g, in->V, vc)),
+        aT = b->tanh(g, b->div(g, in->av, vc));
+    int half = b->c(g, 0.5);
+    (void)sd;
+    f = b->add(g, f, b->mul(g, b->k(g, "Fc_plus", fx->Fc_plus), b->mul(g, half, b->add(g, T, aT))));
+    return b->add(g, f, b->mul(g, b->k(g, "Fc_minus", fx->Fc_minus), b->mul(g, half, b->sub(g, T, aT))));
+}
+
+static double quad_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
+{
+    for (int p = 0; p < s->np; p++)
+        F += fx->q[p] * s->W[p] * s->v * s->av;
+    return F;
+}
+
+/* a phase without it (q_p = 0) is left out of the generated code */
+static int quad_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
+{
+    void *g = b->g;
+    (void)sd;
+    for (int p = 0; p < in->np; p++) {
+        char nm[40];
+        if (fx->q[p] == 0)
+            continue;
+        snprintf(nm, sizeof nm, "q_%s", kb_model_phase_name(in->kind, p));
+        f = b->add(g, f, b->mul(g, b->mul(g, b->mul(g, b->k(g, nm, fx->q[p]), in->W[p]), in->V), in->av));
+    }
+    return f;
+}
+
+static double inertia_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F) { return F + fx->m * s->a; }
+
+static int inertia_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
+{
+    (void)sd;
+    return b->add(b->g, f, b->mul(b->g, b->k(b->g, "mass", fx->m), in->A));
+}
+
+static double stiff2_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F) { return F + fx->k2 * s->x * s->x; }
+
+static int stiff2_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
+{
+    (void)sd;
+    return b->add(b->g, f, b->mul(b->g, b->k(b->g, "k2", fx->k2), b->mul(b->g, in->X, in->X)));
+}
+
+static double dahl_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
+{
+    return F + fx->Fh * s->z[KB_EFFECT_HYSTERESIS];
+}
+
+static double dahl_ext_advance(const kb_ext_effects *fx, double w, double dx) { return kb_dahl_step(w, dx, fx->rho); }
+
+/* Fh w, dw/dt = rho (v - |v| w) */
+static int dahl_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
+{
+    void *g = b->g;
+    int rho = b->k(g, "rho", fx->rho);
+    f = b->add(g, f, b->mul(g, b->k(g, "Fh", fx->Fh), in->state));
+    *sd = b->mul(g, rho, b->sub(g, in->V, b->mul(g, in->av, in->state)));
+    return f;
+}
+
+/* exact in position over the interval (kb_dahl_step), as kb_ext_predict steps it */
+static void dahl_c_step(kb_xprintf pr, void *b, const char *n, const char *U, const char *lit)
+{
+    (void)n;
+    pr(b,
+       "    {\n        const double rho = %s, dx = p1[%s_P_X] - p0[%s_P_X];\n"
+       "        const double sg = dx > 0 ? 1.0 : dx < 0 ? -1.0 : 0.0;\n"
+       "        p[%s_P_W] = s1[%s_S_W] = sg == 0.0 ? p0[%s_P_W] : sg + (p0[%s_P_W] - sg) * exp(-rho * fabs(dx));\n"
+       "    }\n",
+       lit, U, U, U, U, U, U);
+}
+
+/* kbd_lag_filter's step, the same operations (kb_lag_step); no lag without a tau */
+static double lag_ext(const kb_ext_effects *fx, double y, double u0, double u1, double dt)
+{
+    double tau = fx->tau_lag, al;
+    if (!(tau > 0))
+        return u1;
+    al = exp(-dt / tau);
+    return kb_lag_step(y, u0, u1, al, tau / dt);
+}
+
+static int lag_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
+{
+    *sd = b->div(b->g, b->sub(b->g, f, in->state), b->k(b->g, "tau_lag", fx->tau_lag));
+    return in->state;
+}
+
+/* exact for the cylinder force linear over the interval, as kb_ext_predict steps it */
+static void lag_c_step(kb_xprintf pr, void *b, const char *n, const char *U, const char *lit)
+{
+    pr(b,
+       "    {\n        const double tau_lag = %s, al = exp(-dt / tau_lag);\n"
+       "        double r0[3], r1[3];\n"
+       "        %s_cyl(p0, r0);\n        %s_cyl(p, r1);\n"
+       "        s1[%s_S_Y] = al * p0[%s_P_Y] + r1[2] - al * r0[2] - (r1[2] - r0[2]) * (tau_lag / dt) * (1.0 - al);\n"
+       "    }\n",
+       lit, n, n, U, U);
+}
+
+static double visc_ext(const kb_ext_effects *fx, double t) { return 1.0 + fx->beta * t; }
+
+static void visc_why(const kb_ext_effects *fx, char *out, size_t len)
+{
+    snprintf(out, len, "viscosity_drift (beta = %.4g 1/s, the damping's warm-up over a test: exported at t = 0, "
+                       "the start of a run, where c_p (1 + beta t) = c_p)", fx->beta);
+}
+
+static double drift_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F) { return F + fx->d * s->t; }
+
+static void drift_why(const kb_ext_effects *fx, char *out, size_t len)
+{
+    snprintf(out, len, "offset_drift (d = %.4g N/s: the load cell's drift, not the knee's)", fx->d);
+}
+
+static double hum_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
+{
+    return F + fx->A * sin(2 * M_PI * fx->f * s->t + fx->phi);
+}
+
+static void hum_why(const kb_ext_effects *fx, char *out, size_t len)
+{
+    snprintf(out, len, "mains_hum (A = %.4g N at %.4g Hz: pickup in the force signal, not the knee's)", fx->A, fx->f);
+}
+
 /* ---------------------------------------------------------------- parameters */
 
 void kbd_add_param(kb_diag_effect *e, const char *name, const char *unit, double value, double se)
@@ -390,16 +548,29 @@ static int a_dahl(const ctx *c, const kb_diag_effect *e, char *why, size_t len)
  * world's part: kb_world_fx.h). W_ON, W_KEY: where its flag and its settings are in
  * kb_world_effects, a key named as the field it sets. */
 #define W_ON(fx_) .on = offsetof(kb_world_effects, fx_.on)
+/* X_PAR: an extended-model parameter (diagnose's name, unit, its kb_ext_effects field) */
+#define X_PAR(name_, unit_, field_) .name = name_, .unit = unit_, .off = offsetof(kb_ext_effects, field_)
 #define W_KEY(fx_, key_, unit_) .name = #key_, .unit = unit_, .off = offsetof(kb_world_effects, fx_.key_)
 static const effect_ops table[KB_EFFECT_COUNT] = {
-    [KB_EFFECT_COULOMB] = {.id = KB_EFFECT_COULOMB, .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
+    [KB_EFFECT_COULOMB] = {.id = KB_EFFECT_COULOMB,
+        .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = coulomb_ext, .xterm = coulomb_x,
+            .form = "+ Fc tanh(xd/vc), before the lag",
+            .param = {{X_PAR("Fc", "N", Fc), .json = "Fc_N"},
+                      {X_PAR("vc", "m/s", vc), .positive = 1, .json = "vc_m_per_s"}}},
+        .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
         .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = one, .columns = coulomb_cols,
         .params = p_coulomb, .offsets_absorb = 1,
         .admissible = a_first_positive,
         .world = {.stage = KB_FX_PISTON, W_ON(coulomb_friction), .force = coulomb_world,
             .key = {{W_KEY(coulomb_friction, fc, "N"), .required = 1},
                     {W_KEY(coulomb_friction, vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE}}}},
-    [KB_EFFECT_ASYMMETRIC] = {.id = KB_EFFECT_ASYMMETRIC, .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
+    [KB_EFFECT_ASYMMETRIC] = {.id = KB_EFFECT_ASYMMETRIC,
+        .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = asym_ext, .xterm = asym_x,
+            .form = "+ Fc_plus max(T, 0) + Fc_minus min(T, 0), T = tanh(xd/vc)",
+            .param = {{X_PAR("Fc_plus", "N", Fc_plus), .text = "Fc+", .json = "Fc_plus_N"},
+                      {X_PAR("Fc_minus", "N", Fc_minus), .text = "Fc-", .json = "Fc_minus_N"},
+                      {X_PAR("vc", "m/s", vc_asym), .positive = 1, .json = "vc_m_per_s"}}},
+        .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
         .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = two, .columns = asym_cols,
         .params = p_asym, .offsets_absorb = 1, .refines = 1 + KB_EFFECT_COULOMB,
         .admissible = a_both_positive,
@@ -407,69 +578,117 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
             .key = {{W_KEY(asymmetric_friction, fc_plus, "N"), .required = 1},
                     {W_KEY(asymmetric_friction, fc_minus, "N"), .required = 1},
                     {W_KEY(asymmetric_friction, vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE}}}},
-    [KB_EFFECT_QUADRATIC] = {.id = KB_EFFECT_QUADRATIC, .ncols = quad_ncols, .columns = quad_cols,
+    [KB_EFFECT_QUADRATIC] = {.id = KB_EFFECT_QUADRATIC,
+        .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = quad_ext, .xterm = quad_x,
+            .form = "+ sum_p q_p W_p xd |xd| [N s^2/m^2 per phase]",
+            .param = {{X_PAR("q", "N*s^2/m^2", q), .per_phase = 1}}},
+        .ncols = quad_ncols, .columns = quad_cols,
         .params = p_quad, .params_detail = 1, .admissible = a_quad,
         .world = {.stage = KB_FX_PHASE, W_ON(quadratic_damping), .phase_force = quad_world,
             .key = {{W_KEY(quadratic_damping, q, "N*s^2/m^2"), .required = 1, .form = KB_FX_PER_PHASE}}}},
-    [KB_EFFECT_LATCH_DELAY] = {.id = KB_EFFECT_LATCH_DELAY, .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
+    [KB_EFFECT_LATCH_DELAY] = {.id = KB_EFFECT_LATCH_DELAY,
+        .ext = {.stage = KB_EXT_SWITCH, .in_knee = 1, .note = " (k_set = 1/tau)",
+            .form = "k_set = 1/tau (in switch)", .param = {{X_PAR("tau", "s", tau_set), .json = "tau_s"}}},
+        .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
         .theta_name = "tau", .theta_unit = "s", .needs_latch = 1, .xfit = 1, .derive = d_latch,
         .params = p_theta,
         .world = {.stage = KB_FX_SWITCH, W_ON(latch_delay), .switches = latch_world,
             .key = {{W_KEY(latch_delay, tau, "s"), .required = 1, .rule = KB_FX_POSITIVE}}}},
-    [KB_EFFECT_FORCE_LAG] = {.id = KB_EFFECT_FORCE_LAG, .search = SEARCH_LOG, .lo = 1e-5, .hi = 0.1,
+    [KB_EFFECT_FORCE_LAG] = {.id = KB_EFFECT_FORCE_LAG,
+        .ext = {.stage = KB_EXT_LAG, .in_knee = 1, .filter = lag_ext, .xterm = lag_x, .c_step = lag_c_step,
+            .state_in = {"Y", "y", "N", "lagged cylinder force (force_lag): the force the knee feels; F at the start of a run"},
+            .state_out = {"YDOT", "dy/dt", "N/s", "lag derivative, (F_cyl - y) / tau_lag, F_cyl the force before the lag"},
+            .state_cname = "y_lag", .state_text = "the lagged force y (force_lag, dy/dt = (F - y)/tau)",
+            .form = "state y, dy/dt = (F - y)/tau; the knee feels y",
+            .param = {{X_PAR("tau", "s", tau_lag), .positive = 1, .json = "tau_s"}}},
+        .search = SEARCH_LOG, .lo = 1e-5, .hi = 0.1,
         .theta_name = "tau", .theta_unit = "s", .derive = d_lag, .params = p_theta, .min_theta_samples = 0.25,
         .world = {.stage = KB_FX_LAG, W_ON(force_lag), .lag = lag_world,
             .key = {{W_KEY(force_lag, tau, "s"), .required = 1, .rule = KB_FX_POSITIVE}}}},
-    [KB_EFFECT_INERTIA] = {.id = KB_EFFECT_INERTIA, .ncols = one, .columns = inertia_cols, .params = p_inertia,
+    [KB_EFFECT_INERTIA] = {.id = KB_EFFECT_INERTIA,
+        .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = inertia_ext, .xterm = inertia_x, .form = "+ m xdd",
+            .param = {{X_PAR("m", "kg", m), .json = "m_kg"}}},
+        .ncols = one, .columns = inertia_cols, .params = p_inertia,
         .admissible = a_mass,
         .world = {.stage = KB_FX_PISTON, W_ON(inertia), .force = inertia_world,
             .key = {{W_KEY(inertia, m, "kg"), .required = 1, .rule = KB_FX_NONNEG}}}},
     /* range: +-1.5 / (longest run) at search time (search.c) */
-    [KB_EFFECT_VISCOSITY] = {.id = KB_EFFECT_VISCOSITY, .search = SEARCH_LIN, .lo = -0.2, .hi = 0.2,
+    [KB_EFFECT_VISCOSITY] = {.id = KB_EFFECT_VISCOSITY,
+        .ext = {.stage = KB_EXT_DAMPING, .factor = visc_ext, .why_not = visc_why,
+            .param = {{X_PAR("beta", "1/s", beta)}}},
+        .search = SEARCH_LIN, .lo = -0.2, .hi = 0.2,
         .theta_name = "beta", .theta_unit = "1/s", .derive = d_visc, .params = p_theta, .grid = visc_grid,
         /* its grid spans both signs, so a step is large against a small drift (1e-2 of a
          * step would be 5 % of a 0.005 1/s drift); its RSS is smooth, Brent fast */
         .tol = 1e-3,
         .world = {.stage = KB_FX_DAMPING, W_ON(viscosity_drift), .force = visc_world,
             .key = {{W_KEY(viscosity_drift, beta, "1/s"), .required = 1}}}},
-    [KB_EFFECT_OFFSET_DRIFT] = {.id = KB_EFFECT_OFFSET_DRIFT, .ncols = one,
+    [KB_EFFECT_OFFSET_DRIFT] = {.id = KB_EFFECT_OFFSET_DRIFT,
+        .ext = {.stage = KB_EXT_SENSOR, .add = drift_ext, .why_not = drift_why,
+            .param = {{X_PAR("d", "N/s", d)}}},
+        .ncols = one,
         .columns = drift_cols, .params = p_drift,
         .world = {.stage = KB_FX_SENSOR, W_ON(offset_drift), .force = drift_world,
             .key = {{W_KEY(offset_drift, d, "N/s"), .required = 1}}}},
-    [KB_EFFECT_MAINS_HUM] = {.id = KB_EFFECT_MAINS_HUM, .search = SEARCH_LIN, .lo = 49.0, .hi = 61.0,
+    [KB_EFFECT_MAINS_HUM] = {.id = KB_EFFECT_MAINS_HUM,
+        .ext = {.stage = KB_EXT_SENSOR, .add = hum_ext, .why_not = hum_why,
+            .param = {{X_PAR("A", "N", A)}, {X_PAR("f", "Hz", f)}, {X_PAR("phi", "rad", phi)}}},
+        .search = SEARCH_LIN, .lo = 49.0, .hi = 61.0,
         .theta_name = "f", .theta_unit = "Hz", .ncols = two, .columns = hum_cols,
         .params = p_hum, .grid = hum_grid, .around = 0.02,
         .world = {.stage = KB_FX_SENSOR, W_ON(mains_hum), .force = hum_world,
             .key = {{W_KEY(mains_hum, a, "N"), .required = 1},
                     {W_KEY(mains_hum, f, "Hz"), .def = 50.0, .rule = KB_FX_POSITIVE},
                     {W_KEY(mains_hum, phi, "rad"), .def = 0.0}}}},
-    [KB_EFFECT_STIFFNESS2] = {.id = KB_EFFECT_STIFFNESS2, .ncols = one, .columns = stiff2_cols,
+    [KB_EFFECT_STIFFNESS2] = {.id = KB_EFFECT_STIFFNESS2,
+        .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = stiff2_ext, .xterm = stiff2_x, .form = "+ k2 x^2",
+            .param = {{X_PAR("k2", "N/m^2", k2), .json = "k2_N_per_m2"}}},
+        .ncols = one, .columns = stiff2_cols,
         .params = p_stiff2,
         .world = {.stage = KB_FX_PISTON, W_ON(stiffness_nonlinear), .force = stiff2_world,
             .key = {{W_KEY(stiffness_nonlinear, k2, "N/m^2"), .required = 1}}}},
     /* rho: a pre-yield displacement 1/rho from 0.5 um to 0.1 m (at the upper end the
      * force is Coulomb friction; below, more than any stroke) */
-    [KB_EFFECT_HYSTERESIS] = {.id = KB_EFFECT_HYSTERESIS, .search = SEARCH_LOG, .lo = 10.0, .hi = 2e6,
+    [KB_EFFECT_HYSTERESIS] = {.id = KB_EFFECT_HYSTERESIS,
+        .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = dahl_ext, .advance = dahl_ext_advance, .xterm = dahl_x,
+            .c_step = dahl_c_step, .step_param = 1, .label = "hysteresis (Dahl)",
+            .state_in = {"W", "w", "1", "Dahl pre-yield state (hysteresis), in [-1, 1]; 0 at the start of a run"},
+            .state_out = {"WDOT", "dw/dt", "1/s", "Dahl derivative, rho (xd - |xd| w)"},
+            .state_cname = "w_dahl", .state_text = "the Dahl state w (hysteresis, dw/dt = rho (xd - |xd| w))",
+            .form = "+ Fh w; state w, dw/dt = rho (xd - |xd| w)",
+            .param = {{X_PAR("Fh", "N", Fh), .json = "Fh_N"},
+                      {X_PAR("rho", "1/m", rho), .positive = 1, .json = "rho_per_m"}}},
+        .search = SEARCH_LOG, .lo = 10.0, .hi = 2e6,
         .theta_name = "rho", .theta_unit = "1/m", .theta_defines = 1, .ncols = one, .columns = dahl_cols,
         .params = p_dahl, .admissible = a_dahl,
         .world = {.stage = KB_FX_PISTON, W_ON(hysteresis), .force = dahl_world, .advance = dahl_advance,
             .key = {{W_KEY(hysteresis, fh, "N"), .required = 1},
                     {W_KEY(hysteresis, rho, "1/m"), .required = 1, .rule = KB_FX_POSITIVE}}}},
-    [KB_EFFECT_SWITCH_XHY] = {.id = KB_EFFECT_SWITCH_XHY, .search = SEARCH_LIN, .lo = 0.0, .hi = 3e-4,
+    [KB_EFFECT_SWITCH_XHY] = {.id = KB_EFFECT_SWITCH_XHY,
+        .ext = {.stage = KB_EXT_SWITCH, .sw_only = 1, .in_knee = 1},
+        .search = SEARCH_LIN, .lo = 0.0, .hi = 3e-4,
         .theta_name = "x_hy", .theta_unit = "m", .needs_latch = 1, .derive = d_xhy, .params = p_theta,
         .grid = xhy_grid, .on_request = 1},
-    [KB_EFFECT_SWITCH_X0] = {.id = KB_EFFECT_SWITCH_X0, .search = SEARCH_LOG, .lo = 2e-6, .hi = 2e-4,
+    [KB_EFFECT_SWITCH_X0] = {.id = KB_EFFECT_SWITCH_X0,
+        .ext = {.stage = KB_EXT_SWITCH, .sw_only = 1, .in_knee = 1},
+        .search = SEARCH_LOG, .lo = 2e-6, .hi = 2e-4,
         .theta_name = "x0", .theta_unit = "m", .needs_latch = 1, .derive = d_x0, .params = p_theta,
         .on_request = 1},
-    [KB_EFFECT_SWITCH_V0] = {.id = KB_EFFECT_SWITCH_V0, .search = SEARCH_LOG, .lo = 2e-4, .hi = 2e-2,
+    [KB_EFFECT_SWITCH_V0] = {.id = KB_EFFECT_SWITCH_V0,
+        .ext = {.stage = KB_EXT_SWITCH, .sw_only = 1, .in_knee = 1},
+        .search = SEARCH_LOG, .lo = 2e-4, .hi = 2e-2,
         .theta_name = "v0", .theta_unit = "m/s", .needs_latch = 1, .derive = d_v0, .params = p_theta,
         .on_request = 1},
-    [KB_EFFECT_LATCH_RESET] = {.id = KB_EFFECT_LATCH_RESET, .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
+    [KB_EFFECT_LATCH_RESET] = {.id = KB_EFFECT_LATCH_RESET,
+        .ext = {.stage = KB_EXT_SWITCH, .in_knee = 1, .note = " (k_reset = 1/tau)",
+            .form = "k_reset = 1/tau (in switch)", .param = {{X_PAR("tau", "s", tau_reset), .json = "tau_s"}}},
+        .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
         .theta_name = "tau", .theta_unit = "s", .needs_latch = 1, .xfit = 1, .derive = d_reset,
         .params = p_theta, .on_request = 1},
 };
 #undef W_ON
 #undef W_KEY
+#undef X_PAR
 
 /* an effect whose only parameter is its theta */
 static void p_theta(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
@@ -497,4 +716,9 @@ kb_effect_mask kb_diag_effects_by_default(int on_request)
         if (!table[e].on_request == !on_request)
             m |= KB_EFFECT_BIT(e);
     return m;
+}
+
+const kb_ext_fx *kb_effect_ext(kb_effect e)
+{
+    return (unsigned)e < KB_EFFECT_COUNT && table[e].ext.stage != KB_EXT_NONE ? &table[e].ext : NULL;
 }

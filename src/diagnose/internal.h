@@ -27,6 +27,7 @@
 #include <stddef.h>
 
 #include "kb_diagnose.h"
+#include "kb_ext_fx.h"
 #include "kb_world_fx.h"
 
 #define KZ_MAX 16
@@ -112,6 +113,9 @@ typedef struct effect_ops {
      * Its stage also tells diagnose where it enters: KB_FX_SENSOR effects (the load
      * cell's own drift, mains pickup) join the signal chain after force_lag. */
     kb_fx_world world;
+    /* the extended model's and the exporter's part (kb_ext_fx.h; stage KB_EXT_NONE: none,
+     * an error there) */
+    kb_ext_fx ext;
 } effect_ops;
 
 const effect_ops *kbd_effect(kb_effect e);
