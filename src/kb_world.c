@@ -842,7 +842,12 @@ void kb_world_get_state(const kb_world *w, kb_world_state *st)
     st->a = w->a;
     st->u = w->u;
     st->L = w->L;
-    st->w = w->z[KB_EFFECT_HYSTERESIS];
+    st->w = 0; /* the first internal state of an effect the table gives one (Dahl w) */
+    for (int e = KB_EFFECT_COUNT - 1; e >= 0; e--) {
+        const kb_fx_world *o = kb_effect_world((kb_effect)e);
+        if (o && o->advance)
+            st->w = w->z[e];
+    }
     st->force_model = w->force_model;
     st->force = w->force;
     st->saturated = w->saturated;
