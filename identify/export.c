@@ -511,7 +511,7 @@ static void print_effects(const kb_export_spec *s)
 {
     printf("extended model, dial setting %s; effects in the knee:", s->setting);
     for (int e = 0; e < KB_EFFECT_COUNT; e++)
-        if (s->fx.present & (1u << e))
+        if (s->fx.present & KB_EFFECT_BIT(e))
             printf(" %s", kb_effect_name((kb_effect)e));
     printf("\n");
     if (s->left_out[0])
@@ -543,16 +543,9 @@ static int model_provenance(kb_file *f, const char *group, kb_export_spec *s)
 static void left_out_note(kb_export_spec *s, kb_effect e, const kb_ext_effects *fx)
 {
     size_t u = strlen(s->left_out);
-    char *p = s->left_out + u;
-    size_t len = sizeof s->left_out - u;
-    if (e == KB_EFFECT_VISCOSITY)
-        snprintf(p, len, "%sviscosity_drift (beta = %.4g 1/s, the damping's warm-up over a test: exported at t = 0, "
-                         "the start of a run, where c_p (1 + beta t) = c_p)", u ? "; " : "", fx->beta);
-    else if (e == KB_EFFECT_OFFSET_DRIFT)
-        snprintf(p, len, "%soffset_drift (d = %.4g N/s: the load cell's drift, not the knee's)", u ? "; " : "", fx->d);
-    else if (e == KB_EFFECT_MAINS_HUM)
-        snprintf(p, len, "%smains_hum (A = %.4g N at %.4g Hz: pickup in the force signal, not the knee's)", u ? "; " : "",
-                 fx->A, fx->f);
+    char why[256];
+    kb_ext_why_not(e, fx, why, sizeof why);
+    snprintf(s->left_out + u, sizeof s->left_out - u, "%s%s", u ? "; " : "", why);
 }
 
 /* The extended model of a diagnosis (kb_extended.h) as the export's spec: the base
@@ -592,8 +585,8 @@ static int load_extended(kb_file *f, opts *o, kb_saved_model *sm, kb_identify_op
     snprintf(s->fit_runs, sizeof s->fit_runs, "diagnose's (role in /diagnoses/%s)", o->group);
     s->fx = m->fx;
     for (int e = 0; e < KB_EFFECT_COUNT; e++)
-        if ((m->fx.present & (1u << e)) && !kb_ext_in_knee((kb_effect)e)) {
-            s->fx.present &= ~(1u << e);
+        if ((m->fx.present & KB_EFFECT_BIT(e)) && !kb_ext_in_knee((kb_effect)e)) {
+            s->fx.present &= ~KB_EFFECT_BIT(e);
             left_out_note(s, (kb_effect)e, &m->fx);
         }
     memset(sm, 0, sizeof *sm);

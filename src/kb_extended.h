@@ -29,7 +29,7 @@ extern "C" {
 /* Parameters of the effects, SI; an effect absent has its bit clear in `present`
  * (bit e for kb_effect e) and zero parameters. */
 typedef struct kb_ext_effects {
-    unsigned present;
+    kb_effect_mask present;
     double Fc, vc;                     /* coulomb_friction [N, m/s] */
     double Fc_plus, Fc_minus, vc_asym; /* asymmetric_friction [N, N, m/s] */
     double q[KB_MODEL_MAX_PHASES];     /* quadratic_damping per phase [N s^2/m^2] */
@@ -81,6 +81,9 @@ int kb_ext_find_group(const kb_ext_model *m, int dial_flexion, int dial_extensio
 /* Which effects a knee model in a gait simulator keeps: the cylinder's own (not the
  * sensor chain's, not the warm-up drift over a test). */
 int kb_ext_in_knee(kb_effect e);
+/* Why effect e is not in the knee (kb_ext_in_knee 0), with its parameters from fx:
+ * "mains_hum (A = ... N at ... Hz: pickup in the force signal, not the knee's)". */
+void kb_ext_why_not(kb_effect e, const kb_ext_effects *fx, char *out, size_t len);
 
 enum {
     KB_EXT_KNEE = 0,  /* the knee's effects only (what kneebench export exports) */
