@@ -1,12 +1,13 @@
-/* Diagnose engine (kb_diagnose.h) on closed-form synthetic campaigns (diag_synth.h:
- * exact servo states, 4-phase force, one effect, Gaussian noise), three dial
- * settings x three cadences each:
+/* Diagnose engine (kb_diagnose.h) on small campaigns recorded from the emulator's world
+ * (diag_synth.h: kb_world with thesis Table 2 coefficients, one effect of the table on,
+ * sensor noise), three dial settings x three cadences each:
  *  - nothing hidden (with and without noise, and with central-difference velocity):
  *    no cause (SPEC §8.4, §9);
  *  - one hidden effect: named first, parameter within a tolerance, positive gain,
  *    held-out RMSE down;
  *  - coulomb friction under the 4-phase model: confounded, not named (SPEC §7);
  *  - options and errors; the /diagnoses group written back to a campaign file. */
+#include <gsl/gsl_rng.h>
 #include <hdf5.h>
 #include <stdlib.h>
 #include <unistd.h>
@@ -37,12 +38,12 @@ static double param(const outcome *o, const char *name)
     return NAN;
 }
 
-static outcome diagnose(const synth_fx *fx, unsigned long seed, void (*tweak)(kb_diag_options *))
+static outcome diagnose(const kb_world_params *p, void (*tweak)(kb_diag_options *))
 {
     kb_run *runs[3 * NG];
     outcome o;
     memset(&o, 0, sizeof o);
-    size_t n = synth_campaign(NG, fx, seed, runs);
+    size_t n = synth_campaign(NG, p, runs);
     kb_diag_options opt;
     kb_diag_options_default(&opt);
     if (tweak)
@@ -86,6 +87,8 @@ static void check_cause(const char *what, const outcome *o, kb_effect want, cons
     KB_CHECK(o->rc == KB_OK, "%s: diagnose failed (%d)", what, o->rc);
     KB_CHECK(o->ncauses == 1 && o->first == want, "%s: %zu causes, first %s (want exactly %s)", what, o->ncauses,
              o->ncauses ? kb_effect_name(o->first) : "-", kb_effect_name(want));
+    printf("%-30s %s = %.5g (hidden %.5g), gain %.3f, held-out RMSE %.3g -> %.3g N\n", what, pname, param(o, pname),
+           pwant, o->gain, o->rmse_before, o->rmse_after);
     if (o->ncauses && o->first == want) {
         KB_CHECK_CLOSE(param(o, pname), pwant, tol, what);
         KB_CHECK(o->gain > 0, "%s: gain %g must be positive", what, o->gain);
@@ -197,7 +200,7 @@ int main(void)
     test_grid_brent();
     test_projection();
     test_bootstrap();
-    synth_fx fx;
+    kb_world_params fx, f1;
     outcome o;
 
     /* names */
@@ -210,64 +213,62 @@ int main(void)
     KB_CHECK(kb_effect_parse("warp_drive", &dummy) == KB_EINVAL, "unknown effect refused");
 
     /* nothing hidden */
-    memset(&fx, 0, sizeof fx);
-    o = diagnose(&fx, 1, NULL);
+    synth_world(&fx, 0, 0, 1);
+    o = diagnose(&fx, NULL);
     KB_CHECK(o.rc == KB_OK && o.ncauses == 0, "noise-free null: %zu causes (first %s)", o.ncauses,
              o.ncauses ? kb_effect_name(o.first) : "-");
-    fx.noise_x = 1e-6;
-    fx.noise_f = 3;
-    o = diagnose(&fx, 2, NULL);
+    synth_world(&fx, 1e-6, 3, 2);
+    o = diagnose(&fx, NULL);
     KB_CHECK(o.rc == KB_OK && o.ncauses == 0, "noisy null: %zu causes (first %s)", o.ncauses,
              o.ncauses ? kb_effect_name(o.first) : "-");
     /* SPEC §9: central differences leave switch-transition error that looks like
      * force_lag and inertia; the selection rule must still name nothing */
-    memset(&fx, 0, sizeof fx);
-    o = diagnose(&fx, 3, central_differences);
+    synth_world(&fx, 0, 0, 3);
+    o = diagnose(&fx, central_differences);
     KB_CHECK(o.rc == KB_OK && o.ncauses == 0, "null with central differences: %zu causes (first %s)", o.ncauses,
              o.ncauses ? kb_effect_name(o.first) : "-");
 
-    /* one effect each. Tolerances: the synthetic world is exact (continuous command,
-     * exact lag), so what is left is noise and the velocity estimate: 5 % for the
-     * lag, 10 % for the mass (second derivative of a noisy position), 3 % for the
-     * linear-in-force effects. */
-    memset(&fx, 0, sizeof fx);
-    fx.noise_x = 1e-6;
-    fx.noise_f = 2;
-    synth_fx f1 = fx;
-    f1.tau_lag = 0.006;
-    o = diagnose(&f1, 4, NULL);
+    /* one effect each, hidden in the world. Tolerances: the world is exact (a
+     * continuous setpoint, the lag integrated exactly), so what is left is noise and
+     * the velocity estimate: 5 % for the lag, 10 % for the mass (second derivative of a
+     * noisy position; 15 % below, why), 3 % for the linear-in-force effects. */
+    synth_world(&fx, 1e-6, 2, 4);
+    f1 = fx;
+    f1.fx.force_lag.on = 1, f1.fx.force_lag.tau = 0.006;
+    o = diagnose(&f1, NULL);
     check_cause("force_lag", &o, KB_EFFECT_FORCE_LAG, "tau", 0.006, 0.05 * 0.006);
-    f1 = fx;
-    f1.m = 8;
-    o = diagnose(&f1, 5, NULL);
-    check_cause("inertia", &o, KB_EFFECT_INERTIA, "m", 8, 0.8);
-    f1 = fx;
-    f1.hum_a = 4;
-    f1.hum_f = 60;
-    f1.hum_phi = 1.0;
-    o = diagnose(&f1, 6, NULL);
+    f1 = fx, f1.seed = 5;
+    f1.fx.inertia.on = 1, f1.fx.inertia.m = 8;
+    o = diagnose(&f1, NULL);
+    /* the world's setpoint ramps over each frame period, so its servo acceleration has
+     * a kink at every sample that the smoothed estimate rounds off: m comes out 4-10 %
+     * low (7.18-7.63 kg for 8 over seeds 5, 11-15; the old closed-form generator's
+     * exact servo states gave under 10 %), so 15 % */
+    check_cause("inertia", &o, KB_EFFECT_INERTIA, "m", 8, 0.15 * 8);
+    f1 = fx, f1.seed = 6;
+    f1.fx.mains_hum.on = 1, f1.fx.mains_hum.a = 4, f1.fx.mains_hum.f = 60, f1.fx.mains_hum.phi = 1.0;
+    o = diagnose(&f1, NULL);
     check_cause("mains_hum", &o, KB_EFFECT_MAINS_HUM, "A", 4, 0.12);
     KB_CHECK_CLOSE(param(&o, "f"), 60, 0.01, "mains_hum f [Hz]");
-    f1 = fx;
-    f1.d = -1.5;
-    o = diagnose(&f1, 7, NULL);
+    f1 = fx, f1.seed = 7;
+    f1.fx.offset_drift.on = 1, f1.fx.offset_drift.d = -1.5;
+    o = diagnose(&f1, NULL);
     check_cause("offset_drift", &o, KB_EFFECT_OFFSET_DRIFT, "d", -1.5, 0.05);
-    f1 = fx;
-    f1.q[2] = 3e4;
-    o = diagnose(&f1, 8, NULL);
+    f1 = fx, f1.seed = 8;
+    f1.fx.quadratic_damping.on = 1, f1.fx.quadratic_damping.q[2] = 3e4;
+    o = diagnose(&f1, NULL);
     check_cause("quadratic_damping (extension)", &o, KB_EFFECT_QUADRATIC, "q_extension", 3e4, 0.05 * 3e4);
     KB_CHECK(fabs(param(&o, "q_stance_flexion")) < 0.05 * 3e4, "no quadratic damping in stance: %g",
              param(&o, "q_stance_flexion"));
-    f1 = fx;
-    f1.tau_latch = 0.025;
-    o = diagnose(&f1, 9, NULL);
+    f1 = fx, f1.seed = 9;
+    f1.fx.latch_delay.on = 1, f1.fx.latch_delay.tau = 0.025;
+    o = diagnose(&f1, NULL);
     check_cause("latch_delay", &o, KB_EFFECT_LATCH_DELAY, "tau", 0.025, 0.2 * 0.025);
 
     /* coulomb friction with the 4-phase model: confounded with f_p, never named */
-    f1 = fx;
-    f1.fc = 30;
-    f1.vc = 3e-3;
-    o = diagnose(&f1, 10, NULL);
+    f1 = fx, f1.seed = 10;
+    f1.fx.coulomb_friction.on = 1, f1.fx.coulomb_friction.fc = 30, f1.fx.coulomb_friction.vc = 3e-3;
+    o = diagnose(&f1, NULL);
     KB_CHECK(o.rc == KB_OK && o.ncauses == 0, "coulomb under 4phase: %zu causes (first %s)", o.ncauses,
              o.ncauses ? kb_effect_name(o.first) : "-");
     KB_CHECK(o.coulomb_confounded, "coulomb under 4phase reported confounded");
@@ -275,20 +276,20 @@ int main(void)
     /* errors: no held-out run; an unknown --validate run */
     {
         kb_run *runs[3];
-        memset(&fx, 0, sizeof fx);
-        runs[0] = synth_run(0, "normal", &fx, 1);
+        synth_world(&fx, 0, 0, 1);
+        runs[0] = synth_run(&fx, 0, "normal", 1);
         kb_diag_options opt;
         kb_diag_report *rep = NULL;
         kb_diag_options_default(&opt);
         KB_CHECK(kb_diagnose(runs, 1, &opt, &rep) == KB_EINVAL && rep == NULL, "only a fit run: KB_EINVAL");
-        runs[1] = synth_run(0, "slow", &fx, 2);
+        runs[1] = synth_run(&fx, 0, "slow", 2);
         opt.validate_run = "F000E000_brisk";
         KB_CHECK(kb_diagnose(runs, 2, &opt, &rep) == KB_ENOENT, "unknown validate run: KB_ENOENT");
         KB_CHECK(strstr(kb_strerror(KB_ENOENT), "F000E000_brisk") != NULL, "message names the run: %s",
                  kb_strerror(KB_ENOENT));
         /* --validate with the normal run held out and the slow one fitted */
         opt.validate_run = "F000E000_normal";
-        runs[2] = synth_run(0, "fast", &fx, 3);
+        runs[2] = synth_run(&fx, 0, "fast", 3);
         int rc = kb_diagnose(runs, 3, &opt, &rep);
         KB_CHECK(rc == KB_OK, "validate on the normal run: %s", kb_strerror(rc));
         if (rc == KB_OK) {

@@ -1,5 +1,5 @@
 /* The extended model of a diagnosis (kb_extended.h) against diagnose itself, on a
- * synthetic campaign (diag_synth.h) with hidden effects drawn from a seed (a force lag,
+ * campaign recorded from the emulator's world (diag_synth.h) with hidden effects drawn from a seed (a force lag,
  * quadratic damping in stance flexion, mains hum: a state, a |v| term and a sensor
  * term; the code under test only sees the runs):
  *  - kb_ext_predict (KB_EXT_ALL, the lag started at each run's window start w0)
@@ -136,7 +136,7 @@ static void check_folds(kb_run *const *runs, size_t n)
 int main(void)
 {
     gsl_rng *rng = gsl_rng_alloc(gsl_rng_mt19937);
-    synth_fx fx;
+    kb_world_params fx;
     kb_run *runs[3 * NG];
     kb_diag_report *rep = NULL;
     kb_diag_options opt;
@@ -145,16 +145,14 @@ int main(void)
 
     /* hidden effects, sizes from the seed (never shown to the code under test) */
     gsl_rng_set(rng, 20261217);
-    memset(&fx, 0, sizeof fx);
-    fx.tau_lag = 0.003 + 0.004 * gsl_rng_uniform(rng);
-    fx.q[0] = 6e4 + 8e4 * gsl_rng_uniform(rng);
-    fx.hum_a = 6 + 6 * gsl_rng_uniform(rng);
-    fx.hum_f = 50;
-    fx.hum_phi = 2 * gsl_rng_uniform(rng) - 1;
-    fx.noise_x = 1e-6;
-    fx.noise_f = 2;
+    synth_world(&fx, 1e-6, 2, 7);
+    fx.fx.force_lag.on = 1, fx.fx.force_lag.tau = 0.003 + 0.004 * gsl_rng_uniform(rng);
+    fx.fx.quadratic_damping.on = 1, fx.fx.quadratic_damping.q[0] = 6e4 + 8e4 * gsl_rng_uniform(rng);
+    fx.fx.mains_hum.on = 1, fx.fx.mains_hum.a = 6 + 6 * gsl_rng_uniform(rng);
+    fx.fx.mains_hum.f = 50;
+    fx.fx.mains_hum.phi = 2 * gsl_rng_uniform(rng) - 1;
     gsl_rng_free(rng);
-    size_t n = synth_campaign(NG, &fx, 7, runs);
+    size_t n = synth_campaign(NG, &fx, runs);
     kb_diag_options_default(&opt);
     opt.folds = -1;
     int rc = kb_diagnose(runs, n, &opt, &rep);
