@@ -219,7 +219,9 @@ static void jac_collect(int piston, const double *u0, jstat *st)
         /* An extended model with |xd| (Dahl, quadratic damping, asymmetric friction,
          * -DEXT_ABS) has a kink at xd = 0: a central difference straddling it is no
          * derivative, so there only the complex step judges (the exported sgn(0) = 0 is the
-         * subgradient both the twin and a symmetric difference at exactly 0 take). */
+         * subgradient both the twin and a symmetric difference at exactly 0 take). With
+         * -DEXT_ABS xd = 0 itself too: xd |xd| is C1 there but not C2, and Richardson's
+         * extrapolation of differences across 0 is off by 2 q h / 3. */
         double p[KNEE_NP], xd;
         if (piston)
             xd = u0[KNEE_P_XD];
@@ -227,7 +229,7 @@ static void jac_collect(int piston, const double *u0, jstat *st)
             knee_kinematics(u0, p);
             xd = p[KNEE_P_XD];
         }
-        st->kink[st->n] = (HAS_DAHL || HAS_ABS) && xd != 0 && fabs(xd) < 4 * 3e-6;
+        st->kink[st->n] = (HAS_DAHL || HAS_ABS) && (xd != 0 || HAS_ABS) && fabs(xd) < 4 * 3e-6;
     }
     for (int j = 0; j < nin; j++) {
         double complex uc[KNEE_NIN], yc[KNEE_NOUT];

@@ -156,6 +156,6 @@ KB_TESTS += tests/test_extended
 
 # every effect of the list has every part of the recipe (HACKING.md), by name
 check_PROGRAMS += tests/test_effect_recipe
-tests_test_effect_recipe_SOURCES = tests/test_effect_recipe.c
+tests_test_effect_recipe_SOURCES = tests/test_effect_recipe.c tests/diag_synth.h
 tests_test_effect_recipe_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_effect_recipe
