@@ -27,9 +27,9 @@
  *     The extended model and the export (.ext, kb_ext_fx.h): its stage, parameters
  *     (fields of kb_ext_effects, src/kb_extended.h), the operation of its stage, and
  *     for a knee effect its export term (xterm), for a state its ports and C step.
- *  3. Its tests: a golden row in tests/test_effect_recipe.c (which names any part left
- *     out), a case in tests/test_diagnose.c (diag_synth.h) and in
- *     tests/diagnose_hidden.py (hidden in the emulator's world); in tests/test_world.c
+ *  3. Its tests: a golden row and a diagnose case (dcases[], hidden in the emulator's
+ *     world) in tests/test_effect_recipe.c (which names any part left out), a case in
+ *     tests/diagnose_hidden.py; in tests/test_world.c
  *     its keys in test_fx_table_keys' reference rows, its form at a few states in
  *     test_fx_table_forces' rows and a trajectory case in test_effects; its row in
  *     SPEC §7's form in kneebench-diagnose(1) and its group in kneebench-frame(1),
