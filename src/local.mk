@@ -17,7 +17,13 @@ src_libkneebench_a_SOURCES += src/kb_config.c src/kb_config.h
 src_libkneebench_a_SOURCES += src/kb_world.c src/kb_world.h src/kb_world_fx.h
 src_libkneebench_a_SOURCES += src/kb_profile.c src/kb_profile.h
 src_libkneebench_a_SOURCES += src/kb_identify.c src/kb_identify.h
-src_libkneebench_a_SOURCES += src/kb_export.c src/kb_export.h
+# export: the spec and the backend table (kb_export.c), the graph, its differentiation,
+# the model, the emit layer, then one file per target (kb_export_internal.h lists them)
+src_libkneebench_a_SOURCES += src/kb_export.c src/kb_export.h src/kb_export_internal.h \
+	src/kb_export_graph.c src/kb_export_diff.c src/kb_export_model.c \
+	src/kb_export_emit.c src/kb_export_common.c src/kb_export_json.c \
+	src/kb_export_c.c src/kb_export_cs.c src/kb_export_mex.c \
+	src/kb_export_mujoco.c src/kb_export_opensim.c
 src_libkneebench_a_SOURCES += src/kb_extended.c src/kb_extended.h
 # specimen/test metadata (format version 2) and provenance of derived results
 src_libkneebench_a_SOURCES += src/kb_meta.c src/kb_meta.h
