@@ -54,18 +54,23 @@ static int kb_fx_check(const kb_export_spec *s)
             const double *v = kb_ext_value((kb_ext_effects *)&s->fx, p);
             for (int ph = 0; ph < (p->per_phase ? kb_model_nphases(s->kind) : 1); ph++) {
                 if (!isfinite(v[ph]))
-                    return kb_error(KB_ENUMERIC, "export: %s's %s is not finite", kb_effect_name((kb_effect)e), p->name);
+                    return kb_error(KB_ENUMERIC, "export: %s's %s is not finite", kb_effect_name((kb_effect)e),
+                                    p->name);
                 if (p->positive && !(v[ph] > 0))
                     return kb_error(KB_EINVAL, "export: %s's %s must be > 0, not %g", kb_effect_name((kb_effect)e),
                                     p->name, v[ph]);
             }
         }
         if (x && kbx_fx_state(x) && (!x->xterm || !x->c_step || !x->state_cname))
-            return kb_error(KB_EINVAL, "export: effect %s has a state but no export term, step or state name in "
-                                       "the effects table (src/diagnose/effects.c, .ext)", kb_effect_name((kb_effect)e));
+            return kb_error(KB_EINVAL,
+                            "export: effect %s has a state but no export term, step or state name in "
+                            "the effects table (src/diagnose/effects.c, .ext)",
+                            kb_effect_name((kb_effect)e));
         if (x && x->stage == KB_EXT_CYLINDER && !x->xterm)
-            return kb_error(KB_EINVAL, "export: effect %s has no export term in the effects table "
-                                       "(src/diagnose/effects.c, .ext.xterm)", kb_effect_name((kb_effect)e));
+            return kb_error(KB_EINVAL,
+                            "export: effect %s has no export term in the effects table "
+                            "(src/diagnose/effects.c, .ext.xterm)",
+                            kb_effect_name((kb_effect)e));
     }
     return KB_OK;
 }

@@ -13,7 +13,7 @@ void kbx_render_cs(sbuf *b, kb_render *r)
     if (kbx_needs_op(&r->m, X_ABS, 0)) /* |z| continued analytically: its derivative, not the modulus; at 0
                                           the subgradient 0 the C target's sgn(0) takes */
         kbx_printf(b, "static double complex kb_cabs(double complex a)\n{\n"
-                     "    return creal(a) < 0 ? -a : creal(a) > 0 ? a : (double complex)creal(a);\n}\n\n");
+                      "    return creal(a) < 0 ? -a : creal(a) > 0 ? a : (double complex)creal(a);\n}\n\n");
     kbx_printf(b, "void %s_cs_eval(const double complex u[%s_NIN], double complex y[%s_NOUT])\n{\n", n, U, U);
     kbx_function(b, r, &kbx_c_complex, "u", 0, 0, "y");
     kbx_printf(b, "}\n\nvoid %s_cs_force(const double complex p[%s_NP], double complex y[%s_NPO])\n{\n", n, U, U);

@@ -62,16 +62,30 @@ void kbx_num(double v, char *out, size_t len)
 }
 
 /* The functions of each flavour, by operation. */
-const xflavour kbx_c_double = {"double", {[X_TANH] = "tanh", [X_SQRT] = "sqrt", [X_SIN] = "sin",
-                                                [X_COS] = "cos", [X_EXP] = "exp", [X_COSH] = "cosh", [X_SINH] = "sinh",
-                                                [X_ABS] = "fabs", [X_SGN] = "kb_sgn"}};
-const xflavour kbx_c_complex = {"double complex", {[X_TANH] = "ctanh", [X_SQRT] = "csqrt", [X_SIN] = "csin",
-                                                         [X_COS] = "ccos", [X_EXP] = "cexp", [X_COSH] = "ccosh", [X_SINH] = "csinh",
-                                                         [X_ABS] = "kb_cabs", [X_SGN] = "kb_csgn"}};
+const xflavour kbx_c_double = {"double",
+                               {[X_TANH] = "tanh",
+                                [X_SQRT] = "sqrt",
+                                [X_SIN] = "sin",
+                                [X_COS] = "cos",
+                                [X_EXP] = "exp",
+                                [X_COSH] = "cosh",
+                                [X_SINH] = "sinh",
+                                [X_ABS] = "fabs",
+                                [X_SGN] = "kb_sgn"}};
+const xflavour kbx_c_complex = {"double complex",
+                                {[X_TANH] = "ctanh",
+                                 [X_SQRT] = "csqrt",
+                                 [X_SIN] = "csin",
+                                 [X_COS] = "ccos",
+                                 [X_EXP] = "cexp",
+                                 [X_COSH] = "ccosh",
+                                 [X_SINH] = "csinh",
+                                 [X_ABS] = "kb_cabs",
+                                 [X_SGN] = "kb_csgn"}};
 
 typedef struct xemit {
     const xg *g;
-    int *tmp;       /* node -> temporary number, -1 none */
+    int *tmp; /* node -> temporary number, -1 none */
     int ntmp;
     unsigned char *mark;
 } xemit;
@@ -124,9 +138,8 @@ static void xe_temps(sbuf *b, xemit *e, const xflavour *fl, unsigned char m, con
 /* One function body: the named parameters and inputs it uses, the temporaries of the
  * outputs (roots[0..nval-1], assigned to lhs), then — only when the caller passes a
  * Jacobian — the temporaries the Jacobian entries need and the entries. */
-void kbx_body(sbuf *b, const xg *g, const xflavour *fl, const char *inarr, const char *const *inidx,
-                    const int *invar, int nin, const int *roots, const char *const *lhs, int nval, int njac,
-                    const char *jacname)
+void kbx_body(sbuf *b, const xg *g, const xflavour *fl, const char *inarr, const char *const *inidx, const int *invar,
+              int nin, const int *roots, const char *const *lhs, int nval, int njac, const char *jacname)
 {
     xemit e = {g, malloc(sizeof(int) * (size_t)g->nn), 0, calloc((size_t)g->nn, 1)};
     if (!e.tmp || !e.mark) {

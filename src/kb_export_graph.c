@@ -85,24 +85,36 @@ int kbx_bin(xg *g, xop op, int a, int b)
         return xc(g, xg_apply(op, va, vb));
     switch (op) {
     case X_ADD:
-        if (la && va == 0) return b;
-        if (lb && vb == 0) return a;
+        if (la && va == 0)
+            return b;
+        if (lb && vb == 0)
+            return a;
         break;
     case X_SUB:
-        if (lb && vb == 0) return a;
-        if (la && va == 0) return xneg(g, b);
-        if (a == b) return xc(g, 0);
+        if (lb && vb == 0)
+            return a;
+        if (la && va == 0)
+            return xneg(g, b);
+        if (a == b)
+            return xc(g, 0);
         break;
     case X_MUL:
-        if ((la && va == 0) || (lb && vb == 0)) return xc(g, 0);
-        if (la && va == 1) return b;
-        if (lb && vb == 1) return a;
-        if (la && va == -1) return xneg(g, b);
-        if (lb && vb == -1) return xneg(g, a);
+        if ((la && va == 0) || (lb && vb == 0))
+            return xc(g, 0);
+        if (la && va == 1)
+            return b;
+        if (lb && vb == 1)
+            return a;
+        if (la && va == -1)
+            return xneg(g, b);
+        if (lb && vb == -1)
+            return xneg(g, a);
         break;
     case X_DIV:
-        if (la && va == 0) return xc(g, 0);
-        if (lb && vb == 1) return a;
+        if (la && va == 0)
+            return xc(g, 0);
+        if (lb && vb == 1)
+            return a;
         break;
     default: break;
     }

@@ -13,7 +13,8 @@ static json_t *kb_ports_json(const kb_port *p, int n)
 {
     json_t *a = json_array();
     for (int i = 0; i < n; i++)
-        json_array_append_new(a, json_pack("{s:s, s:s, s:s}", "name", p[i].sym, "units", p[i].units, "meaning", p[i].what));
+        json_array_append_new(
+            a, json_pack("{s:s, s:s, s:s}", "name", p[i].sym, "units", p[i].units, "meaning", p[i].what));
     return a;
 }
 
@@ -21,7 +22,8 @@ static json_t *kb_ports_json(const kb_port *p, int n)
  * how it enters the exported model. */
 static void kb_fx_json(json_t *a, kb_effect e, const char *form, json_t *params)
 {
-    json_array_append_new(a, json_pack("{s:s, s:s, s:o}", "effect", kb_effect_name(e), "form", form, "parameters", params));
+    json_array_append_new(
+        a, json_pack("{s:s, s:s, s:o}", "effect", kb_effect_name(e), "form", form, "parameters", params));
 }
 
 /* An effect's parameters in the sidecar: key unit-suffixed (json), per phase an object
@@ -49,7 +51,8 @@ static json_t *kb_extended_json(const kb_export_spec *s)
     for (int i = 0, e; (e = kbx_listed(s, i, &x)) >= 0; i++)
         kb_fx_json(a, (kb_effect)e, x->form ? x->form : "", kb_fx_params_json(s, x));
     return json_pack("{s:s, s:o, s:s, s:s}", "diagnosis", s->model_group, "effects", a, "left_out", s->left_out,
-                     "abs_and_sign", s->smooth == 1 ? "exact |xd| (as diagnose)" : "|xd| ~ xd tanh(xd/v0), v0 as exported");
+                     "abs_and_sign",
+                     s->smooth == 1 ? "exact |xd| (as diagnose)" : "|xd| ~ xd tanh(xd/v0), v0 as exported");
 }
 
 static json_t *kb_switch_json(const kb_switch_params *sw)
@@ -75,8 +78,8 @@ static char *kb_sidecar(kb_render *r)
         json_array_append_new(rows, json_pack("{s:s, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "run", w->run, "n",
                                               (json_int_t)w->n, "rms_dM_Nm", w->rms_dM, "max_dM_Nm", w->max_dM,
                                               "rms_M_Nm", w->rms_M, "rms_dF_N", w->rms_dF, "max_dF_N", w->max_dF,
-                                              "rmse_measured_as_saved_N", w->rmse_fit,
-                                              "rmse_measured_as_exported_N", w->rmse_export));
+                                              "rmse_measured_as_saved_N", w->rmse_fit, "rmse_measured_as_exported_N",
+                                              w->rmse_export));
     }
     json_object_set_new(o, "format", json_string("kneebench-export"));
     json_object_set_new(o, "format_version", json_integer(1));
@@ -96,22 +99,26 @@ static char *kb_sidecar(kb_render *r)
                                   s->refit ? "v0 and x0 multiplied by factor; coefficients refitted on the fit runs"
                                            : "v0 and x0 multiplied by factor; coefficients as saved",
                                   "moment_change_on_campaign_data", rows));
-    json_object_set_new(o, "latch", s->latch_fixed ? json_pack("{s:b, s:f}", "state", 0, "fixed_value", s->latch_value)
-                                                   : json_pack("{s:b, s:s}", "state", 1, "initial", "0 at run start"));
-    json_object_set_new(o, "geometry", json_pack("{s:f, s:f, s:f}", "ac_m", s->geom.ac, "ab_m", s->geom.ab, "bc0_m",
-                                                 kb_geometry_bc(&s->geom, M_PI_2)));
-    json_object_set_new(o, "angle_map", json_pack("{s:s, s:f, s:f, s:f}", "convention",
-                                                  "knee flexion theta = sign * q + offset; moment on q = sign * M",
-                                                  "sign", s->angle_sign, "offset_rad", s->angle_offset, "offset_deg",
-                                                  s->angle_offset * 180 / M_PI));
+    json_object_set_new(o, "latch",
+                        s->latch_fixed ? json_pack("{s:b, s:f}", "state", 0, "fixed_value", s->latch_value)
+                                       : json_pack("{s:b, s:s}", "state", 1, "initial", "0 at run start"));
+    json_object_set_new(o, "geometry",
+                        json_pack("{s:f, s:f, s:f}", "ac_m", s->geom.ac, "ab_m", s->geom.ab, "bc0_m",
+                                  kb_geometry_bc(&s->geom, M_PI_2)));
+    json_object_set_new(o, "angle_map",
+                        json_pack("{s:s, s:f, s:f, s:f}", "convention",
+                                  "knee flexion theta = sign * q + offset; moment on q = sign * M", "sign",
+                                  s->angle_sign, "offset_rad", s->angle_offset, "offset_deg",
+                                  s->angle_offset * 180 / M_PI));
     json_object_set_new(
         o, "valid_range",
         json_pack("{s:o, s:o, s:o, s:o, s:o, s:o, s:s}", "knee_flexion_deg",
                   kb_range(s->theta_min * 180 / M_PI, s->theta_max * 180 / M_PI), "knee_rate_deg_per_s",
-                  kb_range(s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI), "q_rad", kb_range(fmin(q1, q2), fmax(q1, q2)),
-                  "qd_rad_per_s", kb_range(fmin(sg * s->rate_min, sg * s->rate_max), fmax(sg * s->rate_min, sg * s->rate_max)),
-                  "piston_position_m", kb_range(s->x_min, s->x_max), "piston_velocity_m_per_s", kb_range(s->v_min, s->v_max),
-                  "from", "every sample of the runs listed in source.runs"));
+                  kb_range(s->rate_min * 180 / M_PI, s->rate_max * 180 / M_PI), "q_rad",
+                  kb_range(fmin(q1, q2), fmax(q1, q2)), "qd_rad_per_s",
+                  kb_range(fmin(sg * s->rate_min, sg * s->rate_max), fmax(sg * s->rate_min, sg * s->rate_max)),
+                  "piston_position_m", kb_range(s->x_min, s->x_max), "piston_velocity_m_per_s",
+                  kb_range(s->v_min, s->v_max), "from", "every sample of the runs listed in source.runs"));
     json_object_set_new(o, "inputs", kb_ports_json(r->in_q, r->nin));
     json_object_set_new(o, "outputs", kb_ports_json(r->out_q, r->nout));
     json_object_set_new(o, "piston_inputs", kb_ports_json(r->in_p, r->nin));

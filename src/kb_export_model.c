@@ -72,7 +72,8 @@ static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int 
     kb_switch_params sw = kb_export_switch(s);
     int one = xc(g, 1), half = xc(g, 0.5), w[KB_MODEL_MAX_PHASES], np = kb_model_nphases(s->kind);
     int v0 = xk(g, "v0", sw.v0), x0 = xk(g, "x0", sw.x0), xhy = xk(g, "x_hy", sw.x_hy),
-        xr = xk(g, "x_r", sw.x_hy + 4.0 * sw.x0), kset = xk(g, "k_set", sw.k_set), kreset = xk(g, "k_reset", sw.k_reset);
+        xr = xk(g, "x_r", sw.x_hy + 4.0 * sw.x0), kset = xk(g, "k_set", sw.k_set),
+        kreset = xk(g, "k_reset", sw.k_reset);
     int s1 = xmul(g, half, xadd(g, one, xfn(g, X_TANH, xdiv(g, V, v0))));
     int H = xmul(g, half, xsub(g, one, xfn(g, X_TANH, xdiv(g, xsub(g, X, xhy), x0))));
     int R = xmul(g, half, xadd(g, one, xfn(g, X_TANH, xdiv(g, xsub(g, X, xr), x0))));
@@ -99,7 +100,8 @@ static void xmodel_piston(xmodel *m, const kb_export_spec *s, int X, int V, int 
         static const char *const suffix[3] = {"c", "k", "f"};
         for (int j = 0; j < 3; j++)
             snprintf(cn[j], sizeof cn[j], "%s_%s", kb_model_phase_name(s->kind, p), suffix[j]);
-        int c = xk(g, cn[0], s->coef[3 * p]), k = xk(g, cn[1], s->coef[3 * p + 1]), ff = xk(g, cn[2], s->coef[3 * p + 2]);
+        int c = xk(g, cn[0], s->coef[3 * p]), k = xk(g, cn[1], s->coef[3 * p + 1]),
+            ff = xk(g, cn[2], s->coef[3 * p + 2]);
         f = xadd(g, f, xmul(g, w[p], xadd(g, xadd(g, xmul(g, c, V), xmul(g, k, X)), ff)));
     }
     if (s->extended)
@@ -134,8 +136,9 @@ static void xmodel_joint(xmodel *m, const kb_export_spec *s, int L, const int *z
         th = xadd(g, th, xk(g, "angle_offset", s->angle_offset));
     int ac = xk(g, "ac", s->geom.ac), ab = xk(g, "ab", s->geom.ab);
     int alpha = xadd(g, th, xc(g, 1.57079632679489661923)); /* M_PI_2 */
-    int bc = xfn(g, X_SQRT, xsub(g, xadd(g, xmul(g, ac, ac), xmul(g, ab, ab)),
-                                 xmul(g, xmul(g, xmul(g, xc(g, 2), ac), ab), xfn(g, X_COS, alpha))));
+    int bc = xfn(g, X_SQRT,
+                 xsub(g, xadd(g, xmul(g, ac, ac), xmul(g, ab, ab)),
+                      xmul(g, xmul(g, xmul(g, xc(g, 2), ac), ab), xfn(g, X_COS, alpha))));
     int bc0 = xk(g, "bc0", kb_geometry_bc(&s->geom, M_PI_2));
     int dxdth = xdiv(g, xmul(g, xmul(g, ac, ab), xfn(g, X_SIN, alpha)), bc);
     m->xq = xsub(g, bc, bc0);

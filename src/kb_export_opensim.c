@@ -11,23 +11,37 @@
 /* Lepton (OpenSim) text of node i, fully parenthesised and inlined. */
 static void xe_lepton(sbuf *b, const xg *g, int i)
 {
-    static const char *const fn[] = {[X_TANH] = "tanh", [X_SQRT] = "sqrt", [X_SIN] = "sin", [X_COS] = "cos",
-                                     [X_EXP] = "exp", [X_COSH] = "cosh", [X_SINH] = "sinh", [X_ABS] = "abs"};
+    static const char *const fn[] = {[X_TANH] = "tanh", [X_SQRT] = "sqrt", [X_SIN] = "sin",   [X_COS] = "cos",
+                                     [X_EXP] = "exp",   [X_COSH] = "cosh", [X_SINH] = "sinh", [X_ABS] = "abs"};
     static const char opc[] = {[X_ADD] = '+', [X_SUB] = '-', [X_MUL] = '*', [X_DIV] = '/'};
     const xnode *n = &g->n[i];
     char lit[48];
     switch (n->op) {
-    case X_CONST: kbx_num(n->val, lit, sizeof lit); kbx_printf(b, "%s", lit); break;
+    case X_CONST:
+        kbx_num(n->val, lit, sizeof lit);
+        kbx_printf(b, "%s", lit);
+        break;
     case X_VAR: kbx_printf(b, "%s", n->var == V_Q ? "q" : n->var == V_QD ? "qdot" : "UNSUPPORTED"); break;
-    case X_NEG: kbx_printf(b, "(-"); xe_lepton(b, g, n->a); kbx_printf(b, ")"); break;
-    case X_ADD: case X_SUB: case X_MUL: case X_DIV:
+    case X_NEG:
+        kbx_printf(b, "(-");
+        xe_lepton(b, g, n->a);
+        kbx_printf(b, ")");
+        break;
+    case X_ADD:
+    case X_SUB:
+    case X_MUL:
+    case X_DIV:
         kbx_printf(b, "(");
         xe_lepton(b, g, n->a);
         kbx_printf(b, "%c", opc[n->op]);
         xe_lepton(b, g, n->b);
         kbx_printf(b, ")");
         break;
-    default: kbx_printf(b, "%s(", fn[n->op]); xe_lepton(b, g, n->a); kbx_printf(b, ")"); break;
+    default:
+        kbx_printf(b, "%s(", fn[n->op]);
+        xe_lepton(b, g, n->a);
+        kbx_printf(b, ")");
+        break;
     }
 }
 
@@ -55,10 +69,12 @@ static int kb_stateful(const kb_export_spec *s, const xmodel *m)
                     "ExpressionBasedCoordinateForce sees only q and qdot. %s%stake the c target into an OpenSim "
                     "plugin (a Force with the state%s as state variable%s)%s",
                     s->extended ? "extended " : "", kb_model_name(s->kind), s->setting, st, m->nstate > 1 ? "y" : "ies",
-                    s->latch_fixed ? "" : "Fix the latch with --latch 0 (stance: high flexion resistance) or --latch 1 "
-                                          "(swing), or ",
+                    s->latch_fixed ? ""
+                                   : "Fix the latch with --latch 0 (stance: high flexion resistance) or --latch 1 "
+                                     "(swing), or ",
                     others ? "(the force lag and the Dahl state cannot be fixed: they are what the effect is) " : "",
-                    m->nstate > 1 ? "s" : "", m->nstate > 1 ? "s" : "", others ? ", or use --target c" : ", or use --target mujoco");
+                    m->nstate > 1 ? "s" : "", m->nstate > 1 ? "s" : "",
+                    others ? ", or use --target c" : ", or use --target mujoco");
 }
 
 /* The backend table's refusal for this stateless-only target (kb_export.c calls it when
@@ -86,10 +102,10 @@ void kbx_render_opensim(sbuf *b, kb_render *r)
     kbx_printf(b, "\">\n    <objects>\n      <ExpressionBasedCoordinateForce name=\"");
     kbx_esc(b, kb_esc_xml_attr, r->s->name);
     kbx_printf(b, "\">\n        <!-- generalized force on the coordinate [N*m]: q [rad], qdot [rad/s] -->\n"
-                 "        <coordinate>");
+                  "        <coordinate>");
     kbx_esc(b, kb_esc_xml_text, r->s->coordinate);
     kbx_printf(b, "</coordinate>\n        <expression>");
     xe_lepton(b, &r->m.g, r->m.yq[0]);
     kbx_printf(b, "</expression>\n      </ExpressionBasedCoordinateForce>\n    </objects>\n"
-                 "    <groups/>\n  </ForceSet>\n</OpenSimDocument>\n");
+                  "    <groups/>\n  </ForceSet>\n</OpenSimDocument>\n");
 }
