@@ -5,7 +5,7 @@
  * there (KB_EINVAL naming it), never dropped.
  *
  * The export's terms are built through kb_xb, a const struct of the expression graph's
- * operations (kb_export.c owns the graph), so the table needs no graph internals.
+ * operations (kb_export_graph.c owns the graph), so the table needs no graph internals.
  */
 #ifndef KB_EXT_FX_H
 #define KB_EXT_FX_H
