@@ -9,6 +9,8 @@
 #include "kb_error.h"
 #include "kb_export_internal.h"
 
+/* Grows by doubling. A failure marks oom rather than returning: the renderers append
+ * hundreds of times, and kb_add_file refuses the file once at the end. */
 void kbx_printf(sbuf *b, const char *fmt, ...)
 {
     va_list ap;
@@ -238,6 +240,7 @@ void kbx_xprintf(void *b, const char *fmt, ...)
     free(text);
 }
 
+/* The buffer's text becomes the file's (b emptied); out of memory frees it. */
 static int kb_add_file(kb_export_file **files, size_t *n, const char *name, sbuf *b)
 {
     kb_export_file *f = realloc(*files, sizeof **files * (*n + 1));
@@ -256,6 +259,8 @@ static int kb_add_file(kb_export_file **files, size_t *n, const char *name, sbuf
     return KB_OK;
 }
 
+/* The file's name is set in r before fn runs, so that its provenance comment names
+ * the file it is in. */
 int kbx_emit(kb_export_file **files, size_t *n, kb_render *r, const char *suffix, kb_renderer fn)
 {
     sbuf b = {0};

@@ -12,6 +12,9 @@
 
 #include "kb_export_internal.h"
 
+/* Hash-consing by a linear search: the graphs are a few thousand nodes, built once per
+ * export, and one node per subexpression is what lets the emitter write each shared
+ * part once as a temporary. */
 int kbx_node(xg *g, xop op, int a, int b, double val, int var, const char *name)
 {
     if (!name)
@@ -45,6 +48,8 @@ static int xg_lit(const xg *g, int i, double *v)
     return 1;
 }
 
+/* The one definition of each operation's value, shared by folding and kbx_eval so that
+ * a folded literal is what evaluation would have computed. */
 static double xg_apply(xop op, double a, double b)
 {
     switch (op) {
@@ -66,6 +71,7 @@ static double xg_apply(xop op, double a, double b)
     }
 }
 
+/* -a, folded on a literal and --a cancelled. */
 int kbx_neg(xg *g, int a)
 {
     double va;
@@ -120,6 +126,7 @@ int kbx_bin(xg *g, xop op, int a, int b)
     }
     return kbx_node(g, op, a, b, 0, -1, NULL);
 }
+/* A function of one operand, folded on a literal. */
 int kbx_fn(xg *g, xop op, int a)
 {
     double va;
