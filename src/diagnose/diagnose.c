@@ -1,49 +1,17 @@
-/* diagnose.c — the diagnosis as an outline (SPEC §7–§8; kneebench-diagnose(1)):
+/* diagnose.c — one diagnosis as an outline (SPEC §7–§8; kneebench-diagnose(1)):
  * set up, fit the base model, select causes on held-out data, refit the extended
- * model, report. The steps are in the other files of src/diagnose/ (internal.h). */
+ * model, report. The steps are in the other files of src/diagnose/ (internal.h); the
+ * public entry, which may split the runs into folds first, is entry.c. */
 #include <dlfcn.h>
 #include <gsl/gsl_errno.h>
 #include <lapacke.h>
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "internal.h"
 #include "kb_error.h"
-
-void kb_diag_options_default(kb_diag_options *o)
-{
-    memset(o, 0, sizeof *o);
-    o->model = KB_MODEL_4PHASE;
-    o->sw = kb_switch_default();
-    o->max_causes = 6;
-    o->alpha = 0.01;
-    o->min_gain = 0.02;
-    o->min_explained = 1e-5;
-    o->confound_r2 = 0.995;
-    o->n_boot = 2000;
-    o->seed = 20261213UL;
-    o->check_stability = 1;
-    o->all_cycles = 1;
-    o->moving_mass_kg = NAN;
-    o->stroke_m = NAN;
-    /* The switch constants are tested only on request: see kneebench-diagnose(1). */
-    o->effects = ((1u << KB_EFFECT_COUNT) - 1) & ~((1u << KB_EFFECT_SWITCH_XHY) | (1u << KB_EFFECT_SWITCH_X0) |
-                                                   (1u << KB_EFFECT_SWITCH_V0) | (1u << KB_EFFECT_LATCH_RESET));
-}
-
-void kbd_progress(ctx *c, const char *fmt, ...)
-{
-    va_list ap;
-    if (!c->opt->progress)
-        return;
-    va_start(ap, fmt);
-    vsnprintf(c->msg, sizeof c->msg, fmt, ap);
-    va_end(ap);
-    c->opt->progress(c->opt->progress_ctx, c->msg);
-}
 
 /* Process-wide settings the engine changes while it runs and gives back after. Every
  * problem here is small (thousands of rows, a dozen columns): BLAS threads only cost
@@ -114,21 +82,6 @@ static int diagnose_steps(ctx *c, kb_run *const *runs, size_t nruns, const kb_di
     if (model_out)
         *model_out = model;
     return KB_OK;
-}
-
-int kb_diagnose(kb_run *const *runs, size_t nruns, const kb_diag_options *opt_in, kb_diag_report **out)
-{
-    kb_diag_options optd;
-    const kb_diag_options *opt = opt_in;
-    *out = NULL;
-    if (!opt) {
-        kb_diag_options_default(&optd);
-        opt = &optd;
-    }
-    int K = kbd_folds_wanted(runs, nruns, opt);
-    if (K > 1)
-        return kbd_diagnose_folds(runs, nruns, opt, K, out);
-    return kbd_diagnose_one(runs, nruns, opt, NULL, NULL, out);
 }
 
 int kbd_diagnose_one(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, kbd_memo *memo,

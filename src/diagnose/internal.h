@@ -17,7 +17,9 @@
  * held-out test), candidate.c (one candidate fitted and measured), select.c (the
  * greedy rounds and the named tests of a verdict), setup.c (roles, velocity, buffers),
  * where.c ("where wrong"), report.c (final parameters, per-run series), save.c,
- * memo.c (objective values remembered by spec), diagnose.c (the outline).
+ * memo.c (objective values remembered by spec), diagnose.c (the outline of one
+ * diagnosis), folds.c (one per held-out fold), entry.c (the public entry: one or
+ * folds), progress.c (messages to the caller).
  */
 #ifndef KB_DIAG_INTERNAL_H
 #define KB_DIAG_INTERNAL_H
@@ -229,6 +231,9 @@ int kbd_diagnose_one(kb_run *const *runs, size_t nruns, const kb_diag_options *o
  * again: the base and the model refitted, as they were when it reported. */
 int kbd_report_series(kb_run *const *runs, size_t nruns, const kb_diag_options *opt, const spec *model,
                       kb_diag_report *rep);
+
+/* progress.c */
+/* A progress message to opt->progress, when the caller gave one. */
 void kbd_progress(ctx *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
 /* fit.c */
