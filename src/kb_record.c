@@ -52,31 +52,6 @@ static hid_t kb_rec_file_type(int d)
     }
 }
 
-/* The innermost message of HDF5's error stack: for a failed write() it holds the
- * system error ("errno = 28, error message = 'No space left on device'"). */
-static herr_t kb_rec_walk(unsigned n, const H5E_error2_t *e, void *data)
-{
-    char *buf = data;
-    (void)n;
-    if (!buf[0] && e->desc && e->desc[0]) /* walked upward: the first is the innermost */
-        snprintf(buf, 256, "%s", e->desc);
-    return 0;
-}
-
-const char *kb_rec_h5msg(char *buf)
-{
-    int saved = errno;
-    buf[0] = '\0';
-    H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, kb_rec_walk, buf);
-    if (saved == ENOSPC || saved == EFBIG || saved == EDQUOT) {
-        size_t l = strlen(buf);
-        snprintf(buf + l, 256 - l, "%s(%s)", l ? " " : "", strerror(saved));
-    }
-    if (!buf[0])
-        snprintf(buf, 256, "HDF5 call failed");
-    return buf;
-}
-
 /* Record an I/O failure naming file, run and step; a full disk (or a file size limit)
  * is named as such, since that is what an operator can act on. */
 static int kb_rec_fail(const kb_recorder *r, const char *what)
@@ -94,21 +69,6 @@ static int kb_rec_fail(const kb_recorder *r, const char *what)
 #define KB_REC_FAIL(r, what) return kb_rec_fail((r), (what))
 
 void kb_record_iso8601(char *buf, size_t len) { kb_h5_now_iso8601(buf, len); }
-
-/* SWMR needs the 1.10 file format (superblock version 3). hdf5_lock 0: without HDF5's
- * own file lock, which the recorder must never take (kb_claim.h: a reader holding the
- * file open, or opening it at that instant, made the reopen at a run boundary fail;
- * the claim keeps other writers out instead). Recovery keeps it (kb_rec_recover). */
-hid_t kb_rec_fapl(int hdf5_lock)
-{
-    hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
-    if (fapl >= 0 && (H5Pset_libver_bounds(fapl, H5F_LIBVER_LATEST, H5F_LIBVER_LATEST) < 0 ||
-                      (!hdf5_lock && H5Pset_file_locking(fapl, 0, 1) < 0))) {
-        H5Pclose(fapl);
-        return -1;
-    }
-    return fapl;
-}
 
 /* The inode r->file is (0 when it cannot be told). */
 static int kb_rec_identity(const kb_recorder *r, dev_t *dev, ino_t *ino)
@@ -292,20 +252,6 @@ int kb_record_write_meta(kb_recorder *r, const struct kb_meta *m)
 }
 
 void kb_record_set_compress_live(kb_recorder *r, int on) { r->compress_live = on != 0; }
-
-/* The creation properties of a run dataset: chunked, and shuffled and deflated when
- * `filtered` (see KB_REC_CHUNK). */
-hid_t kb_rec_dcpl(int filtered)
-{
-    hsize_t chunk = KB_REC_CHUNK;
-    hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
-    if (dcpl >= 0 && (H5Pset_chunk(dcpl, 1, &chunk) < 0 ||
-                      (filtered && (H5Pset_shuffle(dcpl) < 0 || H5Pset_deflate(dcpl, 4) < 0)))) {
-        H5Pclose(dcpl);
-        return -1;
-    }
-    return dcpl;
-}
 
 static int kb_rec_make_ds(kb_recorder *r, hid_t g, int d)
 {
@@ -569,7 +515,8 @@ static int kb_rec_end(kb_recorder *r, const char *status, const kb_record_stats 
         KB_REC_FAIL(r, "write final run attributes");
     if (H5Fflush(r->file, H5F_SCOPE_LOCAL) < 0)
         KB_REC_FAIL(r, "flush");
-    if (kb_rec_compact(r) != KB_OK)
+    kb_rec_compact(r);
+    if (r->file < 0 && kb_rec_reopen(r) != KB_OK)
         return KB_EIO;
     return kb_rec_publish(r);
 }

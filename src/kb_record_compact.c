@@ -294,26 +294,25 @@ static int kb_rec_copy_in_child(kb_recorder *r, const char *tmp, mode_t mode)
  * recording: each flush leaves the old copy of a rewritten compressed chunk behind; in
  * lockstep, where a flush covers thousands of samples, rarely, which spares the copy
  * there). So the file stays within 1.25 times its compacted size.
- * Returns KB_OK whether or not it compacted; an error only when the campaign file
- * cannot be reopened. */
-int kb_rec_compact(kb_recorder *r)
+ * r->file is closed (-1) when it compacted, or tried to: the caller reopens the file by
+ * name then (kb_rec_reopen), so that the compaction never calls back into the recorder. */
+void kb_rec_compact(kb_recorder *r)
 {
     struct stat sb;
     size_t n = strlen(r->path) + sizeof ".compact~";
     char *tmp, *dir, *slash;
-    int rc = KB_OK;
     hsize_t size = 0;
     if (H5Fget_filesize(r->file, &size) < 0 || (!r->raw_pending && r->waste * 5 <= size))
-        return KB_OK;
+        return;
     if (!(tmp = malloc(n)))
-        return KB_OK;
+        return;
     snprintf(tmp, n, "%s.compact~", r->path);
     struct stat copy;
     if (lstat(r->path, &sb) != 0 || !S_ISREG(sb.st_mode) || sb.st_nlink != 1 ||
         kb_rec_copy_in_child(r, tmp, sb.st_mode) != 0 || stat(tmp, &copy) != 0) {
         unlink(tmp);
         free(tmp);
-        return KB_OK;
+        return;
     }
     /* Closed before the rename, and reopened by name after it: from here on the
      * recorder writes the copy. A reader still holding the old file keeps reading it,
@@ -341,6 +340,4 @@ int kb_rec_compact(kb_recorder *r)
         }
     }
     free(tmp);
-    rc = kb_rec_reopen(r);
-    return rc;
 }

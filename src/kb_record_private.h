@@ -1,8 +1,8 @@
 /* What the parts of the streaming recorder share, private to them: the recorder
  * itself (kb_record.c: a run's samples streamed into the file, SWMR-readable), the
  * compaction at run end (kb_record_compact.c) and the recovery after a crash
- * (kb_record_recover.c). The one-writer claim is kb_claim.c's. The public face of all
- * three is kb_record.h. */
+ * (kb_record_recover.c), over the HDF5 settings they share (kb_record_h5.c). The
+ * one-writer claim is kb_claim.c's. The public face of all of it is kb_record.h. */
 #ifndef KB_RECORD_PRIVATE_H
 #define KB_RECORD_PRIVATE_H
 
@@ -59,15 +59,18 @@ struct kb_recorder {
     kb_sample buf[KB_REC_BUF];
 };
 
-/* The file access properties of every open (kb_record.c says why). */
+/* kb_record_h5.c: the file access properties of every open (why there), the creation
+ * properties of a run dataset, filtered (at rest) or not (recording), and HDF5's
+ * innermost error message into buf (256 bytes). */
 hid_t kb_rec_fapl(int hdf5_lock);
-/* The creation properties of a run dataset, filtered (at rest) or not (recording). */
 hid_t kb_rec_dcpl(int filtered);
-/* HDF5's innermost error message into buf (256 bytes). */
 const char *kb_rec_h5msg(char *buf);
-/* Reopen r->path for writing, refusing a file put in its place. */
+
+/* kb_record.c: reopen r->path for writing, refusing a file put in its place. */
 int kb_rec_reopen(kb_recorder *r);
-/* Between runs: compact the file when worth it (kb_record_compact.c says when). */
-int kb_rec_compact(kb_recorder *r);
+
+/* kb_record_compact.c: between runs, compact the file when worth it (when: there);
+ * r->file is then closed, for the caller to reopen. */
+void kb_rec_compact(kb_recorder *r);
 
 #endif

@@ -13,7 +13,7 @@ dist_man_MANS += man/kneebench-file.5
 src_libkneebench_a_SOURCES += src/kb_regress.c src/kb_regress.h
 src_libkneebench_a_SOURCES += src/kb_signal.c src/kb_signal.h
 src_libkneebench_a_SOURCES += src/kb_record.c src/kb_record.h src/kb_record_private.h \
-    src/kb_record_compact.c src/kb_record_recover.c src/kb_claim.c src/kb_claim.h
+    src/kb_record_compact.c src/kb_record_recover.c src/kb_record_h5.c src/kb_claim.c src/kb_claim.h
 src_libkneebench_a_SOURCES += src/kb_config.c src/kb_config.h
 src_libkneebench_a_SOURCES += src/kb_world.c src/kb_world.h src/kb_world_fx.h
 src_libkneebench_a_SOURCES += src/kb_profile.c src/kb_profile.h
