@@ -212,7 +212,7 @@ static size_t kb_put_display(kb_out *o, const char *s)
 typedef void (*kb_core)(kb_out *o, const char *src);
 
 /* Measure, then write: everything when it fits, else the cut with `keep` held back. */
-static size_t kb_run(kb_core core, size_t keep, char *dst, size_t len, const char *src)
+static size_t kb_esc_run(kb_core core, size_t keep, char *dst, size_t len, const char *src)
 {
     kb_out o = {0};
     if (!src)
@@ -255,10 +255,13 @@ static int kb_touch_xml(char prev, char c) { return prev == '-' && c == '-'; }
 static void kb_core_c_comment(kb_out *o, const char *src) { kb_core_padded(o, src, kb_touch_c, "*/"); }
 static void kb_core_xml_comment(kb_out *o, const char *src) { kb_core_padded(o, src, kb_touch_xml, "-"); }
 
-size_t kb_esc_c_comment(char *dst, size_t len, const char *src) { return kb_run(kb_core_c_comment, 1, dst, len, src); }
+size_t kb_esc_c_comment(char *dst, size_t len, const char *src)
+{
+    return kb_esc_run(kb_core_c_comment, 1, dst, len, src);
+}
 size_t kb_esc_xml_comment(char *dst, size_t len, const char *src)
 {
-    return kb_run(kb_core_xml_comment, 1, dst, len, src);
+    return kb_esc_run(kb_core_xml_comment, 1, dst, len, src);
 }
 
 static void kb_core_c_string(kb_out *o, const char *src)
@@ -277,7 +280,10 @@ static void kb_core_c_string(kb_out *o, const char *src)
     }
 }
 
-size_t kb_esc_c_string(char *dst, size_t len, const char *src) { return kb_run(kb_core_c_string, 0, dst, len, src); }
+size_t kb_esc_c_string(char *dst, size_t len, const char *src)
+{
+    return kb_esc_run(kb_core_c_string, 0, dst, len, src);
+}
 
 /* XML text (attr 0) or attribute value (attr 1). */
 static void kb_core_xml(kb_out *o, const char *src, int attr)
@@ -305,8 +311,11 @@ static void kb_core_xml(kb_out *o, const char *src, int attr)
 
 static void kb_core_xml_text(kb_out *o, const char *src) { kb_core_xml(o, src, 0); }
 static void kb_core_xml_attr(kb_out *o, const char *src) { kb_core_xml(o, src, 1); }
-size_t kb_esc_xml_text(char *dst, size_t len, const char *src) { return kb_run(kb_core_xml_text, 0, dst, len, src); }
-size_t kb_esc_xml_attr(char *dst, size_t len, const char *src) { return kb_run(kb_core_xml_attr, 0, dst, len, src); }
+size_t kb_esc_xml_text(char *dst, size_t len, const char *src) { return kb_esc_run(kb_core_xml_text, 0, dst, len, src); }
+size_t kb_esc_xml_attr(char *dst, size_t len, const char *src)
+{
+    return kb_esc_run(kb_core_xml_attr, 0, dst, len, src);
+}
 
 /* RFC 4180 with OWASP's formula rule: the ' goes inside the quotes, first, so even a
  * cut field starts with it. */
@@ -325,7 +334,7 @@ static void kb_core_csv(kb_out *o, const char *src)
         kb_put_tail(o, "\"", 1);
 }
 
-size_t kb_esc_csv(char *dst, size_t len, const char *src) { return kb_run(kb_core_csv, 1, dst, len, src); }
+size_t kb_esc_csv(char *dst, size_t len, const char *src) { return kb_esc_run(kb_core_csv, 1, dst, len, src); }
 
 static void kb_core_csv_comment(kb_out *o, const char *src)
 {
@@ -338,7 +347,7 @@ static void kb_core_csv_comment(kb_out *o, const char *src)
 
 size_t kb_esc_csv_comment(char *dst, size_t len, const char *src)
 {
-    return kb_run(kb_core_csv_comment, 0, dst, len, src);
+    return kb_esc_run(kb_core_csv_comment, 0, dst, len, src);
 }
 
 static void kb_core_term(kb_out *o, const char *src)
@@ -347,7 +356,7 @@ static void kb_core_term(kb_out *o, const char *src)
         p += kb_put_display(o, p);
 }
 
-size_t kb_esc_term(char *dst, size_t len, const char *src) { return kb_run(kb_core_term, 0, dst, len, src); }
+size_t kb_esc_term(char *dst, size_t len, const char *src) { return kb_esc_run(kb_core_term, 0, dst, len, src); }
 
 char *kb_esc_dup(kb_escaper esc, const char *src)
 {
