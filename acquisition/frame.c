@@ -397,10 +397,102 @@ static int parse_listen(const char *arg, char *addr, size_t alen, int *port)
     return 0;
 }
 
-int main(int argc, char **argv)
+/* The long options without a short name. */
+enum {
+    O_LISTEN = 256,
+    O_CLOCK,
+    O_WORLD,
+    O_CLEAN,
+    O_SEED,
+    O_READY,
+    O_MAXC,
+    O_LOG,
+    O_GEN,
+    O_PLAN,
+    O_COUNTS,
+    O_ENVA,
+    O_ENVV
+};
+
+/* What the command line asks for. */
+typedef struct frame_args {
+    const char *world_path, *gen_out, *plan_path, *counts_path;
+    double env_accel, env_speed; /* env_speed 0: the servo's velocity limit */
+    char addr[256];
+    int port, clock_mode, ready_fd, clean, have_seed, max_clients;
+    unsigned long seed;
+} frame_args;
+
+/* One numeric or named option into *a: -1 when taken, else the exit code. */
+static int parse_option(int c, frame_args *a)
 {
-    enum { O_LISTEN = 256, O_CLOCK, O_WORLD, O_CLEAN, O_SEED, O_READY, O_MAXC, O_LOG, O_GEN, O_PLAN,
-           O_COUNTS, O_ENVA, O_ENVV };
+    char *end;
+    switch (c) {
+    case O_LISTEN:
+        if (parse_listen(optarg, a->addr, sizeof a->addr, &a->port)) {
+            kb_err("--listen %s: expected ADDR:PORT, e.g. 127.0.0.1:1502", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case O_CLOCK:
+        if (!strcmp(optarg, "realtime"))
+            a->clock_mode = KB_CLOCK_REALTIME;
+        else if (!strcmp(optarg, "lockstep"))
+            a->clock_mode = KB_CLOCK_LOCKSTEP;
+        else {
+            kb_err("--clock %s: expected realtime or lockstep", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case O_SEED:
+        errno = 0;
+        a->seed = strtoul(optarg, &end, 10);
+        if (errno || *end || end == optarg || optarg[0] == '-') {
+            kb_err("--seed %s: expected a non-negative integer", optarg);
+            return KB_EXIT_USAGE;
+        }
+        a->have_seed = 1;
+        break;
+    case O_READY:
+        a->ready_fd = (int)strtol(optarg, &end, 10);
+        if (*end || end == optarg || a->ready_fd < 0) {
+            kb_err("--ready-fd %s: expected a file descriptor number", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case O_MAXC:
+        a->max_clients = (int)strtol(optarg, &end, 10);
+        if (*end || a->max_clients < 1 || a->max_clients > 64) {
+            kb_err("--max-clients %s: expected 1..64", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case O_LOG: {
+        int l = kb_log_parse_level(optarg);
+        if (l < 0) {
+            kb_err("--log-level %s: expected error, warn, info or debug", optarg);
+            return KB_EXIT_USAGE;
+        }
+        kb_log_set_level((enum kb_log_level)l);
+        break;
+    }
+    case O_ENVA:
+    case O_ENVV: {
+        double v = strtod(optarg, &end);
+        if (*end || !(v > 0) || !isfinite(v)) {
+            kb_err("--envelope-%s '%s': a positive number", c == O_ENVA ? "accel" : "speed", optarg);
+            return KB_EXIT_USAGE;
+        }
+        *(c == O_ENVA ? &a->env_accel : &a->env_speed) = v;
+        break;
+    }
+    }
+    return -1;
+}
+
+/* Options into *a: -1 to go on, else the exit code (help, version, usage error). */
+static int parse_args(int argc, char **argv, frame_args *a)
+{
     static const struct option opts[] = {
         {"listen", required_argument, 0, O_LISTEN}, {"clock", required_argument, 0, O_CLOCK},
         {"world", required_argument, 0, O_WORLD},   {"clean", no_argument, 0, O_CLEAN},
@@ -412,84 +504,33 @@ int main(int argc, char **argv)
         {"envelope-speed", required_argument, 0, O_ENVV},
         {"help", no_argument, 0, 'h'},              {"version", no_argument, 0, 'V'},
         {0, 0, 0, 0}};
-    const char *world_path = NULL, *gen_out = NULL, *plan_path = NULL, *counts_path = NULL;
-    double env_accel = 25.0, env_speed = 0.0; /* 0: the servo's velocity limit */
-    char addr[256] = "127.0.0.1";
-    int port = 1502, clock_mode = KB_CLOCK_REALTIME, ready_fd = -1, clean = 0, have_seed = 0;
-    int max_clients = MAX_CLIENTS_DEFAULT, c, rc;
-    unsigned long seed = 0;
-    char *end;
-
-    kb_log_init(PROG, KB_LOG_INFO);
+    int c, rc;
+    *a = (frame_args){.env_accel = 25.0,
+                      .addr = "127.0.0.1",
+                      .port = 1502,
+                      .clock_mode = KB_CLOCK_REALTIME,
+                      .ready_fd = -1,
+                      .max_clients = MAX_CLIENTS_DEFAULT};
     while ((c = getopt_long(argc, argv, "hV", opts, NULL)) != -1) {
         switch (c) {
-        case O_LISTEN:
-            if (parse_listen(optarg, addr, sizeof addr, &port)) {
-                kb_err("--listen %s: expected ADDR:PORT, e.g. 127.0.0.1:1502", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case O_CLOCK:
-            if (!strcmp(optarg, "realtime"))
-                clock_mode = KB_CLOCK_REALTIME;
-            else if (!strcmp(optarg, "lockstep"))
-                clock_mode = KB_CLOCK_LOCKSTEP;
-            else {
-                kb_err("--clock %s: expected realtime or lockstep", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case O_WORLD: world_path = optarg; break;
-        case O_CLEAN: clean = 1; break;
-        case O_SEED:
-            errno = 0;
-            seed = strtoul(optarg, &end, 10);
-            if (errno || *end || end == optarg || optarg[0] == '-') {
-                kb_err("--seed %s: expected a non-negative integer", optarg);
-                return KB_EXIT_USAGE;
-            }
-            have_seed = 1;
-            break;
-        case O_READY:
-            ready_fd = (int)strtol(optarg, &end, 10);
-            if (*end || end == optarg || ready_fd < 0) {
-                kb_err("--ready-fd %s: expected a file descriptor number", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case O_MAXC:
-            max_clients = (int)strtol(optarg, &end, 10);
-            if (*end || max_clients < 1 || max_clients > 64) {
-                kb_err("--max-clients %s: expected 1..64", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case O_LOG: {
-            int l = kb_log_parse_level(optarg);
-            if (l < 0) {
-                kb_err("--log-level %s: expected error, warn, info or debug", optarg);
-                return KB_EXIT_USAGE;
-            }
-            kb_log_set_level((enum kb_log_level)l);
-            break;
-        }
-        case O_GEN: gen_out = optarg; break;
-        case O_PLAN: plan_path = optarg; break;
-        case O_COUNTS: counts_path = optarg; break;
-        case O_ENVA:
-        case O_ENVV: {
-            char *end;
-            double v = strtod(optarg, &end);
-            if (*end || !(v > 0) || !isfinite(v)) {
-                kb_err("--envelope-%s '%s': a positive number", c == O_ENVA ? "accel" : "speed",
-                       optarg);
-                return KB_EXIT_USAGE;
-            }
-            *(c == O_ENVA ? &env_accel : &env_speed) = v;
-            break;
-        }
+        case O_WORLD: a->world_path = optarg; break;
+        case O_CLEAN: a->clean = 1; break;
+        case O_GEN: a->gen_out = optarg; break;
+        case O_PLAN: a->plan_path = optarg; break;
+        case O_COUNTS: a->counts_path = optarg; break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case 'V': kb_cli_version(PROG); return KB_EXIT_OK;
+        case O_LISTEN:
+        case O_CLOCK:
+        case O_SEED:
+        case O_READY:
+        case O_MAXC:
+        case O_LOG:
+        case O_ENVA:
+        case O_ENVV:
+            if ((rc = parse_option(c, a)) >= 0)
+                return rc;
+            break;
         default: usage(stderr); return KB_EXIT_USAGE;
         }
     }
@@ -498,62 +539,76 @@ int main(int argc, char **argv)
         usage(stderr);
         return KB_EXIT_USAGE;
     }
-    if (world_path && clean) {
+    if (a->world_path && a->clean) {
         kb_err("--world and --clean exclude each other");
         return KB_EXIT_USAGE;
     }
-    if (plan_path && !gen_out) {
+    if (a->plan_path && !a->gen_out) {
         kb_err("--plan only goes with --generate");
         return KB_EXIT_USAGE;
     }
+    return -1;
+}
 
-    kb_world_params wp;
-    rc = world_path ? kb_world_params_read(world_path, &wp)
-                    : clean ? kb_world_params_clean(&wp) : kb_world_params_default(&wp);
+/* The world the emulator plays (a file, the clean one or the default): -1 when read,
+ * else the exit code; a bad world file is bad data, not a usage error. */
+static int read_world(const frame_args *a, kb_world_params *wp)
+{
+    int rc = a->world_path ? kb_world_params_read(a->world_path, wp)
+             : a->clean    ? kb_world_params_clean(wp)
+                           : kb_world_params_default(wp);
     if (rc) {
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc) == KB_EXIT_USAGE ? KB_EXIT_DATA : kb_exit_code(rc);
     }
-    if (have_seed)
-        wp.seed = seed;
-    if (isfinite(kb_world_drift_floor_time(&wp)))
+    if (a->have_seed)
+        wp->seed = a->seed;
+    if (isfinite(kb_world_drift_floor_time(wp)))
         kb_info("world: viscosity_drift beta %g /s is linear for the first %.1f s of a run, then "
-                "holds the damping at %.0f %%", wp.fx.viscosity_drift.beta,
-                kb_world_drift_floor_time(&wp), 100.0 * KB_WORLD_VISC_FLOOR);
+                "holds the damping at %.0f %%",
+                wp->fx.viscosity_drift.beta, kb_world_drift_floor_time(wp), 100.0 * KB_WORLD_VISC_FLOOR);
+    return -1;
+}
 
-    if (gen_out) {
-        kb_plan *plan = NULL;
-        rc = plan_path ? kb_plan_read(plan_path, &plan) : kb_frame_builtin_plan(5, &plan);
-        if (rc) {
-            kb_err("%s", kb_strerror(rc));
-            return kb_exit_code(rc);
-        }
-        rc = kb_frame_generate(&wp, plan, gen_out);
-        size_t nruns = plan->nruns;
-        kb_plan_free(plan);
-        if (rc) {
-            kb_err("%s", kb_strerror(rc));
-            return kb_exit_code(rc);
-        }
-        kb_info("wrote %zu runs to %s", nruns, gen_out);
-        return KB_EXIT_OK;
-    }
-
-    server s;
-    memset(&s, 0, sizeof s);
-    s.clock_mode = clock_mode;
-    s.max_clients = max_clients;
-    s.obs.vmax = env_speed > 0 ? env_speed : wp.servo.velocity_max;
-    s.obs.amax = env_accel;
-    if ((rc = kb_emu_new(&wp, clock_mode, &s.emu))) {
+/* --generate: the plan's runs recorded offline into a campaign file. The exit code. */
+static int generate(const frame_args *a, const kb_world_params *wp)
+{
+    kb_plan *plan = NULL;
+    int rc = a->plan_path ? kb_plan_read(a->plan_path, &plan) : kb_frame_builtin_plan(5, &plan);
+    if (rc) {
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);
     }
-    s.t_last = now_s();
-    s.ctx = modbus_new_tcp(addr, port);
-    s.map = modbus_mapping_new(0, 0, KB_REG_MAP_SIZE, KB_REG_MAP_SIZE);
-    if (!s.ctx || !s.map) {
-        kb_err("cannot set up Modbus TCP on %s:%d: %s", addr, port, modbus_strerror(errno));
+    rc = kb_frame_generate(wp, plan, a->gen_out);
+    size_t nruns = plan->nruns;
+    kb_plan_free(plan);
+    if (rc) {
+        kb_err("%s", kb_strerror(rc));
+        return kb_exit_code(rc);
+    }
+    kb_info("wrote %zu runs to %s", nruns, a->gen_out);
+    return KB_EXIT_OK;
+}
+
+/* The emulator and its Modbus TCP server, listening (a->port becomes the port bound
+ * when 0 was asked): -1 when set up, else the exit code. */
+static int open_server(frame_args *a, const kb_world_params *wp, server *s)
+{
+    int rc;
+    memset(s, 0, sizeof *s);
+    s->clock_mode = a->clock_mode;
+    s->max_clients = a->max_clients;
+    s->obs.vmax = a->env_speed > 0 ? a->env_speed : wp->servo.velocity_max;
+    s->obs.amax = a->env_accel;
+    if ((rc = kb_emu_new(wp, a->clock_mode, &s->emu))) {
+        kb_err("%s", kb_strerror(rc));
+        return kb_exit_code(rc);
+    }
+    s->t_last = now_s();
+    s->ctx = modbus_new_tcp(a->addr, a->port);
+    s->map = modbus_mapping_new(0, 0, KB_REG_MAP_SIZE, KB_REG_MAP_SIZE);
+    if (!s->ctx || !s->map) {
+        kb_err("cannot set up Modbus TCP on %s:%d: %s", a->addr, a->port, modbus_strerror(errno));
         return KB_EXIT_FAIL;
     }
     /* libmodbus 3.1.6's modbus_reply sleeps the response timeout (0.5 s by default)
@@ -563,18 +618,22 @@ int main(int argc, char **argv)
      * unanswered for 0.5 s and cost it 541 slots of a run. A server never waits for an
      * answer, so the shortest timeout libmodbus accepts; the MBAP length already says
      * where a TCP frame ends. */
-    modbus_set_response_timeout(s.ctx, 0, 1);
-    s.listen_fd = modbus_tcp_listen(s.ctx, max_clients);
-    if (s.listen_fd < 0) {
-        kb_err("cannot listen on %s:%d: %s", addr, port, modbus_strerror(errno));
+    modbus_set_response_timeout(s->ctx, 0, 1);
+    s->listen_fd = modbus_tcp_listen(s->ctx, a->max_clients);
+    if (s->listen_fd < 0) {
+        kb_err("cannot listen on %s:%d: %s", a->addr, a->port, modbus_strerror(errno));
         return KB_EXIT_FAIL;
     }
     struct sockaddr_in sa;
     socklen_t salen = sizeof sa;
-    if (getsockname(s.listen_fd, (struct sockaddr *)&sa, &salen) == 0)
-        port = ntohs(sa.sin_port);
-    sync_map(&s);
+    if (getsockname(s->listen_fd, (struct sockaddr *)&sa, &salen) == 0)
+        a->port = ntohs(sa.sin_port);
+    sync_map(s);
+    return -1;
+}
 
+static void catch_signals(void)
+{
     struct sigaction act;
     memset(&act, 0, sizeof act);
     act.sa_handler = on_signal; /* no SA_RESTART: pselect returns EINTR */
@@ -582,30 +641,57 @@ int main(int argc, char **argv)
     sigaction(SIGTERM, &act, NULL);
     sigaction(SIGINT, &act, NULL);
     signal(SIGPIPE, SIG_IGN); /* a client vanishing mid-reply is an error return, not death */
+}
 
-    kb_info("listening on %s:%d, %s clock, seed %lu", addr, port,
-            clock_mode == KB_CLOCK_LOCKSTEP ? "lockstep" : "realtime", wp.seed);
-    if (ready_fd >= 0) {
+/* "ready PORT" to --ready-fd, or to stdout: the starter's readiness signal. */
+static void announce_ready(const frame_args *a, const kb_world_params *wp)
+{
+    kb_info("listening on %s:%d, %s clock, seed %lu", a->addr, a->port,
+            a->clock_mode == KB_CLOCK_LOCKSTEP ? "lockstep" : "realtime", wp->seed);
+    if (a->ready_fd >= 0) {
         char line[32];
-        int l = snprintf(line, sizeof line, "ready %d\n", port);
-        if (write(ready_fd, line, (size_t)l) != l)
-            kb_warn("--ready-fd %d: %s", ready_fd, strerror(errno));
-        close(ready_fd);
+        int l = snprintf(line, sizeof line, "ready %d\n", a->port);
+        if (write(a->ready_fd, line, (size_t)l) != l)
+            kb_warn("--ready-fd %d: %s", a->ready_fd, strerror(errno));
+        close(a->ready_fd);
     } else {
-        printf("ready %d\n", port);
+        printf("ready %d\n", a->port);
         fflush(stdout);
     }
+}
 
+static void close_server(server *s)
+{
+    for (int i = 0; i < s->nclients; i++)
+        close(s->clients[i]);
+    close(s->listen_fd);
+    modbus_mapping_free(s->map);
+    modbus_free(s->ctx);
+    kb_emu_free(s->emu);
+}
+
+/* Each step returns -1 to go on, else the exit code (what failed is logged). */
+int main(int argc, char **argv)
+{
+    frame_args a;
+    kb_world_params wp;
+    server s;
+    int rc;
+
+    kb_log_init(PROG, KB_LOG_INFO);
+    if ((rc = parse_args(argc, argv, &a)) >= 0 || (rc = read_world(&a, &wp)) >= 0)
+        return rc;
+    if (a.gen_out)
+        return generate(&a, &wp);
+    if ((rc = open_server(&a, &wp, &s)) >= 0)
+        return rc;
+    catch_signals();
+    announce_ready(&a, &wp);
     rc = serve(&s);
-    if (counts_path && write_counts(&s, counts_path) < 0) {
-        kb_err("--counts %s: %s", counts_path, strerror(errno));
+    if (a.counts_path && write_counts(&s, a.counts_path) < 0) {
+        kb_err("--counts %s: %s", a.counts_path, strerror(errno));
         rc = KB_EXIT_FAIL;
     }
-    for (int i = 0; i < s.nclients; i++)
-        close(s.clients[i]);
-    close(s.listen_fd);
-    modbus_mapping_free(s.map);
-    modbus_free(s.ctx);
-    kb_emu_free(s.emu);
+    close_server(&s);
     return rc;
 }
