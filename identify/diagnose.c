@@ -145,7 +145,8 @@ static void print_effect_line(const kb_diag_effect *e)
     printf("\n");
 }
 
-static int print_text(const char *path, const kb_diag_report *r, const kb_diag_options *o)
+/* The heading: file, base model, what was fitted and held out, the velocity estimate. */
+static void print_heading(const char *path, const kb_diag_report *r, const kb_diag_options *o)
 {
     size_t nfit = 0, nho = 0;
     for (size_t i = 0; i < r->nruns; i++) {
@@ -163,10 +164,12 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
     if (rest > 0)
         printf("records at rest at their start or end: %.1f s left out of fit and evaluation\n", rest);
     printf("\n");
+}
 
-    printf("1. What the %s model gets wrong\n", kb_model_name(r->model));
-    print_where(r, &r->before, "before");
-
+/* Section 2: the causes named, the confounded, the folds, the last round's evidence and
+ * what physics refused. */
+static void print_causes(const kb_diag_report *r, const kb_diag_options *o)
+{
     printf("\n2. Causes (greedy on held-out data: block bootstrap over %s, level %.3g / candidates,\n"
            "   gain >= %.0f %% of the held-out MSE and >= %.0e of the force variance, stable under a\n"
            "   second velocity estimate; confounded when R2 on the base > %.3f)\n",
@@ -246,7 +249,11 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
                 printf(" %s", kb_diag_test_name((kb_diag_test)t));
         printf("%s%s\n", e->detail[0] ? "; " : "", e->detail);
     }
+}
 
+/* Section 3: the extended model, its base coefficients before and after, and what remains. */
+static void print_extended(const kb_diag_report *r)
+{
     printf("\n3. The extended model: %s", kb_model_name(r->model));
     if (r->ncauses == 0)
         printf(" (unchanged)\n");
@@ -276,6 +283,11 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
                    "  data fully; a cause named above may stand in for missing structure, not for physics\n",
                    r->ncauses ? "extended " : "", kb_model_name(r->model));
     }
+}
+
+/* Section 4: before and after per run. */
+static void print_runs(const kb_diag_report *r)
+{
     printf("\n4. Before -> after, per run (ME N, RMSE N, R2 %%)\n");
     printf("  %-24s %-9s %8s %8s %8s   %8s %8s %8s\n", "run", "role", "ME", "RMSE", "R2", "ME", "RMSE", "R2");
     for (size_t i = 0; i < r->nruns; i++) {
@@ -290,6 +302,17 @@ static int print_text(const char *path, const kb_diag_report *r, const kb_diag_o
     printf("  %-24s %-9s %8.1f %8.2f %8.2f   %8.1f %8.2f %8.2f\n", "all held-out", "", r->before.heldout.me,
            r->before.heldout.rmse, r->before.heldout.r2_pct, r->after.heldout.me, r->after.heldout.rmse,
            r->after.heldout.r2_pct);
+}
+
+static int print_text(const char *path, const kb_diag_report *r, const kb_diag_options *o)
+{
+    print_heading(path, r, o);
+    printf("1. What the %s model gets wrong\n", kb_model_name(r->model));
+    print_where(r, &r->before, "before");
+
+    print_causes(r, o);
+    print_extended(r);
+    print_runs(r);
     return 0;
 }
 
@@ -537,10 +560,137 @@ static int save_provenance(kb_file *f, const char *name, kb_run *const *runs, si
     return rc ? rc : kb_prov_write(f, path, &p);
 }
 
-int main(int argc, char **argv)
+/* The long options without a short name. */
+enum {
+    O_VALIDATE = 256,
+    O_CYCLES,
+    O_EFFECTS,
+    O_SWITCHES,
+    O_SWITCH,
+    O_ALPHA,
+    O_MINGAIN,
+    O_NOSTAB,
+    O_SGO,
+    O_SGH,
+    O_JSON,
+    O_PLOT,
+    O_SAVE,
+    O_VERSION,
+    O_FOLDS
+};
+
+/* What the command line asks for: the engine's options and what to do with the report. */
+typedef struct diag_args {
+    kb_diag_options o;
+    int json, save, quiet;
+    const char *plotdir, *savename, *path;
+} diag_args;
+
+/* One option of the diagnosis into *a: -1 when taken, else the exit code. */
+static int parse_option(int opt, diag_args *a)
 {
-    enum { O_VALIDATE = 256, O_CYCLES, O_EFFECTS, O_SWITCHES, O_SWITCH, O_ALPHA, O_MINGAIN, O_NOSTAB, O_SGO, O_SGH,
-           O_JSON, O_PLOT, O_SAVE, O_VERSION, O_FOLDS };
+    char *end;
+    int rc;
+    switch (opt) {
+    case 'm':
+        if (kb_model_parse(optarg, &a->o.model)) {
+            kb_err("--model: '%s' is not 4phase, 2phase or linear", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case O_VALIDATE: a->o.validate_run = optarg; break;
+    case O_FOLDS:
+        if (!strcmp(optarg, "off"))
+            a->o.folds = -1;
+        else {
+            long k = strtol(optarg, &end, 10);
+            if (*end || k < 2 || k > 1000) {
+                kb_err("--folds: '%s' is not a number of folds (2 or more) or off", optarg);
+                return KB_EXIT_USAGE;
+            }
+            a->o.folds = (int)k;
+        }
+        break;
+    case O_CYCLES:
+        if (!strcmp(optarg, "all"))
+            a->o.all_cycles = 1;
+        else if (!strcmp(optarg, "one") || !strcmp(optarg, "2"))
+            a->o.all_cycles = 0;
+        else {
+            kb_err("--cycles: '%s' is not all or one", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case O_EFFECTS: {
+        char buf[512], *tok, *save_ptr = NULL;
+        unsigned mask = 0;
+        snprintf(buf, sizeof buf, "%s", optarg);
+        for (tok = strtok_r(buf, ",", &save_ptr); tok; tok = strtok_r(NULL, ",", &save_ptr)) {
+            kb_effect e;
+            if (kb_effect_parse(tok, &e)) {
+                kb_err("--effects: '%s' is not an effect (see kneebench-diagnose(1))", tok);
+                return KB_EXIT_USAGE;
+            }
+            mask |= 1u << e;
+        }
+        a->o.effects = mask;
+        break;
+    }
+    case O_SWITCHES:
+        a->o.effects |= (1u << KB_EFFECT_SWITCH_XHY) | (1u << KB_EFFECT_SWITCH_X0) | (1u << KB_EFFECT_SWITCH_V0) |
+                        (1u << KB_EFFECT_LATCH_RESET);
+        break;
+    case O_SWITCH:
+        if (kb_switch_preset(optarg, &a->o.sw)) {
+            kb_err("--switch: %s", kb_strerror(KB_EINVAL));
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case O_ALPHA:
+        a->o.alpha = strtod(optarg, &end);
+        if (*end || !(a->o.alpha > 0 && a->o.alpha < 1)) {
+            kb_err("--alpha: '%s' is not a level in (0, 1)", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case O_MINGAIN:
+        a->o.min_gain = strtod(optarg, &end);
+        if (*end || !(a->o.min_gain >= 0 && a->o.min_gain < 1)) {
+            kb_err("--min-gain: '%s' is not a fraction in [0, 1)", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case O_NOSTAB: a->o.check_stability = 0; break;
+    case O_SGO:
+    case O_SGH: {
+        long v = strtol(optarg, &end, 10);
+        if (*end || v < 1 || v > 1000) {
+            kb_err("--%s: '%s' is not a positive integer", opt == O_SGO ? "sg-order" : "sg-half-window", optarg);
+            return KB_EXIT_USAGE;
+        }
+        if (opt == O_SGO)
+            a->o.sg_order = (int)v;
+        else
+            a->o.sg_half_window = (int)v;
+        break;
+    }
+    case O_JSON: a->json = 1; break;
+    case O_PLOT: a->plotdir = optarg; break;
+    case O_SAVE: /* /diagnoses/NAME: a name, which export and info take back */
+        if (optarg && (rc = kb_name_check(KB_NAME_GROUP, optarg))) {
+            kb_err("--save: %s", kb_strerror(rc));
+            return KB_EXIT_DATA;
+        }
+        a->save = 1;
+        a->savename = optarg;
+        break;
+    }
+    return -1;
+}
+
+/* Options into *a: -1 to go on, else the exit code (help, version, usage error). */
+static int parse_args(int argc, char **argv, diag_args *a)
+{
     static const struct option lo[] = {
         {"model", required_argument, 0, 'm'},       {"validate", required_argument, 0, O_VALIDATE},
         {"cycles", required_argument, 0, O_CYCLES}, {"effects", required_argument, 0, O_EFFECTS},
@@ -552,182 +702,137 @@ int main(int argc, char **argv)
         {"quiet", no_argument, 0, 'q'},             {"help", no_argument, 0, 'h'},
         {"version", no_argument, 0, O_VERSION},     {"folds", required_argument, 0, O_FOLDS},
         {0, 0, 0, 0}};
-    kb_diag_options o;
-    int opt, json = 0, save = 0, quiet = 0, rc;
-    const char *plotdir = NULL, *savename = NULL;
-    char *end;
-
-    kb_diag_options_default(&o);
-    kb_log_init(argv[0], KB_LOG_INFO);
+    int opt, rc;
+    memset(a, 0, sizeof *a);
+    kb_diag_options_default(&a->o);
     while ((opt = getopt_long(argc, argv, "m:qh", lo, NULL)) != -1) {
         switch (opt) {
-        case 'm':
-            if (kb_model_parse(optarg, &o.model)) {
-                kb_err("--model: '%s' is not 4phase, 2phase or linear", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case O_VALIDATE: o.validate_run = optarg; break;
-        case O_FOLDS:
-            if (!strcmp(optarg, "off"))
-                o.folds = -1;
-            else {
-                long k = strtol(optarg, &end, 10);
-                if (*end || k < 2 || k > 1000) {
-                    kb_err("--folds: '%s' is not a number of folds (2 or more) or off", optarg);
-                    return KB_EXIT_USAGE;
-                }
-                o.folds = (int)k;
-            }
-            break;
-        case O_CYCLES:
-            if (!strcmp(optarg, "all")) o.all_cycles = 1;
-            else if (!strcmp(optarg, "one") || !strcmp(optarg, "2")) o.all_cycles = 0;
-            else {
-                kb_err("--cycles: '%s' is not all or one", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case O_EFFECTS: {
-            char buf[512], *tok, *save_ptr = NULL;
-            unsigned mask = 0;
-            snprintf(buf, sizeof buf, "%s", optarg);
-            for (tok = strtok_r(buf, ",", &save_ptr); tok; tok = strtok_r(NULL, ",", &save_ptr)) {
-                kb_effect e;
-                if (kb_effect_parse(tok, &e)) {
-                    kb_err("--effects: '%s' is not an effect (see kneebench-diagnose(1))", tok);
-                    return KB_EXIT_USAGE;
-                }
-                mask |= 1u << e;
-            }
-            o.effects = mask;
-            break;
-        }
-        case O_SWITCHES: o.effects |= (1u << KB_EFFECT_SWITCH_XHY) | (1u << KB_EFFECT_SWITCH_X0) |
-                                      (1u << KB_EFFECT_SWITCH_V0) | (1u << KB_EFFECT_LATCH_RESET);
-            break;
-        case O_SWITCH:
-            if (kb_switch_preset(optarg, &o.sw)) {
-                kb_err("--switch: %s", kb_strerror(KB_EINVAL));
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case O_ALPHA:
-            o.alpha = strtod(optarg, &end);
-            if (*end || !(o.alpha > 0 && o.alpha < 1)) {
-                kb_err("--alpha: '%s' is not a level in (0, 1)", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case O_MINGAIN:
-            o.min_gain = strtod(optarg, &end);
-            if (*end || !(o.min_gain >= 0 && o.min_gain < 1)) {
-                kb_err("--min-gain: '%s' is not a fraction in [0, 1)", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case O_NOSTAB: o.check_stability = 0; break;
-        case O_SGO:
-        case O_SGH: {
-            long v = strtol(optarg, &end, 10);
-            if (*end || v < 1 || v > 1000) {
-                kb_err("--%s: '%s' is not a positive integer", opt == O_SGO ? "sg-order" : "sg-half-window", optarg);
-                return KB_EXIT_USAGE;
-            }
-            if (opt == O_SGO) o.sg_order = (int)v;
-            else o.sg_half_window = (int)v;
-            break;
-        }
-        case O_JSON: json = 1; break;
-        case O_PLOT: plotdir = optarg; break;
-        case O_SAVE: /* /diagnoses/NAME: a name, which export and info take back */
-            if (optarg && (rc = kb_name_check(KB_NAME_GROUP, optarg))) {
-                kb_err("--save: %s", kb_strerror(rc));
-                return KB_EXIT_DATA;
-            }
-            save = 1;
-            savename = optarg;
-            break;
-        case 'q': quiet = 1; break;
+        case 'q': a->quiet = 1; break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case O_VERSION: kb_cli_version(argv[0]); return KB_EXIT_OK;
-        default: usage(stderr); return KB_EXIT_USAGE;
+        case '?': usage(stderr); return KB_EXIT_USAGE;
+        default:
+            if ((rc = parse_option(opt, a)) >= 0)
+                return rc;
         }
     }
     if (optind != argc - 1) {
         usage(stderr);
         return KB_EXIT_USAGE;
     }
-    const char *path = argv[optind];
-    if (quiet)
+    a->path = argv[optind];
+    if (a->quiet)
         kb_log_set_level(KB_LOG_ERROR);
     else
-        o.progress = on_progress;
+        a->o.progress = on_progress;
+    return -1;
+}
 
-    kb_file *f = NULL;
-    if ((rc = kb_file_open(path, save, &f))) {
+/* The campaign file, open (for writing with --save) and checked for run lengths before
+ * any run is read: KB_OK or the error, logged. */
+static int open_campaign(const diag_args *a, kb_file **f)
+{
+    int rc;
+    if ((rc = kb_file_open(a->path, a->save, f))) {
         kb_err("%s", kb_strerror(rc));
-        return kb_exit_code(rc);
+        return rc;
     }
     /* Too short a run is refused (or, unfinished, left out) from the file's metadata,
      * before any run is read; kb_diagnose needs KB_DIAG_MIN_SAMPLES of each run it uses. */
-    if ((rc = kb_file_require_samples(f, KB_DIAG_MIN_SAMPLES, "diagnose (the velocity estimate and its edges)"))) {
-        kb_err("%s: %s", path, kb_strerror(rc));
-        kb_file_close(f);
-        return kb_exit_code(rc);
+    if ((rc = kb_file_require_samples(*f, KB_DIAG_MIN_SAMPLES, "diagnose (the velocity estimate and its edges)"))) {
+        kb_err("%s: %s", a->path, kb_strerror(rc));
+        kb_file_close(*f);
+        *f = NULL;
+        return rc;
     }
-    if (kb_file_live(f))
-        kb_warn("%s", kb_file_live(f));
-    for (size_t i = 0; i < kb_file_nnotes(f); i++)
-        kb_warn("%s", kb_file_note(f, i));
-    size_t nruns = kb_file_nruns(f);
-    kb_run **runs = calloc(nruns ? nruns : 1, sizeof *runs);
-    if (!runs) {
-        kb_file_close(f);
+    if (kb_file_live(*f))
+        kb_warn("%s", kb_file_live(*f));
+    for (size_t i = 0; i < kb_file_nnotes(*f); i++)
+        kb_warn("%s", kb_file_note(*f, i));
+    return KB_OK;
+}
+
+/* Every run of the file into *runs (*nruns of them, NULL entries past a failure, for
+ * the caller to free), and the specimen's metadata into the options. KB_OK or the
+ * error, logged. */
+static int read_runs(diag_args *a, kb_file *f, kb_run ***runs, size_t *nruns)
+{
+    int rc;
+    *nruns = kb_file_nruns(f);
+    if (!(*runs = calloc(*nruns ? *nruns : 1, sizeof **runs))) {
         kb_err("out of memory");
-        return KB_EXIT_FAIL;
+        return KB_ENOMEM;
     }
-    for (size_t i = 0; i < nruns; i++)
-        if ((rc = kb_file_read_run(f, kb_file_run_name(f, i), &runs[i]))) {
+    for (size_t i = 0; i < *nruns; i++)
+        if ((rc = kb_file_read_run(f, kb_file_run_name(f, i), &(*runs)[i]))) {
             kb_err("%s", kb_strerror(rc));
-            goto out;
+            return rc;
         }
-    if (nruns == 0) {
-        rc = KB_ENOENT; /* bad input data, like a file without /runs */
-        kb_err("%s: no runs with samples (%zu left out)", path, kb_file_nnotes(f));
-        goto out;
+    if (*nruns == 0) {
+        kb_err("%s: no runs with samples (%zu left out)", a->path, kb_file_nnotes(f));
+        return KB_ENOENT; /* bad input data, like a file without /runs */
     }
-    kb_info("%s: %zu runs", path, nruns);
-    if ((rc = specimen(f, &o))) {
-        kb_err("%s: specimen metadata: %s", path, kb_strerror(rc));
-        goto out;
+    kb_info("%s: %zu runs", a->path, *nruns);
+    if ((rc = specimen(f, &a->o))) {
+        kb_err("%s: specimen metadata: %s", a->path, kb_strerror(rc));
+        return rc;
     }
-    if (!save) { /* the runs are read: the file's caches are memory diagnose can use */
-        kb_file_close(f);
-        f = NULL;
-    }
-    H5garbage_collect(); /* HDF5's free lists hold several MB we no longer need */
-    kb_diag_report *rep = NULL;
-    if ((rc = kb_diagnose(runs, nruns, &o, &rep))) {
-        kb_err("%s", kb_strerror(rc));
-        goto out;
-    }
-    if (json)
-        print_json(path, rep, &o);
+    return KB_OK;
+}
+
+/* The report on stdout (text or JSON), its figures, and with --save the diagnosis and
+ * its provenance under /diagnoses/NAME. KB_OK or the error, logged. */
+static int report(const diag_args *a, kb_file *f, kb_run **runs, size_t nruns, const kb_diag_report *rep, int argc,
+                  char **argv)
+{
+    int rc = KB_OK;
+    if (a->json)
+        print_json(a->path, rep, &a->o);
     else
-        print_text(path, rep, &o);
+        print_text(a->path, rep, &a->o);
     fflush(stdout);
-    if (plotdir && (rc = plot_runs(plotdir, rep)) == KB_OK)
-        kb_info("figures in %s", plotdir);
-    if (!rc && save) {
-        const char *name = savename ? savename : kb_model_name(o.model);
-        if ((rc = kb_diag_save(f, name, rep)) || (rc = save_provenance(f, name, runs, nruns, &o, rep, argc, argv)))
+    if (a->plotdir && (rc = plot_runs(a->plotdir, rep)) == KB_OK)
+        kb_info("figures in %s", a->plotdir);
+    if (!rc && a->save) {
+        const char *name = a->savename ? a->savename : kb_model_name(a->o.model);
+        if ((rc = kb_diag_save(f, name, rep)) || (rc = save_provenance(f, name, runs, nruns, &a->o, rep, argc, argv)))
             kb_err("--save: %s", kb_strerror(rc));
         else
             kb_info("saved under /diagnoses/%s", name);
     }
-    kb_diag_report_free(rep);
-out:
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    diag_args a;
+    kb_file *f = NULL;
+    kb_run **runs = NULL;
+    kb_diag_report *rep = NULL;
+    size_t nruns = 0;
+    int rc;
+
+    kb_log_init(argv[0], KB_LOG_INFO);
+    if ((rc = parse_args(argc, argv, &a)) >= 0)
+        return rc;
+    if ((rc = open_campaign(&a, &f)))
+        return kb_exit_code(rc);
+    if ((rc = read_runs(&a, f, &runs, &nruns)) == KB_ENOMEM && !runs) {
+        kb_file_close(f);
+        return KB_EXIT_FAIL;
+    }
+    if (!rc) {
+        if (!a.save) { /* the runs are read: the file's caches are memory diagnose can use */
+            kb_file_close(f);
+            f = NULL;
+        }
+        H5garbage_collect(); /* HDF5's free lists hold several MB we no longer need */
+        if ((rc = kb_diagnose(runs, nruns, &a.o, &rep)))
+            kb_err("%s", kb_strerror(rc));
+        else
+            rc = report(&a, f, runs, nruns, rep, argc, argv);
+        kb_diag_report_free(rep);
+    }
     for (size_t i = 0; i < nruns; i++)
         kb_run_free(runs[i]);
     free(runs);
