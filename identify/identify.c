@@ -105,26 +105,14 @@ static const kb_ident_eval *find_eval(const kb_identify *id, const kb_ident_sett
     return NULL;
 }
 
-static void print_text(const kb_file *f, const kb_identify *id, int compare)
+/* Thesis Tables 1-2: per model, dial setting and phase the coefficients with their
+ * standard errors (under each, with compare, the thesis's). */
+static void print_coef_tables(const kb_identify *id, int compare)
 {
-    const kb_identify_opts *o = kb_identify_options(id);
-    size_t ns = kb_identify_nsettings(id), nc = kb_identify_ncadences(id);
+    size_t ns = kb_identify_nsettings(id);
     static const char *const rowname[3] = {"f (N)", "k (N/m)", "c (N*s/m)"};
     static const int roworder[3] = {KB_COEF_F, KB_COEF_K, KB_COEF_C};
     char b1[32], b2[32], lab[32];
-
-    int knee = 0;
-    for (int k = 0; k < kb_identify_nmodels(id); k++)
-        knee |= kb_identify_model(id, k) != KB_MODEL_LINEAR;
-    printf("Fit: %s cadence, %s; velocity: Savitzky-Golay degree %d over %d samples.\n", o->fit_cadence,
-           o->cycles_all ? "all gait cycles" : "one gait cycle", o->sg.order, 2 * o->sg.half_window + 1);
-    if (knee)
-        printf("Switch constants %s: v0 %g m/s, x0 %g m, x_hy %g m, k_set %g /s, k_reset %g /s.\n", o->sw_preset,
-               o->sw.v0, o->sw.x0, o->sw.x_hy, o->sw.k_set, o->sw.k_reset);
-    if (!o->cycles_all)
-        printf("Gait cycle %d of each run (heel strike to heel strike); runs that are not gait cycles "
-               "are used whole.\n",
-               o->fit_cycle);
 
     for (int k = 0; k < kb_identify_nmodels(id); k++) {
         kb_model_kind kind = kb_identify_model(id, k);
@@ -165,6 +153,14 @@ static void print_text(const kb_file *f, const kb_identify *id, int compare)
                 printf("%-16s %-11s RANK DEFICIENT: %s\n", "", "", fit->note);
         }
     }
+}
+
+/* Thesis Tables 3-4: per model and dial setting the accuracy on each cadence (under
+ * each, with compare, the thesis's). */
+static void print_accuracy_tables(const kb_identify *id, int compare)
+{
+    size_t ns = kb_identify_nsettings(id), nc = kb_identify_ncadences(id);
+    char lab[32];
 
     for (int k = 0; k < kb_identify_nmodels(id); k++) {
         kb_model_kind kind = kb_identify_model(id, k);
@@ -215,6 +211,27 @@ static void print_text(const kb_file *f, const kb_identify *id, int compare)
             }
         }
     }
+}
+
+static void print_text(const kb_file *f, const kb_identify *id, int compare)
+{
+    const kb_identify_opts *o = kb_identify_options(id);
+
+    int knee = 0;
+    for (int k = 0; k < kb_identify_nmodels(id); k++)
+        knee |= kb_identify_model(id, k) != KB_MODEL_LINEAR;
+    printf("Fit: %s cadence, %s; velocity: Savitzky-Golay degree %d over %d samples.\n", o->fit_cadence,
+           o->cycles_all ? "all gait cycles" : "one gait cycle", o->sg.order, 2 * o->sg.half_window + 1);
+    if (knee)
+        printf("Switch constants %s: v0 %g m/s, x0 %g m, x_hy %g m, k_set %g /s, k_reset %g /s.\n", o->sw_preset,
+               o->sw.v0, o->sw.x0, o->sw.x_hy, o->sw.k_set, o->sw.k_reset);
+    if (!o->cycles_all)
+        printf("Gait cycle %d of each run (heel strike to heel strike); runs that are not gait cycles "
+               "are used whole.\n",
+               o->fit_cycle);
+
+    print_coef_tables(id, compare);
+    print_accuracy_tables(id, compare);
     for (size_t i = 0; i < kb_file_nnotes(f); i++)
         printf("\nNote: %s", kb_tty(kb_file_note(f, i)));
     for (size_t i = 0; i < kb_identify_nnotes(id); i++)
@@ -459,120 +476,161 @@ static int save_provenance(kb_file *f, const kb_identify *id, const char *prefix
     return rc;
 }
 
-int main(int argc, char **argv)
-{
-    static const struct option lo[] = {
-        {"model", required_argument, 0, 'm'},      {"fit-cadence", required_argument, 0, 'C'},
-        {"cycles", required_argument, 0, 'c'},     {"fit-cycle", required_argument, 0, 'n'},
-        {"switch", required_argument, 0, 's'},     {"v0", required_argument, 0, 1},
-        {"x0", required_argument, 0, 2},           {"x-hy", required_argument, 0, 3},
-        {"k-set", required_argument, 0, 4},        {"k-reset", required_argument, 0, 5},
-        {"sg-order", required_argument, 0, 6},     {"sg-half-window", required_argument, 0, 7},
-        {"format", required_argument, 0, 'f'},     {"compare-thesis", no_argument, 0, 8},
-        {"save", no_argument, 0, 9},               {"save-prefix", required_argument, 0, 10},
-        {"plot", required_argument, 0, 'p'},       {"quiet", no_argument, 0, 'q'},
-        {"help", no_argument, 0, 'h'},             {"version", no_argument, 0, 'V'},
-        {0, 0, 0, 0}};
-    kb_identify_opts o = kb_identify_default();
-    kb_model_kind models[KB_IDENT_MAX_MODELS] = {KB_MODEL_2PHASE, KB_MODEL_4PHASE};
-    int nmodels = 2, fmt = FMT_TEXT, compare = 0, save = 0, opt, rc, custom = 0;
-    const char *prefix = NULL, *plotdir = NULL;
-    double d;
+static const struct option lo[] = {{"model", required_argument, 0, 'm'},
+                                   {"fit-cadence", required_argument, 0, 'C'},
+                                   {"cycles", required_argument, 0, 'c'},
+                                   {"fit-cycle", required_argument, 0, 'n'},
+                                   {"switch", required_argument, 0, 's'},
+                                   {"v0", required_argument, 0, 1},
+                                   {"x0", required_argument, 0, 2},
+                                   {"x-hy", required_argument, 0, 3},
+                                   {"k-set", required_argument, 0, 4},
+                                   {"k-reset", required_argument, 0, 5},
+                                   {"sg-order", required_argument, 0, 6},
+                                   {"sg-half-window", required_argument, 0, 7},
+                                   {"format", required_argument, 0, 'f'},
+                                   {"compare-thesis", no_argument, 0, 8},
+                                   {"save", no_argument, 0, 9},
+                                   {"save-prefix", required_argument, 0, 10},
+                                   {"plot", required_argument, 0, 'p'},
+                                   {"quiet", no_argument, 0, 'q'},
+                                   {"help", no_argument, 0, 'h'},
+                                   {"version", no_argument, 0, 'V'},
+                                   {0, 0, 0, 0}};
 
-    kb_log_init(argv[0], KB_LOG_INFO);
+/* What the command line asks for. */
+typedef struct ident_args {
+    kb_identify_opts o;
+    kb_model_kind models[KB_IDENT_MAX_MODELS];
+    int nmodels, fmt, compare, save, custom;
+    const char *prefix, *plotdir, *path;
+} ident_args;
+
+/* One option of the identification into *a: -1 when taken, else the exit code. */
+static int parse_option(int opt, ident_args *a)
+{
+    double d;
+    int rc;
+    switch (opt) {
+    case 'm':
+        if (!strcmp(optarg, "both")) {
+            a->models[0] = KB_MODEL_2PHASE, a->models[1] = KB_MODEL_4PHASE, a->nmodels = 2;
+        } else if (kb_model_parse(optarg, &a->models[0]) == KB_OK) {
+            a->nmodels = 1;
+        } else {
+            kb_err("--model: '%s' is not both, 2phase, 4phase or linear", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case 'C': /* saved with the models and matched against the runs' cadences */
+        if ((rc = kb_name_check(KB_NAME_CADENCE, optarg))) {
+            kb_err("--fit-cadence: %s", kb_strerror(rc));
+            return KB_EXIT_DATA;
+        }
+        snprintf(a->o.fit_cadence, sizeof a->o.fit_cadence, "%s", optarg);
+        break;
+    case 'c':
+        if (!strcmp(optarg, "one"))
+            a->o.cycles_all = 0;
+        else if (!strcmp(optarg, "all"))
+            a->o.cycles_all = 1;
+        else {
+            kb_err("--cycles: '%s' is not one or all", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case 'n':
+        if (parse_int(optarg, &a->o.fit_cycle) || a->o.fit_cycle < 0) {
+            kb_err("--fit-cycle: '%s' is not a cycle index (0, 1, ...)", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case 's':
+        if (kb_switch_preset(optarg, &a->o.sw) != KB_OK) {
+            kb_err("--switch: %s", kb_strerror(KB_EINVAL));
+            return KB_EXIT_USAGE;
+        }
+        snprintf(a->o.sw_preset, sizeof a->o.sw_preset, "%s", optarg);
+        break;
+    case 1:
+    case 2:
+    case 3:
+    case 4:
+    case 5:
+        if (parse_double(optarg, &d) || !(d > 0)) {
+            kb_err("--%s: '%s' is not a positive number", lo[opt + 4].name, optarg);
+            return KB_EXIT_USAGE;
+        }
+        if (opt == 1)
+            a->o.sw.v0 = d;
+        if (opt == 2)
+            a->o.sw.x0 = d;
+        if (opt == 3)
+            a->o.sw.x_hy = d;
+        if (opt == 4)
+            a->o.sw.k_set = d;
+        if (opt == 5)
+            a->o.sw.k_reset = d;
+        a->custom = 1;
+        break;
+    case 6:
+        if (parse_int(optarg, &a->o.sg.order)) {
+            kb_err("--sg-order: '%s' is not an integer", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case 7:
+        if (parse_int(optarg, &a->o.sg.half_window)) {
+            kb_err("--sg-half-window: '%s' is not an integer", optarg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case 8: a->compare = 1; break;
+    case 9: a->save = 1; break;
+    case 10: { /* /models/<P><model> must be a name: P4phase is checked */
+        char g[128];
+        snprintf(g, sizeof g, "%s4phase", optarg);
+        if ((rc = kb_name_check(KB_NAME_GROUP, g))) {
+            kb_err("--save-prefix: %s", kb_strerror(rc));
+            return KB_EXIT_DATA;
+        }
+        a->save = 1;
+        a->prefix = optarg;
+        break;
+    }
+    }
+    return -1;
+}
+
+/* Options into *a, the switch constants and the velocity estimate checked: -1 to go
+ * on, else the exit code (help, version, usage error). */
+static int parse_args(int argc, char **argv, ident_args *a)
+{
+    int opt, rc;
+    *a = (ident_args){
+        .o = kb_identify_default(), .models = {KB_MODEL_2PHASE, KB_MODEL_4PHASE}, .nmodels = 2, .fmt = FMT_TEXT};
     while ((opt = getopt_long(argc, argv, "m:f:p:qh", lo, NULL)) != -1) {
         switch (opt) {
-        case 'm':
-            if (!strcmp(optarg, "both")) {
-                models[0] = KB_MODEL_2PHASE, models[1] = KB_MODEL_4PHASE, nmodels = 2;
-            } else if (kb_model_parse(optarg, &models[0]) == KB_OK) {
-                nmodels = 1;
-            } else {
-                kb_err("--model: '%s' is not both, 2phase, 4phase or linear", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case 'C': /* saved with the models and matched against the runs' cadences */
-            if ((rc = kb_name_check(KB_NAME_CADENCE, optarg))) {
-                kb_err("--fit-cadence: %s", kb_strerror(rc));
-                return KB_EXIT_DATA;
-            }
-            snprintf(o.fit_cadence, sizeof o.fit_cadence, "%s", optarg);
-            break;
-        case 'c':
-            if (!strcmp(optarg, "one"))
-                o.cycles_all = 0;
-            else if (!strcmp(optarg, "all"))
-                o.cycles_all = 1;
-            else {
-                kb_err("--cycles: '%s' is not one or all", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case 'n':
-            if (parse_int(optarg, &o.fit_cycle) || o.fit_cycle < 0) {
-                kb_err("--fit-cycle: '%s' is not a cycle index (0, 1, ...)", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case 's':
-            if (kb_switch_preset(optarg, &o.sw) != KB_OK) {
-                kb_err("--switch: %s", kb_strerror(KB_EINVAL));
-                return KB_EXIT_USAGE;
-            }
-            snprintf(o.sw_preset, sizeof o.sw_preset, "%s", optarg);
-            break;
-        case 1: case 2: case 3: case 4: case 5:
-            if (parse_double(optarg, &d) || !(d > 0)) {
-                kb_err("--%s: '%s' is not a positive number", lo[opt + 4].name, optarg);
-                return KB_EXIT_USAGE;
-            }
-            if (opt == 1) o.sw.v0 = d;
-            if (opt == 2) o.sw.x0 = d;
-            if (opt == 3) o.sw.x_hy = d;
-            if (opt == 4) o.sw.k_set = d;
-            if (opt == 5) o.sw.k_reset = d;
-            custom = 1;
-            break;
-        case 6:
-            if (parse_int(optarg, &o.sg.order)) {
-                kb_err("--sg-order: '%s' is not an integer", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
-        case 7:
-            if (parse_int(optarg, &o.sg.half_window)) {
-                kb_err("--sg-half-window: '%s' is not an integer", optarg);
-                return KB_EXIT_USAGE;
-            }
-            break;
         case 'f':
-            if (!strcmp(optarg, "text")) fmt = FMT_TEXT;
-            else if (!strcmp(optarg, "csv")) fmt = FMT_CSV;
-            else if (!strcmp(optarg, "json")) fmt = FMT_JSON;
+            if (!strcmp(optarg, "text"))
+                a->fmt = FMT_TEXT;
+            else if (!strcmp(optarg, "csv"))
+                a->fmt = FMT_CSV;
+            else if (!strcmp(optarg, "json"))
+                a->fmt = FMT_JSON;
             else {
                 kb_err("--format: '%s' is not text, csv or json", optarg);
                 return KB_EXIT_USAGE;
             }
             break;
-        case 8: compare = 1; break;
-        case 9: save = 1; break;
-        case 10: { /* /models/<P><model> must be a name: P4phase is checked */
-            char g[128];
-            snprintf(g, sizeof g, "%s4phase", optarg);
-            if ((rc = kb_name_check(KB_NAME_GROUP, g))) {
-                kb_err("--save-prefix: %s", kb_strerror(rc));
-                return KB_EXIT_DATA;
-            }
-            save = 1;
-            prefix = optarg;
-            break;
-        }
-        case 'p': plotdir = optarg; break;
+        case 'p': a->plotdir = optarg; break;
         case 'q': kb_log_set_level(KB_LOG_ERROR); break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case 'V': kb_cli_version(argv[0]); return KB_EXIT_OK;
-        default: usage(stderr); return KB_EXIT_USAGE;
+        case '?': usage(stderr); return KB_EXIT_USAGE;
+        default:
+            if ((rc = parse_option(opt, a)) >= 0)
+                return rc;
         }
     }
     if (optind != argc - 1) {
@@ -580,70 +638,102 @@ int main(int argc, char **argv)
         usage(stderr);
         return KB_EXIT_USAGE;
     }
-    if (custom) {
-        strncat(o.sw_preset, "+custom", sizeof o.sw_preset - strlen(o.sw_preset) - 1);
+    a->path = argv[optind];
+    if (a->custom) {
+        strncat(a->o.sw_preset, "+custom", sizeof a->o.sw_preset - strlen(a->o.sw_preset) - 1);
     }
-    if ((rc = kb_switch_check(&o.sw)) || (rc = kb_sg_check(&o.sg))) {
+    if ((rc = kb_switch_check(&a->o.sw)) || (rc = kb_sg_check(&a->o.sg))) {
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_USAGE;
     }
+    return -1;
+}
 
-    const char *path = argv[optind];
-    kb_file *f = NULL;
-    kb_identify *id = NULL;
+/* The campaign file, open (for writing with --save) and checked: runs long enough for
+ * the velocity estimate, and some left. -1 when open, else the exit code. */
+static int open_campaign(const ident_args *a, kb_file **f)
+{
     char need[96];
-    snprintf(need, sizeof need, "the velocity estimate (a degree-%d polynomial)", o.sg.order);
-    rc = kb_file_open(path, save, &f);
+    int rc;
+    snprintf(need, sizeof need, "the velocity estimate (a degree-%d polynomial)", a->o.sg.order);
+    rc = kb_file_open(a->path, a->save, f);
     if (rc) {
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);
     }
-    if ((rc = kb_file_require_samples(f, (size_t)o.sg.order + 1, need)) ||
-        (rc = runs_left(f))) {
-        kb_err("%s: %s", path, kb_strerror(rc));
-        kb_file_close(f);
+    if ((rc = kb_file_require_samples(*f, (size_t)a->o.sg.order + 1, need)) || (rc = runs_left(*f))) {
+        kb_err("%s: %s", a->path, kb_strerror(rc));
+        kb_file_close(*f);
         return kb_exit_code(rc);
     }
-    if (kb_file_live(f))
-        kb_warn("%s", kb_file_live(f));
-    for (size_t i = 0; i < kb_file_nnotes(f); i++)
-        kb_warn("%s", kb_file_note(f, i));
-    rc = kb_identify_campaign(f, &o, models, nmodels, &id);
-    if (rc) {
-        kb_err("%s: %s", path, kb_strerror(rc));
-        kb_file_close(f);
-        return kb_exit_code(rc);
-    }
+    if (kb_file_live(*f))
+        kb_warn("%s", kb_file_live(*f));
+    for (size_t i = 0; i < kb_file_nnotes(*f); i++)
+        kb_warn("%s", kb_file_note(*f, i));
+    return -1;
+}
+
+/* What the identification noted, and every rank-deficient fit, as warnings. */
+static void warn_notes(const ident_args *a, const kb_identify *id)
+{
     for (size_t i = 0; i < kb_identify_nnotes(id); i++)
         kb_warn("%s", kb_identify_note(id, i));
     for (size_t s = 0; s < kb_identify_nsettings(id); s++)
-        for (int k = 0; k < nmodels; k++) {
+        for (int k = 0; k < a->nmodels; k++) {
             const kb_fit *fit = &kb_identify_setting(id, s)->fit[k];
             if (fit->rank_deficient)
                 kb_warn("%s, %s model: %s", kb_identify_setting(id, s)->name, kb_model_name(fit->kind), fit->note);
         }
-    if (fmt == FMT_TEXT)
-        print_text(f, id, compare);
-    else if (fmt == FMT_CSV)
+}
+
+/* The tables in the format asked for, then --save and --plot: KB_OK or the first
+ * error, logged. */
+static int report(const ident_args *a, kb_file *f, const kb_identify *id, int argc, char **argv)
+{
+    int rc = KB_OK;
+    if (a->fmt == FMT_TEXT)
+        print_text(f, id, a->compare);
+    else if (a->fmt == FMT_CSV)
         print_csv(id);
-    else if ((rc = print_json(f, id, path)) != KB_OK)
+    else if ((rc = print_json(f, id, a->path)) != KB_OK)
         kb_err("cannot write JSON: %s", kb_strerror(rc));
-    if (rc == KB_OK && save) {
-        rc = kb_identify_save(f, id, prefix);
+    if (rc == KB_OK && a->save) {
+        rc = kb_identify_save(f, id, a->prefix);
         if (rc == KB_OK)
-            rc = save_provenance(f, id, prefix, argc, argv);
+            rc = save_provenance(f, id, a->prefix, argc, argv);
         if (rc)
-            kb_err("%s: %s", path, kb_strerror(rc));
+            kb_err("%s: %s", a->path, kb_strerror(rc));
         else
-            kb_info("saved %d model(s) under /models in %s", nmodels, path);
+            kb_info("saved %d model(s) under /models in %s", a->nmodels, a->path);
     }
-    if (rc == KB_OK && plotdir) {
-        rc = plot_settings(id, plotdir);
+    if (rc == KB_OK && a->plotdir) {
+        rc = plot_settings(id, a->plotdir);
         if (rc)
             kb_err("--plot: %s", kb_strerror(rc));
         else
-            kb_info("wrote %zu plot(s) to %s", kb_identify_nsettings(id), plotdir);
+            kb_info("wrote %zu plot(s) to %s", kb_identify_nsettings(id), a->plotdir);
     }
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    ident_args a;
+    kb_file *f = NULL;
+    kb_identify *id = NULL;
+    int rc;
+
+    kb_log_init(argv[0], KB_LOG_INFO);
+    if ((rc = parse_args(argc, argv, &a)) >= 0 || (rc = open_campaign(&a, &f)) >= 0)
+        return rc;
+    rc = kb_identify_campaign(f, &a.o, a.models, a.nmodels, &id);
+    if (rc) {
+        kb_err("%s: %s", a.path, kb_strerror(rc));
+        kb_file_close(f);
+        return kb_exit_code(rc);
+    }
+    warn_notes(&a, id);
+    rc = report(&a, f, id, argc, argv);
     kb_identify_free(id);
     kb_file_close(f);
     return kb_exit_code(rc);
