@@ -153,3 +153,7 @@ check_PROGRAMS += tests/test_extended
 tests_test_extended_SOURCES = tests/test_extended.c tests/diag_synth.h
 tests_test_extended_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_extended
+
+# Programs as outlines: main <= 60 lines, other functions <= 100 (issue 22, item 5).
+KB_TESTS += tests/code_shape.sh
+EXTRA_DIST += tests/code_shape.sh
