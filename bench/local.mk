@@ -37,3 +37,5 @@ soak-faults: all
 .PHONY: soak soak-faults
 KB_BENCH += bench/programs.sh
 EXTRA_DIST += bench/programs.sh
+# Not a benchmark: a refactor changes no output (two build trees compared; issue 22, item 6).
+EXTRA_DIST += bench/same_outputs.sh
