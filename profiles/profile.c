@@ -289,21 +289,17 @@ static void print_summary(kb_profile *const p[NCAD], const kb_profile_settings *
     printf("wrote %s/profiles.h5, %s/csv/*.csv (%d files), %s/profiles.png\n", o, o, 9 * NCAD, o);
 }
 
-int main(int argc, char **argv)
-{
-    kb_log_init("kneebench-profile", KB_LOG_INFO);
-    if (kb_cli_wants(argc, argv, "--help") || kb_cli_wants(argc, argv, "-h")) {
-        usage(stdout);
-        return KB_EXIT_OK;
-    }
-    if (kb_cli_wants(argc, argv, "--version")) {
-        kb_cli_version("kneebench-profile");
-        return KB_EXIT_OK;
-    }
+/* What the command line asks for. */
+typedef struct profile_args {
+    kb_profile_settings s;
+    const char *out;
+    char *files[NCAD]; /* the angle table per cadence (NULL: Winter's natural one) */
+} profile_args;
 
-    kb_profile_settings s = kb_profile_default();
-    const char *out = ".";
-    char *files[NCAD] = {NULL, NULL, NULL};
+/* Options into *a, the settings checked: -1 to go on, else the exit code (help,
+ * version, usage error). */
+static int parse_args(int argc, char **argv, profile_args *a)
+{
     enum { O_ANGLES = 256, O_AC, O_AB, O_FLOOR, O_HOLD, O_HOLDPTS, O_CYCLES, O_RATE, O_OUT, O_LOG };
     static const struct option opts[] = {
         {"angles", required_argument, 0, O_ANGLES}, {"ac", required_argument, 0, O_AC},
@@ -312,19 +308,28 @@ int main(int argc, char **argv)
         {"cycles", required_argument, 0, O_CYCLES}, {"rate", required_argument, 0, O_RATE},
         {"out", required_argument, 0, O_OUT},       {"log-level", required_argument, 0, O_LOG},
         {0, 0, 0, 0}};
-    int c, bad = 0;
+    int c, bad = 0, rc;
+    if (kb_cli_wants(argc, argv, "--help") || kb_cli_wants(argc, argv, "-h")) {
+        usage(stdout);
+        return KB_EXIT_OK;
+    }
+    if (kb_cli_wants(argc, argv, "--version")) {
+        kb_cli_version("kneebench-profile");
+        return KB_EXIT_OK;
+    }
+    *a = (profile_args){.s = kb_profile_default(), .out = "."};
     opterr = 0;
     while ((c = getopt_long(argc, argv, "", opts, NULL)) != -1) {
         switch (c) {
-        case O_ANGLES: bad |= parse_angles(optarg, files); break;
-        case O_AC: bad |= parse_double("--ac", optarg, &s.geom.ac); break;
-        case O_AB: bad |= parse_double("--ab", optarg, &s.geom.ab); break;
-        case O_FLOOR: bad |= parse_double("--floor", optarg, &s.floor_deg); break;
-        case O_HOLD: bad |= parse_double("--hold", optarg, &s.hold_s); break;
-        case O_HOLDPTS: bad |= parse_int("--hold-points", optarg, &s.hold_points); break;
-        case O_CYCLES: bad |= parse_int("--cycles", optarg, &s.cycles); break;
-        case O_RATE: bad |= parse_double("--rate", optarg, &s.rate_hz); break;
-        case O_OUT: out = optarg; break;
+        case O_ANGLES: bad |= parse_angles(optarg, a->files); break;
+        case O_AC: bad |= parse_double("--ac", optarg, &a->s.geom.ac); break;
+        case O_AB: bad |= parse_double("--ab", optarg, &a->s.geom.ab); break;
+        case O_FLOOR: bad |= parse_double("--floor", optarg, &a->s.floor_deg); break;
+        case O_HOLD: bad |= parse_double("--hold", optarg, &a->s.hold_s); break;
+        case O_HOLDPTS: bad |= parse_int("--hold-points", optarg, &a->s.hold_points); break;
+        case O_CYCLES: bad |= parse_int("--cycles", optarg, &a->s.cycles); break;
+        case O_RATE: bad |= parse_double("--rate", optarg, &a->s.rate_hz); break;
+        case O_OUT: a->out = optarg; break;
         case O_LOG: {
             int l = kb_log_parse_level(optarg);
             if (l < 0) {
@@ -347,86 +352,112 @@ int main(int argc, char **argv)
         fprintf(stderr, "Try 'kneebench profile --help'.\n");
         return KB_EXIT_USAGE;
     }
-    int rc = kb_profile_check(&s);
-    if (rc) {
+    if ((rc = kb_profile_check(&a->s))) {
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_USAGE;
     }
+    return -1;
+}
 
-    char natural[4096];
-    if (natural_table(natural, sizeof natural))
-        return KB_EXIT_DATA;
-    kb_profile *p[NCAD] = {NULL, NULL, NULL};
-    kb_plan *plan = NULL;
-    int code = KB_EXIT_OK;
-    for (int k = 0; k < NCAD && !code; k++) {
+/* One profile per cadence from its angle table: KB_EXIT_OK or the exit code. */
+static int build_profiles(const profile_args *a, const char *natural, kb_profile *p[NCAD])
+{
+    for (int k = 0; k < NCAD; k++) {
         kb_angle_table *t = NULL;
-        rc = kb_angle_table_read(files[k] ? files[k] : natural, &t);
+        int rc = kb_angle_table_read(a->files[k] ? a->files[k] : natural, &t);
         if (!rc)
-            rc = kb_profile_build(t, cad_name[k], cad_period[k], &s, &p[k]);
+            rc = kb_profile_build(t, cad_name[k], cad_period[k], &a->s, &p[k]);
         kb_angle_table_free(t);
         if (rc) {
             kb_err("%s", kb_strerror(rc));
-            code = kb_exit_code(rc);
+            return kb_exit_code(rc);
         }
     }
-    if (code)
-        goto done;
+    return KB_EXIT_OK;
+}
 
+/* The plan of the 27 runs (dial settings times cadences, in run order) into *plan, and
+ * each run's CSV under OUT/csv: KB_EXIT_OK or the exit code. */
+static int write_runs(const profile_args *a, kb_profile *const p[NCAD], kb_plan **plan)
+{
     char path[4096];
-    snprintf(path, sizeof path, "%s/csv", out);
-    if (make_dir(out) || make_dir(path)) {
-        code = KB_EXIT_FAIL;
-        goto done;
-    }
-    if (kb_plan_new(9 * NCAD, &plan)) {
+    snprintf(path, sizeof path, "%s/csv", a->out);
+    if (make_dir(a->out) || make_dir(path))
+        return KB_EXIT_FAIL;
+    if (kb_plan_new(9 * NCAD, plan)) {
         kb_err("%s", kb_strerror(KB_ENOMEM));
-        code = KB_EXIT_FAIL;
-        goto done;
+        return KB_EXIT_FAIL;
     }
-    plan->geom = s.geom;
-    plan->floor_deg = s.floor_deg;
-    plan->hold_s = s.hold_s;
-    plan->rate_hz = s.rate_hz;
-    plan->cycles = s.cycles;
-    plan->hold_points = s.hold_points;
-    plan->stance_from_pct = s.stance_from_pct;
-    plan->stance_to_pct = s.stance_to_pct;
+    kb_plan *pl = *plan;
+    pl->geom = a->s.geom;
+    pl->floor_deg = a->s.floor_deg;
+    pl->hold_s = a->s.hold_s;
+    pl->rate_hz = a->s.rate_hz;
+    pl->cycles = a->s.cycles;
+    pl->hold_points = a->s.hold_points;
+    pl->stance_from_pct = a->s.stance_from_pct;
+    pl->stance_to_pct = a->s.stance_to_pct;
     size_t r = 0;
     for (int f = 0; f < 3; f++)
         for (int e = 0; e < 3; e++)
             for (int k = 0; k < NCAD; k++, r++) {
-                if (copy_run(&plan->runs[r], p[k], dials[f], dials[e], &s)) {
+                if (copy_run(&pl->runs[r], p[k], dials[f], dials[e], &a->s)) {
                     kb_err("%s", kb_strerror(KB_ENOMEM));
-                    code = KB_EXIT_FAIL;
-                    goto done;
+                    return KB_EXIT_FAIL;
                 }
-                snprintf(path, sizeof path, "%s/csv/%s.csv", out, plan->runs[r].id);
-                if (write_csv(path, p[k])) {
-                    code = KB_EXIT_FAIL;
-                    goto done;
-                }
+                snprintf(path, sizeof path, "%s/csv/%s.csv", a->out, pl->runs[r].id);
+                if (write_csv(path, p[k]))
+                    return KB_EXIT_FAIL;
             }
-    snprintf(path, sizeof path, "%s/profiles.h5", out);
+    return KB_EXIT_OK;
+}
+
+/* OUT/profiles.h5 and OUT/profiles.png: KB_EXIT_OK or the exit code. */
+static int write_plan_and_figure(const profile_args *a, const kb_plan *plan, kb_profile *const p[NCAD])
+{
+    char path[4096];
+    int rc;
+    snprintf(path, sizeof path, "%s/profiles.h5", a->out);
     if ((rc = kb_plan_write(path, plan))) {
         kb_err("%s", kb_strerror(rc));
-        code = KB_EXIT_FAIL;
-        goto done;
+        return KB_EXIT_FAIL;
     }
-    snprintf(path, sizeof path, "%s/profiles.png", out);
-    if ((rc = plot_figure(path, p, &s, !files[0] && !files[2]))) {
+    snprintf(path, sizeof path, "%s/profiles.png", a->out);
+    if ((rc = plot_figure(path, p, &a->s, !a->files[0] && !a->files[2]))) {
         kb_err("%s", kb_strerror(rc));
-        code = KB_EXIT_FAIL;
-        goto done;
+        return KB_EXIT_FAIL;
     }
-    print_summary(p, &s, files, natural, out);
+    return KB_EXIT_OK;
+}
+
+/* The summary table, then the cadences whose hyperextension dwell is too short. */
+static void report(const profile_args *a, kb_profile *p[NCAD], const char *natural)
+{
+    print_summary(p, &a->s, a->files, natural, a->out);
     fflush(stdout); /* the warnings below follow the table even when stdout is a pipe */
     for (int k = 0; k < NCAD; k++)
         if (p[k]->dwell_warning)
             kb_warn("%s: only %.3f s per cycle below x_hy (balance wheel needs about %.2f s): the knee may not "
                     "switch to swing",
-                    cad_name[k], p[k]->dwell_s, s.dwell_min_s);
-done:
+                    cad_name[k], p[k]->dwell_s, a->s.dwell_min_s);
+}
+
+int main(int argc, char **argv)
+{
+    profile_args a;
+    kb_profile *p[NCAD] = {NULL, NULL, NULL};
+    kb_plan *plan = NULL;
+    char natural[4096];
+    int code;
+
+    kb_log_init("kneebench-profile", KB_LOG_INFO);
+    if ((code = parse_args(argc, argv, &a)) >= 0)
+        return code;
+    if (natural_table(natural, sizeof natural))
+        return KB_EXIT_DATA;
+    if (!(code = build_profiles(&a, natural, p)) && !(code = write_runs(&a, p, &plan)) &&
+        !(code = write_plan_and_figure(&a, plan, p)))
+        report(&a, p, natural);
     kb_plan_free(plan);
     for (int k = 0; k < NCAD; k++)
         kb_profile_free(p[k]);
