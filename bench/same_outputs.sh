@@ -14,6 +14,9 @@
 set -u
 [ $# -eq 2 ] || { echo "usage: $0 OLD_BUILD NEW_BUILD" >&2; exit 2; }
 OLD=$(cd "$1" && pwd) NEW=$(cd "$2" && pwd)
+# each build's source tree (data files are found there, and named in outputs)
+srcdir() { (cd "$(sed -n 's/^abs_top_srcdir = //p' "$1/Makefile")" && pwd); }
+OLD_SRC=$(srcdir "$OLD") NEW_SRC=$(srcdir "$NEW")
 SRC=$(cd "$(dirname "$0")/.." && pwd)
 DATA=${KB_DATASETS:-$SRC/../shared/datasets}
 T=$(mktemp -d "${TMPDIR:-/tmp}/kb-same.XXXXXX")
@@ -92,12 +95,17 @@ commands new
 # dataset contents; provenance attributes and the host clock left out), text with the
 # build path, timestamps and commits masked; anything else byte for byte.
 canon() {
-    "$PY" - "$1" "$OLD" "$NEW" <<'PY'
+    "$PY" - "$1" "$OLD" "$NEW" "$OLD_SRC" "$NEW_SRC" "$T" <<'PY'
 import hashlib, re, sys
-path, old, new = sys.argv[1:4]
+path, old, new, old_src, new_src, tmp = sys.argv[1:7]
 PROV = {"created", "started", "ended", "software", "host", "hostname", "pid"}
 def mask(s):
-    s = s.replace(old, "BUILD").replace(new, "BUILD")
+    s = s.replace(old, "BUILD").replace(new, "BUILD").replace(old_src, "SRC").replace(new_src, "SRC")
+    s = s.replace(tmp + "/old", "SIDE").replace(tmp + "/new", "SIDE")
+    s = re.sub(r"127\.0\.0\.1:\d+", "127.0.0.1:PORT", s)
+    s = re.sub(r"/kneebench-report\.\w+/", "/kneebench-report.TMP/", s)
+    # the daemon's periodic progress lines fall where the scheduler puts them
+    s = re.sub(r"(?m)^.*: cycle -?\d+, samples \d+ of \d+, late .*\n", "", s)
     s = re.sub(r"\d{4}-\d\d-\d\d[T ]\d\d:\d\d:\d\d(\.\d+)?(Z|[+-]\d\d:?\d\d)?", "TIME", s)
     s = re.sub(r"\b[0-9a-f]{7,40}(-dirty)?\b", "COMMIT", s)
     s = re.sub(r"kneebench \d[\w.~+-]*", "kneebench VERSION", s)
@@ -115,7 +123,13 @@ if path.endswith(".h5"):
             v = obj.attrs[k]
             out.append("%s@%s=%s" % (name, k, mask(repr(v.tolist() if hasattr(v, "tolist") else v))))
         if isinstance(obj, h5py.Dataset) and not name.endswith("host_time"):
-            out.append("%s: %s" % (name, hashlib.sha256(numpy.ascontiguousarray(obj[()]).tobytes()).hexdigest()))
+            v = obj[()]
+            # strings and compounds by value: the bytes of an object array are pointers
+            if v.dtype.hasobject or v.dtype.names:
+                b = mask(repr(v.tolist())).encode()
+            else:
+                b = numpy.ascontiguousarray(v).tobytes()
+            out.append("%s: %s" % (name, hashlib.sha256(b).hexdigest()))
     with h5py.File(path, "r") as f:
         attrs("/", f)
         f.visititems(attrs)
@@ -140,8 +154,8 @@ while IFS= read -r f; do
         head -20 "$T/d" | sed 's/^/    /'
         bad=1
     fi
-done < <(cd "$T/old" && find . -type f ! -name '*.csv.in' | sed 's|^\./||' | sort)
-for f in $(cd "$T/new" && find . -type f | sed 's|^\./||' | sort); do
+done < <(cd "$T/old" && find . -type f ! -name '*.lock' | sed 's|^\./||' | sort)
+for f in $(cd "$T/new" && find . -type f ! -name '*.lock' | sed 's|^\./||' | sort); do
     [ -e "$T/old/$f" ] || { echo "DIFF $f: only in the new build's outputs"; bad=1; }
 done
 echo "same_outputs: $n files compared (stdout, stderr and exit status of each command, every file written): $([ $bad = 0 ] && echo identical || echo DIFFERENT)"
