@@ -104,6 +104,7 @@ def mask(s):
     s = s.replace(tmp + "/old", "SIDE").replace(tmp + "/new", "SIDE")
     s = re.sub(r"127\.0\.0\.1:\d+", "127.0.0.1:PORT", s)
     s = re.sub(r"/kneebench-report\.\w+/", "/kneebench-report.TMP/", s)
+    s = re.sub(r"\bpid \d+", "pid PID", s)
     # the daemon's periodic progress lines fall where the scheduler puts them
     s = re.sub(r"(?m)^.*: cycle -?\d+, samples \d+ of \d+, late .*\n", "", s)
     s = re.sub(r"\d{4}-\d\d-\d\d[T ]\d\d:\d\d:\d\d(\.\d+)?(Z|[+-]\d\d:?\d\d)?", "TIME", s)
