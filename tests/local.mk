@@ -159,3 +159,6 @@ check_PROGRAMS += tests/test_effect_recipe
 tests_test_effect_recipe_SOURCES = tests/test_effect_recipe.c tests/diag_synth.h
 tests_test_effect_recipe_LDADD = $(TEST_LDADD)
 KB_TESTS += tests/test_effect_recipe
+# Programs as outlines: main <= 60 lines, other functions <= 100 (issue 22, item 5).
+KB_TESTS += tests/code_shape.sh
+EXTRA_DIST += tests/code_shape.sh
