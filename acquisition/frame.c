@@ -518,8 +518,9 @@ int main(int argc, char **argv)
         wp.seed = seed;
     if (isfinite(kb_world_drift_floor_time(&wp)))
         kb_info("world: viscosity_drift beta %g /s is linear for the first %.1f s of a run, then "
-                "holds the damping at %.0f %%", wp.fx.viscosity_drift.beta,
-                kb_world_drift_floor_time(&wp), 100.0 * KB_WORLD_VISC_FLOOR);
+                "holds the damping at %.0f %%",
+                kb_fx_param(&wp.fx, KB_EFFECT_VISCOSITY, 0), kb_world_drift_floor_time(&wp),
+                100.0 * KB_WORLD_VISC_FLOOR);
 
     if (gen_out) {
         kb_plan *plan = NULL;

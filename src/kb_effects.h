@@ -53,6 +53,14 @@ _Static_assert(KB_EFFECT_COUNT <= KB_EFFECT_MASK_BITS,
                "more effects than kb_effect_mask has bits: make it an array of words");
 #endif
 
+/* Each effect's parameters are stored generically, by the effect and the parameter's
+ * index in its table entry (kb_world_effects, kb_ext_effects), so adding an effect adds
+ * no field anywhere: at most KB_EFFECT_MAX_PARAMS parameters an effect, each one value
+ * or one per phase (at most KB_EFFECT_MAX_PHASES). The table's file asserts at compile
+ * time that no entry lists more. */
+#define KB_EFFECT_MAX_PARAMS 3
+#define KB_EFFECT_MAX_PHASES 4
+
 /* The SPEC §7 name; "unknown" out of range. */
 const char *kb_effect_name(kb_effect e);
 /* KB_EINVAL for an unknown name. */

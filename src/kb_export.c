@@ -51,7 +51,7 @@ static int kb_fx_check(const kb_export_spec *s)
         const kb_ext_fx *x = kbx_has(s, e);
         for (int k = 0; x && k < kb_ext_nparams(x); k++) {
             const kb_ext_param *p = &x->param[k];
-            const double *v = kb_ext_value((kb_ext_effects *)&s->fx, p);
+            const double *v = s->fx.v[e][k];
             for (int ph = 0; ph < (p->per_phase ? kb_model_nphases(s->kind) : 1); ph++) {
                 if (!isfinite(v[ph]))
                     return kb_error(KB_ENUMERIC, "export: %s's %s is not finite", kb_effect_name((kb_effect)e),

@@ -119,7 +119,7 @@ static void kb_render_step(sbuf *b, kb_render *r)
             const kb_ext_fx *x = kbx_has_at(r->s, e, kbx_list_order[o]);
             if (!x || !kbx_fx_state(x))
                 continue;
-            kbx_num(*kb_ext_value((kb_ext_effects *)&r->s->fx, &x->param[x->step_param]), lit, sizeof lit);
+            kbx_num(r->s->fx.v[e][x->step_param][0], lit, sizeof lit);
             x->c_step(kbx_xprintf, b, n, U, lit);
         }
     kbx_printf(b,

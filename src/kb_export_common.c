@@ -110,7 +110,7 @@ static void kb_effects_text(sbuf *b, const kb_export_spec *s, const char *sep)
         kbx_printf(b, "%s%s", sep, x->label ? x->label : kb_effect_name((kb_effect)e));
         for (int k = 0; k < kb_ext_nparams(x); k++) {
             const kb_ext_param *p = &x->param[k];
-            const double *v = kb_ext_value((kb_ext_effects *)&s->fx, p);
+            const double *v = s->fx.v[e][k];
             for (int ph = 0; ph < (p->per_phase ? kb_model_nphases(s->kind) : 1); ph++, n++) {
                 kbx_printf(b, "%s %s", n ? "," : "", p->text ? p->text : p->name);
                 if (p->per_phase)

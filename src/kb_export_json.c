@@ -28,12 +28,12 @@ static void kb_fx_json(json_t *a, kb_effect e, const char *form, json_t *params)
 
 /* An effect's parameters in the sidecar: key unit-suffixed (json), per phase an object
  * by phase. */
-static json_t *kb_fx_params_json(const kb_export_spec *s, const kb_ext_fx *x)
+static json_t *kb_fx_params_json(const kb_export_spec *s, kb_effect e, const kb_ext_fx *x)
 {
     json_t *o = json_object();
     for (int k = 0; k < kb_ext_nparams(x); k++) {
         const kb_ext_param *p = &x->param[k];
-        const double *v = kb_ext_value((kb_ext_effects *)&s->fx, p);
+        const double *v = s->fx.v[e][k];
         if (!p->per_phase) {
             json_object_set_new(o, p->json ? p->json : p->name, json_real(v[0]));
             continue;
@@ -49,7 +49,7 @@ static json_t *kb_extended_json(const kb_export_spec *s)
     json_t *a = json_array();
     const kb_ext_fx *x;
     for (int i = 0, e; (e = kbx_listed(s, i, &x)) >= 0; i++)
-        kb_fx_json(a, (kb_effect)e, x->form ? x->form : "", kb_fx_params_json(s, x));
+        kb_fx_json(a, (kb_effect)e, x->form ? x->form : "", kb_fx_params_json(s, (kb_effect)e, x));
     return json_pack("{s:s, s:o, s:s, s:s}", "diagnosis", s->model_group, "effects", a, "left_out", s->left_out,
                      "abs_and_sign",
                      s->smooth == 1 ? "exact |xd| (as diagnose)" : "|xd| ~ xd tanh(xd/v0), v0 as exported");

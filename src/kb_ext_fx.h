@@ -27,15 +27,15 @@ typedef enum kb_ext_stage {
     KB_EXT_SENSOR    /* added at the load cell after the lag (KB_EXT_ALL only) */
 } kb_ext_stage;
 
-#define KB_EXT_MAX_PARAMS 3
+#define KB_EXT_MAX_PARAMS KB_EFFECT_MAX_PARAMS
 
 /* One parameter as diagnose names it (kb_diag_param.name; per_phase: "q" with one
- * phase, "q_<phase>" with several), where it lives in kb_ext_effects, and how the
+ * phase, "q_<phase>" with several; its index in param[] is where its values are in
+ * kb_ext_effects, kb_ext_value), and how the
  * export names it: sym (the generated code's constant; NULL: name), text (the
  * provenance comment; NULL: name), json (the sidecar's key; per_phase: the phases). */
 typedef struct kb_ext_param {
     const char *name, *unit;
-    size_t off;
     int per_phase;
     int positive; /* the export refuses a value not > 0 (a scale) */
     const char *sym, *text, *json;
@@ -87,6 +87,7 @@ typedef struct kb_ext_fx {
     int in_knee;   /* 0: not the knee's (warm-up drift, the sensor chain): left out of
                       the export, why_not saying why */
     kb_ext_param param[KB_EXT_MAX_PARAMS];
+    int nparams; /* how many (the table's X_PARAMS counts them) */
     /* extended model: CYLINDER, SENSOR: F with its force added (the caller's order of
      * operations kept); DAMPING: the factor on c_p; LAG: the filter's output after dt
      * from y, the input going from u0 to u1; advance: its state over a move dx */
@@ -112,17 +113,9 @@ typedef struct kb_ext_fx {
 /* The extended part of effect e; NULL when it has none. */
 const kb_ext_fx *kb_effect_ext(kb_effect e);
 
-static inline double *kb_ext_value(kb_ext_effects *fx, const kb_ext_param *p)
-{
-    return (double *)((char *)fx + p->off);
-}
+/* The values of effect e's parameter k (per_phase: one per phase). */
+static inline double *kb_ext_value(kb_ext_effects *fx, kb_effect e, int k) { return fx->v[e][k]; }
 
-static inline int kb_ext_nparams(const kb_ext_fx *x)
-{
-    int n = 0;
-    while (n < KB_EXT_MAX_PARAMS && x->param[n].name)
-        n++;
-    return n;
-}
+static inline int kb_ext_nparams(const kb_ext_fx *x) { return x->nparams; }
 
 #endif

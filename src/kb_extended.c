@@ -38,18 +38,21 @@ static void param_name(kb_model_kind kind, const kb_ext_param *p, int ph, char *
         snprintf(out, len, "%s_%s", p->name, kb_model_phase_name(kind, ph));
 }
 
-static int fx_set(kb_model_kind kind, kb_ext_effects *fx, kb_effect e, const char *name, double v)
+int kb_ext_fx_set(kb_model_kind kind, kb_ext_effects *fx, kb_effect e, const char *name, double v)
 {
     const kb_ext_fx *x;
     int rc = ext_of(e, &x);
-    if (rc || x->sw_only) /* the switch effects' own parameters are in the switch constants */
+    if (rc)
         return rc;
+    fx->present |= KB_EFFECT_BIT(e);
+    if (x->sw_only) /* the switch effects' own parameters are in the switch constants */
+        return KB_OK;
     for (int k = 0; k < kb_ext_nparams(x); k++)
         for (int ph = 0; ph < param_count(kind, &x->param[k]); ph++) {
             char nm[40];
             param_name(kind, &x->param[k], ph, nm, sizeof nm);
             if (!strcmp(nm, name)) {
-                kb_ext_value(fx, &x->param[k])[ph] = v;
+                kb_ext_value(fx, e, k)[ph] = v;
                 return KB_OK;
             }
         }
@@ -88,7 +91,7 @@ int kb_ext_from_report(const kb_diag_report *rep, kb_ext_model *m)
         int rc = KB_OK;
         m->fx.present |= KB_EFFECT_BIT(e->effect);
         for (int k = 0; k < e->nparam && !rc; k++)
-            rc = fx_set(m->kind, &m->fx, e->effect, e->param[k].name, e->param[k].value);
+            rc = kb_ext_fx_set(m->kind, &m->fx, e->effect, e->param[k].name, e->param[k].value);
         if (rc)
             return rc;
     }
@@ -140,7 +143,7 @@ static int write_params(hid_t g, kb_model_kind kind, const kb_ext_effects *fx, k
             size_t u = strlen(units);
             param_name(kind, &x->param[k], ph, nm, sizeof nm);
             snprintf(units + u, len - u, "%s%s [%s]", u ? ", " : "", nm, x->param[k].unit);
-            rc = kb_h5_attr_set_double(g, nm, kb_ext_value((kb_ext_effects *)fx, &x->param[k])[ph]);
+            rc = kb_h5_attr_set_double(g, nm, fx->v[e][k][ph]);
         }
     return rc;
 }
@@ -275,7 +278,7 @@ static int read_params(hid_t g, kb_ext_model *m, kb_effect e, const char *what)
         for (int ph = 0; ph < param_count(m->kind, &x->param[k]) && !rc; ph++) {
             char nm[40];
             param_name(m->kind, &x->param[k], ph, nm, sizeof nm);
-            rc = kb_h5_attr_get_double(g, nm, kb_ext_value(&m->fx, &x->param[k]) + ph, what);
+            rc = kb_h5_attr_get_double(g, nm, kb_ext_value(&m->fx, e, k) + ph, what);
         }
     return rc;
 }

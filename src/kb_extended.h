@@ -27,21 +27,27 @@ extern "C" {
 #endif
 
 /* Parameters of the effects, SI; an effect absent has its bit clear in `present`
- * (bit e for kb_effect e) and zero parameters. */
+ * (bit e for kb_effect e) and zero parameters. Stored by effect and by the
+ * parameter's index in its entry of the effects table (src/diagnose/effects.c,
+ * .ext.param[], which names them and gives their units): an effect adds no field
+ * here. v[e][k][0] is parameter k; a per-phase one has a value per phase in
+ * v[e][k][p]. */
 typedef struct kb_ext_effects {
     kb_effect_mask present;
-    double Fc, vc;                     /* coulomb_friction [N, m/s] */
-    double Fc_plus, Fc_minus, vc_asym; /* asymmetric_friction [N, N, m/s] */
-    double q[KB_MODEL_MAX_PHASES];     /* quadratic_damping per phase [N s^2/m^2] */
-    double m;                          /* inertia [kg] */
-    double k2;                         /* stiffness_nonlinear [N/m^2] */
-    double Fh, rho;                    /* hysteresis (Dahl) [N, 1/m] */
-    double tau_lag;                    /* force_lag [s] */
-    double tau_set, tau_reset;         /* latch_delay, latch_reset [s] (in sw as 1/tau) */
-    double beta;                       /* viscosity_drift [1/s] */
-    double d;                          /* offset_drift [N/s] */
-    double A, f, phi;                  /* mains_hum [N, Hz, rad] */
+    double v[KB_EFFECT_COUNT][KB_EFFECT_MAX_PARAMS][KB_EFFECT_MAX_PHASES];
 } kb_ext_effects;
+#ifndef __cplusplus
+_Static_assert(KB_MODEL_MAX_PHASES <= KB_EFFECT_MAX_PHASES,
+               "a per-phase parameter has more phases than KB_EFFECT_MAX_PHASES");
+#endif
+
+/* Parameter k of effect e, by index (the model's per-sample force reads it). */
+static inline double kb_ext_fx_param(const kb_ext_effects *fx, kb_effect e, int k) { return fx->v[e][k][0]; }
+
+/* Set effect e's parameter by diagnose's name (per phase: "q" with one phase of kind,
+ * "q_<phase>" with several) and mark e present; KB_EINVAL naming a parameter the
+ * effect's extended model does not list. */
+int kb_ext_fx_set(kb_model_kind kind, kb_ext_effects *fx, kb_effect e, const char *name, double v);
 
 #define KB_EXT_MAX_GROUPS 16
 

@@ -158,11 +158,11 @@ static int effects_check(const kb_world_effects *fx)
 {
     for (int e = 0; e < KB_EFFECT_COUNT; e++) {
         const kb_fx_world *o = kb_effect_world((kb_effect)e);
-        if (!o || !kb_fx_is_on(fx, o))
+        if (!o || !kb_fx_is_on(fx, (kb_effect)e))
             continue;
         for (int k = 0; k < kb_fx_nkeys(o); k++) {
             const kb_fx_key *key = &o->key[k];
-            const double *v = kb_fx_value((kb_world_effects *)fx, key);
+            const double *v = fx->of[e].v[k];
             for (int i = 0; i < (key->form == KB_FX_PER_PHASE ? KB_WORLD_NPHASES : 1); i++) {
                 int pos_ok = key->rule != KB_FX_POSITIVE || v[i] > 0;
                 int nonneg_ok = key->rule != KB_FX_NONNEG || v[i] >= 0;
@@ -172,6 +172,33 @@ static int effects_check(const kb_world_effects *fx)
             }
         }
     }
+    return KB_OK;
+}
+
+/* the index of effect e's world-file key, -1 when it has none of that name */
+static int key_index(const kb_fx_world *o, const char *key)
+{
+    for (int k = 0; o && k < kb_fx_nkeys(o); k++)
+        if (!strcmp(o->key[k].name, key))
+            return k;
+    return -1;
+}
+
+double *kb_fx_named(kb_world_effects *fx, kb_effect e, const char *key)
+{
+    int k = key_index(kb_effect_world(e), key);
+    return k < 0 ? NULL : kb_fx_value(fx, e, k);
+}
+
+int kb_fx_set(kb_world_effects *fx, kb_effect e, const char *key, double v)
+{
+    const kb_fx_world *o = kb_effect_world(e);
+    int k = key_index(o, key);
+    if (k < 0)
+        return kb_error(KB_EINVAL, "effect %s has no world setting %s", kb_effect_name(e), key);
+    for (int p = 0; p < (o->key[k].form == KB_FX_PER_PHASE ? KB_WORLD_NPHASES : 1); p++)
+        kb_fx_value(fx, e, k)[p] = v;
+    *kb_fx_on_flag(fx, e) = 1;
     return KB_OK;
 }
 
@@ -329,9 +356,10 @@ static int get_per_phase(const config_setting_t *e, const kb_fx_key *k, double *
 /* One effect's group NAME = { settings } from the keys of its table entry
  * (kb_world_fx.h): unknown settings refused, a missing required one named, the
  * others at their defaults. */
-static int parse_effect(const config_setting_t *e, const char *name, const char *fxname, const kb_fx_world *o,
+static int parse_effect(const config_setting_t *e, const char *name, kb_effect id, const kb_fx_world *o,
                         kb_world_effects *fx)
 {
+    const char *fxname = kb_effect_name(id);
     const char *keys[KB_FX_MAX_KEYS + 2];
     char where[64];
     int nk = 0, per_phase = 0, rc;
@@ -348,10 +376,10 @@ static int parse_effect(const config_setting_t *e, const char *name, const char 
     keys[nk] = NULL;
     if ((rc = check_keys(e, keys, name, where)))
         return rc;
-    *kb_fx_on_flag(fx, o) = 1;
+    *kb_fx_on_flag(fx, id) = 1;
     for (int k = 0; k < kb_fx_nkeys(o); k++) {
         const kb_fx_key *key = &o->key[k];
-        double *v = kb_fx_value(fx, key);
+        double *v = kb_fx_value(fx, id, k);
         if (key->form == KB_FX_PER_PHASE)
             rc = get_per_phase(e, key, v, name, fxname);
         else {
@@ -380,7 +408,7 @@ static int parse_effects(const config_setting_t *g, const char *name, kb_world_e
     for (int k = 0; k < KB_EFFECT_COUNT; k++) {
         const kb_fx_world *o = kb_effect_world((kb_effect)k);
         config_setting_t *e = o ? config_setting_get_member(g, kb_effect_name((kb_effect)k)) : NULL;
-        if (e && (rc = parse_effect(e, name, kb_effect_name((kb_effect)k), o, fx)))
+        if (e && (rc = parse_effect(e, name, (kb_effect)k, o, fx)))
             return rc;
     }
     return KB_OK;
@@ -690,7 +718,7 @@ int kb_world_new(const kb_world_params *p, kb_world **out)
     w->sw = p->sw;
     for (int e = 0; e < KB_EFFECT_COUNT; e++) {
         const kb_fx_world *o = kb_effect_world((kb_effect)e);
-        if (!o || !kb_fx_is_on(&p->fx, o))
+        if (!o || !kb_fx_is_on(&p->fx, (kb_effect)e))
             continue;
         w->fx_id[w->nfx] = (kb_effect)e;
         w->fx_op[w->nfx++] = o;
@@ -1110,8 +1138,8 @@ int kb_emu_exchange(kb_emu *e, const uint16_t *cmd, uint16_t *meas)
 
 double kb_world_drift_floor_time(const kb_world_params *p)
 {
-    const double beta = p->fx.viscosity_drift.beta;
-    if (!p->fx.viscosity_drift.on || beta >= 0)
+    const double beta = kb_fx_param(&p->fx, KB_EFFECT_VISCOSITY, 0);
+    if (!kb_fx_is_on(&p->fx, KB_EFFECT_VISCOSITY) || beta >= 0)
         return INFINITY;
     return (1.0 - KB_WORLD_VISC_FLOOR) / -beta;
 }

@@ -35,23 +35,31 @@ typedef struct kb_servo_params {
 } kb_servo_params;
 
 /* Effects (SPEC §7; their names: the one list in kb_effects.h, in_world 1). Each is
- * off unless its `on` is set. Named as the effect, its fields as its world-file keys:
- * the effects table (src/diagnose/effects.c) says where each key goes, how the world
- * applies it and in which stage. */
+ * off unless its `on` is set. Its settings are stored by effect and by the key's index
+ * in its entry of the effects table (src/diagnose/effects.c, .world.key[]), which also
+ * says how the world applies them and in which stage: an effect adds no field here.
+ * v[k][0] is setting k; a per-phase one has its KB_WORLD_NPHASES values in v[k][p]. */
 typedef struct kb_world_effects {
-    struct { int on; double fc, vc; } coulomb_friction;               /* + fc tanh(v/vc) */
-    struct { int on; double fc_plus, fc_minus, vc; } asymmetric_friction; /* per direction */
-    struct { int on; double q[KB_WORLD_NPHASES]; } quadratic_damping; /* + W_p q_p v|v| */
-    struct { int on; double tau; } latch_delay;                       /* k_set = 1/tau */
-    struct { int on; double tau; } force_lag;                         /* first-order lag */
-    struct { int on; double m; } inertia;                             /* + m a */
-    struct { int on; double beta; } viscosity_drift;                  /* c_p (1 + beta t) */
-    struct { int on; double d; } offset_drift;                        /* + d t */
-    struct { int on; double a, f, phi; } mains_hum;                   /* + a sin(2 pi f t + phi) */
-    struct { int on; double k2; } stiffness_nonlinear;                /* + k2 x^2 */
-    struct { int on; double fh, rho; } hysteresis;                    /* + fh w, Dahl:
-                                          dw/dt = rho (v - |v| w), w = 0 at run start */
+    struct {
+        int on;
+        double v[KB_EFFECT_MAX_PARAMS][KB_EFFECT_MAX_PHASES];
+    } of[KB_EFFECT_COUNT];
 } kb_world_effects;
+#ifndef __cplusplus
+_Static_assert(KB_WORLD_NPHASES <= KB_EFFECT_MAX_PHASES,
+               "a per-phase setting has more phases than KB_EFFECT_MAX_PHASES");
+#endif
+
+/* Setting k of effect e (k: its index in the table entry's keys). Inline and by index:
+ * the world reads it in every sample's force. */
+static inline double kb_fx_param(const kb_world_effects *fx, kb_effect e, int k) { return fx->of[e].v[k][0]; }
+
+/* By name, for programs and tests (a string lookup: not for a per-sample loop): the
+ * values of effect e's world-file key (a per-phase key: its KB_WORLD_NPHASES), NULL
+ * when e has no such key. kb_fx_set also turns e on and sets every phase of a
+ * per-phase key; KB_EINVAL naming an unknown key. */
+double *kb_fx_named(kb_world_effects *fx, kb_effect e, const char *key);
+int kb_fx_set(kb_world_effects *fx, kb_effect e, const char *key, double v);
 
 typedef struct kb_world_params {
     unsigned long seed;

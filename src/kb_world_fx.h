@@ -44,15 +44,14 @@ enum { KB_FX_SCALAR = 0, KB_FX_PER_PHASE };
 typedef struct kb_fx_key {
     const char *name; /* world-file key: the SPEC §7 parameter, lower case ASCII */
     const char *unit; /* SI unit (for messages and the man page's table) */
-    size_t off;       /* where its double (PER_PHASE: KB_WORLD_NPHASES of them) is in
-                         kb_world_effects */
     int required;     /* else def when absent */
     double def;
     int rule;         /* KB_FX_ANY, KB_FX_POSITIVE, KB_FX_NONNEG */
     int form;         /* KB_FX_SCALAR, KB_FX_PER_PHASE */
 } kb_fx_key;
 
-#define KB_FX_MAX_KEYS 3
+/* its index in key[] is where its values are in kb_world_effects (kb_fx_value) */
+#define KB_FX_MAX_KEYS KB_EFFECT_MAX_PARAMS
 
 /* The world's state an effect's contribution depends on. */
 typedef struct kb_fx_state {
@@ -65,8 +64,8 @@ typedef struct kb_fx_state {
 /* The world's part of an effect; the operation of its stage is set, the others NULL. */
 typedef struct kb_fx_world {
     kb_fx_stage stage;          /* KB_FX_NONE: the world cannot hide it */
-    size_t on;                  /* where its `on` flag (int) is in kb_world_effects */
-    kb_fx_key key[KB_FX_MAX_KEYS]; /* its world-file settings; name NULL ends the list */
+    kb_fx_key key[KB_FX_MAX_KEYS]; /* its world-file settings */
+    int nkeys;                     /* how many (the table's FX_KEYS counts them) */
     /* PISTON, SENSOR: the force added [N]; DAMPING: the factor on every c_p */
     double (*force)(const kb_world_effects *fx, const kb_fx_state *s);
     /* PHASE: the force added to phase p's force [N] */
@@ -82,29 +81,14 @@ typedef struct kb_fx_world {
 /* The world's part of effect e; NULL when the world cannot hide it (in_world 0). */
 const kb_fx_world *kb_effect_world(kb_effect e);
 
-static inline int kb_fx_is_on(const kb_world_effects *fx, const kb_fx_world *o)
-{
-    return *(const int *)((const char *)fx + o->on);
-}
+static inline int kb_fx_is_on(const kb_world_effects *fx, kb_effect e) { return fx->of[e].on; }
 
-static inline int *kb_fx_on_flag(kb_world_effects *fx, const kb_fx_world *o)
-{
-    return (int *)((char *)fx + o->on);
-}
+static inline int *kb_fx_on_flag(kb_world_effects *fx, kb_effect e) { return &fx->of[e].on; }
 
-/* How many settings the effect has (its key list ends at the first NULL name). */
-static inline int kb_fx_nkeys(const kb_fx_world *o)
-{
-    int n = 0;
-    while (n < KB_FX_MAX_KEYS && o->key[n].name)
-        n++;
-    return n;
-}
+/* How many settings the effect has. */
+static inline int kb_fx_nkeys(const kb_fx_world *o) { return o->nkeys; }
 
-/* The setting's value (PER_PHASE: its first of KB_WORLD_NPHASES). */
-static inline double *kb_fx_value(kb_world_effects *fx, const kb_fx_key *k)
-{
-    return (double *)((char *)fx + k->off);
-}
+/* The values of effect e's setting k (PER_PHASE: KB_WORLD_NPHASES of them). */
+static inline double *kb_fx_value(kb_world_effects *fx, kb_effect e, int k) { return fx->of[e].v[k]; }
 
 #endif

@@ -234,11 +234,11 @@ int main(void)
      * noisy position; 15 % below, why), 3 % for the linear-in-force effects. */
     synth_world(&fx, 1e-6, 2, 4);
     f1 = fx;
-    f1.fx.force_lag.on = 1, f1.fx.force_lag.tau = 0.006;
+    f1.fx.of[KB_EFFECT_FORCE_LAG].on = 1, *kb_fx_named(&f1.fx, KB_EFFECT_FORCE_LAG, "tau") = 0.006;
     o = diagnose(&f1, NULL);
     check_cause("force_lag", &o, KB_EFFECT_FORCE_LAG, "tau", 0.006, 0.05 * 0.006);
     f1 = fx, f1.seed = 5;
-    f1.fx.inertia.on = 1, f1.fx.inertia.m = 8;
+    f1.fx.of[KB_EFFECT_INERTIA].on = 1, *kb_fx_named(&f1.fx, KB_EFFECT_INERTIA, "m") = 8;
     o = diagnose(&f1, NULL);
     /* the world's setpoint ramps over each frame period, so its servo acceleration has
      * a kink at every sample that the smoothed estimate rounds off: m comes out 4-10 %
@@ -246,28 +246,30 @@ int main(void)
      * exact servo states gave under 10 %), so 15 % */
     check_cause("inertia", &o, KB_EFFECT_INERTIA, "m", 8, 0.15 * 8);
     f1 = fx, f1.seed = 6;
-    f1.fx.mains_hum.on = 1, f1.fx.mains_hum.a = 4, f1.fx.mains_hum.f = 60, f1.fx.mains_hum.phi = 1.0;
+    f1.fx.of[KB_EFFECT_MAINS_HUM].on = 1, *kb_fx_named(&f1.fx, KB_EFFECT_MAINS_HUM, "a") = 4,
+    *kb_fx_named(&f1.fx, KB_EFFECT_MAINS_HUM, "f") = 60, *kb_fx_named(&f1.fx, KB_EFFECT_MAINS_HUM, "phi") = 1.0;
     o = diagnose(&f1, NULL);
     check_cause("mains_hum", &o, KB_EFFECT_MAINS_HUM, "A", 4, 0.12);
     KB_CHECK_CLOSE(param(&o, "f"), 60, 0.01, "mains_hum f [Hz]");
     f1 = fx, f1.seed = 7;
-    f1.fx.offset_drift.on = 1, f1.fx.offset_drift.d = -1.5;
+    f1.fx.of[KB_EFFECT_OFFSET_DRIFT].on = 1, *kb_fx_named(&f1.fx, KB_EFFECT_OFFSET_DRIFT, "d") = -1.5;
     o = diagnose(&f1, NULL);
     check_cause("offset_drift", &o, KB_EFFECT_OFFSET_DRIFT, "d", -1.5, 0.05);
     f1 = fx, f1.seed = 8;
-    f1.fx.quadratic_damping.on = 1, f1.fx.quadratic_damping.q[2] = 3e4;
+    f1.fx.of[KB_EFFECT_QUADRATIC].on = 1, kb_fx_named(&f1.fx, KB_EFFECT_QUADRATIC, "q")[2] = 3e4;
     o = diagnose(&f1, NULL);
     check_cause("quadratic_damping (extension)", &o, KB_EFFECT_QUADRATIC, "q_extension", 3e4, 0.05 * 3e4);
     KB_CHECK(fabs(param(&o, "q_stance_flexion")) < 0.05 * 3e4, "no quadratic damping in stance: %g",
              param(&o, "q_stance_flexion"));
     f1 = fx, f1.seed = 9;
-    f1.fx.latch_delay.on = 1, f1.fx.latch_delay.tau = 0.025;
+    f1.fx.of[KB_EFFECT_LATCH_DELAY].on = 1, *kb_fx_named(&f1.fx, KB_EFFECT_LATCH_DELAY, "tau") = 0.025;
     o = diagnose(&f1, NULL);
     check_cause("latch_delay", &o, KB_EFFECT_LATCH_DELAY, "tau", 0.025, 0.2 * 0.025);
 
     /* coulomb friction with the 4-phase model: confounded with f_p, never named */
     f1 = fx, f1.seed = 10;
-    f1.fx.coulomb_friction.on = 1, f1.fx.coulomb_friction.fc = 30, f1.fx.coulomb_friction.vc = 3e-3;
+    f1.fx.of[KB_EFFECT_COULOMB].on = 1, *kb_fx_named(&f1.fx, KB_EFFECT_COULOMB, "fc") = 30,
+    *kb_fx_named(&f1.fx, KB_EFFECT_COULOMB, "vc") = 3e-3;
     o = diagnose(&f1, NULL);
     KB_CHECK(o.rc == KB_OK && o.ncauses == 0, "coulomb under 4phase: %zu causes (first %s)", o.ncauses,
              o.ncauses ? kb_effect_name(o.first) : "-");

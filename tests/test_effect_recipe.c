@@ -66,7 +66,14 @@ static int has(const char *text, const char *a, const char *b)
     return text && strstr(text, needle) != NULL;
 }
 
-/* Golden values of each effect's extended-model operation, by hand from SPEC §7. */
+/* Golden values of each effect's extended-model operation, by hand from SPEC §7.
+ * GX(ID, {values of parameter 0}, {of parameter 1}, ...): the effect and its parameters
+ * in the order of its entry's .ext.param (a per-phase one: a value per phase). */
+#define GX(id_, ...)                                                                                                   \
+    KB_EFFECT_##id_,                                                                                                   \
+    {                                                                                                                  \
+        .v = { [KB_EFFECT_##id_] = {__VA_ARGS__} }                                                                     \
+    }
 static const struct golden {
     kb_effect e;
     kb_ext_effects fx;
@@ -76,25 +83,33 @@ static const struct golden {
     double want;
     const char *form;
 } golden[] = {
-    {KB_EFFECT_COULOMB, {.Fc = 20, .vc = 1e-3}, 0, 2e-3, 0, 0, 0, {0}, 0, 0, 0, 0, 19.280551601516336, "Fc tanh(v/vc)"},
-    {KB_EFFECT_ASYMMETRIC, {.Fc_plus = 30, .Fc_minus = 10, .vc_asym = 2e-3}, 0, -1e-3, 0, 0, 0, {0}, 0, 0, 0, 0,
-     -4.6211715726000975, "Fc- tanh(v/vc) in extension"},
-    {KB_EFFECT_QUADRATIC, {.q = {1e5, 2e5, 3e4, 7}}, 0, 0.05, 0, 0, 0, {0.1, 0.6, 0.3, 0}, 0, 0, 0, 0, 347.5,
-     "sum W_p q_p v|v|"},
-    {KB_EFFECT_FORCE_LAG, {.tau_lag = 0.013}, 0, 0, 0, 0, 0, {0}, 0, 50, 50, 1 / 361.4, 9.586029407787972,
-     "step: u (1 - e^(-dt/tau))"},
-    {KB_EFFECT_INERTIA, {.m = 1.5}, 0, 0.1, -12, 0, 0, {0}, 0, 0, 0, 0, -18.0, "m a"},
-    {KB_EFFECT_VISCOSITY, {.beta = -0.08}, 0, 0, 0, 2.0, 0, {0}, 0, 0, 0, 0, 0.84, "factor 1 + beta t"},
-    {KB_EFFECT_OFFSET_DRIFT, {.d = 0.5}, 0, 0, 0, 3.0, 0, {0}, 0, 0, 0, 0, 1.5, "d t"},
-    {KB_EFFECT_MAINS_HUM, {.A = 4, .f = 60, .phi = 1}, 0, 0, 0, 0.01, 0, {0}, 0, 0, 0, 0, -3.993384216607684,
-     "A sin(2 pi f t + phi)"},
-    {KB_EFFECT_STIFFNESS2, {.k2 = 1e6}, 0.02, 0, 0, 0, 0, {0}, 0, 0, 0, 0, 400.0, "k2 x^2"},
+    {GX(COULOMB, {20}, {1e-3}), 0, 2e-3, 0, 0, 0, {0}, 0, 0, 0, 0, 19.280551601516336, "Fc tanh(v/vc)"},
+    {GX(ASYMMETRIC, {30}, {10}, {2e-3}),
+     0,
+     -1e-3,
+     0,
+     0,
+     0,
+     {0},
+     0,
+     0,
+     0,
+     0,
+     -4.6211715726000975,
+     "Fc- tanh(v/vc) in extension"},
+    {GX(QUADRATIC, {1e5, 2e5, 3e4, 7}), 0, 0.05, 0, 0, 0, {0.1, 0.6, 0.3, 0}, 0, 0, 0, 0, 347.5, "sum W_p q_p v|v|"},
+    {GX(FORCE_LAG, {0.013}), 0, 0, 0, 0, 0, {0}, 0, 50, 50, 1 / 361.4, 9.586029407787972, "step: u (1 - e^(-dt/tau))"},
+    {GX(INERTIA, {1.5}), 0, 0.1, -12, 0, 0, {0}, 0, 0, 0, 0, -18.0, "m a"},
+    {GX(VISCOSITY, {-0.08}), 0, 0, 0, 2.0, 0, {0}, 0, 0, 0, 0, 0.84, "factor 1 + beta t"},
+    {GX(OFFSET_DRIFT, {0.5}), 0, 0, 0, 3.0, 0, {0}, 0, 0, 0, 0, 1.5, "d t"},
+    {GX(MAINS_HUM, {4}, {60}, {1}), 0, 0, 0, 0.01, 0, {0}, 0, 0, 0, 0, -3.993384216607684, "A sin(2 pi f t + phi)"},
+    {GX(STIFFNESS2, {1e6}), 0.02, 0, 0, 0, 0, {0}, 0, 0, 0, 0, 400.0, "k2 x^2"},
     /* the first row of an effect is also the model test_exported exports: a pre-yield
      * of 0.5 mm, within the 0.2-2 mm diagnose_hidden.py hides (with 23 um, the next row,
      * the joint-level replay's rounding of x through theta, amplified by rho, reaches
      * 1.7e-12 in w) */
-    {KB_EFFECT_HYSTERESIS, {.Fh = 40, .rho = 2000}, 0, -0.1, 0, 0, -0.6, {0}, 0, 0, 0, 0, -24.0, "Fh w, w < 0"},
-    {KB_EFFECT_HYSTERESIS, {.Fh = 50, .rho = 4.3e4}, 0, 0.1, 0, 0, 0.3, {0}, 0, 0, 0, 0, 15.0, "Fh w"},
+    {GX(HYSTERESIS, {40}, {2000}), 0, -0.1, 0, 0, -0.6, {0}, 0, 0, 0, 0, -24.0, "Fh w, w < 0"},
+    {GX(HYSTERESIS, {50}, {4.3e4}), 0, 0.1, 0, 0, 0.3, {0}, 0, 0, 0, 0, 15.0, "Fh w"},
 };
 
 static double ext_eval(const kb_ext_fx *x, const struct golden *g)
@@ -200,12 +215,12 @@ static const kb_diag_param *diag_param(const kb_diag_effect *c, const char *name
 }
 
 /* every checked key of the hidden world against diagnose's parameter of that name */
-static void check_params(const char *name, const kb_fx_world *w, kb_world_effects *fx, const struct dcase *d,
-                         const kb_diag_effect *c)
+static void check_params(const char *name, kb_effect e, const kb_fx_world *w, kb_world_effects *fx,
+                         const struct dcase *d, const kb_diag_effect *c)
 {
     for (int k = 0; k < kb_fx_nkeys(w); k++) {
         const kb_fx_key *key = &w->key[k];
-        const double *want = kb_fx_value(fx, key);
+        const double *want = kb_fx_value(fx, e, k);
         int np = key->form == KB_FX_PER_PHASE ? KB_WORLD_NPHASES - 1 : 1; /* not hyperextension (effects.c) */
         double big = 0;
         if (!(d->tol[k] > 0))
@@ -284,7 +299,7 @@ static int test_diagnosed(kb_effect e, const char *name, unsigned long seed)
                 KB_CHECK(c->gain > 0 && rep->after.heldout.rmse < rep->before.heldout.rmse,
                          "%s: held-out gain %g, RMSE %g -> %g: must gain", name, c->gain, rep->before.heldout.rmse,
                          rep->after.heldout.rmse);
-                check_params(name, w, &p.fx, d, c);
+                check_params(name, e, w, &p.fx, d, c);
             }
         }
         kb_diag_report_free(rep);
@@ -366,7 +381,7 @@ static int export_params(kb_effect e, const kb_ext_fx *x, kb_ext_effects *fx, kb
         op->derive(th, &d);
         *sw = d.sw;
         if (kb_ext_nparams(x) > 0)
-            *kb_ext_value(fx, &x->param[0]) = th;
+            kb_ext_value(fx, e, 0)[0] = th;
         found = 1;
     }
     fx->present = KB_EFFECT_BIT(e);

@@ -108,7 +108,11 @@ static void extended_stateless(kb_export_spec *s)
     memcpy(s->coef, coef4, sizeof coef4);
     s->extended = 1;
     s->fx.present = 1u << KB_EFFECT_COULOMB | 1u << KB_EFFECT_QUADRATIC | 1u << KB_EFFECT_STIFFNESS2;
-    s->fx.Fc = 35, s->fx.vc = 2e-3, s->fx.q[0] = 9e4, s->fx.k2 = -3e5;
+    /* by diagnose's names (kb_ext_fx_set); q in stance flexion only */
+    kb_ext_fx_set(KB_MODEL_4PHASE, &s->fx, KB_EFFECT_COULOMB, "Fc", 35);
+    kb_ext_fx_set(KB_MODEL_4PHASE, &s->fx, KB_EFFECT_COULOMB, "vc", 2e-3);
+    kb_ext_fx_set(KB_MODEL_4PHASE, &s->fx, KB_EFFECT_QUADRATIC, "q_stance_flexion", 9e4);
+    kb_ext_fx_set(KB_MODEL_4PHASE, &s->fx, KB_EFFECT_STIFFNESS2, "k2", -3e5);
     s->latch_fixed = 1;
     s->latch_value = 0;
 }
@@ -120,7 +124,11 @@ static double extended_moment(const kb_export_spec *s, double th, double thd)
     kb_model_phase_weights(s->kind, &s->sw_fit, x, v, 0, w);
     for (int p = 0; p < 4; p++)
         F += w[p] * (s->coef[3 * p] * v + s->coef[3 * p + 1] * x + s->coef[3 * p + 2]);
-    F += s->fx.Fc * tanh(v / s->fx.vc) + s->fx.q[0] * w[0] * v * fabs(v) + s->fx.k2 * x * x;
+    /* parameters by their index in the entry's .ext.param (Fc, vc; q; k2) */
+    const kb_ext_effects *fx = &s->fx;
+    F += kb_ext_fx_param(fx, KB_EFFECT_COULOMB, 0) * tanh(v / kb_ext_fx_param(fx, KB_EFFECT_COULOMB, 1)) +
+         kb_ext_fx_param(fx, KB_EFFECT_QUADRATIC, 0) * w[0] * v * fabs(v) +
+         kb_ext_fx_param(fx, KB_EFFECT_STIFFNESS2, 0) * x * x;
     return kb_geometry_moment(&s->geom, th, F);
 }
 
@@ -150,12 +158,13 @@ static void test_extended(void)
     KB_CHECK(n == 2 && strstr(f[1].text, "\"coulomb_friction\"") && strstr(f[1].text, "\"Fc_N\""),
              "the sidecar lists the effect and its parameters");
     kb_export_files_free(f, n);
-    s.fx.present |= 1u << KB_EFFECT_INERTIA;
-    s.fx.m = 0.4;
+    kb_ext_fx_set(KB_MODEL_4PHASE, &s.fx, KB_EFFECT_INERTIA, "m", 0.4);
     KB_CHECK(kb_export_render(&s, KB_EXPORT_OPENSIM, &f, &n) == KB_ESTATE && strstr(kb_strerror(KB_ESTATE), "acceleration"),
              "inertia to opensim refused: %s", kb_strerror(KB_ESTATE));
     s.fx.present = 1u << KB_EFFECT_FORCE_LAG | 1u << KB_EFFECT_HYSTERESIS;
-    s.fx.tau_lag = 4e-3, s.fx.rho = 2500, s.fx.Fh = 40;
+    kb_ext_fx_set(KB_MODEL_4PHASE, &s.fx, KB_EFFECT_FORCE_LAG, "tau", 4e-3);
+    kb_ext_fx_set(KB_MODEL_4PHASE, &s.fx, KB_EFFECT_HYSTERESIS, "rho", 2500);
+    kb_ext_fx_set(KB_MODEL_4PHASE, &s.fx, KB_EFFECT_HYSTERESIS, "Fh", 40);
     s.latch_fixed = 0;
     KB_CHECK(kb_export_render(&s, KB_EXPORT_OPENSIM, &f, &n) == KB_ESTATE, "stateful extended to opensim refused");
     const char *msg = kb_strerror(KB_ESTATE);

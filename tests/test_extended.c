@@ -146,11 +146,13 @@ int main(void)
     /* hidden effects, sizes from the seed (never shown to the code under test) */
     gsl_rng_set(rng, 20261217);
     synth_world(&fx, 1e-6, 2, 7);
-    fx.fx.force_lag.on = 1, fx.fx.force_lag.tau = 0.003 + 0.004 * gsl_rng_uniform(rng);
-    fx.fx.quadratic_damping.on = 1, fx.fx.quadratic_damping.q[0] = 6e4 + 8e4 * gsl_rng_uniform(rng);
-    fx.fx.mains_hum.on = 1, fx.fx.mains_hum.a = 6 + 6 * gsl_rng_uniform(rng);
-    fx.fx.mains_hum.f = 50;
-    fx.fx.mains_hum.phi = 2 * gsl_rng_uniform(rng) - 1;
+    fx.fx.of[KB_EFFECT_FORCE_LAG].on = 1,
+    *kb_fx_named(&fx.fx, KB_EFFECT_FORCE_LAG, "tau") = 0.003 + 0.004 * gsl_rng_uniform(rng);
+    fx.fx.of[KB_EFFECT_QUADRATIC].on = 1,
+    kb_fx_named(&fx.fx, KB_EFFECT_QUADRATIC, "q")[0] = 6e4 + 8e4 * gsl_rng_uniform(rng);
+    fx.fx.of[KB_EFFECT_MAINS_HUM].on = 1, *kb_fx_named(&fx.fx, KB_EFFECT_MAINS_HUM, "a") = 6 + 6 * gsl_rng_uniform(rng);
+    *kb_fx_named(&fx.fx, KB_EFFECT_MAINS_HUM, "f") = 50;
+    *kb_fx_named(&fx.fx, KB_EFFECT_MAINS_HUM, "phi") = 2 * gsl_rng_uniform(rng) - 1;
     gsl_rng_free(rng);
     size_t n = synth_campaign(NG, &fx, runs);
     kb_diag_options_default(&opt);

@@ -256,24 +256,35 @@ static void test_effects(void)
     kb_world_table2(90, 90, coef);
 
 #define DIFF() for (int i = 0; i < N; i++) dF[i] = e.F[i] - c.F[i]
-    p = p0; p.fx.coulomb_friction.on = 1; p.fx.coulomb_friction.fc = 25; p.fx.coulomb_friction.vc = 1e-3;
+    p = p0;
+    p.fx.of[KB_EFFECT_COULOMB].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_COULOMB, "fc") = 25;
+    *kb_fx_named(&p.fx, KB_EFFECT_COULOMB, "vc") = 1e-3;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) want[i] = 25 * tanh(c.v[i] / 1e-3);
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "coulomb_friction = Fc tanh(v/vc)");
 
-    p = p0; p.fx.asymmetric_friction.on = 1; p.fx.asymmetric_friction.fc_plus = 40;
-    p.fx.asymmetric_friction.fc_minus = 10; p.fx.asymmetric_friction.vc = 1e-3;
+    p = p0;
+    p.fx.of[KB_EFFECT_ASYMMETRIC].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_ASYMMETRIC, "fc_plus") = 40;
+    *kb_fx_named(&p.fx, KB_EFFECT_ASYMMETRIC, "fc_minus") = 10;
+    *kb_fx_named(&p.fx, KB_EFFECT_ASYMMETRIC, "vc") = 1e-3;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) want[i] = (c.v[i] > 0 ? 40 : 10) * tanh(c.v[i] / 1e-3);
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "asymmetric_friction per direction");
 
-    p = p0; p.fx.quadratic_damping.on = 1; p.fx.quadratic_damping.q[0] = 3e5; p.fx.quadratic_damping.q[2] = 1e5;
+    p = p0;
+    p.fx.of[KB_EFFECT_QUADRATIC].on = 1;
+    kb_fx_named(&p.fx, KB_EFFECT_QUADRATIC, "q")[0] = 3e5;
+    kb_fx_named(&p.fx, KB_EFFECT_QUADRATIC, "q")[2] = 1e5;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) want[i] = (3e5 * W[4 * i] + 1e5 * W[4 * i + 2]) * c.v[i] * fabs(c.v[i]);
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "quadratic_damping = W_p q_p v|v| per phase");
     KB_CHECK(maxabs_diff(dF, (double[N]){0}, N) > 1, "quadratic damping is visible");
 
-    p = p0; p.fx.inertia.on = 1; p.fx.inertia.m = 3.0;
+    p = p0;
+    p.fx.of[KB_EFFECT_INERTIA].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_INERTIA, "m") = 3.0;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) want[i] = 3.0 * c.a[i];
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "inertia = m a (servo acceleration)");
@@ -289,7 +300,9 @@ static void test_effects(void)
     }
     KB_CHECK_REL(saf / saa, 3.0, 0.03, "inertia seen through the sampled motion [kg]");
 
-    p = p0; p.fx.viscosity_drift.on = 1; p.fx.viscosity_drift.beta = 0.01;
+    p = p0;
+    p.fx.of[KB_EFFECT_VISCOSITY].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_VISCOSITY, "beta") = 0.01;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) {
         double s = 0;
@@ -298,7 +311,9 @@ static void test_effects(void)
     }
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-8, "viscosity_drift = beta t sum W_p c_p v");
     /* thinning to the floor halfway through (beta -0.2 /s: at 4.75 s of 8.3 s), then held */
-    p = p0; p.fx.viscosity_drift.on = 1; p.fx.viscosity_drift.beta = -0.2;
+    p = p0;
+    p.fx.of[KB_EFFECT_VISCOSITY].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_VISCOSITY, "beta") = -0.2;
     KB_CHECK_CLOSE(kb_world_drift_floor_time(&p), 4.75, 1e-12, "drift floor reached at (1 - 0.05) / 0.2 s");
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) {
@@ -307,15 +322,21 @@ static void test_effects(void)
         want[i] = (fmax(KB_WORLD_VISC_FLOOR, 1 - 0.2 * c.t[i]) - 1) * s * c.v[i];
     }
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-8, "viscosity_drift held at the floor after 4.75 s");
-    p.fx.viscosity_drift.beta = 0.01;
+    *kb_fx_named(&p.fx, KB_EFFECT_VISCOSITY, "beta") = 0.01;
     KB_CHECK(isinf(kb_world_drift_floor_time(&p)), "a thickening drift has no floor");
 
-    p = p0; p.fx.offset_drift.on = 1; p.fx.offset_drift.d = 2.5;
+    p = p0;
+    p.fx.of[KB_EFFECT_OFFSET_DRIFT].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_OFFSET_DRIFT, "d") = 2.5;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) want[i] = 2.5 * c.t[i];
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "offset_drift = d t");
 
-    p = p0; p.fx.mains_hum.on = 1; p.fx.mains_hum.a = 7; p.fx.mains_hum.f = 60; p.fx.mains_hum.phi = 0.3;
+    p = p0;
+    p.fx.of[KB_EFFECT_MAINS_HUM].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_MAINS_HUM, "a") = 7;
+    *kb_fx_named(&p.fx, KB_EFFECT_MAINS_HUM, "f") = 60;
+    *kb_fx_named(&p.fx, KB_EFFECT_MAINS_HUM, "phi") = 0.3;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) want[i] = 7 * sin(2 * M_PI * 60 * c.t[i] + 0.3);
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "mains_hum = A sin(2 pi f t + phi)");
@@ -328,7 +349,9 @@ static void test_effects(void)
     KB_CHECK_CLOSE(2 * p60 / N, 7, 0.05, "hum amplitude at 60 Hz [N]");
     KB_CHECK(fabs(2 * p50 / N) < 0.2, "nothing at 50 Hz (%g)", 2 * p50 / N);
 
-    p = p0; p.fx.stiffness_nonlinear.on = 1; p.fx.stiffness_nonlinear.k2 = 2e6;
+    p = p0;
+    p.fx.of[KB_EFFECT_STIFFNESS2].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_STIFFNESS2, "k2") = 2e6;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) want[i] = 2e6 * c.x[i] * c.x[i];
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "stiffness_nonlinear = k2 x^2");
@@ -340,7 +363,10 @@ static void test_effects(void)
      * a dt^2 / 8 each way (a few m/s^2 on this path), rho times twice that is
      * of order 0.01 (0.016 measured); bound 0.03. Forward Euler at the frame rate (rho v dt reaches 0.8 here)
      * must be far worse, or the test would not tell exact from crude. */
-    p = p0; p.fx.hysteresis.on = 1; p.fx.hysteresis.fh = 40; p.fx.hysteresis.rho = 3000;
+    p = p0;
+    p.fx.of[KB_EFFECT_HYSTERESIS].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_HYSTERESIS, "fh") = 40;
+    *kb_fx_named(&p.fx, KB_EFFECT_HYSTERESIS, "rho") = 3000;
     drive(&p, 90, 90, &e); DIFF();
     for (int i = 0; i < N; i++) want[i] = 40 * e.w[i];
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "hysteresis = fh w");
@@ -364,7 +390,9 @@ static void test_effects(void)
     KB_CHECK(kb_dahl_step(0.25, 0, 3000) == 0.25, "no motion, no change");
 
     /* latch_delay: the latch follows the SPEC §4 ODE with k_set = 1/tau. */
-    p = p0; p.fx.latch_delay.on = 1; p.fx.latch_delay.tau = 0.1;
+    p = p0;
+    p.fx.of[KB_EFFECT_LATCH_DELAY].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_LATCH_DELAY, "tau") = 0.1;
     drive(&p, 90, 90, &e);
     kb_switch_params sw = p0.sw;
     sw.k_set = 1 / 0.1;
@@ -377,7 +405,9 @@ static void test_effects(void)
 
     /* force_lag: the exact first-order lag of the model force taken as linear over
      * each sample, y_i = g y_{i-1} + F_i - g F_{i-1} - (F_i - F_{i-1}) (tau/dt)(1 - g). */
-    p = p0; p.fx.force_lag.on = 1; p.fx.force_lag.tau = 0.004;
+    p = p0;
+    p.fx.of[KB_EFFECT_FORCE_LAG].on = 1;
+    *kb_fx_named(&p.fx, KB_EFFECT_FORCE_LAG, "tau") = 0.004;
     drive(&p, 90, 90, &e);
     KB_CHECK_CLOSE(maxabs_diff(e.Fm, c.F, N), 0, 1e-9, "force_lag leaves the model force");
     double g = exp(-DT / 0.004), wl = 0;
@@ -397,33 +427,33 @@ static void test_effects(void)
  * enforced. */
 static void test_fx_table_keys(void)
 {
-#define K(id_, fx_, key_) KB_EFFECT_##id_, #key_, offsetof(kb_world_effects, fx_.key_)
+#define K(id_, key_, idx_) KB_EFFECT_##id_, #key_, idx_
     static const struct key_row {
         kb_effect e;
         const char *key;
-        size_t off;   /* its field */
+        int idx;      /* its index in the entry's keys: where its value is (kb_fx_value) */
         int required; /* else def when absent */
         double def;
         int rule;     /* KB_FX_POSITIVE: > 0, KB_FX_NONNEG: >= 0 */
     } ref[] = {
-        /* effect     field                 key        required default rule */
-        {K(COULOMB, coulomb_friction, fc),                    1, 0,    KB_FX_ANY},
-        {K(COULOMB, coulomb_friction, vc),                    0, 1e-3, KB_FX_POSITIVE},
-        {K(ASYMMETRIC, asymmetric_friction, fc_plus),         1, 0,    KB_FX_ANY},
-        {K(ASYMMETRIC, asymmetric_friction, fc_minus),        1, 0,    KB_FX_ANY},
-        {K(ASYMMETRIC, asymmetric_friction, vc),              0, 1e-3, KB_FX_POSITIVE},
-        {K(QUADRATIC, quadratic_damping, q),                  1, 0,    KB_FX_ANY},
-        {K(LATCH_DELAY, latch_delay, tau),                    1, 0,    KB_FX_POSITIVE},
-        {K(FORCE_LAG, force_lag, tau),                        1, 0,    KB_FX_POSITIVE},
-        {K(INERTIA, inertia, m),                              1, 0,    KB_FX_NONNEG},
-        {K(VISCOSITY, viscosity_drift, beta),                 1, 0,    KB_FX_ANY},
-        {K(OFFSET_DRIFT, offset_drift, d),                    1, 0,    KB_FX_ANY},
-        {K(MAINS_HUM, mains_hum, a),                          1, 0,    KB_FX_ANY},
-        {K(MAINS_HUM, mains_hum, f),                          0, 50,   KB_FX_POSITIVE},
-        {K(MAINS_HUM, mains_hum, phi),                        0, 0,    KB_FX_ANY},
-        {K(STIFFNESS2, stiffness_nonlinear, k2),              1, 0,    KB_FX_ANY},
-        {K(HYSTERESIS, hysteresis, fh),                       1, 0,    KB_FX_ANY},
-        {K(HYSTERESIS, hysteresis, rho),                      1, 0,    KB_FX_POSITIVE},
+        /* effect      key     index      required default rule */
+        {K(COULOMB, fc, 0), 1, 0, KB_FX_ANY},
+        {K(COULOMB, vc, 1), 0, 1e-3, KB_FX_POSITIVE},
+        {K(ASYMMETRIC, fc_plus, 0), 1, 0, KB_FX_ANY},
+        {K(ASYMMETRIC, fc_minus, 1), 1, 0, KB_FX_ANY},
+        {K(ASYMMETRIC, vc, 2), 0, 1e-3, KB_FX_POSITIVE},
+        {K(QUADRATIC, q, 0), 1, 0, KB_FX_ANY},
+        {K(LATCH_DELAY, tau, 0), 1, 0, KB_FX_POSITIVE},
+        {K(FORCE_LAG, tau, 0), 1, 0, KB_FX_POSITIVE},
+        {K(INERTIA, m, 0), 1, 0, KB_FX_NONNEG},
+        {K(VISCOSITY, beta, 0), 1, 0, KB_FX_ANY},
+        {K(OFFSET_DRIFT, d, 0), 1, 0, KB_FX_ANY},
+        {K(MAINS_HUM, a, 0), 1, 0, KB_FX_ANY},
+        {K(MAINS_HUM, f, 1), 0, 50, KB_FX_POSITIVE},
+        {K(MAINS_HUM, phi, 2), 0, 0, KB_FX_ANY},
+        {K(STIFFNESS2, k2, 0), 1, 0, KB_FX_ANY},
+        {K(HYSTERESIS, fh, 0), 1, 0, KB_FX_ANY},
+        {K(HYSTERESIS, rho, 1), 1, 0, KB_FX_POSITIVE},
     };
 #undef K
     const size_t nref = sizeof ref / sizeof ref[0];
@@ -449,15 +479,17 @@ static void test_fx_table_keys(void)
             const kb_fx_key *k = &o->key[nk];
             const struct key_row *R = NULL;
             for (size_t r = 0; r < nref; r++)
-                if (ref[r].e == e && !strcmp(ref[r].key, k->name))
+                if ((int)ref[r].e == e && !strcmp(ref[r].key, k->name))
                     R = &ref[r];
-            KB_CHECK(R && k->unit && R->off == k->off && R->required == k->required && R->rule == k->rule &&
+            KB_CHECK(R && k->unit && R->idx == nk && R->required == k->required && R->rule == k->rule &&
                          (R->required || R->def == k->def),
-                     "%s.%s: in the reference with its field, rule and default", nm, k->name);
+                     "%s.%s: in the reference with its index, rule and default", nm, k->name);
         }
         for (size_t r = 0; r < nref; r++)
-            nr += ref[r].e == e;
+            nr += (int)ref[r].e == e;
         KB_CHECK(nk == nr && nk > 0, "%s: %d keys in the table, %d in the reference", nm, nk, nr);
+        KB_CHECK(kb_fx_nkeys(o) == nk, "%s: %d keys counted, %d listed (write them with FX_KEYS)", nm, kb_fx_nkeys(o),
+                 nk);
         snprintf(txt, sizeof txt, "effects = { %s = { %s = 1.5; no_such_key = 1; }; };", nm, o->key[0].name);
         int rc = kb_world_params_parse(txt, "k.world", &p);
         KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "unknown setting 'no_such_key'"), "%s -> %s", txt,
@@ -486,7 +518,7 @@ static void test_fx_table_keys(void)
             }
             snprintf(txt + n, sizeof txt - (size_t)n, "}; };");
             int rc = kb_world_params_parse(txt, "k.world", &p);
-            double got = *(const double *)((const char *)&p.fx + R->off);
+            double got = kb_fx_param(&p.fx, R->e, R->idx);
             KB_CHECK(rc == cases[c].want_rc, "%s -> %s (want %d)", txt, rc ? kb_strerror(rc) : "ok",
                      cases[c].want_rc);
             if (rc == KB_OK)
@@ -652,16 +684,26 @@ static void test_world_file(void)
     KB_CHECK(p.seed == 9 && p.sw.v0 == 3e-3 && p.sw.x0 == 2e-5 && p.servo.bandwidth_hz == 25 &&
                  p.servo.safe_position == 0.01 && p.noise_force == 5,
              "scalars read, others default");
-    KB_CHECK(p.fx.coulomb_friction.on && p.fx.coulomb_friction.fc == 20 && p.fx.coulomb_friction.vc == 1e-3,
+    KB_CHECK(p.fx.of[KB_EFFECT_COULOMB].on && *kb_fx_named(&p.fx, KB_EFFECT_COULOMB, "fc") == 20 &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_COULOMB, "vc") == 1e-3,
              "coulomb with default vc");
-    KB_CHECK(p.fx.quadratic_damping.q[0] == 0 && p.fx.quadratic_damping.q[1] == 1e5 &&
-                 p.fx.quadratic_damping.q[2] == 1e5 && p.fx.quadratic_damping.q[3] == 0,
+    KB_CHECK(kb_fx_named(&p.fx, KB_EFFECT_QUADRATIC, "q")[0] == 0 &&
+                 kb_fx_named(&p.fx, KB_EFFECT_QUADRATIC, "q")[1] == 1e5 &&
+                 kb_fx_named(&p.fx, KB_EFFECT_QUADRATIC, "q")[2] == 1e5 &&
+                 kb_fx_named(&p.fx, KB_EFFECT_QUADRATIC, "q")[3] == 0,
              "quadratic damping on named phases");
-    KB_CHECK(p.fx.mains_hum.on && p.fx.mains_hum.f == 60 && p.fx.mains_hum.phi == 1, "hum");
-    KB_CHECK(p.fx.stiffness_nonlinear.k2 == 1e6 && p.fx.inertia.m == 1.5 && p.fx.latch_delay.tau == 0.02 &&
-                 p.fx.force_lag.tau == 0.003 && p.fx.viscosity_drift.beta == 1e-3 && p.fx.offset_drift.d == 0.5 &&
-                 p.fx.asymmetric_friction.fc_minus == 10 && p.fx.hysteresis.on && p.fx.hysteresis.fh == 50 &&
-                 p.fx.hysteresis.rho == 4.3e4,
+    KB_CHECK(p.fx.of[KB_EFFECT_MAINS_HUM].on && *kb_fx_named(&p.fx, KB_EFFECT_MAINS_HUM, "f") == 60 &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_MAINS_HUM, "phi") == 1,
+             "hum");
+    KB_CHECK(*kb_fx_named(&p.fx, KB_EFFECT_STIFFNESS2, "k2") == 1e6 &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_INERTIA, "m") == 1.5 &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_LATCH_DELAY, "tau") == 0.02 &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_FORCE_LAG, "tau") == 0.003 &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_VISCOSITY, "beta") == 1e-3 &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_OFFSET_DRIFT, "d") == 0.5 &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_ASYMMETRIC, "fc_minus") == 10 && p.fx.of[KB_EFFECT_HYSTERESIS].on &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_HYSTERESIS, "fh") == 50 &&
+                 *kb_fx_named(&p.fx, KB_EFFECT_HYSTERESIS, "rho") == 4.3e4,
              "all effects read");
     KB_CHECK(kb_world_params_parse("effects = { hysteresis = { fh = 5; rho = 0; }; };", "h", &p) == KB_ERANGE,
              "hysteresis rho = 0 refused");
@@ -676,8 +718,9 @@ static void test_world_file(void)
         KB_CHECK(unknown == !kb_effect_in_world((kb_effect)e), "%s: %s", kb_effect_name((kb_effect)e),
                  rc ? kb_strerror(rc) : "accepted");
     }
-    KB_CHECK(kb_world_params_parse("effects = { quadratic_damping = { q = [1.0, 2.0, 3.5, 4.0]; }; };", "q", &p) == KB_OK &&
-                 p.fx.quadratic_damping.q[2] == 3.5,
+    KB_CHECK(kb_world_params_parse("effects = { quadratic_damping = { q = [1.0, 2.0, 3.5, 4.0]; }; };", "q", &p) ==
+                     KB_OK &&
+                 kb_fx_named(&p.fx, KB_EFFECT_QUADRATIC, "q")[2] == 3.5,
              "q per phase as a list");
 
     int rc = kb_world_params_parse("seed = 1;\neffects = {\n  force_lag = { tua = 0.003; };\n};\n", "typo.world", &p);

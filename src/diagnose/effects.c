@@ -49,6 +49,15 @@
  * functions keep the evaluation order the world always had, so a world's output does
  * not change by a bit with this table. */
 
+/* An effect's parameter k, k its index in the entry's key list (WP, the world's,
+ * kb_world_effects) or parameter list (XP, the extended model's, kb_ext_effects);
+ * WPP, XPP: phase p of a per-phase one. By index, not by name: the world and the
+ * extended model evaluate these at every sample. */
+#define WP(fx, id, k) kb_fx_param(fx, KB_EFFECT_##id, k)
+#define WPP(fx, id, k, p) ((fx)->of[KB_EFFECT_##id].v[k][p])
+#define XP(fx, id, k) kb_ext_fx_param(fx, KB_EFFECT_##id, k)
+#define XPP(fx, id, k, p) ((fx)->v[KB_EFFECT_##id][k][p])
+
 static int one(const ctx *c) { (void)c; return 1; }
 static int two(const ctx *c) { (void)c; return 2; }
 
@@ -64,7 +73,7 @@ static void coulomb_cols(const ctx *c, const colin *in, double th, double *Z, in
 
 static double coulomb_world(const kb_world_effects *fx, const kb_fx_state *s)
 {
-    return fx->coulomb_friction.fc * friction_shape(s->v, fx->coulomb_friction.vc);
+    return WP(fx, COULOMB, 0) * friction_shape(s->v, WP(fx, COULOMB, 1));
 }
 
 static void asym_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
@@ -79,8 +88,8 @@ static void asym_cols(const ctx *c, const colin *in, double th, double *Z, int k
 
 static double asym_world(const kb_world_effects *fx, const kb_fx_state *s)
 {
-    double T = friction_shape(s->v, fx->asymmetric_friction.vc);
-    return T > 0 ? fx->asymmetric_friction.fc_plus * T : fx->asymmetric_friction.fc_minus * T;
+    double T = friction_shape(s->v, WP(fx, ASYMMETRIC, 2));
+    return T > 0 ? WP(fx, ASYMMETRIC, 0) * T : WP(fx, ASYMMETRIC, 1) * T;
 }
 
 /* quadratic_damping: W_p q_p v|v| per phase. Diagnose leaves out hyperextension: the
@@ -100,7 +109,7 @@ static void quad_cols(const ctx *c, const colin *in, double th, double *Z, int k
 /* added to phase p's force, which the world then weights by W_p */
 static double quad_world(const kb_world_effects *fx, const kb_fx_state *s, int p)
 {
-    return fx->quadratic_damping.q[p] * s->v * fabs(s->v);
+    return WPP(fx, QUADRATIC, 0, p) * s->v * fabs(s->v);
 }
 
 /* inertia: m a */
@@ -111,10 +120,7 @@ static void inertia_cols(const ctx *c, const colin *in, double th, double *Z, in
         Z[i * kz] = in->a[i];
 }
 
-static double inertia_world(const kb_world_effects *fx, const kb_fx_state *s)
-{
-    return fx->inertia.m * s->a;
-}
+static double inertia_world(const kb_world_effects *fx, const kb_fx_state *s) { return WP(fx, INERTIA, 0) * s->a; }
 
 /* offset_drift: d t (the load cell's, after the lag) */
 static void drift_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
@@ -126,7 +132,7 @@ static void drift_cols(const ctx *c, const colin *in, double th, double *Z, int 
 
 static double drift_world(const kb_world_effects *fx, const kb_fx_state *s)
 {
-    return fx->offset_drift.d * s->t_run;
+    return WP(fx, OFFSET_DRIFT, 0) * s->t_run;
 }
 
 /* mains_hum: A sin(2 pi f t + phi); diagnose fits it linearly as a sin + b cos at
@@ -143,7 +149,7 @@ static void hum_cols(const ctx *c, const colin *in, double th, double *Z, int kz
 
 static double hum_world(const kb_world_effects *fx, const kb_fx_state *s)
 {
-    return fx->mains_hum.a * sin(2.0 * M_PI * fx->mains_hum.f * s->t_run + fx->mains_hum.phi);
+    return WP(fx, MAINS_HUM, 0) * sin(2.0 * M_PI * WP(fx, MAINS_HUM, 1) * s->t_run + WP(fx, MAINS_HUM, 2));
 }
 
 /* stiffness_nonlinear: k2 x^2 */
@@ -156,7 +162,7 @@ static void stiff2_cols(const ctx *c, const colin *in, double th, double *Z, int
 
 static double stiff2_world(const kb_world_effects *fx, const kb_fx_state *s)
 {
-    return fx->stiffness_nonlinear.k2 * s->x * s->x;
+    return WP(fx, STIFFNESS2, 0) * s->x * s->x;
 }
 
 /* Dahl pre-yield hysteresis (SPEC §7), w by kb_dahl_step in both: diagnose over the
@@ -177,12 +183,12 @@ static void dahl_cols(const ctx *c, const colin *in, double th, double *Z, int k
 
 static double dahl_advance(const kb_world_effects *fx, double w, double dx)
 {
-    return kb_dahl_step(w, dx, fx->hysteresis.rho);
+    return kb_dahl_step(w, dx, WP(fx, HYSTERESIS, 1));
 }
 
 static double dahl_world(const kb_world_effects *fx, const kb_fx_state *s)
 {
-    return fx->hysteresis.fh * s->z[KB_EFFECT_HYSTERESIS];
+    return WP(fx, HYSTERESIS, 0) * s->z[KB_EFFECT_HYSTERESIS];
 }
 
 /* ---------------------------------------------------------------- base changes */
@@ -190,10 +196,7 @@ static double dahl_world(const kb_world_effects *fx, const kb_fx_state *s)
 /* latch_delay: the latch sets at k_set = 1/tau (diagnose searches tau) */
 static void latch_rate(double tau, kb_switch_params *sw) { sw->k_set = 1.0 / tau; }
 static void d_latch(double th, derived *d) { latch_rate(th, &d->sw); }
-static void latch_world(const kb_world_effects *fx, kb_switch_params *sw)
-{
-    latch_rate(fx->latch_delay.tau, sw);
-}
+static void latch_world(const kb_world_effects *fx, kb_switch_params *sw) { latch_rate(WP(fx, LATCH_DELAY, 0), sw); }
 
 static void d_reset(double th, derived *d) { d->sw.k_reset = 1.0 / th; }
 static void d_xhy(double th, derived *d) { d->sw.x_hy = th; }
@@ -205,7 +208,7 @@ static void d_v0(double th, derived *d) { d->sw.v0 = th; }
 static void d_lag(double th, derived *d) { d->lag = th; }
 static double lag_world(const kb_world_effects *fx, double y, double u0, double u1, double dt)
 {
-    double tau = fx->force_lag.tau;
+    double tau = WP(fx, FORCE_LAG, 0);
     return kb_lag_step(y, u0, u1, exp(-dt / tau), tau / dt);
 }
 
@@ -215,7 +218,7 @@ static double lag_world(const kb_world_effects *fx, double y, double u0, double 
 static void d_visc(double th, derived *d) { d->visc = th; }
 static double visc_world(const kb_world_effects *fx, const kb_fx_state *s)
 {
-    return fmax(KB_WORLD_VISC_FLOOR, 1.0 + fx->viscosity_drift.beta * s->t_run);
+    return fmax(KB_WORLD_VISC_FLOOR, 1.0 + WP(fx, VISCOSITY, 0) * s->t_run);
 }
 
 /* ---------------------------------------------------------------- search grids */
@@ -251,40 +254,42 @@ static void visc_grid(ctx *c, double *lo, double *hi, int *ng)
 
 static double coulomb_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
 {
-    return F + fx->Fc * tanh(s->v / fx->vc);
+    return F + XP(fx, COULOMB, 0) * tanh(s->v / XP(fx, COULOMB, 1));
 }
 
 static int coulomb_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
 {
     void *g = b->g;
     (void)sd;
-    return b->add(g, f, b->mul(g, b->k(g, "Fc", fx->Fc), b->tanh(g, b->div(g, in->V, b->k(g, "vc", fx->vc)))));
+    return b->add(
+        g, f,
+        b->mul(g, b->k(g, "Fc", XP(fx, COULOMB, 0)), b->tanh(g, b->div(g, in->V, b->k(g, "vc", XP(fx, COULOMB, 1))))));
 }
 
 /* smoothed, Fc+ max(T, 0) + Fc- min(T, 0) = Fc+ (T + |T|)/2 + Fc- (T - |T|)/2 with
  * |T| = tanh(|v|/vc) */
 static double asym_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
 {
-    double T = tanh(s->v / fx->vc_asym), aT = tanh(s->av / fx->vc_asym); /* aT = |T| when exact */
-    return F + (s->smooth ? fx->Fc_plus * 0.5 * (T + aT) + fx->Fc_minus * 0.5 * (T - aT)
-                          : fx->Fc_plus * (T > 0 ? T : 0) + fx->Fc_minus * (T < 0 ? T : 0));
+    double T = tanh(s->v / XP(fx, ASYMMETRIC, 2)), aT = tanh(s->av / XP(fx, ASYMMETRIC, 2)); /* aT = |T| when exact */
+    return F + (s->smooth ? XP(fx, ASYMMETRIC, 0) * 0.5 * (T + aT) + XP(fx, ASYMMETRIC, 1) * 0.5 * (T - aT)
+                          : XP(fx, ASYMMETRIC, 0) * (T > 0 ? T : 0) + XP(fx, ASYMMETRIC, 1) * (T < 0 ? T : 0));
 }
 
 static int asym_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
 {
     void *g = b->g;
-    int vc = b->k(g, "vc_asym", fx->vc_asym), T = b->tanh(g, b->div(g, in->V, vc)),
+    int vc = b->k(g, "vc_asym", XP(fx, ASYMMETRIC, 2)), T = b->tanh(g, b->div(g, in->V, vc)),
         aT = b->tanh(g, b->div(g, in->av, vc));
     int half = b->c(g, 0.5);
     (void)sd;
-    f = b->add(g, f, b->mul(g, b->k(g, "Fc_plus", fx->Fc_plus), b->mul(g, half, b->add(g, T, aT))));
-    return b->add(g, f, b->mul(g, b->k(g, "Fc_minus", fx->Fc_minus), b->mul(g, half, b->sub(g, T, aT))));
+    f = b->add(g, f, b->mul(g, b->k(g, "Fc_plus", XP(fx, ASYMMETRIC, 0)), b->mul(g, half, b->add(g, T, aT))));
+    return b->add(g, f, b->mul(g, b->k(g, "Fc_minus", XP(fx, ASYMMETRIC, 1)), b->mul(g, half, b->sub(g, T, aT))));
 }
 
 static double quad_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
 {
     for (int p = 0; p < s->np; p++)
-        F += fx->q[p] * s->W[p] * s->v * s->av;
+        F += XPP(fx, QUADRATIC, 0, p) * s->W[p] * s->v * s->av;
     return F;
 }
 
@@ -295,43 +300,53 @@ static int quad_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, in
     (void)sd;
     for (int p = 0; p < in->np; p++) {
         char nm[40];
-        if (fx->q[p] == 0)
+        if (XPP(fx, QUADRATIC, 0, p) == 0)
             continue;
         snprintf(nm, sizeof nm, "q_%s", kb_model_phase_name(in->kind, p));
-        f = b->add(g, f, b->mul(g, b->mul(g, b->mul(g, b->k(g, nm, fx->q[p]), in->W[p]), in->V), in->av));
+        f = b->add(g, f,
+                   b->mul(g, b->mul(g, b->mul(g, b->k(g, nm, XPP(fx, QUADRATIC, 0, p)), in->W[p]), in->V), in->av));
     }
     return f;
 }
 
-static double inertia_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F) { return F + fx->m * s->a; }
+static double inertia_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
+{
+    return F + XP(fx, INERTIA, 0) * s->a;
+}
 
 static int inertia_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
 {
     (void)sd;
-    return b->add(b->g, f, b->mul(b->g, b->k(b->g, "mass", fx->m), in->A));
+    return b->add(b->g, f, b->mul(b->g, b->k(b->g, "mass", XP(fx, INERTIA, 0)), in->A));
 }
 
-static double stiff2_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F) { return F + fx->k2 * s->x * s->x; }
+static double stiff2_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
+{
+    return F + XP(fx, STIFFNESS2, 0) * s->x * s->x;
+}
 
 static int stiff2_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
 {
     (void)sd;
-    return b->add(b->g, f, b->mul(b->g, b->k(b->g, "k2", fx->k2), b->mul(b->g, in->X, in->X)));
+    return b->add(b->g, f, b->mul(b->g, b->k(b->g, "k2", XP(fx, STIFFNESS2, 0)), b->mul(b->g, in->X, in->X)));
 }
 
 static double dahl_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
 {
-    return F + fx->Fh * s->z[KB_EFFECT_HYSTERESIS];
+    return F + XP(fx, HYSTERESIS, 0) * s->z[KB_EFFECT_HYSTERESIS];
 }
 
-static double dahl_ext_advance(const kb_ext_effects *fx, double w, double dx) { return kb_dahl_step(w, dx, fx->rho); }
+static double dahl_ext_advance(const kb_ext_effects *fx, double w, double dx)
+{
+    return kb_dahl_step(w, dx, XP(fx, HYSTERESIS, 1));
+}
 
 /* Fh w, dw/dt = rho (v - |v| w) */
 static int dahl_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
 {
     void *g = b->g;
-    int rho = b->k(g, "rho", fx->rho);
-    f = b->add(g, f, b->mul(g, b->k(g, "Fh", fx->Fh), in->state));
+    int rho = b->k(g, "rho", XP(fx, HYSTERESIS, 1));
+    f = b->add(g, f, b->mul(g, b->k(g, "Fh", XP(fx, HYSTERESIS, 0)), in->state));
     *sd = b->mul(g, rho, b->sub(g, in->V, b->mul(g, in->av, in->state)));
     return f;
 }
@@ -351,7 +366,7 @@ static void dahl_c_step(kb_xprintf pr, void *b, const char *n, const char *U, co
 /* kbd_lag_filter's step, the same operations (kb_lag_step); no lag without a tau */
 static double lag_ext(const kb_ext_effects *fx, double y, double u0, double u1, double dt)
 {
-    double tau = fx->tau_lag, al;
+    double tau = XP(fx, FORCE_LAG, 0), al;
     if (!(tau > 0))
         return u1;
     al = exp(-dt / tau);
@@ -360,7 +375,7 @@ static double lag_ext(const kb_ext_effects *fx, double y, double u0, double u1, 
 
 static int lag_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
 {
-    *sd = b->div(b->g, b->sub(b->g, f, in->state), b->k(b->g, "tau_lag", fx->tau_lag));
+    *sd = b->div(b->g, b->sub(b->g, f, in->state), b->k(b->g, "tau_lag", XP(fx, FORCE_LAG, 0)));
     return in->state;
 }
 
@@ -376,29 +391,35 @@ static void lag_c_step(kb_xprintf pr, void *b, const char *n, const char *U, con
        lit, n, n, U, U);
 }
 
-static double visc_ext(const kb_ext_effects *fx, double t) { return 1.0 + fx->beta * t; }
+static double visc_ext(const kb_ext_effects *fx, double t) { return 1.0 + XP(fx, VISCOSITY, 0) * t; }
 
 static void visc_why(const kb_ext_effects *fx, char *out, size_t len)
 {
-    snprintf(out, len, "viscosity_drift (beta = %.4g 1/s, the damping's warm-up over a test: exported at t = 0, "
-                       "the start of a run, where c_p (1 + beta t) = c_p)", fx->beta);
+    snprintf(out, len,
+             "viscosity_drift (beta = %.4g 1/s, the damping's warm-up over a test: exported at t = 0, "
+             "the start of a run, where c_p (1 + beta t) = c_p)",
+             XP(fx, VISCOSITY, 0));
 }
 
-static double drift_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F) { return F + fx->d * s->t; }
+static double drift_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
+{
+    return F + XP(fx, OFFSET_DRIFT, 0) * s->t;
+}
 
 static void drift_why(const kb_ext_effects *fx, char *out, size_t len)
 {
-    snprintf(out, len, "offset_drift (d = %.4g N/s: the load cell's drift, not the knee's)", fx->d);
+    snprintf(out, len, "offset_drift (d = %.4g N/s: the load cell's drift, not the knee's)", XP(fx, OFFSET_DRIFT, 0));
 }
 
 static double hum_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
 {
-    return F + fx->A * sin(2 * M_PI * fx->f * s->t + fx->phi);
+    return F + XP(fx, MAINS_HUM, 0) * sin(2 * M_PI * XP(fx, MAINS_HUM, 1) * s->t + XP(fx, MAINS_HUM, 2));
 }
 
 static void hum_why(const kb_ext_effects *fx, char *out, size_t len)
 {
-    snprintf(out, len, "mains_hum (A = %.4g N at %.4g Hz: pickup in the force signal, not the knee's)", fx->A, fx->f);
+    snprintf(out, len, "mains_hum (A = %.4g N at %.4g Hz: pickup in the force signal, not the knee's)",
+             XP(fx, MAINS_HUM, 0), XP(fx, MAINS_HUM, 1));
 }
 
 /* ---------------------------------------------------------------- parameters */
@@ -549,108 +570,118 @@ static int a_dahl(const ctx *c, const kb_diag_effect *e, char *why, size_t len)
 /* ---------------------------------------------------------------- the table */
 
 /* One entry per effect; fields left out are 0 / NULL (internal.h, effect_ops; the
- * world's part: kb_world_fx.h). W_ON, W_KEY: where its flag and its settings are in
- * kb_world_effects, a key named as the field it sets. */
-#define W_ON(fx_) .on = offsetof(kb_world_effects, fx_.on)
-/* X_PAR: an extended-model parameter (diagnose's name, unit, its kb_ext_effects field) */
-#define X_PAR(name_, unit_, field_) .name = name_, .unit = unit_, .off = offsetof(kb_ext_effects, field_)
-#define W_KEY(fx_, key_, unit_) .name = #key_, .unit = unit_, .off = offsetof(kb_world_effects, fx_.key_)
+ * world's part: kb_world_fx.h). FX_KEYS lists its world-file settings (W_KEY: a key,
+ * its unit), X_PARAMS its extended-model parameters (X_PAR: diagnose's name, its
+ * unit); a setting's or parameter's place in its list is where its value is stored
+ * (kb_world_effects, kb_ext_effects), and the lists are counted here, the build
+ * stopping on one longer than that storage (KB_EFFECT_MAX_PARAMS, kb_effects.h). */
+#define N_FITS(T, ...)                                                                                                 \
+    ((int)(sizeof((T[]){__VA_ARGS__}) / sizeof(T)) +                                                                   \
+     0 * (int)sizeof(struct {                                                                                          \
+         _Static_assert(sizeof((T[]){__VA_ARGS__}) / sizeof(T) <= KB_EFFECT_MAX_PARAMS,                                \
+                        "an effect lists more than KB_EFFECT_MAX_PARAMS parameters: raise it (kb_effects.h)");         \
+         char c_;                                                                                                      \
+     }))
+#define FX_KEYS(...) .key = {__VA_ARGS__}, .nkeys = N_FITS(kb_fx_key, __VA_ARGS__)
+#define X_PARAMS(...) .param = {__VA_ARGS__}, .nparams = N_FITS(kb_ext_param, __VA_ARGS__)
+#define X_PAR(name_, unit_) .name = name_, .unit = unit_
+#define W_KEY(key_, unit_) .name = #key_, .unit = unit_
 static const effect_ops table[KB_EFFECT_COUNT] = {
     [KB_EFFECT_COULOMB] = {.id = KB_EFFECT_COULOMB,
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = coulomb_ext, .xterm = coulomb_x,
             .form = "+ Fc tanh(xd/vc), before the lag",
-            .param = {{X_PAR("Fc", "N", Fc), .json = "Fc_N"},
-                      {X_PAR("vc", "m/s", vc), .positive = 1, .json = "vc_m_per_s"}}},
+            X_PARAMS({X_PAR("Fc", "N"), .json = "Fc_N"},
+                      {X_PAR("vc", "m/s"), .positive = 1, .json = "vc_m_per_s"})},
         .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
         .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = one, .columns = coulomb_cols,
         .params = p_coulomb, .offsets_absorb = 1,
         .admissible = a_first_positive,
-        .world = {.stage = KB_FX_PISTON, W_ON(coulomb_friction), .force = coulomb_world,
-            .key = {{W_KEY(coulomb_friction, fc, "N"), .required = 1},
-                    {W_KEY(coulomb_friction, vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE}}}},
+        .world = {.stage = KB_FX_PISTON, .force = coulomb_world,
+            FX_KEYS({W_KEY(fc, "N"), .required = 1},
+                    {W_KEY(vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE})}},
     [KB_EFFECT_ASYMMETRIC] = {.id = KB_EFFECT_ASYMMETRIC,
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = asym_ext, .xterm = asym_x,
             .form = "+ Fc_plus max(T, 0) + Fc_minus min(T, 0), T = tanh(xd/vc)",
-            .param = {{X_PAR("Fc_plus", "N", Fc_plus), .text = "Fc+", .json = "Fc_plus_N"},
-                      {X_PAR("Fc_minus", "N", Fc_minus), .text = "Fc-", .json = "Fc_minus_N"},
-                      {X_PAR("vc", "m/s", vc_asym), .positive = 1, .json = "vc_m_per_s"}}},
+            X_PARAMS({X_PAR("Fc_plus", "N"), .text = "Fc+", .json = "Fc_plus_N"},
+                      {X_PAR("Fc_minus", "N"), .text = "Fc-", .json = "Fc_minus_N"},
+                      {X_PAR("vc", "m/s"), .positive = 1, .json = "vc_m_per_s"})},
         .search = SEARCH_LOG, .lo = 1e-4, .hi = 3e-2,
         .theta_name = "vc", .theta_unit = "m/s", .lo_is_limit = 1, .ncols = two, .columns = asym_cols,
         .params = p_asym, .offsets_absorb = 1, .refines = 1 + KB_EFFECT_COULOMB,
         .admissible = a_both_positive,
-        .world = {.stage = KB_FX_PISTON, W_ON(asymmetric_friction), .force = asym_world,
-            .key = {{W_KEY(asymmetric_friction, fc_plus, "N"), .required = 1},
-                    {W_KEY(asymmetric_friction, fc_minus, "N"), .required = 1},
-                    {W_KEY(asymmetric_friction, vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE}}}},
+        .world = {.stage = KB_FX_PISTON, .force = asym_world,
+            FX_KEYS({W_KEY(fc_plus, "N"), .required = 1},
+                    {W_KEY(fc_minus, "N"), .required = 1},
+                    {W_KEY(vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE})}},
     [KB_EFFECT_QUADRATIC] = {.id = KB_EFFECT_QUADRATIC,
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = quad_ext, .xterm = quad_x,
             .form = "+ sum_p q_p W_p xd |xd| [N s^2/m^2 per phase]",
-            .param = {{X_PAR("q", "N*s^2/m^2", q), .per_phase = 1}}},
+            X_PARAMS({X_PAR("q", "N*s^2/m^2"), .per_phase = 1})},
         .ncols = quad_ncols, .columns = quad_cols,
         .params = p_quad, .params_detail = 1, .admissible = a_quad,
-        .world = {.stage = KB_FX_PHASE, W_ON(quadratic_damping), .phase_force = quad_world,
-            .key = {{W_KEY(quadratic_damping, q, "N*s^2/m^2"), .required = 1, .form = KB_FX_PER_PHASE}}}},
+        .world = {.stage = KB_FX_PHASE, .phase_force = quad_world,
+            FX_KEYS({W_KEY(q, "N*s^2/m^2"), .required = 1, .form = KB_FX_PER_PHASE})}},
     [KB_EFFECT_LATCH_DELAY] = {.id = KB_EFFECT_LATCH_DELAY,
         .ext = {.stage = KB_EXT_SWITCH, .in_knee = 1, .note = " (k_set = 1/tau)",
-            .form = "k_set = 1/tau (in switch)", .param = {{X_PAR("tau", "s", tau_set), .json = "tau_s"}}},
+            .form = "k_set = 1/tau (in switch)", X_PARAMS({X_PAR("tau", "s"), .json = "tau_s"})},
         .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
         .theta_name = "tau", .theta_unit = "s", .needs_latch = 1, .xfit = 1, .derive = d_latch,
         .params = p_theta,
-        .world = {.stage = KB_FX_SWITCH, W_ON(latch_delay), .switches = latch_world,
-            .key = {{W_KEY(latch_delay, tau, "s"), .required = 1, .rule = KB_FX_POSITIVE}}}},
+        .world = {.stage = KB_FX_SWITCH, .switches = latch_world,
+            FX_KEYS({W_KEY(tau, "s"), .required = 1, .rule = KB_FX_POSITIVE})}},
     [KB_EFFECT_FORCE_LAG] = {.id = KB_EFFECT_FORCE_LAG,
         .ext = {.stage = KB_EXT_LAG, .in_knee = 1, .filter = lag_ext, .xterm = lag_x, .c_step = lag_c_step,
             .state_in = {"Y", "y", "N", "lagged cylinder force (force_lag): the force the knee feels; F at the start of a run"},
             .state_out = {"YDOT", "dy/dt", "N/s", "lag derivative, (F_cyl - y) / tau_lag, F_cyl the force before the lag"},
             .state_cname = "y_lag", .state_text = "the lagged force y (force_lag, dy/dt = (F - y)/tau)",
             .form = "state y, dy/dt = (F - y)/tau; the knee feels y",
-            .param = {{X_PAR("tau", "s", tau_lag), .positive = 1, .json = "tau_s"}}},
+            X_PARAMS({X_PAR("tau", "s"), .positive = 1, .json = "tau_s"})},
         .search = SEARCH_LOG, .lo = 1e-5, .hi = 0.1,
         .theta_name = "tau", .theta_unit = "s", .derive = d_lag, .params = p_theta, .min_theta_samples = 0.25,
-        .world = {.stage = KB_FX_LAG, W_ON(force_lag), .lag = lag_world,
-            .key = {{W_KEY(force_lag, tau, "s"), .required = 1, .rule = KB_FX_POSITIVE}}}},
+        .world = {.stage = KB_FX_LAG, .lag = lag_world,
+            FX_KEYS({W_KEY(tau, "s"), .required = 1, .rule = KB_FX_POSITIVE})}},
     [KB_EFFECT_INERTIA] = {.id = KB_EFFECT_INERTIA,
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = inertia_ext, .xterm = inertia_x, .form = "+ m xdd",
-            .param = {{X_PAR("m", "kg", m), .json = "m_kg"}}},
+            X_PARAMS({X_PAR("m", "kg"), .json = "m_kg"})},
         .ncols = one, .columns = inertia_cols, .params = p_inertia,
         .admissible = a_mass,
-        .world = {.stage = KB_FX_PISTON, W_ON(inertia), .force = inertia_world,
-            .key = {{W_KEY(inertia, m, "kg"), .required = 1, .rule = KB_FX_NONNEG}}}},
+        .world = {.stage = KB_FX_PISTON, .force = inertia_world,
+            FX_KEYS({W_KEY(m, "kg"), .required = 1, .rule = KB_FX_NONNEG})}},
     /* range: +-1.5 / (longest run) at search time (search.c) */
     [KB_EFFECT_VISCOSITY] = {.id = KB_EFFECT_VISCOSITY,
         .ext = {.stage = KB_EXT_DAMPING, .factor = visc_ext, .why_not = visc_why,
-            .param = {{X_PAR("beta", "1/s", beta)}}},
+            X_PARAMS({X_PAR("beta", "1/s")})},
         .search = SEARCH_LIN, .lo = -0.2, .hi = 0.2,
         .theta_name = "beta", .theta_unit = "1/s", .derive = d_visc, .params = p_theta, .grid = visc_grid,
         /* its grid spans both signs, so a step is large against a small drift (1e-2 of a
          * step would be 5 % of a 0.005 1/s drift); its RSS is smooth, Brent fast */
         .tol = 1e-3,
-        .world = {.stage = KB_FX_DAMPING, W_ON(viscosity_drift), .force = visc_world,
-            .key = {{W_KEY(viscosity_drift, beta, "1/s"), .required = 1}}}},
+        .world = {.stage = KB_FX_DAMPING, .force = visc_world,
+            FX_KEYS({W_KEY(beta, "1/s"), .required = 1})}},
     [KB_EFFECT_OFFSET_DRIFT] = {.id = KB_EFFECT_OFFSET_DRIFT,
         .ext = {.stage = KB_EXT_SENSOR, .add = drift_ext, .why_not = drift_why,
-            .param = {{X_PAR("d", "N/s", d)}}},
+            X_PARAMS({X_PAR("d", "N/s")})},
         .ncols = one,
         .columns = drift_cols, .params = p_drift,
-        .world = {.stage = KB_FX_SENSOR, W_ON(offset_drift), .force = drift_world,
-            .key = {{W_KEY(offset_drift, d, "N/s"), .required = 1}}}},
+        .world = {.stage = KB_FX_SENSOR, .force = drift_world,
+            FX_KEYS({W_KEY(d, "N/s"), .required = 1})}},
     [KB_EFFECT_MAINS_HUM] = {.id = KB_EFFECT_MAINS_HUM,
         .ext = {.stage = KB_EXT_SENSOR, .add = hum_ext, .why_not = hum_why,
-            .param = {{X_PAR("A", "N", A)}, {X_PAR("f", "Hz", f)}, {X_PAR("phi", "rad", phi)}}},
+            X_PARAMS({X_PAR("A", "N")}, {X_PAR("f", "Hz")}, {X_PAR("phi", "rad")})},
         .search = SEARCH_LIN, .lo = 49.0, .hi = 61.0,
         .theta_name = "f", .theta_unit = "Hz", .ncols = two, .columns = hum_cols,
         .params = p_hum, .grid = hum_grid, .around = 0.02,
-        .world = {.stage = KB_FX_SENSOR, W_ON(mains_hum), .force = hum_world,
-            .key = {{W_KEY(mains_hum, a, "N"), .required = 1},
-                    {W_KEY(mains_hum, f, "Hz"), .def = 50.0, .rule = KB_FX_POSITIVE},
-                    {W_KEY(mains_hum, phi, "rad"), .def = 0.0}}}},
+        .world = {.stage = KB_FX_SENSOR, .force = hum_world,
+            FX_KEYS({W_KEY(a, "N"), .required = 1},
+                    {W_KEY(f, "Hz"), .def = 50.0, .rule = KB_FX_POSITIVE},
+                    {W_KEY(phi, "rad"), .def = 0.0})}},
     [KB_EFFECT_STIFFNESS2] = {.id = KB_EFFECT_STIFFNESS2,
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = stiff2_ext, .xterm = stiff2_x, .form = "+ k2 x^2",
-            .param = {{X_PAR("k2", "N/m^2", k2), .json = "k2_N_per_m2"}}},
+            X_PARAMS({X_PAR("k2", "N/m^2"), .json = "k2_N_per_m2"})},
         .ncols = one, .columns = stiff2_cols,
         .params = p_stiff2,
-        .world = {.stage = KB_FX_PISTON, W_ON(stiffness_nonlinear), .force = stiff2_world,
-            .key = {{W_KEY(stiffness_nonlinear, k2, "N/m^2"), .required = 1}}}},
+        .world = {.stage = KB_FX_PISTON, .force = stiff2_world,
+            FX_KEYS({W_KEY(k2, "N/m^2"), .required = 1})}},
     /* rho: a pre-yield displacement 1/rho from 0.5 um to 0.1 m (at the upper end the
      * force is Coulomb friction; below, more than any stroke) */
     [KB_EFFECT_HYSTERESIS] = {.id = KB_EFFECT_HYSTERESIS,
@@ -660,14 +691,14 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
             .state_out = {"WDOT", "dw/dt", "1/s", "Dahl derivative, rho (xd - |xd| w)"},
             .state_cname = "w_dahl", .state_text = "the Dahl state w (hysteresis, dw/dt = rho (xd - |xd| w))",
             .form = "+ Fh w; state w, dw/dt = rho (xd - |xd| w)",
-            .param = {{X_PAR("Fh", "N", Fh), .json = "Fh_N"},
-                      {X_PAR("rho", "1/m", rho), .positive = 1, .json = "rho_per_m"}}},
+            X_PARAMS({X_PAR("Fh", "N"), .json = "Fh_N"},
+                      {X_PAR("rho", "1/m"), .positive = 1, .json = "rho_per_m"})},
         .search = SEARCH_LOG, .lo = 10.0, .hi = 2e6,
         .theta_name = "rho", .theta_unit = "1/m", .theta_defines = 1, .ncols = one, .columns = dahl_cols,
         .params = p_dahl, .admissible = a_dahl,
-        .world = {.stage = KB_FX_PISTON, W_ON(hysteresis), .force = dahl_world, .advance = dahl_advance,
-            .key = {{W_KEY(hysteresis, fh, "N"), .required = 1},
-                    {W_KEY(hysteresis, rho, "1/m"), .required = 1, .rule = KB_FX_POSITIVE}}}},
+        .world = {.stage = KB_FX_PISTON, .force = dahl_world, .advance = dahl_advance,
+            FX_KEYS({W_KEY(fh, "N"), .required = 1},
+                    {W_KEY(rho, "1/m"), .required = 1, .rule = KB_FX_POSITIVE})}},
     [KB_EFFECT_SWITCH_XHY] = {.id = KB_EFFECT_SWITCH_XHY,
         .ext = {.stage = KB_EXT_SWITCH, .sw_only = 1, .in_knee = 1},
         .search = SEARCH_LIN, .lo = 0.0, .hi = 3e-4,
@@ -685,14 +716,20 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .on_request = 1},
     [KB_EFFECT_LATCH_RESET] = {.id = KB_EFFECT_LATCH_RESET,
         .ext = {.stage = KB_EXT_SWITCH, .in_knee = 1, .note = " (k_reset = 1/tau)",
-            .form = "k_reset = 1/tau (in switch)", .param = {{X_PAR("tau", "s", tau_reset), .json = "tau_s"}}},
+            .form = "k_reset = 1/tau (in switch)", X_PARAMS({X_PAR("tau", "s"), .json = "tau_s"})},
         .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
         .theta_name = "tau", .theta_unit = "s", .needs_latch = 1, .xfit = 1, .derive = d_reset,
         .params = p_theta, .on_request = 1},
 };
-#undef W_ON
+#undef N_FITS
+#undef FX_KEYS
+#undef X_PARAMS
 #undef W_KEY
 #undef X_PAR
+#undef WP
+#undef WPP
+#undef XP
+#undef XPP
 
 /* an effect whose only parameter is its theta */
 static void p_theta(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
