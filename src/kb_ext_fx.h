@@ -31,9 +31,9 @@ typedef enum kb_ext_stage {
 
 /* One parameter as diagnose names it (kb_diag_param.name; per_phase: "q" with one
  * phase, "q_<phase>" with several; its index in param[] is where its values are in
- * kb_ext_effects, kb_ext_value), and how the
- * export names it: sym (the generated code's constant; NULL: name), text (the
- * provenance comment; NULL: name), json (the sidecar's key; per_phase: the phases). */
+ * kb_ext_effects, kb_ext_value), and how the export names it: sym (the generated
+ * code's constant; NULL: name), text (the provenance comment; NULL: name), json (the
+ * sidecar's key; per_phase: the phases). */
 typedef struct kb_ext_param {
     const char *name, *unit;
     int per_phase;

@@ -22,11 +22,12 @@
  *     the world's function with the same form as diagnose's columns (a shared helper
  *     where one fits: friction_shape, kb_dahl_step, kb_lag_step). The world's
  *     parser, check and force loops (src/kb_world.c) take it from there: no code there.
- *     Its parameters: a struct { int on; double ...; } named as the effect in
- *     kb_world_effects (src/kb_world.h).
+ *     Its settings need no field anywhere: stored by effect and by their place in
+ *     FX_KEYS (kb_world_effects), its functions read them as WP(fx, ID, k).
  *     The extended model and the export (.ext, kb_ext_fx.h): its stage, parameters
- *     (fields of kb_ext_effects, src/kb_extended.h), the operation of its stage, and
- *     for a knee effect its export term (xterm), for a state its ports and C step.
+ *     (X_PARAMS, stored by their place there, read as XP(fx, ID, k)), the operation
+ *     of its stage, and for a knee effect its export term (xterm), for a state its
+ *     ports and C step. At most KB_EFFECT_MAX_PARAMS of either (the build says so).
  *  3. Its tests: a golden row and a diagnose case (dcases[], hidden in the emulator's
  *     world) in tests/test_effect_recipe.c (which names any part left out), a case in
  *     tests/diagnose_hidden.py; in tests/test_world.c
