@@ -146,8 +146,6 @@ def make_case(i, rng):
         case["world"] = {"a": rng.uniform(4, 15), "f": f, "phi": rng.uniform(-3, 3)}
     elif eff == "stiffness_nonlinear":
         case["world"] = {"k2": sgn * rng.uniform(1.5e5, 5e5)}
-    elif eff == "stiffness_cubic":
-        case["world"] = {"k3": sgn * rng.uniform(1e7, 5e7)}
     return case
 
 
@@ -245,8 +243,6 @@ def check(case, rep):
         close("f", p["f"], w["f"], 0.05)
     elif eff == "stiffness_nonlinear":
         close("k2", p["k2"], w["k2"], 0.15 * abs(w["k2"]))
-    elif eff == "stiffness_cubic":
-        close("k3", p["k3"], w["k3"], 0.2 * abs(w["k3"]))
     elif eff == "hysteresis":
         close("Fh", p["Fh"], w["fh"], 0.15 * w["fh"])
         close("rho", p["rho"], w["rho"], 0.15 * w["rho"])

@@ -104,7 +104,6 @@ static const struct golden {
     {GX(OFFSET_DRIFT, {0.5}), 0, 0, 0, 3.0, 0, {0}, 0, 0, 0, 0, 1.5, "d t"},
     {GX(MAINS_HUM, {4}, {60}, {1}), 0, 0, 0, 0.01, 0, {0}, 0, 0, 0, 0, -3.993384216607684, "A sin(2 pi f t + phi)"},
     {GX(STIFFNESS2, {1e6}), 0.02, 0, 0, 0, 0, {0}, 0, 0, 0, 0, 400.0, "k2 x^2"},
-    {GX(STIFFNESS3, {1e8}), 0.02, 0, 0, 0, 0, {0}, 0, 0, 0, 0, 800.0, "k3 x^3"},
     /* the first row of an effect is also the model test_exported exports: a pre-yield
      * of 0.5 mm, within the 0.2-2 mm diagnose_hidden.py hides (with 23 um, the next row,
      * the joint-level replay's rounding of x through theta, amplified by rho, reaches
@@ -194,7 +193,6 @@ static const struct dcase {
     {KB_EFFECT_OFFSET_DRIFT, "d = -1.5;", 0, {0.05}, "linear in the force: 5 %"},
     {KB_EFFECT_MAINS_HUM, "a = 4; f = 60; phi = 1;", 0, {0.05, 2e-4, 0.1}, "A 5 %, f 0.012 Hz, phi 0.1 rad"},
     {KB_EFFECT_STIFFNESS2, "k2 = 3e5;", 0, {0.15}, "15 %, as diagnose_hidden.py"},
-    {KB_EFFECT_STIFFNESS3, "k3 = 3e7;", 0, {0.2}, "dummy: 20 %"},
     {KB_EFFECT_HYSTERESIS, "fh = 40; rho = 2000;", 0, {0.15, 0.15}, "15 %, as diagnose_hidden.py"},
 };
 

@@ -356,12 +356,6 @@ static void test_effects(void)
     for (int i = 0; i < N; i++) want[i] = 2e6 * c.x[i] * c.x[i];
     KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "stiffness_nonlinear = k2 x^2");
 
-    p = p0;
-    kb_fx_set(&p.fx, KB_EFFECT_STIFFNESS3, "k3", 1e8);
-    drive(&p, 90, 90, &e); DIFF();
-    for (int i = 0; i < N; i++) want[i] = 1e8 * c.x[i] * c.x[i] * c.x[i];
-    KB_CHECK_CLOSE(maxabs_diff(dF, want, N), 0, 1e-9, "stiffness_cubic = k3 x^3");
-
     /* hysteresis: F += fh w with the Dahl state; w from the run's start at 0. The
      * world steps w over each servo substep, exact for a piston moving one way in it;
      * the same recurrence on the frame samples alone (kb_dahl_step) differs only where
@@ -458,7 +452,6 @@ static void test_fx_table_keys(void)
         {K(MAINS_HUM, f, 1), 0, 50, KB_FX_POSITIVE},
         {K(MAINS_HUM, phi, 2), 0, 0, KB_FX_ANY},
         {K(STIFFNESS2, k2, 0), 1, 0, KB_FX_ANY},
-        {K(STIFFNESS3, k3, 0), 1, 0, KB_FX_ANY},
         {K(HYSTERESIS, fh, 0), 1, 0, KB_FX_ANY},
         {K(HYSTERESIS, rho, 1), 1, 0, KB_FX_POSITIVE},
     };
@@ -573,7 +566,6 @@ static void test_fx_table_forces(void)
         {KB_EFFECT_MAINS_HUM, "a = 4; f = 60; phi = 1;",  FORCE, 0,    0,      0,   0.01, {0},                 0,   0,  0,  0,   0,           0,     -3.993384216607684,  1e-12, "A sin(2 pi f t + phi)"},
         {KB_EFFECT_MAINS_HUM, "a = 4;",                   FORCE, 0,    0,      0,   0.013, {0},                0,   0,  0,  0,   0,           0,     -3.2360679774997894, 1e-12, "f = 50 Hz, phi = 0 by default"},
         {KB_EFFECT_STIFFNESS2, "k2 = 1e6;",               FORCE, 0.02, 0,      0,   0,    {0},                 0,   0,  0,  0,   0,           0,     400.0,               1e-9,  "k2 x^2"},
-        {KB_EFFECT_STIFFNESS3, "k3 = 1e8;",               FORCE, 0.02, 0,      0,   0,    {0},                 0,   0,  0,  0,   0,           0,     800.0,               1e-9,  "k3 x^3"},
         {KB_EFFECT_HYSTERESIS, "fh = 50; rho = 4.3e4;",   FORCE, 0,    0.1,    0,   0,    {0},                 0.3, 0,  0,  0,   0,           0,     15.0,                1e-12, "Fh w"},
         {KB_EFFECT_HYSTERESIS, "fh = 50; rho = 4.3e4;",   ADVANCE, 0,  0,      0,   0,    {0},                 0,   0,  0,  0,   0,           1e-5,  0.3494909052766835,  1e-12, "w from 0 over dx: 1 - e^(-rho dx)"},
         {KB_EFFECT_HYSTERESIS, "fh = 50; rho = 4.3e4;",   ADVANCE, 0,  0,      0,   0,    {0},                 0.3, 0,  0,  0,   0,           -2e-5, -0.4498892929869265, 1e-12, "reversal: -1 + (w + 1) e^(-rho |dx|)"},

@@ -166,33 +166,6 @@ static double stiff2_world(const kb_world_effects *fx, const kb_fx_state *s)
     return WP(fx, STIFFNESS2, 0) * s->x * s->x;
 }
 
-/* stiffness_cubic: k3 x^3 (dummy) */
-static void stiff3_cols(const ctx *c, const colin *in, double th, double *Z, int kz)
-{
-    (void)c, (void)th;
-    for (size_t i = 0; i < in->nw; i++)
-        Z[i * kz] = in->x[i] * in->x[i] * in->x[i];
-}
-
-static double stiff3_world(const kb_world_effects *fx, const kb_fx_state *s)
-{
-    return WP(fx, STIFFNESS3, 0) * s->x * s->x * s->x;
-}
-
-static double stiff3_ext(const kb_ext_effects *fx, const kb_ext_at *s, double F)
-{
-    return F + XP(fx, STIFFNESS3, 0) * s->x * s->x * s->x;
-}
-
-static int stiff3_x(const kb_xb *b, const kb_ext_effects *fx, const kb_xin *in, int f, int *sd)
-{
-    (void)sd;
-    return b->add(b->g, f, b->mul(b->g, b->k(b->g, "k3", XP(fx, STIFFNESS3, 0)), b->mul(b->g, in->X, b->mul(b->g, in->X, in->X))));
-}
-
-static void p_stiff3(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
-                     kb_diag_effect *o);
-
 /* Dahl pre-yield hysteresis (SPEC §7), w by kb_dahl_step in both: diagnose over the
  * samples (exact for a position linear between them), integrated from the run's start
  * (w = 0 there) so the window sees the state its history left; the world over each
@@ -529,7 +502,6 @@ static void p_hum(const ctx *c, const double *gm, const double *se, int ncol, do
 P_LIN(p_inertia, "m", "kg")
 P_LIN(p_drift, "d", "N/s")
 P_LIN(p_stiff2, "k2", "N/m^2")
-P_LIN(p_stiff3, "k3", "N/m^3")
 
 static void p_dahl(const ctx *c, const double *gm, const double *se, int ncol, double th, double th_se,
                    kb_diag_effect *o)
@@ -728,12 +700,6 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .world = {.stage = KB_FX_PISTON, .force = dahl_world, .advance = dahl_advance,
             FX_KEYS({W_KEY(fh, "N"), .required = 1},
                     {W_KEY(rho, "1/m"), .required = 1, .rule = KB_FX_POSITIVE})}},
-    [KB_EFFECT_STIFFNESS3] = {.id = KB_EFFECT_STIFFNESS3,
-        .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = stiff3_ext, .xterm = stiff3_x, .form = "+ k3 x^3",
-            X_PARAMS({X_PAR("k3", "N/m^3"), .json = "k3_N_per_m3"})},
-        .ncols = one, .columns = stiff3_cols, .params = p_stiff3,
-        .world = {.stage = KB_FX_PISTON, .force = stiff3_world,
-            FX_KEYS({W_KEY(k3, "N/m^3"), .required = 1})}},
     [KB_EFFECT_SWITCH_XHY] = {.id = KB_EFFECT_SWITCH_XHY,
         .ext = {.stage = KB_EXT_SWITCH, .sw_only = 1, .in_knee = 1},
         .search = SEARCH_LIN, .lo = 0.0, .hi = 3e-4,
