@@ -566,7 +566,7 @@ static int read_world(const frame_args *a, kb_world_params *wp)
     if (isfinite(kb_world_drift_floor_time(wp)))
         kb_info("world: viscosity_drift beta %g /s is linear for the first %.1f s of a run, then "
                 "holds the damping at %.0f %%",
-                kb_fx_param(&wp->fx, KB_EFFECT_VISCOSITY, 0), kb_world_drift_floor_time(wp),
+                kb_world_drift_beta(wp), kb_world_drift_floor_time(wp),
                 100.0 * KB_WORLD_VISC_FLOOR);
     return -1;
 }

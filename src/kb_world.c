@@ -1135,11 +1135,3 @@ int kb_emu_exchange(kb_emu *e, const uint16_t *cmd, uint16_t *meas)
     memcpy(meas, e->regs + KB_REG_MEAS_BASE, KB_REG_MEAS_COUNT * sizeof *meas);
     return kb_emu_advance(e, 1.0 / KB_FRAME_RATE_HZ);
 }
-
-double kb_world_drift_floor_time(const kb_world_params *p)
-{
-    const double beta = kb_fx_param(&p->fx, KB_EFFECT_VISCOSITY, 0);
-    if (!kb_fx_is_on(&p->fx, KB_EFFECT_VISCOSITY) || beta >= 0)
-        return INFINITY;
-    return (1.0 - KB_WORLD_VISC_FLOOR) / -beta;
-}

@@ -92,6 +92,8 @@ int kb_world_params_check(const kb_world_params *p);
  * load-cell interlock). The run time at which the floor is reached, INFINITY if never. */
 #define KB_WORLD_VISC_FLOOR 0.05
 double kb_world_drift_floor_time(const kb_world_params *p);
+/* beta of the world's viscosity drift [1/s], 0 when the effect is off. */
+double kb_world_drift_beta(const kb_world_params *p);
 
 /* Thesis Table 2 coefficients for a dial setting, coef[12] as [phase][c,k,f]
  * (the layout kb_model_force takes). KB_EINVAL unless dials are 0, 90 or 180. */

@@ -222,6 +222,18 @@ static double visc_world(const kb_world_effects *fx, const kb_fx_state *s)
     return fmax(KB_WORLD_VISC_FLOOR, 1.0 + WP(fx, VISCOSITY, 0) * s->t_run);
 }
 
+/* kb_world.h: the viscosity drift's own facts, here with the rest of the effect. */
+double kb_world_drift_beta(const kb_world_params *p)
+{
+    return kb_fx_is_on(&p->fx, KB_EFFECT_VISCOSITY) ? kb_fx_param(&p->fx, KB_EFFECT_VISCOSITY, 0) : 0.0;
+}
+
+double kb_world_drift_floor_time(const kb_world_params *p)
+{
+    const double beta = kb_world_drift_beta(p);
+    return beta < 0 ? (1.0 - KB_WORLD_VISC_FLOOR) / -beta : INFINITY;
+}
+
 /* ---------------------------------------------------------------- search grids */
 
 /* mains_hum: +-0.02 Hz around the residual's periodogram peak (the admissible range is
