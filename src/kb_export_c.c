@@ -3,7 +3,7 @@
  * steps). MEX and MuJoCo only call these, so the targets cannot drift apart. */
 #include <stdio.h>
 
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 void kbx_render_h(sbuf *b, kb_render *r)
 {

@@ -1,13 +1,13 @@
 /* kb_export_common.c — what the generated files share, so that the targets cannot say
  * different things: the names, units and meanings of the interface's inputs and outputs,
  * the provenance comment every file starts with, the effects listed in it, and one
- * function of the model as C (kb_export_internal.h). */
+ * function of the model as C (kb_export_graph.h). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 static const kb_port kb_in_q[] = {
     {"Q", "q", "rad", "knee angle in the simulator's convention: knee flexion theta = sign*q + offset"},

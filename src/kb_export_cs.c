@@ -1,7 +1,7 @@
 /* kb_export_cs.c — target c-complex: NAME_cs.c, the C target's functions in complex
  * arithmetic, so that a test can check the analytic Jacobian against the complex step
  * (no Jacobian of its own: that is what it verifies). */
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 void kbx_render_cs(sbuf *b, kb_render *r)
 {

@@ -1,10 +1,10 @@
 /* kb_export_diff.c — symbolic differentiation of the expression graph: the chain rule
  * node by node, the derivative a node of the same graph, so that a Jacobian entry is
- * emitted, evaluated and simplified like any other expression (kb_export_internal.h). */
+ * emitted, evaluated and simplified like any other expression (kb_export_graph.h). */
 #include <math.h>
 #include <stdlib.h>
 
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 /* d(node i)/d(input var), memoised per variable (memo[XG_MAX], -1 = not yet). */
 static int xdiff(xg *g, int i, int var, int *memo)

@@ -1,13 +1,13 @@
 /* kb_export_emit.c — text out for every target: the growing buffer, literals that read
  * back exactly, a part of the graph as C statements (one temporary per shared node), and
- * the generated file appended to the caller's list (kb_export_internal.h). */
+ * the generated file appended to the caller's list (kb_export_graph.h). */
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "kb_error.h"
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 /* Grows by doubling. A failure marks oom rather than returning: the renderers append
  * hundreds of times, and kb_add_file refuses the file once at the end. */

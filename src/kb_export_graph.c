@@ -1,4 +1,4 @@
-/* kb_export_graph.c — the exporter's expression graph (kb_export_internal.h).
+/* kb_export_graph.c — the exporter's expression graph (kb_export_graph.h).
  *
  * Why a hand-written expression graph: the targets need the same formula as C code,
  * as its analytic Jacobian, as a complex-step twin and as a Lepton string, and no
@@ -10,7 +10,7 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 /* Hash-consing by a linear search: the graphs are a few thousand nodes, built once per
  * export, and one node per subexpression is what lets the emitter write each shared

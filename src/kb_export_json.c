@@ -5,7 +5,7 @@
 #include <math.h>
 #include <stdlib.h>
 
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 static json_t *kb_range(double lo, double hi) { return json_pack("[f, f]", lo, hi); }
 

@@ -1,6 +1,6 @@
 /* kb_export_mex.c — target mex: NAME_mex.c, the MATLAB / GNU Octave gateway. Glue that
  * only calls the C target (NAME.c), so it holds no formula of its own. */
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 void kbx_render_mex(sbuf *b, kb_render *r)
 {

@@ -1,14 +1,26 @@
 /* kb_export_model.c — the knee model built once as an expression graph from a spec
  * (SPEC §4 switches and latch, §2 geometry, thesis Eq. 5.2–5.6, the extended model's
  * effects from the effects table), at the joint and at the piston, with its Jacobians:
- * what every target and kb_export_eval are generated from (kb_export_internal.h). */
+ * what every target and kb_export_eval are generated from (kb_export_graph.h). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "kb_error.h"
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
+
+/* The switches the exported model runs with: the fitted ones, their smoothing widths
+ * scaled (kb_export.h). Here, beside the model built from them, so that every file of
+ * the exporter reaches it downward. */
+kb_switch_params kb_export_switch(const kb_export_spec *s)
+{
+    kb_switch_params sw = s->sw_fit;
+    sw.v0 *= s->smooth;
+    sw.x0 *= s->smooth;
+    return sw;
+}
+
 
 const char *kbx_cname(int var)
 {

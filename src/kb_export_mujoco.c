@@ -3,7 +3,7 @@
  * the C target; the model's states ride on actuator activations. */
 #include <stdio.h>
 
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 /* The MuJoCo actuator carrying state k: the knee's own (the moment, state 0) is NAME,
  * the others NAME_<state> with no force of their own (MuJoCo 2.2: one activation per

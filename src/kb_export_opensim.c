@@ -6,7 +6,7 @@
 #include <string.h>
 
 #include "kb_error.h"
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 /* Lepton (OpenSim) text of node i, fully parenthesised and inlined. */
 static void xe_lepton(sbuf *b, const xg *g, int i)
@@ -77,7 +77,7 @@ static int kb_stateful(const kb_export_spec *s, const xmodel *m)
                     others ? ", or use --target c" : ", or use --target mujoco");
 }
 
-/* The backend table's refusal for this stateless-only target (kb_export.c calls it when
+/* The backend table's refusal for this stateless-only target (kb_export_target.c calls it when
  * the model has a state or uses the acceleration): a state first, since fixing the
  * latch is the likelier way out. */
 int kbx_opensim_refuse(const kb_render *r)

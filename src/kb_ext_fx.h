@@ -1,6 +1,6 @@
 /* kb_ext_fx.h — library-internal: the extended model's and the exporter's part of each
  * effect's entry in the effects table (src/diagnose/effects.c), beside how diagnose
- * fits it and how the world applies it, so that kb_extended.c and kb_export.c only
+ * fits it and how the world applies it, so that kb_extended.c and the exporter only
  * loop over the table. An effect a diagnosis can name without this part is an error
  * there (KB_EINVAL naming it), never dropped.
  *

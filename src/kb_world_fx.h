@@ -5,7 +5,7 @@
  * world (src/kb_world.c) only loops over the table: it parses each effect's world-file
  * group from `key`, checks it from the keys' rules, and applies it at its `stage`.
  *
- * Layering: the table depends on the world's types (kb_world.h) only, never on
+ * Layering: the table depends on the world's types (kb_world_params.h) only, never on
  * kb_world.c; kb_world.c calls kb_effect_world(). No cycle.
  */
 #ifndef KB_WORLD_FX_H
@@ -15,7 +15,7 @@
 
 #include "kb_effects.h"
 #include "kb_model.h"
-#include "kb_world.h"
+#include "kb_world_params.h"
 
 /* Where in the world's signal path an effect acts (the order kb_world.c applies them):
  *  SWITCH   changes the cylinder's switch constants (once, when the world is made)

@@ -15,12 +15,12 @@ src_libkneebench_a_SOURCES += src/kb_signal.c src/kb_signal.h
 src_libkneebench_a_SOURCES += src/kb_record.c src/kb_record.h src/kb_record_private.h \
     src/kb_record_compact.c src/kb_record_recover.c src/kb_record_h5.c src/kb_claim.c src/kb_claim.h
 src_libkneebench_a_SOURCES += src/kb_config.c src/kb_config.h
-src_libkneebench_a_SOURCES += src/kb_world.c src/kb_world.h src/kb_world_fx.h
+src_libkneebench_a_SOURCES += src/kb_world.c src/kb_world.h src/kb_world_params.h src/kb_world_fx.h
 src_libkneebench_a_SOURCES += src/kb_profile.c src/kb_profile.h
 src_libkneebench_a_SOURCES += src/kb_identify.c src/kb_identify.h
-# export: the spec and the backend table (kb_export.c), the graph, its differentiation,
-# the model, the emit layer, then one file per target (kb_export_internal.h lists them)
-src_libkneebench_a_SOURCES += src/kb_export.c src/kb_export.h src/kb_export_internal.h \
+# export: the spec and the backend table (kb_export_target.c), the graph, its differentiation,
+# the model, the emit layer, then one file per target (kb_export_graph.h lists them)
+src_libkneebench_a_SOURCES += src/kb_export_target.c src/kb_export.h src/kb_export_graph.h \
 	src/kb_export_graph.c src/kb_export_diff.c src/kb_export_model.c \
 	src/kb_export_emit.c src/kb_export_common.c src/kb_export_json.c \
 	src/kb_export_c.c src/kb_export_cs.c src/kb_export_mex.c \
@@ -34,7 +34,7 @@ src_libkneebench_a_SOURCES += src/kb_effects.c src/kb_effects.h
 src_libkneebench_a_SOURCES += src/kb_names.c src/kb_names.h
 # diagnose: the engine in parts (src/diagnose/internal.h says which does what)
 src_libkneebench_a_SOURCES += src/kb_diagnose.h src/diagnose/internal.h \
-	src/diagnose/effects.c src/diagnose/fit.c src/diagnose/search.c \
+	src/diagnose/effects.c src/diagnose/fit.c src/diagnose/search.c src/diagnose/hum.c \
 	src/diagnose/bootstrap.c src/diagnose/candidate.c src/diagnose/invariance.c src/diagnose/select.c \
 	src/diagnose/setup.c src/diagnose/where.c src/diagnose/report.c \
 	src/diagnose/save.c src/diagnose/folds.c src/diagnose/refine.c src/diagnose/memo.c \

@@ -14,7 +14,7 @@ MAIN_MAX=60 FUNC_MAX=100
 # Files another change owns (issue 22, items 1-2: the effect table and the exporter are
 # being rewritten there): measured, not failed. The exclusion goes when that work is
 # merged; its long functions are then listed below or gone.
-EXCLUDED="src/diagnose/effects.c src/kb_effects.c src/kb_extended.c src/kb_export.c src/kb_world.c
+EXCLUDED="src/diagnose/effects.c src/kb_effects.c src/kb_extended.c src/kb_export_target.c src/kb_world.c
 src/diagnose/select.c src/diagnose/search.c src/diagnose/report.c identify/export.c"
 
 # Still too long (issue 22, item 5, not yet done): FILE:FUNCTION. Remove a line with

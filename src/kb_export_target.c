@@ -1,7 +1,7 @@
-/* kb_export.c — the identified knee handed to simulators (kb_export.h,
+/* kb_export_target.c — the identified knee handed to simulators (kb_export.h,
  * kneebench-export(1)): the spec and its checks, the numeric evaluator, and the one
  * table of targets the renderers are reached through. The graph, its differentiation
- * and each renderer have a file of their own (kb_export_internal.h lists them). */
+ * and each renderer have a file of their own (kb_export_graph.h lists them). */
 #include "kb_export.h"
 
 #include <math.h>
@@ -10,7 +10,7 @@
 #include <string.h>
 
 #include "kb_error.h"
-#include "kb_export_internal.h"
+#include "kb_export_graph.h"
 
 void kb_export_spec_init(kb_export_spec *s)
 {
@@ -24,14 +24,6 @@ void kb_export_spec_init(kb_export_spec *s)
     snprintf(s->coordinate, sizeof s->coordinate, "knee_angle_r");
     snprintf(s->joint, sizeof s->joint, "knee");
     snprintf(s->version, sizeof s->version, "unknown");
-}
-
-kb_switch_params kb_export_switch(const kb_export_spec *s)
-{
-    kb_switch_params sw = s->sw_fit;
-    sw.v0 *= s->smooth;
-    sw.x0 *= s->smooth;
-    return sw;
 }
 
 static int kb_is_ident(const char *p)

@@ -1,4 +1,4 @@
-/* kb_export_internal.h — library-internal: what the files of the exporter share (never
+/* kb_export_graph.h — library-internal: what the files of the exporter share (never
  * installed; the API is kb_export.h). Each file has one job, so that a new target is a
  * renderer file and a row of the backend table, not an edit of the graph:
  *
@@ -13,7 +13,7 @@
  *   kb_export_mujoco.c   target mujoco: NAME_mujoco.{h,c}, NAME_actuator.xml
  *   kb_export_opensim.c  target opensim: NAME_forceset.xml (Lepton), the refusals
  *   kb_export_json.c     the sidecar NAME.json
- *   kb_export.c          the spec, the evaluator, the backend table and the driver
+ *   kb_export_target.c   the spec, the evaluator, the backend table and the driver
  *
  * Cross-file functions are prefixed kbx_; the graph's small builders (xc, xadd, ...)
  * are inline here so the model reads as the formulas it builds. */
@@ -186,7 +186,7 @@ void kbx_function(sbuf *b, kb_render *r, const xflavour *fl, const char *arr, in
                   const char *yname);
 static inline int kbx_has_latch(const kb_render *r) { return r->m.nstate > 0 && r->m.svar[0] == V_L; }
 
-/* ---- the targets (one file each) and the backend table (kb_export.c) --------------- */
+/* ---- the targets (one file each) and the backend table (kb_export_target.c) --------------- */
 
 /* Writes one generated file into b. */
 typedef void (*kb_renderer)(sbuf *b, kb_render *r);
