@@ -144,26 +144,12 @@ static void kb_lsq_name(const kb_lsq *w, size_t j, char *buf, size_t len)
         snprintf(buf + used, len - used, "%scolumn %zu", used ? ", " : "", j);
 }
 
-/* Least squares by the thin SVD of the column-equilibrated matrix A D^-1 = U S V^T:
- * coef = D^-1 V S+ U^T y over the singular values above rcond * s_max (the
- * minimum-norm solution), se_j = sigma sqrt(sum_k V_jk² / s_k²) / d_j. */
-int kb_lsq_solve(kb_lsq *w, size_t n, size_t p, const double *A, const double *y, double rcond,
-                 double *coef, double *se, kb_lsq_info *info)
+/* Copies A into the workspace column-major with each column divided by its norm (the
+ * equilibration D, kept in w->scale; an all-zero column keeps scale 1), refusing a
+ * non-finite entry of A or y: LAPACK would otherwise return garbage without an error. */
+static int lsq_load(kb_lsq *w, size_t n, size_t p, const double *A, const double *y)
 {
-    size_t mn, i, j, k;
-    int rank = 0;
-    double smax, rss = 0, sigma;
-    lapack_int lw, rc;
-
-    if (!w || !A || !y || !coef || n == 0 || p == 0)
-        return kb_error(KB_EINVAL, "least squares: empty problem or missing arrays");
-    if (n > w->max_rows || p > w->max_cols)
-        return kb_error(KB_EINVAL, "least squares: %zu x %zu exceeds the workspace (%zu x %zu)", n, p,
-                        w->max_rows, w->max_cols);
-    if (rcond <= 0)
-        rcond = KB_LSQ_RCOND_DEFAULT;
-    w->solved = 0;
-    mn = n < p ? n : p;
+    size_t i, j;
 
     for (j = 0; j < p; j++) {
         double ss = 0;
@@ -180,6 +166,14 @@ int kb_lsq_solve(kb_lsq *w, size_t n, size_t p, const double *A, const double *y
     for (i = 0; i < n; i++)
         if (!isfinite(y[i]))
             return kb_error(KB_ENUMERIC, "least squares: observation %zu is not finite", i);
+    return KB_OK;
+}
+
+/* The thin SVD of the loaded matrix into w->u, w->s, w->vt; sets w->solved on success. */
+static int lsq_svd(kb_lsq *w, size_t n, size_t p)
+{
+    size_t mn = n < p ? n : p;
+    lapack_int lw, rc;
 
     /* The workspace need of dgesdd is not monotone in every path, so ask again and grow
      * in the (rare) case the first allocation is short. */
@@ -199,11 +193,15 @@ int kb_lsq_solve(kb_lsq *w, size_t n, size_t p, const double *A, const double *y
     if (rc != 0)
         return kb_error(KB_ENUMERIC, "least squares: the SVD did not converge (dgesdd info %d)", (int)rc);
     w->solved = 1;
+    return KB_OK;
+}
 
-    smax = w->s[0];
-    for (k = 0; k < mn; k++)
-        if (w->s[k] > rcond * smax && w->s[k] > 0)
-            rank++;
+/* The minimum-norm coefficients over the first RANK singular directions, and the
+ * residual sum of squares they leave (against the original, unscaled A). */
+static double lsq_coefficients(kb_lsq *w, size_t n, size_t p, int rank, const double *A, const double *y, double *coef)
+{
+    size_t mn = n < p ? n : p, i, j, k;
+    double rss = 0;
 
     /* tmp = U^T y for the retained directions, then coef = D^-1 V S^-1 tmp. */
     for (k = 0; k < (size_t)rank; k++) {
@@ -224,7 +222,14 @@ int kb_lsq_solve(kb_lsq *w, size_t n, size_t p, const double *A, const double *y
             f += A[i * p + j] * coef[j];
         rss += (y[i] - f) * (y[i] - f);
     }
-    sigma = n > (size_t)rank ? sqrt(rss / (double)(n - (size_t)rank)) : NAN;
+    return rss;
+}
+
+/* Marks in w->deficient the columns that take part in a dependence and gives the
+ * standard errors (NaN for those) into se when se is not NULL. */
+static void lsq_deficient(kb_lsq *w, size_t n, size_t p, int rank, double sigma, double *se)
+{
+    size_t mn = n < p ? n : p, j, k;
 
     /* A column takes part in a dependence when it has weight in the null space: the
      * rows of V beyond the rank (and every direction when n < p). Its squared weight
@@ -243,6 +248,52 @@ int kb_lsq_solve(kb_lsq *w, size_t n, size_t p, const double *A, const double *y
         if (se)
             se[j] = w->deficient[j] ? NAN : sigma * sqrt(var) / w->scale[j];
     }
+}
+
+/* The KB_ERANK error naming the deficient columns marked by lsq_deficient. */
+static int lsq_rank_error(const kb_lsq *w, size_t n, size_t p, int rank)
+{
+    char cols[768] = "";
+    size_t j;
+
+    for (j = 0; j < p; j++)
+        if (w->deficient[j])
+            kb_lsq_name(w, j, cols, sizeof cols);
+    return kb_error(KB_ERANK,
+                    "least squares is rank deficient: rank %d of %zu columns (%zu samples); "
+                    "linearly dependent or unexcited: %s",
+                    rank, p, n, cols[0] ? cols : "(not attributable to single columns)");
+}
+
+/* Least squares by the thin SVD of the column-equilibrated matrix A D^-1 = U S V^T:
+ * coef = D^-1 V S+ U^T y over the singular values above rcond * s_max (the
+ * minimum-norm solution), se_j = sigma sqrt(sum_k V_jk² / s_k²) / d_j. */
+int kb_lsq_solve(kb_lsq *w, size_t n, size_t p, const double *A, const double *y, double rcond, double *coef,
+                 double *se, kb_lsq_info *info)
+{
+    size_t mn, k;
+    int rank = 0, rc;
+    double smax, rss, sigma;
+
+    if (!w || !A || !y || !coef || n == 0 || p == 0)
+        return kb_error(KB_EINVAL, "least squares: empty problem or missing arrays");
+    if (n > w->max_rows || p > w->max_cols)
+        return kb_error(KB_EINVAL, "least squares: %zu x %zu exceeds the workspace (%zu x %zu)", n, p, w->max_rows,
+                        w->max_cols);
+    if (rcond <= 0)
+        rcond = KB_LSQ_RCOND_DEFAULT;
+    w->solved = 0;
+    mn = n < p ? n : p;
+
+    if ((rc = lsq_load(w, n, p, A, y)) != KB_OK || (rc = lsq_svd(w, n, p)) != KB_OK)
+        return rc;
+    smax = w->s[0];
+    for (k = 0; k < mn; k++)
+        if (w->s[k] > rcond * smax && w->s[k] > 0)
+            rank++;
+    rss = lsq_coefficients(w, n, p, rank, A, y, coef);
+    sigma = n > (size_t)rank ? sqrt(rss / (double)(n - (size_t)rank)) : NAN;
+    lsq_deficient(w, n, p, rank, sigma, se);
 
     if (info) {
         info->rank = rank;
@@ -252,16 +303,8 @@ int kb_lsq_solve(kb_lsq *w, size_t n, size_t p, const double *A, const double *y
         info->n = n;
         info->p = p;
     }
-    if ((size_t)rank < p) {
-        char cols[768] = "";
-        for (j = 0; j < p; j++)
-            if (w->deficient[j])
-                kb_lsq_name(w, j, cols, sizeof cols);
-        return kb_error(KB_ERANK,
-                        "least squares is rank deficient: rank %d of %zu columns (%zu samples); "
-                        "linearly dependent or unexcited: %s",
-                        rank, p, n, cols[0] ? cols : "(not attributable to single columns)");
-    }
+    if ((size_t)rank < p)
+        return lsq_rank_error(w, n, p, rank);
     return KB_OK;
 }
 
