@@ -479,11 +479,12 @@ static int read_run(const reader *rd, hid_t runs, const char *id, kb_plan_run *r
     return rc;
 }
 
-static int read_all(reader *rd, kb_plan **out, int samples)
+/* Checks that rd->f is a kneebench profiles file of a format version this reader knows,
+ * with the three groups read_all reads the plan from. */
+static int check_profiles_file(reader *rd)
 {
     char s[64];
     int version = 0, rc;
-    kb_plan *p = NULL;
 
     if ((rc = get_string(rd, rd->f, "root", "format", s, sizeof s, 0)))
         return rc;
@@ -500,56 +501,68 @@ static int read_all(reader *rd, kb_plan **out, int samples)
         return kb_error(KB_EFORMAT, "%s: no /geometry group", rd->path);
     if (H5Lexists(rd->f, "runs", H5P_DEFAULT) <= 0)
         return kb_error(KB_EFORMAT, "%s: no /runs group", rd->path);
+    return KB_OK;
+}
 
-    hid_t plan = H5Gopen2(rd->f, "plan", H5P_DEFAULT), geo = H5Gopen2(rd->f, "geometry", H5P_DEFAULT);
-    hid_t runs = H5Gopen2(rd->f, "runs", H5P_DEFAULT), d = -1;
-    char **ids = NULL, *store = NULL;
-    size_t n = 0;
-    if (plan < 0 || geo < 0 || runs < 0) {
-        rc = kb_error(KB_EFORMAT, "%s: /plan, /geometry or /runs is not a group", rd->path);
+/* The run ids of /plan/run_order in their order: ids[i] points into store. */
+typedef struct {
+    char **ids;
+    char *store;
+    size_t n;
+} run_order;
+
+/* Reads /plan/run_order into ro and makes *p, a plan of that many runs. The caller frees
+ * ro's arrays and *p, also on error. */
+static int read_run_order(reader *rd, hid_t plan, run_order *ro, kb_plan **p)
+{
+    hid_t d = -1;
+    int rc;
+
+    if (H5Lexists(plan, "run_order", H5P_DEFAULT) <= 0)
+        return kb_error(KB_EFORMAT, "%s: dataset /plan/run_order is missing", rd->path);
+    if ((rc = open_1d(rd, plan, "(plan)", "run_order", H5T_STRING, &d, &ro->n)))
+        goto done;
+    if (ro->n > KB_PLAN_MAX_RUNS) {
+        rc = kb_error(KB_EFORMAT, "%s: /plan/run_order lists %zu runs, more than the %d a plan may hold", rd->path,
+                      ro->n, KB_PLAN_MAX_RUNS);
         goto done;
     }
-    if (H5Lexists(plan, "run_order", H5P_DEFAULT) <= 0) {
-        rc = kb_error(KB_EFORMAT, "%s: dataset /plan/run_order is missing", rd->path);
+    if ((rc = kb_plan_new(ro->n, p)))
         goto done;
-    }
-    if ((rc = open_1d(rd, plan, "(plan)", "run_order", H5T_STRING, &d, &n)))
-        goto done;
-    if (n > KB_PLAN_MAX_RUNS) {
-        rc = kb_error(KB_EFORMAT, "%s: /plan/run_order lists %zu runs, more than the %d a plan may hold",
-                      rd->path, n, KB_PLAN_MAX_RUNS);
-        goto done;
-    }
-    if ((rc = kb_plan_new(n, &p)))
-        goto done;
-    ids = calloc(n ? n : 1, sizeof *ids);
-    store = calloc(n ? n : 1, KB_PLAN_ID_CAP);
-    if (!ids || !store) {
+    ro->ids = calloc(ro->n ? ro->n : 1, sizeof *ro->ids);
+    ro->store = calloc(ro->n ? ro->n : 1, KB_PLAN_ID_CAP);
+    if (!ro->ids || !ro->store) {
         rc = kb_error(KB_ENOMEM, "plan: out of memory");
         goto done;
     }
-    for (size_t i = 0; i < n; i++)
-        ids[i] = store + i * KB_PLAN_ID_CAP;
+    for (size_t i = 0; i < ro->n; i++)
+        ro->ids[i] = ro->store + i * KB_PLAN_ID_CAP;
     hid_t t = H5Dget_type(d);
-    if (t < 0 || read_strings(d, t, 0, n, ids, KB_PLAN_ID_CAP))
+    if (t < 0 || read_strings(d, t, 0, ro->n, ro->ids, KB_PLAN_ID_CAP))
         rc = kb_error(KB_EFORMAT, "%s: cannot read /plan/run_order", rd->path);
     if (t >= 0)
         H5Tclose(t);
-    if (rc)
-        goto done;
+done:
+    if (d >= 0)
+        H5Dclose(d);
+    return rc;
+}
+
+/* The plan's geometry (checked) and its settings from the attributes of /plan. */
+static int read_settings(reader *rd, hid_t geo, hid_t plan, kb_plan *p)
+{
+    int rc;
 
     if ((rc = get_num(rd, geo, "/geometry", "ac_m", H5T_NATIVE_DOUBLE, &p->geom.ac)) ||
         (rc = get_num(rd, geo, "/geometry", "ab_m", H5T_NATIVE_DOUBLE, &p->geom.ab)))
-        goto done;
-    if ((rc = kb_geometry_check(&p->geom))) {
-        rc = kb_error_prefix(rc, "%s: /geometry: ", rd->path);
-        goto done;
-    }
+        return rc;
+    if ((rc = kb_geometry_check(&p->geom)))
+        return kb_error_prefix(rc, "%s: /geometry: ", rd->path);
     if ((rc = get_num(rd, plan, "/plan", "floor_deg", H5T_NATIVE_DOUBLE, &p->floor_deg)) ||
         (rc = get_num(rd, plan, "/plan", "hold_s", H5T_NATIVE_DOUBLE, &p->hold_s)) ||
         (rc = get_num(rd, plan, "/plan", "rate_hz", H5T_NATIVE_DOUBLE, &p->rate_hz)) ||
         (rc = get_num(rd, plan, "/plan", "cycles", H5T_NATIVE_INT, &p->cycles)))
-        goto done;
+        return rc;
     /* Optional settings (later additions): absent means "not recorded". */
     if (H5Aexists(plan, "hold_points") > 0)
         get_num(rd, plan, "/plan", "hold_points", H5T_NATIVE_INT, &p->hold_points);
@@ -557,31 +570,52 @@ static int read_all(reader *rd, kb_plan **out, int samples)
         get_num(rd, plan, "/plan", "stance_from_pct", H5T_NATIVE_DOUBLE, &p->stance_from_pct);
     if (H5Aexists(plan, "stance_to_pct") > 0)
         get_num(rd, plan, "/plan", "stance_to_pct", H5T_NATIVE_DOUBLE, &p->stance_to_pct);
+    return KB_OK;
+}
 
-    for (size_t i = 0; i < n && !rc; i++) {
+/* Reads each run of ro from /runs into p->runs, in the plan's order. */
+static int read_runs(reader *rd, hid_t runs, const run_order *ro, kb_plan *p, int samples)
+{
+    int rc = KB_OK;
+
+    for (size_t i = 0; i < ro->n && !rc; i++) {
         /* An id is a name (kb_names.h), as kb_plan_write requires: with a '/' it is an
          * HDF5 path ("/runs/X", "X/") that finds a run under another name, so the
          * duplicate check below misses it and the daemon would record the run under a
          * name kb_plan_write and kb_file refuse (fuzz_h5plan's round trip found it); and
          * it goes into the campaign file, the log and the status answer. */
-        if ((rc = kb_name_check(KB_NAME_RUN, ids[i]))) {
+        if ((rc = kb_name_check(KB_NAME_RUN, ro->ids[i]))) {
             kb_error_prefix(rc, "%s: /plan/run_order entry %zu: ", rd->path, i);
             break;
         }
         for (size_t j = 0; j < i; j++)
-            if (!strcmp(ids[i], ids[j])) {
-                rc = kb_error(KB_EFORMAT, "%s: run %s appears twice in /plan/run_order", rd->path, ids[i]);
+            if (!strcmp(ro->ids[i], ro->ids[j])) {
+                rc = kb_error(KB_EFORMAT, "%s: run %s appears twice in /plan/run_order", rd->path, ro->ids[i]);
                 break;
             }
         if (!rc)
-            rc = read_run(rd, runs, ids[i], &p->runs[i], samples);
+            rc = read_run(rd, runs, ro->ids[i], &p->runs[i], samples);
         p->runs[i].run_index = (int)i;
     }
-done:
-    free(ids);
-    free(store);
-    if (d >= 0)
-        H5Dclose(d);
+    return rc;
+}
+
+static int read_all(reader *rd, kb_plan **out, int samples)
+{
+    int rc;
+    kb_plan *p = NULL;
+    run_order ro = {NULL, NULL, 0};
+
+    if ((rc = check_profiles_file(rd)))
+        return rc;
+    hid_t plan = H5Gopen2(rd->f, "plan", H5P_DEFAULT), geo = H5Gopen2(rd->f, "geometry", H5P_DEFAULT);
+    hid_t runs = H5Gopen2(rd->f, "runs", H5P_DEFAULT);
+    if (plan < 0 || geo < 0 || runs < 0)
+        rc = kb_error(KB_EFORMAT, "%s: /plan, /geometry or /runs is not a group", rd->path);
+    else if (!(rc = read_run_order(rd, plan, &ro, &p)) && !(rc = read_settings(rd, geo, plan, p)))
+        rc = read_runs(rd, runs, &ro, p, samples);
+    free(ro.ids);
+    free(ro.store);
     if (plan >= 0)
         H5Gclose(plan);
     if (geo >= 0)
