@@ -273,6 +273,130 @@ static void kb_identify_add_cadence(kb_identify *id, const char *c)
         snprintf(id->cad[id->ncad++], sizeof id->cad[0], "%s", c);
 }
 
+/* Reads and prepares every run of f into id->runs, checking each before any fitting so a
+ * bad file fails first. An aborted or incomplete run that stopped before the selected
+ * cycle is left out with a note; a complete run without it is an error. */
+static int ident_read_runs(kb_file *f, const kb_identify_opts *o, size_t nr, kb_identify *id)
+{
+    int rc;
+
+    for (size_t i = 0; i < nr; i++) {
+        kb_run *run = NULL;
+        rc = kb_file_read_run(f, kb_file_run_name(f, i), &run);
+        if (rc)
+            return rc;
+        rc = kb_prep_run_new(run, o, &id->runs[id->nruns]);
+        if (rc == KB_ENOENT && strcmp(run->info.status, "complete") && id->nnotes < KB_IDENT_MAX_NOTES) {
+            snprintf(id->notes[id->nnotes++], sizeof id->notes[0], "run %s (%s) left out: %s", run->info.id,
+                     run->info.status, kb_strerror(rc));
+            kb_run_free(run);
+            continue;
+        }
+        kb_run_free(run);
+        if (rc)
+            return rc;
+        id->nruns++;
+    }
+    if (id->nruns == 0)
+        return kb_error(KB_ENOENT, "no run of the campaign has the samples to fit (%s)",
+                        id->nnotes ? id->notes[0] : "none");
+    return KB_OK;
+}
+
+/* Lists the cadences of the runs (fast, normal, slow first, then any other in run order)
+ * and the dial settings, sorted. */
+static void ident_group_runs(kb_identify *id)
+{
+    static const char *const order[3] = {"fast", "normal", "slow"};
+    size_t nr = id->nruns;
+
+    for (int c = 0; c < 3; c++)
+        for (size_t i = 0; i < nr; i++)
+            if (!strcmp(id->runs[i]->info.cadence, order[c])) {
+                kb_identify_add_cadence(id, order[c]);
+                break;
+            }
+    for (size_t i = 0; i < nr; i++)
+        kb_identify_add_cadence(id, id->runs[i]->info.cadence);
+
+    for (size_t i = 0; i < nr; i++) {
+        const kb_run_info *ri = &id->runs[i]->info;
+        size_t s;
+        for (s = 0; s < id->nsettings; s++)
+            if (id->settings[s].dial_flexion == ri->dial_flexion && id->settings[s].dial_extension == ri->dial_extension)
+                break;
+        if (s == id->nsettings) {
+            kb_ident_setting *st = &id->settings[id->nsettings++];
+            st->dial_flexion = ri->dial_flexion;
+            st->dial_extension = ri->dial_extension;
+            snprintf(st->name, sizeof st->name, "F%03dE%03d", ri->dial_flexion, ri->dial_extension);
+        }
+    }
+    qsort(id->settings, id->nsettings, sizeof *id->settings, kb_setting_cmp);
+}
+
+/* Fits each model on the runs of setting st recorded at the fit cadence (collected in
+ * fitset, room for every run) and lists all its runs in st->eval. A rank-deficient fit
+ * is kept: the report says so per model. */
+static int ident_fit_setting(kb_identify *id, kb_ident_setting *st, kb_prep_run **fitset)
+{
+    const kb_identify_opts *o = &id->opts;
+    size_t nr = id->nruns, nfit = 0;
+    char others[512] = "";
+    int rc;
+
+    st->eval = calloc(nr, sizeof *st->eval);
+    if (!st->eval)
+        return kb_error(KB_ENOMEM, "out of memory");
+    for (size_t i = 0; i < nr; i++) {
+        const kb_run_info *ri = &id->runs[i]->info;
+        if (ri->dial_flexion != st->dial_flexion || ri->dial_extension != st->dial_extension)
+            continue;
+        kb_ident_eval *ev = &st->eval[st->neval++];
+        ev->run = i;
+        ev->fitted_on = !strcmp(ri->cadence, o->fit_cadence);
+        if (ev->fitted_on)
+            fitset[nfit++] = id->runs[i];
+        size_t used = strlen(others);
+        snprintf(others + used, sizeof others - used, "%s%s", used ? ", " : "", ri->id);
+    }
+    if (nfit == 0)
+        return kb_error(KB_ENOENT,
+                        "dial setting %s: no %s run to fit (its runs: %s); record one, or choose the fit "
+                        "cadence with --fit-cadence",
+                        st->name, o->fit_cadence, others);
+    for (int k = 0; k < id->nmodels; k++) {
+        rc = kb_fit_runs(id->models[k], &o->sw, o->rcond, fitset, nfit, &st->fit[k]);
+        if (rc && rc != KB_ERANK)
+            return kb_error_prefix(rc, "dial setting %s, %s model: ", st->name, kb_model_name(id->models[k]));
+    }
+    return KB_OK;
+}
+
+/* The metrics of every model fitted for st on each run of st->eval. */
+static int ident_evaluate_setting(kb_identify *id, kb_ident_setting *st)
+{
+    int rc;
+
+    for (size_t e = 0; e < st->neval; e++) {
+        kb_prep_run *p = id->runs[st->eval[e].run];
+        double *pred = malloc(sizeof(double) * p->n);
+        if (!pred)
+            return kb_error(KB_ENOMEM, "out of memory");
+        for (int k = 0; k < id->nmodels; k++) {
+            rc = kb_fit_predict(&st->fit[k], &id->opts.sw, p, pred);
+            if (rc == KB_OK)
+                rc = kb_metrics_compute(p->n, p->F, pred, p->sel, &st->eval[e].m[k]);
+            if (rc) {
+                free(pred);
+                return kb_error_prefix(rc, "run %s: ", p->info.id);
+            }
+        }
+        free(pred);
+    }
+    return KB_OK;
+}
+
 int kb_identify_campaign(kb_file *f, const kb_identify_opts *o, const kb_model_kind *models, int nmodels,
                          kb_identify **out)
 {
@@ -302,112 +426,13 @@ int kb_identify_campaign(kb_file *f, const kb_identify_opts *o, const kb_model_k
         goto fail;
     }
 
-    /* Read and check every run first: a bad file fails before any fitting. */
-    for (size_t i = 0; i < nr; i++) {
-        kb_run *run = NULL;
-        rc = kb_file_read_run(f, kb_file_run_name(f, i), &run);
-        if (rc)
-            goto fail;
-        rc = kb_prep_run_new(run, o, &id->runs[id->nruns]);
-        if (rc == KB_ENOENT && strcmp(run->info.status, "complete") && id->nnotes < KB_IDENT_MAX_NOTES) {
-            /* An aborted or incomplete run that stopped before the selected cycle is
-             * left out and said so; a complete run without it is an error. */
-            snprintf(id->notes[id->nnotes++], sizeof id->notes[0], "run %s (%s) left out: %s", run->info.id,
-                     run->info.status, kb_strerror(rc));
-            kb_run_free(run);
-            continue;
-        }
-        kb_run_free(run);
-        if (rc)
-            goto fail;
-        id->nruns++;
-    }
-    nr = id->nruns;
-    if (nr == 0) {
-        rc = kb_error(KB_ENOENT, "no run of the campaign has the samples to fit (%s)",
-                      id->nnotes ? id->notes[0] : "none");
+    if ((rc = ident_read_runs(f, o, nr, id)))
         goto fail;
-    }
-    static const char *const order[3] = {"fast", "normal", "slow"};
-    for (int c = 0; c < 3; c++)
-        for (size_t i = 0; i < nr; i++)
-            if (!strcmp(id->runs[i]->info.cadence, order[c])) {
-                kb_identify_add_cadence(id, order[c]);
-                break;
-            }
-    for (size_t i = 0; i < nr; i++)
-        kb_identify_add_cadence(id, id->runs[i]->info.cadence);
-
-    for (size_t i = 0; i < nr; i++) {
-        const kb_run_info *ri = &id->runs[i]->info;
-        size_t s;
-        for (s = 0; s < id->nsettings; s++)
-            if (id->settings[s].dial_flexion == ri->dial_flexion && id->settings[s].dial_extension == ri->dial_extension)
-                break;
-        if (s == id->nsettings) {
-            kb_ident_setting *st = &id->settings[id->nsettings++];
-            st->dial_flexion = ri->dial_flexion;
-            st->dial_extension = ri->dial_extension;
-            snprintf(st->name, sizeof st->name, "F%03dE%03d", ri->dial_flexion, ri->dial_extension);
-        }
-    }
-    qsort(id->settings, id->nsettings, sizeof *id->settings, kb_setting_cmp);
-
-    for (size_t s = 0; s < id->nsettings; s++) {
-        kb_ident_setting *st = &id->settings[s];
-        size_t nfit = 0;
-        char others[512] = "";
-        st->eval = calloc(nr, sizeof *st->eval);
-        if (!st->eval) {
-            rc = kb_error(KB_ENOMEM, "out of memory");
+    ident_group_runs(id);
+    for (size_t s = 0; s < id->nsettings; s++)
+        if ((rc = ident_fit_setting(id, &id->settings[s], fitset)) ||
+            (rc = ident_evaluate_setting(id, &id->settings[s])))
             goto fail;
-        }
-        for (size_t i = 0; i < nr; i++) {
-            const kb_run_info *ri = &id->runs[i]->info;
-            if (ri->dial_flexion != st->dial_flexion || ri->dial_extension != st->dial_extension)
-                continue;
-            kb_ident_eval *ev = &st->eval[st->neval++];
-            ev->run = i;
-            ev->fitted_on = !strcmp(ri->cadence, o->fit_cadence);
-            if (ev->fitted_on)
-                fitset[nfit++] = id->runs[i];
-            size_t used = strlen(others);
-            snprintf(others + used, sizeof others - used, "%s%s", used ? ", " : "", ri->id);
-        }
-        if (nfit == 0) {
-            rc = kb_error(KB_ENOENT,
-                          "dial setting %s: no %s run to fit (its runs: %s); record one, or choose the fit "
-                          "cadence with --fit-cadence",
-                          st->name, o->fit_cadence, others);
-            goto fail;
-        }
-        for (int k = 0; k < nmodels; k++) {
-            rc = kb_fit_runs(models[k], &o->sw, o->rcond, fitset, nfit, &st->fit[k]);
-            if (rc && rc != KB_ERANK) {
-                kb_error_prefix(rc, "dial setting %s, %s model: ", st->name, kb_model_name(models[k]));
-                goto fail;
-            }
-        }
-        for (size_t e = 0; e < st->neval; e++) {
-            kb_prep_run *p = id->runs[st->eval[e].run];
-            double *pred = malloc(sizeof(double) * p->n);
-            if (!pred) {
-                rc = kb_error(KB_ENOMEM, "out of memory");
-                goto fail;
-            }
-            for (int k = 0; k < nmodels; k++) {
-                rc = kb_fit_predict(&st->fit[k], &o->sw, p, pred);
-                if (rc == KB_OK)
-                    rc = kb_metrics_compute(p->n, p->F, pred, p->sel, &st->eval[e].m[k]);
-                if (rc) {
-                    free(pred);
-                    kb_error_prefix(rc, "run %s: ", p->info.id);
-                    goto fail;
-                }
-            }
-            free(pred);
-        }
-    }
     free(fitset);
     *out = id;
     return KB_OK;
