@@ -620,16 +620,102 @@ static int kb_check_increasing(const double *t, size_t n, const char *what)
     return KB_OK;
 }
 
-int kb_file_read_run(kb_file *f, const char *id, kb_run **out)
+/* The attributes of run group g into r->info, checked (names, a positive rate). */
+static int read_run_info(hid_t g, kb_run *r, const char *what)
+{
+    long long iv;
+    int rc;
+
+    if ((rc = kb_h5_attr_get_int(g, "dial_flexion", &iv, what)))
+        return rc;
+    r->info.dial_flexion = (int)iv;
+    if ((rc = kb_h5_attr_get_int(g, "dial_extension", &iv, what)))
+        return rc;
+    r->info.dial_extension = (int)iv;
+    if ((rc = kb_h5_attr_get_int(g, "cycles", &iv, what)))
+        return rc;
+    r->info.cycles = (int)iv;
+    if ((rc = kb_h5_attr_get_string(g, "cadence", r->info.cadence, sizeof r->info.cadence, what)) ||
+        (rc = kb_h5_attr_get_string(g, "status", r->info.status, sizeof r->info.status, what)) ||
+        (rc = kb_h5_attr_get_string(g, "started", r->info.started, sizeof r->info.started, what)) ||
+        (rc = kb_h5_attr_get_double(g, "cycle_period_s", &r->info.cycle_period_s, what)) ||
+        (rc = kb_h5_attr_get_double(g, "rate_hz", &r->info.rate_hz, what)))
+        return rc;
+    if ((rc = kb_name_check(KB_NAME_CADENCE, r->info.cadence)) || (rc = kb_name_check(KB_NAME_STATUS, r->info.status)))
+        return kb_error_prefix(rc, "%s: ", what);
+    if (!(r->info.rate_hz > 0) || !isfinite(r->info.rate_hz))
+        return kb_error(KB_EFORMAT, "%s: attribute 'rate_hz' must be positive (it is %g)", what, r->info.rate_hz);
+    return KB_OK;
+}
+
+/* Reads integer dataset NAME of g into *dst (NULL when it cannot be read; to be freed by
+ * the caller also on error), which must have n0 samples like 'time'. */
+static int read_run_ints(hid_t g, const char *name, hid_t mtype, size_t n0, void **dst, const char *what)
+{
+    size_t n;
+    void *data;
+    int rc;
+
+    *dst = NULL;
+    if ((rc = kb_h5_read_1d(g, name, mtype, H5T_INTEGER, &n, &data, what)))
+        return rc;
+    *dst = data;
+    if (n != n0)
+        return kb_error(KB_EFORMAT, "%s: dataset '%s' has %zu samples but 'time' has %zu", what, name, n, n0);
+    return KB_OK;
+}
+
+/* The datasets of run group g into r: the float ones, then the integer ones, then the
+ * optional host_time; all of one length, not zero. */
+static int read_run_data(hid_t g, kb_run *r, const char *what)
 {
     static const char *const fnames[] = {"time", "position_cmd", "position", "force", "phase"};
+    double **fdst[] = {&r->time, &r->position_cmd, &r->position, &r->force, &r->phase};
+    size_t n0 = 0, n;
+    void *data;
+    int rc;
+
+    for (int k = 0; k < 5; k++) {
+        if ((rc = kb_h5_read_1d(g, fnames[k], H5T_NATIVE_DOUBLE, H5T_FLOAT, &n, &data, what)))
+            return rc;
+        *fdst[k] = data;
+        if (k > 0 && n != n0)
+            return kb_error(KB_EFORMAT, "%s: dataset '%s' has %zu samples but 'time' has %zu", what, fnames[k], n, n0);
+        if ((rc = kb_check_finite(data, n, what, fnames[k])))
+            return rc;
+        /* Time before the rest is read: filler behind a claimed length ends here. */
+        if (k == 0 && (rc = kb_check_increasing(r->time, n, what)))
+            return rc;
+        if (k == 0)
+            n0 = n;
+    }
+    r->n = n0;
+    rc = read_run_ints(g, "cycle", H5T_NATIVE_INT32, n0, &data, what);
+    r->cycle = data;
+    if (rc)
+        return rc;
+    rc = read_run_ints(g, "flags", H5T_NATIVE_UINT16, n0, &data, what);
+    r->flags = data;
+    if (rc)
+        return rc;
+    if (H5Lexists(g, "host_time", H5P_DEFAULT) > 0) {
+        if ((rc = kb_h5_read_1d(g, "host_time", H5T_NATIVE_DOUBLE, H5T_FLOAT, &n, &data, what)))
+            return rc;
+        r->host_time = data;
+        if (n != n0)
+            return kb_error(KB_EFORMAT, "%s: dataset 'host_time' has %zu samples but 'time' has %zu", what, n, n0);
+    }
+    if (n0 == 0)
+        return kb_error(KB_EFORMAT, "%s: the run is empty (0 samples)", what);
+    return KB_OK;
+}
+
+int kb_file_read_run(kb_file *f, const char *id, kb_run **out)
+{
     char what[KB_RUN_ID_MAX + 8];
     kb_run *r;
     hid_t g;
-    long long iv;
-    int rc = KB_OK;
-    size_t n0 = 0, n;
-    void *data;
+    int rc;
 
     *out = NULL;
     snprintf(what, sizeof what, "run %s", id);
@@ -642,86 +728,14 @@ int kb_file_read_run(kb_file *f, const char *id, kb_run **out)
         return kb_error(KB_ENOMEM, "out of memory");
     }
     snprintf(r->info.id, sizeof r->info.id, "%s", id);
-
-    /* Attributes. */
-    if ((rc = kb_h5_attr_get_int(g, "dial_flexion", &iv, what)))
-        goto fail;
-    r->info.dial_flexion = (int)iv;
-    if ((rc = kb_h5_attr_get_int(g, "dial_extension", &iv, what)))
-        goto fail;
-    r->info.dial_extension = (int)iv;
-    if ((rc = kb_h5_attr_get_int(g, "cycles", &iv, what)))
-        goto fail;
-    r->info.cycles = (int)iv;
-    if ((rc = kb_h5_attr_get_string(g, "cadence", r->info.cadence, sizeof r->info.cadence, what)) ||
-        (rc = kb_h5_attr_get_string(g, "status", r->info.status, sizeof r->info.status, what)) ||
-        (rc = kb_h5_attr_get_string(g, "started", r->info.started, sizeof r->info.started, what)) ||
-        (rc = kb_h5_attr_get_double(g, "cycle_period_s", &r->info.cycle_period_s, what)) ||
-        (rc = kb_h5_attr_get_double(g, "rate_hz", &r->info.rate_hz, what)))
-        goto fail;
-    if ((rc = kb_name_check(KB_NAME_CADENCE, r->info.cadence)) ||
-        (rc = kb_name_check(KB_NAME_STATUS, r->info.status))) {
-        kb_error_prefix(rc, "%s: ", what);
-        goto fail;
-    }
-    if (!(r->info.rate_hz > 0) || !isfinite(r->info.rate_hz)) {
-        rc = kb_error(KB_EFORMAT, "%s: attribute 'rate_hz' must be positive (it is %g)", what, r->info.rate_hz);
-        goto fail;
-    }
-
-    /* Datasets: float ones, then the integer ones; all of one length. */
-    double **fdst[] = {&r->time, &r->position_cmd, &r->position, &r->force, &r->phase};
-    for (int k = 0; k < 5; k++) {
-        if ((rc = kb_h5_read_1d(g, fnames[k], H5T_NATIVE_DOUBLE, H5T_FLOAT, &n, &data, what)))
-            goto fail;
-        *fdst[k] = data;
-        if (k > 0 && n != n0) {
-            rc = kb_error(KB_EFORMAT, "%s: dataset '%s' has %zu samples but 'time' has %zu", what, fnames[k], n, n0);
-            goto fail;
-        }
-        if ((rc = kb_check_finite(data, n, what, fnames[k])))
-            goto fail;
-        /* Time before the rest is read: filler behind a claimed length ends here. */
-        if (k == 0 && (rc = kb_check_increasing(r->time, n, what)))
-            goto fail;
-        if (k == 0)
-            n0 = n;
-    }
-    r->n = n0;
-    if ((rc = kb_h5_read_1d(g, "cycle", H5T_NATIVE_INT32, H5T_INTEGER, &n, &data, what)))
-        goto fail;
-    r->cycle = data;
-    if (n != n0) {
-        rc = kb_error(KB_EFORMAT, "%s: dataset 'cycle' has %zu samples but 'time' has %zu", what, n, n0);
-        goto fail;
-    }
-    if ((rc = kb_h5_read_1d(g, "flags", H5T_NATIVE_UINT16, H5T_INTEGER, &n, &data, what)))
-        goto fail;
-    r->flags = data;
-    if (n != n0) {
-        rc = kb_error(KB_EFORMAT, "%s: dataset 'flags' has %zu samples but 'time' has %zu", what, n, n0);
-        goto fail;
-    }
-    if (H5Lexists(g, "host_time", H5P_DEFAULT) > 0) {
-        if ((rc = kb_h5_read_1d(g, "host_time", H5T_NATIVE_DOUBLE, H5T_FLOAT, &n, &data, what)))
-            goto fail;
-        r->host_time = data;
-        if (n != n0) {
-            rc = kb_error(KB_EFORMAT, "%s: dataset 'host_time' has %zu samples but 'time' has %zu", what, n, n0);
-            goto fail;
-        }
-    }
-    if (n0 == 0) {
-        rc = kb_error(KB_EFORMAT, "%s: the run is empty (0 samples)", what);
-        goto fail;
+    if ((rc = read_run_info(g, r, what)) || (rc = read_run_data(g, r, what))) {
+        H5Gclose(g);
+        kb_run_free(r);
+        return rc;
     }
     H5Gclose(g);
     *out = r;
     return KB_OK;
-fail:
-    H5Gclose(g);
-    kb_run_free(r);
-    return rc;
 }
 
 int kb_file_write_run(kb_file *f, const kb_run *r)
