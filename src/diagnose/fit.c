@@ -414,30 +414,14 @@ static int base_projection(ctx *c, const spec *s)
     return KB_OK;
 }
 
-/* Fit a spec on the fit set: shared effect coefficients gamma (with standard errors
- * and each column's R² on the base design and the other columns), fit RSS. */
-int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
+/* Stacks the effect columns of every group's fit rows into c->Zt (row-major, kz
+ * columns) and their targets into c->yt, each group's columns taken off its base
+ * basis U; sstot[j] gets column j's sum of squares about each group's mean. Returns the
+ * number of rows stacked. */
+static size_t project_effect_columns(ctx *c, int kz, double *sstot)
 {
-    int rc, kz = kbd_spec_kz(c, s);
-    memset(fr, 0, sizeof *fr);
-    fr->kz = kz;
-    if (kz > KZ_MAX)
-        return kb_error(KB_EINVAL, "too many effect columns (%d)", kz);
-    if ((rc = base_projection(c, s)))
-        return rc;
-    if (kz == 0) {
-        double rss = 0;
-        for (size_t gi = 0; gi < c->ngroups; gi++)
-            for (size_t i = 0; i < c->g[gi].nfit; i++)
-                rss += c->g[gi].yt[i] * c->g[gi].yt[i];
-        fr->rss = rss;
-        fr->rank_ok = 1;
-        return KB_OK;
-    }
-    if ((rc = gather_fit_rows(c, s, kz))) /* effect columns on the fit rows */
-        return rc;
-    double sstot[KZ_MAX] = {0};
     size_t N = 0;
+
     for (size_t gi = 0; gi < c->ngroups; gi++) {
         dgroup *g = &c->g[gi];
         size_t m = g->nfit;
@@ -478,23 +462,16 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
         }
         N += m;
     }
-    kb_lsq_info info;
-    rc = kb_lsq_solve(c->lsq, N, (size_t)kz, c->Zt, c->yt, 0, fr->gamma, fr->se, &info);
-    if (rc && rc != KB_ERANK)
-        return rc;
-    fr->rank_ok = rc == KB_OK;
-    kb_error_clear();
-    fr->rss = info.rss;
-    /* Standard errors: degrees of freedom of the whole problem, not just gamma's. */
-    size_t pt = (size_t)kz;
-    for (size_t gi = 0; gi < c->ngroups; gi++)
-        pt += (size_t)c->g[gi].rank;
-    double dof_fix = N > pt ? sqrt((double)(N - kz) / (double)(N - pt)) : NAN;
-    for (int j = 0; j < kz; j++)
-        fr->se[j] *= dof_fix;
-    /* R² of each column on the base and the other columns: from the inverse Gram
-     * matrix of the projected columns, 1/(G^-1)_jj is the residual sum of squares of
-     * column j regressed on the others (ratio to its centred sum of squares). */
+    return N;
+}
+
+/* fr->r2col: the R² of each of the N projected columns of c->Zt on the others (and so
+ * on the base), against its centred sum of squares sstot. */
+static void column_r2(const ctx *c, int kz, size_t N, const double *sstot, fitres *fr)
+{
+    /* From the inverse Gram matrix of the projected columns, 1/(G^-1)_jj is the
+     * residual sum of squares of column j regressed on the others (ratio to its centred
+     * sum of squares). */
     double G[KZ_MAX * KZ_MAX];
     for (int j = 0; j < kz; j++)
         for (int k = 0; k <= j; k++) {
@@ -519,6 +496,47 @@ int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
         if (fr->r2col[j] < 0)
             fr->r2col[j] = 0;
     }
+}
+
+/* Fit a spec on the fit set: shared effect coefficients gamma (with standard errors
+ * and each column's R² on the base design and the other columns), fit RSS. */
+int kbd_fit_spec(ctx *c, const spec *s, fitres *fr)
+{
+    int rc, kz = kbd_spec_kz(c, s);
+    memset(fr, 0, sizeof *fr);
+    fr->kz = kz;
+    if (kz > KZ_MAX)
+        return kb_error(KB_EINVAL, "too many effect columns (%d)", kz);
+    if ((rc = base_projection(c, s)))
+        return rc;
+    if (kz == 0) {
+        double rss = 0;
+        for (size_t gi = 0; gi < c->ngroups; gi++)
+            for (size_t i = 0; i < c->g[gi].nfit; i++)
+                rss += c->g[gi].yt[i] * c->g[gi].yt[i];
+        fr->rss = rss;
+        fr->rank_ok = 1;
+        return KB_OK;
+    }
+    if ((rc = gather_fit_rows(c, s, kz))) /* effect columns on the fit rows */
+        return rc;
+    double sstot[KZ_MAX] = {0};
+    size_t N = project_effect_columns(c, kz, sstot);
+    kb_lsq_info info;
+    rc = kb_lsq_solve(c->lsq, N, (size_t)kz, c->Zt, c->yt, 0, fr->gamma, fr->se, &info);
+    if (rc && rc != KB_ERANK)
+        return rc;
+    fr->rank_ok = rc == KB_OK;
+    kb_error_clear();
+    fr->rss = info.rss;
+    /* Standard errors: degrees of freedom of the whole problem, not just gamma's. */
+    size_t pt = (size_t)kz;
+    for (size_t gi = 0; gi < c->ngroups; gi++)
+        pt += (size_t)c->g[gi].rank;
+    double dof_fix = N > pt ? sqrt((double)(N - kz) / (double)(N - pt)) : NAN;
+    for (int j = 0; j < kz; j++)
+        fr->se[j] *= dof_fix;
+    column_r2(c, kz, N, sstot, fr);
     return KB_OK;
 }
 
