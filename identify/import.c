@@ -582,6 +582,130 @@ static int cmp_d(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
+/* The run's id (from --run, else from the CSV's file name) and its metadata from the
+ * run options. An id the file name cannot give is an error naming --run. */
+static int run_identity(kb_run_info *ri, const char *path, const run_opts *ro)
+{
+    int rc;
+
+    if (ro->run[0]) {
+        snprintf(ri->id, sizeof ri->id, "%.*s", (int)sizeof ri->id - 1, ro->run);
+    } else {
+        const char *b = strrchr(path, '/');
+        b = b ? b + 1 : path;
+        snprintf(ri->id, sizeof ri->id, "%s", b);
+        char *dot = strrchr(ri->id, '.');
+        if (dot && (!strcmp(dot, ".csv") || !strcmp(dot, ".txt") || !strcmp(dot, ".dat") || !strcmp(dot, ".tsv")))
+            *dot = '\0';
+        for (char *c = ri->id; *c; c++)
+            if (*c == ' ')
+                *c = '_';
+        /* O-ring_5bar_a.csv gives a run id; =cmd.csv does not (kneebench-file(5), NAMES) */
+        if ((rc = kb_name_check(KB_NAME_RUN, ri->id)))
+            return kb_error_prefix(rc, "%s: the run id from the file name (give one with --run): ", path);
+    }
+    ri->dial_flexion = ro->df;
+    ri->dial_extension = ro->de;
+    snprintf(ri->cadence, sizeof ri->cadence, "%s", ro->cadence);
+    snprintf(ri->status, sizeof ri->status, "%s", ro->status);
+    if (ro->started[0]) {
+        snprintf(ri->started, sizeof ri->started, "%s", ro->started);
+    } else {
+        time_t now = time(NULL);
+        struct tm tm;
+        gmtime_r(&now, &tm);
+        strftime(ri->started, sizeof ri->started, "%Y-%m-%dT%H:%M:%SZ", &tm);
+    }
+    return KB_OK;
+}
+
+/* ri->rate_hz from the time column: the median interval, robust to gaps (d: room for
+ * tb->n - 1 intervals). */
+static void run_rate(kb_run_info *ri, const table *tb, double *d)
+{
+    for (size_t i = 0; i + 1 < tb->n; i++)
+        d[i] = tb->c[COL_T][i + 1] - tb->c[COL_T][i];
+    qsort(d, tb->n - 1, sizeof *d, cmp_d);
+    ri->rate_hz = 1.0 / d[(tb->n - 2) / 2];
+    /* Times printed with a few decimals (0.001000) give 1/median a rounding tail:
+     * keep 9 significant digits. */
+    char buf[64];
+    snprintf(buf, sizeof buf, "%.9g", ri->rate_hz);
+    ri->rate_hz = strtod(buf, NULL);
+}
+
+/* The samples of the table into run, time from the run's start, and each sample's
+ * cycle and phase: from --cycle-starts, else one cycle over the whole run. */
+static void run_samples(kb_run *run, const table *tb, const run_opts *ro)
+{
+    kb_run_info *ri = &run->info;
+    double t0 = tb->c[COL_T][0];
+
+    for (size_t i = 0; i < tb->n; i++) {
+        run->time[i] = tb->c[COL_T][i] - t0; /* time from run start (SPEC §5) */
+        run->position[i] = tb->c[COL_X][i];
+        run->force[i] = tb->c[COL_F][i];
+        run->position_cmd[i] = tb->has_cmd ? tb->c[COL_XC][i] : tb->c[COL_X][i];
+        run->flags[i] = 0;
+    }
+    if (ro->nstarts >= 2) {
+        ri->cycles = (int)(ro->nstarts - 1);
+        ri->cycle_period_s = (ro->starts[ro->nstarts - 1] - ro->starts[0]) / (double)(ro->nstarts - 1);
+        for (size_t i = 0; i < tb->n; i++) {
+            double t = tb->c[COL_T][i];
+            run->cycle[i] = -1;
+            run->phase[i] = 0;
+            for (size_t k = 0; k + 1 < ro->nstarts; k++)
+                if (t >= ro->starts[k] && t < ro->starts[k + 1]) {
+                    run->cycle[i] = (int32_t)k;
+                    run->phase[i] = (t - ro->starts[k]) / (ro->starts[k + 1] - ro->starts[k]);
+                    break;
+                }
+        }
+    } else {
+        double dur = run->time[tb->n - 1];
+        ri->cycles = 1;
+        ri->cycle_period_s = dur;
+        for (size_t i = 0; i < tb->n; i++) {
+            run->cycle[i] = 0;
+            run->phase[i] = dur > 0 ? run->time[i] / dur : 0;
+        }
+    }
+}
+
+/* Writes run into f with where it came from (the CSV, its columns, the export's own
+ * metadata lines) and says so; an error is prefixed with the CSV's path. */
+static int write_imported(kb_file *f, const char *path, const kb_run *run, const table *tb)
+{
+    const kb_run_info *ri = &run->info;
+    int rc = kb_file_write_run(f, run);
+
+    if (rc == KB_OK) {
+        /* Where the run came from: an extra attribute (readers ignore what they do not know). */
+        char gpath[KB_RUN_ID_MAX + 8];
+        snprintf(gpath, sizeof gpath, "/runs/%s", ri->id);
+        hid_t g = H5Gopen2((hid_t)kb_file_hid(f), gpath, H5P_DEFAULT);
+        if (g >= 0) {
+            rc = kb_h5_attr_set_string(g, "imported_from", path);
+            if (rc == KB_OK)
+                rc = kb_h5_attr_set_string(g, "imported_columns", tb->columns);
+            /* The export's own header lines: this run's test metadata. */
+            if (rc == KB_OK)
+                rc = kb_meta_write((long long)g, tb->meta);
+            H5Gclose(g);
+        }
+        kb_info("%s -> run %s: %zu samples at %.6g Hz, %d cycle(s), cadence %s, dials F%dE%d%s; %s%s%zu metadata "
+                "line(s)",
+                path, ri->id, tb->n, ri->rate_hz, ri->cycles, ri->cadence, ri->dial_flexion, ri->dial_extension,
+                tb->has_cmd ? "" : " (no position_cmd_m: position_cmd = position)", tb->columns,
+                tb->columns[0] ? "; " : "", kb_meta_count(tb->meta));
+    }
+    if (rc)
+        kb_error_prefix(rc, "%s: ", path);
+    return rc;
+}
+
+/* One CSV file into a run of f. */
 static int import_one(kb_file *f, const char *path, const run_opts *ro)
 {
     table tb;
@@ -596,106 +720,12 @@ static int import_one(kb_file *f, const char *path, const run_opts *ro)
         table_free(&tb);
         return kb_error(KB_ENOMEM, "out of memory");
     }
-    kb_run_info *ri = &run->info;
-    if (ro->run[0]) {
-        snprintf(ri->id, sizeof ri->id, "%.*s", (int)sizeof ri->id - 1, ro->run);
-    } else {
-        const char *b = strrchr(path, '/');
-        b = b ? b + 1 : path;
-        snprintf(ri->id, sizeof ri->id, "%s", b);
-        char *dot = strrchr(ri->id, '.');
-        if (dot && (!strcmp(dot, ".csv") || !strcmp(dot, ".txt") || !strcmp(dot, ".dat") || !strcmp(dot, ".tsv")))
-            *dot = '\0';
-        for (char *c = ri->id; *c; c++)
-            if (*c == ' ')
-                *c = '_';
-        /* O-ring_5bar_a.csv gives a run id; =cmd.csv does not (kneebench-file(5), NAMES) */
-        if ((rc = kb_name_check(KB_NAME_RUN, ri->id))) {
-            kb_error_prefix(rc, "%s: the run id from the file name (give one with --run): ", path);
-            kb_run_free(run);
-            free(d);
-            table_free(&tb);
-            return rc;
-        }
-    }
-    ri->dial_flexion = ro->df;
-    ri->dial_extension = ro->de;
-    snprintf(ri->cadence, sizeof ri->cadence, "%s", ro->cadence);
-    snprintf(ri->status, sizeof ri->status, "%s", ro->status);
-    if (ro->started[0]) {
-        snprintf(ri->started, sizeof ri->started, "%s", ro->started);
-    } else {
-        time_t now = time(NULL);
-        struct tm tm;
-        gmtime_r(&now, &tm);
-        strftime(ri->started, sizeof ri->started, "%Y-%m-%dT%H:%M:%SZ", &tm);
-    }
-    /* rate_hz from the time column: the median interval, robust to gaps. */
-    for (size_t i = 0; i + 1 < tb.n; i++)
-        d[i] = tb.c[COL_T][i + 1] - tb.c[COL_T][i];
-    qsort(d, tb.n - 1, sizeof *d, cmp_d);
-    ri->rate_hz = 1.0 / d[(tb.n - 2) / 2];
-    /* Times printed with a few decimals (0.001000) give 1/median a rounding tail:
-     * keep 9 significant digits. */
-    {
-        char buf[64];
-        snprintf(buf, sizeof buf, "%.9g", ri->rate_hz);
-        ri->rate_hz = strtod(buf, NULL);
+    if ((rc = run_identity(&run->info, path, ro)) == KB_OK) {
+        run_rate(&run->info, &tb, d);
+        run_samples(run, &tb, ro);
+        rc = write_imported(f, path, run, &tb);
     }
     free(d);
-    double t0 = tb.c[COL_T][0];
-    for (size_t i = 0; i < tb.n; i++) {
-        run->time[i] = tb.c[COL_T][i] - t0; /* time from run start (SPEC §5) */
-        run->position[i] = tb.c[COL_X][i];
-        run->force[i] = tb.c[COL_F][i];
-        run->position_cmd[i] = tb.has_cmd ? tb.c[COL_XC][i] : tb.c[COL_X][i];
-        run->flags[i] = 0;
-    }
-    if (ro->nstarts >= 2) {
-        ri->cycles = (int)(ro->nstarts - 1);
-        ri->cycle_period_s = (ro->starts[ro->nstarts - 1] - ro->starts[0]) / (double)(ro->nstarts - 1);
-        for (size_t i = 0; i < tb.n; i++) {
-            double t = tb.c[COL_T][i];
-            run->cycle[i] = -1;
-            run->phase[i] = 0;
-            for (size_t k = 0; k + 1 < ro->nstarts; k++)
-                if (t >= ro->starts[k] && t < ro->starts[k + 1]) {
-                    run->cycle[i] = (int32_t)k;
-                    run->phase[i] = (t - ro->starts[k]) / (ro->starts[k + 1] - ro->starts[k]);
-                    break;
-                }
-        }
-    } else {
-        double dur = run->time[tb.n - 1];
-        ri->cycles = 1;
-        ri->cycle_period_s = dur;
-        for (size_t i = 0; i < tb.n; i++) {
-            run->cycle[i] = 0;
-            run->phase[i] = dur > 0 ? run->time[i] / dur : 0;
-        }
-    }
-    rc = kb_file_write_run(f, run);
-    if (rc == KB_OK) {
-        /* Where the run came from: an extra attribute (readers ignore what they do not know). */
-        char gpath[KB_RUN_ID_MAX + 8];
-        snprintf(gpath, sizeof gpath, "/runs/%s", ri->id);
-        hid_t g = H5Gopen2((hid_t)kb_file_hid(f), gpath, H5P_DEFAULT);
-        if (g >= 0) {
-            rc = kb_h5_attr_set_string(g, "imported_from", path);
-            if (rc == KB_OK)
-                rc = kb_h5_attr_set_string(g, "imported_columns", tb.columns);
-            /* The export's own header lines: this run's test metadata. */
-            if (rc == KB_OK)
-                rc = kb_meta_write((long long)g, tb.meta);
-            H5Gclose(g);
-        }
-        kb_info("%s -> run %s: %zu samples at %.6g Hz, %d cycle(s), cadence %s, dials F%dE%d%s; %s%s%zu metadata line(s)",
-                path, ri->id, tb.n, ri->rate_hz, ri->cycles, ri->cadence, ri->dial_flexion, ri->dial_extension,
-                tb.has_cmd ? "" : " (no position_cmd_m: position_cmd = position)", tb.columns, tb.columns[0] ? "; " : "",
-                kb_meta_count(tb.meta));
-    }
-    if (rc)
-        kb_error_prefix(rc, "%s: ", path);
     kb_run_free(run);
     table_free(&tb);
     return rc;
@@ -746,7 +776,103 @@ static int parse_starts(const char *s, run_opts *ro)
     return n >= 2 ? 0 : -1;
 }
 
-int main(int argc, char **argv)
+/* The command line: the campaign file, its geometry and metadata, and each CSV with
+ * the run options in force before it. */
+typedef struct import_args {
+    const char *out, *csvs[256];
+    run_opts per[256];
+    size_t ncsv;
+    int replace;
+    kb_geometry g;
+    const char *metas[64]; /* --meta, parsed after the options (no allocation to leak on a usage error) */
+    size_t nmeta;
+} import_args;
+
+/* One run option (--run, dials, --cadence, --status, --started, --cycle-starts,
+ * --column) into *ro: -1 to go on, else the exit code. */
+static int parse_run_option(int opt, const char *arg, run_opts *ro)
+{
+    int rc;
+
+    switch (opt) {
+    case 3: /* a run id is data: refused as bad data (exit 3), the character named */
+        if ((rc = kb_name_check(KB_NAME_RUN, arg))) {
+            kb_err("--run: %s", kb_strerror(rc));
+            return KB_EXIT_DATA;
+        }
+        snprintf(ro->run, sizeof ro->run, "%s", arg);
+        break;
+    case 4:
+    case 5:
+        if (parse_int(arg, opt == 4 ? &ro->df : &ro->de)) {
+            kb_err("--%s: '%s' is not an integer (degrees)", opt == 4 ? "dial-flexion" : "dial-extension", arg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case 6:
+        if ((rc = kb_name_check(KB_NAME_CADENCE, arg))) {
+            kb_err("--cadence: %s", kb_strerror(rc));
+            return KB_EXIT_DATA;
+        }
+        snprintf(ro->cadence, sizeof ro->cadence, "%s", arg);
+        break;
+    case 7:
+        if (strcmp(arg, "complete") && strcmp(arg, "aborted") && strcmp(arg, "incomplete")) {
+            kb_err("--status: '%s' is not complete, aborted or incomplete", arg);
+            return KB_EXIT_USAGE;
+        }
+        snprintf(ro->status, sizeof ro->status, "%s", arg);
+        break;
+    case 8: snprintf(ro->started, sizeof ro->started, "%s", arg); break;
+    case 9:
+        if (parse_starts(arg, ro)) {
+            kb_err("--cycle-starts: '%s' is not two or more increasing times in seconds", arg);
+            return KB_EXIT_USAGE;
+        }
+        break;
+    case 10: {
+        const char *eq = strchr(arg, '=');
+        int k;
+        for (k = 0; k < NCOL; k++)
+            if (eq && (size_t)(eq - arg) == strlen(col_names[k]) && !strncmp(arg, col_names[k], eq - arg))
+                break;
+        if (!eq || k == NCOL || !eq[1] || strlen(eq + 1) >= sizeof ro->map[0]) {
+            kb_err("--column: '%s' is not NAME=COLUMN with NAME one of time_s, position_m, force_N, "
+                   "position_cmd_m",
+                   arg);
+            return KB_EXIT_USAGE;
+        }
+        snprintf(ro->map[k], sizeof ro->map[k], "%s", eq + 1);
+        break;
+    }
+    }
+    return -1;
+}
+
+/* The next CSV, argv[optind], with the run options *ro in force: -1 to go on, else the
+ * exit code. */
+static int add_csv(import_args *a, char **argv, run_opts *ro)
+{
+    if (a->ncsv == sizeof a->csvs / sizeof a->csvs[0]) {
+        kb_err("too many CSV files (at most %zu per call)", a->ncsv);
+        return KB_EXIT_USAGE;
+    }
+    a->csvs[a->ncsv] = argv[optind++];
+    a->per[a->ncsv] = *ro;
+    if (ro->nstarts) { /* each run keeps its own copy of the boundaries */
+        a->per[a->ncsv].starts = malloc(sizeof(double) * ro->nstarts);
+        if (!a->per[a->ncsv].starts)
+            return KB_EXIT_FAIL;
+        memcpy(a->per[a->ncsv].starts, ro->starts, sizeof(double) * ro->nstarts);
+    }
+    ro->run[0] = '\0'; /* a run id names one run only */
+    a->ncsv++;
+    return -1;
+}
+
+/* Options and CSV files into *a: -1 to go on, else the exit code (help, version, usage
+ * error). */
+static int parse_args(int argc, char **argv, import_args *a)
 {
     static const struct option lo[] = {{"out", required_argument, 0, 'o'},
                                        {"replace", no_argument, 0, 'R'},
@@ -766,15 +892,10 @@ int main(int argc, char **argv)
                                        {"version", no_argument, 0, 'V'},
                                        {0, 0, 0, 0}};
     run_opts ro;
-    const char *out = NULL, *csvs[256];
-    run_opts per[256];
-    size_t ncsv = 0;
-    int replace = 0, opt, rc = KB_OK;
-    kb_geometry g = kb_geometry_default();
-    const char *metas[64]; /* --meta, parsed after the options (no allocation to leak on a usage error) */
-    size_t nmeta = 0;
+    int opt, rc;
 
-    kb_log_init(argv[0], KB_LOG_INFO);
+    memset(a, 0, sizeof *a);
+    a->g = kb_geometry_default();
     memset(&ro, 0, sizeof ro);
     snprintf(ro.cadence, sizeof ro.cadence, "normal");
     snprintf(ro.status, sizeof ro.status, "complete");
@@ -782,71 +903,32 @@ int main(int argc, char **argv)
     for (;;) {
         while ((opt = getopt_long(argc, argv, "+o:qh", lo, NULL)) != -1) {
             switch (opt) {
-            case 'o': out = optarg; break;
-            case 'R': replace = 1; break;
+            case 'o': a->out = optarg; break;
+            case 'R': a->replace = 1; break;
             case 1:
             case 2:
-                if (parse_pos(optarg, opt == 1 ? &g.ac : &g.ab)) {
+                if (parse_pos(optarg, opt == 1 ? &a->g.ac : &a->g.ab)) {
                     kb_err("--%s: '%s' is not a positive length in metres", opt == 1 ? "ac" : "ab", optarg);
                     return KB_EXIT_USAGE;
                 }
                 break;
-            case 3: /* a run id is data: refused as bad data (exit 3), the character named */
-                if ((rc = kb_name_check(KB_NAME_RUN, optarg))) {
-                    kb_err("--run: %s", kb_strerror(rc));
-                    return KB_EXIT_DATA;
-                }
-                snprintf(ro.run, sizeof ro.run, "%s", optarg);
-                break;
+            case 3:
             case 4:
             case 5:
-                if (parse_int(optarg, opt == 4 ? &ro.df : &ro.de)) {
-                    kb_err("--%s: '%s' is not an integer (degrees)", lo[opt + 1].name, optarg);
-                    return KB_EXIT_USAGE;
-                }
-                break;
             case 6:
-                if ((rc = kb_name_check(KB_NAME_CADENCE, optarg))) {
-                    kb_err("--cadence: %s", kb_strerror(rc));
-                    return KB_EXIT_DATA;
-                }
-                snprintf(ro.cadence, sizeof ro.cadence, "%s", optarg);
-                break;
             case 7:
-                if (strcmp(optarg, "complete") && strcmp(optarg, "aborted") && strcmp(optarg, "incomplete")) {
-                    kb_err("--status: '%s' is not complete, aborted or incomplete", optarg);
-                    return KB_EXIT_USAGE;
-                }
-                snprintf(ro.status, sizeof ro.status, "%s", optarg);
-                break;
-            case 8: snprintf(ro.started, sizeof ro.started, "%s", optarg); break;
+            case 8:
             case 9:
-                if (parse_starts(optarg, &ro)) {
-                    kb_err("--cycle-starts: '%s' is not two or more increasing times in seconds", optarg);
-                    return KB_EXIT_USAGE;
-                }
+            case 10:
+                if ((rc = parse_run_option(opt, optarg, &ro)) >= 0)
+                    return rc;
                 break;
-            case 10: {
-                const char *eq = strchr(optarg, '=');
-                int k;
-                for (k = 0; k < NCOL; k++)
-                    if (eq && (size_t)(eq - optarg) == strlen(col_names[k]) && !strncmp(optarg, col_names[k], eq - optarg))
-                        break;
-                if (!eq || k == NCOL || !eq[1] || strlen(eq + 1) >= sizeof ro.map[0]) {
-                    kb_err("--column: '%s' is not NAME=COLUMN with NAME one of time_s, position_m, force_N, "
-                           "position_cmd_m",
-                           optarg);
-                    return KB_EXIT_USAGE;
-                }
-                snprintf(ro.map[k], sizeof ro.map[k], "%s", eq + 1);
-                break;
-            }
             case 11:
-                if (nmeta == sizeof metas / sizeof metas[0]) {
-                    kb_err("--meta: at most %zu", nmeta);
+                if (a->nmeta == sizeof a->metas / sizeof a->metas[0]) {
+                    kb_err("--meta: at most %zu", a->nmeta);
                     return KB_EXIT_USAGE;
                 }
-                metas[nmeta++] = optarg;
+                a->metas[a->nmeta++] = optarg;
                 break;
             case 'q': kb_log_set_level(KB_LOG_ERROR); break;
             case 'h': usage(stdout); return KB_EXIT_OK;
@@ -856,62 +938,94 @@ int main(int argc, char **argv)
         }
         if (optind >= argc)
             break;
-        if (ncsv == sizeof csvs / sizeof csvs[0]) {
-            kb_err("too many CSV files (at most %zu per call)", ncsv);
-            return KB_EXIT_USAGE;
-        }
-        csvs[ncsv] = argv[optind++];
-        per[ncsv] = ro;
-        if (ro.nstarts) { /* each run keeps its own copy of the boundaries */
-            per[ncsv].starts = malloc(sizeof(double) * ro.nstarts);
-            if (!per[ncsv].starts)
-                return KB_EXIT_FAIL;
-            memcpy(per[ncsv].starts, ro.starts, sizeof(double) * ro.nstarts);
-        }
-        ro.run[0] = '\0'; /* a run id names one run only */
-        ncsv++;
+        if ((rc = add_csv(a, argv, &ro)) >= 0)
+            return rc;
     }
     free(ro.starts);
-    if (!out || ncsv == 0) {
-        kb_err(!out ? "no campaign file given (-o FILE.h5)" : "no CSV file given");
+    if (!a->out || a->ncsv == 0) {
+        kb_err(!a->out ? "no campaign file given (-o FILE.h5)" : "no CSV file given");
         usage(stderr);
         return KB_EXIT_USAGE;
     }
-    if ((rc = kb_geometry_check(&g)) != KB_OK) {
+    if ((rc = kb_geometry_check(&a->g)) != KB_OK) {
         kb_err("%s", kb_strerror(rc));
         return KB_EXIT_USAGE;
     }
-    kb_meta *meta = kb_meta_new();
-    for (size_t i = 0; meta && i < nmeta; i++)
-        if ((rc = kb_meta_set_kv(meta, metas[i])) != KB_OK) {
+    return -1;
+}
+
+static void free_runs(import_args *a)
+{
+    for (size_t i = 0; i < a->ncsv; i++)
+        free(a->per[i].starts);
+}
+
+/* The --meta pairs into *meta: -1 to go on, else the exit code. */
+static int parse_meta(import_args *a, kb_meta **meta)
+{
+    int rc;
+
+    *meta = kb_meta_new();
+    for (size_t i = 0; *meta && i < a->nmeta; i++)
+        if ((rc = kb_meta_set_kv(*meta, a->metas[i])) != KB_OK) {
             kb_err("--meta: %s", kb_strerror(rc));
-            kb_meta_free(meta);
-            for (size_t k = 0; k < ncsv; k++)
-                free(per[k].starts);
+            kb_meta_free(*meta);
+            free_runs(a);
             return KB_EXIT_USAGE;
         }
-    if (!meta)
+    if (!*meta)
         return KB_EXIT_FAIL;
-    kb_file *f = NULL;
-    if (!replace && access(out, F_OK) == 0)
-        rc = kb_file_open(out, 1, &f);
+    return -1;
+}
+
+/* The campaign file, appended to when it exists (unless --replace), else created: -1 to
+ * go on, else the exit code. */
+static int open_campaign(const import_args *a, kb_file **f)
+{
+    int rc;
+
+    *f = NULL;
+    if (!a->replace && access(a->out, F_OK) == 0)
+        rc = kb_file_open(a->out, 1, f);
     else
-        rc = kb_file_create(out, &g, &f);
+        rc = kb_file_create(a->out, &a->g, f);
     if (rc) {
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);
     }
+    return -1;
+}
+
+/* The campaign's metadata, then each CSV as a run, stopping at the first failure. */
+static int import_all(const import_args *a, kb_file *f, const kb_meta *meta)
+{
+    int rc;
+
     /* --meta: the campaign's specimen and test metadata (kb_meta.h), set before the runs. */
     if ((rc = kb_meta_write(kb_file_hid(f), meta)) != KB_OK)
-        kb_err("%s: %s", out, kb_strerror(rc));
-    kb_meta_free(meta);
-    for (size_t i = 0; i < ncsv && rc == KB_OK; i++) {
-        rc = import_one(f, csvs[i], &per[i]);
+        kb_err("%s: %s", a->out, kb_strerror(rc));
+    for (size_t i = 0; i < a->ncsv && rc == KB_OK; i++) {
+        rc = import_one(f, a->csvs[i], &a->per[i]);
         if (rc)
             kb_err("%s", kb_strerror(rc));
     }
-    for (size_t i = 0; i < ncsv; i++)
-        free(per[i].starts);
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    import_args a;
+    kb_meta *meta;
+    kb_file *f;
+    int rc;
+
+    kb_log_init(argv[0], KB_LOG_INFO);
+    if ((rc = parse_args(argc, argv, &a)) >= 0 || (rc = parse_meta(&a, &meta)) >= 0 ||
+        (rc = open_campaign(&a, &f)) >= 0)
+        return rc;
+    rc = import_all(&a, f, meta);
+    kb_meta_free(meta);
+    free_runs(&a);
     kb_file_close(f);
     return kb_exit_code(rc);
 }

@@ -19,8 +19,8 @@ src/diagnose/select.c src/diagnose/search.c src/diagnose/report.c identify/expor
 
 # Still too long (issue 22, item 5, not yet done): FILE:FUNCTION. Remove a line with
 # the function's split; never add one.
-KNOWN="identify/import.c:main identify/import.c:import_one identify/compare.c:main
-acquisition/status.c:main bench/dump_design.c:main identify/report.c:main identify/info.c:main"
+KNOWN="identify/compare.c:main acquisition/status.c:main bench/dump_design.c:main identify/report.c:main
+identify/info.c:main"
 
 # LINES FILE:LINE NAME for each function definition of the files given.
 measure() {
