@@ -88,6 +88,56 @@ static int dial_ok(const char *d)
     return (f == 0 || f == 90 || f == 180) && (e == 0 || e == 90 || e == 180) && d[1] >= '0' && d[5] >= '0';
 }
 
+/* The options that depend on each other, checked once all are read: 0 when they make
+ * one export, else the exit code. */
+static int check_args(opts *o)
+{
+    kb_export_spec *s = &o->spec;
+    int rc;
+
+    if (!o->model) {
+        kb_err("--model is required (4phase or 2phase)");
+        return KB_EXIT_USAGE;
+    }
+    s->extended = !strcmp(o->model, "extended");
+    if (!s->extended &&
+        (kb_model_parse(o->model, &s->kind) || (s->kind != KB_MODEL_2PHASE && s->kind != KB_MODEL_4PHASE))) {
+        kb_err("--model: '%s' is not 4phase, 2phase or extended", o->model);
+        return KB_EXIT_USAGE;
+    }
+    if (o->dial && !dial_ok(o->dial)) {
+        kb_err("--dial: '%s' is not a dial setting FxxxExxx with each dial 000, 090 or 180 (e.g. F090E090)", o->dial);
+        return KB_EXIT_USAGE;
+    }
+    if (!o->target || !o->out) {
+        kb_err("--target and --out are required");
+        return KB_EXIT_USAGE;
+    }
+    if (kb_export_target_parse(o->target, &o->tgt)) {
+        kb_err("--target: %s", kb_strerror(KB_EINVAL));
+        return KB_EXIT_USAGE;
+    }
+    if (!o->group && !s->extended)
+        o->group = o->model;
+    if (s->refit && s->extended) {
+        kb_err("--refit refits a base model's coefficients; the extended model's were fitted with its effects "
+               "(kneebench diagnose)");
+        return KB_EXIT_USAGE;
+    }
+    if (s->refit && s->smooth == 1) {
+        kb_err("--refit refits with widened switch constants: give --smooth FACTOR > 1 too");
+        return KB_EXIT_USAGE;
+    }
+    rc = kb_export_spec_check(s);
+    if (rc && rc != KB_ENUMERIC) {
+        kb_err("%s", kb_strerror(rc));
+        return rc == KB_EFORMAT ? KB_EXIT_DATA : KB_EXIT_USAGE; /* a name refused: bad data */
+    }
+    return 0;
+}
+
+/* Options into *o: 0 to go on, -1 after --help or --version (exit 0), else the exit
+ * code. */
 static int parse_args(int argc, char **argv, opts *o)
 {
     static const struct option lo[] = {
@@ -154,45 +204,7 @@ static int parse_args(int argc, char **argv, opts *o)
         return KB_EXIT_USAGE;
     }
     o->file = argv[optind];
-    if (!o->model) {
-        kb_err("--model is required (4phase or 2phase)");
-        return KB_EXIT_USAGE;
-    }
-    s->extended = !strcmp(o->model, "extended");
-    if (!s->extended &&
-        (kb_model_parse(o->model, &s->kind) || (s->kind != KB_MODEL_2PHASE && s->kind != KB_MODEL_4PHASE))) {
-        kb_err("--model: '%s' is not 4phase, 2phase or extended", o->model);
-        return KB_EXIT_USAGE;
-    }
-    if (o->dial && !dial_ok(o->dial)) {
-        kb_err("--dial: '%s' is not a dial setting FxxxExxx with each dial 000, 090 or 180 (e.g. F090E090)", o->dial);
-        return KB_EXIT_USAGE;
-    }
-    if (!o->target || !o->out) {
-        kb_err("--target and --out are required");
-        return KB_EXIT_USAGE;
-    }
-    if (kb_export_target_parse(o->target, &o->tgt)) {
-        kb_err("--target: %s", kb_strerror(KB_EINVAL));
-        return KB_EXIT_USAGE;
-    }
-    if (!o->group && !s->extended)
-        o->group = o->model;
-    if (s->refit && s->extended) {
-        kb_err("--refit refits a base model's coefficients; the extended model's were fitted with its effects "
-               "(kneebench diagnose)");
-        return KB_EXIT_USAGE;
-    }
-    if (s->refit && s->smooth == 1) {
-        kb_err("--refit refits with widened switch constants: give --smooth FACTOR > 1 too");
-        return KB_EXIT_USAGE;
-    }
-    rc = kb_export_spec_check(s);
-    if (rc && rc != KB_ENUMERIC) {
-        kb_err("%s", kb_strerror(rc));
-        return rc == KB_EFORMAT ? KB_EXIT_DATA : KB_EXIT_USAGE; /* a name refused: bad data */
-    }
-    return 0;
+    return check_args(o);
 }
 
 /* The runs of the setting, prepared as identify prepared them. */

@@ -11,12 +11,6 @@ set -u
 cd "${KB_SRCDIR:-.}" || exit 1
 MAIN_MAX=60 FUNC_MAX=100
 
-# Files another change owns (issue 22, items 1-2: the effect table and the exporter are
-# being rewritten there): measured, not failed. The exclusion goes when that work is
-# merged; its long functions are then listed below or gone.
-EXCLUDED="src/diagnose/effects.c src/kb_effects.c src/kb_extended.c src/kb_export.c src/kb_world.c
-src/diagnose/select.c src/diagnose/search.c src/diagnose/report.c identify/export.c"
-
 # Still too long (issue 22, item 5, not yet done): FILE:FUNCTION. Remove a line with
 # the function's split; never add one.
 KNOWN="identify/compare.c:main acquisition/status.c:main bench/dump_design.c:main identify/report.c:main
@@ -33,17 +27,12 @@ measure() {
 
 files=$(find src common profiles acquisition identify fuzz bench -name '*.c' | sort)
 [ -n "$files" ] || { echo "code_shape: no sources under ${KB_SRCDIR:-.}"; exit 1; }
-bad=0 over=0 excluded=0
+bad=0 over=0
 while read -r n at name; do
     f=${at%%:*}
     max=$FUNC_MAX
     [ "$name" = main ] && max=$MAIN_MAX
     [ "$n" -gt "$max" ] || continue
-    case " $(echo $EXCLUDED) " in *" $f "*)
-        echo "excluded: $at $name $n lines (limit $max)"
-        excluded=$((excluded + 1))
-        continue ;;
-    esac
     over=$((over + 1))
     case " $(echo $KNOWN) " in *" $f:$name "*)
         echo "known:    $at $name $n lines (limit $max)"
@@ -62,5 +51,5 @@ for k in $KNOWN; do
         bad=1
     fi
 done
-echo "code_shape: $over function(s) over their limit outside the excluded files (all listed: $([ $bad = 0 ] && echo yes || echo NO)), $excluded in excluded files"
+echo "code_shape: $over function(s) over their limit (all listed: $([ $bad = 0 ] && echo yes || echo NO))"
 exit $bad
