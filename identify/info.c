@@ -135,17 +135,20 @@ static int print_results(kb_file *f, const char *group, const char *title, int *
     return KB_OK;
 }
 
-int main(int argc, char **argv)
+/* Options: -1 to go on with the file argv[optind], else the exit code (help, version,
+ * usage error). */
+static int parse_args(int argc, char **argv, int *check)
 {
     static const struct option lo[] = {{"check", no_argument, 0, 'c'},
                                        {"help", no_argument, 0, 'h'},
                                        {"version", no_argument, 0, 'V'},
                                        {0, 0, 0, 0}};
-    int opt, check = 0, stale = 0, rc;
-    kb_log_init(argv[0], KB_LOG_INFO);
+    int opt;
+
+    *check = 0;
     while ((opt = getopt_long(argc, argv, "h", lo, NULL)) != -1) {
         switch (opt) {
-        case 'c': check = 1; break;
+        case 'c': *check = 1; break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case 'V': kb_cli_version(argv[0]); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
@@ -155,16 +158,19 @@ int main(int argc, char **argv)
         usage(stderr);
         return KB_EXIT_USAGE;
     }
-    const char *path = argv[optind];
-    kb_file *f;
-    if ((rc = kb_file_open(path, 0, &f))) {
-        kb_err("%s", kb_strerror(rc));
-        return kb_exit_code(rc);
-    }
+    return -1;
+}
+
+/* The file's header: format, geometry, live writer, then its specimen and test
+ * metadata; the status of reading the metadata. */
+static int print_header(kb_file *f, const char *path)
+{
     hid_t fid = (hid_t)kb_file_hid(f);
     char ver[16], created[64], software[128];
     kb_geometry g;
     kb_meta *m = NULL;
+    int rc;
+
     root_str(fid, "format_version", ver, sizeof ver);
     root_str(fid, "created", created, sizeof created);
     root_str(fid, "software", software, sizeof software);
@@ -182,6 +188,23 @@ int main(int argc, char **argv)
             printf("Specimen and test: no metadata in the file\n");
         kb_meta_free(m);
     }
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    int check, stale = 0, rc;
+    kb_file *f;
+
+    kb_log_init(argv[0], KB_LOG_INFO);
+    if ((rc = parse_args(argc, argv, &check)) >= 0)
+        return rc;
+    const char *path = argv[optind];
+    if ((rc = kb_file_open(path, 0, &f))) {
+        kb_err("%s", kb_strerror(rc));
+        return kb_exit_code(rc);
+    }
+    rc = print_header(f, path);
     if (rc == KB_OK)
         rc = print_runs(f);
     if (rc == KB_OK)
