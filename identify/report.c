@@ -912,73 +912,111 @@ static void rm_rf(const char *dir)
         waitpid(pid, NULL, 0);
 }
 
-int main(int argc, char **argv)
+/* Options into *r and *pdf, with title (its room, TLEN) the default title: -1 to go
+ * on, else the exit code (help, version, usage error). */
+static int parse_args(int argc, char **argv, report *r, int *pdf, char *title, size_t tlen)
 {
     static const struct option lo[] = {{"out", required_argument, 0, 'o'},   {"pdf", no_argument, 0, 'p'},
                                        {"compare", required_argument, 0, 'c'}, {"no-diagnose", no_argument, 0, 'n'},
                                        {"title", required_argument, 0, 't'}, {"quiet", no_argument, 0, 'q'},
                                        {"help", no_argument, 0, 'h'},        {"version", no_argument, 0, 'V'},
                                        {0, 0, 0, 0}};
-    report r = {0};
-    int opt, pdf = 0, rc;
-    char title[PATH_MAX + 32];
-    r.diagnose = 1;
-    r.argc = argc;
-    r.argv = argv;
-    kb_log_init(argv[0], KB_LOG_INFO);
+    int opt;
+
     while ((opt = getopt_long(argc, argv, "o:qh", lo, NULL)) != -1) {
         switch (opt) {
-        case 'o': r.out = optarg; break;
-        case 'p': pdf = 1; break;
-        case 'c': r.compare = optarg; break;
-        case 'n': r.diagnose = 0; break;
-        case 't': r.title = optarg; break;
+        case 'o': r->out = optarg; break;
+        case 'p': *pdf = 1; break;
+        case 'c': r->compare = optarg; break;
+        case 'n': r->diagnose = 0; break;
+        case 't': r->title = optarg; break;
         case 'q': kb_log_set_level(KB_LOG_ERROR); break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case 'V': kb_cli_version(argv[0]); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
         }
     }
-    if (optind + 1 != argc || !r.out) {
-        kb_err(!r.out ? "no report file given (-o REPORT.html)" : "give one campaign file");
+    if (optind + 1 != argc || !r->out) {
+        kb_err(!r->out ? "no report file given (-o REPORT.html)" : "give one campaign file");
         usage(stderr);
         return KB_EXIT_USAGE;
     }
-    r.file = argv[optind];
-    snprintf(title, sizeof title, "kneebench report: %s", r.file);
-    if (!r.title)
-        r.title = title;
-    ssize_t len = readlink("/proc/self/exe", r.self_dir, sizeof r.self_dir - 1);
+    r->file = argv[optind];
+    snprintf(title, tlen, "kneebench report: %s", r->file);
+    if (!r->title)
+        r->title = title;
+    return -1;
+}
+
+/* r->self_dir: the directory of this program (left empty when /proc says nothing). */
+static void find_self_dir(report *r)
+{
+    ssize_t len = readlink("/proc/self/exe", r->self_dir, sizeof r->self_dir - 1);
     if (len > 0) {
-        r.self_dir[len] = '\0';
-        char *sl = strrchr(r.self_dir, '/');
+        r->self_dir[len] = '\0';
+        char *sl = strrchr(r->self_dir, '/');
         if (sl)
             *sl = '\0';
     }
-    if ((rc = kb_file_open(r.file, 0, &r.f))) {
+}
+
+/* Opens the campaign file and makes the work directory: -1 to go on, else the exit
+ * code. */
+static int open_report(report *r)
+{
+    int rc;
+
+    if ((rc = kb_file_open(r->file, 0, &r->f))) {
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);
     }
-    if (kb_file_live(r.f))
-        kb_warn("%s", kb_file_live(r.f));
+    if (kb_file_live(r->f))
+        kb_warn("%s", kb_file_live(r->f));
     const char *tmp = getenv("TMPDIR");
-    snprintf(r.work, sizeof r.work, "%s/kneebench-report.XXXXXX", tmp && *tmp ? tmp : "/tmp");
-    if (!mkdtemp(r.work)) {
+    snprintf(r->work, sizeof r->work, "%s/kneebench-report.XXXXXX", tmp && *tmp ? tmp : "/tmp");
+    if (!mkdtemp(r->work)) {
         kb_err("cannot create a work directory in %s: %s", tmp && *tmp ? tmp : "/tmp", strerror(errno));
-        kb_file_close(r.f);
+        kb_file_close(r->f);
         return KB_EXIT_FAIL;
     }
-    rc = compute(&r);
+    return -1;
+}
+
+/* Computes the report and writes its HTML, and the PDF when asked; the work directory
+ * goes on success, kept after a failure since the steps' messages are in it. */
+static int make_report(report *r, int pdf)
+{
+    int rc = compute(r);
+
     if (rc == KB_OK)
-        rc = write_html(&r);
+        rc = write_html(r);
     if (rc == KB_OK)
-        kb_info("wrote %s", r.out);
+        kb_info("wrote %s", r->out);
     if (rc == KB_OK && pdf)
-        rc = write_pdf(&r);
+        rc = write_pdf(r);
     if (rc)
         kb_err("%s", kb_strerror(rc));
     else
-        rm_rf(r.work); /* kept after a failure: the steps' messages are in it */
+        rm_rf(r->work);
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    report r = {0};
+    int pdf = 0, rc;
+    char title[PATH_MAX + 32];
+
+    r.diagnose = 1;
+    r.argc = argc;
+    r.argv = argv;
+    kb_log_init(argv[0], KB_LOG_INFO);
+    if ((rc = parse_args(argc, argv, &r, &pdf, title, sizeof title)) >= 0)
+        return rc;
+    find_self_dir(&r);
+    if ((rc = open_report(&r)) >= 0)
+        return rc;
+    rc = make_report(&r, pdf);
     json_decref(r.ident);
     json_decref(r.diag);
     json_decref(r.cmp);
