@@ -175,30 +175,43 @@ static int compare_pair(const campaign *a, const campaign *b, int nmodels, doubl
     return KB_OK;
 }
 
-int main(int argc, char **argv)
+/* The command line: the models to compare, the test's level, the output form and how
+ * identify reads the campaigns. */
+typedef struct compare_args {
+    kb_model_kind models[2];
+    int nmodels, json;
+    double alpha;
+    kb_identify_opts o;
+} compare_args;
+
+/* Options into *a, the campaign files from argv[optind]: -1 to go on, else the exit
+ * code (help, version, usage error). */
+static int parse_args(int argc, char **argv, compare_args *a)
 {
     static const struct option lo[] = {{"model", required_argument, 0, 'm'}, {"alpha", required_argument, 0, 'a'},
                                        {"cycles", required_argument, 0, 'c'}, {"json", no_argument, 0, 'j'},
                                        {"quiet", no_argument, 0, 'q'},        {"help", no_argument, 0, 'h'},
                                        {"version", no_argument, 0, 'V'},      {0, 0, 0, 0}};
-    kb_model_kind models[2];
-    int nmodels = 0, json = 0, opt, rc = KB_OK;
-    double alpha = 0.01;
-    kb_identify_opts o = kb_identify_default();
-    kb_log_init(argv[0], KB_LOG_INFO);
+    int opt;
+
+    a->nmodels = 0;
+    a->json = 0;
+    a->alpha = 0.01;
+    a->o = kb_identify_default();
     while ((opt = getopt_long(argc, argv, "qh", lo, NULL)) != -1) {
         switch (opt) {
         case 'm':
-            if (nmodels == 2 || kb_model_parse(optarg, &models[nmodels]) || models[nmodels] == KB_MODEL_LINEAR) {
+            if (a->nmodels == 2 || kb_model_parse(optarg, &a->models[a->nmodels]) ||
+                a->models[a->nmodels] == KB_MODEL_LINEAR) {
                 kb_err("--model: '%s' is not 2phase or 4phase (at most two)", optarg);
                 return KB_EXIT_USAGE;
             }
-            nmodels++;
+            a->nmodels++;
             break;
         case 'a': {
             char *end;
-            alpha = strtod(optarg, &end);
-            if (*end || !(alpha > 0 && alpha < 1)) {
+            a->alpha = strtod(optarg, &end);
+            if (*end || !(a->alpha > 0 && a->alpha < 1)) {
                 kb_err("--alpha: '%s' is not a level in (0, 1)", optarg);
                 return KB_EXIT_USAGE;
             }
@@ -209,47 +222,61 @@ int main(int argc, char **argv)
                 kb_err("--cycles: '%s' is not one or all", optarg);
                 return KB_EXIT_USAGE;
             }
-            o.cycles_all = !strcmp(optarg, "all");
+            a->o.cycles_all = !strcmp(optarg, "all");
             break;
-        case 'j': json = 1; break;
+        case 'j': a->json = 1; break;
         case 'q': kb_log_set_level(KB_LOG_ERROR); break;
         case 'h': usage(stdout); return KB_EXIT_OK;
         case 'V': kb_cli_version(argv[0]); return KB_EXIT_OK;
         default: usage(stderr); return KB_EXIT_USAGE;
         }
     }
-    if (!nmodels) {
-        models[0] = KB_MODEL_2PHASE;
-        models[1] = KB_MODEL_4PHASE;
-        nmodels = 2;
+    if (!a->nmodels) {
+        a->models[0] = KB_MODEL_2PHASE;
+        a->models[1] = KB_MODEL_4PHASE;
+        a->nmodels = 2;
     }
-    int nf = argc - optind;
-    if (nf < 2) {
+    if (argc - optind < 2) {
         kb_err("give two campaign files or more");
         usage(stderr);
         return KB_EXIT_USAGE;
     }
-    campaign *c = calloc((size_t)nf, sizeof *c);
-    if (!c)
-        return KB_EXIT_FAIL;
+    return -1;
+}
+
+/* Opens the nf campaign files of paths into c and identifies each, stopping at the
+ * first failure; an error is prefixed with the file that failed. */
+static int identify_all(const compare_args *a, char **paths, int nf, campaign *c)
+{
+    int rc = KB_OK;
+
     for (int i = 0; i < nf && rc == KB_OK; i++) {
-        c[i].path = argv[optind + i];
+        c[i].path = paths[i];
         if ((rc = kb_file_open(c[i].path, 0, &c[i].f)) == KB_OK && kb_file_live(c[i].f))
             kb_warn("%s", kb_file_live(c[i].f));
-        if (rc == KB_OK && (rc = kb_identify_campaign(c[i].f, &o, models, nmodels, &c[i].id)) != KB_OK)
+        if (rc == KB_OK && (rc = kb_identify_campaign(c[i].f, &a->o, a->models, a->nmodels, &c[i].id)) != KB_OK)
             kb_error_prefix(rc, "%s: ", c[i].path);
     }
+    return rc;
+}
+
+/* Compares the first campaign with each other one, printed as it goes or, with --json,
+ * as one document once every pair is done. */
+static int compare_all(const compare_args *a, const campaign *c, int nf)
+{
+    int json = a->json, rc = KB_OK;
     json_t *root = json ? json_object() : NULL, *pairs = json ? json_array() : NULL;
+
     for (int i = 1; i < nf && rc == KB_OK; i++) {
         json_t *coefs = json ? json_array() : NULL, *cross = json ? json_array() : NULL;
         double zthr;
         size_t nflag;
         if (!json && i > 1)
             printf("\n");
-        rc = compare_pair(&c[0], &c[i], nmodels, alpha, json, coefs, cross, &zthr, &nflag);
+        rc = compare_pair(&c[0], &c[i], a->nmodels, a->alpha, json, coefs, cross, &zthr, &nflag);
         if (json)
             json_array_append_new(pairs, json_pack("{s:s,s:s,s:f,s:f,s:s,s:I,s:o,s:o}", "a", c[0].path, "b", c[i].path,
-                                                   "alpha", alpha, "z_threshold", zthr, "test",
+                                                   "alpha", a->alpha, "z_threshold", zthr, "test",
                                                    "two-sided normal, Bonferroni over the coefficients compared",
                                                    "significant", (json_int_t)nflag, "coefficients", coefs,
                                                    "cross_accuracy", cross));
@@ -265,6 +292,23 @@ int main(int argc, char **argv)
     }
     json_decref(pairs);
     json_decref(root);
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    compare_args a;
+    int rc;
+
+    kb_log_init(argv[0], KB_LOG_INFO);
+    if ((rc = parse_args(argc, argv, &a)) >= 0)
+        return rc;
+    int nf = argc - optind;
+    campaign *c = calloc((size_t)nf, sizeof *c);
+    if (!c)
+        return KB_EXIT_FAIL;
+    if ((rc = identify_all(&a, argv + optind, nf, c)) == KB_OK)
+        rc = compare_all(&a, c, nf);
     if (rc)
         kb_err("%s", kb_strerror(rc));
     for (int i = 0; i < nf; i++) {
