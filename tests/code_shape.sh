@@ -13,7 +13,7 @@ MAIN_MAX=60 FUNC_MAX=100
 
 # Still too long (issue 22, item 5, not yet done): FILE:FUNCTION. Remove a line with
 # the function's split; never add one.
-KNOWN="bench/dump_design.c:main"
+KNOWN=""
 
 # LINES FILE:LINE NAME for each function definition of the files given.
 measure() {
