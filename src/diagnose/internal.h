@@ -19,7 +19,8 @@
  * where.c ("where wrong"), report.c (final parameters, per-run series), save.c,
  * memo.c (objective values remembered by spec), diagnose.c (the outline of one
  * diagnosis), folds.c (one per held-out fold), entry.c (the public entry: one or
- * folds), progress.c (messages to the caller).
+ * folds), progress.c (messages to the caller), hum.c (the mains peak the hum's search
+ * starts from: a leaf, so the table never calls back into search.c).
  */
 #ifndef KB_DIAG_INTERNAL_H
 #define KB_DIAG_INTERNAL_H
@@ -303,8 +304,8 @@ int kbd_search(ctx *c, spec *s, int mode, const search_win *win, double *theta, 
  * from the residual's periodogram, which no longer has the hum once it is in); none
  * (hi = lo) for the other linear searches. */
 search_win kbd_search_around(const effect_ops *ed, double th, double f);
-/* The frequency of the largest periodogram peak of the current residual in the mains
- * bands, remembered per model (the mains hum's grid is around it). */
+/* hum.c: the frequency of the largest periodogram peak of the current residual in the
+ * mains bands, remembered per model (the mains hum's grid is around it). */
 double kbd_hum_peak(ctx *c);
 /* Grid of ng points over [lo, hi], then Brent (GSL) around the best interior grid
  * point to tolerance tol; f(u, p) is minimised. Returns the minimiser, *fmin its
