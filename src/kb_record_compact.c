@@ -95,15 +95,7 @@ static herr_t kb_rec_copy_link(hid_t loc, const char *name, const H5L_info_t *li
  * (so readers list runs in recording order in the copy too). */
 static int kb_rec_copy_links(hid_t src, hid_t dst)
 {
-    hsize_t idx = 0;
-    unsigned crt = 0;
-    hid_t gcpl = H5Gget_create_plist(src);
-    if (gcpl >= 0) {
-        H5Pget_link_creation_order(gcpl, &crt);
-        H5Pclose(gcpl);
-    }
-    return H5Literate(src, (crt & H5P_CRT_ORDER_INDEXED) ? H5_INDEX_CRT_ORDER : H5_INDEX_NAME,
-                      H5_ITER_INC, &idx, kb_rec_copy_link, &dst) < 0 ? -1 : 0;
+    return kb_rec_iterate(src, kb_rec_copy_link, &dst) < 0 ? -1 : 0;
 }
 
 /* A group creation property list with only the link creation order of group src:

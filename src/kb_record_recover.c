@@ -169,15 +169,7 @@ static int kb_rec_recover(const char *path, kb_recover_report *rep)
     }
     if ((runs = H5Gopen2(fid, "runs", H5P_DEFAULT)) >= 0) {
         it.runs = runs;
-        hsize_t idx = 0;
-        unsigned crt = 0;
-        hid_t gcpl = H5Gget_create_plist(runs);
-        if (gcpl >= 0) {
-            H5Pget_link_creation_order(gcpl, &crt);
-            H5Pclose(gcpl);
-        }
-        H5Literate(runs, (crt & H5P_CRT_ORDER_INDEXED) ? H5_INDEX_CRT_ORDER : H5_INDEX_NAME,
-                    H5_ITER_INC, &idx, kb_rec_fix_run, &it);
+        kb_rec_iterate(runs, kb_rec_fix_run, &it);
         for (size_t i = 0; i < it.ndangling; i++) {
             if (H5Ldelete(runs, it.dangling[i], H5P_DEFAULT) >= 0) {
                 snprintf(rep->removed_run, sizeof rep->removed_run, "%s", it.dangling[i]);
