@@ -285,13 +285,8 @@ static int kb_file_select_runs(kb_file *f)
  * then the listing. */
 static int kb_file_list_runs(kb_file *f)
 {
-    hid_t gcpl = H5Gget_create_plist(f->runs);
-    unsigned crt = 0;
-    H5Pget_link_creation_order(gcpl, &crt);
-    H5Pclose(gcpl);
-    H5_index_t idx = (crt & H5P_CRT_ORDER_INDEXED) ? H5_INDEX_CRT_ORDER : H5_INDEX_NAME;
     kb_file_forget_runs(f);
-    if (H5Literate(f->runs, idx, H5_ITER_INC, NULL, kb_file_collect, f) < 0)
+    if (kb_h5_iterate(f->runs, kb_file_collect, f) < 0)
         return kb_h5_fail(KB_EFORMAT, "cannot list the runs in /runs");
     /* Run ids reach generated code, CSV and terminals: one that is not a name is
      * refused before anything uses it (kneebench-file(5), NAMES). */

@@ -20,6 +20,11 @@ void kb_h5_quiet(void);
 
 int kb_h5_fail(int status, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
+/* H5Literate over group g in the order its links were created when the group tracks it
+ * (our writers do: runs come in recording order), else by name (files of other tools,
+ * e.g. h5py without track_order); the iteration's own return. */
+herr_t kb_h5_iterate(hid_t g, H5L_iterate_t op, void *data);
+
 /* Attributes. Strings are written variable-length UTF-8 (what h5py writes) and read
  * whether stored fixed- or variable-length. Numeric reads accept any integer or float
  * class (HDF5 converts) and refuse strings, naming `what` (e.g. "run X") on error. */

@@ -1,6 +1,7 @@
 /* Compaction of a campaign file at run end (the why is below): a copy of the file's
  * live objects into a fresh file, renamed over the campaign. Called by the recorder
  * (kb_record.c) between runs. */
+#include "kb_h5.h"
 #include "kb_record_private.h"
 #include "kb_error.h"
 
@@ -95,7 +96,7 @@ static herr_t kb_rec_copy_link(hid_t loc, const char *name, const H5L_info_t *li
  * (so readers list runs in recording order in the copy too). */
 static int kb_rec_copy_links(hid_t src, hid_t dst)
 {
-    return kb_rec_iterate(src, kb_rec_copy_link, &dst) < 0 ? -1 : 0;
+    return kb_h5_iterate(src, kb_rec_copy_link, &dst) < 0 ? -1 : 0;
 }
 
 /* A group creation property list with only the link creation order of group src:

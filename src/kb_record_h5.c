@@ -60,16 +60,3 @@ hid_t kb_rec_dcpl(int filtered)
     }
     return dcpl;
 }
-
-herr_t kb_rec_iterate(hid_t g, H5L_iterate_t op, void *data)
-{
-    hsize_t idx = 0;
-    unsigned crt = 0;
-    hid_t gcpl = H5Gget_create_plist(g);
-    if (gcpl >= 0) {
-        H5Pget_link_creation_order(gcpl, &crt);
-        H5Pclose(gcpl);
-    }
-    return H5Literate(g, (crt & H5P_CRT_ORDER_INDEXED) ? H5_INDEX_CRT_ORDER : H5_INDEX_NAME, H5_ITER_INC, &idx,
-                      op, data);
-}

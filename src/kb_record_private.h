@@ -65,9 +65,6 @@ struct kb_recorder {
 hid_t kb_rec_fapl(int hdf5_lock);
 hid_t kb_rec_dcpl(int filtered);
 const char *kb_rec_h5msg(char *buf);
-/* H5Literate over group g in the order its links were created when the group tracks it
- * (so runs come in recording order), else by name; the iterator's own return. */
-herr_t kb_rec_iterate(hid_t g, H5L_iterate_t op, void *data);
 
 /* kb_record.c: reopen r->path for writing, refusing a file put in its place. */
 int kb_rec_reopen(kb_recorder *r);

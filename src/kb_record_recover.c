@@ -169,7 +169,7 @@ static int kb_rec_recover(const char *path, kb_recover_report *rep)
     }
     if ((runs = H5Gopen2(fid, "runs", H5P_DEFAULT)) >= 0) {
         it.runs = runs;
-        kb_rec_iterate(runs, kb_rec_fix_run, &it);
+        kb_h5_iterate(runs, kb_rec_fix_run, &it);
         for (size_t i = 0; i < it.ndangling; i++) {
             if (H5Ldelete(runs, it.dangling[i], H5P_DEFAULT) >= 0) {
                 snprintf(rep->removed_run, sizeof rep->removed_run, "%s", it.dangling[i]);
