@@ -405,8 +405,8 @@ static int run_one(struct acq *a, size_t si, kb_record_stats *stats)
         if (r.k >= pr->n)
             break;
         double t_host = now_mono() - r.t_run0;
-        double x = command_toward(a, pr->position_cmd[r.k ? r.k - 1 : 0], pr->position_cmd[r.k],
-                                  catch_up_speed(a, pr, r.k));
+        double x = envelope_next(&a->env, &a->chain, pr->position_cmd[r.k ? r.k - 1 : 0],
+                                 pr->position_cmd[r.k], catch_up_speed(a, pr, r.k));
         rc = exchange_paced(a, &r.p, r.k + 1, KB_CTL_ENABLE, x, &m);
         if (rc == KB_ELINK) {
             if ((rc = run_gap(a, &r)) != KB_OK)

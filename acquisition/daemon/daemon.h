@@ -146,7 +146,6 @@ int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t
 int resync(struct acq *a);
 int setup_arm(struct acq *a);
 int setup_verify(struct acq *a);
-double command_toward(struct acq *a, double target_prev, double target, double vcap);
 int exchange(struct acq *a, uint16_t control, kb_frame_meas *m);
 int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator, int flexion,
                   int extension, unsigned checks);

@@ -191,12 +191,9 @@ int reconnect(struct acq *a, int flexion, int extension)
 
 /* ---- exchanges ------------------------------------------------------------------------ */
 
-/* The next command toward a target (fixed: target_prev = target; or along a plan), inside
- * the envelope after the commands sent: what every caller that moves the actuator sends. */
-double command_toward(struct acq *a, double target_prev, double target, double vcap)
-{
-    return envelope_next(&a->env, &a->chain, target_prev, target, vcap);
-}
+/* Does the actuator follow the command register under this control word? (ENABLE, not
+ * SAFE: otherwise the servo holds, or runs the frame's own SAFE routine.) */
+static int follows(uint16_t control) { return (control & KB_CTL_ENABLE) && !(control & KB_CTL_SAFE); }
 
 /* The one send point's verdict on a command. ENABLE (and not SAFE): the actuator will
  * follow x, so x must pass the envelope after the commands sent, and the actuator must be
@@ -206,7 +203,7 @@ double command_toward(struct acq *a, double target_prev, double target, double v
 static int command_verdict(struct acq *a, uint16_t control, double *x)
 {
     char why[512];
-    if (!(control & KB_CTL_ENABLE) || (control & KB_CTL_SAFE)) {
+    if (!follows(control)) {
         *x = a->chain.have ? a->chain.x1 : a->cfg->safe_position_m;
         return KB_OK;
     }
@@ -228,7 +225,7 @@ static int command_verdict(struct acq *a, uint16_t control, double *x)
 static void track_coherence(struct acq *a, uint16_t control, const kb_frame_meas *m)
 {
     const double tol = a->cfg->tracking_error_max_m, lag = 3.0 * fabs(a->chain.x1 - a->chain.x2);
-    int follow = (control & KB_CTL_ENABLE) && !(control & KB_CTL_SAFE), judge = !a->in_run;
+    int follow = follows(control), judge = !a->in_run;
     int plausible = a->last_plausible;
     int restarted = a->clock_known && !(m->clock >= a->last.clock);
     int at_cmd = !judge || !a->chain.have || fabs(m->position - a->chain.x1) <= tol + lag;
@@ -313,7 +310,7 @@ int setup_verify(struct acq *a)
 int exchange_paced(struct acq *a, const struct pacer *p, uint64_t next, uint16_t control,
                    double x, kb_frame_meas *m)
 {
-    int follow = (control & KB_CTL_ENABLE) && !(control & KB_CTL_SAFE);
+    int follow = follows(control);
     int rc = command_verdict(a, control, &x);
     kb_frame_cmd c = {.control = control, .run = a->runno, .seq = ++a->seq, .position_cmd = x};
     if (rc == KB_OK) {
@@ -520,7 +517,7 @@ int move_and_hold(struct acq *a, double target, double hold_s, int wait_operator
             k = 0;
         }
         k = pacer_wait(&p, k, &late) + 1;
-        mv.x = command_toward(a, target, target, a->cfg->approach_velocity_m_s);
+        mv.x = envelope_next(&a->env, &a->chain, target, target, a->cfg->approach_velocity_m_s);
         rc = exchange_paced(a, &p, k, KB_CTL_ENABLE, mv.x, &m);
         if (rc == KB_ELINK) {
             if ((rc = reconnect(a, flexion, extension)) != KB_OK)
