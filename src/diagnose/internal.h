@@ -81,9 +81,14 @@ typedef struct colin {
 
 enum { SEARCH_NONE = 0, SEARCH_LOG = 1, SEARCH_LIN = 2 };
 
+/* The families of effects: alternative forms of one physics (select.c's block before
+ * KBD_FAMILIES says what they are for; FAM_NONE: the switch constants, of none). */
+enum { FAM_NONE = 0, FAM_FRICTION, FAM_VELOCITY, FAM_DYNAMICS, FAM_SPRING, FAM_SIGNAL };
+
 /* An effect: how it enters the model (effects.c has the table and the recipe). */
 typedef struct effect_ops {
     kb_effect id;
+    int family;                  /* FAM_*: the physics it is a form of */
     int search;                  /* SEARCH_*: how theta is searched */
     double lo, hi;               /* admissible range of theta (search range) */
     const char *theta_name, *theta_unit;
@@ -401,6 +406,11 @@ int kbd_diagnose_folds(kb_run *const *runs, size_t nruns, const kb_diag_options 
 /* refine.c */
 /* search the last effect of s around *theta, the window following the minimum */
 int kbd_search_follow(ctx *c, spec *s, int mode, double *theta);
+/* entry i's theta searched again (kbd_search_follow) with the others in place */
+int kbd_research_theta(ctx *c, spec *model, int i, int mode);
+/* every searched, not cross-fitted theta of entries [0, n) of s again, in turn (only
+ * those of family fam; FAM_NONE: every one) */
+int kbd_retune(ctx *c, spec *s, int n, int fam);
 /* se of each searched theta of the final model (NaN: none), from its RSS curvature */
 int kbd_final_theta_se(ctx *c, const spec *model, double sigma2, double infl, double *se);
 

@@ -12,6 +12,7 @@
  * interval covered the truth every time, however biased the mass. The curvature is
  * taken again on the final model. */
 #include <math.h>
+#include <string.h>
 
 #include "internal.h"
 #include "kb_error.h"
@@ -34,6 +35,37 @@ int kbd_search_follow(ctx *c, spec *s, int mode, double *theta)
             break;
     }
     *theta = th;
+    return KB_OK;
+}
+
+/* Entry i's theta searched again (kbd_search_follow, objective `mode`) with every other
+ * entry of the model in place: kbd_search_follow searches the last entry, so i is
+ * moved last in a copy, the others keeping their order. */
+int kbd_research_theta(ctx *c, spec *model, int i, int mode)
+{
+    spec s2 = *model;
+    act mine = s2.a[i];
+    memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
+    s2.a[s2.n - 1] = mine;
+    double th = mine.theta;
+    int rc = kbd_search_follow(c, &s2, mode, &th);
+    if (rc)
+        return rc;
+    model->a[i].theta = th;
+    return KB_OK;
+}
+
+/* Every searched, not cross-fitted theta of entries [0, n) of s (of family fam, or
+ * all: FAM_NONE) found again, each in turn with the others in place (fit-set RSS). */
+int kbd_retune(ctx *c, spec *s, int n, int fam)
+{
+    for (int i = 0; i < n; i++) {
+        const effect_ops *ed = kbd_effect(s->a[i].e);
+        int rc;
+        if (ed->search && !ed->xfit && (fam == FAM_NONE || ed->family == fam) &&
+            (rc = kbd_research_theta(c, s, i, 0)))
+            return rc;
+    }
     return KB_OK;
 }
 

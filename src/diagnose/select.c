@@ -217,7 +217,6 @@ static double theta_se(const kb_diag_effect *e, const effect_ops *op)
     return NAN;
 }
 
-static int research_theta(ctx *c, spec *model, int i, int mode);
 /* The stability test's two constants (the comment before stability() says why):
  * an effect whose own force changes by less than OWN_CHANGE between the estimates
  * is judged on p1; a real effect's movement is credited up to OWN_CREDIT times its
@@ -283,7 +282,7 @@ static int refit_alt(ctx *c, const spec *model, kb_effect e, int use_memo, cand_
      * candidate to correct it */
     for (int i = 0; i < m2.n && !rc; i++)
         if (kbd_effect(m2.a[i].e)->search && !kbd_effect(m2.a[i].e)->xfit && m2.a[i].e != e)
-            rc = research_theta(c, &m2, i, 0);
+            rc = kbd_research_theta(c, &m2, i, 0);
     b2 = m2;
     if (kbd_refined(e) >= 0)
         kbd_spec_remove(&b2, (kb_effect)kbd_refined(e));
@@ -798,23 +797,6 @@ static int record_round(kb_diag_report *rep, sel_st *st, round_st *rs)
     return KB_OK;
 }
 
-/* Entry i's theta searched again (kbd_search_follow, objective `mode`) with every other
- * entry of the model in place: kbd_search_follow searches the last entry, so i is
- * moved last in a copy, the others keeping their order. */
-static int research_theta(ctx *c, spec *model, int i, int mode)
-{
-    spec s2 = *model;
-    act mine = s2.a[i];
-    memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
-    s2.a[s2.n - 1] = mine;
-    double th = mine.theta;
-    int rc = kbd_search_follow(c, &s2, mode, &th);
-    if (rc)
-        return rc;
-    model->a[i].theta = th;
-    return KB_OK;
-}
-
 /* Every searched theta of the model again, with the effects named after it in place
  * (each earlier theta in turn, within a factor 1.5 of its value, the window following
  * the minimum when it lies at an end (refine.c), the others fixed;
@@ -824,16 +806,7 @@ static int research_theta(ctx *c, spec *model, int i, int mode)
  * holds the part of the lead the inertia explains, and kept fixed it biased m by a
  * quarter and tau by a tenth in our emulator trials. Cross-fitted thetas are left to
  * kbd_backfit. */
-static int refine_thetas(ctx *c, spec *model)
-{
-    for (int i = 0; i + 1 < model->n; i++) {
-        const effect_ops *ed = kbd_effect(model->a[i].e);
-        int rc;
-        if (ed->search && !ed->xfit && (rc = research_theta(c, model, i, 0)))
-            return rc;
-    }
-    return KB_OK;
-}
+static int refine_thetas(ctx *c, spec *model) { return kbd_retune(c, model, model->n - 1, FAM_NONE); }
 
 /* The cause joins the model (asymmetric friction replacing coulomb friction). */
 static int take_cause(ctx *c, kb_diag_report *rep, sel_st *st, spec *model, const cand_eval *best,
@@ -971,7 +944,7 @@ int kbd_backfit(ctx *c, spec *model)
         if (!ed->xfit || !c->halves)
             continue;
         kbd_progress(c, "back-fitting %s with the effects named after it", kb_effect_name(ed->id));
-        int rc = research_theta(c, model, i, 3);
+        int rc = kbd_research_theta(c, model, i, 3);
         if (rc)
             return rc;
     }
@@ -1018,24 +991,7 @@ static int undecide(kb_diag_report *rep, size_t j, const kb_diag_undecided *u)
 
 /* The family of an effect (the comment before KBD_FAMILIES above; -1: none, the switch
  * constants): its members are alternative forms of one physics. */
-static int family_of(kb_effect e)
-{
-    switch (e) {
-    case KB_EFFECT_COULOMB:
-    case KB_EFFECT_ASYMMETRIC:
-    case KB_EFFECT_STRIBECK:
-    case KB_EFFECT_HYSTERESIS: return 0;
-    case KB_EFFECT_QUADRATIC:
-    case KB_EFFECT_VISCOSITY: return 1;
-    case KB_EFFECT_INERTIA:
-    case KB_EFFECT_FORCE_LAG:
-    case KB_EFFECT_LATCH_DELAY: return 2;
-    case KB_EFFECT_STIFFNESS2: return 3;
-    case KB_EFFECT_OFFSET_DRIFT:
-    case KB_EFFECT_MAINS_HUM: return 4;
-    default: return -1;
-    }
-}
+static int family_of(kb_effect e) { return kbd_effect(e)->family - 1; }
 
 /* A rival in place of named cause e (selected in round `round`): a member of e's family
  * (another form of the same physics; an effect of another family in e's place is
