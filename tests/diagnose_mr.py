@@ -22,7 +22,11 @@ gain does not show on every test left out, the model fixed; or another effect in
 place predicts the held-out test as well). v0_e9_1 is the split that named a Coulomb
 level beside the hysteresis until a Stribeck peak in the level's place was seen to
 predict it as well: its coulomb_friction must be undecided with stribeck_friction among
-its rivals (kneebench-diagnose(1), ANSWERS). The data live outside the tree:
+its rivals (kneebench-diagnose(1), ANSWERS). And the answers of every single split must
+not depend on the vocabulary: diagnosed again without stribeck_friction, the same set is
+named and the same left undecided, stribeck_friction aside (issue 21, item 5), except on
+the splits of KNOWN, where the difference is known and must be the one recorded there
+(so that the row goes when it is mended: kneebench-diagnose(1), ANSWERS, says why). The data live outside the tree:
 $KB_MR_DIR, or ../shared/datasets/mr-damper next to the source tree; skipped (77)
 when absent."""
 import csv
@@ -36,6 +40,8 @@ import tempfile
 
 B = os.environ.get("KB_BUILDDIR", ".")
 S = os.environ.get("KB_SRCDIR", ".")
+sys.path.insert(0, os.path.join(S, "tests"))
+import kb_vocab  # noqa: E402
 d = os.environ.get("KB_MR_DIR") or os.path.join(S, "..", "shared", "datasets", "mr-damper")
 files = sorted(glob.glob(os.path.join(d, "v0_e*_1.csv")))
 if len(files) < 4:
@@ -208,6 +214,16 @@ for K in (3, 4, 10):
 # well); a row per split whose undecided cause must have a given rival
 RIVAL = {"v0_e9_1": ("coulomb_friction", "stribeck_friction")}
 singles = {}
+LESS = [e for e in kb_vocab.vocabulary(B) if e != "stribeck_friction"]
+# Known vocabulary dependence. Legend: split -> (named without stribeck_friction, why).
+# A friction level beside the hysteresis is borderline on this damper: selected in 9 of
+# 10 folds (as coulomb or asymmetric), refused as unstable with v0_e1_1 held out, and on
+# these two splits shown on every test left out (loro.c); there only a Stribeck peak in
+# its place predicts as well, so without stribeck_friction it is named.
+KNOWN = {
+    "v0_e9_1": (["coulomb_friction", "hysteresis"], "Coulomb level: its only rival is stribeck_friction"),
+    "v0_e10_1": (["coulomb_friction", "hysteresis"], "Coulomb level: its only rival is stribeck_friction"),
+}
 for held in sorted(runs, key=lambda n: int(n.split("_")[1][1:])):
     if held not in first_json:  # (those of the table above: diagnosed once)
         r = subprocess.run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", "linear",
@@ -228,6 +244,22 @@ for held in sorted(runs, key=lambda n: int(n.split("_")[1][1:])):
             fails.append("%s held out: %s named, but the folds do not call it undecided" % (held, e))
     if any(not u["why"] or "rivals" not in u for u in und):
         fails.append("%s held out: an undecided cause without a why or rivals: %s" % (held, und))
+    if "stribeck_friction" not in LESS:  # (the build has it: the split again without it)
+        r = subprocess.run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", "linear",
+                            "--validate", held, "--effects", ",".join(LESS), h5], capture_output=True, text=True)
+        rl = json.loads(r.stdout) if not r.returncode else {"causes": [], "undecided": []}
+        n2 = sorted(c["effect"] for c in rl["causes"])
+        u1 = sorted(u["effect"] for u in und if u["effect"] != "stribeck_friction")
+        u2 = sorted(u["effect"] for u in rl.get("undecided", []))
+        if held in KNOWN and not r.returncode:
+            print("--validate %s without stribeck_friction: named %s (known: %s)" % (held, n2, KNOWN[held][1]))
+            if n2 != KNOWN[held][0] or "coulomb_friction" not in u1:
+                fails.append("%s held out, without stribeck_friction: named %s, the known row says %s (with it: "
+                             "%s, undecided %s): mended or changed, update KNOWN" % (held, n2, KNOWN[held][0], names,
+                                                                                  u1))
+        elif r.returncode or n2 != names or u2 != u1:
+            fails.append("%s held out, without stribeck_friction: named %s, undecided %s; with it %s, %s (exit %d)" %
+                         (held, n2, u2, names, u1, r.returncode))
     if held in RIVAL:
         e, riv = RIVAL[held]
         u = next((x for x in und if x["effect"] == e), None)

@@ -18,6 +18,9 @@ import tempfile
 
 B = os.environ.get("KB_BUILDDIR", ".")
 S = os.environ.get("KB_SRCDIR", ".")
+sys.path.insert(0, os.path.join(S, "tests"))
+import kb_vocab  # noqa: E402
+
 DS = os.path.join(S, "..", "shared", "datasets")
 SETS = {
     "mr": (os.environ.get("KB_MR_DIR") or os.path.join(DS, "mr-damper"), "v0_e*_1.csv", [], ["--folds", "4"]),
@@ -39,18 +42,8 @@ def diagnose(h5, split, effects=None):
     return sorted(c["effect"] for c in rep["causes"]), sorted(u["effect"] for u in rep.get("undecided", []))
 
 
-def known(effect):
-    """The build knows the effect: --effects takes it (exit 3, no such file) or not (2)."""
-    r = subprocess.run([os.path.join(B, "kneebench-diagnose"), "-q", "--effects", effect, "/nonexistent.h5"],
-                       capture_output=True, text=True)
-    return r.returncode != 2
-
-
-# the default vocabulary (SPEC §7, those this build has: kneebench-diagnose(1) EFFECTS)
-SPEC7 = ["coulomb_friction", "asymmetric_friction", "quadratic_damping", "latch_delay", "force_lag", "inertia",
-         "viscosity_drift", "offset_drift", "mains_hum", "stiffness_nonlinear", "hysteresis", "stribeck_friction"]
 tmp = tempfile.mkdtemp(dir=os.environ.get("TMPDIR"))
-vocab = [e for e in SPEC7 if known(e)]
+vocab = kb_vocab.vocabulary(B)
 remove = [e for e in ("stribeck_friction", "mains_hum") if e in vocab]
 fails, ran = [], 0
 print("| data | split | removed | named, undecided (default) | without it |")

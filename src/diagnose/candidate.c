@@ -57,12 +57,25 @@ static int eval_crossfit(ctx *c, spec *s, cand_eval *ce)
     return KB_OK;
 }
 
-/* theta on the fit set (when the effect has one), then the linear fit */
+/* theta on the fit set (when the effect has one), then the thetas of the model's
+ * effects of its family found again beside it (kbd_retune), then the linear fit. The
+ * current model's thetas were chosen for it (select.c refines them whenever a cause
+ * joins); held fixed here, they handicap the candidate's model, and the comparison is
+ * not of two fitted models: on the MR damper a Dahl rho chosen alone is nearly twice
+ * the rho beside a Coulomb level, and with it fixed the level's held-out gain was nil
+ * on two tests and 6-18 % on the other eight, so which test was held out decided
+ * whether a friction level was selected. The family only: its members are forms of one
+ * physics and trade with each other (a Dahl level with a Coulomb level, a force lag
+ * with an inertia's lead); a theta of another physics hardly moves, and searching
+ * every one for every candidate doubled diagnose's time on the demo campaign. */
 static int eval_plain(ctx *c, spec *s, cand_eval *ce)
 {
     int rc;
     if (kbd_effect(ce->a.e)->search &&
         (rc = kbd_search(c, s, 0, NULL, &s->a[s->n - 1].theta, &ce->rss_fit, &ce->curv, &ce->at_edge)))
+        return rc;
+    int fam = kbd_effect(ce->a.e)->family; /* (the switch constants: of none, no retune) */
+    if (s->n > 1 && fam != FAM_NONE && (rc = kbd_retune(c, s, s->n - 1, fam)))
         return rc;
     ce->a.theta = s->a[s->n - 1].theta;
     if ((rc = kbd_fit_spec(c, s, &ce->fr)))

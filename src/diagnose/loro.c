@@ -13,17 +13,19 @@
  * refitted (the FWL machinery of fit.c) for the two models the selection compared for
  * each cause: the causes entered before it, without and with it (a refinement also
  * against neither it nor what it refines: asymmetric friction claims a Coulomb level
- * too), each with its searched thetas found again once, on the whole fit set, for that
- * model (a model without the cause keeps no theta chosen beside it). The cause's gain
+ * too), each with its searched thetas found again for that model, once on the whole fit
+ * set and again with the test out of the fit (a model without the cause keeps no theta
+ * chosen beside it, and no theta knows the test it is judged on). The cause's gain
  * on the test left out is measured, its significance by the block bootstrap of
  * bootstrap.c over that test's blocks. It is named when its gain is at least the
  * minimum gain and significant at alpha on every test left out (LORO_SHARE: the
  * folds' rule, every fold selecting it, so that one split and the folds answer alike);
  * otherwise it is undecided, its why naming the tests it shows on (or not on).
  *
- * Cost: one theta search per searched effect and cause, then four linear refits per
- * test and cause (eight for a refinement), no search: the MR damper's single splits
- * (ten tests, two causes) take 1 to 5 s each, as before within a second.
+ * Cost: per test and cause, one theta search per searched effect of the two models, and
+ * four linear refits (eight for a refinement): a whole single-split diagnosis of the MR
+ * damper (ten tests, one to three causes) takes 1.4 to 2.0 s of CPU (1.35 to 1.4 s with
+ * the thetas searched once, on the whole fit set).
  */
 #include <math.h>
 #include <stdio.h>
@@ -97,24 +99,7 @@ static void nested(const spec *model, kb_effect e, int whole, spec *lo, spec *hi
  * place; fit-set RSS, kbd_search_follow), once, before any test is left out: a model
  * without a cause keeps thetas chosen with it in (a Dahl rho chosen beside a Coulomb
  * level), which handicaps it and credits the cause with what its own thetas would do. */
-static int retune(ctx *c, spec *s)
-{
-    for (int i = 0; i < s->n; i++) {
-        const effect_ops *ed = kbd_effect(s->a[i].e);
-        if (!ed->search || ed->xfit)
-            continue;
-        spec s2 = *s;
-        act mine = s2.a[i];
-        memmove(&s2.a[i], &s2.a[i + 1], sizeof s2.a[0] * (size_t)(s2.n - i - 1));
-        s2.a[s2.n - 1] = mine;
-        double th = mine.theta;
-        int rc = kbd_search_follow(c, &s2, 0, &th);
-        if (rc)
-            return rc;
-        s->a[i].theta = th;
-    }
-    return KB_OK;
-}
+static int retune(ctx *c, spec *s) { return kbd_retune(c, s, s->n, FAM_NONE); }
 
 /* The share of the tests left out on which a named cause must show (see the opening
  * block) */
@@ -155,8 +140,14 @@ static int one_test(ctx *c, const ltest *T, const unsigned char *keep, loro_st *
         int shows = 1;
         for (int whole = 0; whole < 1 + (kbd_refined(st->cause[k]) >= 0) && !rc; whole++) {
             double gain, p, lo, hi;
-            if ((rc = left_out_sums(c, &st->hi[k][whole], T, keep, nw, nmax, &nb1)) ||
-                (rc = left_out_sums(c, &st->lo[k][whole], T, keep, cur, nmax, &nb0)))
+            /* the thetas found again without T too: found with it in the fit, the
+             * cause's thetas knew the test it is judged on (a Coulomb level's vc and the
+             * Dahl rho beside it, fitted with v0_e1_1 in, showed a gain of 4.4 % there;
+             * held out in the selection, the same test showed none) */
+            spec shi = st->hi[k][whole], slo = st->lo[k][whole];
+            if ((rc = retune(c, &shi)) || (rc = retune(c, &slo)) ||
+                (rc = left_out_sums(c, &shi, T, keep, nw, nmax, &nb1)) ||
+                (rc = left_out_sums(c, &slo, T, keep, cur, nmax, &nb0)))
                 break;
             int nb = nb0 > nb1 ? nb0 : nb1;
             kbd_block_bootstrap(c->rng, c->opt->seed, c->opt->n_boot > 0 ? c->opt->n_boot : 2000, nb, cur, nw,
