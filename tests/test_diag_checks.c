@@ -13,7 +13,12 @@
  *    by run, invariant false, falls as 1/speed;
  *  - a friction that builds over the stroke behind a backlash (outside the vocabulary):
  *    some base coefficient invariant false;
- *  - a fit run too short to cut in three pieces: invariant null, and it says so. */
+ *  - a fit run too short to cut in three pieces: invariant null, and it says so;
+ *  - two speeds per direction, the slow strokes filling 75-85 % of the time (speeds,
+ *    c and Fc drawn from the seed): c identifiable and within 10 % of the truth (two
+ *    distinct speeds separate damping from a friction level, whatever the time at each);
+ *  - one speed per direction (drawn) with long acceleration ramps and a stroke-to-stroke
+ *    scatter of the speed: still one speed, c not identifiable, the levels determined. */
 #include <gsl/gsl_randist.h>
 #include <gsl/gsl_rng.h>
 #include <stdlib.h>
@@ -46,7 +51,14 @@ typedef struct row {
     int any_inv_false;           /* YES: some base coefficient invariant false */
     double c_want;               /* > 0: c after within 10 % of it */
     const char *why;             /* a substring of some check's why (NULL: none) */
+    int draw;                    /* DRAW_TWO, DRAW_ONE: speeds, c, Fc drawn (0: as given) */
+    double ramp;                 /* speed ramp at each end of a stroke [s] (0: 0.05) */
+    double jitter;               /* relative sd of a stroke's speed, stroke to stroke */
 } row;
+
+/* Rows whose speeds and law come from the seed (draw_row). */
+enum { DRAW_TWO = 1, DRAW_ONE };
+#define MAXS 64                  /* strokes a run at most */
 
 #define MM 1e-3
 #define MANY {5 * MM, 10 * MM, 20 * MM, 40 * MM}
@@ -73,22 +85,50 @@ static const row rows[] = {
     {.legend = "a fit run too short to cut in pieces", .nruns = 2, .scale = {1, 1}, .up = {40 * MM, 20 * MM},
      .down = {40 * MM, 10 * MM}, .strokes = 8, .short_fit = 2, .amp = 0.015, .c = 300, .f = 1,
      .effects = KB_EFFECT_BIT(KB_EFFECT_INERTIA), .c_inv = NUL, .why = "invariance not tested"},
+    {.legend = "two speeds a direction, the slow one 75-85 % of the time", .draw = DRAW_TWO, .nruns = 2,
+     .scale = {1, 1}, .strokes = 16, .amp = 0.03, .f = 1, .c_ident = YES, .k_ident = YES},
+    {.legend = "two speeds a direction, slow most of the time, again", .draw = DRAW_TWO, .nruns = 2,
+     .scale = {1, 1}, .strokes = 12, .amp = 0.03, .f = -0.5, .c_ident = YES},
+    {.legend = "one speed a direction, long ramps, speed scatter", .draw = DRAW_ONE, .nruns = 2, .scale = {1, 1},
+     .strokes = 12, .amp = 0.03, .f = 1, .ramp = 0.4, .jitter = 0.06, .c_ident = NO, .f_ident = NO,
+     .why = "one speed per direction"},
 };
+
+/* The drawn rows' speeds and law: two speeds a direction, the fast one 3.2-5.5 times
+ * the slow (the slow strokes then hold 76-85 % of the steady time), or one a
+ * direction; c and Fc drawn too, and c is what c after must be within 10 % of. */
+static void draw_row(row *w, gsl_rng *rng)
+{
+    w->c = gsl_ran_flat(rng, 150, 400), w->Fc = gsl_ran_flat(rng, 2, 5);
+    for (int d = 0; d < 2; d++) {
+        double *l = d ? w->down : w->up, slow = gsl_ran_flat(rng, 4 * MM, 8 * MM);
+        memset(l, 0, 4 * sizeof *l);
+        l[0] = slow;
+        if (w->draw == DRAW_TWO)
+            l[1] = slow * gsl_ran_flat(rng, 3.2, 5.5);
+    }
+    if (w->draw == DRAW_TWO)
+        w->c_want = w->c;
+    printf("%s: drawn c %.4g Fc %.4g, up %.3g %.3g, down %.3g %.3g mm/s\n", w->legend, w->c, w->Fc, w->up[0] / MM,
+           w->up[1] / MM, w->down[0] / MM, w->down[1] / MM);
+}
 
 /* Run r of row w: table motion x (strokes between 0 and amp), the piston behind the
  * backlash, its force, at 100 Hz, integrated at 1 kHz. */
 static kb_run *make_run(const row *w, int r, gsl_rng *rng)
 {
-    const double dt = 1e-4, ts = 0.01, ta = 0.05, dwell = 0.15;
+    const double dt = 1e-4, ts = 0.01, ta = w->ramp > 0 ? w->ramp : 0.05, dwell = 0.15;
     int strokes = r == 0 && w->short_fit ? w->short_fit : w->strokes;
-    double amp = w->amp * (w->ascale[r] > 0 ? w->ascale[r] : 1), tot = 0.5;
-    for (int s = 0; s < strokes; s++) {
+    double amp = w->amp * (w->ascale[r] > 0 ? w->ascale[r] : 1), tot = 0.5, spd[MAXS];
+    if (strokes > MAXS)
+        return NULL;
+    for (int s = 0; s < strokes; s++) { /* each stroke's speed, its scatter drawn */
         const double *l = s % 2 ? w->down : w->up;
         int nl = 0;
         while (nl < 4 && l[nl] > 0)
             nl++;
-        double sp = l[(s / 2) % nl] * w->scale[r];
-        tot += amp / sp + ta + dwell;
+        spd[s] = l[(s / 2) % nl] * w->scale[r] * (w->jitter > 0 ? 1 + gsl_ran_gaussian(rng, w->jitter) : 1);
+        tot += amp / spd[s] + ta + dwell;
     }
     tot += 0.5;
     size_t n = (size_t)(tot / ts), k = 0;
@@ -105,11 +145,7 @@ static kb_run *make_run(const row *w, int r, gsl_rng *rng)
     double t0 = 0.5, dur = 0, sp = 0;
     for (long it = 0; k < n; it++, t = it * dt) {
         if (t >= t0 && s < strokes && dur == 0) { /* the next stroke */
-            const double *l = s % 2 ? w->down : w->up;
-            int nl = 0;
-            while (nl < 4 && l[nl] > 0)
-                nl++;
-            sp = l[(s / 2) % nl] * w->scale[r];
+            sp = spd[s];
             dur = amp / sp; /* a ramp each end: sp ta / 2 less, a ramp's time more */
             dir = s % 2 ? -1 : 1;
         }
@@ -180,11 +216,15 @@ static const kb_diag_effect *cause(const kb_diag_report *rep, kb_effect e)
     return NULL;
 }
 
-static void run_row(const row *w, unsigned long seed)
+static void run_row(const row *given, unsigned long seed)
 {
     kb_run *runs[MAXR] = {0};
     gsl_rng *rng = gsl_rng_alloc(gsl_rng_mt19937);
+    row drawn = *given;
+    const row *w = &drawn;
     gsl_rng_set(rng, seed);
+    if (drawn.draw)
+        draw_row(&drawn, rng);
     for (int r = 0; r < w->nruns; r++)
         runs[r] = make_run(w, r, rng);
     gsl_rng_free(rng);
