@@ -12,7 +12,8 @@
  *  - pure friction, one speed per run, friction not in the vocabulary: c differs run
  *    by run, invariant false, falls as 1/speed;
  *  - a friction that builds over the stroke behind a backlash (outside the vocabulary):
- *    some base coefficient invariant false;
+ *    some base coefficient invariant false; three speeds over the fit runs, the slowest
+ *    run filling most of the time: c identifiable (and not the same run by run);
  *  - a fit run too short to cut in three pieces: invariant null, and it says so;
  *  - two speeds per direction, the slow strokes filling 75-85 % of the time (speeds,
  *    c and Fc drawn from the seed): c identifiable and within 10 % of the truth (two
@@ -81,7 +82,7 @@ static const row rows[] = {
      .c_inv = NO, .any_inv_false = YES, .why = "1/speed"},
     {.legend = "friction building over the stroke, backlash", .nruns = 4, .scale = {0.5, 1, 2, 4},
      .ascale = {1, 0.5, 0.25, 0.75}, .up = {10 * MM}, .down = {10 * MM}, .strokes = 6, .amp = 0.03, .c = 20, .Fc = 5,
-     .build = 400, .backlash = 1e-3, .any_inv_false = YES, .why = "piece by piece"},
+     .build = 400, .backlash = 1e-3, .c_ident = YES, .any_inv_false = YES, .why = "piece by piece"},
     {.legend = "a fit run too short to cut in pieces", .nruns = 2, .scale = {1, 1}, .up = {40 * MM, 20 * MM},
      .down = {40 * MM, 10 * MM}, .strokes = 8, .short_fit = 2, .amp = 0.015, .c = 300, .f = 1,
      .effects = KB_EFFECT_BIT(KB_EFFECT_INERTIA), .c_inv = NUL, .why = "invariance not tested"},

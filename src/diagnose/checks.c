@@ -6,8 +6,9 @@
  * Identifiable. Four things can leave an estimate to the model rather than the data:
  *  - excitation: damping c v, a friction level Fc sign(v) and an offset f are told
  *    apart only by how the force changes with speed within one direction. With one
- *    speed per direction (the steady speeds of each direction within a factor 1.5,
- *    interquartile) the data hold one force level per direction, and any c fits with
+ *    speed per direction (direction(): the speeds of each direction within a factor
+ *    1.5 both within the strokes and from stroke to stroke, each stroke counting once
+ *    however long it lasts) the data hold one force level per direction, and any c fits with
  *    a friction level and the offset adjusting: c, f and every cause whose force is a
  *    speed law on these data (speed_law: judged from its columns) are not determined,
  *    the levels are (reported, with their speeds). A phase barely visited determines
@@ -40,7 +41,9 @@
 #include "internal.h"
 #include "kb_error.h"
 
-#define SPEED_VARIED 1.5   /* q75/q25 of the steady speeds of a direction: two speeds */
+#define SPEED_VARIED 1.5   /* speed ratio within or between the strokes of a direction: two speeds */
+#define STROKE_Q 0.1       /* the strokes' speeds compared between their q10 and q90 */
+#define MIN_STROKE_ROWS 10 /* moving rows of a stroke for its speed to count */
 #define MIN_DIR_ROWS 20    /* rows of a direction within a phase for it to count as visited */
 #define MIN_PHASE_ROWS 30  /* rows where a phase dominates, below: barely visited */
 #define VIF_MAX 1e3        /* variance inflation above which a coefficient is collinear */
@@ -53,13 +56,16 @@ typedef struct phase_exc {
     size_t n;              /* rows where the phase dominates (weight >= 0.5) */
     int ndir;              /* directions visited */
     int varied;            /* some direction with two speeds or more */
-    double ratio[2];       /* q75/q25 of the steady speeds, + and - (0: not visited) */
+    double ratio[2];       /* the larger of the within- and between-stroke speed ratios,
+                              + and - (0: not visited) */
     double xspread;        /* q90 - q10 of the position over its rows [m] */
     kb_diag_level lev[2];  /* force level per direction while moving steadily */
 } phase_exc;
 
 typedef struct chk_st {
     double *v, *x, *f, *buf; /* scratch, one dial setting's fit rows each */
+    double *sv;              /* scratch: the strokes' speeds */
+    unsigned char *brk;      /* row i is not the sample after row i - 1 of the same run */
     double *z;               /* its effect columns (speed_law), KZ_MAX a row */
     phase_exc ex[KB_MODEL_MAX_PHASES];
     double xrange;           /* position range over the dial setting's fit rows */
@@ -104,9 +110,11 @@ static size_t phase_rows(const ctx *c, size_t gi, int p, chk_st *st)
         const drun *d = &c->runs[r];
         if (d->role != ROLE_FIT || (size_t)d->group != gi)
             continue;
+        size_t next = (size_t)-1; /* the row that would continue the last one taken */
         for (size_t i = 0; i < d->nw; i++) {
             if (!d->sel[i] || (p >= 0 && d->Wdef[0][i * (size_t)c->np + (size_t)p] < 0.5))
                 continue;
+            st->brk[n] = i != next, next = i + 1;
             st->v[n] = d->v[0][d->w0 + i];
             st->x[n] = d->xs[0][d->w0 + i];
             st->f[n] = d->r->force[d->w0 + i];
@@ -116,9 +124,41 @@ static size_t phase_rows(const ctx *c, size_t gi, int p, chk_st *st)
     return n;
 }
 
+/* The speeds of the strokes of direction s over n rows into st->sv, returning their
+ * count. A stroke: consecutive rows (st->brk) between two reversals (a row moving the
+ * other way faster than vmove; a pause or a stick within it does not end it); its
+ * speed the median over its rows moving its way faster than vmove, when it has
+ * MIN_STROKE_ROWS of them (a few rows of noise at a reversal are no stroke). */
+static size_t stroke_speeds(chk_st *st, size_t n, int s, double vmove)
+{
+    size_t ns = 0, m = 0;
+    for (size_t i = 0; i <= n; i++) {
+        if (i == n || st->brk[i] || s * st->v[i] < -vmove) { /* the stroke so far ends */
+            if (m >= MIN_STROKE_ROWS) {
+                qsort(st->buf, m, sizeof *st->buf, cmp_double);
+                st->sv[ns++] = quantile(st->buf, m, 0.5);
+            }
+            m = 0;
+        }
+        if (i < n && s * st->v[i] > vmove)
+            st->buf[m++] = s * st->v[i];
+    }
+    return ns;
+}
+
 /* Direction s (+1, -1) of n rows: visited when MIN_DIR_ROWS rows move that way faster
- * than vmove; its steady rows (speed >= 0.3 of the median) give the speed ratio
- * q75/q25 and the force level. */
+ * than vmove. It has two speeds or more (varied) when its speeds spread by
+ * SPEED_VARIED either
+ *  - within the strokes: q75/q25 of its steady rows (speed >= 0.3 of the median), as
+ *    a sine or a gait stroke does (every speed from rest to its peak), or
+ *  - between the strokes: q90/q10 of the strokes' own speeds (stroke_speeds), one
+ *    value a stroke. The samples' quartiles alone weigh a speed by the time spent at
+ *    it: with the slow strokes filling three quarters of the time both quartiles are
+ *    slow and two distinct speeds, which do separate damping from a friction level,
+ *    read as one. Per stroke a fast stroke counts as much as a slow one; a speed on
+ *    a tenth of the strokes or fewer (an odd stroke) does not count, and ramps and
+ *    noise, which every stroke has alike, do not move a stroke's median.
+ * The force level: the rows at the typical speed. */
 static void direction(chk_st *st, size_t n, int s, double vmove, int p, phase_exc *e)
 {
     int k = s > 0 ? 0 : 1;
@@ -134,9 +174,8 @@ static void direction(chk_st *st, size_t n, int s, double vmove, int p, phase_ex
     size_t a = 0;
     while (a < m && st->buf[a] < lo)
         a++;
-    e->ratio[k] = quantile(st->buf + a, m - a, 0.75) / quantile(st->buf + a, m - a, 0.25);
+    double within = quantile(st->buf + a, m - a, 0.75) / quantile(st->buf + a, m - a, 0.25);
     e->ndir++;
-    e->varied |= e->ratio[k] >= SPEED_VARIED;
     /* the level: rows at its typical speed (within x1.33 of the median), so that the
      * force's settling after a reversal, at speeds still growing, is left out */
     kb_diag_level *L = &e->lev[k];
@@ -149,6 +188,11 @@ static void direction(chk_st *st, size_t n, int s, double vmove, int p, phase_ex
     L->speed = s * quantile(st->buf + a, m - a, 0.5);
     L->force = ns ? sf / (double)ns : NAN;
     L->sd = ns > 1 ? sqrt(fmax(0, (sf2 - sf * sf / (double)ns) / (double)(ns - 1))) : NAN;
+    size_t nk = stroke_speeds(st, n, s, vmove); /* (reuses st->buf) */
+    qsort(st->sv, nk, sizeof *st->sv, cmp_double);
+    double between = nk >= 2 ? quantile(st->sv, nk, 1 - STROKE_Q) / quantile(st->sv, nk, STROKE_Q) : 1;
+    e->ratio[k] = fmax(within, between);
+    e->varied |= within >= SPEED_VARIED || between >= SPEED_VARIED;
 }
 
 /* The excitation of every phase of dial setting gi. */
@@ -405,8 +449,10 @@ static void piece_excitation(const ctx *c, unit *x, chk_st *st)
         size_t n = 0;
         phase_exc e;
         memset(&e, 0, sizeof e);
+        size_t next = (size_t)-1;
         for (size_t i = x->i0; i < x->i1; i++)
             if (d->sel[i] && (c->np == 1 || d->Wdef[0][i * (size_t)c->np + (size_t)p] >= 0.5)) {
+                st->brk[n] = i != next, next = i + 1;
                 st->v[n] = d->v[0][d->w0 + i], st->f[n] = d->r->force[d->w0 + i];
                 n++;
             }
@@ -885,7 +931,8 @@ int kbd_checks(ctx *c, kb_diag_report *rep, const spec *model)
     A.u = malloc(sizeof *A.u * MAX_UNITS);
     A.save = malloc(c->nmax_run + 1);
     A.st.z = malloc(sizeof(double) * N * KZ_MAX);
-    int rc = A.st.v && A.st.x && A.st.f && A.st.buf && A.st.z && A.u && A.save
+    A.st.sv = malloc(sizeof(double) * N), A.st.brk = malloc(N);
+    int rc = A.st.v && A.st.x && A.st.f && A.st.buf && A.st.z && A.st.sv && A.st.brk && A.u && A.save
                  ? KB_OK
                  : kb_error(KB_ENOMEM, "diagnose: out of memory");
     kbd_progress(c, "checking what the data determine (identifiable, invariant, physical)");
@@ -942,5 +989,6 @@ int kbd_checks(ctx *c, kb_diag_report *rep, const spec *model)
     c->only_run = -1;
     c->cache_valid = 0;
     free(A.st.v), free(A.st.x), free(A.st.f), free(A.st.buf), free(A.u), free(A.save), free(A.st.z);
+    free(A.st.sv), free(A.st.brk);
     return rc;
 }
