@@ -26,6 +26,8 @@ what the answer must be:
               saying the record does not tell them apart, neither named;
   named E     the same seal at four speeds, where the lag is clearly worse: E named,
               nothing undecided.
+And in every row whose law has no spring (k = 0), no phase's k is called a negative
+spring (significantly below zero): the record holds none (see write_run).
 """
 import json
 import math
@@ -98,7 +100,16 @@ def write_run(path, law, speeds, rng, strokes=20):
     after each reversal; law["lag_share"] of it is read as the force's lag in time
     (tau = 1 / (rho V) at the one speed V: the force_lag form, the whole damper force
     c V + Fh lagged), the rest as Dahl's w in travel (the hysteresis form): at one
-    speed the two are the same but for the reversals' ramps."""
+    speed the two are the same but for the reversals' ramps.
+    The velocity is constant over each sample period; the position written, and the one
+    in the law, is the period's midpoint, where that velocity is the position's
+    derivative (a centred estimate of it, as diagnose makes, is then the force's own).
+    Written at the period's start instead, the force led the position by half a sample:
+    an apparent inertia c dt / 2 (1.5 kg at c = 300, 100 Hz) and friction and Dahl
+    levels switching half a sample early, which the base absorbed as k = -5.4 +- 0.8
+    N/m ('a negative spring') in the asymmetric friction row (acceleration falls with
+    position over a ramped stroke: -1.7 N/m per kg of it here); at the midpoint -1.1 +-
+    0.7, and k of every other row within its uncertainty of the law's."""
     v, a = profile(speeds, law.get("ramp", RAMP), law.get("dwell", DWELL), strokes)
     x, w, y, rho, share = 0.0, 0.0, 0.0, law.get("rho", 0.0), law.get("lag_share", 0.0)
     V = speeds[0] * 1e-3
@@ -108,8 +119,9 @@ def write_run(path, law, speeds, rng, strokes=20):
         fh.write("time_s,position_m,force_N\n")
         for i in range(len(v) + int(RATE)):
             vi, ai = (v[i], a[i]) if i < len(v) else (0.0, 0.0)
-            F = (1 - share) * force(law, vi, x, ai, w, rng) + share * y
-            xr = x + law.get("x_off", 0.0)  # the stroke's start (x_off: outside the hyperextension zone)
+            xm = x + 0.5 * vi / RATE  # the period's midpoint
+            F = (1 - share) * force(law, vi, xm, ai, w, rng) + share * y
+            xr = xm + law.get("x_off", 0.0)  # the stroke's start (x_off: outside the hyperextension zone)
             fh.write("%.3f,%.7f,%.4f\n" % (i / RATE, round(xr / 1e-6) * 1e-6, F))
             for _ in range(10):  # dw/dt = rho (v - |v| w), SPEC 7, and the lag, at 1 kHz
                 w += rho * (vi - abs(vi) * w) / (10 * RATE)
@@ -192,6 +204,10 @@ def main():
         print("| %s | %s | %s | %s | %s |" % (name, [x["effect"] for x in rep["causes"]],
                                               [(u["effect"], u.get("rivals")) for u in rep.get("undecided", [])], c, why))
         check_row(name, expect, rep, fails)
+        spring = [o["checks"]["k"].get("why", "") for o in after.values()
+                  if isinstance(o, dict) and "k" in o.get("checks", {})]
+        if not law.get("k") and any("negative spring" in w for w in spring):
+            fails.append("%s: no spring in the law, yet %s" % (name, [w for w in spring if "negative spring" in w]))
     for f in fails:
         print("FAIL:", f)
     return 1 if fails else 0

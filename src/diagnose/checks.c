@@ -341,7 +341,13 @@ static void base_check(const ctx *c, const chk_st *st, const spec *s, int j, dou
     if (rank && !barely)
         say(ck->why, sizeof ck->why, "in the null space of the design (rank deficient)");
     /* physics, on every estimate, determined or not (no c <= 0 or k < 0 goes out
-     * without saying so) */
+     * without saying so). A significantly negative k where the specimen has no
+     * spring is most often a force not in the model that falls with position over a
+     * stroke: an inertia (the acceleration of a ramped stroke does: -1.7 N/m per kg
+     * on 30 mm strokes at 10-20 mm/s, 0.1 s ramps), or the force sampled ahead of the
+     * position: a lead of dt reads as an inertia c dt and makes friction switch early
+     * (half a 100 Hz sample at c = 300 N*s/m: k = -5.4 N/m,
+     * tests/diagnose_final_checks.py). */
     int moving = !barely && e->ndir > 0;
     int neg_c = which == KB_COEF_C && !(v > 0);
     int spring = c->opt->spring_n_per_m > 0;
