@@ -24,9 +24,11 @@ level beside the hysteresis until a Stribeck peak in the level's place was seen 
 predict it as well: its coulomb_friction must be undecided with stribeck_friction among
 its rivals (kneebench-diagnose(1), ANSWERS). And the answers of every single split must
 not depend on the vocabulary: diagnosed again without stribeck_friction, the same set is
-named and the same left undecided, stribeck_friction aside (issue 21, item 5), except on
-the splits of KNOWN, where the difference is known and must be the one recorded there
-(so that the row goes when it is mended: kneebench-diagnose(1), ANSWERS, says why). The data live outside the tree:
+named and the same left undecided, stribeck_friction aside (issue 21, item 5). On
+v0_e9_1 and v0_e10_1 the Coulomb level was named without it (its only rival gone) until
+the check of a single split's causes on every test left out applied the stability
+test's gain rule there too (loro.c: on v0_e1_1 the level's gain is the first velocity
+estimate's). The data live outside the tree:
 $KB_MR_DIR, or ../shared/datasets/mr-damper next to the source tree; skipped (77)
 when absent."""
 import csv
@@ -215,15 +217,6 @@ for K in (3, 4, 10):
 RIVAL = {"v0_e9_1": ("coulomb_friction", "stribeck_friction")}
 singles = {}
 LESS = [e for e in kb_vocab.vocabulary(B) if e != "stribeck_friction"]
-# Known vocabulary dependence. Legend: split -> (named without stribeck_friction, why).
-# A friction level beside the hysteresis is borderline on this damper: selected in 9 of
-# 10 folds (as coulomb or asymmetric), refused as unstable with v0_e1_1 held out, and on
-# these two splits shown on every test left out (loro.c); there only a Stribeck peak in
-# its place predicts as well, so without stribeck_friction it is named.
-KNOWN = {
-    "v0_e9_1": (["coulomb_friction", "hysteresis"], "Coulomb level: its only rival is stribeck_friction"),
-    "v0_e10_1": (["coulomb_friction", "hysteresis"], "Coulomb level: its only rival is stribeck_friction"),
-}
 for held in sorted(runs, key=lambda n: int(n.split("_")[1][1:])):
     if held not in first_json:  # (those of the table above: diagnosed once)
         r = subprocess.run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", "linear",
@@ -251,13 +244,7 @@ for held in sorted(runs, key=lambda n: int(n.split("_")[1][1:])):
         n2 = sorted(c["effect"] for c in rl["causes"])
         u1 = sorted(u["effect"] for u in und if u["effect"] != "stribeck_friction")
         u2 = sorted(u["effect"] for u in rl.get("undecided", []))
-        if held in KNOWN and not r.returncode:
-            print("--validate %s without stribeck_friction: named %s (known: %s)" % (held, n2, KNOWN[held][1]))
-            if n2 != KNOWN[held][0] or "coulomb_friction" not in u1:
-                fails.append("%s held out, without stribeck_friction: named %s, the known row says %s (with it: "
-                             "%s, undecided %s): mended or changed, update KNOWN" % (held, n2, KNOWN[held][0], names,
-                                                                                  u1))
-        elif r.returncode or n2 != names or u2 != u1:
+        if r.returncode or n2 != names or u2 != u1:
             fails.append("%s held out, without stribeck_friction: named %s, undecided %s; with it %s, %s (exit %d)" %
                          (held, n2, u2, names, u1, r.returncode))
     if held in RIVAL:

@@ -78,7 +78,11 @@ static int diagnose_steps(ctx *c, kb_run *const *runs, size_t nruns, const kb_di
         return rc;
     if ((rc = kbd_select_causes(c, rep, &model)) || (rc = kbd_backfit(c, &model)))
         return rc;
-    kbd_drop_second_estimate(c); /* (before the report's series: the peak of memory) */
+    /* (before the report's series: the peak of memory; a single split keeps it for
+     * loro.c's stability rule on each test left out) */
+    int single = !memo_shared && opt->validate_run;
+    if (!single)
+        kbd_drop_second_estimate(c);
     if ((rc = kbd_report_final(c, rep, &model)) || (rc = kbd_base_again(c, &model)) ||
         (rc = kbd_report_runs(c, rep)))
         return rc;
@@ -93,6 +97,8 @@ static int diagnose_steps(ctx *c, kb_run *const *runs, size_t nruns, const kb_di
     if (!memo_shared && opt->validate_run &&
         ((rc = kbd_rival_answers(c, rep, &model)) || (rc = kbd_loro_check(c, rep, &model))))
         return rc;
+    if (single)
+        kbd_drop_second_estimate(c);
     /* a fold's series are not kept (its representative's are made again) */
     if (!memo_shared && (rc = kbd_report_series_end(c, rep, &model)))
         return rc;

@@ -17,15 +17,17 @@
  * set and again with the test out of the fit (a model without the cause keeps no theta
  * chosen beside it, and no theta knows the test it is judged on). The cause's gain
  * on the test left out is measured, its significance by the block bootstrap of
- * bootstrap.c over that test's blocks. It is named when its gain is at least the
- * minimum gain and significant at alpha on every test left out (LORO_SHARE: the
- * folds' rule, every fold selecting it, so that one split and the folds answer alike);
- * otherwise it is undecided, its why naming the tests it shows on (or not on).
+ * bootstrap.c over that test's blocks. It shows on a test when it passes there what the
+ * selection asks on its held-out test (one_test), and is named when it shows on every
+ * test left out (LORO_SHARE: the folds' rule, every fold selecting it, so that one
+ * split and the folds answer alike); otherwise it is undecided, its why naming the
+ * tests it shows on (or not on).
  *
- * Cost: per test and cause, one theta search per searched effect of the two models, and
- * four linear refits (eight for a refinement): a whole single-split diagnosis of the MR
- * damper (ten tests, one to three causes) takes 1.4 to 2.0 s of CPU (1.35 to 1.4 s with
- * the thetas searched once, on the whole fit set).
+ * Cost: per test and cause, one theta search per searched effect of the two models and
+ * four linear refits (eight for a refinement), twice when the first estimate shows it
+ * (the second estimate): a whole single-split diagnosis of the MR damper (ten tests, one
+ * to three causes) takes 0.8 to 4.4 s of CPU (1.35 to 1.4 s with the thetas searched
+ * once, on the whole fit set, and no second estimate).
  */
 #include <math.h>
 #include <stdio.h>
@@ -101,6 +103,17 @@ static void nested(const spec *model, kb_effect e, int whole, spec *lo, spec *hi
  * level), which handicaps it and credits the cause with what its own thetas would do. */
 static int retune(ctx *c, spec *s) { return kbd_retune(c, s, s->n, FAM_NONE); }
 
+/* The same with a test out of the fit: the memo's fit-set values (memo.c) are of the
+ * whole fit set, so it is off meanwhile. */
+static int retune_without(ctx *c, spec *s)
+{
+    kbd_memo *memo = c->memo;
+    c->memo = NULL;
+    int rc = retune(c, s);
+    c->memo = memo;
+    return rc;
+}
+
 /* The share of the tests left out on which a named cause must show (see the opening
  * block) */
 #ifndef LORO_SHARE
@@ -122,14 +135,47 @@ static void add_name(char *buf, size_t len, const char *id)
         snprintf(buf + u, len - u, "%s%s", u ? " " : "", id);
 }
 
+/* The gain of model hi over model lo on test T (left out of the fit), both with their
+ * thetas found again without T (memo off: its fit-set values are of the whole fit set),
+ * with velocity estimate alt (1: the stability test's second one). cur, nw: the two
+ * models' block sums (nmax each). */
+typedef struct tgain {
+    double gain, p, lo, hi;
+} tgain;
+
+static int test_gain(ctx *c, const ltest *T, const unsigned char *keep, spec shi, spec slo, int alt, double *cur,
+                     double *nw, int nmax, tgain *g)
+{
+    int nb0 = 0, nb1 = 0, rc;
+    c->alt = alt;
+    c->cache_valid = 0;
+    c->cur_ok = 0;
+    if (!(rc = retune_without(c, &shi)) && !(rc = retune_without(c, &slo)) &&
+        !(rc = left_out_sums(c, &shi, T, keep, nw, nmax, &nb1)) &&
+        !(rc = left_out_sums(c, &slo, T, keep, cur, nmax, &nb0)))
+        kbd_block_bootstrap(c->rng, c->opt->seed, c->opt->n_boot > 0 ? c->opt->n_boot : 2000,
+                            nb0 > nb1 ? nb0 : nb1, cur, nw, &g->gain, &g->p, &g->lo, &g->hi);
+    c->alt = 0;
+    c->cache_valid = 0;
+    c->cur_ok = 0;
+    return rc;
+}
+
 /* Test T left out: each cause's gain there (nested(): against the model before it and,
- * for a refinement, without what it refines too); shows when each is at least the
- * minimum gain and significant at alpha (one test: the level of the selection's
- * families is spent there; here the question is whether this test shows it too). */
+ * for a refinement, without what it refines too), its models' thetas found again
+ * without T (found with it in the fit, they knew the test they are judged on). It shows
+ * on T when it passes there what the selection asks of a cause on its held-out test:
+ * each gain at least the minimum gain and significant at alpha (one test: the level of
+ * the selection's families is spent there; here the question is whether this test
+ * shows it too), and, with the stability test on, the gain with the second velocity
+ * estimate at least half the minimum gain and significant (the stability test's gain
+ * rule, select.c): a Coulomb level beside the MR damper's Dahl hysteresis gained 4 %
+ * on v0_e1_1 left out of the e9 and e10 splits, and nothing with the second estimate,
+ * as the selection with v0_e1_1 held out found. */
 static int one_test(ctx *c, const ltest *T, const unsigned char *keep, loro_st *st,
                     double *ss)
 {
-    int nmax = 4096, nb0, nb1, rc = KB_OK;
+    int nmax = 4096, rc = KB_OK;
     double *cur = ss, *nw = ss + nmax;
     char id[KB_RUN_ID_MAX + 16];
     snprintf(id, sizeof id, "%s", c->runs[T->r].r->info.id);
@@ -138,24 +184,21 @@ static int one_test(ctx *c, const ltest *T, const unsigned char *keep, loro_st *
                  c->runs[T->r].r->time[c->runs[T->r].w0 + T->a]);
     for (int k = 0; k < st->ncause && !rc; k++) {
         int shows = 1;
-        for (int whole = 0; whole < 1 + (kbd_refined(st->cause[k]) >= 0) && !rc; whole++) {
-            double gain, p, lo, hi;
-            /* the thetas found again without T too: found with it in the fit, the
-             * cause's thetas knew the test it is judged on (a Coulomb level's vc and the
-             * Dahl rho beside it, fitted with v0_e1_1 in, showed a gain of 4.4 % there;
-             * held out in the selection, the same test showed none) */
-            spec shi = st->hi[k][whole], slo = st->lo[k][whole];
-            if ((rc = retune(c, &shi)) || (rc = retune(c, &slo)) ||
-                (rc = left_out_sums(c, &shi, T, keep, nw, nmax, &nb1)) ||
-                (rc = left_out_sums(c, &slo, T, keep, cur, nmax, &nb0)))
+        for (int whole = 0; whole < 1 + (kbd_refined(st->cause[k]) >= 0) && !rc && shows; whole++) {
+            tgain g1, g2 = {0};
+            if ((rc = test_gain(c, T, keep, st->hi[k][whole], st->lo[k][whole], 0, cur, nw, nmax, &g1)))
                 break;
-            int nb = nb0 > nb1 ? nb0 : nb1;
-            kbd_block_bootstrap(c->rng, c->opt->seed, c->opt->n_boot > 0 ? c->opt->n_boot : 2000, nb, cur, nw,
-                                &gain, &p, &lo, &hi);
-            shows = shows && gain >= c->opt->min_gain && p <= c->opt->alpha;
-            kbd_progress(c, "  %s%s with %s left out: gain %.2f %% (95 %% %.2f .. %.2f), p %.4f",
-                         kb_effect_name(st->cause[k]), whole ? " (against neither)" : "", id, 100 * gain, 100 * lo,
-                         100 * hi, p);
+            int first = g1.gain >= c->opt->min_gain && g1.p <= c->opt->alpha;
+            int second = !first || !c->opt->check_stability;
+            if (!second && !(rc = test_gain(c, T, keep, st->hi[k][whole], st->lo[k][whole], 1, cur, nw, nmax, &g2)))
+                second = g2.gain >= 0.5 * c->opt->min_gain && g2.p <= c->opt->alpha;
+            shows = first && second;
+            char alt[64] = "";
+            if (first && c->opt->check_stability)
+                snprintf(alt, sizeof alt, "; second estimate %.2f %%, p %.4f", 100 * g2.gain, g2.p);
+            kbd_progress(c, "  %s%s with %s left out: gain %.2f %% (95 %% %.2f .. %.2f), p %.4f%s",
+                         kb_effect_name(st->cause[k]), whole ? " (against neither)" : "", id, 100 * g1.gain,
+                         100 * g1.lo, 100 * g1.hi, g1.p, alt);
         }
         st->tested[k]++;
         st->shows[k] += shows;
