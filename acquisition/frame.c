@@ -528,12 +528,24 @@ static int read_world(const frame_args *a, kb_world_params *wp)
     }
     if (a->have_seed)
         wp->seed = a->seed;
-    if (isfinite(kb_world_drift_floor_time(wp)))
-        kb_info("world: viscosity_drift beta %g /s is linear for the first %.1f s of a run, then "
-                "holds the damping at %.0f %%",
-                kb_world_drift_beta(wp), kb_world_drift_floor_time(wp),
-                100.0 * KB_WORLD_VISC_FLOOR);
     return -1;
+}
+
+/* The drifts' clock the frame chose from its clock mode (kb_world.h, kb_drift_clock),
+ * said at start-up, with where a thinning oil reaches its floor on that clock: which
+ * time a drift grows with is part of what the frame plays, never silent. */
+static void log_drift_clock(const kb_world_params *wp, kb_drift_clock c)
+{
+    int bench = c == KB_DRIFT_CLOCK_BENCH;
+    kb_info("world: drift clock: %s (offset_drift, viscosity_drift grow with %s)", kb_drift_clock_name(c),
+            bench ? "the bench's time from the first run's start, through every run and the holds between, "
+                    "as diagnose reads the runs' starts"
+                  : "the time since each run started, as diagnose reads a lockstep record");
+    if (isfinite(kb_world_drift_floor_time(wp)))
+        kb_info("world: viscosity_drift beta %g /s is linear for the first %.1f s of %s, then holds the "
+                "damping at %.0f %%",
+                kb_world_drift_beta(wp), kb_world_drift_floor_time(wp), bench ? "the campaign" : "a run",
+                100.0 * KB_WORLD_VISC_FLOOR);
 }
 
 /* --generate: the plan's runs recorded offline into a campaign file. The exit code. */
@@ -545,6 +557,7 @@ static int generate(const frame_args *a, const kb_world_params *wp)
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);
     }
+    log_drift_clock(wp, KB_DRIFT_CLOCK_RUN); /* kb_frame_generate's frame is in lockstep */
     rc = kb_frame_generate(wp, plan, a->gen_out);
     size_t nruns = plan->nruns;
     kb_plan_free(plan);
@@ -633,6 +646,7 @@ static int open_server(frame_args *a, const kb_world_params *wp, server *s)
         kb_err("%s", kb_strerror(rc));
         return kb_exit_code(rc);
     }
+    log_drift_clock(wp, kb_world_get_drift_clock(kb_emu_world(s->emu)));
     s->t_last = frame_now_s();
     if (a->io_map_path) {
         if ((rc = frame_io_open(s, a->io_map_path, wp)) >= 0)

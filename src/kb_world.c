@@ -538,6 +538,9 @@ struct kb_world {
     kb_switch_params sw; /* the cylinder's switches with latch_delay applied */
     const double *coef;  /* [phase][c,k,f] of the selected dial setting */
     double t, t_run;
+    kb_drift_clock drift_clock;
+    int bench_on;          /* BENCH: a run has started, the drift time counts */
+    double t_bench0;       /* BENCH: the world's clock t at the first run's start */
     double x, v, a, u;     /* u: the command the servo ramps to */
     double u_from, t_cmd;  /* ramp start and time since the command arrived */
     double p_from, p_to;   /* the ramp before (the setpoint averages over both) */
@@ -551,6 +554,7 @@ struct kb_world {
     int nfx;
     kb_effect fx_id[KB_EFFECT_COUNT];
     const kb_fx_world *fx_op[KB_EFFECT_COUNT];
+    int fx_drifts[KB_EFFECT_COUNT]; /* 1: the effect grows on the drift clock */
     int saturated, stopped;
     gsl_rng *rng;
     gsl_odeiv2_step *stepper;
@@ -624,11 +628,32 @@ static int servo_rhs(double t, const double y[], double dydt[], void *params)
     return GSL_SUCCESS;
 }
 
-/* What an effect's contribution may depend on (kb_world_fx.h), at the present state. */
-static kb_fx_state fx_state(const kb_world *w, const double *W)
+/* The effects that grow on the drift clock (kb_world.h, kb_drift_clock): the two whose
+ * columns diagnose builds on the bench's time, each run's start t0 plus t (effects.c
+ * drift_cols, fit.c's viscosity factor). Every other effect's t is the run's. */
+static int drifts_on_bench_time(kb_effect e)
+{
+    return e == KB_EFFECT_OFFSET_DRIFT || e == KB_EFFECT_VISCOSITY;
+}
+
+/* The drifts' time now: the run's, or on the bench clock the world's since the first
+ * run started (0 before it). */
+static double drift_time(const kb_world *w)
+{
+    if (w->drift_clock == KB_DRIFT_CLOCK_RUN)
+        return w->t_run;
+    return w->bench_on ? w->t - w->t_bench0 : 0.0;
+}
+
+/* What an effect's contribution may depend on (kb_world_fx.h), at the present state:
+ * st[0] with the run's time, st[1] with the drifts' (the state effect i reads is
+ * st[w->fx_drifts[i]]). The effects' forms take one time, t_run; a drift gets its clock
+ * through it. */
+static void fx_states(const kb_world *w, const double *W, kb_fx_state st[2])
 {
     kb_fx_state s = {w->x, w->v, w->a, w->t_run, W, w->z};
-    return s;
+    st[0] = st[1] = s;
+    st[1].t_run = drift_time(w);
 }
 
 /* Cylinder force of the 4-phase model with the world's effects at the present state
@@ -639,33 +664,35 @@ static double cylinder_force(const kb_world *w)
 {
     const kb_world_effects *fx = &w->p.fx;
     double W[KB_WORLD_NPHASES], F = 0.0, visc = 1.0, v = w->v, x = w->x;
-    kb_fx_state st = fx_state(w, W);
+    kb_fx_state st[2];
+    fx_states(w, W, st);
     kb_model_phase_weights(KB_MODEL_4PHASE, &w->sw, x, v, w->L, W);
     for (int i = 0; i < w->nfx; i++)
         if (w->fx_op[i]->stage == KB_FX_DAMPING)
-            visc *= w->fx_op[i]->force(fx, &st);
+            visc *= w->fx_op[i]->force(fx, &st[w->fx_drifts[i]]);
     for (int p = 0; p < KB_WORLD_NPHASES; p++) {
         const double *c = w->coef + KB_COEF_PER_PHASE * p;
         double fp = visc * c[KB_COEF_C] * v + c[KB_COEF_K] * x + c[KB_COEF_F];
         for (int i = 0; i < w->nfx; i++)
             if (w->fx_op[i]->stage == KB_FX_PHASE)
-                fp += w->fx_op[i]->phase_force(fx, &st, p);
+                fp += w->fx_op[i]->phase_force(fx, &st[w->fx_drifts[i]], p);
         F += W[p] * fp;
     }
     for (int i = 0; i < w->nfx; i++)
         if (w->fx_op[i]->stage == KB_FX_PISTON)
-            F += w->fx_op[i]->force(fx, &st);
+            F += w->fx_op[i]->force(fx, &st[w->fx_drifts[i]]);
     return F;
 }
 
 /* Effects of the load cell and its signal chain (SENSOR), added after the lag. */
 static double sensor_force(const kb_world *w, double lagged)
 {
-    kb_fx_state st = fx_state(w, NULL);
+    kb_fx_state st[2];
+    fx_states(w, NULL, st);
     double F = lagged;
     for (int i = 0; i < w->nfx; i++)
         if (w->fx_op[i]->stage == KB_FX_SENSOR)
-            F += w->fx_op[i]->force(&w->p.fx, &st);
+            F += w->fx_op[i]->force(&w->p.fx, &st[w->fx_drifts[i]]);
     return F;
 }
 
@@ -721,6 +748,7 @@ int kb_world_new(const kb_world_params *p, kb_world **out)
         if (!o || !kb_fx_is_on(&p->fx, (kb_effect)e))
             continue;
         w->fx_id[w->nfx] = (kb_effect)e;
+        w->fx_drifts[w->nfx] = drifts_on_bench_time((kb_effect)e);
         w->fx_op[w->nfx++] = o;
         if (o->stage == KB_FX_SWITCH)
             o->switches(&p->fx, &w->sw);
@@ -791,10 +819,33 @@ static unsigned long run_seed(unsigned long seed, unsigned run)
 void kb_world_start_run(kb_world *w, unsigned run)
 {
     w->t_run = 0.0;
+    if (w->drift_clock == KB_DRIFT_CLOCK_BENCH && !w->bench_on) {
+        w->bench_on = 1; /* the campaign's origin, as diagnose's: its first run's start */
+        w->t_bench0 = w->t;
+    }
     w->L = 0.0;
     memset(w->z, 0, sizeof w->z);
     gsl_rng_set(w->rng, run_seed(w->p.seed, run));
     cylinder_settle(w);
+}
+
+int kb_world_set_drift_clock(kb_world *w, kb_drift_clock c)
+{
+    if (c != KB_DRIFT_CLOCK_RUN && c != KB_DRIFT_CLOCK_BENCH)
+        return kb_error(KB_EINVAL, "world: drift clock %d: expected run or bench", (int)c);
+    w->drift_clock = c;
+    w->bench_on = 0;
+    return KB_OK;
+}
+
+kb_drift_clock kb_world_get_drift_clock(const kb_world *w)
+{
+    return w->drift_clock;
+}
+
+const char *kb_drift_clock_name(kb_drift_clock c)
+{
+    return c == KB_DRIFT_CLOCK_BENCH ? "bench" : "run";
 }
 
 int kb_world_command(kb_world *w, double u)
@@ -865,6 +916,7 @@ void kb_world_get_state(const kb_world *w, kb_world_state *st)
 {
     st->t = w->t;
     st->t_run = w->t_run;
+    st->t_drift = drift_time(w);
     st->x = w->x;
     st->v = w->v;
     st->a = w->a;
@@ -959,6 +1011,10 @@ int kb_emu_new(const kb_world_params *p, int clock_mode, kb_emu **out)
         return rc;
     }
     e->clock_mode = clock_mode == KB_CLOCK_REALTIME ? KB_CLOCK_REALTIME : KB_CLOCK_LOCKSTEP;
+    /* The drifts on the clock diagnose will read of this frame's records (kb_world.h):
+     * in real time the daemon's run starts are the bench's clock; in lockstep they are
+     * not (runs recorded faster than real time), and diagnose reads each run's own. */
+    kb_world_set_drift_clock(e->w, e->clock_mode == KB_CLOCK_REALTIME ? KB_DRIFT_CLOCK_BENCH : KB_DRIFT_CLOCK_RUN);
     e->safe = e->hold = e->cmd = p->servo.safe_position;
     emu_info(e);
     emu_target(e);

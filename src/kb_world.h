@@ -48,8 +48,30 @@ int kb_world_parse_table(const char *text, const char *name,
  * stroke; the setpoint u ramps to each new command over one frame period. */
 typedef struct kb_world kb_world;
 
+/* The clock the drifts grow with (issue 21, item 4; kneebench-frame(1), the drift
+ * clock). kneebench diagnose measures offset_drift and viscosity_drift on the bench's
+ * clock, each run's `started` plus time within the run, when the runs' starts are
+ * consistent with their lengths; otherwise on each run's own clock (src/diagnose/
+ * timebase.c). The world's drifts must grow on the clock diagnose will read, or the
+ * record holds a drift diagnose cannot describe (a saw-tooth against one line):
+ *  RUN    time since the run started, restarting at every run: where the runs' starts
+ *         are not the bench's clock — a lockstep frame records faster than its starts
+ *         advance, and in-process records (tests, generators) stamp no bench time —
+ *         and diagnose then falls back to the run clock. The default of kb_world_new.
+ *  BENCH  the world's own clock from the first run's start on, continuing through
+ *         runs and the holds between them (the world is stepped there too): a frame
+ *         in real time, whose runs' starts (the daemon's wall clock at each run's
+ *         first exchange) are that clock's. The drift time is 0 before the first run.
+ * Only the drifts take it: mains_hum keeps the run's time (diagnose fits its phase on
+ * it), as does wear (its t0 is a time into the run, kneebench-trend's subject). */
+typedef enum kb_drift_clock {
+    KB_DRIFT_CLOCK_RUN = 0,
+    KB_DRIFT_CLOCK_BENCH
+} kb_drift_clock;
+
 typedef struct kb_world_state {
     double t, t_run;       /* s: world clock, time since the run started */
+    double t_drift;        /* s: the drifts' time on the world's drift clock */
     double x, v, a;        /* piston displacement, velocity, acceleration (servo state) */
     double u;              /* servo target in effect */
     double L;              /* swing latch */
@@ -71,6 +93,12 @@ void kb_world_place(kb_world *w, double x);
  * noise generator reseeded from (seed, run) so a run's noise does not depend on what
  * happened before it. */
 void kb_world_start_run(kb_world *w, unsigned run);
+/* Choose the drifts' clock (above). BENCH starts counting at the next run start.
+ * KB_EINVAL for another value. */
+int kb_world_set_drift_clock(kb_world *w, kb_drift_clock c);
+kb_drift_clock kb_world_get_drift_clock(const kb_world *w);
+/* "run" or "bench" (what kneebench frame logs). */
+const char *kb_drift_clock_name(kb_drift_clock c);
 /* Servo target (clamped to the stroke); returns 1 when it was clamped. */
 int kb_world_command(kb_world *w, double u);
 /* Advance servo and cylinder by dt > 0 (the servo in substeps of at most 1/8 of a
@@ -86,7 +114,8 @@ void kb_world_measure(kb_world *w, double *position, double *force);
 typedef struct kb_emu kb_emu;
 
 /* clock_mode: KB_CLOCK_LOCKSTEP or KB_CLOCK_REALTIME (kb_regmap.h). The actuator starts
- * at rest at the safe position, dials 0/0. */
+ * at rest at the safe position, dials 0/0. The world's drift clock follows the clock
+ * mode: BENCH in real time, RUN in lockstep (kb_drift_clock says why). */
 int kb_emu_new(const kb_world_params *p, int clock_mode, kb_emu **out);
 void kb_emu_free(kb_emu *e);
 kb_world *kb_emu_world(kb_emu *e);

@@ -71,7 +71,9 @@ typedef struct kb_world_params {
  * above KB_WORLD_VISC_FLOOR, and holds it there after: thinning oil still damps, and a
  * linear law continued would make the cylinder a pump (the default world's
  * beta = -0.08 /s reaches zero 12.5 s into a run, and a run of minutes then trips the
- * load-cell interlock). The run time at which the floor is reached, INFINITY if never. */
+ * load-cell interlock). t is the drift clock's (kb_world.h, kb_drift_clock: the run's,
+ * or in real time the campaign's). The drift time at which the floor is reached,
+ * INFINITY if never. */
 #define KB_WORLD_VISC_FLOOR 0.05
 double kb_world_drift_floor_time(const kb_world_params *p);
 /* beta of the world's viscosity drift [1/s], 0 when the effect is off. */

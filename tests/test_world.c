@@ -917,6 +917,97 @@ static void test_emu(void)
     kb_emu_free(e);
 }
 
+/* The drifts' clock (kb_world.h, kb_drift_clock; issue 21, item 4). A piston at rest
+ * in the clean world, stepped HOLD0 before any run, RUN1 in run 1, HOLD between runs
+ * (no run change: the frame holds), then RUN2 in run 2; the force an effect adds at the
+ * end (the same world without it subtracted) and the drift time. On the run clock the
+ * drifts' t is RUN2; on the bench's it is RUN1 + HOLD + RUN2 (from the first run's
+ * start, through the hold; the time before the first run does not count). mains_hum
+ * keeps the run's time on both clocks (diagnose fits its phase per run).
+ * Legend: clock, effect, key, value, the drift time wanted, the added force wanted [N]. */
+#define HOLD0 1.0
+#define RUN1 2.0
+#define HOLD 1.0
+#define RUN2 0.5
+static int drift_clock_force(kb_drift_clock clk, const kb_world_params *p, double *F, double *t_drift)
+{
+    kb_world *w;
+    kb_world_state st = {0};
+    const double steps[] = {HOLD0, RUN1, HOLD, RUN2};
+    int rc = kb_world_new(p, &w);
+    if (rc)
+        return rc;
+    if ((rc = kb_world_set_drift_clock(w, clk)) == KB_OK) {
+        kb_world_set_dials(w, 90, 90);
+        kb_world_place(w, 0.01);
+        for (int k = 0; k < 4 && !rc; k++) {
+            if (k == 1 || k == 3)
+                kb_world_start_run(w, (unsigned)k);
+            for (int i = 0; i < 100 && !rc; i++) /* the frame's steps: many, not one */
+                rc = kb_world_step(w, steps[k] / 100);
+            kb_world_get_state(w, &st);
+            if (k == 0)
+                KB_CHECK_CLOSE(st.t_drift, clk == KB_DRIFT_CLOCK_RUN ? HOLD0 : 0.0, 1e-12,
+                               "drift time before the first run (run clock: since the world began)");
+        }
+    }
+    *F = st.force;
+    *t_drift = st.t_drift;
+    kb_world_free(w);
+    return rc;
+}
+
+static void test_drift_clock(void)
+{
+    static const struct {
+        kb_drift_clock clock;
+        kb_effect effect;
+        const char *key;
+        double value, t_drift, force;
+    } rows[] = {
+        /* clock              effect                 key   value  t_drift                 force */
+        {KB_DRIFT_CLOCK_RUN, KB_EFFECT_OFFSET_DRIFT, "d", 2.0, RUN2, 2.0 * RUN2},
+        {KB_DRIFT_CLOCK_BENCH, KB_EFFECT_OFFSET_DRIFT, "d", 2.0, RUN1 + HOLD + RUN2, 2.0 * (RUN1 + HOLD + RUN2)},
+        /* a = 10 N at f = 0.5 Hz: sin(pi RUN2) = 1 on the run's time, sin(pi 3.5) = -1 on the bench's */
+        {KB_DRIFT_CLOCK_RUN, KB_EFFECT_MAINS_HUM, "a", 10.0, RUN2, 10.0},
+        {KB_DRIFT_CLOCK_BENCH, KB_EFFECT_MAINS_HUM, "a", 10.0, RUN1 + HOLD + RUN2, 10.0},
+    };
+    kb_world_params p0, p;
+    kb_world_params_clean(&p0);
+    double F0, t0;
+    KB_CHECK(drift_clock_force(KB_DRIFT_CLOCK_RUN, &p0, &F0, &t0) == KB_OK, "clean world stepped");
+    for (size_t r = 0; r < sizeof rows / sizeof rows[0]; r++) {
+        double F, t;
+        p = p0;
+        kb_fx_set(&p.fx, rows[r].effect, rows[r].key, rows[r].value);
+        if (rows[r].effect == KB_EFFECT_MAINS_HUM)
+            kb_fx_set(&p.fx, rows[r].effect, "f", 0.5), kb_fx_set(&p.fx, rows[r].effect, "phi", 0.0);
+        KB_CHECK(drift_clock_force(rows[r].clock, &p, &F, &t) == KB_OK, "row %zu stepped", r);
+        char what[160];
+        snprintf(what, sizeof what, "row %zu (%s clock, %s): drift time", r, kb_drift_clock_name(rows[r].clock),
+                 kb_effect_name(rows[r].effect));
+        KB_CHECK_CLOSE(t, rows[r].t_drift, 1e-9, what);
+        snprintf(what, sizeof what, "row %zu (%s clock, %s): the force it adds", r,
+                 kb_drift_clock_name(rows[r].clock), kb_effect_name(rows[r].effect));
+        KB_CHECK_CLOSE(F - F0, rows[r].force, 1e-6, what);
+    }
+    kb_world *w;
+    KB_CHECK(kb_world_new(&p0, &w) == KB_OK, "world");
+    KB_CHECK(kb_world_get_drift_clock(w) == KB_DRIFT_CLOCK_RUN, "a world's drifts default to the run clock");
+    KB_CHECK(kb_world_set_drift_clock(w, (kb_drift_clock)7) == KB_EINVAL, "an unknown drift clock is refused");
+    kb_world_free(w);
+    /* the frame chooses from its clock mode */
+    static const struct { int mode; kb_drift_clock want; } emu[] = {
+        {KB_CLOCK_REALTIME, KB_DRIFT_CLOCK_BENCH}, {KB_CLOCK_LOCKSTEP, KB_DRIFT_CLOCK_RUN}};
+    for (size_t i = 0; i < 2; i++) {
+        kb_emu *e;
+        KB_CHECK(kb_emu_new(&p0, emu[i].mode, &e) == KB_OK, "emu");
+        KB_CHECK(kb_world_get_drift_clock(kb_emu_world(e)) == emu[i].want, "clock mode %d: the %s drift clock",
+                 emu[i].mode, kb_drift_clock_name(emu[i].want));
+        kb_emu_free(e);
+    }
+}
+
 int main(void)
 {
     static rec r;
@@ -929,5 +1020,6 @@ int main(void)
     test_fx_table_keys();
     test_fx_table_forces();
     test_emu();
+    test_drift_clock();
     return kb_test_done("test_world");
 }
