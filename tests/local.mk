@@ -88,6 +88,9 @@ KB_TESTS += tests/frame_iomap.sh tests/iomap_quantisation.sh
 EXTRA_DIST += tests/frame_iomap.sh tests/iomap_quantisation.sh
 KB_TESTS += tests/frame_default_world.sh
 EXTRA_DIST += tests/frame_default_world.sh
+# a real-time campaign through the daemon drifts on the clock diagnose reads (issue 21, item 4)
+KB_TESTS += tests/frame_bench_drift.sh
+EXTRA_DIST += tests/frame_bench_drift.sh
 
 check_PROGRAMS += tests/test_identify
 tests_test_identify_SOURCES = tests/test_identify.c
