@@ -56,7 +56,7 @@ typedef struct kb_fx_key {
 /* The world's state an effect's contribution depends on. */
 typedef struct kb_fx_state {
     double x, v, a;  /* piston displacement [m], velocity [m/s], acceleration [m/s^2] */
-    double t_run;    /* s since the run started */
+    double t_run;    /* s since the run started; for the drifts, the drift clock's (kb_world.h) */
     const double *W; /* KB_WORLD_NPHASES phase weights */
     const double *z; /* internal states of the effects, indexed by kb_effect (Dahl w) */
 } kb_fx_state;
