@@ -416,7 +416,8 @@ static int parse_effects(const config_setting_t *g, const char *name, kb_world_e
 
 static int parse_config(config_t *cfg, const char *name, const char *dir, kb_world_params *p)
 {
-    static const char *const top[] = {"seed", "switch", "servo", "noise", "coefficients", "effects", NULL};
+    static const char *const top[] = {"seed",         "switch",  "servo",       "noise",
+                                      "coefficients", "effects", "drift_clock", NULL};
     config_setting_t *root = config_root_setting(cfg), *g;
     int rc = kb_world_params_clean(p);
     if (rc)
@@ -431,6 +432,13 @@ static int parse_config(config_t *cfg, const char *name, const char *dir, kb_wor
         if (s < 0)
             return kb_error(KB_ERANGE, "%s:%d: seed must be >= 0", name, config_setting_source_line(g));
         p->seed = (unsigned long)s;
+    }
+    if ((g = config_setting_get_member(root, "drift_clock"))) {
+        const char *v = config_setting_get_string(g);
+        if (!v || (strcmp(v, "run") && strcmp(v, "bench")))
+            return kb_error(KB_EFORMAT, "%s:%d: drift_clock must be \"run\" or \"bench\"", name,
+                            config_setting_source_line(g));
+        p->drift_clock = 1 + (strcmp(v, "bench") ? KB_DRIFT_CLOCK_RUN : KB_DRIFT_CLOCK_BENCH);
     }
     if ((g = config_setting_get_member(root, "switch"))) {
         static const char *const keys[] = {"v0", "x0", "x_hy", "k_set", "k_reset", NULL};
@@ -1013,8 +1021,12 @@ int kb_emu_new(const kb_world_params *p, int clock_mode, kb_emu **out)
     e->clock_mode = clock_mode == KB_CLOCK_REALTIME ? KB_CLOCK_REALTIME : KB_CLOCK_LOCKSTEP;
     /* The drifts on the clock diagnose will read of this frame's records (kb_world.h):
      * in real time the daemon's run starts are the bench's clock; in lockstep they are
-     * not (runs recorded faster than real time), and diagnose reads each run's own. */
-    kb_world_set_drift_clock(e->w, e->clock_mode == KB_CLOCK_REALTIME ? KB_DRIFT_CLOCK_BENCH : KB_DRIFT_CLOCK_RUN);
+     * not (runs recorded faster than real time), and diagnose reads each run's own.
+     * Unless the world file says which (the default world: a warming within each run,
+     * its beta sized for a run). */
+    kb_world_set_drift_clock(e->w, p->drift_clock ? (kb_drift_clock)(p->drift_clock - 1)
+                                   : e->clock_mode == KB_CLOCK_REALTIME ? KB_DRIFT_CLOCK_BENCH
+                                                                        : KB_DRIFT_CLOCK_RUN);
     e->safe = e->hold = e->cmd = p->servo.safe_position;
     emu_info(e);
     emu_target(e);

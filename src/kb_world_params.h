@@ -65,6 +65,9 @@ typedef struct kb_world_params {
     /* coefficients per dial setting [F/90][E/90][phase][c,k,f]; thesis Table 2 unless
      * the world file names another table */
     double coef[3][3][KB_WORLD_NPHASES][KB_COEF_PER_PHASE];
+    /* the drifts' clock the world file asks for (drift_clock = "run" | "bench"):
+     * 1 + kb_drift_clock (kb_world.h); 0, no key: the frame's clock mode chooses */
+    int drift_clock;
 } kb_world_params;
 
 /* viscosity_drift multiplies the damping by 1 + beta t (SPEC section 7) while that stays

@@ -996,14 +996,36 @@ static void test_drift_clock(void)
     KB_CHECK(kb_world_get_drift_clock(w) == KB_DRIFT_CLOCK_RUN, "a world's drifts default to the run clock");
     KB_CHECK(kb_world_set_drift_clock(w, (kb_drift_clock)7) == KB_EINVAL, "an unknown drift clock is refused");
     kb_world_free(w);
-    /* the frame chooses from its clock mode */
-    static const struct { int mode; kb_drift_clock want; } emu[] = {
-        {KB_CLOCK_REALTIME, KB_DRIFT_CLOCK_BENCH}, {KB_CLOCK_LOCKSTEP, KB_DRIFT_CLOCK_RUN}};
-    for (size_t i = 0; i < 2; i++) {
+    /* the frame chooses from its clock mode, unless the world file says which (the
+     * default world: the run's). Legend: world file, clock mode, the clock wanted;
+     * want -1: the file is refused. */
+    static const struct {
+        const char *world;
+        int mode, want;
+    } emu[] = {
+        {"", KB_CLOCK_REALTIME, KB_DRIFT_CLOCK_BENCH},
+        {"", KB_CLOCK_LOCKSTEP, KB_DRIFT_CLOCK_RUN},
+        {"drift_clock = \"run\";", KB_CLOCK_REALTIME, KB_DRIFT_CLOCK_RUN},
+        {"drift_clock = \"bench\";", KB_CLOCK_LOCKSTEP, KB_DRIFT_CLOCK_BENCH},
+        {"drift_clock = \"wall\";", KB_CLOCK_REALTIME, -1},
+        {"drift_clock = 1;", KB_CLOCK_REALTIME, -1},
+        {NULL, KB_CLOCK_REALTIME, KB_DRIFT_CLOCK_RUN}, /* (the default world) */
+    };
+    for (size_t i = 0; i < sizeof emu / sizeof emu[0]; i++) {
+        kb_world_params pw;
         kb_emu *e;
-        KB_CHECK(kb_emu_new(&p0, emu[i].mode, &e) == KB_OK, "emu");
-        KB_CHECK(kb_world_get_drift_clock(kb_emu_world(e)) == emu[i].want, "clock mode %d: the %s drift clock",
-                 emu[i].mode, kb_drift_clock_name(emu[i].want));
+        int rc = emu[i].world ? kb_world_params_parse(emu[i].world, "c.world", &pw) : kb_world_params_default(&pw);
+        if (emu[i].want < 0) {
+            KB_CHECK(rc == KB_EFORMAT && strstr(kb_strerror(rc), "drift_clock"), "'%s' refused: %s", emu[i].world,
+                     kb_strerror(rc));
+            continue;
+        }
+        KB_CHECK(rc == KB_OK && kb_emu_new(&pw, emu[i].mode, &e) == KB_OK, "row %zu: emu", i);
+        if (rc != KB_OK)
+            continue;
+        KB_CHECK(kb_world_get_drift_clock(kb_emu_world(e)) == (kb_drift_clock)emu[i].want,
+                 "row %zu ('%s', clock mode %d): the %s drift clock", i, emu[i].world ? emu[i].world : "default",
+                 emu[i].mode, kb_drift_clock_name((kb_drift_clock)emu[i].want));
         kb_emu_free(e);
     }
 }
