@@ -37,9 +37,14 @@ RUNS=${1:-4}
 CYCLES=${2:-5}
 SEED=${KB_SEED:-$(od -An -N2 -tu2 /dev/urandom | tr -d ' ')}
 echo "seed $SEED"
-# |beta| in [0.004, 0.008] /s, either sign: over the campaign the damping changes by
-# 12-25 % (a drift diagnose must see), and a thinning one stays far above the floor.
-BETA=$("$PY" -c "import random; r = random.Random($SEED); print('%.6f' % (r.uniform(0.004, 0.008) * r.choice((-1, 1))))")
+# |beta| in [0.008, 0.012] /s, either sign: over the campaign the damping changes by
+# 25-40 % and within a run of 6 s by 5-7 % (a thinning one stays far above the floor,
+# 79 s away at the most). Within a run matters: the folds hold out each run in turn,
+# and a run in the middle of the campaign shows a drift only through its own slope (the
+# base fitted on the others has its mean damping); at 0.0048 /s, on a loaded machine, a
+# middle run's gain with the second velocity estimate was 0.74 %, and the drift was
+# left undecided (seed 2743, 10 % of the slots missed).
+BETA=$("$PY" -c "import random; r = random.Random($SEED); print('%.6f' % (r.uniform(0.008, 0.012) * r.choice((-1, 1))))")
 printf 'seed = %s;\nnoise = { position = 1e-6; force = 2.0; };\neffects = { viscosity_drift = { beta = %s; }; };\n' \
     "$SEED" "$BETA" >"$T/drift.world"
 
@@ -56,6 +61,16 @@ wait_daemon
 [ "$DAEMON_RC" -eq 0 ] || fail "daemon exit $DAEMON_RC"
 stop_pid "$FRAME_PID"
 grep -q "drift clock: bench" "$T/frame.log" || fail "the frame did not say its drift clock is the bench's"
+# A real-time recording on a loaded machine misses slots and its emulated servo jumps
+# after the stalls (daemon_realtime.sh): then what diagnose sees is the machine, not the
+# drift (seen: 10 % of the slots missed, the drift's gain 7.7 % where it is 89 %). Such a
+# record says nothing either way: skipped, with the figures, not failed.
+read -r NS NMISS <<<"$(sed -n 's/.*campaign complete: [0-9]* runs, \([0-9]*\) samples, [0-9]* late, \([0-9]*\) missed.*/\1 \2/p' "$T/kneebenchd.log")"
+[ -n "${NS:-}" ] || fail "no campaign summary in the daemon's log"
+if [ $((100 * NMISS)) -gt $((2 * (NS + NMISS))) ]; then
+    echo "SKIP: the machine was too loaded for a real-time test: $NMISS of $((NS + NMISS)) slots missed (more than 2 %)"
+    exit 77
+fi
 ok "campaign of $RUNS runs recorded in real time"
 
 "$B/kneebench-diagnose" --json -q "$T/rt.h5" >"$T/diag.json" || fail "diagnose failed: $(head -c 400 "$T/diag.json")"
