@@ -252,6 +252,10 @@ for held in sorted(runs, key=lambda n: int(n.split("_")[1][1:])):
         u = next((x for x in und if x["effect"] == e), None)
         if u is None or riv not in u.get("rivals", []):
             fails.append("%s held out: %s not undecided with %s among its rivals (%s)" % (held, e, riv, u))
+        # the experiment it names reads this record's speeds: sine tests at many speeds,
+        # so more of them would not do; speeds beyond them would
+        elif "beyond this record's speeds" not in u["why"]:
+            fails.append("%s held out: the experiment named ignores the record's speeds: %s" % (held, u["why"]))
 same = sum(n == WANT for n in singles.values())
 print("single splits naming exactly %s: %d of %d" % (WANT, same, len(singles)))
 if same < len(singles):

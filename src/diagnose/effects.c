@@ -15,7 +15,8 @@
  *     refines: it replaces a simpler one (asymmetric for coulomb friction); above: it
  *     sits on one (a Stribeck peak on the Coulomb level), tested once that is in.
  *     family (FAM_*): the physics it is a form of; its members are alternatives (the
- *     rival and swap tests) whose searched thetas are found again beside it.
+ *     rival and swap tests) whose searched thetas are found again beside it. axis:
+ *     what its force grows with, so what a test must vary to tell it from a rival.
  *     How the world applies it (in_world 1; kb_world_fx.h): .world = {stage, W_ON,
  *     key[] (W_KEY: the world-file key named as its field, unit, required or its
  *     default, the sign rule kb_world_params_check enforces, KB_FX_PER_PHASE for a
@@ -695,7 +696,7 @@ static double wear_world(const kb_world_effects *fx, const kb_fx_state *s, int p
 #define X_PAR(name_, unit_) .name = name_, .unit = unit_
 #define W_KEY(key_, unit_) .name = #key_, .unit = unit_
 static const effect_ops table[KB_EFFECT_COUNT] = {
-    [KB_EFFECT_COULOMB] = {.id = KB_EFFECT_COULOMB, .family = FAM_FRICTION,
+    [KB_EFFECT_COULOMB] = {.id = KB_EFFECT_COULOMB, .family = FAM_FRICTION, .axis = "speed",
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = coulomb_ext, .xterm = coulomb_x,
             .form = "+ Fc tanh(xd/vc), before the lag",
             X_PARAMS({X_PAR("Fc", "N"), .json = "Fc_N"},
@@ -707,7 +708,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .world = {.stage = KB_FX_PISTON, .force = coulomb_world,
             FX_KEYS({W_KEY(fc, "N"), .required = 1},
                     {W_KEY(vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE})}},
-    [KB_EFFECT_ASYMMETRIC] = {.id = KB_EFFECT_ASYMMETRIC, .family = FAM_FRICTION,
+    [KB_EFFECT_ASYMMETRIC] = {.id = KB_EFFECT_ASYMMETRIC, .family = FAM_FRICTION, .axis = "speed",
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = asym_ext, .xterm = asym_x,
             .form = "+ Fc_plus max(T, 0) + Fc_minus min(T, 0), T = tanh(xd/vc)",
             X_PARAMS({X_PAR("Fc_plus", "N"), .text = "Fc+", .json = "Fc_plus_N"},
@@ -721,7 +722,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
             FX_KEYS({W_KEY(fc_plus, "N"), .required = 1},
                     {W_KEY(fc_minus, "N"), .required = 1},
                     {W_KEY(vc, "m/s"), .def = 1e-3, .rule = KB_FX_POSITIVE})}},
-    [KB_EFFECT_QUADRATIC] = {.id = KB_EFFECT_QUADRATIC, .family = FAM_VELOCITY,
+    [KB_EFFECT_QUADRATIC] = {.id = KB_EFFECT_QUADRATIC, .family = FAM_VELOCITY, .axis = "speed",
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = quad_ext, .xterm = quad_x,
             .form = "+ sum_p q_p W_p xd |xd| [N s^2/m^2 per phase]",
             X_PARAMS({X_PAR("q", "N*s^2/m^2"), .per_phase = 1})},
@@ -729,7 +730,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .params = p_quad, .params_detail = 1, .admissible = a_quad,
         .world = {.stage = KB_FX_PHASE, .phase_force = quad_world,
             FX_KEYS({W_KEY(q, "N*s^2/m^2"), .required = 1, .form = KB_FX_PER_PHASE})}},
-    [KB_EFFECT_LATCH_DELAY] = {.id = KB_EFFECT_LATCH_DELAY, .family = FAM_DYNAMICS,
+    [KB_EFFECT_LATCH_DELAY] = {.id = KB_EFFECT_LATCH_DELAY, .family = FAM_DYNAMICS, .axis = "cadence",
         .ext = {.stage = KB_EXT_SWITCH, .in_knee = 1, .note = " (k_set = 1/tau)",
             .form = "k_set = 1/tau (in switch)", X_PARAMS({X_PAR("tau", "s"), .json = "tau_s"})},
         .search = SEARCH_LOG, .lo = 1e-4, .hi = 0.5,
@@ -737,7 +738,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .params = p_theta,
         .world = {.stage = KB_FX_SWITCH, .switches = latch_world,
             FX_KEYS({W_KEY(tau, "s"), .required = 1, .rule = KB_FX_POSITIVE})}},
-    [KB_EFFECT_FORCE_LAG] = {.id = KB_EFFECT_FORCE_LAG, .family = FAM_DYNAMICS,
+    [KB_EFFECT_FORCE_LAG] = {.id = KB_EFFECT_FORCE_LAG, .family = FAM_DYNAMICS, .axis = "frequency",
         .ext = {.stage = KB_EXT_LAG, .in_knee = 1, .filter = lag_ext, .xterm = lag_x, .c_step = lag_c_step,
             .state_in = {"Y", "y", "N", "lagged cylinder force (force_lag): the force the knee feels; F at the start of a run"},
             .state_out = {"YDOT", "dy/dt", "N/s", "lag derivative, (F_cyl - y) / tau_lag, F_cyl the force before the lag"},
@@ -748,7 +749,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .theta_name = "tau", .theta_unit = "s", .derive = d_lag, .params = p_theta, .min_theta_samples = 0.25,
         .world = {.stage = KB_FX_LAG, .lag = lag_world,
             FX_KEYS({W_KEY(tau, "s"), .required = 1, .rule = KB_FX_POSITIVE})}},
-    [KB_EFFECT_INERTIA] = {.id = KB_EFFECT_INERTIA, .family = FAM_DYNAMICS,
+    [KB_EFFECT_INERTIA] = {.id = KB_EFFECT_INERTIA, .family = FAM_DYNAMICS, .axis = "frequency",
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = inertia_ext, .xterm = inertia_x, .form = "+ m xdd",
             X_PARAMS({X_PAR("m", "kg"), .json = "m_kg"})},
         .ncols = one, .columns = inertia_cols, .params = p_inertia,
@@ -756,7 +757,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .world = {.stage = KB_FX_PISTON, .force = inertia_world,
             FX_KEYS({W_KEY(m, "kg"), .required = 1, .rule = KB_FX_NONNEG})}},
     /* range: +-1.5 / (longest run) at search time (search.c) */
-    [KB_EFFECT_VISCOSITY] = {.id = KB_EFFECT_VISCOSITY, .family = FAM_VELOCITY,
+    [KB_EFFECT_VISCOSITY] = {.id = KB_EFFECT_VISCOSITY, .family = FAM_VELOCITY, .axis = "time",
         .ext = {.stage = KB_EXT_DAMPING, .factor = visc_ext, .why_not = visc_why,
             X_PARAMS({X_PAR("beta", "1/s")})},
         .search = SEARCH_LIN, .lo = -0.2, .hi = 0.2,
@@ -766,14 +767,14 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
         .tol = 1e-3,
         .world = {.stage = KB_FX_DAMPING, .force = visc_world,
             FX_KEYS({W_KEY(beta, "1/s"), .required = 1})}},
-    [KB_EFFECT_OFFSET_DRIFT] = {.id = KB_EFFECT_OFFSET_DRIFT, .family = FAM_SIGNAL,
+    [KB_EFFECT_OFFSET_DRIFT] = {.id = KB_EFFECT_OFFSET_DRIFT, .family = FAM_SIGNAL, .axis = "time",
         .ext = {.stage = KB_EXT_SENSOR, .add = drift_ext, .why_not = drift_why,
             X_PARAMS({X_PAR("d", "N/s")})},
         .ncols = one,
         .columns = drift_cols, .params = p_drift,
         .world = {.stage = KB_FX_SENSOR, .force = drift_world,
             FX_KEYS({W_KEY(d, "N/s"), .required = 1})}},
-    [KB_EFFECT_MAINS_HUM] = {.id = KB_EFFECT_MAINS_HUM, .family = FAM_SIGNAL,
+    [KB_EFFECT_MAINS_HUM] = {.id = KB_EFFECT_MAINS_HUM, .family = FAM_SIGNAL, .axis = "frequency",
         .ext = {.stage = KB_EXT_SENSOR, .add = hum_ext, .why_not = hum_why,
             X_PARAMS({X_PAR("A", "N")}, {X_PAR("f", "Hz")}, {X_PAR("phi", "rad")})},
         .search = SEARCH_LIN, .lo = 49.0, .hi = 61.0,
@@ -783,7 +784,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
             FX_KEYS({W_KEY(a, "N"), .required = 1},
                     {W_KEY(f, "Hz"), .def = 50.0, .rule = KB_FX_POSITIVE},
                     {W_KEY(phi, "rad"), .def = 0.0})}},
-    [KB_EFFECT_STIFFNESS2] = {.id = KB_EFFECT_STIFFNESS2, .family = FAM_SPRING,
+    [KB_EFFECT_STIFFNESS2] = {.id = KB_EFFECT_STIFFNESS2, .family = FAM_SPRING, .axis = "amplitude",
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = stiff2_ext, .xterm = stiff2_x, .form = "+ k2 x^2",
             X_PARAMS({X_PAR("k2", "N/m^2"), .json = "k2_N_per_m2"})},
         .ncols = one, .columns = stiff2_cols,
@@ -792,7 +793,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
             FX_KEYS({W_KEY(k2, "N/m^2"), .required = 1})}},
     /* rho: a pre-yield displacement 1/rho from 0.5 um to 0.1 m (at the upper end the
      * force is Coulomb friction; below, more than any stroke) */
-    [KB_EFFECT_HYSTERESIS] = {.id = KB_EFFECT_HYSTERESIS, .family = FAM_FRICTION,
+    [KB_EFFECT_HYSTERESIS] = {.id = KB_EFFECT_HYSTERESIS, .family = FAM_FRICTION, .axis = "amplitude",
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = dahl_ext, .advance = dahl_ext_advance, .xterm = dahl_x,
             .c_step = dahl_c_step, .step_param = 1, .label = "hysteresis (Dahl)",
             .state_in = {"W", "w", "1", "Dahl pre-yield state (hysteresis), in [-1, 1]; 0 at the start of a run"},
@@ -809,7 +810,7 @@ static const effect_ops table[KB_EFFECT_COUNT] = {
                     {W_KEY(rho, "1/m"), .required = 1, .rule = KB_FX_POSITIVE})}},
     /* vs from 2 vc (below, the bump is narrower than the smooth sign) to 0.1 m/s, about
      * the knee's peak speed (above, Coulomb friction over the whole record) */
-    [KB_EFFECT_STRIBECK] = {.id = KB_EFFECT_STRIBECK, .family = FAM_FRICTION,
+    [KB_EFFECT_STRIBECK] = {.id = KB_EFFECT_STRIBECK, .family = FAM_FRICTION, .axis = "speed",
         .ext = {.stage = KB_EXT_CYLINDER, .in_knee = 1, .add = stribeck_ext, .xterm = stribeck_x,
             .form = "+ Fs tanh(xd/vc) exp(-(xd/vs)^2), vc = 1e-3 m/s, before the lag",
             X_PARAMS({X_PAR("Fs", "N"), .json = "Fs_N"},

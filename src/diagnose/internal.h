@@ -89,6 +89,9 @@ enum { FAM_NONE = 0, FAM_FRICTION, FAM_VELOCITY, FAM_DYNAMICS, FAM_SPRING, FAM_S
 typedef struct effect_ops {
     kb_effect id;
     int family;                  /* FAM_*: the physics it is a form of */
+    const char *axis;            /* what a test must vary to tell it from another: the
+                                    variable its force grows with ("speed", "frequency",
+                                    "cadence", "time", "amplitude") */
     int search;                  /* SEARCH_*: how theta is searched */
     double lo, hi;               /* admissible range of theta (search range) */
     const char *theta_name, *theta_unit;

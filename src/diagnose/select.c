@@ -17,6 +17,8 @@
  * by the number of candidates: an effect added to the vocabulary does not move the
  * level at which the others are judged.
  */
+#include <gsl/gsl_sort.h>
+#include <gsl/gsl_statistics_double.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -551,32 +553,60 @@ static int pick(ctx *c, const spec *model, round_st *rs, int *rc)
     return -1;
 }
 
-/* What an experiment must vary to tell an effect from another: the variable its force
- * grows with that the other's does not (friction is flat in speed, quadratic damping
- * grows with it; a lag's and an inertia's force grow with frequency; the pre-yield of a
- * Dahl friction and a spring's x^2 show with the amplitude; a drift with time). */
-static const char *axis_of(kb_effect e)
+/* The speeds of the fit set, per direction: the 10th and 90th percentiles of |v| over
+ * the moving rows (above 5 % of the largest), and whether a direction spans a factor
+ * SPEED_SPAN or more (several speeds; one speed per direction, as the pneumatic seal's
+ * two, tells a speed law no better than two points). Rows, not strokes: the sine tests
+ * of a real damper span their speeds within each stroke. */
+#define SPEED_SPAN 1.5
+typedef struct speeds {
+    int several;
+    double lo, hi; /* m/s over both directions */
+} speeds;
+
+static speeds fit_speeds(const ctx *c)
 {
-    switch (e) {
-    case KB_EFFECT_FORCE_LAG:
-    case KB_EFFECT_INERTIA:
-    case KB_EFFECT_MAINS_HUM: return "frequency";
-    case KB_EFFECT_LATCH_DELAY: return "cadence";
-    case KB_EFFECT_VISCOSITY:
-    case KB_EFFECT_OFFSET_DRIFT: return "time";
-    case KB_EFFECT_STIFFNESS2:
-    case KB_EFFECT_HYSTERESIS: return "amplitude";
-    default: return "speed";
+    speeds sp = {0, INFINITY, 0};
+    double *buf = malloc(sizeof(double) * (c->nfit_total ? c->nfit_total : 1)), vmax = 0;
+    for (size_t r = 0; r < c->nruns && buf; r++)
+        for (size_t i = 0; c->runs[r].role == ROLE_FIT && i < c->runs[r].nw; i++)
+            vmax = fmax(vmax, c->runs[r].sel[i] ? fabs(c->runs[r].v[0][c->runs[r].w0 + i]) : 0);
+    for (int s = -1; s <= 1 && buf; s += 2) {
+        size_t n = 0;
+        for (size_t r = 0; r < c->nruns; r++)
+            for (size_t i = 0; c->runs[r].role == ROLE_FIT && i < c->runs[r].nw && n < c->nfit_total; i++) {
+                double v = s * c->runs[r].v[0][c->runs[r].w0 + i];
+                if (c->runs[r].sel[i] && v > 0.05 * vmax)
+                    buf[n++] = v;
+            }
+        if (n < 10)
+            continue;
+        gsl_sort(buf, 1, n);
+        double lo = gsl_stats_quantile_from_sorted_data(buf, 1, n, 0.1);
+        double hi = gsl_stats_quantile_from_sorted_data(buf, 1, n, 0.9);
+        sp.several |= hi >= SPEED_SPAN * lo;
+        sp.lo = fmin(sp.lo, lo), sp.hi = fmax(sp.hi, hi);
     }
+    free(buf);
+    return sp;
 }
 
-/* "a test at another speed or frequency would" for effects a and b */
-static void experiment(kb_effect a, kb_effect b, char *out, size_t len)
+/* "a test at another speed or frequency would" for effects a and b (their axes, the
+ * effect table's): for two speed laws, what this record's speeds leave open */
+static void experiment(const ctx *c, kb_effect a, kb_effect b, char *out, size_t len)
 {
-    const char *x = axis_of(a), *y = axis_of(b);
+    const char *x = kbd_effect(a)->axis, *y = kbd_effect(b)->axis;
     if (!strcmp(x, "time") || !strcmp(y, "time"))
         snprintf(out, len, "a longer record, or the same test repeated later, would");
-    else if (!strcmp(x, y))
+    else if (!strcmp(x, y) && !strcmp(x, "speed")) {
+        speeds sp = fit_speeds(c);
+        if (sp.several)
+            snprintf(out, len, "tests beyond this record's speeds (%.3g to %.3g mm/s) would (%s and %s part with it)",
+                     1e3 * sp.lo, 1e3 * sp.hi, kb_effect_name(a), kb_effect_name(b));
+        else
+            snprintf(out, len, "tests at more than one speed each way would (%s and %s grow differently with it)",
+                     kb_effect_name(a), kb_effect_name(b));
+    } else if (!strcmp(x, y))
         snprintf(out, len, "tests at more than two %ss would (%s and %s grow differently with it)", x,
                  kb_effect_name(a), kb_effect_name(b));
     else
@@ -686,7 +716,7 @@ static void prune_rivals(const ctx *c, const round_st *rs, pending *pd)
 }
 
 /* The rivals that are left as an undecided entry (into *u, returns 1 when any). */
-static int rivals_answer(pending *pd, kb_diag_undecided *u)
+static int rivals_answer(const ctx *c, pending *pd, kb_diag_undecided *u)
 {
     size_t used = 0;
     int any = pd->on && pd->n > 0;
@@ -699,7 +729,7 @@ static int rivals_answer(pending *pd, kb_diag_undecided *u)
     for (int i = 0; i < pd->n; i++) {
         char ex[160];
         kb_effect b = pd->r[i].e;
-        experiment(pd->cause, b, ex, sizeof ex);
+        experiment(c, pd->cause, b, ex, sizeof ex);
         if (i == 0)
             used += (size_t)snprintf(u->why, sizeof u->why,
                                      "%s or %s: held-out gain %.1f %% against %.1f %% (difference %.1f %%, 95 %% %.1f .. "
@@ -857,7 +887,7 @@ static int select_rounds(ctx *c, kb_diag_report *rep, spec *model, double *bs_cu
             confounded(c, &st, &rs.ce[k], &rs.eff[k]);
         }
         prune_rivals(c, &rs, &pd); /* last round's cause's rivals, that cause now in */
-        if (rivals_answer(&pd, &u) && (rc = push_undecided(rep, &st, &u)))
+        if (rivals_answer(c, &pd, &u) && (rc = push_undecided(rep, &st, &u)))
             return rc;
         int k = pick(c, model, &rs, &rc);
         if (rc || (rc = record_round(rep, &st, &rs)))
@@ -872,7 +902,7 @@ static int select_rounds(ctx *c, kb_diag_report *rep, spec *model, double *bs_cu
             return rc;
     }
     /* the rounds ran out before the rivals of the last cause were seen with it in */
-    return rivals_answer(&pd, &u) ? push_undecided(rep, &st, &u) : KB_OK;
+    return rivals_answer(c, &pd, &u) ? push_undecided(rep, &st, &u) : KB_OK;
 }
 
 /* The loop of kbd_select_causes with the round's per-block buffers. */
@@ -1060,7 +1090,7 @@ int kbd_rival_answers(ctx *c, kb_diag_report *rep, const spec *model)
             if (kbd_spec_kz(c, &sw) > KZ_MAX || (rc = heldout_sum(c, &sw, &ss)) || !(ss / ho - 1 <= c->opt->min_gain))
                 continue;
             char ex[160];
-            experiment(e, (kb_effect)f, ex, sizeof ex);
+            experiment(c, e, (kb_effect)f, ex, sizeof ex);
             kbd_progress(c, "  %s in place of %s predicts the held-out data as well (%+.2f %%): undecided",
                          kb_effect_name((kb_effect)f), kb_effect_name(e), 100 * (ss / ho - 1));
             if (!u.rivals)
