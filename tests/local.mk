@@ -167,6 +167,9 @@ EXTRA_DIST += tests/fault_fuzz.sh tests/fault_fuzz_iomap.sh
 # the bad-command counts of both test frames, and daemon_lib.sh failing a test on them
 KB_TESTS += tests/frame_counts.sh
 EXTRA_DIST += tests/frame_counts.sh
+# the emulator's envelope counts per client connection (a hand-over charged to its writer)
+KB_TESTS += tests/frame_client_envelope.sh
+EXTRA_DIST += tests/frame_client_envelope.sh
 # ---- export (kneebench-export(1)): generated code checked against kneebench ----
 # export_harness.c is compiled by the scripts with the generated code, at test time.
 KB_TESTS += tests/export_c.sh
