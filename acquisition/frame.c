@@ -22,6 +22,7 @@
 #include <math.h>
 #include <getopt.h>
 #include <modbus.h>
+#include <netdb.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <signal.h>
@@ -198,19 +199,46 @@ static int handle(server *s, const uint8_t *q, int len)
 
 static void drop_client(server *s, int i)
 {
-    kb_debug("client on fd %d gone", s->clients[i]);
-    close(s->clients[i]);
+    frame_client *c = s->clients[i];
+    kb_debug("client %lu (%s) on fd %d gone", c->id, c->peer, c->fd);
+    close(c->fd);
     s->clients[i] = s->clients[--s->nclients];
+    if (s->cur == c)
+        s->cur = NULL;
+    frame_client_gone(s, c);
+}
+
+/* "ADDR:PORT" of a connected socket's peer: what names a client in the log and in
+ * --counts, and what a test's own client can learn of itself (its getsockname). */
+static void peer_name(int fd, char *out, size_t len)
+{
+    struct sockaddr_storage sa;
+    socklen_t salen = sizeof sa;
+    char host[64], port[16];
+    if (getpeername(fd, (struct sockaddr *)&sa, &salen) ||
+        getnameinfo((struct sockaddr *)&sa, salen, host, sizeof host, port, sizeof port,
+                    NI_NUMERICHOST | NI_NUMERICSERV))
+        snprintf(out, len, "fd%d", fd);
+    else
+        snprintf(out, len, "%s:%s", host, port);
 }
 
 /* A new TCP client, unless there are too many. */
 static void accept_client(server *s)
 {
     int fd = modbus_tcp_accept(s->ctx, &s->listen_fd);
+    char peer[80];
+    frame_client *c;
     if (fd < 0) {
         kb_warn("accept: %s", modbus_strerror(errno));
-    } else if (s->nclients >= s->max_clients || fd >= FD_SETSIZE) {
-        kb_warn("refusing a client: %d clients already", s->nclients);
+        return;
+    }
+    peer_name(fd, peer, sizeof peer);
+    if (s->nclients >= s->max_clients || fd >= FD_SETSIZE) {
+        kb_warn("refusing a client (%s): %d clients already", peer, s->nclients);
+        close(fd);
+    } else if (frame_client_new(s, fd, peer, &c)) {
+        kb_warn("refusing a client (%s): %s", peer, kb_strerror(KB_ENOMEM));
         close(fd);
     } else {
         int one = 1;
@@ -218,8 +246,8 @@ static void accept_client(server *s)
          * wait for Nagle and every exchange takes tens of ms. */
         if (setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one) < 0)
             kb_warn("TCP_NODELAY: %s", strerror(errno));
-        s->clients[s->nclients++] = fd;
-        kb_debug("client on fd %d (%d connected)", fd, s->nclients);
+        s->clients[s->nclients++] = c;
+        kb_debug("client %lu (%s) on fd %d (%d connected)", c->id, peer, fd, s->nclients);
     }
 }
 
@@ -230,6 +258,7 @@ static void serve_rtu_request(server *s)
 {
     uint8_t q[MODBUS_RTU_MAX_ADU_LENGTH];
     int len = modbus_receive(s->ctx, q);
+    s->cur = s->rtu_client;
     if (len < 0)
         kb_debug("rtu: %s", modbus_strerror(errno));
     else if (len > 0 && q[0] == 0)
@@ -256,9 +285,9 @@ static int serve(server *s)
         if (s->rtu_fd >= 0)
             FD_SET(s->rtu_fd, &rd);
         for (int i = 0; i < s->nclients; i++) {
-            FD_SET(s->clients[i], &rd);
-            if (s->clients[i] > maxfd)
-                maxfd = s->clients[i];
+            FD_SET(s->clients[i]->fd, &rd);
+            if (s->clients[i]->fd > maxfd)
+                maxfd = s->clients[i]->fd;
         }
         int n = pselect(maxfd + 1, &rd, NULL, NULL, NULL, &orig);
         if (n < 0) {
@@ -273,10 +302,11 @@ static int serve(server *s)
             accept_client(s);
         for (int i = 0; i < s->nclients; i++) {
             uint8_t q[MODBUS_TCP_MAX_ADU_LENGTH];
-            int fd = s->clients[i];
+            int fd = s->clients[i]->fd;
             if (!FD_ISSET(fd, &rd))
                 continue;
             modbus_set_socket(s->ctx, fd);
+            s->cur = s->clients[i];
             int len = modbus_receive(s->ctx, q);
             if (len < 0 || (len > 0 && handle(s, q, len) < 0)) {
                 drop_client(s, i);
@@ -285,12 +315,18 @@ static int serve(server *s)
             /* len == 0: a request for another unit id, ignored */
         }
     }
-    kb_info("stopping on signal %d after %lu exchanges, %lu bad commands", (int)stop_signal,
-            s->exchanges, s->bad_commands);
+    kb_info("stopping on signal %d after %lu exchanges, %lu bad commands, %lu outside the envelope",
+            (int)stop_signal, s->exchanges, s->bad_commands, s->obs.violations);
+    for (int i = 0; i < s->nclients; i++)
+        if (s->clients[i]->commands)
+            frame_client_log(s->clients[i], "still connected");
+    if (s->rtu_client && s->rtu_client->commands)
+        frame_client_log(s->rtu_client, "on the link");
     return KB_EXIT_OK;
 }
 
-/* --counts FILE: what the clients did, one "name value" line each, for the tests. */
+/* --counts FILE: what the clients did, one "name value" line each, for the tests: the
+ * totals over every client (as before there were client lines), then each client's. */
 static int write_counts(const server *s, const char *path)
 {
     FILE *f = fopen(path, "w");
@@ -299,6 +335,7 @@ static int write_counts(const server *s, const char *path)
     fprintf(f, "exchanges %lu\nbad_commands %lu\n", s->exchanges, s->bad_commands);
     fprintf(f, "envelope_violations %lu\nmax_command_speed_m_s %.6f\nmax_command_accel_m_s2 %.3f\n",
             s->obs.violations, s->obs.worst_v, s->obs.worst_a);
+    frame_clients_write(s, f);
     return fclose(f) == 0 ? 0 : -1;
 }
 
@@ -627,6 +664,10 @@ static int open_rtu(frame_args *a, server *s)
         return KB_EXIT_FAIL;
     }
     modbus_set_response_timeout(s->ctx, 0, 1); /* as for TCP, see open_tcp */
+    if (frame_client_new(s, -1, "rtu", &s->rtu_client)) {
+        kb_err("%s", kb_strerror(KB_ENOMEM));
+        return KB_EXIT_FAIL;
+    }
     return -1;
 }
 
@@ -701,8 +742,12 @@ static void announce_ready(const frame_args *a, const kb_world_params *wp)
 
 static void close_server(server *s)
 {
-    for (int i = 0; i < s->nclients; i++)
-        close(s->clients[i]);
+    for (int i = 0; i < s->nclients; i++) {
+        close(s->clients[i]->fd);
+        free(s->clients[i]);
+    }
+    s->nclients = 0;
+    frame_clients_free(s);
     if (s->listen_fd >= 0)
         close(s->listen_fd);
     if (s->rtu_fd >= 0)

@@ -282,9 +282,11 @@ static int io_apply(frame_server *s, const uint8_t *q, const io_write *w)
     int to_cmd = touches(w, sig(s, KB_SIG_COMMAND));
     int tick = wired(s, KB_SIG_WATCHDOG) ? o.watchdog != s->io_st.watchdog : to_cmd;
     if (!isfinite(o.command)) {
-        if (!s->bad_commands++)
-            kb_warn("a client wrote a command that is not a number (counted; only the first "
-                    "is logged)");
+        s->bad_commands++;
+        frame_client *who = frame_who(s);
+        if (!who->bad_commands++)
+            kb_warn("client %lu (%s) wrote a command that is not a number (counted; only each "
+                    "client's first is logged)", who->id, who->peer);
         return frame_reply_exception(s, q, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE) < 0 ? -1 : 0;
     }
     if (tick && s->io_st.pending && s->clock_mode == KB_CLOCK_LOCKSTEP) {

@@ -22,8 +22,8 @@
 # WANT: the violations charged to A and to B.
 #   name         | script                                   | want | why
 read -r -d '' ROWS <<'TABLE'
-alone_smooth   | A:r0,2,200                                 | 0,0  | a ramp at 3.6 mm/s: inside
-alone_step     | A:r0,2,200 A:e7                            | 1,0  | A steps 5 mm: A charged
+alone_smooth   | A:r0,2,200 B:s                             | 0,0  | a ramp at 3.6 mm/s: inside
+alone_step     | A:r0,2,200 A:e7 B:s                        | 1,0  | A steps 5 mm: A charged
 hand_steps     | A:r0,2,200 A:s B:e0 B:r0,2,200 B:e7 A:s    | 0,1  | live_pause: B jogs after A's SAFE, then steps 5 mm
 handover_jump  | A:r0,10,1000 B:e12.5                       | 0,1  | B takes over 2.5 mm from A's last command: B charged
 handover_cont  | A:r0,10,1000 B:r10,12,200                  | 0,0  | B continues A's ramp: nothing
@@ -79,7 +79,7 @@ client_of() {
 
 rows=0
 while IFS="|" read -r name script want why; do
-    name=$(echo $name) script=$(echo $script) want=$(echo $want)
+    name=$(echo $name) script=$(echo $script) want=$(echo $want) why=$(echo $why)
     [ -n "$name" ] || continue
     start_frame "$name" --listen 127.0.0.1:0 --clock lockstep --clean
     peers=$(run_row "$script" "$FRAME_PORT") || fail "$name: the clients failed"
