@@ -9,6 +9,23 @@ T=${TMPDIR:-/tmp}
 PY=${KB_PYTHON:-/usr/bin/python3}
 MY_PIDS=""
 FRAME_COUNTS_FILES="" # every emulator started writes its counts there at exit
+HAND_CLIENTS=""       # COUNTS=ADDR:PORT of a test's own commanding clients (hand_client)
+# hand_client COUNTS PEER: the client at PEER (its ADDR:PORT) of the frame writing COUNTS
+# is the test's own, which may command anything: the exit check below leaves out what
+# kneebench-frame charged to it (its client.N lines) and holds every other client to 0.
+hand_client() { HAND_CLIENTS="$HAND_CLIENTS $1=$2"; }
+# frame_count FILE KEY: the total KEY of a counts file less what it charged to hand clients.
+frame_count() {
+    local h hands=""
+    for h in $HAND_CLIENTS; do [ "${h%%=*}" = "$1" ] && hands="$hands ${h#*=}"; done
+    awk -v key="$2" -v hands="$hands" '
+        BEGIN { n = split(hands, h, " "); for (i = 1; i <= n; i++) hand[h[i]] = 1 }
+        $1 == key { total = $2 }
+        { split($1, p, ".") }
+        p[1] == "client" && p[3] == "peer" && ($2 in hand) { mine[p[2]] = 1 }
+        p[1] == "client" && p[3] == key { per[p[2]] = $2 }
+        END { for (c in mine) total -= per[c]; print total + 0 }' "$1"
+}
 cleanup() {
     local rc=$? f bad
     for p in $MY_PIDS; do
@@ -17,15 +34,16 @@ cleanup() {
     done
     # No test may make the daemon send a command that is not finite or is outside the
     # stroke (issue 16), or outside the command envelope (issue 20): the frames count
-    # them from their side (kneebench-frame and hostile_frame.py --counts).
+    # them from their side (kneebench-frame and hostile_frame.py --counts), kneebench-frame
+    # per client, so that a test's own client (hand_client) is not the daemon.
     for f in $FRAME_COUNTS_FILES; do
         [ -f "$f" ] || continue # killed by SIGKILL, or never started: no counts
-        bad=$(sed -n 's/^bad_commands //p' "$f")
+        bad=$(frame_count "$f" bad_commands)
         if [ "${bad:-0}" != 0 ]; then
             echo "FAIL: the frame received $bad commands non-finite or outside its stroke ($f)"
             rc=1
         fi
-        bad=$(sed -n 's/^envelope_violations //p' "$f")
+        bad=$(frame_count "$f" envelope_violations)
         if [ "${bad:-0}" != 0 ]; then
             echo "FAIL: the frame received $bad commands outside the command envelope ($f: $(tr '\n' ' ' <"$f"))"
             rc=1

@@ -140,14 +140,11 @@ ok "stopped while paused: exit 6, the frame at the safe position; --continue whi
 # --continue the daemon must not drive it back to where it left it nor start a ramp from
 # where it is: the resume's resync refuses ("not where the last command put it"), no run
 # is opened, and the daemon ends with an interlock, never having sent a command outside
-# the envelope (the emulator counts them; daemon_lib checks at exit).
+# the envelope: the emulator charges each command to the connection that sent it
+# (kneebench-frame(1) --counts, client.N.*), the hand's connection is declared the test's
+# own (hand_client: it may step as it likes), and the daemon's are held to 0 below and by
+# daemon_lib's exit check.
 start_frame frame3 --listen 127.0.0.1:0 --clock lockstep --world "$T/leak.world"
-# The emulator observes one command stream, the two clients' commands interleaved: the
-# hand's restarts from where the daemon's SAFE left the actuator can read there as steps of
-# one client (CI saw one counted), so this frame's counts cannot tell whose a violation
-# was and are left out of the exit check. The daemon's pause and resume commands are
-# counted, alone on their frame, in the cases above.
-FRAME_COUNTS_FILES=${FRAME_COUNTS_FILES% "$FRAME_COUNTS"}
 start_daemon daemon3 --lockstep --no-pause -c "$T/pause.conf" --frame "127.0.0.1:$FRAME_PORT" \
     --plan "$T/plan/profiles.h5" -o "$T/m.h5" --run-dir "$T/rd3" || fail "daemon3 did not start (exit $DAEMON_RC)"
 SOCK=$T/rd3/kneebenchd.sock
@@ -159,6 +156,7 @@ import os, select, struct, sys
 from pymodbus.client import ModbusTcpClient
 c = ModbusTcpClient("127.0.0.1", port=int(sys.argv[1]))
 c.connect()
+print("hand at %s:%d" % c.socket.getsockname()[:2], flush=True)  # the frame's name for it
 def f32(regs):
     return struct.unpack(">f", struct.pack(">HH", regs[0], regs[1]))[0]
 def move(x, seq):
@@ -182,6 +180,9 @@ PY
 HAND_PID=$!
 MY_PIDS="$MY_PIDS $HAND_PID"
 wait_output "$T/hand.log" "moved to" "$HAND_PID" 400 "the hand client failed" "the frame was not moved"
+HAND=$(sed -n 's/^hand at //p' "$T/hand.log")
+[ -n "$HAND" ] || fail "the hand client did not say its address: $(cat "$T/hand.log")"
+hand_client "$FRAME_COUNTS" "$HAND"
 "$B/kneebench-status" --socket "$SOCK" --continue >/dev/null || fail "continue refused (moved frame)"
 wait_output "$T/daemon3.log" "not driving it back" "$DAEMON_PID" 600 "daemon3 ended without refusing" \
     "daemon3 did not refuse the moved frame"
@@ -199,5 +200,20 @@ import h5py, sys
 names = list(h5py.File(sys.argv[1], "r")["runs"])
 assert names == ["F090E090_normal_d0001"], "runs after the refused resume: %s" % names
 PY
-ok "moved while paused: the resume refused ($(grep -o 'put it: measured [^,]*' "$T/daemon3.log" | head -1)), no run opened, exit 5"
+# The daemon's connection(s): every commanding client but the hand, each held to 0 (the
+# exit check holds their sum to 0 too); there must be one, or nothing was checked.
+DAEMON_COUNTS=$(awk -v hand="$HAND" '
+    { split($1, p, ".") }
+    p[1] == "client" && p[3] == "peer" { peer[p[2]] = $2 }
+    p[1] == "client" && p[3] != "peer" && p[3] != "id" { v[p[2], p[3]] = $2 }
+    END {
+        for (c in peer) {
+            if (peer[c] == hand) { printf "hand client %s %s: %d outside the envelope; ", c, peer[c], v[c, "envelope_violations"]; continue }
+            n++; bad += v[c, "envelope_violations"] + v[c, "bad_commands"]
+            printf "daemon client %s %s: %d commands, %d outside the envelope, %d outside the stroke; ", c, peer[c], v[c, "commands"], v[c, "envelope_violations"], v[c, "bad_commands"]
+        }
+        exit !(n >= 1 && bad == 0)
+    }' "$FRAME_COUNTS") || fail "moved while paused: the daemon's commands on the frame: $DAEMON_COUNTS($(tr '\n' ' ' <"$FRAME_COUNTS"))"
+grep -q "^client\.[0-9]*\.peer $HAND$" "$FRAME_COUNTS" || fail "moved while paused: the frame counted no commands of the hand ($HAND)"
+ok "moved while paused: the resume refused ($(grep -o 'put it: measured [^,]*' "$T/daemon3.log" | head -1)), no run opened, exit 5; $DAEMON_COUNTS"
 echo PASS
