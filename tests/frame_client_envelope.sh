@@ -10,6 +10,7 @@
 # frame's commanded position (and its history), not from the new writer's own last.
 # The envelope: 0.5 m/s (1.383 mm a sample at 361.4 Hz), 25 m/s^2 (0.191 mm second
 # difference); the first ENABLE after SAFE is measured from the actuator, two steps.
+# Then the RTU link, one client.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
@@ -99,4 +100,35 @@ while IFS="|" read -r name script want why; do
     rows=$((rows + 1))
 done <<<"$ROWS"
 [ "$rows" = 6 ] || fail "ran $rows rows of 6"
+
+# The RTU link (--rtu, a pty) is one client, peer "rtu": two commands at the start, then a
+# 10 mm step, charged to it.
+start_frame rtu --rtu --clock lockstep --clean
+"$PY" - "$FRAME_TTY" <<'EOF' || fail "rtu: the client failed"
+import os, struct, sys, tty
+fd = os.open(sys.argv[1], os.O_RDWR | os.O_NOCTTY)
+tty.setraw(fd)
+def crc(b):
+    c = 0xFFFF
+    for x in b:
+        c ^= x
+        for _ in range(8):
+            c = (c >> 1) ^ 0xA001 if c & 1 else c >> 1
+    return struct.pack("<H", c)
+def reply():
+    got = b""
+    while len(got) < 49:  # unit, fc, count, 22 registers, CRC
+        got += os.read(fd, 300)
+    assert got[1] == 0x17, got[:3]
+for seq, x in enumerate((0.005, 0.005, 0.015)):
+    w = struct.unpack(">HH", struct.pack(">f", x))
+    f = struct.pack(">BBHHHHB6H", 1, 0x17, 16, 22, 0, 6, 12, 1, 1, seq + 1, 0, *w)
+    os.write(fd, f + crc(f))
+    reply()
+EOF
+stop_pid "$FRAME_PID"
+FRAME_COUNTS_FILES=${FRAME_COUNTS_FILES% "$FRAME_COUNTS"}
+[ "$(client_of "$FRAME_COUNTS" rtu envelope_violations),$(client_of "$FRAME_COUNTS" rtu commands)" = 1,3 ] ||
+    fail "rtu: want client.1.peer rtu with 3 commands, 1 violation: $(tr '\n' ' ' <"$FRAME_COUNTS")"
+ok "rtu: the link is client 1 (rtu), charged 1 violation of 3 commands"
 echo PASS
