@@ -43,7 +43,7 @@ typedef struct frame_server {
     frame_client *clients[FD_SETSIZE]; /* TCP: the connected ones */
     int nclients, max_clients;
     frame_client *cur;          /* whose request is being handled (the observers charge it;
-                                   NULL: frame_anon, as for a harness that calls handle()) */
+                                   NULL: anon, as for a harness that calls handle()) */
     frame_client anon;          /* charged when cur is NULL */
     frame_client *rtu_client;   /* --rtu: the link's one client */
     frame_client **gone;        /* closed connections that commanded, in order (--counts) */
