@@ -794,7 +794,9 @@ static int pause_wait(struct acq *a, const struct alarm_fired *al)
 }
 
 /* After run si: a pause pending (its rule fired in the run, or on its last cycle) is
- * served; *again: the durability resumes as the next run (resume_setup). */
+ * served; *again: the durability resumes as the next run (resume_setup). A run the
+ * pause cut short and that is not resumed (a plain run) stays aborted: the log says so
+ * there and at the end, since the campaign still ends with exit 0. */
 static int after_run(struct acq *a, size_t si, int rc, struct campaign *c, int *again)
 {
     static long shown; /* the live view has the rules fired up to this one */
@@ -806,10 +808,16 @@ static int after_run(struct acq *a, size_t si, int rc, struct campaign *c, int *
     }
     if (!pause_requested() || (rc != KB_OK && rc != KB_EINTR) || atomic_load(&g_stop))
         return rc;
+    int cut = rc == KB_EINTR; /* else it fired on the run's last cycle: the run is complete */
     if ((rc = pause_wait(a, &al)) != KB_OK)
         return rc;
     c->paused++;
     *again = resume_setup(a, si);
+    if (cut && !*again) {
+        c->left_aborted++;
+        kb_warn("run %s stays aborted: a paused plain run is not resumed; the campaign goes on with the "
+                "next run", plan_run(a, si)->id);
+    }
     return KB_OK;
 }
 
@@ -863,11 +871,17 @@ void campaign_finish(struct acq *a, struct campaign *c, const char *summary_path
         c->code = KB_EXIT_STOPPED;
     }
     status_state(KB_DS_DONE);
+    char paused[96] = "";
+    if (c->left_aborted)
+        snprintf(paused, sizeof paused, " (a pause by an alarm rule left %d run%s aborted: a plain run is not resumed)",
+                 c->left_aborted, c->left_aborted == 1 ? "" : "s");
+    else if (c->paused)
+        snprintf(paused, sizeof paused, " (resumed after a pause by an alarm rule)");
     if (c->complete)
         kb_info("campaign complete: %zu runs, %llu samples, %llu late, %llu missed, %llu gaps -> %s%s", a->nsel,
                 (unsigned long long)atomic_load(&g_st.total_samples), (unsigned long long)atomic_load(&g_st.total_late),
                 (unsigned long long)atomic_load(&g_st.total_missed), (unsigned long long)atomic_load(&g_st.total_gaps),
-                a->cfg->output, c->paused ? " (resumed after a pause by an alarm rule)" : "");
+                a->cfg->output, paused);
     kb_dstatus_stop(&g_st);
     pthread_mutex_lock(&a->w->lock);
     track_free();

@@ -216,9 +216,11 @@ struct run_summary {
 struct campaign {
     struct run_summary *summ;
     size_t nsumm;
-    int code;       /* the exit status */
-    int complete;   /* every run complete, or resumed to its end after a pause */
-    int paused;     /* pauses by an alarm rule, each confirmed by the operator */
+    int code;         /* the exit status */
+    int complete;     /* every run complete, or resumed to its end after a pause, or (a
+                       * plain run) left aborted by a pause the operator confirmed */
+    int paused;       /* pauses by an alarm rule, each confirmed by the operator */
+    int left_aborted; /* runs such a pause cut short and that were not resumed (plain runs) */
 };
 int campaign_run(struct acq *a, struct campaign *c);
 void campaign_finish(struct acq *a, struct campaign *c, const char *summary_path);
