@@ -32,6 +32,9 @@ KB_TESTS += tests/live_view.sh
 KB_TESTS += tests/live_trend.sh
 KB_TESTS += tests/live_alarm.sh tests/live_pause.sh tests/live_alarm_rules.sh
 EXTRA_DIST += tests/live_trend.sh tests/live_alarm.sh tests/live_pause.sh tests/live_alarm_rules.sh
+# A pause in a plain campaign; a band rule that re-arms only once a cycle clears it.
+KB_TESTS += tests/live_pause_plain.sh tests/live_alarm_rearm.sh
+EXTRA_DIST += tests/live_pause_plain.sh tests/live_alarm_rearm.sh
 EXTRA_DIST += tests/live_view.sh tests/live/package.json tests/live/package-lock.json \
 	tests/live/page.mjs tests/live/clients.py
 
