@@ -514,14 +514,16 @@ static enum MHD_Result reply_json(struct MHD_Connection *c, char *txt)
     return ret;
 }
 
-/* /trend: a copy of the tracker's latest document (404 before any run was tracked). */
+/* /trend: a copy of the tracker's latest document; before any run was tracked, 204 No
+ * Content: nothing to show yet is no error (a 404 there, polled by the page from its
+ * load, was logged by every browser as a failed resource). */
 static enum MHD_Result reply_trend(kb_live *lv, struct MHD_Connection *c)
 {
     pthread_mutex_lock(&lv->trend_lock);
     char *txt = lv->trend ? strdup(lv->trend) : NULL;
     pthread_mutex_unlock(&lv->trend_lock);
     if (!txt)
-        return reply_text(c, MHD_HTTP_NOT_FOUND, "404 no run tracked yet\n", NULL);
+        return reply_text(c, MHD_HTTP_NO_CONTENT, "", NULL);
     return reply_json(c, txt);
 }
 

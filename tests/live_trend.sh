@@ -22,6 +22,16 @@ SOCK=$T/rd/kneebenchd.sock
 URL=$(url_of "$T/daemon.log")
 [ -n "$URL" ] || fail "the daemon logged no live view address"
 wait_operator "$SOCK"
+# before any run is tracked there is nothing to show, which is no error: 204 No Content
+# (a 404 there was logged by the browser as a failed resource on every page opened
+# before the first cycle: live_view.sh's page check failed so on a loaded machine)
+"$PY" - "$URL" <<'PY' || fail "GET /trend before any run"
+import sys, urllib.request
+with urllib.request.urlopen(sys.argv[1] + "trend", timeout=5) as r:
+    body = r.read()
+    assert r.status == 204 and body == b"", (r.status, body[:80])
+print("ok: /trend before any run tracked: 204, no body")
+PY
 "$B/kneebench-status" --socket "$SOCK" --continue >/dev/null || fail "continue refused"
 # the pause before the second run: the first has ended and its document is final
 wait_output "$T/daemon.log" "for run 2 of 2" "$DAEMON_PID" 1200 "the daemon ended" "run 1 never ended"

@@ -196,7 +196,8 @@
          (doc.ended ? ", " + doc.changes.length + " changes" : ""));
   }
   function pollTrend() {
-    fetch("trend", { cache: "no-store" }).then((r) => (r.ok ? r.json() : null))
+    // (204 before any run was tracked: nothing yet)
+    fetch("trend", { cache: "no-store" }).then((r) => (r.status === 200 ? r.json() : null))
       .then((d) => { if (d) drawTrend(d); }).catch(() => {}).finally(() => setTimeout(pollTrend, 2000));
   }
   coefSel.addEventListener("change", () => { if (live.trend) drawTrend(live.trend); });
