@@ -149,8 +149,8 @@ int kb_trend_stream_end(kb_trend_stream *s, kb_trend_info *info);
  * standard error (the knee taken as known: the slope's standard error leaves out the
  * knee's uncertainty); else each is a step with the means of the segments either
  * side (standard errors from the blocks' weights, times κ). A step inside a block
- * shows as two alarms, into the block it straddles and out of it, up to 3 blocks
- * apart (the CUSUM's change point can come a block or two early): one step, its cycle
+ * shows as two alarms, into the block it straddles and out of it, up to 5 blocks
+ * apart (the CUSUM's change point can come a few blocks early): one step, its cycle
  * from the share of the new level in the blocks between. */
 typedef enum kb_trend_kind { KB_TREND_STEP = 1, KB_TREND_DRIFT = 2 } kb_trend_kind;
 

@@ -365,9 +365,12 @@ static int classify_series(kb_trend_detector *d, int j, const alarm *a, int m, k
                  * segment between may hold up to MERGE blocks: the straddled one, and the
                  * one or two before it when noise had lifted the CUSUM off 0 just ahead of
                  * the step, so its change point came early (seed 49377 of trend_step.sh:
-                 * a step at cycle 748, change points at 720 and 750). Two real steps that
-                 * close in one direction are one change at this detector's resolution. */
-                enum { MERGE = 3 };
+                 * a step at cycle 748, change points at 720 and 750; seed 42989 of
+                 * trend_report.sh: a step at 765, change points at 720 and 770, the
+                 * segment between pulled 1.3 % down by the straddled block at its end).
+                 * Two real steps that close in one direction are one change at this
+                 * detector's resolution. */
+                enum { MERGE = 5 };
                 int u = t;
                 while (u + 1 < r && seg[u + 1].n <= MERGE)
                     u++;
