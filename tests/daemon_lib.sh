@@ -247,6 +247,21 @@ wait_output() {
     done
 }
 
+# url_of LOG: the live view's address the daemon logged ("live view at http://HOST:PORT/").
+url_of() { sed -n 's/.*live view at \(http:[^ ]*\).*/\1/p' "$1" | tail -1; }
+
+# record_lockstep NAME WORLD CONFIG: one lockstep recording of $T/plan into $T/NAME.h5
+# through the emulator with WORLD; DAEMON_RC its exit (a refusal at start too),
+# FRAME_STATE the frame's "status position run" when it ended (read_frame).
+record_lockstep() {
+    start_frame "frame_$1" --listen 127.0.0.1:0 --clock lockstep --world "$2"
+    start_daemon "daemon_$1" --lockstep --no-pause -c "$3" --frame "127.0.0.1:$FRAME_PORT" \
+        --plan "$T/plan/profiles.h5" -o "$T/$1.h5" --run-dir "$T/rd_$1" || true
+    [ -z "${DAEMON_PID:-}" ] || ! kill -0 "$DAEMON_PID" 2>/dev/null || wait_daemon
+    FRAME_STATE=$(read_frame "$FRAME_PORT")
+    stop_pid "$FRAME_PID"
+}
+
 # read_frame PORT: the emulator's measurement block via an independent Modbus client
 # (pymodbus): prints "status position run".
 read_frame() {

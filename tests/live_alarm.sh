@@ -47,17 +47,7 @@ for row in "${crows[@]}"; do
 done
 ok "${#crows[@]} bad alarm rules refused"
 
-# record NAME WORLD: one lockstep recording into $T/NAME.h5; DAEMON_RC its exit.
-record() {
-    start_frame "frame_$1" --listen 127.0.0.1:0 --clock lockstep --world "$2"
-    start_daemon "daemon_$1" --lockstep --no-pause -c "$T/alarm.conf" --frame "127.0.0.1:$FRAME_PORT" \
-        --plan "$T/plan/profiles.h5" -o "$T/$1.h5" --run-dir "$T/rd_$1" || true
-    [ -z "${DAEMON_PID:-}" ] || ! kill -0 "$DAEMON_PID" 2>/dev/null || wait_daemon
-    FRAME_STATE=$(read_frame "$FRAME_PORT")
-    stop_pid "$FRAME_PID"
-}
-
-record leak "$T/leak.world"
+record_lockstep leak "$T/leak.world" "$T/alarm.conf"
 [ "$DAEMON_RC" -eq 6 ] || fail "leak: daemon exit $DAEMON_RC, want 6 (stopped): $(grep -i 'error\|alarm' "$T/daemon_leak.log" | head -3)"
 grep -q "alarm: durability.alarms rule 1 ($PHASE.c = .* outside" "$T/daemon_leak.log" ||
     fail "leak: no alarm logged: $(grep -i warn "$T/daemon_leak.log" | head -3)"
@@ -82,7 +72,7 @@ PY
 "$B/kneebench-info" "$T/leak.h5" 2>/dev/null | grep -q "stopped: alarm: durability.alarms rule 1 ($PHASE.c" ||
     fail "leak: kneebench info does not say which rule fired: $("$B/kneebench-info" "$T/leak.h5" 2>&1 | grep -i stop)"
 ok "leak: the run stopped safely by the alarm (frame: $FRAME_STATE)"
-record stat "$T/stat.world"
+record_lockstep stat "$T/stat.world" "$T/alarm.conf"
 [ "$DAEMON_RC" -eq 0 ] || fail "stationary: daemon exit $DAEMON_RC: $(grep -i 'alarm\|error' "$T/daemon_stat.log" | head -3)"
 ok "stationary: the same rule let the 120 cycles complete"
 echo PASS

@@ -26,17 +26,6 @@ printf 'durability = { alarms = ( { rmse_max_n = 4; after_cycle = %s; action = "
 printf 'durability = { alarms = ( { change = true; action = "stop"; }, { rmse_max_n = 4; action = "stop"; }, { coefficient = "%s.c"; min = %s; action = "stop"; } ); };\n' \
     "$PHASE" "$("$PY" -c "print(0.85 * $C)")" >"$T/all.conf"
 
-# record NAME WORLD CONFIG: one lockstep recording into $T/NAME.h5; DAEMON_RC its exit,
-# FRAME_STATE the frame's "status position run" when it ended.
-record() {
-    start_frame "frame_$1" --listen 127.0.0.1:0 --clock lockstep --world "$2"
-    start_daemon "daemon_$1" --lockstep --no-pause -c "$3" --frame "127.0.0.1:$FRAME_PORT" \
-        --plan "$T/plan/profiles.h5" -o "$T/$1.h5" --run-dir "$T/rd_$1" || true
-    [ -z "${DAEMON_PID:-}" ] || ! kill -0 "$DAEMON_PID" 2>/dev/null || wait_daemon
-    FRAME_STATE=$(read_frame "$FRAME_PORT")
-    stop_pid "$FRAME_PID"
-}
-
 # check NAME RE LO HI: the run aborted, its stop_reason matching RE (group 1: the cycle,
 # in [LO, HI]), the frame at the safe position.
 check() {
@@ -57,13 +46,13 @@ print("ok: %s" % s(a["stop_reason"]))
 PY
 }
 
-record change "$T/leak.world" "$T/change.conf"
+record_lockstep change "$T/leak.world" "$T/change.conf"
 [ "$DAEMON_RC" -eq 6 ] || fail "change: daemon exit $DAEMON_RC, want 6: $(grep -i 'alarm\|error' "$T/daemon_change.log" | head -3)"
 check change 'durability\.alarms rule 1 \(a change detected \(CUSUM alarm 1\)\) at cycle (\d+), run F090E090_normal_d0001$' \
     "$AT" $((AT + 3)) >"$T/change.out" || fail "change: $(cat "$T/change.out")"
 ok "change: the step of $PHASE.c at cycle $AT stopped the run: $(head -1 "$T/change.out")"
 
-record rmse "$T/noisy.world" "$T/rmse.conf"
+record_lockstep rmse "$T/noisy.world" "$T/rmse.conf"
 [ "$DAEMON_RC" -eq 6 ] || fail "rmse: daemon exit $DAEMON_RC, want 6: $(grep -i 'alarm\|error' "$T/daemon_rmse.log" | head -3)"
 "$PY" - "$T/rmse.h5" "$AFTER" "$FRAME_STATE" <<'PY' || fail "rmse: the run's record"
 import h5py, re, sys
@@ -85,7 +74,7 @@ print("ok: %s" % s(a["stop_reason"]))
 PY
 ok "rmse: stopped at after_cycle $AFTER"
 
-record stat "$T/stat.world" "$T/all.conf"
+record_lockstep stat "$T/stat.world" "$T/all.conf"
 [ "$DAEMON_RC" -eq 0 ] || fail "stationary: daemon exit $DAEMON_RC: $(grep -i 'alarm\|error' "$T/daemon_stat.log" | head -3)"
 ! grep -q "alarm:" "$T/daemon_stat.log" || fail "stationary: a rule fired: $(grep 'alarm:' "$T/daemon_stat.log")"
 "$B/kneebench-info" "$T/stat.h5" | grep -q "complete" || fail "stationary: the run is not complete"

@@ -17,7 +17,6 @@
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 CL="$S/tests/live/clients.py"
 part() { case " ${KB_LIVE_PARTS:-A B} " in *" $1 "*) return 0 ;; esac; return 1; }
-url_of() { sed -n 's/.*live view at \(http:[^ ]*\).*/\1/p' "$1" | tail -1; }
 port_of() { local u=${1%/}; echo "${u##*:}"; }
 # http_code PORT HOSTHEADER: the status code of GET /status with that Host header.
 http_code() {

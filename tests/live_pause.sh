@@ -29,7 +29,6 @@ make_plan "$T/plan" --durability 100 --setting F090E090 --cadence natural --hold
 MIN=$("$PY" -c "print(0.85 * $C)")
 printf 'durability = { alarms = ( { rmse_max_n = 1000; action = "stop"; }, { coefficient = "%s.c"; min = %s; action = "pause"; } ); };\n' \
     "$PHASE" "$MIN" >"$T/pause.conf"
-url_of() { sed -n 's/.*live view at \(http:[^ ]*\).*/\1/p' "$1" | tail -1; }
 get() { "$PY" -c "import sys, urllib.request; sys.stdout.write(urllib.request.urlopen(sys.argv[1], timeout=5).read().decode())" "$1"; }
 
 start_frame frame --listen 127.0.0.1:0 --clock lockstep --world "$T/leak.world"

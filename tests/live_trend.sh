@@ -8,7 +8,6 @@
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
-url_of() { sed -n 's/.*live view at \(http:[^ ]*\).*/\1/p' "$1" | tail -1; }
 
 make_plan "$T/plan" --cycles 40
 RUN1=F000E000_normal

@@ -24,8 +24,6 @@ ART=$(cd "$B/tests/artifacts" && pwd)
 playwright_ready
 cp "$S/tests/live/page.mjs" "$NODE_DIR/page.mjs"
 
-# url_of LOG: the address the daemon logged ("live view at http://HOST:PORT/").
-url_of() { sed -n 's/.*live view at \(http:[^ ]*\).*/\1/p' "$1" | tail -1; }
 
 # ---- 1. lockstep: no client vs. a slow client and vanishing clients ----------------
 # Long runs (60 cycles) so that the clients are surely connected while it records; the
