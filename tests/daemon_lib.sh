@@ -249,6 +249,11 @@ wait_output() {
 
 # url_of LOG: the live view's address the daemon logged ("live view at http://HOST:PORT/").
 url_of() { sed -n 's/.*live view at \(http:[^ ]*\).*/\1/p' "$1" | tail -1; }
+# live_url LOG: URL set to that address, or the test fails naming LOG
+live_url() {
+    URL=$(url_of "$1")
+    [ -n "$URL" ] || fail "the daemon logged no live view address ($1)"
+}
 
 # record_lockstep NAME WORLD CONFIG: one lockstep recording of $T/plan into $T/NAME.h5
 # through the emulator with WORLD; DAEMON_RC its exit (a refusal at start too),

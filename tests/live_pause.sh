@@ -36,8 +36,7 @@ start_daemon daemon --lockstep --no-pause -c "$T/pause.conf" --frame "127.0.0.1:
     --plan "$T/plan/profiles.h5" -o "$T/p.h5" --run-dir "$T/rd" --http 127.0.0.1:0 ||
     fail "daemon did not start (exit $DAEMON_RC)"
 SOCK=$T/rd/kneebenchd.sock
-URL=$(url_of "$T/daemon.log")
-[ -n "$URL" ] || fail "the daemon logged no live view address"
+live_url "$T/daemon.log"
 wait_operator "$SOCK"
 FRAME_STATE=$(read_frame "$FRAME_PORT")
 "$B/kneebench-status" --socket "$SOCK" >"$T/st.txt" || fail "status while paused"

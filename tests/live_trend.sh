@@ -18,8 +18,7 @@ start_daemon daemon -c "$T/hw.conf" --lockstep --frame "127.0.0.1:$FRAME_PORT" -
     --runs "$RUN1,$RUN2" -o "$T/c.h5" --run-dir "$T/rd" --http 127.0.0.1:0 ||
     fail "daemon did not start (exit $DAEMON_RC)"
 SOCK=$T/rd/kneebenchd.sock
-URL=$(url_of "$T/daemon.log")
-[ -n "$URL" ] || fail "the daemon logged no live view address"
+live_url "$T/daemon.log"
 wait_operator "$SOCK"
 # before any run is tracked there is nothing to show, which is no error: 204 No Content
 # (a 404 there was logged by the browser as a failed resource on every page opened

@@ -36,8 +36,7 @@ lockstep_campaign() { # NAME: records $T/NAME.h5
     start_daemon "$1" --lockstep --no-pause --frame "127.0.0.1:$FRAME_PORT" --plan "$T/plan/profiles.h5" \
         --runs "$RUNS" --out "$T/$1.h5" --run-dir "$T/rd-$1" --http 127.0.0.1:0 --log-level debug ||
         fail "daemon $1 did not start (exit $DAEMON_RC)"
-    URL=$(url_of "$T/$1.log")
-    [ -n "$URL" ] || fail "daemon $1 logged no live view address"
+    live_url "$T/$1.log"
 }
 
 lockstep_campaign quiet
@@ -128,8 +127,7 @@ printf 'limits = { tracking_error_max_m = 0.03; };\n' >"$T/rt.conf"
 start_daemon rt -c "$T/rt.conf" --no-pause --frame "127.0.0.1:$FRAME_PORT" --plan "$T/plan-rt/profiles.h5" \
     --runs "$RT_RUNS" --out "$T/rt.h5" --run-dir "$T/rd-rt" --http 127.0.0.1:0 ||
     fail "real-time daemon did not start (exit $DAEMON_RC)"
-URL=$(url_of "$T/rt.log")
-[ -n "$URL" ] || fail "real-time daemon logged no live view address"
+live_url "$T/rt.log"
 echo "live view at $URL"
 echo "$URL" >"$T/url.tmp" && mv "$T/url.tmp" "$T/url"
 # The page finishes on the stream's "end"; if the daemon has gone and the page has not
