@@ -122,10 +122,11 @@ int kb_trend_stream_end(kb_trend_stream *s, kb_trend_info *info);
  * blocks since the last change, V its variance, κ² ≥ 1 the scatter of the blocks about
  * their segment means beyond what their standard errors say (pooled χ²/dof, once 10
  * degrees of freedom are in; 1 before). S⁺ = max(0, S⁺ + z − k),
- * S⁻ = max(0, S⁻ − z − k); an alarm when either exceeds h. The change point is the
- * block after the one where that sum was last 0 (the CUSUM's own maximum-likelihood
- * estimate for a step); the detector restarts there, the blocks since taken as the new
- * segment. Why this and not Page–Hinkley or Bayesian online change-point detection:
+ * S⁻ = max(0, S⁻ − z − k); an alarm when either exceeds h. The change point: the
+ * block after the one where that sum was last 0 (the CUSUM's own estimate), moved later
+ * to where one step fits the segment's blocks best (least χ², the step's maximum-
+ * likelihood place; noise can lift the sum off 0 blocks ahead of a step); the detector
+ * restarts there, the blocks since taken as the new segment. Why this and not Page–Hinkley or Bayesian online change-point detection:
  * each block comes with its own standard error, the CUSUM is optimal for a step of the
  * size k is tuned to (Lorden/Moustakides), needs O(1) state per coefficient, and its
  * false-alarm rate has a closed-form approximation (Siegmund) to set h by, which the
@@ -149,9 +150,8 @@ int kb_trend_stream_end(kb_trend_stream *s, kb_trend_info *info);
  * standard error (the knee taken as known: the slope's standard error leaves out the
  * knee's uncertainty); else each is a step with the means of the segments either
  * side (standard errors from the blocks' weights, times κ). A step inside a block
- * shows as two alarms, into the block it straddles and out of it, up to 5 blocks
- * apart (the CUSUM's change point can come a few blocks early): one step, its cycle
- * from the share of the new level in the blocks between. */
+ * shows as two alarms, into the block it straddles and out of it, that one block
+ * between: one step, its cycle from the share of the new level in that block. */
 typedef enum kb_trend_kind { KB_TREND_STEP = 1, KB_TREND_DRIFT = 2 } kb_trend_kind;
 
 typedef struct kb_trend_change {

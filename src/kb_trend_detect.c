@@ -62,14 +62,14 @@ static double sums_chi2(const sums *s) { return s->w > 0 ? fmax(0.0, s->wb2 - s-
  * where the CUSUM last left 0 (a slow drift leaves it several blocks late) */
 #define KB_TREND_RING 64
 typedef struct ring {
-    long i[KB_TREND_RING];
+    long i[KB_TREND_RING], c[KB_TREND_RING]; /* block index, its first cycle */
     double b[KB_TREND_RING], w[KB_TREND_RING];
     int n, pos; /* entries, next slot */
 } ring;
 
-static void ring_add(ring *r, long i, double b, double w)
+static void ring_add(ring *r, long i, long c, double b, double w)
 {
-    r->i[r->pos] = i, r->b[r->pos] = b, r->w[r->pos] = w;
+    r->i[r->pos] = i, r->c[r->pos] = c, r->b[r->pos] = b, r->w[r->pos] = w;
     r->pos = (r->pos + 1) % KB_TREND_RING;
     if (r->n < KB_TREND_RING)
         r->n++;
@@ -175,6 +175,34 @@ int kb_trend_detector_level(const kb_trend_detector *d, int j, double *m, double
     return kappa_dof(s) >= KB_TREND_WARM;
 }
 
+/* The change point of an alarm: the CUSUM's (where its sum last left 0) moved later,
+ * to the block after which one step fits the current segment best (least chi2 of its
+ * two parts: the step's maximum-likelihood place), among the blocks the ring holds.
+ * Noise can lift the sum off 0 some blocks ahead of a step, and those blocks would
+ * then be a segment of their own, the step reported as two (test_trend.c
+ * test_step_seeds: 1 seed in 190; CI, trend_report.sh: a step at cycle 743 with change
+ * points at 680 and 750). Never earlier: a drift leaves the CUSUM's late already, and
+ * its start is placed by the hinge, searching back from here (hinge_best). */
+static void refine_change_point(const series *s, sums *before, long *cp, long *cpc)
+{
+    const ring *r = &s->last;
+    int oldest = (r->pos - r->n + KB_TREND_RING) % KB_TREND_RING;
+    if (r->n < 2 || r->i[oldest] > *cp)
+        return; /* blocks between the change point and the ring's first are gone */
+    sums b = *before, after = sums_sub(s->cur, b);
+    double best = sums_chi2(&b) + sums_chi2(&after);
+    for (int q = 0; q < r->n - 1; q++) {
+        int e = (oldest + q) % KB_TREND_RING, next = (e + 1) % KB_TREND_RING;
+        if (r->i[e] < *cp)
+            continue;
+        sums_add(&b, r->i[e], r->b[e], r->w[e]);
+        after = sums_sub(s->cur, b);
+        double chi = sums_chi2(&b) + sums_chi2(&after);
+        if (chi < best)
+            best = chi, *before = b, *cp = r->i[next], *cpc = r->c[next];
+    }
+}
+
 /* An alarm on side dir of series j at block i: the segment up to the change point is
  * closed, the detector restarts with the blocks since as its new segment. */
 static int raise_alarm(kb_trend_detector *d, int j, int dir, long last_cycle)
@@ -182,6 +210,7 @@ static int raise_alarm(kb_trend_detector *d, int j, int dir, long last_cycle)
     series *s = &d->s[j];
     sums before = dir > 0 ? s->snap_p : s->snap_n;
     long cp = dir > 0 ? s->cp_p : s->cp_n, cpc = dir > 0 ? s->cpc_p : s->cpc_n;
+    refine_change_point(s, &before, &cp, &cpc);
     if (d->na == d->cap) {
         size_t nc = d->cap ? 2 * d->cap : 16;
         alarm *na = realloc(d->a, nc * sizeof *na);
@@ -227,7 +256,7 @@ void kb_trend_detector_push1(kb_trend_detector *d, int j, long block, long first
             s->snap_n = s->cur, s->cp_n = block, s->cpc_n = first_cycle;
     }
     sums_add(&s->cur, block, b, w);
-    ring_add(&s->last, block, b, w);
+    ring_add(&s->last, block, first_cycle, b, w);
     if (s->Sp == 0)
         s->snap_p = s->cur;
     if (s->Sn == 0)
@@ -361,16 +390,13 @@ static int classify_series(kb_trend_detector *d, int j, const alarm *a, int m, k
         } else
             for (int t = q; t < r; t++) {
                 /* a step inside a block shows as two: into the block it straddles and out
-                 * of it; one step, its cycle from that block's share of the new level. The
-                 * segment between may hold up to MERGE blocks: the straddled one, and the
-                 * one or two before it when noise had lifted the CUSUM off 0 just ahead of
-                 * the step, so its change point came early (seed 49377 of trend_step.sh:
-                 * a step at cycle 748, change points at 720 and 750; seed 42989 of
-                 * trend_report.sh: a step at 765, change points at 720 and 770, the
-                 * segment between pulled 1.3 % down by the straddled block at its end).
-                 * Two real steps that close in one direction are one change at this
+                 * of it, the segment between that one block (its change point placed by
+                 * refine_change_point; the CUSUM's own came up to 7 blocks early, CI's
+                 * trend_report.sh, a step at 743 with change points at 680 and 750):
+                 * one step, its cycle from that block's share of the new level. Two
+                 * real steps in one direction one block apart are one change at this
                  * detector's resolution. */
-                enum { MERGE = 5 };
+                enum { MERGE = 1 };
                 int u = t;
                 while (u + 1 < r && seg[u + 1].n <= MERGE)
                     u++;

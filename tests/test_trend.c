@@ -120,10 +120,61 @@ static void test_series(void)
     gsl_rng_free(g);
 }
 
+/* A step inside a block, as wear shows in a record (trend_step.sh, trend_report.sh):
+ * the straddled block holds a share of the new level, and noise may have lifted the
+ * CUSUM off 0 some blocks before (CI, trend_report.sh: a step at cycle 743 reported as
+ * two, with change points at 680 and 750; here about 1 seed in 170 before the fix).
+ * Over many seeds, the changes within 6 blocks of it must be one step, at its cycle
+ * within 3 blocks, its size within 4 standard errors. Changes farther are false
+ * alarms, at the rate test_false_alarms measures (at 1 per 1e6 cycles, about 2 in
+ * 40 000 such runs fall within 15 blocks of the step). */
+static void test_step_seeds(void)
+{
+    gsl_rng *g = gsl_rng_alloc(gsl_rng_mt19937);
+    int bad = 0, seeds = 5000;
+    for (int seed = 0; seed < seeds; seed++) {
+        kb_trend_detector *d = NULL;
+        kb_trend_change *ch = NULL, *near = NULL;
+        size_t n = 0, nn = 0;
+        gsl_rng_set(g, 5000 + (unsigned long)seed);
+        long at = 720 + (long)gsl_rng_uniform_int(g, 61);  /* the step's cycle */
+        double size = -200.0 * (1.0 + gsl_rng_uniform(g)); /* standard errors */
+        kb_trend_detector_new(3, 10, 1.0, 1.0, &d);
+        for (long i = 0; i < 150; i++) {
+            kb_trend_block b;
+            memset(&b, 0, sizeof b);
+            b.ok = 1, b.index = i, b.first_cycle = 10 * i, b.last_cycle = 10 * i + 9;
+            double share = fmin(1.0, fmax(0.0, (double)(b.last_cycle + 1 - at) / 10.0));
+            for (int j = 0; j < 3; j++)
+                b.se[j] = 1.0, b.coef[j] = 1000 + (j == 0 ? share * size : 0) + gsl_ran_gaussian_ziggurat(g, 1.0);
+            kb_trend_detector_push(d, &b);
+        }
+        kb_trend_detector_finish(d, &ch, &n);
+        for (size_t i = 0; i < n; i++)
+            if (ch[i].series == 0 && labs(ch[i].cycle - at) <= 60)
+                near = &ch[i], nn++;
+        int ok = nn == 1 && near->kind == KB_TREND_STEP && labs(near->cycle - at) <= 30 &&
+                 fabs(near->after - near->before - size) <= 4 * (near->se_after + near->se_before);
+        if (!ok && bad++ < 5) {
+            printf("seed %d: step %.1f at cycle %ld: %zu changes", seed, size, at, n);
+            for (size_t i = 0; i < n; i++)
+                printf("; series %d kind %d at cycle %ld (change point block %ld), %.5g -> %.5g", ch[i].series,
+                       ch[i].kind, ch[i].cycle, ch[i].block, ch[i].before, ch[i].after);
+            printf("\n");
+        }
+        free(ch);
+        kb_trend_detector_free(d);
+    }
+    printf("steps inside a block: %d of %d seeds misreported\n", bad, seeds);
+    KB_CHECK(bad == 0, "steps inside a block: %d of %d seeds not one step at its cycle", bad, seeds);
+    gsl_rng_free(g);
+}
+
 int main(void)
 {
     test_threshold();
     test_false_alarms();
     test_series();
+    test_step_seeds();
     return kb_test_done("test_trend");
 }
