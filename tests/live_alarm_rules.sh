@@ -10,9 +10,13 @@
 #   - rmse: force noise of 6 N where the rule's limit is 4 N, quiet before a drawn
 #     after_cycle: the run stops at that very cycle, its stop_reason giving the cycle's
 #     residual RMS (5.4 N to 6.6 N and the model's own misfit);
-#   - stationary: force noise of 2 N, no effect, all three rules (change, rmse 4 N, a
+#   - stationary: force noise of 2 N, no effect, all three rules (change, rmse 5 N, a
 #     band at 85 % of a phase's damping) on: all 120 cycles complete, exit 0, no rule
-#     fires.
+#     fires. Why 5 N and not the rmse case's 4: a cycle's residual RMS on 2 N of noise
+#     is 2.6 N on average (the base model's misfit where noise moves the phase
+#     switches), but its largest of 120 cycles reached 3.5 N at the median and 4.18 N
+#     at worst over 200 world seeds (4 of them above 4 N; seed 2024 of this test fired at
+#     4.04 N), so a 4 N rule there would fail one seed in 50.
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 "$PY" -c "import h5py, numpy" 2>/dev/null || { echo "SKIP: python3-h5py missing"; exit 77; }
@@ -23,7 +27,7 @@ printf 'seed = %s;\nnoise = { position = 1e-6; force = 6.0; };\n' "$((SEED + 1))
 printf 'seed = %s;\nnoise = { position = 1e-6; force = 2.0; };\n' "$((SEED + 2))" >"$T/stat.world"
 printf 'durability = { alarms = ( { change = true; action = "stop"; } ); };\n' >"$T/change.conf"
 printf 'durability = { alarms = ( { rmse_max_n = 4; after_cycle = %s; action = "stop"; } ); };\n' "$AFTER" >"$T/rmse.conf"
-printf 'durability = { alarms = ( { change = true; action = "stop"; }, { rmse_max_n = 4; action = "stop"; }, { coefficient = "%s.c"; min = %s; action = "stop"; } ); };\n' \
+printf 'durability = { alarms = ( { change = true; action = "stop"; }, { rmse_max_n = 5; action = "stop"; }, { coefficient = "%s.c"; min = %s; action = "stop"; } ); };\n' \
     "$PHASE" "$("$PY" -c "print(0.85 * $C)")" >"$T/all.conf"
 
 # check NAME RE LO HI: the run aborted, its stop_reason matching RE (group 1: the cycle,
@@ -66,9 +70,9 @@ assert m, "stop_reason %r" % s(a["stop_reason"])
 rmse, cyc = float(m.group(1)), int(m.group(2))
 assert cyc == int(sys.argv[2]), "fired at cycle %d, after_cycle %s" % (cyc, sys.argv[2])
 # One cycle's RMS of 6 N noise is within 10 % of 6 N (412 samples: 3.5 % sd), plus the
-# base model's own misfit in quadrature, which the stationary case bounds: its 4 N rule
-# does not fire on 2 N of noise, so misfit^2 < 16 - 4 N^2 (CI saw 6.72 N at seed 48351).
-assert 5.4 <= rmse <= (6.6 ** 2 + 16 - 4) ** 0.5, "rmse %g N for force noise of 6 N" % rmse
+# base model's own misfit in quadrature, which the stationary case bounds: its 5 N rule
+# does not fire on 2 N of noise, so misfit^2 < 25 - 4 N^2 (CI saw 6.72 N at seed 48351).
+assert 5.4 <= rmse <= (6.6 ** 2 + 25 - 4) ** 0.5, "rmse %g N for force noise of 6 N" % rmse
 assert abs(float(sys.argv[3].split()[1])) < 1e-4, "the frame is not at the safe position: %s" % sys.argv[3]
 print("ok: %s" % s(a["stop_reason"]))
 PY
