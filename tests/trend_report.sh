@@ -17,6 +17,12 @@
 #    link; 30 cycles get it;
 #  - bad options: a part longer than half the run, an unknown run, two files with
 #    --start, --end without --start: a clear error and a non-zero exit.
+# compare's flags are Bonferroni at family-wise alpha: at its default 0.01 one stationary
+# run in a hundred flags an unchanged coefficient by design (seed 114: stance_flexion k;
+# over 201 stationary records the coefficients' z have sd 0.95 and 1 record flagged, so
+# the standard errors times kappa are honest). The exact-flag checks run at alpha 1e-4
+# (|z| > 4.46 over the 12 coefficients; compare_campaigns.sh does the same); the step's
+# z is 250 or more.
 set -eu
 . "${KB_SRCDIR:-..}/tests/seed_lib.sh"
 . "${KB_SRCDIR:-..}/tests/trend_lib.sh"
@@ -31,7 +37,7 @@ for w in stat step drift; do
     ./kneebench-frame --generate "$T/$w.h5" --plan "$T/long.h5" --world "$T/$w.world" 2>/dev/null
     ./kneebench-report -q --no-diagnose "$T/$w.h5" -o "$T/$w.html"
     ./kneebench-trend --json "$T/$w.h5" >"$T/$w.trend.json"
-    ./kneebench-compare --json --start 300 --end 300 "$T/$w.h5" >"$T/$w.cmp.json"
+    ./kneebench-compare --json --alpha 1e-4 --start 300 --end 300 "$T/$w.h5" >"$T/$w.cmp.json"
 done
 for n in 29 30; do
     ./tests/kb-plan-long "$T/p/profiles.h5" "$T/short$n.plan.h5" F090E090_normal $n
