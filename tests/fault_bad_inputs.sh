@@ -20,12 +20,21 @@ expect() {
     ok "exit $rc: $(grep -m1 -- "$name" "$T/err.txt" | cut -c1-160)"
 }
 
+# random_bytes N SALT: N bytes drawn from the seed (printed: KB_SEED=N reproduces a failure)
+SEED=${KB_SEED:-$(od -An -N2 -tu2 /dev/urandom | tr -d ' ')}
+echo "seed $SEED"
+random_bytes() {
+    "$PY" -c 'import random, sys
+r = random.Random(int(sys.argv[1]) * 7 + int(sys.argv[3]))
+sys.stdout.buffer.write(r.randbytes(int(sys.argv[2])))' "$SEED" "$1" "$2"
+}
+
 make_plan "$T/plan"
 PLAN="$T/plan/profiles.h5"
 size=$(stat -c %s "$PLAN")
 head -c $((size / 2)) "$PLAN" >"$T/half-plan.h5"
 printf 'percent,deg\n0,1\n' >"$T/text-plan.h5"
-head -c 4096 /dev/urandom >"$T/random.conf"
+random_bytes 4096 1 >"$T/random.conf"
 # A closed port: if the daemon got past the plan it would fail to connect (exit 4), not 3.
 expect 3 half-plan.h5 "$B/kneebenchd" --foreground --frame 127.0.0.1:9 --plan "$T/half-plan.h5" -o "$T/o1.h5"
 expect 3 text-plan.h5 "$B/kneebenchd" --foreground --frame 127.0.0.1:9 --plan "$T/text-plan.h5" -o "$T/o2.h5"
@@ -39,8 +48,8 @@ expect 3 cut.h5 "$B/kneebench-identify" "$T/cut.h5"
 if [ -x "$B/kneebench-diagnose" ]; then
     expect 3 cut.h5 "$B/kneebench-diagnose" "$T/cut.h5"
 fi
-head -c 5000 /dev/urandom >"$T/noise.h5"
+random_bytes 5000 2 >"$T/noise.h5"
 expect 3 noise.h5 "$B/kneebench-identify" "$T/noise.h5"
-head -c 3000 /dev/urandom >"$T/noise.csv"
+random_bytes 3000 3 >"$T/noise.csv"
 expect 3 noise.csv "$B/kneebench-profile" --angles "normal=$T/noise.csv" --out "$T/p2"
 echo PASS
