@@ -6,7 +6,8 @@
 # or missed sample; the set rotated as configured (one file per started rotation
 # period); `kneebench info` over the set lists every planned sample; the daemon's
 # resident set flat (its largest value over the last quarter of the campaign within
-# 1.5 MB of the largest over the first quarter), sampled from /proc every 2 s. Beside
+# 1.5 MB of the largest over the first quarter), read from /proc as each run (segment)
+# of the durability ends, so that the quarters are of the campaign's progress. Beside
 # it, the same plan against a second emulator of the same world and seed recorded
 # without rotation (lockstep: the same samples bit for bit); `kneebench trend --json`
 # over the rotated set must equal `kneebench trend --json` over that one file byte for
@@ -34,9 +35,12 @@ start_daemon daemon --lockstep --config "$T/rot.conf" --frame "127.0.0.1:$FRAME_
     --plan "$T/plan/profiles.h5" -o "$T/out/c.h5" --run-dir "$T/run" --summary "$T/summary.txt" ||
     fail "daemon did not start ($DAEMON_RC)"
 : >"$T/rss"
-while kill -0 "$DAEMON_PID" 2>/dev/null; do # a measurement, not a wait for readiness
-    awk '/^VmRSS/ {print $2}' "/proc/$DAEMON_PID/status" >>"$T/rss" 2>/dev/null
-    sleep 2
+# the daemon's resident set at each run's end line in its log (tail --pid ends with it)
+tail --pid="$DAEMON_PID" -n +1 -F "$T/daemon.log" 2>/dev/null | while read -r line; do
+    case $line in
+    *"run "*" of "*" samples of "*" planned"*)
+        awk '/^VmRSS/ {print $2}' "/proc/$DAEMON_PID/status" >>"$T/rss" 2>/dev/null ;;
+    esac
 done
 wait_daemon
 stop_pid "$FRAME_PID"
