@@ -83,7 +83,7 @@ enum { SEARCH_NONE = 0, SEARCH_LOG = 1, SEARCH_LIN = 2 };
 
 /* The families of effects: alternative forms of one physics (select.c's block before
  * KBD_FAMILIES says what they are for; FAM_NONE: the switch constants, of none). */
-enum { FAM_NONE = 0, FAM_FRICTION, FAM_VELOCITY, FAM_DYNAMICS, FAM_SPRING, FAM_SIGNAL };
+enum { FAM_NONE = 0, FAM_FRICTION, FAM_VELOCITY, FAM_DYNAMICS, FAM_SPRING, FAM_SIGNAL, FAM_END };
 
 /* An effect: how it enters the model (effects.c has the table and the recipe). */
 typedef struct effect_ops {
@@ -426,7 +426,7 @@ int kbd_rival_answers(ctx *c, kb_diag_report *rep, const spec *model);
 int kbd_backfit(ctx *c, spec *model);
 /* The families of effects (select.c says which): a candidate is significant at
  * alpha / KBD_FAMILIES whatever the number of candidates. */
-#define KBD_FAMILIES 5
+#define KBD_FAMILIES (FAM_END - 1)
 
 /* loro.c */
 /* With one held-out test (--validate): each named cause of the final model measured on

@@ -1019,10 +1019,6 @@ static int undecide(kb_diag_report *rep, size_t j, const kb_diag_undecided *u)
     return KB_OK;
 }
 
-/* The family of an effect (the comment before KBD_FAMILIES above; -1: none, the switch
- * constants): its members are alternative forms of one physics. */
-static int family_of(kb_effect e) { return kbd_effect(e)->family - 1; }
-
 /* A rival in place of named cause e (selected in round `round`): a member of e's family
  * (another form of the same physics; an effect of another family in e's place is
  * another physics, which its own rounds judged) that was no candidate of e's round (one
@@ -1036,7 +1032,8 @@ static int in_place(const kb_diag_report *rep, kb_effect e, int round, kb_effect
     const unsigned form = 1u << KB_DIAG_TEST_RESOLVED | 1u << KB_DIAG_TEST_PHYSICAL | 1u << KB_DIAG_TEST_BASE;
     const effect_ops *op = kbd_effect(f);
     int last = -1;
-    if (family_of(e) < 0 || family_of(f) != family_of(e) || kbd_refined(f) == (int)e || kbd_refined(e) == (int)f)
+    int fam = kbd_effect(e)->family; /* (the comment before KBD_FAMILIES above) */
+    if (fam == FAM_NONE || op->family != fam || kbd_refined(f) == (int)e || kbd_refined(e) == (int)f)
         return 0;
     for (size_t i = 0; i < rep->ntested; i++) {
         last = rep->tested[i].round > last ? rep->tested[i].round : last;
