@@ -65,10 +65,11 @@ void frame_count_bad_command(server *s, int addr, int n, const uint16_t *vals)
         double x = kb_reg_get_f32(w);
         if (isfinite(x) && x >= lo && x <= hi)
             continue;
+        frame_client *who = frame_who(s);
         s->bad_commands++;
-        if (!frame_who(s)->bad_commands++)
+        if (!who->bad_commands++)
             kb_warn("client %lu (%s) wrote %s = %g m: not finite or outside the stroke [%g, %g] m "
-                    "(counted; only each client's first is logged)", frame_who(s)->id, frame_who(s)->peer,
+                    "(counted; only each client's first is logged)", who->id, who->peer,
                     k ? "safe_position" : "position_cmd", x, lo, hi);
     }
 }

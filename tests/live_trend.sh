@@ -8,7 +8,6 @@
 [ -n "${BASH_VERSION:-}" ] || exec bash "$0" "$@"
 . "${KB_SRCDIR:-.}/tests/daemon_lib.sh" || exit 1
 
-
 make_plan "$T/plan" --cycles 40
 RUN1=F000E000_normal
 RUN2=F090E090_normal

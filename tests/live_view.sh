@@ -24,7 +24,6 @@ ART=$(cd "$B/tests/artifacts" && pwd)
 playwright_ready
 cp "$S/tests/live/page.mjs" "$NODE_DIR/page.mjs"
 
-
 # ---- 1. lockstep: no client vs. a slow client and vanishing clients ----------------
 # Long runs (60 cycles) so that the clients are surely connected while it records; the
 # clean world, whose force does not drift over such a long run (the default world's

@@ -125,7 +125,6 @@ KB_TESTS += tests/diagnose_stribeck_quick.sh
 KB_TESTS += tests/diagnose_drift.py tests/diagnose_vocabulary.py tests/diagnose_rivals.py
 EXTRA_DIST += tests/diagnose_drift.py tests/diagnose_vocabulary.py tests/diagnose_rivals.py tests/kb_vocab.py
 EXTRA_DIST += tests/diagnose_coverage_quick.sh tests/diagnose_stribeck_quick.sh
-EXTRA_DIST += tests/diagnose_coverage_quick.sh
 KB_TESTS += tests/diagnose_final_checks.py
 EXTRA_DIST += tests/diagnose_final_checks.py
 
