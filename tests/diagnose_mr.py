@@ -216,7 +216,8 @@ for K in (3, 4, 10):
 # well); a row per split whose undecided cause must have a given rival
 RIVAL = {"v0_e9_1": ("coulomb_friction", "stribeck_friction")}
 singles = {}
-LESS = [e for e in kb_vocab.vocabulary(B) if e != "stribeck_friction"]
+VOCAB = kb_vocab.vocabulary(B)
+LESS = [e for e in VOCAB if e != "stribeck_friction"]
 for held in sorted(runs, key=lambda n: int(n.split("_")[1][1:])):
     if held not in first_json:  # (those of the table above: diagnosed once)
         r = subprocess.run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", "linear",
@@ -237,7 +238,7 @@ for held in sorted(runs, key=lambda n: int(n.split("_")[1][1:])):
             fails.append("%s held out: %s named, but the folds do not call it undecided" % (held, e))
     if any(not u["why"] or "rivals" not in u for u in und):
         fails.append("%s held out: an undecided cause without a why or rivals: %s" % (held, und))
-    if "stribeck_friction" not in LESS:  # (the build has it: the split again without it)
+    if "stribeck_friction" in VOCAB:  # (the build has it: the split again without it)
         r = subprocess.run([os.path.join(B, "kneebench-diagnose"), "--json", "-q", "--model", "linear",
                             "--validate", held, "--effects", ",".join(LESS), h5], capture_output=True, text=True)
         rl = json.loads(r.stdout) if not r.returncode else {"causes": [], "undecided": []}

@@ -1020,7 +1020,9 @@ static void test_drift_clock(void)
                      kb_strerror(rc));
             continue;
         }
-        KB_CHECK(rc == KB_OK && kb_emu_new(&pw, emu[i].mode, &e) == KB_OK, "row %zu: emu", i);
+        if (rc == KB_OK)
+            rc = kb_emu_new(&pw, emu[i].mode, &e);
+        KB_CHECK(rc == KB_OK, "row %zu: emu", i);
         if (rc != KB_OK)
             continue;
         KB_CHECK(kb_world_get_drift_clock(kb_emu_world(e)) == (kb_drift_clock)emu[i].want,
